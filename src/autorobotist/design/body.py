@@ -1,0 +1,227 @@
+"""The robot body: an n×n grid of voxel types with a stable content hash and file round-trips.
+
+Voxel types follow EvoGym: 0 empty, 1 rigid, 2 soft, 3 horizontal actuator, 4 vertical actuator.
+Type 5 (FIXED) exists only in environment geometry and is never a legal body voxel.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+from dataclasses import dataclass
+from enum import IntEnum
+from pathlib import Path
+
+import numpy as np
+
+
+class Voxel(IntEnum):
+    """EvoGym voxel types."""
+
+    EMPTY = 0
+    RIGID = 1
+    SOFT = 2
+    H_ACT = 3
+    V_ACT = 4
+    FIXED = 5
+
+
+BODY_VOXELS = (Voxel.EMPTY, Voxel.RIGID, Voxel.SOFT, Voxel.H_ACT, Voxel.V_ACT)
+ACTUATORS = (Voxel.H_ACT, Voxel.V_ACT)
+_GLYPHS = {0: ".", 1: "R", 2: "S", 3: "H", 4: "V", 5: "F"}
+_FROM_GLYPH = {g: v for v, g in _GLYPHS.items()}
+
+
+class BodyFormatError(ValueError):
+    """A body file or text could not be parsed into a grid."""
+
+
+@dataclass(frozen=True, eq=False)
+class Body:
+    """An immutable n×n voxel grid.
+
+    ``grid`` is an ``(n, n)`` int8 array, rows top-to-bottom and columns left-to-right (EvoGym's
+    convention).  The grid may hold illegal values; :func:`autorobotist.design.validity.check`
+    says which.  Equality and hashing are by content.
+    """
+
+    grid: np.ndarray
+
+    def __post_init__(self) -> None:
+        arr = np.asarray(self.grid)
+        if arr.ndim != 2:
+            raise BodyFormatError(f"a body must be a 2-D grid, got an array of shape {arr.shape}")
+        if arr.size and not np.issubdtype(arr.dtype, np.integer):
+            if not np.all(np.isfinite(arr)) or not np.all(arr == np.round(arr)):
+                raise BodyFormatError("a body grid must hold integers")
+        arr = np.array(arr, dtype=np.int64)
+        if arr.size and (arr.min() < -128 or arr.max() > 127):
+            raise BodyFormatError(f"voxel values must be small integers, got range [{arr.min()}, {arr.max()}]")
+        arr = arr.astype(np.int8)
+        arr.setflags(write=False)
+        object.__setattr__(self, "grid", arr)
+
+    # ----- identity -------------------------------------------------------------------------
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.grid.shape  # type: ignore[return-value]
+
+    @property
+    def size(self) -> int:
+        """Side length n of a square grid (rows for a non-square one)."""
+        return int(self.grid.shape[0])
+
+    @property
+    def hash(self) -> str:
+        """Stable content hash: sha256 of shape and row-major int8 values, first 16 hex digits."""
+        h = hashlib.sha256()
+        h.update(f"{self.grid.shape[0]}x{self.grid.shape[1]}:".encode())
+        h.update(self.grid.astype(np.int8).tobytes(order="C"))
+        return h.hexdigest()[:16]
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, Body) and self.grid.shape == other.grid.shape and bool(
+            np.array_equal(self.grid, other.grid)
+        )
+
+    def __hash__(self) -> int:
+        return hash(self.hash)
+
+    def __repr__(self) -> str:
+        return f"Body({self.shape[0]}x{self.shape[1]}, hash={self.hash})"
+
+    # ----- derived --------------------------------------------------------------------------
+    def counts(self) -> dict[str, int]:
+        """Number of voxels of each type, keyed by lower-case type name."""
+        return {v.name.lower(): int(np.sum(self.grid == v)) for v in Voxel}
+
+    @property
+    def n_actuators(self) -> int:
+        return int(np.isin(self.grid, ACTUATORS).sum())
+
+    def diff(self, other: Body) -> list[tuple[int, int, int, int]]:
+        """Cells that differ: ``(row, col, self_value, other_value)``; shapes must match."""
+        if self.shape != other.shape:
+            raise ValueError(f"cannot diff bodies of shapes {self.shape} and {other.shape}")
+        rows, cols = np.nonzero(self.grid != other.grid)
+        return [(int(r), int(c), int(self.grid[r, c]), int(other.grid[r, c])) for r, c in zip(rows, cols)]
+
+    def connections(self) -> np.ndarray:
+        """EvoGym connections: ``(2, m)`` int array of flat-index pairs of 4-adjacent non-empty voxels."""
+        g = self.grid
+        n_rows, n_cols = g.shape
+        pairs: list[tuple[int, int]] = []
+        for r in range(n_rows):
+            for c in range(n_cols):
+                if g[r, c] == 0:
+                    continue
+                idx = r * n_cols + c
+                if c + 1 < n_cols and g[r, c + 1] != 0:
+                    pairs.append((idx, idx + 1))
+                if r + 1 < n_rows and g[r + 1, c] != 0:
+                    pairs.append((idx, idx + n_cols))
+        if not pairs:
+            return np.zeros((2, 0), dtype=np.int64)
+        return np.array(pairs, dtype=np.int64).T
+
+    def with_cell(self, row: int, col: int, value: int) -> Body:
+        g = self.grid.copy()
+        g[row, col] = value
+        return Body(g)
+
+    # ----- serialisation --------------------------------------------------------------------
+    def to_list(self) -> list[list[int]]:
+        return self.grid.astype(int).tolist()
+
+    def to_text(self) -> str:
+        """One line per row, one glyph per voxel (``.`` empty, R, S, H, V; F for FIXED)."""
+        return "\n".join("".join(_GLYPHS.get(int(v), "?") for v in row) for row in self.grid)
+
+    def to_json(self) -> str:
+        return json.dumps({"body": self.to_list()})
+
+    @classmethod
+    def from_list(cls, rows: object) -> Body:
+        if not isinstance(rows, list) or not rows or not all(isinstance(r, list) for r in rows):
+            raise BodyFormatError("a body must be a non-empty list of rows (a list of lists of integers)")
+        lengths = {len(r) for r in rows}
+        if len(lengths) != 1:
+            raise BodyFormatError(f"body rows have different lengths: {sorted(lengths)}")
+        for r in rows:
+            for v in r:
+                if isinstance(v, bool) or not isinstance(v, (int, float)):
+                    raise BodyFormatError(f"body entries must be integers, got {v!r}")
+        return cls(np.array(rows))
+
+    @classmethod
+    def from_text(cls, text: str) -> Body:
+        """Parse glyph text (``.RSHVF``) or whitespace-separated integers, one row per line."""
+        lines = [ln.strip() for ln in text.strip().splitlines() if ln.strip()]
+        if not lines:
+            raise BodyFormatError("empty body text")
+        rows: list[list[int]] = []
+        for ln in lines:
+            if all(ch in _FROM_GLYPH for ch in ln):
+                rows.append([_FROM_GLYPH[ch] for ch in ln])
+            else:
+                try:
+                    rows.append([int(tok) for tok in ln.replace(",", " ").split()])
+                except ValueError as exc:
+                    raise BodyFormatError(f"cannot parse body row {ln!r}: use glyphs .RSHV or integers") from exc
+        return cls.from_list(rows)
+
+    @classmethod
+    def from_json(cls, text: str) -> Body:
+        try:
+            obj = json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise BodyFormatError(f"invalid JSON: {exc.msg} at line {exc.lineno}") from exc
+        if isinstance(obj, dict):
+            if "body" not in obj:
+                raise BodyFormatError("JSON object has no 'body' key")
+            obj = obj["body"]
+        return cls.from_list(obj)
+
+    def to_npz_bytes(self) -> bytes:
+        buf = io.BytesIO()
+        np.savez(buf, self.grid.astype(np.float64), self.connections().astype(np.float64))
+        return buf.getvalue()
+
+    def save_npz(self, path: str | Path) -> None:
+        """Save as EvoGym does: ``np.savez(path, body, connections)`` (keys arr_0, arr_1)."""
+        np.savez(path, self.grid.astype(np.float64), self.connections().astype(np.float64))
+
+    @classmethod
+    def load_npz(cls, path: str | Path) -> Body:
+        try:
+            with np.load(path) as data:
+                if "arr_0" not in data:
+                    raise BodyFormatError(f"{path}: no arr_0 (body) array in the .npz file")
+                return cls(data["arr_0"])
+        except (OSError, ValueError) as exc:
+            if isinstance(exc, BodyFormatError):
+                raise
+            raise BodyFormatError(f"{path}: not a readable .npz file ({exc})") from exc
+
+    @classmethod
+    def load(cls, path: str | Path) -> Body:
+        """Load a body from ``.json``, ``.npz`` or a text grid file (chosen by extension)."""
+        p = Path(path)
+        if not p.exists():
+            raise BodyFormatError(f"{p}: no such file")
+        if p.suffix == ".npz":
+            return cls.load_npz(p)
+        text = p.read_text()
+        if p.suffix == ".json":
+            return cls.from_json(text)
+        return cls.from_text(text)
+
+    def save(self, path: str | Path) -> None:
+        p = Path(path)
+        if p.suffix == ".npz":
+            self.save_npz(p)
+        elif p.suffix == ".json":
+            p.write_text(self.to_json() + "\n")
+        else:
+            p.write_text(self.to_text() + "\n")

@@ -1,0 +1,92 @@
+"""Fitness protocols: how a controller is obtained for a body and how fitness is measured.
+
+A protocol is a small object built from a dict of parameters; ``evaluate`` is deterministic given
+(body, task, size, seed).  Protocols are registered by name in :data:`PROTOCOLS`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import platform
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, ClassVar
+
+from autorobotist.design.body import Body
+
+
+@dataclass
+class Outcome:
+    """What a protocol returns: the fitness and a JSON-able record of how it was obtained."""
+
+    fitness: float
+    env_steps: int = 0
+    details: dict[str, Any] = field(default_factory=dict)
+
+
+class FitnessProtocol:
+    """Base class. Subclasses declare a ``Config`` dataclass and implement :meth:`evaluate`."""
+
+    name: ClassVar[str] = ""
+    Config: ClassVar[type] = object
+
+    def __init__(self, config: Any):
+        self.config = config
+
+    @classmethod
+    def from_params(cls, params: dict[str, Any] | None = None) -> FitnessProtocol:
+        params = dict(params or {})
+        known = {f.name for f in dataclasses.fields(cls.Config)}
+        unknown = sorted(set(params) - known)
+        if unknown:
+            raise ValueError(
+                f"protocol {cls.name!r} has no parameter(s) {unknown}; known: {sorted(known)}"
+            )
+        return cls(cls.Config(**params))
+
+    def params(self) -> dict[str, Any]:
+        """All parameters, defaults included (part of every cache key and record)."""
+        return dataclasses.asdict(self.config)
+
+    def evaluate(self, body: Body, task: str, size: int, seed: int) -> Outcome:
+        raise NotImplementedError
+
+    @staticmethod
+    def versions() -> dict[str, str]:
+        """Library versions that affect the fitness, recorded with every result."""
+        import gymnasium
+        import numpy
+
+        import autorobotist
+
+        out = {
+            "python": platform.python_version(),
+            "numpy": numpy.__version__,
+            "gymnasium": gymnasium.__version__,
+            "autorobotist": autorobotist.__version__,
+        }
+        try:
+            from importlib.metadata import version
+
+            out["evogym"] = version("evogym")
+        except Exception:  # pragma: no cover - evogym is always installed by setup
+            out["evogym"] = "unknown"
+        return out
+
+
+PROTOCOLS: dict[str, Callable[[dict[str, Any] | None], FitnessProtocol]] = {}
+
+
+def register(cls: type[FitnessProtocol]) -> type[FitnessProtocol]:
+    """Class decorator adding a protocol to :data:`PROTOCOLS` under ``cls.name``."""
+    PROTOCOLS[cls.name] = cls.from_params
+    return cls
+
+
+def make_protocol(name: str, params: dict[str, Any] | None = None) -> FitnessProtocol:
+    """Build a registered protocol; unknown names raise a ValueError listing the known ones."""
+    import autorobotist.evaluation.protocols  # noqa: F401  (registers the built-in protocols)
+
+    if name not in PROTOCOLS:
+        raise ValueError(f"unknown protocol {name!r}; known: {sorted(PROTOCOLS)}")
+    return PROTOCOLS[name](params)
