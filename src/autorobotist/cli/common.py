@@ -1,0 +1,26 @@
+"""Helpers shared by the CLI commands."""
+
+from __future__ import annotations
+
+import json
+from typing import Any
+
+from autorobotist.cli.main import CLIError
+
+
+def parse_params(items: list[str] | None) -> dict[str, Any]:
+    """``["episode_steps=200", "frequencies=[2,4]"]`` → dict; values parsed as JSON when possible."""
+    out: dict[str, Any] = {}
+    for item in items or []:
+        if "=" not in item:
+            raise CLIError(f"--param expects KEY=VALUE, got {item!r}")
+        k, v = item.split("=", 1)
+        try:
+            out[k.strip()] = json.loads(v)
+        except json.JSONDecodeError:
+            out[k.strip()] = v
+    return out
+
+
+def print_json(obj: Any) -> None:
+    print(json.dumps(obj, indent=2, sort_keys=True, default=str))

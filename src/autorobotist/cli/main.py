@@ -1,0 +1,84 @@
+"""``autorobotist`` command line: a registry of sub-commands, one module per group.
+
+User errors (bad files, invalid bodies, unknown names) exit with code 2 and one line on stderr,
+never a traceback.  Set ``AUTOROBOTIST_DEBUG=1`` to see tracebacks.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from collections.abc import Callable
+
+# name -> (help, configure(parser), handler(args) -> exit code)
+COMMANDS: dict[str, tuple[str, Callable[[argparse.ArgumentParser], None], Callable[[argparse.Namespace], int]]] = {}
+
+
+class CLIError(Exception):
+    """An error reported to the user as one line (exit code 2)."""
+
+
+def command(name: str, help: str, configure: Callable[[argparse.ArgumentParser], None]):
+    """Decorator registering ``handler`` as sub-command ``name``."""
+
+    def deco(handler: Callable[[argparse.Namespace], int]):
+        COMMANDS[name] = (help, configure, handler)
+        return handler
+
+    return deco
+
+
+def _load_commands() -> None:
+    from autorobotist.cli import commands_eval  # noqa: F401
+
+    for mod in ("commands_run", "commands_library", "commands_report"):
+        try:
+            __import__(f"autorobotist.cli.{mod}")
+        except ModuleNotFoundError as exc:
+            if exc.name != f"autorobotist.cli.{mod}":
+                raise
+
+
+def build_parser() -> argparse.ArgumentParser:
+    _load_commands()
+    from autorobotist import __version__
+
+    parser = argparse.ArgumentParser(
+        prog="autorobotist",
+        description="Robot-morphology search in EvoGym with an inspectable skill library.",
+    )
+    parser.add_argument("--version", action="version", version=f"autorobotist {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, (help_text, configure, handler) in COMMANDS.items():
+        p = sub.add_parser(name, help=help_text, description=help_text)
+        configure(p)
+        p.set_defaults(_handler=handler)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "_handler", None):
+        parser.print_help()
+        return 2
+    try:
+        return int(args._handler(args) or 0)
+    except KeyboardInterrupt:
+        print("autorobotist: interrupted", file=sys.stderr)
+        return 130
+    except Exception as exc:
+        if os.environ.get("AUTOROBOTIST_DEBUG"):
+            raise
+        if isinstance(exc, (CLIError, ValueError, KeyError, FileNotFoundError, FileExistsError)):
+            msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
+            print(f"autorobotist: error: {msg}", file=sys.stderr)
+            return 2
+        print(f"autorobotist: internal error: {type(exc).__name__}: {exc} "
+              "(set AUTOROBOTIST_DEBUG=1 for a traceback)", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,91 @@
+"""Content-addressed evaluation cache on disk (SQLite): the same body is never trained twice.
+
+The key is :attr:`EvalJob.key` = hash of (body hash, task, size, protocol, protocol params, seed).
+Only successful evaluations are stored.  Hits come back as results with ``cached=True``.
+"""
+
+from __future__ import annotations
+
+import json
+import sqlite3
+import threading
+import time
+from pathlib import Path
+
+from autorobotist.evaluation.types import EvalJob, EvalResult, canonical_json
+
+_SCHEMA = """
+CREATE TABLE IF NOT EXISTS evaluations (
+    key TEXT PRIMARY KEY,
+    body_hash TEXT NOT NULL,
+    task TEXT NOT NULL,
+    size INTEGER NOT NULL,
+    protocol TEXT NOT NULL,
+    params TEXT NOT NULL,
+    seed INTEGER NOT NULL,
+    fitness REAL NOT NULL,
+    wall_s REAL NOT NULL,
+    details TEXT NOT NULL,
+    created REAL NOT NULL
+);
+"""
+
+
+class EvalCache:
+    """SQLite-backed cache; safe to share between processes (WAL, short transactions)."""
+
+    def __init__(self, path: str | Path):
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._lock = threading.Lock()
+        self._db = sqlite3.connect(str(self.path), timeout=30, check_same_thread=False)
+        self._db.execute("PRAGMA journal_mode=WAL")
+        self._db.execute("PRAGMA synchronous=NORMAL")
+        self._db.executescript(_SCHEMA)
+        self.hits = 0
+        self.misses = 0
+
+    def get(self, job: EvalJob) -> EvalResult | None:
+        with self._lock:
+            row = self._db.execute(
+                "SELECT fitness, wall_s, details FROM evaluations WHERE key = ?", (job.key,)
+            ).fetchone()
+        if row is None:
+            self.misses += 1
+            return None
+        self.hits += 1
+        details = json.loads(row[2])
+        details["cached_wall_s"] = row[1]
+        return EvalResult(job, float(row[0]), None, 0.0, cached=True, details=details)
+
+    def put(self, result: EvalResult) -> None:
+        if not result.ok:
+            return
+        job = result.job
+        with self._lock, self._db:
+            self._db.execute(
+                "INSERT OR REPLACE INTO evaluations VALUES (?,?,?,?,?,?,?,?,?,?,?)",
+                (
+                    job.key, job.body.hash, job.task, job.size, job.protocol,
+                    canonical_json(job.protocol_params), job.seed, float(result.fitness or 0.0),
+                    result.wall_s, canonical_json(result.details), time.time(),
+                ),
+            )
+
+    def __len__(self) -> int:
+        with self._lock:
+            return int(self._db.execute("SELECT COUNT(*) FROM evaluations").fetchone()[0])
+
+    def close(self) -> None:
+        with self._lock:
+            self._db.close()
+
+
+def default_cache_path() -> Path:
+    """``$AUTOROBOTIST_CACHE`` or ``~/.cache/autorobotist/evaluations.sqlite``."""
+    import os
+
+    env = os.environ.get("AUTOROBOTIST_CACHE")
+    if env:
+        return Path(env)
+    return Path.home() / ".cache" / "autorobotist" / "evaluations.sqlite"

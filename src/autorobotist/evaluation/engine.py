@@ -1,0 +1,225 @@
+"""The evaluation engine: ``evaluate(jobs) -> results`` over a pluggable executor, with a cache.
+
+Executors
+- ``InlineExecutor``: in the calling process (tests, debugging).  A Python exception in a job is
+  recorded as that job's error; a hard crash (segfault) would take the caller down, so use the pool
+  for anything untrusted.
+- ``PoolExecutor``: N long-lived worker processes (default: all cores).  A worker that raises,
+  segfaults, is killed, or runs past the per-job timeout yields an error result for *its* job only;
+  it is replaced and the other jobs continue.
+
+Results stream back in completion order (:meth:`Executor.run`), so a caller can persist each one
+as soon as it exists; :func:`evaluate` returns them in job order.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+import signal
+import time
+from collections import deque
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from dataclasses import dataclass
+
+from autorobotist.evaluation.cache import EvalCache
+from autorobotist.evaluation.types import EvalJob, EvalResult
+from autorobotist.evaluation.worker import run_job, worker_main
+
+
+class Executor:
+    """Runs jobs; yields ``(index, result)`` pairs in completion order."""
+
+    name = "executor"
+    workers = 1
+
+    def run(self, jobs: Sequence[EvalJob]) -> Iterator[tuple[int, EvalResult]]:
+        raise NotImplementedError
+
+    def close(self) -> None:
+        """Release resources (worker processes). Safe to call twice."""
+
+    def __enter__(self) -> Executor:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+class InlineExecutor(Executor):
+    """Evaluate jobs one after another in this process."""
+
+    name = "inline"
+
+    def run(self, jobs: Sequence[EvalJob]) -> Iterator[tuple[int, EvalResult]]:
+        for i, job in enumerate(jobs):
+            yield i, run_job(job)
+
+
+def _signal_name(code: int) -> str:
+    try:
+        return signal.Signals(-code).name
+    except ValueError:
+        return f"signal {-code}"
+
+
+@dataclass
+class _Worker:
+    proc: mp.process.BaseProcess
+    conn: object
+    job_index: int | None = None
+    started: float = 0.0
+
+
+class PoolExecutor(Executor):
+    """A local pool of ``workers`` processes with per-job ``timeout_s`` (None = no limit).
+
+    Workers are started with the ``spawn`` method (no inherited simulator or torch state) and reused
+    across calls to :meth:`run`; a dead or timed-out worker is replaced.
+    """
+
+    name = "pool"
+
+    def __init__(self, workers: int | None = None, timeout_s: float | None = None):
+        n = workers if workers is not None else (os.cpu_count() or 1)
+        if n < 1:
+            raise ValueError(f"a pool needs at least 1 worker, got {n}")
+        self.workers = n
+        self.timeout_s = timeout_s
+        self._ctx = mp.get_context("spawn")
+        self._pool: list[_Worker] = []
+
+    def _spawn(self) -> _Worker:
+        parent, child = self._ctx.Pipe()
+        proc = self._ctx.Process(target=worker_main, args=(child,), daemon=True)
+        proc.start()
+        child.close()
+        return _Worker(proc, parent)
+
+    def _kill(self, w: _Worker) -> None:
+        if w.proc.is_alive():
+            w.proc.kill()
+        w.proc.join(timeout=5)
+        try:
+            w.conn.close()  # type: ignore[attr-defined]
+        except OSError:
+            pass
+
+    def run(self, jobs: Sequence[EvalJob]) -> Iterator[tuple[int, EvalResult]]:
+        from multiprocessing.connection import wait
+
+        while len(self._pool) < min(self.workers, max(1, len(jobs))):
+            self._pool.append(self._spawn())
+        pending: deque[int] = deque(range(len(jobs)))
+        remaining = len(jobs)
+        try:
+            while remaining:
+                for w in self._pool:
+                    if w.job_index is None and pending:
+                        i = pending.popleft()
+                        w.job_index, w.started = i, time.perf_counter()
+                        w.conn.send((i, jobs[i]))  # type: ignore[attr-defined]
+                busy = [w for w in self._pool if w.job_index is not None]
+                ready = wait([w.conn for w in busy] + [w.proc.sentinel for w in busy], timeout=0.5)
+                now = time.perf_counter()
+                for k, w in enumerate(list(self._pool)):
+                    if w.job_index is None:
+                        continue
+                    i = w.job_index
+                    result: EvalResult | None = None
+                    replace = False
+                    if w.conn in ready:
+                        try:
+                            _, result = w.conn.recv()  # type: ignore[attr-defined]
+                        except (EOFError, OSError):
+                            result = None
+                    if result is None and (w.proc.sentinel in ready or not w.proc.is_alive()):
+                        w.proc.join(timeout=1)
+                        code = w.proc.exitcode
+                        why = _signal_name(code) if code is not None and code < 0 else f"exit code {code}"
+                        result = EvalResult(jobs[i], None, f"worker process died ({why})", now - w.started)
+                        replace = True
+                    elif result is None and self.timeout_s is not None and now - w.started > self.timeout_s:
+                        result = EvalResult(
+                            jobs[i], None, f"timeout: evaluation exceeded {self.timeout_s:g} s", now - w.started
+                        )
+                        replace = True
+                    if result is None:
+                        continue
+                    if replace:
+                        self._kill(w)
+                        self._pool[k] = self._spawn()
+                    else:
+                        w.job_index = None
+                    remaining -= 1
+                    yield i, result
+        except BaseException:
+            # The caller stopped early (or was interrupted): in-flight jobs are abandoned.
+            self.close()
+            raise
+
+    def close(self) -> None:
+        for w in self._pool:
+            try:
+                if w.job_index is None and w.proc.is_alive():
+                    w.conn.send(None)  # type: ignore[attr-defined]
+            except OSError:
+                pass
+        for w in self._pool:
+            w.proc.join(timeout=2)
+            self._kill(w)
+        self._pool = []
+
+
+EXECUTORS: dict[str, Callable[..., Executor]] = {
+    "inline": lambda workers=None, timeout_s=None: InlineExecutor(),
+    "pool": PoolExecutor,
+}
+
+
+def make_executor(name: str, workers: int | None = None, timeout_s: float | None = None) -> Executor:
+    """Build a registered executor by name (``inline``, ``pool``; ``ray`` when installed)."""
+    if name == "ray" and "ray" not in EXECUTORS:
+        raise ValueError("the ray executor is not available in this version")
+    if name not in EXECUTORS:
+        raise ValueError(f"unknown executor {name!r}; known: {sorted(EXECUTORS)}")
+    return EXECUTORS[name](workers=workers, timeout_s=timeout_s)
+
+
+def evaluate_iter(
+    jobs: Iterable[EvalJob],
+    executor: Executor | None = None,
+    cache: EvalCache | None = None,
+) -> Iterator[tuple[int, EvalResult]]:
+    """Yield ``(job_index, result)`` in completion order; cache hits first, marked ``cached``.
+
+    Successful results are written to ``cache`` as they arrive; failures are never cached.
+    """
+    jobs = list(jobs)
+    executor = executor or InlineExecutor()
+    todo: list[int] = []
+    for i, job in enumerate(jobs):
+        hit = cache.get(job) if cache is not None else None
+        if hit is not None:
+            yield i, hit
+        else:
+            todo.append(i)
+    if not todo:
+        return
+    for k, result in executor.run([jobs[i] for i in todo]):
+        if cache is not None and result.ok:
+            cache.put(result)
+        yield todo[k], result
+
+
+def evaluate(
+    jobs: Iterable[EvalJob],
+    executor: Executor | None = None,
+    cache: EvalCache | None = None,
+) -> list[EvalResult]:
+    """Evaluate every job and return results in job order (see :func:`evaluate_iter`)."""
+    jobs = list(jobs)
+    out: list[EvalResult | None] = [None] * len(jobs)
+    for i, r in evaluate_iter(jobs, executor, cache):
+        out[i] = r
+    return [r for r in out if r is not None]

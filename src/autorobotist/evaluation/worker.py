@@ -1,0 +1,60 @@
+"""Code that runs inside an evaluation worker (or in-process): one job in, one result out."""
+
+from __future__ import annotations
+
+import os
+import time
+import traceback
+
+from autorobotist.evaluation.types import EvalJob, EvalResult
+
+
+def limit_threads() -> None:
+    """One BLAS/torch thread per evaluation: workers are the unit of parallelism."""
+    for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+        os.environ.setdefault(var, "1")
+    try:
+        import torch
+
+        torch.set_num_threads(1)
+    except ImportError:  # pragma: no cover - torch is a dependency
+        pass
+
+
+def run_job(job: EvalJob) -> EvalResult:
+    """Evaluate one job, turning any Python exception into an error result (never fitness 0.0)."""
+    from autorobotist.design.validity import check
+    from autorobotist.evaluation.protocols.base import make_protocol
+
+    t0 = time.perf_counter()
+    violations = check(job.body, job.size)
+    if violations:
+        return EvalResult(job, None, "invalid body: " + "; ".join(map(str, violations)), 0.0)
+    try:
+        protocol = make_protocol(job.protocol, job.protocol_params)
+        outcome = protocol.evaluate(job.body, job.task, job.size, job.seed)
+        fitness = float(outcome.fitness)
+        if fitness != fitness or fitness in (float("inf"), float("-inf")):
+            return EvalResult(job, None, f"protocol returned a non-finite fitness ({fitness})",
+                              time.perf_counter() - t0, details=dict(outcome.details))
+        details = dict(outcome.details)
+        details.setdefault("env_steps", outcome.env_steps)
+        return EvalResult(job, fitness, None, time.perf_counter() - t0, details=details)
+    except Exception as exc:  # noqa: BLE001 - every failure is recorded, none is fatal
+        tb = traceback.format_exc(limit=6)
+        return EvalResult(job, None, f"{type(exc).__name__}: {exc}", time.perf_counter() - t0,
+                          details={"traceback": tb})
+
+
+def worker_main(conn) -> None:  # pragma: no cover - runs in a child process
+    """Loop of a pool worker: receive jobs over ``conn``, send results back, exit on None."""
+    limit_threads()
+    while True:
+        try:
+            msg = conn.recv()
+        except EOFError:
+            return
+        if msg is None:
+            return
+        slot, job = msg
+        conn.send((slot, run_job(job)))
