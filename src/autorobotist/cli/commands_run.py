@@ -1,0 +1,277 @@
+"""``autorobotist run | resume | show | compare | curve | export``."""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import sys
+from pathlib import Path
+
+from autorobotist.cli.commands_eval import add_cache_args, add_protocol_args, open_cache
+from autorobotist.cli.common import parse_params, print_json
+from autorobotist.cli.main import CLIError, command
+
+
+def _add_exec_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--workers", type=int, default=None, help="evaluation worker processes (default: all cores)")
+    p.add_argument("--executor", default="pool", help="executor: pool (default), inline")
+    p.add_argument("--timeout", type=float, default=None, help="per-evaluation timeout in seconds")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_cache_args(p)
+
+
+def _executor(args: argparse.Namespace):
+    from autorobotist.evaluation import make_executor
+
+    if args.workers is not None and args.workers < 1:
+        raise CLIError(f"--workers must be >= 1, got {args.workers}")
+    return make_executor(args.executor, workers=args.workers, timeout_s=args.timeout)
+
+
+def _configure_run(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--task", required=True)
+    p.add_argument("--size", type=int, default=5)
+    p.add_argument("--method", default="ga", help="ga (EvoGym baseline) or auto (Auto-Robotist agent)")
+    p.add_argument("--budget", type=int, default=None, help="unique evaluations (default: the paper's budget)")
+    add_protocol_args(p)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--pop-size", type=int, default=25)
+    p.add_argument("--out", required=True, metavar="runs/NAME")
+    _add_exec_args(p)
+    # agent options (ignored by the GA); the agent module documents them
+    p.add_argument("--llm", default=None, help="LLM backend: offline, openai:MODEL, replay:runs/NAME")
+    p.add_argument("--no-diagnose", action="store_true")
+    p.add_argument("--no-merge", action="store_true")
+    p.add_argument("--pure-llm", action="store_true")
+    p.add_argument("--no-l2l3", action="store_true")
+    p.add_argument("--import-library", metavar="runs/SRC", default=None)
+    ref = p.add_mutually_exclusive_group()
+    ref.add_argument("--reference", dest="reference", action="store_true", default=None)
+    ref.add_argument("--no-reference", dest="reference", action="store_false")
+
+
+def _agent_options(args: argparse.Namespace) -> dict:
+    opts = {}
+    for flag in ("no_diagnose", "no_merge", "pure_llm", "no_l2l3"):
+        if getattr(args, flag, False):
+            opts[flag] = True
+    if args.llm:
+        opts["llm"] = args.llm
+    if args.import_library:
+        opts["import_library"] = args.import_library
+    if args.reference is not None:
+        opts["reference"] = args.reference
+    return opts
+
+
+@command("run", "Run a morphology search (GA baseline or Auto-Robotist) into a run folder.", _configure_run)
+def cmd_run(args: argparse.Namespace) -> int:
+    from autorobotist.evaluation.protocols import make_protocol
+    from autorobotist.search.runner import RunConfig, RunContext, start_run
+    from autorobotist.tasks import get_task
+
+    spec = get_task(args.task)
+    spec.env_id(args.size)
+    budget = args.budget if args.budget is not None else spec.budget(args.size)
+    if budget < 1:
+        raise CLIError(f"--budget must be >= 1, got {budget}")
+    if args.pop_size < 2:
+        raise CLIError(f"--pop-size must be >= 2, got {args.pop_size}")
+    protocol = make_protocol(args.protocol, parse_params(args.param))
+    opts = _agent_options(args)
+    if args.method != "auto" and opts:
+        raise CLIError(f"options {sorted(opts)} apply to --method auto only")
+    cfg = RunConfig(spec.name, args.size, args.method, budget, protocol.name, protocol.params(), args.seed,
+                    args.pop_size, opts)
+    ctx = RunContext()
+    if args.method == "auto":
+        from autorobotist.search.auto import prepare_context
+
+        prepare_context(cfg, ctx, announce=not args.quiet)
+    executor = _executor(args)
+    with executor:
+        outcome = start_run(cfg, args.out, executor=executor, cache=open_cache(args), ctx=ctx,
+                            progress=not args.quiet)
+    print(outcome.summary())
+    return 0 if outcome.reason == "finished" else 1
+
+
+def _configure_resume(p: argparse.ArgumentParser) -> None:
+    p.add_argument("run", metavar="runs/NAME")
+    _add_exec_args(p)
+
+
+@command("resume", "Continue a stopped or killed run exactly where it stopped.", _configure_resume)
+def cmd_resume(args: argparse.Namespace) -> int:
+    from autorobotist.search.runner import RunConfig, RunContext, resume_run
+    from autorobotist.store import RunStore
+
+    with RunStore.open(args.run) as store:
+        cfg = RunConfig.from_dict(store.config)
+    ctx = RunContext()
+    if cfg.method == "auto":
+        from autorobotist.search.auto import prepare_context
+
+        prepare_context(cfg, ctx, announce=not args.quiet, resume_path=args.run)
+    executor = _executor(args)
+    with executor:
+        outcome = resume_run(args.run, executor=executor, cache=open_cache(args), ctx=ctx,
+                             progress=not args.quiet)
+    print(outcome.summary())
+    return 0 if outcome.reason in ("finished", "already finished") else 1
+
+
+def _configure_show(p: argparse.ArgumentParser) -> None:
+    p.add_argument("run", metavar="runs/NAME")
+    p.add_argument("--json", action="store_true")
+
+
+def run_summary(path: str | Path) -> dict:
+    """The facts ``show`` prints (also used by reports)."""
+    from autorobotist.store import RunStore
+
+    with RunStore.open(path, readonly=True) as store:
+        cfg = store.config
+        best = store.best()
+        recs = store.evaluations()
+        return {
+            "run": str(path), "status": store.status, "stop_reason": store.meta("stop_reason"),
+            "task": cfg.get("task"), "size": cfg.get("size"), "method": cfg.get("method"),
+            "protocol": cfg.get("protocol"), "seed": cfg.get("seed"), "llm": cfg.get("options", {}).get("llm"),
+            "evaluations": len(recs), "budget": cfg.get("budget"),
+            "failed": sum(1 for r in recs if r.fitness is None),
+            "generations": len(store.generations()),
+            "best_fitness": best.fitness if best else None,
+            "best_eval_index": best.eval_index if best else None,
+            "best_body": best.body if best else None,
+            "wall_s": sum(r.wall_s for r in recs),
+        }
+
+
+@command("show", "Show a run's status, budget used and best body.", _configure_show)
+def cmd_show(args: argparse.Namespace) -> int:
+    from autorobotist.design import Body
+
+    s = run_summary(args.run)
+    if args.json:
+        print_json(s)
+        return 0
+    print(f"run {s['run']}: {s['method']} on {s['task']} {s['size']}x{s['size']} ({s['protocol']}, seed {s['seed']})")
+    print(f"status {s['status']}, {s['evaluations']}/{s['budget']} evaluations"
+          f" ({s['failed']} failed), {s['generations']} generations")
+    if s["best_body"] is not None:
+        print(f"best fitness {s['best_fitness']:.4f} at evaluation #{s['best_eval_index']}:")
+        print(Body.from_list(s["best_body"]).to_text())
+    return 0
+
+
+def _configure_compare(p: argparse.ArgumentParser) -> None:
+    p.add_argument("run_a", metavar="runs/A")
+    p.add_argument("baseline", metavar="runs/BASELINE")
+    p.add_argument("--budget", type=int, default=None, help="compare the first B evaluations of both")
+    p.add_argument("--truncate", action="store_true", help="different budgets: compare the common prefix")
+    p.add_argument("--json", action="store_true")
+
+
+def compare_runs(a: str | Path, g: str | Path, budget: int | None = None, truncate: bool = False):
+    from autorobotist.report.metrics import compare
+    from autorobotist.store import RunStore
+
+    with RunStore.open(a, readonly=True) as sa, RunStore.open(g, readonly=True) as sg:
+        fa, fg = sa.fitness_curve_input(), sg.fitness_curve_input()
+    if not fa or not fg:
+        raise CLIError(f"cannot compare: {a if not fa else g} has no evaluations yet")
+    return compare(fa, fg, budget=budget, mode="truncate" if truncate else "refuse")
+
+
+@command("compare", "Maximal fitness, delta, convergence speedup S and lead fraction L of A vs a baseline.",
+         _configure_compare)
+def cmd_compare(args: argparse.Namespace) -> int:
+    c = compare_runs(args.run_a, args.baseline, args.budget, args.truncate)
+    d = c.to_dict()
+    if args.json:
+        print_json(d)
+        return 0
+
+    def f(x):
+        return "n/a" if x is None else f"{x:.4f}"
+
+    print(f"{'':18s} {'A':>10s} {'baseline':>10s}")
+    print(f"{'maximal fitness':18s} {f(d['max_fitness_a']):>10s} {f(d['max_fitness_b']):>10s}")
+    print(f"delta {f(d['delta'])}   S {f(d['S'])}   L {f(d['L'])}   (budget {d['budget']})")
+    for note in d.get("notes") or []:
+        print(f"note: {note}")
+    return 0
+
+
+def _configure_curve(p: argparse.ArgumentParser) -> None:
+    p.add_argument("runs", nargs="+", metavar="runs/NAME")
+    p.add_argument("-o", "--output", required=True, metavar="curve.png")
+    p.add_argument("--title", default=None)
+
+
+@command("curve", "Plot best-fitness-so-far against evaluations, one line per run.", _configure_curve)
+def cmd_curve(args: argparse.Namespace) -> int:
+    from autorobotist.report.metrics import best_so_far
+    from autorobotist.report.plots import plot_curves
+    from autorobotist.store import RunStore
+
+    curves = {}
+    for r in args.runs:
+        with RunStore.open(r, readonly=True) as s:
+            cfg = s.config
+            label = f"{Path(r).name} ({cfg.get('method')})"
+            fit = s.fitness_curve_input()
+        if not fit:
+            raise CLIError(f"{r} has no evaluations yet")
+        curves[label] = best_so_far(fit)
+    first = curves and RunStore.open(args.runs[0], readonly=True)
+    title = args.title
+    if title is None and first:
+        cfg = first.config
+        title = f"{cfg.get('task')} {cfg.get('size')}x{cfg.get('size')}"
+        first.close()
+    out = plot_curves(curves, args.output, title=title)
+    print(f"wrote {out}")
+    return 0
+
+
+def _configure_export(p: argparse.ArgumentParser) -> None:
+    p.add_argument("run", metavar="runs/NAME")
+    p.add_argument("--format", choices=("csv", "jsonl", "npz"), default="csv")
+    p.add_argument("-o", "--output", default=None, help="file (csv/jsonl; default stdout) or folder (npz)")
+
+
+@command("export", "Export every evaluation (csv / jsonl for pandas, or EvoGym .npz bodies).", _configure_export)
+def cmd_export(args: argparse.Namespace) -> int:
+    from autorobotist.design import Body
+    from autorobotist.store import RunStore
+
+    with RunStore.open(args.run, readonly=True) as s:
+        recs = s.evaluations()
+    if args.format == "npz":
+        out = Path(args.output or Path(args.run) / "exports" / "bodies")
+        out.mkdir(parents=True, exist_ok=True)
+        for r in recs:
+            Body.from_list(r.body).save_npz(out / f"{r.eval_index:05d}_{r.body_hash}.npz")
+        print(f"wrote {len(recs)} bodies to {out}")
+        return 0
+    fh = open(args.output, "w", newline="") if args.output else sys.stdout
+    try:
+        rows = [r.to_row() for r in recs]
+        if args.format == "jsonl":
+            for row in rows:
+                fh.write(json.dumps(row, sort_keys=True) + "\n")
+        else:
+            fields = ["eval_index", "generation", "body", "body_hash", "fitness", "parent", "origin", "error",
+                      "protocol", "seed", "wall_s", "cached", "meta"]
+            w = csv.DictWriter(fh, fieldnames=fields)
+            w.writeheader()
+            for row in rows:
+                row = dict(row, body=json.dumps(row["body"]), meta=json.dumps(row["meta"], sort_keys=True))
+                w.writerow(row)
+    finally:
+        if args.output:
+            fh.close()
+    return 0

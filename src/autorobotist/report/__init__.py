@@ -1,0 +1,41 @@
+"""Reporting: the paper's metrics (``metrics``) and curve plots (``plots``, imports matplotlib)."""
+
+from autorobotist.report.metrics import (
+    BudgetMismatchError,
+    Comparison,
+    CurveError,
+    Speedup,
+    Summary,
+    align,
+    best_so_far,
+    compare,
+    compare_curves,
+    compare_seeds,
+    first_reach,
+    lead_fraction,
+    max_fitness,
+    speedup,
+    speedup_result,
+    summarise,
+    t_critical,
+)
+
+__all__ = [
+    "BudgetMismatchError",
+    "Comparison",
+    "CurveError",
+    "Speedup",
+    "Summary",
+    "align",
+    "best_so_far",
+    "compare",
+    "compare_curves",
+    "compare_seeds",
+    "first_reach",
+    "lead_fraction",
+    "max_fitness",
+    "speedup",
+    "speedup_result",
+    "summarise",
+    "t_critical",
+]

@@ -1,0 +1,120 @@
+"""The search loop: ask → evaluate → tell, with observers for persistence, logging and progress.
+
+The loop owns no persistence itself (EvoTorch style): the run store, the progress bar and the
+library snapshots are observers.  ``eval_index`` is the position of a body in the run's proposal
+order (generation by generation, batch position within a generation), so it is the same however
+many workers evaluate and in whatever order they finish.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+from autorobotist.evaluation.cache import EvalCache
+from autorobotist.evaluation.engine import Executor, evaluate_iter
+from autorobotist.evaluation.types import EvalJob, EvalResult
+from autorobotist.search.base import Candidate, Evaluated, Searcher
+
+
+@dataclass(frozen=True)
+class EvalSettings:
+    """How every body of a run is evaluated."""
+
+    task: str
+    size: int
+    protocol: str
+    params: dict[str, Any]
+    seed: int = 0
+
+    def job(self, c: Candidate, tag: str = "") -> EvalJob:
+        return EvalJob(c.body, self.task, self.size, self.protocol, self.params, self.seed, tag)
+
+
+class Observer:
+    """Hooks called by :class:`SearchLoop`; override what you need."""
+
+    def on_batch(self, generation: int, first_eval_index: int, candidates: list[Candidate],
+                 searcher: Searcher) -> None: ...
+
+    def on_result(self, generation: int, batch_pos: int, evaluated: Evaluated, result: EvalResult) -> None: ...
+
+    def on_generation(self, generation: int, searcher: Searcher, evaluated: list[Evaluated]) -> None: ...
+
+    def on_finish(self, searcher: Searcher, reason: str) -> None: ...
+
+
+@dataclass
+class PendingBatch:
+    """A batch that was proposed (and perhaps partly evaluated) before the run stopped."""
+
+    generation: int
+    first_eval_index: int
+    candidates: list[Candidate]
+    done: dict[int, Evaluated] = field(default_factory=dict)
+
+
+class SearchLoop:
+    """Drives a searcher until its budget is spent (or it cannot propose)."""
+
+    def __init__(
+        self,
+        searcher: Searcher,
+        settings: EvalSettings,
+        executor: Executor,
+        cache: EvalCache | None = None,
+        observers: Sequence[Observer] = (),
+        should_stop: Callable[[], bool] | None = None,
+    ):
+        self.searcher = searcher
+        self.settings = settings
+        self.executor = executor
+        self.cache = cache
+        self.observers = list(observers)
+        self.should_stop = should_stop or (lambda: False)
+
+    def _emit(self, hook: str, *args: Any) -> None:
+        for obs in self.observers:
+            getattr(obs, hook)(*args)
+
+    def run(self, pending: PendingBatch | None = None) -> str:
+        """Run to the end; returns the reason it stopped (``budget``, ``exhausted: ...``, ``stopped``)."""
+        from autorobotist.search.base import SearchExhausted
+
+        s = self.searcher
+        eval_index = pending.first_eval_index if pending else s.evaluations
+        reason = "budget"
+        while not s.done:
+            if self.should_stop():
+                reason = "stopped"
+                break
+            gen = s.generation
+            if pending is not None and pending.generation == gen:
+                candidates, done = pending.candidates, dict(pending.done)
+                eval_index = pending.first_eval_index
+                pending = None
+            else:
+                try:
+                    candidates = s.ask()
+                except SearchExhausted as exc:
+                    reason = f"exhausted: {exc}"
+                    break
+                done = {}
+                if not candidates:
+                    reason = "exhausted: the searcher proposed nothing"
+                    break
+                self._emit("on_batch", gen, eval_index, candidates, s)
+            todo = [i for i in range(len(candidates)) if i not in done]
+            jobs = [self.settings.job(candidates[i], tag=f"g{gen}p{i}") for i in todo]
+            for k, result in evaluate_iter(jobs, self.executor, self.cache):
+                pos = todo[k]
+                ev = Evaluated(candidates[pos], result.fitness, result.error, eval_index + pos)
+                done[pos] = ev
+                self._emit("on_result", gen, pos, ev, result)
+            evaluated = [done[i] for i in range(len(candidates))]
+            s.tell(evaluated)
+            self._emit("on_generation", gen, s, evaluated)
+            eval_index += len(candidates)
+        self._emit("on_finish", s, reason)
+        return reason

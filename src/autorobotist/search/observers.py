@@ -1,0 +1,95 @@
+"""Observers of the search loop: the run store writer and the live progress display."""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from typing import Any
+
+from autorobotist.evaluation.types import EvalResult
+from autorobotist.search.base import Candidate, Evaluated, Searcher
+from autorobotist.search.loop import EvalSettings, Observer
+from autorobotist.store.run import EvalRecord, RunStore
+
+
+def generation_stats(evaluated: list[Evaluated]) -> dict[str, Any]:
+    ok = [e.fitness for e in evaluated if e.ok]
+    stats: dict[str, Any] = {"n": len(evaluated), "failed": len(evaluated) - len(ok)}
+    if ok:
+        ok_sorted = sorted(ok)
+        stats.update(max=ok_sorted[-1], min=ok_sorted[0], mean=sum(ok) / len(ok),
+                     median=ok_sorted[len(ok) // 2])
+    origins: dict[str, int] = {}
+    for e in evaluated:
+        origins[e.candidate.origin] = origins.get(e.candidate.origin, 0) + 1
+    stats["origins"] = origins
+    return stats
+
+
+class StoreObserver(Observer):
+    """Writes batches, evaluations and generation snapshots to the run store, each atomically."""
+
+    def __init__(self, store: RunStore, settings: EvalSettings):
+        self.store = store
+        self.settings = settings
+
+    def on_batch(self, generation: int, first_eval_index: int, candidates: list[Candidate],
+                 searcher: Searcher) -> None:
+        self.store.write_batch(generation, first_eval_index, [c.to_dict() for c in candidates],
+                               searcher.state_dict())
+
+    def on_result(self, generation: int, batch_pos: int, evaluated: Evaluated, result: EvalResult) -> None:
+        c = evaluated.candidate
+        self.store.write_evaluation(
+            EvalRecord(
+                evaluated.eval_index, generation, batch_pos, c.body.to_list(), c.body.hash, c.parent,
+                c.origin, c.meta, result.fitness, result.error, self.settings.protocol,
+                self.settings.params, self.settings.seed, result.wall_s, result.cached, result.details,
+            )
+        )
+
+    def on_generation(self, generation: int, searcher: Searcher, evaluated: list[Evaluated]) -> None:
+        stats = generation_stats(evaluated)
+        prev = self.store.last_generation()
+        bests = [b for b in (stats.get("max"), prev["best_fitness"] if prev else None) if b is not None]
+        best = max(bests) if bests else None
+        self.store.write_generation(generation, searcher.population(), searcher.state_dict(), best, stats)
+
+    def on_finish(self, searcher: Searcher, reason: str) -> None:
+        status = "finished" if reason == "budget" else ("stopped" if reason == "stopped" else "exhausted")
+        self.store.set_meta("status", status)
+        self.store.set_meta("stop_reason", reason)
+        self.store.set_meta("finished", str(time.time()))
+
+
+class ProgressObserver(Observer):
+    """A live progress bar: evaluations done/budget, generation, best fitness, ETA."""
+
+    def __init__(self, budget: int, done: int = 0, best: float | None = None, label: str = "",
+                 enabled: bool = True):
+        from tqdm import tqdm
+
+        self.best = best
+        self.failed = 0
+        self.bar = tqdm(total=budget, initial=done, desc=label or "search", unit="eval",
+                        disable=not enabled, file=sys.stderr, dynamic_ncols=True, mininterval=0.5,
+                        bar_format="{desc}: {n_fmt}/{total_fmt} evals |{bar}| {postfix} "
+                                   "[{elapsed}<{remaining}]")
+        self._postfix(0)
+
+    def _postfix(self, gen: int) -> None:
+        best = "-" if self.best is None or math.isinf(self.best) else f"{self.best:.3f}"
+        extra = f" failed={self.failed}" if self.failed else ""
+        self.bar.set_postfix_str(f"gen={gen} best={best}{extra}")
+
+    def on_result(self, generation: int, batch_pos: int, evaluated: Evaluated, result: EvalResult) -> None:
+        if evaluated.ok:
+            self.best = evaluated.fitness if self.best is None else max(self.best, evaluated.fitness)
+        else:
+            self.failed += 1
+        self.bar.update(1)
+        self._postfix(generation)
+
+    def on_finish(self, searcher: Searcher, reason: str) -> None:
+        self.bar.close()

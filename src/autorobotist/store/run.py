@@ -1,0 +1,309 @@
+"""The run store: ``runs/<name>/`` holds everything a run did, crash-safe.
+
+Layout
+- ``run.sqlite``: SQLite in WAL mode, the records (schema below); every write is one transaction,
+  so ``kill -9`` at any moment loses at most the evaluations in flight and never a completed one.
+- ``config.json``: a human-readable copy of the run configuration.
+- ``library/``: skill-library snapshots (Auto-Robotist runs), ``exports/``: exported files.
+
+Tables
+- ``meta(key, value)``: ``schema_version``, ``status`` (running / finished / failed), timestamps.
+- ``evaluations``: one row per evaluated body (body, parent, origin, meta, fitness, protocol, seed,
+  wall time, error) keyed by ``eval_index`` (position in the run's deterministic proposal order).
+- ``batches``: per generation, the proposed candidates and the searcher state right after ``ask``.
+- ``generations``: per generation, the population snapshot and the searcher state after ``tell``.
+- ``llm_records``: every LLM request and response (agent runs).
+"""
+
+from __future__ import annotations
+
+import json
+import sqlite3
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+SCHEMA_VERSION = 1
+
+_SCHEMA = """
+CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
+CREATE TABLE IF NOT EXISTS evaluations (
+    eval_index INTEGER PRIMARY KEY,
+    generation INTEGER NOT NULL,
+    batch_pos INTEGER NOT NULL,
+    body TEXT NOT NULL,
+    body_hash TEXT NOT NULL,
+    parent TEXT,
+    origin TEXT NOT NULL,
+    meta TEXT NOT NULL,
+    fitness REAL,
+    error TEXT,
+    protocol TEXT NOT NULL,
+    params TEXT NOT NULL,
+    seed INTEGER NOT NULL,
+    wall_s REAL NOT NULL,
+    cached INTEGER NOT NULL,
+    details TEXT NOT NULL,
+    created REAL NOT NULL
+);
+CREATE INDEX IF NOT EXISTS evaluations_hash ON evaluations(body_hash);
+CREATE TABLE IF NOT EXISTS batches (
+    generation INTEGER PRIMARY KEY,
+    first_eval_index INTEGER NOT NULL,
+    candidates TEXT NOT NULL,
+    searcher_state TEXT NOT NULL,
+    created REAL NOT NULL
+);
+CREATE TABLE IF NOT EXISTS generations (
+    generation INTEGER PRIMARY KEY,
+    population TEXT NOT NULL,
+    searcher_state TEXT NOT NULL,
+    best_fitness REAL,
+    stats TEXT NOT NULL,
+    created REAL NOT NULL
+);
+CREATE TABLE IF NOT EXISTS llm_records (
+    seq INTEGER PRIMARY KEY,
+    generation INTEGER,
+    record TEXT NOT NULL,
+    created REAL NOT NULL
+);
+"""
+
+
+class StoreError(ValueError):
+    """The run folder is missing, unreadable, or of an incompatible schema version."""
+
+
+@dataclass
+class EvalRecord:
+    """One row of ``evaluations`` as Python values."""
+
+    eval_index: int
+    generation: int
+    batch_pos: int
+    body: list[list[int]]
+    body_hash: str
+    parent: str | None
+    origin: str
+    meta: dict[str, Any]
+    fitness: float | None
+    error: str | None
+    protocol: str
+    params: dict[str, Any]
+    seed: int
+    wall_s: float
+    cached: bool
+    details: dict[str, Any]
+
+    def to_row(self) -> dict[str, Any]:
+        """Flat dict for CSV/JSONL export (body as JSON text in CSV)."""
+        return {
+            "eval_index": self.eval_index, "generation": self.generation, "body": self.body,
+            "body_hash": self.body_hash, "fitness": self.fitness, "parent": self.parent,
+            "origin": self.origin, "error": self.error, "protocol": self.protocol, "seed": self.seed,
+            "wall_s": self.wall_s, "cached": self.cached, "meta": self.meta,
+        }
+
+
+def _dumps(obj: Any) -> str:
+    return json.dumps(obj, sort_keys=True, separators=(",", ":"), default=str)
+
+
+class RunStore:
+    """Read/write access to one run folder. Use :meth:`create` or :meth:`open`."""
+
+    def __init__(self, path: Path, db: sqlite3.Connection):
+        self.path = path
+        self._db = db
+
+    # ----- opening ------------------------------------------------------------------------
+    @staticmethod
+    def _connect(db_path: Path) -> sqlite3.Connection:
+        db = sqlite3.connect(str(db_path), timeout=30, isolation_level=None)
+        db.execute("PRAGMA journal_mode=WAL")
+        db.execute("PRAGMA synchronous=FULL")
+        return db
+
+    @classmethod
+    def create(cls, path: str | Path, config: dict[str, Any]) -> RunStore:
+        """Create a new run folder; refuses one that already holds a run."""
+        p = Path(path)
+        if (p / "run.sqlite").exists():
+            raise FileExistsError(f"{p} already holds a run: use `autorobotist resume {p}` or another --out")
+        p.mkdir(parents=True, exist_ok=True)
+        db = cls._connect(p / "run.sqlite")
+        db.executescript(_SCHEMA)
+        store = cls(p, db)
+        with store.transaction():
+            store._set_meta("schema_version", str(SCHEMA_VERSION))
+            store._set_meta("config", _dumps(config))
+            store._set_meta("status", "running")
+            store._set_meta("created", str(time.time()))
+        tmp = p / "config.json.tmp"
+        tmp.write_text(json.dumps(config, indent=2, sort_keys=True) + "\n")
+        tmp.replace(p / "config.json")
+        return store
+
+    @classmethod
+    def open(cls, path: str | Path, readonly: bool = False) -> RunStore:
+        """Open an existing run; checks the schema version."""
+        p = Path(path)
+        dbp = p / "run.sqlite"
+        if not dbp.exists():
+            raise StoreError(f"{p} is not a run folder (no run.sqlite)")
+        try:
+            db = cls._connect(dbp)
+            row = db.execute("SELECT value FROM meta WHERE key='schema_version'").fetchone()
+        except sqlite3.DatabaseError as exc:
+            raise StoreError(f"{dbp} cannot be read: {exc}") from exc
+        if row is None:
+            raise StoreError(f"{dbp} has no schema_version: not an autorobotist run store")
+        version = int(row[0])
+        if version > SCHEMA_VERSION:
+            raise StoreError(
+                f"{p} was written by a newer autorobotist (store schema {version}, this version reads "
+                f"up to {SCHEMA_VERSION}): upgrade autorobotist to open it"
+            )
+        if version < SCHEMA_VERSION:  # pragma: no cover - no older schema exists yet
+            raise StoreError(f"{p} has store schema {version}; no migration to {SCHEMA_VERSION} exists")
+        db.executescript(_SCHEMA)  # idempotent: tables added by later minor versions
+        return cls(p, db)
+
+    def close(self) -> None:
+        self._db.close()
+
+    def __enter__(self) -> RunStore:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    @contextmanager
+    def transaction(self) -> Iterator[sqlite3.Connection]:
+        self._db.execute("BEGIN IMMEDIATE")
+        try:
+            yield self._db
+        except BaseException:
+            self._db.execute("ROLLBACK")
+            raise
+        self._db.execute("COMMIT")
+
+    # ----- meta ---------------------------------------------------------------------------
+    def _set_meta(self, key: str, value: str) -> None:
+        self._db.execute("INSERT OR REPLACE INTO meta VALUES (?, ?)", (key, value))
+
+    def set_meta(self, key: str, value: Any) -> None:
+        with self.transaction():
+            self._set_meta(key, value if isinstance(value, str) else _dumps(value))
+
+    def meta(self, key: str, default: str | None = None) -> str | None:
+        row = self._db.execute("SELECT value FROM meta WHERE key=?", (key,)).fetchone()
+        return row[0] if row else default
+
+    @property
+    def config(self) -> dict[str, Any]:
+        return json.loads(self.meta("config") or "{}")
+
+    @property
+    def status(self) -> str:
+        return self.meta("status", "unknown") or "unknown"
+
+    # ----- batches and generations --------------------------------------------------------
+    def write_batch(self, generation: int, first_eval_index: int, candidates: list[dict[str, Any]],
+                    searcher_state: dict[str, Any]) -> None:
+        with self.transaction():
+            self._db.execute(
+                "INSERT OR REPLACE INTO batches VALUES (?,?,?,?,?)",
+                (generation, first_eval_index, _dumps(candidates), _dumps(searcher_state), time.time()),
+            )
+
+    def write_generation(self, generation: int, population: list[dict[str, Any]],
+                         searcher_state: dict[str, Any], best_fitness: float | None,
+                         stats: dict[str, Any]) -> None:
+        with self.transaction():
+            self._db.execute(
+                "INSERT OR REPLACE INTO generations VALUES (?,?,?,?,?,?)",
+                (generation, _dumps(population), _dumps(searcher_state), best_fitness, _dumps(stats),
+                 time.time()),
+            )
+
+    def last_generation(self) -> dict[str, Any] | None:
+        row = self._db.execute(
+            "SELECT generation, population, searcher_state, best_fitness, stats FROM generations "
+            "ORDER BY generation DESC LIMIT 1"
+        ).fetchone()
+        if row is None:
+            return None
+        return {"generation": row[0], "population": json.loads(row[1]), "searcher_state": json.loads(row[2]),
+                "best_fitness": row[3], "stats": json.loads(row[4])}
+
+    def generations(self) -> list[dict[str, Any]]:
+        rows = self._db.execute(
+            "SELECT generation, population, best_fitness, stats FROM generations ORDER BY generation"
+        ).fetchall()
+        return [{"generation": g, "population": json.loads(p), "best_fitness": b, "stats": json.loads(s)}
+                for g, p, b, s in rows]
+
+    def batch(self, generation: int) -> dict[str, Any] | None:
+        row = self._db.execute(
+            "SELECT first_eval_index, candidates, searcher_state FROM batches WHERE generation=?",
+            (generation,),
+        ).fetchone()
+        if row is None:
+            return None
+        return {"generation": generation, "first_eval_index": row[0], "candidates": json.loads(row[1]),
+                "searcher_state": json.loads(row[2])}
+
+    # ----- evaluations --------------------------------------------------------------------
+    def write_evaluation(self, rec: EvalRecord) -> None:
+        with self.transaction():
+            self._db.execute(
+                "INSERT OR REPLACE INTO evaluations VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?)",
+                (
+                    rec.eval_index, rec.generation, rec.batch_pos, _dumps(rec.body), rec.body_hash,
+                    rec.parent, rec.origin, _dumps(rec.meta), rec.fitness, rec.error, rec.protocol,
+                    _dumps(rec.params), rec.seed, rec.wall_s, int(rec.cached), _dumps(rec.details),
+                    time.time(),
+                ),
+            )
+
+    def evaluations(self, generation: int | None = None) -> list[EvalRecord]:
+        q = ("SELECT eval_index, generation, batch_pos, body, body_hash, parent, origin, meta, fitness, "
+             "error, protocol, params, seed, wall_s, cached, details FROM evaluations")
+        args: tuple[Any, ...] = ()
+        if generation is not None:
+            q += " WHERE generation=?"
+            args = (generation,)
+        rows = self._db.execute(q + " ORDER BY eval_index", args).fetchall()
+        return [
+            EvalRecord(r[0], r[1], r[2], json.loads(r[3]), r[4], r[5], r[6], json.loads(r[7]), r[8], r[9],
+                       r[10], json.loads(r[11]), r[12], r[13], bool(r[14]), json.loads(r[15]))
+            for r in rows
+        ]
+
+    def n_evaluations(self) -> int:
+        return int(self._db.execute("SELECT COUNT(*) FROM evaluations").fetchone()[0])
+
+    def fitness_curve_input(self) -> list[float | None]:
+        """Per-evaluation fitness in eval_index order (None for failures): input of best_so_far."""
+        return [r[0] for r in self._db.execute("SELECT fitness FROM evaluations ORDER BY eval_index")]
+
+    def best(self) -> EvalRecord | None:
+        recs = [r for r in self.evaluations() if r.fitness is not None]
+        return max(recs, key=lambda r: (r.fitness, -r.eval_index)) if recs else None
+
+    # ----- LLM records --------------------------------------------------------------------
+    def write_llm_record(self, record: dict[str, Any], generation: int | None = None) -> int:
+        with self.transaction():
+            cur = self._db.execute(
+                "INSERT INTO llm_records (generation, record, created) VALUES (?,?,?)",
+                (generation, _dumps(record), time.time()),
+            )
+            return int(cur.lastrowid or 0)
+
+    def llm_records(self) -> list[dict[str, Any]]:
+        return [json.loads(r[0]) for r in self._db.execute("SELECT record FROM llm_records ORDER BY seq")]
