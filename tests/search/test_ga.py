@@ -91,7 +91,7 @@ def test_state_roundtrip_is_exact():
 
 def test_stall_widens_then_stops_with_message():
     from autorobotist.design import Body
-    from autorobotist.search.base import Candidate, SearchExhausted
+    from autorobotist.search.base import SearchExhausted
 
     # a 1x1 body space has exactly two feasible bodies (3 and 4): the GA must stop, not loop forever
     ga = GeneticAlgorithm(GAConfig(size=1, pop_size=4, stall_limit=20), 10, np.random.default_rng(0))
@@ -102,7 +102,6 @@ def test_stall_widens_then_stops_with_message():
     with pytest.raises(SearchExhausted, match="stalled"):
         ga.ask()
     assert ga.widenings >= 1 and ga.rate == 0.5
-    assert Candidate  # imported for clarity of the value type
 
 
 def test_loop_with_debug_protocol_is_deterministic():

@@ -84,4 +84,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    # run through the package module so that sub-commands register into the same COMMANDS
+    from autorobotist.cli.main import main as _main
+
+    sys.exit(_main())
