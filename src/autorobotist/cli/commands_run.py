@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import json
 import sys
@@ -257,9 +258,9 @@ def cmd_export(args: argparse.Namespace) -> int:
             Body.from_list(r.body).save_npz(out / f"{r.eval_index:05d}_{r.body_hash}.npz")
         print(f"wrote {len(recs)} bodies to {out}")
         return 0
-    fh = open(args.output, "w", newline="") if args.output else sys.stdout
-    try:
-        rows = [r.to_row() for r in recs]
+    rows = [r.to_row() for r in recs]
+    with contextlib.ExitStack() as stack:
+        fh = stack.enter_context(open(args.output, "w", newline="")) if args.output else sys.stdout
         if args.format == "jsonl":
             for row in rows:
                 fh.write(json.dumps(row, sort_keys=True) + "\n")
@@ -269,9 +270,5 @@ def cmd_export(args: argparse.Namespace) -> int:
             w = csv.DictWriter(fh, fieldnames=fields)
             w.writeheader()
             for row in rows:
-                row = dict(row, body=json.dumps(row["body"]), meta=json.dumps(row["meta"], sort_keys=True))
-                w.writerow(row)
-    finally:
-        if args.output:
-            fh.close()
+                w.writerow(dict(row, body=json.dumps(row["body"]), meta=json.dumps(row["meta"], sort_keys=True)))
     return 0

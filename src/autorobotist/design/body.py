@@ -52,9 +52,9 @@ class Body:
         arr = np.asarray(self.grid)
         if arr.ndim != 2:
             raise BodyFormatError(f"a body must be a 2-D grid, got an array of shape {arr.shape}")
-        if arr.size and not np.issubdtype(arr.dtype, np.integer):
-            if not np.all(np.isfinite(arr)) or not np.all(arr == np.round(arr)):
-                raise BodyFormatError("a body grid must hold integers")
+        if (arr.size and not np.issubdtype(arr.dtype, np.integer)
+                and (not np.all(np.isfinite(arr)) or not np.all(arr == np.round(arr)))):
+            raise BodyFormatError("a body grid must hold integers")
         arr = np.array(arr, dtype=np.int64)
         if arr.size and (arr.min() < -128 or arr.max() > 127):
             raise BodyFormatError(f"voxel values must be small integers, got range [{arr.min()}, {arr.max()}]")
@@ -105,7 +105,7 @@ class Body:
         if self.shape != other.shape:
             raise ValueError(f"cannot diff bodies of shapes {self.shape} and {other.shape}")
         rows, cols = np.nonzero(self.grid != other.grid)
-        return [(int(r), int(c), int(self.grid[r, c]), int(other.grid[r, c])) for r, c in zip(rows, cols)]
+        return [(int(r), int(c), int(self.grid[r, c]), int(other.grid[r, c])) for r, c in zip(rows, cols, strict=True)]
 
     def connections(self) -> np.ndarray:
         """EvoGym connections: ``(2, m)`` int array of flat-index pairs of 4-adjacent non-empty voxels."""

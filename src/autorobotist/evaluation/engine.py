@@ -14,6 +14,7 @@ as soon as it exists; :func:`evaluate` returns them in job order.
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing as mp
 import os
 import signal
@@ -100,10 +101,8 @@ class PoolExecutor(Executor):
         if w.proc.is_alive():
             w.proc.kill()
         w.proc.join(timeout=5)
-        try:
+        with contextlib.suppress(OSError):
             w.conn.close()  # type: ignore[attr-defined]
-        except OSError:
-            pass
 
     def run(self, jobs: Sequence[EvalJob]) -> Iterator[tuple[int, EvalResult]]:
         from multiprocessing.connection import wait

@@ -40,7 +40,7 @@ def run_job(job: EvalJob) -> EvalResult:
         details = dict(outcome.details)
         details.setdefault("env_steps", outcome.env_steps)
         return EvalResult(job, fitness, None, time.perf_counter() - t0, details=details)
-    except Exception as exc:  # noqa: BLE001 - every failure is recorded, none is fatal
+    except Exception as exc:
         tb = traceback.format_exc(limit=6)
         return EvalResult(job, None, f"{type(exc).__name__}: {exc}", time.perf_counter() - t0,
                           details={"traceback": tb})

@@ -78,7 +78,8 @@ TASKS: dict[str, TaskSpec] = {
     ]
 }
 
-_ALIASES = {t.family.lower(): t.name for t in TASKS.values()} | {t.name.lower(): t.name for t in TASKS.values()}
+_ALIASES = {t.family.lower(): t.name for t in TASKS.values()}
+_ALIASES |= {t.name.lower(): t.name for t in TASKS.values()}
 
 
 def get_task(name: str) -> TaskSpec:

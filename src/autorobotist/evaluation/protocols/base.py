@@ -51,6 +51,10 @@ class FitnessProtocol:
     def evaluate(self, body: Body, task: str, size: int, seed: int) -> Outcome:
         raise NotImplementedError
 
+    def record(self, seed: int) -> dict[str, Any]:
+        """What reproduces an evaluation, for ``Outcome.details``: protocol, params, seed, versions."""
+        return {"protocol": self.name, "params": self.params(), "seed": seed, "versions": self.versions()}
+
     @staticmethod
     def versions() -> dict[str, str]:
         """Library versions that affect the fitness, recorded with every result."""

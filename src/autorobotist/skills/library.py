@@ -1,0 +1,1120 @@
+"""The skill library (paper §3.3-3.6): L1 archetypes, L2 rules, L3 observations and their operations.
+
+A :class:`Skill` is a three-level record: an L1 archetype (:class:`L1`: one structure word and a
+10-25 word applicability condition), L2 rules (:class:`Leaf`, positive and negative, each with its
+supporting evidence and running-mean gain) and L3 observations (:class:`Observation`: evaluated
+child/parent bodies with fitness, gain and proposal attribution).  :class:`SkillLibrary` holds the
+skills, the pool of unassigned observations and an audit trail, and applies already-parsed LLM
+decisions (see :mod:`autorobotist.skills.parse`) deterministically.
+
+Identifiers
+- Leaf ids are ``pos_<k>`` / ``neg_<k>`` with ``k`` from the skill's ``next_leaf_id`` counter
+  (one counter for both polarities, as in the paper's schema: ``pos_0``, ``neg_1``, ``pos_2`` ...).
+- Observation ids are unique across the whole library: they come from the library-level counter
+  ``SkillLibrary.next_obs_id`` (:meth:`SkillLibrary.new_observation`), so an observation keeps its id
+  when it moves from the pool to a skill or between skills on a merge.  The per-skill
+  ``next_obs_id`` (the paper's ``next_obs_id_counter``) counts the observations ever attached to the
+  skill; it is bookkeeping only and never used as an id.
+
+Evidence statistics
+- ``Leaf.support`` is m_ℓ of eq. 2: the number of supporting observations that have a gain.
+  Observations without a gain (cold-start bodies have no parent) are listed in ``Leaf.obs_ids`` but
+  do not change ``support`` or ``avg_gain``.
+- The skill weight (eq. 1) runs over the skill's L3 observations that have a gain.
+
+The file format (``save``/``load``) is JSON with sorted keys, two-space indentation and integer rows
+on one line, tagged with ``schema_version`` (:data:`SCHEMA_VERSION`).
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import os
+import re
+from collections.abc import Iterator, Mapping, Sequence
+from dataclasses import MISSING, dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from autorobotist.design.body import Body
+from autorobotist.skills.parse import AddDecision, DiagnoseResult, MergeResult
+from autorobotist.skills.rules import condition_violations, skill_id_violations, structure_violations
+
+SCHEMA_VERSION = 1
+DELTA_MAX = 2.0
+"""Skill-weight saturation cap δ_max (Appendix B)."""
+ATTEMPT_CAP = 3
+"""Hard cap on no_leaf reconsiderations of one observation (Appendix A, Diagnose)."""
+REATTRIBUTION_THRESHOLD = 30
+"""Unassigned-pool re-attribution threshold (Appendix B)."""
+POSITIVE = "positive"
+NEGATIVE = "negative"
+POLARITY_PREFIX = {POSITIVE: "pos", NEGATIVE: "neg"}
+PATHS = ("A", "B", "init")
+"""Proposal paths: A skill-conditioned LLM, B GA mutation, init cold-start population."""
+
+
+class LibraryError(ValueError):
+    """A library operation cannot be applied as asked."""
+
+
+class SchemaVersionError(LibraryError):
+    """A library file has no schema version, or one this code does not read."""
+
+
+class LibraryFormatError(LibraryError):
+    """A library file or dict does not follow the schema."""
+
+
+class DuplicateSkillError(LibraryError):
+    """A skill with this id already exists."""
+
+
+class UnknownSkillError(LibraryError):
+    """No skill with this id."""
+
+
+# ----- (de)serialisation helpers --------------------------------------------------------------
+def _from_fields(cls: type, d: Any, where: str) -> dict[str, Any]:
+    """Check ``d`` against the dataclass fields of ``cls``; returns a shallow copy of it."""
+    if not isinstance(d, dict):
+        raise LibraryFormatError(f"{where}: expected a JSON object, got {type(d).__name__}")
+    names = {f.name for f in fields(cls)}
+    required = {f.name for f in fields(cls) if f.default is MISSING and f.default_factory is MISSING}
+    missing = sorted(required - d.keys())
+    if missing:
+        raise LibraryFormatError(f"{where}: missing field(s) {missing}")
+    unknown = sorted(set(d) - names)
+    if unknown:
+        raise LibraryFormatError(f"{where}: unknown field(s) {unknown} (expected {sorted(names)})")
+    return dict(d)
+
+
+def _opt_float(x: Any) -> float | None:
+    return None if x is None else float(x)
+
+
+def _body_list(body: Body | Sequence[Sequence[int]] | np.ndarray | None) -> list[list[int]] | None:
+    if body is None:
+        return None
+    if isinstance(body, Body):
+        return body.to_list()
+    return [[int(v) for v in row] for row in body]
+
+
+def _is_scalar(x: Any) -> bool:
+    return x is None or isinstance(x, (bool, int, float, str))
+
+
+def json_text(obj: Any, indent: int = 2, width: int = 100, sort_keys: bool = True) -> str:
+    """Diff-friendly JSON: ``indent`` spaces, short lists of scalars on one line, keys sorted.
+
+    ``sort_keys=False`` keeps insertion order (used for prompts).  Body matrices therefore show one
+    row per line.  The output is valid JSON (``json.loads``).
+    """
+
+    def dump(o: Any, level: int) -> str:
+        pad, pad1 = " " * (indent * level), " " * (indent * (level + 1))
+        if isinstance(o, dict):
+            if not o:
+                return "{}"
+            items = [
+                f"{pad1}{json.dumps(str(k))}: {dump(v, level + 1)}"
+                for k, v in (sorted(o.items(), key=lambda kv: str(kv[0])) if sort_keys else o.items())
+            ]
+            return "{\n" + ",\n".join(items) + "\n" + pad + "}"
+        if isinstance(o, (list, tuple)):
+            if not o:
+                return "[]"
+            if all(_is_scalar(x) for x in o):
+                inline = "[" + ", ".join(json.dumps(x) for x in o) + "]"
+                if len(inline) + len(pad1) <= width:
+                    return inline
+            return "[\n" + ",\n".join(pad1 + dump(x, level + 1) for x in o) + "\n" + pad + "]"
+        if isinstance(o, np.generic):
+            return json.dumps(o.item())
+        return json.dumps(o)
+
+    return dump(obj, 0)
+
+
+_SCALE_SUFFIX = re.compile(r"-\d+x\d+$")
+
+
+def base_task(name: str) -> str:
+    """Task name without a grid suffix: ``"Walker-v0-10x10"`` → ``"Walker-v0"``."""
+    return _SCALE_SUFFIX.sub("", name)
+
+
+# ----- records --------------------------------------------------------------------------------
+@dataclass
+class Leaf:
+    """An L2 rule: a positive (tends to help) or negative (failure mode) structural sub-pattern."""
+
+    leaf_id: str
+    """``pos_<k>`` / ``neg_<k>``."""
+    polarity: str
+    """"positive" or "negative"."""
+    claim: str
+    """snake_case name of 1-4 words."""
+    description: str
+    """One structural sentence (relative regions, counts, shapes; no coordinates)."""
+    support: int = 0
+    """m_ℓ: number of supporting observations with a gain."""
+    avg_gain: float = 0.0
+    """ḡ_ℓ: running mean of the supporting gains (eq. 2)."""
+    obs_ids: list[int] = field(default_factory=list)
+    """Ids of all supporting observations (gainless ones included)."""
+    created_gen: int = 0
+
+    def add_evidence(self, obs_id: int, gain: float | None) -> bool:
+        """Record one supporting observation; eq. 2: m ← m+1, ḡ ← ḡ + (g − ḡ)/m.
+
+        Returns False (and changes nothing) when ``obs_id`` already supports this leaf.
+        """
+        if obs_id in self.obs_ids:
+            return False
+        self.obs_ids.append(int(obs_id))
+        if gain is not None:
+            self.support += 1
+            self.avg_gain += (float(gain) - self.avg_gain) / self.support
+        return True
+
+    def view(self) -> dict[str, Any]:
+        """The leaf as the LLM contexts show it (docs/llm-operations.md)."""
+        return {
+            "leaf_id": self.leaf_id,
+            "polarity": self.polarity,
+            "claim": self.claim,
+            "description": self.description,
+            "avg_gain": self.avg_gain,
+            "support": self.support,
+        }
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "leaf_id": self.leaf_id,
+            "polarity": self.polarity,
+            "claim": self.claim,
+            "description": self.description,
+            "support": self.support,
+            "avg_gain": self.avg_gain,
+            "obs_ids": list(self.obs_ids),
+            "created_gen": self.created_gen,
+        }
+
+    @classmethod
+    def from_dict(cls, d: Any, where: str = "leaf") -> Leaf:
+        d = _from_fields(cls, d, where)
+        if d["polarity"] not in POLARITY_PREFIX:
+            raise LibraryFormatError(f"{where}: polarity {d['polarity']!r} is not positive/negative")
+        return cls(
+            leaf_id=str(d["leaf_id"]),
+            polarity=d["polarity"],
+            claim=str(d["claim"]),
+            description=str(d["description"]),
+            support=int(d.get("support", 0)),
+            avg_gain=float(d.get("avg_gain", 0.0)),
+            obs_ids=[int(o) for o in d.get("obs_ids", [])],
+            created_gen=int(d.get("created_gen", 0)),
+        )
+
+
+@dataclass
+class Observation:
+    """An L3 record: one evaluated child with its parent, fitness, gain and attribution.
+
+    Bodies are lists of rows (top-to-bottom) of voxel ints; ``parent_body`` is None for cold-start
+    bodies.  ``gain`` = ``fitness − parent_fitness``, None when either is missing.
+    """
+
+    obs_id: int
+    child_body: list[list[int]]
+    parent_body: list[list[int]] | None
+    task: str
+    scale: int
+    """Grid side n of the body."""
+    fitness: float | None
+    parent_fitness: float | None
+    gain: float | None
+    valid: bool = True
+    proposed_skill: str | None = None
+    """Skill the proposal was conditioned on (path A), else None."""
+    intended_leaf: str | None = None
+    """Leaf id the proposal tried to instantiate (ids as they were at proposal time)."""
+    path: str = "A"
+    """"A" (skill-conditioned LLM), "B" (GA mutation) or "init" (cold start)."""
+    generation: int = 0
+    eval_index: int | None = None
+    """Position in the run's sequence of unique evaluations."""
+    leaf_id: str | None = None
+    """Leaf this observation was assigned to (None: rule-free)."""
+    attempts: int = 0
+    """no_leaf decisions received so far (at most :data:`ATTEMPT_CAP`)."""
+    exhausted: bool = False
+    """True once ``attempts`` reached the cap: stays rule-free and is not diagnosed again."""
+
+    @property
+    def pending(self) -> bool:
+        """Rule-free and still eligible for Diagnose."""
+        return self.leaf_id is None and not self.exhausted
+
+    def body(self) -> Body:
+        return Body.from_list(self.child_body)
+
+    def view(self) -> dict[str, Any]:
+        """``{obs_id, body, parent_body, fitness, gain}`` as in the add/diagnose contexts."""
+        return {
+            "obs_id": self.obs_id,
+            "body": self.child_body,
+            "parent_body": self.parent_body,
+            "fitness": self.fitness,
+            "gain": self.gain,
+        }
+
+    def to_dict(self) -> dict[str, Any]:
+        return {f.name: copy.deepcopy(getattr(self, f.name)) for f in fields(self)}
+
+    @classmethod
+    def from_dict(cls, d: Any, where: str = "observation") -> Observation:
+        d = _from_fields(cls, d, where)
+        if d.get("path", "A") not in PATHS:
+            raise LibraryFormatError(f"{where}: path {d['path']!r} is not one of {PATHS}")
+        return cls(
+            obs_id=int(d["obs_id"]),
+            child_body=_body_list(d["child_body"]) or [],
+            parent_body=_body_list(d["parent_body"]),
+            task=str(d["task"]),
+            scale=int(d["scale"]),
+            fitness=_opt_float(d["fitness"]),
+            parent_fitness=_opt_float(d["parent_fitness"]),
+            gain=_opt_float(d["gain"]),
+            valid=bool(d.get("valid", True)),
+            proposed_skill=d.get("proposed_skill"),
+            intended_leaf=d.get("intended_leaf"),
+            path=d.get("path", "A"),
+            generation=int(d.get("generation", 0)),
+            eval_index=None if d.get("eval_index") is None else int(d["eval_index"]),
+            leaf_id=d.get("leaf_id"),
+            attempts=int(d.get("attempts", 0)),
+            exhausted=bool(d.get("exhausted", False)),
+        )
+
+
+@dataclass
+class L1:
+    """The archetype: one coarse structure word and a 10-25 word applicability condition."""
+
+    structure: str
+    condition: str
+
+    def to_dict(self) -> dict[str, str]:
+        return {"structure": self.structure, "condition": self.condition}
+
+    @classmethod
+    def from_dict(cls, d: Any, where: str = "l1") -> L1:
+        d = _from_fields(cls, d, where)
+        return cls(str(d["structure"]), str(d["condition"]))
+
+
+def skill_weight(gains: Sequence[float | None], delta_max: float = DELTA_MAX) -> float:
+    """Eq. 1: w = (1 + Σ clip(g/δ_max, 0, 1)) / (2 + n) over the gains that are not None."""
+    gs = [float(g) for g in gains if g is not None]
+    total = sum(min(max(g / delta_max, 0.0), 1.0) for g in gs)
+    return (1.0 + total) / (2.0 + len(gs))
+
+
+@dataclass
+class Skill:
+    """One skill: L1 archetype, L2 leaves, L3 observations and provenance."""
+
+    skill_id: str
+    task_family: list[str]
+    l1: L1
+    positive: list[Leaf] = field(default_factory=list)
+    negative: list[Leaf] = field(default_factory=list)
+    observations: list[Observation] = field(default_factory=list)
+    next_leaf_id: int = 0
+    next_obs_id: int = 0
+    """Observations ever attached (the paper's next_obs_id_counter; not an id source)."""
+    imported: bool = False
+    source: dict[str, Any] | None = None
+    """Provenance of an imported skill (source skill id, scales, library, generation)."""
+    created_gen: int = 0
+    merged_from: list[str] = field(default_factory=list)
+    """Ids of skills absorbed into this one by Merge."""
+    inspired_obs_ids: list[int] = field(default_factory=list)
+    """Observations the Add decision cited as exemplars (audit only; L3 starts empty)."""
+
+    def __post_init__(self) -> None:
+        problems = (
+            skill_id_violations(self.skill_id)
+            + structure_violations(self.l1.structure)
+            + condition_violations(self.l1.condition)
+        )
+        if problems:
+            raise LibraryFormatError(f"invalid skill {self.skill_id!r}: " + "; ".join(problems))
+
+    # ----- leaves -----------------------------------------------------------------------------
+    @property
+    def leaves(self) -> list[Leaf]:
+        return [*self.positive, *self.negative]
+
+    def leaf(self, leaf_id: str) -> Leaf | None:
+        return next((lf for lf in self.leaves if lf.leaf_id == leaf_id), None)
+
+    def leaf_ids(self) -> set[str]:
+        return {lf.leaf_id for lf in self.leaves}
+
+    def new_leaf(self, polarity: str, claim: str, description: str, gen: int) -> Leaf:
+        """Create an empty leaf with the next id from this skill's counter."""
+        if polarity not in POLARITY_PREFIX:
+            raise LibraryError(f"polarity must be 'positive' or 'negative', got {polarity!r}")
+        leaf = Leaf(
+            f"{POLARITY_PREFIX[polarity]}_{self.next_leaf_id}", polarity, claim, description, created_gen=gen
+        )
+        self.next_leaf_id += 1
+        (self.positive if polarity == POSITIVE else self.negative).append(leaf)
+        return leaf
+
+    def top_positive_leaves(self, k: int = 2) -> list[Leaf]:
+        """The ``k`` positive leaves with the highest avg_gain (then support, then id)."""
+        return sorted(self.positive, key=lambda lf: (-lf.avg_gain, -lf.support, lf.leaf_id))[:k]
+
+    # ----- observations -----------------------------------------------------------------------
+    def observation(self, obs_id: int) -> Observation | None:
+        return next((o for o in self.observations if o.obs_id == obs_id), None)
+
+    def pending_observations(self) -> list[Observation]:
+        """Rule-free, non-exhausted observations: the input of Diagnose."""
+        return [o for o in self.observations if o.pending]
+
+    @property
+    def gains(self) -> list[float]:
+        return [o.gain for o in self.observations if o.gain is not None]
+
+    def weight(self, delta_max: float = DELTA_MAX) -> float:
+        """Eq. 1 over this skill's observations with a gain (0.5 without evidence)."""
+        return skill_weight(self.gains, delta_max)
+
+    @property
+    def scales(self) -> list[int]:
+        """Grid sizes of this skill's evidence (L3 scales, plus the source scales of an import)."""
+        out = {o.scale for o in self.observations}
+        if self.source:
+            out.update(int(s) for s in self.source.get("scales", []))
+        return sorted(out)
+
+    def evidence_key(self) -> tuple[int, int, int]:
+        """(observations, total leaf support, leaves): how much evidence the skill holds."""
+        return len(self.observations), sum(lf.support for lf in self.leaves), len(self.leaves)
+
+    # ----- context views ----------------------------------------------------------------------
+    def brief(self, top_k: int = 2) -> dict[str, Any]:
+        """``{skill_id, l1, top_positive_leaves}`` as in the attribute/add contexts."""
+        return {
+            "skill_id": self.skill_id,
+            "l1": self.l1.to_dict(),
+            "top_positive_leaves": [lf.view() for lf in self.top_positive_leaves(top_k)],
+        }
+
+    def slot_view(self, slot_index: int) -> dict[str, Any]:
+        """``{slot_index, skill_id, l1, leaves}`` as in the propose context."""
+        return {
+            "slot_index": slot_index,
+            "skill_id": self.skill_id,
+            "l1": self.l1.to_dict(),
+            "leaves": [lf.view() for lf in self.leaves],
+        }
+
+    def family_view(self) -> dict[str, Any]:
+        """``{skill_id, task_family, l1}`` as in the merge context."""
+        return {"skill_id": self.skill_id, "task_family": list(self.task_family), "l1": self.l1.to_dict()}
+
+    # ----- serialisation ----------------------------------------------------------------------
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "skill_id": self.skill_id,
+            "task_family": list(self.task_family),
+            "l1": self.l1.to_dict(),
+            "positive": [lf.to_dict() for lf in self.positive],
+            "negative": [lf.to_dict() for lf in self.negative],
+            "observations": [o.to_dict() for o in self.observations],
+            "next_leaf_id": self.next_leaf_id,
+            "next_obs_id": self.next_obs_id,
+            "imported": self.imported,
+            "source": copy.deepcopy(self.source),
+            "created_gen": self.created_gen,
+            "merged_from": list(self.merged_from),
+            "inspired_obs_ids": list(self.inspired_obs_ids),
+        }
+
+    @classmethod
+    def from_dict(cls, d: Any, where: str = "skill") -> Skill:
+        d = _from_fields(cls, d, where)
+        where = f"{where} {d['skill_id']!r}"
+        skill = cls(
+            skill_id=str(d["skill_id"]),
+            task_family=[str(t) for t in d["task_family"]],
+            l1=L1.from_dict(d["l1"], f"{where}.l1"),
+            positive=[
+                Leaf.from_dict(x, f"{where}.positive[{i}]") for i, x in enumerate(d.get("positive", []))
+            ],
+            negative=[
+                Leaf.from_dict(x, f"{where}.negative[{i}]") for i, x in enumerate(d.get("negative", []))
+            ],
+            observations=[
+                Observation.from_dict(x, f"{where}.observations[{i}]")
+                for i, x in enumerate(d.get("observations", []))
+            ],
+            next_leaf_id=int(d.get("next_leaf_id", 0)),
+            next_obs_id=int(d.get("next_obs_id", 0)),
+            imported=bool(d.get("imported", False)),
+            source=d.get("source"),
+            created_gen=int(d.get("created_gen", 0)),
+            merged_from=[str(s) for s in d.get("merged_from", [])],
+            inspired_obs_ids=[int(o) for o in d.get("inspired_obs_ids", [])],
+        )
+        for lf in skill.positive:
+            if lf.polarity != POSITIVE:
+                raise LibraryFormatError(
+                    f"{where}: leaf {lf.leaf_id} in 'positive' has polarity {lf.polarity}"
+                )
+        for lf in skill.negative:
+            if lf.polarity != NEGATIVE:
+                raise LibraryFormatError(
+                    f"{where}: leaf {lf.leaf_id} in 'negative' has polarity {lf.polarity}"
+                )
+        return skill
+
+
+def normalised_weights(skills: Sequence[Skill], delta_max: float = DELTA_MAX) -> np.ndarray:
+    """Eq. 1 weights of ``skills`` normalised to sum 1: shape ``(len(skills),)``."""
+    w = np.array([s.weight(delta_max) for s in skills], dtype=float)
+    return w / w.sum() if len(w) else w
+
+
+def sample_skills(
+    skills: Sequence[Skill], rng: np.random.Generator, k: int, delta_max: float = DELTA_MAX
+) -> list[Skill]:
+    """Draw ``k`` skills with replacement (one per slot) with probabilities ∝ eq. 1 weights."""
+    if k <= 0:
+        return []
+    if not skills:
+        raise LibraryError("cannot sample skills from an empty list")
+    idx = rng.choice(len(skills), size=k, replace=True, p=normalised_weights(skills, delta_max))
+    return [skills[int(i)] for i in idx]
+
+
+# ----- operation outcomes ---------------------------------------------------------------------
+@dataclass
+class DiagnosisOutcome:
+    """What :meth:`SkillLibrary.apply_diagnosis` did."""
+
+    skill_id: str
+    matched: list[tuple[int, str]] = field(default_factory=list)
+    """(obs_id, leaf_id) pairs added as support of an existing leaf."""
+    created: list[str] = field(default_factory=list)
+    """New leaf ids (new_leaf and standalone)."""
+    description_updates: list[str] = field(default_factory=list)
+    no_leaf: list[int] = field(default_factory=list)
+    exhausted: list[int] = field(default_factory=list)
+    rejected: list[str] = field(default_factory=list)
+
+
+@dataclass
+class MergeOutcome:
+    """What one merge did: survivor, absorbed skills, leaf id mapping and moved observations."""
+
+    survivor: str
+    absorbed: list[str]
+    leaf_id_map: dict[str, dict[str, str]]
+    """absorbed skill id → {old leaf id → new leaf id in the survivor}."""
+    moved_obs_ids: dict[str, list[int]]
+
+
+# ----- the library ----------------------------------------------------------------------------
+@dataclass
+class SkillLibrary:
+    """Skills by id, the unassigned observation pool, the audit trail and the obs-id counter.
+
+    Audit events are dicts with at least ``event`` and ``gen``.  Events: ``add``, ``no_add``,
+    ``merge``, ``new_leaf``, ``leaf_description_update``, ``obs_exhausted``, ``reattribution``,
+    ``import`` and ``rejected`` (with ``op`` and ``reason``).
+    """
+
+    skills: dict[str, Skill] = field(default_factory=dict)
+    unassigned: list[Observation] = field(default_factory=list)
+    audit: list[dict[str, Any]] = field(default_factory=list)
+    next_obs_id: int = 0
+    delta_max: float = DELTA_MAX
+    pool_reviewed_ids: list[int] = field(default_factory=list)
+    """Pool observations already seen by a re-attribution pass."""
+    schema_version: int = SCHEMA_VERSION
+
+    # ----- access -----------------------------------------------------------------------------
+    def __contains__(self, skill_id: object) -> bool:
+        return skill_id in self.skills
+
+    def __len__(self) -> int:
+        return len(self.skills)
+
+    def get(self, skill_id: str) -> Skill:
+        try:
+            return self.skills[skill_id]
+        except KeyError:
+            raise UnknownSkillError(f"no skill {skill_id!r}; known: {sorted(self.skills)}") from None
+
+    def _skill(self, skill: str | Skill) -> Skill:
+        return self.get(skill.skill_id if isinstance(skill, Skill) else skill)
+
+    def known_leaves(self) -> dict[str, set[str]]:
+        """skill id → its leaf ids (the ``known_skill_leaves`` argument of ``parse_propose``)."""
+        return {sid: s.leaf_ids() for sid, s in self.skills.items()}
+
+    def observations(self) -> Iterator[tuple[str | None, Observation]]:
+        """Every observation with the id of the skill holding it (None: the unassigned pool)."""
+        for sid in sorted(self.skills):
+            for o in self.skills[sid].observations:
+                yield sid, o
+        for o in self.unassigned:
+            yield None, o
+
+    def find_observation(self, obs_id: int) -> tuple[str | None, Observation] | None:
+        return next(((sid, o) for sid, o in self.observations() if o.obs_id == obs_id), None)
+
+    def _log(self, event: str, gen: int, **data: Any) -> dict[str, Any]:
+        rec = {"event": event, "gen": int(gen), **data}
+        self.audit.append(rec)
+        return rec
+
+    def note_rejections(self, op: str, reasons: Sequence[str], gen: int, **data: Any) -> None:
+        """Record rejected items of an LLM answer (one ``rejected`` audit event each)."""
+        for r in reasons:
+            self._log("rejected", gen, op=op, reason=r, **data)
+
+    # ----- observations and attribution -------------------------------------------------------
+    def new_observation(
+        self,
+        child_body: Body | Sequence[Sequence[int]],
+        task: str,
+        scale: int,
+        fitness: float | None,
+        *,
+        parent_body: Body | Sequence[Sequence[int]] | None = None,
+        parent_fitness: float | None = None,
+        valid: bool = True,
+        proposed_skill: str | None = None,
+        intended_leaf: str | None = None,
+        path: str = "A",
+        generation: int = 0,
+        eval_index: int | None = None,
+    ) -> Observation:
+        """A new observation with the next library-wide id; gain = fitness − parent_fitness.
+
+        The observation is not placed anywhere until :meth:`attribute` routes it.
+        """
+        if path not in PATHS:
+            raise LibraryError(f"path must be one of {PATHS}, got {path!r}")
+        fit, pfit = _opt_float(fitness), _opt_float(parent_fitness)
+        gain = fit - pfit if fit is not None and pfit is not None else None
+        obs = Observation(
+            obs_id=self.next_obs_id,
+            child_body=_body_list(child_body) or [],
+            parent_body=_body_list(parent_body),
+            task=task,
+            scale=int(scale),
+            fitness=fit,
+            parent_fitness=pfit,
+            gain=gain,
+            valid=valid,
+            proposed_skill=proposed_skill,
+            intended_leaf=intended_leaf,
+            path=path,
+            generation=int(generation),
+            eval_index=None if eval_index is None else int(eval_index),
+        )
+        self.next_obs_id += 1
+        return obs
+
+    def attribute(self, obs: Observation, skill_id: str | None) -> Skill | None:
+        """Route ``obs`` to skill ``skill_id``'s L3, or to the unassigned pool when None.
+
+        An observation taken from the pool (re-attribution) leaves it.  Raises
+        :class:`LibraryError` when the observation already belongs to a skill.
+        """
+        where = self.find_observation(obs.obs_id)
+        if where is not None and where[0] is not None:
+            raise LibraryError(f"observation {obs.obs_id} already belongs to skill {where[0]!r}")
+        skill = self.get(skill_id) if skill_id is not None else None
+        if where is not None:
+            self.unassigned = [o for o in self.unassigned if o.obs_id != obs.obs_id]
+        self.next_obs_id = max(self.next_obs_id, obs.obs_id + 1)
+        if skill is None:
+            self.unassigned.append(obs)
+            return None
+        skill.observations.append(obs)
+        skill.next_obs_id += 1
+        return skill
+
+    def update_targeted_leaf(self, skill: str | Skill, leaf_id: str, obs: Observation) -> Leaf:
+        """A child that targeted ``leaf_id`` updates that rule (eq. 2) and is assigned to it.
+
+        ``obs`` must already be attributed to ``skill``.
+        """
+        s = self._skill(skill)
+        leaf = s.leaf(leaf_id)
+        if leaf is None:
+            raise LibraryError(
+                f"skill {s.skill_id!r} has no leaf {leaf_id!r}; leaves: {sorted(s.leaf_ids())}"
+            )
+        if s.observation(obs.obs_id) is None:
+            raise LibraryError(f"observation {obs.obs_id} is not attributed to skill {s.skill_id!r}")
+        leaf.add_evidence(obs.obs_id, obs.gain)
+        if obs.leaf_id is None:
+            obs.leaf_id = leaf_id
+        return leaf
+
+    # ----- add --------------------------------------------------------------------------------
+    def add_skill(
+        self,
+        skill_id: str,
+        task_family: Sequence[str],
+        structure: str,
+        condition: str,
+        gen: int,
+        inspired_obs_ids: Sequence[int] = (),
+        reasoning: Mapping[str, Any] | None = None,
+    ) -> Skill:
+        """Create a skill with empty L2/L3 (at most one per generation is the caller's rule).
+
+        Raises :class:`DuplicateSkillError` for an existing id and :class:`LibraryError` when the id,
+        structure or condition break the naming rules.
+        """
+        if skill_id in self.skills:
+            raise DuplicateSkillError(f"skill {skill_id!r} already exists")
+        if not task_family:
+            raise LibraryError(f"cannot add skill {skill_id!r}: task_family must name at least one task")
+        skill = Skill(
+            skill_id=skill_id,
+            task_family=list(task_family),
+            l1=L1(structure, condition),
+            created_gen=gen,
+            inspired_obs_ids=[int(o) for o in inspired_obs_ids],
+        )
+        self.skills[skill_id] = skill
+        self._log(
+            "add",
+            gen,
+            skill_id=skill_id,
+            task_family=list(task_family),
+            l1=skill.l1.to_dict(),
+            inspired_obs_ids=list(skill.inspired_obs_ids),
+            reasoning=dict(reasoning or {}),
+        )
+        return skill
+
+    def apply_add(self, decision: AddDecision, gen: int) -> Skill | None:
+        """Apply a parsed Add decision; refusals are recorded in the audit, never raised."""
+        self.note_rejections("add", decision.rejected, gen)
+        if not decision.accepted or decision.skill is None:
+            self._log("no_add", gen, requested_action=decision.requested_action, reasoning=decision.reasoning)
+            return None
+        ns = decision.skill
+        try:
+            return self.add_skill(
+                ns.skill_id,
+                ns.task_family,
+                ns.structure,
+                ns.condition,
+                gen,
+                decision.inspired_obs_ids,
+                decision.reasoning,
+            )
+        except LibraryError as exc:
+            self.note_rejections("add", [str(exc)], gen)
+            return None
+
+    # ----- diagnose ---------------------------------------------------------------------------
+    def apply_diagnosis(self, skill_id: str, parsed: DiagnoseResult, gen: int) -> DiagnosisOutcome:
+        """Apply a parsed Diagnose answer to skill ``skill_id``.
+
+        - ``match_existing``: the observation supports the leaf (eq. 2) and is assigned to it; a
+          description update overwrites or appends to the leaf description (old text kept in the audit).
+        - ``new_leaf``: a leaf with the next id is created from the observation.
+        - ``no_leaf`` (and every observation in ``parsed.unresolved``): ``attempts`` += 1; at
+          :data:`ATTEMPT_CAP` the observation is marked ``exhausted`` and stays rule-free for good.
+        - standalone leaves: created only when at least 2 supporting observations exist in this skill;
+          supporting observations that are still rule-free are assigned to the new leaf.
+        Items that do not fit the library state are rejected with a reason (audit ``rejected``).
+        """
+        skill = self.get(skill_id)
+        out = DiagnosisOutcome(skill_id)
+        self.note_rejections("diagnose", parsed.rejected, gen, skill_id=skill_id)
+
+        def reject(reason: str) -> None:
+            out.rejected.append(reason)
+            self.note_rejections("diagnose", [reason], gen, skill_id=skill_id)
+
+        def bump(obs: Observation) -> None:
+            obs.attempts = min(obs.attempts + 1, ATTEMPT_CAP)
+            out.no_leaf.append(obs.obs_id)
+            if obs.attempts >= ATTEMPT_CAP:
+                obs.exhausted = True
+                out.exhausted.append(obs.obs_id)
+                self._log("obs_exhausted", gen, skill_id=skill_id, obs_id=obs.obs_id, attempts=obs.attempts)
+
+        for a in parsed.assignments:
+            obs = skill.observation(a.obs_id)
+            if obs is None:
+                reject(f"obs {a.obs_id} does not belong to skill {skill_id!r}")
+                continue
+            if not obs.pending:
+                state = f"assigned to {obs.leaf_id}" if obs.leaf_id else "exhausted"
+                reject(f"obs {a.obs_id} is not awaiting a decision ({state})")
+                continue
+            if a.decision == "match_existing":
+                leaf = skill.leaf(a.leaf_id or "")
+                if leaf is None:
+                    reject(f"obs {a.obs_id}: skill {skill_id!r} has no leaf {a.leaf_id!r}")
+                    continue
+                leaf.add_evidence(obs.obs_id, obs.gain)
+                obs.leaf_id = leaf.leaf_id
+                out.matched.append((obs.obs_id, leaf.leaf_id))
+                up = a.description_update
+                if up is not None:
+                    old = leaf.description
+                    leaf.description = (
+                        up.text if up.mode == "overwrite" else f"{old.rstrip()} {up.text}".strip()
+                    )
+                    out.description_updates.append(leaf.leaf_id)
+                    self._log(
+                        "leaf_description_update",
+                        gen,
+                        skill_id=skill_id,
+                        leaf_id=leaf.leaf_id,
+                        mode=up.mode,
+                        old=old,
+                        new=leaf.description,
+                        obs_id=obs.obs_id,
+                    )
+            elif a.decision == "new_leaf":
+                leaf = skill.new_leaf(a.polarity or POSITIVE, a.claim or "", a.description or "", gen)
+                leaf.add_evidence(obs.obs_id, obs.gain)
+                obs.leaf_id = leaf.leaf_id
+                out.created.append(leaf.leaf_id)
+                self._log("new_leaf", gen, skill_id=skill_id, leaf=leaf.to_dict(), source="new_leaf")
+            else:
+                bump(obs)
+
+        for st in parsed.standalone:
+            members = [skill.observation(o) for o in st.supporting_obs_ids]
+            found = [o for o in members if o is not None]
+            missing = [oid for oid, o in zip(st.supporting_obs_ids, members, strict=True) if o is None]
+            if len(found) < 2:
+                reject(
+                    f"standalone leaf {st.claim!r}: needs >= 2 supporting observations of skill "
+                    f"{skill_id!r}, found {len(found)} (not in skill: {missing})"
+                )
+                continue
+            leaf = skill.new_leaf(st.polarity, st.claim, st.description, gen)
+            for o in found:
+                leaf.add_evidence(o.obs_id, o.gain)
+                if o.leaf_id is None:
+                    o.leaf_id = leaf.leaf_id
+            out.created.append(leaf.leaf_id)
+            self._log(
+                "new_leaf",
+                gen,
+                skill_id=skill_id,
+                leaf=leaf.to_dict(),
+                source="standalone",
+                ignored_obs_ids=missing,
+            )
+
+        for oid in parsed.unresolved:
+            obs = skill.observation(oid)
+            if obs is not None and obs.pending:
+                bump(obs)
+        return out
+
+    # ----- merge ------------------------------------------------------------------------------
+    def merge(
+        self, cluster_skill_ids: Sequence[str], group_label: str, reason: str, gen: int
+    ) -> MergeOutcome:
+        """Merge the skills of one cluster into the one with the most evidence.
+
+        The survivor is the skill with the most L3 observations, then the most total leaf support,
+        then the most leaves, then the earliest ``created_gen``, then the smallest id; it keeps its id
+        (so references elsewhere stay valid).  The skills must share a task (task names compared
+        without grid suffix).  Every leaf of an absorbed skill is appended to the survivor with a new id
+        from the survivor's counter (polarity kept); every observation moves with its ``leaf_id``
+        renumbered (``intended_leaf`` / ``proposed_skill`` keep their proposal-time values; the audit
+        record's ``leaf_id_map`` resolves them).  Raises :class:`LibraryError` if the cluster is invalid.
+        """
+        ids = list(dict.fromkeys(cluster_skill_ids))
+        if len(ids) < 2:
+            raise LibraryError(f"a merge needs at least 2 distinct skills, got {ids}")
+        skills = [self.get(s) for s in ids]
+        shared = set.intersection(*({base_task(t) for t in s.task_family} for s in skills))
+        if not shared:
+            families = {s.skill_id: s.task_family for s in skills}
+            raise LibraryError(
+                f"skills {ids} share no task family ({families}); merges stay within one family"
+            )
+        ranked = sorted(
+            skills,
+            key=lambda s: (*(-x for x in s.evidence_key()), s.created_gen, s.skill_id),
+        )
+        survivor, absorbed = ranked[0], sorted(ranked[1:], key=lambda s: s.skill_id)
+        leaf_map: dict[str, dict[str, str]] = {}
+        moved: dict[str, list[int]] = {}
+        for s in absorbed:
+            mapping: dict[str, str] = {}
+            for lf in s.leaves:
+                new_id = f"{POLARITY_PREFIX[lf.polarity]}_{survivor.next_leaf_id}"
+                survivor.next_leaf_id += 1
+                mapping[lf.leaf_id] = new_id
+                moved_leaf = copy.deepcopy(lf)
+                moved_leaf.leaf_id = new_id
+                (survivor.positive if lf.polarity == POSITIVE else survivor.negative).append(moved_leaf)
+            for o in s.observations:
+                if o.leaf_id is not None:
+                    o.leaf_id = mapping.get(o.leaf_id, o.leaf_id)
+                survivor.observations.append(o)
+            survivor.next_obs_id += len(s.observations)
+            moved[s.skill_id] = [o.obs_id for o in s.observations]
+            leaf_map[s.skill_id] = mapping
+            for t in s.task_family:
+                if t not in survivor.task_family:
+                    survivor.task_family.append(t)
+            for oid in s.inspired_obs_ids:
+                if oid not in survivor.inspired_obs_ids:
+                    survivor.inspired_obs_ids.append(oid)
+            survivor.merged_from.extend([s.skill_id, *s.merged_from])
+            del self.skills[s.skill_id]
+        self._log(
+            "merge",
+            gen,
+            survivor=survivor.skill_id,
+            absorbed=[s.skill_id for s in absorbed],
+            group_label=group_label,
+            reason=reason,
+            leaf_id_map=leaf_map,
+            moved_obs_ids=moved,
+            absorbed_l1={s.skill_id: s.l1.to_dict() for s in absorbed},
+            absorbed_sources={s.skill_id: s.source for s in absorbed if s.source},
+        )
+        return MergeOutcome(survivor.skill_id, [s.skill_id for s in absorbed], leaf_map, moved)
+
+    def apply_merge(self, parsed: MergeResult, gen: int) -> list[MergeOutcome]:
+        """Apply every cluster of a parsed Merge answer; invalid clusters are recorded, not raised."""
+        self.note_rejections("merge", parsed.rejected, gen)
+        out: list[MergeOutcome] = []
+        for c in parsed.clusters:
+            try:
+                out.append(self.merge(c.skill_ids, c.group_label, c.reason, gen))
+            except LibraryError as exc:
+                self.note_rejections("merge", [str(exc)], gen, skill_ids=list(c.skill_ids))
+        return out
+
+    # ----- re-attribution of the pool ---------------------------------------------------------
+    def reattribution_due(self, threshold: int = REATTRIBUTION_THRESHOLD) -> bool:
+        """True when at least ``threshold`` pool observations have not been through a re-attribution.
+
+        Initially this is "the pool size reached the threshold"; after a pass
+        (:meth:`apply_reattribution`) the observations left in the pool only count again with 30 new ones.
+        """
+        reviewed = set(self.pool_reviewed_ids)
+        return sum(1 for o in self.unassigned if o.obs_id not in reviewed) >= threshold
+
+    def apply_reattribution(self, assignments: Mapping[int, str | None], gen: int) -> dict[int, str]:
+        """Move pool observations to the skills named in ``assignments`` (obs_id → skill id or None).
+
+        Unknown skill ids are recorded as rejections; all observations still in the pool are marked
+        as reviewed.  Returns the moves made (obs_id → skill id).
+        """
+        moved: dict[int, str] = {}
+        for obs in list(self.unassigned):
+            sid = assignments.get(obs.obs_id)
+            if sid is None:
+                continue
+            if sid not in self.skills:
+                self.note_rejections("reattribution", [f"obs {obs.obs_id}: unknown skill id {sid!r}"], gen)
+                continue
+            self.attribute(obs, sid)
+            moved[obs.obs_id] = sid
+        self.pool_reviewed_ids = [o.obs_id for o in self.unassigned]
+        self._log(
+            "reattribution",
+            gen,
+            moved={str(k): v for k, v in moved.items()},
+            left_in_pool=len(self.unassigned),
+        )
+        return moved
+
+    # ----- retrieval and sampling -------------------------------------------------------------
+    def retrieve(self, task: str, scale: int | None = None, imported_only: bool = False) -> list[Skill]:
+        """Skills whose task family contains ``task`` (grid suffixes ignored), in a stable order.
+
+        ``scale`` does not filter (transfer relies on skills learnt at another scale); it orders the
+        result: skills with evidence at ``scale`` (see :attr:`Skill.scales`) first, then the others,
+        each group by skill id.  ``imported_only`` keeps only imported skills (prior-only generations).
+        """
+        want = base_task(task)
+        found = [
+            s
+            for s in self.skills.values()
+            if want in {base_task(t) for t in s.task_family} and (s.imported or not imported_only)
+        ]
+        return sorted(found, key=lambda s: (scale is not None and scale not in s.scales, s.skill_id))
+
+    def weights(self, skills: Sequence[Skill]) -> np.ndarray:
+        """Normalised eq. 1 weights, shape ``(len(skills),)``."""
+        return normalised_weights(skills, self.delta_max)
+
+    def sample(self, skills: Sequence[Skill], rng: np.random.Generator, k: int) -> list[Skill]:
+        """``k`` skills drawn with replacement by normalised weight (one skill per slot)."""
+        return sample_skills(skills, rng, k, self.delta_max)
+
+    # ----- transfer ---------------------------------------------------------------------------
+    def import_library(
+        self,
+        src: SkillLibrary,
+        gen: int,
+        source: Mapping[str, Any] | None = None,
+        add_tasks: Sequence[str] = (),
+    ) -> list[str]:
+        """Copy ``src``'s skills in as priors: L1 and L2 kept, L3 dropped.
+
+        Leaves keep ``support`` and ``avg_gain`` but their ``obs_ids`` are cleared; skills are marked
+        ``imported`` with ``source`` (caller info such as the source experiment and grid, plus the
+        source skill id, its scales and creation generation).  ``add_tasks`` are appended to every
+        imported task family (e.g. the target task of a cross-task transfer).  A skill whose id
+        already exists here is skipped and recorded as rejected.  Returns the imported ids.
+        """
+        done: list[str] = []
+        for sid in sorted(src.skills):
+            s = src.skills[sid]
+            if sid in self.skills:
+                self.note_rejections("import", [f"skill {sid!r} already exists; not imported"], gen)
+                continue
+            new = copy.deepcopy(s)
+            new.observations = []
+            new.next_obs_id = 0
+            new.inspired_obs_ids = []
+            for lf in new.leaves:
+                lf.obs_ids = []
+            for t in add_tasks:
+                if t not in new.task_family:
+                    new.task_family.append(t)
+            info = dict(source or {})
+            info.update(skill_id=sid, scales=s.scales, created_gen=s.created_gen, imported_gen=int(gen))
+            if s.source:
+                info["previous_source"] = copy.deepcopy(s.source)
+            new.source = info
+            new.imported = True
+            new.created_gen = int(gen)
+            self.skills[sid] = new
+            done.append(sid)
+        self._log("import", gen, skill_ids=done, source=dict(source or {}))
+        return done
+
+    # ----- persistence ------------------------------------------------------------------------
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "schema_version": SCHEMA_VERSION,
+            "delta_max": self.delta_max,
+            "next_obs_id": self.next_obs_id,
+            "skills": {sid: self.skills[sid].to_dict() for sid in sorted(self.skills)},
+            "unassigned": [o.to_dict() for o in self.unassigned],
+            "pool_reviewed_ids": list(self.pool_reviewed_ids),
+            "audit": copy.deepcopy(self.audit),
+        }
+
+    @classmethod
+    def from_dict(cls, d: Any) -> SkillLibrary:
+        """Build a library from :meth:`to_dict` output; checks the schema version first."""
+        if not isinstance(d, dict):
+            raise LibraryFormatError(f"a skill library must be a JSON object, got {type(d).__name__}")
+        if "schema_version" not in d:
+            raise SchemaVersionError(
+                f"skill library has no 'schema_version' field (this code reads version {SCHEMA_VERSION})"
+            )
+        v = d["schema_version"]
+        if isinstance(v, bool) or not isinstance(v, int):
+            raise SchemaVersionError(f"skill library schema_version must be an integer, got {v!r}")
+        if v > SCHEMA_VERSION:
+            raise SchemaVersionError(
+                f"skill library schema_version {v} is newer than this code supports ({SCHEMA_VERSION}); "
+                "upgrade autorobotist"
+            )
+        if v != SCHEMA_VERSION:
+            raise SchemaVersionError(f"unknown skill library schema_version {v}; expected {SCHEMA_VERSION}")
+        d = _from_fields(cls, d, "skill library")
+        skills_raw = d.get("skills", {})
+        if not isinstance(skills_raw, dict):
+            raise LibraryFormatError("skill library: 'skills' must be an object keyed by skill id")
+        skills: dict[str, Skill] = {}
+        for sid in sorted(skills_raw):
+            s = Skill.from_dict(skills_raw[sid], f"skills[{sid!r}]")
+            if s.skill_id != sid:
+                raise LibraryFormatError(f"skills[{sid!r}] holds a skill with id {s.skill_id!r}")
+            skills[sid] = s
+        lib = cls(
+            skills=skills,
+            unassigned=[
+                Observation.from_dict(x, f"unassigned[{i}]") for i, x in enumerate(d.get("unassigned", []))
+            ],
+            audit=list(d.get("audit", [])),
+            next_obs_id=int(d.get("next_obs_id", 0)),
+            delta_max=float(d.get("delta_max", DELTA_MAX)),
+            pool_reviewed_ids=[int(o) for o in d.get("pool_reviewed_ids", [])],
+        )
+        ids = [o.obs_id for _, o in lib.observations()]
+        if len(ids) != len(set(ids)):
+            dup = sorted({i for i in ids if ids.count(i) > 1})
+            raise LibraryFormatError(f"skill library: observation ids {dup} occur more than once")
+        if ids and max(ids) >= lib.next_obs_id:
+            lib.next_obs_id = max(ids) + 1
+        return lib
+
+    def state_dict(self) -> dict[str, Any]:
+        return self.to_dict()
+
+    def load_state_dict(self, state: Mapping[str, Any]) -> None:
+        other = SkillLibrary.from_dict(dict(state))
+        for f in fields(self):
+            setattr(self, f.name, getattr(other, f.name))
+
+    def to_json(self) -> str:
+        return json_text(self.to_dict()) + "\n"
+
+    def save(self, path: str | Path) -> None:
+        """Write the library as diff-friendly JSON (atomically: temp file, then rename)."""
+        p = Path(path)
+        p.parent.mkdir(parents=True, exist_ok=True)
+        tmp = p.with_name(p.name + ".tmp")
+        tmp.write_text(self.to_json())
+        os.replace(tmp, p)
+
+    @classmethod
+    def load(cls, path: str | Path) -> SkillLibrary:
+        p = Path(path)
+        if not p.exists():
+            raise LibraryFormatError(f"{p}: no such skill library file")
+        try:
+            data = json.loads(p.read_text())
+        except json.JSONDecodeError as exc:
+            raise LibraryFormatError(f"{p}: not valid JSON ({exc.msg} at line {exc.lineno})") from exc
+        try:
+            return cls.from_dict(data)
+        except LibraryError as exc:
+            raise type(exc)(f"{p}: {exc}") from exc
+
+    def snapshot(self) -> SkillLibrary:
+        """An independent deep copy."""
+        return copy.deepcopy(self)

@@ -1,0 +1,446 @@
+"""Prompt templates (``autorobotist/prompts/*.txt``) and the builders that fill them from contexts.
+
+Templates are plain text with ``{name}`` placeholders (lower-case identifiers); any other brace text,
+such as the JSON schemas, is left alone.  :func:`render` substitutes in one pass and fails loudly
+when a field is missing.  The ``render_*`` builders take the context dicts of docs/llm-operations.md
+and return the prompt text: bodies as integer matrices, skills with ``leaf_id=...`` listed, history
+entries with child_fitness / voxel_diff / child_body.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Callable, Mapping, Sequence
+from functools import cache
+from importlib import resources
+from typing import Any
+
+import numpy as np
+
+from autorobotist.design.body import Body
+from autorobotist.skills.library import json_text
+
+TEMPLATE_NAMES: tuple[str, ...] = (
+    "voxel_legend",
+    "body_requirements",
+    "propose_init",
+    "propose",
+    "attribute",
+    "add",
+    "diagnose",
+    "merge",
+    "transfer_same_grid",
+    "transfer_cross_grid",
+    "reference_same_grid",
+    "reference_cross_grid",
+)
+_PLACEHOLDER = re.compile(r"\{([a-z_][a-z0-9_]*)\}")
+
+COLD_START_NOTE = (
+    "Cold-start note: some observations come from the initial population and have no parent, so their "
+    "gain is null. Judge those by fitness against gen_mean and p25, and create a leaf from them only "
+    "when the structural pattern is clear."
+)
+NO_SKILL_HINT = (
+    "- The library has no skill for this task yet, so a first clear archetype is especially valuable."
+)
+FEW_SKILLS_HINT = (
+    "- The library has only {n} skill(s) for this task so far; "
+    "adding a clearly distinct archetype is welcome."
+)
+FEW_SKILLS = 3
+
+
+class TemplateError(KeyError):
+    """A template is unknown or a field needed to render it is missing."""
+
+    def __str__(self) -> str:
+        return str(self.args[0])
+
+
+class PromptContextError(ValueError):
+    """A context dict lacks a key of the operation contract or has a value of the wrong kind."""
+
+
+# ----- templates ------------------------------------------------------------------------------
+@cache
+def load_template(name: str) -> str:
+    """The text of template ``name`` (without ``.txt``), read from the installed package."""
+    if name not in TEMPLATE_NAMES:
+        raise TemplateError(f"unknown prompt template {name!r}; known: {list(TEMPLATE_NAMES)}")
+    path = resources.files("autorobotist").joinpath("prompts", f"{name}.txt")
+    try:
+        return path.read_text(encoding="utf-8")
+    except FileNotFoundError as exc:
+        raise TemplateError(f"prompt template file prompts/{name}.txt is missing from the package") from exc
+
+
+def template_fields(name: str) -> set[str]:
+    """The placeholder names of template ``name``."""
+    return set(_PLACEHOLDER.findall(load_template(name)))
+
+
+def unrendered_placeholders(text: str) -> list[str]:
+    """Placeholder-looking ``{name}`` spans left in ``text`` (empty for a fully rendered prompt)."""
+    return _PLACEHOLDER.findall(text)
+
+
+def render(name: str, **fields: Any) -> str:
+    """Fill template ``name``; raises :class:`TemplateError` naming every missing field.
+
+    Substituted values are not scanned again, so braces inside them are safe.  Extra fields are ignored.
+    """
+    text = load_template(name)
+    missing = sorted(set(_PLACEHOLDER.findall(text)) - fields.keys())
+    if missing:
+        raise TemplateError(f"template {name!r} needs field(s) {missing}")
+    return _PLACEHOLDER.sub(lambda m: str(fields[m.group(1)]), text)
+
+
+# ----- value formatting -----------------------------------------------------------------------
+def format_body(body: Body | Sequence[Sequence[int]] | np.ndarray) -> str:
+    """An integer matrix, one row per line, in JSON list-of-lists syntax."""
+    rows = body.to_list() if isinstance(body, Body) else [[int(v) for v in row] for row in body]
+    lines = ["[" + ", ".join(str(v) for v in row) + "]" for row in rows]
+    return "[" + ",\n ".join(lines) + "]"
+
+
+def format_number(x: Any, signed: bool = False) -> str:
+    """``x`` with 3 decimals ("n/a" for None)."""
+    if x is None:
+        return "n/a"
+    return f"{float(x):+.3f}" if signed else f"{float(x):.3f}"
+
+
+def format_grid(x: Any) -> str:
+    """A grid label: 5 → "5x5"; strings are kept."""
+    if isinstance(x, (int, np.integer)) and not isinstance(x, bool):
+        return f"{int(x)}x{int(x)}"
+    return str(x)
+
+
+def format_voxel_diff(diff: Any) -> str:
+    """A voxel diff as "(row,col) old->new; ..." from [row, col, old, new] items or dicts."""
+    if diff is None:
+        return "(none)"
+    if isinstance(diff, str):
+        return diff
+    parts: list[str] = []
+    for d in diff:
+        if isinstance(d, Mapping):
+            r = d.get("row", d.get("r"))
+            c = d.get("col", d.get("c"))
+            old = d.get("old", d.get("before", d.get("parent")))
+            new = d.get("new", d.get("after", d.get("child")))
+            parts.append(f"({r},{c}) {old}->{new}")
+        elif isinstance(d, Sequence) and len(d) == 4:
+            r, c, old, new = d
+            parts.append(f"({r},{c}) {old}->{new}")
+        else:
+            parts.append(str(d))
+    return "; ".join(parts) if parts else "(no change)"
+
+
+def _need(ctx: Mapping[str, Any], key: str, op: str) -> Any:
+    if key not in ctx:
+        raise PromptContextError(f"{op} context lacks key {key!r} (has {sorted(ctx)})")
+    return ctx[key]
+
+
+def _l1_lines(l1: Mapping[str, Any] | None, pad: str) -> list[str]:
+    if not l1:
+        return [f"{pad}L1: (none)"]
+    return [f"{pad}L1 structure: {l1.get('structure', '')}", f"{pad}L1 condition: {l1.get('condition', '')}"]
+
+
+def _leaf_line(leaf: Mapping[str, Any], pad: str) -> list[str]:
+    head = (
+        f"{pad}- leaf_id={leaf.get('leaf_id')} | claim={leaf.get('claim')} | "
+        f"avg_gain={format_number(leaf.get('avg_gain'), signed=True)} | support={leaf.get('support', 0)}"
+    )
+    return [head, f"{pad}  {leaf.get('description', '')}"]
+
+
+def _leaves_block(leaves: Sequence[Mapping[str, Any]], pad: str) -> list[str]:
+    out: list[str] = []
+    for polarity, title in (("positive", "L2 positive rules"), ("negative", "L2 negative rules")):
+        chosen = [lf for lf in leaves if lf.get("polarity") == polarity]
+        out.append(f"{pad}{title}:")
+        if chosen:
+            for lf in chosen:
+                out += _leaf_line(lf, pad + "  ")
+        else:
+            out.append(f"{pad}  (none yet)")
+    return out
+
+
+def skills_block(skills: Sequence[Mapping[str, Any]]) -> str:
+    """Skills as in attribute/add contexts: id, L1 and top positive leaves."""
+    if not skills:
+        return "(no skills yet)"
+    lines: list[str] = []
+    for s in skills:
+        lines.append(f"- skill_id={s.get('skill_id')}")
+        lines += _l1_lines(s.get("l1"), "  ")
+        tops = s.get("top_positive_leaves") or []
+        lines.append("  top_positive_leaves:")
+        if tops:
+            for lf in tops:
+                lines += _leaf_line(lf, "    ")
+        else:
+            lines.append("    (none yet)")
+    return "\n".join(lines)
+
+
+def designs_block(designs: Sequence[Mapping[str, Any]]) -> str:
+    return (
+        "\n\n".join(
+            f"Design local_index={d.get('local_index', i)}:\n{format_body(d['body'])}"
+            for i, d in enumerate(designs)
+        )
+        or "(no designs)"
+    )
+
+
+def _obs_block(items: Sequence[Mapping[str, Any]]) -> str:
+    if not items:
+        return "(none)"
+    out = []
+    for it in items:
+        head = (
+            f"obs_id={it.get('obs_id')} fitness={format_number(it.get('fitness'))} "
+            f"gain={format_number(it.get('gain'), signed=True)}"
+        )
+        out.append(f"{head}\n{format_body(it['body'])}")
+    return "\n\n".join(out)
+
+
+def _mutation_range(value: Any) -> str:
+    if isinstance(value, Sequence) and not isinstance(value, str) and len(value) == 2:
+        lo, hi = int(value[0]), int(value[1])
+        return f"exactly {lo}" if lo == hi else f"between {lo} and {hi}"
+    return str(value)
+
+
+def _shared(grid_size: int) -> dict[str, str]:
+    return {
+        "voxel_legend": load_template("voxel_legend").rstrip("\n"),
+        "body_requirements": render("body_requirements", grid_size=grid_size).rstrip("\n"),
+    }
+
+
+def _finish(text: str) -> str:
+    return re.sub(r"\n{3,}", "\n\n", text).rstrip() + "\n"
+
+
+# ----- builders -------------------------------------------------------------------------------
+def render_propose_init(context: Mapping[str, Any]) -> str:
+    """Cold-start proposal prompt. Context: task, task_desc, grid_size, n_designs."""
+    op = "propose_init"
+    n = int(_need(context, "grid_size", op))
+    return _finish(
+        render(
+            "propose_init",
+            task=_need(context, "task", op),
+            task_desc=_need(context, "task_desc", op),
+            n_designs=_need(context, "n_designs", op),
+            grid_size=n,
+            **_shared(n),
+        )
+    )
+
+
+def _slot_block(slot: Mapping[str, Any], no_l2l3: bool) -> list[str]:
+    idx = slot.get("slot_index")
+    sid = slot.get("skill_id")
+    if sid is None or slot.get("l1") is None:
+        return [
+            f"Slot {idx}: no skill assigned; make a small exploratory edit you judge promising "
+            "(based_on_skill and intended_leaf_id are null)."
+        ]
+    lines = [f"Slot {idx}: skill_id={sid}", *_l1_lines(slot.get("l1"), "  ")]
+    if not no_l2l3:
+        lines += _leaves_block(slot.get("leaves") or [], "  ")
+    return lines
+
+
+def _history_block(history: Sequence[Mapping[str, Any]]) -> str:
+    if not history:
+        return "(no earlier edits of this parent)"
+    out = []
+    for i, h in enumerate(history, 1):
+        out.append(
+            f"History {i}: child_fitness={format_number(h.get('child_fitness'))}\n"
+            f"  voxel_diff: {format_voxel_diff(h.get('voxel_diff'))}\n"
+            f"  child_body:\n{format_body(h['child_body'])}"
+        )
+    return "\n\n".join(out)
+
+
+def _transfer_block(transfer: Mapping[str, Any] | None, task: str, grid_size: int) -> str:
+    if not transfer:
+        return ""
+    mode = transfer.get("mode")
+    common = {
+        "current_env": task,
+        "current_grid": format_grid(grid_size),
+        "source_grid": format_grid(transfer.get("source_grid", "unknown")),
+        "source_exp": transfer.get("source_exp", "unknown"),
+    }
+    if mode == "same_grid":
+        return render("transfer_same_grid", **common).rstrip("\n") + "\n\n"
+    if mode == "cross_grid":
+        return render("transfer_cross_grid", **common).rstrip("\n") + "\n\n"
+    raise PromptContextError(f"transfer mode must be 'same_grid' or 'cross_grid', got {mode!r}")
+
+
+def _reference_block(
+    refs: Sequence[Mapping[str, Any]], transfer: Mapping[str, Any] | None, grid_size: int
+) -> str:
+    if not refs:
+        return ""
+    sizes = {len(r["body"]) for r in refs}
+    cross = (transfer or {}).get("mode") == "cross_grid" or any(s != grid_size for s in sizes)
+    if cross:
+        src = (transfer or {}).get("source_grid") or next(iter(sorted(sizes)))
+        head = render("reference_cross_grid", source_grid=format_grid(src))
+    else:
+        head = render("reference_same_grid")
+    bodies = "\n\n".join(
+        f"Reference {i} (fitness = {format_number(r.get('fitness'))}):\n{format_body(r['body'])}"
+        for i, r in enumerate(refs, 1)
+    )
+    return f"{head.rstrip()}\n\n{bodies}\n\n"
+
+
+def render_propose(context: Mapping[str, Any], no_l2l3: bool = False) -> str:
+    """Skill-conditioned mutation prompt (keys of docs/llm-operations.md, ``propose``).
+
+    ``no_l2l3`` (ablation A4) keeps the L1 archetypes but omits the L2 rules and the L3 evidence
+    (the exact-parent history).
+    """
+    op = "propose"
+    n = int(_need(context, "grid_size", op))
+    task = _need(context, "task", op)
+    slots = _need(context, "slots", op)
+    history = _need(context, "history", op)
+    transfer = _need(context, "transfer", op)
+    slot_lines: list[str] = []
+    for s in slots:
+        slot_lines += _slot_block(s, no_l2l3)
+    hist = "(not shown in this configuration)" if no_l2l3 else _history_block(history)
+    return _finish(
+        render(
+            "propose",
+            task=task,
+            task_desc=_need(context, "task_desc", op),
+            grid_size=n,
+            n_designs=_need(context, "n_designs", op),
+            mutation_range=_mutation_range(_need(context, "mutation_range", op)),
+            parent_body=format_body(_need(context, "parent_body", op)),
+            parent_fitness=format_number(_need(context, "parent_fitness", op)),
+            skill_assignments_block="\n".join(slot_lines) or "(no slots)",
+            history_block=hist,
+            transfer_context_block=_transfer_block(transfer, task, n),
+            static_reference_block=_reference_block(context.get("reference_bodies") or [], transfer, n),
+            **_shared(n),
+        )
+    )
+
+
+def render_attribute(context: Mapping[str, Any]) -> str:
+    """Attribution prompt.
+
+    Context: skills [{skill_id, l1, top_positive_leaves}], designs [{local_index, body}].
+    """
+    op = "attribute"
+    return _finish(
+        render(
+            "attribute",
+            skills_block=skills_block(_need(context, "skills", op)),
+            designs_block=designs_block(_need(context, "designs", op)),
+        )
+    )
+
+
+def render_add(context: Mapping[str, Any]) -> str:
+    """Add prompt. Context: task, high, low, existing (optional ``low_skill_hint`` overrides the hint)."""
+    op = "add"
+    existing = _need(context, "existing", op)
+    high = _need(context, "high", op)
+    low = _need(context, "low", op)
+    if "low_skill_hint" in context:
+        hint = str(context["low_skill_hint"] or "")
+    elif not existing:
+        hint = NO_SKILL_HINT
+    elif len(existing) < FEW_SKILLS:
+        hint = FEW_SKILLS_HINT.format(n=len(existing))
+    else:
+        hint = ""
+    return _finish(
+        render(
+            "add",
+            task=_need(context, "task", op),
+            n_high=len(high),
+            n_low=len(low),
+            high_designs=_obs_block(high),
+            low_designs=_obs_block(low),
+            existing_skills_block=skills_block(existing),
+            low_skill_hint=hint,
+        )
+    )
+
+
+def render_diagnose(context: Mapping[str, Any]) -> str:
+    """Diagnose prompt (keys of docs/llm-operations.md; optional ``cold_start_note`` overrides the note)."""
+    op = "diagnose"
+    unassigned = _need(context, "unassigned", op)
+    if "cold_start_note" in context:
+        note = str(context["cold_start_note"] or "")
+    elif any(o.get("gain") is None for o in unassigned):
+        note = COLD_START_NOTE
+    else:
+        note = ""
+    return _finish(
+        render(
+            "diagnose",
+            skill_id=_need(context, "skill_id", op),
+            l1_condition=_need(context, "l1_condition", op),
+            leaves_json=json_text(list(_need(context, "leaves", op)), sort_keys=False),
+            unassigned_json=json_text(list(unassigned), sort_keys=False),
+            context_json=json_text(list(_need(context, "context_obs", op)), sort_keys=False),
+            gen_mean=format_number(_need(context, "gen_mean", op)),
+            gen_p25=format_number(_need(context, "gen_p25", op)),
+            cold_start_note=note,
+        )
+    )
+
+
+def render_merge(context: Mapping[str, Any]) -> str:
+    """Merge prompt. Context: skills [{skill_id, task_family, l1}]."""
+    op = "merge"
+    lines: list[str] = []
+    for s in _need(context, "skills", op):
+        lines.append(f"- skill_id={s.get('skill_id')}")
+        lines.append(f"  task_family: {', '.join(s.get('task_family') or [])}")
+        lines += _l1_lines(s.get("l1"), "  ")
+    return _finish(render("merge", skills_full_content="\n".join(lines) or "(no skills)"))
+
+
+RENDERERS: dict[str, Callable[..., str]] = {
+    "propose_init": render_propose_init,
+    "propose": render_propose,
+    "attribute": render_attribute,
+    "add": render_add,
+    "diagnose": render_diagnose,
+    "merge": render_merge,
+}
+
+
+def render_operation(operation: str, context: Mapping[str, Any], no_l2l3: bool = False) -> str:
+    """The prompt for ``operation`` (one of :data:`RENDERERS`) rendered from ``context``."""
+    if operation not in RENDERERS:
+        raise TemplateError(f"unknown operation {operation!r}; known: {sorted(RENDERERS)}")
+    if operation == "propose":
+        return render_propose(context, no_l2l3=no_l2l3)
+    return RENDERERS[operation](context)
