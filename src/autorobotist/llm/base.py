@@ -1,0 +1,275 @@
+"""Backend contract: requests, responses, usage totals, errors and the backend registry.
+
+A backend turns one :class:`LLMRequest` (an operation of ``docs/llm-operations.md`` with its rendered
+prompt and structured context) into one :class:`LLMResponse` holding raw text.  Backends never parse
+the answer (that is ``skills/parse.py``'s job) and never raise for service failures: a failed call
+returns a response whose ``error`` is set.  The agent receives a backend by injection; it never
+builds a client itself.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import threading
+import uuid
+from abc import ABC, abstractmethod
+from collections.abc import Callable, Mapping
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+#: The operations of the agent ↔ backend contract (docs/llm-operations.md).
+OPERATIONS: tuple[str, ...] = ("propose_init", "propose", "attribute", "add", "diagnose", "merge")
+
+#: Default model of the paper (Appendix B, "LLM backbone") and its sampling temperature.
+DEFAULT_MODEL = "gpt-5.5"
+DEFAULT_TEMPERATURE = 1.0
+
+# Stable ``LLMResponse.error_kind`` values (stored in run records).
+ERR_BUDGET = "budget_exceeded"
+ERR_UNAVAILABLE = "unavailable"
+ERR_TIMEOUT = "timeout"
+ERR_CONNECTION = "connection"
+ERR_HTTP = "http_error"
+ERR_EMPTY = "empty_response"
+ERR_REPLAY_MISS = "replay_miss"
+ERR_BAD_CONTEXT = "bad_context"
+
+
+class LLMError(RuntimeError):
+    """Base class of LLM-service conditions (raised only on request, see ``LLMResponse.raise_for_error``)."""
+
+
+class LLMBudgetExceeded(LLMError):
+    """The per-run token or cost budget is spent; no further calls are sent."""
+
+
+class LLMUnavailable(LLMError):
+    """The backend's circuit is open after too many consecutive failures."""
+
+
+class LLMReplayMiss(LLMError):
+    """A replayed run asked for a response that was never recorded (strict replay mode)."""
+
+
+class LLMConfigError(ValueError):
+    """A backend cannot be configured as asked (unknown spec, missing key, unreadable records)."""
+
+
+def sha256_text(text: str) -> str:
+    """Hex sha256 of ``text`` encoded as UTF-8."""
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()
+
+
+@dataclass
+class LLMRequest:
+    """One operation sent to a backend.
+
+    ``params`` may hold ``model``, ``temperature`` and ``max_tokens``; a backend uses its own
+    defaults for the ones that are missing.
+    """
+
+    operation: str
+    """One of :data:`OPERATIONS`."""
+    prompt: str
+    """The rendered prompt text (what a language model reads)."""
+    context: dict[str, Any] = field(default_factory=dict)
+    """The JSON-able structured data the prompt was rendered from (what the offline backend reads)."""
+    params: dict[str, Any] = field(default_factory=dict)
+    """Sampling parameters: ``model``, ``temperature``, ``max_tokens`` (all optional)."""
+    request_id: str = field(default_factory=lambda: uuid.uuid4().hex[:16])
+    """Caller-chosen identifier, copied into records."""
+
+    @property
+    def prompt_sha256(self) -> str:
+        return sha256_text(self.prompt)
+
+
+@dataclass
+class LLMResponse:
+    """The raw answer of one request (text only; parsing happens elsewhere).
+
+    ``error`` is None on success; otherwise a human-readable reason (never containing secrets)
+    and ``error_kind`` one of the ``ERR_*`` constants of this module.
+    """
+
+    text: str
+    tokens_in: int = 0
+    tokens_out: int = 0
+    latency_s: float = 0.0
+    error: str | None = None
+    error_kind: str | None = None
+    backend: str = ""
+    """Human-readable label of the backend that answered."""
+    model: str = ""
+    attempts: int = 0
+    """Server attempts made (retries included); 0 when no server was contacted."""
+    cost_usd: float = 0.0
+    """Estimated price of this call (0 unless per-1k prices are configured)."""
+    request_id: str = ""
+
+    @property
+    def ok(self) -> bool:
+        return self.error is None
+
+    def raise_for_error(self) -> LLMResponse:
+        """Return ``self`` when ok; else raise the matching :class:`LLMError` subclass."""
+        if self.error is None:
+            return self
+        cls: type[LLMError] = {
+            ERR_BUDGET: LLMBudgetExceeded,
+            ERR_UNAVAILABLE: LLMUnavailable,
+            ERR_REPLAY_MISS: LLMReplayMiss,
+        }.get(self.error_kind or "", LLMError)
+        raise cls(self.error)
+
+
+@dataclass
+class LLMUsage:
+    """Running totals of one backend instance."""
+
+    calls: int = 0
+    """complete() calls, refused ones included."""
+    errors: int = 0
+    """Calls whose response carried an error."""
+    requests_sent: int = 0
+    """HTTP attempts actually sent to a server (retries counted)."""
+    tokens_in: int = 0
+    tokens_out: int = 0
+    cost_usd: float = 0.0
+    latency_s: float = 0.0
+
+    @property
+    def tokens_total(self) -> int:
+        return self.tokens_in + self.tokens_out
+
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["tokens_total"] = self.tokens_total
+        return d
+
+
+class LLMBackend(ABC):
+    """A text-producing backend.  Subclasses implement :meth:`_complete` and set ``name``."""
+
+    name: str = "base"
+    """Registry name (the part of the spec before ':')."""
+    is_language_model: bool = True
+    """False for heuristic backends, so reports never present their output as an LLM's."""
+
+    def __init__(self) -> None:
+        self._usage = LLMUsage()
+        self._usage_lock = threading.Lock()
+
+    @property
+    def label(self) -> str:
+        """Human-readable description shown in logs and reports."""
+        return self.name
+
+    @property
+    def available(self) -> bool:
+        """False once the backend has given up (circuit open); the agent then degrades to the GA path."""
+        return True
+
+    def complete(self, req: LLMRequest) -> LLMResponse:
+        """Answer ``req``; service failures come back as ``error`` set, never as exceptions."""
+        if not isinstance(req, LLMRequest):
+            raise TypeError(f"complete() takes an LLMRequest, got {type(req).__name__}")
+        resp = self._complete(req)
+        resp.request_id = req.request_id
+        if not resp.backend:
+            resp.backend = self.label
+        self._account(resp)
+        return resp
+
+    @abstractmethod
+    def _complete(self, req: LLMRequest) -> LLMResponse:
+        """Backend-specific work; the base class fills ``request_id``/``backend`` and usage."""
+
+    def _account(self, resp: LLMResponse) -> None:
+        with self._usage_lock:
+            u = self._usage
+            u.calls += 1
+            u.errors += 0 if resp.ok else 1
+            u.requests_sent += resp.attempts
+            u.tokens_in += resp.tokens_in
+            u.tokens_out += resp.tokens_out
+            u.cost_usd += resp.cost_usd
+            u.latency_s += resp.latency_s
+
+    def usage(self) -> LLMUsage:
+        """A copy of the running totals."""
+        with self._usage_lock:
+            return LLMUsage(**asdict(self._usage))
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(label={self.label!r})"
+
+
+# ----- registry --------------------------------------------------------------------------------
+BackendFactory = Callable[..., LLMBackend]
+
+
+def _make_openai(arg: str, **kw: Any) -> LLMBackend:
+    from autorobotist.llm.openai_backend import OpenAIBackend
+
+    return OpenAIBackend(model=arg or DEFAULT_MODEL, **kw)
+
+
+def _make_offline(arg: str, **kw: Any) -> LLMBackend:
+    from autorobotist.llm.offline import OfflineBackend
+
+    if arg:
+        raise LLMConfigError(f"the offline backend takes no argument, got 'offline:{arg}'")
+    return OfflineBackend(**kw)
+
+
+def _make_replay(arg: str, **kw: Any) -> LLMBackend:
+    from autorobotist.llm.recording import ReplayBackend
+
+    records = kw.pop("records", None)
+    if records is None:
+        if not arg:
+            raise LLMConfigError("replay needs a records source: 'replay:runs/NAME' or 'replay:FILE.jsonl'")
+        records = arg
+    elif callable(records):
+        records = records(arg)
+    return ReplayBackend(records, source=arg or "records", **kw)
+
+
+#: Registry of backend factories ``factory(arg, **kw)``, keyed by the spec prefix.
+BACKENDS: dict[str, BackendFactory] = {
+    "openai": _make_openai,
+    "offline": _make_offline,
+    "replay": _make_replay,
+}
+
+
+def make_backend(spec: str, **kw: Any) -> LLMBackend:
+    """Build a backend from a spec string.
+
+    ``openai:MODEL`` (``openai`` alone means ``openai:gpt-5.5``), ``offline``, or
+    ``replay:SOURCE`` where SOURCE is a JSONL records file or a run folder holding
+    ``llm_records.jsonl``.  For replay, ``records=`` may instead pass the records (a list of dicts, a
+    path, or a callable ``loader(SOURCE) -> records``, which is how the run store plugs in).  Other
+    keyword arguments go to the backend's constructor.
+    """
+    if not isinstance(spec, str) or not spec.strip():
+        raise LLMConfigError(f"empty LLM backend spec; expected one of {_spec_help()}")
+    name, _, arg = spec.strip().partition(":")
+    factory = BACKENDS.get(name.strip().lower())
+    if factory is None:
+        raise LLMConfigError(f"unknown LLM backend {spec!r}; expected one of {_spec_help()}")
+    return factory(arg.strip(), **kw)
+
+
+def _spec_help() -> str:
+    return "'openai:MODEL', 'offline', 'replay:runs/NAME' (or 'replay:FILE.jsonl')"
+
+
+def default_backend_spec(env: Mapping[str, str] | None = None) -> str:
+    """``openai:gpt-5.5`` when OPENAI_API_KEY or OPENAI_BASE_URL is set (non-empty), else ``offline``."""
+    env = os.environ if env is None else env
+    if env.get("OPENAI_API_KEY", "").strip() or env.get("OPENAI_BASE_URL", "").strip():
+        return f"openai:{DEFAULT_MODEL}"
+    return "offline"

@@ -1,0 +1,456 @@
+"""``openai:MODEL`` — chat completions through the official ``openai`` client.
+
+Works with api.openai.com and with OpenAI-compatible servers (vLLM, Ollama, llama.cpp) through
+OPENAI_BASE_URL; a base URL without OPENAI_API_KEY uses a dummy key.  The backend owns retries
+(exponential backoff with jitter, honouring Retry-After), a per-run token / cost budget and a
+consecutive-failure circuit; it never raises for service failures and never lets the API key into a
+response, an error text, a log line or its repr.
+"""
+
+from __future__ import annotations
+
+import email.utils
+import logging
+import os
+import random
+import re
+import threading
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, fields, replace
+from typing import Any
+from urllib.parse import urlsplit, urlunsplit
+
+from autorobotist.llm.base import (
+    DEFAULT_MODEL,
+    DEFAULT_TEMPERATURE,
+    ERR_BUDGET,
+    ERR_CONNECTION,
+    ERR_EMPTY,
+    ERR_HTTP,
+    ERR_TIMEOUT,
+    ERR_UNAVAILABLE,
+    LLMBackend,
+    LLMConfigError,
+    LLMRequest,
+    LLMResponse,
+    LLMUsage,
+)
+
+log = logging.getLogger(__name__)
+
+#: Key used when a base URL is given without OPENAI_API_KEY (local servers ignore it).
+DUMMY_API_KEY = "sk-no-key-required"
+_REDACTED = "[REDACTED]"
+_KEYLIKE = re.compile(r"\b(sk-[A-Za-z0-9_\-*]{6,}|Bearer\s+[A-Za-z0-9_\-.=*]{6,})")
+_RETRYABLE_STATUS = {408, 409, 429}
+_FATAL_STATUS = {401, 403, 404}
+_MAX_ADAPTATIONS = 3
+
+
+@dataclass(frozen=True)
+class OpenAIConfig:
+    """Settings of :class:`OpenAIBackend` (all optional; request ``params`` override the sampling ones)."""
+
+    temperature: float | None = DEFAULT_TEMPERATURE
+    """Sampling temperature (paper: 1.0); None leaves it to the server."""
+    max_tokens: int | None = None
+    """Per-call completion-token cap; None leaves it to the server."""
+    timeout_s: float = 180.0
+    """Per-attempt HTTP timeout in seconds."""
+    max_retries: int = 4
+    """Retries after the first attempt for 408/409/429/5xx, connection errors and timeouts."""
+    backoff_base_s: float = 1.0
+    """First retry delay; doubles per retry."""
+    backoff_max_s: float = 60.0
+    """Cap of the exponential delay."""
+    jitter: float = 0.25
+    """Random extra delay, as a fraction of the exponential delay (0 disables)."""
+    retry_after_max_s: float = 120.0
+    """Cap on a server's Retry-After."""
+    json_mode: bool = True
+    """Ask for ``response_format={"type": "json_object"}``; dropped for good if the server rejects it."""
+    max_tokens_total: int | None = None
+    """Hard per-run budget of tokens (prompt + completion); once reached, calls are refused."""
+    max_cost_usd: float | None = None
+    """Hard per-run cost budget in USD (needs the per-1k prices below)."""
+    price_in_per_1k: float = 0.0
+    """USD per 1,000 prompt tokens."""
+    price_out_per_1k: float = 0.0
+    """USD per 1,000 completion tokens."""
+    failure_threshold: int = 5
+    """Consecutive failed calls after which the backend marks itself unavailable."""
+    system_prompt: str | None = None
+    """Optional system message; in JSON mode a short one is added when the prompt never says 'JSON'."""
+
+
+_CONFIG_FIELDS = {f.name for f in fields(OpenAIConfig)}
+
+
+def parse_retry_after(headers: Mapping[str, str] | None, now: float | None = None) -> float | None:
+    """Seconds to wait from ``retry-after-ms`` / ``Retry-After`` (seconds or HTTP date), else None."""
+    if not headers:
+        return None
+    lower = {str(k).lower(): str(v) for k, v in headers.items()}
+    ms = lower.get("retry-after-ms")
+    if ms is not None:
+        try:
+            return max(0.0, float(ms) / 1000.0)
+        except ValueError:
+            pass
+    ra = lower.get("retry-after")
+    if ra is None:
+        return None
+    try:
+        return max(0.0, float(ra))
+    except ValueError:
+        pass
+    try:
+        when = email.utils.parsedate_to_datetime(ra)
+    except (TypeError, ValueError):
+        return None
+    return max(0.0, when.timestamp() - (time.time() if now is None else now))
+
+
+def _public_url(url: str | None) -> str | None:
+    """``url`` without user-info (``user:pass@``), query or fragment."""
+    if not url:
+        return None
+    parts = urlsplit(url)
+    netloc = parts.hostname or ""
+    if parts.port:
+        netloc = f"{netloc}:{parts.port}"
+    return urlunsplit((parts.scheme, netloc, parts.path, "", ""))
+
+
+class OpenAIBackend(LLMBackend):
+    """Chat-completions backend; see the module docstring.  Thread-safe.
+
+    ``api_key`` / ``base_url`` default to OPENAI_API_KEY / OPENAI_BASE_URL from ``env`` (the process
+    environment by default).  ``sleep`` is the delay function (tests inject a fake); ``seed`` seeds
+    the jitter.  Extra keyword arguments set :class:`OpenAIConfig` fields.
+    """
+
+    name = "openai"
+    is_language_model = True
+
+    def __init__(
+        self,
+        model: str = DEFAULT_MODEL,
+        *,
+        api_key: str | None = None,
+        base_url: str | None = None,
+        config: OpenAIConfig | None = None,
+        sleep: Callable[[float], None] = time.sleep,
+        env: Mapping[str, str] | None = None,
+        seed: int | None = None,
+        **overrides: Any,
+    ) -> None:
+        super().__init__()
+        unknown = set(overrides) - _CONFIG_FIELDS
+        if unknown:
+            raise LLMConfigError(f"unknown openai backend option(s) {sorted(unknown)}; known: {sorted(_CONFIG_FIELDS)}")
+        self.config = replace(config or OpenAIConfig(), **overrides)
+        if self.config.failure_threshold < 1:
+            raise LLMConfigError(f"failure_threshold must be >= 1, got {self.config.failure_threshold}")
+        env = os.environ if env is None else env
+        self.model = model or DEFAULT_MODEL
+        key = api_key if api_key is not None else env.get("OPENAI_API_KEY", "").strip() or None
+        self.base_url = base_url if base_url is not None else env.get("OPENAI_BASE_URL", "").strip() or None
+        if key is None:
+            if self.base_url is None:
+                raise LLMConfigError(
+                    "the openai backend needs OPENAI_API_KEY (or OPENAI_BASE_URL for a local "
+                    "OpenAI-compatible server); use --llm offline to run without a language model"
+                )
+            key = DUMMY_API_KEY
+        self.__api_key = key
+        self._sleep = sleep
+        self._rng = random.Random(seed)
+        self._lock = threading.Lock()
+        self._client: Any = None
+        self._consecutive_failures = 0
+        self._available = True
+        self._unavailable_reason = ""
+        # Adaptations learnt from 400 answers, kept for the rest of the run.
+        self._json_mode = self.config.json_mode
+        self._send_temperature = True
+        host = urlsplit(self.base_url).hostname if self.base_url else "api.openai.com"
+        self._token_param = "max_completion_tokens" if host == "api.openai.com" else "max_tokens"
+
+    # ----- identity -----------------------------------------------------------------------------
+    @property
+    def label(self) -> str:
+        where = _public_url(self.base_url) or "the OpenAI API"
+        return f"{self.model} via {where}"
+
+    @property
+    def available(self) -> bool:
+        return self._available
+
+    @property
+    def unavailable_reason(self) -> str:
+        """Why the circuit opened ('' while available)."""
+        return self._unavailable_reason
+
+    @property
+    def json_mode(self) -> bool:
+        """Whether ``response_format`` is still being sent (False after a server rejected it)."""
+        return self._json_mode
+
+    def __repr__(self) -> str:
+        return (
+            f"OpenAIBackend(model={self.model!r}, base_url={_public_url(self.base_url)!r}, available={self._available})"
+        )
+
+    def scrub(self, text: str) -> str:
+        """``text`` with the API key and anything key-like replaced by ``[REDACTED]``."""
+        if not text:
+            return text
+        key = self.__api_key
+        if key and key != DUMMY_API_KEY and len(key) >= 4:
+            text = text.replace(key, _REDACTED)
+        return _KEYLIKE.sub(_REDACTED, text)
+
+    # ----- budget / circuit ---------------------------------------------------------------------
+    def budget_exceeded(self) -> str | None:
+        """A reason string once the token or cost budget is spent, else None."""
+        u, c = self._usage, self.config
+        if c.max_tokens_total is not None and u.tokens_total >= c.max_tokens_total:
+            return f"budget exceeded: {u.tokens_total} tokens used of max_tokens_total={c.max_tokens_total}"
+        if c.max_cost_usd is not None and u.cost_usd >= c.max_cost_usd:
+            return f"budget exceeded: ${u.cost_usd:.4f} spent of max_cost_usd=${c.max_cost_usd:.4f}"
+        return None
+
+    def reset_circuit(self) -> None:
+        """Mark the backend available again (e.g. after the operator fixed the endpoint)."""
+        with self._lock:
+            self._available = True
+            self._consecutive_failures = 0
+            self._unavailable_reason = ""
+
+    def _record_outcome(self, ok: bool, error: str = "", fatal: bool = False) -> None:
+        with self._lock:
+            if ok:
+                self._consecutive_failures = 0
+                return
+            self._consecutive_failures += 1
+            n = self._consecutive_failures
+            if self._available and (fatal or n >= self.config.failure_threshold):
+                self._available = False
+                why = (
+                    "a non-retryable error"
+                    if fatal and n < self.config.failure_threshold
+                    else (f"{n} consecutive failed calls")
+                )
+                self._unavailable_reason = f"{why} (last: {error})"
+                log.warning(
+                    "LLM BACKEND UNAVAILABLE: %s marked unavailable after %s; the agent falls back "
+                    "to GA mutation for the rest of the run",
+                    self.label,
+                    self._unavailable_reason,
+                )
+
+    # ----- the call -----------------------------------------------------------------------------
+    def _get_client(self) -> Any:
+        if self._client is None:
+            try:
+                import openai
+            except ImportError as exc:  # pragma: no cover - openai is a declared dependency
+                raise LLMConfigError("the openai backend needs the 'openai' package: pip install openai") from exc
+            self._client = openai.OpenAI(
+                api_key=self.__api_key, base_url=self.base_url, max_retries=0, timeout=self.config.timeout_s
+            )
+        return self._client
+
+    def _refusal(self, req: LLMRequest, kind: str, message: str) -> LLMResponse:
+        return LLMResponse(text="", error=message, error_kind=kind, model=self._model_for(req), attempts=0)
+
+    def _model_for(self, req: LLMRequest) -> str:
+        return str(req.params.get("model") or self.model)
+
+    def _messages(self, prompt: str, json_mode: bool) -> list[dict[str, str]]:
+        msgs: list[dict[str, str]] = []
+        system = self.config.system_prompt
+        if system is None and json_mode and "json" not in prompt.lower():
+            system = "Answer with a single JSON object."
+        if system:
+            msgs.append({"role": "system", "content": system})
+        msgs.append({"role": "user", "content": prompt})
+        return msgs
+
+    def _complete(self, req: LLMRequest) -> LLMResponse:
+        with self._lock:
+            if not self._available:
+                return self._refusal(req, ERR_UNAVAILABLE, f"LLM backend unavailable: {self._unavailable_reason}")
+            over = self.budget_exceeded()
+        if over:
+            return self._refusal(req, ERR_BUDGET, over)
+
+        client = self._get_client()  # raises LLMConfigError when the package is missing
+        import openai
+
+        model = self._model_for(req)
+        temperature = req.params.get("temperature", self.config.temperature)
+        max_tokens = req.params.get("max_tokens", self.config.max_tokens)
+        opts = {
+            "json": self._json_mode,
+            "temperature": self._send_temperature,
+            "token_param": self._token_param,
+        }
+        t0 = time.perf_counter()
+        sent = retries = adaptations = 0
+        error = kind = ""
+        fatal = False
+        while True:
+            kwargs: dict[str, Any] = {
+                "model": model,
+                "messages": self._messages(req.prompt, opts["json"]),
+                "timeout": self.config.timeout_s,
+            }
+            if temperature is not None and opts["temperature"]:
+                kwargs["temperature"] = float(temperature)
+            if max_tokens:
+                kwargs[str(opts["token_param"])] = int(max_tokens)
+            if opts["json"]:
+                kwargs["response_format"] = {"type": "json_object"}
+            retry_after: float | None = None
+            sent += 1
+            try:
+                completion = client.chat.completions.create(**kwargs)
+            except openai.APIStatusError as exc:
+                status = int(exc.status_code)
+                msg = self.scrub(str(getattr(exc, "message", "") or exc))
+                if status == 400 and adaptations < _MAX_ADAPTATIONS and self._adapt(opts, msg, kwargs):
+                    adaptations += 1
+                    log.info("%s: server rejected a parameter (%s); retrying without it", self.label, msg[:200])
+                    continue
+                error, kind = f"HTTP {status} from the server: {msg}", ERR_HTTP
+                retryable = status in _RETRYABLE_STATUS or status >= 500
+                fatal = status in _FATAL_STATUS
+                retry_after = parse_retry_after(getattr(exc.response, "headers", None))
+            except openai.APITimeoutError:
+                error, kind, retryable = f"timed out after {self.config.timeout_s:g}s", ERR_TIMEOUT, True
+            except openai.APIConnectionError as exc:
+                cause = exc.__cause__ or exc
+                error = self.scrub(f"connection error: {type(cause).__name__}: {cause}")
+                kind, retryable = ERR_CONNECTION, True
+            except openai.OpenAIError as exc:
+                error, kind, retryable = self.scrub(f"{type(exc).__name__}: {exc}"), ERR_HTTP, False
+            else:
+                return self._success(req, completion, model, opts, sent, time.perf_counter() - t0)
+            if not retryable or retries >= self.config.max_retries:
+                break
+            retries += 1
+            delay = self._delay(retries, retry_after)
+            log.info("%s: %s; retry %d/%d in %.2fs", self.label, error, retries, self.config.max_retries, delay)
+            self._sleep(delay)
+        if retries:
+            error = f"{error} (after {retries} retries)"
+        self._record_outcome(False, error, fatal)
+        return LLMResponse(
+            text="",
+            error=error,
+            error_kind=kind,
+            model=model,
+            attempts=sent,
+            latency_s=time.perf_counter() - t0,
+            tokens_in=0,
+        )
+
+    @staticmethod
+    def _adapt(opts: dict[str, Any], msg: str, sent: Mapping[str, Any]) -> bool:
+        """Change one request option after a 400 naming it; False when there is nothing left to try."""
+        low = msg.lower()
+        param = str(opts["token_param"])
+        if param in sent and param in low:
+            opts["token_param"] = "max_tokens" if param == "max_completion_tokens" else "max_completion_tokens"
+            return True
+        if "temperature" in sent and "temperature" in low:
+            opts["temperature"] = False
+            return True
+        if opts["json"]:  # 'response_format' named, or an unexplained 400 while JSON mode is on
+            opts["json"] = False
+            return True
+        return False
+
+    def _delay(self, retry: int, retry_after: float | None) -> float:
+        c = self.config
+        if retry_after is not None:
+            return min(retry_after, c.retry_after_max_s)
+        base = min(c.backoff_max_s, c.backoff_base_s * 2 ** (retry - 1))
+        with self._lock:
+            return base * (1.0 + c.jitter * self._rng.random())
+
+    def _success(
+        self, req: LLMRequest, completion: Any, model: str, opts: dict[str, Any], sent: int, latency: float
+    ) -> LLMResponse:
+        choices = getattr(completion, "choices", None) or []
+        text = ""
+        finish = None
+        if choices:
+            msg = getattr(choices[0], "message", None)
+            text = (getattr(msg, "content", None) or "") if msg is not None else ""
+            finish = getattr(choices[0], "finish_reason", None)
+        usage = getattr(completion, "usage", None)
+        tokens_in = int(getattr(usage, "prompt_tokens", 0) or 0) or len(req.prompt) // 4
+        tokens_out = int(getattr(usage, "completion_tokens", 0) or 0) or len(text) // 4
+        cost = tokens_in / 1000.0 * self.config.price_in_per_1k + tokens_out / 1000.0 * self.config.price_out_per_1k
+        served_model = str(getattr(completion, "model", "") or model)
+        with self._lock:  # remember what the server accepted
+            if opts["json"] != self._json_mode:
+                log.warning("%s rejects response_format=json_object; sending plain requests from now on", self.label)
+            self._json_mode = bool(opts["json"])
+            self._send_temperature = bool(opts["temperature"])
+            self._token_param = str(opts["token_param"])
+        if not text.strip():
+            error = "empty response content" + (f" (finish_reason={finish})" if finish else "")
+            self._record_outcome(False, error)
+            return LLMResponse(
+                text="",
+                tokens_in=tokens_in,
+                tokens_out=tokens_out,
+                latency_s=latency,
+                error=error,
+                error_kind=ERR_EMPTY,
+                model=served_model,
+                attempts=sent,
+                cost_usd=cost,
+            )
+        self._record_outcome(True)
+        return LLMResponse(
+            text=text,
+            tokens_in=tokens_in,
+            tokens_out=tokens_out,
+            latency_s=latency,
+            model=served_model,
+            attempts=sent,
+            cost_usd=cost,
+        )
+
+    # ----- state --------------------------------------------------------------------------------
+    def state_dict(self) -> dict[str, Any]:
+        """JSON-able usage / circuit / adaptation state (so a resumed run keeps its budget)."""
+        with self._lock:
+            return {
+                "usage": self.usage().to_dict(),
+                "consecutive_failures": self._consecutive_failures,
+                "available": self._available,
+                "unavailable_reason": self._unavailable_reason,
+                "json_mode": self._json_mode,
+                "send_temperature": self._send_temperature,
+                "token_param": self._token_param,
+            }
+
+    def load_state_dict(self, state: Mapping[str, Any]) -> None:
+        with self._lock:
+            u = dict(state.get("usage", {}))
+            u.pop("tokens_total", None)
+            with self._usage_lock:
+                self._usage = LLMUsage(**u)
+            self._consecutive_failures = int(state.get("consecutive_failures", 0))
+            self._available = bool(state.get("available", True))
+            self._unavailable_reason = str(state.get("unavailable_reason", ""))
+            self._json_mode = bool(state.get("json_mode", self.config.json_mode))
+            self._send_temperature = bool(state.get("send_temperature", True))
+            self._token_param = str(state.get("token_param", self._token_param))

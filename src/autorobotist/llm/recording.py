@@ -1,0 +1,272 @@
+"""Record every request/response of a backend, and replay a run from those records.
+
+:class:`RecordingBackend` wraps any backend and hands one JSON-able record per call to an injected
+``sink(record)`` (the run store provides it; :class:`JsonlSink` appends to a file).
+:class:`ReplayBackend` answers from records, matching by (operation, prompt sha256) in recording
+order, so a replayed run with the same prompts receives exactly the same texts.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import threading
+import time
+from collections import deque
+from collections.abc import Callable, Iterable, Mapping
+from pathlib import Path
+from typing import Any
+
+from autorobotist.llm.base import (
+    ERR_REPLAY_MISS,
+    LLMBackend,
+    LLMConfigError,
+    LLMReplayMiss,
+    LLMRequest,
+    LLMResponse,
+    LLMUsage,
+    sha256_text,
+)
+
+#: File a run folder keeps its records in (``replay:runs/NAME`` reads ``runs/NAME/llm_records.jsonl``).
+RECORDS_FILENAME = "llm_records.jsonl"
+#: Keys of every record (the run store may add its own).
+RECORD_KEYS: tuple[str, ...] = (
+    "seq", "request_id", "operation", "prompt", "prompt_sha256", "params", "text", "tokens_in",
+    "tokens_out", "latency_s", "cost_usd", "error", "error_kind", "backend", "model",
+    "is_language_model", "attempts", "time",
+)  # fmt: skip
+_SECRET_PARAM = re.compile(r"key|secret|token$|authorization|password", re.IGNORECASE)
+_SAFE_PARAMS = {"model", "temperature", "max_tokens", "max_completion_tokens", "top_p", "seed"}
+
+Sink = Callable[[dict[str, Any]], None]
+
+
+def _scrub(value: str, secrets: Iterable[str]) -> str:
+    for s in secrets:
+        if s:
+            value = value.replace(s, "[REDACTED]")
+    return value
+
+
+class RecordingBackend(LLMBackend):
+    """Pass-through wrapper that sends one record per call to ``sink``.
+
+    Records hold the keys of :data:`RECORD_KEYS`; ``params`` keeps only sampling parameters, and any
+    occurrence of OPENAI_API_KEY (read from ``env``) in text fields is replaced by ``[REDACTED]``.
+    ``start_seq`` continues numbering in a resumed run.  Exceptions raised by ``sink`` propagate.
+    """
+
+    name = "recording"
+
+    def __init__(
+        self,
+        inner: LLMBackend,
+        sink: Sink,
+        *,
+        start_seq: int = 0,
+        env: Mapping[str, str] | None = None,
+    ) -> None:
+        super().__init__()
+        self.inner = inner
+        self.sink = sink
+        self._seq = start_seq
+        self._seq_lock = threading.Lock()
+        env = os.environ if env is None else env
+        key = env.get("OPENAI_API_KEY", "").strip()
+        self._secrets = [key] if len(key) >= 8 else []
+
+    @property
+    def label(self) -> str:
+        return self.inner.label
+
+    @property
+    def is_language_model(self) -> bool:  # type: ignore[override]
+        return self.inner.is_language_model
+
+    @property
+    def available(self) -> bool:
+        return self.inner.available
+
+    @property
+    def next_seq(self) -> int:
+        return self._seq
+
+    def complete(self, req: LLMRequest) -> LLMResponse:
+        resp = self.inner.complete(req)
+        with self._seq_lock:
+            seq = self._seq
+            self._seq += 1
+        params = {k: v for k, v in (req.params or {}).items() if k in _SAFE_PARAMS or not _SECRET_PARAM.search(k)}
+        record: dict[str, Any] = {
+            "seq": seq,
+            "request_id": req.request_id,
+            "operation": req.operation,
+            "prompt": _scrub(req.prompt, self._secrets),
+            "prompt_sha256": req.prompt_sha256,
+            "params": params,
+            "text": _scrub(resp.text, self._secrets),
+            "tokens_in": resp.tokens_in,
+            "tokens_out": resp.tokens_out,
+            "latency_s": resp.latency_s,
+            "cost_usd": resp.cost_usd,
+            "error": _scrub(resp.error, self._secrets) if resp.error is not None else None,
+            "error_kind": resp.error_kind,
+            "backend": resp.backend or self.inner.label,
+            "model": resp.model,
+            "is_language_model": self.inner.is_language_model,
+            "attempts": resp.attempts,
+            "time": time.time(),
+        }
+        self.sink(record)
+        return resp
+
+    def _complete(self, req: LLMRequest) -> LLMResponse:  # pragma: no cover - complete() is overridden
+        return self.inner.complete(req)
+
+    def usage(self) -> LLMUsage:
+        return self.inner.usage()
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"next_seq": self._seq}
+
+    def load_state_dict(self, state: Mapping[str, Any]) -> None:
+        self._seq = int(state.get("next_seq", self._seq))
+
+    def __repr__(self) -> str:
+        return f"RecordingBackend({self.inner!r})"
+
+
+class JsonlSink:
+    """A sink appending one JSON line per record to ``path`` (flushed per record)."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+
+    def __call__(self, record: dict[str, Any]) -> None:
+        with self.path.open("a", encoding="utf-8") as fh:
+            fh.write(json.dumps(record, ensure_ascii=False) + "\n")
+
+
+def load_records(source: str | Path) -> list[dict[str, Any]]:
+    """Records from a JSONL file, or from ``<folder>/llm_records.jsonl`` when ``source`` is a folder."""
+    p = Path(source)
+    if p.is_dir():
+        p = p / RECORDS_FILENAME
+    if not p.is_file():
+        raise LLMConfigError(f"no LLM records at {p}: expected a JSONL file or a run folder holding {RECORDS_FILENAME}")
+    out: list[dict[str, Any]] = []
+    with p.open(encoding="utf-8") as fh:
+        for lineno, line in enumerate(fh, 1):
+            if not line.strip():
+                continue
+            try:
+                rec = json.loads(line)
+            except json.JSONDecodeError as exc:
+                raise LLMConfigError(f"{p}:{lineno}: not a JSON record ({exc.msg})") from exc
+            if not isinstance(rec, dict):
+                raise LLMConfigError(f"{p}:{lineno}: a record must be a JSON object")
+            out.append(rec)
+    return out
+
+
+class ReplayBackend(LLMBackend):
+    """Answers from recorded responses: one queue per (operation, prompt sha256), in ``seq`` order.
+
+    Recorded errors are replayed too, so the agent takes the same fallback paths.  A request with no
+    recorded answer left returns an ``error_kind="replay_miss"`` response, or raises
+    :class:`LLMReplayMiss` when ``strict``.  ``records`` is a list of dicts or a path (see
+    :func:`load_records`).
+    """
+
+    name = "replay"
+
+    def __init__(
+        self,
+        records: Iterable[Mapping[str, Any]] | str | Path,
+        *,
+        strict: bool = False,
+        source: str | None = None,
+    ) -> None:
+        super().__init__()
+        if isinstance(records, (str, Path)):
+            source = source or str(records)
+            records = load_records(records)
+        recs = [dict(r) for r in records]
+        for i, r in enumerate(recs):
+            if "operation" not in r or not ("prompt_sha256" in r or "prompt" in r):
+                raise LLMConfigError(f"record {i} lacks 'operation' and 'prompt_sha256'/'prompt'")
+        recs.sort(key=lambda r: (r.get("seq") is None, r.get("seq", 0)))
+        self.strict = strict
+        self.source = source or "records"
+        self._queues: dict[tuple[str, str], deque[dict[str, Any]]] = {}
+        for r in recs:
+            sha = r.get("prompt_sha256") or sha256_text(str(r["prompt"]))
+            self._queues.setdefault((str(r["operation"]), sha), deque()).append(r)
+        self._n_records = len(recs)
+        self._consumed: dict[str, int] = {}
+        self._lock = threading.Lock()
+        flags = [bool(r.get("is_language_model", True)) for r in recs]
+        self._is_lm = any(flags)
+        self._recorded_label = next((str(r["backend"]) for r in recs if r.get("backend")), "unknown backend")
+
+    @property
+    def is_language_model(self) -> bool:  # type: ignore[override]
+        return self._is_lm
+
+    @property
+    def label(self) -> str:
+        return f"replay of {self._recorded_label} ({self.source})"
+
+    @property
+    def remaining(self) -> int:
+        """Recorded responses not yet replayed."""
+        with self._lock:
+            return sum(len(q) for q in self._queues.values())
+
+    def _complete(self, req: LLMRequest) -> LLMResponse:
+        t0 = time.perf_counter()
+        sha = req.prompt_sha256
+        with self._lock:
+            q = self._queues.get((req.operation, sha))
+            rec = q.popleft() if q else None
+            if rec is not None:
+                key = f"{req.operation}:{sha}"
+                self._consumed[key] = self._consumed.get(key, 0) + 1
+        if rec is None:
+            msg = f"no recorded response for operation {req.operation} (prompt sha256 {sha[:16]}...) in {self.source}"
+            if self.strict:
+                raise LLMReplayMiss(msg)
+            return LLMResponse(text="", error=msg, error_kind=ERR_REPLAY_MISS, latency_s=time.perf_counter() - t0)
+        return LLMResponse(
+            text=str(rec.get("text") or ""),
+            tokens_in=int(rec.get("tokens_in") or 0),
+            tokens_out=int(rec.get("tokens_out") or 0),
+            latency_s=float(rec.get("latency_s") or 0.0),
+            error=rec.get("error"),
+            error_kind=rec.get("error_kind"),
+            model=str(rec.get("model") or ""),
+            cost_usd=float(rec.get("cost_usd") or 0.0),
+        )
+
+    def state_dict(self) -> dict[str, Any]:
+        """How many records of each ``operation:sha256`` key were consumed (to resume a replay)."""
+        with self._lock:
+            return {"consumed": dict(self._consumed)}
+
+    def load_state_dict(self, state: Mapping[str, Any]) -> None:
+        """Skip the records a previous (interrupted) replay already consumed."""
+        with self._lock:
+            for key, n in dict(state.get("consumed", {})).items():
+                op, _, sha = str(key).partition(":")
+                q = self._queues.get((op, sha), deque())
+                done = self._consumed.get(key, 0)
+                for _ in range(max(0, int(n) - done)):
+                    if q:
+                        q.popleft()
+                self._consumed[key] = max(done, int(n))
+
+    def __repr__(self) -> str:
+        return f"ReplayBackend(source={self.source!r}, records={self._n_records}, strict={self.strict})"

@@ -1,0 +1,561 @@
+"""The Auto-Robotist agent as an ask/tell searcher (paper §3, Appendix A/B).
+
+Per generation (defaults from Appendix B):
+
+``ask``
+  - cold start (generation 0): one ``propose_init`` call asks for ``pop_size`` diverse designs;
+    whatever the answer does not deliver (missing, invalid, duplicate) is filled by random sampling;
+  - afterwards: ``path_a`` = 15 skill-conditioned LLM mutations (Path A) spread over the ``elite_k`` =
+    5 best bodies so far, one ``propose`` call per elite parent, one sampled skill per slot (weights
+    of eq. 1); ``pop_size − path_a`` = 10 GA mutations of elite parents (Path B).  Every child is
+    validated; local unambiguous problems are repaired; anything else (unparseable output, wrong
+    shape, duplicate, missing slot, unknown skill) becomes a GA mutation of the same parent, with the
+    reason recorded in the candidate's ``meta``.
+
+``tell``
+  - each evaluated child becomes an L3 observation (gain = child − parent fitness);
+  - **Attribute**: one ``attribute`` call routes the generation's observations to at most one skill by
+    L1, or to the unassigned pool; a child that targeted a rule of the skill it is routed to updates
+    that rule's running mean gain (eq. 2);
+  - **Add**: at most one new L1 per generation from the top-6 / bottom-6 contrast, candidates with
+    gain > 0 only; born with empty L2/L3;
+  - **re-attribution** of the unassigned pool once it holds 30 unreviewed observations;
+  - **Diagnose**: per skill with rule-free observations, one ``diagnose`` call (match / new positive or
+    negative leaf / no_leaf, reconsidered up to 3 times; standalone leaves need ≥ 2 observations;
+    rule text with coordinates or row/column indices is rejected);
+  - **Merge**: one ``merge`` call per task family with ≥ 2 skills.
+
+The LLM backend is injected; this module never builds a client.  When the backend is unavailable
+(circuit open, budget spent) every Path A slot degrades to a GA mutation and a loud warning is
+printed once; the run goes on.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from autorobotist.design.body import Body
+from autorobotist.design.ops import MAX_ATTEMPTS, MUTATION_RATE, MutationFailed, mutate, sample_body
+from autorobotist.search.base import Candidate, Evaluated, Searcher, SearchExhausted, restore_rng, rng_state
+from autorobotist.search.loop import Observer
+from autorobotist.skills import parse as P
+from autorobotist.skills.library import SkillLibrary, json_text
+from autorobotist.skills.prompts import render_operation
+
+OFFLINE_LABEL = "offline heuristic — no language model"
+
+
+@dataclass
+class AgentConfig:
+    """The agent's hyperparameters (paper Appendix B defaults) and ablation switches (Appendix C)."""
+
+    size: int = 5
+    """Grid side n."""
+    pop_size: int = 25
+    """Designs per generation."""
+    path_a: int = 15
+    """Skill-conditioned LLM slots per generation (the rest are GA mutations)."""
+    elite_k: int = 5
+    """Elite pool size: the parents of Path A and Path B."""
+    mutation_range: tuple[int, int] | None = None
+    """Voxels an LLM mutation should change; None = (1, 3) at 5×5 and (1, 10) at 10×10."""
+    temperature: float = 1.0
+    """LLM sampling temperature."""
+    model: str | None = None
+    """Model name sent with each request (None: the backend's default)."""
+    delta_max: float = 2.0
+    """Saturation cap δ_max of the skill weight (eq. 1)."""
+    reattribution_threshold: int = 30
+    """Unassigned-pool size that triggers re-attribution."""
+    add_contrast: int = 6
+    """Top-k / bottom-k designs shown to Add."""
+    history_limit: int = 12
+    """Exact-parent history entries shown per parent (most recent first)."""
+    diagnose_limit: int = 12
+    """Rule-free observations per Diagnose call (the rest wait for the next generation)."""
+    no_diagnose: bool = False
+    """Ablation A1: skip Diagnose (L2 rules never form or update)."""
+    no_merge: bool = False
+    """Ablation A2: skip Merge."""
+    pure_llm: bool = False
+    """Ablation A3: all slots are Path A (no GA mutations)."""
+    no_l2l3: bool = False
+    """Ablation A4: propose prompts without L2 rules and L3 evidence (history)."""
+    prior_only_generations: int = 5
+    """Transfer: generations that retrieve only imported skills."""
+    elite_inject: int = 5
+    """Transfer: source elite bodies shown as references / injected."""
+    reference: bool = False
+    """Transfer: show source elites in the propose prompt."""
+    mutation_rate: float = MUTATION_RATE
+    """Path B / fallback GA mutation rate."""
+
+    def __post_init__(self) -> None:
+        if self.mutation_range is None:
+            self.mutation_range = (1, 3) if self.size <= 5 else (1, 10)
+        self.mutation_range = (int(self.mutation_range[0]), int(self.mutation_range[1]))
+        if not 0 <= self.path_a <= self.pop_size:
+            raise ValueError(f"path_a must be in 0..pop_size ({self.pop_size}), got {self.path_a}")
+        if self.elite_k < 1:
+            raise ValueError(f"elite_k must be >= 1, got {self.elite_k}")
+
+
+@dataclass
+class Transfer:
+    """Cross-scale / same-scale transfer context (paper §3.6)."""
+
+    source_exp: str
+    source_grid: int
+    elites: list[dict[str, Any]] = field(default_factory=list)
+    """The source run's best bodies: ``{"body", "fitness"}``."""
+
+
+class AutoRobotist(Searcher):
+    """The skill-library agent. ``llm`` is any :class:`autorobotist.llm.LLMBackend`."""
+
+    name = "auto"
+
+    def __init__(self, config: AgentConfig, budget: int, rng: np.random.Generator, llm: Any, task: str,
+                 task_desc: str = "", library: SkillLibrary | None = None, transfer: Transfer | None = None,
+                 warn: Callable[[str], None] | None = None):
+        super().__init__(budget)
+        self.config = config
+        self.rng = rng
+        self.llm = llm
+        self.task = task
+        self.task_desc = task_desc or task
+        self.library = library or SkillLibrary()
+        self.transfer = transfer
+        self.warn = warn or (lambda msg: print(f"WARNING: {msg}", file=sys.stderr))
+        self.archive: dict[str, dict[str, Any]] = {}
+        self.seen: set[str] = set()
+        self.history: dict[str, list[dict[str, Any]]] = {}
+        self.degraded = False
+        self.llm_calls: dict[str, int] = {}
+        self.observers: list[Observer] = []
+
+    # ----- LLM plumbing -------------------------------------------------------------------
+    def _call(self, operation: str, context: dict[str, Any]) -> str | None:
+        """Render, send, and return the answer text (None when the backend failed or is down)."""
+        from autorobotist.llm.base import LLMRequest
+
+        if not self.llm.available:
+            if not self.degraded:
+                self.degraded = True
+                self.warn(f"LLM backend {self.llm.label!r} is unavailable: Path A slots and library updates "
+                          "fall back to GA mutation for the rest of the run")
+                self.library.note_rejections("llm", ["backend unavailable: degraded to GA path"], self.generation)
+            return None
+        prompt = render_operation(operation, context, no_l2l3=self.config.no_l2l3 and operation == "propose")
+        params: dict[str, Any] = {"temperature": self.config.temperature}
+        if self.config.model:
+            params["model"] = self.config.model
+        self.llm_calls[operation] = self.llm_calls.get(operation, 0) + 1
+        resp = self.llm.complete(LLMRequest(operation, prompt, context, params))
+        if resp.error:
+            self.library.note_rejections(operation, [f"LLM error: {resp.error}"], self.generation)
+            return None
+        return resp.text
+
+    # ----- helpers ------------------------------------------------------------------------
+    def _remaining(self) -> int:
+        return self.budget - self.evaluations
+
+    def elites(self) -> list[dict[str, Any]]:
+        """The ``elite_k`` best evaluated bodies (ties: earlier evaluation first)."""
+        ok = [r for r in self.archive.values() if r["fitness"] is not None]
+        ok.sort(key=lambda r: (-r["fitness"], r["eval_index"]))
+        return ok[: self.config.elite_k]
+
+    def _ga_child(self, parent: dict[str, Any], meta: dict[str, Any], origin: str) -> Candidate:
+        pbody = Body.from_list(parent["body"])
+        for rate in (self.config.mutation_rate, 0.2, 0.35, 0.5):
+            try:
+                child = mutate(pbody, self.rng, rate, MAX_ATTEMPTS, exclude=self.seen)
+            except MutationFailed:
+                continue
+            self.seen.add(child.hash)
+            return Candidate(child, parent["hash"], origin, {**meta, "mutation_rate": rate})
+        raise SearchExhausted(f"no new feasible mutation of elite {parent['hash']} even at rate 0.5")
+
+    def _skills(self) -> list[Any]:
+        prior_only = self.transfer is not None and self.generation <= self.config.prior_only_generations
+        return self.library.retrieve(self.task, self.config.size, imported_only=prior_only)
+
+    # ----- ask ----------------------------------------------------------------------------
+    def ask(self) -> list[Candidate]:
+        if self.done:
+            return []
+        n = min(self.config.pop_size, self._remaining())
+        if not self.archive:
+            return self._cold_start(n)
+        elites = self.elites()
+        if not elites:
+            raise SearchExhausted("no successfully evaluated body to mutate: every evaluation failed")
+        n_a = n if self.config.pure_llm else min(n, round(n * self.config.path_a / self.config.pop_size))
+        out: list[Candidate] = []
+        # Path A: slots round-robin over the elites, one propose call per parent
+        per_parent: dict[int, list[int]] = {}
+        for slot in range(n_a):
+            per_parent.setdefault(slot % len(elites), []).append(slot)
+        skills = self._skills()
+        for pi, slots in per_parent.items():
+            out += self._propose_for(elites[pi], len(slots), skills)
+        # Path B: GA mutations of uniformly drawn elites
+        for _ in range(n - n_a):
+            parent = elites[int(self.rng.integers(len(elites)))]
+            out.append(self._ga_child(parent, {"path": "B"}, "mutation"))
+        return out
+
+    def _cold_start(self, n: int) -> list[Candidate]:
+        ctx = {"task": self.task, "task_desc": self.task_desc, "grid_size": self.config.size, "n_designs": n}
+        text = self._call("propose_init", ctx)
+        out: list[Candidate] = []
+        reasons: list[str] = []
+        if text is not None:
+            try:
+                res = P.vet_proposals(P.parse_propose_init(text, n, self.config.size), self.config.size, self.seen)
+                reasons = list(res.rejected)
+                for d in res.designs:
+                    self.seen.add(d.body.hash)
+                    out.append(Candidate(d.body, None, "llm_init",
+                                         {"path": "init", "slot": d.slot_index, "reasoning": d.reasoning[:500],
+                                          "notes": d.notes}))
+            except P.ParseError as exc:
+                reasons = [f"propose_init answer unusable: {exc}"]
+        else:
+            reasons = ["no LLM answer"]
+        if reasons:
+            self.library.note_rejections("propose_init", reasons, self.generation)
+        while len(out) < n:
+            b = sample_body(self.config.size, self.rng)
+            if b.hash in self.seen:
+                continue
+            self.seen.add(b.hash)
+            out.append(Candidate(b, None, "init", {"path": "init", "fallback": "filled by random sampling"}))
+        return out
+
+    def _propose_for(self, parent: dict[str, Any], n_slots: int, skills: list[Any]) -> list[Candidate]:
+        pbody = Body.from_list(parent["body"])
+        assigned = self.library.sample(skills, self.rng, n_slots) if skills else [None] * n_slots
+        slot_views = []
+        for i, s in enumerate(assigned):
+            slot_views.append(s.slot_view(i) if s is not None else
+                              {"slot_index": i, "skill_id": None, "l1": None, "leaves": []})
+        hist = list(reversed(self.history.get(parent["hash"], [])))[: self.config.history_limit]
+        ctx: dict[str, Any] = {
+            "task": self.task, "task_desc": self.task_desc, "grid_size": self.config.size, "n_designs": n_slots,
+            "mutation_range": list(self.config.mutation_range), "parent_body": parent["body"],
+            "parent_fitness": parent["fitness"], "slots": slot_views,
+            "history": [] if self.config.no_l2l3 else hist,
+            "reference_bodies": [], "transfer": None,
+        }
+        if self.transfer is not None:
+            mode = "same_grid" if self.transfer.source_grid == self.config.size else "cross_grid"
+            ctx["transfer"] = {"mode": mode, "source_grid": self.transfer.source_grid,
+                               "source_exp": self.transfer.source_exp}
+            if self.config.reference:
+                ctx["reference_bodies"] = self.transfer.elites[: self.config.elite_inject]
+        text = self._call("propose", ctx)
+        slot_skills = {i: (s.skill_id if s is not None else None) for i, s in enumerate(assigned)}
+        results: dict[int, P.SlotResult] = {}
+        failure = "no LLM answer"
+        if text is not None:
+            try:
+                parsed = P.parse_propose(text, n_slots, self.config.size, self.library.known_leaves(), slot_skills)
+                vetted = P.vet_proposals(parsed, self.config.size, self.seen, parent["hash"])
+                results = {s.slot_index: s for s in vetted.slots}
+                if vetted.rejected:
+                    self.library.note_rejections("propose", vetted.rejected, self.generation, parent=parent["hash"])
+            except P.ParseError as exc:
+                failure = f"propose answer unusable: {exc}"
+                self.library.note_rejections("propose", [failure], self.generation, parent=parent["hash"])
+        out: list[Candidate] = []
+        for i in range(n_slots):
+            base = {"path": "A", "slot": i, "assigned_skill": slot_skills[i]}
+            r = results.get(i)
+            if r is not None and r.design is not None:
+                d = r.design
+                self.seen.add(d.body.hash)
+                out.append(Candidate(d.body, parent["hash"], "llm", {
+                    **base, "skill": d.based_on_skill, "intended_leaf": d.intended_leaf_id,
+                    "reasoning": d.reasoning[:500], "notes": d.notes, "n_changed": len(pbody.diff(d.body)),
+                }))
+            else:
+                reason = r.reason if r is not None and r.reason else failure
+                out.append(self._ga_child(parent, {**base, "fallback": reason}, "fallback"))
+        return out
+
+    # ----- tell ---------------------------------------------------------------------------
+    def tell(self, results: list[Evaluated]) -> None:
+        gen = self.generation
+        lib = self.library
+        new_obs = []
+        for r in results:
+            c = r.candidate
+            h = c.body.hash
+            self.seen.add(h)
+            self.archive[h] = {"body": c.body.to_list(), "hash": h, "fitness": r.fitness, "parent": c.parent,
+                               "eval_index": r.eval_index, "generation": gen, "origin": c.origin}
+            parent = self.archive.get(c.parent) if c.parent else None
+            if parent is not None:
+                self.history.setdefault(c.parent, []).append({
+                    "child_body": c.body.to_list(), "child_fitness": r.fitness,
+                    "voxel_diff": [list(d) for d in Body.from_list(parent["body"]).diff(c.body)],
+                })
+            if not r.ok:
+                lib.note_rejections("observe", [f"evaluation {r.eval_index} failed: {r.error}"], gen)
+                continue
+            path = c.meta.get("path", "B")
+            obs = lib.new_observation(
+                c.body, self.task, self.config.size, r.fitness,
+                parent_body=parent["body"] if parent else None,
+                parent_fitness=parent["fitness"] if parent else None,
+                proposed_skill=c.meta.get("skill") if c.origin == "llm" else None,
+                intended_leaf=c.meta.get("intended_leaf") if c.origin == "llm" else None,
+                path=path if path in ("A", "B", "init") else "B", generation=gen, eval_index=r.eval_index,
+            )
+            new_obs.append(obs)
+        self._attribute(new_obs, gen)
+        self._add(new_obs, gen)
+        if lib.reattribution_due(self.config.reattribution_threshold):
+            self._reattribute(gen)
+        if not self.config.no_diagnose:
+            self._diagnose(new_obs, gen)
+        if not self.config.no_merge:
+            self._merge(gen)
+        self.evaluations += len(results)
+        self.generation += 1
+
+    def _attribute(self, obs: list[Any], gen: int) -> None:
+        lib = self.library
+        skills = self._skills()
+        if not obs:
+            return
+        if not skills:
+            for o in obs:
+                lib.attribute(o, None)
+            return
+        ctx = {"skills": [s.brief() for s in skills],
+               "designs": [{"local_index": i, "body": o.child_body} for i, o in enumerate(obs)]}
+        text = self._call("attribute", ctx)
+        res = None
+        if text is not None:
+            try:
+                res = P.parse_attribute(text, len(obs), [s.skill_id for s in skills])
+                lib.note_rejections("attribute", res.rejected, gen)
+            except P.ParseError as exc:
+                lib.note_rejections("attribute", [f"attribute answer unusable: {exc}"], gen)
+        for i, o in enumerate(obs):
+            sid = res.skill_for(i) if res is not None else None
+            skill = lib.attribute(o, sid)
+            if (skill is not None and o.intended_leaf and o.proposed_skill == skill.skill_id
+                    and o.intended_leaf in skill.leaf_ids()):
+                lib.update_targeted_leaf(skill, o.intended_leaf, o)
+
+    def _add(self, obs: list[Any], gen: int) -> None:
+        lib = self.library
+        ranked = sorted((o for o in obs if o.fitness is not None), key=lambda o: (-o.fitness, o.obs_id))
+        candidates = [o for o in ranked if o.gain is not None and o.gain > 0]
+        if not candidates:
+            return
+        k = self.config.add_contrast
+        high = candidates[:k]
+        low = [o for o in reversed(ranked) if o not in high][:k]
+        existing = [s.brief() for s in lib.retrieve(self.task)]
+        ctx = {"task": self.task, "high": [o.view() for o in high], "low": [o.view() for o in low],
+               "existing": existing}
+        text = self._call("add", ctx)
+        if text is None:
+            return
+        try:
+            decision = P.parse_add(text, list(lib.skills), {o.obs_id: o.gain for o in high}, task=self.task)
+        except P.ParseError as exc:
+            lib.note_rejections("add", [f"add answer unusable: {exc}"], gen)
+            return
+        lib.apply_add(decision, gen)
+
+    def _reattribute(self, gen: int) -> None:
+        lib = self.library
+        skills = self._skills()
+        if not skills or not lib.unassigned:
+            return
+        pool = list(lib.unassigned)
+        ctx = {"skills": [s.brief() for s in skills],
+               "designs": [{"local_index": i, "body": o.child_body} for i, o in enumerate(pool)]}
+        text = self._call("attribute", ctx)
+        if text is None:
+            return
+        try:
+            res = P.parse_attribute(text, len(pool), [s.skill_id for s in skills])
+        except P.ParseError as exc:
+            lib.note_rejections("reattribute", [f"attribute answer unusable: {exc}"], gen)
+            return
+        lib.apply_reattribution({o.obs_id: res.skill_for(i) for i, o in enumerate(pool)}, gen)
+
+    def _diagnose(self, new_obs: list[Any], gen: int) -> None:
+        lib = self.library
+        fits = [o.fitness for o in new_obs if o.fitness is not None]
+        gen_mean = float(np.mean(fits)) if fits else 0.0
+        gen_p25 = float(np.percentile(fits, 25)) if fits else 0.0
+        new_ids = {o.obs_id for o in new_obs}
+        for skill in list(lib.skills.values()):
+            if skill.skill_id not in lib.skills:
+                continue
+            pending = skill.pending_observations()[: self.config.diagnose_limit]
+            if not pending:
+                continue
+            ctx_obs = [o.view() for o in skill.observations if o.obs_id in new_ids and not o.pending][:12]
+            ctx = {"skill_id": skill.skill_id, "l1_condition": skill.l1.condition,
+                   "leaves": [lf.view() for lf in skill.leaves], "unassigned": [o.view() for o in pending],
+                   "context_obs": ctx_obs, "gen_mean": gen_mean, "gen_p25": gen_p25}
+            text = self._call("diagnose", ctx)
+            if text is None:
+                continue
+            try:
+                parsed = P.parse_diagnose(text, [o.obs_id for o in pending], skill.leaf_ids(),
+                                          [o["obs_id"] for o in ctx_obs],
+                                          {o.obs_id: o.gain for o in skill.observations})
+            except P.ParseError as exc:
+                lib.note_rejections("diagnose", [f"diagnose answer unusable: {exc}"], gen, skill_id=skill.skill_id)
+                continue
+            lib.apply_diagnosis(skill.skill_id, parsed, gen)
+
+    def _merge(self, gen: int) -> None:
+        lib = self.library
+        skills = lib.retrieve(self.task)
+        if len(skills) < 2:
+            return
+        text = self._call("merge", {"skills": [s.family_view() for s in skills]})
+        if text is None:
+            return
+        try:
+            parsed = P.parse_merge(text, [s.skill_id for s in skills])
+        except P.ParseError as exc:
+            lib.note_rejections("merge", [f"merge answer unusable: {exc}"], gen)
+            return
+        lib.apply_merge(parsed, gen)
+
+    # ----- reporting and state ------------------------------------------------------------
+    def population(self) -> list[dict[str, Any]]:
+        return [dict(r) for r in self.elites()]
+
+    def state_dict(self) -> dict[str, Any]:
+        cfg = asdict(self.config)
+        return {
+            "name": self.name, "config": cfg, "budget": self.budget, "evaluations": self.evaluations,
+            "generation": self.generation, "rng": rng_state(self.rng), "task": self.task,
+            "archive": self.archive, "seen": sorted(self.seen), "history": self.history,
+            "library": self.library.state_dict(), "degraded": self.degraded, "llm_calls": dict(self.llm_calls),
+            "transfer": asdict(self.transfer) if self.transfer else None,
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        if state.get("name") != self.name:
+            raise ValueError(f"state is for searcher {state.get('name')!r}, not {self.name!r}")
+        self.config = AgentConfig(**state["config"])
+        self.budget = int(state["budget"])
+        self.evaluations = int(state["evaluations"])
+        self.generation = int(state["generation"])
+        self.rng = restore_rng(state["rng"])
+        self.task = state["task"]
+        self.archive = {k: dict(v) for k, v in state["archive"].items()}
+        self.seen = set(state["seen"])
+        self.history = {k: list(v) for k, v in state["history"].items()}
+        self.library = SkillLibrary()
+        self.library.load_state_dict(state["library"])
+        self.degraded = bool(state.get("degraded", False))
+        self.llm_calls = dict(state.get("llm_calls", {}))
+        t = state.get("transfer")
+        self.transfer = Transfer(**t) if t else None
+
+
+class LibraryObserver(Observer):
+    """Writes the library after every generation: ``library.json`` and ``library/gen_NNNN.json``."""
+
+    def __init__(self, run_dir: Path):
+        self.dir = Path(run_dir)
+
+    def on_generation(self, generation: int, searcher: Searcher, evaluated: list[Evaluated]) -> None:
+        lib: SkillLibrary = searcher.library  # type: ignore[attr-defined]
+        snap = self.dir / "library"
+        snap.mkdir(parents=True, exist_ok=True)
+        text = json_text(lib.to_dict())
+        for path in (snap / f"gen_{generation:04d}.json", self.dir / "library.json"):
+            tmp = path.with_suffix(".json.tmp")
+            tmp.write_text(text + "\n")
+            tmp.replace(path)
+
+
+# ----- wiring ------------------------------------------------------------------------------------
+def prepare_context(cfg: Any, ctx: Any, announce: bool = True, resume_path: str | Path | None = None) -> None:
+    """Choose and build the LLM backend for an ``auto`` run and put it in ``ctx.llm``.
+
+    The spec (never a key) is stored in ``cfg.options["llm"]``; the default is ``openai:gpt-5.5`` when
+    OPENAI_API_KEY / OPENAI_BASE_URL is set, else the offline heuristic.
+    """
+    from autorobotist.llm.base import default_backend_spec, make_backend
+
+    spec = cfg.options.get("llm") or default_backend_spec()
+    cfg.options["llm"] = spec
+    if spec.startswith("replay:"):
+        from autorobotist.store.run import RunStore
+
+        def load(arg: str) -> list[dict[str, Any]]:
+            with RunStore.open(arg, readonly=True) as s:
+                return s.llm_records()
+
+        backend = make_backend(spec, records=load)
+    else:
+        backend = make_backend(spec)
+    ctx.llm = backend
+    if announce:
+        tag = "" if backend.is_language_model else "  [offline heuristic — no language model]"
+        print(f"LLM backend: {backend.label}{tag}", file=sys.stderr)
+
+
+def _build_auto(cfg: Any, rng: np.random.Generator, ctx: Any) -> Searcher:
+    from autorobotist.llm.recording import RecordingBackend
+    from autorobotist.tasks import get_task
+
+    if ctx.llm is None:
+        prepare_context(cfg, ctx, announce=False)
+    opts = dict(cfg.options)
+    known = set(AgentConfig.__dataclass_fields__)
+    agent_opts = {k: v for k, v in opts.items() if k in known}
+    acfg = AgentConfig(size=cfg.size, pop_size=cfg.pop_size, **agent_opts)
+    llm = ctx.llm
+    store = ctx.store
+    if store is not None:
+        start = len(store.llm_records())
+        holder: dict[str, Any] = {}
+
+        def sink(record: dict[str, Any]) -> None:
+            searcher = holder.get("s")
+            store.write_llm_record(record, searcher.generation if searcher else None)
+
+        llm = RecordingBackend(llm, sink, start_seq=start)
+        store.set_meta("llm_backend", opts.get("llm", ""))
+        store.set_meta("llm_label", llm.label)
+        store.set_meta("llm_is_language_model", "1" if llm.is_language_model else "0")
+    spec = get_task(cfg.task)
+    agent = AutoRobotist(acfg, cfg.budget, rng, llm, spec.name, spec.description)
+    if store is not None:
+        holder["s"] = agent
+        agent.observers.append(LibraryObserver(store.path))
+    return agent
+
+
+def _register() -> None:
+    from autorobotist.search.runner import SEARCHERS
+
+    SEARCHERS["auto"] = _build_auto
+
+
+_register()

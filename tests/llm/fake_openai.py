@@ -1,0 +1,183 @@
+"""A scripted, loopback-only fake of the OpenAI chat-completions endpoint for backend tests.
+
+``FakeOpenAI`` serves ``POST /v1/chat/completions`` on 127.0.0.1 (port 0) from a thread.  Each
+request takes the next behaviour of ``script`` (then ``default``):
+
+- ``"ok"`` / ``("ok", content)``: a normal completion (usage 11 prompt + 7 completion tokens)
+- ``("429", retry_after)``: rate limited, with a ``Retry-After`` header (seconds) when not None
+- ``"500"``: internal server error
+- ``"hang"``: no answer until ``hang_s`` passes or the server stops (bounded)
+- ``"prose"``: JSON wrapped in prose and a code fence
+- ``"empty"``: a completion whose content is the empty string
+- ``"401_echo_key"``: 401 whose message quotes the bearer token, as some servers do
+
+``reject_params`` makes the server answer 400 to any request carrying one of those body keys
+(e.g. ``{"response_format"}``), naming the parameter.
+"""
+
+from __future__ import annotations
+
+import json
+import socket
+import threading
+import time
+from collections import deque
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+from typing import Any
+
+Behaviour = str | tuple[str, Any]
+DEFAULT_CONTENT = '{"designs": []}'
+PROSE_CONTENT = 'Sure! Here is the answer:\n```json\n{"designs": []}\n```\nHope this helps.'
+
+
+def closed_port_url() -> str:
+    """A loopback base URL on which nothing listens (connection refused)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    return f"http://127.0.0.1:{port}/v1"
+
+
+class FakeOpenAI:
+    """Context manager running the fake server; ``requests`` lists what it received (lower-case headers)."""
+
+    def __init__(
+        self,
+        script: list[Behaviour] | None = None,
+        *,
+        default: Behaviour = "ok",
+        reject_params: set[str] | None = None,
+        hang_s: float = 5.0,
+    ) -> None:
+        self.script: deque[Behaviour] = deque(script or [])
+        self.default = default
+        self.reject_params = set(reject_params or ())
+        self.hang_s = hang_s
+        self.requests: list[dict[str, Any]] = []
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._server: ThreadingHTTPServer | None = None
+        self._thread: threading.Thread | None = None
+
+    # ----- lifecycle ------------------------------------------------------------------------------
+    def __enter__(self) -> FakeOpenAI:
+        self._server = ThreadingHTTPServer(("127.0.0.1", 0), self._handler_class())
+        self._server.daemon_threads = True
+        self._thread = threading.Thread(target=self._server.serve_forever, kwargs={"poll_interval": 0.05})
+        self._thread.daemon = True
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        assert self._server is not None and self._thread is not None
+        self._server.shutdown()
+        self._server.server_close()
+        self._thread.join(timeout=5)
+
+    @property
+    def base_url(self) -> str:
+        assert self._server is not None
+        return f"http://127.0.0.1:{self._server.server_address[1]}/v1"
+
+    @property
+    def n_requests(self) -> int:
+        with self._lock:
+            return len(self.requests)
+
+    def _next(self) -> Behaviour:
+        with self._lock:
+            return self.script.popleft() if self.script else self.default
+
+    # ----- handler --------------------------------------------------------------------------------
+    def _handler_class(self) -> type[BaseHTTPRequestHandler]:
+        fake = self
+
+        class Handler(BaseHTTPRequestHandler):
+            def log_message(self, format: str, *args: Any) -> None:  # silence stderr
+                return
+
+            def _send(self, status: int, obj: dict[str, Any], headers: dict[str, str] | None = None) -> None:
+                data = json.dumps(obj).encode()
+                try:
+                    self.send_response(status)
+                    self.send_header("Content-Type", "application/json")
+                    self.send_header("Content-Length", str(len(data)))
+                    for k, v in (headers or {}).items():
+                        self.send_header(k, v)
+                    self.end_headers()
+                    self.wfile.write(data)
+                except (BrokenPipeError, ConnectionResetError):
+                    pass
+
+            def do_POST(self) -> None:
+                length = int(self.headers.get("Content-Length") or 0)
+                body = json.loads(self.rfile.read(length) or b"{}")
+                with fake._lock:
+                    fake.requests.append(
+                        {
+                            "path": self.path,
+                            "body": body,
+                            "headers": {k.lower(): v for k, v in self.headers.items()},
+                        }
+                    )
+                if self.path.rstrip("/") != "/v1/chat/completions":
+                    self._send(404, {"error": {"message": f"no route {self.path}", "type": "not_found"}})
+                    return
+                rejected = sorted(fake.reject_params & set(body))
+                if rejected:
+                    msg = f"Unsupported parameter: '{rejected[0]}' is not supported by this server."
+                    err = {"message": msg, "type": "invalid_request_error", "param": rejected[0]}
+                    self._send(400, {"error": err})
+                    return
+                beh = fake._next()
+                kind, arg = (beh, None) if isinstance(beh, str) else beh
+                if kind == "ok":
+                    self._ok(body, DEFAULT_CONTENT if arg is None else arg)
+                elif kind == "prose":
+                    self._ok(body, PROSE_CONTENT)
+                elif kind == "empty":
+                    self._ok(body, "")
+                elif kind == "429":
+                    headers = {} if arg is None else {"Retry-After": str(arg)}
+                    self._send(429, {"error": {"message": "Rate limit reached", "type": "rate_limit"}}, headers)
+                elif kind == "500":
+                    self._send(500, {"error": {"message": "internal error", "type": "server_error"}})
+                elif kind == "hang":
+                    fake._stop.wait(fake.hang_s)
+                    self._ok(body, DEFAULT_CONTENT)
+                elif kind == "401_echo_key":
+                    token = self.headers.get("Authorization", "").removeprefix("Bearer ").strip()
+                    self._send(
+                        401,
+                        {
+                            "error": {
+                                "message": f"Incorrect API key provided: {token}. Bearer {token} rejected.",
+                                "type": "invalid_request_error",
+                                "code": "invalid_api_key",
+                            }
+                        },
+                    )
+                else:  # a test bug, answered loudly
+                    self._send(599, {"error": {"message": f"unknown scripted behaviour {beh!r}"}})
+
+            def _ok(self, body: dict[str, Any], content: str) -> None:
+                self._send(
+                    200,
+                    {
+                        "id": "chatcmpl-fake",
+                        "object": "chat.completion",
+                        "created": int(time.time()),
+                        "model": body.get("model", "fake-model"),
+                        "choices": [
+                            {
+                                "index": 0,
+                                "message": {"role": "assistant", "content": content},
+                                "finish_reason": "stop",
+                            }
+                        ],
+                        "usage": {"prompt_tokens": 11, "completion_tokens": 7, "total_tokens": 18},
+                    },
+                )
+
+        return Handler
