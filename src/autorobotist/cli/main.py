@@ -32,7 +32,7 @@ def command(name: str, help: str, configure: Callable[[argparse.ArgumentParser],
 def _load_commands() -> None:
     from autorobotist.cli import commands_eval  # noqa: F401
 
-    for mod in ("commands_run", "commands_demo", "commands_library", "commands_report"):
+    for mod in ("commands_run", "commands_demo", "commands_library", "commands_report", "commands_experiment"):
         try:
             __import__(f"autorobotist.cli.{mod}")
         except ModuleNotFoundError as exc:
