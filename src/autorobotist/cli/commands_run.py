@@ -272,3 +272,27 @@ def cmd_export(args: argparse.Namespace) -> int:
             for row in rows:
                 w.writerow(dict(row, body=json.dumps(row["body"]), meta=json.dumps(row["meta"], sort_keys=True)))
     return 0
+
+
+def _configure_upsample(p: argparse.ArgumentParser) -> None:
+    p.add_argument("source", metavar="runs/SRC")
+    p.add_argument("--size", type=int, default=10, help="target grid side (default 10)")
+    p.add_argument("--top", type=int, default=1, help="evaluate the top-k source bodies (default: the elite)")
+    p.add_argument("--out", default=None, help="run folder (default: runs/SRC-upsample-SIZE)")
+    _add_exec_args(p)
+
+
+@command("upsample", "Evaluate a run's elite tiled 2x2 at 10x10 (Table 2's upsampling control), as a run.",
+         _configure_upsample)
+def cmd_upsample(args: argparse.Namespace) -> int:
+    from autorobotist.search.transfer import upsample_run
+
+    if args.top < 1:
+        raise CLIError(f"--top must be >= 1, got {args.top}")
+    out = args.out or f"{str(args.source).rstrip('/')}-upsample-{args.size}"
+    executor = _executor(args)
+    with executor:
+        outcome = upsample_run(args.source, out, size=args.size, top=args.top, executor=executor,
+                               cache=open_cache(args), progress=not args.quiet)
+    print(outcome.summary())
+    return 0 if outcome.reason == "finished" else 1

@@ -185,7 +185,7 @@ class AutoRobotist(Searcher):
         raise SearchExhausted(f"no new feasible mutation of elite {parent['hash']} even at rate 0.5")
 
     def _skills(self) -> list[Any]:
-        prior_only = self.transfer is not None and self.generation <= self.config.prior_only_generations
+        prior_only = self.transfer is not None and self.generation < self.config.prior_only_generations
         return self.library.retrieve(self.task, self.config.size, imported_only=prior_only)
 
     # ----- ask ----------------------------------------------------------------------------
@@ -214,13 +214,22 @@ class AutoRobotist(Searcher):
         return out
 
     def _cold_start(self, n: int) -> list[Candidate]:
-        ctx = {"task": self.task, "task_desc": self.task_desc, "grid_size": self.config.size, "n_designs": n}
-        text = self._call("propose_init", ctx)
         out: list[Candidate] = []
+        if self.transfer is not None and self.transfer.source_grid == self.config.size:
+            # same-grid transfer: the static elite-inject pool enters the first generation
+            for e in self.transfer.elites[: min(self.config.elite_inject, n)]:
+                b = Body.from_list(e["body"])
+                if b.hash not in self.seen:
+                    self.seen.add(b.hash)
+                    out.append(Candidate(b, None, "inject", {"path": "init", "source_fitness": e["fitness"]}))
+        n_llm = n - len(out)
+        ctx = {"task": self.task, "task_desc": self.task_desc, "grid_size": self.config.size, "n_designs": n_llm}
+        text = self._call("propose_init", ctx) if n_llm > 0 else None
         reasons: list[str] = []
         if text is not None:
             try:
-                res = P.vet_proposals(P.parse_propose_init(text, n, self.config.size), self.config.size, self.seen)
+                res = P.vet_proposals(P.parse_propose_init(text, n_llm, self.config.size), self.config.size,
+                                      self.seen)
                 reasons = list(res.rejected)
                 for d in res.designs:
                     self.seen.add(d.body.hash)
@@ -229,7 +238,7 @@ class AutoRobotist(Searcher):
                                           "notes": d.notes}))
             except P.ParseError as exc:
                 reasons = [f"propose_init answer unusable: {exc}"]
-        else:
+        elif n_llm > 0:
             reasons = ["no LLM answer"]
         if reasons:
             self.library.note_rejections("propose_init", reasons, self.generation)
@@ -529,7 +538,16 @@ def _build_auto(cfg: Any, rng: np.random.Generator, ctx: Any) -> Searcher:
     opts = dict(cfg.options)
     known = set(AgentConfig.__dataclass_fields__)
     agent_opts = {k: v for k, v in opts.items() if k in known}
+    library = transfer = None
+    if opts.get("import_library"):
+        from autorobotist.search.transfer import load_source
+
+        agent_opts.setdefault("reference", True)
+        library, transfer = load_source(opts["import_library"], get_task(cfg.task).name,
+                                        int(agent_opts.get("elite_inject", 5)))
     acfg = AgentConfig(size=cfg.size, pop_size=cfg.pop_size, **agent_opts)
+    if library is None:
+        library = SkillLibrary(delta_max=acfg.delta_max)
     llm = ctx.llm
     store = ctx.store
     if store is not None:
@@ -545,7 +563,8 @@ def _build_auto(cfg: Any, rng: np.random.Generator, ctx: Any) -> Searcher:
         store.set_meta("llm_label", llm.label)
         store.set_meta("llm_is_language_model", "1" if llm.is_language_model else "0")
     spec = get_task(cfg.task)
-    agent = AutoRobotist(acfg, cfg.budget, rng, llm, spec.name, spec.description)
+    agent = AutoRobotist(acfg, cfg.budget, rng, llm, spec.name, spec.description, library=library,
+                         transfer=transfer)
     if store is not None:
         holder["s"] = agent
         agent.observers.append(LibraryObserver(store.path))

@@ -89,11 +89,8 @@ def build_searcher(cfg: RunConfig, ctx: RunContext) -> Searcher:
 
 
 def _load_plugins() -> None:
-    try:
-        import autorobotist.search.auto  # noqa: F401  (registers "auto")
-    except ModuleNotFoundError as exc:  # pragma: no cover
-        if exc.name != "autorobotist.search.auto":
-            raise
+    import autorobotist.search.auto  # noqa: F401  (registers "auto")
+    import autorobotist.search.transfer  # noqa: F401  (registers "upsample")
 
 
 @dataclass

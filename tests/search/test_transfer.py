@@ -1,0 +1,97 @@
+"""Cross-scale transfer end to end at tiny budgets, and the upsampling control."""
+
+import pytest
+
+from autorobotist.cli.main import main
+from autorobotist.search.auto import AgentConfig, AutoRobotist
+from autorobotist.search.transfer import TransferError, load_source, upsample_run
+from autorobotist.skills.library import SkillLibrary
+from autorobotist.store import RunStore
+
+
+@pytest.fixture(scope="module")
+def source(tmp_path_factory):
+    d = tmp_path_factory.mktemp("src")
+    assert main(["run", "--task", "Carrier-v0", "--size", "5", "--method", "auto", "--llm", "offline",
+                 "--budget", "100", "--protocol", "debug", "--out", str(d / "src"), "--executor", "inline",
+                 "--quiet"]) == 0
+    lib = SkillLibrary.load(d / "src" / "library.json")
+    assert lib.skills and any(s.observations for s in lib.skills.values())
+    return d / "src"
+
+
+def test_import_keeps_l1_l2_and_drops_l3(source):
+    src_lib = SkillLibrary.load(source / "library.json")
+    lib, transfer = load_source(source, "Carrier-v0")
+    assert set(lib.skills) == set(src_lib.skills)
+    for sid, s in lib.skills.items():
+        orig = src_lib.skills[sid]
+        assert s.imported and s.source["experiment"] == source.name
+        assert s.l1 == orig.l1
+        assert [lf.claim for lf in s.leaves] == [lf.claim for lf in orig.leaves]
+        assert [lf.avg_gain for lf in s.leaves] == [lf.avg_gain for lf in orig.leaves]
+        assert s.observations == [] and all(lf.obs_ids == [] for lf in s.leaves)
+    assert not lib.unassigned
+    assert transfer.source_grid == 5 and len(transfer.elites) == 5
+    fits = [e["fitness"] for e in transfer.elites]
+    assert fits == sorted(fits, reverse=True)
+
+
+def test_prior_only_generations_retrieve_only_imported_skills(source):
+    lib, transfer = load_source(source, "Carrier-v0")
+    lib.add_skill("native_rail", ["Carrier-v0"], "rail",
+                  "a long horizontal rail of rigid voxels carried on several short actuated legs", 0)
+    agent = AutoRobotist(AgentConfig(size=10), 100, __import__("numpy").random.default_rng(0), None, "Carrier-v0",
+                         library=lib, transfer=transfer)
+    for gen in range(5):
+        agent.generation = gen
+        assert all(s.imported for s in agent._skills())
+    agent.generation = 5
+    assert "native_rail" in {s.skill_id for s in agent._skills()}
+
+
+@pytest.mark.parametrize("reference", [True, False])
+def test_transfer_run_5_to_10(tmp_path, source, reference):
+    out = tmp_path / "tgt"
+    flag = "--reference" if reference else "--no-reference"
+    assert main(["run", "--task", "Carrier-v0", "--size", "10", "--method", "auto", "--llm", "offline",
+                 "--budget", "150", "--protocol", "debug", "--out", str(out), "--executor", "inline", "--quiet",
+                 "--import-library", str(source), flag]) == 0
+    imported = set(SkillLibrary.load(source / "library.json").skills)
+    with RunStore.open(out) as s:
+        recs = s.evaluations()
+        prompts = [r["prompt"] for r in s.llm_records() if r["operation"] == "propose"]
+        assert s.config["options"]["import_library"] == str(source)
+    assert all(len(r.body) == 10 for r in recs)
+    # prior-only generations 1..4 assign imported skills only
+    assigned = {r.meta.get("assigned_skill") for r in recs if 0 < r.generation < 5 and r.meta.get("path") == "A"}
+    assert assigned and assigned <= imported
+    assert prompts and all("Transfer context" in p for p in prompts)
+    assert all(("do NOT copy" in p) == reference for p in prompts)
+    lib = SkillLibrary.load(out / "library.json")
+    assert any(s.imported for s in lib.skills.values())
+    # LLM mutations at 10x10 stay within 1-10 voxels
+    assert all(1 <= r.meta["n_changed"] <= 10 for r in recs if r.origin == "llm")
+
+
+def test_upsample_control_is_a_run(tmp_path, source, capsys):
+    out = upsample_run(source, tmp_path / "up", size=10)
+    assert out.reason == "finished" and out.evaluations == 1
+    with RunStore.open(tmp_path / "up") as s:
+        (rec,) = s.evaluations()
+        assert s.config["method"] == "upsample" and len(rec.body) == 10
+        assert rec.meta["factor"] == 2
+    assert main(["show", str(tmp_path / "up"), "--json"]) == 0
+    assert '"evaluations": 1' in capsys.readouterr().out
+    with pytest.raises(TransferError, match="larger grid"):
+        upsample_run(tmp_path / "up", tmp_path / "up2", size=10)
+
+
+def test_import_from_a_ga_run_is_refused(tmp_path, capsys):
+    assert main(["run", "--task", "Walker-v0", "--budget", "25", "--protocol", "debug", "--out", str(tmp_path / "ga"),
+                 "--executor", "inline", "--quiet"]) == 0
+    assert main(["run", "--task", "Walker-v0", "--size", "10", "--method", "auto", "--llm", "offline",
+                 "--budget", "25", "--protocol", "debug", "--out", str(tmp_path / "t"), "--executor", "inline",
+                 "--quiet", "--import-library", str(tmp_path / "ga")]) == 2
+    assert "no skill library" in capsys.readouterr().err
+    assert not (tmp_path / "t").exists()
