@@ -89,7 +89,7 @@ def build_searcher(cfg: RunConfig, ctx: RunContext) -> Searcher:
 
 
 def _load_plugins() -> None:
-    import autorobotist.search.auto  # noqa: F401  (registers "auto")
+    import autorobotist.search.auto
     import autorobotist.search.transfer  # noqa: F401  (registers "upsample")
 
 
