@@ -17,7 +17,7 @@ from autorobotist.cli.main import command
 DEMO_TASK = "Walker-v0"
 DEMO_BUDGET = 40
 # a lighter open-loop search than the default, so the demo takes a few minutes on 2 cores
-DEMO_PROTOCOL_PARAMS = {"n_random": 4, "cem_iterations": 1, "cem_population": 6}
+DEMO_PROTOCOL_PARAMS = {"frequencies": [5.0], "n_random": 2, "cem_iterations": 0, "n_final": 2}
 
 
 def _configure(p: argparse.ArgumentParser) -> None:
@@ -101,8 +101,13 @@ def cmd_demo(args: argparse.Namespace) -> int:
     if "auto" in paths:
         c = compare_runs(paths["auto"], paths["ga"]).to_dict()
         print("\n== 3. Auto-Robotist vs GA")
-        print(f"maximal fitness  auto {c['max_fitness_a']:.3f}   ga {c['max_fitness_b']:.3f}")
-        print(f"delta {c['delta']:+.3f}   S {c['S']:.2f}   L {c['L']:.2f}")
+        def f(x, spec=".3f"):
+            return "n/a" if x is None else format(x, spec)
+
+        print(f"maximal fitness  auto {f(c['max_fitness_a'])}   ga {f(c['max_fitness_b'])}")
+        print(f"delta {f(c['delta'], '+.3f')}   S {f(c['S'], '.2f')}   L {f(c['L'], '.2f')}")
+        for note in c.get("notes") or []:
+            print(f"note: {note}")
     try:
         from autorobotist.report.html import write_report
     except ImportError:

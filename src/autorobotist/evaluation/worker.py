@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+import contextlib
+import io
 import os
+import sys
 import time
 import traceback
+import warnings
 
 from autorobotist.evaluation.types import EvalJob, EvalResult
 
@@ -46,9 +50,37 @@ def run_job(job: EvalJob) -> EvalResult:
                           details={"traceback": tb})
 
 
+class _QuietStdout(io.TextIOBase):
+    """Drops EvoGym's per-episode chatter ("SIMULATION UNSTABLE...", the version banner) from a
+    worker's stdout; everything else passes through.  Instability is part of the episode return."""
+
+    _DROP = ("SIMULATION UNSTABLE", "Using Evolution Gym Simulator")
+
+    def __init__(self, inner):
+        self.inner = inner
+
+    def write(self, text: str) -> int:
+        if not any(d in text for d in self._DROP):
+            self.inner.write(text)
+        return len(text)
+
+    def flush(self) -> None:
+        self.inner.flush()
+
+
+def prepare_worker() -> None:
+    """Quiet, single-threaded evaluation process: import EvoGym once, silence harmless warnings."""
+    limit_threads()
+    warnings.filterwarnings("ignore", message=".*is out of date")
+    warnings.filterwarnings("ignore", message="pkg_resources is deprecated")
+    sys.stdout = _QuietStdout(sys.stdout)
+    with contextlib.suppress(ImportError):
+        import autorobotist.tasks.large  # noqa: F401  (imports and registers EvoGym's environments)
+
+
 def worker_main(conn) -> None:  # pragma: no cover - runs in a child process
     """Loop of a pool worker: receive jobs over ``conn``, send results back, exit on None."""
-    limit_threads()
+    prepare_worker()
     while True:
         try:
             msg = conn.recv()

@@ -6,6 +6,7 @@ registered with gymnasium as ``"<name>-10x10"`` by :mod:`autorobotist.tasks.larg
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 from autorobotist.design.body import Body
@@ -114,10 +115,14 @@ def make_env(task: str, size: int, body: Body, render_mode: str | None = None, *
     violations = check(body, size)
     if violations:
         raise InvalidBodyError(violations)
-    return gym.make(
-        spec.env_id(size),
-        body=body.grid.astype(float),
-        connections=body.connections(),
-        render_mode=render_mode,
-        **kwargs,
-    )
+    with warnings.catch_warnings():
+        # gymnasium calls Pusher-v0, Balancer-v0, Climber-v0, Carrier-v0 "out of date" because other
+        # packages register the same names at v5; EvoGym's v0 is the right version here.
+        warnings.filterwarnings("ignore", message=".*is out of date")
+        return gym.make(
+            spec.env_id(size),
+            body=body.grid.astype(float),
+            connections=body.connections(),
+            render_mode=render_mode,
+            **kwargs,
+        )
