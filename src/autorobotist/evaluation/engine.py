@@ -176,13 +176,19 @@ EXECUTORS: dict[str, Callable[..., Executor]] = {
 }
 
 
-def make_executor(name: str, workers: int | None = None, timeout_s: float | None = None) -> Executor:
-    """Build a registered executor by name (``inline``, ``pool``; ``ray`` when installed)."""
+def make_executor(name: str, workers: int | None = None, timeout_s: float | None = None,
+                  **options: object) -> Executor:
+    """Build a registered executor by name (``inline``, ``pool``, ``ray``).
+
+    ``ray`` is registered by importing :mod:`autorobotist.evaluation.ray_executor`, done here on
+    demand; it needs the optional Ray dependency.  ``options`` go to executors that take more
+    settings (the ray executor's ``address``, ``cpus_per_task``, ...).
+    """
     if name == "ray" and "ray" not in EXECUTORS:
-        raise ValueError("the ray executor is not available in this version")
+        import autorobotist.evaluation.ray_executor  # noqa: F401  (registers "ray")
     if name not in EXECUTORS:
-        raise ValueError(f"unknown executor {name!r}; known: {sorted(EXECUTORS)}")
-    return EXECUTORS[name](workers=workers, timeout_s=timeout_s)
+        raise ValueError(f"unknown executor {name!r}; known: {sorted({*EXECUTORS, 'ray'})}")
+    return EXECUTORS[name](workers=workers, timeout_s=timeout_s, **options)
 
 
 def evaluate_iter(
