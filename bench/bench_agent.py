@@ -13,11 +13,15 @@ from __future__ import annotations
 
 import argparse
 import statistics
+import sys
 import time
 from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).parent))
+from _results import machine_line, write_section
 
 from autorobotist.evaluation import InlineExecutor
 from autorobotist.evaluation.protocols import make_protocol
@@ -106,23 +110,9 @@ def main() -> None:
     table = "\n".join(lines)
     print(table)
     if args.results:
-        import platform
-        import subprocess
-
-        head = "## Agent overhead (bench/bench_agent.py)"
-        date = subprocess.run(["date", "-u"], capture_output=True, text=True).stdout.strip()
-        section = (f"{head}\n\n{date}; {platform.processor() or platform.machine()}, {__import__('os').cpu_count()} "
-                   f"cores; offline backend, `debug` protocol, budget {args.budget}, Walker-v0.\n"
-                   f"Overhead = wall time of ask + tell minus time inside the backend (goal < 1 s).\n\n{table}\n")
-        text = args.results.read_text() if args.results.exists() else "# Benchmark results\n"
-        if head in text:
-            start = text.index(head)
-            nxt = text.find("\n## ", start + len(head))
-            text = text[:start] + section + (text[nxt + 1:] if nxt != -1 else "")
-        else:
-            text = text.rstrip() + "\n\n" + section
-        args.results.write_text(text)
-
+        write_section(args.results, "## Agent overhead (bench/bench_agent.py)",
+                      f"{machine_line()}; offline backend, `debug` protocol, budget {args.budget}, Walker-v0.\n"
+                      f"Overhead = wall time of ask + tell minus time inside the backend (goal < 1 s).\n\n{table}\n")
 
 if __name__ == "__main__":
     main()
