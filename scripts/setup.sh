@@ -16,8 +16,9 @@ PYBIND11_VERSION=2.13.6
 TORCH_VERSION=2.13.0   # the CPU build; an unpinned torch would pull a multi-GB CUDA build
 log() { printf '[setup] %s\n' "$*"; }
 
-# 1. System packages (compilers and X/GL headers for the simulator; xvfb for rendering).
-APT_PKGS="cmake g++ make xorg-dev libglu1-mesa-dev xvfb"
+# 1. System packages (compilers and X/GL headers for the simulator; xvfb for rendering; chromium for the
+#    headless-browser checks of the HTML report).
+APT_PKGS="cmake g++ make xorg-dev libglu1-mesa-dev xvfb chromium"
 missing=""
 for p in $APT_PKGS; do dpkg -s "$p" >/dev/null 2>&1 || missing="$missing $p"; done
 if [ -n "$missing" ]; then

@@ -305,5 +305,9 @@ class RunStore:
             )
             return int(cur.lastrowid or 0)
 
-    def llm_records(self) -> list[dict[str, Any]]:
-        return [json.loads(r[0]) for r in self._db.execute("SELECT record FROM llm_records ORDER BY seq")]
+    def llm_records(self, with_generation: bool = False) -> list[dict[str, Any]]:
+        """Every LLM record in order; ``with_generation`` adds the generation as ``_generation``."""
+        rows = self._db.execute("SELECT generation, record FROM llm_records ORDER BY seq").fetchall()
+        if with_generation:
+            return [{**json.loads(rec), "_generation": gen} for gen, rec in rows]
+        return [json.loads(rec) for _, rec in rows]

@@ -1,0 +1,65 @@
+"""``autorobotist report PATH`` (static HTML report) and ``autorobotist rollout runs/NAME`` (a GIF)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from autorobotist.cli.main import CLIError, command
+
+
+def _configure_report(p: argparse.ArgumentParser) -> None:
+    p.add_argument("path", metavar="PATH", help="a run folder, or a folder of runs (e.g. experiments/NAME)")
+    p.add_argument("-o", "--output", default=None, metavar="DIR", help="report folder (default: PATH/report)")
+    p.add_argument("--baseline", default=None, metavar="runs/GA",
+                   help="the run to compare every other run with (default: the ga runs among them)")
+    p.add_argument("--rollouts", action="store_true", help="also render each run's best body moving (seconds per run)")
+    p.add_argument("--rollout-steps", type=int, default=None, metavar="N",
+                   help="rollout episode length (default: the fitness episode length)")
+
+
+@command("report", "Write a static HTML report (curves, metrics, elites, skill library, LLM audit) of runs.",
+         _configure_report)
+def cmd_report(args: argparse.Namespace) -> int:
+    from autorobotist.report.html import write_report
+
+    path = Path(args.path)
+    if not path.exists():
+        raise CLIError(f"{path} does not exist")
+    if args.rollout_steps is not None and args.rollout_steps < 1:
+        raise CLIError(f"--rollout-steps must be >= 1, got {args.rollout_steps}")
+    out = Path(args.output) if args.output else path / "report"
+    index = write_report([path], out, baseline=args.baseline, rollouts=args.rollouts,
+                         rollout_steps=args.rollout_steps, progress=args.rollouts)
+    print(index)
+    return 0
+
+
+def _configure_rollout(p: argparse.ArgumentParser) -> None:
+    p.add_argument("run", metavar="runs/NAME")
+    p.add_argument("--rank", type=int, default=1, help="which body: 1 = the best (default), 2 = the second best ...")
+    p.add_argument("-o", "--output", default="rollout.gif", metavar="best.gif")
+    p.add_argument("--steps", type=int, default=None, help="episode length (default: the fitness episode length)")
+    p.add_argument("--fps", type=float, default=25.0, help="GIF frames per second (default 25)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+@command("rollout", "Render a run's rank-th best body moving in its task as a GIF (headless).", _configure_rollout)
+def cmd_rollout(args: argparse.Namespace) -> int:
+    from autorobotist.report.html import rollout_run
+
+    if args.steps is not None and args.steps < 1:
+        raise CLIError(f"--steps must be >= 1, got {args.steps}")
+    if args.fps <= 0:
+        raise CLIError(f"--fps must be > 0, got {args.fps}")
+    if not Path(args.run, "run.sqlite").exists():
+        raise CLIError(f"{args.run} is not a run folder (no run.sqlite)")
+    res, rec = rollout_run(args.run, args.rank, args.output, steps=args.steps, fps=args.fps, progress=not args.quiet)
+    ctrl = res.controller
+    print(res.path)
+    print(f"body rank {args.rank}: fitness {rec.fitness:.4f} (eval #{rec.eval_index}); {ctrl.label}; "
+          f"episode return {res.episode_return:.4f} over {res.steps} steps, {res.frames} frames"
+          + ("" if ctrl.exact else "; NOT the controller behind the run's fitness"))
+    for note in res.notes:
+        print(f"note: {note}")
+    return 0
