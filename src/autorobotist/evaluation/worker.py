@@ -74,8 +74,22 @@ def prepare_worker() -> None:
     warnings.filterwarnings("ignore", message=".*is out of date")
     warnings.filterwarnings("ignore", message="pkg_resources is deprecated")
     sys.stdout = _QuietStdout(sys.stdout)
-    with contextlib.suppress(ImportError):
-        import autorobotist.tasks.large  # noqa: F401  (imports and registers EvoGym's environments)
+    # EvoGym's C++ core prints its version banner straight to file descriptor 1 when the first
+    # simulation of a process is built: build a tiny one with fd 1 pointed at /dev/null.
+    sys.stdout.flush()
+    saved = os.dup(1)
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 1)
+        with contextlib.suppress(Exception):
+            from autorobotist.design.samples import sample
+            from autorobotist.tasks.registry import make_env
+
+            make_env("Walker-v0", 5, sample("block")).close()
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+        os.close(devnull)
 
 
 def worker_main(conn) -> None:  # pragma: no cover - runs in a child process

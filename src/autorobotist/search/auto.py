@@ -525,7 +525,7 @@ def prepare_context(cfg: Any, ctx: Any, announce: bool = True, resume_path: str 
         backend = make_backend(spec)
     ctx.llm = backend
     if announce:
-        tag = "" if backend.is_language_model else "  [offline heuristic — no language model]"
+        tag = "" if backend.is_language_model or OFFLINE_LABEL in backend.label else f"  [{OFFLINE_LABEL}]"
         print(f"LLM backend: {backend.label}{tag}", file=sys.stderr)
 
 
