@@ -222,3 +222,29 @@ def test_api_key_never_stored(tmp_path, monkeypatch):
     assert secret.encode() not in data
     db = sqlite3.connect(tmp_path / "k" / "run.sqlite")
     assert secret not in json.dumps(db.execute("select * from meta").fetchall())
+
+
+def test_openai_endpoint_down_for_whole_run(tmp_path, monkeypatch, capsys):
+    """The real OpenAI backend pointed at a closed loopback port: the run degrades to GA, loudly."""
+    import socket
+
+    from autorobotist.llm.openai_backend import OpenAIBackend
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]  # closed once the socket is released
+    secret = "sk-test-SECRET123-never-store"
+    monkeypatch.setenv("OPENAI_API_KEY", secret)
+    llm = OpenAIBackend("test-model", api_key=secret, base_url=f"http://127.0.0.1:{port}/v1",
+                        sleep=lambda s: None, max_retries=1, timeout_s=2)
+    out = run(tmp_path, "down", cfg(budget=75), llm=llm)
+    assert out.reason == "finished" and out.evaluations == 75
+    assert "unavailable" in capsys.readouterr().err.lower()
+    recs = evals(tmp_path / "down")
+    assert all(r.origin in ("init", "fallback", "mutation") for r in recs)
+    with RunStore.open(tmp_path / "down") as s:
+        records = s.llm_records()
+    assert records and all(r["error"] for r in records)
+    assert len(records) <= 6  # the circuit opens after 5 consecutive failures: no more calls
+    data = b"".join(p.read_bytes() for p in (tmp_path / "down").rglob("*") if p.is_file())
+    assert secret.encode() not in data
