@@ -61,23 +61,10 @@ def test_generation_structure_and_library_files(tmp_path):
     assert all(r["prompt"] and r["text"] for r in recs_llm)
 
 
-def test_interrupted_auto_run_resumes_exactly(tmp_path):
-    class StopAfter:
-        def __init__(self, n):
-            self.n = n
-
-        def on_batch(self, *a): ...
-        def on_generation(self, *a): ...
-        def on_finish(self, *a): ...
-
-        def on_result(self, *a):
-            self.n -= 1
-            if self.n == 0:
-                raise KeyboardInterrupt
-
+def test_interrupted_auto_run_resumes_exactly(tmp_path, stop_after):
     run(tmp_path, "full", cfg(budget=90, seed=4))
     with pytest.raises(KeyboardInterrupt):
-        run(tmp_path, "cut", cfg(budget=90, seed=4), observers=[StopAfter(37)])
+        run(tmp_path, "cut", cfg(budget=90, seed=4), observers=[stop_after(37)])
     resume_run(tmp_path / "cut", executor=InlineExecutor(), progress=False,
                ctx=RunContext(llm=make_backend("offline")))
     a = [(r.eval_index, r.body_hash, r.fitness, r.origin) for r in evals(tmp_path / "full")]

@@ -54,28 +54,12 @@ def test_schema_version_checks(tmp_path):
         RunStore.open(tmp_path / "junk")
 
 
-class StopAfter:
-    """An observer that raises after N results, like a kill in the middle of a generation."""
-
-    def __init__(self, n):
-        self.n = n
-
-    def on_batch(self, *a): ...
-    def on_generation(self, *a): ...
-    def on_finish(self, *a): ...
-
-    def on_result(self, *a):
-        self.n -= 1
-        if self.n == 0:
-            raise KeyboardInterrupt
-
-
 @pytest.mark.parametrize("stop_at", [1, 25, 31, 59])
-def test_interrupted_then_resumed_equals_uninterrupted(tmp_path, stop_at):
+def test_interrupted_then_resumed_equals_uninterrupted(tmp_path, stop_at, stop_after):
     full = start_run(cfg(budget=70, seed=3), tmp_path / "full", executor=InlineExecutor(), progress=False)
     with pytest.raises(KeyboardInterrupt):
         start_run(cfg(budget=70, seed=3), tmp_path / "cut", executor=InlineExecutor(), progress=False,
-                  observers=[StopAfter(stop_at)])
+                  observers=[stop_after(stop_at)])
     with RunStore.open(tmp_path / "cut") as s:
         assert s.n_evaluations() == stop_at  # nothing completed is lost
     res = resume_run(tmp_path / "cut", executor=InlineExecutor(), progress=False)
@@ -103,10 +87,10 @@ def test_failed_evaluations_are_recorded_with_error(tmp_path):
     assert len(recs) == 40
 
 
-def test_inconsistent_store_is_detected(tmp_path):
+def test_inconsistent_store_is_detected(tmp_path, stop_after):
     with pytest.raises(KeyboardInterrupt):
         start_run(cfg(budget=50), tmp_path / "r", executor=InlineExecutor(), progress=False,
-                  observers=[StopAfter(30)])
+                  observers=[stop_after(30)])
     db = sqlite3.connect(tmp_path / "r" / "run.sqlite")
     db.execute("UPDATE evaluations SET body_hash='deadbeef' WHERE eval_index=27")
     db.commit()
