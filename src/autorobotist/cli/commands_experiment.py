@@ -1,0 +1,84 @@
+"""``autorobotist experiment CONFIG.yaml``: run a grid of runs and write the paper's tables."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from autorobotist.cli.commands_eval import add_cache_args, open_cache
+from autorobotist.cli.main import CLIError, command
+
+
+def _configure(p: argparse.ArgumentParser) -> None:
+    p.add_argument("config", metavar="CONFIG.yaml",
+                   help="experiment file, or the name of a shipped config (paper-table1, quick-table1, ...)")
+    p.add_argument("--dry-run", action="store_true",
+                   help="print the grid, the number of evaluations and the estimated core-hours; run nothing")
+    p.add_argument("--tables-only", action="store_true", help="rewrite the tables from the runs on disk; run nothing")
+    p.add_argument("--out", default=None, metavar="experiments/NAME", help="experiment folder "
+                   "(default experiments/<name>)")
+    p.add_argument("--executor", choices=("pool", "ray", "inline"), default="pool",
+                   help="pool: local worker processes (default); ray: Ray tasks (local runtime or a cluster)")
+    p.add_argument("--workers", type=int, default=None,
+                   help="evaluation workers (default: all cores, or the Ray cluster's CPUs)")
+    p.add_argument("--ray-address", default=None, metavar="auto|ADDR",
+                   help="join a Ray cluster (auto, or host:port / ray://host:10001); default: a local runtime")
+    p.add_argument("--parallel-runs", type=int, default=None, metavar="K",
+                   help="runs in flight at once (default: enough to keep the workers busy)")
+    p.add_argument("--timeout", type=float, default=None, help="per-evaluation timeout in seconds")
+    p.add_argument("--heartbeat", type=float, default=60.0, metavar="S",
+                   help="seconds between progress lines (0: none)")
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
+    add_cache_args(p)
+
+
+@command("experiment", "Run a grid of runs (tasks × sizes × variants × seeds) and write the paper's tables.",
+         _configure)
+def cmd_experiment(args: argparse.Namespace) -> int:
+    from autorobotist.experiment import (
+        ExperimentSpec,
+        describe_plan,
+        find_config,
+        plan_experiment,
+        run_experiment,
+        write_summary,
+    )
+    from autorobotist.experiment.runner import default_out
+
+    for name in ("workers", "parallel_runs"):
+        value = getattr(args, name)
+        if value is not None and value < 1:
+            raise CLIError(f"--{name.replace('_', '-')} must be >= 1, got {value}")
+    if args.ray_address and args.executor != "ray":
+        raise CLIError("--ray-address needs --executor ray")
+    spec = ExperimentSpec.load(find_config(args.config))
+    out = default_out(spec) if args.out is None else Path(args.out)
+    if args.dry_run:
+        print(describe_plan(spec, plan_experiment(spec, out), out, args.workers, args.executor))
+        return 0
+    if args.tables_only:
+        table, written = write_summary(spec, plan_experiment(spec, out), out)
+        if table is not None:
+            print(table.markdown())
+        print("wrote " + ", ".join(str(p) for p in written))
+        return 0
+    log = None if args.quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
+    outcome = run_experiment(spec, out, executor=args.executor, workers=args.workers, ray_address=args.ray_address,
+                             parallel_runs=args.parallel_runs, timeout_s=args.timeout, cache=open_cache(args),
+                             log=log, heartbeat_s=args.heartbeat or None)
+    if outcome.table is not None:
+        print(outcome.table.markdown())
+    if outcome.utilisation:
+        u = outcome.utilisation
+        print(f"{int(u['jobs'])} evaluations on {int(u['slots'])} workers in {u['wall_s']:.1f} s, "
+              f"workers {100 * u['busy_fraction']:.0f}% busy")
+    print("wrote " + ", ".join(str(p) for p in outcome.written))
+    bad = {k: o for k, o in outcome.outcomes.items() if o.status != "done"}
+    for key, o in bad.items():
+        print(f"{o.status}: {key}: {o.error}", file=sys.stderr)
+    if not outcome.ok:
+        left = sum(p.state != "done" for p in outcome.final)
+        print(f"{left} run(s) not finished; run the same command again to resume them", file=sys.stderr)
+        return 1
+    return 0

@@ -1,0 +1,28 @@
+# Table 1 of the paper: 5x5 cold-start search, GA vs Auto-Robotist, with the paper's PPO protocol
+# (Appendix B: 512k env steps per body) and budgets.  About 2,400 core-hours per seed: see
+# `autorobotist experiment paper-table1.yaml --dry-run` and docs/experiments.md (Ray cluster).
+name: paper-table1
+description: "5x5 cold-start skill discovery (paper Table 1): GA vs Auto-Robotist, paper protocol and budgets"
+protocol: paper
+seeds: 1            # the paper reports one run per cell; `seeds: 3` gives mean ± 95% CI (3x the cost)
+pop_size: 25
+budgets:            # the paper's 5x5 budgets (Section 4.1, Appendix B); the same as `budgets: paper`
+  Walker-v0: 250
+  BridgeWalker-v0: 250
+  Balancer-v0: 500
+  Carrier-v0: 500
+  Climber-v0: 500
+  Jumper-v0: 750
+  Pusher-v0: 750
+tasks: all
+sizes: [5]
+variants:
+  - name: ga
+    method: ga
+    label: GA
+  - name: auto
+    method: auto
+    label: Auto-Robotist
+    options:
+      llm: "openai:gpt-5.5"   # the paper's backbone; needs OPENAI_API_KEY (or OPENAI_BASE_URL)
+table: table1

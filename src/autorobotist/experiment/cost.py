@@ -1,0 +1,107 @@
+"""Cost model of one evaluation (core-seconds), for ``autorobotist experiment --dry-run``.
+
+The model counts the env steps a protocol simulates and divides by the simulator speed measured on
+this project's reference machine (``bench/RESULTS.md``, "Simulator speed": 2-CPU Intel Xeon, one
+pinned core, median steps/s of 5 random bodies), plus a per-step learner cost for PPO:
+
+- ``open-loop``: (screening candidates + CEM samples) × ``screen_steps`` + ``n_final`` × the episode
+  length (every candidate × the episode length when ``screen_steps`` is None).  With the defaults that
+  is 6,750 steps, ≈ 11 s for a 5×5 Walker body and ≈ 1.5× that at 10×10 (README: ≈ 10 s).
+  Bodies with few actuators dedupe to fewer candidates, so this is an upper estimate.
+- ``paper`` / ``ppo-short``: training steps × (1 / sim speed + learner cost per step) + the
+  deterministic evaluation episodes (one every ``eval_interval`` updates).  The learner cost per step
+  is the one ``bench/bench_protocols.py`` measured (0.321 ms CPU); for a 5×5 Walker body the
+  ``paper`` protocol then costs ≈ 17 core-minutes (README; the benchmark's biped, whose simulation is
+  slower than the median body's, took 19.7 CPU-minutes).
+- ``debug``: its ``delay_s`` (≈ 0 otherwise).
+- other protocols: :data:`UNKNOWN_PROTOCOL_S` per evaluation, flagged as a guess.
+
+On other hardware scale by the ratio of ``bench/bench_sim.py`` speeds.  LLM time of ``auto`` runs with
+a language-model backend is wall time outside the workers and is not included.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+from autorobotist.tasks.registry import TASKS
+
+SIM_STEPS_PER_S: dict[str, tuple[float, float]] = {
+    "Walker-v0": (598.0, 407.0),
+    "BridgeWalker-v0": (267.0, 209.0),
+    "Balancer-v0": (1013.0, 518.0),
+    "Carrier-v0": (524.0, 330.0),
+    "Climber-v0": (323.0, 230.0),
+    "Jumper-v0": (599.0, 314.0),
+    "Pusher-v0": (459.0, 306.0),
+}
+"""Median env steps per second on one core, (5×5, 10×10), from bench/RESULTS.md (bench_sim.py)."""
+REFERENCE_MACHINE = "2-CPU Intel Xeon (bench/RESULTS.md, simulator speed)"
+LEARNER_S_PER_STEP = 0.321e-3
+"""PPO cost per training env step beyond simulation (policy inference during rollouts, GAE, SGD; sb3,
+one torch thread): 0.321 ms CPU, measured by bench/bench_protocols.py (bench/RESULTS.md, "Fitness
+protocols")."""
+PAPER_STEPS = 512_000
+UNKNOWN_PROTOCOL_S = 10.0
+
+
+@dataclass(frozen=True)
+class EvalCost:
+    """Estimated core-seconds of one evaluation and how the number was obtained."""
+
+    seconds: float
+    env_steps: int
+    basis: str
+    guess: bool = False
+
+
+def _sps(task: str, size: int) -> float:
+    five, ten = SIM_STEPS_PER_S.get(task, (500.0, 330.0))
+    return five if size <= 5 else ten
+
+
+def eval_cost(protocol: str, params: dict[str, Any], task: str, size: int) -> EvalCost:
+    """Core-seconds of one evaluation of ``protocol`` with ``params`` on ``task`` at ``size``."""
+    sps = _sps(task, size)
+    episode = TASKS[task].episode_steps if task in TASKS else 500
+    if protocol == "debug":
+        delay = float(params.get("delay_s") or 0.0)
+        return EvalCost(delay, 0, f"debug: delay_s={delay:g}")
+    if protocol == "open-loop":
+        ep = int(params.get("episode_steps") or episode)
+        n_struct = len(params.get("gaits") or ()) * len(params.get("frequencies") or ())
+        if params.get("n_structured") is not None:
+            n_struct = min(n_struct, int(params["n_structured"]))
+        n_screen = n_struct + int(params.get("n_random", 0))
+        n_cem = int(params.get("cem_iterations", 0)) * int(params.get("cem_population", 0))
+        screen = params.get("screen_steps")
+        if screen is None:
+            steps = (n_screen + n_cem) * ep
+        else:
+            steps = (n_screen + n_cem) * int(screen) + int(params.get("n_final", 0)) * ep
+        return EvalCost(steps / sps, steps, f"open-loop: {steps:,} env steps at {sps:.0f} steps/s")
+    if protocol in ("paper", "ppo-short"):
+        n_steps = int(params.get("n_envs", 4)) * int(params.get("n_steps", 128))
+        total = int(params.get("total_timesteps", PAPER_STEPS))
+        updates = math.ceil(total / max(1, n_steps))
+        total = updates * n_steps
+        n_eval = math.ceil(updates / max(1, int(params.get("eval_interval", 50))))  # the last one ends training
+        eval_steps = n_eval * episode
+        seconds = (total + eval_steps) / sps + total * LEARNER_S_PER_STEP
+        return EvalCost(seconds, total + eval_steps,
+                        f"{protocol}: {total:,} training steps at {sps:.0f} steps/s "
+                        f"+ {LEARNER_S_PER_STEP * 1e3:.2f} ms/step learner + {n_eval} eval episodes")
+    return EvalCost(UNKNOWN_PROTOCOL_S, 0, f"{protocol}: unknown cost, assumed {UNKNOWN_PROTOCOL_S:g} s", True)
+
+
+def format_duration(seconds: float) -> str:
+    """``"42 s"``, ``"12.5 min"``, ``"3.2 h"``, ``"4.1 days"``."""
+    if seconds < 90:
+        return f"{seconds:.0f} s"
+    if seconds < 90 * 60:
+        return f"{seconds / 60:.1f} min"
+    if seconds < 48 * 3600:
+        return f"{seconds / 3600:.1f} h"
+    return f"{seconds / 86400:.1f} days"

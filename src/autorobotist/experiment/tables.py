@@ -1,0 +1,307 @@
+"""Summary tables of an experiment in the paper's format, as Markdown and CSV.
+
+- ``table1`` (the paper's Table 1, 5×5 cold start): one row per task; GA and Auto-Robotist maximal
+  fitness f(B), Δ = Auto-Robotist − GA, convergence speedup S and lead fraction L of Auto-Robotist
+  against GA.
+- ``table2`` (Table 2, 10×10 transfer): upsampled 5×5 elites of GA and Auto-Robotist; full 10×10
+  search with GA, Auto-Robotist without and with the reference design; Δ, S, L of *w/ ref* vs GA.
+- ``variants`` (e.g. the Pusher ablations): best fitness per variant and its change relative to a
+  reference variant.
+
+Every cell is a :class:`~autorobotist.report.metrics.Summary` over seeds: one seed prints the value,
+several print ``mean ± h`` with ``h`` the half-width of the 95% Student-t interval
+(:func:`~autorobotist.report.metrics.summarise`).  Δ, S and L are computed per seed on the runs of
+both methods with that seed and then summarised (:func:`~autorobotist.report.metrics.compare_seeds`).
+Only finished runs enter the tables; missing or unfinished runs are listed in the notes.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from autorobotist.experiment.spec import ExperimentSpec
+from autorobotist.report.metrics import Summary, best_so_far, compare_seeds, summarise
+from autorobotist.tasks.registry import TASKS
+
+DONE_STATUSES = ("finished", "exhausted")
+
+
+@dataclass
+class RunResult:
+    """What the tables need from one run of the grid."""
+
+    key: str
+    task: str
+    size: int
+    variant: str
+    seed: int
+    status: str
+    """Run store status (``finished``, ``exhausted``, ``running``, ...) or ``missing``."""
+    fitness: list[float | None] = field(default_factory=list)
+    """Per-evaluation fitness in evaluation order (None = failed), shape (E,)."""
+    budget: int | None = None
+
+    @property
+    def complete(self) -> bool:
+        return self.status in DONE_STATUSES and bool(self.fitness)
+
+    @property
+    def best(self) -> float:
+        """f(E): best fitness of the run (-inf when nothing succeeded)."""
+        return float(best_so_far(self.fitness)[-1]) if self.fitness else -math.inf
+
+
+Results = dict[tuple[str, int, str, int], RunResult]
+"""(task, size, variant, seed) -> RunResult."""
+
+
+@dataclass
+class Cell:
+    """A table cell: a summary over seeds, or nothing."""
+
+    summary: Summary | None = None
+    signed: bool = False
+    """Print a sign (Δ)."""
+    bold: bool = False
+    digits: int = 2
+    """Decimals printed."""
+    suffix: str = ""
+    """Printed after the number (e.g. ``%``)."""
+
+    @property
+    def value(self) -> float | None:
+        s = self.summary
+        return s.mean if s is not None and s.n > 0 and math.isfinite(s.mean) else None
+
+    def text(self) -> str:
+        s = self.summary
+        if s is None or s.n == 0 or not math.isfinite(s.mean):
+            return "—"
+        digits = self.digits
+        fmt = f"{{:+.{digits}f}}" if self.signed else f"{{:.{digits}f}}"
+        out = fmt.format(s.mean)
+        if s.n > 1:
+            out += f" ± {(s.ci_high - s.ci_low) / 2:.{digits}f}"
+        out += self.suffix
+        return f"**{out}**" if self.bold else out
+
+    def csv(self, key: str) -> dict[str, object]:
+        s = self.summary
+        if s is None or s.n == 0:
+            return {key: "", f"{key}_ci_low": "", f"{key}_ci_high": "", f"{key}_n": 0}
+
+        def num(x: float) -> object:
+            return round(x, 6) if math.isfinite(x) else ""
+
+        return {key: num(s.mean), f"{key}_ci_low": num(s.ci_low), f"{key}_ci_high": num(s.ci_high), f"{key}_n": s.n}
+
+
+@dataclass
+class Table:
+    """A rendered table: ``headers`` for Markdown, ``keys`` for CSV (one per numeric column)."""
+
+    kind: str
+    title: str
+    caption: str
+    row_headers: list[str]
+    """Markdown headers of the label columns (e.g. ``Task``)."""
+    row_keys: list[str]
+    """CSV names of the label columns (e.g. ``task, size``)."""
+    headers: list[str]
+    keys: list[str]
+    rows: list[tuple[list[str], list[str], list[Cell]]] = field(default_factory=list)
+    """(Markdown labels, CSV labels, cells) per row."""
+    notes: list[str] = field(default_factory=list)
+
+    def markdown(self) -> str:
+        head = [*self.row_headers, *self.headers]
+        align = ["---"] * len(self.row_headers) + ["---:"] * len(self.headers)
+        lines = [f"### {self.title}", "", self.caption, "", "| " + " | ".join(head) + " |",
+                 "|" + "|".join(align) + "|"]
+        for labels, _, cells in self.rows:
+            lines.append("| " + " | ".join([*labels, *(c.text() for c in cells)]) + " |")
+        if not self.rows:
+            lines.append("| " + " | ".join(["(no runs)"] + [""] * (len(head) - 1)) + " |")
+        if self.notes:
+            lines += ["", "Notes:", ""] + [f"- {n}" for n in self.notes]
+        return "\n".join(lines) + "\n"
+
+    def csv_text(self) -> str:
+        fields = list(self.row_keys)
+        for k in self.keys:
+            fields += [k, f"{k}_ci_low", f"{k}_ci_high", f"{k}_n"]
+        buf = io.StringIO()
+        w = csv.DictWriter(buf, fieldnames=fields, lineterminator="\n")
+        w.writeheader()
+        for _, labels, cells in self.rows:
+            row: dict[str, object] = dict(zip(self.row_keys, labels, strict=True))
+            for k, c in zip(self.keys, cells, strict=True):
+                row.update(c.csv(k))
+            w.writerow(row)
+        return buf.getvalue()
+
+
+# --------------------------------------------------------------------------------------------------
+def _family(task: str) -> str:
+    return TASKS[task].family if task in TASKS else task
+
+
+def _complete(results: Results, task: str, size: int, variant: str, seeds: Sequence[int],
+              notes: list[str]) -> dict[int, RunResult]:
+    out: dict[int, RunResult] = {}
+    for seed in seeds:
+        r = results.get((task, size, variant, seed))
+        if r is None or r.status == "missing":
+            notes.append(f"{_family(task)} {size}×{size}: no run of {variant} for seed {seed}")
+        elif not r.complete:
+            budget = f"/{r.budget}" if r.budget else ""
+            notes.append(f"{_family(task)} {size}×{size}: {variant} seed {seed} is {r.status} "
+                         f"({len(r.fitness)}{budget} evaluations); left out")
+        else:
+            if r.status == "exhausted":
+                notes.append(f"{_family(task)} {size}×{size}: {variant} seed {seed} stopped early "
+                             f"(search exhausted after {len(r.fitness)} evaluations)")
+            out[seed] = r
+    return out
+
+
+def _best_cell(runs: dict[int, RunResult]) -> Cell:
+    return Cell(summarise([r.best for r in runs.values()])) if runs else Cell()
+
+
+def _vs(a: dict[int, RunResult], g: dict[int, RunResult], where: str, notes: list[str]) -> tuple[Cell, Cell, Cell]:
+    """Δ, S, L of A against G over the seeds both have."""
+    seeds = sorted(set(a) & set(g))
+    if not seeds:
+        return Cell(signed=True), Cell(), Cell()
+    cs = compare_seeds([(a[s].fitness, g[s].fitness) for s in seeds], mode="truncate")
+    for key in ("delta", "S", "L"):
+        for n in cs[key].notes:
+            if n != "single seed":
+                notes.append(f"{where}: {'Δ' if key == 'delta' else key}: {n}")
+    return Cell(cs["delta"], signed=True), Cell(cs["S"]), Cell(cs["L"])
+
+
+def _bold_max(cells: Sequence[Cell]) -> None:
+    vals = [c.value for c in cells if c.value is not None]
+    if len(vals) < 2:
+        return
+    top = round(max(vals), 2)
+    for c in cells:
+        if c.value is not None and round(c.value, 2) == top:
+            c.bold = True
+
+
+def _ci_caption(spec: ExperimentSpec) -> str:
+    n = len(spec.seeds)
+    if n == 1:
+        return f"One seed ({spec.seeds[0]}); protocol `{spec.protocol}`."
+    return (f"Mean ± half-width of the 95% Student-t confidence interval over {n} seeds {spec.seeds}; "
+            f"protocol `{spec.protocol}`.")
+
+
+def table1(spec: ExperimentSpec, results: Results) -> Table:
+    """The paper's Table 1 from the runs of the ``ga`` and ``auto`` column variants."""
+    ga, auto = spec.table.columns["ga"], spec.table.columns["auto"]
+    sizes = sorted({k[1] for k in results if k[2] in (ga, auto)}) or [5]
+    t = Table("table1", f"{spec.name}: cold-start search (Table 1)",
+              f"Δ = Auto-Robotist − GA; S = convergence speedup of Auto-Robotist relative to GA, "
+              f"L = lead fraction over the budget. {_ci_caption(spec)}",
+              ["Task"], ["task", "size"], ["GA", "Auto-Robotist", "Δ", "S", "L"],
+              ["ga", "auto_robotist", "delta", "S", "L"])
+    for size in sizes:
+        for task in spec.tasks:
+            where = f"{_family(task)} {size}×{size}"
+            g = _complete(results, task, size, ga, spec.seeds, t.notes)
+            a = _complete(results, task, size, auto, spec.seeds, t.notes)
+            cg, ca = _best_cell(g), _best_cell(a)
+            _bold_max([cg, ca])
+            label = _family(task) if len(sizes) == 1 else f"{_family(task)} {size}×{size}"
+            t.rows.append(([label], [task, str(size)], [cg, ca, *_vs(a, g, where, t.notes)]))
+    return t
+
+
+def table2(spec: ExperimentSpec, results: Results) -> Table:
+    """The paper's Table 2 (10×10) from the upsample, GA, w/o-ref and w/-ref column variants."""
+    cols = spec.table.columns
+    size = 10
+    t = Table("table2", f"{spec.name}: cross-scale transfer at 10×10 (Table 2)",
+              "Upsampling: the 5×5 elite tiled 2×2 and evaluated at 10×10. Full search: 10×10 runs. "
+              "Δ = Auto-Robotist w/ ref − GA; S and L of Auto-Robotist w/ ref against GA. "
+              + _ci_caption(spec),
+              ["Task"], ["task"],
+              ["Upsampling GA", "Upsampling Auto-Robotist", "Full search GA", "Auto-Robotist w/o ref",
+               "Auto-Robotist w/ ref", "Δ", "S", "L"],
+              ["upsample_ga", "upsample_auto_robotist", "ga", "auto_robotist_noref", "auto_robotist_ref",
+               "delta", "S", "L"])
+    names = {v.name for v in spec.variants}
+    for task in spec.tasks:
+        where = f"{_family(task)} {size}×{size}"
+
+        def runs(role: str, _task: str = task) -> dict[int, RunResult]:
+            v = cols.get(role, "")
+            return _complete(results, _task, size, v, spec.seeds, t.notes) if v in names else {}
+
+        up_g, up_a, g, noref, ref = (runs(r) for r in ("up_ga", "up_auto", "ga", "noref", "ref"))
+        full = [_best_cell(g), _best_cell(noref), _best_cell(ref)]
+        _bold_max(full)
+        t.rows.append(([_family(task)], [task], [_best_cell(up_g), _best_cell(up_a), *full,
+                                                 *_vs(ref, g, where, t.notes)]))
+    missing = [role for role in ("up_ga", "up_auto", "ga", "noref", "ref") if cols.get(role, "") not in names]
+    if missing:
+        t.notes.append("columns without a variant in this experiment: "
+                       + ", ".join(f"{r} ({cols.get(r)!r})" for r in missing))
+    return t
+
+
+def variants_table(spec: ExperimentSpec, results: Results) -> Table:
+    """Best fitness of every search/upsample variant per task and size, with the change vs ``reference``."""
+    ref = spec.table.columns.get("reference") or ""
+    t = Table("variants", f"{spec.name}: best fitness per variant",
+              (f"Change = (variant − {ref}) / |{ref}| of the mean best fitness. " if ref else "")
+              + _ci_caption(spec),
+              ["Task", "Variant"], ["task", "size", "variant"], ["Best fitness", "Change vs " + (ref or "—")],
+              ["best_fitness", "change_pct"])
+    for task in spec.tasks:
+        for size in sorted({s for v in spec.variants for s in spec.variant_sizes(v)}):
+            base = _best_cell(_complete(results, task, size, ref, spec.seeds, [])) if ref else Cell()
+            for v in spec.variants:
+                if size not in spec.variant_sizes(v):
+                    continue
+                cell = _best_cell(_complete(results, task, size, v.name, spec.seeds, t.notes))
+                change = Cell(signed=True, digits=1, suffix="%")
+                if v.name != ref and cell.value is not None and base.value not in (None, 0.0):
+                    assert base.value is not None
+                    pct = 100.0 * (cell.value - base.value) / abs(base.value)
+                    change = Cell(Summary(pct, pct, pct, 1, 0.0), signed=True, digits=1, suffix="%")
+                label = f"{_family(task)} {size}×{size}"
+                t.rows.append(([label, v.label or v.name], [task, str(size), v.name], [cell, change]))
+    return t
+
+
+TABLE_BUILDERS = {"table1": table1, "table2": table2, "variants": variants_table}
+
+
+def build_table(spec: ExperimentSpec, results: Results) -> Table | None:
+    """The table the spec asks for (None for ``table: none``)."""
+    builder = TABLE_BUILDERS.get(spec.table.kind)
+    return builder(spec, results) if builder else None
+
+
+def write_table(table: Table, out_dir: str | Path) -> list[Path]:
+    """Write ``<kind>.md`` and ``<kind>.csv`` into ``out_dir``; returns the paths."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for suffix, text in ((".md", table.markdown()), (".csv", table.csv_text())):
+        p = out / f"{table.kind}{suffix}"
+        tmp = p.with_name(p.name + ".tmp")
+        tmp.write_text(text)
+        tmp.replace(p)
+        paths.append(p)
+    return paths

@@ -1,0 +1,150 @@
+"""The Ray executor on a real local Ray runtime (2 CPUs): results, crash isolation, retries, timeouts."""
+
+import os
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from autorobotist.design import sample_body
+from autorobotist.evaluation import EvalJob, InlineExecutor, evaluate, make_executor
+from autorobotist.evaluation.protocols import make_protocol
+
+ray = pytest.importorskip("ray")
+
+from autorobotist.evaluation.ray_executor import RayExecutor, evaluate_in_worker  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def ray_runtime():
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("RAY_worker_niceness", "0")  # as RayExecutor's own local runtime: workers at normal priority
+        ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+        yield
+        ray.shutdown()
+
+
+def jobs(n, seed=0, **params):
+    rng = np.random.default_rng(seed)
+    proto = make_protocol("debug", params)
+    bodies = []
+    while len(bodies) < n:
+        b = sample_body(5, rng)
+        if b not in bodies:
+            bodies.append(b)
+    return [EvalJob(b, "Walker-v0", 5, "debug", proto.params(), seed=0) for b in bodies]
+
+
+def test_importing_autorobotist_does_not_import_ray():
+    code = ("import sys, autorobotist, autorobotist.evaluation, autorobotist.evaluation.ray_executor, "
+            "autorobotist.search.multi, autorobotist.experiment, autorobotist.cli.main as m; m._load_commands(); "
+            "print('ray' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "False"
+
+
+def test_results_equal_inline_and_each_job_once(ray_runtime):
+    js = jobs(7)
+    ex = RayExecutor(workers=2)
+    assert ex.workers == 2 and ex.cluster_cpus == 2
+    got = list(ex.run(js))
+    assert sorted(i for i, _ in got) == list(range(7))
+    by_index = dict(got)
+    inline = evaluate(js, InlineExecutor())
+    assert [by_index[i].fitness for i in range(7)] == [r.fitness for r in inline]
+    assert all(by_index[i].job == js[i] for i in range(7))
+    ex.close()
+    assert ray.is_initialized(), "an executor that joined a running runtime must not shut it down"
+
+
+def test_make_executor_builds_ray_lazily(ray_runtime):
+    ex = make_executor("ray", workers=1, timeout_s=30, cpus_per_task=1.0)
+    assert isinstance(ex, RayExecutor) and ex.workers == 1 and ex.timeout_s == 30
+    (r,) = evaluate(jobs(1), ex)
+    assert r.ok
+    ex.close()
+
+
+def test_crash_isolation_segfault_exit_raise_hang(ray_runtime):
+    good = jobs(3)
+    seg = jobs(1, seed=1, fail="segfault")
+    ext = jobs(1, seed=2, fail="exit")
+    rse = jobs(1, seed=3, fail="raise")
+    hang = jobs(1, seed=4, fail="hang")
+    all_jobs = [good[0], seg[0], good[1], ext[0], rse[0], hang[0], good[2]]
+    ex = RayExecutor(workers=2, timeout_s=3, max_retries=0, resubmits=1)
+    t0 = time.perf_counter()
+    rs = evaluate(all_jobs, ex)
+    wall = time.perf_counter() - t0
+    assert [r.job for r in rs] == all_jobs
+    assert [r.ok for r in rs] == [True, False, True, False, False, False, True]
+    assert rs[1].error.startswith("ray worker lost (WorkerCrashedError") and "2 submissions" in rs[1].error
+    assert rs[3].error.startswith("ray worker lost") and rs[3].details["ray_submissions"] == 2
+    assert "requested failure" in rs[4].error  # a Python exception is an ordinary error result
+    assert rs[5].error.startswith("timeout: evaluation exceeded 3 s")
+    assert all(r.fitness is None for r in rs if not r.ok)
+    assert ex.resubmitted == 2  # segfault and exit, once each
+    assert wall < 40
+    # the runtime survived: the next evaluation works
+    (again,) = evaluate(good[:1], ex)
+    assert again.ok and again.fitness == rs[0].fitness
+    ex.close()
+
+
+def test_lost_worker_is_resubmitted_and_counted_once(ray_runtime, tmp_path):
+    marker_dir = tmp_path
+
+    def crash_once(job):  # defined here so that Ray pickles it by value
+        marker = Path(job.tag)
+        if not marker.exists():
+            marker.write_text("crashed once")
+            os._exit(1)
+        return evaluate_in_worker(job)
+
+    base = jobs(2)
+    tagged = [EvalJob(j.body, j.task, j.size, j.protocol, j.protocol_params, j.seed, str(marker_dir / f"m{i}"))
+              for i, j in enumerate(base)]
+    # our own resubmission (Ray's retries off)
+    ex = RayExecutor(workers=2, max_retries=0, resubmits=1, task_fn=crash_once)
+    got = list(ex.run(tagged))
+    assert sorted(i for i, _ in got) == [0, 1]  # each job exactly once
+    assert all(r.ok and r.details["ray_submissions"] == 2 for _, r in got)
+    assert ex.resubmitted == 2
+    inline = evaluate(base, InlineExecutor())
+    assert [dict(got)[i].fitness for i in range(2)] == [r.fitness for r in inline]
+    ex.close()
+    # Ray's own retry (our resubmission off)
+    for m in marker_dir.glob("m*"):
+        m.unlink()
+    ex = RayExecutor(workers=2, max_retries=1, resubmits=0, task_fn=crash_once)
+    got = dict(ex.run(tagged))
+    assert all(got[i].ok and "ray_submissions" not in got[i].details for i in range(2))
+    assert ex.resubmitted == 0
+    ex.close()
+
+
+def test_thread_safe_under_a_shared_executor(ray_runtime):
+    from autorobotist.search.multi import SharedExecutor
+
+    ex = RayExecutor(workers=2)
+    shared = SharedExecutor(ex.workers, shared=ex, name="ray")
+    a, b = jobs(6, seed=10), jobs(6, seed=11)
+    out: dict[str, list] = {}
+
+    def drive(name, js):
+        out[name] = evaluate(js, shared.executor(name))
+
+    threads = [threading.Thread(target=drive, args=("a", a)), threading.Thread(target=drive, args=("b", b))]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(60)
+    shared.close()
+    assert [r.job for r in out["a"]] == a and [r.job for r in out["b"]] == b
+    assert [r.fitness for r in out["a"]] == [r.fitness for r in evaluate(a, InlineExecutor())]
+    assert shared.stats.per_label == {"a": 6, "b": 6}
