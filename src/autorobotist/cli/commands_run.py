@@ -16,7 +16,9 @@ from autorobotist.cli.main import CLIError, command
 
 def _add_exec_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--workers", type=int, default=None, help="evaluation worker processes (default: all cores)")
-    p.add_argument("--executor", default="pool", help="executor: pool (default), inline")
+    p.add_argument("--executor", default="pool", help="executor: pool (default), inline, ray")
+    p.add_argument("--ray-address", default=None, metavar="auto|ADDRESS",
+                   help="with --executor ray: join this cluster (default: start a local runtime)")
     p.add_argument("--timeout", type=float, default=None, help="per-evaluation timeout in seconds")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     add_cache_args(p)
@@ -27,7 +29,10 @@ def _executor(args: argparse.Namespace):
 
     if args.workers is not None and args.workers < 1:
         raise CLIError(f"--workers must be >= 1, got {args.workers}")
-    return make_executor(args.executor, workers=args.workers, timeout_s=args.timeout)
+    if args.ray_address and args.executor != "ray":
+        raise CLIError("--ray-address goes with --executor ray")
+    options = {"address": args.ray_address} if args.executor == "ray" else {}
+    return make_executor(args.executor, workers=args.workers, timeout_s=args.timeout, **options)
 
 
 def _configure_run(p: argparse.ArgumentParser) -> None:
