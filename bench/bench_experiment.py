@@ -35,26 +35,12 @@ from datetime import datetime
 from pathlib import Path
 from typing import Any
 
+sys.path.insert(0, str(Path(__file__).parent))
+from _results import cpu_model, load_average
+
 SECTION = "## Experiments and distribution (bench/bench_experiment.py)"
 LIGHT_OPEN_LOOP = {"n_structured": 2, "n_random": 0, "cem_iterations": 0, "screen_steps": None,
                    "episode_steps": 80, "frequencies": [4.0]}
-
-
-def cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown CPU"
-
-
-def load_average() -> float:
-    try:
-        return os.getloadavg()[0]
-    except OSError:
-        return float("nan")
 
 
 def experiment_spec(protocol: str, params: dict[str, Any], runs: int, budget: int) -> Any:

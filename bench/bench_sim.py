@@ -30,6 +30,9 @@ from pathlib import Path
 import gymnasium  # noqa: F401  (imported before our warning filter: it installs its own on import)
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).parent))
+from _results import cpu_model, load_average
+
 from autorobotist.design import Body, sample_body
 from autorobotist.tasks import SIZES, TASKS, make_env
 
@@ -111,24 +114,6 @@ def table(rows: list[Row]) -> str:
         cells.append(f"{ratio:.2f}")
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
-
-
-def cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown CPU"
-
-
-def load_average() -> float:
-    """One-minute load average (NaN where unavailable)."""
-    try:
-        return os.getloadavg()[0]
-    except (AttributeError, OSError):
-        return float("nan")
 
 
 def section(

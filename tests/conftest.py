@@ -34,3 +34,27 @@ class StopAfter:
 def stop_after():
     """Factory of :class:`StopAfter` observers."""
     return StopAfter
+
+
+def make_debug_jobs(n: int, seed: int = 0, **params):
+    """``n`` distinct random 5×5 Walker jobs under the instant ``debug`` protocol (``params`` e.g. fail=...)."""
+    import numpy as np
+
+    from autorobotist.design import sample_body
+    from autorobotist.evaluation import EvalJob
+    from autorobotist.evaluation.protocols import make_protocol
+
+    rng = np.random.default_rng(seed)
+    proto = make_protocol("debug", params)
+    bodies: list = []
+    while len(bodies) < n:
+        b = sample_body(5, rng)
+        if b not in bodies:
+            bodies.append(b)
+    return [EvalJob(b, "Walker-v0", 5, "debug", proto.params(), seed=0) for b in bodies]
+
+
+@pytest.fixture
+def debug_jobs():
+    """Factory of debug-protocol jobs: ``debug_jobs(n, seed=0, **protocol_params)``."""
+    return make_debug_jobs

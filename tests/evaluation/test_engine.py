@@ -3,31 +3,18 @@
 import numpy as np
 import pytest
 
-from autorobotist.design import sample_body
 from autorobotist.evaluation import EvalCache, EvalJob, InlineExecutor, PoolExecutor, evaluate, evaluate_iter
-from autorobotist.evaluation.protocols import make_protocol
 
 
-def jobs(n, **params):
-    rng = np.random.default_rng(0)
-    proto = make_protocol("debug", params)
-    bodies = []
-    while len(bodies) < n:
-        b = sample_body(5, rng)
-        if b not in bodies:
-            bodies.append(b)
-    return [EvalJob(b, "Walker-v0", 5, "debug", proto.params(), seed=0) for b in bodies]
-
-
-def test_inline_results_in_job_order():
-    js = jobs(4)
+def test_inline_results_in_job_order(debug_jobs):
+    js = debug_jobs(4)
     rs = evaluate(js, InlineExecutor())
     assert [r.job for r in rs] == js
     assert all(r.ok and not r.cached for r in rs)
 
 
-def test_job_key_covers_everything_but_tag():
-    j = jobs(1)[0]
+def test_job_key_covers_everything_but_tag(debug_jobs):
+    j = debug_jobs(1)[0]
     same = EvalJob(j.body, j.task, j.size, j.protocol, dict(j.protocol_params), j.seed, tag="x")
     assert same.key == j.key
     assert EvalJob(j.body, j.task, j.size, j.protocol, j.protocol_params, seed=1).key != j.key
@@ -35,17 +22,17 @@ def test_job_key_covers_everything_but_tag():
     assert EvalJob(j.body, j.task, j.size, j.protocol, {**j.protocol_params, "delay_s": 1}, j.seed).key != j.key
 
 
-def test_exception_is_recorded_not_zero():
-    js = jobs(3, fail="raise")
+def test_exception_is_recorded_not_zero(debug_jobs):
+    js = debug_jobs(3, fail="raise")
     rs = evaluate(js, InlineExecutor())
     assert all(r.fitness is None and "requested failure" in r.error for r in rs)
 
 
-def test_pool_isolates_segfault_exit_and_timeout():
-    good = jobs(4)
-    bad = jobs(1, fail="segfault")
-    ex = jobs(1, fail="exit")
-    hang = jobs(1, fail="hang")
+def test_pool_isolates_segfault_exit_and_timeout(debug_jobs):
+    good = debug_jobs(4)
+    bad = debug_jobs(1, fail="segfault")
+    ex = debug_jobs(1, fail="exit")
+    hang = debug_jobs(1, fail="hang")
     all_jobs = [good[0], bad[0], good[1], ex[0], good[2], hang[0], good[3]]
     with PoolExecutor(2, timeout_s=8) as pool:
         rs = evaluate(all_jobs, pool)
@@ -58,18 +45,18 @@ def test_pool_isolates_segfault_exit_and_timeout():
     assert [r.fitness for r in rs if r.ok] == [r.fitness for r in inline]
 
 
-def test_invalid_body_never_reaches_protocol():
+def test_invalid_body_never_reaches_protocol(debug_jobs):
     from autorobotist.design import Body
 
-    j = jobs(1)[0]
+    j = debug_jobs(1)[0]
     bad = EvalJob(Body(np.zeros((5, 5))), j.task, 5, j.protocol, j.protocol_params)
     (r,) = evaluate([bad])
     assert not r.ok and "empty_body" in r.error
 
 
-def test_cache_hits_are_reported(tmp_path):
+def test_cache_hits_are_reported(tmp_path, debug_jobs):
     cache = EvalCache(tmp_path / "c.sqlite")
-    js = jobs(3)
+    js = debug_jobs(3)
     first = evaluate(js, InlineExecutor(), cache)
     assert not any(r.cached for r in first) and len(cache) == 3
     again = list(evaluate_iter(js, InlineExecutor(), EvalCache(tmp_path / "c.sqlite")))
@@ -77,9 +64,9 @@ def test_cache_hits_are_reported(tmp_path):
     assert sorted(r.fitness for _, r in again) == sorted(r.fitness for r in first)
 
 
-def test_failures_are_not_cached(tmp_path):
+def test_failures_are_not_cached(tmp_path, debug_jobs):
     cache = EvalCache(tmp_path / "c.sqlite")
-    evaluate(jobs(2, fail="raise"), InlineExecutor(), cache)
+    evaluate(debug_jobs(2, fail="raise"), InlineExecutor(), cache)
     assert len(cache) == 0
 
 

@@ -7,12 +7,9 @@ import threading
 import time
 from pathlib import Path
 
-import numpy as np
 import pytest
 
-from autorobotist.design import sample_body
 from autorobotist.evaluation import EvalJob, InlineExecutor, evaluate, make_executor
-from autorobotist.evaluation.protocols import make_protocol
 
 ray = pytest.importorskip("ray")
 
@@ -28,15 +25,6 @@ def ray_runtime():
         ray.shutdown()
 
 
-def jobs(n, seed=0, **params):
-    rng = np.random.default_rng(seed)
-    proto = make_protocol("debug", params)
-    bodies = []
-    while len(bodies) < n:
-        b = sample_body(5, rng)
-        if b not in bodies:
-            bodies.append(b)
-    return [EvalJob(b, "Walker-v0", 5, "debug", proto.params(), seed=0) for b in bodies]
 
 
 def test_importing_autorobotist_does_not_import_ray():
@@ -48,8 +36,8 @@ def test_importing_autorobotist_does_not_import_ray():
     assert out.stdout.strip() == "False"
 
 
-def test_results_equal_inline_and_each_job_once(ray_runtime):
-    js = jobs(7)
+def test_results_equal_inline_and_each_job_once(ray_runtime, debug_jobs):
+    js = debug_jobs(7)
     ex = RayExecutor(workers=2)
     assert ex.workers == 2 and ex.cluster_cpus == 2
     got = list(ex.run(js))
@@ -62,20 +50,20 @@ def test_results_equal_inline_and_each_job_once(ray_runtime):
     assert ray.is_initialized(), "an executor that joined a running runtime must not shut it down"
 
 
-def test_make_executor_builds_ray_lazily(ray_runtime):
+def test_make_executor_builds_ray_lazily(ray_runtime, debug_jobs):
     ex = make_executor("ray", workers=1, timeout_s=30, cpus_per_task=1.0)
     assert isinstance(ex, RayExecutor) and ex.workers == 1 and ex.timeout_s == 30
-    (r,) = evaluate(jobs(1), ex)
+    (r,) = evaluate(debug_jobs(1), ex)
     assert r.ok
     ex.close()
 
 
-def test_crash_isolation_segfault_exit_raise_hang(ray_runtime):
-    good = jobs(3)
-    seg = jobs(1, seed=1, fail="segfault")
-    ext = jobs(1, seed=2, fail="exit")
-    rse = jobs(1, seed=3, fail="raise")
-    hang = jobs(1, seed=4, fail="hang")
+def test_crash_isolation_segfault_exit_raise_hang(ray_runtime, debug_jobs):
+    good = debug_jobs(3)
+    seg = debug_jobs(1, seed=1, fail="segfault")
+    ext = debug_jobs(1, seed=2, fail="exit")
+    rse = debug_jobs(1, seed=3, fail="raise")
+    hang = debug_jobs(1, seed=4, fail="hang")
     all_jobs = [good[0], seg[0], good[1], ext[0], rse[0], hang[0], good[2]]
     ex = RayExecutor(workers=2, timeout_s=3, max_retries=0, resubmits=1)
     t0 = time.perf_counter()
@@ -96,7 +84,7 @@ def test_crash_isolation_segfault_exit_raise_hang(ray_runtime):
     ex.close()
 
 
-def test_lost_worker_is_resubmitted_and_counted_once(ray_runtime, tmp_path):
+def test_lost_worker_is_resubmitted_and_counted_once(ray_runtime, tmp_path, debug_jobs):
     marker_dir = tmp_path
 
     def crash_once(job):  # defined here so that Ray pickles it by value
@@ -106,7 +94,7 @@ def test_lost_worker_is_resubmitted_and_counted_once(ray_runtime, tmp_path):
             os._exit(1)
         return evaluate_in_worker(job)
 
-    base = jobs(2)
+    base = debug_jobs(2)
     tagged = [EvalJob(j.body, j.task, j.size, j.protocol, j.protocol_params, j.seed, str(marker_dir / f"m{i}"))
               for i, j in enumerate(base)]
     # our own resubmission (Ray's retries off)
@@ -128,12 +116,12 @@ def test_lost_worker_is_resubmitted_and_counted_once(ray_runtime, tmp_path):
     ex.close()
 
 
-def test_thread_safe_under_a_shared_executor(ray_runtime):
+def test_thread_safe_under_a_shared_executor(ray_runtime, debug_jobs):
     from autorobotist.search.multi import SharedExecutor
 
     ex = RayExecutor(workers=2)
     shared = SharedExecutor(ex.workers, shared=ex, name="ray")
-    a, b = jobs(6, seed=10), jobs(6, seed=11)
+    a, b = debug_jobs(6, seed=10), debug_jobs(6, seed=11)
     out: dict[str, list] = {}
 
     def drive(name, js):

@@ -12,9 +12,7 @@ import numpy as np
 import pytest
 
 from autorobotist.cli.main import main
-from autorobotist.design import sample_body
-from autorobotist.evaluation import EvalJob, InlineExecutor, evaluate
-from autorobotist.evaluation.protocols import make_protocol
+from autorobotist.evaluation import InlineExecutor, evaluate
 from autorobotist.experiment import (
     ExperimentError,
     ExperimentSpec,
@@ -421,18 +419,9 @@ def test_budget_resolution():
 
 
 # ------------------------------------------------------------------------------------------------ multi
-def debug_jobs(n, seed=0, **params):
-    rng = np.random.default_rng(seed)
-    proto = make_protocol("debug", params)
-    bodies = []
-    while len(bodies) < n:
-        b = sample_body(5, rng)
-        if b not in bodies:
-            bodies.append(b)
-    return [EvalJob(b, "Walker-v0", 5, "debug", proto.params(), seed=0) for b in bodies]
 
 
-def test_shared_pool_isolates_crashes_between_runs():
+def test_shared_pool_isolates_crashes_between_runs(debug_jobs):
     good = debug_jobs(6, seed=1, delay_s=0.05)
     bad = debug_jobs(2, seed=2, fail="segfault") + debug_jobs(1, seed=3, fail="raise")
     out = {}
@@ -480,7 +469,7 @@ def test_run_tasks_dependencies_failures_and_parallel_limit():
     assert order.index("c") > order.index("a") and peak[0] <= 2
 
 
-def test_interrupt_aborts_waiting_runs():
+def test_interrupt_aborts_waiting_runs(debug_jobs):
     slow = debug_jobs(4, seed=5, delay_s=0.3)
     shared = SharedExecutor.create("inline", workers=1)
     seen = []
@@ -500,7 +489,7 @@ def test_interrupt_aborts_waiting_runs():
         list(shared.executor("late").run(slow))
 
 
-def test_an_executor_failure_stops_the_runs_instead_of_failing_every_evaluation():
+def test_an_executor_failure_stops_the_runs_instead_of_failing_every_evaluation(debug_jobs):
     class Broken(InlineExecutor):
         def run(self, jobs):
             raise OSError("cluster unreachable")
