@@ -136,18 +136,19 @@ def _configure_show(p: argparse.ArgumentParser) -> None:
 def run_summary(path: str | Path) -> dict:
     """The facts ``show`` prints (also used by reports)."""
     from autorobotist.store import RunStore
+    from autorobotist.store.run import best_record
 
     with RunStore.open(path, readonly=True) as store:
         cfg = store.config
-        best = store.best()
         recs = store.evaluations()
+        best = best_record(recs)
         return {
             "run": str(path), "status": store.status, "stop_reason": store.meta("stop_reason"),
             "task": cfg.get("task"), "size": cfg.get("size"), "method": cfg.get("method"),
             "protocol": cfg.get("protocol"), "seed": cfg.get("seed"), "llm": cfg.get("options", {}).get("llm"),
             "evaluations": len(recs), "budget": cfg.get("budget"),
             "failed": sum(1 for r in recs if r.fitness is None),
-            "generations": len(store.generations()),
+            "generations": store.n_generations(),
             "best_fitness": best.fitness if best else None,
             "best_eval_index": best.eval_index if best else None,
             "best_body": best.body if best else None,
@@ -224,20 +225,16 @@ def cmd_curve(args: argparse.Namespace) -> int:
     from autorobotist.store import RunStore
 
     curves = {}
+    title = args.title
     for r in args.runs:
         with RunStore.open(r, readonly=True) as s:
             cfg = s.config
-            label = f"{Path(r).name} ({cfg.get('method')})"
             fit = s.fitness_curve_input()
         if not fit:
             raise CLIError(f"{r} has no evaluations yet")
-        curves[label] = best_so_far(fit)
-    first = curves and RunStore.open(args.runs[0], readonly=True)
-    title = args.title
-    if title is None and first:
-        cfg = first.config
-        title = f"{cfg.get('task')} {cfg.get('size')}x{cfg.get('size')}"
-        first.close()
+        curves[f"{Path(r).name} ({cfg.get('method')})"] = best_so_far(fit)
+        if title is None:  # the first run names the plot
+            title = f"{cfg.get('task')} {cfg.get('size')}x{cfg.get('size')}"
     out = plot_curves(curves, args.output, title=title)
     print(f"wrote {out}")
     return 0

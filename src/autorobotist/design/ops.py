@@ -52,6 +52,15 @@ def sample_body(size: int, rng: np.random.Generator, max_attempts: int = 10_000)
     raise MutationFailed(f"no valid random {size}x{size} body in {max_attempts} draws")
 
 
+def sample_new_body(size: int, rng: np.random.Generator, seen: set[str]) -> Body:
+    """A random feasible body (:func:`sample_body`) whose hash is not in ``seen``; adds it to ``seen``."""
+    while True:
+        b = sample_body(size, rng)
+        if b.hash not in seen:
+            seen.add(b.hash)
+            return b
+
+
 def upsample(body: Body, factor: int = 2) -> Body:
     """Tile every voxel into a ``factor``×``factor`` block: ``(n, n)`` → ``(factor·n, factor·n)``."""
     if factor < 1:

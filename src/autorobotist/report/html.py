@@ -52,7 +52,7 @@ from autorobotist.design.body import Body
 from autorobotist.report.draw import body_image
 from autorobotist.report.metrics import Comparison, best_so_far, compare, compare_seeds
 from autorobotist.skills.library import Observation, Skill, SkillLibrary
-from autorobotist.store.run import EvalRecord, RunStore
+from autorobotist.store.run import EvalRecord, RunStore, ranked_records
 
 if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.figure import Figure
@@ -141,8 +141,7 @@ class RunData:
 
     def ranked(self) -> list[EvalRecord]:
         """Successful evaluations, best first (ties: earlier evaluation first)."""
-        ok = [r for r in self.evals if r.fitness is not None]
-        return sorted(ok, key=lambda r: (-float(r.fitness or 0.0), r.eval_index))
+        return ranked_records(self.evals)
 
 
 def _load_library(path: Path) -> tuple[SkillLibrary | None, dict[int, SkillLibrary], str | None]:

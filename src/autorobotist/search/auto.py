@@ -41,7 +41,7 @@ from typing import Any
 import numpy as np
 
 from autorobotist.design.body import Body
-from autorobotist.design.ops import MAX_ATTEMPTS, MUTATION_RATE, MutationFailed, mutate, sample_body
+from autorobotist.design.ops import MAX_ATTEMPTS, MUTATION_RATE, MutationFailed, mutate, sample_new_body
 from autorobotist.search.base import Candidate, Evaluated, Searcher, SearchExhausted, restore_rng, rng_state
 from autorobotist.search.loop import Observer
 from autorobotist.skills import parse as P
@@ -243,10 +243,7 @@ class AutoRobotist(Searcher):
         if reasons:
             self.library.note_rejections("propose_init", reasons, self.generation)
         while len(out) < n:
-            b = sample_body(self.config.size, self.rng)
-            if b.hash in self.seen:
-                continue
-            self.seen.add(b.hash)
+            b = sample_new_body(self.config.size, self.rng, self.seen)
             out.append(Candidate(b, None, "init", {"path": "init", "fallback": "filled by random sampling"}))
         return out
 
@@ -351,22 +348,28 @@ class AutoRobotist(Searcher):
             for o in obs:
                 lib.attribute(o, None)
             return
-        ctx = {"skills": [s.brief() for s in skills],
-               "designs": [{"local_index": i, "body": o.child_body} for i, o in enumerate(obs)]}
-        text = self._call("attribute", ctx)
-        res = None
-        if text is not None:
-            try:
-                res = P.parse_attribute(text, len(obs), [s.skill_id for s in skills])
-                lib.note_rejections("attribute", res.rejected, gen)
-            except P.ParseError as exc:
-                lib.note_rejections("attribute", [f"attribute answer unusable: {exc}"], gen)
+        res = self._classify(obs, skills, gen, "attribute")
+        if res is not None:
+            lib.note_rejections("attribute", res.rejected, gen)
         for i, o in enumerate(obs):
             sid = res.skill_for(i) if res is not None else None
             skill = lib.attribute(o, sid)
             if (skill is not None and o.intended_leaf and o.proposed_skill == skill.skill_id
                     and o.intended_leaf in skill.leaf_ids()):
                 lib.update_targeted_leaf(skill, o.intended_leaf, o)
+
+    def _classify(self, obs: list[Any], skills: list[Any], gen: int, op: str) -> P.AttributeResult | None:
+        """One ``attribute`` call routing ``obs`` among ``skills``; None when there is no usable answer."""
+        ctx = {"skills": [s.brief() for s in skills],
+               "designs": [{"local_index": i, "body": o.child_body} for i, o in enumerate(obs)]}
+        text = self._call("attribute", ctx)
+        if text is None:
+            return None
+        try:
+            return P.parse_attribute(text, len(obs), [s.skill_id for s in skills])
+        except P.ParseError as exc:
+            self.library.note_rejections(op, [f"attribute answer unusable: {exc}"], gen)
+            return None
 
     def _add(self, obs: list[Any], gen: int) -> None:
         lib = self.library
@@ -396,15 +399,8 @@ class AutoRobotist(Searcher):
         if not skills or not lib.unassigned:
             return
         pool = list(lib.unassigned)
-        ctx = {"skills": [s.brief() for s in skills],
-               "designs": [{"local_index": i, "body": o.child_body} for i, o in enumerate(pool)]}
-        text = self._call("attribute", ctx)
-        if text is None:
-            return
-        try:
-            res = P.parse_attribute(text, len(pool), [s.skill_id for s in skills])
-        except P.ParseError as exc:
-            lib.note_rejections("reattribute", [f"attribute answer unusable: {exc}"], gen)
+        res = self._classify(pool, skills, gen, "reattribute")
+        if res is None:
             return
         lib.apply_reattribution({o.obs_id: res.skill_for(i) for i, o in enumerate(pool)}, gen)
 

@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from autorobotist.design.body import Body
-from autorobotist.design.ops import MAX_ATTEMPTS, MUTATION_RATE, MutationFailed, mutate, sample_body
+from autorobotist.design.ops import MAX_ATTEMPTS, MUTATION_RATE, MutationFailed, mutate, sample_new_body
 from autorobotist.search.base import Candidate, Evaluated, Searcher, SearchExhausted, restore_rng, rng_state
 
 
@@ -85,11 +85,7 @@ class GeneticAlgorithm(Searcher):
         out: list[Candidate] = []
         n = min(self.config.pop_size, self._remaining())
         while len(out) < n:
-            b = sample_body(self.config.size, self.rng)
-            if b.hash in self.seen:
-                continue
-            self.seen.add(b.hash)
-            out.append(Candidate(b, None, "init"))
+            out.append(Candidate(sample_new_body(self.config.size, self.rng, self.seen), None, "init"))
         return out
 
     def _children(self, n: int) -> list[Candidate]:

@@ -50,11 +50,9 @@ class StoreObserver(Observer):
         )
 
     def on_generation(self, generation: int, searcher: Searcher, evaluated: list[Evaluated]) -> None:
-        stats = generation_stats(evaluated)
-        prev = self.store.last_generation()
-        bests = [b for b in (stats.get("max"), prev["best_fitness"] if prev else None) if b is not None]
-        best = max(bests) if bests else None
-        self.store.write_generation(generation, searcher.population(), searcher.state_dict(), best, stats)
+        # every evaluation of this generation is already recorded: the best so far is their maximum
+        self.store.write_generation(generation, searcher.population(), searcher.state_dict(),
+                                    self.store.best_fitness(), generation_stats(evaluated))
 
     def on_finish(self, searcher: Searcher, reason: str) -> None:
         status = "finished" if reason == "budget" else ("stopped" if reason == "stopped" else "exhausted")

@@ -32,11 +32,10 @@ class TransferError(ValueError):
 
 def source_elites(src: str | Path, k: int = 5) -> list[dict[str, Any]]:
     """The ``k`` best successfully evaluated bodies of run ``src``: ``{"body", "fitness", "hash"}``."""
-    from autorobotist.store.run import RunStore
+    from autorobotist.store.run import RunStore, ranked_records
 
     with RunStore.open(src, readonly=True) as s:
-        recs = [r for r in s.evaluations() if r.fitness is not None]
-    recs.sort(key=lambda r: (-r.fitness, r.eval_index))
+        recs = ranked_records(s.evaluations())
     seen: set[str] = set()
     out = []
     for r in recs:

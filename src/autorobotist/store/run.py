@@ -109,6 +109,17 @@ class EvalRecord:
         }
 
 
+def ranked_records(records: list[EvalRecord]) -> list[EvalRecord]:
+    """The successful records, best first (ties: the earlier evaluation first)."""
+    return sorted((r for r in records if r.fitness is not None), key=lambda r: (-r.fitness, r.eval_index))
+
+
+def best_record(records: list[EvalRecord]) -> EvalRecord | None:
+    """The best successful record of ``records`` (ties: the earliest evaluation)."""
+    ranked = ranked_records(records)
+    return ranked[0] if ranked else None
+
+
 def _dumps(obj: Any) -> str:
     return json.dumps(obj, sort_keys=True, separators=(",", ":"), default=str)
 
@@ -293,8 +304,15 @@ class RunStore:
         return [r[0] for r in self._db.execute("SELECT fitness FROM evaluations ORDER BY eval_index")]
 
     def best(self) -> EvalRecord | None:
-        recs = [r for r in self.evaluations() if r.fitness is not None]
-        return max(recs, key=lambda r: (r.fitness, -r.eval_index)) if recs else None
+        """The best successful evaluation (ties: the earliest)."""
+        return best_record(self.evaluations())
+
+    def best_fitness(self) -> float | None:
+        """The best fitness recorded so far (None before the first success)."""
+        return self._db.execute("SELECT MAX(fitness) FROM evaluations").fetchone()[0]
+
+    def n_generations(self) -> int:
+        return int(self._db.execute("SELECT COUNT(*) FROM generations").fetchone()[0])
 
     # ----- LLM records --------------------------------------------------------------------
     def write_llm_record(self, record: dict[str, Any], generation: int | None = None) -> int:
