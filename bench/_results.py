@@ -6,6 +6,10 @@ import os
 import platform
 import subprocess
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:  # pragma: no cover
+    import numpy as np
 
 
 def cpu_model() -> str:
@@ -45,3 +49,43 @@ def write_section(path: Path, head: str, body: str) -> None:
     else:
         text = text.rstrip() + "\n\n" + section
     path.write_text(text)
+
+
+def ranks(x: np.ndarray) -> np.ndarray:
+    """Ranks 1..n of a 1-D array; ties get their average rank."""
+    import numpy as np
+
+    order = np.argsort(x, kind="stable")
+    out = np.empty(len(x))
+    out[order] = np.arange(1, len(x) + 1)
+    for v in np.unique(x):
+        tie = x == v
+        if tie.sum() > 1:
+            out[tie] = out[tie].mean()
+    return out
+
+
+def spearman(a: list[float], b: list[float]) -> float:
+    """Spearman's ρ (Pearson correlation of average ranks); NaN when either side is constant."""
+    import numpy as np
+
+    ra, rb = ranks(np.asarray(a, float)), ranks(np.asarray(b, float))
+    if ra.std() == 0 or rb.std() == 0:
+        return float("nan")
+    return float(np.corrcoef(ra, rb)[0, 1])
+
+
+def read_jsonl(path: Path) -> list[dict]:
+    """The records of a JSON-lines file (none if it does not exist); a torn last line is ignored."""
+    import json
+
+    if not path.exists():
+        return []
+    out = []
+    for line in path.read_text().splitlines():
+        if line.strip():
+            try:
+                out.append(json.loads(line))
+            except json.JSONDecodeError:
+                continue
+    return out

@@ -1,4 +1,4 @@
-"""Fitness protocols on the real simulator with tiny budgets: open-loop, ppo-short, paper."""
+"""Fitness protocols on the real simulator with tiny budgets (PPO: ``test_ppo.py``)."""
 
 import json
 import math
@@ -10,7 +10,6 @@ from autorobotist.design.body import Body
 from autorobotist.design.samples import sample
 from autorobotist.evaluation.protocols import PROTOCOLS, FitnessProtocol, Outcome, make_protocol
 from autorobotist.evaluation.protocols.open_loop import GAITS, Actuators
-from autorobotist.evaluation.protocols.ppo import ShortPPOConfig
 from autorobotist.evaluation.types import canonical_json
 
 pytestmark = pytest.mark.filterwarnings("ignore::UserWarning", "ignore::DeprecationWarning")
@@ -26,7 +25,6 @@ TINY_OPEN_LOOP = {
     "n_final": 1,
     "episode_steps": 200,
 }
-TINY_PPO = {"total_timesteps": 1024, "eval_interval": 1}  # 2 updates of 4 x 128 steps
 RECORD_KEYS = {"protocol", "params", "seed", "versions", "env_steps"}
 
 
@@ -97,48 +95,6 @@ def test_open_loop_params_round_trip_through_json():
     assert canonical_json(again.params()) == canonical_json(proto.params())
 
 
-# ----- PPO -------------------------------------------------------------------------------------
-def test_ppo_short_runs_is_deterministic_and_records_details():
-    body = sample("biped")
-    a = make_protocol("ppo-short", TINY_PPO).evaluate(body, "Walker-v0", 5, seed=3)
-    b = make_protocol("ppo-short", TINY_PPO).evaluate(body, "Walker-v0", 5, seed=3)
-    assert math.isfinite(a.fitness) and a.fitness == b.fitness
-    assert a.details["eval_curve"] == b.details["eval_curve"]
-    assert [u for u, _ in a.details["eval_curve"]] == [1, 2]
-    assert a.fitness == max(r for _, r in a.details["eval_curve"])
-    assert a.env_steps == a.details["env_steps"] == 1024 and a.details["n_updates"] == 2
-    assert a.details["eval_env_steps"] == 2 * 500  # full-length Walker episodes
-    assert set(a.details) >= RECORD_KEYS and {"torch", "stable_baselines3"} <= set(a.details["versions"])
-    assert a.details["sim_s"] > 0 and a.details["learner_s"] > 0
-    json.dumps(a.details)
-
-
-def test_ppo_short_budget_rounds_up_to_whole_updates_and_defaults():
-    assert ShortPPOConfig(total_timesteps=600).n_updates == 2
-    p = make_protocol("ppo-short").params()
-    assert p["total_timesteps"] == 102_400 and p["eval_interval"] == 50
-
-
-def test_paper_params_are_the_papers():
-    p = make_protocol("paper").params()
-    assert p["total_timesteps"] == 512_000
-    assert p["n_envs"] == 4 and p["n_steps"] == 128
-    assert p["batch_size"] == 128 and p["n_epochs"] == 4
-    assert p["learning_rate"] == 2.5e-4 and p["lr_schedule"] == "linear"
-    assert p["clip_range"] == 0.1
-    assert p["gamma"] == 0.99 and p["gae_lambda"] == 0.95
-    assert p["ent_coef"] == 0.01 and p["vf_coef"] == 0.5 and p["max_grad_norm"] == 0.5
-    assert p["eval_interval"] == 50 and p["normalize_observations"] is False
-    assert (p["total_timesteps"] // (p["n_envs"] * p["n_steps"])) == 1000  # updates
-
-
-def test_paper_accepts_its_own_record_but_no_changes():
-    own = json.loads(canonical_json(make_protocol("paper").params()))
-    assert make_protocol("paper", own).params() == make_protocol("paper").params()
-    with pytest.raises(ValueError, match=r"total_timesteps.*ppo-short"):
-        make_protocol("paper", {"total_timesteps": 1024})
-
-
 # ----- errors ----------------------------------------------------------------------------------
 def test_unknown_protocol_is_named():
     with pytest.raises(ValueError, match=r"unknown protocol 'nope'.*open-loop"):
@@ -152,7 +108,7 @@ def test_unknown_protocol_is_named():
         ("ppo-short", {"learning_rat": 1e-3}, "no parameter.*learning_rat"),
         ("open-loop", {"gaits": ["moonwalk"]}, "unknown gait.*moonwalk"),
         ("open-loop", {"frequencies": [0.0]}, "frequencies must be positive"),
-        ("ppo-short", {"batch_size": 4096}, "batch_size 4096 exceeds"),
+        ("ppo-short", {"batch_size": 4096}, "batch_size 4096 must divide"),
         ("ppo-short", {"lr_schedule": "cosine"}, "lr_schedule"),
     ],
 )

@@ -44,6 +44,9 @@ def _configure_run(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--pop-size", type=int, default=25)
     p.add_argument("--out", required=True, metavar="runs/NAME")
+    p.add_argument("--keep-policies", default="none", metavar="none|all|top-K",
+                   help="keep the trained PPO controllers of the best K bodies (or all) in runs/NAME/policies/, "
+                        "so `rollout` shows the controller that earned the fitness (default: none)")
     _add_exec_args(p)
     # agent options (ignored by the GA); the agent module documents them
     p.add_argument("--llm", default=None, help="LLM backend: offline, openai:MODEL, replay:runs/NAME")
@@ -74,6 +77,7 @@ def _agent_options(args: argparse.Namespace) -> dict:
 @command("run", "Run a morphology search (GA baseline or Auto-Robotist) into a run folder.", _configure_run)
 def cmd_run(args: argparse.Namespace) -> int:
     from autorobotist.evaluation.protocols import make_protocol
+    from autorobotist.search.observers import parse_keep_policies
     from autorobotist.search.runner import RunConfig, RunContext, start_run
     from autorobotist.tasks import get_task
 
@@ -85,6 +89,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.pop_size < 2:
         raise CLIError(f"--pop-size must be >= 2, got {args.pop_size}")
     protocol = make_protocol(args.protocol, parse_params(args.param))
+    parse_keep_policies(args.keep_policies)
     opts = _agent_options(args)
     if args.method != "auto" and opts:
         raise CLIError(f"options {sorted(opts)} apply to --method auto only")
@@ -98,7 +103,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     executor = _executor(args)
     with executor:
         outcome = start_run(cfg, args.out, executor=executor, cache=open_cache(args), ctx=ctx,
-                            progress=not args.quiet)
+                            progress=not args.quiet, keep_policies=args.keep_policies)
     print(outcome.summary())
     return 0 if outcome.reason == "finished" else 1
 

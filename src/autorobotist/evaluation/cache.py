@@ -1,7 +1,8 @@
 """Content-addressed evaluation cache on disk (SQLite): the same body is never trained twice.
 
 The key is :attr:`EvalJob.key` = hash of (body hash, task, size, protocol, protocol params, seed).
-Only successful evaluations are stored.  Hits come back as results with ``cached=True``.
+Only successful evaluations are stored, with their artifacts (e.g. a PPO run's trained policy, table
+``artifacts``).  Hits come back as results with ``cached=True``.
 """
 
 from __future__ import annotations
@@ -28,6 +29,12 @@ CREATE TABLE IF NOT EXISTS evaluations (
     details TEXT NOT NULL,
     created REAL NOT NULL
 );
+CREATE TABLE IF NOT EXISTS artifacts (
+    key TEXT NOT NULL,
+    name TEXT NOT NULL,
+    data BLOB NOT NULL,
+    PRIMARY KEY (key, name)
+);
 """
 
 
@@ -50,13 +57,15 @@ class EvalCache:
             row = self._db.execute(
                 "SELECT fitness, wall_s, details FROM evaluations WHERE key = ?", (job.key,)
             ).fetchone()
+            artifacts = {} if row is None else {str(n): bytes(d) for n, d in self._db.execute(
+                "SELECT name, data FROM artifacts WHERE key = ?", (job.key,))}
         if row is None:
             self.misses += 1
             return None
         self.hits += 1
         details = json.loads(row[2])
         details["cached_wall_s"] = row[1]
-        return EvalResult(job, float(row[0]), None, 0.0, cached=True, details=details)
+        return EvalResult(job, float(row[0]), None, 0.0, cached=True, details=details, artifacts=artifacts)
 
     def put(self, result: EvalResult) -> None:
         if not result.ok:
@@ -71,6 +80,9 @@ class EvalCache:
                     result.wall_s, canonical_json(result.details), time.time(),
                 ),
             )
+            self._db.execute("DELETE FROM artifacts WHERE key = ?", (job.key,))
+            self._db.executemany("INSERT INTO artifacts VALUES (?,?,?)",
+                                 [(job.key, n, d) for n, d in result.artifacts.items()])
 
     def __len__(self) -> int:
         with self._lock:

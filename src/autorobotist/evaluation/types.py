@@ -55,6 +55,8 @@ class EvalResult:
     wall_s: float = 0.0
     cached: bool = False
     details: dict[str, Any] = field(default_factory=dict)
+    artifacts: dict[str, bytes] = field(default_factory=dict)
+    """Binary by-products of the protocol (``"policy"`` for PPO); kept by runs that ask for them."""
 
     @property
     def ok(self) -> bool:

@@ -43,7 +43,8 @@ def run_job(job: EvalJob) -> EvalResult:
                               time.perf_counter() - t0, details=dict(outcome.details))
         details = dict(outcome.details)
         details.setdefault("env_steps", outcome.env_steps)
-        return EvalResult(job, fitness, None, time.perf_counter() - t0, details=details)
+        return EvalResult(job, fitness, None, time.perf_counter() - t0, details=details,
+                          artifacts=dict(outcome.artifacts))
     except Exception as exc:
         tb = traceback.format_exc(limit=6)
         return EvalResult(job, None, f"{type(exc).__name__}: {exc}", time.perf_counter() - t0,

@@ -24,15 +24,18 @@ Controllers for rollouts (:func:`controller_for`)
     - ``open-loop`` runs: the protocol's best periodic gait, read from the evaluation's stored details
       (``details["best"]``, ``details["action"]``) or, when absent, recomputed by re-running the
       protocol (deterministic); replaying it for the protocol's episode length reproduces the fitness.
-    - other protocols (``debug``, ``paper``, ``ppo-short``: no controller is stored): a quick
-      open-loop gait search (:data:`QUICK_GAIT_PARAMS`), labelled as such: it is *not* the trained
-      policy.
+    - ``paper`` / ``ppo-short`` runs that kept their policies (``run --keep-policies``): the trained
+      PPO controller that earned the fitness (:class:`~autorobotist.evaluation.protocols.ppo.
+      PolicyController`: mean action, frozen observation statistics, the +1 action offset), closed loop;
+      its return reproduces the best evaluation episode.
+    - otherwise (``debug``, or a PPO body whose policy was not kept): a quick open-loop gait search
+      (:data:`QUICK_GAIT_PARAMS`), labelled as such: it is *not* the trained policy.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -353,9 +356,10 @@ class Trajectory:
     robot: str = "robot"
 
 
-def simulate(task: str, size: int, body: Body, actions: np.ndarray, seed: int = 0,
-             progress: bool = False) -> Trajectory:
-    """Run ``actions`` (shape ``(steps, n_act)``) in ``make_env(task, size, body)`` and record positions.
+def simulate(task: str, size: int, body: Body, actions: np.ndarray | Callable[[np.ndarray], np.ndarray],
+             seed: int = 0, progress: bool = False, steps: int | None = None) -> Trajectory:
+    """Run ``actions`` (shape ``(steps, n_act)``), or a closed-loop controller ``actions(obs) -> action``
+    for ``steps`` steps, in ``make_env(task, size, body)`` and record positions.
 
     The episode is reset with ``seed`` (as the protocols do) and stops early when the env terminates
     or truncates.
@@ -366,7 +370,7 @@ def simulate(task: str, size: int, body: Body, actions: np.ndarray, seed: int = 
 
     env = make_env(task, size, body)
     try:
-        env.reset(seed=seed)
+        obs0, _ = env.reset(seed=seed)
         u = env.unwrapped
         sim = u.sim
         names = list(u.world.objects)
@@ -375,9 +379,14 @@ def simulate(task: str, size: int, body: Body, actions: np.ndarray, seed: int = 
         meshes = {n: object_mesh(u.world.objects[n], pos0[n]) for n in names}
         frames: dict[str, list[np.ndarray]] = {n: [pos0[n]] for n in names}
         total, terminated, k = 0.0, False, 0
-        steps = int(actions.shape[0])
+        closed_loop = callable(actions)
+        if closed_loop and steps is None:
+            raise ValueError("simulate: a closed-loop controller needs steps")
+        steps = int(steps) if closed_loop else int(actions.shape[0])  # type: ignore[union-attr]
+        obs = obs0
         for k in tqdm(range(steps), desc="simulate", unit="step", disable=not progress, leave=False):
-            _, reward, term, trunc, _ = env.step(np.asarray(actions[k], dtype=float))
+            action = actions(np.asarray(obs)) if closed_loop else actions[k]  # type: ignore[operator,index]
+            obs, reward, term, trunc, _ = env.step(np.asarray(action, dtype=float))
             total += float(reward)
             t = sim.get_time()
             for n in names:
@@ -567,17 +576,29 @@ class RolloutController:
     fitness was measured over (None: unknown).
     """
 
-    gait: Gait
+    gait: Gait | None
     label: str
     exact: bool
     episode_steps: int | None = None
+    policy: Callable[[np.ndarray], np.ndarray] | None = None
+    """A closed-loop controller (observation → actuation) instead of ``gait``."""
 
 
 def controller_for(body: Body, task: str, size: int, protocol: str, params: dict[str, Any], seed: int,
-                   details: dict[str, Any] | None = None) -> RolloutController:
-    """The rollout controller for a body evaluated under ``protocol`` (see the module docstring)."""
+                   details: dict[str, Any] | None = None, policy: bytes | None = None) -> RolloutController:
+    """The rollout controller for a body evaluated under ``protocol`` (see the module docstring);
+    ``policy`` is a kept PPO policy file's bytes."""
     from autorobotist.evaluation.protocols import make_protocol
 
+    if policy is not None:
+        from autorobotist.evaluation.protocols.ppo import PolicyController
+
+        ctrl = PolicyController(policy)
+        if ctrl.meta.get("body_hash") not in (None, body.hash):
+            raise ValueError(f"the policy file belongs to body {ctrl.meta.get('body_hash')}, not {body.hash}")
+        label = (f"trained {protocol} policy (best evaluation, update {ctrl.meta.get('update')}): "
+                 "the controller that earned the fitness")
+        return RolloutController(None, label, True, None, ctrl)
     if protocol == "open-loop":
         details = details or {}
         if "best" not in details or "action" not in details:
@@ -608,7 +629,7 @@ class RolloutResult:
 def rollout_gif(body: Body, task: str, size: int, path: str | Path, *, protocol: str = "debug",
                 params: dict[str, Any] | None = None, seed: int = 0, details: dict[str, Any] | None = None,
                 steps: int | None = None, fps: float = 25.0, max_frames: int = 160, caption: str = "",
-                progress: bool = True) -> RolloutResult:
+                progress: bool = True, policy: bytes | None = None) -> RolloutResult:
     """Simulate ``body`` with :func:`controller_for`'s gait and write the rollout as a GIF at ``path``.
 
     ``steps`` defaults to the fitness episode length (else the task's episode length); at most
@@ -617,7 +638,7 @@ def rollout_gif(body: Body, task: str, size: int, path: str | Path, *, protocol:
     from autorobotist.tasks import get_task
     from autorobotist.tasks.registry import make_env
 
-    ctrl = controller_for(body, task, size, protocol, dict(params or {}), seed, details)
+    ctrl = controller_for(body, task, size, protocol, dict(params or {}), seed, details, policy)
     env = make_env(task, size, body)
     try:
         low = np.asarray(env.action_space.low, dtype=float)
@@ -628,7 +649,11 @@ def rollout_gif(body: Body, task: str, size: int, path: str | Path, *, protocol:
     n_steps = int(steps or ctrl.episode_steps or default_steps)
     if n_steps < 1:
         raise ValueError(f"steps must be >= 1, got {n_steps}")
-    traj = simulate(task, size, body, ctrl.gait.actions(n_steps, low, high), seed=seed, progress=progress)
+    if ctrl.policy is not None:
+        traj = simulate(task, size, body, ctrl.policy, seed=seed, progress=progress, steps=n_steps)
+    else:
+        assert ctrl.gait is not None
+        traj = simulate(task, size, body, ctrl.gait.actions(n_steps, low, high), seed=seed, progress=progress)
     stride = max(1, math.ceil((traj.steps + 1) / max_frames))
     frames = render_frames(traj, stride=stride, caption=caption or ctrl.label, progress=progress)
     out = write_gif(frames, path, fps)

@@ -809,8 +809,10 @@ def rollout_run(run: str | Path | RunData, rank: int = 1, out: str | Path = "rol
         raise ReportError(f"{data.path} has {len(ranked)} successful evaluation(s); --rank must be in 1..{len(ranked)}"
                           if ranked else f"{data.path} has no successful evaluation to roll out")
     rec = ranked[rank - 1]
+    kept = Path(data.path) / "policies" / f"{rec.body_hash}.npz"
+    policy = kept.read_bytes() if kept.is_file() else None
     res = rollout_gif(Body.from_list(rec.body), data.task, data.size, out, protocol=rec.protocol, params=rec.params,
-                      seed=rec.seed, details=rec.details, steps=steps, fps=fps, progress=progress)
+                      seed=rec.seed, details=rec.details, steps=steps, fps=fps, progress=progress, policy=policy)
     return res, rec
 
 

@@ -91,3 +91,50 @@ class ProgressObserver(Observer):
 
     def on_finish(self, searcher: Searcher, reason: str) -> None:
         self.bar.close()
+
+
+def parse_keep_policies(spec: str) -> int | None:
+    """``"none"`` → 0, ``"all"`` → None (no limit), ``"top-K"`` → K (K >= 1); ValueError otherwise."""
+    spec = str(spec).strip().lower()
+    if spec == "none":
+        return 0
+    if spec == "all":
+        return None
+    if spec.startswith("top-") and spec[4:].isdigit() and int(spec[4:]) >= 1:
+        return int(spec[4:])
+    raise ValueError(f"--keep-policies must be 'none', 'all' or 'top-K' with K >= 1 (e.g. top-5), got {spec!r}")
+
+
+class PolicyObserver(Observer):
+    """Keeps the trained controllers (artifact ``"policy"``) of a run's best bodies in ``<run>/policies/``.
+
+    One file per body, ``policies/<body_hash>.npz`` (written atomically), so ``rollout`` shows a body
+    moving under the controller that earned its fitness.  With a limit K only the K best bodies'
+    files stay (ranked as ``show`` ranks them); a resumed run continues from the files present.
+    """
+
+    def __init__(self, store: RunStore, spec: str):
+        self.store = store
+        self.limit = parse_keep_policies(spec)
+        self.folder = store.path / "policies"
+
+    def on_result(self, generation: int, batch_pos: int, evaluated: Evaluated, result: EvalResult) -> None:
+        from autorobotist.store.run import ranked_records
+
+        data = result.artifacts.get("policy")
+        if self.limit == 0 or data is None or not result.ok:
+            return
+        keep: set[str] | None = None
+        if self.limit is not None:
+            keep = {r.body_hash for r in ranked_records(self.store.evaluations())[: self.limit]}
+            if evaluated.candidate.body.hash not in keep:
+                return
+        self.folder.mkdir(exist_ok=True)
+        target = self.folder / f"{evaluated.candidate.body.hash}.npz"
+        tmp = target.with_suffix(".tmp")
+        tmp.write_bytes(data)
+        tmp.replace(target)
+        if keep is not None:
+            for f in self.folder.glob("*.npz"):
+                if f.stem not in keep:
+                    f.unlink(missing_ok=True)

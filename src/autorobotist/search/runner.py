@@ -21,7 +21,7 @@ from autorobotist.evaluation.engine import Executor, make_executor
 from autorobotist.search.base import Candidate, Evaluated, Searcher
 from autorobotist.search.ga import GAConfig, GeneticAlgorithm
 from autorobotist.search.loop import EvalSettings, Observer, PendingBatch, SearchLoop
-from autorobotist.search.observers import ProgressObserver, StoreObserver
+from autorobotist.search.observers import PolicyObserver, ProgressObserver, StoreObserver, parse_keep_policies
 from autorobotist.store.run import RunStore, StoreError
 
 
@@ -141,6 +141,9 @@ def _run(store: RunStore, cfg: RunConfig, executor: Executor, cache: EvalCache |
     done = store.n_evaluations()
     best = store.best()
     observers: list[Observer] = [StoreObserver(store, settings)]
+    keep = store.meta("keep_policies", "none") or "none"
+    if keep != "none":
+        observers.append(PolicyObserver(store, keep))
     observers += list(getattr(searcher, "observers", []))
     observers += extra_observers
     observers.append(ProgressObserver(cfg.budget, done, best.fitness if best else None,
@@ -156,8 +159,14 @@ def _run(store: RunStore, cfg: RunConfig, executor: Executor, cache: EvalCache |
 
 def start_run(cfg: RunConfig, out: str | Path, *, executor: Executor | None = None,
               workers: int | None = None, cache: EvalCache | None = None, ctx: RunContext | None = None,
-              progress: bool = True, observers: list[Observer] | None = None) -> RunOutcome:
-    """Create ``out`` and run ``cfg`` to the end."""
+              progress: bool = True, observers: list[Observer] | None = None,
+              keep_policies: str = "none") -> RunOutcome:
+    """Create ``out`` and run ``cfg`` to the end.
+
+    ``keep_policies`` (``none`` | ``all`` | ``top-K``) keeps the trained controllers of PPO evaluations
+    in ``out/policies/`` (a run setting, recorded in the store, kept on resume; no effect on results).
+    """
+    parse_keep_policies(keep_policies)
     from autorobotist.tasks import get_task
 
     spec = get_task(cfg.task)
@@ -169,6 +178,8 @@ def start_run(cfg: RunConfig, out: str | Path, *, executor: Executor | None = No
     executor = executor or make_executor("pool", workers=workers)
     try:
         with RunStore.create(out, cfg.to_dict()) as store:
+            if keep_policies != "none":
+                store.set_meta("keep_policies", keep_policies)
             return _run(store, cfg, executor, cache, ctx, progress, observers or [], resume=False)
     finally:
         if own:

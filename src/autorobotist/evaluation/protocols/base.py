@@ -22,6 +22,9 @@ class Outcome:
     fitness: float
     env_steps: int = 0
     details: dict[str, Any] = field(default_factory=dict)
+    artifacts: dict[str, bytes] = field(default_factory=dict)
+    """Binary by-products a caller may keep (e.g. ``"policy"``: a trained controller); never part of
+    ``details`` or of the cache key."""
 
 
 class FitnessProtocol:
@@ -29,6 +32,10 @@ class FitnessProtocol:
 
     name: ClassVar[str] = ""
     Config: ClassVar[type] = object
+    version: ClassVar[int] = 1
+    """The recipe's version.  Above 1 it is part of :meth:`params` (so of every cache key and record) as
+    ``"version"``; a parameter record of another version is refused by :meth:`from_params` (parameters
+    without a version, as a user writes them, mean the current one)."""
 
     def __init__(self, config: Any):
         self.config = config
@@ -36,6 +43,12 @@ class FitnessProtocol:
     @classmethod
     def from_params(cls, params: dict[str, Any] | None = None) -> FitnessProtocol:
         params = dict(params or {})
+        recorded = params.pop("version", cls.version)  # user-supplied parameters carry no version
+        if recorded != cls.version:
+            raise ValueError(
+                f"protocol {cls.name!r} is at version {cls.version}; these parameters were recorded under "
+                f"version {recorded!r}, whose recipe no longer exists: start a new run (or evaluation) instead"
+            )
         known = {f.name for f in dataclasses.fields(cls.Config)}
         unknown = sorted(set(params) - known)
         if unknown:
@@ -45,8 +58,11 @@ class FitnessProtocol:
         return cls(cls.Config(**params))
 
     def params(self) -> dict[str, Any]:
-        """All parameters, defaults included (part of every cache key and record)."""
-        return dataclasses.asdict(self.config)
+        """All parameters, defaults included, and the version above 1 (part of every cache key and record)."""
+        out = dataclasses.asdict(self.config)
+        if self.version != 1:
+            out["version"] = self.version
+        return out
 
     def evaluate(self, body: Body, task: str, size: int, seed: int) -> Outcome:
         raise NotImplementedError

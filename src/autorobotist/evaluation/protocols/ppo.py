@@ -1,58 +1,92 @@
 """``paper`` and ``ppo-short``: fitness = best deterministic evaluation return of a PPO controller.
 
-``paper`` is the protocol of the paper's Appendix B (and EvoGym 1.0): stable-baselines3 PPO,
-4 envs × 128 steps per update (512 steps), 4 epochs over minibatches of 128 (4 minibatches),
-learning rate 2.5e-4 decayed linearly to 0 over the run, clip range 0.1, γ 0.99, GAE λ 0.95,
-entropy coefficient 0.01, value-loss coefficient 0.5, max gradient norm 0.5, an MLP policy, 512,000
-env steps (1,000 updates).  Every ``eval_interval`` = 50 updates, and once more at the end, the
-current policy runs one deterministic episode (the Gaussian's mean action) of the task's full length
-on a separate env; the fitness is the best such return seen during training.  ``paper`` accepts no
-parameter changes (only its own values, so a stored parameter record round-trips).
+``paper`` trains a body the way EvoGym 1.0 did (the paper's PPO "follows EvoGym" and lists EvoGym
+1.0's numbers in Appendix B), on EvoGym 2.0 environments.  EvoGym 1.0 (E1) trained with ikostrikov's
+``pytorch-a2c-ppo-acktr-gail`` at commit 41332b7 (IK); this module is that recipe written out top to
+bottom (CleanRL style) in torch, so every row of the comparison below is ours to match:
 
-``ppo-short`` is the same recipe with every field configurable and a default budget of 102,400 steps
-(200 updates), for cheap screening and tests.
+==========================  ==================================================================
+E1 / IK detail              here
+==========================  ==================================================================
++1 action offset            :class:`ActionOffset`: the policy acts in [-0.4, 0.6]; the simulator
+                            gets ``clip(a + 1, 0.6, 1.6)``.  Used for training, every evaluation
+                            episode and every rollout of a saved policy (:class:`PolicyController`).
+observation normalisation   :class:`Normalizer`, sb3 ``VecNormalize`` semantics (running mean/var,
+                            count init 1e-4, ε 1e-8, clip 10); evaluation on frozen statistics.
+reward normalisation        on in training (discounted return variance at γ, clip 10, the return
+                            reset at episode ends); evaluation returns are raw.
+value loss                  clipped at ±``clip_range`` (0.1) around the rollout's value prediction;
+                            loss ``vf_coef · 0.5 · max(...)`` = 0.25 × squared error (IK ppo.py).
+advantage normalisation     once over the whole rollout (512 samples), ``std + 1e-5``.
+time-outs                   terminal (no bootstrap of V(s_T)), ``use_proper_time_limits=False``.
+policy                      separate actor and critic MLPs 64-64 tanh, orthogonal init gain √2,
+                            zero biases; value head gain √2; action-mean head gain 1
+                            (``action_head_gain``); state-independent log σ initialised to 0.
+rollout / update            4 envs × 128 steps; 4 epochs × 4 minibatches of 128 drawn by a random
+                            permutation; clip 0.1; γ 0.99; GAE λ 0.95; entropy 0.01; grad-norm
+                            0.5; Adam ε 1e-5.
+learning rate               ``lr_schedule``: ``"evogym1"`` (default) is what E1's code ran:
+                            ``--use-linear-lr-decay`` over its default horizon of 10M env steps
+                            (19,531 updates), so over 1000 updates the rate falls only 2.5e-4 →
+                            2.37e-4; ``"linear-to-zero"`` is the paper table's "decay to 0" over
+                            this run's updates; ``"constant"``.  Default reason: the paper's
+                            numbers came from E1's code, and the schedule then does not depend on
+                            the budget, so a shorter run is an exact prefix of a longer one.
+termination / evaluation    updates ``j = 0 … U`` with ``U = total_timesteps / 512`` (E1's
+                            ``TerminationCondition(1000)`` stops after update 1000: 1001 updates,
+                            512,512 env steps); after update ``j`` with ``j % 50 == 0`` and more
+                            than one finished training episode, one deterministic episode (the
+                            Gaussian's mean) on a fresh env; fitness = the best such raw return
+                            (E1's ``max_determ_avg_reward``: 20 evaluations, j = 50 … 1000).
+==========================  ==================================================================
 
-Choices the paper does not fix, documented here:
+Deviations, stated: (1) if a budget is so small that no evaluation happened by the last update, the
+last update is evaluated anyway (never at the paper's budget, where j = 1000 is evaluated); (2) action
+sampling, initialisation and minibatch order draw from one explicit ``torch.Generator`` seeded with
+``seed``, not torch's global RNG, so the numbers are reproducible but not IK's bit for bit (the
+environments are EvoGym 2.0's anyway); (3) E1's Monitor rounded episode returns to 6 decimals; we
+keep full precision.
 
-- Policy: sb3's default ``MlpPolicy`` for PPO: separate policy and value MLPs with two hidden layers
-  of 64 tanh units, orthogonal initialisation, state-independent log std initialised at 0.
-  Actions are sampled from the Gaussian and clipped to the env's bounds [0.6, 1.6] by sb3.
-- Observation normalisation: off (the paper does not list it; EvoGym 1.0's own PPO code normalised
-  observations).  ``normalize_observations=True`` wraps the training envs in ``VecNormalize``
-  (observations only, no reward normalisation) and evaluates with the frozen running statistics.
-- A budget that is not a multiple of ``n_envs × n_steps`` is rounded up to whole updates (the
-  recorded ``env_steps`` is the real count).  The learning rate at update ``u`` (0-based) of ``U`` is
-  ``lr · (1 - u / U)``, as in CleanRL and sb3.
-- The environments run in-process (``DummyVecEnv``) and torch uses one thread, so one evaluation
-  uses one core; parallelism comes from the evaluation engine's workers.
+``ppo-short`` is the same recipe with every field configurable and a default budget of 102,400
+steps (U = 200).  With the default schedule a ``ppo-short`` run is bit for bit the first U updates of
+a ``paper`` run of the same body and seed, so its fitness equals the ``paper`` curve's best up to
+update U.  ``paper`` accepts no parameter changes.
 
-Determinism: ``PPO(seed=seed)`` seeds Python's ``random``, NumPy's global generator and torch (note:
-these are process-global side effects) and the training envs (env ``i`` gets ``seed + i``); the
-evaluation env is reset with ``seed + 1000``.  EvoGym is deterministic and torch on CPU with one
-thread gives bit-identical results on the same machine and library versions, so a repeated
-evaluation reproduces the fitness exactly.  Different CPUs (SIMD code paths) or torch / sb3
-versions may give different floating-point results; ``versions`` records them.
+The recipe has a version (:attr:`ShortPPOProtocol.version`), part of every parameter record and so
+of every cache key: results of the earlier recipe (sb3 defaults, no offset, no normalisation: version
+1) are never served as this one, and a run started under it cannot be resumed under this one.
+
+Determinism: one torch thread, an explicit generator; EvoGym is deterministic, so a repeated
+evaluation reproduces the fitness bit for bit on the same machine and library versions
+(``versions`` records them).
 
 Details recorded: ``env_steps`` (training), ``eval_env_steps``, ``n_updates``, ``eval_curve``
-(list of ``[update, return]``), ``best_update``, wall time split into simulation (``sim_s``, the
+(list of ``[update j, return]``), ``best_update``, wall time split into simulation (``sim_s``: the
 training envs' ``step``/``reset``), evaluation episodes (``eval_s``) and the learner (``learner_s``:
-everything else: policy inference during rollouts, GAE, SGD), the same in process CPU seconds
-(``cpu_s``, ``sim_cpu_s``, ``eval_cpu_s``: unlike wall time, not inflated when other processes
-compete for the core), params, seed and library versions.
+everything else), the same in process CPU seconds (``cpu_s``, ``sim_cpu_s``, ``eval_cpu_s``).
+The policy that earned the fitness (the actor's weights and the observation statistics at the best
+evaluation) comes back as the artifact ``"policy"`` (:func:`policy_bytes`), which runs may keep.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import io
+import json
 import math
 import time
 from dataclasses import dataclass
 from typing import Any
 
 import gymnasium as gym
+import numpy as np
 
 from autorobotist.design.body import Body
 from autorobotist.evaluation.protocols.base import FitnessProtocol, Outcome, register
+
+LR_SCHEDULES = ("evogym1", "linear-to-zero", "constant")
+EVOGYM1_LR_HORIZON_STEPS = 10_000_000
+"""E1's ``--num-env-steps`` default: the horizon of its linear learning-rate decay."""
 
 
 # ---------------------------------------------------------------------------------------------
@@ -60,52 +94,79 @@ from autorobotist.evaluation.protocols.base import FitnessProtocol, Outcome, reg
 # ---------------------------------------------------------------------------------------------
 @dataclass
 class PPOConfig:
-    """PPO hyperparameters; the defaults are the paper's (Appendix B)."""
+    """PPO hyperparameters; the defaults are the paper's Appendix B / EvoGym 1.0's."""
 
     total_timesteps: int = 512_000
-    """Training env steps (summed over the parallel envs); rounded up to whole updates."""
+    """Training budget in env steps (summed over the envs); ``U = ceil(total / (n_envs·n_steps))`` is the
+    index of the last update, so ``U + 1`` updates run (E1: ``TerminationCondition(1000)``)."""
     n_envs: int = 4
-    """Parallel training envs (in-process ``DummyVecEnv``)."""
+    """Parallel training envs, stepped in-process one after the other."""
     n_steps: int = 128
     """Rollout steps per env per update; one update consumes ``n_envs × n_steps`` env steps."""
     batch_size: int = 128
-    """Minibatch size for the SGD epochs (512 / 128 = 4 minibatches)."""
+    """Minibatch size (E1: 512 samples / ``num_mini_batch`` 4); must divide the rollout size."""
     n_epochs: int = 4
     """Passes over each rollout."""
     learning_rate: float = 2.5e-4
     """Initial Adam learning rate."""
-    lr_schedule: str = "linear"
-    """"linear": decayed linearly to 0 over the run; "constant": fixed."""
+    lr_schedule: str = "evogym1"
+    """``"evogym1"``: linear decay over 10M env steps (E1's code; ≈ constant here); ``"linear-to-zero"``:
+    to 0 over this run (the paper's table); ``"constant"``."""
+    adam_eps: float = 1e-5
+    """Adam ε."""
     clip_range: float = 0.1
-    """PPO ratio clipping ε (constant)."""
+    """PPO ratio clipping ε, also the value-clipping range."""
+    clip_value_loss: bool = True
+    """Clip the value prediction to ±``clip_range`` around the rollout's (IK ``use_clipped_value_loss``)."""
     gamma: float = 0.99
-    """Discount factor γ."""
+    """Discount factor γ (also of the reward normaliser's running return)."""
     gae_lambda: float = 0.95
     """GAE λ."""
     ent_coef: float = 0.01
     """Entropy bonus coefficient."""
     vf_coef: float = 0.5
-    """Value-loss coefficient."""
+    """Value-loss coefficient, applied to IK's ``0.5 · squared error`` (effective weight 0.25)."""
     max_grad_norm: float = 0.5
     """Global gradient-norm clip."""
     net_arch: tuple[int, ...] = (64, 64)
-    """Hidden layer widths of both the policy and the value MLP (sb3's PPO default: 64, 64, tanh)."""
+    """Hidden layer widths of both the actor and the critic MLP (tanh)."""
+    action_head_gain: float = 1.0
+    """Orthogonal-init gain of the action-mean layer (IK: 1)."""
+    action_offset: float = 1.0
+    """Added to the policy's action before the simulator clips it to [0.6, 1.6] (E1: +1)."""
+    normalize_observations: bool = True
+    """Running mean/std observation normalisation in training, frozen for evaluation (E1: on)."""
+    normalize_rewards: bool = True
+    """Divide training rewards by the running std of the discounted return (E1: on)."""
+    clip_obs: float = 10.0
+    """Clip of normalised observations."""
+    clip_reward: float = 10.0
+    """Clip of normalised rewards."""
     eval_interval: int = 50
-    """Evaluate the deterministic policy every this many updates (and always after the last)."""
-    normalize_observations: bool = False
-    """Running mean/std observation normalisation (``VecNormalize``, observations only); not in the paper."""
+    """Evaluate the deterministic policy after every update ``j`` with ``j % eval_interval == 0``."""
 
     def __post_init__(self) -> None:
         self.net_arch = tuple(int(w) for w in self.net_arch)
         for name in ("total_timesteps", "n_envs", "n_steps", "batch_size", "n_epochs", "eval_interval"):
-            if int(getattr(self, name)) < 1:
-                raise ValueError(f"PPO: {name} must be >= 1, got {getattr(self, name)}")
-        if self.lr_schedule not in ("linear", "constant"):
-            raise ValueError(f"PPO: lr_schedule must be 'linear' or 'constant', got {self.lr_schedule!r}")
-        if self.batch_size > self.n_envs * self.n_steps:
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"PPO: {name} must be an integer >= 1, got {value!r}")
+        for name in ("learning_rate", "adam_eps", "clip_range", "max_grad_norm", "clip_obs", "clip_reward"):
+            _check_real(name, getattr(self, name), low=0.0, low_open=True)
+        for name in ("ent_coef", "vf_coef", "action_head_gain"):
+            _check_real(name, getattr(self, name), low=0.0)
+        for name in ("gamma", "gae_lambda"):
+            _check_real(name, getattr(self, name), low=0.0, high=1.0)
+        _check_real("action_offset", self.action_offset)
+        for name in ("clip_value_loss", "normalize_observations", "normalize_rewards"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"PPO: {name} must be true or false, got {getattr(self, name)!r}")
+        if self.lr_schedule not in LR_SCHEDULES:
+            raise ValueError(f"PPO: lr_schedule must be one of {list(LR_SCHEDULES)}, got {self.lr_schedule!r}")
+        if self.steps_per_update % self.batch_size:
             raise ValueError(
-                f"PPO: batch_size {self.batch_size} exceeds the rollout size n_envs × n_steps = "
-                f"{self.n_envs * self.n_steps}"
+                f"PPO: batch_size {self.batch_size} must divide the rollout size n_envs × n_steps = "
+                f"{self.steps_per_update}"
             )
         if not self.net_arch or min(self.net_arch) < 1:
             raise ValueError(f"PPO: net_arch must be positive layer widths, got {list(self.net_arch)}")
@@ -115,8 +176,32 @@ class PPOConfig:
         return self.n_envs * self.n_steps
 
     @property
-    def n_updates(self) -> int:
+    def last_update(self) -> int:
+        """``U``: training stops after update ``j = U`` (0-based), so ``U + 1`` updates run."""
         return math.ceil(self.total_timesteps / self.steps_per_update)
+
+    @property
+    def n_updates(self) -> int:
+        return self.last_update + 1
+
+    def learning_rate_at(self, j: int) -> float:
+        """The learning rate of update ``j`` (E1 ``update_linear_schedule``: set before the rollout)."""
+        if self.lr_schedule == "constant":
+            return self.learning_rate
+        horizon = (EVOGYM1_LR_HORIZON_STEPS // self.n_steps // self.n_envs if self.lr_schedule == "evogym1"
+                   else self.n_updates)
+        return self.learning_rate - self.learning_rate * (j / float(horizon))
+
+
+def _check_real(name: str, value: Any, low: float | None = None, high: float | None = None,
+                low_open: bool = False) -> None:
+    """A finite real number within the given bounds, or a ValueError naming the parameter."""
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise ValueError(f"PPO: {name} must be a finite number, got {value!r}")
+    if low is not None and (value <= low if low_open else value < low):
+        raise ValueError(f"PPO: {name} must be {'>' if low_open else '>='} {low}, got {value!r}")
+    if high is not None and value > high:
+        raise ValueError(f"PPO: {name} must be <= {high}, got {value!r}")
 
 
 @dataclass
@@ -124,12 +209,27 @@ class ShortPPOConfig(PPOConfig):
     """The paper's PPO with a small default budget; every field may be changed."""
 
     total_timesteps: int = 102_400
-    """Training env steps (summed over the parallel envs); rounded up to whole updates (default 200)."""
+    """Training budget in env steps; the last update index is ``total / 512`` (default 200: 201 updates)."""
 
 
 # ---------------------------------------------------------------------------------------------
-# Helpers: wall-time accounting of the simulator and the evaluation episode
+# Environment side: the action offset, timing, normalisation
 # ---------------------------------------------------------------------------------------------
+class ActionOffset(gym.ActionWrapper):
+    """E1's action meaning: the policy's action ``a`` (shape ``(n_actuators,)``) becomes ``clip(a + offset,
+    0.6, 1.6)``; the wrapped action space is the simulator's shifted by ``-offset``."""
+
+    def __init__(self, env: gym.Env, offset: float = 1.0):
+        super().__init__(env)
+        self.offset = float(offset)
+        inner = env.action_space
+        self.low, self.high = inner.low.copy(), inner.high.copy()
+        self.action_space = gym.spaces.Box(self.low - self.offset, self.high - self.offset, dtype=inner.dtype)
+
+    def action(self, action: np.ndarray) -> np.ndarray:
+        return np.clip(np.asarray(action, dtype=np.float64) + self.offset, self.low, self.high)
+
+
 class _Clock:
     """Accumulated wall (``seconds``) and process CPU (``cpu``) seconds inside env ``step`` / ``reset``."""
 
@@ -162,18 +262,309 @@ class _TimedEnv(gym.Wrapper):
         return out
 
 
-def _deterministic_episode(model: Any, env: gym.Env, seed: int, normalize: Any | None) -> tuple[float, int]:
-    """One episode of ``env`` (its full length) with the policy's mean action; (return, steps)."""
-    obs, _ = env.reset(seed=seed)
-    total, steps = 0.0, 0
-    while True:
-        x = normalize.normalize_obs(obs) if normalize is not None else obs
-        action, _ = model.predict(x, deterministic=True)
-        obs, reward, terminated, truncated, _ = env.step(action)
-        total += float(reward)
-        steps += 1
-        if terminated or truncated:
-            return total, steps
+class RunningMeanStd:
+    """Parallel running mean / variance (sb3 semantics: mean 0, var 1, count 1e-4 at the start)."""
+
+    def __init__(self, shape: tuple[int, ...] = ()):
+        self.mean = np.zeros(shape, np.float64)
+        self.var = np.ones(shape, np.float64)
+        self.count = 1e-4
+
+    def update(self, batch: np.ndarray) -> None:
+        """Fold in ``batch`` of shape ``(n, *shape)``."""
+        b_mean, b_var, b_count = np.mean(batch, axis=0), np.var(batch, axis=0), batch.shape[0]
+        delta = b_mean - self.mean
+        tot = self.count + b_count
+        self.mean = self.mean + delta * b_count / tot
+        m2 = self.var * self.count + b_var * b_count + np.square(delta) * self.count * b_count / tot
+        self.var = m2 / tot
+        self.count = b_count + self.count
+
+
+class Normalizer:
+    """sb3 ``VecNormalize`` over ``n_envs`` envs: observations (running statistics, clip) and rewards
+    (divided by the std of the running discounted return, clip), as E1 wrapped its training envs."""
+
+    EPS = 1e-8
+
+    def __init__(self, obs_dim: int, n_envs: int, cfg: PPOConfig):
+        self.cfg = cfg
+        self.obs_rms = RunningMeanStd((obs_dim,))
+        self.ret_rms = RunningMeanStd(())
+        self.ret = np.zeros(n_envs, np.float64)
+
+    def observations(self, obs: np.ndarray, update: bool) -> np.ndarray:
+        """``obs`` ``(n_envs, obs_dim)`` float64 → normalised (updating the statistics first if asked)."""
+        if not self.cfg.normalize_observations:
+            return obs
+        if update:
+            self.obs_rms.update(obs)
+        return normalize_obs(obs, self.obs_rms.mean, self.obs_rms.var, self.cfg.clip_obs)
+
+    def rewards(self, rewards: np.ndarray, dones: np.ndarray) -> np.ndarray:
+        """Raw rewards ``(n_envs,)`` → training rewards; the running return restarts where ``dones``."""
+        if not self.cfg.normalize_rewards:
+            return rewards
+        self.ret = self.ret * self.cfg.gamma + rewards
+        self.ret_rms.update(self.ret)
+        out = np.clip(rewards / np.sqrt(self.ret_rms.var + self.EPS), -self.cfg.clip_reward, self.cfg.clip_reward)
+        self.ret[dones] = 0.0
+        return out
+
+
+def normalize_obs(obs: np.ndarray, mean: np.ndarray, var: np.ndarray, clip: float) -> np.ndarray:
+    """``clip((obs - mean) / sqrt(var + 1e-8), ±clip)``; ``obs`` ``(..., obs_dim)``."""
+    return np.clip((obs - mean) / np.sqrt(var + Normalizer.EPS), -clip, clip)
+
+
+# ---------------------------------------------------------------------------------------------
+# The actor-critic (IK's MLPBase + DiagGaussian)
+# ---------------------------------------------------------------------------------------------
+_LOG_SQRT_2PI = 0.5 * math.log(2.0 * math.pi)
+
+
+def _build_actor_critic(obs_dim: int, act_dim: int, cfg: PPOConfig, gen: Any) -> Any:
+    """Separate tanh MLPs, orthogonal init from ``gen``: modules ``actor``, ``critic``, ``value_head``,
+    ``mean_head`` and the parameter ``log_std`` (shape ``(act_dim,)``, 0)."""
+    import torch
+    from torch import nn
+
+    def mlp() -> nn.Sequential:
+        layers: list[nn.Module] = []
+        width = obs_dim
+        for hidden in cfg.net_arch:
+            layers += [nn.Linear(width, hidden), nn.Tanh()]
+            width = hidden
+        return nn.Sequential(*layers)
+
+    net = nn.Module()
+    net.actor = mlp()
+    net.critic = mlp()
+    net.value_head = nn.Linear(cfg.net_arch[-1], 1)
+    net.mean_head = nn.Linear(cfg.net_arch[-1], act_dim)
+    net.log_std = nn.Parameter(torch.zeros(act_dim))
+    with torch.no_grad():
+        for module, gain in ((net.actor, math.sqrt(2)), (net.critic, math.sqrt(2)),
+                             (net.value_head, math.sqrt(2)), (net.mean_head, cfg.action_head_gain)):
+            for layer in module.modules():
+                if isinstance(layer, nn.Linear):
+                    nn.init.orthogonal_(layer.weight, gain=gain, generator=gen)
+                    nn.init.zeros_(layer.bias)
+    return net
+
+
+def _log_prob(mean: Any, log_std: Any, actions: Any) -> Any:
+    """Diagonal Gaussian log-density summed over the action dimension: ``(batch,)``."""
+    return (-((actions - mean) ** 2) / (2.0 * (2.0 * log_std).exp()) - log_std - _LOG_SQRT_2PI).sum(-1)
+
+
+# ---------------------------------------------------------------------------------------------
+# Saved policies: what earned the fitness, for rollouts
+# ---------------------------------------------------------------------------------------------
+def policy_bytes(actor: dict[str, np.ndarray], obs_mean: np.ndarray, obs_var: np.ndarray,
+                 meta: dict[str, Any]) -> bytes:
+    """A policy as ``.npz`` bytes: the actor's arrays (``actor/<name>``), the frozen observation
+    statistics (``obs_mean``, ``obs_var``, shape ``(obs_dim,)``) and ``meta`` (JSON)."""
+    buf = io.BytesIO()
+    arrays = {f"actor/{k}": v for k, v in actor.items()}
+    np.savez_compressed(buf, obs_mean=obs_mean, obs_var=obs_var,
+                        meta=np.frombuffer(json.dumps(meta, sort_keys=True).encode(), np.uint8), **arrays)
+    return buf.getvalue()
+
+
+class PolicyController:
+    """A saved PPO policy as a controller: deterministic mean action, frozen observation normalisation
+    and the action offset, exactly as in the evaluation episodes that measured its fitness."""
+
+    def __init__(self, data: bytes):
+        with np.load(io.BytesIO(data)) as z:
+            self.meta: dict[str, Any] = json.loads(z["meta"].tobytes().decode())
+            self.obs_mean, self.obs_var = z["obs_mean"], z["obs_var"]
+            self.layers = [(z[f"actor/{i}.weight"], z[f"actor/{i}.bias"]) for i in self.meta["actor_layers"]]
+            self.mean_w, self.mean_b = z["actor/mean_head.weight"], z["actor/mean_head.bias"]
+        self.normalize = bool(self.meta["normalize_observations"])
+        self.clip_obs = float(self.meta["clip_obs"])
+        self.offset = float(self.meta["action_offset"])
+
+    def policy_action(self, obs: np.ndarray) -> np.ndarray:
+        """The policy's mean action (policy space) for one raw observation ``(obs_dim,)``."""
+        x = normalize_obs(obs, self.obs_mean, self.obs_var, self.clip_obs) if self.normalize else obs
+        h = np.asarray(x, np.float32)
+        for w, b in self.layers:
+            h = np.tanh(h @ w.T + b)
+        return h @ self.mean_w.T + self.mean_b
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        """The simulator's actuation for one raw observation: ``clip(mean + offset, 0.6, 1.6)``."""
+        return np.clip(self.policy_action(obs).astype(np.float64) + self.offset, 0.6, 1.6)
+
+
+# ---------------------------------------------------------------------------------------------
+# Training
+# ---------------------------------------------------------------------------------------------
+@dataclass
+class TrainResult:
+    """What :func:`train` measured."""
+
+    curve: list[list[float]]
+    """``[[update j, deterministic return], ...]`` in order."""
+    env_steps: int
+    eval_env_steps: int
+    policy: bytes
+    """The policy at the best evaluation (:func:`policy_bytes`)."""
+
+
+def train(cfg: PPOConfig, body: Body, task: str, size: int, seed: int, sim_clock: _Clock,
+          eval_clock: _Clock) -> TrainResult:
+    """Train a controller for ``body`` with E1's PPO; see the module docstring for every detail."""
+    import torch
+    from torch import nn
+
+    from autorobotist.tasks.registry import make_env
+
+    gen = torch.Generator().manual_seed(int(seed))
+    n_envs, n_steps = cfg.n_envs, cfg.n_steps
+
+    def make(clock: _Clock) -> gym.Env:
+        return ActionOffset(_TimedEnv(make_env(task, size, body), clock), cfg.action_offset)
+
+    envs = [make(sim_clock) for _ in range(n_envs)]
+    raw = np.stack([env.reset(seed=seed + i)[0] for i, env in enumerate(envs)]).astype(np.float64)
+    obs_dim, act_dim = raw.shape[1], envs[0].action_space.shape[0]
+    norm = Normalizer(obs_dim, n_envs, cfg)
+
+    net = _build_actor_critic(obs_dim, act_dim, cfg, gen)
+    params = list(net.parameters())
+    optimizer = torch.optim.Adam(params, lr=cfg.learning_rate, eps=cfg.adam_eps)
+    actor_layers = [str(i) for i, m in enumerate(net.actor) if isinstance(m, nn.Linear)]
+
+    # Rollout storage, IK layout: index t of obs/values/masks is the state before step t.
+    obs_buf = torch.zeros(n_steps + 1, n_envs, obs_dim)
+    act_buf = torch.zeros(n_steps, n_envs, act_dim)
+    logp_buf = torch.zeros(n_steps, n_envs)
+    val_buf = torch.zeros(n_steps + 1, n_envs)
+    rew_buf = torch.zeros(n_steps, n_envs)
+    mask_buf = torch.ones(n_steps + 1, n_envs)
+    obs_buf[0] = torch.as_tensor(norm.observations(raw, update=True), dtype=torch.float32)
+
+    curve: list[list[float]] = []
+    best: tuple[float, bytes] | None = None
+    finished_episodes = 0
+    eval_steps = 0
+    n_mb = cfg.steps_per_update // cfg.batch_size
+
+    def evaluate(j: int) -> None:
+        """One deterministic episode on a fresh env with the frozen observation statistics; raw return."""
+        nonlocal eval_steps, best
+        env = make(eval_clock)
+        mean, var = norm.obs_rms.mean.copy(), norm.obs_rms.var.copy()
+        actor = {f"{name}": p.detach().numpy().copy() for name, p in net.actor.state_dict().items()}
+        actor |= {f"mean_head.{k}": v.detach().numpy().copy() for k, v in net.mean_head.state_dict().items()}
+        meta = {"actor_layers": actor_layers, "normalize_observations": cfg.normalize_observations,
+                "clip_obs": cfg.clip_obs, "action_offset": cfg.action_offset, "update": j,
+                "task": task, "size": size, "body_hash": body.hash, "seed": seed}
+        controller_bytes = policy_bytes(actor, mean, var, meta)
+        controller = PolicyController(controller_bytes)
+        try:
+            obs, _ = env.reset(seed=seed + 1000)
+            total = 0.0
+            while True:
+                # the controller's own offset is applied by ActionOffset here: pass the policy action
+                obs, reward, terminated, truncated, _ = env.step(controller.policy_action(np.asarray(obs)))
+                total += float(reward)
+                eval_steps += 1
+                if terminated or truncated:
+                    break
+        finally:
+            env.close()
+        curve.append([j, total])
+        if best is None or total > best[0]:
+            best = (total, controller_bytes)
+
+    try:
+        for j in range(cfg.n_updates):
+            for group in optimizer.param_groups:
+                group["lr"] = cfg.learning_rate_at(j)
+
+            # ---- rollout: n_steps on each env, auto-reset at episode ends --------------------------
+            for t in range(n_steps):
+                with torch.no_grad():
+                    x = obs_buf[t]
+                    value = net.value_head(net.critic(x)).squeeze(-1)
+                    mean = net.mean_head(net.actor(x))
+                    std = net.log_std.exp()
+                    action = mean + std * torch.randn(mean.shape, generator=gen)
+                    logp = _log_prob(mean, net.log_std, action)
+                act_np = action.numpy().astype(np.float64)
+                rewards = np.zeros(n_envs)
+                dones = np.zeros(n_envs, dtype=bool)
+                for i, env in enumerate(envs):
+                    o, r, terminated, truncated, _ = env.step(act_np[i])
+                    if terminated or truncated:  # time-outs are terminal, as in E1
+                        dones[i] = True
+                        finished_episodes += 1
+                        o, _ = env.reset()
+                    raw[i] = o
+                    rewards[i] = r
+                x_next = norm.observations(raw, update=True)
+                r_train = norm.rewards(rewards, dones)
+                obs_buf[t + 1] = torch.from_numpy(x_next.astype(np.float32))
+                act_buf[t] = action
+                logp_buf[t] = logp
+                val_buf[t] = value
+                rew_buf[t] = torch.from_numpy(r_train.astype(np.float32))
+                mask_buf[t + 1] = torch.from_numpy((~dones).astype(np.float32))
+
+            # ---- GAE returns (IK RolloutStorage.compute_returns, use_gae=True) -------------------
+            with torch.no_grad():
+                val_buf[n_steps] = net.value_head(net.critic(obs_buf[n_steps])).squeeze(-1)
+                returns = torch.zeros(n_steps, n_envs)
+                gae = torch.zeros(n_envs)
+                for t in reversed(range(n_steps)):
+                    delta = rew_buf[t] + cfg.gamma * val_buf[t + 1] * mask_buf[t + 1] - val_buf[t]
+                    gae = delta + cfg.gamma * cfg.gae_lambda * mask_buf[t + 1] * gae
+                    returns[t] = gae + val_buf[t]
+                adv = returns - val_buf[:-1]
+                adv = (adv - adv.mean()) / (adv.std() + 1e-5)  # over the whole rollout
+
+            # ---- PPO update (IK algo/ppo.py) ----------------------------------------------------
+            b_obs = obs_buf[:-1].reshape(-1, obs_dim)
+            b_act = act_buf.reshape(-1, act_dim)
+            b_logp, b_val = logp_buf.reshape(-1), val_buf[:-1].reshape(-1)
+            b_ret, b_adv = returns.reshape(-1), adv.reshape(-1)
+            for _ in range(cfg.n_epochs):
+                perm = torch.randperm(cfg.steps_per_update, generator=gen)
+                for k in range(n_mb):
+                    idx = perm[k * cfg.batch_size:(k + 1) * cfg.batch_size]
+                    x = b_obs[idx]
+                    values = net.value_head(net.critic(x)).squeeze(-1)
+                    new_logp = _log_prob(net.mean_head(net.actor(x)), net.log_std, b_act[idx])
+                    entropy = (0.5 + _LOG_SQRT_2PI + net.log_std).sum()
+                    ratio = torch.exp(new_logp - b_logp[idx])
+                    surr1 = ratio * b_adv[idx]
+                    surr2 = torch.clamp(ratio, 1.0 - cfg.clip_range, 1.0 + cfg.clip_range) * b_adv[idx]
+                    action_loss = -torch.min(surr1, surr2).mean()
+                    if cfg.clip_value_loss:
+                        v_clipped = b_val[idx] + (values - b_val[idx]).clamp(-cfg.clip_range, cfg.clip_range)
+                        value_loss = 0.5 * torch.max((values - b_ret[idx]).pow(2),
+                                                     (v_clipped - b_ret[idx]).pow(2)).mean()
+                    else:
+                        value_loss = 0.5 * (b_ret[idx] - values).pow(2).mean()
+                    optimizer.zero_grad()
+                    (value_loss * cfg.vf_coef + action_loss - entropy * cfg.ent_coef).backward()
+                    nn.utils.clip_grad_norm_(params, cfg.max_grad_norm)
+                    optimizer.step()
+            obs_buf[0] = obs_buf[n_steps]
+            mask_buf[0] = mask_buf[n_steps]
+
+            # ---- evaluation (E1 run.py: j % eval_interval == 0 and > 1 finished episode) ---------
+            if (j % cfg.eval_interval == 0 and finished_episodes > 1) or (j == cfg.last_update and not curve):
+                evaluate(j)
+    finally:
+        for env in envs:
+            env.close()
+    assert best is not None
+    return TrainResult(curve, cfg.n_updates * cfg.steps_per_update, eval_steps, best[1])
 
 
 # ---------------------------------------------------------------------------------------------
@@ -184,110 +575,51 @@ class ShortPPOProtocol(FitnessProtocol):
     """``ppo-short``: the paper's PPO recipe with a configurable (default small) budget."""
 
     name = "ppo-short"
+    version = 2
+    """1: sb3 defaults on EvoGym 2.0 (no offset, no normalisation; withdrawn); 2: EvoGym 1.0's recipe."""
     Config = ShortPPOConfig
+
+    V1_FIELDS = frozenset({
+        "total_timesteps", "n_envs", "n_steps", "batch_size", "n_epochs", "learning_rate", "lr_schedule",
+        "clip_range", "gamma", "gae_lambda", "ent_coef", "vf_coef", "max_grad_norm", "net_arch", "eval_interval",
+        "normalize_observations",
+    })
+    """Every field of a version-1 parameter record (written in full, without a ``version`` key)."""
+
+    @classmethod
+    def from_params(cls, params: dict[str, Any] | None = None) -> FitnessProtocol:
+        if params and "version" not in params and set(params) == cls.V1_FIELDS:
+            params = {**params, "version": 1}  # a record of the withdrawn recipe: refused below
+        return super().from_params(params)
 
     @staticmethod
     def versions() -> dict[str, str]:
-        import stable_baselines3
         import torch
 
-        return {**FitnessProtocol.versions(), "torch": torch.__version__,
-                "stable_baselines3": stable_baselines3.__version__}
+        return {**FitnessProtocol.versions(), "torch": torch.__version__}
 
     def evaluate(self, body: Body, task: str, size: int, seed: int) -> Outcome:
         import torch
-        from stable_baselines3 import PPO
-        from stable_baselines3.common.callbacks import BaseCallback
-        from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
-
-        from autorobotist.tasks.registry import make_env
 
         cfg: PPOConfig = self.config
-        n_updates = cfg.n_updates
-        total_timesteps = n_updates * cfg.steps_per_update
-        eval_seed = seed + 1000
-
-        # ---- environments: n_envs training envs in-process, one separate evaluation env --------
         sim_clock, eval_clock = _Clock(), _Clock()
-        vec_env: Any = DummyVecEnv(
-            [lambda: _TimedEnv(make_env(task, size, body), sim_clock) for _ in range(cfg.n_envs)]
-        )
-        if cfg.normalize_observations:
-            vec_env = VecNormalize(vec_env, norm_obs=True, norm_reward=False, gamma=cfg.gamma)
-        eval_env = _TimedEnv(make_env(task, size, body), eval_clock)
-
-        # ---- evaluation schedule: after every eval_interval updates and after the last one -------
-        curve: list[list[float]] = []
-        eval_steps = 0
-
-        def evaluate_policy(update: int) -> None:
-            nonlocal eval_steps
-            normalize = vec_env if cfg.normalize_observations else None
-            ret, steps = _deterministic_episode(model, eval_env, eval_seed, normalize)
-            eval_steps += steps
-            curve.append([update, ret])
-
-        class EvalEvery(BaseCallback):
-            """Counts finished updates (one per rollout) and runs the evaluation episodes."""
-
-            def __init__(self) -> None:
-                super().__init__()
-                self.updates_done = -1
-
-            def _on_rollout_start(self) -> None:  # called after each update, before the next rollout
-                self.updates_done += 1
-                if self.updates_done > 0 and self.updates_done % cfg.eval_interval == 0:
-                    evaluate_policy(self.updates_done)
-
-            def _on_step(self) -> bool:
-                return True
-
-            def _on_training_end(self) -> None:
-                evaluate_policy(self.updates_done + 1)
-
-        # ---- the learner --------------------------------------------------------------------------
-        lr0 = cfg.learning_rate
-        learning_rate: Any = lr0
-        if cfg.lr_schedule == "linear":  # sb3 passes progress_remaining = 1 - num_timesteps / total
-            learning_rate = lambda progress_remaining: lr0 * progress_remaining  # noqa: E731
         previous_threads = torch.get_num_threads()
         torch.set_num_threads(1)
         t_start, cpu_start = time.perf_counter(), time.process_time()
         try:
-            model = PPO(
-                "MlpPolicy",
-                vec_env,
-                learning_rate=learning_rate,
-                n_steps=cfg.n_steps,
-                batch_size=cfg.batch_size,
-                n_epochs=cfg.n_epochs,
-                gamma=cfg.gamma,
-                gae_lambda=cfg.gae_lambda,
-                clip_range=cfg.clip_range,
-                ent_coef=cfg.ent_coef,
-                vf_coef=cfg.vf_coef,
-                max_grad_norm=cfg.max_grad_norm,
-                policy_kwargs={"net_arch": {"pi": list(cfg.net_arch), "vf": list(cfg.net_arch)}},
-                seed=seed,
-                device="cpu",
-                verbose=0,
-            )
-            model.learn(total_timesteps=total_timesteps, callback=EvalEvery(), progress_bar=False)
-            env_steps = int(model.num_timesteps)
+            result = train(cfg, body, task, size, seed, sim_clock, eval_clock)
         finally:
             wall, cpu = time.perf_counter() - t_start, time.process_time() - cpu_start
             torch.set_num_threads(previous_threads)
-            vec_env.close()
-            eval_env.close()
 
-        best_update, fitness = max(curve, key=lambda ur: ur[1])  # first of equal maxima
+        best_update, fitness = max(result.curve, key=lambda ur: ur[1])  # first of equal maxima
         details = self.record(seed)
         details.update(
             {
-                "env_steps": env_steps,
-                "eval_env_steps": eval_steps,
-                "n_updates": n_updates,
-                "eval_curve": curve,
+                "env_steps": result.env_steps,
+                "eval_env_steps": result.eval_env_steps,
+                "n_updates": cfg.n_updates,
+                "eval_curve": result.curve,
                 "best_update": int(best_update),
                 "wall_s": round(wall, 3),
                 "sim_s": round(sim_clock.seconds, 3),
@@ -298,12 +630,12 @@ class ShortPPOProtocol(FitnessProtocol):
                 "eval_cpu_s": round(eval_clock.cpu, 3),
             }
         )
-        return Outcome(float(fitness), env_steps, details)
+        return Outcome(float(fitness), result.env_steps, details, artifacts={"policy": result.policy})
 
 
 @register
 class PaperPPOProtocol(ShortPPOProtocol):
-    """``paper``: the paper's PPO protocol (512k steps); its parameters cannot be changed."""
+    """``paper``: EvoGym 1.0's PPO at the paper's budget (512k steps); its parameters cannot be changed."""
 
     name = "paper"
     Config = PPOConfig
@@ -325,4 +657,5 @@ class PaperPPOProtocol(ShortPPOProtocol):
         return proto
 
 
-__all__ = ["PPOConfig", "PaperPPOProtocol", "ShortPPOConfig", "ShortPPOProtocol"]
+__all__ = ["ActionOffset", "Normalizer", "PPOConfig", "PaperPPOProtocol", "PolicyController", "ShortPPOConfig",
+           "ShortPPOProtocol", "policy_bytes", "train"]
