@@ -84,3 +84,5 @@ def test_tasks_listing(capsys):
     assert main(["tasks", "--protocols", "--json"]) == 0
     protos = json.loads(capsys.readouterr().out)
     assert {"open-loop", "debug"} <= set(protos)
+    assert "NOT a fitness" in protos["debug"]["summary"] and "not PPO" in protos["open-loop"]["summary"]
+    assert protos["paper"]["version"] == 2 and protos["paper"]["params"]["action_offset"] == 1.0

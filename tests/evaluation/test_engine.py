@@ -75,3 +75,15 @@ def test_unknown_executor():
 
     with pytest.raises(ValueError, match="unknown executor"):
         make_executor("quantum")
+
+
+def test_cache_keeps_a_results_artifacts(tmp_path, debug_jobs):
+    from autorobotist.evaluation import EvalResult
+
+    job = debug_jobs(1)[0]
+    cache = EvalCache(tmp_path / "c.sqlite")
+    cache.put(EvalResult(job, 1.5, None, 0.1, artifacts={"policy": b"\x00\x01weights"}))
+    hit = EvalCache(tmp_path / "c.sqlite").get(job)
+    assert hit is not None and hit.cached and hit.artifacts == {"policy": b"\x00\x01weights"}
+    cache.put(EvalResult(job, 2.0, None, 0.1))  # a re-put replaces them
+    assert EvalCache(tmp_path / "c.sqlite").get(job).artifacts == {}

@@ -87,12 +87,13 @@ def cmd_tasks(args: argparse.Namespace) -> int:
     if args.protocols:
         from autorobotist.evaluation.protocols import PROTOCOLS, make_protocol
 
-        rows = {name: make_protocol(name).params() for name in PROTOCOLS}
+        protos = {name: make_protocol(name) for name in PROTOCOLS}
         if args.json:
-            print_json(rows)
+            print_json({name: {"summary": p.summary, "version": p.version, "params": p.params()}
+                        for name, p in protos.items()})
         else:
-            for name, params in rows.items():
-                print(f"{name:10s} {params}")
+            for name, p in protos.items():
+                print(f"{name:10s} {p.summary}\n{'':10s} {p.params()}")
         return 0
     try:
         from autorobotist.tasks.large import LAYOUT_NOTES

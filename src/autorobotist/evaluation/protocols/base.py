@@ -31,6 +31,8 @@ class FitnessProtocol:
     """Base class. Subclasses declare a ``Config`` dataclass and implement :meth:`evaluate`."""
 
     name: ClassVar[str] = ""
+    summary: ClassVar[str] = ""
+    """What the protocol's number is, in one line (shown by ``tasks --protocols``)."""
     Config: ClassVar[type] = object
     version: ClassVar[int] = 1
     """The recipe's version.  Above 1 it is part of :meth:`params` (so of every cache key and record) as

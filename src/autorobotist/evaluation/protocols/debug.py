@@ -30,6 +30,7 @@ class DebugConfig:
 @register
 class DebugProtocol(FitnessProtocol):
     name = "debug"
+    summary = "instant pseudo-fitness from voxel counts, for bookkeeping tests: NOT a fitness"
     Config = DebugConfig
 
     def evaluate(self, body: Body, task: str, size: int, seed: int) -> Outcome:

@@ -221,6 +221,7 @@ class OpenLoopProtocol(FitnessProtocol):
     """Best return of a periodic open-loop gait over a seeded candidate search (module docstring)."""
 
     name = "open-loop"
+    summary = "no learning: the best periodic open-loop gait found by a seeded search (not PPO)"
     Config = OpenLoopConfig
 
     def evaluate(self, body: Body, task: str, size: int, seed: int) -> Outcome:

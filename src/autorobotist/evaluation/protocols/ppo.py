@@ -575,6 +575,7 @@ class ShortPPOProtocol(FitnessProtocol):
     """``ppo-short``: the paper's PPO recipe with a configurable (default small) budget."""
 
     name = "ppo-short"
+    summary = "PPO, EvoGym 1.0's recipe, with a short budget (screening; not the paper's budget)"
     version = 2
     """1: sb3 defaults on EvoGym 2.0 (no offset, no normalisation; withdrawn); 2: EvoGym 1.0's recipe."""
     Config = ShortPPOConfig
@@ -638,6 +639,7 @@ class PaperPPOProtocol(ShortPPOProtocol):
     """``paper``: EvoGym 1.0's PPO at the paper's budget (512k steps); its parameters cannot be changed."""
 
     name = "paper"
+    summary = "PPO, EvoGym 1.0's recipe at the paper's budget (Appendix B; 1001 updates, 512,512 steps)"
     Config = PPOConfig
 
     @classmethod
