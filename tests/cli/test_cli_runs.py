@@ -139,3 +139,16 @@ def test_bad_input_is_one_line_error(argv, message, capsys, tmp_path, monkeypatc
     assert main(argv) == 2
     err = capsys.readouterr().err
     assert message in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+
+
+def test_compare_refuses_runs_under_different_protocols_and_labels_the_protocol(tmp_path, capsys):
+    main(["run", "--task", "Walker-v0", "--budget", "10", "--protocol", "debug", "--out", str(tmp_path / "a"),
+          "--executor", "inline", "--quiet"])
+    main(["run", "--task", "Walker-v0", "--budget", "10", "--protocol", "debug", "--param", "fail_prefix=zz",
+          "--out", str(tmp_path / "b"), "--executor", "inline", "--quiet"])
+    capsys.readouterr()
+    assert main(["compare", str(tmp_path / "a"), str(tmp_path / "b")]) == 2
+    err = capsys.readouterr().err
+    assert "differ in protocol parameters" in err and "different quantity" in err
+    assert main(["compare", str(tmp_path / "a"), str(tmp_path / "a")]) == 0
+    assert "fitness protocol: debug, Walker-v0 5x5" in capsys.readouterr().out

@@ -192,9 +192,29 @@ def compare_runs(a: str | Path, g: str | Path, budget: int | None = None, trunca
 
     with RunStore.open(a, readonly=True) as sa, RunStore.open(g, readonly=True) as sg:
         fa, fg = sa.fitness_curve_input(), sg.fitness_curve_input()
+        ca, cg = sa.config, sg.config
+    for key, what in (("task", "task"), ("size", "size"), ("protocol", "protocol"),
+                      ("protocol_params", "protocol parameters")):
+        if ca.get(key) != cg.get(key):
+            raise CLIError(f"cannot compare: {a} and {g} differ in {what} ({_short(ca.get(key))} vs "
+                           f"{_short(cg.get(key))}); fitness under different settings is a different quantity")
     if not fa or not fg:
         raise CLIError(f"cannot compare: {a if not fa else g} has no evaluations yet")
     return compare(fa, fg, budget=budget, mode="truncate" if truncate else "refuse")
+
+
+def _short(value: object, limit: int = 80) -> str:
+    text = str(value)
+    return text if len(text) <= limit else text[: limit - 1] + "…"
+
+
+def _protocol_label(run: str | Path) -> str:
+    from autorobotist.store import RunStore
+
+    with RunStore.open(run, readonly=True) as s:
+        cfg = s.config
+    version = (cfg.get("protocol_params") or {}).get("version")
+    return f"{cfg.get('protocol')}{f' v{version}' if version else ''}, {cfg.get('task')} {cfg.get('size')}x{cfg.get('size')}"
 
 
 @command("compare", "Maximal fitness, delta, convergence speedup S and lead fraction L of A vs a baseline.",
@@ -209,6 +229,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
     def f(x):
         return "n/a" if x is None else f"{x:.4f}"
 
+    print(f"fitness protocol: {_protocol_label(args.run_a)}")
     print(f"{'':18s} {'A':>10s} {'baseline':>10s}")
     print(f"{'maximal fitness':18s} {f(d['max_fitness_a']):>10s} {f(d['max_fitness_b']):>10s}")
     print(f"delta {f(d['delta'])}   S {f(d['S'])}   L {f(d['L'])}   (budget {d['budget']})")

@@ -327,6 +327,10 @@ def _header(runs: list[RunData], baselines: set[int], started: float) -> tuple[M
     if any(r.protocol == "debug" for r in runs):
         banners.append(h("div", h("strong", "debug protocol"), ": fitness is an instant pseudo-fitness from voxel "
                          "counts, not how well a robot performs.", cls="banner debug"))
+    if any(r.protocol == "open-loop" for r in runs):
+        banners.append(h("div", h("strong", "open-loop protocol"), ": fitness is the return of the best periodic "
+                         "gait found without learning, not a PPO-trained controller's (the paper's `paper` "
+                         "protocol); compare it only with other open-loop numbers.", cls="banner note"))
     unfinished = [f"{r.label} ({r.status})" for r in runs if r.status != "finished"]
     if unfinished:
         banners.append(h("div", "Not finished: " + ", ".join(unfinished), cls="banner note"))
