@@ -211,8 +211,8 @@ def section_text(out: Path) -> str:
             "code without the +1 offset and the observation/reward normalisation",
             "",
             "| recipe | measure | pure sim ms/step (before, after) | PPO training ms/step | learner ms/step "
-            "| overhead | with the paper's 20 evaluations |",
-            "|---|---|---|---|---|---|---|",
+            "| overhead | with the paper's 20 evaluations | vs the run's own simulation |",
+            "|---|---|---|---|---|---|---|---|",
         ]
         for variant, v in variants.items():
             for unit in ("cpu", "wall"):
@@ -220,7 +220,8 @@ def section_text(out: Path) -> str:
                 lines.append(
                     f"| {variant} | {unit.upper() if unit == 'cpu' else unit} | {q['sim_random_ms']:.3f} "
                     f"({q['sim_random_before_ms']:.3f}, {q['sim_random_after_ms']:.3f}) | {q['train_ms_per_step']:.3f} "
-                    f"| {q['learner_ms_per_step']:.3f} | **{q['overhead']:.2f}** | {q['overhead_with_eval']:.2f} |"
+                    f"| {q['learner_ms_per_step']:.3f} | **{q['overhead']:.2f}** | {q['overhead_with_eval']:.2f} "
+                    f"| {q['train_ms_per_step'] / q['sim_in_ppo_ms_per_step']:.2f} |"
                 )
         if len(variants) > 1:
             base = variants["no offset, no normalisation"]["cpu"]["train_ms_per_step"]
@@ -231,7 +232,11 @@ def section_text(out: Path) -> str:
             "",
             "CPU is the headline: the wall rows divide by a pure-simulation time measured at a different "
             "moment of a shared machine (see the before/after spread), so they are only a sanity check. The "
-            "learner is policy inference during rollouts, the normaliser, GAE and SGD (torch, one thread).",
+            "learner is policy inference during rollouts, the normaliser, GAE and SGD (torch, one thread). "
+            "The last column divides by the simulation time inside the same PPO run: a policy's actions make "
+            "the simulator slower per step than uniform random actions do, which the 'overhead' column "
+            "charges to PPO. On a loaded 2-vCPU machine (load 5-7 here) even CPU seconds inflate when the "
+            "sibling hyperthread is busy, so differences of a few per cent between the rows are noise.",
             "",
         ]
     lines += ["**(c) Rank agreement with the full `paper` fitness**: see the fidelity panel "
