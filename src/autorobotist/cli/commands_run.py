@@ -214,7 +214,8 @@ def _protocol_label(run: str | Path) -> str:
     with RunStore.open(run, readonly=True) as s:
         cfg = s.config
     version = (cfg.get("protocol_params") or {}).get("version")
-    return f"{cfg.get('protocol')}{f' v{version}' if version else ''}, {cfg.get('task')} {cfg.get('size')}x{cfg.get('size')}"
+    size = cfg.get("size")
+    return f"{cfg.get('protocol')}{f' v{version}' if version else ''}, {cfg.get('task')} {size}x{size}"
 
 
 @command("compare", "Maximal fitness, delta, convergence speedup S and lead fraction L of A vs a baseline.",
