@@ -84,7 +84,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
         ctx = RunContext()
         if method == "auto" and prepare_context is not None:
             prepare_context(cfg, ctx, announce=True)
-        print(f"\n== 2. {method} search on {DEMO_TASK} 5x5, budget {args.budget}")
+        print(f"\n== 2. {method} search on {DEMO_TASK} 5x5, budget {args.budget}, light open-loop protocol "
+              "(no learning: not the paper's PPO fitness)")
         with make_executor("pool", workers=args.workers) as ex:
             if (path / "run.sqlite").exists():
                 outcome = resume_run(path, executor=ex, cache=cache, ctx=ctx)
@@ -100,7 +101,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     print(f"\ncurve: {png}")
     if "auto" in paths:
         c = compare_runs(paths["auto"], paths["ga"]).to_dict()
-        print("\n== 3. Auto-Robotist vs GA")
+        print("\n== 3. Auto-Robotist vs GA (light open-loop fitness)")
         def f(x, spec=".3f"):
             return "n/a" if x is None else format(x, spec)
 
