@@ -1,0 +1,199 @@
+"""Apply the Auto-Robotist "fast-static" simulator patch to an extracted evogym 2.0.0 sdist.
+
+Usage: python apply.py SRC_DIR [--stock-so PATH]
+
+* Checks the sha256 of every upstream file it edits and fails loudly (exit 1) when the source is
+  not the evogym 2.0.0 it was written for.
+* Adds ``FastStatic.cpp`` (the fast substep, see its header comment) and ``FastStaticId.h`` (the
+  build id) to ``evogym/simulator/SimulatorCPP``; hooks the substep into ``Environment::step``
+  (falling back to the stock code when the world's layout is not one it handles); exposes the
+  build id as ``evogym.simulator_cpp.AUTOROBOTIST_SIMULATOR_BUILD``.
+* Makes ``evogym/__init__.py`` honour ``AUTOROBOTIST_SIMULATOR=stock`` by loading the unpatched
+  extension shipped next to it (``evogym/stock_simulator/``, copied from ``--stock-so``).
+* Idempotent: a marker file records the applied build id; applying the same patch again changes
+  nothing, a different one is refused (extract a fresh source tree instead).
+
+Prints the build id on stdout.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import shutil
+import sys
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+SIM = "evogym/simulator/SimulatorCPP"
+MARKER = ".autorobotist-simulator-patch"
+
+UPSTREAM_SHA256 = {
+    f"{SIM}/PhysicsEngine.h": "911227b61f85fec32e803d92fb97f782caae60b10e5e9f45275c66531d43afb6",
+    f"{SIM}/Environment.cpp": "85f67d552d8523b1797fafd534ba794e5c27baa3e8b67087759c99876ba00cce",
+    f"{SIM}/PythonBindings.cpp": "e195e9814be45d4518a0d4c06882e84e7307f4330392aa740c62915ed988622e",
+    "evogym/__init__.py": "0e4b952fe5ba03230669c614ac5c9770134a47ba2f4b855747bd0a1e121e33ab",
+}
+
+HEADER_MEMBERS = """
+	// ---- Auto-Robotist fast-static patch (FastStatic.cpp) ----
+	struct FsGroup {
+		int lo, hi;                 // point range [lo, hi] of one read_object_* call
+		bool is_static;             // all points fixed, no robot, no rigid voxel
+		vector<int> objects;        // objects (connected components) sharing the range
+		vector<double> cache;       // positions then velocities at the last BVH refit
+	};
+	long fs_layout_points = -1, fs_layout_edges = -1, fs_layout_objects = -1, fs_layout_edge_vec = -1;
+	bool fs_enabled = false;
+	bool fs_static_negative_zero = false;
+	vector<FsGroup> fs_groups;
+	vector<int> fs_group_of_point, fs_object_group, fs_compact_of_point;
+	vector<char> fs_object_static, fs_fixed_c;
+	vector<int> fs_points, fs_edges, fs_ca, fs_cb;
+	vector<double> fs_mass_x, fs_mass_y, fs_mass_g, fs_spring_const, fs_length_eq;
+	vector<double> fs_state[4], fs_stage[4], fs_k[4][4];
+	vector<double> fs_fx, fs_fy, fs_qx, fs_qy;
+	vector<int> fs_dirty_points, fs_dirty_edges, fs_static_flag_points, fs_static_flag_edges;
+
+	bool fs_layout_current() const;
+	void fs_build_layout();
+	void fs_refresh_static_groups();
+	void fs_resolve_collisions();
+	void fs_resolve_object_collisions(SimObject* object_a, BBTreeNode* a_node, SimObject* object_b, BBTreeNode* b_node);
+	void fs_resolve_boxel_collisions(Boxel* main, Boxel* ref);
+	void fs_resolve_point_boxel_collisions(int p_index, Boxel* main, Boxel* ref);
+	void fs_update_actuators();
+	void fs_slope(vector<double>* s, vector<double>* k, double dt);
+	void fs_step_rk4(double dt);
+	void fs_resolve_edge_constraints();
+
+public:
+	// one physics substep, bit-identical to stock; false: layout not handled, run the stock substep
+	bool fs_substep(double dt);
+	void fs_invalidate();
+"""
+
+STOCK_STEP = """	physics_handler.resolve_collisions();
+	physics_handler.update_actuators();
+	// print_poses();
+	physics_handler.step_rk4(0.0001);
+	// print_poses();
+	
+	//physics_handler.step_rk4(0.00000005);
+	//physics_handler.step_rk4(0.00001);
+	physics_handler.resolve_edge_constraints();
+	physics_handler.update_true_vel(0.0001);
+"""
+
+PATCHED_STEP = """	if (!physics_handler.fs_substep(0.0001)) {  // Auto-Robotist fast-static patch
+	physics_handler.resolve_collisions();
+	physics_handler.update_actuators();
+	physics_handler.step_rk4(0.0001);
+	physics_handler.resolve_edge_constraints();
+	physics_handler.update_true_vel(0.0001);
+	}
+"""
+
+INIT_PY = '''import os as _os
+
+_choice = _os.environ.get("AUTOROBOTIST_SIMULATOR", "patched").strip().lower() or "patched"
+if _choice not in ("patched", "stock"):
+    raise ImportError(
+        f"AUTOROBOTIST_SIMULATOR must be 'patched' or 'stock', got {_os.environ['AUTOROBOTIST_SIMULATOR']!r}"
+    )
+if _choice == "stock":  # the unpatched extension, built from the same sdist (Auto-Robotist)
+    import glob as _glob
+    import importlib.machinery as _machinery
+    import importlib.util as _util
+    import sys as _sys
+
+    _found = sorted(_glob.glob(_os.path.join(_os.path.dirname(__file__), "stock_simulator", "simulator_cpp*.so")))
+    if not _found:
+        raise ImportError("AUTOROBOTIST_SIMULATOR=stock but this evogym has no stock_simulator/ build")
+    _loader = _machinery.ExtensionFileLoader("evogym.simulator_cpp", _found[0])
+    _spec = _util.spec_from_file_location("evogym.simulator_cpp", _found[0], loader=_loader)
+    _module = _util.module_from_spec(_spec)
+    _sys.modules["evogym.simulator_cpp"] = _module
+    _spec.loader.exec_module(_module)
+
+'''
+
+
+def patch_id() -> str:
+    """fast-static-<sha256 prefix of this script and the added source>."""
+    h = hashlib.sha256()
+    for name in ("apply.py", "FastStatic.cpp"):
+        h.update((HERE / name).read_bytes())
+    return "fast-static-" + h.hexdigest()[:12]
+
+
+def fail(msg: str) -> None:
+    print(f"[evogym-patch] ERROR: {msg}", file=sys.stderr)
+    sys.exit(1)
+
+
+def replace_once(path: Path, old: str, new: str) -> None:
+    text = path.read_text()
+    if text.count(old) != 1:
+        fail(f"{path}: expected exactly one occurrence of {old[:60]!r}; upstream source differs")
+    path.write_text(text.replace(old, new))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("src", type=Path, help="extracted evogym-2.0.0 sdist")
+    ap.add_argument("--stock-so", type=Path, help="stock simulator_cpp*.so to ship as evogym/stock_simulator/")
+    args = ap.parse_args()
+    src: Path = args.src
+    pid = patch_id()
+    marker = src / MARKER
+    if marker.exists():
+        old = marker.read_text().strip()
+        if old != pid:
+            fail(f"{src} already carries simulator patch {old}, not {pid}: extract a fresh sdist")
+        print(pid)
+        return
+    for rel, digest in UPSTREAM_SHA256.items():
+        f = src / rel
+        if not f.is_file():
+            fail(f"{f} is missing: not an evogym 2.0.0 sdist")
+        got = hashlib.sha256(f.read_bytes()).hexdigest()
+        if got != digest:
+            fail(f"{f} has sha256 {got}, expected {digest} (evogym 2.0.0): refusing to patch")
+
+    sim = src / SIM
+    replace_once(sim / "PhysicsEngine.h", "\tvoid update_actuators();\n};", "\tvoid update_actuators();\n" + HEADER_MEMBERS + "};")
+    replace_once(sim / "Environment.cpp", STOCK_STEP, PATCHED_STEP)
+    replace_once(
+        sim / "Environment.cpp",
+        "\tpoints_pos_last = points_pos;\n\tpoints_vel_true = points_vel;\n",
+        "\tpoints_pos_last = points_pos;\n\tpoints_vel_true = points_vel;\n\tphysics_handler.fs_invalidate();\n",
+    )
+    replace_once(
+        sim / "PythonBindings.cpp",
+        '\tm.doc() = "A module for Robot API in c++";',
+        '\tm.doc() = "A module for Robot API in c++";\n\tm.attr("AUTOROBOTIST_SIMULATOR_BUILD") = AUTOROBOTIST_SIMULATOR_BUILD;',
+    )
+    replace_once(sim / "PythonBindings.cpp", '#include "Camera.h"\n', '#include "Camera.h"\n#include "FastStaticId.h"\n')
+    shutil.copyfile(HERE / "FastStatic.cpp", sim / "FastStatic.cpp")
+    (sim / "FastStaticId.h").write_text(f'#pragma once\n#define AUTOROBOTIST_SIMULATOR_BUILD "{pid}"\n')
+
+    init = src / "evogym/__init__.py"
+    init.write_text(INIT_PY + init.read_text())
+    if args.stock_so is not None:
+        if not args.stock_so.is_file():
+            fail(f"stock extension {args.stock_so} not found")
+        dest = src / "evogym/stock_simulator"
+        dest.mkdir(exist_ok=True)
+        shutil.copyfile(args.stock_so, dest / args.stock_so.name)
+        replace_once(
+            src / "pyproject.toml",
+            '"evogym.envs" = ["sim_files/*.json"]',
+            '"evogym.envs" = ["sim_files/*.json"]\nevogym = ["stock_simulator/*.so"]',
+        )
+    marker.write_text(pid + "\n")
+    print(pid)
+
+
+if __name__ == "__main__":
+    main()
