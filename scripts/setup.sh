@@ -4,7 +4,8 @@
 #
 # Why a source build: evogym 2.0.0 on PyPI declares requires-python <3.11 and bundles pybind11 2.9,
 # which does not compile against Python 3.11+ (PyFrameObject became opaque).  We build its sdist with
-# pybind11 2.13, lift the Python cap and the numpy<2 pin.  The wheel is cached in .cache/wheels.
+# pybind11 2.13, lift the Python cap and the numpy<2 pin.  The wheels are cached in .cache/wheels:
+# the stock build and the patched one (scripts/evogym_patch), which is installed.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ROOT=$(pwd)
@@ -41,21 +42,27 @@ VPY="$VENV/bin/python"
 "$VPY" -m pip install -q --upgrade pip >/dev/null 2>&1 || true
 "$VPY" -m pip install -q "setuptools<81" wheel "pybind11==$PYBIND11_VERSION"
 
-# 3. EvoGym wheel, built once per Python version and cached.
+# 3. EvoGym wheels, built once per Python version and cached: the stock build (the sdist with the
+#    build fixes above only) and the patched build (the same plus scripts/evogym_patch: the
+#    "fast-static" simulator, bit-identical and several times faster; it also ships the stock
+#    extension, selected at import time with AUTOROBOTIST_SIMULATOR=stock).  The patched one is
+#    installed.
 PYTAG=$("$VPY" -c 'import sys; print(f"cp{sys.version_info[0]}{sys.version_info[1]}")')
 mkdir -p "$CACHE/wheels" "$CACHE/build"
-WHEEL=$(ls "$CACHE/wheels"/evogym-$EVOGYM_VERSION-$PYTAG-*.whl 2>/dev/null | head -n1 || true)
-if [ -z "$WHEEL" ]; then
-  log "building evogym $EVOGYM_VERSION from source for $PYTAG (about a minute)"
-  SRC="$CACHE/build/evogym-$EVOGYM_VERSION"
-  rm -rf "$SRC"
+PB_DIR=$("$VPY" -c 'import pybind11; print(pybind11.get_cmake_dir())')
+PATCH_ID=$("$VPY" "$ROOT/scripts/evogym_patch/apply.py" --print-id)
+prepare_src() {  # prepare_src DIR: fresh sdist in DIR with the build fixes applied
+  local src=$1
+  rm -rf "$src"
   if [ ! -f "$CACHE/build/evogym-$EVOGYM_VERSION.tar.gz" ]; then
     "$VPY" -m pip download -q --no-deps --no-binary :all: --ignore-requires-python \
       "evogym==$EVOGYM_VERSION" -d "$CACHE/build"
   fi
-  tar xzf "$CACHE/build/evogym-$EVOGYM_VERSION.tar.gz" -C "$CACHE/build"
-  PB_DIR=$("$VPY" -c 'import pybind11; print(pybind11.get_cmake_dir())')
-  "$VPY" - "$SRC" "$PB_DIR" <<'PYEOF'
+  mkdir -p "$src.tmp"
+  tar xzf "$CACHE/build/evogym-$EVOGYM_VERSION.tar.gz" -C "$src.tmp"
+  mv "$src.tmp/evogym-$EVOGYM_VERSION" "$src"
+  rmdir "$src.tmp"
+  "$VPY" - "$src" "$PB_DIR" <<'PYEOF'
 import pathlib, re, sys
 src, pb = pathlib.Path(sys.argv[1]), sys.argv[2]
 cm = src / "evogym/simulator/externals/CMakeLists.txt"
@@ -72,12 +79,46 @@ pp.write_text(t)
 sp = src / "setup.py"
 sp.write_text(sp.read_text().replace("'-j8'", "'-j%d' % (os.cpu_count() or 2)"))
 PYEOF
+}
+STOCK_WHEEL=$(ls "$CACHE/wheels"/evogym-$EVOGYM_VERSION-$PYTAG-*.whl 2>/dev/null | head -n1 || true)
+if [ -z "$STOCK_WHEEL" ]; then
+  log "building stock evogym $EVOGYM_VERSION from source for $PYTAG (about a minute)"
+  SRC="$CACHE/build/evogym-$EVOGYM_VERSION"
+  prepare_src "$SRC"
   (cd "$SRC" && "$VPY" -m pip wheel -q --no-deps --no-build-isolation -w "$CACHE/wheels" .)
-  WHEEL=$(ls "$CACHE/wheels"/evogym-$EVOGYM_VERSION-$PYTAG-*.whl | head -n1)
+  STOCK_WHEEL=$(ls "$CACHE/wheels"/evogym-$EVOGYM_VERSION-$PYTAG-*.whl | head -n1)
+  log "built $STOCK_WHEEL"
+fi
+PATCHED_DIR="$CACHE/wheels/$PATCH_ID"
+WHEEL=$(ls "$PATCHED_DIR"/evogym-$EVOGYM_VERSION-$PYTAG-*.whl 2>/dev/null | head -n1 || true)
+if [ -z "$WHEEL" ]; then
+  log "building patched evogym $EVOGYM_VERSION ($PATCH_ID) for $PYTAG (about a minute)"
+  SRC="$CACHE/build/evogym-$EVOGYM_VERSION-patched"
+  prepare_src "$SRC"
+  STOCK_SO_DIR="$CACHE/build/stock-so"
+  rm -rf "$STOCK_SO_DIR"
+  STOCK_SO=$("$VPY" - "$STOCK_WHEEL" "$STOCK_SO_DIR" <<'PYEOF'
+import pathlib, sys, zipfile
+whl, out = sys.argv[1], pathlib.Path(sys.argv[2])
+names = [n for n in zipfile.ZipFile(whl).namelist() if n.startswith("evogym/simulator_cpp") and n.endswith(".so")]
+if len(names) != 1:
+    sys.exit(f"stock wheel {whl}: expected one evogym/simulator_cpp*.so, found {names}")
+out.mkdir(parents=True)
+(out / pathlib.Path(names[0]).name).write_bytes(zipfile.ZipFile(whl).read(names[0]))
+print(out / pathlib.Path(names[0]).name)
+PYEOF
+)
+  "$VPY" "$ROOT/scripts/evogym_patch/apply.py" "$SRC" --stock-so "$STOCK_SO" >/dev/null
+  mkdir -p "$PATCHED_DIR"
+  (cd "$SRC" && "$VPY" -m pip wheel -q --no-deps --no-build-isolation -w "$PATCHED_DIR" .)
+  WHEEL=$(ls "$PATCHED_DIR"/evogym-$EVOGYM_VERSION-$PYTAG-*.whl | head -n1)
   log "built $WHEEL"
 fi
-if ! "$VPY" -c "import evogym" >/dev/null 2>&1; then
-  "$VPY" -m pip install -q --no-deps "$WHEEL"
+INSTALLED=$(AUTOROBOTIST_SIMULATOR=patched "$VPY" -c \
+  "import evogym.simulator_cpp as s; print(getattr(s, 'AUTOROBOTIST_SIMULATOR_BUILD', 'stock'))" 2>/dev/null || true)
+if [ "$INSTALLED" != "$PATCH_ID" ]; then
+  log "installing evogym with the $PATCH_ID simulator (was: ${INSTALLED:-none})"
+  "$VPY" -m pip install -q --no-deps --force-reinstall "$WHEEL"
 fi
 
 # 4. torch (CPU build, pinned), then the package itself with dev extras.
@@ -87,5 +128,5 @@ if ! "$VPY" -c "import torch" >/dev/null 2>&1; then
 fi
 log "installing autorobotist[dev] (editable)"
 "$VPY" -m pip install -q -e "$ROOT[dev]"
-"$VPY" -c "import evogym, torch, autorobotist; print('[setup] ok: evogym', 'torch', torch.__version__, 'autorobotist', autorobotist.__version__)"
+"$VPY" -c "import evogym.simulator_cpp as s, torch, autorobotist; print('[setup] ok: evogym simulator', getattr(s, 'AUTOROBOTIST_SIMULATOR_BUILD', 'stock'), 'torch', torch.__version__, 'autorobotist', autorobotist.__version__)"
 touch "$VENV/.autorobotist-setup"

@@ -1,6 +1,6 @@
 """Apply the Auto-Robotist "fast-static" simulator patch to an extracted evogym 2.0.0 sdist.
 
-Usage: python apply.py SRC_DIR [--stock-so PATH]
+Usage: python apply.py SRC_DIR [--stock-so PATH]      (or: python apply.py --print-id)
 
 * Checks the sha256 of every upstream file it edits and fails loudly (exit 1) when the source is
   not the evogym 2.0.0 it was written for.
@@ -141,11 +141,17 @@ def replace_once(path: Path, old: str, new: str) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("src", type=Path, help="extracted evogym-2.0.0 sdist")
+    ap.add_argument("src", type=Path, nargs="?", help="extracted evogym-2.0.0 sdist")
     ap.add_argument("--stock-so", type=Path, help="stock simulator_cpp*.so to ship as evogym/stock_simulator/")
+    ap.add_argument("--print-id", action="store_true", help="print the build id and exit")
     args = ap.parse_args()
-    src: Path = args.src
     pid = patch_id()
+    if args.print_id:
+        print(pid)
+        return
+    if args.src is None:
+        ap.error("SRC_DIR is required")
+    src: Path = args.src
     marker = src / MARKER
     if marker.exists():
         old = marker.read_text().strip()

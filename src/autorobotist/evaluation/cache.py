@@ -1,18 +1,27 @@
 """Content-addressed evaluation cache on disk (SQLite): the same body is never trained twice.
 
-The key is :attr:`EvalJob.key` = hash of (body hash, task, size, protocol, protocol params, seed).
+The key is :func:`cache_key`: hash of :attr:`EvalJob.key` (body hash, task, size, protocol, protocol
+params, seed) and the simulator build (:mod:`autorobotist.evaluation.simulator`), so a result of the
+stock simulator is never served to a patched-simulator run or vice versa.
 Only successful evaluations are stored.  Hits come back as results with ``cached=True``.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import sqlite3
 import threading
 import time
 from pathlib import Path
 
+from autorobotist.evaluation.simulator import simulator_build
 from autorobotist.evaluation.types import EvalJob, EvalResult, canonical_json
+
+
+def cache_key(job: EvalJob) -> str:
+    """The cache address of ``job``: :attr:`EvalJob.key` combined with this process's simulator build."""
+    return hashlib.sha256(f"{job.key}|{simulator_build()}".encode()).hexdigest()[:32]
 
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS evaluations (
@@ -48,7 +57,7 @@ class EvalCache:
     def get(self, job: EvalJob) -> EvalResult | None:
         with self._lock:
             row = self._db.execute(
-                "SELECT fitness, wall_s, details FROM evaluations WHERE key = ?", (job.key,)
+                "SELECT fitness, wall_s, details FROM evaluations WHERE key = ?", (cache_key(job),)
             ).fetchone()
         if row is None:
             self.misses += 1
@@ -66,7 +75,7 @@ class EvalCache:
             self._db.execute(
                 "INSERT OR REPLACE INTO evaluations VALUES (?,?,?,?,?,?,?,?,?,?,?)",
                 (
-                    job.key, job.body.hash, job.task, job.size, job.protocol,
+                    cache_key(job), job.body.hash, job.task, job.size, job.protocol,
                     canonical_json(job.protocol_params), job.seed, float(result.fitness or 0.0),
                     result.wall_s, canonical_json(result.details), time.time(),
                 ),

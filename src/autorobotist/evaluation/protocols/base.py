@@ -75,6 +75,9 @@ class FitnessProtocol:
             out["evogym"] = version("evogym")
         except Exception:  # pragma: no cover - evogym is always installed by setup
             out["evogym"] = "unknown"
+        from autorobotist.evaluation.simulator import simulator_build
+
+        out["simulator"] = simulator_build()  # "fast-static-<hash>" or "stock"
         return out
 
 
