@@ -1,0 +1,127 @@
+"""The patched ("fast-static") EvoGym simulator against the stock build, bit for bit.
+
+Each build runs in its own process (``AUTOROBOTIST_SIMULATOR=stock|patched``); both come from the same
+sdist, built by scripts/setup.sh.  Also: the build id is recorded and is part of the cache key.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from autorobotist.design import Body
+from autorobotist.evaluation import cache as cache_module
+from autorobotist.evaluation.cache import EvalCache, cache_key
+from autorobotist.evaluation.protocols.base import FitnessProtocol
+from autorobotist.evaluation.simulator import requested, simulator_build, stock_available
+from autorobotist.evaluation.types import EvalJob, EvalResult
+from autorobotist.tasks import SIZES, TASKS
+
+needs_stock = pytest.mark.skipif(
+    not stock_available(),
+    reason="stock simulator build absent (scripts/setup.sh ships it as evogym/stock_simulator/)",
+)
+
+SRC = str(Path(__file__).resolve().parents[2] / "src")
+
+
+def _spawn(build: str, args: list[str]) -> subprocess.Popen:
+    env = dict(os.environ, AUTOROBOTIST_SIMULATOR=build, PYTHONPATH=SRC + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    return subprocess.Popen([sys.executable, *args], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _both(args_for) -> dict[str, str]:
+    """Run the stock and the patched process side by side; their stdout by build."""
+    procs = {build: _spawn(build, args_for(build)) for build in ("stock", "patched")}
+    out = {}
+    for build, proc in procs.items():
+        stdout, stderr = proc.communicate(timeout=600)
+        assert proc.returncode == 0, f"{build} run failed:\n{stderr[-3000:]}"
+        out[build] = stdout
+    return out
+
+
+@pytest.fixture(scope="module")
+def traces(tmp_path_factory) -> dict[str, dict[str, np.ndarray]]:
+    tmp = tmp_path_factory.mktemp("sim-trace")
+    steps = os.environ.get("AUTOROBOTIST_SIM_TEST_STEPS", "200")
+    _both(lambda b: ["-m", "autorobotist.evaluation.sim_trace", str(tmp / f"{b}.npz"),
+                     "--steps", steps, "--bodies", "2", "--seed", "7"])
+    return {b: dict(np.load(tmp / f"{b}.npz")) for b in ("stock", "patched")}
+
+
+@needs_stock
+def test_every_task_and_size_is_bit_identical_to_stock(traces):
+    stock, patched = traces["stock"], traces["patched"]
+    assert str(stock.pop("simulator")) == "stock"
+    assert str(patched.pop("simulator")).startswith("fast-static-")
+    assert stock.keys() == patched.keys()
+    covered = {tuple(k.split("/")[:2]) for k in stock}
+    assert covered == {(t, str(s)) for t in TASKS for s in SIZES}
+    differing = [k for k in stock if stock[k].shape != patched[k].shape or stock[k].tobytes() != patched[k].tobytes()]
+    assert differing == []
+    # the trajectories are real motion, not a frozen world
+    for task in TASKS:
+        assert np.abs(np.diff(stock[f"{task}/5/0/pos"], axis=0)).max() > 0
+
+
+FITNESS = """
+import json, sys
+from autorobotist.design import Body
+from autorobotist.evaluation.protocols import make_protocol
+body = Body([[3, 3, 3, 3, 3], [3, 3, 3, 3, 3], [3, 3, 0, 3, 3], [3, 3, 0, 3, 3], [3, 3, 0, 3, 3]])
+name, params, task = sys.argv[1], json.loads(sys.argv[2]), sys.argv[3]
+out = make_protocol(name, params).evaluate(body, task, 5, 3)
+d = {k: v for k, v in out.details.items() if not (k.endswith("_s") or "time" in k) and k != "versions"}
+print(json.dumps({"fitness": out.fitness, "env_steps": out.env_steps, "details": d,
+                  "simulator": out.details.get("versions", {}).get("simulator")}, sort_keys=True, default=str))
+"""
+
+
+@needs_stock
+@pytest.mark.parametrize(
+    "protocol,params,task",
+    [
+        ("ppo-short", {"total_timesteps": 2048, "eval_interval": 2}, "Walker-v0"),
+        ("open-loop", {"n_random": 2, "cem_iterations": 1, "cem_population": 3, "cem_elites": 1,
+                       "screen_steps": 30, "n_final": 1, "episode_steps": 100}, "Carrier-v0"),
+    ],
+)
+def test_fitness_is_identical_on_both_builds(protocol, params, task):
+    out = _both(lambda b: ["-c", FITNESS, protocol, json.dumps(params), task])
+    stock, patched = (json.loads(out[b].strip().splitlines()[-1]) for b in ("stock", "patched"))
+    assert stock["simulator"] == "stock" and patched["simulator"].startswith("fast-static-")
+    assert stock["fitness"] == patched["fitness"]
+    differing = sorted(k for k in stock["details"].keys() | patched["details"].keys()
+                       if stock["details"].get(k) != patched["details"].get(k))
+    assert differing == []
+    assert stock["env_steps"] > 0
+
+
+def test_build_is_recorded_and_keys_the_cache(tmp_path, monkeypatch):
+    assert FitnessProtocol.versions()["simulator"] == simulator_build()
+    job = EvalJob(Body([[3, 3], [3, 3]]), "Walker-v0", 5, "debug", {}, 0)
+    monkeypatch.setattr(cache_module, "simulator_build", lambda: "stock")
+    stock_key = cache_key(job)
+    cache = EvalCache(tmp_path / "c.sqlite")
+    cache.put(EvalResult(job, 1.5, None, 0.1))
+    assert cache.get(job) is not None
+    monkeypatch.setattr(cache_module, "simulator_build", lambda: "fast-static-0123")
+    assert cache_key(job) != stock_key
+    assert cache.get(job) is None  # a stock result is never served to a patched run
+
+
+def test_bad_simulator_choice_is_a_clear_error(monkeypatch):
+    monkeypatch.setenv("AUTOROBOTIST_SIMULATOR", "fastest")
+    with pytest.raises(ValueError, match="AUTOROBOTIST_SIMULATOR must be one of"):
+        requested()
+    env = dict(os.environ, AUTOROBOTIST_SIMULATOR="fastest")
+    proc = subprocess.run([sys.executable, "-c", "import evogym"], env=env, capture_output=True, text=True)
+    if stock_available():  # the patched evogym checks the variable on import
+        assert proc.returncode != 0 and "AUTOROBOTIST_SIMULATOR must be 'patched' or 'stock'" in proc.stderr
