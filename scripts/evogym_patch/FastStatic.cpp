@@ -2,31 +2,40 @@
 // exactly what PhysicsEngine's stock substep computes for every point that can move, bit for bit,
 // while skipping work that cannot influence any moving point.
 //
-// A *static group* is the set of points created by one read_object_* call (one [min, max] point
-// range, possibly several connected components) whose points are all fixed, that holds no robot
-// and no rigid voxel (the rigid-edge pass is the only code that moves fixed points).  Springs never
-// leave their group, collision forces are computed once per substep from committed positions, and
-// the RK4 update of a fixed point is masked to zero, so a static group's springs, its intermediate
-// RK4 states and its collisions with itself or with other static groups reach no moving point.
+// Points are classified once per world layout:
+//   M  moving: not fixed;
+//   F  fixed, joined by a spring to an M point (an anchored bridge's anchors);
+//   G  fixed, no spring to an M point (the ground, walls, a bridge's platforms).
+// Why G can be skipped: springs never leave the object group they were created in, collision
+// forces are computed once per substep from committed positions, and the RK4 update of a fixed
+// point is masked to zero.  Inside one RK4 substep a fixed point does move through the stages
+// (stage 3 and 4 positions depend on its stage 1 and 2 forces), so the forces on F points are
+// computed in stages 1 and 2 (they need the committed positions of their G neighbours, "G1") and
+// the forces on M points in all four stages; nothing else about a fixed point reaches a moving one.
+// The stock code integrates, collides and constrains all of them.
 //
 // Per substep this code therefore
-//   * refits the bounding-volume trees of static groups only when their positions or velocities
-//     changed bit-wise (revert, translate_object), compared with memcmp against a cached copy;
-//   * traverses collisions between object pairs in stock order, skipping static-static pairs,
-//     with allocation-free copies of the stock point/boxel routines (same arithmetic, same order)
-//     and skipping a leaf paired with itself (every point is its own neighbour: no force);
-//   * keeps the visual collision flags exactly as stock leaves them (the static-static flags are
-//     recomputed whenever a static group changes; flags set last substep are cleared by list);
-//   * runs update_actuators, the four RK4 stages and the edge constraints on a compact gather of
-//     the points of non-static groups (fixed points of those groups included, so an anchored
-//     bridge is integrated exactly as stock does), with each spring in its original order.
+//   * refits the bounding-volume trees of objects made only of G points only when some G point's
+//     position or velocity changed bit-wise (revert, translate_object, the rigid-edge pass);
+//   * traverses collisions between object pairs in stock order, skipping pairs of such objects
+//     and leaf pairs of two all-G boxels, with allocation-free copies of the stock point/boxel
+//     routines (same arithmetic, same order), and skipping a leaf paired with itself;
+//   * keeps the visual collision flags as stock leaves them (the flags of skipped pairs depend on
+//     G positions only and are recomputed when those change; last substep's flags are cleared by
+//     list rather than over the whole world);
+//   * runs update_actuators, the four RK4 stages and the soft edge constraints on a compact gather
+//     of M, F and G1 points with each spring in its original order, only for the springs that
+//     touch the points whose forces a stage needs; the rigid-edge pass is stock's.
 // Floating-point expressions are written in the same association as stock's Eigen expressions;
 // with SSE2 (no FMA, no -ffast-math) packet and scalar arithmetic agree bit for bit, and tanh of a
-// double is std::tanh on both paths.
+// double is std::tanh on both paths.  Signed zeros are kept too: stock adds the masked update
+// (+0.0) to every fixed point, which turns -0.0 into +0.0; so does this code.
 #include "PhysicsEngine.h"
 
 #include <cmath>
 #include <cstring>
+
+enum { FS_M = 0, FS_F = 1, FS_G = 2 };
 
 void PhysicsEngine::fs_invalidate() { fs_layout_points = -1; }
 
@@ -45,116 +54,141 @@ void PhysicsEngine::fs_build_layout() {
 	fs_layout_edge_vec = edges->size();
 	fs_enabled = false;
 
-	if (N == 0 || O == 0 || (long)edges->size() != E || b_index->cols() != E)
+	if (N == 0 || O == 0 || (long)edges->size() != E || b_index->cols() != E || mass->cols() != N || fixed->cols() != N)
 		return;
 
-	// groups: distinct [min, max] point ranges; they must tile the points without overlap
-	fs_group_of_point.assign(N, -1);
-	fs_groups.clear();
-	fs_object_group.assign(O, -1);
+	// springs must stay inside one read_object_* call's point range [min, max]
+	vector<int> range_of_point(N, -1);
 	for (int o = 0; o < O; o++) {
 		SimObject* obj = objects->at(o);
 		int lo = obj->min_point_index, hi = obj->max_point_index;
 		if (lo < 0 || hi >= N || lo > hi)
 			return;
-		int g = -1;
-		for (int k = 0; k < (int)fs_groups.size(); k++)
-			if (fs_groups[k].lo == lo && fs_groups[k].hi == hi) g = k;
-		if (g == -1) {
-			for (int p = lo; p <= hi; p++)
-				if (fs_group_of_point[p] != -1)
-					return;  // overlapping ranges: not the layout this code was written for
-			g = fs_groups.size();
-			FsGroup grp;
-			grp.lo = lo;
-			grp.hi = hi;
-			grp.is_static = true;
-			fs_groups.push_back(grp);
-			for (int p = lo; p <= hi; p++)
-				fs_group_of_point[p] = g;
+		for (int p = lo; p <= hi; p++) {
+			if (range_of_point[p] != -1 && range_of_point[p] != lo)
+				return;  // overlapping ranges: not the layout this code was written for
+			range_of_point[p] = lo;
 		}
-		fs_object_group[o] = g;
-		fs_groups[g].objects.push_back(o);
 	}
-	for (int p = 0; p < N; p++)
-		if (fs_group_of_point[p] == -1)
+	for (int p = 0; p < N; p++) {
+		if (range_of_point[p] == -1)
 			return;
-
-	for (int g = 0; g < (int)fs_groups.size(); g++) {
-		FsGroup& grp = fs_groups[g];
-		for (int p = grp.lo; p <= grp.hi; p++)
-			if (!(*fixed)(0, p) || !(*fixed)(1, p))
-				grp.is_static = false;
-		for (int k = 0; k < (int)grp.objects.size(); k++) {
-			SimObject* obj = objects->at(grp.objects[k]);
-			if (obj->is_robot)
-				grp.is_static = false;
-			for (int j = 0; j < (int)obj->boxels.size(); j++)
-				if (obj->boxels[j].cell_type == CELL_RIGID)
-					grp.is_static = false;
-		}
-		grp.cache.clear();
+		if ((*fixed)(0, p) != (*fixed)(1, p))
+			return;
 	}
-	fs_object_static.assign(O, 0);
-	for (int o = 0; o < O; o++)
-		fs_object_static[o] = fs_groups[fs_object_group[o]].is_static ? 1 : 0;
-
-	// springs must stay inside their group
 	for (int e = 0; e < E; e++) {
 		int a = (*a_index)[e], b = (*b_index)[e];
-		if (a < 0 || a >= N || b < 0 || b >= N || fs_group_of_point[a] != fs_group_of_point[b])
+		if (a < 0 || a >= N || b < 0 || b >= N || range_of_point[a] != range_of_point[b])
 			return;
 		if (edges->at(e).a_index != a || edges->at(e).b_index != b)
 			return;
 	}
 
-	// compact numbering of the points of non-static groups (ascending global index)
+	// classes M, F, G and the G points next to F (G1)
+	fs_class.assign(N, FS_G);
+	for (int p = 0; p < N; p++)
+		if (!(*fixed)(0, p))
+			fs_class[p] = FS_M;
+	for (int e = 0; e < E; e++) {
+		int a = (*a_index)[e], b = (*b_index)[e];
+		if (fs_class[a] == FS_M && fs_class[b] != FS_M) fs_class[b] = FS_F;
+		if (fs_class[b] == FS_M && fs_class[a] != FS_M) fs_class[a] = FS_F;
+	}
+	vector<char> in_compact(N, 0);
+	for (int p = 0; p < N; p++)
+		if (fs_class[p] != FS_G)
+			in_compact[p] = 1;
+	for (int e = 0; e < E; e++) {
+		int a = (*a_index)[e], b = (*b_index)[e];
+		if (fs_class[a] == FS_F && fs_class[b] == FS_G) in_compact[b] = 1;
+		if (fs_class[b] == FS_F && fs_class[a] == FS_G) in_compact[a] = 1;
+	}
+
+	// compact numbering (ascending global index) and per-stage point and spring lists
 	fs_compact_of_point.assign(N, -1);
 	fs_points.clear();
+	fs_g_points.clear();
+	fs_g2_points.clear();
 	for (int p = 0; p < N; p++) {
-		if (fs_groups[fs_group_of_point[p]].is_static)
+		if (fs_class[p] == FS_G) {
+			fs_g_points.push_back(p);
+			if (!in_compact[p])
+				fs_g2_points.push_back(p);
+		}
+		if (!in_compact[p])
 			continue;
 		fs_compact_of_point[p] = fs_points.size();
 		fs_points.push_back(p);
 	}
-	fs_edges.clear();
-	fs_ca.clear();
-	fs_cb.clear();
+	const int n = fs_points.size();
+	fs_active12.clear();
+	fs_active34.clear();
+	fs_fixed_compact.clear();
+	for (int i = 0; i < n; i++) {
+		int c = fs_class[fs_points[i]];
+		if (c != FS_G) fs_active12.push_back(i);
+		if (c == FS_M) fs_active34.push_back(i);
+		if (c != FS_M) fs_fixed_compact.push_back(i);
+	}
+	fs_edges12.clear();
+	fs_ca12.clear();
+	fs_cb12.clear();
+	fs_sel34.clear();
 	for (int e = 0; e < E; e++) {
 		int a = (*a_index)[e], b = (*b_index)[e];
-		if (fs_groups[fs_group_of_point[a]].is_static)
+		if (fs_class[a] == FS_G && fs_class[b] == FS_G)
 			continue;
-		fs_edges.push_back(e);
-		fs_ca.push_back(fs_compact_of_point[a]);
-		fs_cb.push_back(fs_compact_of_point[b]);
+		if (fs_class[a] == FS_M || fs_class[b] == FS_M)
+			fs_sel34.push_back(fs_edges12.size());
+		fs_edges12.push_back(e);
+		fs_ca12.push_back(fs_compact_of_point[a]);
+		fs_cb12.push_back(fs_compact_of_point[b]);
 	}
-	const int n = fs_points.size();
-	const int m = fs_edges.size();
+	const int m = fs_edges12.size();
 	fs_mass_x.resize(n);
 	fs_mass_y.resize(n);
 	fs_mass_g.resize(n);
-	fs_fixed_c.resize(n);
 	for (int i = 0; i < n; i++) {
 		int p = fs_points[i];
 		fs_mass_x[i] = (*mass)(0, p);
 		fs_mass_y[i] = (*mass)(1, p);
 		fs_mass_g[i] = (*mass)(0, p);  // gravity uses row 0 of the mass matrix
-		fs_fixed_c[i] = ((*fixed)(0, p) ? 1 : 0) | ((*fixed)(1, p) ? 2 : 0);
 	}
 	fs_spring_const.resize(m);
 	fs_length_eq.resize(m);
 	for (int j = 0; j < m; j++)
-		fs_spring_const[j] = (*spring_const)[fs_edges[j]];
+		fs_spring_const[j] = (*spring_const)[fs_edges12[j]];
 	for (int k = 0; k < 4; k++) {
-		fs_state[k].resize(n);  // x, y, vx, vy at the start of the substep
-		fs_stage[k].resize(n);
+		fs_state[k].assign(n, 0.0);  // x, y, vx, vy at the start of the substep
+		fs_stage[k].assign(n, 0.0);
 		for (int s = 0; s < 4; s++)
-			fs_k[s][k].resize(n);
+			fs_k[s][k].assign(n, 0.0);
 	}
-	fs_fx.resize(n);
-	fs_fy.resize(n);
-	fs_qx.resize(m);
-	fs_qy.resize(m);
+	fs_fx.assign(n, 0.0);
+	fs_fy.assign(n, 0.0);
+	fs_qx.assign(m, 0.0);
+	fs_qy.assign(m, 0.0);
+
+	// boxels made of G points only; objects made of such boxels only ("static objects")
+	fs_object_static.assign(O, 0);
+	fs_object_rigid.assign(O, 0);
+	fs_boxel_static.assign(O, vector<char>());
+	for (int o = 0; o < O; o++) {
+		SimObject* obj = objects->at(o);
+		bool all = true;
+		fs_boxel_static[o].assign(obj->boxels.size(), 0);
+		for (int j = 0; j < (int)obj->boxels.size(); j++) {
+			Boxel& bx = obj->boxels[j];
+			bool g = fs_class[bx.point_top_left_index] == FS_G && fs_class[bx.point_top_right_index] == FS_G &&
+				fs_class[bx.point_bot_left_index] == FS_G && fs_class[bx.point_bot_right_index] == FS_G;
+			fs_boxel_static[o][j] = g ? 1 : 0;
+			all = all && g;
+			if (bx.cell_type == CELL_RIGID)
+				fs_object_rigid[o] = 1;
+		}
+		fs_object_static[o] = (all && !obj->is_robot) ? 1 : 0;
+	}
+	fs_g_cache.clear();
 
 	// start from the flag state stock leaves before its first substep clears everything
 	while ((int)point_is_colliding->size() < N)
@@ -174,65 +208,65 @@ void PhysicsEngine::fs_build_layout() {
 // ---------------------------------------------------------------------------------------------
 // collisions
 
-void PhysicsEngine::fs_refresh_static_groups() {
+void PhysicsEngine::fs_refresh_static() {
 	const int N = pos->cols();
-	bool changed = false;
-	for (int g = 0; g < (int)fs_groups.size(); g++) {
-		FsGroup& grp = fs_groups[g];
-		if (!grp.is_static)
-			continue;
-		const size_t count = 2 * (size_t)(grp.hi - grp.lo + 1);
-		const double* p = pos->data() + 2 * (size_t)grp.lo;
-		const double* v = vel->data() + 2 * (size_t)grp.lo;
-		if (grp.cache.size() == 2 * count && std::memcmp(grp.cache.data(), p, count * sizeof(double)) == 0 &&
-			std::memcmp(grp.cache.data() + count, v, count * sizeof(double)) == 0)
-			continue;
-		changed = true;
-		grp.cache.resize(2 * count);
-		std::memcpy(grp.cache.data(), p, count * sizeof(double));
-		std::memcpy(grp.cache.data() + count, v, count * sizeof(double));
-		for (int k = 0; k < (int)grp.objects.size(); k++)
-			objects->at(grp.objects[k])->recompute_bbs(*pos);
+	const double* P = pos->data();
+	const double* V = vel->data();
+	const size_t ng = fs_g_points.size();
+	bool changed = fs_g_cache.size() != 4 * ng;
+	if (!changed) {
+		const double* c = fs_g_cache.data();
+		for (size_t k = 0; k < ng; k++) {
+			int p = fs_g_points[k];
+			if (std::memcmp(c + 4 * k, P + 2 * p, 2 * sizeof(double)) != 0 ||
+				std::memcmp(c + 4 * k + 2, V + 2 * p, 2 * sizeof(double)) != 0) {
+				changed = true;
+				break;
+			}
+		}
 	}
 	if (!changed)
 		return;
+	fs_g_cache.resize(4 * ng);
+	for (size_t k = 0; k < ng; k++) {
+		int p = fs_g_points[k];
+		std::memcpy(fs_g_cache.data() + 4 * k, P + 2 * p, 2 * sizeof(double));
+		std::memcpy(fs_g_cache.data() + 4 * k + 2, V + 2 * p, 2 * sizeof(double));
+	}
+	const int O = objects->size();
+	for (int o = 0; o < O; o++)
+		if (fs_object_static[o])
+			objects->at(o)->recompute_bbs(*pos);
 
-	// a static point holding -0.0 becomes +0.0 when stock adds its masked RK4 update (x + 0.0)
+	// a fixed point holding -0.0 becomes +0.0 when stock adds its masked RK4 update (x + 0.0)
 	fs_static_negative_zero = false;
-	for (int g = 0; g < (int)fs_groups.size(); g++) {
-		const FsGroup& grp = fs_groups[g];
-		if (!grp.is_static)
-			continue;
-		for (size_t i = 0; i < grp.cache.size(); i++)
-			if (grp.cache[i] == 0.0 && std::signbit(grp.cache[i]))
+	for (size_t k = 0; k < fs_g2_points.size(); k++) {
+		int p = fs_g2_points[k];
+		for (int r = 0; r < 2; r++) {
+			double x = P[2 * p + r], v = V[2 * p + r];
+			if ((x == 0.0 && std::signbit(x)) || (v == 0.0 && std::signbit(v)))
 				fs_static_negative_zero = true;
+		}
 	}
 
-	// the flags that static-static pairs set (forces discarded: they act on fixed points only)
+	// the flags that the skipped (all-G) pairs set; their forces act on G points only: discarded
 	Matrix<double, 2, Dynamic> saved_forces;
 	saved_forces.swap(collision_forces);
 	collision_forces = MatrixXd::Zero(2, N);
-	std::vector<int> saved_points, saved_edges;
+	vector<int> saved_points, saved_edges;
 	saved_points.swap(fs_dirty_points);
 	saved_edges.swap(fs_dirty_edges);
-	const int O = objects->size();
 	for (int i = 0; i < O; i++) {
 		for (int j = i; j < O; j++) {
-			if (!(fs_object_static[i] && fs_object_static[j]))
-				continue;
 			SimObject* a = objects->at(i);
 			SimObject* b = objects->at(j);
-			fs_resolve_object_collisions(a, &a->nodes[a->tree_root], b, &b->nodes[b->tree_root]);
+			fs_resolve_object_collisions(i, a, &a->nodes[a->tree_root], j, b, &b->nodes[b->tree_root], true);
 		}
 	}
 	fs_static_flag_points.swap(fs_dirty_points);
 	fs_static_flag_edges.swap(fs_dirty_edges);
 	fs_dirty_points.swap(saved_points);
 	fs_dirty_edges.swap(saved_edges);
-	for (size_t k = 0; k < saved_points.size(); k++)
-		fs_dirty_points.push_back(saved_points[k]);
-	for (size_t k = 0; k < saved_edges.size(); k++)
-		fs_dirty_edges.push_back(saved_edges[k]);
 	collision_forces.swap(saved_forces);
 }
 
@@ -244,13 +278,12 @@ void PhysicsEngine::fs_resolve_collisions() {
 		if (!fs_object_static[i])
 			objects->at(i)->recompute_bbs(*pos);
 
-	// visualization only: surface boxels of static objects stay flagged (stock's self pass sets
-	// every leaf against itself), the others are cleared and set by the traversal below
+	// visualization only: stock clears every surface boxel's flag and its traversal sets each one
+	// again (every leaf meets itself); last substep's point and edge flags are cleared by list
 	for (int i = 0; i < O; i++) {
 		SimObject* obj = objects->at(i);
-		bool value = fs_object_static[i] != 0;
 		for (int j = 0; j < obj->surface_boxels_index.size(); j++)
-			obj->boxels[obj->surface_boxels_index[j]].is_colliding = value;
+			obj->boxels[obj->surface_boxels_index[j]].is_colliding = false;
 	}
 	for (size_t k = 0; k < fs_dirty_points.size(); k++)
 		point_is_colliding->at(fs_dirty_points[k]) = false;
@@ -259,7 +292,8 @@ void PhysicsEngine::fs_resolve_collisions() {
 	fs_dirty_points.clear();
 	fs_dirty_edges.clear();
 
-	fs_refresh_static_groups();
+	fs_refresh_static();
+	// (listed as dirty unconditionally: the refresh above may have set them already)
 	for (size_t k = 0; k < fs_static_flag_points.size(); k++) {
 		point_is_colliding->at(fs_static_flag_points[k]) = true;
 		fs_dirty_points.push_back(fs_static_flag_points[k]);
@@ -267,6 +301,13 @@ void PhysicsEngine::fs_resolve_collisions() {
 	for (size_t k = 0; k < fs_static_flag_edges.size(); k++) {
 		edges->at(fs_static_flag_edges[k]).isColliding = true;
 		fs_dirty_edges.push_back(fs_static_flag_edges[k]);
+	}
+	for (int i = 0; i < O; i++) {
+		if (!fs_object_static[i])
+			continue;
+		SimObject* obj = objects->at(i);
+		for (int j = 0; j < obj->surface_boxels_index.size(); j++)
+			obj->boxels[obj->surface_boxels_index[j]].is_colliding = true;
 	}
 
 	if (collision_forces.cols() != N)
@@ -278,12 +319,14 @@ void PhysicsEngine::fs_resolve_collisions() {
 				continue;
 			SimObject* a = objects->at(i);
 			SimObject* b = objects->at(j);
-			fs_resolve_object_collisions(a, &a->nodes[a->tree_root], b, &b->nodes[b->tree_root]);
+			fs_resolve_object_collisions(i, a, &a->nodes[a->tree_root], j, b, &b->nodes[b->tree_root], false);
 		}
 	}
 }
 
-void PhysicsEngine::fs_resolve_object_collisions(SimObject* object_a, BBTreeNode* a_node, SimObject* object_b, BBTreeNode* b_node) {
+// stock resolve_object_collisions; only_static: visit just the leaf pairs of two all-G boxels,
+// otherwise just the others
+void PhysicsEngine::fs_resolve_object_collisions(int ia, SimObject* object_a, BBTreeNode* a_node, int ib, SimObject* object_b, BBTreeNode* b_node, bool only_static) {
 
 	if (!a_node->bbox.in(&b_node->bbox))
 		return;
@@ -291,6 +334,9 @@ void PhysicsEngine::fs_resolve_object_collisions(SimObject* object_a, BBTreeNode
 	if (a_node->is_leaf && b_node->is_leaf) {
 		object_a->boxels[a_node->boxel_index].is_colliding = true;
 		object_b->boxels[b_node->boxel_index].is_colliding = true;
+		bool both_static = fs_boxel_static[ia][a_node->boxel_index] && fs_boxel_static[ib][b_node->boxel_index];
+		if (both_static != only_static)
+			return;
 		// a boxel against itself: all its points are its own neighbours, nothing happens
 		if (object_a == object_b && a_node->boxel_index == b_node->boxel_index)
 			return;
@@ -300,29 +346,54 @@ void PhysicsEngine::fs_resolve_object_collisions(SimObject* object_a, BBTreeNode
 	}
 
 	if (a_node->is_leaf) {
-		fs_resolve_object_collisions(object_a, a_node, object_b, &object_b->nodes[b_node->a_index]);
-		fs_resolve_object_collisions(object_a, a_node, object_b, &object_b->nodes[b_node->b_index]);
+		fs_resolve_object_collisions(ia, object_a, a_node, ib, object_b, &object_b->nodes[b_node->a_index], only_static);
+		fs_resolve_object_collisions(ia, object_a, a_node, ib, object_b, &object_b->nodes[b_node->b_index], only_static);
 		return;
 	}
 
 	if (b_node->is_leaf) {
-		fs_resolve_object_collisions(object_a, &object_a->nodes[a_node->a_index], object_b, b_node);
-		fs_resolve_object_collisions(object_a, &object_a->nodes[a_node->b_index], object_b, b_node);
+		fs_resolve_object_collisions(ia, object_a, &object_a->nodes[a_node->a_index], ib, object_b, b_node, only_static);
+		fs_resolve_object_collisions(ia, object_a, &object_a->nodes[a_node->b_index], ib, object_b, b_node, only_static);
 		return;
 	}
 
 	if (a_node->bbox.area() < b_node->bbox.area()) {
-		fs_resolve_object_collisions(object_a, a_node, object_b, &object_b->nodes[b_node->a_index]);
-		fs_resolve_object_collisions(object_a, a_node, object_b, &object_b->nodes[b_node->b_index]);
+		fs_resolve_object_collisions(ia, object_a, a_node, ib, object_b, &object_b->nodes[b_node->a_index], only_static);
+		fs_resolve_object_collisions(ia, object_a, a_node, ib, object_b, &object_b->nodes[b_node->b_index], only_static);
 	}
 	else {
-		fs_resolve_object_collisions(object_a, &object_a->nodes[a_node->a_index], object_b, b_node);
-		fs_resolve_object_collisions(object_a, &object_a->nodes[a_node->b_index], object_b, b_node);
+		fs_resolve_object_collisions(ia, object_a, &object_a->nodes[a_node->a_index], ib, object_b, b_node, only_static);
+		fs_resolve_object_collisions(ia, object_a, &object_a->nodes[a_node->b_index], ib, object_b, b_node, only_static);
 	}
+}
+
+// Boxel::point_in_boxel, same arithmetic, without the Eigen temporaries
+static inline bool fs_point_in_boxel(const double* P, const Boxel* ref, double px, double py) {
+	double tlx = P[2 * ref->point_top_left_index] - px, tly = P[2 * ref->point_top_left_index + 1] - py;
+	double trx = P[2 * ref->point_top_right_index] - px, tr_y = P[2 * ref->point_top_right_index + 1] - py;
+	double blx = P[2 * ref->point_bot_left_index] - px, bly = P[2 * ref->point_bot_left_index + 1] - py;
+	double brx = P[2 * ref->point_bot_right_index] - px, bry = P[2 * ref->point_bot_right_index + 1] - py;
+
+	//Triangle: TL --> TR --> BR
+	double a = tlx * tr_y - tly * trx;
+	double b = trx * bry - tr_y * brx;
+	double c = brx * tly - bry * tlx;
+
+	double tol = 0.0f;
+
+	if (c*a >= 0.0f - tol && c*b >= 0.0f - tol)
+		return true;
+
+	//Triangle: TL <-- BR <-- BL
+	double d = tlx * bly - tly * blx;
+	double e = blx * bry - bly * brx;
+
+	return (c*d >= 0.0f - tol && c*e >= 0.0f - tol);
 }
 
 void PhysicsEngine::fs_resolve_boxel_collisions(Boxel* main, Boxel* ref) {
 
+	const double* P = pos->data();
 	for (int i = 0; i < main->points.size(); i++) {
 
 		bool is_neighbor = false;
@@ -333,8 +404,8 @@ void PhysicsEngine::fs_resolve_boxel_collisions(Boxel* main, Boxel* ref) {
 		if (is_neighbor)
 			continue;
 
-		if (ref->point_in_boxel(pos->col(main->points[i]), *pos)) {
-			int p = main->points[i];
+		int p = main->points[i];
+		if (fs_point_in_boxel(P, ref, P[2 * p], P[2 * p + 1])) {
 			if (!point_is_colliding->at(p)) {
 				point_is_colliding->at(p) = true;
 				fs_dirty_points.push_back(p);
@@ -447,10 +518,10 @@ void PhysicsEngine::fs_resolve_point_boxel_collisions(int p_index, Boxel* main, 
 
 void PhysicsEngine::fs_update_actuators() {
 	double convergence_factor = 0.006;
-	const int m = fs_edges.size();
+	const int m = fs_edges12.size();
 	const double* P = pos->data();
 	for (int j = 0; j < m; j++) {
-		int e = fs_edges[j];
+		int e = fs_edges12[j];
 		int a = (*a_index)[e], b = (*b_index)[e];
 		double qx = P[2 * a] - P[2 * b];
 		double qy = P[2 * a + 1] - P[2 * b + 1];
@@ -462,10 +533,9 @@ void PhysicsEngine::fs_update_actuators() {
 	}
 }
 
-// slope of (x, y, vx, vy) at state s, times dt, into k (stock: get_pos_vel_slope(...) * dt)
-void PhysicsEngine::fs_slope(std::vector<double>* s, std::vector<double>* k, double dt) {
-	const int n = fs_points.size();
-	const int m = fs_edges.size();
+// the velocity half of stock's get_pos_vel_slope(...) * dt at state s, for the points in `active`
+// (compact indices), from the springs `sel` (indices into the spring lists; null: all of them)
+void PhysicsEngine::fs_forces(vector<double>* s, vector<double>* k, const vector<int>& active, const vector<int>* sel, double dt) {
 	const double* sx = s[0].data();
 	const double* sy = s[1].data();
 	const double* svx = s[2].data();
@@ -474,16 +544,21 @@ void PhysicsEngine::fs_slope(std::vector<double>* s, std::vector<double>* k, dou
 	double* fy = fs_fy.data();
 	double* qx = fs_qx.data();
 	double* qy = fs_qy.data();
-	const int* ca = fs_ca.data();
-	const int* cb = fs_cb.data();
+	const int* ca = fs_ca12.data();
+	const int* cb = fs_cb12.data();
 	const double* leq = fs_length_eq.data();
 	const double* ks = fs_spring_const.data();
+	const int na = active.size();
+	const int* act = active.data();
 
-	for (int i = 0; i < n; i++) {
-		fx[i] = 0.0;
-		fy[i] = 0.0;
+	for (int t = 0; t < na; t++) {
+		fx[act[t]] = 0.0;
+		fy[act[t]] = 0.0;
 	}
-	for (int j = 0; j < m; j++) {
+	const int m = sel ? (int)sel->size() : (int)fs_edges12.size();
+	const int* sl = sel ? sel->data() : nullptr;
+	for (int t = 0; t < m; t++) {
+		int j = sl ? sl[t] : t;
 		double vx = sx[ca[j]] - sx[cb[j]];
 		double vy = sy[ca[j]] - sy[cb[j]];
 		double dist = std::sqrt(vx * vx + vy * vy);
@@ -491,11 +566,14 @@ void PhysicsEngine::fs_slope(std::vector<double>* s, std::vector<double>* k, dou
 		qx[j] = vx * mag;
 		qy[j] = vy * mag;
 	}
-	for (int j = 0; j < m; j++) {
+	// a G1 end of a spring collects a force nobody reads; its slot is not in `active`
+	for (int t = 0; t < m; t++) {
+		int j = sl ? sl[t] : t;
 		fx[ca[j]] -= qx[j];
 		fy[ca[j]] -= qy[j];
 	}
-	for (int j = 0; j < m; j++) {
+	for (int t = 0; t < m; t++) {
+		int j = sl ? sl[t] : t;
 		fx[cb[j]] += qx[j];
 		fy[cb[j]] += qy[j];
 	}
@@ -509,11 +587,10 @@ void PhysicsEngine::fs_slope(std::vector<double>* s, std::vector<double>* k, dou
 	const double* mx = fs_mass_x.data();
 	const double* my = fs_mass_y.data();
 	const double* mg = fs_mass_g.data();
-	double* kx = k[0].data();
-	double* ky = k[1].data();
 	double* kvx = k[2].data();
 	double* kvy = k[3].data();
-	for (int i = 0; i < n; i++) {
+	for (int t = 0; t < na; t++) {
+		int i = act[t];
 		double px = fx[i] + svx[i] * drag;
 		double py = fy[i] + svy[i] * drag;
 		py += mg[i] * grav;
@@ -524,8 +601,6 @@ void PhysicsEngine::fs_slope(std::vector<double>* s, std::vector<double>* k, dou
 		py += normal_force;
 		double friction = colliding ? std::tanh(svx[i] * normal_force * dynamic_friction_const) : 0.0;
 		px += friction_scale * (normal_force * friction);
-		kx[i] = svx[i] * dt;
-		ky[i] = svy[i] * dt;
 		kvx[i] = (px / mx[i]) * dt;
 		kvy[i] = (py / my[i]) * dt;
 	}
@@ -536,54 +611,92 @@ void PhysicsEngine::fs_step_rk4(double dt) {
 	double* P = pos->data();
 	double* V = vel->data();
 	const int* gp = fs_points.data();
+	vector<double>* S = fs_state;
+	vector<double>* D = fs_stage;
 	for (int i = 0; i < n; i++) {
 		int p = gp[i];
-		fs_state[0][i] = P[2 * p];
-		fs_state[1][i] = P[2 * p + 1];
-		fs_state[2][i] = V[2 * p];
-		fs_state[3][i] = V[2 * p + 1];
+		S[0][i] = P[2 * p];
+		S[1][i] = P[2 * p + 1];
+		S[2][i] = V[2 * p];
+		S[3][i] = V[2 * p + 1];
 	}
+	const vector<int>& a12 = fs_active12;
+	const vector<int>& a34 = fs_active34;
+	vector<double>* k1 = fs_k[0];
+	vector<double>* k2 = fs_k[1];
+	vector<double>* k3 = fs_k[2];
+	vector<double>* k4 = fs_k[3];
 
-	fs_slope(fs_state, fs_k[0], dt);
-	for (int c = 0; c < 4; c++)
+	// k1 at the committed state: position slope of every compact point, forces on M and F
+	for (int i = 0; i < n; i++) {
+		k1[0][i] = S[2][i] * dt;
+		k1[1][i] = S[3][i] * dt;
+	}
+	fs_forces(S, k1, a12, nullptr, dt);
+	// stage 2: positions of every compact point (F's springs read G1), velocities of M and F
+	for (int c = 0; c < 2; c++)
 		for (int i = 0; i < n; i++)
-			fs_stage[c][i] = fs_state[c][i] + fs_k[0][c][i] * 0.5;
-	fs_slope(fs_stage, fs_k[1], dt);
+			D[c][i] = S[c][i] + k1[c][i] * 0.5;
+	for (int c = 2; c < 4; c++)
+		for (size_t t = 0; t < a12.size(); t++) {
+			int i = a12[t];
+			D[c][i] = S[c][i] + k1[c][i] * 0.5;
+		}
+	for (size_t t = 0; t < a12.size(); t++) {
+		int i = a12[t];
+		k2[0][i] = D[2][i] * dt;
+		k2[1][i] = D[3][i] * dt;
+	}
+	fs_forces(D, k2, a12, nullptr, dt);
+	// stage 3: M and F (F's stage 3 and 4 positions are what its stage 1 and 2 forces make them)
 	for (int c = 0; c < 4; c++)
-		for (int i = 0; i < n; i++)
-			fs_stage[c][i] = fs_state[c][i] + fs_k[1][c][i] * 0.5;
-	fs_slope(fs_stage, fs_k[2], dt);
-	for (int c = 0; c < 4; c++)
-		for (int i = 0; i < n; i++)
-			fs_stage[c][i] = fs_state[c][i] + fs_k[2][c][i];
-	fs_slope(fs_stage, fs_k[3], dt);
+		for (size_t t = 0; t < a12.size(); t++) {
+			int i = a12[t];
+			D[c][i] = S[c][i] + k2[c][i] * 0.5;
+		}
+	for (size_t t = 0; t < a12.size(); t++) {
+		int i = a12[t];
+		k3[0][i] = D[2][i] * dt;
+		k3[1][i] = D[3][i] * dt;
+	}
+	fs_forces(D, k3, a34, &fs_sel34, dt);
+	// stage 4: positions of M and F, velocities of M
+	for (int c = 0; c < 2; c++)
+		for (size_t t = 0; t < a12.size(); t++) {
+			int i = a12[t];
+			D[c][i] = S[c][i] + k3[c][i];
+		}
+	for (int c = 2; c < 4; c++)
+		for (size_t t = 0; t < a34.size(); t++) {
+			int i = a34[t];
+			D[c][i] = S[c][i] + k3[c][i];
+		}
+	for (size_t t = 0; t < a34.size(); t++) {
+		int i = a34[t];
+		k4[0][i] = D[2][i] * dt;
+		k4[1][i] = D[3][i] * dt;
+	}
+	fs_forces(D, k4, a34, &fs_sel34, dt);
 
+	// apply: the RK4 combination on M, the masked (+0.0) update on fixed points
 	for (int c = 0; c < 4; c++) {
-		const double* k1 = fs_k[0][c].data();
-		const double* k2 = fs_k[1][c].data();
-		const double* k3 = fs_k[2][c].data();
-		const double* k4 = fs_k[3][c].data();
 		double* out = c < 2 ? P : V;
 		const int row = c & 1;
-		const int mask = row == 0 ? 1 : 2;
-		for (int i = 0; i < n; i++) {
-			double update = (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i]) / 6;
-			if (fs_fixed_c[i] & mask)
-				update = 0.0;
+		for (size_t t = 0; t < a34.size(); t++) {
+			int i = a34[t];
+			double update = (k1[c][i] + 2 * k2[c][i] + 2 * k3[c][i] + k4[c][i]) / 6;
 			out[2 * gp[i] + row] += update;
 		}
+		for (size_t t = 0; t < fs_fixed_compact.size(); t++)
+			out[2 * gp[fs_fixed_compact[t]] + row] += 0.0;
 	}
-
 	if (fs_static_negative_zero) {
-		for (int g = 0; g < (int)fs_groups.size(); g++) {
-			if (!fs_groups[g].is_static)
-				continue;
-			for (int p = fs_groups[g].lo; p <= fs_groups[g].hi; p++) {
-				P[2 * p] += 0.0;
-				P[2 * p + 1] += 0.0;
-				V[2 * p] += 0.0;
-				V[2 * p + 1] += 0.0;
-			}
+		for (size_t t = 0; t < fs_g2_points.size(); t++) {
+			int p = fs_g2_points[t];
+			P[2 * p] += 0.0;
+			P[2 * p + 1] += 0.0;
+			V[2 * p] += 0.0;
+			V[2 * p + 1] += 0.0;
 		}
 		fs_static_negative_zero = false;
 	}
@@ -594,12 +707,14 @@ void PhysicsEngine::fs_resolve_edge_constraints() {
 	double thresh_diff = 0.25;
 	double thresh_diff_rigid = 0.03;
 
-	const int m = fs_edges.size();
+	// springs with both ends fixed move nothing (their corrections are masked to 0.0, and no fixed
+	// coordinate is -0.0 after fs_step_rk4), so only the springs touching M points are visited
+	const int m = fs_sel34.size();
 	double* P = pos->data();
 	double* cx = fs_qx.data();
 	double* cy = fs_qy.data();
-	for (int j = 0; j < m; j++) {
-		int e = fs_edges[j];
+	for (int t = 0; t < m; t++) {
+		int e = fs_edges12[fs_sel34[t]];
 		int a = (*a_index)[e], b = (*b_index)[e];
 		double vx = P[2 * a] - P[2 * b];
 		double vy = P[2 * a + 1] - P[2 * b + 1];
@@ -617,23 +732,23 @@ void PhysicsEngine::fs_resolve_edge_constraints() {
 			ux = vx * additive_mag_undershoot;
 			uy = vy * additive_mag_undershoot;
 		}
-		cx[j] = (ox + ux) * 0.8;
-		cy[j] = (oy + uy) * 0.8;
+		cx[t] = (ox + ux) * 0.8;
+		cy[t] = (oy + uy) * 0.8;
 	}
-	for (int j = 0; j < m; j++) {
-		int a = (*a_index)[fs_edges[j]];
-		P[2 * a] -= (*fixed)(0, a) ? 0.0 : cx[j];
-		P[2 * a + 1] -= (*fixed)(1, a) ? 0.0 : cy[j];
+	for (int t = 0; t < m; t++) {
+		int a = (*a_index)[fs_edges12[fs_sel34[t]]];
+		P[2 * a] -= (*fixed)(0, a) ? 0.0 : cx[t];
+		P[2 * a + 1] -= (*fixed)(1, a) ? 0.0 : cy[t];
 	}
-	for (int j = 0; j < m; j++) {
-		int b = (*b_index)[fs_edges[j]];
-		P[2 * b] += (*fixed)(0, b) ? 0.0 : cx[j];
-		P[2 * b + 1] += (*fixed)(1, b) ? 0.0 : cy[j];
+	for (int t = 0; t < m; t++) {
+		int b = (*b_index)[fs_edges12[fs_sel34[t]]];
+		P[2 * b] += (*fixed)(0, b) ? 0.0 : cx[t];
+		P[2 * b + 1] += (*fixed)(1, b) ? 0.0 : cy[t];
 	}
 
 	for (int i = 0; i < objects->size(); i++) {
-		if (fs_object_static[i])
-			continue;  // no rigid voxel in a static group
+		if (!fs_object_rigid[i])
+			continue;  // no rigid voxel
 		for (int j = 0; j < objects->at(i)->boxels.size(); j++) {
 
 			Boxel* current = &objects->at(i)->boxels.at(j);

@@ -37,37 +37,31 @@ UPSTREAM_SHA256 = {
 
 HEADER_MEMBERS = """
 	// ---- Auto-Robotist fast-static patch (FastStatic.cpp) ----
-	struct FsGroup {
-		int lo, hi;                 // point range [lo, hi] of one read_object_* call
-		bool is_static;             // all points fixed, no robot, no rigid voxel
-		vector<int> objects;        // objects (connected components) sharing the range
-		vector<double> cache;       // positions then velocities at the last BVH refit
-	};
 	long fs_layout_points = -1, fs_layout_edges = -1, fs_layout_objects = -1, fs_layout_edge_vec = -1;
 	bool fs_enabled = false;
 	bool fs_static_negative_zero = false;
-	vector<FsGroup> fs_groups;
-	vector<int> fs_group_of_point, fs_object_group, fs_compact_of_point;
-	vector<char> fs_object_static, fs_fixed_c;
-	vector<int> fs_points, fs_edges, fs_ca, fs_cb;
-	vector<double> fs_mass_x, fs_mass_y, fs_mass_g, fs_spring_const, fs_length_eq;
+	vector<char> fs_class, fs_object_static, fs_object_rigid;
+	vector<vector<char>> fs_boxel_static;
+	vector<int> fs_compact_of_point, fs_points, fs_g_points, fs_g2_points;
+	vector<int> fs_active12, fs_active34, fs_fixed_compact;
+	vector<int> fs_edges12, fs_ca12, fs_cb12, fs_sel34;
+	vector<double> fs_mass_x, fs_mass_y, fs_mass_g, fs_spring_const, fs_length_eq, fs_g_cache;
 	vector<double> fs_state[4], fs_stage[4], fs_k[4][4];
 	vector<double> fs_fx, fs_fy, fs_qx, fs_qy;
 	vector<int> fs_dirty_points, fs_dirty_edges, fs_static_flag_points, fs_static_flag_edges;
 
 	bool fs_layout_current() const;
 	void fs_build_layout();
-	void fs_refresh_static_groups();
+	void fs_refresh_static();
 	void fs_resolve_collisions();
-	void fs_resolve_object_collisions(SimObject* object_a, BBTreeNode* a_node, SimObject* object_b, BBTreeNode* b_node);
+	void fs_resolve_object_collisions(int ia, SimObject* object_a, BBTreeNode* a_node, int ib, SimObject* object_b, BBTreeNode* b_node, bool only_static);
 	void fs_resolve_boxel_collisions(Boxel* main, Boxel* ref);
 	void fs_resolve_point_boxel_collisions(int p_index, Boxel* main, Boxel* ref);
 	void fs_update_actuators();
-	void fs_slope(vector<double>* s, vector<double>* k, double dt);
+	void fs_forces(vector<double>* s, vector<double>* k, const vector<int>& active, const vector<int>* sel, double dt);
 	void fs_step_rk4(double dt);
 	void fs_resolve_edge_constraints();
 
-public:
 	// one physics substep, bit-identical to stock; false: layout not handled, run the stock substep
 	bool fs_substep(double dt);
 	void fs_invalidate();
