@@ -1,51 +1,49 @@
-"""Simulator speed: environment steps per second with random actions, per task, at 5×5 and 10×10.
+"""Simulator speed, stock EvoGym vs the patched "fast-static" build, side by side in one run.
 
 Usage::
 
     .venv/bin/python bench/bench_sim.py [--steps N] [--bodies K] [--seed S] [--tasks T ...]
-                                        [--results bench/RESULTS.md]
+                                        [--ppo-steps N] [--no-ppo] [--results bench/RESULTS.md]
 
-For each size, ``K`` random feasible bodies are drawn with :func:`autorobotist.design.sample_body` (the
-same bodies for every task).  Each body is stepped ``N`` times with uniform random actions in the action
-space (the episode is reset, untimed, when it ends), on one pinned core.  The table gives the median
-steps/s over the bodies and the min–max range.  ``--results`` writes the table, date and machine into
-that file under ``## Simulator speed (bench/bench_sim.py)``, replacing only that section.
+Two worker processes, one per simulator build (``AUTOROBOTIST_SIMULATOR=stock`` / ``patched``), are
+pinned to the same core and driven alternately by this process, one measurement at a time (which
+build goes first alternates too), so both see the same machine load.
+
+- Simulation: for each size, ``K`` random feasible bodies (:func:`autorobotist.design.sample_body`,
+  the same for every task) are stepped ``N`` times with seeded uniform random actions (resets
+  untimed).  Rates are steps per second of process CPU time (the machine is shared: wall time
+  would count waiting for the core); the table gives the median over the bodies per build and the
+  median of the per-body patched/stock ratios.
+- PPO (unless ``--no-ppo``): one ``ppo-short`` evaluation of the sample biped on 5×5 Walker-v0 with
+  ``--ppo-steps`` training steps (``eval_interval`` = half the updates) per build: CPU ms per
+  training env step, and the ``paper`` protocol's CPU minutes per 5×5 body extrapolated from it
+  (512,000 training steps × that cost + 20 evaluation episodes at the measured per-episode cost).
+
+``--results`` writes the section ``## Simulator speed (bench/bench_sim.py)`` of that file,
+replacing only that section.
 """
 
 from __future__ import annotations
 
 import argparse
-import contextlib
-import io
+import json
+import math
 import os
 import platform
 import statistics
+import subprocess
 import sys
 import time
-import warnings
-from dataclasses import dataclass
 from datetime import datetime
 from pathlib import Path
-
-import gymnasium  # noqa: F401  (imported before our warning filter: it installs its own on import)
-import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
 from _results import cpu_model, load_average
 
-from autorobotist.design import Body, sample_body
-from autorobotist.tasks import SIZES, TASKS, make_env
-
 SECTION = "## Simulator speed (bench/bench_sim.py)"
-
-
-@dataclass
-class Row:
-    """Steps/s of one task: ``rates[size]`` holds one rate per body."""
-
-    task: str
-    rates: dict[int, list[float]]
-    unstable: int = 0
+BUILDS = ("stock", "patched")
+PAPER_TRAIN_STEPS = 512_000
+PAPER_EVALS = 20  # one deterministic episode every 50 of the 1,000 updates
 
 
 def pin_one_core() -> int:
@@ -59,87 +57,211 @@ def pin_one_core() -> int:
     return len(cpus)
 
 
-def steps_per_second(task: str, size: int, body: Body, steps: int, seed: int) -> tuple[float, int]:
-    """Time ``steps`` random-action steps of one body; returns (steps/s, unstable-simulation reports)."""
-    env = make_env(task, size, body)
-    rng = np.random.default_rng(seed)
-    low, high, shape = env.action_space.low, env.action_space.high, env.action_space.shape
-    log = io.StringIO()
-    elapsed = 0.0
-    done = 0
-    with contextlib.redirect_stdout(log):  # upstream prints "SIMULATION UNSTABLE" on failures
-        env.reset(seed=seed)
-        while done < steps:
-            action = rng.uniform(low, high, shape)
-            t0 = time.perf_counter()
-            _, _, terminated, truncated, _ = env.step(action)
-            elapsed += time.perf_counter() - t0
-            done += 1
-            if terminated or truncated:
-                env.reset()
-    env.close()
-    return steps / elapsed, log.getvalue().count("UNSTABLE")
+def _worker() -> None:
+    """Serve measurement requests (JSON lines on stdin) in this process's simulator build."""
+    pin_one_core()
+    import contextlib
+    import io
+    import warnings
+
+    import gymnasium  # noqa: F401  (imported before our warning filter: it installs its own on import)
+    import numpy as np
+
+    warnings.filterwarnings("ignore")
+    from autorobotist.design import sample_body
+    from autorobotist.evaluation.simulator import simulator_build
+    from autorobotist.tasks import make_env
+
+    print(json.dumps({"build": simulator_build()}), flush=True)
+    for line in sys.stdin:
+        req = json.loads(line)
+        if req["kind"] == "sim":
+            body = sample_body(req["size"], np.random.default_rng([req["seed"], req["size"], req["body"]]))
+            env = make_env(req["task"], req["size"], body)
+            rng = np.random.default_rng(req["seed"] + req["body"])
+            low, high, shape = env.action_space.low, env.action_space.high, env.action_space.shape
+            cpu = 0.0
+            log = io.StringIO()
+            with contextlib.redirect_stdout(log):  # upstream prints "SIMULATION UNSTABLE"
+                env.reset(seed=req["seed"])
+                for _ in range(req["steps"]):
+                    action = rng.uniform(low, high, shape)
+                    t0 = time.process_time()
+                    _, _, terminated, truncated, _ = env.step(action)
+                    cpu += time.process_time() - t0
+                    if terminated or truncated:
+                        env.reset()
+            env.close()
+            out = {"rate": req["steps"] / cpu, "unstable": log.getvalue().count("UNSTABLE")}
+        else:
+            import torch
+
+            torch.set_num_threads(1)
+            from autorobotist.design.samples import sample
+            from autorobotist.evaluation.protocols import make_protocol
+
+            proto = make_protocol("ppo-short", req["params"])
+            t0 = time.process_time()
+            outcome = proto.evaluate(sample("biped"), "Walker-v0", 5, 0)
+            out = {"cpu_s": time.process_time() - t0, "env_steps": outcome.env_steps,
+                   "fitness": outcome.fitness, "details": {k: v for k, v in outcome.details.items()
+                                                          if isinstance(v, (int, float, list))}}
+        print(json.dumps(out), flush=True)
 
 
-def run(tasks: list[str], steps: int, n_bodies: int, seed: int) -> list[Row]:
-    """Measure every task at every size; progress goes to stderr."""
-    bodies = {
-        size: [sample_body(size, np.random.default_rng([seed, size, k])) for k in range(n_bodies)]
-        for size in SIZES
-    }
-    rows = []
+class Worker:
+    """One worker process per simulator build."""
+
+    def __init__(self, build: str):
+        env = dict(os.environ, AUTOROBOTIST_SIMULATOR=build)
+        self.proc = subprocess.Popen([sys.executable, __file__, "--worker"], env=env, text=True,
+                                     stdin=subprocess.PIPE, stdout=subprocess.PIPE)
+        self.build_id = self.ask(None)["build"]
+
+    def ask(self, req: dict | None) -> dict:
+        if req is not None:
+            self.proc.stdin.write(json.dumps(req) + "\n")
+            self.proc.stdin.flush()
+        line = self.proc.stdout.readline()
+        if not line:
+            raise RuntimeError("benchmark worker died")
+        return json.loads(line)
+
+    def close(self) -> None:
+        self.proc.stdin.close()
+        self.proc.wait(timeout=60)
+
+
+def _median_ratio(cell: dict[str, list[float]]) -> float:
+    return statistics.median(p / s for p, s in zip(cell["patched"], cell["stock"], strict=True))
+
+
+def _pair(workers: dict[str, Worker], req: dict, flip: bool) -> dict[str, dict]:
+    order = BUILDS[::-1] if flip else BUILDS
+    return {b: workers[b].ask(req) for b in order}
+
+
+def run_sim(workers, tasks, sizes, steps, n_bodies, seed) -> tuple[dict, int]:
+    """rates[(task, size)][build] = per-body steps/s (CPU time); also the unstable-simulation count."""
+    rates: dict = {}
+    unstable = 0
+    flip = False
     for task in tasks:
-        row = Row(task, {size: [] for size in SIZES})
-        for size in SIZES:
-            for k, body in enumerate(bodies[size]):
-                rate, unstable = steps_per_second(task, size, body, steps, seed + k)
-                row.rates[size].append(rate)
-                row.unstable += unstable
-            print(f"{task} {size}x{size}: median {statistics.median(row.rates[size]):.0f} steps/s",
-                  file=sys.stderr, flush=True)
-        rows.append(row)
-    return rows
+        for size in sizes:
+            cell = {b: [] for b in BUILDS}
+            for k in range(n_bodies):
+                got = _pair(workers, {"kind": "sim", "task": task, "size": size, "body": k,
+                                      "steps": steps, "seed": seed}, flip)
+                flip = not flip
+                for b in BUILDS:
+                    cell[b].append(got[b]["rate"])
+                    unstable += got[b]["unstable"]
+            rates[(task, size)] = cell
+            ratio = statistics.median(p / s for p, s in zip(cell["patched"], cell["stock"], strict=True))
+            print(f"{task} {size}x{size}: stock {statistics.median(cell['stock']):.0f}, patched "
+                  f"{statistics.median(cell['patched']):.0f} steps/s, x{ratio:.2f}", file=sys.stderr, flush=True)
+    return rates, unstable
 
 
-def table(rows: list[Row]) -> str:
-    """Markdown table: median steps/s (min–max) per size and the 10×10 / 5×5 ratio of medians."""
-    head = ["task", *(f"{s}×{s} steps/s, median (min–max)" for s in SIZES), "10×10 / 5×5"]
+def ppo_costs(res: dict) -> dict:
+    """Training CPU ms per env step, CPU s per evaluation episode, paper CPU minutes (extrapolated)."""
+    d = res["details"]
+    n_evals = len(d.get("eval_curve") or []) or 1
+    eval_cpu = float(d.get("eval_cpu_s", 0.0))
+    train_steps = int(d.get("env_steps", res["env_steps"]))
+    train_ms = (res["cpu_s"] - eval_cpu) / train_steps * 1e3
+    per_eval = eval_cpu / n_evals
+    paper_min = (PAPER_TRAIN_STEPS * train_ms / 1e3 + PAPER_EVALS * per_eval) / 60
+    return {"train_ms": train_ms, "eval_s": per_eval, "paper_min": paper_min, "fitness": res["fitness"],
+            "train_steps": train_steps, "n_evals": n_evals, "cpu_s": res["cpu_s"]}
+
+
+def table1_core_hours() -> dict[str, float]:
+    """paper-table1's estimated core-hours under the cost model, per simulator build."""
+    import tempfile
+
+    from autorobotist.experiment import find_config
+    from autorobotist.experiment.cost import eval_cost
+    from autorobotist.experiment.runner import UPSAMPLE_EVALS_ESTIMATE, plan_experiment
+    from autorobotist.experiment.spec import ExperimentSpec
+
+    spec = ExperimentSpec.load(find_config("paper-table1"))
+    with tempfile.TemporaryDirectory() as tmp:
+        plan = plan_experiment(spec, tmp)
+    out = {}
+    for build in BUILDS:
+        total = 0.0
+        for run in plan:
+            n = run.budget if run.budget is not None else UPSAMPLE_EVALS_ESTIMATE
+            total += n * eval_cost(spec.protocol, spec.params, run.task, run.size, simulator=build).seconds
+        out[build] = total / 3600
+    return out
+
+
+def table(rates: dict, sizes) -> str:
+    head = ["task"]
+    for s in sizes:
+        head += [f"{s}×{s} stock", f"{s}×{s} patched", f"{s}×{s} speed-up"]
     lines = ["| " + " | ".join(head) + " |", "|" + "|".join(["---", *["---:"] * (len(head) - 1)]) + "|"]
-    for row in rows:
-        cells = [row.task]
-        for size in SIZES:
-            r = row.rates[size]
-            cells.append(f"{statistics.median(r):.0f} ({min(r):.0f}–{max(r):.0f})")
-        ratio = statistics.median(row.rates[10]) / statistics.median(row.rates[5])
-        cells.append(f"{ratio:.2f}")
+    for task in dict.fromkeys(t for t, _ in rates):
+        cells = [task]
+        for s in sizes:
+            c = rates[(task, s)]
+            ratio = statistics.median(p / q for p, q in zip(c["patched"], c["stock"], strict=True))
+            lo = min(p / q for p, q in zip(c["patched"], c["stock"], strict=True))
+            hi = max(p / q for p, q in zip(c["patched"], c["stock"], strict=True))
+            cells += [f"{statistics.median(c['stock']):.0f}", f"{statistics.median(c['patched']):.0f}",
+                      f"**{ratio:.2f}×** ({lo:.2f}–{hi:.2f})"]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
-def section(
-    rows: list[Row], steps: int, n_bodies: int, seed: int, n_cpus: int, load: tuple[float, float]
-) -> str:
-    """The RESULTS.md section: heading, run details, table; ``load`` is the load average at start, end."""
+def section(args, ids, rates, unstable, ppo, core_hours, n_cpus, load) -> str:
     date = datetime.now().astimezone().strftime("%a %b %d %H:%M:%S %Z %Y")
-    unstable = sum(r.unstable for r in rows)
-    command = f".venv/bin/python bench/bench_sim.py --steps {steps} --bodies {n_bodies} --seed {seed}"
-    if [r.task for r in rows] != list(TASKS):
-        command += " --tasks " + " ".join(r.task for r in rows)
-    return "\n".join([
-        SECTION,
-        "",
+    command = (f".venv/bin/python bench/bench_sim.py --steps {args.steps} --bodies {args.bodies} "
+               f"--seed {args.seed} --ppo-steps {args.ppo_steps}")
+    if args.no_ppo:
+        command += " --no-ppo"
+    out = [
+        SECTION, "",
         f"- Date: {date}",
-        f"- Machine: {n_cpus} CPUs (`nproc`), {cpu_model()}; Python {platform.python_version()}; "
-        f"one pinned core; 1-min load average {load[0]:.2f} at start, {load[1]:.2f} at end "
-        "(above 1 means other processes competed for the cores)",
+        f"- Machine: {n_cpus} CPUs (`nproc`), {cpu_model()}; Python {platform.python_version()}; both "
+        f"workers pinned to one core; 1-min load average {load[0]:.2f} at start, {load[1]:.2f} at end "
+        "(above 1 means other processes competed for the cores: ratios measured side by side stay "
+        "meaningful, absolute rates are low)",
+        f"- Builds: `{ids['stock']}` (evogym 2.0.0 sdist, build fixes only) and `{ids['patched']}` "
+        "(plus scripts/evogym_patch); bit-identical trajectories (tests/evaluation/test_simulator.py)",
         f"- Command: `{command}`",
-        f"- Per task and size: {n_bodies} random feasible bodies (`sample_body`, the same for every task), "
-        f"{steps} timed steps each with uniform random actions; resets untimed; "
-        f"{unstable} unstable-simulation reports.",
-        "",
-        table(rows),
-        "",
-    ])
+        f"- Simulation: per task and size {args.bodies} random feasible bodies (`sample_body`, the same for "
+        f"every task and build), {args.steps} steps each with seeded uniform random actions; steps per second "
+        "of process CPU time; stock and patched measured alternately; speed-up = median (min–max) of the "
+        f"per-body ratios; {unstable} unstable-simulation reports.",
+        "", table(rates, args.sizes), "",
+    ]
+    if ppo:
+        s, p = ppo["stock"], ppo["patched"]
+        out += [
+            f"PPO (`ppo-short`, {s['train_steps']:,} training steps, sample biped, 5×5 Walker-v0, one torch "
+            "thread, CPU time; the `paper` row is extrapolated, not run: 512,000 training steps × the "
+            "per-step cost + 20 evaluation episodes × the measured per-episode cost):", "",
+            "| measure | stock | patched | ratio |", "|---|---:|---:|---:|",
+            f"| training CPU ms per env step | {s['train_ms']:.3f} | {p['train_ms']:.3f} | "
+            f"{s['train_ms'] / p['train_ms']:.2f}× |",
+            f"| CPU s per 500-step evaluation episode | {s['eval_s']:.2f} | {p['eval_s']:.2f} | "
+            f"{s['eval_s'] / p['eval_s']:.2f}× |" if p["eval_s"] > 0 else "| evaluation episodes | n/a | n/a | |",
+            f"| `paper` CPU minutes per 5×5 body (extrapolated) | {s['paper_min']:.1f} | {p['paper_min']:.1f} | "
+            f"{s['paper_min'] / p['paper_min']:.2f}× |",
+            f"| fitness of this run | {s['fitness']!r} | {p['fitness']!r} | "
+            f"{'identical' if s['fitness'] == p['fitness'] else 'DIFFERENT'} |",
+            "",
+        ]
+    out += [
+        f"`paper-table1` estimate (`autorobotist experiment paper-table1 --dry-run`, cost model "
+        f"`src/autorobotist/experiment/cost.py`): **{core_hours['stock']:,.0f} core-hours with the stock "
+        f"simulator, {core_hours['patched']:,.0f} with the patched one** "
+        f"({core_hours['stock'] / core_hours['patched']:.2f}×).", "",
+    ]
+    return "\n".join(out)
 
 
 def write_section(path: Path, text: str) -> None:
@@ -159,20 +281,53 @@ def write_section(path: Path, text: str) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    if argv is None and sys.argv[1:] == ["--worker"]:
+        _worker()
+        return 0
+    from autorobotist.tasks import SIZES, TASKS
+
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--steps", type=int, default=1000, help="timed steps per body (default 1000)")
-    parser.add_argument("--bodies", type=int, default=5, help="random bodies per task and size (default 5)")
+    parser.add_argument("--steps", type=int, default=500, help="timed steps per body (default 500)")
+    parser.add_argument("--bodies", type=int, default=3, help="random bodies per task and size (default 3)")
     parser.add_argument("--seed", type=int, default=0, help="seed for bodies and actions (default 0)")
     parser.add_argument("--tasks", nargs="+", default=list(TASKS), choices=list(TASKS), metavar="TASK")
+    parser.add_argument("--sizes", nargs="+", type=int, default=list(SIZES), choices=list(SIZES))
+    parser.add_argument("--ppo-steps", type=int, default=8192, help="ppo-short training steps (default 8192)")
+    parser.add_argument("--no-ppo", action="store_true", help="skip the PPO measurement")
     parser.add_argument("--results", type=Path, help="write the section into this Markdown file")
     args = parser.parse_args(argv)
-    if args.steps < 1 or args.bodies < 1:
-        parser.error("--steps and --bodies must be at least 1")
-    warnings.filterwarnings("ignore", message=".*is out of date", category=DeprecationWarning)
-    n_cpus = pin_one_core()
+    if args.steps < 1 or args.bodies < 1 or args.ppo_steps < 512:
+        parser.error("--steps and --bodies must be at least 1, --ppo-steps at least 512")
+    n_cpus = os.cpu_count() or 1
     load_start = load_average()
-    rows = run(args.tasks, args.steps, args.bodies, args.seed)
-    text = section(rows, args.steps, args.bodies, args.seed, n_cpus, (load_start, load_average()))
+    workers = {b: Worker(b) for b in BUILDS}
+    ids = {b: w.build_id for b, w in workers.items()}
+    if ids["stock"] != "stock" or ids["patched"] == "stock":
+        parser.error(f"need both simulator builds (scripts/setup.sh installs them); got {ids}")
+    try:
+        rates, unstable = run_sim(workers, args.tasks, args.sizes, args.steps, args.bodies, args.seed)
+        ppo = None
+        if not args.no_ppo:
+            updates = math.ceil(args.ppo_steps / 512)
+            params = {"total_timesteps": args.ppo_steps, "eval_interval": max(1, updates // 2)}
+            got = _pair(workers, {"kind": "ppo", "params": params}, False)
+            ppo = {b: ppo_costs(got[b]) for b in BUILDS}
+    finally:
+        for w in workers.values():
+            w.close()
+    # the cost model with this run's speed-ups (cost.PATCHED_SPEEDUP holds the last recorded run's)
+    from autorobotist.experiment import cost
+
+    speedups = dict(cost.PATCHED_SPEEDUP)
+    for task in args.tasks:
+        old = speedups.get(task, (1.0, 1.0))
+        speedups[task] = tuple(
+            round(_median_ratio(rates[(task, size)]), 2) if (task, size) in rates else old[i]
+            for i, size in enumerate(SIZES)
+        )
+    cost.PATCHED_SPEEDUP.update(speedups)
+    text = section(args, ids, rates, unstable, ppo, table1_core_hours(), n_cpus, (load_start, load_average()))
+    text += f"\nSpeed-ups for `PATCHED_SPEEDUP` in the cost model: `{speedups}`\n"
     print(text)
     if args.results:
         write_section(args.results, text)

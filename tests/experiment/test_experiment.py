@@ -341,7 +341,8 @@ def test_table2_and_variants_writers(tmp_path):
 
 
 # ------------------------------------------------------------------------------------------------ CLI
-def test_dry_run_prints_grid_evaluations_and_cost(tmp_path, capsys):
+def test_dry_run_prints_grid_evaluations_and_cost(tmp_path, capsys, monkeypatch):
+    monkeypatch.setenv("AUTOROBOTIST_SIMULATOR", "stock")  # the reference speeds, unscaled
     cfg = tmp_path / "tiny.yaml"
     cfg.write_text("name: tiny\nprotocol: open-loop\nseeds: 2\nbudgets: 30\ntasks: [Walker-v0, Carrier-v0]\n"
                    "variants:\n  - {name: ga, method: ga}\n  - {name: auto, method: auto, options: {llm: offline}}\n"
@@ -359,11 +360,21 @@ def test_dry_run_prints_grid_evaluations_and_cost(tmp_path, capsys):
 
 def test_shipped_configs_by_bare_name(tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)
+    monkeypatch.delenv("AUTOROBOTIST_SIMULATOR", raising=False)  # the default: the patched simulator
     assert find_config("paper-table1").name == "paper-table1.yaml"
     assert main(["experiment", "paper-table1.yaml", "--dry-run"]) == 0
     text = capsys.readouterr().out
     assert "evaluations: 7,000 in all" in text and "Pusher-v0-5x5-auto-s0" in text
-    assert re.search(r"estimated cost: 2,\d{3}\.\d core-hours", text)
+    assert re.search(r"estimated cost: [\d,]+\.\d core-hours", text)
+    monkeypatch.setenv("AUTOROBOTIST_SIMULATOR", "stock")
+    assert main(["experiment", "paper-table1.yaml", "--dry-run"]) == 0
+    stock = capsys.readouterr().out
+    assert re.search(r"estimated cost: 2,\d{3}\.\d core-hours", stock)  # the stock simulator
+    assert "(stock simulator)" in stock and "(patched simulator)" in text
+    hours = {name: float(re.search(r"estimated cost: ([\d,.]+) core-hours", s).group(1).replace(",", ""))
+             for name, s in (("patched", text), ("stock", stock))}
+    assert hours["patched"] < hours["stock"]
+    monkeypatch.delenv("AUTOROBOTIST_SIMULATOR")
     for name in ("paper-table2", "quick-table2", "ablations-pusher"):
         assert main(["experiment", name, "--dry-run"]) == 0
     texts = capsys.readouterr().out

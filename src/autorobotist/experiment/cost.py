@@ -16,8 +16,12 @@ pinned core, median steps/s of 5 random bodies), plus a per-step learner cost fo
 - ``debug``: its ``delay_s`` (≈ 0 otherwise).
 - other protocols: :data:`UNKNOWN_PROTOCOL_S` per evaluation, flagged as a guess.
 
-On other hardware scale by the ratio of ``bench/bench_sim.py`` speeds.  LLM time of ``auto`` runs with
-a language-model backend is wall time outside the workers and is not included.
+The simulator speeds are those of the build in use (:mod:`autorobotist.evaluation.simulator`:
+the patched "fast-static" build unless ``AUTOROBOTIST_SIMULATOR=stock``): stock speeds measured on
+the reference machine times the patched/stock speed-up that ``bench/bench_sim.py`` measured side by
+side (:data:`PATCHED_SPEEDUP`).  On other hardware scale by the ratio of ``bench/bench_sim.py``
+speeds.  LLM time of ``auto`` runs with a language-model backend is wall time outside the workers
+and is not included.
 """
 
 from __future__ import annotations
@@ -37,7 +41,19 @@ SIM_STEPS_PER_S: dict[str, tuple[float, float]] = {
     "Jumper-v0": (599.0, 314.0),
     "Pusher-v0": (459.0, 306.0),
 }
-"""Median env steps per second on one core, (5×5, 10×10), from bench/RESULTS.md (bench_sim.py)."""
+"""Median env steps per second on one core with the stock simulator, (5×5, 10×10), measured by
+bench/bench_sim.py on the reference machine (Dec 12, before the simulator patch)."""
+PATCHED_SPEEDUP: dict[str, tuple[float, float]] = {
+    "Walker-v0": (4.0, 2.0),
+    "BridgeWalker-v0": (1.5, 1.3),
+    "Balancer-v0": (2.5, 1.7),
+    "Carrier-v0": (3.5, 1.5),
+    "Climber-v0": (5.0, 2.0),
+    "Jumper-v0": (3.0, 1.7),
+    "Pusher-v0": (3.0, 1.5),
+}
+"""Patched / stock simulation speed, (5×5, 10×10): median per-body ratio measured side by side by
+bench/bench_sim.py (bench/RESULTS.md, "Simulator speed")."""
 REFERENCE_MACHINE = "2-CPU Intel Xeon (bench/RESULTS.md, simulator speed)"
 LEARNER_S_PER_STEP = 0.321e-3
 """PPO cost per training env step beyond simulation (policy inference during rollouts, GAE, SGD; sb3,
@@ -57,14 +73,26 @@ class EvalCost:
     guess: bool = False
 
 
-def _sps(task: str, size: int) -> float:
+def _sps(task: str, size: int, simulator: str) -> float:
     five, ten = SIM_STEPS_PER_S.get(task, (500.0, 330.0))
-    return five if size <= 5 else ten
+    sps = five if size <= 5 else ten
+    if simulator != "stock":
+        up5, up10 = PATCHED_SPEEDUP.get(task, (1.0, 1.0))
+        sps *= up5 if size <= 5 else up10
+    return sps
 
 
-def eval_cost(protocol: str, params: dict[str, Any], task: str, size: int) -> EvalCost:
-    """Core-seconds of one evaluation of ``protocol`` with ``params`` on ``task`` at ``size``."""
-    sps = _sps(task, size)
+def eval_cost(protocol: str, params: dict[str, Any], task: str, size: int,
+              simulator: str | None = None) -> EvalCost:
+    """Core-seconds of one evaluation of ``protocol`` with ``params`` on ``task`` at ``size``.
+
+    ``simulator`` is ``"stock"`` or ``"patched"``; None: the build this process would use.
+    """
+    if simulator is None:
+        from autorobotist.evaluation.simulator import requested
+
+        simulator = requested()
+    sps = _sps(task, size, simulator)
     episode = TASKS[task].episode_steps if task in TASKS else 500
     if protocol == "debug":
         delay = float(params.get("delay_s") or 0.0)
@@ -81,7 +109,8 @@ def eval_cost(protocol: str, params: dict[str, Any], task: str, size: int) -> Ev
             steps = (n_screen + n_cem) * ep
         else:
             steps = (n_screen + n_cem) * int(screen) + int(params.get("n_final", 0)) * ep
-        return EvalCost(steps / sps, steps, f"open-loop: {steps:,} env steps at {sps:.0f} steps/s")
+        return EvalCost(steps / sps, steps,
+                        f"open-loop: {steps:,} env steps at {sps:.0f} steps/s ({simulator} simulator)")
     if protocol in ("paper", "ppo-short"):
         n_steps = int(params.get("n_envs", 4)) * int(params.get("n_steps", 128))
         total = int(params.get("total_timesteps", PAPER_STEPS))
@@ -91,7 +120,7 @@ def eval_cost(protocol: str, params: dict[str, Any], task: str, size: int) -> Ev
         eval_steps = n_eval * episode
         seconds = (total + eval_steps) / sps + total * LEARNER_S_PER_STEP
         return EvalCost(seconds, total + eval_steps,
-                        f"{protocol}: {total:,} training steps at {sps:.0f} steps/s "
+                        f"{protocol}: {total:,} training steps at {sps:.0f} steps/s ({simulator} simulator) "
                         f"+ {LEARNER_S_PER_STEP * 1e3:.2f} ms/step learner + {n_eval} eval episodes")
     return EvalCost(UNKNOWN_PROTOCOL_S, 0, f"{protocol}: unknown cost, assumed {UNKNOWN_PROTOCOL_S:g} s", True)
 
