@@ -6,7 +6,7 @@ DEMO_OUT ?= demo-out
 
 .PHONY: setup demo test lint bench clean
 
-$(STAMP): pyproject.toml scripts/setup.sh
+$(STAMP): pyproject.toml scripts/setup.sh scripts/evogym_patch/apply.py scripts/evogym_patch/FastStatic.cpp
 	bash scripts/setup.sh
 
 setup: $(STAMP)

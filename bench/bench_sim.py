@@ -60,6 +60,10 @@ def pin_one_core() -> int:
 def _worker() -> None:
     """Serve measurement requests (JSON lines on stdin) in this process's simulator build."""
     pin_one_core()
+    # replies go to the original stdout; the simulator's own C++ prints to fd 1 go to /dev/null
+    reply = os.fdopen(os.dup(1), "w")
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, 1)
     import contextlib
     import io
     import warnings
@@ -72,7 +76,7 @@ def _worker() -> None:
     from autorobotist.evaluation.simulator import simulator_build
     from autorobotist.tasks import make_env
 
-    print(json.dumps({"build": simulator_build()}), flush=True)
+    print(json.dumps({"build": simulator_build()}), file=reply, flush=True)
     for line in sys.stdin:
         req = json.loads(line)
         if req["kind"] == "sim":
@@ -106,7 +110,7 @@ def _worker() -> None:
             out = {"cpu_s": time.process_time() - t0, "env_steps": outcome.env_steps,
                    "fitness": outcome.fitness, "details": {k: v for k, v in outcome.details.items()
                                                           if isinstance(v, (int, float, list))}}
-        print(json.dumps(out), flush=True)
+        print(json.dumps(out), file=reply, flush=True)
 
 
 class Worker:

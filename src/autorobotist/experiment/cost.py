@@ -44,16 +44,16 @@ SIM_STEPS_PER_S: dict[str, tuple[float, float]] = {
 """Median env steps per second on one core with the stock simulator, (5×5, 10×10), measured by
 bench/bench_sim.py on the reference machine (Dec 12, before the simulator patch)."""
 PATCHED_SPEEDUP: dict[str, tuple[float, float]] = {
-    "Walker-v0": (4.0, 2.0),
-    "BridgeWalker-v0": (1.5, 1.3),
-    "Balancer-v0": (2.5, 1.7),
-    "Carrier-v0": (3.5, 1.5),
-    "Climber-v0": (5.0, 2.0),
-    "Jumper-v0": (3.0, 1.7),
-    "Pusher-v0": (3.0, 1.5),
+    "Walker-v0": (5.09, 2.72),
+    "BridgeWalker-v0": (1.99, 1.44),
+    "Balancer-v0": (4.30, 1.89),
+    "Carrier-v0": (4.27, 2.54),
+    "Climber-v0": (6.69, 3.29),
+    "Jumper-v0": (3.06, 1.99),
+    "Pusher-v0": (4.43, 2.14),
 }
 """Patched / stock simulation speed, (5×5, 10×10): median per-body ratio measured side by side by
-bench/bench_sim.py (bench/RESULTS.md, "Simulator speed")."""
+bench/bench_sim.py on Dec 16 (bench/RESULTS.md, "Simulator speed"; the run prints this table)."""
 REFERENCE_MACHINE = "2-CPU Intel Xeon (bench/RESULTS.md, simulator speed)"
 LEARNER_S_PER_STEP = 0.321e-3
 """PPO cost per training env step beyond simulation (policy inference during rollouts, GAE, SGD; sb3,
