@@ -71,6 +71,19 @@ def test_every_task_and_size_is_bit_identical_to_stock(traces):
         assert np.abs(np.diff(stock[f"{task}/5/0/pos"], axis=0)).max() > 0
 
 
+@needs_stock
+def test_moved_world_and_revert_are_bit_identical_to_stock(tmp_path):
+    """translate_object on the static objects, then a reset (revert): the cached static state is refreshed."""
+    _both(lambda b: ["-m", "autorobotist.evaluation.sim_trace", str(tmp_path / f"{b}.npz"),
+                     "--steps", "90", "--bodies", "1", "--sizes", "5", "--seed", "11", "--perturb"])
+    stock, patched = (dict(np.load(tmp_path / f"{b}.npz")) for b in ("stock", "patched"))
+    stock.pop("simulator"), patched.pop("simulator")
+    assert stock.keys() == patched.keys() and len(stock) == 5 * len(TASKS)
+    assert [k for k in stock if stock[k].tobytes() != patched[k].tobytes()] == []
+    walker = stock["Walker-v0/5/0/pos"]
+    assert walker[31, 1].min() < walker[29, 1].min()  # the ground moved down at step 30
+
+
 FITNESS = """
 import json, sys
 from autorobotist.design import Body

@@ -10,6 +10,9 @@ uniform random actions, resetting when an episode ends, and writes per (task, si
   (terminated, truncated);
 
 plus ``simulator``: the build id of the process (see :mod:`autorobotist.evaluation.simulator`).
+With ``--perturb`` every object other than the robot is moved by ``translate_object`` after a third
+of the steps and the episode is reset (``revert``) after two thirds, exercising the code paths that
+see a static world change.
 Run it once with ``AUTOROBOTIST_SIMULATOR=stock`` and once without, then compare the files.
 """
 
@@ -26,7 +29,7 @@ from autorobotist.evaluation.simulator import simulator_build
 from autorobotist.tasks import SIZES, TASKS, make_env
 
 
-def trace(task: str, size: int, body, steps: int, seed: int) -> dict[str, np.ndarray]:
+def trace(task: str, size: int, body, steps: int, seed: int, perturb: bool = False) -> dict[str, np.ndarray]:
     """Trajectory of one body under seeded random actions (arrays as in the module docstring)."""
     env = make_env(task, size, body)
     rng = np.random.default_rng(seed)
@@ -36,6 +39,11 @@ def trace(task: str, size: int, body, steps: int, seed: int) -> dict[str, np.nda
         env.reset(seed=seed)
         sim = env.unwrapped.sim
         for i in range(steps):
+            if perturb and i == steps // 3:
+                for name in sorted(sim._object_names - {"robot"}):
+                    sim.translate_object(0.05, -0.02, name)
+            if perturb and i == 2 * steps // 3:
+                env.reset(seed=seed)
             obs, reward, terminated, truncated, _ = env.step(rng.uniform(low, high, shape))
             t = sim.get_time()
             pos.append(np.array(sim.pos_at_time(t)))
@@ -52,7 +60,7 @@ def trace(task: str, size: int, body, steps: int, seed: int) -> dict[str, np.nda
     }
 
 
-def trace_all(tasks, sizes, bodies: int, steps: int, seed: int) -> dict[str, np.ndarray]:
+def trace_all(tasks, sizes, bodies: int, steps: int, seed: int, perturb: bool = False) -> dict[str, np.ndarray]:
     """:func:`trace` for every (task, size, body); keys ``"<task>/<size>/<body>/<array>"``."""
     out: dict[str, np.ndarray] = {"simulator": np.array(simulator_build())}
     for size in sizes:
@@ -60,7 +68,7 @@ def trace_all(tasks, sizes, bodies: int, steps: int, seed: int) -> dict[str, np.
         drawn = [sample_body(size, rng) for _ in range(bodies)]
         for task in tasks:
             for b, body in enumerate(drawn):
-                for name, arr in trace(task, size, body, steps, seed + 1000 * b).items():
+                for name, arr in trace(task, size, body, steps, seed + 1000 * b, perturb).items():
                     out[f"{task}/{size}/{b}/{name}"] = arr
     return out
 
@@ -73,8 +81,9 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--sizes", type=int, nargs="+", default=list(SIZES))
     ap.add_argument("--tasks", nargs="+", default=list(TASKS))
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--perturb", action="store_true", help="translate the world, then reset (see above)")
     args = ap.parse_args(argv)
-    np.savez(args.out, **trace_all(args.tasks, args.sizes, args.bodies, args.steps, args.seed))
+    np.savez(args.out, **trace_all(args.tasks, args.sizes, args.bodies, args.steps, args.seed, args.perturb))
 
 
 if __name__ == "__main__":

@@ -86,12 +86,16 @@ def eval_cost(protocol: str, params: dict[str, Any], task: str, size: int,
               simulator: str | None = None) -> EvalCost:
     """Core-seconds of one evaluation of ``protocol`` with ``params`` on ``task`` at ``size``.
 
-    ``simulator`` is ``"stock"`` or ``"patched"``; None: the build this process would use.
+    ``simulator`` is ``"stock"`` or ``"patched"``; None: the one ``$AUTOROBOTIST_SIMULATOR`` asks for,
+    else the build installed.
     """
     if simulator is None:
-        from autorobotist.evaluation.simulator import requested
+        import os
 
-        simulator = requested()
+        from autorobotist.evaluation.simulator import ENV_VAR, STOCK, requested, simulator_build
+
+        explicit = bool(os.environ.get(ENV_VAR))
+        simulator = requested() if explicit else (STOCK if simulator_build() == STOCK else "patched")
     sps = _sps(task, size, simulator)
     episode = TASKS[task].episode_steps if task in TASKS else 500
     if protocol == "debug":
