@@ -23,6 +23,7 @@ def cache_key(job: EvalJob) -> str:
     """The cache address of ``job``: :attr:`EvalJob.key` combined with this process's simulator build."""
     return hashlib.sha256(f"{job.key}|{simulator_build()}".encode()).hexdigest()[:32]
 
+
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS evaluations (
     key TEXT PRIMARY KEY,
