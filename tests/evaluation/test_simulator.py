@@ -91,7 +91,9 @@ from autorobotist.evaluation.protocols import make_protocol
 body = Body([[3, 3, 3, 3, 3], [3, 3, 3, 3, 3], [3, 3, 0, 3, 3], [3, 3, 0, 3, 3], [3, 3, 0, 3, 3]])
 name, params, task = sys.argv[1], json.loads(sys.argv[2]), sys.argv[3]
 out = make_protocol(name, params).evaluate(body, task, 5, 3)
-d = {k: v for k, v in out.details.items() if not (k.endswith("_s") or "time" in k) and k != "versions"}
+def timing(k):  # measured durations differ between the builds
+    return k.endswith("_s") or any(w in k for w in ("time", "cpu", "wall", "sps", "per_s"))
+d = {k: v for k, v in out.details.items() if not timing(k) and k != "versions"}
 print(json.dumps({"fitness": out.fitness, "env_steps": out.env_steps, "details": d,
                   "simulator": out.details.get("versions", {}).get("simulator")}, sort_keys=True, default=str))
 """
