@@ -114,9 +114,13 @@ def test_running_mean_of_targeted_leaf() -> None:
     assert leaf.avg_gain == pytest.approx(3.0)
     with pytest.raises(LibraryError):
         lib.update_targeted_leaf("beam_walker", "pos_9", obs)
-    stray = make_obs(lib, 1.0)
-    with pytest.raises(LibraryError):
-        lib.update_targeted_leaf("beam_walker", "pos_0", stray)  # not attributed to the skill
+    # eq. 2 does not wait for Attribute: a targeted child routed to the pool still updates the rule,
+    # but is not assigned to it (it does not live in the skill)
+    stray = make_obs(lib, 4.0, proposed_skill="beam_walker", intended_leaf="pos_0")
+    lib.attribute(stray, None)
+    lib.update_targeted_leaf("beam_walker", "pos_0", stray)
+    assert leaf.support == 4 and leaf.avg_gain == pytest.approx(3.25)
+    assert stray.obs_id in leaf.obs_ids and stray.leaf_id is None
 
 
 def test_leaf_ids_share_one_counter() -> None:

@@ -55,6 +55,12 @@ def _configure_run(p: argparse.ArgumentParser) -> None:
     ref = p.add_mutually_exclusive_group()
     ref.add_argument("--reference", dest="reference", action="store_true", default=None)
     ref.add_argument("--no-reference", dest="reference", action="store_false")
+    p.add_argument("--prompts", metavar="DIR", default=None,
+                   help="folder of your own prompt templates (<name>.txt, e.g. the paper's Appendix A text)")
+    p.add_argument("--add-evidence", choices=("pool", "generation"), default=None,
+                   help="what Add reads: the generation's unassigned-pool observations (default, §3.5) or all")
+    p.add_argument("--on-llm-failure", choices=("degrade", "stop"), default=None,
+                   help="backend unavailable: degrade to GA mutations and mark the run (default), or stop it")
 
 
 def _agent_options(args: argparse.Namespace) -> dict:
@@ -68,6 +74,9 @@ def _agent_options(args: argparse.Namespace) -> dict:
         opts["import_library"] = args.import_library
     if args.reference is not None:
         opts["reference"] = args.reference
+    for flag in ("prompts", "add_evidence", "on_llm_failure"):
+        if getattr(args, flag, None) is not None:
+            opts[flag] = getattr(args, flag)
     return opts
 
 

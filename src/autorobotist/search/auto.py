@@ -32,6 +32,7 @@ printed once; the run goes on.
 
 from __future__ import annotations
 
+import json
 import sys
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
@@ -42,13 +43,50 @@ import numpy as np
 
 from autorobotist.design.body import Body
 from autorobotist.design.ops import MAX_ATTEMPTS, MUTATION_RATE, MutationFailed, mutate, sample_new_body
-from autorobotist.search.base import Candidate, Evaluated, Searcher, SearchExhausted, restore_rng, rng_state
+from autorobotist.search.base import (
+    Candidate,
+    Evaluated,
+    Searcher,
+    SearchExhausted,
+    SearchHalted,
+    restore_rng,
+    rng_state,
+)
 from autorobotist.search.loop import Observer
 from autorobotist.skills import parse as P
 from autorobotist.skills.library import SkillLibrary, json_text
-from autorobotist.skills.prompts import render_operation
+from autorobotist.skills.prompts import TemplateError, TemplateSet, render_operation
 
 OFFLINE_LABEL = "offline heuristic — no language model"
+ADD_EVIDENCE = ("pool", "generation")
+ON_LLM_FAILURE = ("degrade", "stop")
+UNAVAILABLE_FALLBACK = "LLM backend unavailable"
+"""``meta.fallback`` of a Path A slot filled by GA because the backend had become unavailable."""
+
+
+class LLMUnavailableStop(SearchHalted):
+    """``on_llm_failure="stop"``: the backend became unavailable, so the run stops instead of degrading."""
+
+
+def visible_context(operation: str, context: dict[str, Any], config: AgentConfig) -> dict[str, Any]:
+    """What a backend may see of ``context`` under the run's ablations: the one place that decides it.
+
+    The agent renders the prompt from the returned context, sends both to the backend (a language
+    model reads the prompt, the offline heuristic reads the context) and the records keep the prompt,
+    so a part hidden here is absent from all three.
+
+    - A4 (``no_l2l3``): ``propose`` slots carry no L2 leaves and the exact-parent history is empty;
+      the imported skills of a transfer run's ``propose_init`` carry no leaves either.
+    - A1 (``no_diagnose``), A2 (``no_merge``), A3 (``pure_llm``) hide nothing from a prompt: they remove
+      whole calls (diagnose, merge) or GA slots, which :class:`AutoRobotist` never makes.
+    """
+    ctx = dict(context)
+    if config.no_l2l3 and operation == "propose":
+        ctx["slots"] = [{**s, "leaves": []} for s in ctx.get("slots") or []]
+        ctx["history"] = []
+    if config.no_l2l3 and operation == "propose_init" and ctx.get("skills"):
+        ctx["skills"] = [{**s, "leaves": []} for s in ctx["skills"]]
+    return ctx
 
 
 @dataclass
@@ -95,6 +133,14 @@ class AgentConfig:
     """Transfer: show source elites in the propose prompt."""
     mutation_rate: float = MUTATION_RATE
     """Path B / fallback GA mutation rate."""
+    add_evidence: str = "pool"
+    """What Add reads: ``pool`` (default, §3.5: this generation's observations that Attribute left in the
+    unassigned pool) or ``generation`` (all of this generation's observations, attributed ones included)."""
+    on_llm_failure: str = "degrade"
+    """When the backend becomes unavailable: ``degrade`` (Path A slots become GA mutations, the run goes
+    on and is marked) or ``stop`` (the run stops before its next generation; resuming retries the backend)."""
+    prompts: str | None = None
+    """Folder of the researcher's own prompt templates (``<name>.txt``); None: the package's templates."""
 
     def __post_init__(self) -> None:
         if self.mutation_range is None:
@@ -104,6 +150,10 @@ class AgentConfig:
             raise ValueError(f"path_a must be in 0..pop_size ({self.pop_size}), got {self.path_a}")
         if self.elite_k < 1:
             raise ValueError(f"elite_k must be >= 1, got {self.elite_k}")
+        if self.add_evidence not in ADD_EVIDENCE:
+            raise ValueError(f"add_evidence must be one of {list(ADD_EVIDENCE)}, got {self.add_evidence!r}")
+        if self.on_llm_failure not in ON_LLM_FAILURE:
+            raise ValueError(f"on_llm_failure must be one of {list(ON_LLM_FAILURE)}, got {self.on_llm_failure!r}")
 
 
 @dataclass
@@ -139,6 +189,8 @@ class AutoRobotist(Searcher):
         self.degraded = False
         self.llm_calls: dict[str, int] = {}
         self.observers: list[Observer] = []
+        self.templates: Any = None
+        """The run's :class:`~autorobotist.skills.prompts.TemplateSet` (None: the package's)."""
 
     # ----- LLM plumbing -------------------------------------------------------------------
     def _call(self, operation: str, context: dict[str, Any]) -> str | None:
@@ -152,7 +204,9 @@ class AutoRobotist(Searcher):
                           "fall back to GA mutation for the rest of the run")
                 self.library.note_rejections("llm", ["backend unavailable: degraded to GA path"], self.generation)
             return None
-        prompt = render_operation(operation, context, no_l2l3=self.config.no_l2l3 and operation == "propose")
+        context = visible_context(operation, context, self.config)
+        prompt = render_operation(operation, context, no_l2l3=self.config.no_l2l3 and operation == "propose",
+                                  templates=self.templates)
         params: dict[str, Any] = {"temperature": self.config.temperature}
         if self.config.model:
             params["model"] = self.config.model
@@ -192,6 +246,9 @@ class AutoRobotist(Searcher):
     def ask(self) -> list[Candidate]:
         if self.done:
             return []
+        if self.config.on_llm_failure == "stop" and (self.degraded or not self.llm.available):
+            raise LLMUnavailableStop(f"LLM backend {self.llm.label!r} is unavailable (on_llm_failure=stop): the run "
+                                     f"stops before generation {self.generation}; resume it once the backend is back")
         n = min(self.config.pop_size, self._remaining())
         if not self.archive:
             return self._cold_start(n)
@@ -223,7 +280,13 @@ class AutoRobotist(Searcher):
                     self.seen.add(b.hash)
                     out.append(Candidate(b, None, "inject", {"path": "init", "source_fitness": e["fitness"]}))
         n_llm = n - len(out)
-        ctx = {"task": self.task, "task_desc": self.task_desc, "grid_size": self.config.size, "n_designs": n_llm}
+        ctx: dict[str, Any] = {"task": self.task, "task_desc": self.task_desc, "grid_size": self.config.size,
+                               "n_designs": n_llm}
+        if self.transfer is not None:
+            # transfer from generation 0: the first prompt already carries the transfer context, the
+            # imported skills (L1 + L2) and, with reference, the source elites (§3.6)
+            ctx.update(self._transfer_context())
+            ctx["skills"] = [s.slot_view(i) for i, s in enumerate(self._skills())]
         text = self._call("propose_init", ctx) if n_llm > 0 else None
         reasons: list[str] = []
         if text is not None:
@@ -247,6 +310,15 @@ class AutoRobotist(Searcher):
             out.append(Candidate(b, None, "init", {"path": "init", "fallback": "filled by random sampling"}))
         return out
 
+    def _transfer_context(self) -> dict[str, Any]:
+        """``transfer`` and ``reference_bodies`` of a transfer run's propose / propose_init context."""
+        assert self.transfer is not None
+        mode = "same_grid" if self.transfer.source_grid == self.config.size else "cross_grid"
+        refs = self.transfer.elites[: self.config.elite_inject] if self.config.reference else []
+        return {"transfer": {"mode": mode, "source_grid": self.transfer.source_grid,
+                             "source_exp": self.transfer.source_exp},
+                "reference_bodies": refs}
+
     def _propose_for(self, parent: dict[str, Any], n_slots: int, skills: list[Any]) -> list[Candidate]:
         pbody = Body.from_list(parent["body"])
         assigned = self.library.sample(skills, self.rng, n_slots) if skills else [None] * n_slots
@@ -258,23 +330,21 @@ class AutoRobotist(Searcher):
         ctx: dict[str, Any] = {
             "task": self.task, "task_desc": self.task_desc, "grid_size": self.config.size, "n_designs": n_slots,
             "mutation_range": list(self.config.mutation_range), "parent_body": parent["body"],
-            "parent_fitness": parent["fitness"], "slots": slot_views,
-            "history": [] if self.config.no_l2l3 else hist,
+            "parent_fitness": parent["fitness"], "slots": slot_views, "history": hist,
             "reference_bodies": [], "transfer": None,
         }
         if self.transfer is not None:
-            mode = "same_grid" if self.transfer.source_grid == self.config.size else "cross_grid"
-            ctx["transfer"] = {"mode": mode, "source_grid": self.transfer.source_grid,
-                               "source_exp": self.transfer.source_exp}
-            if self.config.reference:
-                ctx["reference_bodies"] = self.transfer.elites[: self.config.elite_inject]
+            ctx.update(self._transfer_context())
         text = self._call("propose", ctx)
         slot_skills = {i: (s.skill_id if s is not None else None) for i, s in enumerate(assigned)}
         results: dict[int, P.SlotResult] = {}
-        failure = "no LLM answer"
+        failure = UNAVAILABLE_FALLBACK if self.degraded else "no LLM answer"
+        # A4: the prompt showed no leaves, so no answer can target one (a named leaf id is a guess)
+        known = ({sid: set() for sid in self.library.skills} if self.config.no_l2l3
+                 else self.library.known_leaves())
         if text is not None:
             try:
-                parsed = P.parse_propose(text, n_slots, self.config.size, self.library.known_leaves(), slot_skills)
+                parsed = P.parse_propose(text, n_slots, self.config.size, known, slot_skills)
                 vetted = P.vet_proposals(parsed, self.config.size, self.seen, parent["hash"])
                 results = {s.slot_index: s for s in vetted.slots}
                 if vetted.rejected:
@@ -347,15 +417,28 @@ class AutoRobotist(Searcher):
         if not skills:
             for o in obs:
                 lib.attribute(o, None)
+            self._targeted_updates(obs)
             return
         res = self._classify(obs, skills, gen, "attribute")
         if res is not None:
             lib.note_rejections("attribute", res.rejected, gen)
         for i, o in enumerate(obs):
-            sid = res.skill_for(i) if res is not None else None
-            skill = lib.attribute(o, sid)
-            if (skill is not None and o.intended_leaf and o.proposed_skill == skill.skill_id
-                    and o.intended_leaf in skill.leaf_ids()):
+            lib.attribute(o, res.skill_for(i) if res is not None else None)
+        self._targeted_updates(obs)
+
+    def _targeted_updates(self, obs: list[Any]) -> None:
+        """Eq. 2: every child that targeted a rule updates that rule's running mean, wherever Attribute
+        routed it (§3.5: "if a child targeted a rule, its gain updates that rule's running mean").
+
+        Off under A1 (no Diagnose: L2 rules never form or update)."""
+        if self.config.no_diagnose:
+            return
+        lib = self.library
+        for o in obs:
+            if not (o.proposed_skill and o.intended_leaf) or o.proposed_skill not in lib.skills:
+                continue
+            skill = lib.skills[o.proposed_skill]
+            if o.intended_leaf in skill.leaf_ids():
                 lib.update_targeted_leaf(skill, o.intended_leaf, o)
 
     def _classify(self, obs: list[Any], skills: list[Any], gen: int, op: str) -> P.AttributeResult | None:
@@ -372,7 +455,12 @@ class AutoRobotist(Searcher):
             return None
 
     def _add(self, obs: list[Any], gen: int) -> None:
+        """Add from the top-k / bottom-k contrast of ``add_evidence``: the generation's pool observations
+        (default, §3.5) or all of the generation's observations."""
         lib = self.library
+        if self.config.add_evidence == "pool":
+            pool = {o.obs_id for o in lib.unassigned}
+            obs = [o for o in obs if o.obs_id in pool]
         ranked = sorted((o for o in obs if o.fitness is not None), key=lambda o: (-o.fitness, o.obs_id))
         candidates = [o for o in ranked if o.gain is not None and o.gain > 0]
         if not candidates:
@@ -475,7 +563,7 @@ class AutoRobotist(Searcher):
         self.history = {k: list(v) for k, v in state["history"].items()}
         self.library = SkillLibrary()
         self.library.load_state_dict(state["library"])
-        self.degraded = bool(state.get("degraded", False))
+        self.degraded = bool(state.get("degraded", False)) and self.config.on_llm_failure != "stop"
         self.llm_calls = dict(state.get("llm_calls", {}))
         t = state.get("transfer")
         self.transfer = Transfer(**t) if t else None
@@ -544,9 +632,15 @@ def _build_auto(cfg: Any, rng: np.random.Generator, ctx: Any) -> Searcher:
     acfg = AgentConfig(size=cfg.size, pop_size=cfg.pop_size, **agent_opts)
     if library is None:
         library = SkillLibrary(delta_max=acfg.delta_max)
+    templates = TemplateSet.from_dir(acfg.prompts) if acfg.prompts else TemplateSet.package()
     llm = ctx.llm
     store = ctx.store
     if store is not None:
+        recorded = store.meta("prompt_templates")
+        if recorded is not None and json.loads(recorded).get("sha256") != templates.hashes():
+            raise TemplateError(f"the prompt templates of {templates.source} differ from those this run started "
+                                "with (sha256 in the run's meta 'prompt_templates'); a run keeps its templates")
+        store.set_meta("prompt_templates", templates.describe())
         start = len(store.llm_records())
         holder: dict[str, Any] = {}
 
@@ -561,6 +655,7 @@ def _build_auto(cfg: Any, rng: np.random.Generator, ctx: Any) -> Searcher:
     spec = get_task(cfg.task)
     agent = AutoRobotist(acfg, cfg.budget, rng, llm, spec.name, spec.description, library=library,
                          transfer=transfer)
+    agent.templates = templates
     if store is not None:
         holder["s"] = agent
         agent.observers.append(LibraryObserver(store.path))

@@ -49,6 +49,10 @@ class SearchExhausted(RuntimeError):
     """The searcher cannot propose any new body (explained in the message)."""
 
 
+class SearchHalted(RuntimeError):
+    """The searcher asks the loop to stop before the next generation (the run stays resumable)."""
+
+
 class Searcher:
     """Base class for ask/tell searchers with a fixed evaluation budget."""
 

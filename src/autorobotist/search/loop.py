@@ -80,7 +80,7 @@ class SearchLoop:
 
     def run(self, pending: PendingBatch | None = None) -> str:
         """Run to the end; returns the reason it stopped (``budget``, ``exhausted: ...``, ``stopped``)."""
-        from autorobotist.search.base import SearchExhausted
+        from autorobotist.search.base import SearchExhausted, SearchHalted
 
         s = self.searcher
         eval_index = pending.first_eval_index if pending else s.evaluations
@@ -99,6 +99,9 @@ class SearchLoop:
                     candidates = s.ask()
                 except SearchExhausted as exc:
                     reason = f"exhausted: {exc}"
+                    break
+                except SearchHalted as exc:
+                    reason = f"stopped: {exc}"
                     break
                 done = {}
                 if not candidates:

@@ -55,7 +55,7 @@ class StoreObserver(Observer):
                                     self.store.best_fitness(), generation_stats(evaluated))
 
     def on_finish(self, searcher: Searcher, reason: str) -> None:
-        status = "finished" if reason == "budget" else ("stopped" if reason == "stopped" else "exhausted")
+        status = "finished" if reason == "budget" else ("stopped" if reason.startswith("stopped") else "exhausted")
         self.store.set_meta("status", status)
         self.store.set_meta("stop_reason", reason)
         self.store.set_meta("finished", str(time.time()))

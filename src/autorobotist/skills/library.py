@@ -661,9 +661,12 @@ class SkillLibrary:
         return skill
 
     def update_targeted_leaf(self, skill: str | Skill, leaf_id: str, obs: Observation) -> Leaf:
-        """A child that targeted ``leaf_id`` updates that rule (eq. 2) and is assigned to it.
+        """A child that targeted ``leaf_id`` updates that rule's running mean (eq. 2).
 
-        ``obs`` must already be attributed to ``skill``.
+        The update does not depend on where Attribute routed ``obs`` (paper §3.5: "if a child targeted
+        a rule, its gain updates that rule's running mean"): the leaf lists the observation as support
+        even when it lives in another skill or in the unassigned pool.  Only an observation held by
+        ``skill`` itself and still rule-free is also assigned to the leaf (``obs.leaf_id``).
         """
         s = self._skill(skill)
         leaf = s.leaf(leaf_id)
@@ -671,10 +674,8 @@ class SkillLibrary:
             raise LibraryError(
                 f"skill {s.skill_id!r} has no leaf {leaf_id!r}; leaves: {sorted(s.leaf_ids())}"
             )
-        if s.observation(obs.obs_id) is None:
-            raise LibraryError(f"observation {obs.obs_id} is not attributed to skill {s.skill_id!r}")
         leaf.add_evidence(obs.obs_id, obs.gain)
-        if obs.leaf_id is None:
+        if obs.leaf_id is None and s.observation(obs.obs_id) is not None:
             obs.leaf_id = leaf_id
         return leaf
 

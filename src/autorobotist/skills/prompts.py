@@ -1,18 +1,23 @@
 """Prompt templates (``autorobotist/prompts/*.txt``) and the builders that fill them from contexts.
 
-Templates are plain text with ``{name}`` placeholders (lower-case identifiers); any other brace text,
-such as the JSON schemas, is left alone.  :func:`render` substitutes in one pass and fails loudly
-when a field is missing.  The ``render_*`` builders take the context dicts of docs/llm-operations.md
+Templates are plain text with ``{name}`` placeholders (lower-case identifiers, optionally with a
+format spec such as ``{parent_fitness:.3f}`` as in the paper's Appendix A; ``<BODY_REQUIREMENTS>``
+stands for ``{body_requirements}``); any other brace text, such as the JSON schemas, is left alone.
+:func:`render` substitutes in one pass and fails loudly when a field is missing.  A
+:class:`TemplateSet` is the set of templates a run uses: the package's (``prompts/*.txt``) or a
+researcher's own folder (``--prompts DIR``), every placeholder checked when the set is loaded.  The ``render_*`` builders take the context dicts of docs/llm-operations.md
 and return the prompt text: bodies as integer matrices, skills with ``leaf_id=...`` listed, history
 entries with child_fitness / voxel_diff / child_body.
 """
 
 from __future__ import annotations
 
+import hashlib
 import re
 from collections.abc import Callable, Mapping, Sequence
 from functools import cache
 from importlib import resources
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -34,7 +39,39 @@ TEMPLATE_NAMES: tuple[str, ...] = (
     "reference_same_grid",
     "reference_cross_grid",
 )
-_PLACEHOLDER = re.compile(r"\{([a-z_][a-z0-9_]*)\}")
+_PLACEHOLDER = re.compile(r"\{([a-z_][a-z0-9_]*)(?::([^{}\n]*))?\}")
+BODY_REQUIREMENTS_MARKER = "<BODY_REQUIREMENTS>"
+"""The paper's Appendix A spelling of the shared body-requirements block."""
+
+#: Placeholders each template may use (what the builders supply).
+TEMPLATE_FIELDS: dict[str, frozenset[str]] = {
+    "voxel_legend": frozenset(),
+    "body_requirements": frozenset({"grid_size"}),
+    "propose_init": frozenset({"task", "task_desc", "n_designs", "grid_size", "voxel_legend", "body_requirements",
+                               "transfer_context_block", "library_block", "static_reference_block"}),
+    "propose": frozenset({"task", "task_desc", "grid_size", "n_designs", "mutation_range", "parent_body",
+                          "parent_fitness", "skill_assignments_block", "history_block", "transfer_context_block",
+                          "static_reference_block", "voxel_legend", "body_requirements"}),
+    "attribute": frozenset({"skills_block", "designs_block"}),
+    "add": frozenset({"task", "task_name", "n_high", "n_low", "high_designs", "low_designs",
+                      "existing_skills_block", "low_skill_hint"}),
+    "diagnose": frozenset({"skill_id", "l1_condition", "leaves_json", "unassigned_json", "context_json", "gen_mean",
+                           "gen_p25", "cold_start_note"}),
+    "merge": frozenset({"skills_full_content"}),
+    "transfer_same_grid": frozenset({"current_env", "current_grid", "source_grid", "source_exp"}),
+    "transfer_cross_grid": frozenset({"current_env", "current_grid", "source_grid", "source_exp"}),
+    "reference_same_grid": frozenset(),
+    "reference_cross_grid": frozenset({"source_grid"}),
+}
+#: Placeholders a template must use: without them the operation cannot work.
+REQUIRED_FIELDS: dict[str, frozenset[str]] = {
+    "propose_init": frozenset({"n_designs"}),
+    "propose": frozenset({"n_designs", "parent_body", "skill_assignments_block"}),
+    "attribute": frozenset({"skills_block", "designs_block"}),
+    "add": frozenset({"high_designs"}),
+    "diagnose": frozenset({"leaves_json", "unassigned_json"}),
+    "merge": frozenset({"skills_full_content"}),
+}
 
 COLD_START_NOTE = (
     "Cold-start note: some observations come from the initial population and have no parent, so their "
@@ -75,26 +112,115 @@ def load_template(name: str) -> str:
         raise TemplateError(f"prompt template file prompts/{name}.txt is missing from the package") from exc
 
 
+def placeholders(text: str) -> set[str]:
+    """The placeholder names used in a template text (``<BODY_REQUIREMENTS>`` counts as body_requirements)."""
+    found = {m.group(1) for m in _PLACEHOLDER.finditer(text)}
+    if BODY_REQUIREMENTS_MARKER in text:
+        found.add("body_requirements")
+    return found
+
+
+def template_problems(name: str, text: str) -> list[str]:
+    """Why ``text`` cannot serve as template ``name``: unknown placeholders, missing required ones."""
+    used = placeholders(text)
+    out = []
+    unknown = sorted(used - TEMPLATE_FIELDS[name])
+    if unknown:
+        out.append(f"unknown field(s) {unknown} (this template can use {sorted(TEMPLATE_FIELDS[name])})")
+    missing = sorted(REQUIRED_FIELDS.get(name, frozenset()) - used)
+    if missing:
+        out.append(f"missing required field(s) {missing}")
+    return out
+
+
+class TemplateSet:
+    """The prompt templates of one run: ``name → text`` plus where they came from.
+
+    :meth:`package` is the shipped set; :meth:`from_dir` reads ``<name>.txt`` files from a folder,
+    every file overriding the shipped template of that name (the others stay the package's).  Every
+    template is checked with :func:`template_problems` when the set is built; unknown ``*.txt`` files
+    in the folder are an error too, so a misspelt file name never goes unnoticed.
+    """
+
+    def __init__(self, texts: Mapping[str, str], source: str = "package", overridden: Sequence[str] = ()):
+        self.texts = dict(texts)
+        self.source = source
+        self.overridden = sorted(overridden)
+        problems = [f"{n}.txt: {p}" for n in TEMPLATE_NAMES for p in template_problems(n, self.texts[n])]
+        if problems:
+            raise TemplateError(f"prompt templates from {source}: " + "; ".join(problems))
+
+    @classmethod
+    def package(cls) -> TemplateSet:
+        return cls({n: load_template(n) for n in TEMPLATE_NAMES})
+
+    @classmethod
+    def from_dir(cls, folder: str | Path) -> TemplateSet:
+        d = Path(folder)
+        if not d.is_dir():
+            raise TemplateError(f"--prompts {d}: not a folder of prompt templates (<name>.txt)")
+        files = {p.stem: p for p in sorted(d.glob("*.txt"))}
+        unknown = sorted(set(files) - set(TEMPLATE_NAMES))
+        if unknown:
+            raise TemplateError(f"--prompts {d}: unknown template file(s) {[f + '.txt' for f in unknown]}; "
+                                f"known names: {list(TEMPLATE_NAMES)}")
+        if not files:
+            raise TemplateError(f"--prompts {d}: no <name>.txt template files; known names: {list(TEMPLATE_NAMES)}")
+        texts = {n: load_template(n) for n in TEMPLATE_NAMES}
+        for n, p in files.items():
+            texts[n] = p.read_text(encoding="utf-8")
+        return cls(texts, str(d), list(files))
+
+    def text(self, name: str) -> str:
+        if name not in self.texts:
+            raise TemplateError(f"unknown prompt template {name!r}; known: {list(TEMPLATE_NAMES)}")
+        return self.texts[name]
+
+    def hashes(self) -> dict[str, str]:
+        """sha256 of every template text (what the run records)."""
+        return {n: hashlib.sha256(self.texts[n].encode("utf-8")).hexdigest() for n in sorted(self.texts)}
+
+    def describe(self) -> dict[str, Any]:
+        """``{source, overridden, sha256}``: stored in the run and shown by the report."""
+        return {"source": self.source, "overridden": list(self.overridden), "sha256": self.hashes()}
+
+
+def _text(name: str, templates: TemplateSet | None) -> str:
+    return templates.text(name) if templates is not None else load_template(name)
+
+
 def template_fields(name: str) -> set[str]:
     """The placeholder names of template ``name``."""
-    return set(_PLACEHOLDER.findall(load_template(name)))
+    return placeholders(load_template(name))
 
 
 def unrendered_placeholders(text: str) -> list[str]:
     """Placeholder-looking ``{name}`` spans left in ``text`` (empty for a fully rendered prompt)."""
-    return _PLACEHOLDER.findall(text)
+    return [m.group(1) for m in _PLACEHOLDER.finditer(text)]
 
 
-def render(name: str, **fields: Any) -> str:
+def _fill(value: Any, spec: str | None) -> str:
+    if spec:
+        try:
+            return format(float(value), spec)
+        except (TypeError, ValueError):
+            return str(value)
+    return str(value)
+
+
+def render(name: str, templates: TemplateSet | None = None, **fields: Any) -> str:
     """Fill template ``name``; raises :class:`TemplateError` naming every missing field.
 
     Substituted values are not scanned again, so braces inside them are safe.  Extra fields are ignored.
+    A format spec (``{x:.3f}``) is applied to values that read as numbers.
     """
-    text = load_template(name)
-    missing = sorted(set(_PLACEHOLDER.findall(text)) - fields.keys())
+    text = _text(name, templates)
+    if BODY_REQUIREMENTS_MARKER in text:
+        text = text.replace(BODY_REQUIREMENTS_MARKER, "{body_requirements}")
+    missing = sorted({m.group(1) for m in _PLACEHOLDER.finditer(text)} - fields.keys())
     if missing:
         raise TemplateError(f"template {name!r} needs field(s) {missing}")
-    return _PLACEHOLDER.sub(lambda m: str(fields[m.group(1)]), text)
+    return _PLACEHOLDER.sub(lambda m: _fill(fields[m.group(1)], m.group(2)), text)
 
 
 # ----- value formatting -----------------------------------------------------------------------
@@ -222,10 +348,10 @@ def _mutation_range(value: Any) -> str:
     return str(value)
 
 
-def _shared(grid_size: int) -> dict[str, str]:
+def _shared(grid_size: int, templates: TemplateSet | None = None) -> dict[str, str]:
     return {
-        "voxel_legend": load_template("voxel_legend").rstrip("\n"),
-        "body_requirements": render("body_requirements", grid_size=grid_size).rstrip("\n"),
+        "voxel_legend": _text("voxel_legend", templates).rstrip("\n"),
+        "body_requirements": render("body_requirements", templates, grid_size=grid_size).rstrip("\n"),
     }
 
 
@@ -234,18 +360,43 @@ def _finish(text: str) -> str:
 
 
 # ----- builders -------------------------------------------------------------------------------
-def render_propose_init(context: Mapping[str, Any]) -> str:
-    """Cold-start proposal prompt. Context: task, task_desc, grid_size, n_designs."""
+def _library_block(skills: Sequence[Mapping[str, Any]] | None, templates: TemplateSet | None) -> str:
+    """The imported skills shown to a transfer run's cold start (L1 and L2 rules with leaf ids)."""
+    if not skills:
+        return ""
+    lines = ["Skills of the imported library (L1 archetype and L2 rules):"]
+    for s in skills:
+        lines.append(f"- skill_id={s.get('skill_id')}")
+        lines += _l1_lines(s.get("l1"), "  ")
+        lines += _leaves_block(s.get("leaves") or [], "  ")
+    lines.append("Build some of the designs as instances of these archetypes and their positive rules, adapted "
+                 "to this grid.")
+    return "\n".join(lines) + "\n\n"
+
+
+def render_propose_init(context: Mapping[str, Any], templates: TemplateSet | None = None) -> str:
+    """Cold-start proposal prompt. Context: task, task_desc, grid_size, n_designs.
+
+    A transfer run's context also holds ``transfer`` (mode, source grid, source experiment),
+    ``skills`` (the imported skills' L1 and L2, as :meth:`Skill.slot_view`) and ``reference_bodies``;
+    they fill the transfer-context, library and reference blocks (empty otherwise).
+    """
     op = "propose_init"
     n = int(_need(context, "grid_size", op))
+    task = _need(context, "task", op)
+    transfer = context.get("transfer")
     return _finish(
         render(
             "propose_init",
-            task=_need(context, "task", op),
+            templates,
+            task=task,
             task_desc=_need(context, "task_desc", op),
             n_designs=_need(context, "n_designs", op),
             grid_size=n,
-            **_shared(n),
+            transfer_context_block=_transfer_block(transfer, task, n, templates),
+            library_block=_library_block(context.get("skills"), templates),
+            static_reference_block=_reference_block(context.get("reference_bodies") or [], transfer, n, templates),
+            **_shared(n, templates),
         )
     )
 
@@ -277,7 +428,8 @@ def _history_block(history: Sequence[Mapping[str, Any]]) -> str:
     return "\n\n".join(out)
 
 
-def _transfer_block(transfer: Mapping[str, Any] | None, task: str, grid_size: int) -> str:
+def _transfer_block(transfer: Mapping[str, Any] | None, task: str, grid_size: int,
+                    templates: TemplateSet | None = None) -> str:
     if not transfer:
         return ""
     mode = transfer.get("mode")
@@ -288,14 +440,15 @@ def _transfer_block(transfer: Mapping[str, Any] | None, task: str, grid_size: in
         "source_exp": transfer.get("source_exp", "unknown"),
     }
     if mode == "same_grid":
-        return render("transfer_same_grid", **common).rstrip("\n") + "\n\n"
+        return render("transfer_same_grid", templates, **common).rstrip("\n") + "\n\n"
     if mode == "cross_grid":
-        return render("transfer_cross_grid", **common).rstrip("\n") + "\n\n"
+        return render("transfer_cross_grid", templates, **common).rstrip("\n") + "\n\n"
     raise PromptContextError(f"transfer mode must be 'same_grid' or 'cross_grid', got {mode!r}")
 
 
 def _reference_block(
-    refs: Sequence[Mapping[str, Any]], transfer: Mapping[str, Any] | None, grid_size: int
+    refs: Sequence[Mapping[str, Any]], transfer: Mapping[str, Any] | None, grid_size: int,
+    templates: TemplateSet | None = None,
 ) -> str:
     if not refs:
         return ""
@@ -303,9 +456,9 @@ def _reference_block(
     cross = (transfer or {}).get("mode") == "cross_grid" or any(s != grid_size for s in sizes)
     if cross:
         src = (transfer or {}).get("source_grid") or next(iter(sorted(sizes)))
-        head = render("reference_cross_grid", source_grid=format_grid(src))
+        head = render("reference_cross_grid", templates, source_grid=format_grid(src))
     else:
-        head = render("reference_same_grid")
+        head = render("reference_same_grid", templates)
     bodies = "\n\n".join(
         f"Reference {i} (fitness = {format_number(r.get('fitness'))}):\n{format_body(r['body'])}"
         for i, r in enumerate(refs, 1)
@@ -313,7 +466,7 @@ def _reference_block(
     return f"{head.rstrip()}\n\n{bodies}\n\n"
 
 
-def render_propose(context: Mapping[str, Any], no_l2l3: bool = False) -> str:
+def render_propose(context: Mapping[str, Any], no_l2l3: bool = False, templates: TemplateSet | None = None) -> str:
     """Skill-conditioned mutation prompt (keys of docs/llm-operations.md, ``propose``).
 
     ``no_l2l3`` (ablation A4) keeps the L1 archetypes but omits the L2 rules and the L3 evidence
@@ -332,6 +485,7 @@ def render_propose(context: Mapping[str, Any], no_l2l3: bool = False) -> str:
     return _finish(
         render(
             "propose",
+            templates,
             task=task,
             task_desc=_need(context, "task_desc", op),
             grid_size=n,
@@ -341,14 +495,14 @@ def render_propose(context: Mapping[str, Any], no_l2l3: bool = False) -> str:
             parent_fitness=format_number(_need(context, "parent_fitness", op)),
             skill_assignments_block="\n".join(slot_lines) or "(no slots)",
             history_block=hist,
-            transfer_context_block=_transfer_block(transfer, task, n),
-            static_reference_block=_reference_block(context.get("reference_bodies") or [], transfer, n),
-            **_shared(n),
+            transfer_context_block=_transfer_block(transfer, task, n, templates),
+            static_reference_block=_reference_block(context.get("reference_bodies") or [], transfer, n, templates),
+            **_shared(n, templates),
         )
     )
 
 
-def render_attribute(context: Mapping[str, Any]) -> str:
+def render_attribute(context: Mapping[str, Any], templates: TemplateSet | None = None) -> str:
     """Attribution prompt.
 
     Context: skills [{skill_id, l1, top_positive_leaves}], designs [{local_index, body}].
@@ -357,13 +511,14 @@ def render_attribute(context: Mapping[str, Any]) -> str:
     return _finish(
         render(
             "attribute",
+            templates,
             skills_block=skills_block(_need(context, "skills", op)),
             designs_block=designs_block(_need(context, "designs", op)),
         )
     )
 
 
-def render_add(context: Mapping[str, Any]) -> str:
+def render_add(context: Mapping[str, Any], templates: TemplateSet | None = None) -> str:
     """Add prompt. Context: task, high, low, existing (optional ``low_skill_hint`` overrides the hint)."""
     op = "add"
     existing = _need(context, "existing", op)
@@ -380,7 +535,9 @@ def render_add(context: Mapping[str, Any]) -> str:
     return _finish(
         render(
             "add",
+            templates,
             task=_need(context, "task", op),
+            task_name=_need(context, "task", op),
             n_high=len(high),
             n_low=len(low),
             high_designs=_obs_block(high),
@@ -391,7 +548,7 @@ def render_add(context: Mapping[str, Any]) -> str:
     )
 
 
-def render_diagnose(context: Mapping[str, Any]) -> str:
+def render_diagnose(context: Mapping[str, Any], templates: TemplateSet | None = None) -> str:
     """Diagnose prompt (keys of docs/llm-operations.md; optional ``cold_start_note`` overrides the note)."""
     op = "diagnose"
     unassigned = _need(context, "unassigned", op)
@@ -404,6 +561,7 @@ def render_diagnose(context: Mapping[str, Any]) -> str:
     return _finish(
         render(
             "diagnose",
+            templates,
             skill_id=_need(context, "skill_id", op),
             l1_condition=_need(context, "l1_condition", op),
             leaves_json=json_text(list(_need(context, "leaves", op)), sort_keys=False),
@@ -416,7 +574,7 @@ def render_diagnose(context: Mapping[str, Any]) -> str:
     )
 
 
-def render_merge(context: Mapping[str, Any]) -> str:
+def render_merge(context: Mapping[str, Any], templates: TemplateSet | None = None) -> str:
     """Merge prompt. Context: skills [{skill_id, task_family, l1}]."""
     op = "merge"
     lines: list[str] = []
@@ -424,7 +582,7 @@ def render_merge(context: Mapping[str, Any]) -> str:
         lines.append(f"- skill_id={s.get('skill_id')}")
         lines.append(f"  task_family: {', '.join(s.get('task_family') or [])}")
         lines += _l1_lines(s.get("l1"), "  ")
-    return _finish(render("merge", skills_full_content="\n".join(lines) or "(no skills)"))
+    return _finish(render("merge", templates, skills_full_content="\n".join(lines) or "(no skills)"))
 
 
 RENDERERS: dict[str, Callable[..., str]] = {
@@ -437,10 +595,14 @@ RENDERERS: dict[str, Callable[..., str]] = {
 }
 
 
-def render_operation(operation: str, context: Mapping[str, Any], no_l2l3: bool = False) -> str:
-    """The prompt for ``operation`` (one of :data:`RENDERERS`) rendered from ``context``."""
+def render_operation(operation: str, context: Mapping[str, Any], no_l2l3: bool = False,
+                     templates: TemplateSet | None = None) -> str:
+    """The prompt for ``operation`` (one of :data:`RENDERERS`) rendered from ``context``.
+
+    ``templates`` is the run's :class:`TemplateSet` (None: the package's templates).
+    """
     if operation not in RENDERERS:
         raise TemplateError(f"unknown operation {operation!r}; known: {sorted(RENDERERS)}")
     if operation == "propose":
-        return render_propose(context, no_l2l3=no_l2l3)
-    return RENDERERS[operation](context)
+        return render_propose(context, no_l2l3=no_l2l3, templates=templates)
+    return RENDERERS[operation](context, templates=templates)
