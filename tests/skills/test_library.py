@@ -513,3 +513,40 @@ def test_context_views() -> None:
     assert s.family_view()["task_family"] == ["Walker-v0"]
     assert set(s.observations[0].view()) == {"obs_id", "body", "parent_body", "fitness", "gain"}
     assert lib.known_leaves()["bridge_legs"] == {"pos_0", "neg_1"}
+
+
+# ----- contradictory rules (issue 12, item 7) ----------------------------------------------------
+def test_a_claim_held_with_both_polarities_is_folded_into_one_rule_with_the_sign_of_the_evidence() -> None:
+    lib = lib_with_skill([0.6, 0.2, -1.4])
+    skill = lib.get("beam_walker")
+    o1, o2, o3 = skill.observations
+    lib.apply_diagnosis("beam_walker", diag([
+        LeafAssignment(o1.obs_id, "new_leaf", polarity="positive", claim="more_actuators", description="more muscle"),
+    ]), gen=1)
+    lib.apply_diagnosis("beam_walker", diag([
+        LeafAssignment(o2.obs_id, "match_existing", leaf_id="pos_0"),
+        LeafAssignment(o3.obs_id, "new_leaf", polarity="negative", claim="More-Actuators", description="too much"),
+    ]), gen=2)
+    # one rule: pooled support 3, mean gain (0.6 + 0.2 - 1.4) / 3 < 0, so it is the negative leaf that survives
+    assert skill.contradictions() == []
+    assert [lf.leaf_id for lf in skill.leaves] == ["neg_1"]
+    neg = skill.leaf("neg_1")
+    assert neg.support == 3 and neg.avg_gain == pytest.approx(-0.2)
+    assert sorted(neg.obs_ids) == sorted([o1.obs_id, o2.obs_id, o3.obs_id])
+    assert {o.leaf_id for o in skill.observations} == {"neg_1"}
+    ev = [a for a in lib.audit if a["event"] == "contradiction_resolved"]
+    assert len(ev) == 1 and ev[0]["leaf_id_map"] == {"pos_0": "neg_1"} and len(ev[0]["folded"]) == 2
+
+
+def test_a_positive_majority_keeps_the_positive_rule_and_contradictions_are_listed() -> None:
+    lib = lib_with_skill([0.9, 0.8, -0.1])
+    skill = lib.get("beam_walker")
+    o1, o2, o3 = skill.observations
+    pos = skill.new_leaf("positive", "side_frame", "frame", 0)
+    neg = skill.new_leaf("negative", "side_frame", "frame fails", 0)
+    for o in (o1, o2):
+        pos.add_evidence(o.obs_id, o.gain)
+    neg.add_evidence(o3.obs_id, o3.gain)
+    assert skill.contradictions() == [[pos, neg]]  # what the browsers flag in an old library
+    lib.resolve_contradictions("beam_walker", gen=3)
+    assert skill.leaves == [pos] and pos.support == 3 and pos.avg_gain == pytest.approx(1.6 / 3)

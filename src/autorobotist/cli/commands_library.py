@@ -52,9 +52,19 @@ def cmd_library(args: argparse.Namespace) -> int:
         print(f"\n{s.skill_id}{tag}  ({s.l1.structure}; weight {s.weight():.3f}; {len(s.observations)} obs; "
               f"tasks {', '.join(s.task_family)})")
         print(f"  L1: {s.l1.condition}")
+        clash = {lf.leaf_id: [o.leaf_id for o in g if o is not lf] for g in s.contradictions() for lf in g}
         for lf in s.positive + s.negative:
             sign = "+" if lf.polarity == "positive" else "-"
             print(f"  {sign} {lf.leaf_id} {lf.claim}: g={lf.avg_gain:+.3f} support={lf.support}  {lf.description}")
+            if lf.leaf_id in clash:
+                print(f"    CONTRADICTION: {', '.join(clash[lf.leaf_id])} states the same claim with the opposite "
+                      "polarity; both are shown with their evidence (ḡ, support) - neither is established")
+    folded = [a for a in lib.audit if a.get("event") == "contradiction_resolved"]
+    if folded:
+        print(f"\ncontradictions resolved: {len(folded)}")
+        for a in folded:
+            print(f"  gen {a['gen']}: {a['skill_id']} {a['claim']}: {sorted(a['leaf_id_map'])} -> {a['survivor']} "
+                  f"({a['polarity']}, g={a['avg_gain']:+.3f}, support {a['support']})")
     merges = [a for a in lib.audit if a.get("event") == "merge"]
     if merges:
         print(f"\nmerges: {len(merges)}")

@@ -620,6 +620,7 @@ def _skill_card(r: RunData, s: Skill, share: float | None, obs: dict[int, Observ
         facts.append(f"merged from {', '.join(s.merged_from)}")
     l1 = h("p", h("span", "L1 ", cls="lvl"), h("strong", s.l1.structure), " — ", s.l1.condition, cls="l1")
     rows = []
+    clash = {lf.leaf_id: [o.leaf_id for o in g if o is not lf] for g in s.contradictions() for lf in g}
     for leaf in s.leaves:
         shown = list(reversed(leaf.obs_ids))[:EVIDENCE_SHOWN]
         thumbs = []
@@ -638,7 +639,12 @@ def _skill_card(r: RunData, s: Skill, share: float | None, obs: dict[int, Observ
             thumbs.append(h("div", f"+{more} more", cls="ev muted"))
         pol = h("span", "+" if leaf.polarity == "positive" else "−",
                 cls="badge pos" if leaf.polarity == "positive" else "badge neg", title=leaf.polarity)
-        rows.append([pol, h("code", leaf.leaf_id), h("strong", leaf.claim), leaf.description, _signed(leaf.avg_gain),
+        desc: Any = leaf.description
+        if leaf.leaf_id in clash:
+            desc = join([leaf.description, h("div", f"contradiction: {', '.join(clash[leaf.leaf_id])} states the same "
+                                                    "claim with the opposite polarity; neither rule is established",
+                                             cls="small warn")])
+        rows.append([pol, h("code", leaf.leaf_id), h("strong", leaf.claim), desc, _signed(leaf.avg_gain),
                      leaf.support, h("div", *thumbs, cls="evidence") if thumbs else h("span", "—", cls="muted")])
     rules = (_table(["", "leaf", "claim", "description", "ḡ", "support", "L3 evidence (gain)"], rows,
                     numeric=(4, 5), cls="rules") if rows else h("p", "No L2 rules yet.", cls="muted"))
@@ -649,7 +655,8 @@ def _skill_card(r: RunData, s: Skill, share: float | None, obs: dict[int, Observ
              id=f"skill-{run_key}-{s.skill_id}", data_skill=s.skill_id)
 
 
-_TIMELINE_EVENTS = ("add", "merge", "import", "new_leaf", "leaf_description_update", "reattribution")
+_TIMELINE_EVENTS = ("add", "merge", "import", "new_leaf", "leaf_description_update", "reattribution",
+                    "contradiction_resolved")
 
 
 def _audit_row(ev: dict[str, Any]) -> list[Any] | None:
@@ -675,6 +682,11 @@ def _audit_row(ev: dict[str, Any]) -> list[Any] | None:
         return [ev.get("gen"), h("span", "rule text", cls="badge rule"),
                 join([h("code", ev.get("skill_id")), " / ", h("code", ev.get("leaf_id")),
                       f" ({ev.get('mode', '')}): {ev.get('new', '')}"])]
+    if kind == "contradiction_resolved":
+        return [ev.get("gen"), h("span", "contradiction", cls="badge rule"),
+                join([h("code", ev.get("skill_id")), f" {ev.get('claim', '')}: ",
+                      ", ".join(sorted(ev.get("leaf_id_map", {}))), " folded into ", h("code", ev.get("survivor")),
+                      f" ({ev.get('polarity', '')}, ḡ {_signed(ev.get('avg_gain'))}, support {ev.get('support')})"])]
     if kind == "reattribution":
         moved = ev.get("moved", {})
         return [ev.get("gen"), h("span", "re-attribution", cls="badge"),

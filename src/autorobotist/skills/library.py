@@ -144,6 +144,11 @@ def json_text(obj: Any, indent: int = 2, width: int = 100, sort_keys: bool = Tru
 _SCALE_SUFFIX = re.compile(r"-\d+x\d+$")
 
 
+def _claim_key(claim: str) -> str:
+    """A claim compared case- and separator-insensitively ("Rigid-Side frame" = "rigid_side_frame")."""
+    return "_".join(re.split(r"[\s\-_]+", claim.strip().lower())).strip("_")
+
+
 def base_task(name: str) -> str:
     """Task name without a grid suffix: ``"Walker-v0-10x10"`` → ``"Walker-v0"``."""
     return _SCALE_SUFFIX.sub("", name)
@@ -379,6 +384,17 @@ class Skill:
         self.next_leaf_id += 1
         (self.positive if polarity == POSITIVE else self.negative).append(leaf)
         return leaf
+
+    def contradictions(self) -> list[list[Leaf]]:
+        """Groups of leaves that state the same claim with both polarities (a rule and its negation).
+
+        :meth:`SkillLibrary.resolve_contradictions` folds such a group into one rule; a library written
+        before that existed may still hold some, and the browsers flag them.
+        """
+        by_claim: dict[str, list[Leaf]] = {}
+        for lf in self.leaves:
+            by_claim.setdefault(_claim_key(lf.claim), []).append(lf)
+        return [g for g in by_claim.values() if len({lf.polarity for lf in g}) == 2]
 
     def top_positive_leaves(self, k: int = 2) -> list[Leaf]:
         """The ``k`` positive leaves with the highest avg_gain (then support, then id)."""
@@ -840,7 +856,54 @@ class SkillLibrary:
             obs = skill.observation(oid)
             if obs is not None and obs.pending:
                 bump(obs)
+        self.resolve_contradictions(skill_id, gen)
         return out
+
+    # ----- contradictory rules ----------------------------------------------------------------
+    def resolve_contradictions(self, skill_id: str, gen: int) -> list[dict[str, Any]]:
+        """Fold every claim held as both a positive and a negative rule of one skill into one rule.
+
+        The pooled rule has support Σ m and ḡ = Σ m·ḡ / Σ m over the folded leaves (the mean of all
+        their supporting gains), and its polarity is the sign of that ḡ (a tie keeps the polarity with
+        more support, then the older leaf).  The survivor is the leaf of that polarity with the most
+        support (then the older one): it keeps its id and description; the others are removed, their
+        observations re-assigned to the survivor, and a ``contradiction_resolved`` audit event keeps the
+        folded leaves with their evidence and the old → new id map.  Returns those events.
+        """
+        skill = self.get(skill_id)
+        events: list[dict[str, Any]] = []
+        for group in skill.contradictions():
+            support = sum(lf.support for lf in group)
+            mean = sum(lf.support * lf.avg_gain for lf in group) / support if support else 0.0
+            if mean > 0:
+                polarity = POSITIVE
+            elif mean < 0:
+                polarity = NEGATIVE
+            else:
+                by_pol = {p: sum(lf.support for lf in group if lf.polarity == p) for p in (POSITIVE, NEGATIVE)}
+                polarity = max((POSITIVE, NEGATIVE), key=lambda p: (by_pol[p], -min(
+                    (lf.created_gen for lf in group if lf.polarity == p), default=gen)))
+            keep = sorted((lf for lf in group if lf.polarity == polarity),
+                          key=lambda lf: (-lf.support, lf.created_gen, lf.leaf_id))[0]
+            folded = [lf for lf in group if lf is not keep]
+            before = [lf.to_dict() for lf in group]
+            for lf in folded:
+                for oid in lf.obs_ids:
+                    if oid not in keep.obs_ids:
+                        keep.obs_ids.append(oid)
+                (skill.positive if lf.polarity == POSITIVE else skill.negative).remove(lf)
+            keep.support, keep.avg_gain = support, float(mean)
+            id_map = {lf.leaf_id: keep.leaf_id for lf in folded}
+            for o in skill.observations:
+                if o.leaf_id in id_map:
+                    o.leaf_id = keep.leaf_id
+            events.append(self._log(
+                "contradiction_resolved", gen, skill_id=skill_id, claim=keep.claim, survivor=keep.leaf_id,
+                polarity=polarity, support=support, avg_gain=float(mean), leaf_id_map=id_map, folded=before,
+                reason="the same claim was held as a positive and a negative rule; one rule now carries the "
+                       "pooled evidence and the sign of its mean gain",
+            ))
+        return events
 
     # ----- merge ------------------------------------------------------------------------------
     def merge(
@@ -909,6 +972,7 @@ class SkillLibrary:
             absorbed_l1={s.skill_id: s.l1.to_dict() for s in absorbed},
             absorbed_sources={s.skill_id: s.source for s in absorbed if s.source},
         )
+        self.resolve_contradictions(survivor.skill_id, gen)
         return MergeOutcome(survivor.skill_id, [s.skill_id for s in absorbed], leaf_map, moved)
 
     def apply_merge(self, parsed: MergeResult, gen: int) -> list[MergeOutcome]:
