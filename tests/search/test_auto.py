@@ -169,7 +169,10 @@ def test_duplicate_and_repairable_bodies(tmp_path):
         by_slot.setdefault(r.meta["slot"], []).append(r)
     reasons = [r.meta.get("fallback", "") for r in g1 if r.origin == "fallback"]
     assert any("identical to the parent" in x or "duplicate" in x for x in reasons)
-    assert any("no_such_skill" in x or "unknown skill" in x for x in reasons)
+    # an unknown based_on_skill no longer refuses the body (issue 12, item 6): slot 2 is judged as a
+    # body (a duplicate of slot 1 here), not thrown away for the skill name
+    assert not any("unknown skill" in x for x in reasons)
+    assert any("duplicate" in r.meta.get("fallback", "") for r in by_slot[2])
     assert out.evaluations == 60
 
 

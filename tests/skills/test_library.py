@@ -181,8 +181,10 @@ def test_add_skill_born_empty_and_refuses_duplicates() -> None:
         lib.add_skill("beam_walker", ["Walker-v0"], "beam", COND, gen=1)
     with pytest.raises(LibraryError, match="version suffix"):
         lib.add_skill("beam_walker_v2", ["Walker-v0"], "beam", COND, gen=1)
-    with pytest.raises(LibraryError, match="words"):
-        lib.add_skill("short_cond", ["Walker-v0"], "beam", "too short", gen=1)
+    # a condition outside 10-25 words is a warning (issue 12, item 6), coordinates still refuse
+    lib.add_skill("short_cond", ["Walker-v0"], "beam", "too short", gen=1)
+    with pytest.raises(LibraryError, match="coordinates"):
+        lib.add_skill("coord_cond", ["Walker-v0"], "beam", "a rigid voxel at (2,3) holds the actuator band up", gen=1)
     assert lib.audit[0]["event"] == "add"
 
 

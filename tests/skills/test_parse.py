@@ -125,7 +125,10 @@ def test_parse_propose_wrong_shapes() -> None:
 def test_parse_propose_unknown_skill_and_leaf() -> None:
     items = [design(0, CHILD, "ghost_skill"), design(1, CHILD2, "beam_walker", "rigid_side_frame")]
     res = parse_propose(answer(designs=items), 2, 5, KNOWN)
-    assert res.failed_slots == [0] and "unknown skill id 'ghost_skill'" in res.slots[0].reason
+    # an unknown skill keeps the body as an untargeted edit (issue 12, item 6)
+    ghost = res.slots[0].design
+    assert res.failed_slots == [] and ghost is not None and ghost.based_on_skill is None
+    assert any("'ghost_skill' names no skill" in n for n in ghost.notes)
     d = res.slots[1].design
     assert d is not None and d.intended_leaf_id is None
     assert any("rigid_side_frame" in n for n in d.notes)
@@ -258,9 +261,8 @@ def test_parse_add_accepts_a_good_skill() -> None:
         ({"skill": {"skill_id": "legged_beam_v2"}}, "version"),
         ({"skill": {"skill_id": "beam_walker"}}, "already exists"),
         ({"skill": {"skill_id": "a_very_long_name"}}, "words"),
-        ({"skill": {"l1": {"structure": "beam", "condition": "short"}}}, "10-25"),
         ({"skill": {"l1": {"structure": "beam", "condition": COND + " at (1,2)"}}}, "coordinates"),
-        ({"skill": {"l1": {"structure": "side beam", "condition": COND}}}, "one lower-case word"),
+        ({"skill": {"l1": {"structure": "side beam frame", "condition": COND}}}, "one lower-case word"),
         ({"skill": {"l2": {"positive": [{"claim": "x"}], "negative": []}}}, "L2"),
         ({"skill": {"l3": {"observations": [1]}}}, "L3"),
         (
@@ -423,8 +425,9 @@ def test_parse_merge() -> None:
     text = " | ".join(res.rejected)
     assert "earlier cluster" in text and "at least 2" in text and "zzz" in text and "4 words" in text
     assert parse_merge('{"clusters": []}', ["a"]).clusters == []
+    assert parse_merge("[]", ["a"]).clusters == []  # a bare list is read as the clusters list
     with pytest.raises(ParseError):
-        parse_merge("[]", ["a"])
+        parse_merge("no answer", ["a"])
 
 
 def test_parse_body_text_grid() -> None:

@@ -358,7 +358,7 @@ class Skill:
         problems = (
             skill_id_violations(self.skill_id)
             + structure_violations(self.l1.structure)
-            + condition_violations(self.l1.condition)
+            + condition_violations(self.l1.condition, length=False)
         )
         if problems:
             raise LibraryFormatError(f"invalid skill {self.skill_id!r}: " + "; ".join(problems))
@@ -742,7 +742,7 @@ class SkillLibrary:
             return None
         ns = decision.skill
         try:
-            return self.add_skill(
+            skill = self.add_skill(
                 ns.skill_id,
                 ns.task_family,
                 ns.structure,
@@ -754,6 +754,9 @@ class SkillLibrary:
         except LibraryError as exc:
             self.note_rejections("add", [str(exc)], gen)
             return None
+        if decision.notes:  # normalisations and warnings (e.g. an L1 condition outside 10-25 words)
+            self.audit[-1]["notes"] = list(decision.notes)
+        return skill
 
     # ----- diagnose ---------------------------------------------------------------------------
     def apply_diagnosis(self, skill_id: str, parsed: DiagnoseResult, gen: int) -> DiagnosisOutcome:

@@ -6,10 +6,24 @@ operation turns it into small dataclasses.  A single bad item (one design, one a
 leaf) never raises: it is dropped and the reason is recorded in the result's ``rejected`` list.
 :class:`ParseError` is raised only when the whole document is unusable (no JSON object, or the
 top-level key of the schema is missing or of the wrong type).
+
+What a hosted model writes is normalised when its meaning is clear (each fix leaves a note):
+JSON in fences or prose, Python-literal dicts, a top-level list instead of the object, a truncated
+answer (its complete items are kept), the schema's keys under common synonyms or one wrapper object
+deeper; bodies as nested lists, lists of row strings, digit grids in text or fences, numeric strings,
+a flat list of n² values or one extra level of nesting; skill and leaf ids in CamelCase, with
+hyphens or spaces; an unknown ``based_on_skill`` (the body is kept, the child is attributed like
+any other); an L1 condition outside 10–25 words (kept with a warning).  What would corrupt the
+library is still refused: wrong body shapes and infeasible bodies that cannot be repaired, unknown
+skill or leaf ids where evidence would attach to them, rule text with coordinates, row/column
+indices or body templates, a skill born with L2/L3 content, a skill id that stays invalid after
+normalisation (more than 3 words, version suffix), a leaf whose polarity contradicts its gain
+(docs/agent.md lists them).
 """
 
 from __future__ import annotations
 
+import ast
 import json
 import re
 from collections.abc import Collection, Mapping
@@ -20,6 +34,7 @@ from autorobotist.design.body import Body, BodyFormatError
 from autorobotist.design.validity import WRONG_SHAPE, check, repair
 from autorobotist.skills.rules import (
     claim_violations,
+    condition_length_warning,
     condition_violations,
     group_label_violations,
     normalise_name,
@@ -43,15 +58,37 @@ _FENCE = re.compile(r"```[ \t]*(?:json|JSON|javascript|js)?[ \t]*\r?\n?(.*?)```"
 _TRAILING_COMMA = re.compile(r",(\s*[}\]])")
 
 
-def _loads_object(text: str) -> dict[str, Any] | None:
-    """``json.loads`` that tolerates trailing commas; None unless the result is a JSON object."""
+def _loads_any(text: str) -> Any:
+    """``json.loads`` tolerating trailing commas, then a Python literal (``'single quotes'``, ``None``,
+    ``True``) read with :func:`ast.literal_eval`; raises ValueError when neither works."""
     for candidate in (text, _TRAILING_COMMA.sub(r"\1", text)):
         try:
-            obj = json.loads(candidate)
+            return json.loads(candidate)
         except (json.JSONDecodeError, RecursionError):
             continue
-        return obj if isinstance(obj, dict) else None
-    return None
+    if len(text) <= 200_000:
+        try:
+            return ast.literal_eval(text)
+        except (ValueError, SyntaxError, TypeError, MemoryError, RecursionError):
+            pass
+    raise ValueError("not JSON")
+
+
+def _loads_object(text: str) -> dict[str, Any] | None:
+    """:func:`_loads_any` restricted to objects; None unless the result is a JSON object."""
+    try:
+        obj = _loads_any(text)
+    except ValueError:
+        return None
+    return obj if isinstance(obj, dict) else None
+
+
+def _loads_list(text: str) -> list[Any] | None:
+    try:
+        obj = _loads_any(text)
+    except ValueError:
+        return None
+    return obj if isinstance(obj, list) else None
 
 
 def _balanced_objects(text: str) -> list[str]:
@@ -108,10 +145,83 @@ def extract_json(text: str | None) -> dict[str, Any]:
     raise ParseError(f"no JSON object found in the response ({len(text)} chars, starting {head!r})")
 
 
-def _top_list(doc: dict[str, Any], key: str, op: str) -> list[Any]:
-    if key not in doc:
+#: Synonyms hosted models use for the schema's list keys and item keys (first: the schema's own).
+KEY_SYNONYMS: dict[str, tuple[str, ...]] = {
+    "designs": ("designs", "mutations", "children", "proposals", "candidates", "robots", "bodies", "variations"),
+    "assignments": ("assignments", "attributions", "classifications", "results", "labels"),
+    "leaf_assignments": ("leaf_assignments", "assignments", "decisions", "leaf_decisions"),
+    "clusters": ("clusters", "merges", "groups", "merge_clusters"),
+    "body": ("body", "grid", "matrix", "body_grid", "voxels", "robot", "design", "child_body"),
+    "slot_index": ("slot_index", "slot", "slot_id", "index"),
+    "based_on_skill": ("based_on_skill", "skill_id", "skill"),
+    "intended_leaf_id": ("intended_leaf_id", "leaf_id", "intended_leaf", "leaf"),
+    "local_index": ("local_index", "design_index", "index", "id"),
+}
+
+
+def _get(item: Mapping[str, Any], key: str, notes: list[str] | None = None, where: str = "") -> Any:
+    """``item[key]`` or the value of its first synonym present (with a note naming the synonym)."""
+    for k in KEY_SYNONYMS.get(key, (key,)):
+        if k in item:
+            if k != key and notes is not None:
+                notes.append(f"{where}: key {k!r} read as {key!r}")
+            return item[k]
+    return None
+
+
+def _has(item: Mapping[str, Any], key: str) -> bool:
+    return any(k in item for k in KEY_SYNONYMS.get(key, (key,)))
+
+
+def _salvage_truncated(text: str, key: str) -> list[Any] | None:
+    """The complete items of an answer cut off inside its ``key`` list (None: nothing to salvage)."""
+    for k in KEY_SYNONYMS.get(key, (key,)):
+        m = re.search(rf'"{re.escape(k)}"\s*:\s*\[', text)
+        if m is None:
+            continue
+        items = [o for span in _balanced_objects(text[m.end():]) if (o := _loads_object(span)) is not None]
+        if items:
+            return items
+    return None
+
+
+def extract_doc(text: str | None, key: str, op: str) -> tuple[dict[str, Any], list[str]]:
+    """The answer's JSON object, normalised so that ``key`` (a list key of the schema) can be read.
+
+    On top of :func:`extract_json`: a top-level list is taken as the ``key`` list; an object whose
+    one wrapper value holds the key is unwrapped; a truncated answer keeps its complete items.
+    Returns ``(doc, notes)``.
+    """
+    notes: list[str] = []
+    if text is not None and str(text).strip():
+        raw = str(text).strip()
+        fenced = [b.strip() for b in _FENCE.findall(raw)]
+        for candidate in [raw, *fenced]:
+            if candidate.startswith("["):
+                lst = _loads_list(candidate)
+                if lst is not None:
+                    notes.append(f"{op}: the answer is a bare list; read as {key!r}")
+                    return {key: lst}, notes
+    try:
+        doc = extract_json(text)
+    except ParseError:
+        items = _salvage_truncated(str(text or ""), key)
+        if items is None:
+            raise
+        notes.append(f"{op}: the answer is cut off (truncated JSON); kept its {len(items)} complete item(s)")
+        return {key: items}, notes
+    if not _has(doc, key):
+        wrapped = [v for v in doc.values() if isinstance(v, dict) and _has(v, key)]
+        if len(wrapped) == 1:
+            notes.append(f"{op}: {key!r} found one level down, inside a wrapper object")
+            doc = wrapped[0]
+    return doc, notes
+
+
+def _top_list(doc: dict[str, Any], key: str, op: str, notes: list[str] | None = None) -> list[Any]:
+    if not _has(doc, key):
         raise ParseError(f"{op} answer has no {key!r} key (keys: {sorted(doc)})")
-    value = doc[key]
+    value = _get(doc, key, notes, op)
     if value is None:
         return []
     if not isinstance(value, list):
@@ -141,6 +251,22 @@ def _as_opt_str(value: Any) -> str | None:
     return None if s.lower() in _NULL_STRINGS else s
 
 
+def match_id(name: str | None, known: Collection[str]) -> tuple[str | None, str]:
+    """``name`` resolved against ``known`` ids: exact, else by snake_case normalisation
+    ("RigidFrame", "rigid-frame", "Rigid Frame" → "rigid_frame", "pos-0"/"POS0" → "pos_0").
+    Returns ``(id or None, note)``; the note is "" for an exact match."""
+    if name is None:
+        return None, ""
+    if name in known:
+        return name, ""
+    norm = normalise_name(name)
+    candidates = {normalise_name(k): k for k in known}
+    hit = candidates.get(norm) or candidates.get(re.sub(r"^(pos|neg)_?(\d+)$", r"\1_\2", norm))
+    if hit is not None:
+        return hit, f"id {name!r} read as {hit!r}"
+    return None, ""
+
+
 def _as_text(value: Any) -> str:
     if value is None:
         return ""
@@ -149,26 +275,118 @@ def _as_text(value: Any) -> str:
     return json.dumps(value, sort_keys=True)
 
 
-def parse_body(value: Any, grid_size: int) -> tuple[Body | None, str]:
-    """A ``grid_size``×``grid_size`` :class:`Body` from a list of lists (or a text grid); else a reason.
+_ROW_BRACKETS = re.compile(r"[\[\]()]")
+_ROW_SEPARATED = re.compile(r"^\s*-?\d+(?:\s*[,;| \t]\s*-?\d+)+\s*$")
+_ROW_DIGITS = re.compile(r"^\s*\d{2,}\s*$")
 
-    Values are not checked here (FIXED or out-of-range voxels are :func:`vet_body`'s business);
-    only the container shape and integer entries are.
-    """
+
+def _row_ints(text: str) -> list[int] | None:
+    """One body row from text: "0 1 3", "0,1,3", "[0, 1, 3]," or "013"; None if it is not a row."""
+    t = _ROW_BRACKETS.sub(" ", text).strip().rstrip(",").strip()
+    if _ROW_SEPARATED.match(t):
+        return [int(x) for x in re.findall(r"-?\d+", t)]
+    if _ROW_DIGITS.match(t):
+        return [int(ch) for ch in t.strip()]
+    return None
+
+
+def _int_cell(v: Any) -> int | None:
+    if isinstance(v, bool):
+        return None
+    if isinstance(v, int):
+        return v
+    if isinstance(v, float) and v.is_integer():
+        return int(v)
+    if isinstance(v, str) and re.fullmatch(r"\s*-?\d+(?:\.0+)?\s*", v):
+        return int(float(v))
+    return None
+
+
+def _grid_rows(value: Any, n: int, notes: list[str], depth: int = 0) -> list[list[int]] | str:
+    """``value`` as rows of ints, or the reason it is not a body (shape is checked by the caller)."""
+    if depth > 3:
+        return "body is nested too deeply"
+    if isinstance(value, dict):
+        inner = _get(value, "body")
+        if inner is None and "rows" in value:
+            inner = value["rows"]
+        if inner is None:
+            return f"body is an object without a grid (keys {sorted(value)})"
+        notes.append("body given as an object; read its grid")
+        return _grid_rows(inner, n, notes, depth + 1)
     if isinstance(value, str):
+        text = value.strip()
+        blocks = _FENCE.findall(text)
+        if blocks:
+            text = blocks[0].strip()
+        if text.startswith("["):
+            lst = _loads_list(text)
+            if lst is not None:
+                notes.append("body given as JSON text; parsed")
+                return _grid_rows(lst, n, notes, depth + 1)
+        rows = [r for ln in text.splitlines() if (r := _row_ints(ln)) is not None]
+        if rows:
+            notes.append("body given as a text grid of digits; read row by row")
+            return rows
         try:
-            body = Body.from_text(value)
+            return Body.from_text(text).to_list()
         except BodyFormatError as exc:
-            return None, f"body text could not be read: {exc}"
-    else:
-        if not isinstance(value, list) or not value or not all(isinstance(r, list) for r in value):
-            return None, f"body is not a list of lists of integers (got {type(value).__name__})"
-        try:
-            body = Body.from_list(value)
-        except BodyFormatError as exc:
-            return None, f"bad body: {exc}"
+            return f"body text could not be read: {exc}"
+    if not isinstance(value, list) or not value:
+        return f"body is not a list of lists of integers (got {type(value).__name__})"
+    if len(value) == 1 and isinstance(value[0], list) and value[0] and all(isinstance(r, list) for r in value[0]):
+        notes.append("body wrapped in one extra list; unwrapped")
+        return _grid_rows(value[0], n, notes, depth + 1)
+    if all(isinstance(r, str) for r in value):
+        rows = [_row_ints(r) for r in value]
+        if any(r is None for r in rows):
+            return "body rows are strings that are not rows of digits"
+        notes.append("body given as a list of row strings; read as digits")
+        return [r for r in rows if r is not None]
+    if all(isinstance(r, list) for r in value):
+        out: list[list[int]] = []
+        coerced = False
+        for r in value:
+            row = []
+            for v in r:
+                iv = _int_cell(v)
+                if iv is None:
+                    return f"body entries must be integers, got {v!r}"
+                coerced |= not isinstance(v, int) or isinstance(v, bool)
+                row.append(iv)
+            out.append(row)
+        if coerced:
+            notes.append("body entries given as strings or floats; read as integers")
+        return out
+    cells = [_int_cell(v) for v in value]
+    if len(value) == n * n and all(c is not None for c in cells):
+        notes.append(f"body given as a flat list of {n * n} values; read row by row")
+        return [[int(c) for c in cells[i * n:(i + 1) * n]] for i in range(n)]  # type: ignore[arg-type]
+    return f"body is not a list of lists of integers (got a list of {type(value[0]).__name__})"
+
+
+def parse_body(value: Any, grid_size: int, notes: list[str] | None = None) -> tuple[Body | None, str]:
+    """A ``grid_size``×``grid_size`` :class:`Body` from what a model wrote; else a reason.
+
+    Accepted: a list of lists of integers (numeric strings and integral floats too), a list of row
+    strings ("01330" or "0 1 3 3 0"), a digit grid or JSON in a string (fenced or with prose around
+    it), glyph text, a flat list of n² values, one extra level of list nesting, an object holding the
+    grid.  Each normalisation is appended to ``notes``.  Values are not checked here (FIXED or
+    out-of-range voxels are :func:`vet_body`'s business); only the container shape and integer
+    entries are.
+    """
+    local: list[str] = []
+    rows = _grid_rows(value, grid_size, local)
+    if isinstance(rows, str):
+        return None, rows
+    try:
+        body = Body.from_list(rows)
+    except BodyFormatError as exc:
+        return None, f"bad body: {exc}"
     if body.shape != (grid_size, grid_size):
         return None, f"wrong shape {body.shape[0]}x{body.shape[1]}, expected {grid_size}x{grid_size}"
+    if notes is not None:
+        notes.extend(local)
     return body, ""
 
 
@@ -255,15 +473,19 @@ def _assign_slots(
     notes: list[str] = []
     positional: list[tuple[int, dict[str, Any]]] = []
     for pos, item in enumerate(items):
+        if isinstance(item, list):
+            item = {"body": item}
+            notes.append(f"{op} item {pos}: a bare body; read as a design without slot_index")
         if not isinstance(item, dict):
             rejected.append(f"{op} item {pos}: not a JSON object ({type(item).__name__})")
             continue
-        if "slot_index" not in item or item["slot_index"] is None:
+        raw_slot = _get(item, "slot_index", notes, f"{op} item {pos}")
+        if raw_slot is None:
             positional.append((pos, item))
             continue
-        slot = _as_int(item["slot_index"])
+        slot = _as_int(raw_slot)
         if slot is None or not 0 <= slot < n_slots:
-            rejected.append(f"{op} item {pos}: slot_index {item['slot_index']!r} is not in 0..{n_slots - 1}")
+            rejected.append(f"{op} item {pos}: slot_index {raw_slot!r} is not in 0..{n_slots - 1}")
         elif slot in taken:
             rejected.append(f"{op} item {pos}: duplicate slot_index {slot} (kept the first design for it)")
         else:
@@ -290,12 +512,15 @@ def parse_propose(
     of the wrong shape, or names a skill id not in ``known_skill_leaves``.  An ``intended_leaf_id``
     that is not a leaf of the named skill is set to None with a note; the body is kept.  When
     ``slot_skills`` (slot → assigned skill id) is given, a design without ``based_on_skill`` gets the
-    slot's skill, and a design naming another known skill keeps it with a note.  Body validity and
-    duplicates are checked separately by :func:`vet_body` / :func:`vet_proposals`.
+    slot's skill, and a design naming another known skill keeps it with a note.  A ``based_on_skill``
+    that names no skill (after id normalisation, :func:`match_id`) keeps the body: the design counts as
+    untargeted (skill and leaf None, with a note) and is attributed like any other child.  Body
+    validity and duplicates are checked separately by :func:`vet_body` / :func:`vet_proposals`.
     """
-    doc = extract_json(text)
-    items = _top_list(doc, "designs", "propose")
+    doc, doc_notes = extract_doc(text, "designs", "propose")
+    items = _top_list(doc, "designs", "propose", doc_notes)
     taken, rejected, notes = _assign_slots(items, n_slots, "propose")
+    notes = doc_notes + notes
     slots: list[SlotResult] = []
     for slot in range(n_slots):
         if slot not in taken:
@@ -304,28 +529,41 @@ def parse_propose(
             slots.append(SlotResult(slot, None, reason))
             continue
         _, item = taken[slot]
-        body, why = parse_body(item.get("body"), grid_size)
+        d_notes: list[str] = []
+        body, why = parse_body(_get(item, "body", d_notes, f"slot {slot}"), grid_size, d_notes)
         if body is None:
             reason = f"slot {slot}: {why}"
             rejected.append(reason)
             slots.append(SlotResult(slot, None, reason))
             continue
-        d_notes: list[str] = []
-        skill = _as_opt_str(item.get("based_on_skill"))
+        named = _as_opt_str(_get(item, "based_on_skill"))
+        skill = named
         assigned = slot_skills.get(slot) if slot_skills is not None else None
         if skill is None and assigned is not None:
             skill = assigned
             d_notes.append(f"slot {slot}: based_on_skill missing, set to the assigned skill {assigned!r}")
         if skill is not None and skill not in known_skill_leaves:
-            reason = f"slot {slot}: unknown skill id {skill!r} (known: {sorted(known_skill_leaves)})"
-            rejected.append(reason)
-            slots.append(SlotResult(slot, None, reason))
-            continue
+            hit, how = match_id(skill, known_skill_leaves)
+            if hit is not None:
+                d_notes.append(f"slot {slot}: skill {how}")
+                skill = hit
+            else:
+                d_notes.append(f"slot {slot}: based_on_skill {named!r} names no skill; the body is kept as an "
+                               "untargeted edit (attributed like any other child)")
+                skill = None
         if assigned is not None and skill is not None and skill != assigned:
             d_notes.append(f"slot {slot}: assigned skill {assigned!r} but the design names {skill!r}")
-        leaf = _as_opt_str(item.get("intended_leaf_id"))
+        leaf = _as_opt_str(_get(item, "intended_leaf_id"))
+        if leaf is not None and skill is None:
+            d_notes.append(f"slot {slot}: intended_leaf_id {leaf!r} without a known skill; set to None")
+            leaf = None
         if leaf is not None:
             leaves = known_skill_leaves.get(skill, ()) if skill is not None else ()
+            if leaf not in leaves:
+                hit, how = match_id(leaf, leaves)
+                if hit is not None:
+                    d_notes.append(f"slot {slot}: leaf {how}")
+                    leaf = hit
             if leaf not in leaves:
                 d_notes.append(
                     f"slot {slot}: intended_leaf_id {leaf!r} is not a leaf of skill {skill!r}; set to None"
@@ -343,12 +581,14 @@ def parse_propose_init(text: str, n_designs: int, grid_size: int) -> ProposeResu
     Extra designs beyond ``n_designs`` are rejected; bad bodies are rejected with a reason; a short
     answer leaves the remaining slots empty with "no design returned".
     """
-    doc = extract_json(text)
-    items = _top_list(doc, "designs", "propose_init")
+    doc, notes = extract_doc(text, "designs", "propose_init")
+    items = _top_list(doc, "designs", "propose_init", notes)
     rejected: list[str] = []
     slots: list[SlotResult] = []
     usable: list[dict[str, Any]] = []
     for pos, item in enumerate(items):
+        if isinstance(item, list):
+            item = {"body": item}
         if not isinstance(item, dict):
             rejected.append(f"propose_init item {pos}: not a JSON object ({type(item).__name__})")
         else:
@@ -357,18 +597,20 @@ def parse_propose_init(text: str, n_designs: int, grid_size: int) -> ProposeResu
         if pos >= n_designs:
             rejected.append(f"propose_init item {pos}: more designs than the {n_designs} requested")
             continue
-        body, why = parse_body(item.get("body"), grid_size)
+        d_notes: list[str] = []
+        body, why = parse_body(_get(item, "body", d_notes, f"design {pos}"), grid_size, d_notes)
         if body is None:
             reason = f"design {pos}: {why}"
             rejected.append(reason)
             slots.append(SlotResult(pos, None, reason))
         else:
-            slots.append(SlotResult(pos, ProposedDesign(pos, body, _as_text(item.get("reasoning")))))
+            notes.extend(d_notes)
+            slots.append(SlotResult(pos, ProposedDesign(pos, body, _as_text(item.get("reasoning")), notes=d_notes)))
     for pos in range(len(slots), n_designs):
         reason = f"design {pos}: no design returned"
         rejected.append(reason)
         slots.append(SlotResult(pos, None, reason))
-    return ProposeResult(slots, rejected, [])
+    return ProposeResult(slots, rejected, notes)
 
 
 def vet_proposals(
@@ -419,6 +661,8 @@ class AttributeResult:
     rejected: list[str] = field(default_factory=list)
     missing: list[int] = field(default_factory=list)
     """Designs with no usable answer (they go to the unassigned pool)."""
+    notes: list[str] = field(default_factory=list)
+    """Normalisations applied (synonym keys, ids read in snake_case)."""
 
     def skill_for(self, local_index: int) -> str | None:
         a = self.assignments.get(local_index)
@@ -431,8 +675,8 @@ def parse_attribute(text: str, n_designs: int, known_skill_ids: Collection[str])
     An item with an out-of-range or duplicate ``local_index`` or an unknown skill id is rejected
     with a reason; designs without an accepted item are listed in ``missing`` and count as null.
     """
-    doc = extract_json(text)
-    items = _top_list(doc, "assignments", "attribute")
+    doc, notes = extract_doc(text, "assignments", "attribute")
+    items = _top_list(doc, "assignments", "attribute", notes)
     known = set(known_skill_ids)
     out: dict[int, Assignment] = {}
     rejected: list[str] = []
@@ -440,22 +684,25 @@ def parse_attribute(text: str, n_designs: int, known_skill_ids: Collection[str])
         if not isinstance(item, dict):
             rejected.append(f"attribute item {pos}: not a JSON object")
             continue
-        idx = _as_int(item.get("local_index"))
+        raw_idx = _get(item, "local_index", notes, f"attribute item {pos}")
+        idx = _as_int(raw_idx)
         if idx is None or not 0 <= idx < n_designs:
-            rejected.append(
-                f"attribute item {pos}: local_index {item.get('local_index')!r} not in 0..{n_designs - 1}"
-            )
+            rejected.append(f"attribute item {pos}: local_index {raw_idx!r} not in 0..{n_designs - 1}")
             continue
         if idx in out:
             rejected.append(f"attribute item {pos}: duplicate local_index {idx} (kept the first)")
             continue
-        sid = _as_opt_str(item.get("skill_id"))
+        sid = _as_opt_str(item["skill_id"] if "skill_id" in item else item.get("skill"))
         if sid is not None and sid not in known:
-            rejected.append(f"attribute item {pos}: unknown skill id {sid!r} for design {idx}")
-            continue
+            hit, how = match_id(sid, known)
+            if hit is None:
+                rejected.append(f"attribute item {pos}: unknown skill id {sid!r} for design {idx}")
+                continue
+            notes.append(f"attribute item {pos}: skill {how}")
+            sid = hit
         out[idx] = Assignment(idx, sid, _as_text(item.get("reason")))
     missing = [i for i in range(n_designs) if i not in out]
-    return AttributeResult(out, rejected, missing)
+    return AttributeResult(out, rejected, missing, notes)
 
 
 # ----- add ------------------------------------------------------------------------------------
@@ -513,9 +760,14 @@ def parse_add(
     """
     doc = extract_json(text)
     decision = doc.get("decision", doc if "action" in doc else None)
+    if decision is None:
+        wrapped = [v for v in doc.values() if isinstance(v, dict) and isinstance(v.get("decision"), dict)]
+        decision = wrapped[0]["decision"] if len(wrapped) == 1 else None
     if not isinstance(decision, dict):
         raise ParseError(f"add answer has no 'decision' object (keys: {sorted(doc)})")
-    requested = _as_text(decision.get("action")).lower()
+    requested = normalise_name(_as_text(decision.get("action")))
+    if requested in ("noadd", "no", "none", "skip"):
+        requested = "no_add"
     reasoning = decision.get("reasoning")
     reasoning = reasoning if isinstance(reasoning, dict) else {"text": _as_text(reasoning)}
     rejected: list[str] = []
@@ -535,6 +787,10 @@ def parse_add(
     if not isinstance(raw, dict):
         return refuse("action is 'add' but 'skill' is not an object")
     sid = _as_text(raw.get("skill_id"))
+    norm = normalise_name(sid) if sid else sid
+    if norm != sid and skill_id_violations(sid) and not skill_id_violations(norm):
+        notes.append(f"skill_id {sid!r} normalised to {norm!r}")
+        sid = norm
     problems = skill_id_violations(sid)
     if not problems and sid in existing_ids:
         problems.append(f"skill_id {sid!r} already exists")
@@ -543,8 +799,16 @@ def parse_add(
     top_condition = _as_text(raw.get("condition"))
     if top_condition and _as_text(l1.get("condition")) and top_condition != _as_text(l1.get("condition")):
         notes.append("skill.condition differs from l1.condition; used l1.condition")
-    problems += condition_violations(condition)
-    structure = _as_text(l1.get("structure")).lower()
+    problems += condition_violations(condition, length=False)
+    warning = condition_length_warning(condition) if condition else ""
+    if warning:
+        notes.append(f"warning: {warning}; accepted")
+    structure = _as_text(l1.get("structure")).strip().lower()
+    if structure_violations(structure) and structure:
+        joined = "-".join(w for w in re.split(r"[^a-z0-9]+", structure) if w)
+        if joined and not structure_violations(joined) and len(joined.split("-")) <= 2:
+            notes.append(f"structure {structure!r} read as {joined!r}")
+            structure = joined
     problems += structure_violations(structure)
     l2 = raw.get("l2") if isinstance(raw.get("l2"), dict) else {}
     l3 = raw.get("l3") if isinstance(raw.get("l3"), dict) else {}
@@ -673,20 +937,19 @@ def parse_diagnose(
     gains are not checked).  Whether supporting observations belong to the skill is checked when the
     result is applied (:meth:`SkillLibrary.apply_diagnosis`).
     """
-    doc = extract_json(text)
-    if "leaf_assignments" not in doc and "standalone_new_leaves" not in doc:
+    doc, notes = extract_doc(text, "leaf_assignments", "diagnose")
+    if not _has(doc, "leaf_assignments") and "standalone_new_leaves" not in doc:
         raise ParseError(
             f"diagnose answer has neither 'leaf_assignments' nor 'standalone_new_leaves' "
             f"(keys: {sorted(doc)})"
         )
-    items = _top_list(doc, "leaf_assignments", "diagnose") if "leaf_assignments" in doc else []
+    items = _top_list(doc, "leaf_assignments", "diagnose", notes) if _has(doc, "leaf_assignments") else []
     stand_items = (
         _top_list(doc, "standalone_new_leaves", "diagnose") if "standalone_new_leaves" in doc else []
     )
     asked = {int(o) for o in obs_ids}
     leaves = set(leaf_ids)
     rejected: list[str] = []
-    notes: list[str] = []
     out: list[LeafAssignment] = []
     done: set[int] = set()
 
@@ -715,9 +978,14 @@ def parse_diagnose(
         if oid in done:
             rejected.append(f"{where}: second decision for obs {oid} (kept the first)")
             continue
-        decision = _as_text(item.get("decision")).lower()
+        decision = normalise_name(_as_text(item.get("decision")))
         if decision == "match_existing":
             leaf_id = _as_opt_str(item.get("leaf_id"))
+            if leaf_id not in leaves:
+                hit, how = match_id(leaf_id, leaves)
+                if hit is not None:
+                    notes.append(f"{where}: leaf {how}")
+                    leaf_id = hit
             if leaf_id not in leaves:
                 rejected.append(f"{where}: obs {oid}: leaf_id {leaf_id!r} is not an existing leaf")
                 continue
@@ -817,13 +1085,12 @@ def parse_merge(text: str, skill_ids: Collection[str]) -> MergeResult:
     id already placed in an earlier cluster, or has a group_label that is not snake_case of at most
     3 words (spaces and hyphens are normalised to '_' first, with a note).
     """
-    doc = extract_json(text)
-    items = _top_list(doc, "clusters", "merge")
+    doc, notes = extract_doc(text, "clusters", "merge")
+    items = _top_list(doc, "clusters", "merge", notes)
     known = set(skill_ids)
     used: set[str] = set()
     clusters: list[MergeCluster] = []
     rejected: list[str] = []
-    notes: list[str] = []
     for pos, item in enumerate(items):
         where = f"clusters[{pos}]"
         if not isinstance(item, dict):
@@ -836,6 +1103,11 @@ def parse_merge(text: str, skill_ids: Collection[str]) -> MergeResult:
         ids: list[str] = []
         for v in raw_ids:
             s = _as_text(v)
+            if s not in known:
+                hit, how = match_id(s, known)
+                if hit is not None:
+                    notes.append(f"{where}: skill {how}")
+                    s = hit
             if s not in ids:
                 ids.append(s)
         problems: list[str] = []

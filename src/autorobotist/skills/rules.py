@@ -152,17 +152,27 @@ def group_label_violations(label: object) -> list[str]:
 
 
 def condition_violations(
-    condition: object, lo: int = CONDITION_MIN_WORDS, hi: int = CONDITION_MAX_WORDS
+    condition: object, lo: int = CONDITION_MIN_WORDS, hi: int = CONDITION_MAX_WORDS, length: bool = True
 ) -> list[str]:
-    """Reasons an L1 condition is invalid: ``lo``..``hi`` words and no coordinates/indices/templates."""
+    """Reasons an L1 condition is invalid: ``lo``..``hi`` words and no coordinates/indices/templates.
+
+    ``length=False`` leaves the word count out (it is then a warning: :func:`condition_length_warning`).
+    """
     if not isinstance(condition, str) or not condition.strip():
         return [f"L1 condition must be a non-empty string, got {condition!r}"]
     out: list[str] = []
-    n = word_count(condition)
-    if not lo <= n <= hi:
-        out.append(f"L1 condition has {n} words; expected {lo}-{hi}")
+    if length:
+        warning = condition_length_warning(condition, lo, hi)
+        if warning:
+            out.append(warning)
     out += rule_text_violations(condition)
     return out
+
+
+def condition_length_warning(condition: str, lo: int = CONDITION_MIN_WORDS, hi: int = CONDITION_MAX_WORDS) -> str:
+    """A warning when an L1 condition is outside ``lo``..``hi`` words ("" when it is inside)."""
+    n = word_count(condition)
+    return "" if lo <= n <= hi else f"L1 condition has {n} words; expected {lo}-{hi}"
 
 
 def structure_violations(structure: object) -> list[str]:
@@ -175,5 +185,10 @@ def structure_violations(structure: object) -> list[str]:
 
 
 def normalise_name(text: str) -> str:
-    """Lower-case ``text`` and join its words with '_' ("Rigid Side-Frame" → "rigid_side_frame")."""
-    return "_".join(re.split(r"[\s\-_]+", text.strip().lower())).strip("_")
+    """snake_case of ``text``: CamelCase split, words joined with '_', lower-cased.
+
+    "Rigid Side-Frame" → "rigid_side_frame", "RigidSideFrame" → "rigid_side_frame",
+    "rigid.side/frame" → "rigid_side_frame".
+    """
+    s = re.sub(r"(?<=[a-z0-9])(?=[A-Z])|(?<=[A-Z])(?=[A-Z][a-z])", "_", text.strip())
+    return "_".join(w for w in re.split(r"[^A-Za-z0-9]+", s) if w).lower()
