@@ -30,6 +30,9 @@ def _configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--heartbeat", type=float, default=60.0, metavar="S",
                    help="seconds between progress lines (0: none)")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.add_argument("--on-llm-failure", choices=("degrade", "stop"), default=None,
+                   help="when an auto run's LLM backend becomes unavailable: degrade to GA mutations (marked in "
+                        "the tables) or stop the run (rerun the command to resume it); default: the config's")
     add_cache_args(p)
 
 
@@ -53,6 +56,8 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     if args.ray_address and args.executor != "ray":
         raise CLIError("--ray-address needs --executor ray")
     spec = ExperimentSpec.load(find_config(args.config))
+    if args.on_llm_failure:
+        spec.on_llm_failure = args.on_llm_failure
     out = default_out(spec) if args.out is None else Path(args.out)
     if args.dry_run:
         print(describe_plan(spec, plan_experiment(spec, out), out, args.workers, args.executor))

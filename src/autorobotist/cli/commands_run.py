@@ -77,6 +77,8 @@ def _agent_options(args: argparse.Namespace) -> dict:
     for flag in ("prompts", "add_evidence", "on_llm_failure"):
         if getattr(args, flag, None) is not None:
             opts[flag] = getattr(args, flag)
+    if "prompts" in opts:
+        opts["prompts"] = str(Path(opts["prompts"]).resolve())
     return opts
 
 
@@ -144,6 +146,7 @@ def _configure_show(p: argparse.ArgumentParser) -> None:
 
 def run_summary(path: str | Path) -> dict:
     """The facts ``show`` prints (also used by reports)."""
+    from autorobotist.report.fallback import fallback_share
     from autorobotist.store import RunStore
     from autorobotist.store.run import best_record
 
@@ -151,6 +154,7 @@ def run_summary(path: str | Path) -> dict:
         cfg = store.config
         recs = store.evaluations()
         best = best_record(recs)
+        prompts = store.meta("prompt_templates")
         return {
             "run": str(path), "status": store.status, "stop_reason": store.meta("stop_reason"),
             "task": cfg.get("task"), "size": cfg.get("size"), "method": cfg.get("method"),
@@ -162,6 +166,8 @@ def run_summary(path: str | Path) -> dict:
             "best_eval_index": best.eval_index if best else None,
             "best_body": best.body if best else None,
             "wall_s": sum(r.wall_s for r in recs),
+            "ga_fallback": fallback_share(recs).to_dict() if cfg.get("method") == "auto" else None,
+            "prompt_templates": json.loads(prompts) if prompts else None,
         }
 
 
@@ -176,6 +182,19 @@ def cmd_show(args: argparse.Namespace) -> int:
     print(f"run {s['run']}: {s['method']} on {s['task']} {s['size']}x{s['size']} ({s['protocol']}, seed {s['seed']})")
     print(f"status {s['status']}, {s['evaluations']}/{s['budget']} evaluations"
           f" ({s['failed']} failed), {s['generations']} generations")
+    if s["ga_fallback"] is not None:
+        from autorobotist.report.fallback import FallbackShare, GenerationShare
+
+        fb = FallbackShare([GenerationShare(g["generation"], g["path_a"], g["fallback"], g["unavailable"])
+                            for g in s["ga_fallback"]["per_generation"]])
+        print(("WARNING: " if fb.mostly_ga else "") + fb.line())
+        hit = [g for g in fb.generations if g.fallback]
+        if hit:
+            print("  per generation (fell back / Path A slots): "
+                  + ", ".join(f"g{g.generation} {g.fallback}/{g.path_a}" for g in hit))
+    if s["prompt_templates"]:
+        pt = s["prompt_templates"]
+        print(f"prompt templates: {pt['source']}" + (f" (own: {', '.join(pt['overridden'])})" if pt["overridden"] else ""))
     if s["best_body"] is not None:
         print(f"best fitness {s['best_fitness']:.4f} at evaluation #{s['best_eval_index']}:")
         print(Body.from_list(s["best_body"]).to_text())
@@ -204,8 +223,15 @@ def compare_runs(a: str | Path, g: str | Path, budget: int | None = None, trunca
 @command("compare", "Maximal fitness, delta, convergence speedup S and lead fraction L of A vs a baseline.",
          _configure_compare)
 def cmd_compare(args: argparse.Namespace) -> int:
+    from autorobotist.report.fallback import run_fallback_share
+
     c = compare_runs(args.run_a, args.baseline, args.budget, args.truncate)
     d = c.to_dict()
+    shares = {}
+    for key, path in (("a", args.run_a), ("b", args.baseline)):
+        fb = run_fallback_share(path)
+        shares[key] = fb if fb.share is not None else None
+        d[f"ga_fallback_{key}"] = fb.to_dict() if fb.share is not None else None
     if args.json:
         print_json(d)
         return 0
@@ -218,6 +244,10 @@ def cmd_compare(args: argparse.Namespace) -> int:
     print(f"delta {f(d['delta'])}   S {f(d['S'])}   L {f(d['L'])}   (budget {d['budget']})")
     for note in d.get("notes") or []:
         print(f"note: {note}")
+    for key, name in (("a", "A"), ("b", "baseline")):
+        fb = shares[key]
+        if fb is not None:
+            print(("WARNING: " if fb.mostly_ga else "") + f"{name}: {fb.line()}")
     return 0
 
 

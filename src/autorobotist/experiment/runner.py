@@ -136,6 +136,11 @@ def _planned_config(spec: ExperimentSpec, task: str, size: int, v: VariantSpec, 
     if v.import_library_from:
         assert source_path is not None
         opts["import_library"] = os.path.abspath(source_path)
+    if v.method == "auto":
+        if spec.prompts and "prompts" not in opts:
+            opts["prompts"] = os.path.abspath(spec.prompts)
+        if spec.on_llm_failure:
+            opts["on_llm_failure"] = spec.on_llm_failure
     assert v.method is not None
     return RunConfig(task, size, v.method, spec.budget(task, size, v), spec.protocol, dict(spec.params), seed,
                      spec.pop_size, opts)
@@ -151,7 +156,9 @@ def _config_mismatch(planned: RunConfig, stored: dict[str, Any]) -> list[str]:
     if canonical_json(planned.protocol_params) != canonical_json(s.protocol_params):
         out.append("protocol parameters differ")
     for k, v in planned.options.items():
-        if k == "import_library":  # a path: the folder may have moved
+        if k in ("import_library", "prompts"):  # paths: the folder may have moved (prompts: hashes are checked)
+            continue
+        if k == "on_llm_failure":  # a policy for this session, not part of what the run computed so far
             continue
         if canonical_json(s.options.get(k)) != canonical_json(v):
             out.append(f"option {k}: stored {s.options.get(k)!r}, planned {v!r}")
@@ -357,6 +364,8 @@ def _run_search(p: PlannedRun, executor: Executor, cache: EvalCache | None) -> A
     if resume:
         with RunStore.open(p.path) as store:
             cfg = RunConfig.from_dict(store.config)
+        if p.config is not None and "on_llm_failure" in p.config.options:
+            cfg.options["on_llm_failure"] = p.config.options["on_llm_failure"]
     else:
         assert p.config is not None
         cfg = RunConfig.from_dict(json.loads(json.dumps(p.config.to_dict())))
@@ -412,6 +421,10 @@ def collect_results(plan: list[PlannedRun]) -> Results:
                     r.status = store.status
                     r.fitness = store.fitness_curve_input()
                     r.budget = store.config.get("budget", p.budget)
+                    if store.config.get("method") == "auto":
+                        from autorobotist.report.fallback import fallback_share
+
+                        r.ga_share = fallback_share(store.evaluations()).share
             except StoreError:
                 r.status = "unreadable"
         results[(p.task, p.size, p.variant.name, p.seed)] = r
@@ -419,16 +432,18 @@ def collect_results(plan: list[PlannedRun]) -> Results:
 
 
 def write_runs_csv(results: Results, path: Path) -> Path:
-    """``runs.csv``: key, task, size, variant, seed, status, evaluations, budget, best fitness."""
+    """``runs.csv``: key, task, size, variant, seed, status, evaluations, budget, best fitness, GA fallback share."""
     rows = sorted(results.values(), key=lambda r: (r.size, r.task, r.seed, r.variant))
     tmp = path.with_name(path.name + ".tmp")
     with open(tmp, "w", newline="") as fh:
         w = csv.writer(fh, lineterminator="\n")
-        w.writerow(["run", "task", "size", "variant", "seed", "status", "evaluations", "budget", "best_fitness"])
+        w.writerow(["run", "task", "size", "variant", "seed", "status", "evaluations", "budget", "best_fitness",
+                    "ga_fallback_share"])
         for r in rows:
             best = r.best if r.fitness else None
             w.writerow([r.key, r.task, r.size, r.variant, r.seed, r.status, len(r.fitness), r.budget or "",
-                        "" if best is None or not math.isfinite(best) else round(best, 6)])
+                        "" if best is None or not math.isfinite(best) else round(best, 6),
+                        "" if r.ga_share is None else round(r.ga_share, 4)])
     tmp.replace(path)
     return path
 

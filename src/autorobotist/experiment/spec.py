@@ -27,7 +27,7 @@ UPSAMPLE_SIZE = 10
 
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.+-]*$")
 _TOP_KEYS = {"name", "description", "protocol", "params", "seeds", "budgets", "tasks", "sizes", "variants",
-             "table", "pop_size", "source_experiment"}
+             "table", "pop_size", "source_experiment", "prompts", "on_llm_failure"}
 _VARIANT_KEYS = {"name", "kind", "method", "options", "sizes", "source", "budget", "label"}
 _TABLE_DEFAULTS: dict[str, dict[str, str]] = {
     "table1": {"ga": "ga", "auto": "auto"},
@@ -102,6 +102,10 @@ class ExperimentSpec:
     source_experiment: str | None = None
     """Another experiment folder to take finished 5×5 source runs from."""
     description: str = ""
+    prompts: str | None = None
+    """Folder of prompt templates for every auto variant that sets no ``prompts`` option of its own."""
+    on_llm_failure: str | None = None
+    """``degrade`` or ``stop`` for every auto run (overrides the variants' option; None: theirs)."""
     source_text: str = ""
     """The YAML text the spec was read from (copied into the experiment folder)."""
 
@@ -171,6 +175,18 @@ class ExperimentSpec:
                    _table(d.get("table", "none")), d.get("budgets", "paper"), pop_size,
                    str(d["source_experiment"]) if d.get("source_experiment") else None,
                    str(d.get("description") or ""))
+        spec.prompts = str(d["prompts"]) if d.get("prompts") else None
+        if spec.prompts:
+            from autorobotist.skills.prompts import TemplateError, TemplateSet
+
+            try:
+                TemplateSet.from_dir(spec.prompts)
+            except TemplateError as exc:
+                raise ExperimentError(f"prompts: {exc}") from exc
+        failure = d.get("on_llm_failure")
+        if failure is not None and failure not in ("degrade", "stop"):
+            raise ExperimentError(f"on_llm_failure must be 'degrade' or 'stop', got {failure!r}")
+        spec.on_llm_failure = failure
         spec._check_variants()
         for task in spec.tasks:  # resolve every budget once so errors surface before anything runs
             for v in spec.variants:

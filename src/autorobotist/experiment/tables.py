@@ -45,6 +45,15 @@ class RunResult:
     fitness: list[float | None] = field(default_factory=list)
     """Per-evaluation fitness in evaluation order (None = failed), shape (E,)."""
     budget: int | None = None
+    ga_share: float | None = None
+    """Share of the run's Path A slots that fell back to GA mutation (None: no Path A slots)."""
+
+    @property
+    def mostly_ga(self) -> bool:
+        """The agent's Path A slots mostly fell back to GA: the run measures the GA, not the agent."""
+        from autorobotist.report.fallback import MOSTLY_GA
+
+        return self.ga_share is not None and self.ga_share > MOSTLY_GA
 
     @property
     def complete(self) -> bool:
@@ -72,6 +81,8 @@ class Cell:
     """Decimals printed."""
     suffix: str = ""
     """Printed after the number (e.g. ``%``)."""
+    flag: str = ""
+    """Printed after the cell (e.g. ``⚠ mostly GA``) when some of its runs are not what the column claims."""
 
     @property
     def value(self) -> float | None:
@@ -88,7 +99,8 @@ class Cell:
         if s.n > 1:
             out += f" ± {(s.ci_high - s.ci_low) / 2:.{digits}f}"
         out += self.suffix
-        return f"**{out}**" if self.bold else out
+        out = f"**{out}**" if self.bold else out
+        return f"{out} {self.flag}" if self.flag else out
 
     def csv(self, key: str) -> dict[str, object]:
         s = self.summary
@@ -166,12 +178,25 @@ def _complete(results: Results, task: str, size: int, variant: str, seeds: Seque
             if r.status == "exhausted":
                 notes.append(f"{_family(task)} {size}×{size}: {variant} seed {seed} stopped early "
                              f"(search exhausted after {len(r.fitness)} evaluations)")
+            if r.mostly_ga:
+                assert r.ga_share is not None
+                note = (f"{_family(task)} {size}×{size}: {variant} seed {seed}: {100 * r.ga_share:.0f}% of its Path A "
+                        f"slots fell back to GA mutation; its cells ({MOSTLY_GA_FLAG}) measure mostly the GA, "
+                        "not the agent")
+                if note not in notes:
+                    notes.append(note)
             out[seed] = r
     return out
 
 
+MOSTLY_GA_FLAG = "⚠ mostly GA"
+
+
 def _best_cell(runs: dict[int, RunResult]) -> Cell:
-    return Cell(summarise([r.best for r in runs.values()])) if runs else Cell()
+    if not runs:
+        return Cell()
+    flag = MOSTLY_GA_FLAG if any(r.mostly_ga for r in runs.values()) else ""
+    return Cell(summarise([r.best for r in runs.values()]), flag=flag)
 
 
 def _vs(a: dict[int, RunResult], g: dict[int, RunResult], where: str, notes: list[str]) -> tuple[Cell, Cell, Cell]:

@@ -552,7 +552,9 @@ class AutoRobotist(Searcher):
     def load_state_dict(self, state: dict[str, Any]) -> None:
         if state.get("name") != self.name:
             raise ValueError(f"state is for searcher {state.get('name')!r}, not {self.name!r}")
+        policy = self.config.on_llm_failure  # this session's policy wins over the one saved with the state
         self.config = AgentConfig(**state["config"])
+        self.config.on_llm_failure = policy
         self.budget = int(state["budget"])
         self.evaluations = int(state["evaluations"])
         self.generation = int(state["generation"])
