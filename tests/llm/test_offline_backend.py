@@ -534,3 +534,18 @@ def test_closed_loop_answers_stay_schema_valid():
             )
         pop = sorted([*pop, *(Body.from_list(o["body"]) for o in obs)], key=fitness, reverse=True)
     assert skills, "the offline backend never added a skill in four generations"
+
+
+def test_propose_init_of_a_transfer_run_instantiates_the_imported_archetypes():
+    """Issue 12, item 5: half of a transfer run's cold start follows the imported skills' L1."""
+    ctx = {"task": "Walker-v0", "task_desc": "walk", "grid_size": 10, "n_designs": 8,
+           "skills": [{"skill_id": "tall_column", "leaves": [],
+                       "l1": {"structure": "column", "condition": "one tall column of actuators on a wide foot"}}]}
+    backend = OfflineBackend()
+    words = [classify_structure(body_descriptors(Body.from_list(d["body"])))
+             for d in json.loads(backend.complete(LLMRequest("propose_init", "p", ctx)).text)["designs"]]
+    assert words[:4] == ["column"] * 4
+    ctx.pop("skills")
+    plain = [classify_structure(body_descriptors(Body.from_list(d["body"])))
+             for d in json.loads(backend.complete(LLMRequest("propose_init", "p", ctx)).text)["designs"]]
+    assert plain.count("column") < 4

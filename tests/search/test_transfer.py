@@ -95,3 +95,30 @@ def test_import_from_a_ga_run_is_refused(tmp_path, capsys):
                  "--quiet", "--import-library", str(tmp_path / "ga")]) == 2
     assert "no skill library" in capsys.readouterr().err
     assert not (tmp_path / "t").exists()
+
+
+def test_transfer_context_reaches_the_first_prompt(source, tmp_path):
+    """Issue 12, item 5: generation 0 of a 10x10 transfer run already sees the transfer context, the
+    imported skills (L1 + L2) and, with --reference, the source elites."""
+    src_lib = SkillLibrary.load(source / "library.json")
+    assert main(["run", "--task", "Carrier-v0", "--size", "10", "--method", "auto", "--llm", "offline",
+                 "--budget", "25", "--protocol", "debug", "--out", str(tmp_path / "t"), "--executor", "inline",
+                 "--quiet", "--import-library", str(source), "--reference"]) == 0
+    with RunStore.open(tmp_path / "t") as s:
+        first = s.llm_records()[0]
+    assert first["operation"] == "propose_init"
+    prompt = first["prompt"]
+    assert "=== Transfer context ===" in prompt and "5x5" in prompt and "10x10" in prompt
+    assert "Skills of the imported library" in prompt
+    for sid in src_lib.skills:
+        assert f"skill_id={sid}" in prompt
+    if any(s.leaves for s in src_lib.skills.values()):
+        assert "- leaf_id=" in prompt
+    assert "Reference 1 (fitness" in prompt and "do NOT copy" in prompt
+    # without a library the cold-start prompt carries none of it
+    assert main(["run", "--task", "Carrier-v0", "--size", "10", "--method", "auto", "--llm", "offline",
+                 "--budget", "25", "--protocol", "debug", "--out", str(tmp_path / "plain"), "--executor", "inline",
+                 "--quiet"]) == 0
+    with RunStore.open(tmp_path / "plain") as s:
+        plain = s.llm_records()[0]["prompt"]
+    assert "Transfer context" not in plain and "imported library" not in plain and "Reference 1" not in plain

@@ -260,3 +260,47 @@ def test_contexts_from_library_views_render() -> None:
         }
     )
     assert "p25 = n/a" in diag and unrendered_placeholders(diag) == []
+
+
+# ----- template sets (--prompts DIR, issue 12) -------------------------------------------------------
+def test_package_templates_pass_the_placeholder_checks() -> None:
+    from autorobotist.skills.prompts import TEMPLATE_FIELDS, TemplateSet
+
+    ts = TemplateSet.package()
+    assert set(ts.hashes()) == set(TEMPLATE_NAMES) == set(TEMPLATE_FIELDS)
+    assert ts.describe()["source"] == "package" and ts.overridden == []
+
+
+def test_own_template_folder_is_checked_at_load(tmp_path) -> None:
+    from autorobotist.skills.prompts import TemplateSet
+
+    (tmp_path / "merge.txt").write_text("Duplicates among:\n{skills_full_content}\n")
+    ts = TemplateSet.from_dir(tmp_path)
+    assert ts.overridden == ["merge"] and ts.text("merge").startswith("Duplicates")
+    assert ts.hashes()["merge"] != TemplateSet.package().hashes()["merge"]
+    (tmp_path / "merge.txt").write_text("Duplicates among: {skills} in {task_family}\n")
+    with pytest.raises(TemplateError) as e:
+        TemplateSet.from_dir(tmp_path)
+    msg = str(e.value)
+    assert "merge.txt" in msg and "unknown field(s) ['skills', 'task_family']" in msg
+    assert "missing required field(s) ['skills_full_content']" in msg
+    (tmp_path / "merge.txt").unlink()
+    (tmp_path / "propse.txt").write_text("typo in the file name\n")
+    with pytest.raises(TemplateError, match="unknown template file"):
+        TemplateSet.from_dir(tmp_path)
+    with pytest.raises(TemplateError, match="not a folder"):
+        TemplateSet.from_dir(tmp_path / "nope")
+
+
+def test_paper_style_placeholders_render() -> None:
+    """The paper's Appendix A writes {parent_fitness:.3f} and <BODY_REQUIREMENTS>; both work."""
+    from autorobotist.skills.prompts import TemplateSet, load_template
+
+    paper = ("Parent (fitness={parent_fitness:.3f}):\n{parent_body}\n{skill_assignments_block}\n"
+             "Return {n_designs} designs.\nRequirements:\n<BODY_REQUIREMENTS>\n")
+    texts = {n: load_template(n) for n in TEMPLATE_NAMES}
+    texts["propose"] = paper
+    out = render_propose(propose_ctx(), templates=TemplateSet(texts, "paper"))
+    assert "Parent (fitness=1.250):" in out
+    assert "<BODY_REQUIREMENTS>" not in out and not unrendered_placeholders(out)
+    assert load_template("body_requirements").splitlines()[0].split("{")[0] in out

@@ -521,11 +521,22 @@ class OfflineBackend(LLMBackend):
             raise ValueError(f"grid_size must be >= 2 and n_designs >= 0, got {n} and {n_designs}")
         words = list(_TEMPLATE_WORDS)
         start = int(rng.integers(len(words)))
+        # a transfer run's cold start: half of the designs instantiate the imported skills' archetypes
+        prior: list[str] = []
+        for s in ctx.get("skills") or []:
+            l1 = (s.get("l1") or {}) if isinstance(s, Mapping) else {}
+            w = structure_word(l1.get("structure"), l1.get("condition")) if isinstance(l1, Mapping) else None
+            if w in _TEMPLATE_WORDS and w not in prior:
+                prior.append(w)
+        n_prior = n_designs // 2 if prior else 0
         designs: list[dict[str, Any]] = []
         seen: set[str] = set()
         attempts = 0
         while len(designs) < n_designs and attempts < 50 * max(1, n_designs):
-            word = words[(start + attempts) % len(words)]
+            if len(designs) < n_prior and attempts < 25 * max(1, n_designs):
+                word = prior[attempts % len(prior)]
+            else:
+                word = words[(start + attempts) % len(words)]
             attempts += 1
             grid = _template(word, n, rng)
             body = Body(grid)

@@ -33,6 +33,7 @@ headless browser's DOM dump shows whether the page rendered cleanly.
 from __future__ import annotations
 
 import datetime as _dt
+import hashlib
 import html
 import json
 import math
@@ -50,6 +51,7 @@ import numpy as np
 
 from autorobotist.design.body import Body
 from autorobotist.report.draw import body_image
+from autorobotist.report.fallback import fallback_share
 from autorobotist.report.metrics import Comparison, best_so_far, compare, compare_seeds
 from autorobotist.skills.library import Observation, Skill, SkillLibrary
 from autorobotist.store.run import EvalRecord, RunStore, ranked_records
@@ -169,7 +171,8 @@ def load_run(path: str | Path, label: str | None = None) -> RunData:
     except ValueError as exc:
         raise ReportError(str(exc)) from exc
     with store:
-        meta = {k: store.meta(k) for k in ("llm_label", "llm_is_language_model", "llm_backend", "stop_reason")}
+        meta = {k: store.meta(k) for k in ("llm_label", "llm_is_language_model", "llm_backend", "stop_reason",
+                                           "prompt_templates")}
         llm = store.llm_records(with_generation=True)
         data = RunData(p, label or p.name, store.config, store.status, meta, store.evaluations(),
                        store.generations(), llm)
@@ -330,17 +333,39 @@ def _header(runs: list[RunData], baselines: set[int], started: float) -> tuple[M
     unfinished = [f"{r.label} ({r.status})" for r in runs if r.status != "finished"]
     if unfinished:
         banners.append(h("div", "Not finished: " + ", ".join(unfinished), cls="banner note"))
+    shares = {i: fallback_share(r.evals) for i, r in enumerate(runs) if r.method == "auto"}
+    for i, fb in shares.items():
+        if fb.fallback:
+            per = ", ".join(f"g{g.generation} {g.fallback}/{g.path_a}" for g in fb.generations if g.fallback)
+            banners.append(h("div", h("strong", "mostly GA" if fb.mostly_ga else "GA fallback"),
+                             f": {runs[i].label}: {fb.line()}. Per generation (fell back / Path A slots): {per}.",
+                             cls="banner offline" if fb.mostly_ga else "banner note", data_fallback=runs[i].label))
+    sets = []
+    for r in runs:
+        raw = r.meta.get("prompt_templates")
+        if raw:
+            pt = json.loads(raw)
+            digest = hashlib.sha256(json.dumps(pt.get("sha256", {}), sort_keys=True).encode()).hexdigest()[:12]
+            own = f" (own: {', '.join(pt.get('overridden') or [])})" if pt.get("overridden") else ""
+            sets.append(f"{r.label}: {pt.get('source')}{own}, set sha256 {digest}")
+    if sets:
+        banners.append(h("div", h("strong", "prompt templates"), ": " + "; ".join(sets), cls="banner note",
+                         id="prompt-templates"))
     rows = []
     for i, r in enumerate(runs):
         best = r.ranked()[0] if r.ranked() else None
         failed = sum(1 for e in r.evals if e.fitness is None)
         llm = r.meta.get("llm_label") or ("—" if r.method != "auto" else "?")
         role = h("span", "baseline", cls="badge base") if i in baselines else ""
+        fb = shares.get(i)
+        ga = "—" if fb is None or fb.share is None else (
+            f"{100 * fb.share:.0f}% ({fb.fallback}/{fb.path_a})" + (" ⚠ mostly GA" if fb.mostly_ga else ""))
         rows.append([h("span", r.label, cls="run"), role, r.method, r.task, f"{r.size}×{r.size}", r.protocol, r.seed,
                      r.config.get("budget", "?"), f"{len(r.evals)}" + (f" ({failed} failed)" if failed else ""),
-                     len(r.generations), r.status, llm, _num(best.fitness if best else None)])
+                     len(r.generations), r.status, llm, ga, _num(best.fitness if best else None)])
     table = _table(["run", "", "method", "task", "size", "protocol", "seed", "budget", "evaluations",
-                    "generations", "status", "LLM backend", "best fitness"], rows, numeric=(6, 7, 9, 12), cls="runs")
+                    "generations", "status", "LLM backend", "Path A → GA", "best fitness"], rows,
+                   numeric=(6, 7, 9, 13), cls="runs")
     return top, join([*banners, _section("runs", "Runs", table)])
 
 
