@@ -312,3 +312,19 @@ def test_run_with_own_templates_records_their_hashes(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "attribute.txt" in err and "skill_list" in err and "skills_block" in err
     assert not (tmp_path / "bad").exists()
+
+
+def test_resume_refuses_changed_templates(tmp_path, stop_after):
+    from autorobotist.skills.prompts import TemplateError, load_template
+
+    d = tmp_path / "prompts"
+    d.mkdir()
+    (d / "merge.txt").write_text(load_template("merge"))
+    with pytest.raises(KeyboardInterrupt):
+        start_run(cfg(budget=75, prompts=str(d)), tmp_path / "r", executor=InlineExecutor(), progress=False,
+                  ctx=RunContext(), observers=[stop_after(30)])
+    (d / "merge.txt").write_text("Changed: {skills_full_content}\n")
+    with pytest.raises(TemplateError, match="differ from those this run started with"):
+        resume_run(tmp_path / "r", executor=InlineExecutor(), progress=False, ctx=RunContext())
+    (d / "merge.txt").write_text(load_template("merge"))
+    assert resume_run(tmp_path / "r", executor=InlineExecutor(), progress=False, ctx=RunContext()).reason == "finished"
