@@ -104,14 +104,16 @@ def corpus_section(after: dict, before: dict | None) -> str:
              "coverage of the listed shapes, not of any one model's output.", "",
              "| code | parsed correctly | correctly refused |", "|---|---:|---:|"]
     if before is not None:
-        lines.append(f"| before (parse.py of the base commit) | {share(before, 'accept')} | {share(before, 'refuse')} |")
+        lines.append(f"| before (parse.py of the base commit) | {share(before, 'accept')} "
+                     f"| {share(before, 'refuse')} |")
     lines.append(f"| after (this branch) | {share(after, 'accept')} | {share(after, 'refuse')} |")
     lines += ["", "Per answer shape (passed / answers):", "",
               "| shape | " + ("before | " if before else "") + "after |",
               "|---|" + ("---:|" if before else "") + "---:|"]
     for shape, v in after["by_shape"].items():
         b = before["by_shape"].get(shape) if before else None
-        cells = ([f"{b['passed']}/{b['n']}"] if before and b else (["—"] if before else [])) + [f"{v['passed']}/{v['n']}"]
+        cells = [f"{b['passed']}/{b['n']}"] if before and b else (["—"] if before else [])
+        cells.append(f"{v['passed']}/{v['n']}")
         lines.append(f"| {shape} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 

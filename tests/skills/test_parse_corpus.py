@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import pytest
-
 from parse_corpus import check, load_corpus, rates
 
 ENTRIES = load_corpus()

@@ -194,7 +194,8 @@ def cmd_show(args: argparse.Namespace) -> int:
                   + ", ".join(f"g{g.generation} {g.fallback}/{g.path_a}" for g in hit))
     if s["prompt_templates"]:
         pt = s["prompt_templates"]
-        print(f"prompt templates: {pt['source']}" + (f" (own: {', '.join(pt['overridden'])})" if pt["overridden"] else ""))
+        own = f" (own: {', '.join(pt['overridden'])})" if pt["overridden"] else ""
+        print(f"prompt templates: {pt['source']}{own}")
     if s["best_body"] is not None:
         print(f"best fitness {s['best_fitness']:.4f} at evaluation #{s['best_eval_index']}:")
         print(Body.from_list(s["best_body"]).to_text())

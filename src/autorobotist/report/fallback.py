@@ -72,7 +72,8 @@ class FallbackShare:
             return "Path A: no skill-conditioned slots"
         text = f"Path A: {self.fallback}/{self.path_a} slots fell back to GA ({100 * self.share:.1f}%)"
         if self.unavailable:
-            text += f", {self.unavailable} because the backend was unavailable (from generation {self.unavailable_from})"
+            text += (f", {self.unavailable} because the backend was unavailable "
+                     f"(from generation {self.unavailable_from})")
         if self.mostly_ga:
             text += " - MOSTLY GA: this run measures the GA, not the agent"
         return text

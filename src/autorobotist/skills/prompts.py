@@ -5,8 +5,8 @@ format spec such as ``{parent_fitness:.3f}`` as in the paper's Appendix A; ``<BO
 stands for ``{body_requirements}``); any other brace text, such as the JSON schemas, is left alone.
 :func:`render` substitutes in one pass and fails loudly when a field is missing.  A
 :class:`TemplateSet` is the set of templates a run uses: the package's (``prompts/*.txt``) or a
-researcher's own folder (``--prompts DIR``), every placeholder checked when the set is loaded.  The ``render_*`` builders take the context dicts of docs/llm-operations.md
-and return the prompt text: bodies as integer matrices, skills with ``leaf_id=...`` listed, history
+researcher's own folder (``--prompts DIR``), every placeholder checked when the set is loaded.
+The ``render_*`` builders take the context dicts of docs/llm-operations.md and return the prompt text: bodies as integer matrices, skills with ``leaf_id=...`` listed, history
 entries with child_fitness / voxel_diff / child_body.
 """
 
