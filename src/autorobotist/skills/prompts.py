@@ -6,8 +6,9 @@ stands for ``{body_requirements}``); any other brace text, such as the JSON sche
 :func:`render` substitutes in one pass and fails loudly when a field is missing.  A
 :class:`TemplateSet` is the set of templates a run uses: the package's (``prompts/*.txt``) or a
 researcher's own folder (``--prompts DIR``), every placeholder checked when the set is loaded.
-The ``render_*`` builders take the context dicts of docs/llm-operations.md and return the prompt text: bodies as integer matrices, skills with ``leaf_id=...`` listed, history
-entries with child_fitness / voxel_diff / child_body.
+The ``render_*`` builders take the context dicts of docs/llm-operations.md and return the prompt
+text: bodies as integer matrices, skills with ``leaf_id=...`` listed, history entries with
+child_fitness / voxel_diff / child_body.
 """
 
 from __future__ import annotations
