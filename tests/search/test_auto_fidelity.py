@@ -248,6 +248,10 @@ def test_degraded_run_is_marked_in_show_and_compare(tmp_path, capsys):
     assert main(["compare", str(tmp_path / "deg"), str(tmp_path / "ok")]) == 0
     text = capsys.readouterr().out
     assert "WARNING: A: Path A:" in text and "baseline: Path A:" in text
+    from autorobotist.report.html import write_report
+
+    html = write_report([tmp_path / "deg"], tmp_path / "report").read_text()
+    assert "Path A → GA" in html and "⚠ mostly GA" in html and "MOSTLY GA" in html
 
 
 def test_tables_flag_mostly_ga_runs():
@@ -306,6 +310,10 @@ def test_run_with_own_templates_records_their_hashes(tmp_path, capsys):
     capsys.readouterr()
     assert main(["show", str(tmp_path / "r")]) == 0
     assert f"prompt templates: {d} (own: propose)" in capsys.readouterr().out
+    from autorobotist.report.html import write_report
+
+    html = write_report([tmp_path / "r"], tmp_path / "report").read_text()
+    assert 'id="prompt-templates"' in html and f"{d} (own: propose)" in html
     # a bad template is refused at start-up with the fields named, before any run folder exists
     (d / "attribute.txt").write_text("Classify {designs_block} with {skill_list}\n")
     assert main([*argv, str(tmp_path / "bad")]) == 2

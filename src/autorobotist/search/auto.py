@@ -15,19 +15,22 @@ Per generation (defaults from Appendix B):
 ``tell``
   - each evaluated child becomes an L3 observation (gain = child − parent fitness);
   - **Attribute**: one ``attribute`` call routes the generation's observations to at most one skill by
-    L1, or to the unassigned pool; a child that targeted a rule of the skill it is routed to updates
-    that rule's running mean gain (eq. 2);
-  - **Add**: at most one new L1 per generation from the top-6 / bottom-6 contrast, candidates with
-    gain > 0 only; born with empty L2/L3;
+    L1, or to the unassigned pool; every child that targeted a rule updates that rule's running mean
+    gain (eq. 2), wherever it is routed;
+  - **Add**: at most one new L1 per generation from the top-6 / bottom-6 contrast of the generation's
+    observations left in the unassigned pool (``add_evidence``), candidates with gain > 0 only; born
+    with empty L2/L3;
   - **re-attribution** of the unassigned pool once it holds 30 unreviewed observations;
   - **Diagnose**: per skill with rule-free observations, one ``diagnose`` call (match / new positive or
     negative leaf / no_leaf, reconsidered up to 3 times; standalone leaves need ≥ 2 observations;
     rule text with coordinates or row/column indices is rejected);
   - **Merge**: one ``merge`` call per task family with ≥ 2 skills.
 
-The LLM backend is injected; this module never builds a client.  When the backend is unavailable
-(circuit open, budget spent) every Path A slot degrades to a GA mutation and a loud warning is
-printed once; the run goes on.
+The LLM backend is injected; this module never builds a client.  What it may see under the
+ablations is decided by :func:`visible_context`.  When the backend is unavailable (circuit open,
+budget spent) every Path A slot degrades to a GA mutation and a loud warning is printed once; the run
+goes on (``on_llm_failure="degrade"``, marked by ``report.fallback``) or stops before its next
+generation (``"stop"``).
 """
 
 from __future__ import annotations
