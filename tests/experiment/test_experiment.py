@@ -500,3 +500,23 @@ def test_an_executor_failure_stops_the_runs_instead_of_failing_every_evaluation(
         res = run_tasks([RunTask("a", lambda ex: evaluate(debug_jobs(3), ex))], shared, parallel=1)
         assert res["a"].status == "interrupted" and "cluster unreachable" in res["a"].error
         assert shared.closed and "OSError: cluster unreachable" in shared.failure
+
+
+def test_prompts_and_on_llm_failure_keys_reach_every_auto_run(tmp_path):
+    """Issue 12: top-level ``prompts`` (checked when the spec is read) and ``on_llm_failure``."""
+    d = tmp_path / "prompts"
+    d.mkdir()
+    (d / "merge.txt").write_text("Duplicates?\n{skills_full_content}\n")
+    base = {"name": "p", "protocol": "debug", "tasks": ["Walker-v0"], "budgets": 50,
+            "variants": [{"name": "auto", "method": "auto", "options": {"llm": "offline"}},
+                         {"name": "ga", "method": "ga"}]}
+    spec = ExperimentSpec.from_dict({**base, "prompts": str(d), "on_llm_failure": "stop"})
+    plan = {p.variant.name: p for p in plan_experiment(spec, tmp_path / "out")}
+    opts = plan["auto"].config.options
+    assert opts["prompts"] == os.path.abspath(d) and opts["on_llm_failure"] == "stop"
+    assert "prompts" not in plan["ga"].config.options
+    (d / "merge.txt").write_text("Duplicates of {skill_names}?\n")
+    with pytest.raises(ExperimentError, match=r"prompts: .*merge\.txt.*skill_names"):
+        ExperimentSpec.from_dict({**base, "prompts": str(d)})
+    with pytest.raises(ExperimentError, match="on_llm_failure"):
+        ExperimentSpec.from_dict({**base, "on_llm_failure": "retry"})
