@@ -336,3 +336,36 @@ def test_resume_refuses_changed_templates(tmp_path, stop_after):
         resume_run(tmp_path / "r", executor=InlineExecutor(), progress=False, ctx=RunContext())
     (d / "merge.txt").write_text(load_template("merge"))
     assert resume_run(tmp_path / "r", executor=InlineExecutor(), progress=False, ctx=RunContext()).reason == "finished"
+
+
+@pytest.mark.parametrize("ablate", [False, True])
+def test_a4_for_a_language_model_backend(tmp_path, monkeypatch, ablate):
+    """The openai-compatible backend (on a loopback fake endpoint) receives the prompt only: under A4
+    the rules of an imported library never reach it, without A4 they do."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "llm"))
+    from fake_openai import FakeOpenAI
+
+    from autorobotist.llm.openai_backend import OpenAIBackend
+
+    for name in ("HTTP_PROXY", "HTTPS_PROXY", "ALL_PROXY", "http_proxy", "https_proxy", "all_proxy"):
+        monkeypatch.delenv(name, raising=False)
+    monkeypatch.setenv("NO_PROXY", "127.0.0.1,localhost")
+    start_run(cfg(budget=150), tmp_path / "src", executor=InlineExecutor(), progress=False, ctx=RunContext())
+    src = SkillLibrary.load(tmp_path / "src" / "library.json")
+    assert any(s.leaves for s in src.skills.values())
+    opts = {"llm": "openai:test-model", "import_library": str(tmp_path / "src"), "no_l2l3": ablate}
+    with FakeOpenAI(default="ok") as srv:
+        llm = OpenAIBackend("test-model", api_key="sk-test-0123456789", base_url=srv.base_url, env={}, seed=0,
+                            timeout_s=5.0)
+        start_run(cfg(budget=50, **opts), tmp_path / "t", executor=InlineExecutor(), progress=False,
+                  ctx=RunContext(llm=llm))
+        sent = [json.dumps(r["body"]["messages"]) for r in srv.requests]
+    proposes = [m for m in sent if "Skill assigned to each slot" in m]
+    assert proposes
+    first = [m for m in sent if "Skills of the imported library" in m]
+    assert len(first) == 1  # the cold start of a transfer run
+    shown = sum(m.count("- leaf_id=") for m in proposes + first)
+    assert (shown == 0) if ablate else (shown > 0)
