@@ -139,3 +139,26 @@ def test_bad_input_is_one_line_error(argv, message, capsys, tmp_path, monkeypatc
     assert main(argv) == 2
     err = capsys.readouterr().err
     assert message in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+
+
+def test_library_browsers_flag_a_contradiction(tmp_path, capsys):
+    """Issue 12, item 7: a library holding a claim as both a positive and a negative rule (written before
+    contradictions were folded) is shown with a comment, not as two truths."""
+    from autorobotist.report.html import write_report
+    from autorobotist.skills.library import SkillLibrary
+
+    assert main(["run", "--task", "Pusher-v0", "--method", "auto", "--llm", "offline", "--budget", "25",
+                 "--protocol", "debug", "--executor", "inline", "--quiet", "--out", str(tmp_path / "r")]) == 0
+    lib = SkillLibrary()
+    lib.add_skill("beam_pusher", ["Pusher-v0"], "beam",
+                  "a rigid horizontal beam carried by two or more actuated legs that push against the ground", 0)
+    s = lib.get("beam_pusher")
+    s.new_leaf("positive", "more_actuators", "more actuator voxels in the legs", 0).add_evidence(1, 0.5)
+    s.new_leaf("negative", "more_actuators", "too many actuator voxels", 0).add_evidence(2, -0.7)
+    lib.save(tmp_path / "r" / "library.json")
+    capsys.readouterr()
+    assert main(["library", "show", str(tmp_path / "r")]) == 0
+    out = capsys.readouterr().out
+    assert "CONTRADICTION: neg_1 states the same claim" in out and "CONTRADICTION: pos_0 states" in out
+    html = write_report([tmp_path / "r"], tmp_path / "rep").read_text()
+    assert "contradiction: neg_1 states the same claim with the opposite polarity" in html
