@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import subprocess
 import sys
 import tempfile
@@ -68,9 +69,17 @@ def measure_eq2(budget: int, seeds: list[int], tasks: list[str]) -> dict:
                 for sid, leaf in calls:
                     per_rule[f"{sid}/{leaf}"] = per_rule.get(f"{sid}/{leaf}", 0) + 1
                 leaves = sum(len(sk.leaves) for sk in lib.skills.values())
+                clashes = 0  # claims held as both a positive and a negative rule of one skill (item 7)
+                for sk in lib.skills.values():
+                    pols: dict[str, set[str]] = {}
+                    for lf in sk.leaves:
+                        claim = "_".join(re.split(r"[\s\-_]+", lf.claim.strip().lower()))
+                        pols.setdefault(claim, set()).add(lf.polarity)
+                    clashes += sum(1 for v in pols.values() if len(v) == 2)
+                folded = sum(1 for a in lib.audit if a.get("event") == "contradiction_resolved")
                 runs.append({"task": task, "seed": seed, "updates": len(calls), "targeted_children": targeted,
                              "rules_updated": len(per_rule), "max_per_rule": max(per_rule.values(), default=0),
-                             "leaves_at_end": leaves,
+                             "leaves_at_end": leaves, "contradictions_at_end": clashes, "folded": folded,
                              "path_a_llm": sum(1 for r in recs if r.origin == "llm")})
     finally:
         SkillLibrary.update_targeted_leaf = original  # type: ignore[method-assign]
@@ -123,8 +132,10 @@ def eq2_section(after: dict, before: dict | None, args: argparse.Namespace) -> s
              "updates = calls of `SkillLibrary.update_targeted_leaf` (eq. 2 for a child that targeted a rule); "
              "targeted = Path A children whose answer named a rule (`intended_leaf_id`); "
              "rules = distinct rules updated at least once.", "",
+             "contradictions = claims held as both a positive and a negative rule of one skill at the end; "
+             "folded = `contradiction_resolved` events (item 7).", "",
              "| task | seed | code | targeted children | eq. 2 updates | rules updated | max updates of one rule "
-             "| leaves at end |", "|---|---:|---|---:|---:|---:|---:|---:|"]
+             "| leaves at end | contradictions at end | folded |", "|---|---:|---|---:|---:|---:|---:|---:|---:|---:|"]
     rows = []
     for label, res in (("before", before), ("after", after)):
         if res is None:
@@ -134,15 +145,16 @@ def eq2_section(after: dict, before: dict | None, args: argparse.Namespace) -> s
     rows.sort(key=lambda x: (x[0], x[1], x[2] != "before"))
     for task, seed, label, r in rows:
         lines.append(f"| {task} | {seed} | {label} | {r['targeted_children']} | {r['updates']} | {r['rules_updated']} "
-                     f"| {r['max_per_rule']} | {r['leaves_at_end']} |")
+                     f"| {r['max_per_rule']} | {r['leaves_at_end']} | {r['contradictions_at_end']} | {r['folded']} |")
     for label, res in (("before", before), ("after", after)):
         if res is None:
             continue
         t = sum(r["targeted_children"] for r in res["runs"])
         u = sum(r["updates"] for r in res["runs"])
         lines.append("")
+        c = sum(r["contradictions_at_end"] for r in res["runs"])
         lines.append(f"{label}: {u} eq. 2 updates for {t} targeted children in all"
-                     + (f" ({100 * u / t:.0f}%)" if t else ""))
+                     + (f" ({100 * u / t:.0f}%)" if t else "") + f"; {c} contradictory claims left at the end")
     return "\n".join(lines)
 
 
