@@ -9,10 +9,11 @@ pinned core, median steps/s of 5 random bodies), plus a per-step learner cost fo
   is 6,750 steps, ≈ 11 s for a 5×5 Walker body and ≈ 1.5× that at 10×10 (README: ≈ 10 s).
   Bodies with few actuators dedupe to fewer candidates, so this is an upper estimate.
 - ``paper`` / ``ppo-short``: training steps × (1 / sim speed + learner cost per step) + the
-  deterministic evaluation episodes (one every ``eval_interval`` updates).  The learner cost per step
-  is the one ``bench/bench_protocols.py`` measured (0.321 ms CPU); for a 5×5 Walker body the
-  ``paper`` protocol then costs ≈ 17 core-minutes (README; the benchmark's biped, whose simulation is
-  slower than the median body's, took 19.7 CPU-minutes).
+  deterministic evaluation episodes.  EvoGym 1.0's schedule: updates j = 0 … U with
+  U = total_timesteps / 512 (so U + 1 updates), one evaluation after every update with
+  ``j % eval_interval == 0`` (j ≥ eval_interval; the paper: 20).  The learner cost per step is the
+  one ``bench/bench_protocols.py`` measured for the version-2 recipe (0.43 ms CPU on a loaded
+  2-vCPU machine; ≈ 0.19 ms on a zero-cost env, so this is an upper estimate).
 - ``debug``: its ``delay_s`` (≈ 0 otherwise).
 - other protocols: :data:`UNKNOWN_PROTOCOL_S` per evaluation, flagged as a guess.
 
@@ -55,10 +56,10 @@ PATCHED_SPEEDUP: dict[str, tuple[float, float]] = {
 """Patched / stock simulation speed, (5×5, 10×10): median per-body ratio measured side by side by
 bench/bench_sim.py on Dec 16 (bench/RESULTS.md, "Simulator speed"; the run prints this table)."""
 REFERENCE_MACHINE = "2-CPU Intel Xeon (bench/RESULTS.md, simulator speed)"
-LEARNER_S_PER_STEP = 0.321e-3
-"""PPO cost per training env step beyond simulation (policy inference during rollouts, GAE, SGD; sb3,
-one torch thread): 0.321 ms CPU, measured by bench/bench_protocols.py (bench/RESULTS.md, "Fitness
-protocols")."""
+LEARNER_S_PER_STEP = 0.43e-3
+"""PPO (version 2, EvoGym 1.0's recipe) cost per training env step beyond simulation (policy inference,
+the normaliser, GAE, SGD; one torch thread): 0.43 ms CPU, measured by bench/bench_protocols.py on a
+loaded machine (bench/RESULTS.md, "Fitness protocols")."""
 PAPER_STEPS = 512_000
 UNKNOWN_PROTOCOL_S = 10.0
 
@@ -118,9 +119,10 @@ def eval_cost(protocol: str, params: dict[str, Any], task: str, size: int,
     if protocol in ("paper", "ppo-short"):
         n_steps = int(params.get("n_envs", 4)) * int(params.get("n_steps", 128))
         total = int(params.get("total_timesteps", PAPER_STEPS))
-        updates = math.ceil(total / max(1, n_steps))
+        last = math.ceil(total / max(1, n_steps))  # updates j = 0 .. last (EvoGym 1.0's termination)
+        updates = last + 1
         total = updates * n_steps
-        n_eval = math.ceil(updates / max(1, int(params.get("eval_interval", 50))))  # the last one ends training
+        n_eval = max(1, last // max(1, int(params.get("eval_interval", 50))))
         eval_steps = n_eval * episode
         seconds = (total + eval_steps) / sps + total * LEARNER_S_PER_STEP
         return EvalCost(seconds, total + eval_steps,
