@@ -70,13 +70,16 @@ class _Worker:
     conn: object
     job_index: int | None = None
     started: float = 0.0
+    ready: bool = False
+    """Set up (EvoGym and torch imported): a job's time limit counts from then, not from the spawn."""
 
 
 class PoolExecutor(Executor):
     """A local pool of ``workers`` processes with per-job ``timeout_s`` (None = no limit).
 
     Workers are started with the ``spawn`` method (no inherited simulator or torch state) and reused
-    across calls to :meth:`run`; a dead or timed-out worker is replaced.
+    across calls to :meth:`run`; a dead or timed-out worker is replaced.  ``timeout_s`` counts from when
+    the worker is set up (it reports ``ready``), so a slow start on a loaded machine is not a timeout.
     """
 
     name = "pool"
@@ -129,16 +132,20 @@ class PoolExecutor(Executor):
                     replace = False
                     if w.conn in ready:
                         try:
-                            _, result = w.conn.recv()  # type: ignore[attr-defined]
+                            tag, result = w.conn.recv()  # type: ignore[attr-defined]
                         except (EOFError, OSError):
-                            result = None
+                            tag, result = None, None
+                        if tag == "ready":  # set up: the job's clock starts now
+                            w.ready, w.started, result = True, now, None
+                            continue
                     if result is None and (w.proc.sentinel in ready or not w.proc.is_alive()):
                         w.proc.join(timeout=1)
                         code = w.proc.exitcode
                         why = _signal_name(code) if code is not None and code < 0 else f"exit code {code}"
                         result = EvalResult(jobs[i], None, f"worker process died ({why})", now - w.started)
                         replace = True
-                    elif result is None and self.timeout_s is not None and now - w.started > self.timeout_s:
+                    elif (result is None and self.timeout_s is not None and w.ready
+                          and now - w.started > self.timeout_s):
                         result = EvalResult(
                             jobs[i], None, f"timeout: evaluation exceeded {self.timeout_s:g} s", now - w.started
                         )

@@ -94,8 +94,10 @@ def prepare_worker() -> None:
 
 
 def worker_main(conn) -> None:  # pragma: no cover - runs in a child process
-    """Loop of a pool worker: receive jobs over ``conn``, send results back, exit on None."""
+    """Loop of a pool worker: say ``("ready", None)`` once set up, then receive jobs over ``conn``, send
+    results back, exit on None."""
     prepare_worker()
+    conn.send(("ready", None))
     while True:
         try:
             msg = conn.recv()
