@@ -13,6 +13,7 @@ import pytest
 
 from autorobotist.cli.main import main
 from autorobotist.evaluation import InlineExecutor, evaluate
+from autorobotist.evaluation.simulator import simulator_build
 from autorobotist.experiment import (
     ExperimentError,
     ExperimentSpec,
@@ -360,7 +361,7 @@ def test_dry_run_prints_grid_evaluations_and_cost(tmp_path, capsys, monkeypatch)
 
 def test_shipped_configs_by_bare_name(tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    monkeypatch.delenv("AUTOROBOTIST_SIMULATOR", raising=False)  # the default: the patched simulator
+    monkeypatch.setenv("AUTOROBOTIST_SIMULATOR", "patched")  # the default once scripts/setup.sh ran
     assert find_config("paper-table1").name == "paper-table1.yaml"
     assert main(["experiment", "paper-table1.yaml", "--dry-run"]) == 0
     text = capsys.readouterr().out
@@ -374,7 +375,10 @@ def test_shipped_configs_by_bare_name(tmp_path, capsys, monkeypatch):
     hours = {name: float(re.search(r"estimated cost: ([\d,.]+) core-hours", s).group(1).replace(",", ""))
              for name, s in (("patched", text), ("stock", stock))}
     assert hours["patched"] < hours["stock"]
-    monkeypatch.delenv("AUTOROBOTIST_SIMULATOR")
+    monkeypatch.delenv("AUTOROBOTIST_SIMULATOR")  # unset: the build installed
+    assert main(["experiment", "paper-table1.yaml", "--dry-run"]) == 0
+    label = "stock" if simulator_build() == "stock" else "patched"
+    assert f"({label} simulator)" in capsys.readouterr().out
     for name in ("paper-table2", "quick-table2", "ablations-pusher"):
         assert main(["experiment", name, "--dry-run"]) == 0
     texts = capsys.readouterr().out
