@@ -19,7 +19,8 @@
 //     position or velocity changed bit-wise (revert, translate_object, the rigid-edge pass);
 //   * traverses collisions between object pairs in stock order, skipping pairs of such objects
 //     and leaf pairs of two all-G boxels, with allocation-free copies of the stock point/boxel
-//     routines (same arithmetic, same order), and skipping a leaf paired with itself;
+//     routines (same arithmetic, same order), skipping a leaf paired with itself and the mirrored
+//     visit (B, A) of an object's self-pair (A, B) when (A, B) found no point inside;
 //   * keeps the visual collision flags as stock leaves them (the flags of skipped pairs depend on
 //     G positions only and are recomputed when those change; last substep's flags are cleared by
 //     list rather than over the whole world);
@@ -32,6 +33,7 @@
 // (+0.0) to every fixed point, which turns -0.0 into +0.0; so does this code.
 #include "PhysicsEngine.h"
 
+#include <algorithm>
 #include <cmath>
 #include <cstring>
 
@@ -189,6 +191,22 @@ void PhysicsEngine::fs_build_layout() {
 		fs_object_static[o] = (all && !obj->is_robot) ? 1 : 0;
 	}
 	fs_g_cache.clear();
+	fs_pair_leaves.assign(O, 0);
+	fs_pair_stamp.assign(O, vector<unsigned>());
+	fs_substep_count = 0;
+	for (int o = 0; o < O; o++) {
+		SimObject* obj = objects->at(o);
+		int L = obj->surface_boxels_index.size();
+		if (fs_object_static[o] || L < 2 || L > 2048 || (int)obj->nodes.size() < L)
+			continue;
+		bool leaves_first = true;
+		for (int i = 0; i < L; i++)
+			leaves_first = leaves_first && obj->nodes[i].is_leaf;
+		if (!leaves_first)
+			continue;
+		fs_pair_leaves[o] = L;
+		fs_pair_stamp[o].assign((size_t)L * L, 0u);
+	}
 
 	// start from the flag state stock leaves before its first substep clears everything
 	while ((int)point_is_colliding->size() < N)
@@ -313,6 +331,11 @@ void PhysicsEngine::fs_resolve_collisions() {
 	if (collision_forces.cols() != N)
 		collision_forces.resize(2, N);
 	collision_forces.setZero();
+	if (++fs_substep_count == 0) {  // wrapped around: forget every stamp
+		for (size_t o = 0; o < fs_pair_stamp.size(); o++)
+			std::fill(fs_pair_stamp[o].begin(), fs_pair_stamp[o].end(), 0u);
+		fs_substep_count = 1;
+	}
 	for (int i = 0; i < O; i++) {
 		for (int j = i; j < O; j++) {
 			if (fs_object_static[i] && fs_object_static[j])
@@ -340,6 +363,24 @@ void PhysicsEngine::fs_resolve_object_collisions(int ia, SimObject* object_a, BB
 		// a boxel against itself: all its points are its own neighbours, nothing happens
 		if (object_a == object_b && a_node->boxel_index == b_node->boxel_index)
 			return;
+		// an object against itself visits each leaf pair twice, (A, B) and (B, A); positions do not
+		// change during the traversal, so when the first visit found no point inside the other
+		// boxel, the second would find none either and add nothing
+		if (!only_static && object_a == object_b && fs_pair_leaves[ia] > 0) {
+			const int L = fs_pair_leaves[ia];
+			int na = a_node - &object_a->nodes[0], nb = b_node - &object_b->nodes[0];
+			if (na < L && nb < L) {
+				unsigned& stamp = fs_pair_stamp[ia][(size_t)std::min(na, nb) * L + std::max(na, nb)];
+				if (stamp == fs_substep_count)
+					return;
+				fs_hit = false;
+				fs_resolve_boxel_collisions(&object_a->boxels[a_node->boxel_index], &object_b->boxels[b_node->boxel_index]);
+				fs_resolve_boxel_collisions(&object_b->boxels[b_node->boxel_index], &object_a->boxels[a_node->boxel_index]);
+				if (!fs_hit)
+					stamp = fs_substep_count;
+				return;
+			}
+		}
 		fs_resolve_boxel_collisions(&object_a->boxels[a_node->boxel_index], &object_b->boxels[b_node->boxel_index]);
 		fs_resolve_boxel_collisions(&object_b->boxels[b_node->boxel_index], &object_a->boxels[a_node->boxel_index]);
 		return;
@@ -406,6 +447,7 @@ void PhysicsEngine::fs_resolve_boxel_collisions(Boxel* main, Boxel* ref) {
 
 		int p = main->points[i];
 		if (fs_point_in_boxel(P, ref, P[2 * p], P[2 * p + 1])) {
+			fs_hit = true;
 			if (!point_is_colliding->at(p)) {
 				point_is_colliding->at(p) = true;
 				fs_dirty_points.push_back(p);

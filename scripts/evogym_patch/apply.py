@@ -49,6 +49,10 @@ HEADER_MEMBERS = """
 	vector<double> fs_state[4], fs_stage[4], fs_k[4][4];
 	vector<double> fs_fx, fs_fy, fs_qx, fs_qy;
 	vector<int> fs_dirty_points, fs_dirty_edges, fs_static_flag_points, fs_static_flag_edges;
+	vector<vector<unsigned>> fs_pair_stamp;
+	vector<int> fs_pair_leaves;
+	unsigned fs_substep_count = 0;
+	bool fs_hit = false;
 
 	bool fs_layout_current() const;
 	void fs_build_layout();
