@@ -7,7 +7,8 @@ Usage::
 
 Two worker processes, one per simulator build (``AUTOROBOTIST_SIMULATOR=stock`` / ``patched``), are
 pinned to the same core and driven alternately by this process, one measurement at a time (which
-build goes first alternates too), so both see the same machine load.
+build goes first alternates too), so both see the same machine load: each body is stepped in
+chunks of 50 steps, the two builds taking turns.
 
 - Simulation: for each size, ``K`` random feasible bodies (:func:`autorobotist.design.sample_body`,
   the same for every task) are stepped ``N`` times with seeded uniform random actions (resets
@@ -44,6 +45,7 @@ SECTION = "## Simulator speed (bench/bench_sim.py)"
 BUILDS = ("stock", "patched")
 PAPER_TRAIN_STEPS = 512_000
 PAPER_EVALS = 20  # one deterministic episode every 50 of the 1,000 updates
+CHUNK = 50  # steps per turn when the two builds alternate on one body
 
 
 def pin_one_core() -> int:
@@ -77,17 +79,21 @@ def _worker() -> None:
     from autorobotist.tasks import make_env
 
     print(json.dumps({"build": simulator_build()}), file=reply, flush=True)
+    env = None
     for line in sys.stdin:
         req = json.loads(line)
-        if req["kind"] == "sim":
+        if req["kind"] == "open":  # a body's env, kept across "run" requests
             body = sample_body(req["size"], np.random.default_rng([req["seed"], req["size"], req["body"]]))
             env = make_env(req["task"], req["size"], body)
             rng = np.random.default_rng(req["seed"] + req["body"])
             low, high, shape = env.action_space.low, env.action_space.high, env.action_space.shape
-            cpu = 0.0
             log = io.StringIO()
-            with contextlib.redirect_stdout(log):  # upstream prints "SIMULATION UNSTABLE"
+            with contextlib.redirect_stdout(log):
                 env.reset(seed=req["seed"])
+            out = {}
+        elif req["kind"] == "run":  # the next req["steps"] steps, CPU-timed (resets untimed)
+            cpu = 0.0
+            with contextlib.redirect_stdout(log):  # upstream prints "SIMULATION UNSTABLE"
                 for _ in range(req["steps"]):
                     action = rng.uniform(low, high, shape)
                     t0 = time.process_time()
@@ -95,8 +101,10 @@ def _worker() -> None:
                     cpu += time.process_time() - t0
                     if terminated or truncated:
                         env.reset()
+            out = {"cpu": cpu}
+        elif req["kind"] == "close":
             env.close()
-            out = {"rate": req["steps"] / cpu, "unstable": log.getvalue().count("UNSTABLE")}
+            out = {"unstable": log.getvalue().count("UNSTABLE")}
         else:
             import torch
 
@@ -154,12 +162,20 @@ def run_sim(workers, tasks, sizes, steps, n_bodies, seed) -> tuple[dict, int]:
         for size in sizes:
             cell = {b: [] for b in BUILDS}
             for k in range(n_bodies):
-                got = _pair(workers, {"kind": "sim", "task": task, "size": size, "body": k,
-                                      "steps": steps, "seed": seed}, flip)
-                flip = not flip
                 for b in BUILDS:
-                    cell[b].append(got[b]["rate"])
-                    unstable += got[b]["unstable"]
+                    workers[b].ask({"kind": "open", "task": task, "size": size, "body": k, "seed": seed})
+                cpu = dict.fromkeys(BUILDS, 0.0)
+                done = 0
+                while done < steps:  # chunks of CHUNK steps, the builds taking turns
+                    n = min(CHUNK, steps - done)
+                    got = _pair(workers, {"kind": "run", "steps": n}, flip)
+                    flip = not flip
+                    for b in BUILDS:
+                        cpu[b] += got[b]["cpu"]
+                    done += n
+                for b in BUILDS:
+                    cell[b].append(steps / cpu[b])
+                    unstable += workers[b].ask({"kind": "close"})["unstable"]
             rates[(task, size)] = cell
             ratio = statistics.median(p / s for p, s in zip(cell["patched"], cell["stock"], strict=True))
             print(f"{task} {size}x{size}: stock {statistics.median(cell['stock']):.0f}, patched "
@@ -238,7 +254,7 @@ def section(args, ids, rates, unstable, ppo, core_hours, n_cpus, load) -> str:
         f"- Command: `{command}`",
         f"- Simulation: per task and size {args.bodies} random feasible bodies (`sample_body`, the same for "
         f"every task and build), {args.steps} steps each with seeded uniform random actions; steps per second "
-        "of process CPU time; stock and patched measured alternately; speed-up = median (min–max) of the "
+        "of process CPU time; stock and patched take turns every 50 steps; speed-up = median (min–max) of the "
         f"per-body ratios; {unstable} unstable-simulation reports.",
         "", table(rates, args.sizes), "",
     ]
