@@ -44,13 +44,13 @@ SIM_STEPS_PER_S: dict[str, tuple[float, float]] = {
 """Median env steps per second on one core with the stock simulator, (5×5, 10×10), measured by
 bench/bench_sim.py on the reference machine (Dec 12, before the simulator patch)."""
 PATCHED_SPEEDUP: dict[str, tuple[float, float]] = {
-    "Walker-v0": (5.09, 2.72),
-    "BridgeWalker-v0": (1.99, 1.44),
-    "Balancer-v0": (4.30, 1.89),
-    "Carrier-v0": (4.27, 2.54),
-    "Climber-v0": (6.69, 3.29),
-    "Jumper-v0": (3.06, 1.99),
-    "Pusher-v0": (4.43, 2.14),
+    "Walker-v0": (5.02, 2.69),
+    "BridgeWalker-v0": (1.81, 1.73),
+    "Balancer-v0": (3.29, 1.99),
+    "Carrier-v0": (4.37, 2.51),
+    "Climber-v0": (7.54, 3.88),
+    "Jumper-v0": (3.91, 2.36),
+    "Pusher-v0": (4.16, 2.51),
 }
 """Patched / stock simulation speed, (5×5, 10×10): median per-body ratio measured side by side by
 bench/bench_sim.py on Dec 16 (bench/RESULTS.md, "Simulator speed"; the run prints this table)."""
