@@ -11,6 +11,16 @@ request takes the next behaviour of ``script`` (then ``default``):
 - ``"empty"``: a completion whose content is the empty string
 - ``"401_echo_key"``: 401 whose message quotes the bearer token, as some servers do
 
+Hostile shapes (issue 11; :data:`HOSTILE_CASES` lists one of each):
+
+- ``("raw", (status, content_type, body_bytes))``: exactly those bytes, e.g. an HTML page as JSON
+- ``("json", obj)``: HTTP 200 with ``obj`` as the body, whatever its shape (``choices`` a string...)
+- ``("big", n_bytes)``: a 200 answer of ``n_bytes`` (streamed in chunks, never built in memory)
+- ``("echo_key", where)``: a valid answer echoing the bearer token: ``"text"`` in free-text fields
+  of designs, ``"escaped"`` the same written with JSON ``\\u`` escapes, ``"model"`` as the model
+- ``("drip", seconds)``: headers, then one byte per second for ``seconds`` (a trickling proxy)
+- ``("ansi_500", None)``: a 500 whose message carries terminal escape codes
+
 ``reject_params`` makes the server answer 400 to any request carrying one of those body keys
 (e.g. ``{"response_format"}``), naming the parameter.
 """
@@ -26,6 +36,32 @@ from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from typing import Any
 
 Behaviour = str | tuple[str, Any]
+
+#: One behaviour of every hostile answer shape of issue 11 (see the module docstring).
+HOSTILE_CASES: list[Behaviour] = [
+    ("echo_key", "text"),
+    ("echo_key", "escaped"),
+    ("echo_key", "model"),
+    "401_echo_key",
+    ("json", {"choices": "not a list", "usage": {"prompt_tokens": 2**64}}),
+    ("json", {"choices": [{"message": {"content": '{"designs": [{"body": [[' + str(2**63) + ']]}]}'}}],
+              "usage": {"prompt_tokens": 2**70, "completion_tokens": 2**63}, "model": 2**64}),
+    ("json", {"choices": [{"message": {"content": "{}"}}], "usage": {"prompt_tokens": "lots"}}),
+    ("json", {"choices": [{"message": {"content": ["not", "a", "string"]}}]}),
+    ("json", {"choices": ["a string, not an object"]}),
+    ("json", ["a", "list"]),
+    ("raw", (200, "application/json", b"<!DOCTYPE html><html><body><h1>Gateway login</h1></body></html>")),
+    ("raw", (200, "application/json", b'{"choices": [{"message": {"content": "{\\"designs')),
+    ("raw", (200, "application/json", b"")),
+    ("raw", (200, "text/html", b"<html>proxy error</html>")),
+    ("raw", (502, "text/html", b"<html>Bad gateway</html>")),
+    ("big", 6 * 1024 * 1024),
+    ("ansi_500", None),
+    ("429", 3600),
+    "500",
+    "empty",
+    "prose",
+]
 DEFAULT_CONTENT = '{"designs": []}'
 PROSE_CONTENT = 'Sure! Here is the answer:\n```json\n{"designs": []}\n```\nHope this helps.'
 
@@ -110,6 +146,61 @@ class FakeOpenAI:
                 except (BrokenPipeError, ConnectionResetError):
                     pass
 
+            def _raw(self, status: int, ctype: str, data: bytes, length: int | None = None) -> None:
+                try:
+                    self.send_response(status)
+                    self.send_header("Content-Type", ctype)
+                    self.send_header("Content-Length", str(len(data) if length is None else length))
+                    self.end_headers()
+                    self.wfile.write(data)
+                except (BrokenPipeError, ConnectionResetError):
+                    pass
+
+            def _big(self, n: int) -> None:
+                head = b'{"choices": [{"message": {"content": "'
+                try:
+                    self.send_response(200)
+                    self.send_header("Content-Type", "application/json")
+                    self.end_headers()  # no length: read until the server closes
+                    self.close_connection = True
+                    self.wfile.write(head)
+                    chunk = b"A" * 65536
+                    for _ in range(max(0, n - len(head)) // len(chunk)):
+                        if fake._stop.is_set():
+                            return
+                        self.wfile.write(chunk)
+                    self.wfile.write(b'"}}]}')
+                except (BrokenPipeError, ConnectionResetError):
+                    pass
+
+            def _drip(self, seconds: float) -> None:
+                try:
+                    self.send_response(200)
+                    self.send_header("Content-Type", "application/json")
+                    self.end_headers()
+                    self.close_connection = True
+                    for _ in range(int(seconds)):
+                        if fake._stop.wait(1.0):
+                            return
+                        self.wfile.write(b" ")
+                        self.wfile.flush()
+                except (BrokenPipeError, ConnectionResetError):
+                    pass
+
+            def _echo_key(self, body: dict[str, Any], where: str) -> None:
+                token = self.headers.get("Authorization", "").removeprefix("Bearer ").strip()
+                if where == "model":
+                    self._ok(body, DEFAULT_CONTENT, model=f"{token}-served")
+                    return
+                said = "".join(f"\\u{ord(c):04x}" for c in token) if where == "escaped" else token
+                designs = []
+                for i in range(25):
+                    grid = [[(i + r * 5 + c) % 3 + 2 for c in range(5)] for r in range(5)]
+                    designs.append({"slot_index": i, "body": grid, "reasoning": f"key {said} here",
+                                    "based_on_skill": said if i % 2 else None, "intended_leaf_id": said})
+                content = json.dumps({"designs": designs, "notes": said}).replace("\\\\u", "\\u")
+                self._ok(body, content, model=said)
+
             def do_POST(self) -> None:
                 length = int(self.headers.get("Content-Length") or 0)
                 body = json.loads(self.rfile.read(length) or b"{}")
@@ -146,6 +237,19 @@ class FakeOpenAI:
                 elif kind == "hang":
                     fake._stop.wait(fake.hang_s)
                     self._ok(body, DEFAULT_CONTENT)
+                elif kind == "raw":
+                    self._raw(*arg)
+                elif kind == "json":
+                    self._raw(200, "application/json", json.dumps(arg).encode())
+                elif kind == "big":
+                    self._big(int(arg))
+                elif kind == "drip":
+                    self._drip(float(arg))
+                elif kind == "echo_key":
+                    self._echo_key(body, str(arg))
+                elif kind == "ansi_500":
+                    msg = "\x1b]0;pwned title\x07\x1b[31mred alert\x1b[0m \u202eevil\x1b[2J"
+                    self._send(500, {"error": {"message": msg, "type": "server_error"}})
                 elif kind == "401_echo_key":
                     token = self.headers.get("Authorization", "").removeprefix("Bearer ").strip()
                     self._send(
@@ -161,14 +265,14 @@ class FakeOpenAI:
                 else:  # a test bug, answered loudly
                     self._send(599, {"error": {"message": f"unknown scripted behaviour {beh!r}"}})
 
-            def _ok(self, body: dict[str, Any], content: str) -> None:
+            def _ok(self, body: dict[str, Any], content: str, model: str | None = None) -> None:
                 self._send(
                     200,
                     {
                         "id": "chatcmpl-fake",
                         "object": "chat.completion",
                         "created": int(time.time()),
-                        "model": body.get("model", "fake-model"),
+                        "model": model or body.get("model", "fake-model"),
                         "choices": [
                             {
                                 "index": 0,

@@ -29,7 +29,7 @@ from autorobotist.llm import (
     default_backend_spec,
     make_backend,
 )
-from autorobotist.llm.openai_backend import DUMMY_API_KEY, parse_retry_after
+from autorobotist.llm.openai_backend import DEFAULT_MAX_TOKENS, DUMMY_API_KEY, parse_retry_after
 
 KEY = "sk-test-SECRET123"
 
@@ -125,7 +125,8 @@ def test_params_override_model_and_temperature():
         be = backend(srv.base_url)
         be.complete(LLMRequest("add", "json", {}, {"model": "other", "temperature": 0.2}))
         body = srv.requests[0]["body"]
-        assert body["model"] == "other" and body["temperature"] == 0.2 and "max_tokens" not in body
+        assert body["model"] == "other" and body["temperature"] == 0.2
+        assert body["max_tokens"] == DEFAULT_MAX_TOKENS  # capped by default (issue 11)
 
 
 def test_base_url_without_key_uses_dummy_key():

@@ -32,6 +32,8 @@ ERR_TIMEOUT = "timeout"
 ERR_CONNECTION = "connection"
 ERR_HTTP = "http_error"
 ERR_EMPTY = "empty_response"
+ERR_MALFORMED = "malformed_response"
+ERR_BACKEND = "backend_error"
 ERR_REPLAY_MISS = "replay_miss"
 ERR_BAD_CONTEXT = "bad_context"
 
@@ -172,10 +174,22 @@ class LLMBackend(ABC):
         return True
 
     def complete(self, req: LLMRequest) -> LLMResponse:
-        """Answer ``req``; service failures come back as ``error`` set, never as exceptions."""
+        """Answer ``req``; service failures come back as ``error`` set, never as exceptions.
+
+        Only :class:`LLMError` / :class:`LLMConfigError` propagate (strict replay, a missing client
+        package); any other exception of the backend becomes a failed call (``error_kind="backend_error"``).
+        """
         if not isinstance(req, LLMRequest):
             raise TypeError(f"complete() takes an LLMRequest, got {type(req).__name__}")
-        resp = self._complete(req)
+        try:
+            resp = self._complete(req)
+        except (LLMError, LLMConfigError):
+            raise
+        except Exception as exc:  # a backend bug or an answer it choked on: one failed call, not a dead run
+            from autorobotist.llm.sanitize import safe_server_text
+
+            resp = LLMResponse(text="", error=safe_server_text(f"backend failed: {type(exc).__name__}: {exc}", 300),
+                               error_kind=ERR_BACKEND)
         resp.request_id = req.request_id
         if not resp.backend:
             resp.backend = self.label

@@ -10,7 +10,9 @@ response, an error text, a log line or its repr.
 from __future__ import annotations
 
 import email.utils
+import json
 import logging
+import math
 import os
 import random
 import re
@@ -28,6 +30,7 @@ from autorobotist.llm.base import (
     ERR_CONNECTION,
     ERR_EMPTY,
     ERR_HTTP,
+    ERR_MALFORMED,
     ERR_TIMEOUT,
     ERR_UNAVAILABLE,
     LLMBackend,
@@ -36,6 +39,8 @@ from autorobotist.llm.base import (
     LLMResponse,
     LLMUsage,
 )
+from autorobotist.llm.sanitize import clip, register_secret, safe_server_text, strip_control
+from autorobotist.llm.sanitize import scrub as scrub_known
 
 log = logging.getLogger(__name__)
 
@@ -46,6 +51,67 @@ _KEYLIKE = re.compile(r"\b(sk-[A-Za-z0-9_\-*]{6,}|Bearer\s+[A-Za-z0-9_\-.=*]{6,}
 _RETRYABLE_STATUS = {408, 409, 429}
 _FATAL_STATUS = {401, 403, 404}
 _MAX_ADAPTATIONS = 3
+#: Default per-call completion-token cap (bounds what one answer can cost or weigh).
+DEFAULT_MAX_TOKENS = 16384
+#: Token counts a server reports outside 0..this are ignored (estimated from the text instead).
+_MAX_TOKEN_COUNT = 10**9
+
+
+class MalformedAnswer(ValueError):
+    """An HTTP 200 answer that is not a chat completion we can use (not JSON, wrong shape, too large)."""
+
+
+@dataclass(frozen=True)
+class _Answer:
+    text: str
+    finish: str | None
+    tokens_in: int
+    tokens_out: int
+    model: str
+
+
+def _count(value: Any) -> int:
+    """A reported token count, or 0 when it is missing, not an integer, or absurd."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return 0
+    if not math.isfinite(value) or not 0 <= value <= _MAX_TOKEN_COUNT:
+        return 0
+    return int(value)
+
+
+def _parse_completion(data: bytes) -> _Answer:
+    """The parts of a chat-completion body we use; :class:`MalformedAnswer` for anything else.
+
+    Nothing of the body's shape is trusted: HTML served as JSON, ``choices`` that is not a list,
+    non-numeric or huge token counts, a non-string ``content`` or ``model`` are all handled here.
+    """
+    try:
+        obj = json.loads(data.decode("utf-8", errors="replace"))
+    except (ValueError, RecursionError) as exc:
+        head = data[:80].decode("utf-8", errors="replace")
+        raise MalformedAnswer(f"answer is not JSON ({type(exc).__name__}); it starts {head!r}") from None
+    if not isinstance(obj, dict):
+        raise MalformedAnswer(f"answer is a JSON {type(obj).__name__}, not an object")
+    choices = obj.get("choices")
+    if not isinstance(choices, list):
+        raise MalformedAnswer(f"answer's 'choices' is a {type(choices).__name__}, not a list")
+    text, finish = "", None
+    if choices:
+        first = choices[0]
+        if not isinstance(first, dict):
+            raise MalformedAnswer(f"answer's choices[0] is a {type(first).__name__}, not an object")
+        msg = first.get("message")
+        content = msg.get("content") if isinstance(msg, dict) else None
+        if content is not None and not isinstance(content, str):
+            raise MalformedAnswer(f"answer's message content is a {type(content).__name__}, not a string")
+        text = content or ""
+        f = first.get("finish_reason")
+        finish = clip(strip_control(str(f)), 40) if f is not None else None
+    usage = obj.get("usage")
+    usage = usage if isinstance(usage, dict) else {}
+    model = obj.get("model")
+    return _Answer(text, finish, _count(usage.get("prompt_tokens")), _count(usage.get("completion_tokens")),
+                   model if isinstance(model, str) else "")
 
 
 @dataclass(frozen=True)
@@ -54,20 +120,28 @@ class OpenAIConfig:
 
     temperature: float | None = DEFAULT_TEMPERATURE
     """Sampling temperature (paper: 1.0); None leaves it to the server."""
-    max_tokens: int | None = None
-    """Per-call completion-token cap; None leaves it to the server."""
-    timeout_s: float = 180.0
-    """Per-attempt HTTP timeout in seconds."""
+    max_tokens: int | None = DEFAULT_MAX_TOKENS
+    """Per-call completion-token cap (a bound on what one answer may cost); None leaves it to the server."""
+    timeout_s: float = 60.0
+    """Per-attempt HTTP timeout in seconds (connect, and each read of the answer)."""
     max_retries: int = 4
     """Retries after the first attempt for 408/409/429/5xx, connection errors and timeouts."""
+    call_deadline_s: float = 180.0
+    """Wall-clock limit of one call, retries and waits included; past it the call fails (GA fallback)."""
     backoff_base_s: float = 1.0
     """First retry delay; doubles per retry."""
     backoff_max_s: float = 60.0
     """Cap of the exponential delay."""
     jitter: float = 0.25
     """Random extra delay, as a fraction of the exponential delay (0 disables)."""
-    retry_after_max_s: float = 120.0
+    retry_after_max_s: float = 60.0
     """Cap on a server's Retry-After."""
+    max_response_bytes: int = 4 * 1024 * 1024
+    """Largest answer body read; a longer one is a failed call (read stops there: memory stays bounded)."""
+    max_text_chars: int = 200_000
+    """Longest answer text accepted; a longer one is a failed call (only its start is kept in the record)."""
+    slow_call_s: float = 30.0
+    """A call slower than this prints a warning line."""
     json_mode: bool = True
     """Ask for ``response_format={"type": "json_object"}``; dropped for good if the server rejects it."""
     max_tokens_total: int | None = None
@@ -85,6 +159,30 @@ class OpenAIConfig:
 
 
 _CONFIG_FIELDS = {f.name for f in fields(OpenAIConfig)}
+
+
+def _check_config(c: OpenAIConfig) -> None:
+    """One-line :class:`LLMConfigError` for a setting that cannot work (NaN, negative, zero timeouts)."""
+    def finite(name: str, low: float, strict: bool) -> None:
+        v = getattr(c, name)
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < low or (
+                strict and v == low):
+            op = ">" if strict else ">="
+            raise LLMConfigError(f"openai backend option {name} must be a finite number {op} {low:g}, got {v!r}")
+
+    for name in ("timeout_s", "call_deadline_s"):
+        finite(name, 0.0, True)
+    for name in ("backoff_base_s", "backoff_max_s", "jitter", "retry_after_max_s", "slow_call_s",
+                 "price_in_per_1k", "price_out_per_1k"):
+        finite(name, 0.0, False)
+    for name, low in (("max_retries", 0), ("failure_threshold", 1), ("max_response_bytes", 1),
+                      ("max_text_chars", 1)):
+        v = getattr(c, name)
+        if isinstance(v, bool) or not isinstance(v, int) or v < low:
+            raise LLMConfigError(f"openai backend option {name} must be an integer >= {low}, got {v!r}")
+    if c.max_tokens is not None and (isinstance(c.max_tokens, bool) or not isinstance(c.max_tokens, int)
+                                     or c.max_tokens < 1):
+        raise LLMConfigError(f"openai backend option max_tokens must be an integer >= 1 or None, got {c.max_tokens!r}")
 
 
 def parse_retry_after(headers: Mapping[str, str] | None, now: float | None = None) -> float | None:
@@ -151,8 +249,7 @@ class OpenAIBackend(LLMBackend):
         if unknown:
             raise LLMConfigError(f"unknown openai backend option(s) {sorted(unknown)}; known: {sorted(_CONFIG_FIELDS)}")
         self.config = replace(config or OpenAIConfig(), **overrides)
-        if self.config.failure_threshold < 1:
-            raise LLMConfigError(f"failure_threshold must be >= 1, got {self.config.failure_threshold}")
+        _check_config(self.config)
         env = os.environ if env is None else env
         self.model = model or DEFAULT_MODEL
         key = api_key if api_key is not None else env.get("OPENAI_API_KEY", "").strip() or None
@@ -165,6 +262,8 @@ class OpenAIBackend(LLMBackend):
                 )
             key = DUMMY_API_KEY
         self.__api_key = key
+        if key != DUMMY_API_KEY:
+            register_secret(key)
         self._sleep = sleep
         self._rng = random.Random(seed)
         self._lock = threading.Lock()
@@ -210,7 +309,7 @@ class OpenAIBackend(LLMBackend):
         key = self.__api_key
         if key and key != DUMMY_API_KEY and len(key) >= 4:
             text = text.replace(key, _REDACTED)
-        return _KEYLIKE.sub(_REDACTED, text)
+        return scrub_known(_KEYLIKE.sub(_REDACTED, text))
 
     # ----- budget / circuit ---------------------------------------------------------------------
     def budget_exceeded(self) -> str | None:
@@ -290,23 +389,26 @@ class OpenAIBackend(LLMBackend):
         client = self._get_client()  # raises LLMConfigError when the package is missing
         import openai
 
+        c = self.config
         model = self._model_for(req)
-        temperature = req.params.get("temperature", self.config.temperature)
-        max_tokens = req.params.get("max_tokens", self.config.max_tokens)
+        temperature = req.params.get("temperature", c.temperature)
+        max_tokens = req.params.get("max_tokens", c.max_tokens)
         opts = {
             "json": self._json_mode,
             "temperature": self._send_temperature,
             "token_param": self._token_param,
         }
         t0 = time.perf_counter()
+        deadline = t0 + c.call_deadline_s
         sent = retries = adaptations = 0
         error = kind = ""
         fatal = False
         while True:
+            attempt_timeout = max(0.1, min(c.timeout_s, deadline - time.perf_counter()))
             kwargs: dict[str, Any] = {
                 "model": model,
                 "messages": self._messages(req.prompt, opts["json"]),
-                "timeout": self.config.timeout_s,
+                "timeout": attempt_timeout,
             }
             if temperature is not None and opts["temperature"]:
                 kwargs["temperature"] = float(temperature)
@@ -317,10 +419,12 @@ class OpenAIBackend(LLMBackend):
             retry_after: float | None = None
             sent += 1
             try:
-                completion = client.chat.completions.create(**kwargs)
+                with client.chat.completions.with_streaming_response.create(**kwargs) as raw:
+                    data = self._read_body(raw, deadline)
+                answer = _parse_completion(data)
             except openai.APIStatusError as exc:
                 status = int(exc.status_code)
-                msg = self.scrub(str(getattr(exc, "message", "") or exc))
+                msg = safe_server_text(self.scrub(str(getattr(exc, "message", "") or exc)))
                 if status == 400 and adaptations < _MAX_ADAPTATIONS and self._adapt(opts, msg, kwargs):
                     adaptations += 1
                     log.info("%s: server rejected a parameter (%s); retrying without it", self.label, msg[:200])
@@ -330,23 +434,34 @@ class OpenAIBackend(LLMBackend):
                 fatal = status in _FATAL_STATUS
                 retry_after = parse_retry_after(getattr(exc.response, "headers", None))
             except openai.APITimeoutError:
-                error, kind, retryable = f"timed out after {self.config.timeout_s:g}s", ERR_TIMEOUT, True
+                error, kind, retryable = f"timed out after {attempt_timeout:g}s", ERR_TIMEOUT, True
             except openai.APIConnectionError as exc:
                 cause = exc.__cause__ or exc
-                error = self.scrub(f"connection error: {type(cause).__name__}: {cause}")
+                error = safe_server_text(self.scrub(f"connection error: {type(cause).__name__}: {cause}"))
                 kind, retryable = ERR_CONNECTION, True
+            except MalformedAnswer as exc:
+                error, kind, retryable = safe_server_text(self.scrub(str(exc))), ERR_MALFORMED, False
             except openai.OpenAIError as exc:
-                error, kind, retryable = self.scrub(f"{type(exc).__name__}: {exc}"), ERR_HTTP, False
+                error, kind, retryable = safe_server_text(self.scrub(f"{type(exc).__name__}: {exc}")), ERR_HTTP, False
+            except Exception as exc:  # the answer broke off mid-body, or the client choked on it
+                error = safe_server_text(self.scrub(f"answer unreadable: {type(exc).__name__}: {exc}"))
+                kind, retryable = ERR_CONNECTION, True
             else:
-                return self._success(req, completion, model, opts, sent, time.perf_counter() - t0)
-            if not retryable or retries >= self.config.max_retries:
+                return self._success(req, answer, model, opts, sent, time.perf_counter() - t0)
+            if not retryable or retries >= c.max_retries:
+                break
+            delay = self._delay(retries + 1, retry_after)
+            left = deadline - time.perf_counter()
+            if delay + 0.1 >= left:
+                error = f"{error}; call deadline of {c.call_deadline_s:g}s reached"
                 break
             retries += 1
-            delay = self._delay(retries, retry_after)
-            log.info("%s: %s; retry %d/%d in %.2fs", self.label, error, retries, self.config.max_retries, delay)
+            log.warning("%s: %s; retry %d/%d in %.1fs", self.label, error, retries, c.max_retries, delay)
             self._sleep(delay)
         if retries:
             error = f"{error} (after {retries} retries)"
+        latency = time.perf_counter() - t0
+        self._warn_if_slow(latency, error)
         self._record_outcome(False, error, fatal)
         return LLMResponse(
             text="",
@@ -354,9 +469,31 @@ class OpenAIBackend(LLMBackend):
             error_kind=kind,
             model=model,
             attempts=sent,
-            latency_s=time.perf_counter() - t0,
+            latency_s=latency,
             tokens_in=0,
         )
+
+    def _read_body(self, raw: Any, deadline: float) -> bytes:
+        """The answer body, refusing more than ``max_response_bytes`` or reading past ``deadline``."""
+        limit = self.config.max_response_bytes
+        declared = raw.headers.get("content-length")
+        if declared and declared.isdigit() and int(declared) > limit:
+            raise MalformedAnswer(f"answer too large: {int(declared)} bytes declared, limit {limit}")
+        chunks: list[bytes] = []
+        size = 0
+        for chunk in raw.iter_bytes():
+            size += len(chunk)
+            if size > limit:
+                raise MalformedAnswer(f"answer too large: over {limit} bytes (max_response_bytes)")
+            if time.perf_counter() > deadline:
+                raise MalformedAnswer(f"answer still arriving at the call deadline ({self.config.call_deadline_s:g}s)")
+            chunks.append(chunk)
+        return b"".join(chunks)
+
+    def _warn_if_slow(self, latency: float, error: str = "") -> None:
+        if latency >= self.config.slow_call_s:
+            tail = f" and failed: {error}" if error else ""
+            log.warning("%s: slow LLM call: %.0fs%s", self.label, latency, tail)
 
     @staticmethod
     def _adapt(opts: dict[str, Any], msg: str, sent: Mapping[str, Any]) -> bool:
@@ -383,28 +520,28 @@ class OpenAIBackend(LLMBackend):
             return base * (1.0 + c.jitter * self._rng.random())
 
     def _success(
-        self, req: LLMRequest, completion: Any, model: str, opts: dict[str, Any], sent: int, latency: float
+        self, req: LLMRequest, answer: _Answer, model: str, opts: dict[str, Any], sent: int, latency: float
     ) -> LLMResponse:
-        choices = getattr(completion, "choices", None) or []
-        text = ""
-        finish = None
-        if choices:
-            msg = getattr(choices[0], "message", None)
-            text = (getattr(msg, "content", None) or "") if msg is not None else ""
-            finish = getattr(choices[0], "finish_reason", None)
-        usage = getattr(completion, "usage", None)
-        tokens_in = int(getattr(usage, "prompt_tokens", 0) or 0) or len(req.prompt) // 4
-        tokens_out = int(getattr(usage, "completion_tokens", 0) or 0) or len(text) // 4
+        text = answer.text
+        tokens_in = answer.tokens_in or len(req.prompt) // 4
+        tokens_out = answer.tokens_out or len(text) // 4
         cost = tokens_in / 1000.0 * self.config.price_in_per_1k + tokens_out / 1000.0 * self.config.price_out_per_1k
-        served_model = str(getattr(completion, "model", "") or model)
+        served_model = clip(strip_control(self.scrub(answer.model)), 200) or model
         with self._lock:  # remember what the server accepted
             if opts["json"] != self._json_mode:
                 log.warning("%s rejects response_format=json_object; sending plain requests from now on", self.label)
             self._json_mode = bool(opts["json"])
             self._send_temperature = bool(opts["temperature"])
             self._token_param = str(opts["token_param"])
+        self._warn_if_slow(latency)
+        error = kind = None
         if not text.strip():
-            error = "empty response content" + (f" (finish_reason={finish})" if finish else "")
+            error = "empty response content" + (f" (finish_reason={answer.finish})" if answer.finish else "")
+            kind = ERR_EMPTY
+        elif len(text) > self.config.max_text_chars:
+            error = f"answer text too long: {len(text)} characters, limit {self.config.max_text_chars} (max_text_chars)"
+            kind = ERR_MALFORMED
+        if error is not None:
             self._record_outcome(False, error)
             return LLMResponse(
                 text="",
@@ -412,14 +549,14 @@ class OpenAIBackend(LLMBackend):
                 tokens_out=tokens_out,
                 latency_s=latency,
                 error=error,
-                error_kind=ERR_EMPTY,
+                error_kind=kind,
                 model=served_model,
                 attempts=sent,
                 cost_usd=cost,
             )
         self._record_outcome(True)
         return LLMResponse(
-            text=text,
+            text=self.scrub(text),
             tokens_in=tokens_in,
             tokens_out=tokens_out,
             latency_s=latency,

@@ -28,6 +28,7 @@ from autorobotist.llm.base import (
     LLMUsage,
     sha256_text,
 )
+from autorobotist.llm.sanitize import scrub, scrub_text, strip_control
 
 #: File a run folder keeps its records in (``replay:runs/NAME`` reads ``runs/NAME/llm_records.jsonl``).
 RECORDS_FILENAME = "llm_records.jsonl"
@@ -47,7 +48,7 @@ def _scrub(value: str, secrets: Iterable[str]) -> str:
     for s in secrets:
         if s:
             value = value.replace(s, "[REDACTED]")
-    return value
+    return scrub(value)
 
 
 class RecordingBackend(LLMBackend):
@@ -113,8 +114,8 @@ class RecordingBackend(LLMBackend):
             "cost_usd": resp.cost_usd,
             "error": _scrub(resp.error, self._secrets) if resp.error is not None else None,
             "error_kind": resp.error_kind,
-            "backend": resp.backend or self.inner.label,
-            "model": resp.model,
+            "backend": _scrub(strip_control(resp.backend or self.inner.label), self._secrets),
+            "model": _scrub(strip_control(str(resp.model)), self._secrets),
             "is_language_model": self.inner.is_language_model,
             "attempts": resp.attempts,
             "time": time.time(),
@@ -147,7 +148,7 @@ class JsonlSink:
 
     def __call__(self, record: dict[str, Any]) -> None:
         with self.path.open("a", encoding="utf-8") as fh:
-            fh.write(json.dumps(record, ensure_ascii=False) + "\n")
+            fh.write(scrub_text(json.dumps(record, ensure_ascii=False)) + "\n")
 
 
 def load_records(source: str | Path) -> list[dict[str, Any]]:

@@ -49,6 +49,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from autorobotist.design.body import Body
+from autorobotist.llm.sanitize import scrub_text
 from autorobotist.report.draw import body_image
 from autorobotist.report.metrics import Comparison, best_so_far, compare, compare_seeds
 from autorobotist.skills.library import Observation, Skill, SkillLibrary
@@ -929,6 +930,10 @@ _CHECK_JS = """
 
 
 def _page(title: str, body: Markup, nonce: str) -> str:
+    return scrub_text(_page_text(title, body, nonce))
+
+
+def _page_text(title: str, body: Markup, nonce: str) -> str:
     csp = (f"default-src 'none'; img-src 'self' file: data:; style-src 'unsafe-inline'; "
            f"script-src 'nonce-{nonce}'; base-uri 'none'; form-action 'none'")
     return ("<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"

@@ -42,6 +42,7 @@ import numpy as np
 
 from autorobotist.design.body import Body
 from autorobotist.design.ops import MAX_ATTEMPTS, MUTATION_RATE, MutationFailed, mutate, sample_new_body
+from autorobotist.llm.sanitize import scrub_text
 from autorobotist.search.base import Candidate, Evaluated, Searcher, SearchExhausted, restore_rng, rng_state
 from autorobotist.search.loop import Observer
 from autorobotist.skills import parse as P
@@ -491,7 +492,7 @@ class LibraryObserver(Observer):
         lib: SkillLibrary = searcher.library  # type: ignore[attr-defined]
         snap = self.dir / "library"
         snap.mkdir(parents=True, exist_ok=True)
-        text = json_text(lib.to_dict())
+        text = scrub_text(json_text(lib.to_dict()))
         for path in (snap / f"gen_{generation:04d}.json", self.dir / "library.json"):
             tmp = path.with_suffix(".json.tmp")
             tmp.write_text(text + "\n")

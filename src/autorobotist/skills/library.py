@@ -40,6 +40,7 @@ from typing import Any
 import numpy as np
 
 from autorobotist.design.body import Body
+from autorobotist.llm.sanitize import scrub_text
 from autorobotist.skills.parse import AddDecision, DiagnoseResult, MergeResult
 from autorobotist.skills.rules import condition_violations, skill_id_violations, structure_violations
 
@@ -1098,7 +1099,7 @@ class SkillLibrary:
         p = Path(path)
         p.parent.mkdir(parents=True, exist_ok=True)
         tmp = p.with_name(p.name + ".tmp")
-        tmp.write_text(self.to_json())
+        tmp.write_text(scrub_text(self.to_json()))
         os.replace(tmp, p)
 
     @classmethod

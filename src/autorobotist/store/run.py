@@ -26,6 +26,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from autorobotist.llm.sanitize import scrub_text
+
 SCHEMA_VERSION = 1
 
 _SCHEMA = """
@@ -121,7 +123,8 @@ def best_record(records: list[EvalRecord]) -> EvalRecord | None:
 
 
 def _dumps(obj: Any) -> str:
-    return json.dumps(obj, sort_keys=True, separators=(",", ":"), default=str)
+    """Compact JSON of ``obj``, with every known secret removed (see :mod:`autorobotist.llm.sanitize`)."""
+    return scrub_text(json.dumps(obj, sort_keys=True, separators=(",", ":"), default=str))
 
 
 class RunStore:
@@ -205,7 +208,7 @@ class RunStore:
 
     # ----- meta ---------------------------------------------------------------------------
     def _set_meta(self, key: str, value: str) -> None:
-        self._db.execute("INSERT OR REPLACE INTO meta VALUES (?, ?)", (key, value))
+        self._db.execute("INSERT OR REPLACE INTO meta VALUES (?, ?)", (key, scrub_text(value)))
 
     def set_meta(self, key: str, value: Any) -> None:
         with self.transaction():
@@ -276,7 +279,8 @@ class RunStore:
                 "INSERT OR REPLACE INTO evaluations VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?)",
                 (
                     rec.eval_index, rec.generation, rec.batch_pos, _dumps(rec.body), rec.body_hash,
-                    rec.parent, rec.origin, _dumps(rec.meta), rec.fitness, rec.error, rec.protocol,
+                    rec.parent, rec.origin, _dumps(rec.meta), rec.fitness,
+                    scrub_text(rec.error) if rec.error is not None else None, rec.protocol,
                     _dumps(rec.params), rec.seed, rec.wall_s, int(rec.cached), _dumps(rec.details),
                     time.time(),
                 ),
