@@ -63,7 +63,7 @@ def test_kill_9_then_resume_gives_identical_run(tmp_path):
     killed_at = n_evals(tmp_path / "cut")
     assert 30 <= killed_at < 40
     show = cli("show", str(tmp_path / "cut"), "--json")
-    assert show.returncode == 0 and json.loads(show.stdout)["status"] == "running"
+    assert show.returncode == 0 and json.loads(show.stdout)["status"] == "interrupted"  # no process holds it (issue 11)
     res = cli("resume", str(tmp_path / "cut"), "--workers", "2", "--no-cache", "--quiet")
     assert res.returncode == 0, res.stderr
     assert records(tmp_path / "cut") == records(tmp_path / "ref")

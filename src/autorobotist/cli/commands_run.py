@@ -143,7 +143,7 @@ def run_summary(path: str | Path) -> dict:
         recs = store.evaluations()
         best = best_record(recs)
         return {
-            "run": str(path), "status": store.status, "stop_reason": store.meta("stop_reason"),
+            "run": str(path), "status": store.display_status, "stop_reason": store.meta("stop_reason"),
             "task": cfg.get("task"), "size": cfg.get("size"), "method": cfg.get("method"),
             "protocol": cfg.get("protocol"), "seed": cfg.get("seed"), "llm": cfg.get("options", {}).get("llm"),
             "evaluations": len(recs), "budget": cfg.get("budget"),

@@ -179,7 +179,7 @@ def resume_run(path: str | Path, *, executor: Executor | None = None, workers: i
                cache: EvalCache | None = None, ctx: RunContext | None = None, progress: bool = True,
                observers: list[Observer] | None = None) -> RunOutcome:
     """Continue the run in ``path`` from its last saved state."""
-    with RunStore.open(path) as store:
+    with RunStore.open(path, writer=True) as store:
         cfg = RunConfig.from_dict(store.config)
         if store.status == "finished":
             best = store.best()

@@ -27,6 +27,7 @@ from pathlib import Path
 from typing import Any
 
 from autorobotist.llm.sanitize import scrub_text
+from autorobotist.store.lock import LOCK_FILENAME, RunLock, lock_holder
 
 SCHEMA_VERSION = 1
 
@@ -130,9 +131,11 @@ def _dumps(obj: Any) -> str:
 class RunStore:
     """Read/write access to one run folder. Use :meth:`create` or :meth:`open`."""
 
-    def __init__(self, path: Path, db: sqlite3.Connection):
+    def __init__(self, path: Path, db: sqlite3.Connection, lock: RunLock | None = None, readonly: bool = False):
         self.path = path
         self._db = db
+        self._lock = lock
+        self.readonly = readonly
 
     # ----- opening ------------------------------------------------------------------------
     @staticmethod
@@ -144,51 +147,110 @@ class RunStore:
 
     @classmethod
     def create(cls, path: str | Path, config: dict[str, Any]) -> RunStore:
-        """Create a new run folder; refuses one that already holds a run."""
+        """Create a new run folder and hold its writer lock until :meth:`close`.
+
+        Refuses an empty path, a folder that already holds a run, a non-empty folder that is not a
+        run (its files are the user's), and a folder another process is creating right now: of two
+        simultaneous creates exactly one wins.
+        """
+        if not str(path).strip():
+            raise StoreError("the run folder path is empty: give --out runs/NAME")
         p = Path(path)
+        if p.exists() and not p.is_dir():
+            raise StoreError(f"{p} exists and is not a folder: choose another --out")
         if (p / "run.sqlite").exists():
             raise FileExistsError(f"{p} already holds a run: use `autorobotist resume {p}` or another --out")
+        if p.is_dir():
+            others = sorted(x.name for x in p.iterdir() if x.name not in (LOCK_FILENAME, "config.json.tmp"))
+            if others:
+                shown = ", ".join(others[:5]) + (", ..." if len(others) > 5 else "")
+                raise StoreError(f"{p} is not empty and holds no run ({shown}): choose another --out "
+                                 "(a run never writes into a folder of other files)")
         p.mkdir(parents=True, exist_ok=True)
-        db = cls._connect(p / "run.sqlite")
-        db.executescript(_SCHEMA)
-        store = cls(p, db)
-        with store.transaction():
-            store._set_meta("schema_version", str(SCHEMA_VERSION))
-            store._set_meta("config", _dumps(config))
-            store._set_meta("status", "running")
-            store._set_meta("created", str(time.time()))
-        tmp = p / "config.json.tmp"
-        tmp.write_text(json.dumps(config, indent=2, sort_keys=True) + "\n")
-        tmp.replace(p / "config.json")
+        lock = RunLock(p).acquire()
+        try:
+            if (p / "run.sqlite").exists():  # another process created it while we waited
+                raise FileExistsError(f"{p} already holds a run: use `autorobotist resume {p}` or another --out")
+            db = cls._connect(p / "run.sqlite")
+            db.executescript(_SCHEMA)
+            store = cls(p, db, lock)
+            with store.transaction():
+                store._set_meta("schema_version", str(SCHEMA_VERSION))
+                store._set_meta("config", _dumps(config))
+                store._set_meta("status", "running")
+                store._set_meta("created", str(time.time()))
+            tmp = p / "config.json.tmp"
+            tmp.write_text(scrub_text(json.dumps(config, indent=2, sort_keys=True)) + "\n")
+            tmp.replace(p / "config.json")
+        except BaseException:
+            lock.release()
+            raise
         return store
 
+    @staticmethod
+    def _connect_readonly(db_path: Path) -> sqlite3.Connection:
+        """A read-only connection that also works on read-only folders and mounts (no -wal/-shm created)."""
+        from urllib.parse import quote
+
+        uri = f"file:{quote(str(db_path.resolve()))}"
+        try:
+            db = sqlite3.connect(f"{uri}?mode=ro", uri=True, timeout=30, isolation_level=None)
+            db.execute("SELECT 1 FROM sqlite_master LIMIT 1").fetchall()
+            return db
+        except sqlite3.OperationalError:
+            # a WAL database in a folder we cannot write: nobody can be writing it either
+            return sqlite3.connect(f"{uri}?immutable=1", uri=True, isolation_level=None)
+
     @classmethod
-    def open(cls, path: str | Path, readonly: bool = False) -> RunStore:
-        """Open an existing run; checks the schema version."""
+    def open(cls, path: str | Path, readonly: bool = False, writer: bool = False) -> RunStore:
+        """Open an existing run; checks the schema version.
+
+        ``readonly`` opens without writing anything (works on read-only folders); ``writer`` takes
+        the run folder's exclusive lock (:class:`RunLocked`, naming the holder's pid, if another
+        process holds it) for a process that continues the run.
+        """
         p = Path(path)
         dbp = p / "run.sqlite"
         if not dbp.exists():
             raise StoreError(f"{p} is not a run folder (no run.sqlite)")
+        lock = RunLock(p).acquire() if writer and not readonly else None
         try:
-            db = cls._connect(dbp)
-            row = db.execute("SELECT value FROM meta WHERE key='schema_version'").fetchone()
-        except sqlite3.DatabaseError as exc:
-            raise StoreError(f"{dbp} cannot be read: {exc}") from exc
-        if row is None:
-            raise StoreError(f"{dbp} has no schema_version: not an autorobotist run store")
-        version = int(row[0])
-        if version > SCHEMA_VERSION:
-            raise StoreError(
-                f"{p} was written by a newer autorobotist (store schema {version}, this version reads "
-                f"up to {SCHEMA_VERSION}): upgrade autorobotist to open it"
-            )
-        if version < SCHEMA_VERSION:  # pragma: no cover - no older schema exists yet
-            raise StoreError(f"{p} has store schema {version}; no migration to {SCHEMA_VERSION} exists")
-        db.executescript(_SCHEMA)  # idempotent: tables added by later minor versions
-        return cls(p, db)
+            try:
+                db = cls._connect_readonly(dbp) if readonly else cls._connect(dbp)
+                row = db.execute("SELECT value FROM meta WHERE key='schema_version'").fetchone()
+            except sqlite3.DatabaseError as exc:
+                raise StoreError(f"{dbp} cannot be read: {exc}") from exc
+            if row is None:
+                raise StoreError(f"{dbp} has no schema_version: not an autorobotist run store")
+            version = int(row[0])
+            if version > SCHEMA_VERSION:
+                raise StoreError(
+                    f"{p} was written by a newer autorobotist (store schema {version}, this version reads "
+                    f"up to {SCHEMA_VERSION}): upgrade autorobotist to open it"
+                )
+            if version < SCHEMA_VERSION:  # pragma: no cover - no older schema exists yet
+                raise StoreError(f"{p} has store schema {version}; no migration to {SCHEMA_VERSION} exists")
+            if not readonly:
+                db.executescript(_SCHEMA)  # idempotent: tables added by later minor versions
+        except BaseException:
+            if lock is not None:
+                lock.release()
+            raise
+        return cls(p, db, lock, readonly)
 
     def close(self) -> None:
         self._db.close()
+        if self._lock is not None:
+            self._lock.release()
+            self._lock = None
+
+    @property
+    def display_status(self) -> str:
+        """``status``, except that a "running" run no process holds is "interrupted" (killed or crashed)."""
+        status = self.status
+        if status == "running" and (self._lock is None or not self._lock.held) and lock_holder(self.path) is None:
+            return "interrupted"
+        return status
 
     def __enter__(self) -> RunStore:
         return self
