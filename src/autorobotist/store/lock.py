@@ -8,6 +8,7 @@ Evaluation workers are started with ``spawn``, so they do not inherit the descri
 
 from __future__ import annotations
 
+import contextlib
 import fcntl
 import os
 from pathlib import Path
@@ -66,10 +67,8 @@ class RunLock:
         if self._fd is None:
             return
         fd, self._fd = self._fd, None
-        try:
+        with contextlib.suppress(OSError):  # a read-only remount under our feet
             os.ftruncate(fd, 0)
-        except OSError:  # pragma: no cover - a read-only remount under our feet
-            pass
         fcntl.flock(fd, fcntl.LOCK_UN)
         os.close(fd)
 
