@@ -135,6 +135,8 @@ def _run(store: RunStore, cfg: RunConfig, executor: Executor, cache: EvalCache |
          ctx: RunContext, progress: bool, extra_observers: list[Observer], resume: bool) -> RunOutcome:
     t0 = time.perf_counter()
     ctx.store = store
+    if resume:
+        store.rewind_llm_records()  # before the agent counts its records: one timeline, exact replay
     searcher = build_searcher(cfg, ctx)
     pending = _pending_from_store(store, searcher) if resume else None
     settings = cfg.settings()

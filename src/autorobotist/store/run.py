@@ -12,7 +12,12 @@ Tables
   wall time, error) keyed by ``eval_index`` (position in the run's deterministic proposal order).
 - ``batches``: per generation, the proposed candidates and the searcher state right after ``ask``.
 - ``generations``: per generation, the population snapshot and the searcher state after ``tell``.
-- ``llm_records``: every LLM request and response (agent runs).
+- ``llm_records``: every LLM request and response (agent runs) of the run's one timeline.
+- ``llm_marks``: how many LLM records existed when each batch / generation was committed
+  (``batch:G`` / ``gen:G`` → the last record's seq), written in the same transaction.
+- ``llm_abandoned``: records of calls made after the last commit of a run that was then killed; a
+  resume moves them here (:meth:`RunStore.rewind_llm_records`) so that the records replay to
+  exactly the resumed run (the calls still count as spent: they are kept, just not replayed).
 """
 
 from __future__ import annotations
@@ -73,6 +78,17 @@ CREATE TABLE IF NOT EXISTS llm_records (
     generation INTEGER,
     record TEXT NOT NULL,
     created REAL NOT NULL
+);
+CREATE TABLE IF NOT EXISTS llm_marks (
+    point TEXT PRIMARY KEY,
+    last_seq INTEGER NOT NULL
+);
+CREATE TABLE IF NOT EXISTS llm_abandoned (
+    seq INTEGER NOT NULL,
+    generation INTEGER,
+    record TEXT NOT NULL,
+    created REAL NOT NULL,
+    abandoned REAL NOT NULL
 );
 """
 
@@ -296,6 +312,7 @@ class RunStore:
                 "INSERT OR REPLACE INTO batches VALUES (?,?,?,?,?)",
                 (generation, first_eval_index, _dumps(candidates), _dumps(searcher_state), time.time()),
             )
+            self._mark(f"batch:{generation}")
 
     def write_generation(self, generation: int, population: list[dict[str, Any]],
                          searcher_state: dict[str, Any], best_fitness: float | None,
@@ -306,6 +323,7 @@ class RunStore:
                 (generation, _dumps(population), _dumps(searcher_state), best_fitness, _dumps(stats),
                  time.time()),
             )
+            self._mark(f"gen:{generation}")
 
     def last_generation(self) -> dict[str, Any] | None:
         row = self._db.execute(
@@ -381,6 +399,47 @@ class RunStore:
         return int(self._db.execute("SELECT COUNT(*) FROM generations").fetchone()[0])
 
     # ----- LLM records --------------------------------------------------------------------
+    def _mark(self, point: str) -> None:
+        self._db.execute("INSERT OR REPLACE INTO llm_marks VALUES (?, (SELECT COALESCE(MAX(seq), 0) "
+                         "FROM llm_records))", (point,))
+
+    def restore_point(self) -> str | None:
+        """Where a resume restarts: ``batch:G`` (a proposed, unfinished generation), ``gen:G``, or None."""
+        last = self._db.execute("SELECT MAX(generation) FROM generations").fetchone()[0]
+        next_gen = 0 if last is None else int(last) + 1
+        if self._db.execute("SELECT 1 FROM batches WHERE generation=?", (next_gen,)).fetchone():
+            return f"batch:{next_gen}"
+        return None if last is None else f"gen:{last}"
+
+    def rewind_llm_records(self) -> int:
+        """Move the LLM records made after the restore point to ``llm_abandoned``; returns how many.
+
+        A killed run made calls after its last commit (the rest of an ``ask``, or part of a ``tell``);
+        the resumed run makes those calls again.  Keeping both would give one prompt two answers, and
+        a replay would take the killed one.  Stores written before marks existed rewind whole
+        generations only (``gen:G`` points).
+        """
+        point = self.restore_point()
+        with self.transaction():
+            if point is None:
+                last_seq: int | None = 0
+            else:
+                row = self._db.execute("SELECT last_seq FROM llm_marks WHERE point=?", (point,)).fetchone()
+                last_seq = int(row[0]) if row else None
+            if last_seq is None:
+                if not point or not point.startswith("gen:"):
+                    return 0
+                cond, args = "generation > ?", (int(point.split(":")[1]),)
+            else:
+                cond, args = "seq > ?", (last_seq,)
+            self._db.execute(f"INSERT INTO llm_abandoned SELECT seq, generation, record, created, ? "
+                             f"FROM llm_records WHERE {cond}", (time.time(), *args))
+            n = self._db.execute(f"DELETE FROM llm_records WHERE {cond}", args).rowcount
+        return int(n)
+
+    def n_abandoned_llm_records(self) -> int:
+        return int(self._db.execute("SELECT COUNT(*) FROM llm_abandoned").fetchone()[0])
+
     def write_llm_record(self, record: dict[str, Any], generation: int | None = None) -> int:
         with self.transaction():
             cur = self._db.execute(
