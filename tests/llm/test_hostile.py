@@ -137,3 +137,23 @@ def test_every_hostile_shape_through_a_whole_agent_run(tmp_path, monkeypatch):
     total = sum(f.stat().st_size for f in (tmp_path / "run").rglob("*") if f.is_file())
     assert total < 20 * 1024 * 1024  # the 6 MB answer was refused, not stored
     assert all(not _CONTROL.search(json.dumps(r, ensure_ascii=False).replace("\\n", "")) for r in records)
+
+
+def test_llm_timeout_retries_and_deadline_from_the_cli(tmp_path, monkeypatch, caplog):
+    """A hanging endpoint costs what the flags say, visibly, and the settings are kept with the run."""
+    from autorobotist.cli.main import main
+
+    caplog.set_level(logging.WARNING)
+    with FakeOpenAI(default="hang", hang_s=20) as srv:
+        monkeypatch.setenv("OPENAI_BASE_URL", srv.base_url)
+        code = main(["run", "--task", "walker", "--budget", "50", "--method", "auto",
+                     "--llm", "openai:test-model", "--llm-timeout", "0.3", "--llm-retries", "0",
+                     "--llm-deadline", "5", "--protocol", "debug", "--executor", "inline", "--quiet",
+                     "--no-cache", "--out", str(tmp_path / "r")])
+    assert code == 0
+    config = json.loads((tmp_path / "r" / "config.json").read_text())
+    assert config["options"]["llm_options"] == {"timeout_s": 0.3, "max_retries": 0, "call_deadline_s": 5.0}
+    with RunStore.open(tmp_path / "r", readonly=True) as s:
+        records = s.llm_records()
+    assert records and all("timed out after 0.3s" in r["error"] and r["attempts"] == 1 for r in records)
+    assert "UNAVAILABLE" in caplog.text  # after 5 quick failures, not 5 x 180 s

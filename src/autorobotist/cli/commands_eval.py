@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from autorobotist.cli.common import parse_params, print_json
+from autorobotist.cli.common import parse_params, print_json, seconds
 from autorobotist.cli.main import CLIError, command
 
 
@@ -35,7 +35,7 @@ def _configure_evaluate(p: argparse.ArgumentParser) -> None:
     p.add_argument("--body", required=True, metavar="FILE", help="body file: .json, .npz or a text grid")
     add_protocol_args(p)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--timeout", type=float, default=None, help="seconds before the evaluation is abandoned")
+    p.add_argument("--timeout", type=seconds, default=None, help="seconds before the evaluation is abandoned")
     p.add_argument("--inline", action="store_true", help="evaluate in this process (no worker)")
     p.add_argument("--json", action="store_true", help="print a JSON object")
     add_cache_args(p)

@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 from autorobotist.cli.commands_eval import add_cache_args, open_cache
+from autorobotist.cli.common import seconds
 from autorobotist.cli.main import CLIError, command
 
 
@@ -26,7 +27,7 @@ def _configure(p: argparse.ArgumentParser) -> None:
                    help="join a Ray cluster (auto, or host:port / ray://host:10001); default: a local runtime")
     p.add_argument("--parallel-runs", type=int, default=None, metavar="K",
                    help="runs in flight at once (default: enough to keep the workers busy)")
-    p.add_argument("--timeout", type=float, default=None, help="per-evaluation timeout in seconds")
+    p.add_argument("--timeout", type=seconds, default=None, help="per-evaluation timeout in seconds")
     p.add_argument("--heartbeat", type=float, default=60.0, metavar="S",
                    help="seconds between progress lines (0: none)")
     p.add_argument("--quiet", action="store_true", help="no progress lines")

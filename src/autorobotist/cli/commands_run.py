@@ -10,7 +10,7 @@ import sys
 from pathlib import Path
 
 from autorobotist.cli.commands_eval import add_cache_args, add_protocol_args, open_cache
-from autorobotist.cli.common import parse_params, print_json
+from autorobotist.cli.common import parse_params, print_json, seconds
 from autorobotist.cli.main import CLIError, command
 
 
@@ -19,7 +19,7 @@ def _add_exec_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--executor", default="pool", help="executor: pool (default), inline, ray")
     p.add_argument("--ray-address", default=None, metavar="auto|ADDRESS",
                    help="with --executor ray: join this cluster (default: start a local runtime)")
-    p.add_argument("--timeout", type=float, default=None, help="per-evaluation timeout in seconds")
+    p.add_argument("--timeout", type=seconds, default=None, help="per-evaluation timeout in seconds")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     add_cache_args(p)
 
@@ -33,6 +33,34 @@ def _executor(args: argparse.Namespace):
         raise CLIError("--ray-address goes with --executor ray")
     options = {"address": args.ray_address} if args.executor == "ray" else {}
     return make_executor(args.executor, workers=args.workers, timeout_s=args.timeout, **options)
+
+
+def _add_llm_args(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("LLM endpoint (openai backends)")
+    g.add_argument("--llm-timeout", type=seconds, default=None, metavar="S",
+                   help="per-attempt HTTP timeout in seconds (default 60)")
+    g.add_argument("--llm-retries", type=int, default=None, metavar="N",
+                   help="retries of a failed attempt (429/5xx/timeouts; default 4)")
+    g.add_argument("--llm-deadline", type=seconds, default=None, metavar="S",
+                   help="wall-clock limit of one call, retries and waits included (default 180); then GA fallback")
+
+
+def _llm_options(args: argparse.Namespace, base: dict | None = None) -> dict:
+    """``--llm-*`` flags merged over ``base``, checked (exit 2 for NaN, negative or zero values)."""
+    from autorobotist.llm.openai_backend import check_options
+
+    opts = dict(base or {})
+    for flag, name in (("llm_timeout", "timeout_s"), ("llm_retries", "max_retries"),
+                       ("llm_deadline", "call_deadline_s")):
+        value = getattr(args, flag, None)
+        if value is not None:
+            opts[name] = value
+    try:
+        return check_options(opts)
+    except ValueError as exc:
+        raise CLIError(str(exc).replace("openai backend option timeout_s", "--llm-timeout")
+                       .replace("openai backend option max_retries", "--llm-retries")
+                       .replace("openai backend option call_deadline_s", "--llm-deadline")) from exc
 
 
 def _configure_run(p: argparse.ArgumentParser) -> None:
@@ -55,6 +83,7 @@ def _configure_run(p: argparse.ArgumentParser) -> None:
     ref = p.add_mutually_exclusive_group()
     ref.add_argument("--reference", dest="reference", action="store_true", default=None)
     ref.add_argument("--no-reference", dest="reference", action="store_false")
+    _add_llm_args(p)
 
 
 def _agent_options(args: argparse.Namespace) -> dict:
@@ -68,6 +97,9 @@ def _agent_options(args: argparse.Namespace) -> dict:
         opts["import_library"] = args.import_library
     if args.reference is not None:
         opts["reference"] = args.reference
+    llm_opts = _llm_options(args)
+    if llm_opts:
+        opts["llm_options"] = llm_opts
     return opts
 
 
@@ -99,13 +131,23 @@ def cmd_run(args: argparse.Namespace) -> int:
     with executor:
         outcome = start_run(cfg, args.out, executor=executor, cache=open_cache(args), ctx=ctx,
                             progress=not args.quiet)
+    return _exit_code(outcome, ("finished",))
+
+
+def _exit_code(outcome, ok_reasons: tuple[str, ...]) -> int:
+    """0 for a run that ended as asked with at least one successful evaluation, else 1 (with a line why)."""
     print(outcome.summary())
-    return 0 if outcome.reason == "finished" else 1
+    if outcome.evaluations and outcome.best_fitness is None:
+        print(f"autorobotist: error: every one of the {outcome.evaluations} evaluations failed (see "
+              f"`autorobotist export {outcome.path}` for the errors)", file=sys.stderr)
+        return 1
+    return 0 if outcome.reason in ok_reasons else 1
 
 
 def _configure_resume(p: argparse.ArgumentParser) -> None:
     p.add_argument("run", metavar="runs/NAME")
     _add_exec_args(p)
+    _add_llm_args(p)
 
 
 @command("resume", "Continue a stopped or killed run exactly where it stopped.", _configure_resume)
@@ -113,9 +155,12 @@ def cmd_resume(args: argparse.Namespace) -> int:
     from autorobotist.search.runner import RunConfig, RunContext, resume_run
     from autorobotist.store import RunStore
 
-    with RunStore.open(args.run) as store:
+    with RunStore.open(args.run, readonly=True) as store:
         cfg = RunConfig.from_dict(store.config)
     ctx = RunContext()
+    llm_opts = _llm_options(args, cfg.options.get("llm_options"))
+    if llm_opts:  # this resume's endpoint settings (the stored config keeps the run's own)
+        cfg.options["llm_options"] = llm_opts
     if cfg.method == "auto":
         from autorobotist.search.auto import prepare_context
 
@@ -124,8 +169,7 @@ def cmd_resume(args: argparse.Namespace) -> int:
     with executor:
         outcome = resume_run(args.run, executor=executor, cache=open_cache(args), ctx=ctx,
                              progress=not args.quiet)
-    print(outcome.summary())
-    return 0 if outcome.reason in ("finished", "already finished") else 1
+    return _exit_code(outcome, ("finished", "already finished"))
 
 
 def _configure_show(p: argparse.ArgumentParser) -> None:

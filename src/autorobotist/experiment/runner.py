@@ -462,7 +462,10 @@ def _experiment_lock(out: Path) -> Iterator[None]:
 
 
 def llm_specs(plan: list[PlannedRun]) -> dict[str, list[str]]:
-    """LLM backend spec → run keys, for the auto runs of ``plan`` not yet done (default spec filled in)."""
+    """LLM backend spec → run keys, for the auto runs of ``plan`` not yet done (default spec filled in).
+
+    (An experiment's ``llm_options`` — timeouts, retries, deadline — were checked when it was loaded.)
+    """
     from autorobotist.llm.base import default_backend_spec
 
     out: dict[str, list[str]] = {}

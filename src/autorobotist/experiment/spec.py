@@ -391,7 +391,18 @@ def _check_options(v: VariantSpec) -> None:
     elif v.method == "auto":
         from autorobotist.search.auto import AgentConfig
 
-        known = (set(AgentConfig.__dataclass_fields__) - {"size", "pop_size"}) | {"llm", "import_library"}
+        known = (set(AgentConfig.__dataclass_fields__) - {"size", "pop_size"}) | {"llm", "import_library",
+                                                                                  "llm_options"}
+        if "llm_options" in v.options:
+            from autorobotist.llm.openai_backend import check_options
+
+            if not isinstance(v.options["llm_options"], Mapping):
+                raise ExperimentError(f"variant {v.name!r}: llm_options must be a mapping of openai backend "
+                                      f"settings, got {v.options['llm_options']!r}")
+            try:
+                check_options(v.options["llm_options"])
+            except ValueError as exc:
+                raise ExperimentError(f"variant {v.name!r}: {exc}") from exc
     else:  # a plugin searcher: its builder validates
         return
     if v.method == "ga" and v.import_library_from:

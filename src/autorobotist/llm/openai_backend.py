@@ -185,6 +185,17 @@ def _check_config(c: OpenAIConfig) -> None:
         raise LLMConfigError(f"openai backend option max_tokens must be an integer >= 1 or None, got {c.max_tokens!r}")
 
 
+def check_options(options: Mapping[str, Any] | None) -> dict[str, Any]:
+    """``options`` (OpenAIConfig field → value, e.g. from ``--llm-timeout`` or an experiment's
+    ``llm_options``) checked by name, type and range; raises :class:`LLMConfigError` with one line."""
+    opts = dict(options or {})
+    unknown = sorted(set(opts) - _CONFIG_FIELDS)
+    if unknown:
+        raise LLMConfigError(f"unknown openai backend option(s) {unknown}; known: {sorted(_CONFIG_FIELDS)}")
+    _check_config(replace(OpenAIConfig(), **opts))
+    return opts
+
+
 def parse_retry_after(headers: Mapping[str, str] | None, now: float | None = None) -> float | None:
     """Seconds to wait from ``retry-after-ms`` / ``Retry-After`` (seconds or HTTP date), else None."""
     if not headers:

@@ -504,7 +504,9 @@ def prepare_context(cfg: Any, ctx: Any, announce: bool = True, resume_path: str 
     """Choose and build the LLM backend for an ``auto`` run and put it in ``ctx.llm``.
 
     The spec (never a key) is stored in ``cfg.options["llm"]``; the default is ``openai:gpt-5.5`` when
-    OPENAI_API_KEY / OPENAI_BASE_URL is set, else the offline heuristic.
+    OPENAI_API_KEY / OPENAI_BASE_URL is set, else the offline heuristic.  ``cfg.options["llm_options"]``
+    (timeouts, retries, per-call deadline: :class:`autorobotist.llm.OpenAIConfig` fields) configures
+    an openai backend.
     """
     from autorobotist.llm.base import default_backend_spec, make_backend
 
@@ -518,6 +520,8 @@ def prepare_context(cfg: Any, ctx: Any, announce: bool = True, resume_path: str 
                 return s.llm_records()
 
         backend = make_backend(spec, records=load)
+    elif spec.startswith("openai"):
+        backend = make_backend(spec, **dict(cfg.options.get("llm_options") or {}))
     else:
         backend = make_backend(spec)
     ctx.llm = backend

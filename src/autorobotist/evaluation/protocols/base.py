@@ -7,7 +7,10 @@ A protocol is a small object built from a dict of parameters; ``evaluate`` is de
 from __future__ import annotations
 
 import dataclasses
+import math
 import platform
+import types
+import typing
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
@@ -35,6 +38,9 @@ class FitnessProtocol:
 
     @classmethod
     def from_params(cls, params: dict[str, Any] | None = None) -> FitnessProtocol:
+        """Build from ``params``: unknown names, and values that do not fit the field's annotation
+        (wrong type, NaN, infinite), raise a one-line ValueError naming the parameter; ranges are
+        the ``Config``'s own ``__post_init__`` checks."""
         params = dict(params or {})
         known = {f.name for f in dataclasses.fields(cls.Config)}
         unknown = sorted(set(params) - known)
@@ -42,6 +48,11 @@ class FitnessProtocol:
             raise ValueError(
                 f"protocol {cls.name!r} has no parameter(s) {unknown}; known: {sorted(known)}"
             )
+        hints = typing.get_type_hints(cls.Config)
+        for key, value in params.items():
+            problem = _type_problem(value, hints.get(key, Any))
+            if problem:
+                raise ValueError(f"protocol {cls.name!r}: parameter {key} must be {problem}, got {value!r}")
         return cls(cls.Config(**params))
 
     def params(self) -> dict[str, Any]:
@@ -76,6 +87,49 @@ class FitnessProtocol:
         except Exception:  # pragma: no cover - evogym is always installed by setup
             out["evogym"] = "unknown"
         return out
+
+
+def _type_problem(value: Any, tp: Any) -> str | None:
+    """None when ``value`` fits the annotation ``tp``; else what was expected (for a one-line error).
+
+    Numbers must be finite (NaN and infinities are refused), ``bool`` is not a number, a float
+    field takes ints, an int field takes integral floats, tuples/lists take lists of the element type.
+    """
+    if tp is Any:
+        return None
+    origin = typing.get_origin(tp)
+    if origin in (typing.Union, types.UnionType):
+        options = typing.get_args(tp)
+        if value is None and type(None) in options:
+            return None
+        problems = [_type_problem(value, t) for t in options if t is not type(None)]
+        if any(p is None for p in problems):
+            return None
+        return " or ".join(p for p in problems if p) + (" or null" if type(None) in options else "")
+    if origin in (tuple, list):
+        args = [a for a in typing.get_args(tp) if a is not Ellipsis]
+        if not isinstance(value, (list, tuple)):
+            return "a list" + (f" of {_describe(args[0])}" if args else "")
+        for item in value:
+            if args and _type_problem(item, args[0]):
+                return f"a list of {_describe(args[0])}"
+        return None
+    if tp is bool:
+        return None if isinstance(value, bool) else "true or false"
+    if tp is float:
+        ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+        return None if ok else "a finite number"
+    if tp is int:
+        ok = (isinstance(value, int) and not isinstance(value, bool)) or (
+            isinstance(value, float) and math.isfinite(value) and value.is_integer())
+        return None if ok else "an integer"
+    if tp is str:
+        return None if isinstance(value, str) else "a string"
+    return None
+
+
+def _describe(tp: Any) -> str:
+    return {float: "finite numbers", int: "integers", str: "strings", bool: "booleans"}.get(tp, str(tp))
 
 
 PROTOCOLS: dict[str, Callable[[dict[str, Any] | None], FitnessProtocol]] = {}

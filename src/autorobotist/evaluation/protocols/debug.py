@@ -9,12 +9,16 @@ applied to bodies whose hash starts with ``fail_prefix`` ("" = every body).
 from __future__ import annotations
 
 import ctypes
+import math
 import os
 import time
 from dataclasses import dataclass
 
 from autorobotist.design.body import Body
 from autorobotist.evaluation.protocols.base import FitnessProtocol, Outcome, register
+
+#: The failure modes of ``fail`` ("" = none).
+FAILURES = ("", "raise", "segfault", "hang", "exit")
 
 
 @dataclass
@@ -25,6 +29,12 @@ class DebugConfig:
     """Only bodies whose hash starts with this prefix fail ("" = all)."""
     delay_s: float = 0.0
     """Sleep this long per evaluation (to exercise timeouts and progress displays)."""
+
+    def __post_init__(self) -> None:
+        if self.fail not in FAILURES:
+            raise ValueError(f"debug: fail must be one of {list(FAILURES)}, got {self.fail!r}")
+        if not (isinstance(self.delay_s, (int, float)) and math.isfinite(self.delay_s) and self.delay_s >= 0):
+            raise ValueError(f"debug: delay_s must be a finite number >= 0, got {self.delay_s!r}")
 
 
 @register

@@ -142,6 +142,10 @@ def _relative(phases: np.ndarray) -> np.ndarray:
 # ---------------------------------------------------------------------------------------------
 # Config
 # ---------------------------------------------------------------------------------------------
+#: EvoGym's actuator action bounds (every task): ``centre`` must lie within them.
+ACTION_BOUNDS = (0.6, 1.6)
+
+
 @dataclass
 class OpenLoopConfig:
     gaits: tuple[str, ...] = tuple(GAITS)
@@ -200,8 +204,19 @@ class OpenLoopConfig:
             raise ValueError("open-loop: cem_population and cem_elites must be >= 1 when cem_iterations > 0")
         if self.n_final < 1 and self.screen_steps is not None:
             raise ValueError("open-loop: n_final must be >= 1 when screening with screen_steps")
-        if self.amplitude is not None and self.amplitude < 0:
-            raise ValueError(f"open-loop: amplitude must be >= 0, got {self.amplitude}")
+        for name in ("cem_phase_std", "cem_log_freq_std", "centre", "amplitude"):
+            value = getattr(self, name)
+            if value is not None and not (isinstance(value, (int, float)) and math.isfinite(value)):
+                raise ValueError(f"open-loop: {name} must be a finite number, got {value!r}")
+        for name in ("cem_phase_std", "cem_log_freq_std"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"open-loop: {name} must be >= 0, got {getattr(self, name)}")
+        lo, hi = ACTION_BOUNDS
+        if self.centre is not None and not lo <= self.centre <= hi:
+            raise ValueError(f"open-loop: centre must lie within the action bounds [{lo}, {hi}], got {self.centre}")
+        if self.amplitude is not None and not 0 <= self.amplitude <= hi - lo:
+            raise ValueError(f"open-loop: amplitude must be in [0, {hi - lo:g}] (the width of the action "
+                             f"bounds), got {self.amplitude}")
 
 
 # ---------------------------------------------------------------------------------------------

@@ -1,0 +1,83 @@
+"""Wrong numbers are refused with one line and exit 2 (issue 11), and a run where everything failed exits 1."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from autorobotist.cli.main import main
+from autorobotist.evaluation.protocols import make_protocol
+from autorobotist.experiment import ExperimentError, ExperimentSpec
+
+RUN = ["run", "--task", "walker", "--budget", "10", "--pop-size", "5", "--executor", "inline", "--quiet",
+       "--no-cache"]
+
+
+@pytest.mark.parametrize("protocol, param, name", [
+    ("open-loop", "amplitude=NaN", "amplitude"),
+    ("open-loop", "centre=NaN", "centre"),
+    ("open-loop", "centre=Infinity", "centre"),
+    ("open-loop", "centre=5", "centre"),
+    ("open-loop", "amplitude=-1", "amplitude"),
+    ("open-loop", "n_random=-1", "n_random"),
+    ("open-loop", "n_random=2.5", "n_random"),
+    ("open-loop", "episode_steps=abc", "episode_steps"),
+    ("open-loop", "frequencies=[4, NaN]", "frequencies"),
+    ("open-loop", "cem_phase_std=-0.1", "cem_phase_std"),
+    ("debug", "delay_s=NaN", "delay_s"),
+    ("debug", "delay_s=-1", "delay_s"),
+    ("debug", "fail=boom", "fail"),
+    ("ppo-short", "learning_rate=NaN", "learning_rate"),
+    ("ppo-short", "gamma=abc", "gamma"),
+])
+def test_bad_protocol_parameters_exit_2_naming_the_parameter(tmp_path, capsys, protocol, param, name):
+    code = main([*RUN, "--protocol", protocol, "--param", param, "--out", str(tmp_path / "r")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and name in err[0], err
+    assert not (tmp_path / "r").exists()  # refused before anything was created
+
+
+def test_protocol_parameter_types_come_from_the_config_annotations():
+    assert make_protocol("open-loop", {"centre": 1.0, "amplitude": 0.3, "n_random": 2.0}).params()["n_random"] == 2.0
+    assert make_protocol("open-loop", {"screen_steps": None}).params()["screen_steps"] is None
+    with pytest.raises(ValueError, match=r"parameter gaits must be a list of strings, got 'walk'"):
+        make_protocol("open-loop", {"gaits": "walk"})
+    with pytest.raises(ValueError, match=r"parameter delay_s must be a finite number, got True"):
+        make_protocol("debug", {"delay_s": True})
+
+
+@pytest.mark.parametrize("flag, value", [("--timeout", "nan"), ("--timeout", "0"), ("--timeout", "-5"),
+                                         ("--timeout", "inf"), ("--llm-timeout", "nan"), ("--llm-deadline", "0")])
+def test_bad_timeouts_exit_2(tmp_path, capsys, flag, value):
+    with pytest.raises(SystemExit) as exc:
+        main([*RUN, "--protocol", "debug", flag, value, "--out", str(tmp_path / "r")])
+    assert exc.value.code == 2 and "seconds" in capsys.readouterr().err
+
+
+def test_bad_llm_retries_exit_2(tmp_path, capsys):
+    code = main([*RUN, "--protocol", "debug", "--method", "auto", "--llm", "offline", "--llm-retries", "-1",
+                 "--out", str(tmp_path / "r")])
+    assert code == 2 and "--llm-retries must be an integer >= 0" in capsys.readouterr().err
+
+
+def test_a_run_where_every_evaluation_failed_exits_non_zero(tmp_path, capsys):
+    code = main(["run", "--task", "walker", "--budget", "5", "--pop-size", "5", "--executor", "inline", "--quiet",
+                 "--no-cache", "--protocol", "debug", "--param", "fail=raise", "--out", str(tmp_path / "r")])
+    assert code == 1 and "every one of the 5 evaluations failed" in capsys.readouterr().err
+    assert main(["run", "--task", "walker", "--budget", "5", "--pop-size", "5", "--executor", "inline", "--quiet",
+                 "--no-cache", "--protocol", "debug", "--out", str(tmp_path / "ok")]) == 0
+
+
+def test_experiment_llm_options_are_checked():
+    base = {"name": "x", "protocol": "debug", "seeds": 1, "budgets": 10, "tasks": ["Walker-v0"], "sizes": [5]}
+    ok = {"name": "a", "method": "auto", "options": {"llm": "offline", "llm_options": {"timeout_s": 5,
+                                                                                      "call_deadline_s": 20}}}
+    spec = ExperimentSpec.from_dict({**base, "variants": [ok]})
+    assert spec.variant("a").options["llm_options"] == {"timeout_s": 5, "call_deadline_s": 20}
+    for bad, msg in (({"timeout_s": float("nan")}, "timeout_s"), ({"max_retries": -2}, "max_retries"),
+                     ({"timeout": 5}, "unknown openai backend option"), ("fast", "must be a mapping")):
+        v = json.loads(json.dumps(ok))
+        v["options"]["llm_options"] = bad
+        with pytest.raises(ExperimentError, match=msg):
+            ExperimentSpec.from_dict({**base, "variants": [v]})
