@@ -77,3 +77,38 @@ def test_resumed_run_replays_exactly(tmp_path, crash):
     with RunStore.open(tmp_path / "replayed", readonly=True) as s:
         again = s.llm_records()
     assert [r["error_kind"] for r in again] == [r["error_kind"] for r in records]  # no replay misses
+
+
+def test_library_files_follow_the_commit_after_a_crash(tmp_path, monkeypatch):
+    """Killed between a generation's commit and its library write: resume and transfer use the commit."""
+    from autorobotist.search import auto
+    from autorobotist.search.transfer import load_source
+    from autorobotist.skills.library import SkillLibrary
+
+    run = tmp_path / "run"
+    real_write = auto.LibraryObserver.write
+
+    def write_then_die(self, generation, lib):
+        if generation == 2:
+            raise KeyboardInterrupt("killed after the commit of generation 2")
+        real_write(self, generation, lib)
+
+    monkeypatch.setattr(auto.LibraryObserver, "write", write_then_die)
+    cfg = _cfg("offline")
+    with pytest.raises(KeyboardInterrupt):
+        start_run(cfg, run, executor=InlineExecutor(), progress=False, ctx=RunContext(llm=make_backend("offline")))
+    monkeypatch.setattr(auto.LibraryObserver, "write", real_write)
+    with RunStore.open(run, readonly=True) as s:
+        gen, committed = auto.committed_library(s)
+    assert gen == 2 and not (run / "library" / "gen_0002.json").exists()
+    stale = SkillLibrary.load(run / "library.json")
+    assert stale.to_dict() != committed.to_dict()  # library.json is generation 1's
+    # transfer imports the committed library, not the stale file
+    monkeypatch.setattr(SkillLibrary, "load", classmethod(lambda cls, p: pytest.fail("read stale library.json")))
+    lib, _ = load_source(run, "Walker-v0")
+    assert set(lib.skills) == set(committed.skills)
+    monkeypatch.undo()
+    # resume rewrites the missing snapshot and library.json from the commit before going on
+    out = resume_run(run, executor=InlineExecutor(), progress=False, ctx=RunContext(llm=make_backend("offline")))
+    assert out.reason == "finished"
+    assert SkillLibrary.load(run / "library" / "gen_0002.json").to_dict() == committed.to_dict()

@@ -489,7 +489,9 @@ class LibraryObserver(Observer):
         self.dir = Path(run_dir)
 
     def on_generation(self, generation: int, searcher: Searcher, evaluated: list[Evaluated]) -> None:
-        lib: SkillLibrary = searcher.library  # type: ignore[attr-defined]
+        self.write(generation, searcher.library)  # type: ignore[attr-defined]
+
+    def write(self, generation: int, lib: SkillLibrary) -> None:
         snap = self.dir / "library"
         snap.mkdir(parents=True, exist_ok=True)
         text = scrub_text(json_text(lib.to_dict()))
@@ -497,6 +499,21 @@ class LibraryObserver(Observer):
             tmp = path.with_suffix(".json.tmp")
             tmp.write_text(text + "\n")
             tmp.replace(path)
+
+
+def committed_library(store: Any) -> tuple[int, SkillLibrary] | None:
+    """(generation, library) of the run's last committed generation, or None (no generation yet).
+
+    The library is part of each generation's commit (inside the searcher state), so this is right
+    even when a crash came between the commit and the ``library.json`` write.
+    """
+    last = store.last_generation()
+    state = (last or {}).get("searcher_state", {}).get("library")
+    if last is None or state is None:
+        return None
+    lib = SkillLibrary()
+    lib.load_state_dict(state)
+    return int(last["generation"]), lib
 
 
 # ----- wiring ------------------------------------------------------------------------------------
@@ -568,7 +585,11 @@ def _build_auto(cfg: Any, rng: np.random.Generator, ctx: Any) -> Searcher:
                          transfer=transfer)
     if store is not None:
         holder["s"] = agent
-        agent.observers.append(LibraryObserver(store.path))
+        observer = LibraryObserver(store.path)
+        agent.observers.append(observer)
+        committed = committed_library(store)
+        if committed is not None:  # a resume: library.json may be older than the last commit
+            observer.write(*committed)
     return agent
 
 

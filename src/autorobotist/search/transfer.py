@@ -54,13 +54,19 @@ def load_source(src: str | Path, target_task: str, k: int = 5):
     from autorobotist.skills.library import SkillLibrary
     from autorobotist.store.run import RunStore
 
+    from autorobotist.search.auto import committed_library
+
     src = Path(src)
     with RunStore.open(src, readonly=True) as s:
         cfg = s.config
+        committed = committed_library(s) if cfg.get("method") == "auto" else None
     lib_path = src / "library.json"
-    if not lib_path.exists():
+    if committed is not None:  # the library of the last committed generation (library.json may lag a crash)
+        source_lib = committed[1]
+    elif not lib_path.exists():
         raise TransferError(f"{src} has no skill library to import (run it with --method auto first)")
-    source_lib = SkillLibrary.load(lib_path)
+    else:
+        source_lib = SkillLibrary.load(lib_path)
     lib = SkillLibrary(delta_max=source_lib.delta_max)
     add_tasks = [] if cfg.get("task") == target_task else [target_task]
     lib.import_library(source_lib, 0, source={"experiment": src.name, "path": str(src), "grid": cfg.get("size"),
