@@ -63,7 +63,12 @@ def test_registry_and_specs(tmp_path):
     path = tmp_path / "r.jsonl"
     path.write_text(json.dumps({"seq": 0, "operation": "add", "prompt": "p", "text": "{}"}) + "\n")
     assert isinstance(make_backend(f"replay:{path}"), ReplayBackend)
-    assert isinstance(make_backend("replay:runs/x", records=lambda src: []), ReplayBackend)
+    one = [{"seq": 0, "operation": "add", "prompt": "p", "text": "{}"}]
+    assert isinstance(make_backend("replay:runs/x", records=lambda src: one), ReplayBackend)
+    with pytest.raises(LLMConfigError, match="holds no LLM records"):  # issue 11: not a silent GA run
+        make_backend("replay:runs/x", records=lambda src: [])
+    with pytest.raises(LLMConfigError, match="needs a records source"):
+        make_backend("replay:", records=lambda src: one)
     with pytest.raises(LLMConfigError, match="unknown LLM backend 'claude:x'"):
         make_backend("claude:x")
     with pytest.raises(LLMConfigError, match="empty"):

@@ -157,3 +157,16 @@ def test_llm_timeout_retries_and_deadline_from_the_cli(tmp_path, monkeypatch, ca
         records = s.llm_records()
     assert records and all("timed out after 0.3s" in r["error"] and r["attempts"] == 1 for r in records)
     assert "UNAVAILABLE" in caplog.text  # after 5 quick failures, not 5 x 180 s
+
+
+def test_a_backend_that_raises_is_one_failed_call():
+    from autorobotist.llm.base import ERR_BACKEND, LLMBackend
+
+    class Broken(LLMBackend):
+        def _complete(self, req):
+            raise OverflowError(f"int too large; key {CANARY}")
+
+    resp = Broken().complete(LLMRequest("propose", "p", {}))
+    assert resp.error_kind == ERR_BACKEND and "OverflowError" in resp.error and CANARY not in resp.error
+    with pytest.raises(OverflowError):  # an unknown operation is the caller's bug: it raises
+        Broken().complete(LLMRequest("summarise", "p", {}))

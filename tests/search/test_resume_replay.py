@@ -112,3 +112,31 @@ def test_library_files_follow_the_commit_after_a_crash(tmp_path, monkeypatch):
     out = resume_run(run, executor=InlineExecutor(), progress=False, ctx=RunContext(llm=make_backend("offline")))
     assert out.reason == "finished"
     assert SkillLibrary.load(run / "library" / "gen_0002.json").to_dict() == committed.to_dict()
+
+
+def test_replay_sources_jsonl_empty_and_diverging(tmp_path, capsys, caplog):
+    """JSONL replay works; a source without records is refused; a diverging replay says so."""
+    import json
+    import logging
+
+    from autorobotist.cli.main import main
+
+    common = ["run", "--task", "walker", "--budget", "50", "--method", "auto", "--protocol", "debug",
+              "--executor", "inline", "--quiet", "--no-cache"]
+    assert main([*common, "--llm", "offline", "--out", str(tmp_path / "src")]) == 0
+    with RunStore.open(tmp_path / "src", readonly=True) as s:
+        records = s.llm_records()
+    jsonl = tmp_path / "records.jsonl"
+    jsonl.write_text("".join(json.dumps(r) + "\n" for r in records))
+    assert main([*common, "--llm", f"replay:{jsonl}", "--out", str(tmp_path / "from_jsonl")]) == 0
+    assert [e[1:] for e in _evals(tmp_path / "from_jsonl")] == [e[1:] for e in _evals(tmp_path / "src")]
+    ga = ["run", "--task", "walker", "--budget", "10", "--pop-size", "5", "--protocol", "debug",
+          "--executor", "inline", "--quiet", "--no-cache"]
+    assert main([*ga, "--out", str(tmp_path / "ga")]) == 0
+    capsys.readouterr()
+    for source in (tmp_path / "ga", ""):
+        assert main([*common, "--llm", f"replay:{source}", "--out", str(tmp_path / "x")]) == 2
+        assert "holds no LLM records" in capsys.readouterr().err or not source
+    caplog.set_level(logging.WARNING)
+    assert main([*common, "--seed", "5", "--llm", f"replay:{tmp_path / 'src'}", "--out", str(tmp_path / "d")]) == 0
+    assert "no longer the recorded one" in caplog.text

@@ -177,7 +177,8 @@ class LLMBackend(ABC):
         """Answer ``req``; service failures come back as ``error`` set, never as exceptions.
 
         Only :class:`LLMError` / :class:`LLMConfigError` propagate (strict replay, a missing client
-        package); any other exception of the backend becomes a failed call (``error_kind="backend_error"``).
+        package), and errors of requests for an operation not in :data:`OPERATIONS` (a caller's bug);
+        any other exception of the backend becomes a failed call (``error_kind="backend_error"``).
         """
         if not isinstance(req, LLMRequest):
             raise TypeError(f"complete() takes an LLMRequest, got {type(req).__name__}")
@@ -186,6 +187,8 @@ class LLMBackend(ABC):
         except (LLMError, LLMConfigError):
             raise
         except Exception as exc:  # a backend bug or an answer it choked on: one failed call, not a dead run
+            if req.operation not in OPERATIONS:  # a caller's bug, not the service's
+                raise
             from autorobotist.llm.sanitize import safe_server_text
 
             resp = LLMResponse(text="", error=safe_server_text(f"backend failed: {type(exc).__name__}: {exc}", 300),
@@ -242,12 +245,13 @@ def _make_replay(arg: str, **kw: Any) -> LLMBackend:
     from autorobotist.llm.recording import ReplayBackend
 
     records = kw.pop("records", None)
-    if records is None:
+    if records is None or callable(records):
         if not arg:
             raise LLMConfigError("replay needs a records source: 'replay:runs/NAME' or 'replay:FILE.jsonl'")
-        records = arg
-    elif callable(records):
-        records = records(arg)
+        records = records(arg) if callable(records) else arg
+        if not isinstance(records, (str, os.PathLike)) and not list(records):
+            raise LLMConfigError(f"replay source {arg!r} holds no LLM records: nothing to replay (a GA run, or an "
+                                 "agent run stopped before its first LLM call?)")
     return ReplayBackend(records, source=arg or "records", **kw)
 
 

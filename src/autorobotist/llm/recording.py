@@ -9,6 +9,7 @@ order, so a replayed run with the same prompts receives exactly the same texts.
 from __future__ import annotations
 
 import json
+import logging
 import os
 import re
 import threading
@@ -42,6 +43,7 @@ _SECRET_PARAM = re.compile(r"key|secret|token$|authorization|password", re.IGNOR
 _SAFE_PARAMS = {"model", "temperature", "max_tokens", "max_completion_tokens", "top_p", "seed"}
 
 Sink = Callable[[dict[str, Any]], None]
+log = logging.getLogger(__name__)
 
 
 def _scrub(value: str, secrets: Iterable[str]) -> str:
@@ -173,6 +175,18 @@ def load_records(source: str | Path) -> list[dict[str, Any]]:
     return out
 
 
+def load_replay_source(source: str | Path) -> list[dict[str, Any]]:
+    """Records of a replay source: a run folder (its store), a JSONL records file, or a folder holding
+    ``llm_records.jsonl``.  Raises :class:`LLMConfigError` naming the source otherwise."""
+    p = Path(source)
+    if p.is_dir() and (p / "run.sqlite").exists():
+        from autorobotist.store.run import RunStore
+
+        with RunStore.open(p, readonly=True) as s:
+            return s.llm_records()
+    return load_records(p)
+
+
 class ReplayBackend(LLMBackend):
     """Answers from recorded responses: one queue per (operation, prompt sha256), in ``seq`` order.
 
@@ -195,6 +209,8 @@ class ReplayBackend(LLMBackend):
         if isinstance(records, (str, Path)):
             source = source or str(records)
             records = load_records(records)
+            if not records:
+                raise LLMConfigError(f"{source} holds no LLM records: nothing to replay")
         recs = [dict(r) for r in records]
         for i, r in enumerate(recs):
             if "operation" not in r or not ("prompt_sha256" in r or "prompt" in r):
@@ -207,6 +223,8 @@ class ReplayBackend(LLMBackend):
             sha = r.get("prompt_sha256") or sha256_text(str(r["prompt"]))
             self._queues.setdefault((str(r["operation"]), sha), deque()).append(r)
         self._n_records = len(recs)
+        self.misses = 0
+        """Requests that found no recorded answer (a diverging replay)."""
         self._consumed: dict[str, int] = {}
         self._lock = threading.Lock()
         flags = [bool(r.get("is_language_model", True)) for r in recs]
@@ -240,6 +258,12 @@ class ReplayBackend(LLMBackend):
             msg = f"no recorded response for operation {req.operation} (prompt sha256 {sha[:16]}...) in {self.source}"
             if self.strict:
                 raise LLMReplayMiss(msg)
+            with self._lock:
+                self.misses += 1
+                first = self.misses == 1
+            if first:
+                log.warning("replay of %s: %s; this run is no longer the recorded one (missing answers fall back "
+                            "to GA mutation)", self.source, msg)
             return LLMResponse(text="", error=msg, error_kind=ERR_REPLAY_MISS, latency_s=time.perf_counter() - t0)
         return LLMResponse(
             text=str(rec.get("text") or ""),

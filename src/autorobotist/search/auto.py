@@ -530,13 +530,9 @@ def prepare_context(cfg: Any, ctx: Any, announce: bool = True, resume_path: str 
     spec = cfg.options.get("llm") or default_backend_spec()
     cfg.options["llm"] = spec
     if spec.startswith("replay:"):
-        from autorobotist.store.run import RunStore
+        from autorobotist.llm.recording import load_replay_source
 
-        def load(arg: str) -> list[dict[str, Any]]:
-            with RunStore.open(arg, readonly=True) as s:
-                return s.llm_records()
-
-        backend = make_backend(spec, records=load)
+        backend = make_backend(spec, records=load_replay_source)
     elif spec.startswith("openai"):
         backend = make_backend(spec, **dict(cfg.options.get("llm_options") or {}))
     else:
