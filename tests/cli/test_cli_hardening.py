@@ -81,3 +81,38 @@ def test_experiment_llm_options_are_checked():
         v["options"]["llm_options"] = bad
         with pytest.raises(ExperimentError, match=msg):
             ExperimentSpec.from_dict({**base, "variants": [v]})
+
+
+def test_a_corrupt_cache_is_named_and_the_run_goes_on_without_it(tmp_path, capsys):
+    bad = tmp_path / "cache.sqlite"
+    bad.write_bytes(b"this is not a database" * 100)
+    code = main(["run", "--task", "walker", "--budget", "10", "--pop-size", "5", "--executor", "inline", "--quiet",
+                 "--protocol", "debug", "--cache", str(bad), "--out", str(tmp_path / "r")])
+    err = capsys.readouterr().err
+    assert code == 0 and str(bad) in err and "running without a cache" in err
+
+
+def test_a_cache_failing_mid_run_is_switched_off_with_one_warning(tmp_path, capsys):
+    import sqlite3
+
+    from autorobotist.evaluation import EvalCache, InlineExecutor
+    from autorobotist.search.runner import RunConfig, start_run
+
+    class FullDisk:
+        def execute(self, *a):
+            raise sqlite3.OperationalError("database or disk is full")
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc):
+            return False
+
+    cache = EvalCache(tmp_path / "c.sqlite")
+    cache._db = FullDisk()
+    p = make_protocol("debug")
+    out = start_run(RunConfig("Walker-v0", 5, "ga", 10, "debug", p.params(), 0, pop_size=5), tmp_path / "r",
+                    executor=InlineExecutor(), cache=cache, progress=False)
+    err = capsys.readouterr().err
+    assert out.reason == "finished" and out.evaluations == 10
+    assert err.count("disk is full") == 1 and str(tmp_path / "c.sqlite") in err

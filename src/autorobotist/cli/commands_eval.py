@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 
 from autorobotist.cli.common import parse_params, print_json, seconds
 from autorobotist.cli.main import CLIError, command
@@ -23,10 +24,15 @@ def add_cache_args(p: argparse.ArgumentParser) -> None:
 
 def open_cache(args: argparse.Namespace):
     from autorobotist.evaluation import EvalCache, default_cache_path
+    from autorobotist.evaluation.cache import CacheError
 
     if getattr(args, "no_cache", False):
         return None
-    return EvalCache(args.cache or default_cache_path())
+    try:
+        return EvalCache(args.cache or default_cache_path())
+    except CacheError as exc:  # the cache only saves time: run without it, loudly
+        print(f"WARNING: {exc}; running without a cache", file=sys.stderr)
+        return None
 
 
 def _configure_evaluate(p: argparse.ArgumentParser) -> None:

@@ -2,12 +2,18 @@
 
 The key is :attr:`EvalJob.key` = hash of (body hash, task, size, protocol, protocol params, seed).
 Only successful evaluations are stored.  Hits come back as results with ``cached=True``.
+
+A cache that cannot be opened raises :class:`CacheError` naming it (the CLI then warns and runs
+without one); one that fails later (corrupted, unwritable, disk full) prints one warning naming it
+and is switched off for the rest of the process: the cache only ever saves time, so a run never
+stops for it.
 """
 
 from __future__ import annotations
 
 import json
 import sqlite3
+import sys
 import threading
 import time
 from pathlib import Path
@@ -31,46 +37,73 @@ CREATE TABLE IF NOT EXISTS evaluations (
 """
 
 
+class CacheError(ValueError):
+    """The evaluation cache file cannot be used (the message names it)."""
+
+
 class EvalCache:
     """SQLite-backed cache; safe to share between processes (WAL, short transactions)."""
 
     def __init__(self, path: str | Path):
         self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
         self._lock = threading.Lock()
-        self._db = sqlite3.connect(str(self.path), timeout=30, check_same_thread=False)
-        self._db.execute("PRAGMA journal_mode=WAL")
-        self._db.execute("PRAGMA synchronous=NORMAL")
-        self._db.executescript(_SCHEMA)
         self.hits = 0
         self.misses = 0
+        self.broken: str | None = None
+        """Why the cache was switched off mid-run (None while it works)."""
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._db = sqlite3.connect(str(self.path), timeout=30, check_same_thread=False)
+            self._db.execute("PRAGMA journal_mode=WAL")
+            self._db.execute("PRAGMA synchronous=NORMAL")
+            self._db.executescript(_SCHEMA)
+        except (sqlite3.Error, OSError) as exc:
+            raise CacheError(f"evaluation cache {self.path} cannot be used ({type(exc).__name__}: {exc}); "
+                             "move it away, pass --cache PATH or --no-cache") from exc
+
+    def _fail(self, exc: BaseException) -> None:
+        if self.broken is None:
+            self.broken = f"{type(exc).__name__}: {exc}"
+            print(f"WARNING: evaluation cache {self.path} failed ({self.broken}); continuing without the cache",
+                  file=sys.stderr)
 
     def get(self, job: EvalJob) -> EvalResult | None:
-        with self._lock:
-            row = self._db.execute(
-                "SELECT fitness, wall_s, details FROM evaluations WHERE key = ?", (job.key,)
-            ).fetchone()
+        if self.broken is not None:
+            self.misses += 1
+            return None
+        try:
+            with self._lock:
+                row = self._db.execute(
+                    "SELECT fitness, wall_s, details FROM evaluations WHERE key = ?", (job.key,)
+                ).fetchone()
+            details = json.loads(row[2]) if row is not None else None
+        except (sqlite3.Error, OSError, ValueError) as exc:
+            self._fail(exc)
+            row = None
         if row is None:
             self.misses += 1
             return None
         self.hits += 1
-        details = json.loads(row[2])
+        details = dict(details or {})
         details["cached_wall_s"] = row[1]
         return EvalResult(job, float(row[0]), None, 0.0, cached=True, details=details)
 
     def put(self, result: EvalResult) -> None:
-        if not result.ok:
+        if not result.ok or self.broken is not None:
             return
         job = result.job
-        with self._lock, self._db:
-            self._db.execute(
-                "INSERT OR REPLACE INTO evaluations VALUES (?,?,?,?,?,?,?,?,?,?,?)",
-                (
-                    job.key, job.body.hash, job.task, job.size, job.protocol,
-                    canonical_json(job.protocol_params), job.seed, float(result.fitness or 0.0),
-                    result.wall_s, canonical_json(result.details), time.time(),
-                ),
-            )
+        try:
+            with self._lock, self._db:
+                self._db.execute(
+                    "INSERT OR REPLACE INTO evaluations VALUES (?,?,?,?,?,?,?,?,?,?,?)",
+                    (
+                        job.key, job.body.hash, job.task, job.size, job.protocol,
+                        canonical_json(job.protocol_params), job.seed, float(result.fitness or 0.0),
+                        result.wall_s, canonical_json(result.details), time.time(),
+                    ),
+                )
+        except (sqlite3.Error, OSError) as exc:
+            self._fail(exc)
 
     def __len__(self) -> int:
         with self._lock:

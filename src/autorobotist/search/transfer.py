@@ -50,11 +50,9 @@ def source_elites(src: str | Path, k: int = 5) -> list[dict[str, Any]]:
 
 def load_source(src: str | Path, target_task: str, k: int = 5):
     """(imported library, Transfer context) for a target run importing from run ``src``."""
-    from autorobotist.search.auto import Transfer
+    from autorobotist.search.auto import Transfer, committed_library
     from autorobotist.skills.library import SkillLibrary
     from autorobotist.store.run import RunStore
-
-    from autorobotist.search.auto import committed_library
 
     src = Path(src)
     with RunStore.open(src, readonly=True) as s:
