@@ -116,3 +116,22 @@ def test_a_cache_failing_mid_run_is_switched_off_with_one_warning(tmp_path, caps
     err = capsys.readouterr().err
     assert out.reason == "finished" and out.evaluations == 10
     assert err.count("disk is full") == 1 and str(tmp_path / "c.sqlite") in err
+
+
+def test_a_huge_experiment_needs_yes(tmp_path, capsys):
+    cfg = tmp_path / "big.yaml"
+    cfg.write_text("name: big\nprotocol: paper\nseeds: 10\nbudgets: 1000\ntasks: [Walker]\n"
+                   "variants: [{name: ga, method: ga}]\ntable: none\n")
+    assert main(["experiment", str(cfg), "--out", str(tmp_path / "big"), "--executor", "inline"]) == 2
+    err = capsys.readouterr().err
+    assert "core-hours still to do" in err and "--yes" in err and not (tmp_path / "big").exists()
+
+
+@pytest.mark.parametrize("extra, msg", [(["--steps", "100000000"], "--steps must be in 1..10,000"),
+                                        (["--fps", "nan"], "--fps must be a finite number"),
+                                        (["--rank", "0"], "--rank must be >= 1")])
+def test_rollout_bounds(tmp_path, capsys, extra, msg):
+    assert main([*RUN, "--protocol", "debug", "--out", str(tmp_path / "r")]) == 0
+    capsys.readouterr()
+    assert main(["rollout", str(tmp_path / "r"), "-o", str(tmp_path / "x.gif"), *extra]) == 2
+    assert msg in capsys.readouterr().err and not (tmp_path / "x.gif").exists()

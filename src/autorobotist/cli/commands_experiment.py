@@ -10,6 +10,9 @@ from autorobotist.cli.commands_eval import add_cache_args, open_cache
 from autorobotist.cli.common import seconds
 from autorobotist.cli.main import CLIError, command
 
+#: Above this many estimated core-hours still to do, an experiment starts only with --yes.
+CONFIRM_CORE_HOURS = 100.0
+
 
 def _configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("config", metavar="CONFIG.yaml",
@@ -31,6 +34,8 @@ def _configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--heartbeat", type=float, default=60.0, metavar="S",
                    help="seconds between progress lines (0: none)")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.add_argument("--yes", action="store_true",
+                   help=f"start even when the estimate is over {CONFIRM_CORE_HOURS:g} core-hours still to do")
     add_cache_args(p)
 
 
@@ -64,6 +69,13 @@ def cmd_experiment(args: argparse.Namespace) -> int:
             print(table.markdown())
         print("wrote " + ", ".join(str(p) for p in written))
         return 0
+    if not args.yes:
+        from autorobotist.experiment.runner import estimate
+
+        todo_h = estimate(spec, plan_experiment(spec, out)).core_s_todo / 3600
+        if todo_h > CONFIRM_CORE_HOURS:
+            raise CLIError(f"{spec.name} is estimated at {todo_h:,.0f} core-hours still to do (over "
+                           f"{CONFIRM_CORE_HOURS:g}): see `--dry-run` for the breakdown, and pass --yes to start it")
     log = None if args.quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
     outcome = run_experiment(spec, out, executor=args.executor, workers=args.workers, ray_address=args.ray_address,
                              parallel_runs=args.parallel_runs, timeout_s=args.timeout, cache=open_cache(args),

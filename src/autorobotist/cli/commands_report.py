@@ -3,9 +3,13 @@
 from __future__ import annotations
 
 import argparse
+import math
 from pathlib import Path
 
 from autorobotist.cli.main import CLIError, command
+
+#: Longest rollout rendered (10x the longest EvoGym episode): memory grows with every frame.
+MAX_ROLLOUT_STEPS = 10_000
 
 
 def _configure_report(p: argparse.ArgumentParser) -> None:
@@ -26,8 +30,8 @@ def cmd_report(args: argparse.Namespace) -> int:
     path = Path(args.path)
     if not path.exists():
         raise CLIError(f"{path} does not exist")
-    if args.rollout_steps is not None and args.rollout_steps < 1:
-        raise CLIError(f"--rollout-steps must be >= 1, got {args.rollout_steps}")
+    if args.rollout_steps is not None and not 1 <= args.rollout_steps <= MAX_ROLLOUT_STEPS:
+        raise CLIError(f"--rollout-steps must be in 1..{MAX_ROLLOUT_STEPS:,}, got {args.rollout_steps}")
     out = Path(args.output) if args.output else path / "report"
     index = write_report([path], out, baseline=args.baseline, rollouts=args.rollouts,
                          rollout_steps=args.rollout_steps, progress=args.rollouts)
@@ -48,10 +52,13 @@ def _configure_rollout(p: argparse.ArgumentParser) -> None:
 def cmd_rollout(args: argparse.Namespace) -> int:
     from autorobotist.report.html import rollout_run
 
-    if args.steps is not None and args.steps < 1:
-        raise CLIError(f"--steps must be >= 1, got {args.steps}")
-    if args.fps <= 0:
-        raise CLIError(f"--fps must be > 0, got {args.fps}")
+    if args.steps is not None and not 1 <= args.steps <= MAX_ROLLOUT_STEPS:
+        raise CLIError(f"--steps must be in 1..{MAX_ROLLOUT_STEPS:,} (every step is a GIF frame kept in memory), "
+                       f"got {args.steps}")
+    if args.rank < 1:
+        raise CLIError(f"--rank must be >= 1, got {args.rank}")
+    if not (math.isfinite(args.fps) and args.fps > 0):
+        raise CLIError(f"--fps must be a finite number > 0, got {args.fps}")
     if not Path(args.run, "run.sqlite").exists():
         raise CLIError(f"{args.run} is not a run folder (no run.sqlite)")
     res, rec = rollout_run(args.run, args.rank, args.output, steps=args.steps, fps=args.fps, progress=not args.quiet)
