@@ -135,3 +135,57 @@ def test_rollout_bounds(tmp_path, capsys, extra, msg):
     capsys.readouterr()
     assert main(["rollout", str(tmp_path / "r"), "-o", str(tmp_path / "x.gif"), *extra]) == 2
     assert msg in capsys.readouterr().err and not (tmp_path / "x.gif").exists()
+
+
+def _children(pid: int) -> list[int]:
+    import pathlib
+
+    out = []
+    for stat in pathlib.Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid:
+            out.append(int(stat.parent.name))
+    return out
+
+
+@pytest.mark.skipif(not __import__("sys").platform.startswith("linux"), reason="reads /proc")
+@pytest.mark.parametrize("sig", ["SIGTERM", "SIGINT"])
+def test_signals_stop_the_run_cleanly_without_orphans_or_tracebacks(tmp_path, sig):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from autorobotist.store import RunStore, lock_holder
+
+    out = tmp_path / "r"
+    proc = subprocess.Popen([sys.executable, "-m", "autorobotist", "run", "--task", "walker", "--budget", "40",
+                             "--pop-size", "10", "--protocol", "debug", "--param", "delay_s=0.5", "--workers", "2",
+                             "--quiet", "--no-cache", "--out", str(out)], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        deadline = time.time() + 60
+        workers: list[int] = []
+        while time.time() < deadline and (len(workers) < 2 or lock_holder(out) != proc.pid):
+            time.sleep(0.1)
+            workers = [c for c in _children(proc.pid) if c != proc.pid]
+        time.sleep(1.0)
+        if sig == "SIGTERM":
+            proc.send_signal(signal.SIGTERM)  # the main process only
+        else:
+            os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C reaches the whole process group
+        _, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == (143 if sig == "SIGTERM" else 130)
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1, err
+    time.sleep(0.5)
+    alive = [w for w in workers if os.path.exists(f"/proc/{w}") and "Z" not in open(f"/proc/{w}/stat").read().split()[2]]
+    assert alive == []  # no orphan worker computing on
+    with RunStore.open(out, readonly=True) as s:
+        assert s.status == "interrupted"

@@ -7,7 +7,9 @@ never a traceback.  Set ``AUTOROBOTIST_DEBUG=1`` to see tracebacks.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
+import signal
 import sys
 from collections.abc import Callable
 
@@ -63,11 +65,35 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "_handler", None):
         parser.print_help()
         return 2
+    terminated: list[int] = []
+
+    def _terminate(signum: int, frame: object) -> None:  # SIGTERM: stop like Ctrl-C (workers closed, run "stopped")
+        terminated.append(signum)
+        raise KeyboardInterrupt
+
+    previous = None
+    with contextlib.suppress(ValueError):  # not the main thread (embedded use): leave signals alone
+        previous = signal.signal(signal.SIGTERM, _terminate)
+    try:
+        return _dispatch(args, terminated)
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _one_line(msg: object, limit: int = 2000) -> str:
+    """An error message fit for a terminal: no control characters or secrets, at most ``limit`` characters."""
+    from autorobotist.llm.sanitize import clip, scrub, strip_control
+
+    return clip(strip_control(scrub(str(msg))).replace("\n", " "), limit)
+
+
+def _dispatch(args: argparse.Namespace, terminated: list[int]) -> int:
     try:
         return int(args._handler(args) or 0)
     except KeyboardInterrupt:
-        print("autorobotist: interrupted", file=sys.stderr)
-        return 130
+        print("autorobotist: terminated" if terminated else "autorobotist: interrupted", file=sys.stderr)
+        return 143 if terminated else 130
     except BrokenPipeError:  # output piped into e.g. `head`
         sys.stderr.close()
         return 0
@@ -76,9 +102,9 @@ def main(argv: list[str] | None = None) -> int:
             raise
         if isinstance(exc, (CLIError, ValueError, KeyError, FileNotFoundError, FileExistsError)):
             msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
-            print(f"autorobotist: error: {msg}", file=sys.stderr)
+            print(f"autorobotist: error: {_one_line(msg)}", file=sys.stderr)
             return 2
-        print(f"autorobotist: internal error: {type(exc).__name__}: {exc} "
+        print(f"autorobotist: internal error: {type(exc).__name__}: {_one_line(exc)} "
               "(set AUTOROBOTIST_DEBUG=1 for a traceback)", file=sys.stderr)
         return 1
 

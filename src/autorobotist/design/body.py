@@ -31,6 +31,8 @@ BODY_VOXELS = (Voxel.EMPTY, Voxel.RIGID, Voxel.SOFT, Voxel.H_ACT, Voxel.V_ACT)
 ACTUATORS = (Voxel.H_ACT, Voxel.V_ACT)
 _GLYPHS = {0: ".", 1: "R", 2: "S", 3: "H", 4: "V", 5: "F"}
 _FROM_GLYPH = {g: v for v, g in _GLYPHS.items()}
+#: Largest body file read (a 100x100 grid as JSON is ~30 kB).
+MAX_BODY_FILE_BYTES = 1_000_000
 
 
 class BodyFormatError(ValueError):
@@ -151,7 +153,7 @@ class Body:
         for r in rows:
             for v in r:
                 if isinstance(v, bool) or not isinstance(v, (int, float)):
-                    raise BodyFormatError(f"body entries must be integers, got {v!r}")
+                    raise BodyFormatError(f"body entries must be integers, got a {type(v).__name__}")
         return cls(np.array(rows))
 
     @classmethod
@@ -161,14 +163,16 @@ class Body:
         if not lines:
             raise BodyFormatError("empty body text")
         rows: list[list[int]] = []
-        for ln in lines:
+        for i, ln in enumerate(lines, 1):
             if all(ch in _FROM_GLYPH for ch in ln):
                 rows.append([_FROM_GLYPH[ch] for ch in ln])
             else:
                 try:
                     rows.append([int(tok) for tok in ln.replace(",", " ").split()])
                 except ValueError as exc:
-                    raise BodyFormatError(f"cannot parse body row {ln!r}: use glyphs .RSHV or integers") from exc
+                    # the row itself is not echoed: a wrong file (an .env, a key file) must not reach the terminal
+                    raise BodyFormatError(f"cannot parse body row {i} ({len(ln)} characters): use glyphs .RSHV "
+                                          "or integers") from exc
         return cls.from_list(rows)
 
     @classmethod
@@ -210,9 +214,17 @@ class Body:
         p = Path(path)
         if not p.exists():
             raise BodyFormatError(f"{p}: no such file")
+        if not p.is_file():  # a folder, a named pipe, /dev/zero: reading would fail or never end
+            raise BodyFormatError(f"{p}: not a regular file")
+        size = p.stat().st_size
+        if size > MAX_BODY_FILE_BYTES:
+            raise BodyFormatError(f"{p}: {size:,} bytes is too large for a body file (limit {MAX_BODY_FILE_BYTES:,})")
         if p.suffix == ".npz":
             return cls.load_npz(p)
-        text = p.read_text()
+        try:
+            text = p.read_text(encoding="utf-8")
+        except UnicodeDecodeError:
+            raise BodyFormatError(f"{p}: not a text body file (not UTF-8); use .json, .npz or a text grid") from None
         if p.suffix == ".json":
             return cls.from_json(text)
         return cls.from_text(text)

@@ -93,7 +93,16 @@ class PoolExecutor(Executor):
     def _spawn(self) -> _Worker:
         parent, child = self._ctx.Pipe()
         proc = self._ctx.Process(target=worker_main, args=(child,), daemon=True)
-        proc.start()
+        # the child starts with Ctrl-C ignored (inherited), so even its start-up prints no traceback:
+        # the parent stops the pool
+        previous = None
+        with contextlib.suppress(ValueError):  # not the main thread
+            previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+        try:
+            proc.start()
+        finally:
+            if previous is not None:
+                signal.signal(signal.SIGINT, previous)
         child.close()
         return _Worker(proc, parent)
 

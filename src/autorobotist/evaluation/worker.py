@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import io
 import os
+import signal
 import sys
 import time
 import traceback
@@ -92,8 +93,23 @@ def prepare_worker() -> None:
         os.close(devnull)
 
 
+def _tie_to_parent() -> None:
+    """Ignore Ctrl-C (the parent stops the pool; no worker tracebacks) and, on Linux, die with the parent
+    (a parent killed by SIGTERM or SIGKILL leaves no orphan computing)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if sys.platform.startswith("linux"):
+        with contextlib.suppress(Exception):
+            import ctypes
+
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+            if os.getppid() == 1:  # the parent died before the call
+                os._exit(1)
+
+
 def worker_main(conn) -> None:  # pragma: no cover - runs in a child process
     """Loop of a pool worker: receive jobs over ``conn``, send results back, exit on None."""
+    _tie_to_parent()
     prepare_worker()
     while True:
         try:

@@ -990,6 +990,12 @@ def write_report(runs: Sequence[str | Path] | str | Path, out_dir: str | Path, b
         baselines = {i for i, r in enumerate(data) if r.method == "ga"}
 
     out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise ReportError(f"{out} exists and is not a folder: choose another -o")
+    if out.is_dir() and not (out / MARKER).exists() and any(out.iterdir()):
+        names = sorted(p.name for p in out.iterdir())
+        raise ReportError(f"{out} holds files no report wrote ({', '.join(names[:5])}"
+                          f"{', ...' if len(names) > 5 else ''}): choose another -o (a report never overwrites them)")
     if (out / MARKER).exists():  # a report written before: drop its images and pages
         if (out / "img").is_dir():
             shutil.rmtree(out / "img")

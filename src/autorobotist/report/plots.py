@@ -105,6 +105,8 @@ def _draw(
     ax.grid(True, alpha=0.3)
     ax.legend(loc="lower right", fontsize="small")
     path = Path(path)
+    if not path.suffix:  # matplotlib would write PATH.png: name the file it writes
+        path = path.with_suffix(".png")
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=dpi)
     return path

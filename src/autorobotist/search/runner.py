@@ -149,7 +149,11 @@ def _run(store: RunStore, cfg: RunConfig, executor: Executor, cache: EvalCache |
                                       label=f"{cfg.method} {cfg.task} {cfg.size}x{cfg.size}", enabled=progress))
     store.set_meta("status", "running")
     loop = SearchLoop(searcher, settings, executor, cache, observers)
-    reason = loop.run(pending)
+    try:
+        reason = loop.run(pending)
+    except KeyboardInterrupt:  # Ctrl-C or SIGTERM: nothing computed is lost, `resume` continues
+        store.set_meta("status", "interrupted")
+        raise
     best = store.best()
     return RunOutcome(store.path, "finished" if reason == "budget" else reason, store.n_evaluations(),
                       cfg.budget, best.fitness if best else None, best.eval_index if best else None,
