@@ -151,6 +151,17 @@ def _children(pid: int) -> list[int]:
     return out
 
 
+def _running(pid: int) -> bool:
+    """Whether ``pid`` exists and is not a zombie."""
+    import pathlib
+
+    try:
+        state = pathlib.Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (OSError, IndexError):
+        return False
+    return state != "Z"
+
+
 @pytest.mark.skipif(not __import__("sys").platform.startswith("linux"), reason="reads /proc")
 @pytest.mark.parametrize("sig", ["SIGTERM", "SIGINT"])
 def test_signals_stop_the_run_cleanly_without_orphans_or_tracebacks(tmp_path, sig):
@@ -185,7 +196,7 @@ def test_signals_stop_the_run_cleanly_without_orphans_or_tracebacks(tmp_path, si
     assert proc.returncode == (143 if sig == "SIGTERM" else 130)
     assert "Traceback" not in err and len(err.strip().splitlines()) == 1, err
     time.sleep(0.5)
-    alive = [w for w in workers if os.path.exists(f"/proc/{w}") and "Z" not in open(f"/proc/{w}/stat").read().split()[2]]
+    alive = [w for w in workers if _running(w)]
     assert alive == []  # no orphan worker computing on
     with RunStore.open(out, readonly=True) as s:
         assert s.status == "interrupted"
