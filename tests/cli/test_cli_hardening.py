@@ -200,3 +200,44 @@ def test_signals_stop_the_run_cleanly_without_orphans_or_tracebacks(tmp_path, si
     assert alive == []  # no orphan worker computing on
     with RunStore.open(out, readonly=True) as s:
         assert s.status == "interrupted"
+
+
+@pytest.mark.parametrize("kind", ["env", "fifo", "devzero", "binary", "huge", "folder"])
+def test_bad_body_files_are_refused_without_echo_or_hang(tmp_path, capsys, kind):
+    import os
+
+    secret = "sk-live-SECRETSECRET123"
+    path = tmp_path / "body"
+    if kind == "env":
+        path = tmp_path / ".env"
+        path.write_text(f"OPENAI_API_KEY={secret}\nDB_PASSWORD=hunter2hunter2\n")
+    elif kind == "fifo":
+        os.mkfifo(path)
+    elif kind == "devzero":
+        path = "/dev/zero"
+    elif kind == "binary":
+        path.write_bytes(bytes(range(256)) * 4)
+    elif kind == "huge":
+        path.write_text("H" * 2_000_000)
+    else:
+        path.mkdir()
+    code = main(["evaluate", "--task", "walker", "--body", str(path), "--protocol", "debug", "--inline"])
+    err = capsys.readouterr().err
+    assert code == 2 and len(err.strip().splitlines()) == 1
+    assert secret not in err and "hunter2" not in err and len(err) < 400
+
+
+def test_curve_names_the_file_it_wrote_and_report_keeps_user_files(tmp_path, capsys):
+    assert main([*RUN, "--protocol", "debug", "--out", str(tmp_path / "r")]) == 0
+    capsys.readouterr()
+    assert main(["curve", str(tmp_path / "r"), "-o", str(tmp_path / "plot")]) == 0
+    said = capsys.readouterr().out.strip().removeprefix("wrote ")
+    assert said == str(tmp_path / "plot.png") and (tmp_path / "plot.png").is_file()
+    site = tmp_path / "site"
+    site.mkdir()
+    (site / "index.html").write_text("<p>my page</p>")
+    assert main(["report", str(tmp_path / "r"), "-o", str(site)]) == 2
+    assert "holds files no report wrote" in capsys.readouterr().err
+    assert (site / "index.html").read_text() == "<p>my page</p>"
+    assert main(["report", str(tmp_path / "r"), "-o", str(tmp_path / "rep")]) == 0
+    assert main(["report", str(tmp_path / "r"), "-o", str(tmp_path / "rep")]) == 0  # its own: rewritten
