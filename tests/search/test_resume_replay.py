@@ -37,9 +37,9 @@ class Moody(LLMBackend):
         return self.inner.complete(req)
 
 
-def _cfg(llm_spec: str = "openai:moody") -> RunConfig:
+def _cfg(llm_spec: str = "openai:moody", budget: int = 100) -> RunConfig:
     p = make_protocol("debug")
-    return RunConfig("Walker-v0", 5, "auto", 100, "debug", p.params(), 3, options={"llm": llm_spec})
+    return RunConfig("Walker-v0", 5, "auto", budget, "debug", p.params(), 3, options={"llm": llm_spec})
 
 
 def _evals(path):
@@ -140,3 +140,30 @@ def test_replay_sources_jsonl_empty_and_diverging(tmp_path, capsys, caplog):
     caplog.set_level(logging.WARNING)
     assert main([*common, "--seed", "5", "--llm", f"replay:{tmp_path / 'src'}", "--out", str(tmp_path / "d")]) == 0
     assert "no longer the recorded one" in caplog.text
+
+
+def test_a_wholly_failed_generation_0_can_be_retried(tmp_path):
+    """Every evaluation of generation 0 failed for an environmental reason: resume --retry-failed redoes it."""
+    from autorobotist.evaluation import EvalResult
+    from autorobotist.evaluation.engine import Executor
+
+    class BrokenInstall(Executor):
+        name = "broken"
+
+        def run(self, jobs):
+            for i, job in enumerate(jobs):
+                yield i, EvalResult(job, None, "worker died: ImportError: libGL.so.1", 0.0)
+
+    run = tmp_path / "run"
+    cfg = _cfg("offline", budget=50)
+    out = start_run(cfg, run, executor=BrokenInstall(), progress=False, ctx=RunContext(llm=make_backend("offline")))
+    assert out.reason.startswith("exhausted") and out.best_fitness is None and out.evaluations == 25
+    again = resume_run(run, executor=InlineExecutor(), progress=False, ctx=RunContext(llm=make_backend("offline")))
+    assert again.reason.startswith("exhausted")  # a plain resume cannot get past it
+    fixed = resume_run(run, executor=InlineExecutor(), progress=False, ctx=RunContext(llm=make_backend("offline")),
+                       retry_failed=True)
+    assert fixed.reason == "finished" and fixed.evaluations == 50 and fixed.best_fitness is not None
+    ref = start_run(cfg, tmp_path / "ref", executor=InlineExecutor(), progress=False,
+                    ctx=RunContext(llm=make_backend("offline")))
+    assert ref.best_fitness == fixed.best_fitness
+    assert [e[1:] for e in _evals(run)] == [e[1:] for e in _evals(tmp_path / "ref")]  # as if it never failed

@@ -146,6 +146,9 @@ def _exit_code(outcome, ok_reasons: tuple[str, ...]) -> int:
 
 def _configure_resume(p: argparse.ArgumentParser) -> None:
     p.add_argument("run", metavar="runs/NAME")
+    p.add_argument("--retry-failed", action="store_true",
+                   help="evaluate the latest generation's failed evaluations again (after fixing a too-small "
+                        "--timeout or a broken install), redoing that generation's library updates")
     _add_exec_args(p)
     _add_llm_args(p)
 
@@ -168,7 +171,7 @@ def cmd_resume(args: argparse.Namespace) -> int:
     executor = _executor(args)
     with executor:
         outcome = resume_run(args.run, executor=executor, cache=open_cache(args), ctx=ctx,
-                             progress=not args.quiet)
+                             progress=not args.quiet, retry_failed=args.retry_failed)
     return _exit_code(outcome, ("finished", "already finished"))
 
 

@@ -183,10 +183,19 @@ def start_run(cfg: RunConfig, out: str | Path, *, executor: Executor | None = No
 
 def resume_run(path: str | Path, *, executor: Executor | None = None, workers: int | None = None,
                cache: EvalCache | None = None, ctx: RunContext | None = None, progress: bool = True,
-               observers: list[Observer] | None = None) -> RunOutcome:
-    """Continue the run in ``path`` from its last saved state."""
+               observers: list[Observer] | None = None, retry_failed: bool = False) -> RunOutcome:
+    """Continue the run in ``path`` from its last saved state.
+
+    ``retry_failed``: first forget the failed evaluations of the latest generation
+    (:meth:`RunStore.reopen_failed`), so that they are evaluated again — for a generation that failed
+    because of the environment (a timeout too small, a broken install), e.g. a whole generation 0.
+    """
     with RunStore.open(path, writer=True) as store:
         cfg = RunConfig.from_dict(store.config)
+        if retry_failed:
+            if store.status == "finished":
+                raise StoreError(f"{path} is finished (its budget is spent): nothing to re-evaluate")
+            store.reopen_failed()
         if store.status == "finished":
             best = store.best()
             return RunOutcome(store.path, "already finished", store.n_evaluations(), cfg.budget,

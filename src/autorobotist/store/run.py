@@ -437,6 +437,34 @@ class RunStore:
             n = self._db.execute(f"DELETE FROM llm_records WHERE {cond}", args).rowcount
         return int(n)
 
+    def reopen_failed(self) -> tuple[int, int]:
+        """Forget the failed evaluations of the latest generation so that a resume evaluates them again.
+
+        The latest generation is the proposed-but-unfinished one if there is one, else the last
+        committed one, whose commit is then undone (its ``tell`` — library updates, LLM calls — is
+        redone after the re-evaluation).  Returns (generation, evaluations forgotten); (-1, 0) when the
+        run has no generation.  For failures of the environment (a ``--timeout`` too small, a broken
+        install), not of the body: a body that fails again is recorded again.
+        """
+        point = self.restore_point()
+        if point is None:
+            return -1, 0
+        kind, _, g = point.partition(":")
+        gen = int(g)
+        with self.transaction():
+            if kind == "gen":
+                if not self._db.execute("SELECT 1 FROM batches WHERE generation=?", (gen,)).fetchone():
+                    raise StoreError(f"{self.path}: generation {gen} has no recorded batch to re-evaluate")
+                failed = self._db.execute("SELECT COUNT(*) FROM evaluations WHERE generation=? AND fitness IS NULL",
+                                          (gen,)).fetchone()[0]
+                if not failed:
+                    return gen, 0
+                self._db.execute("DELETE FROM generations WHERE generation=?", (gen,))
+                self._db.execute("DELETE FROM llm_marks WHERE point=?", (f"gen:{gen}",))
+            n = self._db.execute("DELETE FROM evaluations WHERE generation=? AND fitness IS NULL", (gen,)).rowcount
+            self._set_meta("status", "running")
+        return gen, int(n)
+
     def n_abandoned_llm_records(self) -> int:
         return int(self._db.execute("SELECT COUNT(*) FROM llm_abandoned").fetchone()[0])
 
