@@ -17,6 +17,8 @@ def parse_params(items: list[str] | None) -> dict[str, Any]:
         if "=" not in item:
             raise CLIError(f"--param expects KEY=VALUE, got {item!r}")
         k, v = item.split("=", 1)
+        if not k.strip():
+            raise CLIError(f"--param expects KEY=VALUE, got {item!r} (no key)")
         try:
             out[k.strip()] = json.loads(v)
         except json.JSONDecodeError:
