@@ -20,6 +20,7 @@ Hostile shapes (issue 11; :data:`HOSTILE_CASES` lists one of each):
   of designs, ``"escaped"`` the same written with JSON ``\\u`` escapes, ``"model"`` as the model
 - ``("drip", seconds)``: headers, then one byte per second for ``seconds`` (a trickling proxy)
 - ``("ansi_500", None)``: a 500 whose message carries terminal escape codes
+- ``("long_text", n)``: a valid answer with an ``n``-character free-text field
 
 ``reject_params`` makes the server answer 400 to any request carrying one of those body keys
 (e.g. ``{"response_format"}``), naming the parameter.
@@ -247,6 +248,10 @@ class FakeOpenAI:
                     self._drip(float(arg))
                 elif kind == "echo_key":
                     self._echo_key(body, str(arg))
+                elif kind == "long_text":  # a valid answer whose free-text fields are ``arg`` characters long
+                    grid = [[3] * 5 for _ in range(5)]
+                    design = {"slot_index": 0, "body": grid, "reasoning": "ok", "based_on_skill": "Q" * int(arg)}
+                    self._ok(body, json.dumps({"designs": [design]}))
                 elif kind == "ansi_500":
                     msg = "\x1b]0;pwned title\x07\x1b[31mred alert\x1b[0m \u202eevil\x1b[2J"
                     self._send(500, {"error": {"message": msg, "type": "server_error"}})

@@ -107,7 +107,8 @@ def test_every_hostile_shape_through_a_whole_agent_run(tmp_path, monkeypatch):
 
     monkeypatch.setenv("OPENAI_API_KEY", CANARY)
     # a 401 opens the circuit for good (as it should): it comes last
-    script = [c for c in HOSTILE_CASES if c != "401_echo_key"] + ["401_echo_key"]
+    long_answer = ("long_text", 190_000)  # under max_text_chars: accepted, so its text must not multiply
+    script = [c for c in HOSTILE_CASES if c != "401_echo_key"] + [long_answer, "401_echo_key"]
     p = make_protocol("debug")
     cfg = RunConfig("Walker-v0", 5, "auto", 150, "debug", p.params(), 0, options={"llm": "openai:test-model"})
     with FakeOpenAI(script, default=("echo_key", "text")) as srv:
@@ -125,7 +126,7 @@ def test_every_hostile_shape_through_a_whole_agent_run(tmp_path, monkeypatch):
     # calls are sequential, so record i answers script[i]: each failure is recorded as one failed call
     # valid completions (what the agent then makes of them is its business): the key echoes, prose,
     # content "{}" with non-numeric usage, and a body holding 2**63
-    valid = [HOSTILE_CASES[i] for i in (0, 1, 2, 5, 6, 20)]
+    valid = [HOSTILE_CASES[i] for i in (0, 1, 2, 5, 6, 20)] + [long_answer]
     assert valid[4][1]["usage"]["prompt_tokens"] == "lots" and valid[5] == "prose"
     ok_calls = [i for i, r in enumerate(records[: len(script)]) if not r["error"]]
     assert ok_calls == [i for i, c in enumerate(script) if c in valid]
@@ -136,6 +137,8 @@ def test_every_hostile_shape_through_a_whole_agent_run(tmp_path, monkeypatch):
     assert leaked == []
     total = sum(f.stat().st_size for f in (tmp_path / "run").rglob("*") if f.is_file())
     assert total < 20 * 1024 * 1024  # the 6 MB answer was refused, not stored
+    long_copies = sum(f.read_bytes().count(b"Q" * 1000) for f in files)
+    assert 0 < long_copies <= 2 * 190  # the long field is stored once (its record), maybe once in the report
     assert all(not _CONTROL.search(json.dumps(r, ensure_ascii=False).replace("\\n", "")) for r in records)
 
 

@@ -42,7 +42,7 @@ import numpy as np
 
 from autorobotist.design.body import Body
 from autorobotist.design.ops import MAX_ATTEMPTS, MUTATION_RATE, MutationFailed, mutate, sample_new_body
-from autorobotist.llm.sanitize import scrub_text
+from autorobotist.llm.sanitize import clip, scrub_text
 from autorobotist.search.base import Candidate, Evaluated, Searcher, SearchExhausted, restore_rng, rng_state
 from autorobotist.search.loop import Observer
 from autorobotist.skills import parse as P
@@ -296,7 +296,7 @@ class AutoRobotist(Searcher):
                 }))
             else:
                 reason = r.reason if r is not None and r.reason else failure
-                out.append(self._ga_child(parent, {**base, "fallback": reason}, "fallback"))
+                out.append(self._ga_child(parent, {**base, "fallback": clip(reason, 500)}, "fallback"))
         return out
 
     # ----- tell ---------------------------------------------------------------------------

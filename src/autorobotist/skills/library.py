@@ -40,7 +40,7 @@ from typing import Any
 import numpy as np
 
 from autorobotist.design.body import Body
-from autorobotist.llm.sanitize import scrub_text
+from autorobotist.llm.sanitize import clip, scrub_text
 from autorobotist.skills.parse import AddDecision, DiagnoseResult, MergeResult
 from autorobotist.skills.rules import condition_violations, skill_id_violations, structure_violations
 
@@ -56,6 +56,9 @@ NEGATIVE = "negative"
 POLARITY_PREFIX = {POSITIVE: "pos", NEGATIVE: "neg"}
 PATHS = ("A", "B", "init")
 """Proposal paths: A skill-conditioned LLM, B GA mutation, init cold-start population."""
+
+#: Longest rejection reason kept in the audit (a reason may quote an LLM answer).
+MAX_REASON_CHARS = 500
 
 
 class LibraryError(ValueError):
@@ -593,9 +596,12 @@ class SkillLibrary:
         return rec
 
     def note_rejections(self, op: str, reasons: Sequence[str], gen: int, **data: Any) -> None:
-        """Record rejected items of an LLM answer (one ``rejected`` audit event each)."""
+        """Record rejected items of an LLM answer (one ``rejected`` audit event each).
+
+        A reason may quote the answer: it is clipped to :data:`MAX_REASON_CHARS` (the audit is
+        copied into every library snapshot)."""
         for r in reasons:
-            self._log("rejected", gen, op=op, reason=r, **data)
+            self._log("rejected", gen, op=op, reason=clip(str(r), MAX_REASON_CHARS), **data)
 
     # ----- observations and attribution -------------------------------------------------------
     def new_observation(
