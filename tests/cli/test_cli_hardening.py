@@ -241,3 +241,13 @@ def test_curve_names_the_file_it_wrote_and_report_keeps_user_files(tmp_path, cap
     assert (site / "index.html").read_text() == "<p>my page</p>"
     assert main(["report", str(tmp_path / "r"), "-o", str(tmp_path / "rep")]) == 0
     assert main(["report", str(tmp_path / "r"), "-o", str(tmp_path / "rep")]) == 0  # its own: rewritten
+
+
+def test_environment_errors_and_huge_seeds_are_one_line_exit_2(tmp_path, capsys):
+    assert main([*RUN, "--protocol", "debug", "--out", str(tmp_path / "r")]) == 0
+    capsys.readouterr()
+    if __import__("os").path.exists("/dev/full"):
+        assert main(["export", str(tmp_path / "r"), "-o", "/dev/full"]) == 2
+        assert "No space left on device" in capsys.readouterr().err
+    assert main([*RUN, "--protocol", "debug", "--seed", str(10**20), "--out", str(tmp_path / "s")]) == 2
+    assert "--seed must be in 0..2^63-1" in capsys.readouterr().err

@@ -116,6 +116,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         raise CLIError(f"--budget must be >= 1, got {budget}")
     if args.pop_size < 2:
         raise CLIError(f"--pop-size must be >= 2, got {args.pop_size}")
+    if not 0 <= args.seed < 2**63:
+        raise CLIError(f"--seed must be in 0..2^63-1, got {args.seed}")
     protocol = make_protocol(args.protocol, parse_params(args.param))
     opts = _agent_options(args)
     if args.method != "auto" and opts:

@@ -100,7 +100,8 @@ def _dispatch(args: argparse.Namespace, terminated: list[int]) -> int:
     except Exception as exc:
         if os.environ.get("AUTOROBOTIST_DEBUG"):
             raise
-        if isinstance(exc, (CLIError, ValueError, KeyError, FileNotFoundError, FileExistsError)):
+        # OSError: a full disk, a read-only or missing path, no permission: the user's to fix, named in one line
+        if isinstance(exc, (CLIError, ValueError, KeyError, OSError)):
             msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
             print(f"autorobotist: error: {_one_line(msg)}", file=sys.stderr)
             return 2
