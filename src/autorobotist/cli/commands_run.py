@@ -72,6 +72,9 @@ def _configure_run(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--pop-size", type=int, default=25)
     p.add_argument("--out", required=True, metavar="runs/NAME")
+    p.add_argument("--keep-policies", default="none", metavar="none|all|top-K",
+                   help="keep the trained PPO controllers of the best K bodies (or all) in runs/NAME/policies/, "
+                        "so `rollout` shows the controller that earned the fitness (default: none)")
     _add_exec_args(p)
     # agent options (ignored by the GA); the agent module documents them
     p.add_argument("--llm", default=None, help="LLM backend: offline, openai:MODEL, replay:runs/NAME")
@@ -106,6 +109,7 @@ def _agent_options(args: argparse.Namespace) -> dict:
 @command("run", "Run a morphology search (GA baseline or Auto-Robotist) into a run folder.", _configure_run)
 def cmd_run(args: argparse.Namespace) -> int:
     from autorobotist.evaluation.protocols import make_protocol
+    from autorobotist.search.observers import parse_keep_policies
     from autorobotist.search.runner import RunConfig, RunContext, start_run
     from autorobotist.tasks import get_task
 
@@ -119,6 +123,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     if not 0 <= args.seed < 2**63:
         raise CLIError(f"--seed must be in 0..2^63-1, got {args.seed}")
     protocol = make_protocol(args.protocol, parse_params(args.param))
+    parse_keep_policies(args.keep_policies)
     opts = _agent_options(args)
     if args.method != "auto" and opts:
         raise CLIError(f"options {sorted(opts)} apply to --method auto only")
@@ -132,7 +137,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     executor = _executor(args)
     with executor:
         outcome = start_run(cfg, args.out, executor=executor, cache=open_cache(args), ctx=ctx,
-                            progress=not args.quiet)
+                            progress=not args.quiet, keep_policies=args.keep_policies)
     return _exit_code(outcome, ("finished",))
 
 
@@ -236,9 +241,30 @@ def compare_runs(a: str | Path, g: str | Path, budget: int | None = None, trunca
 
     with RunStore.open(a, readonly=True) as sa, RunStore.open(g, readonly=True) as sg:
         fa, fg = sa.fitness_curve_input(), sg.fitness_curve_input()
+        ca, cg = sa.config, sg.config
+    for key, what in (("task", "task"), ("size", "size"), ("protocol", "protocol"),
+                      ("protocol_params", "protocol parameters")):
+        if ca.get(key) != cg.get(key):
+            raise CLIError(f"cannot compare: {a} and {g} differ in {what} ({_short(ca.get(key))} vs "
+                           f"{_short(cg.get(key))}); fitness under different settings is a different quantity")
     if not fa or not fg:
         raise CLIError(f"cannot compare: {a if not fa else g} has no evaluations yet")
     return compare(fa, fg, budget=budget, mode="truncate" if truncate else "refuse")
+
+
+def _short(value: object, limit: int = 80) -> str:
+    text = str(value)
+    return text if len(text) <= limit else text[: limit - 1] + "…"
+
+
+def _protocol_label(run: str | Path) -> str:
+    from autorobotist.store import RunStore
+
+    with RunStore.open(run, readonly=True) as s:
+        cfg = s.config
+    version = (cfg.get("protocol_params") or {}).get("version")
+    size = cfg.get("size")
+    return f"{cfg.get('protocol')}{f' v{version}' if version else ''}, {cfg.get('task')} {size}x{size}"
 
 
 @command("compare", "Maximal fitness, delta, convergence speedup S and lead fraction L of A vs a baseline.",
@@ -253,6 +279,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
     def f(x):
         return "n/a" if x is None else f"{x:.4f}"
 
+    print(f"fitness protocol: {_protocol_label(args.run_a)}")
     print(f"{'':18s} {'A':>10s} {'baseline':>10s}")
     print(f"{'maximal fitness':18s} {f(d['max_fitness_a']):>10s} {f(d['max_fitness_b']):>10s}")
     print(f"delta {f(d['delta'])}   S {f(d['S'])}   L {f(d['L'])}   (budget {d['budget']})")

@@ -328,6 +328,10 @@ def _header(runs: list[RunData], baselines: set[int], started: float) -> tuple[M
     if any(r.protocol == "debug" for r in runs):
         banners.append(h("div", h("strong", "debug protocol"), ": fitness is an instant pseudo-fitness from voxel "
                          "counts, not how well a robot performs.", cls="banner debug"))
+    if any(r.protocol == "open-loop" for r in runs):
+        banners.append(h("div", h("strong", "open-loop protocol"), ": fitness is the return of the best periodic "
+                         "gait found without learning, not a PPO-trained controller's (the paper's `paper` "
+                         "protocol); compare it only with other open-loop numbers.", cls="banner note"))
     unfinished = [f"{r.label} ({r.status})" for r in runs if r.status != "finished"]
     if unfinished:
         banners.append(h("div", "Not finished: " + ", ".join(unfinished), cls="banner note"))
@@ -810,8 +814,10 @@ def rollout_run(run: str | Path | RunData, rank: int = 1, out: str | Path = "rol
         raise ReportError(f"{data.path} has {len(ranked)} successful evaluation(s); --rank must be in 1..{len(ranked)}"
                           if ranked else f"{data.path} has no successful evaluation to roll out")
     rec = ranked[rank - 1]
+    kept = Path(data.path) / "policies" / f"{rec.body_hash}.npz"
+    policy = kept.read_bytes() if kept.is_file() else None
     res = rollout_gif(Body.from_list(rec.body), data.task, data.size, out, protocol=rec.protocol, params=rec.params,
-                      seed=rec.seed, details=rec.details, steps=steps, fps=fps, progress=progress)
+                      seed=rec.seed, details=rec.details, steps=steps, fps=fps, progress=progress, policy=policy)
     return res, rec
 
 

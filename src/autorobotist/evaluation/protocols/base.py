@@ -25,13 +25,22 @@ class Outcome:
     fitness: float
     env_steps: int = 0
     details: dict[str, Any] = field(default_factory=dict)
+    artifacts: dict[str, bytes] = field(default_factory=dict)
+    """Binary by-products a caller may keep (e.g. ``"policy"``: a trained controller); never part of
+    ``details`` or of the cache key."""
 
 
 class FitnessProtocol:
     """Base class. Subclasses declare a ``Config`` dataclass and implement :meth:`evaluate`."""
 
     name: ClassVar[str] = ""
+    summary: ClassVar[str] = ""
+    """What the protocol's number is, in one line (shown by ``tasks --protocols``)."""
     Config: ClassVar[type] = object
+    version: ClassVar[int] = 1
+    """The recipe's version.  Above 1 it is part of :meth:`params` (so of every cache key and record) as
+    ``"version"``; a parameter record of another version is refused by :meth:`from_params` (parameters
+    without a version, as a user writes them, mean the current one)."""
 
     def __init__(self, config: Any):
         self.config = config
@@ -42,6 +51,12 @@ class FitnessProtocol:
         (wrong type, NaN, infinite), raise a one-line ValueError naming the parameter; ranges are
         the ``Config``'s own ``__post_init__`` checks."""
         params = dict(params or {})
+        recorded = params.pop("version", cls.version)  # user-supplied parameters carry no version
+        if recorded != cls.version:
+            raise ValueError(
+                f"protocol {cls.name!r} is at version {cls.version}; these parameters were recorded under "
+                f"version {recorded!r}, whose recipe no longer exists: start a new run (or evaluation) instead"
+            )
         known = {f.name for f in dataclasses.fields(cls.Config)}
         unknown = sorted(set(params) - known)
         if unknown:
@@ -56,8 +71,11 @@ class FitnessProtocol:
         return cls(cls.Config(**params))
 
     def params(self) -> dict[str, Any]:
-        """All parameters, defaults included (part of every cache key and record)."""
-        return dataclasses.asdict(self.config)
+        """All parameters, defaults included, and the version above 1 (part of every cache key and record)."""
+        out = dataclasses.asdict(self.config)
+        if self.version != 1:
+            out["version"] = self.version
+        return out
 
     def evaluate(self, body: Body, task: str, size: int, seed: int) -> Outcome:
         raise NotImplementedError
