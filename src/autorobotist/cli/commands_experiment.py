@@ -19,6 +19,8 @@ def _configure(p: argparse.ArgumentParser) -> None:
                    help="experiment file, or the name of a shipped config (paper-table1, quick-table1, ...)")
     p.add_argument("--dry-run", action="store_true",
                    help="print the grid, the number of evaluations and the estimated core-hours; run nothing")
+    p.add_argument("--yes", action="store_true",
+                   help=f"start even when the estimate is over {CONFIRM_CORE_HOURS:g} core-hours still to do")
     p.add_argument("--tables-only", action="store_true", help="rewrite the tables from the runs on disk; run nothing")
     p.add_argument("--out", default=None, metavar="experiments/NAME", help="experiment folder "
                    "(default experiments/<name>)")
@@ -34,8 +36,6 @@ def _configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--heartbeat", type=float, default=60.0, metavar="S",
                    help="seconds between progress lines (0: none)")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
-    p.add_argument("--yes", action="store_true",
-                   help=f"start even when the estimate is over {CONFIRM_CORE_HOURS:g} core-hours still to do")
     add_cache_args(p)
 
 

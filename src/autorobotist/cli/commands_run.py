@@ -76,6 +76,7 @@ def _configure_run(p: argparse.ArgumentParser) -> None:
                    help="keep the trained PPO controllers of the best K bodies (or all) in runs/NAME/policies/, "
                         "so `rollout` shows the controller that earned the fitness (default: none)")
     _add_exec_args(p)
+    _add_llm_args(p)
     # agent options (ignored by the GA); the agent module documents them
     p.add_argument("--llm", default=None, help="LLM backend: offline, openai:MODEL, replay:runs/NAME")
     p.add_argument("--no-diagnose", action="store_true")
@@ -86,11 +87,13 @@ def _configure_run(p: argparse.ArgumentParser) -> None:
     ref = p.add_mutually_exclusive_group()
     ref.add_argument("--reference", dest="reference", action="store_true", default=None)
     ref.add_argument("--no-reference", dest="reference", action="store_false")
-    _add_llm_args(p)
 
 
 def _agent_options(args: argparse.Namespace) -> dict:
     opts = {}
+    llm_opts = _llm_options(args)
+    if llm_opts:
+        opts["llm_options"] = llm_opts
     for flag in ("no_diagnose", "no_merge", "pure_llm", "no_l2l3"):
         if getattr(args, flag, False):
             opts[flag] = True
@@ -100,9 +103,6 @@ def _agent_options(args: argparse.Namespace) -> dict:
         opts["import_library"] = args.import_library
     if args.reference is not None:
         opts["reference"] = args.reference
-    llm_opts = _llm_options(args)
-    if llm_opts:
-        opts["llm_options"] = llm_opts
     return opts
 
 

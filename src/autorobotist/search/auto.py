@@ -42,7 +42,6 @@ import numpy as np
 
 from autorobotist.design.body import Body
 from autorobotist.design.ops import MAX_ATTEMPTS, MUTATION_RATE, MutationFailed, mutate, sample_new_body
-from autorobotist.llm.sanitize import clip, scrub_text
 from autorobotist.search.base import Candidate, Evaluated, Searcher, SearchExhausted, restore_rng, rng_state
 from autorobotist.search.loop import Observer
 from autorobotist.skills import parse as P
@@ -296,6 +295,8 @@ class AutoRobotist(Searcher):
                 }))
             else:
                 reason = r.reason if r is not None and r.reason else failure
+                from autorobotist.llm.sanitize import clip
+
                 out.append(self._ga_child(parent, {**base, "fallback": clip(reason, 500)}, "fallback"))
         return out
 
@@ -492,6 +493,8 @@ class LibraryObserver(Observer):
         self.write(generation, searcher.library)  # type: ignore[attr-defined]
 
     def write(self, generation: int, lib: SkillLibrary) -> None:
+        from autorobotist.llm.sanitize import scrub_text
+
         snap = self.dir / "library"
         snap.mkdir(parents=True, exist_ok=True)
         text = scrub_text(json_text(lib.to_dict()))
