@@ -3,21 +3,19 @@
 The key is :attr:`EvalJob.key` = hash of (body hash, task, size, protocol, protocol params, seed).
 Only successful evaluations are stored, with their artifacts (e.g. a PPO run's trained policy, table
 ``artifacts``).  Hits come back as results with ``cached=True``.
-
-A cache that cannot be opened raises :class:`CacheError` naming it (the CLI then warns and runs
-without one); one that fails later (corrupted, unwritable, disk full) prints one warning naming it
-and is switched off for the rest of the process: the cache only ever saves time, so a run never
-stops for it.
 """
 
 from __future__ import annotations
 
+import functools
 import json
 import sqlite3
 import sys
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 from autorobotist.evaluation.types import EvalJob, EvalResult, canonical_json
 
@@ -45,7 +43,30 @@ CREATE TABLE IF NOT EXISTS artifacts (
 
 
 class CacheError(ValueError):
-    """The evaluation cache file cannot be used (the message names it)."""
+    """The evaluation cache file cannot be used (the message names it).
+
+    A cache that cannot be opened raises this (the CLI then warns and runs without one); one that
+    fails later (corrupted, unwritable, disk full) prints one warning naming it and is switched off
+    for the rest of the process: the cache only ever saves time, so a run never stops for it.
+    """
+
+
+def _guarded(method: Callable[..., Any]) -> Callable[..., Any]:
+    """A cache operation that, once the cache has failed (sqlite error, OSError, a corrupt row), is a
+    miss / no-op: the first failure prints one warning naming the cache and switches it off."""
+
+    @functools.wraps(method)
+    def wrapper(self: EvalCache, *args: Any, **kwargs: Any) -> Any:
+        if self.broken is None:
+            try:
+                return method(self, *args, **kwargs)
+            except (sqlite3.Error, OSError, ValueError) as exc:
+                self.broken = f"{type(exc).__name__}: {exc}"
+                print(f"WARNING: evaluation cache {self.path} failed ({self.broken}); continuing without the cache",
+                      file=sys.stderr)
+        return None
+
+    return wrapper
 
 
 class EvalCache:
@@ -53,13 +74,11 @@ class EvalCache:
 
     def __init__(self, path: str | Path):
         self.path = Path(path)
-        self._lock = threading.Lock()
-        self.hits = 0
-        self.misses = 0
         self.broken: str | None = None
-        """Why the cache was switched off mid-run (None while it works)."""
+        """Why the cache was switched off (None while it works)."""
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._lock = threading.Lock()
             self._db = sqlite3.connect(str(self.path), timeout=30, check_same_thread=False)
             self._db.execute("PRAGMA journal_mode=WAL")
             self._db.execute("PRAGMA synchronous=NORMAL")
@@ -67,55 +86,42 @@ class EvalCache:
         except (sqlite3.Error, OSError) as exc:
             raise CacheError(f"evaluation cache {self.path} cannot be used ({type(exc).__name__}: {exc}); "
                              "move it away, pass --cache PATH or --no-cache") from exc
+        self.hits = 0
+        self.misses = 0
 
-    def _fail(self, exc: BaseException) -> None:
-        if self.broken is None:
-            self.broken = f"{type(exc).__name__}: {exc}"
-            print(f"WARNING: evaluation cache {self.path} failed ({self.broken}); continuing without the cache",
-                  file=sys.stderr)
-
+    @_guarded
     def get(self, job: EvalJob) -> EvalResult | None:
-        if self.broken is not None:
-            self.misses += 1
-            return None
-        try:
-            with self._lock:
-                row = self._db.execute(
-                    "SELECT fitness, wall_s, details FROM evaluations WHERE key = ?", (job.key,)
-                ).fetchone()
-                artifacts = {} if row is None else {str(n): bytes(d) for n, d in self._db.execute(
-                    "SELECT name, data FROM artifacts WHERE key = ?", (job.key,))}
-            details = json.loads(row[2]) if row is not None else None
-        except (sqlite3.Error, OSError, ValueError) as exc:
-            self._fail(exc)
-            row = None
+        with self._lock:
+            row = self._db.execute(
+                "SELECT fitness, wall_s, details FROM evaluations WHERE key = ?", (job.key,)
+            ).fetchone()
+            artifacts = {} if row is None else {str(n): bytes(d) for n, d in self._db.execute(
+                "SELECT name, data FROM artifacts WHERE key = ?", (job.key,))}
         if row is None:
             self.misses += 1
             return None
         self.hits += 1
-        details = dict(details or {})
+        details = json.loads(row[2])
         details["cached_wall_s"] = row[1]
         return EvalResult(job, float(row[0]), None, 0.0, cached=True, details=details, artifacts=artifacts)
 
+    @_guarded
     def put(self, result: EvalResult) -> None:
-        if not result.ok or self.broken is not None:
+        if not result.ok:
             return
         job = result.job
-        try:
-            with self._lock, self._db:
-                self._db.execute(
-                    "INSERT OR REPLACE INTO evaluations VALUES (?,?,?,?,?,?,?,?,?,?,?)",
-                    (
-                        job.key, job.body.hash, job.task, job.size, job.protocol,
-                        canonical_json(job.protocol_params), job.seed, float(result.fitness or 0.0),
-                        result.wall_s, canonical_json(result.details), time.time(),
-                    ),
-                )
-                self._db.execute("DELETE FROM artifacts WHERE key = ?", (job.key,))
-                self._db.executemany("INSERT INTO artifacts VALUES (?,?,?)",
-                                     [(job.key, n, d) for n, d in result.artifacts.items()])
-        except (sqlite3.Error, OSError) as exc:
-            self._fail(exc)
+        with self._lock, self._db:
+            self._db.execute(
+                "INSERT OR REPLACE INTO evaluations VALUES (?,?,?,?,?,?,?,?,?,?,?)",
+                (
+                    job.key, job.body.hash, job.task, job.size, job.protocol,
+                    canonical_json(job.protocol_params), job.seed, float(result.fitness or 0.0),
+                    result.wall_s, canonical_json(result.details), time.time(),
+                ),
+            )
+            self._db.execute("DELETE FROM artifacts WHERE key = ?", (job.key,))
+            self._db.executemany("INSERT INTO artifacts VALUES (?,?,?)",
+                                 [(job.key, n, d) for n, d in result.artifacts.items()])
 
     def __len__(self) -> int:
         with self._lock:
