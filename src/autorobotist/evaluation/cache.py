@@ -7,13 +7,13 @@ Only successful evaluations are stored, with their artifacts (e.g. a PPO run's t
 
 from __future__ import annotations
 
-import functools
 import json
 import sqlite3
 import sys
 import threading
 import time
 from collections.abc import Callable
+from functools import wraps
 from pathlib import Path
 from typing import Any
 
@@ -55,7 +55,7 @@ def _guarded(method: Callable[..., Any]) -> Callable[..., Any]:
     """A cache operation that, once the cache has failed (sqlite error, OSError, a corrupt row), is a
     miss / no-op: the first failure prints one warning naming the cache and switches it off."""
 
-    @functools.wraps(method)
+    @wraps(method)
     def wrapper(self: EvalCache, *args: Any, **kwargs: Any) -> Any:
         if self.broken is None:
             try:
