@@ -341,7 +341,8 @@ def test_table2_and_variants_writers(tmp_path):
 
 
 # ------------------------------------------------------------------------------------------------ CLI
-def test_dry_run_prints_grid_evaluations_and_cost(tmp_path, capsys):
+def test_dry_run_prints_grid_evaluations_and_cost(tmp_path, capsys, monkeypatch):
+    monkeypatch.setenv("AUTOROBOTIST_SIMULATOR", "stock")  # the reference speeds, unscaled
     cfg = tmp_path / "tiny.yaml"
     cfg.write_text("name: tiny\nprotocol: open-loop\nseeds: 2\nbudgets: 30\ntasks: [Walker-v0, Carrier-v0]\n"
                    "variants:\n  - {name: ga, method: ga}\n  - {name: auto, method: auto, options: {llm: offline}}\n"
@@ -359,11 +360,21 @@ def test_dry_run_prints_grid_evaluations_and_cost(tmp_path, capsys):
 
 def test_shipped_configs_by_bare_name(tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)
+    monkeypatch.delenv("AUTOROBOTIST_SIMULATOR", raising=False)  # the default: the patched simulator
     assert find_config("paper-table1").name == "paper-table1.yaml"
     assert main(["experiment", "paper-table1.yaml", "--dry-run"]) == 0
     text = capsys.readouterr().out
     assert "evaluations: 7,000 in all" in text and "Pusher-v0-5x5-auto-s0" in text
-    assert re.search(r"estimated cost: 2,\d{3}\.\d core-hours", text)
+    assert re.search(r"estimated cost: [\d,]+\.\d core-hours", text)
+    monkeypatch.setenv("AUTOROBOTIST_SIMULATOR", "stock")
+    assert main(["experiment", "paper-table1.yaml", "--dry-run"]) == 0
+    stock = capsys.readouterr().out
+    assert re.search(r"estimated cost: 2,\d{3}\.\d core-hours", stock)  # the stock simulator
+    assert "(stock simulator)" in stock and "(patched simulator)" in text
+    hours = {name: float(re.search(r"estimated cost: ([\d,.]+) core-hours", s).group(1).replace(",", ""))
+             for name, s in (("patched", text), ("stock", stock))}
+    assert hours["patched"] < hours["stock"]
+    monkeypatch.delenv("AUTOROBOTIST_SIMULATOR")
     for name in ("paper-table2", "quick-table2", "ablations-pusher"):
         assert main(["experiment", name, "--dry-run"]) == 0
     texts = capsys.readouterr().out
@@ -500,3 +511,23 @@ def test_an_executor_failure_stops_the_runs_instead_of_failing_every_evaluation(
         res = run_tasks([RunTask("a", lambda ex: evaluate(debug_jobs(3), ex))], shared, parallel=1)
         assert res["a"].status == "interrupted" and "cluster unreachable" in res["a"].error
         assert shared.closed and "OSError: cluster unreachable" in shared.failure
+
+
+def test_prompts_and_on_llm_failure_keys_reach_every_auto_run(tmp_path):
+    """Issue 12: top-level ``prompts`` (checked when the spec is read) and ``on_llm_failure``."""
+    d = tmp_path / "prompts"
+    d.mkdir()
+    (d / "merge.txt").write_text("Duplicates?\n{skills_full_content}\n")
+    base = {"name": "p", "protocol": "debug", "tasks": ["Walker-v0"], "budgets": 50,
+            "variants": [{"name": "auto", "method": "auto", "options": {"llm": "offline"}},
+                         {"name": "ga", "method": "ga"}]}
+    spec = ExperimentSpec.from_dict({**base, "prompts": str(d), "on_llm_failure": "stop"})
+    plan = {p.variant.name: p for p in plan_experiment(spec, tmp_path / "out")}
+    opts = plan["auto"].config.options
+    assert opts["prompts"] == os.path.abspath(d) and opts["on_llm_failure"] == "stop"
+    assert "prompts" not in plan["ga"].config.options
+    (d / "merge.txt").write_text("Duplicates of {skill_names}?\n")
+    with pytest.raises(ExperimentError, match=r"prompts: .*merge\.txt.*skill_names"):
+        ExperimentSpec.from_dict({**base, "prompts": str(d)})
+    with pytest.raises(ExperimentError, match="on_llm_failure"):
+        ExperimentSpec.from_dict({**base, "on_llm_failure": "retry"})

@@ -148,6 +148,11 @@ def json_text(obj: Any, indent: int = 2, width: int = 100, sort_keys: bool = Tru
 _SCALE_SUFFIX = re.compile(r"-\d+x\d+$")
 
 
+def _claim_key(claim: str) -> str:
+    """A claim compared case- and separator-insensitively ("Rigid-Side frame" = "rigid_side_frame")."""
+    return "_".join(re.split(r"[\s\-_]+", claim.strip().lower())).strip("_")
+
+
 def base_task(name: str) -> str:
     """Task name without a grid suffix: ``"Walker-v0-10x10"`` → ``"Walker-v0"``."""
     return _SCALE_SUFFIX.sub("", name)
@@ -357,7 +362,7 @@ class Skill:
         problems = (
             skill_id_violations(self.skill_id)
             + structure_violations(self.l1.structure)
-            + condition_violations(self.l1.condition)
+            + condition_violations(self.l1.condition, length=False)
         )
         if problems:
             raise LibraryFormatError(f"invalid skill {self.skill_id!r}: " + "; ".join(problems))
@@ -383,6 +388,17 @@ class Skill:
         self.next_leaf_id += 1
         (self.positive if polarity == POSITIVE else self.negative).append(leaf)
         return leaf
+
+    def contradictions(self) -> list[list[Leaf]]:
+        """Groups of leaves that state the same claim with both polarities (a rule and its negation).
+
+        :meth:`SkillLibrary.resolve_contradictions` folds such a group into one rule; a library written
+        before that existed may still hold some, and the browsers flag them.
+        """
+        by_claim: dict[str, list[Leaf]] = {}
+        for lf in self.leaves:
+            by_claim.setdefault(_claim_key(lf.claim), []).append(lf)
+        return [g for g in by_claim.values() if len({lf.polarity for lf in g}) == 2]
 
     def top_positive_leaves(self, k: int = 2) -> list[Leaf]:
         """The ``k`` positive leaves with the highest avg_gain (then support, then id)."""
@@ -668,9 +684,12 @@ class SkillLibrary:
         return skill
 
     def update_targeted_leaf(self, skill: str | Skill, leaf_id: str, obs: Observation) -> Leaf:
-        """A child that targeted ``leaf_id`` updates that rule (eq. 2) and is assigned to it.
+        """A child that targeted ``leaf_id`` updates that rule's running mean (eq. 2).
 
-        ``obs`` must already be attributed to ``skill``.
+        The update does not depend on where Attribute routed ``obs`` (paper §3.5: "if a child targeted
+        a rule, its gain updates that rule's running mean"): the leaf lists the observation as support
+        even when it lives in another skill or in the unassigned pool.  Only an observation held by
+        ``skill`` itself and still rule-free is also assigned to the leaf (``obs.leaf_id``).
         """
         s = self._skill(skill)
         leaf = s.leaf(leaf_id)
@@ -678,10 +697,8 @@ class SkillLibrary:
             raise LibraryError(
                 f"skill {s.skill_id!r} has no leaf {leaf_id!r}; leaves: {sorted(s.leaf_ids())}"
             )
-        if s.observation(obs.obs_id) is None:
-            raise LibraryError(f"observation {obs.obs_id} is not attributed to skill {s.skill_id!r}")
         leaf.add_evidence(obs.obs_id, obs.gain)
-        if obs.leaf_id is None:
+        if obs.leaf_id is None and s.observation(obs.obs_id) is not None:
             obs.leaf_id = leaf_id
         return leaf
 
@@ -732,7 +749,7 @@ class SkillLibrary:
             return None
         ns = decision.skill
         try:
-            return self.add_skill(
+            skill = self.add_skill(
                 ns.skill_id,
                 ns.task_family,
                 ns.structure,
@@ -744,6 +761,9 @@ class SkillLibrary:
         except LibraryError as exc:
             self.note_rejections("add", [str(exc)], gen)
             return None
+        if decision.notes:  # normalisations and warnings (e.g. an L1 condition outside 10-25 words)
+            self.audit[-1]["notes"] = list(decision.notes)
+        return skill
 
     # ----- diagnose ---------------------------------------------------------------------------
     def apply_diagnosis(self, skill_id: str, parsed: DiagnoseResult, gen: int) -> DiagnosisOutcome:
@@ -846,7 +866,54 @@ class SkillLibrary:
             obs = skill.observation(oid)
             if obs is not None and obs.pending:
                 bump(obs)
+        self.resolve_contradictions(skill_id, gen)
         return out
+
+    # ----- contradictory rules ----------------------------------------------------------------
+    def resolve_contradictions(self, skill_id: str, gen: int) -> list[dict[str, Any]]:
+        """Fold every claim held as both a positive and a negative rule of one skill into one rule.
+
+        The pooled rule has support Σ m and ḡ = Σ m·ḡ / Σ m over the folded leaves (the mean of all
+        their supporting gains), and its polarity is the sign of that ḡ (a tie keeps the polarity with
+        more support, then the older leaf).  The survivor is the leaf of that polarity with the most
+        support (then the older one): it keeps its id and description; the others are removed, their
+        observations re-assigned to the survivor, and a ``contradiction_resolved`` audit event keeps the
+        folded leaves with their evidence and the old → new id map.  Returns those events.
+        """
+        skill = self.get(skill_id)
+        events: list[dict[str, Any]] = []
+        for group in skill.contradictions():
+            support = sum(lf.support for lf in group)
+            mean = sum(lf.support * lf.avg_gain for lf in group) / support if support else 0.0
+            if mean > 0:
+                polarity = POSITIVE
+            elif mean < 0:
+                polarity = NEGATIVE
+            else:
+                by_pol = {p: sum(lf.support for lf in group if lf.polarity == p) for p in (POSITIVE, NEGATIVE)}
+                polarity = max((POSITIVE, NEGATIVE), key=lambda p: (by_pol[p], -min(
+                    (lf.created_gen for lf in group if lf.polarity == p), default=gen)))
+            keep = sorted((lf for lf in group if lf.polarity == polarity),
+                          key=lambda lf: (-lf.support, lf.created_gen, lf.leaf_id))[0]
+            folded = [lf for lf in group if lf is not keep]
+            before = [lf.to_dict() for lf in group]
+            for lf in folded:
+                for oid in lf.obs_ids:
+                    if oid not in keep.obs_ids:
+                        keep.obs_ids.append(oid)
+                (skill.positive if lf.polarity == POSITIVE else skill.negative).remove(lf)
+            keep.support, keep.avg_gain = support, float(mean)
+            id_map = {lf.leaf_id: keep.leaf_id for lf in folded}
+            for o in skill.observations:
+                if o.leaf_id in id_map:
+                    o.leaf_id = keep.leaf_id
+            events.append(self._log(
+                "contradiction_resolved", gen, skill_id=skill_id, claim=keep.claim, survivor=keep.leaf_id,
+                polarity=polarity, support=support, avg_gain=float(mean), leaf_id_map=id_map, folded=before,
+                reason="the same claim was held as a positive and a negative rule; one rule now carries the "
+                       "pooled evidence and the sign of its mean gain",
+            ))
+        return events
 
     # ----- merge ------------------------------------------------------------------------------
     def merge(
@@ -915,6 +982,7 @@ class SkillLibrary:
             absorbed_l1={s.skill_id: s.l1.to_dict() for s in absorbed},
             absorbed_sources={s.skill_id: s.source for s in absorbed if s.source},
         )
+        self.resolve_contradictions(survivor.skill_id, gen)
         return MergeOutcome(survivor.skill_id, [s.skill_id for s in absorbed], leaf_map, moved)
 
     def apply_merge(self, parsed: MergeResult, gen: int) -> list[MergeOutcome]:
