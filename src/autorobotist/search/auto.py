@@ -301,7 +301,7 @@ class AutoRobotist(Searcher):
                     self.seen.add(d.body.hash)
                     out.append(Candidate(d.body, None, "llm_init",
                                          {"path": "init", "slot": d.slot_index, "reasoning": d.reasoning[:500],
-                                          "notes": d.notes}))
+                                          "notes": _clipped(d.notes)}))
             except P.ParseError as exc:
                 reasons = [f"propose_init answer unusable: {exc}"]
         elif n_llm > 0:
@@ -364,13 +364,11 @@ class AutoRobotist(Searcher):
                 self.seen.add(d.body.hash)
                 out.append(Candidate(d.body, parent["hash"], "llm", {
                     **base, "skill": d.based_on_skill, "intended_leaf": d.intended_leaf_id,
-                    "reasoning": d.reasoning[:500], "notes": d.notes, "n_changed": len(pbody.diff(d.body)),
+                    "reasoning": d.reasoning[:500], "notes": _clipped(d.notes), "n_changed": len(pbody.diff(d.body)),
                 }))
             else:
                 reason = r.reason if r is not None and r.reason else failure
-                from autorobotist.llm.sanitize import clip
-
-                out.append(self._ga_child(parent, {**base, "fallback": clip(reason, 500)}, "fallback"))
+                out.append(self._ga_child(parent, {**base, "fallback": _clipped([reason])[0]}, "fallback"))
         return out
 
     # ----- tell ---------------------------------------------------------------------------
@@ -574,6 +572,14 @@ class AutoRobotist(Searcher):
         self.llm_calls = dict(state.get("llm_calls", {}))
         t = state.get("transfer")
         self.transfer = Transfer(**t) if t else None
+
+
+def _clipped(texts: list[str], limit: int = 500) -> list[str]:
+    """Notes and reasons for a candidate's meta, each clipped: they may quote an LLM answer, and the meta
+    is stored twice (batch, evaluation) per candidate."""
+    from autorobotist.llm.sanitize import clip
+
+    return [clip(str(t), limit) for t in texts]
 
 
 class LibraryObserver(Observer):
