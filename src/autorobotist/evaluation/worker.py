@@ -109,9 +109,11 @@ def _tie_to_parent() -> None:
 
 
 def worker_main(conn) -> None:  # pragma: no cover - runs in a child process
-    """Loop of a pool worker: receive jobs over ``conn``, send results back, exit on None."""
+    """Loop of a pool worker: say ``("ready", None)`` once set up, then receive jobs over ``conn``, send
+    results back, exit on None."""
     _tie_to_parent()
     prepare_worker()
+    conn.send(("ready", None))
     while True:
         try:
             msg = conn.recv()
