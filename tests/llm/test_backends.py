@@ -29,7 +29,7 @@ from autorobotist.llm import (
     default_backend_spec,
     make_backend,
 )
-from autorobotist.llm.openai_backend import DUMMY_API_KEY, parse_retry_after
+from autorobotist.llm.openai_backend import DEFAULT_MAX_TOKENS, DUMMY_API_KEY, parse_retry_after
 
 KEY = "sk-test-SECRET123"
 
@@ -63,7 +63,12 @@ def test_registry_and_specs(tmp_path):
     path = tmp_path / "r.jsonl"
     path.write_text(json.dumps({"seq": 0, "operation": "add", "prompt": "p", "text": "{}"}) + "\n")
     assert isinstance(make_backend(f"replay:{path}"), ReplayBackend)
-    assert isinstance(make_backend("replay:runs/x", records=lambda src: []), ReplayBackend)
+    one = [{"seq": 0, "operation": "add", "prompt": "p", "text": "{}"}]
+    assert isinstance(make_backend("replay:runs/x", records=lambda src: one), ReplayBackend)
+    with pytest.raises(LLMConfigError, match="holds no LLM records"):  # issue 11: not a silent GA run
+        make_backend("replay:runs/x", records=lambda src: [])
+    with pytest.raises(LLMConfigError, match="needs a records source"):
+        make_backend("replay:", records=lambda src: one)
     with pytest.raises(LLMConfigError, match="unknown LLM backend 'claude:x'"):
         make_backend("claude:x")
     with pytest.raises(LLMConfigError, match="empty"):
@@ -125,7 +130,8 @@ def test_params_override_model_and_temperature():
         be = backend(srv.base_url)
         be.complete(LLMRequest("add", "json", {}, {"model": "other", "temperature": 0.2}))
         body = srv.requests[0]["body"]
-        assert body["model"] == "other" and body["temperature"] == 0.2 and "max_tokens" not in body
+        assert body["model"] == "other" and body["temperature"] == 0.2
+        assert body["max_tokens"] == DEFAULT_MAX_TOKENS  # capped by default (issue 11)
 
 
 def test_base_url_without_key_uses_dummy_key():

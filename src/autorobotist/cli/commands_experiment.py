@@ -7,7 +7,11 @@ import sys
 from pathlib import Path
 
 from autorobotist.cli.commands_eval import add_cache_args, open_cache
+from autorobotist.cli.common import seconds
 from autorobotist.cli.main import CLIError, command
+
+#: Above this many estimated core-hours still to do, an experiment starts only with --yes.
+CONFIRM_CORE_HOURS = 100.0
 
 
 def _configure(p: argparse.ArgumentParser) -> None:
@@ -15,6 +19,8 @@ def _configure(p: argparse.ArgumentParser) -> None:
                    help="experiment file, or the name of a shipped config (paper-table1, quick-table1, ...)")
     p.add_argument("--dry-run", action="store_true",
                    help="print the grid, the number of evaluations and the estimated core-hours; run nothing")
+    p.add_argument("--yes", action="store_true",
+                   help=f"start even when the estimate is over {CONFIRM_CORE_HOURS:g} core-hours still to do")
     p.add_argument("--tables-only", action="store_true", help="rewrite the tables from the runs on disk; run nothing")
     p.add_argument("--out", default=None, metavar="experiments/NAME", help="experiment folder "
                    "(default experiments/<name>)")
@@ -26,7 +32,7 @@ def _configure(p: argparse.ArgumentParser) -> None:
                    help="join a Ray cluster (auto, or host:port / ray://host:10001); default: a local runtime")
     p.add_argument("--parallel-runs", type=int, default=None, metavar="K",
                    help="runs in flight at once (default: enough to keep the workers busy)")
-    p.add_argument("--timeout", type=float, default=None, help="per-evaluation timeout in seconds")
+    p.add_argument("--timeout", type=seconds, default=None, help="per-evaluation timeout in seconds")
     p.add_argument("--heartbeat", type=float, default=60.0, metavar="S",
                    help="seconds between progress lines (0: none)")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
@@ -68,6 +74,13 @@ def cmd_experiment(args: argparse.Namespace) -> int:
             print(table.markdown())
         print("wrote " + ", ".join(str(p) for p in written))
         return 0
+    if not args.yes:
+        from autorobotist.experiment.runner import estimate
+
+        todo_h = estimate(spec, plan_experiment(spec, out)).core_s_todo / 3600
+        if todo_h > CONFIRM_CORE_HOURS:
+            raise CLIError(f"{spec.name} is estimated at {todo_h:,.0f} core-hours still to do (over "
+                           f"{CONFIRM_CORE_HOURS:g}): see `--dry-run` for the breakdown, and pass --yes to start it")
     log = None if args.quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
     outcome = run_experiment(spec, out, executor=args.executor, workers=args.workers, ray_address=args.ray_address,
                              parallel_runs=args.parallel_runs, timeout_s=args.timeout, cache=open_cache(args),

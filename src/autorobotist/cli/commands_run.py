@@ -10,7 +10,7 @@ import sys
 from pathlib import Path
 
 from autorobotist.cli.commands_eval import add_cache_args, add_protocol_args, open_cache
-from autorobotist.cli.common import parse_params, print_json
+from autorobotist.cli.common import parse_params, print_json, seconds
 from autorobotist.cli.main import CLIError, command
 
 
@@ -19,7 +19,7 @@ def _add_exec_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--executor", default="pool", help="executor: pool (default), inline, ray")
     p.add_argument("--ray-address", default=None, metavar="auto|ADDRESS",
                    help="with --executor ray: join this cluster (default: start a local runtime)")
-    p.add_argument("--timeout", type=float, default=None, help="per-evaluation timeout in seconds")
+    p.add_argument("--timeout", type=seconds, default=None, help="per-evaluation timeout in seconds")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     add_cache_args(p)
 
@@ -35,6 +35,34 @@ def _executor(args: argparse.Namespace):
     return make_executor(args.executor, workers=args.workers, timeout_s=args.timeout, **options)
 
 
+def _add_llm_args(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("LLM endpoint (openai backends)")
+    g.add_argument("--llm-timeout", type=seconds, default=None, metavar="S",
+                   help="per-attempt HTTP timeout in seconds (default 60)")
+    g.add_argument("--llm-retries", type=int, default=None, metavar="N",
+                   help="retries of a failed attempt (429/5xx/timeouts; default 4)")
+    g.add_argument("--llm-deadline", type=seconds, default=None, metavar="S",
+                   help="wall-clock limit of one call, retries and waits included (default 180); then GA fallback")
+
+
+def _llm_options(args: argparse.Namespace, base: dict | None = None) -> dict:
+    """``--llm-*`` flags merged over ``base``, checked (exit 2 for NaN, negative or zero values)."""
+    from autorobotist.llm.openai_backend import check_options
+
+    opts = dict(base or {})
+    for flag, name in (("llm_timeout", "timeout_s"), ("llm_retries", "max_retries"),
+                       ("llm_deadline", "call_deadline_s")):
+        value = getattr(args, flag, None)
+        if value is not None:
+            opts[name] = value
+    try:
+        return check_options(opts)
+    except ValueError as exc:
+        raise CLIError(str(exc).replace("openai backend option timeout_s", "--llm-timeout")
+                       .replace("openai backend option max_retries", "--llm-retries")
+                       .replace("openai backend option call_deadline_s", "--llm-deadline")) from exc
+
+
 def _configure_run(p: argparse.ArgumentParser) -> None:
     p.add_argument("--task", required=True)
     p.add_argument("--size", type=int, default=5)
@@ -48,6 +76,7 @@ def _configure_run(p: argparse.ArgumentParser) -> None:
                    help="keep the trained PPO controllers of the best K bodies (or all) in runs/NAME/policies/, "
                         "so `rollout` shows the controller that earned the fitness (default: none)")
     _add_exec_args(p)
+    _add_llm_args(p)
     # agent options (ignored by the GA); the agent module documents them
     p.add_argument("--llm", default=None, help="LLM backend: offline, openai:MODEL, replay:runs/NAME")
     p.add_argument("--no-diagnose", action="store_true")
@@ -68,6 +97,9 @@ def _configure_run(p: argparse.ArgumentParser) -> None:
 
 def _agent_options(args: argparse.Namespace) -> dict:
     opts = {}
+    llm_opts = _llm_options(args)
+    if llm_opts:
+        opts["llm_options"] = llm_opts
     for flag in ("no_diagnose", "no_merge", "pure_llm", "no_l2l3"):
         if getattr(args, flag, False):
             opts[flag] = True
@@ -99,6 +131,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         raise CLIError(f"--budget must be >= 1, got {budget}")
     if args.pop_size < 2:
         raise CLIError(f"--pop-size must be >= 2, got {args.pop_size}")
+    if not 0 <= args.seed < 2**63:
+        raise CLIError(f"--seed must be in 0..2^63-1, got {args.seed}")
     protocol = make_protocol(args.protocol, parse_params(args.param))
     parse_keep_policies(args.keep_policies)
     opts = _agent_options(args)
@@ -115,13 +149,26 @@ def cmd_run(args: argparse.Namespace) -> int:
     with executor:
         outcome = start_run(cfg, args.out, executor=executor, cache=open_cache(args), ctx=ctx,
                             progress=not args.quiet, keep_policies=args.keep_policies)
+    return _exit_code(outcome, ("finished",))
+
+
+def _exit_code(outcome, ok_reasons: tuple[str, ...]) -> int:
+    """0 for a run that ended as asked with at least one successful evaluation, else 1 (with a line why)."""
     print(outcome.summary())
-    return 0 if outcome.reason == "finished" else 1
+    if outcome.evaluations and outcome.best_fitness is None:
+        print(f"autorobotist: error: every one of the {outcome.evaluations} evaluations failed (see "
+              f"`autorobotist export {outcome.path}` for the errors)", file=sys.stderr)
+        return 1
+    return 0 if outcome.reason in ok_reasons else 1
 
 
 def _configure_resume(p: argparse.ArgumentParser) -> None:
     p.add_argument("run", metavar="runs/NAME")
+    p.add_argument("--retry-failed", action="store_true",
+                   help="evaluate the latest generation's failed evaluations again (after fixing a too-small "
+                        "--timeout or a broken install), redoing that generation's library updates")
     _add_exec_args(p)
+    _add_llm_args(p)
 
 
 @command("resume", "Continue a stopped or killed run exactly where it stopped.", _configure_resume)
@@ -129,9 +176,12 @@ def cmd_resume(args: argparse.Namespace) -> int:
     from autorobotist.search.runner import RunConfig, RunContext, resume_run
     from autorobotist.store import RunStore
 
-    with RunStore.open(args.run) as store:
+    with RunStore.open(args.run, readonly=True) as store:
         cfg = RunConfig.from_dict(store.config)
     ctx = RunContext()
+    llm_opts = _llm_options(args, cfg.options.get("llm_options"))
+    if llm_opts:  # this resume's endpoint settings (the stored config keeps the run's own)
+        cfg.options["llm_options"] = llm_opts
     if cfg.method == "auto":
         from autorobotist.search.auto import prepare_context
 
@@ -139,9 +189,8 @@ def cmd_resume(args: argparse.Namespace) -> int:
     executor = _executor(args)
     with executor:
         outcome = resume_run(args.run, executor=executor, cache=open_cache(args), ctx=ctx,
-                             progress=not args.quiet)
-    print(outcome.summary())
-    return 0 if outcome.reason in ("finished", "already finished") else 1
+                             progress=not args.quiet, retry_failed=args.retry_failed)
+    return _exit_code(outcome, ("finished", "already finished"))
 
 
 def _configure_show(p: argparse.ArgumentParser) -> None:
@@ -161,7 +210,7 @@ def run_summary(path: str | Path) -> dict:
         best = best_record(recs)
         prompts = store.meta("prompt_templates")
         return {
-            "run": str(path), "status": store.status, "stop_reason": store.meta("stop_reason"),
+            "run": str(path), "status": store.display_status, "stop_reason": store.meta("stop_reason"),
             "task": cfg.get("task"), "size": cfg.get("size"), "method": cfg.get("method"),
             "protocol": cfg.get("protocol"), "seed": cfg.get("seed"), "llm": cfg.get("options", {}).get("llm"),
             "evaluations": len(recs), "budget": cfg.get("budget"),

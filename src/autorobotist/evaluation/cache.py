@@ -12,9 +12,13 @@ from __future__ import annotations
 import hashlib
 import json
 import sqlite3
+import sys
 import threading
 import time
+from collections.abc import Callable
+from functools import wraps
 from pathlib import Path
+from typing import Any
 
 from autorobotist.evaluation.simulator import simulator_build
 from autorobotist.evaluation.types import EvalJob, EvalResult, canonical_json
@@ -48,20 +52,54 @@ CREATE TABLE IF NOT EXISTS artifacts (
 """
 
 
+class CacheError(ValueError):
+    """The evaluation cache file cannot be used (the message names it).
+
+    A cache that cannot be opened raises this (the CLI then warns and runs without one); one that
+    fails later (corrupted, unwritable, disk full) prints one warning naming it and is switched off
+    for the rest of the process: the cache only ever saves time, so a run never stops for it.
+    """
+
+
+def _guarded(method: Callable[..., Any]) -> Callable[..., Any]:
+    """A cache operation that, once the cache has failed (sqlite error, OSError, a corrupt row), is a
+    miss / no-op: the first failure prints one warning naming the cache and switches it off."""
+
+    @wraps(method)
+    def wrapper(self: EvalCache, *args: Any, **kwargs: Any) -> Any:
+        if self.broken is None:
+            try:
+                return method(self, *args, **kwargs)
+            except (sqlite3.Error, OSError, ValueError) as exc:
+                self.broken = f"{type(exc).__name__}: {exc}"
+                print(f"WARNING: evaluation cache {self.path} failed ({self.broken}); continuing without the cache",
+                      file=sys.stderr)
+        return None
+
+    return wrapper
+
+
 class EvalCache:
     """SQLite-backed cache; safe to share between processes (WAL, short transactions)."""
 
     def __init__(self, path: str | Path):
         self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._lock = threading.Lock()
-        self._db = sqlite3.connect(str(self.path), timeout=30, check_same_thread=False)
-        self._db.execute("PRAGMA journal_mode=WAL")
-        self._db.execute("PRAGMA synchronous=NORMAL")
-        self._db.executescript(_SCHEMA)
+        self.broken: str | None = None
+        """Why the cache was switched off (None while it works)."""
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._lock = threading.Lock()
+            self._db = sqlite3.connect(str(self.path), timeout=30, check_same_thread=False)
+            self._db.execute("PRAGMA journal_mode=WAL")
+            self._db.execute("PRAGMA synchronous=NORMAL")
+            self._db.executescript(_SCHEMA)
+        except (sqlite3.Error, OSError) as exc:
+            raise CacheError(f"evaluation cache {self.path} cannot be used ({type(exc).__name__}: {exc}); "
+                             "move it away, pass --cache PATH or --no-cache") from exc
         self.hits = 0
         self.misses = 0
 
+    @_guarded
     def get(self, job: EvalJob) -> EvalResult | None:
         with self._lock:
             row = self._db.execute(
@@ -77,6 +115,7 @@ class EvalCache:
         details["cached_wall_s"] = row[1]
         return EvalResult(job, float(row[0]), None, 0.0, cached=True, details=details, artifacts=artifacts)
 
+    @_guarded
     def put(self, result: EvalResult) -> None:
         if not result.ok:
             return

@@ -32,6 +32,8 @@ ERR_TIMEOUT = "timeout"
 ERR_CONNECTION = "connection"
 ERR_HTTP = "http_error"
 ERR_EMPTY = "empty_response"
+ERR_MALFORMED = "malformed_response"
+ERR_BACKEND = "backend_error"
 ERR_REPLAY_MISS = "replay_miss"
 ERR_BAD_CONTEXT = "bad_context"
 
@@ -172,10 +174,25 @@ class LLMBackend(ABC):
         return True
 
     def complete(self, req: LLMRequest) -> LLMResponse:
-        """Answer ``req``; service failures come back as ``error`` set, never as exceptions."""
+        """Answer ``req``; service failures come back as ``error`` set, never as exceptions.
+
+        Only :class:`LLMError` / :class:`LLMConfigError` propagate (strict replay, a missing client
+        package), and errors of requests for an operation not in :data:`OPERATIONS` (a caller's bug);
+        any other exception of the backend becomes a failed call (``error_kind="backend_error"``).
+        """
         if not isinstance(req, LLMRequest):
             raise TypeError(f"complete() takes an LLMRequest, got {type(req).__name__}")
-        resp = self._complete(req)
+        try:
+            resp = self._complete(req)
+        except (LLMError, LLMConfigError):
+            raise
+        except Exception as exc:  # a backend bug or an answer it choked on: one failed call, not a dead run
+            if req.operation not in OPERATIONS:  # a caller's bug, not the service's
+                raise
+            from autorobotist.llm.sanitize import safe_server_text
+
+            resp = LLMResponse(text="", error=safe_server_text(f"backend failed: {type(exc).__name__}: {exc}", 300),
+                               error_kind=ERR_BACKEND)
         resp.request_id = req.request_id
         if not resp.backend:
             resp.backend = self.label
@@ -228,12 +245,13 @@ def _make_replay(arg: str, **kw: Any) -> LLMBackend:
     from autorobotist.llm.recording import ReplayBackend
 
     records = kw.pop("records", None)
-    if records is None:
+    if records is None or callable(records):
         if not arg:
             raise LLMConfigError("replay needs a records source: 'replay:runs/NAME' or 'replay:FILE.jsonl'")
-        records = arg
-    elif callable(records):
-        records = records(arg)
+        records = records(arg) if callable(records) else arg
+        if not isinstance(records, (str, os.PathLike)) and not list(records):
+            raise LLMConfigError(f"replay source {arg!r} holds no LLM records: nothing to replay (a GA run, or an "
+                                 "agent run stopped before its first LLM call?)")
     return ReplayBackend(records, source=arg or "records", **kw)
 
 

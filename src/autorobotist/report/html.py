@@ -50,6 +50,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from autorobotist.design.body import Body
+from autorobotist.llm.sanitize import scrub_text
 from autorobotist.report.draw import body_image
 from autorobotist.report.fallback import fallback_share
 from autorobotist.report.metrics import Comparison, best_so_far, compare, compare_seeds
@@ -972,6 +973,10 @@ _CHECK_JS = """
 
 
 def _page(title: str, body: Markup, nonce: str) -> str:
+    return scrub_text(_page_text(title, body, nonce))
+
+
+def _page_text(title: str, body: Markup, nonce: str) -> str:
     csp = (f"default-src 'none'; img-src 'self' file: data:; style-src 'unsafe-inline'; "
            f"script-src 'nonce-{nonce}'; base-uri 'none'; form-action 'none'")
     return ("<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
@@ -1028,6 +1033,12 @@ def write_report(runs: Sequence[str | Path] | str | Path, out_dir: str | Path, b
         baselines = {i for i, r in enumerate(data) if r.method == "ga"}
 
     out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise ReportError(f"{out} exists and is not a folder: choose another -o")
+    if out.is_dir() and not (out / MARKER).exists() and any(out.iterdir()):
+        names = sorted(p.name for p in out.iterdir())
+        raise ReportError(f"{out} holds files no report wrote ({', '.join(names[:5])}"
+                          f"{', ...' if len(names) > 5 else ''}): choose another -o (a report never overwrites them)")
     if (out / MARKER).exists():  # a report written before: drop its images and pages
         if (out / "img").is_dir():
             shutil.rmtree(out / "img")

@@ -301,7 +301,7 @@ class AutoRobotist(Searcher):
                     self.seen.add(d.body.hash)
                     out.append(Candidate(d.body, None, "llm_init",
                                          {"path": "init", "slot": d.slot_index, "reasoning": d.reasoning[:500],
-                                          "notes": d.notes}))
+                                          "notes": _clipped(d.notes)}))
             except P.ParseError as exc:
                 reasons = [f"propose_init answer unusable: {exc}"]
         elif n_llm > 0:
@@ -364,11 +364,11 @@ class AutoRobotist(Searcher):
                 self.seen.add(d.body.hash)
                 out.append(Candidate(d.body, parent["hash"], "llm", {
                     **base, "skill": d.based_on_skill, "intended_leaf": d.intended_leaf_id,
-                    "reasoning": d.reasoning[:500], "notes": d.notes, "n_changed": len(pbody.diff(d.body)),
+                    "reasoning": d.reasoning[:500], "notes": _clipped(d.notes), "n_changed": len(pbody.diff(d.body)),
                 }))
             else:
                 reason = r.reason if r is not None and r.reason else failure
-                out.append(self._ga_child(parent, {**base, "fallback": reason}, "fallback"))
+                out.append(self._ga_child(parent, {**base, "fallback": _clipped([reason])[0]}, "fallback"))
         return out
 
     # ----- tell ---------------------------------------------------------------------------
@@ -574,6 +574,14 @@ class AutoRobotist(Searcher):
         self.transfer = Transfer(**t) if t else None
 
 
+def _clipped(texts: list[str], limit: int = 500) -> list[str]:
+    """Notes and reasons for a candidate's meta, each clipped: they may quote an LLM answer, and the meta
+    is stored twice (batch, evaluation) per candidate."""
+    from autorobotist.llm.sanitize import clip
+
+    return [clip(str(t), limit) for t in texts]
+
+
 class LibraryObserver(Observer):
     """Writes the library after every generation: ``library.json`` and ``library/gen_NNNN.json``."""
 
@@ -581,14 +589,33 @@ class LibraryObserver(Observer):
         self.dir = Path(run_dir)
 
     def on_generation(self, generation: int, searcher: Searcher, evaluated: list[Evaluated]) -> None:
-        lib: SkillLibrary = searcher.library  # type: ignore[attr-defined]
+        self.write(generation, searcher.library)  # type: ignore[attr-defined]
+
+    def write(self, generation: int, lib: SkillLibrary) -> None:
+        from autorobotist.llm.sanitize import scrub_text
+
         snap = self.dir / "library"
         snap.mkdir(parents=True, exist_ok=True)
-        text = json_text(lib.to_dict())
+        text = scrub_text(json_text(lib.to_dict()))
         for path in (snap / f"gen_{generation:04d}.json", self.dir / "library.json"):
             tmp = path.with_suffix(".json.tmp")
             tmp.write_text(text + "\n")
             tmp.replace(path)
+
+
+def committed_library(store: Any) -> tuple[int, SkillLibrary] | None:
+    """(generation, library) of the run's last committed generation, or None (no generation yet).
+
+    The library is part of each generation's commit (inside the searcher state), so this is right
+    even when a crash came between the commit and the ``library.json`` write.
+    """
+    last = store.last_generation()
+    state = (last or {}).get("searcher_state", {}).get("library")
+    if last is None or state is None:
+        return None
+    lib = SkillLibrary()
+    lib.load_state_dict(state)
+    return int(last["generation"]), lib
 
 
 # ----- wiring ------------------------------------------------------------------------------------
@@ -596,20 +623,20 @@ def prepare_context(cfg: Any, ctx: Any, announce: bool = True, resume_path: str 
     """Choose and build the LLM backend for an ``auto`` run and put it in ``ctx.llm``.
 
     The spec (never a key) is stored in ``cfg.options["llm"]``; the default is ``openai:gpt-5.5`` when
-    OPENAI_API_KEY / OPENAI_BASE_URL is set, else the offline heuristic.
+    OPENAI_API_KEY / OPENAI_BASE_URL is set, else the offline heuristic.  ``cfg.options["llm_options"]``
+    (timeouts, retries, per-call deadline: :class:`autorobotist.llm.OpenAIConfig` fields) configures
+    an openai backend.
     """
     from autorobotist.llm.base import default_backend_spec, make_backend
 
     spec = cfg.options.get("llm") or default_backend_spec()
     cfg.options["llm"] = spec
     if spec.startswith("replay:"):
-        from autorobotist.store.run import RunStore
+        from autorobotist.llm.recording import load_replay_source
 
-        def load(arg: str) -> list[dict[str, Any]]:
-            with RunStore.open(arg, readonly=True) as s:
-                return s.llm_records()
-
-        backend = make_backend(spec, records=load)
+        backend = make_backend(spec, records=load_replay_source)
+    elif spec.startswith("openai"):
+        backend = make_backend(spec, **dict(cfg.options.get("llm_options") or {}))
     else:
         backend = make_backend(spec)
     ctx.llm = backend
@@ -663,7 +690,11 @@ def _build_auto(cfg: Any, rng: np.random.Generator, ctx: Any) -> Searcher:
     agent.templates = templates
     if store is not None:
         holder["s"] = agent
-        agent.observers.append(LibraryObserver(store.path))
+        observer = LibraryObserver(store.path)
+        agent.observers.append(observer)
+        committed = committed_library(store)
+        if committed is not None:  # a resume: library.json may be older than the last commit
+            observer.write(*committed)
     return agent
 
 

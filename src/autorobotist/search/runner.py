@@ -135,6 +135,8 @@ def _run(store: RunStore, cfg: RunConfig, executor: Executor, cache: EvalCache |
          ctx: RunContext, progress: bool, extra_observers: list[Observer], resume: bool) -> RunOutcome:
     t0 = time.perf_counter()
     ctx.store = store
+    if resume:
+        store.rewind_llm_records()  # before the agent counts its records: one timeline, exact replay
     searcher = build_searcher(cfg, ctx)
     pending = _pending_from_store(store, searcher) if resume else None
     settings = cfg.settings()
@@ -150,7 +152,11 @@ def _run(store: RunStore, cfg: RunConfig, executor: Executor, cache: EvalCache |
                                       label=f"{cfg.method} {cfg.task} {cfg.size}x{cfg.size}", enabled=progress))
     store.set_meta("status", "running")
     loop = SearchLoop(searcher, settings, executor, cache, observers)
-    reason = loop.run(pending)
+    try:
+        reason = loop.run(pending)
+    except KeyboardInterrupt:  # Ctrl-C or SIGTERM: nothing computed is lost, `resume` continues
+        store.set_meta("status", "interrupted")
+        raise
     best = store.best()
     return RunOutcome(store.path, "finished" if reason == "budget" else reason, store.n_evaluations(),
                       cfg.budget, best.fitness if best else None, best.eval_index if best else None,
@@ -188,10 +194,19 @@ def start_run(cfg: RunConfig, out: str | Path, *, executor: Executor | None = No
 
 def resume_run(path: str | Path, *, executor: Executor | None = None, workers: int | None = None,
                cache: EvalCache | None = None, ctx: RunContext | None = None, progress: bool = True,
-               observers: list[Observer] | None = None) -> RunOutcome:
-    """Continue the run in ``path`` from its last saved state."""
-    with RunStore.open(path) as store:
+               observers: list[Observer] | None = None, retry_failed: bool = False) -> RunOutcome:
+    """Continue the run in ``path`` from its last saved state.
+
+    ``retry_failed``: first forget the failed evaluations of the latest generation
+    (:meth:`RunStore.reopen_failed`), so that they are evaluated again — for a generation that failed
+    because of the environment (a timeout too small, a broken install), e.g. a whole generation 0.
+    """
+    with RunStore.open(path, writer=True) as store:
         cfg = RunConfig.from_dict(store.config)
+        if retry_failed:
+            if store.status == "finished":
+                raise StoreError(f"{path} is finished (its budget is spent): nothing to re-evaluate")
+            store.reopen_failed()
         if store.status == "finished":
             best = store.best()
             return RunOutcome(store.path, "already finished", store.n_evaluations(), cfg.budget,
