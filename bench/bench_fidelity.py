@@ -229,12 +229,14 @@ def report() -> str:
     for task, t in s["tasks"].items():
         for label, st in t["stats"].items():
             lines.append(f"| {task} | {label} | {st['n']} | {_fmt(st['rho'])} | {_fmt(st['top3'])} |")
-    lines += ["", "Fitness levels reached (best first), next to the paper's Table 1 GA maximum for scale "
-              "(the GA's best of hundreds of bodies, so a panel body is expected to be below it):", "",
+    lines += ["", "Fitness levels reached (best first), next to the paper's Table 1 GA maximum for scale (the best "
+              "body of the paper's whole GA search, trained on EvoGym 1.0's environments; ours are EvoGym 2.0's). "
+              "† marks a panel body above it:", "",
               "| task | full `paper` (seed 0) | `open-loop` (not PPO) | paper GA max |", "|---|---|---|---:|"]
     for task, t in s["tasks"].items():
         lv = t["levels"]
-        lines.append(f"| {task} | {', '.join(_fmt(x) for x in lv['paper']) or '—'} | "
+        ga = PAPER_GA_MAX.get(task, float("inf"))
+        lines.append(f"| {task} | {', '.join(_fmt(x) + ('†' if x > ga else '') for x in lv['paper']) or '—'} | "
                      f"{', '.join(_fmt(x) for x in lv['open-loop']) or '—'} | {PAPER_GA_MAX.get(task, '—')} |")
     pairs = [(task, a, b) for task, t in s["tasks"].items() for a, b in t["seed_pairs"]]
     lines += ["", "Seed noise (`paper`, seed 0 vs seed 1, same body): " +
