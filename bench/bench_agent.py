@@ -25,9 +25,9 @@ from _results import machine_line, write_section
 
 from autorobotist.evaluation import InlineExecutor
 from autorobotist.evaluation.protocols import make_protocol
-from autorobotist.llm.base import LLMBackend, make_backend
+from autorobotist.llm import LLMBackend, make_backend
+from autorobotist.run.loop import EvalSettings, Observer, SearchLoop
 from autorobotist.search.auto import AgentConfig, AutoRobotist
-from autorobotist.search.loop import EvalSettings, Observer, SearchLoop
 from autorobotist.tasks import get_task
 
 

@@ -40,7 +40,7 @@ def measure_corpus() -> dict:
 def measure_eq2(budget: int, seeds: list[int], tasks: list[str]) -> dict:
     from autorobotist.evaluation import InlineExecutor
     from autorobotist.evaluation.protocols import make_protocol
-    from autorobotist.search.runner import RunConfig, RunContext, start_run
+    from autorobotist.run.runner import RunConfig, RunContext, start_run
     from autorobotist.skills.library import SkillLibrary
     from autorobotist.store import RunStore
 

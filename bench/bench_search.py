@@ -27,9 +27,9 @@ from _results import machine_line, write_section
 from autorobotist.design import sample_body
 from autorobotist.evaluation import EvalJob, PoolExecutor, evaluate
 from autorobotist.evaluation.protocols import make_protocol
+from autorobotist.run.runner import RunConfig, start_run
 from autorobotist.search.base import Evaluated
 from autorobotist.search.ga import GAConfig, GeneticAlgorithm
-from autorobotist.search.runner import RunConfig, start_run
 from autorobotist.store.run import EvalRecord, RunStore
 
 

@@ -136,7 +136,6 @@ def test_no_dynamic_imports_of_project_modules():
     assert not found, "dynamic imports of project modules: " + ", ".join(found)
 
 
-@_TODO
 def test_search_imports_only_design_skills_and_the_llm_contract(graph):
     bad = violations(graph, "search", SEARCH_MAY_IMPORT)
     assert not bad, "search/ imports beyond design, skills and llm.base:\n" + "\n".join("  " + b for b in bad)

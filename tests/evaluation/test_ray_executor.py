@@ -29,7 +29,8 @@ def ray_runtime():
 
 def test_importing_autorobotist_does_not_import_ray():
     code = ("import sys, autorobotist, autorobotist.evaluation, autorobotist.evaluation.ray_executor, "
-            "autorobotist.search.multi, autorobotist.experiment, autorobotist.cli.main as m; m._load_commands(); "
+            "autorobotist.evaluation.shared, autorobotist.experiment.scheduler, autorobotist.experiment, "
+            "autorobotist.cli.main as m; m._load_commands(); "
             "print('ray' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
@@ -117,7 +118,7 @@ def test_lost_worker_is_resubmitted_and_counted_once(ray_runtime, tmp_path, debu
 
 
 def test_thread_safe_under_a_shared_executor(ray_runtime, debug_jobs):
-    from autorobotist.search.multi import SharedExecutor
+    from autorobotist.evaluation.shared import SharedExecutor
 
     ex = RayExecutor(workers=2)
     shared = SharedExecutor(ex.workers, shared=ex, name="ray")

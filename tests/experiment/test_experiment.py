@@ -13,6 +13,7 @@ import pytest
 
 from autorobotist.cli.main import main
 from autorobotist.evaluation import InlineExecutor, evaluate
+from autorobotist.evaluation.shared import ExecutorClosedError, SharedExecutor
 from autorobotist.experiment import (
     ExperimentError,
     ExperimentSpec,
@@ -22,9 +23,9 @@ from autorobotist.experiment import (
     write_summary,
 )
 from autorobotist.experiment.runner import upsample_function
+from autorobotist.experiment.scheduler import RunTask, run_tasks
 from autorobotist.report.metrics import compare_seeds, summarise
-from autorobotist.search.multi import ExecutorClosedError, RunTask, SharedExecutor, run_tasks
-from autorobotist.search.runner import start_run
+from autorobotist.run.runner import start_run
 from autorobotist.store import RunStore
 from autorobotist.store.run import EvalRecord
 

@@ -14,7 +14,7 @@ from PIL import Image
 from autorobotist.evaluation import InlineExecutor
 from autorobotist.evaluation.protocols import make_protocol
 from autorobotist.report.html import OFFLINE_BANNER, ReportError, find_runs, write_report
-from autorobotist.search.runner import RunConfig, RunContext, start_run
+from autorobotist.run.runner import RunConfig, RunContext, start_run
 from autorobotist.skills.library import SkillLibrary
 from autorobotist.store import RunStore
 

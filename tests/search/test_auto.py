@@ -8,8 +8,8 @@ import pytest
 
 from autorobotist.evaluation import InlineExecutor
 from autorobotist.evaluation.protocols import make_protocol
-from autorobotist.llm.base import LLMBackend, LLMResponse, make_backend
-from autorobotist.search.runner import RunConfig, RunContext, resume_run, start_run
+from autorobotist.llm import LLMBackend, LLMResponse, make_backend
+from autorobotist.run.runner import RunConfig, RunContext, resume_run, start_run
 from autorobotist.skills.library import SkillLibrary
 from autorobotist.store import RunStore
 
@@ -77,12 +77,8 @@ def test_interrupted_auto_run_resumes_exactly(tmp_path, stop_after):
 
 def test_replay_reproduces_bodies_and_library(tmp_path):
     run(tmp_path, "rec", cfg(budget=80, seed=2))
-    from autorobotist.search.auto import prepare_context
-
     c = cfg(budget=80, seed=2, llm=f"replay:{tmp_path / 'rec'}")
-    ctx = RunContext()
-    prepare_context(c, ctx, announce=False)
-    start_run(c, tmp_path / "rep", executor=InlineExecutor(), progress=False, ctx=ctx)
+    start_run(c, tmp_path / "rep", executor=InlineExecutor(), progress=False)
     a = [(r.body_hash, r.fitness, r.origin) for r in evals(tmp_path / "rec")]
     b = [(r.body_hash, r.fitness, r.origin) for r in evals(tmp_path / "rep")]
     assert a == b

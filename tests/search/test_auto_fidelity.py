@@ -10,10 +10,10 @@ import pytest
 
 from autorobotist.evaluation import InlineExecutor
 from autorobotist.evaluation.protocols import make_protocol
-from autorobotist.llm.base import LLMBackend, LLMResponse, make_backend
+from autorobotist.llm import LLMBackend, LLMResponse, make_backend
+from autorobotist.run.loop import EvalSettings, SearchLoop
+from autorobotist.run.runner import RunConfig, RunContext, resume_run, start_run
 from autorobotist.search.auto import AgentConfig, AutoRobotist
-from autorobotist.search.loop import EvalSettings, SearchLoop
-from autorobotist.search.runner import RunConfig, RunContext, resume_run, start_run
 from autorobotist.skills.library import SkillLibrary
 from autorobotist.store import RunStore
 from autorobotist.tasks import get_task

@@ -7,9 +7,9 @@ import pytest
 
 from autorobotist.evaluation import InlineExecutor
 from autorobotist.evaluation.protocols import make_protocol
+from autorobotist.run.loop import EvalSettings, SearchLoop
 from autorobotist.search.base import Evaluated
 from autorobotist.search.ga import GAConfig, GeneticAlgorithm, survivor_count
-from autorobotist.search.loop import EvalSettings, SearchLoop
 
 
 def test_survivor_schedule_matches_evogym():

@@ -7,7 +7,7 @@ import pytest
 
 from autorobotist.evaluation import InlineExecutor
 from autorobotist.evaluation.protocols import make_protocol
-from autorobotist.search.runner import RunConfig, resume_run, start_run
+from autorobotist.run.runner import RunConfig, resume_run, start_run
 from autorobotist.store import RunStore, StoreError
 
 

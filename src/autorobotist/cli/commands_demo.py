@@ -57,7 +57,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
     from autorobotist.evaluation.protocols import make_protocol
     from autorobotist.report.metrics import best_so_far
     from autorobotist.report.plots import plot_curves
-    from autorobotist.search.runner import RunConfig, RunContext, resume_run, start_run
+    from autorobotist.run.config import RunConfig
+    from autorobotist.run.runner import resume_run, start_run
     from autorobotist.store import RunStore
 
     out = Path(args.out)
@@ -68,29 +69,20 @@ def cmd_demo(args: argparse.Namespace) -> int:
     evaluate_samples(args.workers)
 
     proto = make_protocol("open-loop", DEMO_PROTOCOL_PARAMS)
-    methods = ["ga"]
-    try:
-        from autorobotist.search.auto import prepare_context
-
-        methods.append("auto")
-    except ImportError:  # pragma: no cover - the agent ships with the package
-        prepare_context = None
+    methods = ["ga", "auto"]
     cache = EvalCache(default_cache_path())
     paths = {}
     for method in methods:
         path = out / f"{DEMO_TASK.lower()}-{method}"
         paths[method] = path
         cfg = RunConfig(DEMO_TASK, 5, method, args.budget, proto.name, proto.params(), 0)
-        ctx = RunContext()
-        if method == "auto" and prepare_context is not None:
-            prepare_context(cfg, ctx, announce=True)
         print(f"\n== 2. {method} search on {DEMO_TASK} 5x5, budget {args.budget}, light open-loop protocol "
               "(no learning: not the paper's PPO fitness)")
         with make_executor("pool", workers=args.workers) as ex:
             if (path / "run.sqlite").exists():
-                outcome = resume_run(path, executor=ex, cache=cache, ctx=ctx)
+                outcome = resume_run(path, executor=ex, cache=cache, announce=True)
             else:
-                outcome = start_run(cfg, path, executor=ex, cache=cache, ctx=ctx)
+                outcome = start_run(cfg, path, executor=ex, cache=cache, announce=True)
         print(outcome.summary())
 
     curves = {}

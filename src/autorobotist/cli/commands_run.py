@@ -88,8 +88,9 @@ def _agent_options(args: argparse.Namespace) -> dict:
 @command("run", "Run a morphology search (GA baseline or Auto-Robotist) into a run folder.", _configure_run)
 def cmd_run(args: argparse.Namespace) -> int:
     from autorobotist.evaluation.protocols import make_protocol
-    from autorobotist.search.observers import parse_keep_policies
-    from autorobotist.search.runner import RunConfig, RunContext, start_run
+    from autorobotist.run.config import RunConfig
+    from autorobotist.run.observers import parse_keep_policies
+    from autorobotist.run.runner import start_run
     from autorobotist.tasks import get_task
 
     spec = get_task(args.task)
@@ -106,15 +107,10 @@ def cmd_run(args: argparse.Namespace) -> int:
         raise CLIError(f"options {sorted(opts)} apply to --method auto only")
     cfg = RunConfig(spec.name, args.size, args.method, budget, protocol.name, protocol.params(), args.seed,
                     args.pop_size, opts)
-    ctx = RunContext()
-    if args.method == "auto":
-        from autorobotist.search.auto import prepare_context
-
-        prepare_context(cfg, ctx, announce=not args.quiet)
     executor = _executor(args)
     with executor:
-        outcome = start_run(cfg, args.out, executor=executor, cache=open_cache(args), ctx=ctx,
-                            progress=not args.quiet, keep_policies=args.keep_policies)
+        outcome = start_run(cfg, args.out, executor=executor, cache=open_cache(args), progress=not args.quiet,
+                            keep_policies=args.keep_policies, announce=not args.quiet)
     print(outcome.summary())
     return 0 if outcome.reason == "finished" else 1
 
@@ -126,20 +122,12 @@ def _configure_resume(p: argparse.ArgumentParser) -> None:
 
 @command("resume", "Continue a stopped or killed run exactly where it stopped.", _configure_resume)
 def cmd_resume(args: argparse.Namespace) -> int:
-    from autorobotist.search.runner import RunConfig, RunContext, resume_run
-    from autorobotist.store import RunStore
+    from autorobotist.run.runner import resume_run
 
-    with RunStore.open(args.run) as store:
-        cfg = RunConfig.from_dict(store.config)
-    ctx = RunContext()
-    if cfg.method == "auto":
-        from autorobotist.search.auto import prepare_context
-
-        prepare_context(cfg, ctx, announce=not args.quiet, resume_path=args.run)
     executor = _executor(args)
     with executor:
-        outcome = resume_run(args.run, executor=executor, cache=open_cache(args), ctx=ctx,
-                             progress=not args.quiet)
+        outcome = resume_run(args.run, executor=executor, cache=open_cache(args), progress=not args.quiet,
+                             announce=not args.quiet)
     print(outcome.summary())
     return 0 if outcome.reason in ("finished", "already finished") else 1
 
@@ -354,7 +342,7 @@ def _configure_upsample(p: argparse.ArgumentParser) -> None:
 @command("upsample", "Evaluate a run's elite tiled 2x2 at 10x10 (Table 2's upsampling control), as a run.",
          _configure_upsample)
 def cmd_upsample(args: argparse.Namespace) -> int:
-    from autorobotist.search.transfer import upsample_run
+    from autorobotist.run.upsample import upsample_run
 
     if args.top < 1:
         raise CLIError(f"--top must be >= 1, got {args.top}")

@@ -35,7 +35,7 @@ default, nice 15, starves evaluations on a machine with other work).  ``address=
 autorobotist (with EvoGym) installed in the same environment; see ``docs/experiments.md``.
 
 The executor is safe to use from several threads at once (each :meth:`run` call keeps its own
-in-flight set; Ray's task API is thread-safe), which :mod:`autorobotist.search.multi` relies on.
+in-flight set; Ray's task API is thread-safe), which :mod:`autorobotist.evaluation.shared` relies on.
 """
 
 from __future__ import annotations

@@ -11,7 +11,7 @@
 Running again skips finished runs and resumes interrupted ones (the run store's status), so an
 experiment can be stopped at any moment and continued with the same command.  A run whose stored
 configuration differs from the plan (e.g. the budget was edited) is refused with a message instead
-of being mixed into the tables.  Runs go through :mod:`autorobotist.search.multi`: up to
+of being mixed into the tables.  Runs go through :mod:`autorobotist.experiment.scheduler`: up to
 ``parallel_runs`` runs in flight, all sharing one set of workers, dependencies first.
 """
 
@@ -36,11 +36,11 @@ from autorobotist.evaluation.types import canonical_json
 from autorobotist.experiment.cost import REFERENCE_MACHINE, EvalCost, eval_cost, format_duration
 from autorobotist.experiment.spec import SOURCE_SIZE, ExperimentError, ExperimentSpec, VariantSpec
 from autorobotist.experiment.tables import DONE_STATUSES, Results, RunResult, Table, build_table, write_table
-from autorobotist.search.runner import RunConfig
+from autorobotist.run.config import RunConfig
 
 UPSAMPLE_EVALS_ESTIMATE = 1
 """Evaluations assumed per upsample step in estimates (the upsampled source elite)."""
-UPSAMPLE_MISSING = ("upsample variants need autorobotist.search.transfer.upsample_run, which this "
+UPSAMPLE_MISSING = ("upsample variants need autorobotist.run.upsample.upsample_run, which this "
                     "installation does not provide")
 
 Log = Callable[[str], None]
@@ -115,7 +115,7 @@ class ExperimentOutcome:
     final: list[PlannedRun]
     """The plan as found at the end."""
     outcomes: dict[str, Any]
-    """Run key → :class:`~autorobotist.search.multi.TaskOutcome` for the runs executed this time."""
+    """Run key → :class:`~autorobotist.experiment.scheduler.TaskOutcome` for the runs executed this time."""
     table: Table | None
     written: list[Path]
     utilisation: dict[str, float] | None
@@ -346,9 +346,9 @@ def describe_plan(spec: ExperimentSpec, plan: list[PlannedRun], out: Path, worke
 # Running
 # --------------------------------------------------------------------------------------------------
 def upsample_function() -> Callable[..., Any] | None:
-    """``autorobotist.search.transfer.upsample_run`` when this installation has it, else None."""
+    """``autorobotist.run.upsample.upsample_run`` when this installation has it, else None."""
     try:
-        from autorobotist.search import transfer
+        from autorobotist.run import upsample as transfer
     except ImportError:
         return None
     fn = getattr(transfer, "upsample_run", None)
@@ -356,30 +356,14 @@ def upsample_function() -> Callable[..., Any] | None:
 
 
 def _run_search(p: PlannedRun, executor: Executor, cache: EvalCache | None) -> Any:
-    from autorobotist.search.runner import RunContext, resume_run, start_run
-    from autorobotist.store.run import RunStore
+    from autorobotist.run.runner import resume_run, start_run
 
-    ctx = RunContext()
-    resume = (p.path / "run.sqlite").exists()
-    if resume:
-        with RunStore.open(p.path) as store:
-            cfg = RunConfig.from_dict(store.config)
-        if p.config is not None and "on_llm_failure" in p.config.options:
-            cfg.options["on_llm_failure"] = p.config.options["on_llm_failure"]
+    if (p.path / "run.sqlite").exists():
+        outcome = resume_run(p.path, executor=executor, cache=cache, progress=False)
     else:
         assert p.config is not None
         cfg = RunConfig.from_dict(json.loads(json.dumps(p.config.to_dict())))
-    if cfg.method == "auto":
-        from autorobotist.search.auto import prepare_context
-
-        if resume:
-            prepare_context(cfg, ctx, announce=False, resume_path=p.path)
-        else:
-            prepare_context(cfg, ctx, announce=False)
-    if resume:
-        outcome = resume_run(p.path, executor=executor, cache=cache, ctx=ctx, progress=False)
-    else:
-        outcome = start_run(cfg, p.path, executor=executor, cache=cache, ctx=ctx, progress=False)
+        outcome = start_run(cfg, p.path, executor=executor, cache=cache, progress=False)
     if outcome.reason not in ("finished", "already finished") and not outcome.reason.startswith("exhausted"):
         raise ExperimentError(f"run stopped: {outcome.reason}")
     return outcome
@@ -391,7 +375,7 @@ def _run_upsample(p: PlannedRun, source: Path, executor: Executor, cache: EvalCa
     if fn is None:
         raise ExperimentError(UPSAMPLE_MISSING)
     if (p.path / "run.sqlite").exists():
-        from autorobotist.search.runner import resume_run
+        from autorobotist.run.runner import resume_run
 
         outcome = resume_run(p.path, executor=executor, cache=cache, progress=False)
     else:
@@ -478,7 +462,7 @@ def _experiment_lock(out: Path) -> Iterator[None]:
 
 def llm_specs(plan: list[PlannedRun]) -> dict[str, list[str]]:
     """LLM backend spec → run keys, for the auto runs of ``plan`` not yet done (default spec filled in)."""
-    from autorobotist.llm.base import default_backend_spec
+    from autorobotist.llm import default_backend_spec
 
     out: dict[str, list[str]] = {}
     for p in plan:
@@ -494,7 +478,7 @@ def check_llm_backends(plan: list[PlannedRun]) -> list[str]:
 
     Replay backends are checked when their run starts (they need the recorded run).
     """
-    from autorobotist.llm.base import make_backend
+    from autorobotist.llm import make_backend
 
     lines = []
     for spec, keys in llm_specs(plan).items():
@@ -525,7 +509,8 @@ def run_experiment(spec: ExperimentSpec, out: str | Path | None = None, *, execu
     evaluation workers (default: all cores / the cluster's CPUs).  ``parallel_runs``: runs in flight
     (default :func:`default_parallel_runs`).  ``executor_options`` go to the ray executor.
     """
-    from autorobotist.search.multi import RunTask, SharedExecutor, TaskOutcome, run_tasks
+    from autorobotist.evaluation.shared import SharedExecutor
+    from autorobotist.experiment.scheduler import RunTask, TaskOutcome, run_tasks
 
     t0 = time.perf_counter()
     out = Path(out) if out is not None else default_out(spec)

@@ -267,9 +267,7 @@ class ExperimentSpec:
 
     # ----- validation ---------------------------------------------------------------------------
     def _check_variants(self) -> None:
-        from autorobotist.search.runner import SEARCHERS, _load_plugins
-
-        _load_plugins()
+        from autorobotist.run.searchers import SEARCHERS
         by_name = {v.name: v for v in self.variants}
         for v in self.variants:
             if v.kind == "search":
@@ -400,18 +398,11 @@ def _variant(v: Any, i: int) -> VariantSpec:
 
 def _check_options(v: VariantSpec) -> None:
     """Reject option names the method does not know (a typo would otherwise be ignored silently)."""
-    if v.method == "ga":
-        from autorobotist.search.ga import GAConfig
+    from autorobotist.run.searchers import OPTIONS
 
-        known = set(GAConfig.__dataclass_fields__) - {"size", "pop_size"}
-    elif v.method == "auto":
-        from autorobotist.search.auto import AgentConfig
-
-        known = (set(AgentConfig.__dataclass_fields__) - {"size", "pop_size"}) | {"llm", "import_library"}
-    else:  # a plugin searcher: its builder validates
-        return
     if v.method == "ga" and v.import_library_from:
         raise ExperimentError(f"variant {v.name!r}: import_library_from applies to auto variants only")
+    known = OPTIONS[v.method]
     unknown = sorted(set(v.options) - known)
     if unknown:
         raise ExperimentError(f"variant {v.name!r}: unknown {v.method} option(s) {unknown}; known: {sorted(known)}")

@@ -10,11 +10,9 @@ builds a client itself.
 from __future__ import annotations
 
 import hashlib
-import os
 import threading
 import uuid
 from abc import ABC, abstractmethod
-from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -204,72 +202,3 @@ class LLMBackend(ABC):
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(label={self.label!r})"
-
-
-# ----- registry --------------------------------------------------------------------------------
-BackendFactory = Callable[..., LLMBackend]
-
-
-def _make_openai(arg: str, **kw: Any) -> LLMBackend:
-    from autorobotist.llm.openai_backend import OpenAIBackend
-
-    return OpenAIBackend(model=arg or DEFAULT_MODEL, **kw)
-
-
-def _make_offline(arg: str, **kw: Any) -> LLMBackend:
-    from autorobotist.llm.offline import OfflineBackend
-
-    if arg:
-        raise LLMConfigError(f"the offline backend takes no argument, got 'offline:{arg}'")
-    return OfflineBackend(**kw)
-
-
-def _make_replay(arg: str, **kw: Any) -> LLMBackend:
-    from autorobotist.llm.recording import ReplayBackend
-
-    records = kw.pop("records", None)
-    if records is None:
-        if not arg:
-            raise LLMConfigError("replay needs a records source: 'replay:runs/NAME' or 'replay:FILE.jsonl'")
-        records = arg
-    elif callable(records):
-        records = records(arg)
-    return ReplayBackend(records, source=arg or "records", **kw)
-
-
-#: Registry of backend factories ``factory(arg, **kw)``, keyed by the spec prefix.
-BACKENDS: dict[str, BackendFactory] = {
-    "openai": _make_openai,
-    "offline": _make_offline,
-    "replay": _make_replay,
-}
-
-
-def make_backend(spec: str, **kw: Any) -> LLMBackend:
-    """Build a backend from a spec string.
-
-    ``openai:MODEL`` (``openai`` alone means ``openai:gpt-5.5``), ``offline``, or
-    ``replay:SOURCE`` where SOURCE is a JSONL records file or a run folder holding
-    ``llm_records.jsonl``.  For replay, ``records=`` may instead pass the records (a list of dicts, a
-    path, or a callable ``loader(SOURCE) -> records``, which is how the run store plugs in).  Other
-    keyword arguments go to the backend's constructor.
-    """
-    if not isinstance(spec, str) or not spec.strip():
-        raise LLMConfigError(f"empty LLM backend spec; expected one of {_spec_help()}")
-    name, _, arg = spec.strip().partition(":")
-    factory = BACKENDS.get(name.strip().lower())
-    if factory is None:
-        raise LLMConfigError(f"unknown LLM backend {spec!r}; expected one of {_spec_help()}")
-    return factory(arg.strip(), **kw)
-
-
-def _spec_help() -> str:
-    return "'openai:MODEL', 'offline', 'replay:runs/NAME' (or 'replay:FILE.jsonl')"
-
-
-def default_backend_spec(env: Mapping[str, str] | None = None) -> str:
-    """``openai:gpt-5.5`` when OPENAI_API_KEY or OPENAI_BASE_URL is set (non-empty), else ``offline``."""
-    env = os.environ if env is None else env
-    if env.get("OPENAI_API_KEY", "").strip() or env.get("OPENAI_BASE_URL", "").strip():
-        return f"openai:{DEFAULT_MODEL}"
-    return "offline"

@@ -35,11 +35,9 @@ generation (``"stop"``).
 
 from __future__ import annotations
 
-import json
 import sys
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -55,12 +53,10 @@ from autorobotist.search.base import (
     restore_rng,
     rng_state,
 )
-from autorobotist.search.loop import Observer
 from autorobotist.skills import parse as P
-from autorobotist.skills.library import SkillLibrary, json_text
-from autorobotist.skills.prompts import TemplateError, TemplateSet, render_operation
+from autorobotist.skills.library import SkillLibrary
+from autorobotist.skills.prompts import render_operation
 
-OFFLINE_LABEL = "offline heuristic — no language model"
 ADD_EVIDENCE = ("pool", "generation")
 ON_LLM_FAILURE = ("degrade", "stop")
 UNAVAILABLE_FALLBACK = "LLM backend unavailable"
@@ -191,7 +187,8 @@ class AutoRobotist(Searcher):
         self.history: dict[str, list[dict[str, Any]]] = {}
         self.degraded = False
         self.llm_calls: dict[str, int] = {}
-        self.observers: list[Observer] = []
+        self.observers: list[Any] = []
+        """Loop observers the run adds beside its own (the library snapshots of a stored run)."""
         self.templates: Any = None
         """The run's :class:`~autorobotist.skills.prompts.TemplateSet` (None: the package's)."""
 
@@ -572,105 +569,3 @@ class AutoRobotist(Searcher):
         self.llm_calls = dict(state.get("llm_calls", {}))
         t = state.get("transfer")
         self.transfer = Transfer(**t) if t else None
-
-
-class LibraryObserver(Observer):
-    """Writes the library after every generation: ``library.json`` and ``library/gen_NNNN.json``."""
-
-    def __init__(self, run_dir: Path):
-        self.dir = Path(run_dir)
-
-    def on_generation(self, generation: int, searcher: Searcher, evaluated: list[Evaluated]) -> None:
-        lib: SkillLibrary = searcher.library  # type: ignore[attr-defined]
-        snap = self.dir / "library"
-        snap.mkdir(parents=True, exist_ok=True)
-        text = json_text(lib.to_dict())
-        for path in (snap / f"gen_{generation:04d}.json", self.dir / "library.json"):
-            tmp = path.with_suffix(".json.tmp")
-            tmp.write_text(text + "\n")
-            tmp.replace(path)
-
-
-# ----- wiring ------------------------------------------------------------------------------------
-def prepare_context(cfg: Any, ctx: Any, announce: bool = True, resume_path: str | Path | None = None) -> None:
-    """Choose and build the LLM backend for an ``auto`` run and put it in ``ctx.llm``.
-
-    The spec (never a key) is stored in ``cfg.options["llm"]``; the default is ``openai:gpt-5.5`` when
-    OPENAI_API_KEY / OPENAI_BASE_URL is set, else the offline heuristic.
-    """
-    from autorobotist.llm.base import default_backend_spec, make_backend
-
-    spec = cfg.options.get("llm") or default_backend_spec()
-    cfg.options["llm"] = spec
-    if spec.startswith("replay:"):
-        from autorobotist.store.run import RunStore
-
-        def load(arg: str) -> list[dict[str, Any]]:
-            with RunStore.open(arg, readonly=True) as s:
-                return s.llm_records()
-
-        backend = make_backend(spec, records=load)
-    else:
-        backend = make_backend(spec)
-    ctx.llm = backend
-    if announce:
-        tag = "" if backend.is_language_model or OFFLINE_LABEL in backend.label else f"  [{OFFLINE_LABEL}]"
-        print(f"LLM backend: {backend.label}{tag}", file=sys.stderr)
-
-
-def _build_auto(cfg: Any, rng: np.random.Generator, ctx: Any) -> Searcher:
-    from autorobotist.llm.recording import RecordingBackend
-    from autorobotist.tasks import get_task
-
-    if ctx.llm is None:
-        prepare_context(cfg, ctx, announce=False)
-    opts = dict(cfg.options)
-    known = set(AgentConfig.__dataclass_fields__)
-    agent_opts = {k: v for k, v in opts.items() if k in known}
-    library = transfer = None
-    if opts.get("import_library"):
-        from autorobotist.search.transfer import load_source
-
-        agent_opts.setdefault("reference", True)
-        library, transfer = load_source(opts["import_library"], get_task(cfg.task).name,
-                                        int(agent_opts.get("elite_inject", 5)))
-    acfg = AgentConfig(size=cfg.size, pop_size=cfg.pop_size, **agent_opts)
-    if library is None:
-        library = SkillLibrary(delta_max=acfg.delta_max)
-    templates = TemplateSet.from_dir(acfg.prompts) if acfg.prompts else TemplateSet.package()
-    llm = ctx.llm
-    store = ctx.store
-    if store is not None:
-        recorded = store.meta("prompt_templates")
-        if recorded is not None and json.loads(recorded).get("sha256") != templates.hashes():
-            raise TemplateError(f"the prompt templates of {templates.source} differ from those this run started "
-                                "with (sha256 in the run's meta 'prompt_templates'); a run keeps its templates")
-        store.set_meta("prompt_templates", templates.describe())
-        start = len(store.llm_records())
-        holder: dict[str, Any] = {}
-
-        def sink(record: dict[str, Any]) -> None:
-            searcher = holder.get("s")
-            store.write_llm_record(record, searcher.generation if searcher else None)
-
-        llm = RecordingBackend(llm, sink, start_seq=start)
-        store.set_meta("llm_backend", opts.get("llm", ""))
-        store.set_meta("llm_label", llm.label)
-        store.set_meta("llm_is_language_model", "1" if llm.is_language_model else "0")
-    spec = get_task(cfg.task)
-    agent = AutoRobotist(acfg, cfg.budget, rng, llm, spec.name, spec.description, library=library,
-                         transfer=transfer)
-    agent.templates = templates
-    if store is not None:
-        holder["s"] = agent
-        agent.observers.append(LibraryObserver(store.path))
-    return agent
-
-
-def _register() -> None:
-    from autorobotist.search.runner import SEARCHERS
-
-    SEARCHERS["auto"] = _build_auto
-
-
-_register()

@@ -53,6 +53,10 @@ class SearchHalted(RuntimeError):
     """The searcher asks the loop to stop before the next generation (the run stays resumable)."""
 
 
+class TransferError(ValueError):
+    """A source run cannot be used for transfer or upsampling (explained in the message)."""
+
+
 class Searcher:
     """Base class for ask/tell searchers with a fixed evaluation budget."""
 

@@ -3,8 +3,9 @@
 import pytest
 
 from autorobotist.cli.main import main
+from autorobotist.run.transfer import TransferError, load_source
+from autorobotist.run.upsample import upsample_run
 from autorobotist.search.auto import AgentConfig, AutoRobotist
-from autorobotist.search.transfer import TransferError, load_source, upsample_run
 from autorobotist.skills.library import SkillLibrary
 from autorobotist.store import RunStore
 

@@ -1,96 +1,30 @@
-"""Wiring: build a run from its configuration, start it, resume it.
+"""Start a run from its configuration, resume it.
 
-``RunConfig`` is everything that determines a run's results; ``start_run`` writes it to a new run
-folder and runs the loop; ``resume_run`` rebuilds the searcher from the last saved state and
-continues (a half-evaluated generation resumes with its recorded results).  Searchers are built
-from a registry (``SEARCHERS``), so the Auto-Robotist agent plugs in beside the GA.
+``RunConfig`` (:mod:`autorobotist.run.config`) is everything that determines a run's results;
+``start_run`` resolves it (:mod:`autorobotist.run.services`), writes it to a new run folder and runs
+the loop; ``resume_run`` rebuilds the searcher from the last saved state and continues (a
+half-evaluated generation resumes with its recorded results).  Searchers come from the table in
+:mod:`autorobotist.run.searchers`; an ``auto`` run's LLM backend is built once, here, unless the
+caller passes one in ``ctx.llm``.
 """
 
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any
-
-import numpy as np
 
 from autorobotist.evaluation.cache import EvalCache
 from autorobotist.evaluation.engine import Executor, make_executor
+from autorobotist.run.config import RunConfig, RunContext
+from autorobotist.run.loop import Observer, PendingBatch, SearchLoop
+from autorobotist.run.observers import PolicyObserver, ProgressObserver, StoreObserver, parse_keep_policies
+from autorobotist.run.searchers import SEARCHERS, build_searcher
+from autorobotist.run.services import LLM_METHODS, build_llm, resolve_config
 from autorobotist.search.base import Candidate, Evaluated, Searcher
-from autorobotist.search.ga import GAConfig, GeneticAlgorithm
-from autorobotist.search.loop import EvalSettings, Observer, PendingBatch, SearchLoop
-from autorobotist.search.observers import PolicyObserver, ProgressObserver, StoreObserver, parse_keep_policies
 from autorobotist.store.run import RunStore, StoreError
 
-
-@dataclass
-class RunConfig:
-    """Everything that determines a run's results (workers and executor do not)."""
-
-    task: str
-    """Canonical task name, e.g. ``Walker-v0``."""
-    size: int
-    """Grid side n (5 or 10)."""
-    method: str
-    """Searcher name in :data:`SEARCHERS` (``ga``, ``auto``)."""
-    budget: int
-    """Number of unique evaluated bodies."""
-    protocol: str
-    """Fitness protocol name."""
-    protocol_params: dict[str, Any]
-    """The protocol's full parameters."""
-    seed: int = 0
-    """Seeds the searcher's RNG and every evaluation."""
-    pop_size: int = 25
-    """Bodies per generation."""
-    options: dict[str, Any] = field(default_factory=dict)
-    """Method-specific options (e.g. the agent's ablation switches and LLM backend spec)."""
-
-    def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
-
-    @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> RunConfig:
-        known = {k: d[k] for k in cls.__dataclass_fields__ if k in d}
-        return cls(**known)
-
-    def settings(self) -> EvalSettings:
-        return EvalSettings(self.task, self.size, self.protocol, self.protocol_params, self.seed)
-
-
-@dataclass
-class RunContext:
-    """Services injected into searcher builders (the agent needs an LLM backend and the store)."""
-
-    store: RunStore | None = None
-    llm: Any = None
-    extras: dict[str, Any] = field(default_factory=dict)
-
-
-SearcherBuilder = Callable[[RunConfig, np.random.Generator, RunContext], Searcher]
-
-
-def _build_ga(cfg: RunConfig, rng: np.random.Generator, ctx: RunContext) -> Searcher:
-    ga_opts = {k: v for k, v in cfg.options.items() if k in GAConfig.__dataclass_fields__}
-    return GeneticAlgorithm(GAConfig(size=cfg.size, pop_size=cfg.pop_size, **ga_opts), cfg.budget, rng)
-
-
-SEARCHERS: dict[str, SearcherBuilder] = {"ga": _build_ga}
-
-
-def build_searcher(cfg: RunConfig, ctx: RunContext) -> Searcher:
-    if cfg.method not in SEARCHERS:
-        _load_plugins()
-    if cfg.method not in SEARCHERS:
-        raise ValueError(f"unknown method {cfg.method!r}; known: {sorted(SEARCHERS)}")
-    return SEARCHERS[cfg.method](cfg, np.random.default_rng(cfg.seed), ctx)
-
-
-def _load_plugins() -> None:
-    import autorobotist.search.auto
-    import autorobotist.search.transfer  # noqa: F401  (registers "upsample")
+__all__ = ["SEARCHERS", "RunConfig", "RunContext", "RunOutcome", "resume_run", "start_run"]
 
 
 @dataclass
@@ -134,8 +68,7 @@ def _pending_from_store(store: RunStore, searcher: Searcher) -> PendingBatch | N
 def _run(store: RunStore, cfg: RunConfig, executor: Executor, cache: EvalCache | None,
          ctx: RunContext, progress: bool, extra_observers: list[Observer], resume: bool) -> RunOutcome:
     t0 = time.perf_counter()
-    ctx.store = store
-    searcher = build_searcher(cfg, ctx)
+    searcher = build_searcher(cfg, replace(ctx, store=store))
     pending = _pending_from_store(store, searcher) if resume else None
     settings = cfg.settings()
     done = store.n_evaluations()
@@ -157,23 +90,30 @@ def _run(store: RunStore, cfg: RunConfig, executor: Executor, cache: EvalCache |
                       time.perf_counter() - t0)
 
 
+def _prepare(cfg: RunConfig, ctx: RunContext | None, announce: bool) -> tuple[RunConfig, RunContext]:
+    """The resolved configuration and a context holding the LLM backend the run needs (built once)."""
+    cfg = resolve_config(cfg)
+    ctx = ctx or RunContext()
+    if cfg.method in LLM_METHODS and ctx.llm is None:
+        ctx = replace(ctx, llm=build_llm(cfg.options["llm"], announce))
+    return cfg, ctx
+
+
 def start_run(cfg: RunConfig, out: str | Path, *, executor: Executor | None = None,
               workers: int | None = None, cache: EvalCache | None = None, ctx: RunContext | None = None,
               progress: bool = True, observers: list[Observer] | None = None,
-              keep_policies: str = "none") -> RunOutcome:
+              keep_policies: str = "none", announce: bool = False) -> RunOutcome:
     """Create ``out`` and run ``cfg`` to the end.
+
+    An ``auto`` run's LLM backend is ``ctx.llm``, else built from ``options["llm"]`` (the default
+    spec when none is given; ``announce`` prints which backend on stderr).
 
     ``keep_policies`` (``none`` | ``all`` | ``top-K``) keeps the trained controllers of PPO evaluations
     in ``out/policies/`` (a run setting, recorded in the store, kept on resume; no effect on results).
     """
     parse_keep_policies(keep_policies)
-    from autorobotist.tasks import get_task
-
-    spec = get_task(cfg.task)
-    spec.env_id(cfg.size)
-    cfg.task = spec.name
-    ctx = ctx or RunContext()
-    build_searcher(cfg, RunContext(llm=ctx.llm, extras=ctx.extras))  # validate before creating files
+    cfg, ctx = _prepare(cfg, ctx, announce)
+    build_searcher(cfg, ctx)  # validate before creating files (no store: nothing is written)
     own = executor is None
     executor = executor or make_executor("pool", workers=workers)
     try:
@@ -188,19 +128,19 @@ def start_run(cfg: RunConfig, out: str | Path, *, executor: Executor | None = No
 
 def resume_run(path: str | Path, *, executor: Executor | None = None, workers: int | None = None,
                cache: EvalCache | None = None, ctx: RunContext | None = None, progress: bool = True,
-               observers: list[Observer] | None = None) -> RunOutcome:
-    """Continue the run in ``path`` from its last saved state."""
+               observers: list[Observer] | None = None, announce: bool = False) -> RunOutcome:
+    """Continue the run in ``path`` from its last saved state (LLM backend as in :func:`start_run`)."""
     with RunStore.open(path) as store:
         cfg = RunConfig.from_dict(store.config)
         if store.status == "finished":
             best = store.best()
             return RunOutcome(store.path, "already finished", store.n_evaluations(), cfg.budget,
                               best.fitness if best else None, best.eval_index if best else None, 0.0)
+        cfg, ctx = _prepare(cfg, ctx, announce)
         own = executor is None
         executor = executor or make_executor("pool", workers=workers)
         try:
-            return _run(store, cfg, executor, cache, ctx or RunContext(), progress, observers or [],
-                        resume=True)
+            return _run(store, cfg, executor, cache, ctx, progress, observers or [], resume=True)
         finally:
             if own:
                 executor.close()

@@ -1,15 +1,18 @@
-"""Observers of the search loop: the run store writer and the live progress display."""
+"""Observers of the search loop: the run store writer, the live progress display, the kept PPO
+controllers and the agent's skill-library snapshots."""
 
 from __future__ import annotations
 
 import math
 import sys
 import time
+from pathlib import Path
 from typing import Any
 
 from autorobotist.evaluation.types import EvalResult
+from autorobotist.run.loop import EvalSettings, Observer
 from autorobotist.search.base import Candidate, Evaluated, Searcher
-from autorobotist.search.loop import EvalSettings, Observer
+from autorobotist.skills.library import SkillLibrary, json_text
 from autorobotist.store.run import EvalRecord, RunStore
 
 
@@ -138,3 +141,20 @@ class PolicyObserver(Observer):
             for f in self.folder.glob("*.npz"):
                 if f.stem not in keep:
                     f.unlink(missing_ok=True)
+
+
+class LibraryObserver(Observer):
+    """Writes the library after every generation: ``library.json`` and ``library/gen_NNNN.json``."""
+
+    def __init__(self, run_dir: Path):
+        self.dir = Path(run_dir)
+
+    def on_generation(self, generation: int, searcher: Searcher, evaluated: list[Evaluated]) -> None:
+        lib: SkillLibrary = searcher.library  # type: ignore[attr-defined]
+        snap = self.dir / "library"
+        snap.mkdir(parents=True, exist_ok=True)
+        text = json_text(lib.to_dict())
+        for path in (snap / f"gen_{generation:04d}.json", self.dir / "library.json"):
+            tmp = path.with_suffix(".json.tmp")
+            tmp.write_text(text + "\n")
+            tmp.replace(path)
