@@ -77,7 +77,7 @@ def sim_seconds_per_step(body: Body, steps: int = 5000) -> tuple[float, float]:
 
     Returns (wall seconds, process CPU seconds) per step.
     """
-    from autorobotist.tasks.registry import make_env
+    from autorobotist.tasks.envs import make_env
 
     env = make_env(TASK, SIZE, body)
     rng = np.random.default_rng(0)

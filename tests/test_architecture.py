@@ -120,17 +120,11 @@ def graph():
     return import_graph()
 
 
-# rules the code does not meet yet (issue 13 works them off; strict: an xfail that passes fails)
-_TODO = pytest.mark.xfail(strict=True, reason="issue 13 in progress")
-
-
-@_TODO
 def test_no_import_cycles(graph):
     found = cycles(graph)
     assert not found, "import cycles:\n" + "\n".join("  " + " <-> ".join(c) for c in found)
 
 
-@_TODO
 def test_no_dynamic_imports_of_project_modules():
     found = dynamic_imports()
     assert not found, "dynamic imports of project modules: " + ", ".join(found)

@@ -105,7 +105,7 @@ def test_bad_params_name_the_problem(params, pattern):
 
 # ----- the pieces ----------------------------------------------------------------------------------
 def test_action_offset_maps_policy_space_to_the_simulators():
-    from autorobotist.tasks.registry import make_env
+    from autorobotist.tasks.envs import make_env
 
     env = ActionOffset(make_env("Walker-v0", 5, sample("biped")), 1.0)
     try:

@@ -30,7 +30,7 @@ def ray_runtime():
 def test_importing_autorobotist_does_not_import_ray():
     code = ("import sys, autorobotist, autorobotist.evaluation, autorobotist.evaluation.ray_executor, "
             "autorobotist.evaluation.shared, autorobotist.experiment.scheduler, autorobotist.experiment, "
-            "autorobotist.cli.main as m; m._load_commands(); "
+            "autorobotist.cli.main; "
             "print('ray' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr

@@ -12,7 +12,7 @@ import argparse
 import shutil
 from pathlib import Path
 
-from autorobotist.cli.main import command
+from autorobotist.cli.common import command
 
 DEMO_TASK = "Walker-v0"
 DEMO_BUDGET = 40

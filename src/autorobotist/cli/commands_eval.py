@@ -4,8 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from autorobotist.cli.common import parse_params, print_json
-from autorobotist.cli.main import CLIError, command
+from autorobotist.cli.common import CLIError, command, parse_params, print_json
 
 
 def add_protocol_args(p: argparse.ArgumentParser, default: str = "open-loop") -> None:

@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 from autorobotist.cli.commands_eval import add_cache_args, open_cache
-from autorobotist.cli.main import CLIError, command
+from autorobotist.cli.common import CLIError, command
 
 
 def _configure(p: argparse.ArgumentParser) -> None:

@@ -5,8 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from autorobotist.cli.common import print_json
-from autorobotist.cli.main import CLIError, command
+from autorobotist.cli.common import CLIError, command, print_json
 
 
 def _configure(p: argparse.ArgumentParser) -> None:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from autorobotist.cli.main import CLIError, command
+from autorobotist.cli.common import CLIError, command
 
 
 def _configure_report(p: argparse.ArgumentParser) -> None:

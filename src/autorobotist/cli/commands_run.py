@@ -10,8 +10,7 @@ import sys
 from pathlib import Path
 
 from autorobotist.cli.commands_eval import add_cache_args, add_protocol_args, open_cache
-from autorobotist.cli.common import parse_params, print_json
-from autorobotist.cli.main import CLIError, command
+from autorobotist.cli.common import CLIError, command, parse_params, print_json
 
 
 def _add_exec_args(p: argparse.ArgumentParser) -> None:

@@ -1,11 +1,29 @@
-"""Helpers shared by the CLI commands."""
+"""What the CLI commands share: :class:`CLIError`, the :func:`command` decorator, parsing helpers."""
 
 from __future__ import annotations
 
+import argparse
 import json
+from collections.abc import Callable
 from typing import Any
 
-from autorobotist.cli.main import CLIError
+Configure = Callable[[argparse.ArgumentParser], None]
+Handler = Callable[[argparse.Namespace], int]
+
+
+class CLIError(Exception):
+    """An error reported to the user as one line (exit code 2)."""
+
+
+def command(name: str, help: str, configure: Configure) -> Callable[[Handler], Handler]:
+    """Decorator naming ``handler`` sub-command ``name`` (``handler.cli_command``); the table of
+    sub-commands is :data:`autorobotist.cli.main.COMMANDS`."""
+
+    def deco(handler: Handler) -> Handler:
+        handler.cli_command = (name, help, configure)  # type: ignore[attr-defined]
+        return handler
+
+    return deco
 
 
 def parse_params(items: list[str] | None) -> dict[str, Any]:

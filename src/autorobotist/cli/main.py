@@ -1,4 +1,4 @@
-"""``autorobotist`` command line: a registry of sub-commands, one module per group.
+"""``autorobotist`` command line: the table of sub-commands (:data:`COMMANDS`), one module per group.
 
 User errors (bad files, invalid bodies, unknown names) exit with code 2 and one line on stderr,
 never a traceback.  Set ``AUTOROBOTIST_DEBUG=1`` to see tracebacks.
@@ -9,39 +9,43 @@ from __future__ import annotations
 import argparse
 import os
 import sys
-from collections.abc import Callable
 
-# name -> (help, configure(parser), handler(args) -> exit code)
-COMMANDS: dict[str, tuple[str, Callable[[argparse.ArgumentParser], None], Callable[[argparse.Namespace], int]]] = {}
+from autorobotist.cli import (
+    commands_demo,
+    commands_eval,
+    commands_experiment,
+    commands_library,
+    commands_report,
+    commands_run,
+)
+from autorobotist.cli.common import CLIError, Configure, Handler
 
+__all__ = ["COMMANDS", "CLIError", "build_parser", "main"]
 
-class CLIError(Exception):
-    """An error reported to the user as one line (exit code 2)."""
+_HANDLERS: tuple[Handler, ...] = (
+    commands_eval.cmd_evaluate,
+    commands_eval.cmd_tasks,
+    commands_run.cmd_run,
+    commands_run.cmd_resume,
+    commands_run.cmd_show,
+    commands_run.cmd_compare,
+    commands_run.cmd_curve,
+    commands_run.cmd_export,
+    commands_run.cmd_upsample,
+    commands_demo.cmd_demo,
+    commands_library.cmd_library,
+    commands_report.cmd_report,
+    commands_report.cmd_rollout,
+    commands_experiment.cmd_experiment,
+)
 
-
-def command(name: str, help: str, configure: Callable[[argparse.ArgumentParser], None]):
-    """Decorator registering ``handler`` as sub-command ``name``."""
-
-    def deco(handler: Callable[[argparse.Namespace], int]):
-        COMMANDS[name] = (help, configure, handler)
-        return handler
-
-    return deco
-
-
-def _load_commands() -> None:
-    from autorobotist.cli import commands_eval  # noqa: F401
-
-    for mod in ("commands_run", "commands_demo", "commands_library", "commands_report", "commands_experiment"):
-        try:
-            __import__(f"autorobotist.cli.{mod}")
-        except ModuleNotFoundError as exc:
-            if exc.name != f"autorobotist.cli.{mod}":
-                raise
+COMMANDS: dict[str, tuple[str, Configure, Handler]] = {
+    h.cli_command[0]: (h.cli_command[1], h.cli_command[2], h) for h in _HANDLERS  # type: ignore[attr-defined]
+}
+"""Sub-command name -> (help, configure(parser), handler(args) -> exit code), in ``--help`` order."""
 
 
 def build_parser() -> argparse.ArgumentParser:
-    _load_commands()
     from autorobotist import __version__
 
     parser = argparse.ArgumentParser(
@@ -84,7 +88,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":  # pragma: no cover
-    # run through the package module so that sub-commands register into the same COMMANDS
-    from autorobotist.cli.main import main as _main
-
-    sys.exit(_main())
+    sys.exit(main())

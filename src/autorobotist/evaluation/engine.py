@@ -20,7 +20,7 @@ import os
 import signal
 import time
 from collections import deque
-from collections.abc import Callable, Iterable, Iterator, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass
 
 from autorobotist.evaluation.cache import EvalCache
@@ -168,27 +168,6 @@ class PoolExecutor(Executor):
             w.proc.join(timeout=2)
             self._kill(w)
         self._pool = []
-
-
-EXECUTORS: dict[str, Callable[..., Executor]] = {
-    "inline": lambda workers=None, timeout_s=None: InlineExecutor(),
-    "pool": PoolExecutor,
-}
-
-
-def make_executor(name: str, workers: int | None = None, timeout_s: float | None = None,
-                  **options: object) -> Executor:
-    """Build a registered executor by name (``inline``, ``pool``, ``ray``).
-
-    ``ray`` is registered by importing :mod:`autorobotist.evaluation.ray_executor`, done here on
-    demand; it needs the optional Ray dependency.  ``options`` go to executors that take more
-    settings (the ray executor's ``address``, ``cpus_per_task``, ...).
-    """
-    if name == "ray" and "ray" not in EXECUTORS:
-        import autorobotist.evaluation.ray_executor  # noqa: F401  (registers "ray")
-    if name not in EXECUTORS:
-        raise ValueError(f"unknown executor {name!r}; known: {sorted({*EXECUTORS, 'ray'})}")
-    return EXECUTORS[name](workers=workers, timeout_s=timeout_s, **options)
 
 
 def evaluate_iter(

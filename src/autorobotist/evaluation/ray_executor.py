@@ -1,9 +1,9 @@
 """``RayExecutor``: evaluations as Ray tasks, on this machine or on a Ray cluster.
 
 Ray is an optional dependency (``pip install 'autorobotist[ray]'``); importing this module does not
-import Ray, constructing a :class:`RayExecutor` does.  Importing the module registers the executor
-as ``EXECUTORS["ray"]``, and :func:`autorobotist.evaluation.engine.make_executor` imports it on
-demand, so ``make_executor("ray", workers=..., timeout_s=..., address=...)`` just works.
+import Ray, constructing a :class:`RayExecutor` does.  It is listed as ``"ray"`` in
+:data:`autorobotist.evaluation.EXECUTORS`, so ``make_executor("ray", workers=..., timeout_s=..., address=...)``
+just works.
 
 Semantics (the same contract as :class:`~autorobotist.evaluation.engine.PoolExecutor`):
 
@@ -49,7 +49,7 @@ from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from autorobotist.evaluation.engine import EXECUTORS, Executor
+from autorobotist.evaluation.engine import Executor
 from autorobotist.evaluation.types import EvalJob, EvalResult
 
 DEFAULT_MAX_RETRIES = 2
@@ -287,5 +287,3 @@ class RayExecutor(Executor):
         if self._owns_runtime and self._ray.is_initialized():
             self._ray.shutdown()
 
-
-EXECUTORS["ray"] = RayExecutor

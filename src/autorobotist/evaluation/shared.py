@@ -147,7 +147,7 @@ class SharedExecutor:
         if kind == "inline":
             return cls(workers or 1, make_slot=InlineExecutor, name="inline", warm_up=warm_up)
         if kind == "ray":
-            from autorobotist.evaluation.engine import make_executor
+            from autorobotist.evaluation import make_executor
 
             ray_ex = make_executor("ray", workers=workers, timeout_s=timeout_s, **options)
             try:
@@ -288,7 +288,7 @@ def _warm_up_job() -> EvalJob:
     import numpy as np
 
     from autorobotist.design.body import Body
-    from autorobotist.evaluation.protocols.base import make_protocol
+    from autorobotist.evaluation.protocols import make_protocol
 
     grid = np.zeros((5, 5), dtype=np.int8)
     grid[2, 2] = 3

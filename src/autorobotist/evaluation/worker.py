@@ -28,7 +28,7 @@ def limit_threads() -> None:
 def run_job(job: EvalJob) -> EvalResult:
     """Evaluate one job, turning any Python exception into an error result (never fitness 0.0)."""
     from autorobotist.design.validity import check
-    from autorobotist.evaluation.protocols.base import make_protocol
+    from autorobotist.evaluation.protocols import make_protocol
 
     t0 = time.perf_counter()
     violations = check(job.body, job.size)
@@ -84,7 +84,7 @@ def prepare_worker() -> None:
         os.dup2(devnull, 1)
         with contextlib.suppress(Exception):
             from autorobotist.design.samples import sample
-            from autorobotist.tasks.registry import make_env
+            from autorobotist.tasks.envs import make_env
 
             make_env("Walker-v0", 5, sample("block")).close()
     finally:

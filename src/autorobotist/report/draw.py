@@ -366,7 +366,7 @@ def simulate(task: str, size: int, body: Body, actions: np.ndarray | Callable[[n
     """
     from tqdm import tqdm
 
-    from autorobotist.tasks.registry import make_env
+    from autorobotist.tasks.envs import make_env
 
     env = make_env(task, size, body)
     try:
@@ -636,7 +636,7 @@ def rollout_gif(body: Body, task: str, size: int, path: str | Path, *, protocol:
     ``max_frames`` frames are drawn (every k-th step).
     """
     from autorobotist.tasks import get_task
-    from autorobotist.tasks.registry import make_env
+    from autorobotist.tasks.envs import make_env
 
     ctrl = controller_for(body, task, size, protocol, dict(params or {}), seed, details, policy)
     env = make_env(task, size, body)

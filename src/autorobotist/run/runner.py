@@ -14,8 +14,9 @@ import time
 from dataclasses import dataclass, replace
 from pathlib import Path
 
+from autorobotist.evaluation import make_executor
 from autorobotist.evaluation.cache import EvalCache
-from autorobotist.evaluation.engine import Executor, make_executor
+from autorobotist.evaluation.engine import Executor
 from autorobotist.run.config import RunConfig, RunContext
 from autorobotist.run.loop import Observer, PendingBatch, SearchLoop
 from autorobotist.run.observers import PolicyObserver, ProgressObserver, StoreObserver, parse_keep_policies

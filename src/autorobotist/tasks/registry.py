@@ -1,16 +1,13 @@
 """The task registry: seven EvoGym tasks, each at 5×5 (upstream ids) and 10×10 (our ids).
 
 ``TASKS`` maps the canonical name (``"Walker-v0"``) to a :class:`TaskSpec`.  The 10×10 variants are
-registered with gymnasium as ``"<name>-10x10"`` by :mod:`autorobotist.tasks.large`.
+registered with gymnasium as ``"<name>-10x10"`` by :mod:`autorobotist.tasks.large`;
+:func:`autorobotist.tasks.envs.make_env` builds an environment of either size.
 """
 
 from __future__ import annotations
 
-import warnings
 from dataclasses import dataclass
-
-from autorobotist.design.body import Body
-from autorobotist.design.validity import InvalidBodyError, check
 
 SIZES = (5, 10)
 
@@ -100,29 +97,3 @@ def parse_task_id(env_id: str) -> tuple[TaskSpec, int]:
         if env_id.strip().lower().endswith(f"-{s}x{s}"):
             return spec, s
     return spec, 5
-
-
-def make_env(task: str, size: int, body: Body, render_mode: str | None = None, **kwargs):
-    """Build the gymnasium environment for a feasible ``size``×``size`` body.
-
-    Invalid bodies never reach the simulator: :class:`InvalidBodyError` names the violations.
-    """
-    import gymnasium as gym
-
-    import autorobotist.tasks.large  # noqa: F401  (registers the 10x10 variants)
-
-    spec = get_task(task)
-    violations = check(body, size)
-    if violations:
-        raise InvalidBodyError(violations)
-    with warnings.catch_warnings():
-        # gymnasium calls Pusher-v0, Balancer-v0, Climber-v0, Carrier-v0 "out of date" because other
-        # packages register the same names at v5; EvoGym's v0 is the right version here.
-        warnings.filterwarnings("ignore", message=".*is out of date")
-        return gym.make(
-            spec.env_id(size),
-            body=body.grid.astype(float),
-            connections=body.connections(),
-            render_mode=render_mode,
-            **kwargs,
-        )

@@ -1,14 +1,13 @@
 """Fitness protocols: how a controller is obtained for a body and how fitness is measured.
 
 A protocol is a small object built from a dict of parameters; ``evaluate`` is deterministic given
-(body, task, size, seed).  Protocols are registered by name in :data:`PROTOCOLS`.
+(body, task, size, seed).  Protocols are listed by name in :data:`autorobotist.evaluation.protocols.PROTOCOLS`.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import platform
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
@@ -97,21 +96,3 @@ class FitnessProtocol:
 
         out["simulator"] = simulator_build()  # "fast-static-<hash>" or "stock"
         return out
-
-
-PROTOCOLS: dict[str, Callable[[dict[str, Any] | None], FitnessProtocol]] = {}
-
-
-def register(cls: type[FitnessProtocol]) -> type[FitnessProtocol]:
-    """Class decorator adding a protocol to :data:`PROTOCOLS` under ``cls.name``."""
-    PROTOCOLS[cls.name] = cls.from_params
-    return cls
-
-
-def make_protocol(name: str, params: dict[str, Any] | None = None) -> FitnessProtocol:
-    """Build a registered protocol; unknown names raise a ValueError listing the known ones."""
-    import autorobotist.evaluation.protocols  # noqa: F401  (registers the built-in protocols)
-
-    if name not in PROTOCOLS:
-        raise ValueError(f"unknown protocol {name!r}; known: {sorted(PROTOCOLS)}")
-    return PROTOCOLS[name](params)

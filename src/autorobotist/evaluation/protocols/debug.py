@@ -14,7 +14,7 @@ import time
 from dataclasses import dataclass
 
 from autorobotist.design.body import Body
-from autorobotist.evaluation.protocols.base import FitnessProtocol, Outcome, register
+from autorobotist.evaluation.protocols.base import FitnessProtocol, Outcome
 
 
 @dataclass
@@ -27,7 +27,6 @@ class DebugConfig:
     """Sleep this long per evaluation (to exercise timeouts and progress displays)."""
 
 
-@register
 class DebugProtocol(FitnessProtocol):
     name = "debug"
     summary = "instant pseudo-fitness from voxel counts, for bookkeeping tests: NOT a fitness"

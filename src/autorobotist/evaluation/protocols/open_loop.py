@@ -52,7 +52,7 @@ from typing import Any
 import numpy as np
 
 from autorobotist.design.body import ACTUATORS, Body, Voxel
-from autorobotist.evaluation.protocols.base import FitnessProtocol, Outcome, register
+from autorobotist.evaluation.protocols.base import FitnessProtocol, Outcome
 
 TWO_PI = 2.0 * math.pi
 
@@ -216,7 +216,6 @@ class _Candidate:
     final_return: float = float("nan")
 
 
-@register
 class OpenLoopProtocol(FitnessProtocol):
     """Best return of a periodic open-loop gait over a seeded candidate search (module docstring)."""
 
@@ -225,7 +224,7 @@ class OpenLoopProtocol(FitnessProtocol):
     Config = OpenLoopConfig
 
     def evaluate(self, body: Body, task: str, size: int, seed: int) -> Outcome:
-        from autorobotist.tasks.registry import make_env
+        from autorobotist.tasks.envs import make_env
 
         cfg: OpenLoopConfig = self.config
         t_start, cpu_start = time.perf_counter(), time.process_time()

@@ -82,7 +82,7 @@ import gymnasium as gym
 import numpy as np
 
 from autorobotist.design.body import Body
-from autorobotist.evaluation.protocols.base import FitnessProtocol, Outcome, register
+from autorobotist.evaluation.protocols.base import FitnessProtocol, Outcome
 
 LR_SCHEDULES = ("evogym1", "linear-to-zero", "constant")
 EVOGYM1_LR_HORIZON_STEPS = 10_000_000
@@ -420,7 +420,7 @@ def train(cfg: PPOConfig, body: Body, task: str, size: int, seed: int, sim_clock
     import torch
     from torch import nn
 
-    from autorobotist.tasks.registry import make_env
+    from autorobotist.tasks.envs import make_env
 
     gen = torch.Generator().manual_seed(int(seed))
     n_envs, n_steps = cfg.n_envs, cfg.n_steps
@@ -570,7 +570,6 @@ def train(cfg: PPOConfig, body: Body, task: str, size: int, seed: int, sim_clock
 # ---------------------------------------------------------------------------------------------
 # The protocols
 # ---------------------------------------------------------------------------------------------
-@register
 class ShortPPOProtocol(FitnessProtocol):
     """``ppo-short``: the paper's PPO recipe with a configurable (default small) budget."""
 
@@ -634,7 +633,6 @@ class ShortPPOProtocol(FitnessProtocol):
         return Outcome(float(fitness), result.env_steps, details, artifacts={"policy": result.policy})
 
 
-@register
 class PaperPPOProtocol(ShortPPOProtocol):
     """``paper``: EvoGym 1.0's PPO at the paper's budget (512k steps); its parameters cannot be changed."""
 
