@@ -7,7 +7,6 @@ Type 5 (FIXED) exists only in environment geometry and is never a legal body vox
 from __future__ import annotations
 
 import hashlib
-import io
 import json
 from dataclasses import dataclass
 from enum import IntEnum
@@ -182,11 +181,6 @@ class Body:
                 raise BodyFormatError("JSON object has no 'body' key")
             obj = obj["body"]
         return cls.from_list(obj)
-
-    def to_npz_bytes(self) -> bytes:
-        buf = io.BytesIO()
-        np.savez(buf, self.grid.astype(np.float64), self.connections().astype(np.float64))
-        return buf.getvalue()
 
     def save_npz(self, path: str | Path) -> None:
         """Save as EvoGym does: ``np.savez(path, body, connections)`` (keys arr_0, arr_1)."""

@@ -478,7 +478,7 @@ def check_llm_backends(plan: list[PlannedRun]) -> list[str]:
 
     Replay backends are checked when their run starts (they need the recorded run).
     """
-    from autorobotist.llm import make_backend
+    from autorobotist.llm import OFFLINE_LABEL, make_backend
 
     lines = []
     for spec, keys in llm_specs(plan).items():
@@ -491,8 +491,8 @@ def check_llm_backends(plan: list[PlannedRun]) -> list[str]:
             raise ExperimentError(f"LLM backend {spec!r} of {len(keys)} auto run(s) (e.g. {keys[0]}) cannot be "
                                   f"used: {exc}") from exc
         label = backend.label
-        if not backend.is_language_model and "no language model" not in label:
-            label += " (no language model)"
+        if not backend.is_language_model and OFFLINE_LABEL not in label:
+            label += f"  [{OFFLINE_LABEL}]"
         lines.append(f"LLM {spec}: {label}, {len(keys)} runs")
     return lines
 

@@ -50,6 +50,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from autorobotist.design.body import Body
+from autorobotist.llm.offline import OFFLINE_LABEL
 from autorobotist.report.draw import body_image
 from autorobotist.report.fallback import fallback_share
 from autorobotist.report.metrics import Comparison, best_so_far, compare, compare_seeds
@@ -63,7 +64,7 @@ __all__ = ["ReportError", "RunData", "find_runs", "load_run", "rollout_run", "wr
 
 MARKER = ".autorobotist-report"
 """File marking a folder as written by :func:`write_report` (its ``img/`` is replaced on rewrite)."""
-OFFLINE_BANNER = "offline heuristic — no language model was used"
+OFFLINE_BANNER = f"{OFFLINE_LABEL} was used"
 ELITES_SHOWN = 8
 EVIDENCE_SHOWN = 12
 """Supporting observations drawn per rule (most recent first); the rest are counted."""

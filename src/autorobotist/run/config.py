@@ -7,7 +7,6 @@ from typing import Any
 
 from autorobotist.llm.base import LLMBackend
 from autorobotist.run.loop import EvalSettings
-from autorobotist.store.run import RunStore
 
 
 @dataclass(frozen=True)
@@ -55,9 +54,7 @@ class RunConfig:
 
 @dataclass
 class RunContext:
-    """Services injected into searcher builders (the agent needs an LLM backend and the store)."""
+    """Services injected into searcher builders (the agent needs an LLM backend)."""
 
-    store: RunStore | None = None
-    """The run's store (None while a configuration is only validated)."""
     llm: LLMBackend | None = None
     """The LLM backend of an ``auto`` run (None: built from ``options["llm"]`` by :mod:`autorobotist.run.services`)."""

@@ -20,7 +20,7 @@ from autorobotist.evaluation.engine import Executor
 from autorobotist.run.config import RunConfig, RunContext
 from autorobotist.run.loop import Observer, PendingBatch, SearchLoop
 from autorobotist.run.observers import PolicyObserver, ProgressObserver, StoreObserver, parse_keep_policies
-from autorobotist.run.searchers import SEARCHERS, build_searcher
+from autorobotist.run.searchers import SEARCHERS, attach_store, build_searcher
 from autorobotist.run.services import LLM_METHODS, build_llm, resolve_config
 from autorobotist.search.base import Candidate, Evaluated, Searcher
 from autorobotist.store.run import RunStore, StoreError
@@ -66,10 +66,10 @@ def _pending_from_store(store: RunStore, searcher: Searcher) -> PendingBatch | N
     return PendingBatch(next_gen, int(batch["first_eval_index"]), candidates, done)
 
 
-def _run(store: RunStore, cfg: RunConfig, executor: Executor, cache: EvalCache | None,
-         ctx: RunContext, progress: bool, extra_observers: list[Observer], resume: bool) -> RunOutcome:
+def _run(store: RunStore, cfg: RunConfig, searcher: Searcher, executor: Executor, cache: EvalCache | None,
+         progress: bool, extra_observers: list[Observer], resume: bool) -> RunOutcome:
     t0 = time.perf_counter()
-    searcher = build_searcher(cfg, replace(ctx, store=store))
+    attach_store(searcher, cfg, store)
     pending = _pending_from_store(store, searcher) if resume else None
     settings = cfg.settings()
     done = store.n_evaluations()
@@ -114,14 +114,14 @@ def start_run(cfg: RunConfig, out: str | Path, *, executor: Executor | None = No
     """
     parse_keep_policies(keep_policies)
     cfg, ctx = _prepare(cfg, ctx, announce)
-    build_searcher(cfg, ctx)  # validate before creating files (no store: nothing is written)
+    searcher = build_searcher(cfg, ctx)  # before the run folder exists: a bad configuration writes nothing
     own = executor is None
     executor = executor or make_executor("pool", workers=workers)
     try:
         with RunStore.create(out, cfg.to_dict()) as store:
             if keep_policies != "none":
                 store.set_meta("keep_policies", keep_policies)
-            return _run(store, cfg, executor, cache, ctx, progress, observers or [], resume=False)
+            return _run(store, cfg, searcher, executor, cache, progress, observers or [], resume=False)
     finally:
         if own:
             executor.close()
@@ -141,7 +141,8 @@ def resume_run(path: str | Path, *, executor: Executor | None = None, workers: i
         own = executor is None
         executor = executor or make_executor("pool", workers=workers)
         try:
-            return _run(store, cfg, executor, cache, ctx, progress, observers or [], resume=True)
+            return _run(store, cfg, build_searcher(cfg, ctx), executor, cache, progress, observers or [],
+                        resume=True)
         finally:
             if own:
                 executor.close()

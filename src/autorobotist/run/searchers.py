@@ -1,9 +1,9 @@
 """The table of searchers a run can use: method name -> builder ``(cfg, rng, ctx) -> Searcher``.
 
 Each entry lists the options its method knows (:data:`OPTIONS`); :func:`check_options` rejects any
-other name with the known ones, so a typo is never silently dropped.  A builder with ``ctx.store``
-None only validates (no file is written); with a store it also hooks the searcher to it (the
-agent's LLM recording and library snapshots).
+other name with the known ones, so a typo is never silently dropped.  Building writes nothing (so a
+configuration is checked before its run folder exists); :func:`attach_store` then hooks the searcher
+to its run store (the agent's LLM recording and library snapshots).
 """
 
 from __future__ import annotations
@@ -22,6 +22,7 @@ from autorobotist.search.ga import GAConfig, GeneticAlgorithm
 from autorobotist.search.upsample import UpsampleSearcher
 from autorobotist.skills.library import SkillLibrary
 from autorobotist.skills.prompts import TemplateSet
+from autorobotist.store.run import RunStore
 from autorobotist.tasks import get_task
 
 SearcherBuilder = Callable[[RunConfig, np.random.Generator, RunContext], Searcher]
@@ -48,19 +49,9 @@ def _build_auto(cfg: RunConfig, rng: np.random.Generator, ctx: RunContext) -> Se
         library = SkillLibrary(delta_max=acfg.delta_max)
     templates = TemplateSet.from_dir(acfg.prompts) if acfg.prompts else TemplateSet.package()
     llm = ctx.llm if ctx.llm is not None else build_llm(opts["llm"])
-    store = ctx.store
-    holder: dict[str, AutoRobotist] = {}
-    if store is not None:
-        def generation() -> int | None:
-            return holder["s"].generation if "s" in holder else None
-
-        llm = record_llm(llm, store, opts.get("llm", ""), templates, generation)
     agent = AutoRobotist(acfg, cfg.budget, rng, llm, task.name, task.description, library=library,
                          transfer=transfer)
     agent.templates = templates
-    if store is not None:
-        holder["s"] = agent
-        agent.observers.append(LibraryObserver(store.path))
     return agent
 
 
@@ -94,8 +85,17 @@ def check_options(method: str, options: dict[str, object]) -> None:
 
 
 def build_searcher(cfg: RunConfig, ctx: RunContext) -> Searcher:
-    """The searcher of ``cfg`` (seeded with ``cfg.seed``), its options checked first."""
+    """The searcher of ``cfg`` (seeded with ``cfg.seed``), its options checked first; writes nothing."""
     if cfg.method not in SEARCHERS:
         raise ValueError(f"unknown method {cfg.method!r}; known: {sorted(SEARCHERS)}")
     check_options(cfg.method, cfg.options)
     return SEARCHERS[cfg.method](cfg, np.random.default_rng(cfg.seed), ctx)
+
+
+def attach_store(searcher: Searcher, cfg: RunConfig, store: RunStore) -> None:
+    """Hook ``searcher`` to its run store: the agent's LLM calls are recorded there and its library
+    is written after every generation (other searchers need nothing)."""
+    if isinstance(searcher, AutoRobotist):
+        searcher.llm = record_llm(searcher.llm, store, cfg.options.get("llm", ""), searcher.templates,
+                                  lambda: searcher.generation)
+        searcher.observers.append(LibraryObserver(store.path))

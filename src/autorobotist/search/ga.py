@@ -137,9 +137,6 @@ class GeneticAlgorithm(Searcher):
     def population(self) -> list[dict[str, Any]]:
         return [dict(row) for row in self.pop]
 
-    def best(self) -> dict[str, Any] | None:
-        return max(self.pop, key=lambda r: r["fitness"]) if self.pop else None
-
     # ----- state ---------------------------------------------------------------------------
     def state_dict(self) -> dict[str, Any]:
         return {

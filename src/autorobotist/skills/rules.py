@@ -134,10 +134,6 @@ def skill_id_violations(skill_id: object) -> list[str]:
     return out
 
 
-def is_valid_skill_id(skill_id: object) -> bool:
-    return not skill_id_violations(skill_id)
-
-
 def claim_violations(claim: object) -> list[str]:
     """Reasons ``claim`` is not a valid L2 claim: snake_case, 1-4 words, no coordinates or indices."""
     out = snake_case_violations(claim, CLAIM_MAX_WORDS, "claim")
