@@ -6,7 +6,9 @@ LLM's.  Decisions come from scale-free structural descriptors of bodies (:func:`
 actuator share, horizontal-vs-vertical actuator balance, left-right symmetry, ground support and
 feet count, height / width profile, fill ratio, rigid and soft shares, centre of mass.
 
-Skills that ``add`` creates name a structure word (arch, crawler, column, ...) and a condition built
+The descriptors are in :mod:`autorobotist.llm.descriptors`, the vocabulary in
+:mod:`autorobotist.llm.vocabulary` (their names are importable from here too); this module is the
+backend.  Skills that ``add`` creates name a structure word (arch, crawler, column, ...) and a condition built
 from a fixed phrase vocabulary; :func:`text_targets` maps such texts (and keyword-bearing LLM texts)
 back to descriptor targets, which ``propose`` moves parents toward and ``attribute`` / ``merge``
 compare against.  Randomness is seeded from a hash of (operation, prompt): the same request gives
@@ -17,10 +19,8 @@ from __future__ import annotations
 
 import hashlib
 import json
-import re
 import time
-from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass
+from collections.abc import Iterable, Mapping
 from typing import Any
 
 import numpy as np
@@ -28,431 +28,24 @@ import numpy as np
 from autorobotist.design.body import Body, BodyFormatError
 from autorobotist.design.validity import is_valid
 from autorobotist.llm.base import ERR_BAD_CONTEXT, OPERATIONS, LLMBackend, LLMRequest, LLMResponse
+from autorobotist.llm.descriptors import CLEAR_CHANGE, DESCRIPTORS, SCALE, body_descriptors, classify_structure
+from autorobotist.llm.vocabulary import (
+    CHANGE_BY_CLAIM,
+    CHANGES,
+    LEAF_STEP,
+    PHRASES,
+    SNAKE_CASE,
+    STRUCTURES,
+    Phrase,
+    change_phrase,
+    structure_word,
+    target_distance,
+    text_targets,
+    value_phrase,
+    value_word,
+)
 
 OFFLINE_LABEL = "offline heuristic — no language model"
-
-# ----- descriptors ---------------------------------------------------------------------------------
-#: Descriptor names; all in [0, 1] except ``feet`` (a count).
-DESCRIPTORS: tuple[str, ...] = (
-    "fill",
-    "actuator_share",
-    "h_share",
-    "rigid_share",
-    "soft_share",
-    "symmetry",
-    "support",
-    "feet",
-    "height",
-    "width",
-    "com_x",
-    "com_y",
-    "lower_actuation",
-    "taper",
-)
-#: Distance scale of each descriptor (a difference of one scale unit counts 1).
-SCALE: dict[str, float] = {d: 1.0 for d in DESCRIPTORS} | {"feet": 2.0}
-#: Smallest change of a descriptor that ``diagnose`` treats as a clear structural change.
-CLEAR_CHANGE: dict[str, float] = {
-    "fill": 0.04,
-    "actuator_share": 0.06,
-    "h_share": 0.15,
-    "rigid_share": 0.06,
-    "soft_share": 0.06,
-    "symmetry": 0.08,
-    "support": 0.12,
-    "feet": 1.0,
-    "height": 0.1,
-    "width": 0.1,
-    "com_x": 0.06,
-    "com_y": 0.06,
-    "lower_actuation": 0.12,
-    "taper": 0.15,
-}
-
-
-def body_descriptors(body: Body | np.ndarray | Sequence[Sequence[int]]) -> dict[str, float]:
-    """Scale-free structural descriptors of a body (grid of shape ``(n, n)``).
-
-    Shape measures use the bounding box of the non-empty voxels: ``support`` is the occupied share of
-    its bottom row, ``feet`` the number of separate runs there, ``height`` / ``width`` its extent as a
-    share of the grid, ``com_x`` / ``com_y`` the centroid within it (0 = left / top), ``symmetry``
-    the share of occupied cells matching their left-right mirror (type included), ``lower_actuation``
-    the share of actuators in its lower half and ``taper`` the height difference between its left
-    and right halves.  Type shares are relative to the number of non-empty voxels.
-    """
-    g = body.grid if isinstance(body, Body) else np.asarray(body)
-    occ = g > 0
-    total = int(occ.sum())
-    if total == 0:
-        return {d: 0.0 for d in DESCRIPTORS} | {
-            "h_share": 0.5,
-            "com_x": 0.5,
-            "com_y": 0.5,
-            "lower_actuation": 0.5,
-        }
-    n_rows, n_cols = g.shape
-    rows = np.flatnonzero(occ.any(axis=1))
-    cols = np.flatnonzero(occ.any(axis=0))
-    b = g[rows[0] : rows[-1] + 1, cols[0] : cols[-1] + 1]
-    ob = b > 0
-    h, w = b.shape
-    is_h = b == 3
-    act = is_h | (b == 4)
-    n_act = int(act.sum())
-    mirror = b[:, ::-1]
-    union = ob | (mirror > 0)
-    bottom = ob[-1].astype(np.int8)
-    feet = int(np.count_nonzero(np.diff(np.concatenate(([0], bottom, [0]))) == 1))
-    rr, cc = np.nonzero(ob)
-    idx = np.arange(h) * 2 + 1
-    lower_w = np.where(idx > h, 1.0, np.where(idx == h, 0.5, 0.0))
-    top = np.where(ob.any(axis=0), ob.argmax(axis=0), h)
-    col_h = (h - top) / h
-    taper = abs(float(col_h[(w + 1) // 2 :].mean() - col_h[: w // 2].mean())) if w >= 2 else 0.0
-    return {
-        "fill": total / float(n_rows * n_cols),
-        "actuator_share": n_act / total,
-        "h_share": float(is_h.sum()) / n_act if n_act else 0.5,
-        "rigid_share": float((b == 1).sum()) / total,
-        "soft_share": float((b == 2).sum()) / total,
-        "symmetry": float(((b == mirror) & union).sum()) / float(union.sum()),
-        "support": float(bottom.mean()),
-        "feet": float(feet),
-        "height": h / float(n_rows),
-        "width": w / float(n_cols),
-        "com_x": float(cc.mean()) / (w - 1) if w > 1 else 0.5,
-        "com_y": float(rr.mean()) / (h - 1) if h > 1 else 0.5,
-        "lower_actuation": float((act.sum(axis=1) * lower_w).sum()) / n_act if n_act else 0.5,
-        "taper": taper,
-    }
-
-
-def classify_structure(d: Mapping[str, float]) -> str:
-    """One coarse structure word for descriptors ``d`` (a word of :data:`STRUCTURES`)."""
-    if d["fill"] >= 0.85 and d["rigid_share"] >= 0.25:
-        return "shell"
-    if d["feet"] >= 3:
-        return "tripod"
-    if d["feet"] == 2:
-        return "arch"
-    if d["height"] <= 0.5 and d["width"] >= 0.8:
-        return "beam"
-    if d["width"] <= 0.5 and d["height"] >= 0.8:
-        return "column"
-    if d["taper"] >= 0.35:
-        return "wedge"
-    if d["symmetry"] < 0.55 and abs(d["com_x"] - 0.5) >= 0.12:
-        return "tail"
-    if d["rigid_share"] >= 0.3:
-        return "frame"
-    return "crawler"
-
-
-# ----- structure words and the phrase vocabulary ----------------------------------------------------
-@dataclass(frozen=True)
-class Structure:
-    """A structure word: its descriptor targets and the base text of conditions built on it."""
-
-    word: str
-    targets: dict[str, float]
-    base: str
-
-
-STRUCTURES: dict[str, Structure] = {
-    s.word: s
-    for s in [
-        Structure(
-            "arch",
-            {"feet": 2.0, "support": 0.5, "symmetry": 0.85},
-            "arch standing on two separated feet with an open gap beneath the span",
-        ),
-        Structure(
-            "bridge",
-            {"feet": 2.0, "support": 0.45, "width": 1.0},
-            "bridge whose wide deck rests on two separated feet",
-        ),
-        Structure(
-            "tripod",
-            {"feet": 3.0, "support": 0.6},
-            "tripod standing on three separated feet below a connected top",
-        ),
-        Structure(
-            "fork",
-            {"feet": 2.0, "support": 0.4, "com_y": 0.35},
-            "fork with a solid upper block splitting into two separated prongs below",
-        ),
-        Structure(
-            "crawler",
-            {"height": 0.6, "support": 0.9, "feet": 1.0},
-            "crawler with a continuous flat underside kept in full ground contact",
-        ),
-        Structure(
-            "beam",
-            {"height": 0.45, "width": 1.0, "support": 0.9},
-            "beam spanning the full width at low height with a continuous underside",
-        ),
-        Structure(
-            "rail",
-            {"height": 0.5, "width": 1.0, "h_share": 0.7},
-            "rail of horizontally chained voxels spanning the full width",
-        ),
-        Structure(
-            "column",
-            {"width": 0.45, "height": 1.0},
-            "column that is narrow and tall with stacked load-bearing voxels",
-        ),
-        Structure("frame", {"rigid_share": 0.3, "fill": 0.7}, "frame of rigid members wrapped around the actuators"),
-        Structure(
-            "shell",
-            {"fill": 0.9, "rigid_share": 0.3},
-            "shell filling nearly the whole grid with a rigid outer layer",
-        ),
-        Structure("wedge", {"taper": 0.45}, "wedge whose height changes steadily from one side to the other"),
-        Structure(
-            "tail",
-            {"symmetry": 0.45, "com_x": 0.62},
-            "main body with a thin trailing tail extending off one side",
-        ),
-    ]
-}
-_STRUCTURE_ALIASES = {
-    "portal": "arch",
-    "legs": "arch",
-    "block": "shell",
-    "blob": "shell",
-    "pillar": "column",
-    "tower": "column",
-    "plank": "beam",
-    "ramp": "wedge",
-    "slab": "beam",
-    "body": "crawler",
-}
-
-
-@dataclass(frozen=True)
-class Phrase:
-    """A vocabulary entry: canonical text (used when writing), a regex (used when reading) and targets."""
-
-    key: str
-    token: str
-    """Single word used in skill ids."""
-    text: str
-    pattern: re.Pattern[str]
-    targets: dict[str, float]
-
-    @property
-    def is_adjective(self) -> bool:
-        """True for texts placed before the structure word; others are trailing clauses."""
-        return not self.text.startswith(("with ", "on ", "driven "))
-
-
-def _p(key: str, token: str, text: str, pattern: str, **targets: float) -> Phrase:
-    return Phrase(key, token, text, re.compile(pattern, re.IGNORECASE), targets)
-
-
-PHRASES: tuple[Phrase, ...] = (
-    _p("symmetric", "symmetric", "left-right symmetric", r"(?<!a)symmetr|mirror", symmetry=0.9),
-    _p("asymmetric", "lopsided", "deliberately lopsided", r"asymmetr|lopsided|uneven sides", symmetry=0.5),
-    _p(
-        "act_rich",
-        "actuated",
-        "actuator-rich",
-        r"actuator[- ]rich|many actuators|heavily actuated|dense actuat",
-        actuator_share=0.6,
-    ),
-    _p(
-        "act_sparse",
-        "passive",
-        "sparsely actuated",
-        r"sparse(ly)? actuat|few actuators|lightly actuated|mostly passive",
-        actuator_share=0.25,
-    ),
-    _p(
-        "v_act",
-        "vertical",
-        "driven mainly by vertical actuators",
-        r"vertical[- ]actuat|vertically actuat|v_act|vertical actuators",
-        h_share=0.2,
-    ),
-    _p(
-        "h_act",
-        "horizontal",
-        "driven mainly by horizontal actuators",
-        r"horizontal[- ]actuat|horizontally actuat|h_act|horizontal actuators",
-        h_share=0.8,
-    ),
-    _p("rigid", "rigid", "rigid-braced", r"\brigid", rigid_share=0.35),
-    _p("soft", "soft", "soft-bodied", r"\bsoft[- ]bodied|\bcompliant|mostly soft", soft_share=0.4),
-    _p("low", "low", "low-profile", r"low[- ]profile|\bsquat|\blow height|\bflat\b", height=0.5),
-    _p("tall", "tall", "tall", r"\btall|\bupright|full[- ]height", height=1.0),
-    _p(
-        "wide_base",
-        "wide",
-        "with a wide base",
-        r"wide (base|footprint|stance)|broad base|full[- ]width base",
-        support=0.9,
-        width=0.9,
-    ),
-    _p("narrow", "narrow", "narrow", r"\bnarrow", width=0.45),
-    _p(
-        "two_feet",
-        "biped",
-        "on two separated feet",
-        r"\b(two|2|twin|pair of) (separated )?(legs|feet|prongs)|bipedal",
-        feet=2.0,
-    ),
-    _p("three_feet", "tripod", "on three separated feet", r"\b(three|3) (separated )?(legs|feet)", feet=3.0),
-    _p(
-        "lower_act",
-        "legged",
-        "with actuators concentrated in the lower half",
-        r"actuat\w* (concentrated )?(in|at|near|along) the (lower|bottom)|actuator-rich (lower|bottom|legs)",
-        lower_actuation=0.8,
-    ),
-    _p(
-        "upper_act",
-        "topdrive",
-        "with actuators concentrated in the upper half",
-        r"actuat\w* (concentrated )?(in|at|near|along) the (upper|top)",
-        lower_actuation=0.2,
-    ),
-    _p("dense", "dense", "densely filled", r"dense(ly)? fill|\bsolid\b|\bcompact", fill=0.9),
-    _p("hollow", "hollow", "with a hollow open interior", r"hollow|open (interior|centre|center)", fill=0.55),
-    _p(
-        "right_mass",
-        "forward",
-        "with mass shifted toward the right side",
-        r"(mass|weight) (shifted |biased )?(toward|to) the right|right-heavy",
-        com_x=0.65,
-    ),
-    _p(
-        "left_mass",
-        "rearward",
-        "with mass shifted toward the left side",
-        r"(mass|weight) (shifted |biased )?(toward|to) the left|left-heavy",
-        com_x=0.35,
-    ),
-    _p("bottom_heavy", "grounded", "bottom-heavy", r"bottom[- ]heavy|low cent(re|er) of mass", com_y=0.7),
-    _p("top_heavy", "topheavy", "top-heavy", r"top[- ]heavy|high cent(re|er) of mass", com_y=0.35),
-)
-_PHRASE_BY_KEY = {p.key: p for p in PHRASES}
-
-
-def structure_word(*texts: str | None) -> str | None:
-    """The first known structure word (or alias) found in ``texts``, else None."""
-    for text in texts:
-        if not text:
-            continue
-        for tok in re.findall(r"[a-z]+", text.lower()):
-            if tok in STRUCTURES:
-                return tok
-            if tok.rstrip("s") in STRUCTURES:
-                return tok.rstrip("s")
-            if tok in _STRUCTURE_ALIASES:
-                return _STRUCTURE_ALIASES[tok]
-    return None
-
-
-def text_targets(text: str | None, structure: str | None = None) -> dict[str, float]:
-    """Descriptor targets named by a skill / leaf text: the structure word's, then the phrases'."""
-    out: dict[str, float] = {}
-    word = structure_word(structure, text)
-    if word:
-        out.update(STRUCTURES[word].targets)
-    for ph in PHRASES:
-        if text and ph.pattern.search(text):
-            out.update(ph.targets)
-    return out
-
-
-def target_distance(
-    d: Mapping[str, float], targets: Mapping[str, float], weights: Mapping[str, float] | None = None
-) -> float:
-    """Weighted mean scaled absolute deviation of descriptors ``d`` from ``targets`` (0 = on target)."""
-    if not targets:
-        return 0.0
-    num = den = 0.0
-    for k, t in targets.items():
-        w = 1.0 if weights is None else weights.get(k, 1.0)
-        num += w * abs(d[k] - t) / SCALE[k]
-        den += w
-    return num / den if den else 0.0
-
-
-# ----- leaf changes (what diagnose writes, what propose reads back) ---------------------------------
-#: (descriptor, direction) → (claim, change phrase).
-CHANGES: dict[tuple[str, int], tuple[str, str]] = {
-    ("actuator_share", 1): ("more_actuators", "converting passive voxels to actuators"),
-    ("actuator_share", -1): ("fewer_actuators", "replacing actuators with passive material"),
-    ("h_share", 1): ("more_horizontal_actuation", "shifting the actuator mix toward horizontal actuators"),
-    ("h_share", -1): ("more_vertical_actuation", "shifting the actuator mix toward vertical actuators"),
-    ("rigid_share", 1): ("added_rigid_bracing", "adding rigid bracing"),
-    ("rigid_share", -1): ("less_rigid_mass", "removing or softening rigid voxels"),
-    ("soft_share", 1): ("softer_body", "adding soft passive material"),
-    ("soft_share", -1): ("less_soft_mass", "removing soft passive material"),
-    ("symmetry", 1): ("restored_symmetry", "making the two sides mirror each other more closely"),
-    ("symmetry", -1): ("broken_symmetry", "making the two sides differ"),
-    ("support", 1): ("wider_ground_contact", "widening the ground contact under the body"),
-    ("support", -1): ("narrower_ground_contact", "opening gaps in the ground contact"),
-    ("feet", 1): ("extra_foot", "splitting the ground contact into more separate feet"),
-    ("feet", -1): ("merged_feet", "merging separate feet into fewer contacts"),
-    ("height", 1): ("taller_body", "raising the body"),
-    ("height", -1): ("lower_profile", "lowering the body profile"),
-    ("width", 1): ("wider_body", "widening the body"),
-    ("width", -1): ("narrower_body", "narrowing the body"),
-    ("fill", 1): ("filled_gaps", "filling empty gaps inside the body"),
-    ("fill", -1): ("hollowed_body", "hollowing out the body"),
-    ("lower_actuation", 1): ("lower_half_actuation", "moving actuation into the lower half"),
-    ("lower_actuation", -1): ("upper_half_actuation", "moving actuation into the upper half"),
-    ("com_x", 1): ("mass_shift_right", "shifting mass toward the right side"),
-    ("com_x", -1): ("mass_shift_left", "shifting mass toward the left side"),
-    ("com_y", 1): ("lower_centre_of_mass", "moving mass toward the bottom"),
-    ("com_y", -1): ("higher_centre_of_mass", "moving mass toward the top"),
-    ("taper", 1): ("stronger_taper", "making one side taller than the other"),
-    ("taper", -1): ("evened_profile", "evening out the height of the two sides"),
-}
-_CHANGE_BY_CLAIM = {claim: key for key, (claim, _) in CHANGES.items()}
-#: Step a leaf-directed proposal tries to move its descriptor by.
-_LEAF_STEP = {d: 2.0 * CLEAR_CHANGE[d] for d in DESCRIPTORS} | {"feet": 1.0}
-
-_SNAKE = re.compile(r"^[a-z][a-z0-9]*(_[a-z0-9]+)*$")
-
-
-_NAMES = {
-    "fill": "fill ratio",
-    "actuator_share": "actuator share",
-    "h_share": "horizontal share of actuators",
-    "rigid_share": "rigid share",
-    "soft_share": "soft share",
-    "symmetry": "left-right symmetry",
-    "support": "ground contact across the base",
-    "feet": "number of separate feet",
-    "height": "relative height",
-    "width": "relative width",
-    "com_x": "horizontal mass centre (0 left, 1 right)",
-    "com_y": "vertical mass centre (0 top, 1 bottom)",
-    "lower_actuation": "share of actuators in the lower half",
-    "taper": "height difference between the two sides",
-}
-_PERCENT = {"fill", "actuator_share", "h_share", "rigid_share", "soft_share", "support", "lower_actuation"}
-
-
-def _val(desc: str, value: float) -> str:
-    if desc == "feet":
-        return str(round(value))
-    if desc in _PERCENT:
-        return f"{round(100 * value)}%"
-    return f"{value:.2f}"
-
-
-def _fmt(desc: str, value: float) -> str:
-    """Coordinate-free wording of one descriptor value, e.g. 'actuator share of approximately 40%'."""
-    return f"{_NAMES[desc]} of approximately {_val(desc, value)}"
-
-
-def _change(desc: str, before: float, after: float) -> str:
-    return f"{_NAMES[desc]} from {_val(desc, before)} to {_val(desc, after)}"
-
 
 # ----- the backend -------------------------------------------------------------------------------
 class OfflineBackend(LLMBackend):
@@ -550,8 +143,9 @@ class OfflineBackend(LLMBackend):
                     "body": body.to_list(),
                     "reasoning": (
                         f"{shape.capitalize()}; "
-                        f"{_fmt('actuator_share', d['actuator_share'])}, {_fmt('symmetry', d['symmetry'])}, "
-                        f"{_fmt('feet', d['feet'])} on the ground."
+                        f"{value_phrase('actuator_share', d['actuator_share'])}, "
+                        f"{value_phrase('symmetry', d['symmetry'])}, "
+                        f"{value_phrase('feet', d['feet'])} on the ground."
                     ),
                 }
             )
@@ -753,13 +347,13 @@ class OfflineBackend(LLMBackend):
                 worst = max(t, key=lambda k: abs(d[k] - t[k]) / SCALE[k])
                 reason = (
                     f"matches the {sid} archetype within tolerance (distance {dist:.2f}); "
-                    f"largest deviation: {_fmt(worst, d[worst])}"
+                    f"largest deviation: {value_phrase(worst, d[worst])}"
                 )
                 out.append({"local_index": local_index, "skill_id": sid, "reason": reason})
             else:
                 word = classify_structure(d)
                 reason = (
-                    f"looks like a {word} with {_fmt('actuator_share', d['actuator_share'])}, "
+                    f"looks like a {word} with {value_phrase('actuator_share', d['actuator_share'])}, "
                     "not a clear match for any skill archetype"
                 )
                 out.append({"local_index": local_index, "skill_id": None, "reason": reason})
@@ -940,7 +534,7 @@ class OfflineBackend(LLMBackend):
             if len(cl) < 2:
                 continue
             ids = [info[i][0] for i in cl]
-            label = ids[0] if _SNAKE.match(ids[0]) and len(ids[0].split("_")) <= 3 else f"merged_{info[cl[0]][1]}"
+            label = ids[0] if SNAKE_CASE.match(ids[0]) and len(ids[0].split("_")) <= 3 else f"merged_{info[cl[0]][1]}"
             out.append(
                 {
                     "group_label": label,
@@ -962,11 +556,11 @@ def _leaf_targets(leaf: Mapping[str, Any], parent_d: Mapping[str, float]) -> dic
     """Targets a leaf names: its claim's change applied to the parent, plus phrase targets of its text."""
     claim = str(leaf.get("claim") or "")
     out: dict[str, float] = {}
-    key = _CHANGE_BY_CLAIM.get(claim)
+    key = CHANGE_BY_CLAIM.get(claim)
     if key is not None:
         desc, sign = key
         hi = 8.0 if desc == "feet" else 1.0
-        out[desc] = float(np.clip(parent_d[desc] + sign * _LEAF_STEP[desc], 0.0, hi))
+        out[desc] = float(np.clip(parent_d[desc] + sign * LEAF_STEP[desc], 0.0, hi))
     text = f"{claim.replace('_', ' ')}. {leaf.get('description') or ''}"
     for k, v in text_targets(text).items():
         out.setdefault(k, v)
@@ -1054,7 +648,8 @@ def _contrast_text(mean: Mapping[str, float], low: Mapping[str, float] | None) -
     if low is None:
         return "no low-fitness designs to contrast with"
     diffs = sorted(((abs(mean[k] - low[k]) / CLEAR_CHANGE[k], k) for k in DESCRIPTORS), reverse=True)[:2]
-    parts = [f"{_fmt(k, mean[k])} in high designs versus {_fmt(k, low[k])} in low ones" for _, k in diffs]
+    parts = [f"{value_phrase(k, mean[k])} in high designs versus {value_phrase(k, low[k])} in low ones"
+             for _, k in diffs]
     return "; ".join(parts)
 
 
@@ -1078,7 +673,7 @@ def _matching_leaf(
     for lf in leaves:
         if not str(lf.get("polarity", "")).startswith(polarity[:3]):
             continue
-        key = _CHANGE_BY_CLAIM.get(str(lf.get("claim") or ""))
+        key = CHANGE_BY_CLAIM.get(str(lf.get("claim") or ""))
         if key is not None:
             if key == (desc, sign):
                 return str(lf["leaf_id"])
@@ -1092,17 +687,17 @@ def _matching_leaf(
 def _leaf_description(desc: str, sign: int, polarity: str, cd: Mapping[str, float]) -> str:
     action = CHANGES[(desc, sign)][1]
     if polarity == "positive":
-        return f"{action.capitalize()} improved fitness; the improved child has {_fmt(desc, cd[desc])}."
-    return f"{action.capitalize()} clearly hurt fitness; avoid reaching {_fmt(desc, cd[desc])}."
+        return f"{action.capitalize()} improved fitness; the improved child has {value_phrase(desc, cd[desc])}."
+    return f"{action.capitalize()} clearly hurt fitness; avoid reaching {value_phrase(desc, cd[desc])}."
 
 
 def _propose_reason(
     k: int, direction: str, pd: Mapping[str, float], cd: Mapping[str, float], targets: Mapping[str, float]
 ) -> str:
-    keys = [key for key in targets if _val(key, cd[key]) != _val(key, pd[key])] or [
+    keys = [key for key in targets if value_word(key, cd[key]) != value_word(key, pd[key])] or [
         max(DESCRIPTORS, key=lambda x: abs(cd[x] - pd[x]) / CLEAR_CHANGE[x])
     ]
-    changes = ", ".join(_change(key, pd[key], cd[key]) for key in keys[:3])
+    changes = ", ".join(change_phrase(key, pd[key], cd[key]) for key in keys[:3])
     return f"Changed {k} voxel(s), {direction}: {changes}."
 
 
