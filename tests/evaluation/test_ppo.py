@@ -167,7 +167,7 @@ def test_a_short_run_is_an_exact_prefix_of_a_longer_one():
 
 
 def test_the_kept_policy_reproduces_its_evaluation_episode():
-    from autorobotist.report.draw import simulate
+    from autorobotist.report.rollout import simulate
 
     body = sample("biped")
     out = make_protocol("ppo-short", TINY).evaluate(body, "Walker-v0", 5, seed=0)

@@ -13,21 +13,8 @@ from autorobotist.design.body import Body
 from autorobotist.design.ops import sample_body
 from autorobotist.design.samples import sample
 from autorobotist.evaluation.protocols import make_protocol
-from autorobotist.report.draw import (
-    H_ACT,
-    RIGID,
-    SOFT,
-    V_ACT,
-    Gait,
-    actuator_color,
-    body_image,
-    draw_body,
-    object_mesh,
-    render_frames,
-    rollout_gif,
-    simulate,
-    write_gif,
-)
+from autorobotist.report.draw import H_ACT, RIGID, SOFT, V_ACT, actuator_color, body_image, draw_body
+from autorobotist.report.rollout import Gait, object_mesh, render_frames, rollout_gif, simulate, write_gif
 from autorobotist.tasks import make_env
 
 TINY_OPEN_LOOP = {"n_structured": 2, "n_random": 0, "cem_iterations": 0, "screen_steps": None, "episode_steps": 40,

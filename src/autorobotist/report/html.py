@@ -22,7 +22,7 @@ Sections (each only when it has content):
    ``library/gen_NNNN.json``); the audit timeline (adds, merges, new rules, ...);
 7. LLM audit: calls, tokens, latency and errors per operation, each request's prompt and response in
    a collapsible block;
-8. rollouts (``rollouts=True``): a GIF of each run's best body (see :mod:`autorobotist.report.draw`).
+8. rollouts (``rollouts=True``): a GIF of each run's best body (see :mod:`autorobotist.report.rollout`).
 
 The inline script records, once the page has loaded, ``data-images-loaded`` ("true" when every
 ``<img>`` decoded with a non-zero width), ``data-images`` / ``data-images-broken`` counts and
@@ -839,11 +839,11 @@ def _llm(runs: list[RunData], out: Path, nonce: str) -> Markup:
 # ----- rollouts -------------------------------------------------------------------------------
 def rollout_run(run: str | Path | RunData, rank: int = 1, out: str | Path = "rollout.gif", *, steps: int | None = None,
                 fps: float = 25.0, progress: bool = True) -> tuple[Any, EvalRecord]:
-    """Render the ``rank``-th best body of a run moving (:func:`autorobotist.report.draw.rollout_gif`).
+    """Render the ``rank``-th best body of a run moving (:func:`autorobotist.report.rollout.rollout_gif`).
 
-    Returns the :class:`~autorobotist.report.draw.RolloutResult` and the evaluation record.
+    Returns the :class:`~autorobotist.report.rollout.RolloutResult` and the evaluation record.
     """
-    from autorobotist.report.draw import rollout_gif
+    from autorobotist.report.rollout import rollout_gif
 
     data = run if isinstance(run, RunData) else load_run(run)
     ranked = data.ranked()
