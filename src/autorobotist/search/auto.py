@@ -44,6 +44,7 @@ import numpy as np
 
 from autorobotist.design.body import Body
 from autorobotist.design.ops import MAX_ATTEMPTS, MUTATION_RATE, MutationFailed, mutate, sample_new_body
+from autorobotist.llm.base import LLMBackend
 from autorobotist.search.base import (
     Candidate,
     Evaluated,
@@ -170,7 +171,7 @@ class AutoRobotist(Searcher):
 
     name = "auto"
 
-    def __init__(self, config: AgentConfig, budget: int, rng: np.random.Generator, llm: Any, task: str,
+    def __init__(self, config: AgentConfig, budget: int, rng: np.random.Generator, llm: LLMBackend, task: str,
                  task_desc: str = "", library: SkillLibrary | None = None, transfer: Transfer | None = None,
                  warn: Callable[[str], None] | None = None):
         super().__init__(budget)
