@@ -5,7 +5,9 @@ command line (``autorobotist run``), whose interface every layout keeps.  Each r
 canonical JSON (sorted keys, every table of ``run.sqlite`` plus ``config.json``, ``library.json`` and
 the ``library/gen_NNNN.json`` snapshots) with the wall times and timestamps removed.
 ``tests/test_refactor_baseline.py`` re-runs them and compares the dumps byte for byte with the files
-in ``tests/data/refactor-baseline/``, recorded before the first move of issue 13.
+in ``tests/data/refactor-baseline/``, recorded with the code before the moves of issue 13 (first on
+the main of that time; re-recorded after issue 11, which added the LLM-record timeline tables, with
+main's code of the old layout, and checked identical to the new layout's output).
 
 ``ga-interrupted/`` is the GA run's folder, written by the code of that time and cut back to the middle
 of its third generation; the test resumes a copy (``autorobotist resume``) and expects the GA dump.

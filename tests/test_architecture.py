@@ -18,7 +18,8 @@ SRC = Path(__file__).resolve().parents[1] / "src" / "autorobotist"
 PKG = "autorobotist"
 
 # search: the pure ask/tell searchers; they may use the bodies, the skill library and the LLM contract
-SEARCH_MAY_IMPORT = ("design", "skills", "llm.base", "search")
+# (llm/base.py, and llm/sanitize.py: text clipping and scrubbing, which imports nothing of the project)
+SEARCH_MAY_IMPORT = ("design", "skills", "llm.base", "llm.sanitize", "search")
 # design sits at the bottom: nothing of the project above it
 DESIGN_MAY_IMPORT = ("design",)
 
@@ -132,7 +133,7 @@ def test_no_dynamic_imports_of_project_modules():
 
 def test_search_imports_only_design_skills_and_the_llm_contract(graph):
     bad = violations(graph, "search", SEARCH_MAY_IMPORT)
-    assert not bad, "search/ imports beyond design, skills and llm.base:\n" + "\n".join("  " + b for b in bad)
+    assert not bad, "search/ imports beyond design, skills and the LLM contract:\n" + "\n".join("  " + b for b in bad)
 
 
 def test_design_imports_nothing_above_it(graph):

@@ -43,7 +43,19 @@ def test_replay_reproduces_the_agent_run(texts):
     assert auto["library_snapshots"] == replay["library_snapshots"]
 
 
+# bookkeeping a folder written before issue 11 cannot hold for its first generations (the marks of
+# the LLM-record timeline, one per batch and generation written since)
+NEWER_THAN_THE_FOLDER = ("llm_marks",)
+
+
 def test_an_old_run_folder_resumes_to_the_same_run(tmp_path):
+    import json
+
     shutil.copytree(DATA / "ga-interrupted", tmp_path / "ga")
     assert main(["resume", str(tmp_path / "ga"), "--executor", "inline", "--no-cache", "--quiet"]) == 0
-    assert canonical(dump_run(tmp_path / "ga", tmp_path)) == (DATA / "ga.json").read_text()
+    got = dump_run(tmp_path / "ga", tmp_path)
+    expected = json.loads((DATA / "ga.json").read_text())
+    for key in NEWER_THAN_THE_FOLDER:
+        got.pop(key, None)
+        expected.pop(key, None)
+    assert canonical(got) == canonical(expected)

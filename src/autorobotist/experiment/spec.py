@@ -403,6 +403,16 @@ def _check_options(v: VariantSpec) -> None:
     if v.method == "ga" and v.import_library_from:
         raise ExperimentError(f"variant {v.name!r}: import_library_from applies to auto variants only")
     known = OPTIONS[v.method]
+    if "llm_options" in v.options:
+        from autorobotist.llm.openai_backend import check_options
+
+        if not isinstance(v.options["llm_options"], Mapping):
+            raise ExperimentError(f"variant {v.name!r}: llm_options must be a mapping of openai backend "
+                                  f"settings, got {v.options['llm_options']!r}")
+        try:
+            check_options(v.options["llm_options"])
+        except ValueError as exc:
+            raise ExperimentError(f"variant {v.name!r}: {exc}") from exc
     unknown = sorted(set(v.options) - known)
     if unknown:
         raise ExperimentError(f"variant {v.name!r}: unknown {v.method} option(s) {unknown}; known: {sorted(known)}")

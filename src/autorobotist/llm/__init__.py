@@ -16,11 +16,13 @@ from typing import Any
 from autorobotist.llm.base import (
     DEFAULT_MODEL,
     DEFAULT_TEMPERATURE,
+    ERR_BACKEND,
     ERR_BAD_CONTEXT,
     ERR_BUDGET,
     ERR_CONNECTION,
     ERR_EMPTY,
     ERR_HTTP,
+    ERR_MALFORMED,
     ERR_REPLAY_MISS,
     ERR_TIMEOUT,
     ERR_UNAVAILABLE,
@@ -61,12 +63,13 @@ def _make_offline(arg: str, **kw: Any) -> LLMBackend:
 
 def _make_replay(arg: str, **kw: Any) -> LLMBackend:
     records = kw.pop("records", None)
-    if records is None:
+    if records is None or callable(records):
         if not arg:
             raise LLMConfigError("replay needs a records source: 'replay:runs/NAME' or 'replay:FILE.jsonl'")
-        records = arg
-    elif callable(records):
-        records = records(arg)
+        records = records(arg) if callable(records) else arg
+        if not isinstance(records, (str, os.PathLike)) and not list(records):
+            raise LLMConfigError(f"replay source {arg!r} holds no LLM records: nothing to replay (a GA run, or an "
+                                 "agent run stopped before its first LLM call?)")
     return ReplayBackend(records, source=arg or "records", **kw)
 
 
@@ -112,11 +115,13 @@ __all__ = [
     "BACKENDS",
     "DEFAULT_MODEL",
     "DEFAULT_TEMPERATURE",
+    "ERR_BACKEND",
     "ERR_BAD_CONTEXT",
     "ERR_BUDGET",
     "ERR_CONNECTION",
     "ERR_EMPTY",
     "ERR_HTTP",
+    "ERR_MALFORMED",
     "ERR_REPLAY_MISS",
     "ERR_TIMEOUT",
     "ERR_UNAVAILABLE",

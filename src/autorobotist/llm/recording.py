@@ -9,6 +9,7 @@ order, so a replayed run with the same prompts receives exactly the same texts.
 from __future__ import annotations
 
 import json
+import logging
 import os
 import re
 import threading
@@ -28,6 +29,7 @@ from autorobotist.llm.base import (
     LLMUsage,
     sha256_text,
 )
+from autorobotist.llm.sanitize import scrub, scrub_text, strip_control
 
 #: File a run folder keeps its records in (``replay:runs/NAME`` reads ``runs/NAME/llm_records.jsonl``).
 RECORDS_FILENAME = "llm_records.jsonl"
@@ -41,13 +43,14 @@ _SECRET_PARAM = re.compile(r"key|secret|token$|authorization|password", re.IGNOR
 _SAFE_PARAMS = {"model", "temperature", "max_tokens", "max_completion_tokens", "top_p", "seed"}
 
 Sink = Callable[[dict[str, Any]], None]
+log = logging.getLogger(__name__)
 
 
 def _scrub(value: str, secrets: Iterable[str]) -> str:
     for s in secrets:
         if s:
             value = value.replace(s, "[REDACTED]")
-    return value
+    return scrub(value)
 
 
 class RecordingBackend(LLMBackend):
@@ -113,8 +116,8 @@ class RecordingBackend(LLMBackend):
             "cost_usd": resp.cost_usd,
             "error": _scrub(resp.error, self._secrets) if resp.error is not None else None,
             "error_kind": resp.error_kind,
-            "backend": resp.backend or self.inner.label,
-            "model": resp.model,
+            "backend": _scrub(strip_control(resp.backend or self.inner.label), self._secrets),
+            "model": _scrub(strip_control(str(resp.model)), self._secrets),
             "is_language_model": self.inner.is_language_model,
             "attempts": resp.attempts,
             "time": time.time(),
@@ -147,7 +150,7 @@ class JsonlSink:
 
     def __call__(self, record: dict[str, Any]) -> None:
         with self.path.open("a", encoding="utf-8") as fh:
-            fh.write(json.dumps(record, ensure_ascii=False) + "\n")
+            fh.write(scrub_text(json.dumps(record, ensure_ascii=False)) + "\n")
 
 
 def load_records(source: str | Path) -> list[dict[str, Any]]:
@@ -172,6 +175,18 @@ def load_records(source: str | Path) -> list[dict[str, Any]]:
     return out
 
 
+def load_replay_source(source: str | Path) -> list[dict[str, Any]]:
+    """Records of a replay source: a run folder (its store), a JSONL records file, or a folder holding
+    ``llm_records.jsonl``.  Raises :class:`LLMConfigError` naming the source otherwise."""
+    p = Path(source)
+    if p.is_dir() and (p / "run.sqlite").exists():
+        from autorobotist.store.run import RunStore
+
+        with RunStore.open(p, readonly=True) as s:
+            return s.llm_records()
+    return load_records(p)
+
+
 class ReplayBackend(LLMBackend):
     """Answers from recorded responses: one queue per (operation, prompt sha256), in ``seq`` order.
 
@@ -194,6 +209,8 @@ class ReplayBackend(LLMBackend):
         if isinstance(records, (str, Path)):
             source = source or str(records)
             records = load_records(records)
+            if not records:
+                raise LLMConfigError(f"{source} holds no LLM records: nothing to replay")
         recs = [dict(r) for r in records]
         for i, r in enumerate(recs):
             if "operation" not in r or not ("prompt_sha256" in r or "prompt" in r):
@@ -206,6 +223,8 @@ class ReplayBackend(LLMBackend):
             sha = r.get("prompt_sha256") or sha256_text(str(r["prompt"]))
             self._queues.setdefault((str(r["operation"]), sha), deque()).append(r)
         self._n_records = len(recs)
+        self.misses = 0
+        """Requests that found no recorded answer (a diverging replay)."""
         self._consumed: dict[str, int] = {}
         self._lock = threading.Lock()
         flags = [bool(r.get("is_language_model", True)) for r in recs]
@@ -239,6 +258,12 @@ class ReplayBackend(LLMBackend):
             msg = f"no recorded response for operation {req.operation} (prompt sha256 {sha[:16]}...) in {self.source}"
             if self.strict:
                 raise LLMReplayMiss(msg)
+            with self._lock:
+                self.misses += 1
+                first = self.misses == 1
+            if first:
+                log.warning("replay of %s: %s; this run is no longer the recorded one (missing answers fall back "
+                            "to GA mutation)", self.source, msg)
             return LLMResponse(text="", error=msg, error_kind=ERR_REPLAY_MISS, latency_s=time.perf_counter() - t0)
         return LLMResponse(
             text=str(rec.get("text") or ""),

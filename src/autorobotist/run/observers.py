@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from autorobotist.evaluation.types import EvalResult
+from autorobotist.llm.sanitize import scrub_text
 from autorobotist.run.loop import EvalSettings, Observer
 from autorobotist.search.base import Candidate, Evaluated, Searcher
 from autorobotist.skills.library import SkillLibrary, json_text
@@ -150,11 +151,28 @@ class LibraryObserver(Observer):
         self.dir = Path(run_dir)
 
     def on_generation(self, generation: int, searcher: Searcher, evaluated: list[Evaluated]) -> None:
-        lib: SkillLibrary = searcher.library  # type: ignore[attr-defined]
+        self.write(generation, searcher.library)  # type: ignore[attr-defined]
+
+    def write(self, generation: int, lib: SkillLibrary) -> None:
         snap = self.dir / "library"
         snap.mkdir(parents=True, exist_ok=True)
-        text = json_text(lib.to_dict())
+        text = scrub_text(json_text(lib.to_dict()))
         for path in (snap / f"gen_{generation:04d}.json", self.dir / "library.json"):
             tmp = path.with_suffix(".json.tmp")
             tmp.write_text(text + "\n")
             tmp.replace(path)
+
+
+def committed_library(store: RunStore) -> tuple[int, SkillLibrary] | None:
+    """(generation, library) of the run's last committed generation, or None (no generation yet).
+
+    The library is part of each generation's commit (inside the searcher state), so this is right
+    even when a crash came between the commit and the ``library.json`` write.
+    """
+    last = store.last_generation()
+    state = (last or {}).get("searcher_state", {}).get("library")
+    if last is None or state is None:
+        return None
+    lib = SkillLibrary()
+    lib.load_state_dict(state)
+    return int(last["generation"]), lib

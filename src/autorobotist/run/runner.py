@@ -13,6 +13,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import Any
 
 from autorobotist.evaluation import make_executor
 from autorobotist.evaluation.cache import EvalCache
@@ -69,6 +70,8 @@ def _pending_from_store(store: RunStore, searcher: Searcher) -> PendingBatch | N
 def _run(store: RunStore, cfg: RunConfig, searcher: Searcher, executor: Executor, cache: EvalCache | None,
          progress: bool, extra_observers: list[Observer], resume: bool) -> RunOutcome:
     t0 = time.perf_counter()
+    if resume:
+        store.rewind_llm_records()  # before the agent counts its records: one timeline, exact replay
     attach_store(searcher, cfg, store)
     pending = _pending_from_store(store, searcher) if resume else None
     settings = cfg.settings()
@@ -84,19 +87,26 @@ def _run(store: RunStore, cfg: RunConfig, searcher: Searcher, executor: Executor
                                       label=f"{cfg.method} {cfg.task} {cfg.size}x{cfg.size}", enabled=progress))
     store.set_meta("status", "running")
     loop = SearchLoop(searcher, settings, executor, cache, observers)
-    reason = loop.run(pending)
+    try:
+        reason = loop.run(pending)
+    except KeyboardInterrupt:  # Ctrl-C or SIGTERM: nothing computed is lost, `resume` continues
+        store.set_meta("status", "interrupted")
+        raise
     best = store.best()
     return RunOutcome(store.path, "finished" if reason == "budget" else reason, store.n_evaluations(),
                       cfg.budget, best.fitness if best else None, best.eval_index if best else None,
                       time.perf_counter() - t0)
 
 
-def _prepare(cfg: RunConfig, ctx: RunContext | None, announce: bool) -> tuple[RunConfig, RunContext]:
-    """The resolved configuration and a context holding the LLM backend the run needs (built once)."""
+def _prepare(cfg: RunConfig, ctx: RunContext | None, announce: bool,
+             llm_options: dict[str, Any] | None = None) -> tuple[RunConfig, RunContext]:
+    """The resolved configuration and a context holding the LLM backend the run needs (built once);
+    ``llm_options`` override the configuration's for this backend only."""
     cfg = resolve_config(cfg)
     ctx = ctx or RunContext()
     if cfg.method in LLM_METHODS and ctx.llm is None:
-        ctx = replace(ctx, llm=build_llm(cfg.options["llm"], announce))
+        options = {**(cfg.options.get("llm_options") or {}), **(llm_options or {})}
+        ctx = replace(ctx, llm=build_llm(cfg.options["llm"], announce, options))
     return cfg, ctx
 
 
@@ -129,15 +139,27 @@ def start_run(cfg: RunConfig, out: str | Path, *, executor: Executor | None = No
 
 def resume_run(path: str | Path, *, executor: Executor | None = None, workers: int | None = None,
                cache: EvalCache | None = None, ctx: RunContext | None = None, progress: bool = True,
-               observers: list[Observer] | None = None, announce: bool = False) -> RunOutcome:
-    """Continue the run in ``path`` from its last saved state (LLM backend as in :func:`start_run`)."""
-    with RunStore.open(path) as store:
+               observers: list[Observer] | None = None, retry_failed: bool = False,
+               llm_options: dict[str, Any] | None = None, announce: bool = False) -> RunOutcome:
+    """Continue the run in ``path`` from its last saved state (LLM backend as in :func:`start_run`).
+
+    ``retry_failed``: first forget the failed evaluations of the latest generation
+    (:meth:`RunStore.reopen_failed`), so that they are evaluated again — for a generation that failed
+    because of the environment (a timeout too small, a broken install), e.g. a whole generation 0.
+    ``llm_options``: this resume's openai endpoint settings (timeouts, retries), over the run's own;
+    the stored configuration keeps the run's.
+    """
+    with RunStore.open(path, writer=True) as store:
         cfg = RunConfig.from_dict(store.config)
+        if retry_failed:
+            if store.status == "finished":
+                raise StoreError(f"{path} is finished (its budget is spent): nothing to re-evaluate")
+            store.reopen_failed()
         if store.status == "finished":
             best = store.best()
             return RunOutcome(store.path, "already finished", store.n_evaluations(), cfg.budget,
                               best.fitness if best else None, best.eval_index if best else None, 0.0)
-        cfg, ctx = _prepare(cfg, ctx, announce)
+        cfg, ctx = _prepare(cfg, ctx, announce, llm_options)
         own = executor is None
         executor = executor or make_executor("pool", workers=workers)
         try:

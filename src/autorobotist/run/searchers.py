@@ -13,7 +13,7 @@ from collections.abc import Callable
 import numpy as np
 
 from autorobotist.run.config import RunConfig, RunContext
-from autorobotist.run.observers import LibraryObserver
+from autorobotist.run.observers import LibraryObserver, committed_library
 from autorobotist.run.services import build_llm, record_llm
 from autorobotist.run.transfer import load_source
 from autorobotist.search.auto import AgentConfig, AutoRobotist
@@ -48,7 +48,7 @@ def _build_auto(cfg: RunConfig, rng: np.random.Generator, ctx: RunContext) -> Se
     if library is None:
         library = SkillLibrary(delta_max=acfg.delta_max)
     templates = TemplateSet.from_dir(acfg.prompts) if acfg.prompts else TemplateSet.package()
-    llm = ctx.llm if ctx.llm is not None else build_llm(opts["llm"])
+    llm = ctx.llm if ctx.llm is not None else build_llm(opts["llm"], llm_options=opts.get("llm_options"))
     agent = AutoRobotist(acfg, cfg.budget, rng, llm, task.name, task.description, library=library,
                          transfer=transfer)
     agent.templates = templates
@@ -71,7 +71,8 @@ SEARCHERS: dict[str, SearcherBuilder] = {
 
 OPTIONS: dict[str, frozenset[str]] = {
     "ga": frozenset(GAConfig.__dataclass_fields__) - {"size", "pop_size"},
-    "auto": (frozenset(AgentConfig.__dataclass_fields__) - {"size", "pop_size"}) | {"llm", "import_library"},
+    "auto": (frozenset(AgentConfig.__dataclass_fields__) - {"size", "pop_size"})
+    | {"llm", "llm_options", "import_library"},
     "upsample": frozenset({"source", "source_method", "source_elites"}),
 }
 """Method name -> the option names its builder reads (``size`` and ``pop_size`` are run fields)."""
@@ -98,4 +99,8 @@ def attach_store(searcher: Searcher, cfg: RunConfig, store: RunStore) -> None:
     if isinstance(searcher, AutoRobotist):
         searcher.llm = record_llm(searcher.llm, store, cfg.options.get("llm", ""), searcher.templates,
                                   lambda: searcher.generation)
-        searcher.observers.append(LibraryObserver(store.path))
+        observer = LibraryObserver(store.path)
+        searcher.observers.append(observer)
+        committed = committed_library(store)
+        if committed is not None:  # a resume: library.json may be older than the last commit
+            observer.write(*committed)

@@ -15,7 +15,7 @@ from typing import Any
 
 from autorobotist.llm import OFFLINE_LABEL, default_backend_spec, make_backend
 from autorobotist.llm.base import LLMBackend
-from autorobotist.llm.recording import RecordingBackend
+from autorobotist.llm.recording import RecordingBackend, load_replay_source
 from autorobotist.run.config import RunConfig
 from autorobotist.skills.prompts import TemplateError, TemplateSet
 from autorobotist.store.run import RunStore
@@ -39,15 +39,14 @@ def resolve_config(cfg: RunConfig) -> RunConfig:
     return cfg
 
 
-def build_llm(spec: str, announce: bool = False) -> LLMBackend:
-    """The backend for ``spec``; ``replay:runs/NAME`` reads that run's LLM records from its store."""
+def build_llm(spec: str, announce: bool = False, llm_options: dict[str, Any] | None = None) -> LLMBackend:
+    """The backend for ``spec``; ``replay:runs/NAME`` reads that run's LLM records from its store,
+    ``llm_options`` (timeouts, retries, per-call deadline: :class:`autorobotist.llm.OpenAIConfig`
+    fields) configure an openai backend."""
     if spec.startswith("replay:"):
-
-        def load(arg: str) -> list[dict[str, Any]]:
-            with RunStore.open(arg, readonly=True) as s:
-                return s.llm_records()
-
-        backend = make_backend(spec, records=load)
+        backend = make_backend(spec, records=load_replay_source)
+    elif spec.startswith("openai"):
+        backend = make_backend(spec, **dict(llm_options or {}))
     else:
         backend = make_backend(spec)
     if announce:

@@ -42,6 +42,7 @@ from typing import Any
 import numpy as np
 
 from autorobotist.design.body import Body
+from autorobotist.llm.sanitize import clip, scrub_text
 from autorobotist.skills.parse import AddDecision, DiagnoseResult, MergeResult
 from autorobotist.skills.records import (
     ATTEMPT_CAP,
@@ -101,6 +102,9 @@ __all__ = [
     "skill_weight",
 ]
 
+#: Longest rejection reason kept in the audit (a reason may quote an LLM answer).
+MAX_REASON_CHARS = 500
+
 
 # ----- the library ----------------------------------------------------------------------------
 @dataclass
@@ -158,9 +162,12 @@ class SkillLibrary:
         return rec
 
     def note_rejections(self, op: str, reasons: Sequence[str], gen: int, **data: Any) -> None:
-        """Record rejected items of an LLM answer (one ``rejected`` audit event each)."""
+        """Record rejected items of an LLM answer (one ``rejected`` audit event each).
+
+        A reason may quote the answer: it is clipped to :data:`MAX_REASON_CHARS` (the audit is
+        copied into every library snapshot)."""
         for r in reasons:
-            self._log("rejected", gen, op=op, reason=r, **data)
+            self._log("rejected", gen, op=op, reason=clip(str(r), MAX_REASON_CHARS), **data)
 
     # ----- observations and attribution -------------------------------------------------------
     def new_observation(
@@ -716,7 +723,7 @@ class SkillLibrary:
         p = Path(path)
         p.parent.mkdir(parents=True, exist_ok=True)
         tmp = p.with_name(p.name + ".tmp")
-        tmp.write_text(self.to_json())
+        tmp.write_text(scrub_text(self.to_json()))
         os.replace(tmp, p)
 
     @classmethod

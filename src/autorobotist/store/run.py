@@ -12,7 +12,12 @@ Tables
   wall time, error) keyed by ``eval_index`` (position in the run's deterministic proposal order).
 - ``batches``: per generation, the proposed candidates and the searcher state right after ``ask``.
 - ``generations``: per generation, the population snapshot and the searcher state after ``tell``.
-- ``llm_records``: every LLM request and response (agent runs).
+- ``llm_records``: every LLM request and response (agent runs) of the run's one timeline.
+- ``llm_marks``: how many LLM records existed when each batch / generation was committed
+  (``batch:G`` / ``gen:G`` → the last record's seq), written in the same transaction.
+- ``llm_abandoned``: records of calls made after the last commit of a run that was then killed; a
+  resume moves them here (:meth:`RunStore.rewind_llm_records`) so that the records replay to
+  exactly the resumed run (the calls still count as spent: they are kept, just not replayed).
 """
 
 from __future__ import annotations
@@ -25,6 +30,9 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+
+from autorobotist.llm.sanitize import scrub_text
+from autorobotist.store.lock import LOCK_FILENAME, RunLock, lock_holder
 
 SCHEMA_VERSION = 1
 
@@ -70,6 +78,17 @@ CREATE TABLE IF NOT EXISTS llm_records (
     generation INTEGER,
     record TEXT NOT NULL,
     created REAL NOT NULL
+);
+CREATE TABLE IF NOT EXISTS llm_marks (
+    point TEXT PRIMARY KEY,
+    last_seq INTEGER NOT NULL
+);
+CREATE TABLE IF NOT EXISTS llm_abandoned (
+    seq INTEGER NOT NULL,
+    generation INTEGER,
+    record TEXT NOT NULL,
+    created REAL NOT NULL,
+    abandoned REAL NOT NULL
 );
 """
 
@@ -121,15 +140,18 @@ def best_record(records: list[EvalRecord]) -> EvalRecord | None:
 
 
 def _dumps(obj: Any) -> str:
-    return json.dumps(obj, sort_keys=True, separators=(",", ":"), default=str)
+    """Compact JSON of ``obj``, with every known secret removed (see :mod:`autorobotist.llm.sanitize`)."""
+    return scrub_text(json.dumps(obj, sort_keys=True, separators=(",", ":"), default=str))
 
 
 class RunStore:
     """Read/write access to one run folder. Use :meth:`create` or :meth:`open`."""
 
-    def __init__(self, path: Path, db: sqlite3.Connection):
+    def __init__(self, path: Path, db: sqlite3.Connection, lock: RunLock | None = None, readonly: bool = False):
         self.path = path
         self._db = db
+        self._lock = lock
+        self.readonly = readonly
 
     # ----- opening ------------------------------------------------------------------------
     @staticmethod
@@ -141,51 +163,110 @@ class RunStore:
 
     @classmethod
     def create(cls, path: str | Path, config: dict[str, Any]) -> RunStore:
-        """Create a new run folder; refuses one that already holds a run."""
+        """Create a new run folder and hold its writer lock until :meth:`close`.
+
+        Refuses an empty path, a folder that already holds a run, a non-empty folder that is not a
+        run (its files are the user's), and a folder another process is creating right now: of two
+        simultaneous creates exactly one wins.
+        """
+        if not str(path).strip():
+            raise StoreError("the run folder path is empty: give --out runs/NAME")
         p = Path(path)
+        if p.exists() and not p.is_dir():
+            raise StoreError(f"{p} exists and is not a folder: choose another --out")
         if (p / "run.sqlite").exists():
             raise FileExistsError(f"{p} already holds a run: use `autorobotist resume {p}` or another --out")
+        if p.is_dir():
+            others = sorted(x.name for x in p.iterdir() if x.name not in (LOCK_FILENAME, "config.json.tmp"))
+            if others:
+                shown = ", ".join(others[:5]) + (", ..." if len(others) > 5 else "")
+                raise StoreError(f"{p} is not empty and holds no run ({shown}): choose another --out "
+                                 "(a run never writes into a folder of other files)")
         p.mkdir(parents=True, exist_ok=True)
-        db = cls._connect(p / "run.sqlite")
-        db.executescript(_SCHEMA)
-        store = cls(p, db)
-        with store.transaction():
-            store._set_meta("schema_version", str(SCHEMA_VERSION))
-            store._set_meta("config", _dumps(config))
-            store._set_meta("status", "running")
-            store._set_meta("created", str(time.time()))
-        tmp = p / "config.json.tmp"
-        tmp.write_text(json.dumps(config, indent=2, sort_keys=True) + "\n")
-        tmp.replace(p / "config.json")
+        lock = RunLock(p).acquire()
+        try:
+            if (p / "run.sqlite").exists():  # another process created it while we waited
+                raise FileExistsError(f"{p} already holds a run: use `autorobotist resume {p}` or another --out")
+            db = cls._connect(p / "run.sqlite")
+            db.executescript(_SCHEMA)
+            store = cls(p, db, lock)
+            with store.transaction():
+                store._set_meta("schema_version", str(SCHEMA_VERSION))
+                store._set_meta("config", _dumps(config))
+                store._set_meta("status", "running")
+                store._set_meta("created", str(time.time()))
+            tmp = p / "config.json.tmp"
+            tmp.write_text(scrub_text(json.dumps(config, indent=2, sort_keys=True)) + "\n")
+            tmp.replace(p / "config.json")
+        except BaseException:
+            lock.release()
+            raise
         return store
 
+    @staticmethod
+    def _connect_readonly(db_path: Path) -> sqlite3.Connection:
+        """A read-only connection that also works on read-only folders and mounts (no -wal/-shm created)."""
+        from urllib.parse import quote
+
+        uri = f"file:{quote(str(db_path.resolve()))}"
+        try:
+            db = sqlite3.connect(f"{uri}?mode=ro", uri=True, timeout=30, isolation_level=None)
+            db.execute("SELECT 1 FROM sqlite_master LIMIT 1").fetchall()
+            return db
+        except sqlite3.OperationalError:
+            # a WAL database in a folder we cannot write: nobody can be writing it either
+            return sqlite3.connect(f"{uri}?immutable=1", uri=True, isolation_level=None)
+
     @classmethod
-    def open(cls, path: str | Path, readonly: bool = False) -> RunStore:
-        """Open an existing run; checks the schema version."""
+    def open(cls, path: str | Path, readonly: bool = False, writer: bool = False) -> RunStore:
+        """Open an existing run; checks the schema version.
+
+        ``readonly`` opens without writing anything (works on read-only folders); ``writer`` takes
+        the run folder's exclusive lock (:class:`RunLocked`, naming the holder's pid, if another
+        process holds it) for a process that continues the run.
+        """
         p = Path(path)
         dbp = p / "run.sqlite"
         if not dbp.exists():
             raise StoreError(f"{p} is not a run folder (no run.sqlite)")
+        lock = RunLock(p).acquire() if writer and not readonly else None
         try:
-            db = cls._connect(dbp)
-            row = db.execute("SELECT value FROM meta WHERE key='schema_version'").fetchone()
-        except sqlite3.DatabaseError as exc:
-            raise StoreError(f"{dbp} cannot be read: {exc}") from exc
-        if row is None:
-            raise StoreError(f"{dbp} has no schema_version: not an autorobotist run store")
-        version = int(row[0])
-        if version > SCHEMA_VERSION:
-            raise StoreError(
-                f"{p} was written by a newer autorobotist (store schema {version}, this version reads "
-                f"up to {SCHEMA_VERSION}): upgrade autorobotist to open it"
-            )
-        if version < SCHEMA_VERSION:  # pragma: no cover - no older schema exists yet
-            raise StoreError(f"{p} has store schema {version}; no migration to {SCHEMA_VERSION} exists")
-        db.executescript(_SCHEMA)  # idempotent: tables added by later minor versions
-        return cls(p, db)
+            try:
+                db = cls._connect_readonly(dbp) if readonly else cls._connect(dbp)
+                row = db.execute("SELECT value FROM meta WHERE key='schema_version'").fetchone()
+            except sqlite3.DatabaseError as exc:
+                raise StoreError(f"{dbp} cannot be read: {exc}") from exc
+            if row is None:
+                raise StoreError(f"{dbp} has no schema_version: not an autorobotist run store")
+            version = int(row[0])
+            if version > SCHEMA_VERSION:
+                raise StoreError(
+                    f"{p} was written by a newer autorobotist (store schema {version}, this version reads "
+                    f"up to {SCHEMA_VERSION}): upgrade autorobotist to open it"
+                )
+            if version < SCHEMA_VERSION:  # pragma: no cover - no older schema exists yet
+                raise StoreError(f"{p} has store schema {version}; no migration to {SCHEMA_VERSION} exists")
+            if not readonly:
+                db.executescript(_SCHEMA)  # idempotent: tables added by later minor versions
+        except BaseException:
+            if lock is not None:
+                lock.release()
+            raise
+        return cls(p, db, lock, readonly)
 
     def close(self) -> None:
         self._db.close()
+        if self._lock is not None:
+            self._lock.release()
+            self._lock = None
+
+    @property
+    def display_status(self) -> str:
+        """``status``, except that a "running" run no process holds is "interrupted" (killed or crashed)."""
+        status = self.status
+        if status == "running" and (self._lock is None or not self._lock.held) and lock_holder(self.path) is None:
+            return "interrupted"
+        return status
 
     def __enter__(self) -> RunStore:
         return self
@@ -205,7 +286,7 @@ class RunStore:
 
     # ----- meta ---------------------------------------------------------------------------
     def _set_meta(self, key: str, value: str) -> None:
-        self._db.execute("INSERT OR REPLACE INTO meta VALUES (?, ?)", (key, value))
+        self._db.execute("INSERT OR REPLACE INTO meta VALUES (?, ?)", (key, scrub_text(value)))
 
     def set_meta(self, key: str, value: Any) -> None:
         with self.transaction():
@@ -231,6 +312,7 @@ class RunStore:
                 "INSERT OR REPLACE INTO batches VALUES (?,?,?,?,?)",
                 (generation, first_eval_index, _dumps(candidates), _dumps(searcher_state), time.time()),
             )
+            self._mark(f"batch:{generation}")
 
     def write_generation(self, generation: int, population: list[dict[str, Any]],
                          searcher_state: dict[str, Any], best_fitness: float | None,
@@ -241,6 +323,7 @@ class RunStore:
                 (generation, _dumps(population), _dumps(searcher_state), best_fitness, _dumps(stats),
                  time.time()),
             )
+            self._mark(f"gen:{generation}")
 
     def last_generation(self) -> dict[str, Any] | None:
         row = self._db.execute(
@@ -276,7 +359,8 @@ class RunStore:
                 "INSERT OR REPLACE INTO evaluations VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?)",
                 (
                     rec.eval_index, rec.generation, rec.batch_pos, _dumps(rec.body), rec.body_hash,
-                    rec.parent, rec.origin, _dumps(rec.meta), rec.fitness, rec.error, rec.protocol,
+                    rec.parent, rec.origin, _dumps(rec.meta), rec.fitness,
+                    scrub_text(rec.error) if rec.error is not None else None, rec.protocol,
                     _dumps(rec.params), rec.seed, rec.wall_s, int(rec.cached), _dumps(rec.details),
                     time.time(),
                 ),
@@ -315,6 +399,75 @@ class RunStore:
         return int(self._db.execute("SELECT COUNT(*) FROM generations").fetchone()[0])
 
     # ----- LLM records --------------------------------------------------------------------
+    def _mark(self, point: str) -> None:
+        self._db.execute("INSERT OR REPLACE INTO llm_marks VALUES (?, (SELECT COALESCE(MAX(seq), 0) "
+                         "FROM llm_records))", (point,))
+
+    def restore_point(self) -> str | None:
+        """Where a resume restarts: ``batch:G`` (a proposed, unfinished generation), ``gen:G``, or None."""
+        last = self._db.execute("SELECT MAX(generation) FROM generations").fetchone()[0]
+        next_gen = 0 if last is None else int(last) + 1
+        if self._db.execute("SELECT 1 FROM batches WHERE generation=?", (next_gen,)).fetchone():
+            return f"batch:{next_gen}"
+        return None if last is None else f"gen:{last}"
+
+    def rewind_llm_records(self) -> int:
+        """Move the LLM records made after the restore point to ``llm_abandoned``; returns how many.
+
+        A killed run made calls after its last commit (the rest of an ``ask``, or part of a ``tell``);
+        the resumed run makes those calls again.  Keeping both would give one prompt two answers, and
+        a replay would take the killed one.  Stores written before marks existed rewind whole
+        generations only (``gen:G`` points).
+        """
+        point = self.restore_point()
+        with self.transaction():
+            if point is None:
+                last_seq: int | None = 0
+            else:
+                row = self._db.execute("SELECT last_seq FROM llm_marks WHERE point=?", (point,)).fetchone()
+                last_seq = int(row[0]) if row else None
+            if last_seq is None:
+                if not point or not point.startswith("gen:"):
+                    return 0
+                cond, args = "generation > ?", (int(point.split(":")[1]),)
+            else:
+                cond, args = "seq > ?", (last_seq,)
+            self._db.execute(f"INSERT INTO llm_abandoned SELECT seq, generation, record, created, ? "
+                             f"FROM llm_records WHERE {cond}", (time.time(), *args))
+            n = self._db.execute(f"DELETE FROM llm_records WHERE {cond}", args).rowcount
+        return int(n)
+
+    def reopen_failed(self) -> tuple[int, int]:
+        """Forget the failed evaluations of the latest generation so that a resume evaluates them again.
+
+        The latest generation is the proposed-but-unfinished one if there is one, else the last
+        committed one, whose commit is then undone (its ``tell`` — library updates, LLM calls — is
+        redone after the re-evaluation).  Returns (generation, evaluations forgotten); (-1, 0) when the
+        run has no generation.  For failures of the environment (a ``--timeout`` too small, a broken
+        install), not of the body: a body that fails again is recorded again.
+        """
+        point = self.restore_point()
+        if point is None:
+            return -1, 0
+        kind, _, g = point.partition(":")
+        gen = int(g)
+        with self.transaction():
+            if kind == "gen":
+                if not self._db.execute("SELECT 1 FROM batches WHERE generation=?", (gen,)).fetchone():
+                    raise StoreError(f"{self.path}: generation {gen} has no recorded batch to re-evaluate")
+                failed = self._db.execute("SELECT COUNT(*) FROM evaluations WHERE generation=? AND fitness IS NULL",
+                                          (gen,)).fetchone()[0]
+                if not failed:
+                    return gen, 0
+                self._db.execute("DELETE FROM generations WHERE generation=?", (gen,))
+                self._db.execute("DELETE FROM llm_marks WHERE point=?", (f"gen:{gen}",))
+            n = self._db.execute("DELETE FROM evaluations WHERE generation=? AND fitness IS NULL", (gen,)).rowcount
+            self._set_meta("status", "running")
+        return gen, int(n)
+
+    def n_abandoned_llm_records(self) -> int:
+        return int(self._db.execute("SELECT COUNT(*) FROM llm_abandoned").fetchone()[0])
+
     def write_llm_record(self, record: dict[str, Any], generation: int | None = None) -> int:
         with self.transaction():
             cur = self._db.execute(
