@@ -96,7 +96,7 @@ def test_a_cache_failing_mid_run_is_switched_off_with_one_warning(tmp_path, caps
     import sqlite3
 
     from autorobotist.evaluation import EvalCache, InlineExecutor
-    from autorobotist.search.runner import RunConfig, start_run
+    from autorobotist.run.runner import RunConfig, start_run
 
     class FullDisk:
         def execute(self, *a):

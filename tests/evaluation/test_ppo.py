@@ -105,7 +105,7 @@ def test_bad_params_name_the_problem(params, pattern):
 
 # ----- the pieces ----------------------------------------------------------------------------------
 def test_action_offset_maps_policy_space_to_the_simulators():
-    from autorobotist.tasks.registry import make_env
+    from autorobotist.tasks.envs import make_env
 
     env = ActionOffset(make_env("Walker-v0", 5, sample("biped")), 1.0)
     try:
@@ -167,7 +167,7 @@ def test_a_short_run_is_an_exact_prefix_of_a_longer_one():
 
 
 def test_the_kept_policy_reproduces_its_evaluation_episode():
-    from autorobotist.report.draw import simulate
+    from autorobotist.report.rollout import simulate
 
     body = sample("biped")
     out = make_protocol("ppo-short", TINY).evaluate(body, "Walker-v0", 5, seed=0)

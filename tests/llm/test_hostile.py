@@ -19,7 +19,7 @@ from autorobotist.evaluation import InlineExecutor
 from autorobotist.evaluation.protocols import make_protocol
 from autorobotist.llm import ERR_MALFORMED, LLMConfigError, LLMRequest, OpenAIBackend
 from autorobotist.llm.sanitize import strip_control
-from autorobotist.search.runner import RunConfig, RunContext, start_run
+from autorobotist.run.runner import RunConfig, RunContext, start_run
 from autorobotist.store import RunStore
 
 CANARY = "sk-canary-7f3c9e1d2b4a6f8e0c1d"

@@ -7,8 +7,8 @@ import pytest
 
 from autorobotist.evaluation import InlineExecutor
 from autorobotist.evaluation.protocols import make_protocol
-from autorobotist.llm.base import LLMBackend, LLMResponse, make_backend
-from autorobotist.search.runner import RunConfig, RunContext, resume_run, start_run
+from autorobotist.llm import LLMBackend, LLMResponse, make_backend
+from autorobotist.run.runner import RunConfig, RunContext, resume_run, start_run
 from autorobotist.store import RunStore
 
 TELL_OPS = ("attribute", "add", "diagnose", "merge")
@@ -81,8 +81,8 @@ def test_resumed_run_replays_exactly(tmp_path, crash):
 
 def test_library_files_follow_the_commit_after_a_crash(tmp_path, monkeypatch):
     """Killed between a generation's commit and its library write: resume and transfer use the commit."""
-    from autorobotist.search import auto
-    from autorobotist.search.transfer import load_source
+    from autorobotist.run import observers as auto
+    from autorobotist.run.transfer import load_source
     from autorobotist.skills.library import SkillLibrary
 
     run = tmp_path / "run"

@@ -5,8 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from autorobotist.cli.common import parse_params, print_json, seconds
-from autorobotist.cli.main import CLIError, command
+from autorobotist.cli.common import CLIError, command, parse_params, print_json, seconds
 
 
 def add_protocol_args(p: argparse.ArgumentParser, default: str = "open-loop") -> None:

@@ -7,8 +7,7 @@ import sys
 from pathlib import Path
 
 from autorobotist.cli.commands_eval import add_cache_args, open_cache
-from autorobotist.cli.common import seconds
-from autorobotist.cli.main import CLIError, command
+from autorobotist.cli.common import CLIError, command, seconds
 
 #: Above this many estimated core-hours still to do, an experiment starts only with --yes.
 CONFIRM_CORE_HOURS = 100.0

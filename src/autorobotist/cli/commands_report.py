@@ -6,7 +6,7 @@ import argparse
 import math
 from pathlib import Path
 
-from autorobotist.cli.main import CLIError, command
+from autorobotist.cli.common import CLIError, command
 
 #: Longest rollout rendered (10x the longest EvoGym episode): memory grows with every frame.
 MAX_ROLLOUT_STEPS = 10_000

@@ -10,8 +10,7 @@ import sys
 from pathlib import Path
 
 from autorobotist.cli.commands_eval import add_cache_args, add_protocol_args, open_cache
-from autorobotist.cli.common import parse_params, print_json, seconds
-from autorobotist.cli.main import CLIError, command
+from autorobotist.cli.common import CLIError, command, parse_params, print_json, seconds
 
 
 def _add_exec_args(p: argparse.ArgumentParser) -> None:
@@ -120,8 +119,9 @@ def _agent_options(args: argparse.Namespace) -> dict:
 @command("run", "Run a morphology search (GA baseline or Auto-Robotist) into a run folder.", _configure_run)
 def cmd_run(args: argparse.Namespace) -> int:
     from autorobotist.evaluation.protocols import make_protocol
-    from autorobotist.search.observers import parse_keep_policies
-    from autorobotist.search.runner import RunConfig, RunContext, start_run
+    from autorobotist.run.config import RunConfig
+    from autorobotist.run.observers import parse_keep_policies
+    from autorobotist.run.runner import start_run
     from autorobotist.tasks import get_task
 
     spec = get_task(args.task)
@@ -140,15 +140,10 @@ def cmd_run(args: argparse.Namespace) -> int:
         raise CLIError(f"options {sorted(opts)} apply to --method auto only")
     cfg = RunConfig(spec.name, args.size, args.method, budget, protocol.name, protocol.params(), args.seed,
                     args.pop_size, opts)
-    ctx = RunContext()
-    if args.method == "auto":
-        from autorobotist.search.auto import prepare_context
-
-        prepare_context(cfg, ctx, announce=not args.quiet)
     executor = _executor(args)
     with executor:
-        outcome = start_run(cfg, args.out, executor=executor, cache=open_cache(args), ctx=ctx,
-                            progress=not args.quiet, keep_policies=args.keep_policies)
+        outcome = start_run(cfg, args.out, executor=executor, cache=open_cache(args), progress=not args.quiet,
+                            keep_policies=args.keep_policies, announce=not args.quiet)
     return _exit_code(outcome, ("finished",))
 
 
@@ -173,23 +168,19 @@ def _configure_resume(p: argparse.ArgumentParser) -> None:
 
 @command("resume", "Continue a stopped or killed run exactly where it stopped.", _configure_resume)
 def cmd_resume(args: argparse.Namespace) -> int:
-    from autorobotist.search.runner import RunConfig, RunContext, resume_run
+    from autorobotist.run.config import RunConfig
+    from autorobotist.run.runner import resume_run
     from autorobotist.store import RunStore
 
     with RunStore.open(args.run, readonly=True) as store:
         cfg = RunConfig.from_dict(store.config)
-    ctx = RunContext()
+    # this resume's endpoint settings (the stored config keeps the run's own)
     llm_opts = _llm_options(args, cfg.options.get("llm_options"))
-    if llm_opts:  # this resume's endpoint settings (the stored config keeps the run's own)
-        cfg.options["llm_options"] = llm_opts
-    if cfg.method == "auto":
-        from autorobotist.search.auto import prepare_context
-
-        prepare_context(cfg, ctx, announce=not args.quiet, resume_path=args.run)
     executor = _executor(args)
     with executor:
-        outcome = resume_run(args.run, executor=executor, cache=open_cache(args), ctx=ctx,
-                             progress=not args.quiet, retry_failed=args.retry_failed)
+        outcome = resume_run(args.run, executor=executor, cache=open_cache(args), progress=not args.quiet,
+                             retry_failed=args.retry_failed, llm_options=llm_opts or None,
+                             announce=not args.quiet)
     return _exit_code(outcome, ("finished", "already finished"))
 
 
@@ -403,7 +394,7 @@ def _configure_upsample(p: argparse.ArgumentParser) -> None:
 @command("upsample", "Evaluate a run's elite tiled 2x2 at 10x10 (Table 2's upsampling control), as a run.",
          _configure_upsample)
 def cmd_upsample(args: argparse.Namespace) -> int:
-    from autorobotist.search.transfer import upsample_run
+    from autorobotist.run.upsample import upsample_run
 
     if args.top < 1:
         raise CLIError(f"--top must be >= 1, got {args.top}")

@@ -267,9 +267,7 @@ class ExperimentSpec:
 
     # ----- validation ---------------------------------------------------------------------------
     def _check_variants(self) -> None:
-        from autorobotist.search.runner import SEARCHERS, _load_plugins
-
-        _load_plugins()
+        from autorobotist.run.searchers import SEARCHERS
         by_name = {v.name: v for v in self.variants}
         for v in self.variants:
             if v.kind == "search":
@@ -400,29 +398,21 @@ def _variant(v: Any, i: int) -> VariantSpec:
 
 def _check_options(v: VariantSpec) -> None:
     """Reject option names the method does not know (a typo would otherwise be ignored silently)."""
-    if v.method == "ga":
-        from autorobotist.search.ga import GAConfig
+    from autorobotist.run.searchers import OPTIONS
 
-        known = set(GAConfig.__dataclass_fields__) - {"size", "pop_size"}
-    elif v.method == "auto":
-        from autorobotist.search.auto import AgentConfig
-
-        known = (set(AgentConfig.__dataclass_fields__) - {"size", "pop_size"}) | {"llm", "import_library",
-                                                                                  "llm_options"}
-        if "llm_options" in v.options:
-            from autorobotist.llm.openai_backend import check_options
-
-            if not isinstance(v.options["llm_options"], Mapping):
-                raise ExperimentError(f"variant {v.name!r}: llm_options must be a mapping of openai backend "
-                                      f"settings, got {v.options['llm_options']!r}")
-            try:
-                check_options(v.options["llm_options"])
-            except ValueError as exc:
-                raise ExperimentError(f"variant {v.name!r}: {exc}") from exc
-    else:  # a plugin searcher: its builder validates
-        return
     if v.method == "ga" and v.import_library_from:
         raise ExperimentError(f"variant {v.name!r}: import_library_from applies to auto variants only")
+    known = OPTIONS[v.method]
+    if "llm_options" in v.options:
+        from autorobotist.llm.openai_backend import check_options
+
+        if not isinstance(v.options["llm_options"], Mapping):
+            raise ExperimentError(f"variant {v.name!r}: llm_options must be a mapping of openai backend "
+                                  f"settings, got {v.options['llm_options']!r}")
+        try:
+            check_options(v.options["llm_options"])
+        except ValueError as exc:
+            raise ExperimentError(f"variant {v.name!r}: {exc}") from exc
     unknown = sorted(set(v.options) - known)
     if unknown:
         raise ExperimentError(f"variant {v.name!r}: unknown {v.method} option(s) {unknown}; known: {sorted(known)}")

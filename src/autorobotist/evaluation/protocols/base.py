@@ -1,7 +1,7 @@
 """Fitness protocols: how a controller is obtained for a body and how fitness is measured.
 
 A protocol is a small object built from a dict of parameters; ``evaluate`` is deterministic given
-(body, task, size, seed).  Protocols are registered by name in :data:`PROTOCOLS`.
+(body, task, size, seed).  Protocols are listed by name in :data:`autorobotist.evaluation.protocols.PROTOCOLS`.
 """
 
 from __future__ import annotations
@@ -11,7 +11,6 @@ import math
 import platform
 import types
 import typing
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
@@ -152,20 +151,3 @@ def _type_problem(value: Any, tp: Any) -> str | None:
 def _describe(tp: Any) -> str:
     return {float: "finite numbers", int: "integers", str: "strings", bool: "booleans"}.get(tp, str(tp))
 
-
-PROTOCOLS: dict[str, Callable[[dict[str, Any] | None], FitnessProtocol]] = {}
-
-
-def register(cls: type[FitnessProtocol]) -> type[FitnessProtocol]:
-    """Class decorator adding a protocol to :data:`PROTOCOLS` under ``cls.name``."""
-    PROTOCOLS[cls.name] = cls.from_params
-    return cls
-
-
-def make_protocol(name: str, params: dict[str, Any] | None = None) -> FitnessProtocol:
-    """Build a registered protocol; unknown names raise a ValueError listing the known ones."""
-    import autorobotist.evaluation.protocols  # noqa: F401  (registers the built-in protocols)
-
-    if name not in PROTOCOLS:
-        raise ValueError(f"unknown protocol {name!r}; known: {sorted(PROTOCOLS)}")
-    return PROTOCOLS[name](params)

@@ -15,7 +15,7 @@ import time
 from dataclasses import dataclass
 
 from autorobotist.design.body import Body
-from autorobotist.evaluation.protocols.base import FitnessProtocol, Outcome, register
+from autorobotist.evaluation.protocols.base import FitnessProtocol, Outcome
 
 #: The failure modes of ``fail`` ("" = none).
 FAILURES = ("", "raise", "segfault", "hang", "exit")
@@ -37,7 +37,6 @@ class DebugConfig:
             raise ValueError(f"debug: delay_s must be a finite number >= 0, got {self.delay_s!r}")
 
 
-@register
 class DebugProtocol(FitnessProtocol):
     name = "debug"
     summary = "instant pseudo-fitness from voxel counts, for bookkeeping tests: NOT a fitness"
