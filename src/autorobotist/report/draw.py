@@ -93,13 +93,16 @@ def actuator_color(voxel: int, ratio: float) -> RGB:
     As EvoGym's ``setColorInterval``: ratio > 1 (extended) maps to ramp index ``(2 - ratio)·50``
     (lighter), ratio < 1 (contracted) to ``50 + (1 - ratio)·50`` (darker), clipped to the ramp.
     """
+    return ramp_color(BLUE_RAMP if voxel == 4 else ORANGE_RAMP, actuator_ramp_index(ratio))
+
+
+def actuator_ramp_index(ratio: float) -> float:
+    """EvoGym's ``setColorInterval`` ramp index (0–99) of an actuator at ``ratio`` = current / rest length."""
     if ratio > 1.0:
-        index = min(max((2.0 - ratio) * 50.0, 0.0), 50.0)
-    elif ratio < 1.0:
-        index = min(50.0 + (1.0 - ratio) * 50.0, 99.0)
-    else:
-        index = 49.0
-    return ramp_color(BLUE_RAMP if voxel == 4 else ORANGE_RAMP, index)
+        return min(max((2.0 - ratio) * 50.0, 0.0), 50.0)
+    if ratio < 1.0:
+        return min(50.0 + (1.0 - ratio) * 50.0, 99.0)
+    return 49.0
 
 
 # ---------------------------------------------------------------------------------------------

@@ -49,6 +49,7 @@ from autorobotist.report.draw import (
     RGB,
     SURFACE_EDGE,
     VOXEL_COLORS,
+    actuator_ramp_index,
     hex_rgb,
     ramp_color,
 )
@@ -298,13 +299,7 @@ class _Palette:
         return out + [0] * (768 - len(out))
 
     def actuator(self, voxel: int, ratio: float) -> int:
-        if ratio > 1.0:
-            index = min(max((2.0 - ratio) * 50.0, 0.0), 50.0)
-        elif ratio < 1.0:
-            index = min(50.0 + (1.0 - ratio) * 50.0, 99.0)
-        else:
-            index = 49.0
-        return self.ramp[voxel][round(index * (RAMP_LEVELS - 1) / 99.0)]
+        return self.ramp[voxel][round(actuator_ramp_index(ratio) * (RAMP_LEVELS - 1) / 99.0)]
 
 
 def _actuator_ratio(voxel: int, quad: np.ndarray) -> float:
