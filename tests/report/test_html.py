@@ -13,7 +13,8 @@ from PIL import Image
 
 from autorobotist.evaluation import InlineExecutor
 from autorobotist.evaluation.protocols import make_protocol
-from autorobotist.report.html import OFFLINE_BANNER, ReportError, find_runs, write_report
+from autorobotist.report.data import ReportError, find_runs
+from autorobotist.report.html import OFFLINE_BANNER, write_report
 from autorobotist.run.runner import RunConfig, RunContext, start_run
 from autorobotist.skills.library import SkillLibrary
 from autorobotist.store import RunStore
@@ -214,3 +215,32 @@ def test_untrusted_text_is_inert_in_chromium(evil_run: Path, tmp_path: Path) -> 
     assert 'data-errors="0"' in tag and 'data-images-loaded="true"' in tag, tag
     assert '<img src="x"' not in dom and "<script>alert(1)</script>" not in dom  # no live element made from text
     assert "&lt;script&gt;alert(1)&lt;/script&gt;" in dom and "&lt;img src=x onerror=alert(1)&gt;" in dom
+
+
+def test_templates_autoescape_and_never_opt_out() -> None:
+    """Escaping cannot be skipped by omission: autoescape is on, no template or section marks text as safe."""
+    import autorobotist.report.html as report_html
+
+    env = report_html._environment()
+    folder = Path(report_html.__file__).parent / "templates"
+    names = sorted(str(p.relative_to(folder)) for p in folder.rglob("*.j2"))
+    assert "report.html.j2" in names and "sections/library.html.j2" in names
+    for name in names:
+        env.get_template(name)  # every template compiles
+        assert env.autoescape is True or env.autoescape(name), name
+        text = (folder / name).read_text()
+        assert "|safe" not in text.replace(" ", "") and "autoescape false" not in text, name
+    sections_src = (Path(report_html.__file__).parent / "sections.py").read_text()
+    assert "Markup" not in sections_src and "markupsafe" not in sections_src
+    page = report_html.render("sections/curves.html.j2", data={"figs": [{"src": "img/x.png", "alt": EVIL[0]}]})
+    assert EVIL[0] not in page and "&lt;script&gt;" in page
+
+
+def test_templates_refuse_undefined_names() -> None:
+    """A misspelt field is an error, never an empty cell."""
+    import jinja2
+
+    import autorobotist.report.html as report_html
+
+    with pytest.raises(jinja2.UndefinedError):
+        report_html.render("sections/curves.html.j2", data={})

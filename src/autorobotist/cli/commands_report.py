@@ -50,7 +50,7 @@ def _configure_rollout(p: argparse.ArgumentParser) -> None:
 
 @command("rollout", "Render a run's rank-th best body moving in its task as a GIF (headless).", _configure_rollout)
 def cmd_rollout(args: argparse.Namespace) -> int:
-    from autorobotist.report.html import rollout_run
+    from autorobotist.report.rollout import rollout_run
 
     if args.steps is not None and not 1 <= args.steps <= MAX_ROLLOUT_STEPS:
         raise CLIError(f"--steps must be in 1..{MAX_ROLLOUT_STEPS:,} (every step is a GIF frame kept in memory), "

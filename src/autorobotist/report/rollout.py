@@ -36,10 +36,7 @@ import numpy as np
 from PIL import Image, ImageDraw, ImageFont
 
 from autorobotist.design.body import Body
-
-if TYPE_CHECKING:  # pragma: no cover
-    pass
-
+from autorobotist.report.data import ReportError, RunData, load_run
 from autorobotist.report.draw import (
     BACKGROUND,
     BLUE_RAMP,
@@ -54,6 +51,9 @@ from autorobotist.report.draw import (
     ramp_color,
 )
 
+if TYPE_CHECKING:  # pragma: no cover
+    from autorobotist.store.run import EvalRecord
+
 __all__ = [
     "QUICK_GAIT_PARAMS",
     "Gait",
@@ -65,6 +65,7 @@ __all__ = [
     "object_mesh",
     "render_frames",
     "rollout_gif",
+    "rollout_run",
     "simulate",
     "write_gif",
 ]
@@ -524,3 +525,22 @@ def rollout_gif(body: Body, task: str, size: int, path: str | Path, *, protocol:
         notes.append(f"the episode ended after {traj.steps} of {n_steps} steps")
     return RolloutResult(out, ctrl, traj.episode_return, traj.steps, len(frames), traj.meshes[traj.robot].matched,
                          notes)
+
+
+def rollout_run(run: str | Path | RunData, rank: int = 1, out: str | Path = "rollout.gif", *, steps: int | None = None,
+                fps: float = 25.0, progress: bool = True) -> tuple[RolloutResult, EvalRecord]:
+    """Render the ``rank``-th best body of a run moving (:func:`rollout_gif`), under its kept policy if any.
+
+    Returns the :class:`RolloutResult` and the evaluation record.
+    """
+    data = run if isinstance(run, RunData) else load_run(run)
+    ranked = data.ranked()
+    if rank < 1 or rank > len(ranked):
+        raise ReportError(f"{data.path} has {len(ranked)} successful evaluation(s); --rank must be in 1..{len(ranked)}"
+                          if ranked else f"{data.path} has no successful evaluation to roll out")
+    rec = ranked[rank - 1]
+    kept = Path(data.path) / "policies" / f"{rec.body_hash}.npz"
+    policy = kept.read_bytes() if kept.is_file() else None
+    res = rollout_gif(Body.from_list(rec.body), data.task, data.size, out, protocol=rec.protocol, params=rec.params,
+                      seed=rec.seed, details=rec.details, steps=steps, fps=fps, progress=progress, policy=policy)
+    return res, rec
