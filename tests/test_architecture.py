@@ -157,3 +157,22 @@ def test_the_checks_catch_a_wrong_import(tmp_path):
     assert violations(g, "search", SEARCH_MAY_IMPORT) == [f"{PKG}.search.ga -> {PKG}.evaluation.engine"]
     assert cycles(g) == [[f"{PKG}.design.body", f"{PKG}.evaluation.engine"]]
     assert dynamic_imports(pkg) == [f"{PKG}/search/auto.py:2"]
+
+
+LARGE_FILE_LINES = 650
+"""Files above this many lines must be listed in :data:`LARGE_FILES` with the one role they hold."""
+LARGE_FILES = {
+    "skills/parse.py": "parsing and validating LLM answers of every operation (issue 13: one role, kept whole)",
+    "skills/library.py": "the skill library's operations (Add, Diagnose, Merge, re-attribution, retrieval, I/O)",
+    "llm/offline.py": "the offline heuristic backend's operations (descriptors and vocabulary are their own files)",
+    "evaluation/protocols/ppo.py": "the `paper` / `ppo-short` PPO, top to bottom in one module (CleanRL style)",
+}
+
+
+def test_large_files_hold_one_named_role():
+    """No file grows past the limit unnoticed: each large one is listed with its single role, and the list is exact."""
+    sizes = {str(p.relative_to(SRC)): len(p.read_text().splitlines()) for p in SRC.rglob("*.py")}
+    large = {name for name, n in sizes.items() if n > LARGE_FILE_LINES}
+    unlisted = large - set(LARGE_FILES)
+    assert not unlisted, f"files over {LARGE_FILE_LINES} lines without a stated role: {unlisted}"
+    assert set(LARGE_FILES) <= set(sizes), f"listed files that do not exist: {set(LARGE_FILES) - set(sizes)}"
