@@ -12,7 +12,8 @@ two sample bodies, two GA mutants of samples (EvoGym mutation, rate 0.2) and two
   for bit the first 201 updates of the ``paper`` run (tested in ``tests/evaluation/test_ppo.py``), so
   its fitness is read off the ``paper`` curve (evaluations j ≤ 200); ``--verify-short K`` also runs it
   for real on the first K bodies and the report checks the two agree exactly;
-- ``paper`` with a second seed (1) on the first two bodies of each task, to show seed noise.
+- ``paper`` with a second seed (1) on every body (the first two of each task first), to show seed noise:
+  the seed-0 vs seed-1 ρ per task is the ceiling any cheaper fidelity can reach against one seed.
 
 Each finished evaluation is appended as one JSON line to ``bench/data/fidelity-panel.jsonl`` (body,
 task, protocol, its parameters, seed, fitness, curve, CPU and wall time, the library and simulator
@@ -54,7 +55,9 @@ TASKS = ("Walker-v0", "Carrier-v0", "Pusher-v0")
 SIZE = 5
 PER_TASK = 6
 PANEL_SEED = 2026
-SECOND_SEED_PER_TASK = 2
+SECOND_SEED_PER_TASK = 6
+"""Bodies per task that also run `paper` with seed 1 (all six: the seed-to-seed ρ is the noise ceiling)."""
+VERIFY_SHORT = 3
 PREFIXES = (("64k", 64_000), ("128k", 128_000), ("256k", 256_000))
 SHORT_STEPS = 102_400
 PAPER_GA_MAX = {"Walker-v0": 9.54, "Carrier-v0": 6.40, "Jumper-v0": 5.58, "Pusher-v0": 8.45}
@@ -165,6 +168,10 @@ def _top3(cheap: dict[str, float], full: dict[str, float]) -> float:
     return len(top(cheap) & top(full)) / 3.0
 
 
+SEED_ROW = "`paper` seed 1 (same budget: seed noise)"
+"""The ρ table's row of the full protocol with another seed: how far one seed's ranking reproduces."""
+
+
 def summary() -> dict[str, Any]:
     rows = [r for r in read_jsonl(DATA) if r.get("fitness") is not None]
     full = {(r["task"], r["hash"]): r for r in rows if r["protocol"] == "paper" and r["seed"] == 0}
@@ -177,6 +184,8 @@ def summary() -> dict[str, Any]:
             cheaper[label] = {h: v for h, v in vals.items() if v is not None}
         cheaper["open-loop"] = {r["hash"]: r["fitness"] for r in rows
                                 if r["task"] == task and r["protocol"] == "open-loop" and r["hash"] in f}
+        cheaper[SEED_ROW] = {r["hash"]: r["fitness"] for r in rows
+                             if r["task"] == task and r["protocol"] == "paper" and r["seed"] == 1 and r["hash"] in f}
         stats = {}
         for label, vals in cheaper.items():
             common = sorted(set(vals) & set(f))
@@ -211,7 +220,7 @@ def _fmt(x: float | None, nd: int = 2) -> str:
 
 def report() -> str:
     s = summary()
-    planned = len(planned_jobs(0))
+    planned = len(planned_jobs(VERIFY_SHORT))
     lines = [
         f"{machine_line()}.",
         "",
@@ -239,8 +248,13 @@ def report() -> str:
         lines.append(f"| {task} | {', '.join(_fmt(x) + ('†' if x > ga else '') for x in lv['paper']) or '—'} | "
                      f"{', '.join(_fmt(x) for x in lv['open-loop']) or '—'} | {PAPER_GA_MAX.get(task, '—')} |")
     pairs = [(task, a, b) for task, t in s["tasks"].items() for a, b in t["seed_pairs"]]
-    lines += ["", "Seed noise (`paper`, seed 0 vs seed 1, same body): " +
-              ("; ".join(f"{task} {_fmt(a)} / {_fmt(b)}" for task, a, b in pairs) if pairs else "not yet run") + "."]
+    lines += ["", "Seed noise (`paper`, seed 0 / seed 1, same body): " +
+              ("; ".join(f"{task} " + ", ".join(f"{_fmt(a)} / {_fmt(b)}" for tt, a, b in pairs if tt == task)
+                         for task in TASKS if any(tt == task for tt, _, _ in pairs)) if pairs else "not yet run") + "."]
+    if pairs:
+        rel = [abs(a - b) / max(abs(a), abs(b)) for _, a, b in pairs if max(abs(a), abs(b)) > 0]
+        lines.append(f"Relative seed-to-seed difference |f0 − f1| / max(|f0|, |f1|): median {np.median(rel):.2f}, "
+                     f"max {max(rel):.2f} (n = {len(rel)} bodies).")
     if s["short_checks"]:
         exact = sum(1 for a, b in s["short_checks"] if a == b)
         lines.append(f"`ppo-short` run for real vs read off the `paper` curve: {exact} of {len(s['short_checks'])} "
@@ -257,7 +271,8 @@ def main() -> None:
     sub = ap.add_subparsers(dest="cmd", required=True)
     r = sub.add_parser("run")
     r.add_argument("--workers", type=int, default=2)
-    r.add_argument("--verify-short", type=int, default=3, help="run ppo-short for real on the first K bodies")
+    r.add_argument("--verify-short", type=int, default=VERIFY_SHORT,
+                   help="run ppo-short for real on the first K bodies")
     r.add_argument("--limit", type=int, default=None, help="run at most this many evaluations")
     sub.add_parser("report")
     sub.add_parser("list")
@@ -265,7 +280,7 @@ def main() -> None:
     if args.cmd == "run":
         run(args.workers, args.verify_short, args.limit)
     if args.cmd == "list":
-        for e, p, _, s in planned_jobs(3):
+        for e, p, _, s in planned_jobs(VERIFY_SHORT):
             print(e["task"], e["name"], e["body"].hash, p, s)
         return
     text = report()
