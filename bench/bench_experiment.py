@@ -60,7 +60,7 @@ def utilisation(executor: str, protocol: str, params: dict[str, Any], workers: i
                 parallel_runs: int | None) -> dict[str, float]:
     """One experiment; returns evaluations, busy fractions and overhead per evaluation."""
     from autorobotist.experiment import run_experiment
-    from autorobotist.experiment.runner import plan_experiment
+    from autorobotist.experiment.plan import plan_experiment
 
     spec = experiment_spec(protocol, params, runs, budget)
     with tempfile.TemporaryDirectory() as tmp:
@@ -178,7 +178,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     load0 = load_average()
     ray_mod: Any = None
-    from autorobotist.experiment.runner import default_parallel_runs
+    from autorobotist.experiment.plan import default_parallel_runs
 
     rows = []
     debug = ("debug", {"delay_s": args.delay}, f"debug, delay {args.delay:g} s")

@@ -202,7 +202,7 @@ def table1_core_hours() -> dict[str, float]:
 
     from autorobotist.experiment import find_config
     from autorobotist.experiment.cost import eval_cost
-    from autorobotist.experiment.runner import UPSAMPLE_EVALS_ESTIMATE, plan_experiment
+    from autorobotist.experiment.plan import UPSAMPLE_EVALS_ESTIMATE, plan_experiment
     from autorobotist.experiment.spec import ExperimentSpec
 
     spec = ExperimentSpec.load(find_config("paper-table1"))

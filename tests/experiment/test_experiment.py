@@ -23,7 +23,7 @@ from autorobotist.experiment import (
     run_experiment,
     write_summary,
 )
-from autorobotist.experiment.runner import upsample_function
+from autorobotist.experiment.plan import upsample_function
 from autorobotist.experiment.scheduler import RunTask, run_tasks
 from autorobotist.report.metrics import compare_seeds, summarise
 from autorobotist.run.runner import start_run

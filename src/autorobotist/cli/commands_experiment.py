@@ -52,7 +52,7 @@ def cmd_experiment(args: argparse.Namespace) -> int:
         run_experiment,
         write_summary,
     )
-    from autorobotist.experiment.runner import default_out
+    from autorobotist.experiment.plan import default_out
 
     for name in ("workers", "parallel_runs"):
         value = getattr(args, name)
@@ -74,7 +74,7 @@ def cmd_experiment(args: argparse.Namespace) -> int:
         print("wrote " + ", ".join(str(p) for p in written))
         return 0
     if not args.yes:
-        from autorobotist.experiment.runner import estimate
+        from autorobotist.experiment.plan import estimate
 
         todo_h = estimate(spec, plan_experiment(spec, out)).core_s_todo / 3600
         if todo_h > CONFIRM_CORE_HOURS:

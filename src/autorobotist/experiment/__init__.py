@@ -1,23 +1,17 @@
 """Experiment suites: a grid of (task × size × variant × seed) runs under one folder, with tables.
 
 ``autorobotist experiment CONFIG.yaml`` (:mod:`autorobotist.cli.commands_experiment`) reads an
-:class:`ExperimentSpec`, plans the grid (:func:`plan_experiment`), runs what is unfinished with
-several runs in flight on shared workers (:func:`run_experiment`) and writes the paper's tables
-(:mod:`autorobotist.experiment.tables`).  See ``docs/experiments.md`` for the YAML schema.
+:class:`ExperimentSpec` (``spec.py``), plans the grid (:func:`plan_experiment`, ``plan.py``), runs
+what is unfinished with several runs in flight on shared workers (:func:`run_experiment`,
+``runner.py``, ``scheduler.py``) and writes ``runs.csv`` and the paper's tables (``results.py``,
+``tables.py``).  See ``docs/experiments.md`` for the YAML schema.
 """
 
 from pathlib import Path
 
-from autorobotist.experiment.runner import (
-    ExperimentOutcome,
-    PlannedRun,
-    collect_results,
-    describe_plan,
-    estimate,
-    plan_experiment,
-    run_experiment,
-    write_summary,
-)
+from autorobotist.experiment.plan import PlannedRun, describe_plan, estimate, plan_experiment
+from autorobotist.experiment.results import collect_results, write_summary
+from autorobotist.experiment.runner import ExperimentOutcome, run_experiment
 from autorobotist.experiment.spec import ExperimentError, ExperimentSpec, TableSpec, VariantSpec
 from autorobotist.experiment.tables import RunResult, Table, build_table, table1, table2, variants_table
 

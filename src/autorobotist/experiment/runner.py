@@ -1,4 +1,4 @@
-"""Plan, estimate, run and summarise an experiment: a grid of runs under one folder.
+"""Run an experiment: every unfinished run of the grid under one folder, then its summary.
 
 ``experiments/<name>/`` holds one run folder per grid cell, ``<task>-<n>x<n>-<variant>-s<seed>/``
 (an ordinary run store: ``autorobotist show/compare/resume`` work on it), plus
@@ -18,91 +18,37 @@ of being mixed into the tables.  Runs go through :mod:`autorobotist.experiment.s
 from __future__ import annotations
 
 import contextlib
-import csv
 import inspect
 import json
-import math
-import os
 import sys
 import time
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from autorobotist.evaluation.cache import EvalCache
 from autorobotist.evaluation.engine import Executor
-from autorobotist.evaluation.types import canonical_json
-from autorobotist.experiment.cost import REFERENCE_MACHINE, EvalCost, eval_cost, format_duration
-from autorobotist.experiment.spec import SOURCE_SIZE, ExperimentError, ExperimentSpec, VariantSpec
-from autorobotist.experiment.tables import DONE_STATUSES, Results, RunResult, Table, build_table, write_table
+from autorobotist.experiment.cost import format_duration
+from autorobotist.experiment.plan import (
+    UPSAMPLE_MISSING,
+    PlannedRun,
+    check_llm_backends,
+    default_out,
+    default_parallel_runs,
+    plan_experiment,
+    upsample_function,
+)
+from autorobotist.experiment.results import write_summary
+from autorobotist.experiment.spec import ExperimentError, ExperimentSpec
+from autorobotist.experiment.tables import Table
 from autorobotist.run.config import RunConfig
-
-UPSAMPLE_EVALS_ESTIMATE = 1
-"""Evaluations assumed per upsample step in estimates (the upsampled source elite)."""
-UPSAMPLE_MISSING = ("upsample variants need autorobotist.run.upsample.upsample_run, which this "
-                    "installation does not provide")
 
 Log = Callable[[str], None]
 
 
 def _stderr(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)
-
-
-@dataclass
-class PlannedRun:
-    """One cell of the grid and what has to happen to it."""
-
-    key: str
-    task: str
-    size: int
-    variant: VariantSpec
-    seed: int
-    path: Path
-    """Where the run lives (this experiment's folder, or ``source_experiment`` for a reused source)."""
-    budget: int | None
-    """Evaluations of a search run (None for upsample steps)."""
-    config: RunConfig | None
-    """The run's configuration (search variants)."""
-    source_key: str | None = None
-    """The 5×5 run this one needs (library import or upsampling)."""
-    state: str = "new"
-    """``new``, ``resume`` or ``done``."""
-    status: str = "missing"
-    """Run store status found on disk (``missing`` if there is no run yet)."""
-    evaluations: int = 0
-    """Evaluations already in the store."""
-    external: bool = False
-    """The run belongs to ``source_experiment`` (reused, never run from here)."""
-
-    @property
-    def kind(self) -> str:
-        return self.variant.kind
-
-    @property
-    def remaining(self) -> int:
-        """Evaluations still to do (upsample: the estimate)."""
-        if self.state == "done":
-            return 0
-        if self.budget is None:
-            return UPSAMPLE_EVALS_ESTIMATE
-        return max(0, self.budget - self.evaluations)
-
-
-@dataclass
-class Estimate:
-    """Dry-run totals: evaluations and core-seconds, all and still to do."""
-
-    evaluations: int = 0
-    evaluations_todo: int = 0
-    core_s: float = 0.0
-    core_s_todo: float = 0.0
-    per_run_s: dict[str, float] = field(default_factory=dict)
-    """Core-seconds still to do per run key."""
-    bases: dict[str, EvalCost] = field(default_factory=dict)
-    """One cost basis per (task, size), keyed ``"<task> <n>x<n>"``."""
-    guesses: bool = False
 
 
 @dataclass
@@ -127,68 +73,6 @@ class ExperimentOutcome:
         return all(p.state == "done" for p in self.final)
 
 
-# --------------------------------------------------------------------------------------------------
-# Planning
-# --------------------------------------------------------------------------------------------------
-def _planned_config(spec: ExperimentSpec, task: str, size: int, v: VariantSpec, seed: int,
-                    source_path: Path | None) -> RunConfig:
-    opts = dict(v.options)
-    if v.import_library_from:
-        assert source_path is not None
-        opts["import_library"] = os.path.abspath(source_path)
-    if v.method == "auto":
-        if spec.prompts and "prompts" not in opts:
-            opts["prompts"] = os.path.abspath(spec.prompts)
-        if spec.on_llm_failure:
-            opts["on_llm_failure"] = spec.on_llm_failure
-    assert v.method is not None
-    return RunConfig(task, size, v.method, spec.budget(task, size, v), spec.protocol, dict(spec.params), seed,
-                     spec.pop_size, opts)
-
-
-def _config_mismatch(planned: RunConfig, stored: dict[str, Any]) -> list[str]:
-    """Differences between a planned and a stored run configuration (option keys set by the plan only)."""
-    out = []
-    s = RunConfig.from_dict(stored)
-    for name in ("task", "size", "method", "budget", "protocol", "seed", "pop_size"):
-        if getattr(planned, name) != getattr(s, name):
-            out.append(f"{name}: stored {getattr(s, name)!r}, planned {getattr(planned, name)!r}")
-    if canonical_json(planned.protocol_params) != canonical_json(s.protocol_params):
-        out.append("protocol parameters differ")
-    for k, v in planned.options.items():
-        if k in ("import_library", "prompts"):  # paths: the folder may have moved (prompts: hashes are checked)
-            continue
-        if k == "on_llm_failure":  # a policy for this session, not part of what the run computed so far
-            continue
-        if canonical_json(s.options.get(k)) != canonical_json(v):
-            out.append(f"option {k}: stored {s.options.get(k)!r}, planned {v!r}")
-    return out
-
-
-def _inspect_run(p: PlannedRun) -> None:
-    """Fill ``state`` / ``status`` / ``evaluations`` from the run folder on disk."""
-    from autorobotist.store.run import RunStore, StoreError
-
-    if not (p.path / "run.sqlite").exists():
-        p.state, p.status, p.evaluations = "new", "missing", 0
-        return
-    try:
-        with RunStore.open(p.path, readonly=True) as store:
-            p.status = store.status
-            p.evaluations = store.n_evaluations()
-            stored = store.config
-    except StoreError as exc:
-        raise ExperimentError(f"{p.path}: {exc}") from exc
-    if p.config is not None:
-        diff = _config_mismatch(p.config, stored)
-        if diff:
-            raise ExperimentError(
-                f"{p.path} was created with another configuration ({'; '.join(diff)}): "
-                "remove that run folder or use another --out"
-            )
-    p.state = "done" if p.status in DONE_STATUSES else "resume"
-
-
 def _read_state(out: Path) -> dict[str, Any]:
     f = out / "state.json"
     if not f.exists():
@@ -203,156 +87,6 @@ def _write_json(path: Path, obj: Any) -> None:
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_text(json.dumps(obj, indent=2, sort_keys=True, default=str) + "\n")
     tmp.replace(path)
-
-
-def default_out(spec: ExperimentSpec) -> Path:
-    return Path("experiments") / spec.name
-
-
-def plan_experiment(spec: ExperimentSpec, out: str | Path) -> list[PlannedRun]:
-    """Every run of the grid, sources before their dependants, with its state on disk.
-
-    Order: size (5×5 first, so transfer sources finish early), then task, seed and variant order.
-    """
-    out = Path(out)
-    ext = Path(spec.source_experiment) if spec.source_experiment else None
-    runs: dict[str, PlannedRun] = {}
-    sizes = sorted({s for v in spec.variants for s in spec.variant_sizes(v)})
-    by_name = {v.name: v for v in spec.variants}
-
-    def source_location(task: str, seed: int, vname: str) -> tuple[str, Path, bool]:
-        """Where the 5×5 run of ``vname`` lives: a finished run of the same name and configuration in
-        ``source_experiment`` is reused; otherwise it is (or will be) in this experiment."""
-        key = spec.run_key(task, SOURCE_SIZE, vname, seed)
-        v = by_name[vname]
-        if ext is not None and (ext / key / "run.sqlite").exists() and v.kind == "search" \
-                and not v.import_library_from:
-            cfg = _planned_config(spec, task, SOURCE_SIZE, v, seed, None)
-            probe = PlannedRun(key, task, SOURCE_SIZE, v, seed, ext / key, cfg.budget, cfg)
-            try:
-                _inspect_run(probe)
-            except ExperimentError:  # another configuration: not a source of this experiment
-                probe.state = "mismatch"
-            if probe.state == "done":
-                return key, ext / key, True
-        return key, out / key, False
-
-    for size in sizes:
-        for task in spec.tasks:
-            for seed in spec.seeds:
-                for v in spec.variants:
-                    if size not in spec.variant_sizes(v):
-                        continue
-                    key = spec.run_key(task, size, v.name, seed)
-                    src_key = src_path = None
-                    if v.depends_on:
-                        src_key, src_path, _ = source_location(task, seed, v.depends_on)
-                    if v.kind == "upsample":
-                        p = PlannedRun(key, task, size, v, seed, out / key, None, None, src_key)
-                        _inspect_run(p)
-                        runs[key] = p
-                        continue
-                    path, external = out / key, False
-                    if size == SOURCE_SIZE and ext is not None:
-                        _, loc, external = source_location(task, seed, v.name)
-                        path = loc
-                    cfg = _planned_config(spec, task, size, v, seed, src_path)
-                    p = PlannedRun(key, task, size, v, seed, path, cfg.budget, cfg, src_key, external=external)
-                    _inspect_run(p)
-                    runs[key] = p
-    return list(runs.values())
-
-
-def estimate(spec: ExperimentSpec, plan: list[PlannedRun]) -> Estimate:
-    """Evaluations and core-seconds of the plan (see :mod:`autorobotist.experiment.cost`)."""
-    est = Estimate()
-    for p in plan:
-        c = eval_cost(spec.protocol, spec.params, p.task, p.size)
-        est.bases.setdefault(f"{p.task} {p.size}x{p.size}", c)
-        est.guesses |= c.guess
-        total = p.budget if p.budget is not None else UPSAMPLE_EVALS_ESTIMATE
-        est.evaluations += total
-        est.evaluations_todo += p.remaining
-        est.core_s += total * c.seconds
-        est.per_run_s[p.key] = p.remaining * c.seconds
-        est.core_s_todo += p.remaining * c.seconds
-    return est
-
-
-def default_parallel_runs(slots: int, pop_size: int) -> int:
-    """Runs in flight so that ``slots`` workers stay busy across generation boundaries.
-
-    While one run waits for the last bodies of its generation, the others must have at least
-    ``slots`` bodies queued: ``ceil(4 · slots / pop_size) + 1`` runs (at least 2), e.g. 2 runs on 2
-    workers, 3 on 8, 12 on 64 (bench/RESULTS.md).
-    """
-    return max(2, math.ceil(4 * slots / max(1, pop_size)) + 1)
-
-
-def describe_plan(spec: ExperimentSpec, plan: list[PlannedRun], out: Path, workers: int | None = None,
-                  executor: str = "pool") -> str:
-    """The dry-run report: the grid, evaluation counts and the cost estimate."""
-    est = estimate(spec, plan)
-    n_workers = workers or os.cpu_count() or 1
-    lines = [f"experiment {spec.name} -> {out}",
-             f"protocol {spec.protocol} {canonical_json(spec.params)}",
-             f"tasks {', '.join(spec.tasks)}; seeds {spec.seeds}; pop_size {spec.pop_size}; table {spec.table.kind}",
-             ""]
-    head = f"{'run':44s} {'variant':14s} {'method':8s} {'budget':>6s} {'state':>14s} {'core-h to do':>12s}"
-    lines += [head, "-" * len(head)]
-    for p in plan:
-        method = p.variant.method or f"upsample<{p.variant.source}"
-        budget = str(p.budget) if p.budget is not None else "-"
-        state = {"new": "new", "resume": f"resume {p.evaluations}/{p.budget}" if p.budget else "resume",
-                 "done": "reused" if p.external else "finished"}[p.state]
-        if p.source_key and p.state != "done":
-            state += "*"
-        lines.append(f"{p.key:44s} {p.variant.name:14s} {method:8s} {budget:>6s} {state:>14s} "
-                     f"{est.per_run_s[p.key] / 3600:12.2f}")
-    n_new = sum(p.state == "new" for p in plan)
-    n_res = sum(p.state == "resume" for p in plan)
-    n_done = sum(p.state == "done" for p in plan)
-    lines += ["", f"runs: {len(plan)} ({n_new} to start, {n_res} to resume, {n_done} finished)"]
-    if any(p.source_key and p.state != "done" for p in plan):
-        lines.append("* waits for its 5x5 source run (library import or upsampling)")
-    if any(p.kind == "upsample" for p in plan):
-        if upsample_function() is None:
-            lines.append(f"WARNING: {UPSAMPLE_MISSING}: those runs will fail")
-        lines.append(f"upsample steps are counted as {UPSAMPLE_EVALS_ESTIMATE} evaluation each")
-    lines.append(f"evaluations: {est.evaluations:,} in all, {est.evaluations_todo:,} to do")
-    lines.append("cost per evaluation (core-seconds, estimated on " + REFERENCE_MACHINE + "):")
-    for where, c in est.bases.items():
-        lines.append(f"  {where:22s} {c.seconds:10.1f} s  ({c.basis})")
-    lines.append(f"estimated cost: {est.core_s / 3600:,.1f} core-hours in all, "
-                 f"{est.core_s_todo / 3600:,.1f} core-hours to do")
-    if est.core_s_todo > 0:
-        walls = [n_workers] + [n for n in (16, 64, 256) if n > n_workers]
-        lines.append("wall time at full utilisation: " + "; ".join(
-            f"{n} workers ≈ {format_duration(est.core_s_todo / n)}" for n in walls)
-            + f" (this command: --executor {executor}, {n_workers} workers)")
-    if est.guesses:
-        lines.append("note: the protocol's cost is unknown; the estimate assumes 10 s per evaluation")
-    try:
-        lines += check_llm_backends(plan)
-    except ExperimentError as exc:
-        lines.append(f"WARNING: {exc}")
-    if any(p.variant.method == "auto" for p in plan):
-        lines.append("note: auto runs with a language-model backend also spend LLM time per generation "
-                     "(not included)")
-    return "\n".join(lines)
-
-
-# --------------------------------------------------------------------------------------------------
-# Running
-# --------------------------------------------------------------------------------------------------
-def upsample_function() -> Callable[..., Any] | None:
-    """``autorobotist.run.upsample.upsample_run`` when this installation has it, else None."""
-    try:
-        from autorobotist.run import upsample as transfer
-    except ImportError:
-        return None
-    fn = getattr(transfer, "upsample_run", None)
-    return fn if callable(fn) else None
 
 
 def _run_search(p: PlannedRun, executor: Executor, cache: EvalCache | None) -> Any:
@@ -392,57 +126,6 @@ def _run_upsample(p: PlannedRun, source: Path, executor: Executor, cache: EvalCa
     return outcome
 
 
-def collect_results(plan: list[PlannedRun]) -> Results:
-    """Read every planned run's fitness sequence and status from disk (for the tables)."""
-    from autorobotist.store.run import RunStore, StoreError
-
-    results: Results = {}
-    for p in plan:
-        r = RunResult(p.key, p.task, p.size, p.variant.name, p.seed, "missing", [], p.budget)
-        if (p.path / "run.sqlite").exists():
-            try:
-                with RunStore.open(p.path, readonly=True) as store:
-                    r.status = store.status
-                    r.fitness = store.fitness_curve_input()
-                    r.budget = store.config.get("budget", p.budget)
-                    if store.config.get("method") == "auto":
-                        from autorobotist.report.fallback import fallback_share
-
-                        r.ga_share = fallback_share(store.evaluations()).share
-            except StoreError:
-                r.status = "unreadable"
-        results[(p.task, p.size, p.variant.name, p.seed)] = r
-    return results
-
-
-def write_runs_csv(results: Results, path: Path) -> Path:
-    """``runs.csv``: key, task, size, variant, seed, status, evaluations, budget, best fitness, GA fallback share."""
-    rows = sorted(results.values(), key=lambda r: (r.size, r.task, r.seed, r.variant))
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w", newline="") as fh:
-        w = csv.writer(fh, lineterminator="\n")
-        w.writerow(["run", "task", "size", "variant", "seed", "status", "evaluations", "budget", "best_fitness",
-                    "ga_fallback_share"])
-        for r in rows:
-            best = r.best if r.fitness else None
-            w.writerow([r.key, r.task, r.size, r.variant, r.seed, r.status, len(r.fitness), r.budget or "",
-                        "" if best is None or not math.isfinite(best) else round(best, 6),
-                        "" if r.ga_share is None else round(r.ga_share, 4)])
-    tmp.replace(path)
-    return path
-
-
-def write_summary(spec: ExperimentSpec, plan: list[PlannedRun], out: Path) -> tuple[Table | None, list[Path]]:
-    """Write ``runs.csv`` and the spec's table (Markdown + CSV) from what is on disk now."""
-    out.mkdir(parents=True, exist_ok=True)
-    results = collect_results(plan)
-    written = [write_runs_csv(results, out / "runs.csv")]
-    table = build_table(spec, results)
-    if table is not None:
-        written += write_table(table, out)
-    return table, written
-
-
 @contextlib.contextmanager
 def _experiment_lock(out: Path) -> Iterator[None]:
     """One ``autorobotist experiment`` per folder at a time (advisory ``flock`` on ``.lock``)."""
@@ -458,46 +141,6 @@ def _experiment_lock(out: Path) -> Iterator[None]:
         yield
     finally:
         fh.close()
-
-
-def llm_specs(plan: list[PlannedRun]) -> dict[str, list[str]]:
-    """LLM backend spec → run keys, for the auto runs of ``plan`` not yet done (default spec filled in).
-
-    (An experiment's ``llm_options`` — timeouts, retries, deadline — were checked when it was loaded.)
-    """
-    from autorobotist.llm import default_backend_spec
-
-    out: dict[str, list[str]] = {}
-    for p in plan:
-        if p.state == "done" or p.config is None or p.config.method != "auto":
-            continue
-        spec = p.config.options.get("llm") or default_backend_spec()
-        out.setdefault(str(spec), []).append(p.key)
-    return out
-
-
-def check_llm_backends(plan: list[PlannedRun]) -> list[str]:
-    """Build every LLM backend the plan needs once; returns one line per spec, raises if one cannot be built.
-
-    Replay backends are checked when their run starts (they need the recorded run).
-    """
-    from autorobotist.llm import OFFLINE_LABEL, make_backend
-
-    lines = []
-    for spec, keys in llm_specs(plan).items():
-        if spec.startswith("replay:"):
-            lines.append(f"LLM {spec}: {len(keys)} runs (checked when they start)")
-            continue
-        try:
-            backend = make_backend(spec)
-        except (ValueError, KeyError, ImportError) as exc:
-            raise ExperimentError(f"LLM backend {spec!r} of {len(keys)} auto run(s) (e.g. {keys[0]}) cannot be "
-                                  f"used: {exc}") from exc
-        label = backend.label
-        if not backend.is_language_model and OFFLINE_LABEL not in label:
-            label += f"  [{OFFLINE_LABEL}]"
-        lines.append(f"LLM {spec}: {label}, {len(keys)} runs")
-    return lines
 
 
 def run_experiment(spec: ExperimentSpec, out: str | Path | None = None, *, executor: str = "pool",

@@ -1,0 +1,67 @@
+"""Summarise an experiment from what is on disk: ``runs.csv`` and the spec's table.
+
+:func:`collect_results` reads every planned run's status and fitness sequence from its run store;
+:func:`write_summary` writes ``runs.csv`` (:func:`write_runs_csv`) and the table of the spec
+(:mod:`autorobotist.experiment.tables`: ``table1``, ``table2`` or ``variants``, Markdown + CSV).
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from pathlib import Path
+
+from autorobotist.experiment.plan import PlannedRun
+from autorobotist.experiment.spec import ExperimentSpec
+from autorobotist.experiment.tables import Results, RunResult, Table, build_table, write_table
+
+
+def collect_results(plan: list[PlannedRun]) -> Results:
+    """Read every planned run's fitness sequence and status from disk (for the tables)."""
+    from autorobotist.store.run import RunStore, StoreError
+
+    results: Results = {}
+    for p in plan:
+        r = RunResult(p.key, p.task, p.size, p.variant.name, p.seed, "missing", [], p.budget)
+        if (p.path / "run.sqlite").exists():
+            try:
+                with RunStore.open(p.path, readonly=True) as store:
+                    r.status = store.status
+                    r.fitness = store.fitness_curve_input()
+                    r.budget = store.config.get("budget", p.budget)
+                    if store.config.get("method") == "auto":
+                        from autorobotist.report.fallback import fallback_share
+
+                        r.ga_share = fallback_share(store.evaluations()).share
+            except StoreError:
+                r.status = "unreadable"
+        results[(p.task, p.size, p.variant.name, p.seed)] = r
+    return results
+
+
+def write_runs_csv(results: Results, path: Path) -> Path:
+    """``runs.csv``: key, task, size, variant, seed, status, evaluations, budget, best fitness, GA fallback share."""
+    rows = sorted(results.values(), key=lambda r: (r.size, r.task, r.seed, r.variant))
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "w", newline="") as fh:
+        w = csv.writer(fh, lineterminator="\n")
+        w.writerow(["run", "task", "size", "variant", "seed", "status", "evaluations", "budget", "best_fitness",
+                    "ga_fallback_share"])
+        for r in rows:
+            best = r.best if r.fitness else None
+            w.writerow([r.key, r.task, r.size, r.variant, r.seed, r.status, len(r.fitness), r.budget or "",
+                        "" if best is None or not math.isfinite(best) else round(best, 6),
+                        "" if r.ga_share is None else round(r.ga_share, 4)])
+    tmp.replace(path)
+    return path
+
+
+def write_summary(spec: ExperimentSpec, plan: list[PlannedRun], out: Path) -> tuple[Table | None, list[Path]]:
+    """Write ``runs.csv`` and the spec's table (Markdown + CSV) from what is on disk now."""
+    out.mkdir(parents=True, exist_ok=True)
+    results = collect_results(plan)
+    written = [write_runs_csv(results, out / "runs.csv")]
+    table = build_table(spec, results)
+    if table is not None:
+        written += write_table(table, out)
+    return table, written
