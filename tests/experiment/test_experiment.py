@@ -419,6 +419,9 @@ def test_cli_experiment_runs_and_reports(tmp_path, capsys):
     ({"budgets": {"Walkr": 3}}, "neither a task"),
     ({"protocol": "nope"}, "unknown protocol"),
     ({"table": {"kind": "table1", "ga": "nope"}}, "table.ga 'nope'"),
+    ({"keep_policies": "best-3"}, r"keep_policies must be 'none', 'all' or 'top-K' .*got 'best-3'"),
+    ({"keep_policies": "top-0"}, "keep_policies must be"),
+    ({"keep_policies": 5}, r"keep_policies must be .*got 5"),
 ])
 def test_spec_validation(bad, msg):
     with pytest.raises(ExperimentError, match=msg):
@@ -536,3 +539,46 @@ def test_prompts_and_on_llm_failure_keys_reach_every_auto_run(tmp_path):
         ExperimentSpec.from_dict({**base, "prompts": str(d)})
     with pytest.raises(ExperimentError, match="on_llm_failure"):
         ExperimentSpec.from_dict({**base, "on_llm_failure": "retry"})
+
+
+def test_keep_policies_key_keeps_the_trained_controllers_of_every_run(tmp_path):
+    """Issue 10: ``keep_policies`` (as ``run --keep-policies``) reaches every run, started or resumed.
+
+    Tiny PPO (ppo-short, 1024 steps): seed 0 is started by the experiment; seed 1 was started without
+    the key and interrupted after one evaluation, so only the evaluations after its resume have files;
+    the upsample steps (10x10) keep theirs too.
+    """
+    base = {"name": "pol", "protocol": "ppo-short", "params": {"total_timesteps": 1024, "eval_interval": 1},
+            "seeds": [0, 1], "budgets": 2, "pop_size": 2, "tasks": ["Walker-v0"],
+            "variants": [{"name": "ga", "method": "ga"}, {"name": "up", "kind": "upsample", "source": "ga"}]}
+    assert spec_of().keep_policies == "none"
+    spec = ExperimentSpec.from_dict({**base, "keep_policies": "All"})
+    assert spec.keep_policies == "all" and spec.to_dict()["keep_policies"] == "all"
+    out = tmp_path / "pol"
+    plan = {p.key: p for p in plan_experiment(spec, out)}
+    assert {p.keep_policies for p in plan.values()} == {"all"}
+    assert "keep_policies" not in plan["Walker-v0-5x5-ga-s0"].config.options  # not part of the run's identity
+
+    class Interrupt(Exception):
+        pass
+
+    class StopAfter(InlineExecutor):
+        def run(self, jobs):
+            for n, (i, r) in enumerate(super().run(jobs)):
+                if n == 1:
+                    raise Interrupt
+                yield i, r
+
+    late = plan["Walker-v0-5x5-ga-s1"]
+    with pytest.raises(Interrupt):
+        start_run(late.config, late.path, executor=StopAfter(), progress=False)
+    assert len(run_evals(late.path)) == 1
+    res = run_experiment(spec, out, executor="inline", workers=1, log=quiet, heartbeat_s=None)
+    assert res.ok
+    for key, first in (("Walker-v0-5x5-ga-s0", 0), ("Walker-v0-5x5-ga-s1", 1), ("Walker-v0-10x10-up-s0", 0)):
+        with RunStore.open(out / key) as st:
+            assert st.n_evaluations() == (1 if "-up-" in key else 2) and st.meta("keep_policies") == "all"
+            kept = {r.body_hash for r in st.evaluations() if r.eval_index >= first and r.error is None}
+        assert kept and sorted(f.stem for f in (out / key / "policies").glob("*.npz")) == sorted(kept), key
+    # an output option: the same folders planned without it are finished runs, not "another configuration"
+    assert [p.state for p in plan_experiment(ExperimentSpec.from_dict(base), out)] == ["done"] * 4

@@ -54,6 +54,9 @@ class PlannedRun:
     """Evaluations already in the store."""
     external: bool = False
     """The run belongs to ``source_experiment`` (reused, never run from here)."""
+    keep_policies: str = "none"
+    """Trained PPO controllers the run keeps in ``policies/`` (the experiment's ``keep_policies``, applied
+    when the run starts or resumes from here; not part of its configuration)."""
 
     @property
     def kind(self) -> str:
@@ -186,7 +189,8 @@ def plan_experiment(spec: ExperimentSpec, out: str | Path) -> list[PlannedRun]:
                     if v.depends_on:
                         src_key, src_path, _ = source_location(task, seed, v.depends_on)
                     if v.kind == "upsample":
-                        p = PlannedRun(key, task, size, v, seed, out / key, None, None, src_key)
+                        p = PlannedRun(key, task, size, v, seed, out / key, None, None, src_key,
+                                       keep_policies=spec.keep_policies)
                         _inspect_run(p)
                         runs[key] = p
                         continue
@@ -195,7 +199,8 @@ def plan_experiment(spec: ExperimentSpec, out: str | Path) -> list[PlannedRun]:
                         _, loc, external = source_location(task, seed, v.name)
                         path = loc
                     cfg = _planned_config(spec, task, size, v, seed, src_path)
-                    p = PlannedRun(key, task, size, v, seed, path, cfg.budget, cfg, src_key, external=external)
+                    p = PlannedRun(key, task, size, v, seed, path, cfg.budget, cfg, src_key, external=external,
+                                   keep_policies=spec.keep_policies)
                     _inspect_run(p)
                     runs[key] = p
     return list(runs.values())
@@ -258,6 +263,9 @@ def describe_plan(spec: ExperimentSpec, plan: list[PlannedRun], out: Path, worke
             lines.append(f"WARNING: {UPSAMPLE_MISSING}: those runs will fail")
         lines.append(f"upsample steps are counted as {UPSAMPLE_EVALS_ESTIMATE} evaluation each")
     lines.append(f"evaluations: {est.evaluations:,} in all, {est.evaluations_todo:,} to do")
+    if spec.keep_policies != "none":
+        lines.append(f"keep_policies {spec.keep_policies}: runs keep their trained PPO controllers in "
+                     "<run>/policies/ (PPO protocols only)")
     lines.append("cost per evaluation (core-seconds, estimated on " + REFERENCE_MACHINE + "):")
     for where, c in est.bases.items():
         lines.append(f"  {where:22s} {c.seconds:10.1f} s  ({c.basis})")

@@ -93,11 +93,12 @@ def _run_search(p: PlannedRun, executor: Executor, cache: EvalCache | None) -> A
     from autorobotist.run.runner import resume_run, start_run
 
     if (p.path / "run.sqlite").exists():
-        outcome = resume_run(p.path, executor=executor, cache=cache, progress=False)
+        outcome = resume_run(p.path, executor=executor, cache=cache, progress=False, keep_policies=p.keep_policies)
     else:
         assert p.config is not None
         cfg = RunConfig.from_dict(json.loads(json.dumps(p.config.to_dict())))
-        outcome = start_run(cfg, p.path, executor=executor, cache=cache, progress=False)
+        outcome = start_run(cfg, p.path, executor=executor, cache=cache, progress=False,
+                            keep_policies=p.keep_policies)
     if outcome.reason not in ("finished", "already finished") and not outcome.reason.startswith("exhausted"):
         raise ExperimentError(f"run stopped: {outcome.reason}")
     return outcome
@@ -111,7 +112,7 @@ def _run_upsample(p: PlannedRun, source: Path, executor: Executor, cache: EvalCa
     if (p.path / "run.sqlite").exists():
         from autorobotist.run.runner import resume_run
 
-        outcome = resume_run(p.path, executor=executor, cache=cache, progress=False)
+        outcome = resume_run(p.path, executor=executor, cache=cache, progress=False, keep_policies=p.keep_policies)
     else:
         kwargs: dict[str, Any] = {"executor": executor, "cache": cache}
         params = inspect.signature(fn).parameters
@@ -119,6 +120,8 @@ def _run_upsample(p: PlannedRun, source: Path, executor: Executor, cache: EvalCa
             kwargs["size"] = p.size
         if "progress" in params:
             kwargs["progress"] = False
+        if "keep_policies" in params:
+            kwargs["keep_policies"] = p.keep_policies
         outcome = fn(source, p.path, **kwargs)
     reason = getattr(outcome, "reason", "finished")
     if reason not in ("finished", "already finished"):

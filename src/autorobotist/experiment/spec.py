@@ -27,7 +27,7 @@ UPSAMPLE_SIZE = 10
 
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.+-]*$")
 _TOP_KEYS = {"name", "description", "protocol", "params", "seeds", "budgets", "tasks", "sizes", "variants",
-             "table", "pop_size", "source_experiment", "prompts", "on_llm_failure"}
+             "table", "pop_size", "source_experiment", "prompts", "on_llm_failure", "keep_policies"}
 _VARIANT_KEYS = {"name", "kind", "method", "options", "sizes", "source", "budget", "label"}
 _TABLE_DEFAULTS: dict[str, dict[str, str]] = {
     "table1": {"ga": "ga", "auto": "auto"},
@@ -106,6 +106,10 @@ class ExperimentSpec:
     """Folder of prompt templates for every auto variant that sets no ``prompts`` option of its own."""
     on_llm_failure: str | None = None
     """``degrade`` or ``stop`` for every auto run (overrides the variants' option; None: theirs)."""
+    keep_policies: str = "none"
+    """Trained PPO controllers every run keeps in ``<run>/policies/<body hash>.npz``: ``none``, ``all`` or
+    ``top-K`` (the K best bodies), as ``run --keep-policies``.  An output option: not part of any run's
+    configuration, so changing it never makes a run folder "another configuration"."""
     source_text: str = ""
     """The YAML text the spec was read from (copied into the experiment folder)."""
 
@@ -187,6 +191,7 @@ class ExperimentSpec:
         if failure is not None and failure not in ("degrade", "stop"):
             raise ExperimentError(f"on_llm_failure must be 'degrade' or 'stop', got {failure!r}")
         spec.on_llm_failure = failure
+        spec.keep_policies = _keep_policies(d.get("keep_policies"))
         spec._check_variants()
         for task in spec.tasks:  # resolve every budget once so errors surface before anything runs
             for v in spec.variants:
@@ -313,6 +318,22 @@ def _positive_int(x: Any, what: str) -> int:
     if isinstance(x, bool) or not isinstance(x, int) or x < 1:
         raise ExperimentError(f"{what} must be a positive integer, got {x!r}")
     return int(x)
+
+
+def _keep_policies(x: Any) -> str:
+    """The ``keep_policies`` value, normalised (``Top-3`` → ``top-3``; absent → ``none``)."""
+    from autorobotist.run.observers import parse_keep_policies
+
+    if x is None:
+        return "none"
+    if isinstance(x, str):
+        try:
+            parse_keep_policies(x)
+        except ValueError:
+            pass
+        else:
+            return x.strip().lower()
+    raise ExperimentError(f"keep_policies must be 'none', 'all' or 'top-K' with K >= 1 (e.g. top-5), got {x!r}")
 
 
 def _seeds(x: Any) -> list[int]:

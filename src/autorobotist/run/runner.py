@@ -140,7 +140,8 @@ def start_run(cfg: RunConfig, out: str | Path, *, executor: Executor | None = No
 def resume_run(path: str | Path, *, executor: Executor | None = None, workers: int | None = None,
                cache: EvalCache | None = None, ctx: RunContext | None = None, progress: bool = True,
                observers: list[Observer] | None = None, retry_failed: bool = False,
-               llm_options: dict[str, Any] | None = None, announce: bool = False) -> RunOutcome:
+               llm_options: dict[str, Any] | None = None, announce: bool = False,
+               keep_policies: str | None = None) -> RunOutcome:
     """Continue the run in ``path`` from its last saved state (LLM backend as in :func:`start_run`).
 
     ``retry_failed``: first forget the failed evaluations of the latest generation
@@ -148,7 +149,11 @@ def resume_run(path: str | Path, *, executor: Executor | None = None, workers: i
     because of the environment (a timeout too small, a broken install), e.g. a whole generation 0.
     ``llm_options``: this resume's openai endpoint settings (timeouts, retries), over the run's own;
     the stored configuration keeps the run's.
+    ``keep_policies``: None continues with the run's recorded setting (:func:`start_run`); a value
+    (``none`` | ``all`` | ``top-K``) replaces it from this resume on (an experiment applies its own).
     """
+    if keep_policies is not None:
+        parse_keep_policies(keep_policies)
     with RunStore.open(path, writer=True) as store:
         cfg = RunConfig.from_dict(store.config)
         if retry_failed:
@@ -160,6 +165,8 @@ def resume_run(path: str | Path, *, executor: Executor | None = None, workers: i
             return RunOutcome(store.path, "already finished", store.n_evaluations(), cfg.budget,
                               best.fitness if best else None, best.eval_index if best else None, 0.0)
         cfg, ctx = _prepare(cfg, ctx, announce, llm_options)
+        if keep_policies is not None and keep_policies != (store.meta("keep_policies", "none") or "none"):
+            store.set_meta("keep_policies", keep_policies)
         own = executor is None
         executor = executor or make_executor("pool", workers=workers)
         try:

@@ -13,8 +13,10 @@ from autorobotist.store.run import RunStore
 
 
 def upsample_run(src: str | Path, out: str | Path, *, size: int = 10, top: int = 1, executor=None,
-                 cache=None, progress: bool = False, workers: int | None = None) -> RunOutcome:
-    """Evaluate the ``top`` best bodies of run ``src`` tiled to ``size`` as a new run in ``out``."""
+                 cache=None, progress: bool = False, workers: int | None = None,
+                 keep_policies: str = "none") -> RunOutcome:
+    """Evaluate the ``top`` best bodies of run ``src`` tiled to ``size`` as a new run in ``out``
+    (``keep_policies`` as in :func:`~autorobotist.run.runner.start_run`)."""
     with RunStore.open(src, readonly=True) as s:
         cfg = s.config
     if not cfg:
@@ -27,4 +29,5 @@ def upsample_run(src: str | Path, out: str | Path, *, size: int = 10, top: int =
     rc = RunConfig(cfg["task"], size, "upsample", len(elites), cfg["protocol"], cfg["protocol_params"],
                    int(cfg.get("seed", 0)), pop_size=max(2, len(elites)),
                    options={"source": str(src), "source_method": cfg.get("method"), "source_elites": elites})
-    return start_run(rc, out, executor=executor, cache=cache, progress=progress, workers=workers)
+    return start_run(rc, out, executor=executor, cache=cache, progress=progress, workers=workers,
+                     keep_policies=keep_policies)
