@@ -423,7 +423,8 @@ def llm(runs: list[RunData]) -> dict[str, Any] | None:
                           "error_text": f"{rec.get('error_kind') or ''} {err}".strip() if err else None})
         blocks.append({"k": k, "label": r.label, "backend": r.meta.get("llm_label") or r.llm[0].get("backend", ""),
                        "rows": [[op, *cells(o)] for op, o in sorted(ops.items())], "total": cells(total),
-                       "requests": items, "chars": chars, "what": f"all {len(r.llm)} requests with prompts and responses"})
+                       "requests": items, "chars": chars,
+                       "what": f"all {len(r.llm)} requests with prompts and responses"})
     return {"blocks": blocks} if blocks else None
 
 
