@@ -127,6 +127,19 @@ def test_a_huge_experiment_needs_yes(tmp_path, capsys):
     assert "core-hours still to do" in err and "--yes" in err and not (tmp_path / "big").exists()
 
 
+def test_experiment_keep_policies_flag(tmp_path, capsys):
+    """``experiment --keep-policies`` overrides the config's key; a bad value is one line, exit 2, nothing made."""
+    cfg = tmp_path / "small.yaml"
+    cfg.write_text("name: small\nprotocol: debug\nseeds: 1\nbudgets: 4\ntasks: [Walker]\n"
+                   "variants: [{name: ga, method: ga}]\ntable: none\n")
+    out = tmp_path / "exp"
+    assert main(["experiment", str(cfg), "--out", str(out), "--keep-policies", "best"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "got 'best'" in err and "top-K" in err and not out.exists()
+    assert main(["experiment", str(cfg), "--out", str(out), "--keep-policies", "Top-2", "--dry-run"]) == 0
+    assert "keep_policies top-2" in capsys.readouterr().out
+
+
 @pytest.mark.parametrize("extra, msg", [(["--steps", "100000000"], "--steps must be in 1..10,000"),
                                         (["--fps", "nan"], "--fps must be a finite number"),
                                         (["--rank", "0"], "--rank must be >= 1")])

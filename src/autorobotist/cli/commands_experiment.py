@@ -38,6 +38,9 @@ def _configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--on-llm-failure", choices=("degrade", "stop"), default=None,
                    help="when an auto run's LLM backend becomes unavailable: degrade to GA mutations (marked in "
                         "the tables) or stop the run (rerun the command to resume it); default: the config's")
+    p.add_argument("--keep-policies", default=None, metavar="none|all|top-K",
+                   help="keep each run's trained PPO controllers (runs' policies/ folders), as run --keep-policies; "
+                        "default: the config's keep_policies")
     add_cache_args(p)
 
 
@@ -63,6 +66,14 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     spec = ExperimentSpec.load(find_config(args.config))
     if args.on_llm_failure:
         spec.on_llm_failure = args.on_llm_failure
+    if args.keep_policies is not None:
+        from autorobotist.run.observers import parse_keep_policies
+
+        try:
+            parse_keep_policies(args.keep_policies)
+        except ValueError as exc:
+            raise CLIError(str(exc)) from exc
+        spec.keep_policies = args.keep_policies.strip().lower()
     out = default_out(spec) if args.out is None else Path(args.out)
     if args.dry_run:
         print(describe_plan(spec, plan_experiment(spec, out), out, args.workers, args.executor))
