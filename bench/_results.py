@@ -75,6 +75,25 @@ def spearman(a: list[float], b: list[float]) -> float:
     return float(np.corrcoef(ra, rb)[0, 1])
 
 
+def spearman_p_exact(a: list[float], b: list[float]) -> float:
+    """Two-sided exact permutation p-value of Spearman's ρ (all n! orders of ``b``; n ≤ 9), NaN if undefined."""
+    import itertools
+    import math
+
+    n = len(a)
+    if n > 9:
+        raise ValueError(f"exact p needs n <= 9, got {n}")
+    rho = spearman(a, b)
+    if math.isnan(rho):
+        return float("nan")
+    hits = total = 0
+    for perm in itertools.permutations(b):
+        r = spearman(a, list(perm))
+        total += 1
+        hits += (not math.isnan(r)) and abs(r) >= abs(rho) - 1e-12
+    return hits / total
+
+
 def read_jsonl(path: Path) -> list[dict]:
     """The records of a JSON-lines file (none if it does not exist); a torn last line is ignored."""
     import json

@@ -44,7 +44,7 @@ warnings.filterwarnings("ignore", category=UserWarning)
 warnings.filterwarnings("ignore", category=DeprecationWarning)
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _results import cpu_model, machine_line, read_jsonl, spearman, write_section  # noqa: E402
+from _results import cpu_model, machine_line, read_jsonl, spearman, spearman_p_exact, write_section  # noqa: E402
 
 from autorobotist.design.body import Body  # noqa: E402
 from autorobotist.design.ops import mutate, sample_body  # noqa: E402
@@ -186,12 +186,19 @@ def summary() -> dict[str, Any]:
                                 if r["task"] == task and r["protocol"] == "open-loop" and r["hash"] in f}
         cheaper[SEED_ROW] = {r["hash"]: r["fitness"] for r in rows
                              if r["task"] == task and r["protocol"] == "paper" and r["seed"] == 1 and r["hash"] in f}
+        s1 = cheaper[SEED_ROW]
+        mean2 = {h: (f[h] + s1[h]) / 2.0 for h in f if h in s1}  # the two-seed mean: a less noisy reference
         stats = {}
         for label, vals in cheaper.items():
             common = sorted(set(vals) & set(f))
+            both = sorted(set(vals) & set(mean2))
             stats[label] = {
+                "rho2": spearman([vals[h] for h in both], [mean2[h] for h in both])
+                if len(both) >= 3 and label != SEED_ROW else None,
                 "n": len(common),
                 "rho": spearman([vals[h] for h in common], [f[h] for h in common]) if len(common) >= 3 else None,
+                "p": spearman_p_exact([vals[h] for h in common], [f[h] for h in common])
+                if 3 <= len(common) <= 8 else None,
                 "top3": _top3({h: vals[h] for h in common}, {h: f[h] for h in common}) if len(common) >= 4 else None,
             }
         levels = {"paper": sorted(f.values(), reverse=True),
@@ -230,14 +237,28 @@ def report() -> str:
         f"{', '.join(s['simulators']) or '—'}. Prefixes are the best `paper` evaluation after at most that many "
         "training steps; `ppo-short (102k)` is read off the same curve (exact, see below); `open-loop` is the "
         "open-loop protocol (no learning, default parameters). n = bodies with both numbers; ρ needs n ≥ 3, "
-        "top-3 agreement (shared members of the two top-3 sets / 3) n ≥ 4.",
+        "top-3 agreement (shared members of the two top-3 sets / 3) n ≥ 4; p is the exact permutation p-value "
+        "of ρ (all n! orders; at n = 6, ρ ≥ 0.89 is needed for p < 0.05, so read single rows with care). The "
+        "simulator builds are bit-identical (tests/evaluation/test_simulator.py): results mix freely. The last "
+        "column ranks against the mean of the seed-0 and seed-1 `paper` fitness, a less noisy reference (the "
+        "prefixes and ppo-short share seed 0's noise, so the first ρ flatters them).",
         "",
-        "| task | cheaper fidelity | n | Spearman ρ vs full `paper` | top-3 agreement |",
-        "|---|---|---:|---:|---:|",
+        "| task | cheaper fidelity | n | Spearman ρ vs full `paper` | exact p (two-sided) | top-3 agreement | "
+        "ρ vs 2-seed mean |",
+        "|---|---|---:|---:|---:|---:|---:|",
     ]
     for task, t in s["tasks"].items():
         for label, st in t["stats"].items():
-            lines.append(f"| {task} | {label} | {st['n']} | {_fmt(st['rho'])} | {_fmt(st['top3'])} |")
+            lines.append(f"| {task} | {label} | {st['n']} | {_fmt(st['rho'])} | {_fmt(st['p'], 3)} | "
+                         f"{_fmt(st['top3'])} | {_fmt(st['rho2'])} |")
+    labels = list(next(iter(s["tasks"].values()))["stats"]) if s["tasks"] else []
+
+    def mean_over_tasks(label: str, key: str) -> str:
+        vals = [t["stats"][label][key] for t in s["tasks"].values() if t["stats"][label][key] is not None]
+        return _fmt(float(np.mean(vals))) if len(vals) == len(s["tasks"]) else "—"
+
+    lines += ["", "Mean over the three tasks, ρ vs seed 0 / vs the 2-seed mean: " + "; ".join(
+        f"{label} {mean_over_tasks(label, 'rho')} / {mean_over_tasks(label, 'rho2')}" for label in labels) + "."]
     lines += ["", "Fitness levels reached (best first), next to the paper's Table 1 GA maximum for scale (the best "
               "body of the paper's whole GA search, trained on EvoGym 1.0's environments; ours are EvoGym 2.0's). "
               "† marks a panel body above it:", "",
