@@ -81,6 +81,7 @@ def test_tiny_experiment_on_the_pool(pool_experiment):
         assert (out / f).exists(), f
     md = (out / "table1.md").read_text()
     assert "| Task | GA | Auto-Robotist | Δ | S | L |" in md
+    assert "protocol `debug`: instant pseudo-fitness" in md and "NOT a fitness" in md  # what made the numbers
     assert re.search(r"\| Walker \| \S+ ± \S+ \|", md)
 
 
@@ -232,6 +233,15 @@ def make_run(path: Path, cfg: dict, fitness: list, status: str = "finished") -> 
 
 def curve_for(rng, n, scale):
     return [float(x) for x in rng.normal(scale, 1.0, n)]
+
+
+def test_table_captions_say_what_produced_the_numbers():
+    from autorobotist.experiment.tables import protocol_label
+
+    assert "(not PPO)" in protocol_label("open-loop", {})
+    short = protocol_label("ppo-short", {"total_timesteps": 25_600})
+    assert "not the paper's budget" in short and "changed from its defaults: total_timesteps=25600" in short
+    assert "changed" not in protocol_label("paper", {}) and "512,512 steps" in protocol_label("paper", {})
 
 
 def test_table1_writer_on_constructed_runs(tmp_path):

@@ -23,6 +23,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from autorobotist.experiment.spec import ExperimentSpec
 from autorobotist.report.metrics import Summary, best_so_far, compare_seeds, summarise
@@ -222,12 +223,23 @@ def _bold_max(cells: Sequence[Cell]) -> None:
             c.bold = True
 
 
+def protocol_label(protocol: str, params: dict[str, Any]) -> str:
+    """What produced the table's numbers, in words: the protocol, its summary and any changed parameters."""
+    from autorobotist.evaluation.protocols import make_protocol
+
+    proto = make_protocol(protocol, dict(params))
+    defaults = make_protocol(protocol).params()
+    changed = [f"{k}={v}" for k, v in sorted(proto.params().items()) if defaults.get(k) != v]
+    extra = f"; parameters changed from its defaults: {', '.join(changed)}" if changed else ""
+    return f"protocol `{protocol}`: {proto.summary}{extra}"
+
+
 def _ci_caption(spec: ExperimentSpec) -> str:
     n = len(spec.seeds)
+    label = protocol_label(spec.protocol, spec.params)
     if n == 1:
-        return f"One seed ({spec.seeds[0]}); protocol `{spec.protocol}`."
-    return (f"Mean ± half-width of the 95% Student-t confidence interval over {n} seeds {spec.seeds}; "
-            f"protocol `{spec.protocol}`.")
+        return f"One seed ({spec.seeds[0]}); {label}."
+    return f"Mean ± half-width of the 95% Student-t confidence interval over {n} seeds {spec.seeds}; {label}."
 
 
 def table1(spec: ExperimentSpec, results: Results) -> Table:

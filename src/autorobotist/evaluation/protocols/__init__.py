@@ -1,7 +1,7 @@
 """Fitness protocols, listed by name in :data:`PROTOCOLS`: ``debug``, ``open-loop``, ``ppo-short``, ``paper``.
 
 The implementations import only the contract (:mod:`.base`); this module lists them.  ``ppo``
-imports torch and stable-baselines3 only when a PPO evaluation runs.
+imports torch only when a PPO evaluation runs.
 """
 
 from __future__ import annotations
