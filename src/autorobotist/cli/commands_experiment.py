@@ -67,13 +67,12 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     if args.on_llm_failure:
         spec.on_llm_failure = args.on_llm_failure
     if args.keep_policies is not None:
-        from autorobotist.run.observers import parse_keep_policies
+        from autorobotist.run.observers import normalise_keep_policies
 
         try:
-            parse_keep_policies(args.keep_policies)
+            spec.keep_policies = normalise_keep_policies(args.keep_policies)
         except ValueError as exc:
             raise CLIError(str(exc)) from exc
-        spec.keep_policies = args.keep_policies.strip().lower()
     out = default_out(spec) if args.out is None else Path(args.out)
     if args.dry_run:
         print(describe_plan(spec, plan_experiment(spec, out), out, args.workers, args.executor))

@@ -322,18 +322,14 @@ def _positive_int(x: Any, what: str) -> int:
 
 def _keep_policies(x: Any) -> str:
     """The ``keep_policies`` value, normalised (``Top-3`` → ``top-3``; absent → ``none``)."""
-    from autorobotist.run.observers import parse_keep_policies
+    from autorobotist.run.observers import normalise_keep_policies
 
     if x is None:
         return "none"
-    if isinstance(x, str):
-        try:
-            parse_keep_policies(x)
-        except ValueError:
-            pass
-        else:
-            return x.strip().lower()
-    raise ExperimentError(f"keep_policies must be 'none', 'all' or 'top-K' with K >= 1 (e.g. top-5), got {x!r}")
+    try:
+        return normalise_keep_policies(x, "keep_policies")
+    except ValueError as exc:
+        raise ExperimentError(str(exc)) from None
 
 
 def _seeds(x: Any) -> list[int]:

@@ -97,16 +97,23 @@ class ProgressObserver(Observer):
         self.bar.close()
 
 
-def parse_keep_policies(spec: str) -> int | None:
-    """``"none"`` → 0, ``"all"`` → None (no limit), ``"top-K"`` → K (K >= 1); ValueError otherwise."""
-    spec = str(spec).strip().lower()
-    if spec == "none":
+def parse_keep_policies(spec: Any, what: str = "--keep-policies") -> int | None:
+    """``"none"`` → 0, ``"all"`` → None (no limit), ``"top-K"`` → K (K >= 1); otherwise a ValueError
+    naming ``what`` (the flag or config key the value came from)."""
+    text = spec.strip().lower() if isinstance(spec, str) else spec
+    if text == "none":
         return 0
-    if spec == "all":
+    if text == "all":
         return None
-    if spec.startswith("top-") and spec[4:].isdigit() and int(spec[4:]) >= 1:
-        return int(spec[4:])
-    raise ValueError(f"--keep-policies must be 'none', 'all' or 'top-K' with K >= 1 (e.g. top-5), got {spec!r}")
+    if isinstance(text, str) and text.startswith("top-") and text[4:].isdigit() and int(text[4:]) >= 1:
+        return int(text[4:])
+    raise ValueError(f"{what} must be 'none', 'all' or 'top-K' with K >= 1 (e.g. top-5), got {text!r}")
+
+
+def normalise_keep_policies(spec: Any, what: str = "--keep-policies") -> str:
+    """The canonical spelling of a valid value (``Top-3`` → ``top-3``); errors as :func:`parse_keep_policies`."""
+    parse_keep_policies(spec, what)
+    return spec.strip().lower()
 
 
 class PolicyObserver(Observer):
