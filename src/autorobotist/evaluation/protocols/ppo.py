@@ -416,36 +416,56 @@ class TrainResult:
 
 def train(cfg: PPOConfig, body: Body, task: str, size: int, seed: int, sim_clock: _Clock,
           eval_clock: _Clock) -> TrainResult:
-    """Train a controller for ``body`` with E1's PPO; see the module docstring for every detail."""
+    """Train a controller for ``body`` with E1's PPO; see the module docstring for every detail.
+
+    Bit for bit the loop of :mod:`.ppo_reference` (same curve, same policy bytes; tested), written for
+    speed: the envs are :class:`~autorobotist.tasks.fused.FusedEnv` (the upstream step without the
+    wrapper layers), the rollout actor calls ``F.linear`` / ``tanh`` on pre-bound weights under
+    ``inference_mode`` with the per-rollout constants (σ, the log-density's denominator) hoisted, the
+    rollout storage is written through numpy views, and GAE runs in numpy float32 (the same float32
+    operations in the same order).
+    """
     import torch
     from torch import nn
+    from torch.nn import functional as F
 
     from autorobotist.tasks.envs import make_env
+    from autorobotist.tasks.fused import FusedEnv
 
     gen = torch.Generator().manual_seed(int(seed))
     n_envs, n_steps = cfg.n_envs, cfg.n_steps
 
-    def make(clock: _Clock) -> gym.Env:
-        return ActionOffset(_TimedEnv(make_env(task, size, body), clock), cfg.action_offset)
+    def make() -> FusedEnv:
+        return FusedEnv(make_env(task, size, body), task, cfg.action_offset)
 
-    envs = [make(sim_clock) for _ in range(n_envs)]
-    raw = np.stack([env.reset(seed=seed + i)[0] for i, env in enumerate(envs)]).astype(np.float64)
-    obs_dim, act_dim = raw.shape[1], envs[0].action_space.shape[0]
+    envs = [make() for _ in range(n_envs)]
+    wall0, cpu0 = time.perf_counter(), time.process_time()
+    raw = np.stack([env.reset(seed=seed + i) for i, env in enumerate(envs)]).astype(np.float64)
+    sim_clock.add(wall0, cpu0)
+    obs_dim, act_dim = raw.shape[1], envs[0].low.shape[0]
     norm = Normalizer(obs_dim, n_envs, cfg)
 
     net = _build_actor_critic(obs_dim, act_dim, cfg, gen)
     params = list(net.parameters())
     optimizer = torch.optim.Adam(params, lr=cfg.learning_rate, eps=cfg.adam_eps)
     actor_layers = [str(i) for i, m in enumerate(net.actor) if isinstance(m, nn.Linear)]
+    actor_wb = [(m.weight, m.bias) for m in net.actor if isinstance(m, nn.Linear)]
+    critic_wb = [(m.weight, m.bias) for m in net.critic if isinstance(m, nn.Linear)]
+    mean_w, mean_b = net.mean_head.weight, net.mean_head.bias
+    value_w, value_b = net.value_head.weight, net.value_head.bias
 
-    # Rollout storage, IK layout: index t of obs/values/masks is the state before step t.
+    # Rollout storage, IK layout: index t of obs/values/masks is the state before step t; numpy views
+    # (``*_np``) share the tensors' memory, so a float64 → float32 assignment is ``astype`` + copy.
     obs_buf = torch.zeros(n_steps + 1, n_envs, obs_dim)
     act_buf = torch.zeros(n_steps, n_envs, act_dim)
     logp_buf = torch.zeros(n_steps, n_envs)
     val_buf = torch.zeros(n_steps + 1, n_envs)
     rew_buf = torch.zeros(n_steps, n_envs)
     mask_buf = torch.ones(n_steps + 1, n_envs)
-    obs_buf[0] = torch.as_tensor(norm.observations(raw, update=True), dtype=torch.float32)
+    obs_np, val_np, rew_np, mask_np = obs_buf.numpy(), val_buf.numpy(), rew_buf.numpy(), mask_buf.numpy()
+    obs_np[0] = norm.observations(raw, update=True)
+    returns_np = np.zeros((n_steps, n_envs), np.float32)
+    gamma32, gl32 = np.float32(cfg.gamma), np.float32(cfg.gamma * cfg.gae_lambda)
 
     curve: list[list[float]] = []
     best: tuple[float, bytes] | None = None
@@ -456,7 +476,8 @@ def train(cfg: PPOConfig, body: Body, task: str, size: int, seed: int, sim_clock
     def evaluate(j: int) -> None:
         """One deterministic episode on a fresh env with the frozen observation statistics; raw return."""
         nonlocal eval_steps, best
-        env = make(eval_clock)
+        wall0, cpu0 = time.perf_counter(), time.process_time()
+        env = make()
         mean, var = norm.obs_rms.mean.copy(), norm.obs_rms.var.copy()
         actor = {f"{name}": p.detach().numpy().copy() for name, p in net.actor.state_dict().items()}
         actor |= {f"mean_head.{k}": v.detach().numpy().copy() for k, v in net.mean_head.state_dict().items()}
@@ -466,17 +487,18 @@ def train(cfg: PPOConfig, body: Body, task: str, size: int, seed: int, sim_clock
         controller_bytes = policy_bytes(actor, mean, var, meta)
         controller = PolicyController(controller_bytes)
         try:
-            obs, _ = env.reset(seed=seed + 1000)
+            obs = env.reset(seed=seed + 1000)
             total = 0.0
             while True:
-                # the controller's own offset is applied by ActionOffset here: pass the policy action
-                obs, reward, terminated, truncated, _ = env.step(controller.policy_action(np.asarray(obs)))
+                # the env applies the action offset: pass the policy action
+                obs, reward, terminated, truncated = env.step(controller.policy_action(obs))
                 total += float(reward)
                 eval_steps += 1
                 if terminated or truncated:
                     break
         finally:
             env.close()
+            eval_clock.add(wall0, cpu0)
         curve.append([j, total])
         if best is None or total > best[0]:
             best = (total, controller_bytes)
@@ -487,43 +509,56 @@ def train(cfg: PPOConfig, body: Body, task: str, size: int, seed: int, sim_clock
                 group["lr"] = cfg.learning_rate_at(j)
 
             # ---- rollout: n_steps on each env, auto-reset at episode ends --------------------------
+            with torch.inference_mode():
+                log_std = net.log_std.detach().clone()
+                std = log_std.exp()
+                two_var = 2.0 * (2.0 * log_std).exp()
             for t in range(n_steps):
-                with torch.no_grad():
+                with torch.inference_mode():
                     x = obs_buf[t]
-                    value = net.value_head(net.critic(x)).squeeze(-1)
-                    mean = net.mean_head(net.actor(x))
-                    std = net.log_std.exp()
+                    h = x
+                    for w, b in critic_wb:
+                        h = torch.tanh(F.linear(h, w, b))
+                    value = F.linear(h, value_w, value_b).squeeze(-1)
+                    h = x
+                    for w, b in actor_wb:
+                        h = torch.tanh(F.linear(h, w, b))
+                    mean = F.linear(h, mean_w, mean_b)
                     action = mean + std * torch.randn(mean.shape, generator=gen)
-                    logp = _log_prob(mean, net.log_std, action)
+                    logp = (-((action - mean) ** 2) / two_var - log_std - _LOG_SQRT_2PI).sum(-1)
                 act_np = action.numpy().astype(np.float64)
                 rewards = np.zeros(n_envs)
                 dones = np.zeros(n_envs, dtype=bool)
+                wall0, cpu0 = time.perf_counter(), time.process_time()
                 for i, env in enumerate(envs):
-                    o, r, terminated, truncated, _ = env.step(act_np[i])
+                    o, r, terminated, truncated = env.step(act_np[i])
                     if terminated or truncated:  # time-outs are terminal, as in E1
                         dones[i] = True
                         finished_episodes += 1
-                        o, _ = env.reset()
+                        o = env.reset()
                     raw[i] = o
                     rewards[i] = r
-                x_next = norm.observations(raw, update=True)
-                r_train = norm.rewards(rewards, dones)
-                obs_buf[t + 1] = torch.from_numpy(x_next.astype(np.float32))
+                sim_clock.add(wall0, cpu0)
+                obs_np[t + 1] = norm.observations(raw, update=True)
+                rew_np[t] = norm.rewards(rewards, dones)
                 act_buf[t] = action
                 logp_buf[t] = logp
-                val_buf[t] = value
-                rew_buf[t] = torch.from_numpy(r_train.astype(np.float32))
-                mask_buf[t + 1] = torch.from_numpy((~dones).astype(np.float32))
+                val_np[t] = value.numpy()
+                mask_np[t + 1] = ~dones
 
-            # ---- GAE returns (IK RolloutStorage.compute_returns, use_gae=True) -------------------
+            # ---- GAE returns (IK RolloutStorage.compute_returns, use_gae=True), float32 -----------
+            with torch.inference_mode():
+                h = obs_buf[n_steps]
+                for w, b in critic_wb:
+                    h = torch.tanh(F.linear(h, w, b))
+                val_np[n_steps] = F.linear(h, value_w, value_b).squeeze(-1).numpy()
+            gae = np.zeros(n_envs, np.float32)
+            for t in reversed(range(n_steps)):
+                delta = rew_np[t] + gamma32 * val_np[t + 1] * mask_np[t + 1] - val_np[t]
+                gae = delta + gl32 * mask_np[t + 1] * gae
+                returns_np[t] = gae + val_np[t]
+            returns = torch.from_numpy(returns_np)
             with torch.no_grad():
-                val_buf[n_steps] = net.value_head(net.critic(obs_buf[n_steps])).squeeze(-1)
-                returns = torch.zeros(n_steps, n_envs)
-                gae = torch.zeros(n_envs)
-                for t in reversed(range(n_steps)):
-                    delta = rew_buf[t] + cfg.gamma * val_buf[t + 1] * mask_buf[t + 1] - val_buf[t]
-                    gae = delta + cfg.gamma * cfg.gae_lambda * mask_buf[t + 1] * gae
-                    returns[t] = gae + val_buf[t]
                 adv = returns - val_buf[:-1]
                 adv = (adv - adv.mean()) / (adv.std() + 1e-5)  # over the whole rollout
 
