@@ -41,21 +41,27 @@ UNSTABLE_MESSAGE = "SIMULATION UNSTABLE... TERMINATING"
 
 
 # ----- the pieces (upstream expressions, on raw binding arrays of shape (2, n)) ---------------
+def mean_rows(x: np.ndarray) -> np.ndarray:
+    """``np.mean(x, axis=1)`` bit for bit (numpy's own steps: ``add.reduce`` then a true divide by
+    the count), without its Python layers; ``x`` ``(2, n)`` float64 → ``(2,)``."""
+    return np.add.reduce(x, 1) / x.shape[1]
+
+
 def vel_com_obs(raw_vel: np.ndarray) -> np.ndarray:
     """``BenchmarkBase.get_vel_com_obs``: mean raw velocity, then scaled; ``(2,)``."""
-    m = np.mean(raw_vel, axis=1)
+    m = mean_rows(raw_vel)
     return np.array([m[0], m[1]]) * VOXEL_SIZE
 
 
 def rel_pos_obs(raw_pos: np.ndarray) -> np.ndarray:
     """``BenchmarkBase.get_relative_pos_obs``: positions minus their mean, flattened, scaled; ``(2n,)``."""
-    m = np.mean(raw_pos, axis=1)
+    m = mean_rows(raw_pos)
     return (raw_pos - np.array([m]).T).flatten() * VOXEL_SIZE
 
 
 def floor_obs(raw_pos: np.ndarray, raw_terrain: np.ndarray, sight_dist: int, sight_range: float = 5) -> np.ndarray:
     """``BenchmarkBase.get_floor_obs`` for one terrain object: ``(2·sight_dist + 1,)``."""
-    object_pos_com = np.mean(raw_pos, axis=1)
+    object_pos_com = mean_rows(raw_pos)
     terrain_pos = raw_terrain
     right_mask = terrain_pos[0, :] > (object_pos_com[0] - (sight_dist + 0.5))
     terrain_pos = terrain_pos[:, right_mask]
@@ -75,14 +81,62 @@ def floor_obs(raw_pos: np.ndarray, raw_terrain: np.ndarray, sight_dist: int, sig
     return elevations * VOXEL_SIZE
 
 
-class _State:
-    """One time step's reads: scaled robot positions ``(2, n)`` and, for package tasks, the package's."""
+def package_obs(robot_com: np.ndarray, robot_vel: np.ndarray, package_com: np.ndarray,
+                package_vel: np.ndarray) -> np.ndarray:
+    """``PackageBase.get_obs`` from the centres (scaled positions' means) and scaled velocities: ``(6,)``."""
+    rv, bv = mean_rows(robot_vel), mean_rows(package_vel)
+    return np.array([rv[0], rv[1], package_com[0] - robot_com[0], package_com[1] - robot_com[1], bv[0], bv[1]])
 
-    __slots__ = ("package_pos", "robot_pos")
+
+def carry_reward(pkg_i: np.ndarray, pkg_f: np.ndarray, rob_i: np.ndarray, rob_f: np.ndarray,
+                 thresh_height: float) -> Any:
+    """``CarrySmallRect.get_reward_carry`` from the package and robot centres before / after."""
+    reward = (pkg_f[0] - pkg_i[0]) * 0.5
+    reward += (rob_f[0] - rob_i[0]) * 0.5
+    if pkg_f[1] < thresh_height:
+        reward += 10 * (pkg_f[1] - pkg_i[1])
+    return reward
+
+
+def push_reward(pkg_i: np.ndarray, pkg_f: np.ndarray, rob_i: np.ndarray, rob_f: np.ndarray,
+                thresh_height: float) -> Any:
+    """``PackageBase.get_reward`` (Pusher) from the package and robot centres before / after."""
+    reward = (pkg_f[0] - pkg_i[0]) * 0.75
+    reward += (rob_f[0] - rob_i[0]) * 0.5
+    reward += abs(rob_i[0] - pkg_i[0]) - abs(rob_f[0] - pkg_f[0])
+    if pkg_f[1] < thresh_height:
+        reward += 10 * (pkg_f[1] - pkg_i[1])
+    return reward
+
+
+def balance_reward(com_i: np.ndarray, com_f: np.ndarray) -> Any:
+    """``Balance.get_reward`` from the robot centre before / after."""
+    reward = abs(17 * VOXEL_SIZE - com_i[0]) - abs(17 * VOXEL_SIZE - com_f[0])
+    reward += (abs(5.0 * VOXEL_SIZE - com_i[1]) - abs(5.0 * VOXEL_SIZE - com_f[1]))
+    return reward
+
+
+UPSTREAM_REWARDS: dict[str, str] = {
+    "env": "Balance.get_reward",
+    "carry": "CarrySmallRect.get_reward_carry",
+    "push": "PackageBase.get_reward",
+}
+"""The upstream reward method each method-backed reward piece reproduces from the centres; an env
+that resolves it to another function (the 10×10 Balancer's shifted target) gets its own method called
+on the positions instead."""
+
+
+class _State:
+    """One time step's reads: scaled robot positions ``(2, n)`` and their centre ``(2,)``; for package
+    tasks the package's."""
+
+    __slots__ = ("package_com", "package_pos", "robot_com", "robot_pos")
 
     def __init__(self, robot_pos: np.ndarray, package_pos: np.ndarray | None) -> None:
         self.robot_pos = robot_pos
+        self.robot_com = mean_rows(robot_pos)
         self.package_pos = package_pos
+        self.package_com = mean_rows(package_pos) if package_pos is not None else None
 
 
 class FusedEnv:
@@ -112,6 +166,18 @@ class FusedEnv:
         # upstream's ``super().get_obs`` / ``super().get_reward`` resolve after the class owning ``step``
         owner = next(c for c in type(self.env).__mro__ if "step" in c.__dict__)
         self._above = super(owner, self.env)
+        self._reward_method: Any = None  # None: the piece's formula on the cached centres
+        if spec is not None and spec.reward in UPSTREAM_REWARDS:
+            holder = self._above if spec.reward == "push" else self.env
+            name = "get_reward_carry" if spec.reward == "carry" else "get_reward"
+            method = getattr(holder, name)
+            if getattr(method, "__qualname__", "") != UPSTREAM_REWARDS[spec.reward]:
+                self._reward_method = method
+        self._package_obs_method: Any = None  # None: package_obs on the cached centres
+        if spec is not None and "package" in spec.obs:
+            method = self._above.get_obs
+            if getattr(method, "__qualname__", "") != "PackageBase.get_obs":
+                self._package_obs_method = method
         self._state: _State | None = None
 
     @property
@@ -155,14 +221,13 @@ class FusedEnv:
         return obs, reward, bool(terminated), bool(truncated)
 
     def _fused_step(self, a: np.ndarray) -> tuple[np.ndarray, Any, bool]:
-        spec, sim, env = self.spec, self.sim, self.env
+        spec, sim = self.spec, self.sim
         before = self._state
         assert spec is not None and before is not None, "reset() before step()"
         sim.set_action("robot", a)
         done = sim.step()
         raw_pos, raw_vel, raw_pkg_pos, raw_pkg_vel = self._read()
-        robot_pos = raw_pos * VOXEL_SIZE
-        package_pos = raw_pkg_pos * VOXEL_SIZE if raw_pkg_pos is not None else None
+        now = _State(raw_pos * VOXEL_SIZE, raw_pkg_pos * VOXEL_SIZE if raw_pkg_pos is not None else None)
 
         parts = []
         for piece in spec.obs:
@@ -174,7 +239,10 @@ class FusedEnv:
                 parts.append(np.array([sim.object_orientation_at_time(sim.get_time(), "robot")]))
             elif piece == "package":
                 robot_vel, package_vel = raw_vel * VOXEL_SIZE, raw_pkg_vel * VOXEL_SIZE
-                parts.append(self._above.get_obs(robot_pos, robot_vel, package_pos, package_vel))
+                if self._package_obs_method is not None:
+                    parts.append(self._package_obs_method(now.robot_pos, robot_vel, now.package_pos, package_vel))
+                else:
+                    parts.append(package_obs(now.robot_com, robot_vel, now.package_com, package_vel))
             elif piece == "floor":
                 ground = sim.object_pos_at_time(sim.get_time(), "ground")
                 parts.append(floor_obs(raw_pos, ground, spec.sight))
@@ -182,36 +250,38 @@ class FusedEnv:
                 raise ValueError(f"unknown observation piece {piece!r}")
         obs = np.concatenate(parts)
 
-        if spec.reward in ("dx", "dy", "jump"):
-            com_1 = np.mean(before.robot_pos, 1)
-            com_2 = np.mean(robot_pos, 1)
-            if spec.reward == "dx":
-                reward = com_2[0] - com_1[0]
-            elif spec.reward == "dy":
-                reward = com_2[1] - com_1[1]
+        com_1, com_2 = before.robot_com, now.robot_com
+        kind, method = spec.reward, self._reward_method
+        if kind == "dx":
+            reward = com_2[0] - com_1[0]
+        elif kind == "dy":
+            reward = com_2[1] - com_1[1]
+        elif kind == "jump":
+            reward = (com_2[1] - com_1[1]) * 10 - abs(com_2[0] - com_1[0]) * 5
+        elif kind == "env":
+            reward = method(before.robot_pos, now.robot_pos) if method else balance_reward(com_1, com_2)
+        elif kind in ("carry", "push"):
+            if method:
+                reward = method(before.package_pos, now.package_pos, before.robot_pos, now.robot_pos)
             else:
-                reward = (com_2[1] - com_1[1]) * 10 - abs(com_2[0] - com_1[0]) * 5
-        elif spec.reward == "env":
-            reward = env.get_reward(before.robot_pos, robot_pos)
-        elif spec.reward == "carry":
-            reward = env.get_reward_carry(before.package_pos, package_pos, before.robot_pos, robot_pos)
-        elif spec.reward == "push":
-            reward = self._above.get_reward(before.package_pos, package_pos, before.robot_pos, robot_pos)
+                formula = carry_reward if kind == "carry" else push_reward
+                reward = formula(before.package_com, now.package_com, com_1, com_2, self.env.thresh_height)
         else:
-            raise ValueError(f"unknown reward piece {spec.reward!r}")
+            raise ValueError(f"unknown reward piece {kind!r}")
         if done:
             print(UNSTABLE_MESSAGE)
             reward -= 3.0
         if spec.goal is not None:
             axis, voxels = spec.goal
-            if np.mean(robot_pos, 1)[axis] > voxels * VOXEL_SIZE:
+            if com_2[axis] > voxels * VOXEL_SIZE:
                 done = True
                 reward += 1.0
-        self._state = _State(robot_pos, package_pos)
+        self._state = now
         return obs, reward, done
 
     def close(self) -> None:
         self.wrapped.close()
 
 
-__all__ = ["FusedEnv", "floor_obs", "rel_pos_obs", "vel_com_obs"]
+__all__ = ["FusedEnv", "balance_reward", "carry_reward", "floor_obs", "mean_rows", "package_obs", "push_reward",
+           "rel_pos_obs", "vel_com_obs"]

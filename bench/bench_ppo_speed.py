@@ -1,0 +1,280 @@
+"""Speed of the ``paper`` PPO evaluation: the reference loop vs the fast loop vs the C++ floor.
+
+Sub-commands (results appended to ``bench/data/ppo-speed.jsonl``, one JSON line per measurement):
+
+- ``steps``: per task at 5×5 and 10×10, one seeded random body per task and size: training CPU
+  µs per env step of :func:`~autorobotist.evaluation.protocols.ppo_reference.train_reference`
+  ("today", the loop before issue 20) and of :func:`~autorobotist.evaluation.protocols.ppo.train`
+  ("new"), interleaved (reference, new, reference, new), ``--updates`` updates each; both must give
+  the same curve and policy bytes (checked, recorded).  The floor: the same actions (recorded from
+  the new run) replayed through bare simulators, ``set_action`` + ``step`` only, timed the same way.
+- ``full``: one whole ``paper`` evaluation (1001 updates) of the sample biped and of a random body,
+  reference vs new (CPU minutes, fitness; must be equal), and the new loop with
+  ``--cores`` cores per evaluation (wall).
+- ``profile``: where a new training step's time goes at 10×10 (cProfile of a short run; top entries).
+- ``report``: (re)write the section ``## PPO evaluation speed (bench/bench_ppo_speed.py)`` of
+  bench/RESULTS.md from the data file.
+
+Process CPU time (``time.process_time``) of the training call is the cost; the machine's load is
+recorded with every line (``os.getloadavg``), since other work on a 2-core machine slows both variants.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as dt
+import json
+import os
+import sys
+import time
+import warnings
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+warnings.filterwarnings("ignore", category=UserWarning)
+warnings.filterwarnings("ignore", category=DeprecationWarning)
+
+from autorobotist.design import sample_body  # noqa: E402
+from autorobotist.design.body import Body  # noqa: E402
+from autorobotist.design.samples import sample  # noqa: E402
+from autorobotist.evaluation.protocols import ppo as fast  # noqa: E402
+from autorobotist.evaluation.protocols.ppo import PPOConfig, ShortPPOConfig, _Clock  # noqa: E402
+from autorobotist.evaluation.protocols.ppo_reference import train_reference  # noqa: E402
+from autorobotist.tasks.registry import TASKS  # noqa: E402
+
+ROOT = Path(__file__).resolve().parent
+DATA = ROOT / "data" / "ppo-speed.jsonl"
+RESULTS_MD = ROOT / "RESULTS.md"
+SECTION = "## PPO evaluation speed (bench/bench_ppo_speed.py)"
+BODY_SEED = 2026
+
+
+def log(msg: str) -> None:
+    print(f"[{time.strftime('%H:%M:%S')}] {msg}", flush=True)
+
+
+def append(row: dict[str, Any]) -> None:
+    row = {"when": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
+           "load": [round(x, 2) for x in os.getloadavg()], **row}
+    DATA.parent.mkdir(parents=True, exist_ok=True)
+    with DATA.open("a") as fh:
+        fh.write(json.dumps(row, sort_keys=True) + "\n")
+
+
+def bench_body(task: str, size: int) -> Body:
+    """The seeded random body of a task and size (the same in every run of this benchmark)."""
+    names = sorted(TASKS)
+    rng = np.random.default_rng([BODY_SEED, names.index(task), size])
+    return sample_body(size, rng)
+
+
+def _recording_train(cfg: PPOConfig, body: Body, task: str, size: int, seed: int) -> tuple[Any, float, list]:
+    """The fast loop with every training env's actions recorded: (result, CPU s, per-env ops)."""
+    from autorobotist.tasks.fused import FusedEnv
+
+    ops: dict[int, list] = {}
+    order: list[int] = []
+    orig_step, orig_reset = FusedEnv.step, FusedEnv.reset
+
+    def step(self: FusedEnv, action: np.ndarray) -> Any:
+        if id(self) in ops:
+            ops[id(self)].append(np.clip(np.asarray(action, np.float64) + self.offset, self.low, self.high))
+        return orig_step(self, action)
+
+    def reset(self: FusedEnv, seed: int | None = None) -> Any:
+        if id(self) not in ops and len(order) < cfg.n_envs:
+            ops[id(self)] = []
+            order.append(id(self))
+        elif id(self) in ops:
+            ops[id(self)].append(None)
+        return orig_reset(self, seed)
+
+    FusedEnv.step, FusedEnv.reset = step, reset  # type: ignore[method-assign]
+    try:
+        t0 = time.process_time()
+        result = fast.train(cfg, body, task, size, 0, _Clock(), _Clock())
+        cpu = time.process_time() - t0
+    finally:
+        FusedEnv.step, FusedEnv.reset = orig_step, orig_reset  # type: ignore[method-assign]
+    return result, cpu, [ops[k] for k in order]
+
+
+def floor_seconds(task: str, size: int, body: Body, env_ops: list[list]) -> tuple[float, int]:
+    """CPU seconds of ``set_action`` + ``step`` for the recorded actions on bare simulators."""
+    from autorobotist.tasks.envs import make_env
+
+    total, steps = 0.0, 0
+    for seq in env_ops:
+        env = make_env(task, size, body)
+        sim = env.unwrapped._sim
+        sim.reset()
+        t0 = time.process_time()
+        for a in seq:
+            if a is None:
+                sim.reset()
+                continue
+            sim.set_action("robot", a)
+            sim.step()
+            steps += 1
+        total += time.process_time() - t0
+        env.close()
+    return total, steps
+
+
+def cmd_steps(args: argparse.Namespace) -> None:
+    tasks = args.tasks or list(TASKS)
+    cfg = ShortPPOConfig(total_timesteps=512 * args.updates, eval_interval=10 ** 6)
+    for size in args.sizes:
+        for task in tasks:
+            body = bench_body(task, size)
+            cpu_ref, cpu_new = [], []
+            same = True
+            env_ops: list = []
+            for _ in range(args.repeats):
+                t0 = time.process_time()
+                r_ref = train_reference(cfg, body, task, size, 0, _Clock(), _Clock())
+                cpu_ref.append(time.process_time() - t0)
+                r_new, cpu, env_ops = _recording_train(cfg, body, task, size, 0)
+                cpu_new.append(cpu)
+                same &= r_ref.curve == r_new.curve and r_ref.policy == r_new.policy
+            floor_s, floor_steps = floor_seconds(task, size, body, env_ops)
+            steps = cfg.n_updates * cfg.steps_per_update
+            row = {"kind": "steps", "task": task, "size": size, "body": body.hash, "updates": cfg.n_updates,
+                   "steps": steps, "identical": bool(same),
+                   "ref_us": 1e6 * min(cpu_ref) / steps, "new_us": 1e6 * min(cpu_new) / steps,
+                   "floor_us": 1e6 * floor_s / floor_steps}
+            row["speedup"] = row["ref_us"] / row["new_us"]
+            row["ref_ratio"] = row["ref_us"] / row["floor_us"]
+            row["new_ratio"] = row["new_us"] / row["floor_us"]
+            append(row)
+            log(f"{task} {size}x{size}: today {row['ref_us']:.0f} µs/step, new {row['new_us']:.0f}, "
+                f"floor {row['floor_us']:.0f}; ×{row['speedup']:.2f}; new/floor {row['new_ratio']:.2f} "
+                f"(today {row['ref_ratio']:.2f}); identical={same}")
+
+
+def cmd_full(args: argparse.Namespace) -> None:
+    from autorobotist.evaluation.protocols import make_protocol
+
+    bodies = {"biped": sample("biped"), "random": bench_body("Walker-v0", 5)}
+    for name in args.bodies:
+        body = bodies[name]
+        variants = ["reference", "new"] + [f"new-{c}cores" for c in args.cores if c > 1]
+        for variant in variants:
+            t0, w0 = time.process_time(), time.perf_counter()
+            if variant == "reference":
+                res = train_reference(PPOConfig(), body, "Walker-v0", 5, 0, _Clock(), _Clock())
+                fitness = max(c[1] for c in res.curve)
+                curve = res.curve
+            else:
+                cores = int(variant.split("-")[1].removesuffix("cores")) if "cores" in variant else 1
+                params = {"cores": cores} if cores > 1 else {}
+                out = make_protocol("paper", params).evaluate(body, "Walker-v0", 5, 0)
+                fitness, curve = out.fitness, out.details["eval_curve"]
+            cpu, wall = time.process_time() - t0, time.perf_counter() - w0
+            append({"kind": "full", "body": name, "variant": variant, "cpu_min": cpu / 60, "wall_min": wall / 60,
+                    "fitness": fitness, "curve": curve})
+            log(f"{name} {variant}: fitness {fitness!r}, CPU {cpu / 60:.2f} min, wall {wall / 60:.2f} min")
+
+
+def cmd_profile(args: argparse.Namespace) -> None:
+    import cProfile
+    import io
+    import pstats
+
+    cfg = ShortPPOConfig(total_timesteps=512 * args.updates, eval_interval=10 ** 6)
+    for task in args.tasks or ["Walker-v0"]:
+        body = bench_body(task, 10)
+        prof = cProfile.Profile()
+        prof.enable()
+        fast.train(cfg, body, task, 10, 0, _Clock(), _Clock())
+        prof.disable()
+        buf = io.StringIO()
+        stats = pstats.Stats(prof, stream=buf)
+        total = sum(v[2] for v in stats.stats.values())  # type: ignore[attr-defined]
+        top = sorted(stats.stats.items(), key=lambda kv: -kv[1][2])[:12]  # type: ignore[attr-defined]
+        rows = [{"function": f"{Path(k[0]).name}:{k[2]}", "tottime_share": v[2] / total} for k, v in top]
+        append({"kind": "profile", "task": task, "size": 10, "updates": cfg.n_updates, "top": rows})
+        for r in rows:
+            log(f"{task} 10x10 {r['function']}: {100 * r['tottime_share']:.1f} %")
+
+
+def _rows(kind: str) -> list[dict[str, Any]]:
+    if not DATA.exists():
+        return []
+    rows = [json.loads(line) for line in DATA.read_text().splitlines() if line.strip()]
+    return [r for r in rows if r.get("kind") == kind]
+
+
+def cmd_report(_: argparse.Namespace) -> None:
+    lines = [SECTION, "",
+             "Process CPU time per training env step of the `paper` recipe (`ppo-short` prefix runs of the same",
+             "loop), one seeded random body per task and size, on this project's 2-core machine; reference",
+             "(`ppo_reference.train_reference`, the loop before issue 20) and new (`ppo.train`) interleaved in",
+             "one run, the best of the repeats; the floor is the same actions through bare simulators",
+             "(`set_action` + `step`).  `identical`: same evaluation curve and policy bytes.  Load: the",
+             "1-minute load average when the line was written (2 cores).", ""]
+    steps = {}
+    for r in _rows("steps"):
+        steps[(r["task"], r["size"])] = r  # the latest measurement of each
+    if steps:
+        lines += ["| task | size | today µs/step | new µs/step | floor µs/step | speed-up | today/floor | "
+                  "new/floor | identical | load |", "|---|---|---:|---:|---:|---:|---:|---:|---|---:|"]
+        for (task, size), r in sorted(steps.items(), key=lambda kv: (kv[0][1], kv[0][0])):
+            lines.append(f"| {task} | {size}×{size} | {r['ref_us']:.0f} | {r['new_us']:.0f} | {r['floor_us']:.0f} | "
+                         f"{r['speedup']:.2f}× | {r['ref_ratio']:.2f} | {r['new_ratio']:.2f} | "
+                         f"{'yes' if r['identical'] else '**no**'} | {r['load'][0]:.1f} |")
+        lines.append("")
+    full = _rows("full")
+    if full:
+        lines += ["Whole `paper` evaluations (1001 updates, 512,512 steps, Walker-v0 5×5, seed 0):", "",
+                  "| body | variant | fitness | CPU min | wall min | load |", "|---|---|---:|---:|---:|---:|"]
+        for r in full:
+            lines.append(f"| {r['body']} | {r['variant']} | {r['fitness']!r} | {r['cpu_min']:.2f} | "
+                         f"{r['wall_min']:.2f} | {r['load'][0]:.1f} |")
+        lines.append("")
+    prof = _rows("profile")
+    if prof:
+        lines += ["Where a new 10×10 training step's time goes (cProfile, own time per function, top 12):", ""]
+        for r in prof:
+            top = ", ".join(f"`{t['function']}` {100 * t['tottime_share']:.0f} %" for t in r["top"])
+            lines.append(f"- {r['task']} ({r['updates']} updates): {top}")
+        lines.append("")
+    text = RESULTS_MD.read_text()
+    block = "\n".join(lines).rstrip() + "\n"
+    if SECTION in text:
+        start = text.index(SECTION)
+        nxt = text.find("\n## ", start + len(SECTION))
+        text = text[:start] + block + ("\n" + text[nxt + 1:] if nxt >= 0 else "")
+    else:
+        text = text.rstrip() + "\n\n" + block
+    RESULTS_MD.write_text(text)
+    log(f"wrote {SECTION} in {RESULTS_MD}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    import torch
+
+    torch.set_num_threads(1)
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    p = sub.add_parser("steps")
+    p.add_argument("--tasks", nargs="*")
+    p.add_argument("--sizes", nargs="*", type=int, default=[5, 10])
+    p.add_argument("--updates", type=int, default=9, help="the run does updates + 1")
+    p.add_argument("--repeats", type=int, default=2)
+    p = sub.add_parser("full")
+    p.add_argument("--bodies", nargs="*", default=["biped", "random"])
+    p.add_argument("--cores", nargs="*", type=int, default=[2])
+    p = sub.add_parser("profile")
+    p.add_argument("--tasks", nargs="*")
+    p.add_argument("--updates", type=int, default=9)
+    sub.add_parser("report")
+    args = ap.parse_args(argv)
+    {"steps": cmd_steps, "full": cmd_full, "profile": cmd_profile, "report": cmd_report}[args.cmd](args)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
