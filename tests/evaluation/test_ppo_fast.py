@@ -1,0 +1,70 @@
+"""The fast PPO loop (``ppo.train``) is the reference loop (``ppo_reference.train_reference``) bit for bit."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from autorobotist.design import sample_body
+from autorobotist.design.samples import sample
+from autorobotist.evaluation.protocols import ppo
+from autorobotist.evaluation.protocols.ppo import FlatAdam, ShortPPOConfig, _Clock, train
+from autorobotist.evaluation.protocols.ppo_reference import train_reference
+
+CFG = ShortPPOConfig(total_timesteps=512 * 4, eval_interval=2)  # 5 updates, evaluations after 2 and 4
+
+
+def _both(body, task: str, size: int, seed: int = 0):
+    a = train_reference(CFG, body, task, size, seed, _Clock(), _Clock())
+    b = train(CFG, body, task, size, seed, _Clock(), _Clock())
+    return a, b
+
+
+@pytest.mark.parametrize(("task", "size", "body_name"), [
+    ("Walker-v0", 5, "biped"),
+    ("Walker-v0", 5, "random"),
+    ("Carrier-v0", 5, "random"),
+    ("Pusher-v0", 5, "random"),
+    ("Jumper-v0", 10, "random"),
+])
+def test_fast_loop_gives_the_reference_curve_and_policy_bytes(task, size, body_name):
+    body = sample("biped") if body_name == "biped" else sample_body(size, np.random.default_rng([11, size]))
+    ref, fast = _both(body, task, size, seed=3)
+    assert len(ref.curve) >= 1
+    assert fast.curve == ref.curve  # floats compared exactly
+    assert fast.policy == ref.policy  # the saved actor weights and observation statistics, byte for byte
+    assert (fast.env_steps, fast.eval_env_steps) == (ref.env_steps, ref.eval_env_steps)
+
+
+def test_the_torch_adam_fallback_is_also_the_reference(monkeypatch):
+    """Where FlatAdam's self-check fails, torch's Adam is used: the same result."""
+    monkeypatch.setattr(FlatAdam, "matches_torch", staticmethod(lambda *a, **k: False))
+    body = sample("biped")
+    ref, fast = _both(body, "Walker-v0", 5, seed=1)
+    assert fast.curve == ref.curve and fast.policy == ref.policy
+
+
+def test_flat_adam_matches_torch_adam_here():
+    """On this machine the flat buffer's kernels round as torch's per-parameter Adam (else the
+    fallback above is what runs; this test says so)."""
+    shapes = [(64, 34), (64,), (64, 64), (64,), (1, 64), (1,), (8, 64), (8,), (8,)]
+    assert FlatAdam.matches_torch(shapes, 2.5e-4, 1e-5, steps=6)
+
+
+def test_flat_adam_self_check_can_fail():
+    """The self-check compares real results: a FlatAdam with another ε differs from torch's."""
+    import torch
+
+    shapes = [(5, 3), (3,)]
+    gen = torch.Generator().manual_seed(0)
+    ref = [torch.randn(s, generator=gen).requires_grad_() for s in shapes]
+    mine = [p.detach().clone().requires_grad_() for p in ref]
+    opt_ref, opt_flat = torch.optim.Adam(ref, lr=1e-3, eps=1e-5), FlatAdam(mine, lr=1e-3, eps=1e-3)
+    for a, b in zip(ref, mine, strict=True):
+        g = torch.randn(a.shape, generator=gen)
+        a.grad, b.grad = g.clone(), g.clone()
+    opt_ref.step()
+    opt_flat.gather_grads()
+    opt_flat.step()
+    assert not all(torch.equal(a, b) for a, b in zip(ref, mine, strict=True))
+    assert ppo.FlatAdam is FlatAdam

@@ -1,0 +1,85 @@
+"""FusedEnv reproduces each task's gymnasium env bit for bit (observation, reward, end flags)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from autorobotist.design import sample_body
+from autorobotist.evaluation.protocols.ppo import ActionOffset
+from autorobotist.tasks.envs import make_env
+from autorobotist.tasks.fused import FusedEnv, mean_rows
+from autorobotist.tasks.registry import TASKS
+
+
+def _bits(x) -> bytes:
+    return np.asarray(x, dtype=np.float64).tobytes()
+
+
+def _compare(task: str, size: int, body, steps: int, seed: int = 0) -> tuple[int, bool]:
+    ref = ActionOffset(make_env(task, size, body), 1.0)
+    fused = FusedEnv(make_env(task, size, body), task, 1.0)
+    o_ref, _ = ref.reset(seed=seed)
+    assert _bits(o_ref) == _bits(fused.reset(seed=seed))
+    rng = np.random.default_rng([seed, size])
+    episodes = 0
+    for k in range(steps):
+        a = rng.normal(0.0, 0.6, ref.action_space.shape)  # beyond the bounds too: the clip matters
+        o1, r1, te1, tr1, _ = ref.step(a)
+        o2, r2, te2, tr2 = fused.step(a)
+        assert _bits(o1) == _bits(o2), f"{task} {size}: observation differs at step {k}"
+        assert _bits(r1) == _bits(r2), f"{task} {size}: reward differs at step {k}: {r1!r} vs {r2!r}"
+        assert (bool(te1), bool(tr1)) == (te2, tr2), f"{task} {size}: end flags differ at step {k}"
+        if te1 or tr1:
+            episodes += 1
+            o_ref, _ = ref.reset()
+            assert _bits(o_ref) == _bits(fused.reset())
+    fused_used = fused.fused
+    ref.close()
+    fused.close()
+    return episodes, fused_used
+
+
+@pytest.mark.parametrize("size", [5, 10])
+@pytest.mark.parametrize("task", list(TASKS))
+def test_fused_step_is_the_gymnasium_step_bit_for_bit(task, size):
+    """Recorded random actions; for two cases past the time limit, so a reset is compared too (the
+    time limit and reset are the same code for every task)."""
+    body = sample_body(size, np.random.default_rng([7, size, list(TASKS).index(task)]))
+    whole = (task, size) in {("Walker-v0", 5), ("Climber-v0", 10)}
+    episodes, fused_used = _compare(task, size, body, steps=TASKS[task].episode_steps + 20 if whole else 200)
+    assert fused_used, "every registered task has a StepSpec matching its upstream step"
+    assert episodes >= 1 or not whole
+
+
+def test_an_env_whose_step_differs_from_its_spec_uses_its_own_step(monkeypatch):
+    """A class resolving ``step`` elsewhere (a changed upstream) is not fused, and still matches."""
+    from evogym.envs.walk import WalkingFlat
+
+    class Patched(WalkingFlat):
+        def step(self, action):  # same behaviour, another function
+            return super().step(action)
+
+    body = sample_body(5, np.random.default_rng(3))
+    env = make_env("Walker-v0", 5, body)
+    env.unwrapped.__class__ = Patched
+    fused = FusedEnv(env, "Walker-v0", 1.0)
+    assert not fused.fused
+    ref = ActionOffset(make_env("Walker-v0", 5, body), 1.0)
+    ref.reset(seed=0)
+    fused.reset(seed=0)
+    rng = np.random.default_rng(0)
+    for _ in range(30):
+        a = rng.normal(0.0, 0.5, ref.action_space.shape)
+        o1, r1, *_ = ref.step(a)
+        o2, r2, *_ = fused.step(a)
+        assert _bits(o1) == _bits(o2) and _bits(r1) == _bits(r2)
+
+
+def test_mean_rows_is_numpys_mean_bit_for_bit():
+    rng = np.random.default_rng(0)
+    for n in (1, 7, 36, 121, 400):
+        x = np.asfortranarray(rng.normal(0, 10, (2, n)))
+        assert mean_rows(x).tobytes() == np.mean(x, axis=1).tobytes()
+        c = np.ascontiguousarray(x)
+        assert mean_rows(c).tobytes() == np.mean(c, axis=1).tobytes()
