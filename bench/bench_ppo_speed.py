@@ -56,7 +56,7 @@ def log(msg: str) -> None:
 
 
 def append(row: dict[str, Any]) -> None:
-    row = {"when": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
+    row = {"when": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
            "load": [round(x, 2) for x in os.getloadavg()], **row}
     DATA.parent.mkdir(parents=True, exist_ok=True)
     with DATA.open("a") as fh:

@@ -18,6 +18,9 @@ def _add_exec_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--executor", default="pool", help="executor: pool (default), inline, ray")
     p.add_argument("--ray-address", default=None, metavar="auto|ADDRESS",
                    help="with --executor ray: join this cluster (default: start a local runtime)")
+    p.add_argument("--cores-per-eval", type=int, default=1, metavar="N",
+                   help="cores one evaluation may use (PPO steps its 4 training envs on them; same fitness); "
+                        "the pool's default workers become all cores / N, Ray asks N CPUs per task")
     p.add_argument("--timeout", type=seconds, default=None, help="per-evaluation timeout in seconds")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     add_cache_args(p)
@@ -30,7 +33,11 @@ def _executor(args: argparse.Namespace):
         raise CLIError(f"--workers must be >= 1, got {args.workers}")
     if args.ray_address and args.executor != "ray":
         raise CLIError("--ray-address goes with --executor ray")
-    options = {"address": args.ray_address} if args.executor == "ray" else {}
+    cores = getattr(args, "cores_per_eval", 1)
+    if isinstance(cores, bool) or not isinstance(cores, int) or not 1 <= cores <= 256:
+        raise CLIError(f"--cores-per-eval must be an integer in 1..256, got {cores!r}")
+    options: dict[str, object] = {"address": args.ray_address} if args.executor == "ray" else {}
+    options["cores_per_eval"] = cores
     return make_executor(args.executor, workers=args.workers, timeout_s=args.timeout, **options)
 
 

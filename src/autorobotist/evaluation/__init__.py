@@ -21,7 +21,7 @@ from autorobotist.evaluation.ray_executor import RayExecutor
 from autorobotist.evaluation.types import EvalJob, EvalResult
 
 EXECUTORS: dict[str, Callable[..., Executor]] = {
-    "inline": lambda workers=None, timeout_s=None: InlineExecutor(),
+    "inline": lambda workers=None, timeout_s=None, cores_per_eval=1: InlineExecutor(cores_per_eval),
     "pool": PoolExecutor,
     "ray": RayExecutor,
 }
@@ -33,7 +33,7 @@ def make_executor(name: str, workers: int | None = None, timeout_s: float | None
     """Build an executor of :data:`EXECUTORS` by name (``inline``, ``pool``, ``ray``).
 
     ``ray`` needs the optional Ray dependency.  ``options`` go to executors that take more
-    settings (the ray executor's ``address``, ``cpus_per_task``, ...).
+    settings (every executor's ``cores_per_eval``; the ray executor's ``address``, ...).
     """
     if name not in EXECUTORS:
         raise ValueError(f"unknown executor {name!r}; known: {sorted(EXECUTORS)}")

@@ -15,6 +15,7 @@ as soon as it exists; :func:`evaluate` returns them in job order.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import multiprocessing as mp
 import os
 import signal
@@ -47,14 +48,29 @@ class Executor:
         self.close()
 
 
+def with_cores(job: EvalJob, cores: int) -> EvalJob:
+    """``job`` with ``cores`` cores per evaluation (unless the job already asks for more than one)."""
+    return dataclasses.replace(job, cores=cores) if cores > 1 and job.cores == 1 else job
+
+
+def check_cores(cores: object) -> int:
+    """Cores per evaluation: an integer 1..256, or a one-line ValueError naming the setting."""
+    if isinstance(cores, bool) or not isinstance(cores, int) or not 1 <= cores <= 256:
+        raise ValueError(f"cores per evaluation must be an integer in 1..256, got {cores!r}")
+    return cores
+
+
 class InlineExecutor(Executor):
     """Evaluate jobs one after another in this process."""
 
     name = "inline"
 
+    def __init__(self, cores_per_eval: int = 1) -> None:
+        self.cores_per_eval = check_cores(cores_per_eval)
+
     def run(self, jobs: Sequence[EvalJob]) -> Iterator[tuple[int, EvalResult]]:
         for i, job in enumerate(jobs):
-            yield i, run_job(job)
+            yield i, run_job(with_cores(job, self.cores_per_eval))
 
 
 def _signal_name(code: int) -> str:
@@ -78,14 +94,18 @@ class PoolExecutor(Executor):
     """A local pool of ``workers`` processes with per-job ``timeout_s`` (None = no limit).
 
     Workers are started with the ``spawn`` method (no inherited simulator or torch state) and reused
-    across calls to :meth:`run`; a dead or timed-out worker is replaced.  ``timeout_s`` counts from when
+    across calls to :meth:`run`; each evaluation may use ``cores_per_eval`` cores (PPO steps its
+    training envs on them), and the default number of workers is the machine's cores divided by
+    that.  A dead or timed-out worker is replaced.  ``timeout_s`` counts from when
     the worker is set up (it reports ``ready``), so a slow start on a loaded machine is not a timeout.
     """
 
     name = "pool"
 
-    def __init__(self, workers: int | None = None, timeout_s: float | None = None):
-        n = workers if workers is not None else (os.cpu_count() or 1)
+    def __init__(self, workers: int | None = None, timeout_s: float | None = None, cores_per_eval: int = 1):
+        self.cores_per_eval = check_cores(cores_per_eval)
+        # slots packed so that workers × cores per evaluation fits the machine
+        n = workers if workers is not None else max(1, (os.cpu_count() or 1) // self.cores_per_eval)
         if n < 1:
             raise ValueError(f"a pool needs at least 1 worker, got {n}")
         self.workers = n
@@ -129,7 +149,7 @@ class PoolExecutor(Executor):
                     if w.job_index is None and pending:
                         i = pending.popleft()
                         w.job_index, w.started = i, time.perf_counter()
-                        w.conn.send((i, jobs[i]))  # type: ignore[attr-defined]
+                        w.conn.send((i, with_cores(jobs[i], self.cores_per_eval)))  # type: ignore[attr-defined]
                 busy = [w for w in self._pool if w.job_index is not None]
                 ready = wait([w.conn for w in busy] + [w.proc.sentinel for w in busy], timeout=0.5)
                 now = time.perf_counter()

@@ -49,7 +49,7 @@ from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from autorobotist.evaluation.engine import Executor
+from autorobotist.evaluation.engine import Executor, check_cores, with_cores
 from autorobotist.evaluation.types import EvalJob, EvalResult
 
 DEFAULT_MAX_RETRIES = 2
@@ -135,7 +135,9 @@ class RayExecutor(Executor):
       executor starts; None = the cluster's CPUs divided by ``cpus_per_task``.
     - ``timeout_s``: per-evaluation limit in seconds (None = no limit).
     - ``address``: None (local runtime), ``"auto"`` or a cluster address.
-    - ``cpus_per_task``: Ray ``num_cpus`` of each evaluation task.
+    - ``cpus_per_task``: Ray ``num_cpus`` of each evaluation task; each evaluation may use that many
+      cores (rounded down: PPO steps its training envs on them).
+    - ``cores_per_eval``: the same as an integer (the executors' common name); overrides ``cpus_per_task``.
     - ``max_retries``: Ray's retries of a task whose worker died.
     - ``resubmits``: further resubmissions by this executor once Ray gave up.
     - ``runtime_env``: passed to ``ray.init`` (e.g. ``{"env_vars": {...}}``); None = none.
@@ -147,11 +149,14 @@ class RayExecutor(Executor):
     thread_safe = True
 
     def __init__(self, workers: int | None = None, timeout_s: float | None = None, address: str | None = None,
-                 cpus_per_task: float = 1.0, max_retries: int = DEFAULT_MAX_RETRIES,
+                 cpus_per_task: float = 1.0, cores_per_eval: int | None = None,
+                 max_retries: int = DEFAULT_MAX_RETRIES,
                  resubmits: int = DEFAULT_RESUBMITS, runtime_env: dict[str, Any] | None = None,
                  task_fn: Callable[[EvalJob], EvalResult] | None = None):
         if workers is not None and workers < 1:
             raise ValueError(f"the ray executor needs at least 1 worker, got {workers}")
+        if cores_per_eval is not None:  # cores per evaluation: each task asks Ray for that many CPUs
+            cpus_per_task = float(check_cores(cores_per_eval))
         if cpus_per_task <= 0:
             raise ValueError(f"cpus_per_task must be positive, got {cpus_per_task}")
         if max_retries < 0 or resubmits < 0:
@@ -199,7 +204,7 @@ class RayExecutor(Executor):
 
     # ------------------------------------------------------------------------------------------
     def _submit(self, job: EvalJob) -> Any:
-        return self._remote.remote(job)
+        return self._remote.remote(with_cores(job, max(1, int(self.cpus_per_task))))
 
     def _lost_result(self, job: EvalJob, exc: BaseException, attempts: int, elapsed: float) -> EvalResult:
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""

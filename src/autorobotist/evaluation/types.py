@@ -31,6 +31,9 @@ class EvalJob:
     protocol_params: dict[str, Any]
     seed: int = 0
     tag: str = ""
+    cores: int = 1
+    """Cores the evaluation may use (``cores per evaluation``: PPO steps its training envs on them);
+    an execution setting like ``tag``: not part of the cache key, and the fitness does not depend on it."""
 
     @property
     def key(self) -> str:

@@ -37,6 +37,7 @@ def run_job(job: EvalJob) -> EvalResult:
         return EvalResult(job, None, "invalid body: " + "; ".join(map(str, violations)), 0.0)
     try:
         protocol = make_protocol(job.protocol, job.protocol_params)
+        protocol.cores = job.cores
         outcome = protocol.evaluate(job.body, job.task, job.size, job.seed)
         fitness = float(outcome.fitness)
         if fitness != fitness or fitness in (float("inf"), float("-inf")):

@@ -43,6 +43,10 @@ class FitnessProtocol:
 
     def __init__(self, config: Any):
         self.config = config
+        self.cores = 1
+        """Cores one evaluation may use: an execution setting, never a parameter (not in :meth:`params`,
+        the record or any cache key), because it must not change the fitness; set by the worker from
+        :attr:`EvalJob.cores`.  Protocols that cannot use more than one core ignore it."""
 
     @classmethod
     def from_params(cls, params: dict[str, Any] | None = None) -> FitnessProtocol:

@@ -506,23 +506,28 @@ class TrainResult:
     eval_env_steps: int
     policy: bytes
     """The policy at the best evaluation (:func:`policy_bytes`)."""
+    helper_cpu_s: float = 0.0
+    """Process CPU seconds of the env helper processes (``cores > 1``), not in this process's clock."""
 
 
 def train(cfg: PPOConfig, body: Body, task: str, size: int, seed: int, sim_clock: _Clock,
-          eval_clock: _Clock) -> TrainResult:
+          eval_clock: _Clock, cores: int = 1) -> TrainResult:
     """Train a controller for ``body`` with E1's PPO; see the module docstring for every detail.
 
     Bit for bit the loop of :mod:`.ppo_reference` (same curve, same policy bytes; tested), written for
     speed: the envs are :class:`~autorobotist.tasks.fused.FusedEnv` (the upstream step without the
     wrapper layers), the rollout actor calls ``F.linear`` / ``tanh`` on pre-bound weights under
     ``inference_mode`` with the per-rollout constants (σ, the log-density's denominator) hoisted, the
-    rollout storage is written through numpy views, and GAE runs in numpy float32 (the same float32
-    operations in the same order).
+    rollout storage is written through numpy views, GAE runs in numpy float32 (the same float32
+    operations in the same order), and Adam is :class:`FlatAdam` where its self-check passes.  With
+    ``cores > 1`` the training envs are stepped on that many cores (:mod:`.ppo_envs`); the learner
+    stays here, so the result is the same bit for bit.
     """
     import torch
     from torch import nn
     from torch.nn import functional as F
 
+    from autorobotist.evaluation.protocols.ppo_envs import TrainingEnvs
     from autorobotist.tasks.envs import make_env
     from autorobotist.tasks.fused import FusedEnv
 
@@ -532,11 +537,11 @@ def train(cfg: PPOConfig, body: Body, task: str, size: int, seed: int, sim_clock
     def make() -> FusedEnv:
         return FusedEnv(make_env(task, size, body), task, cfg.action_offset)
 
-    envs = [make() for _ in range(n_envs)]
+    envs = TrainingEnvs(task, size, body, cfg.action_offset, n_envs, cores)
     wall0, cpu0 = time.perf_counter(), time.process_time()
-    raw = np.stack([env.reset(seed=seed + i) for i, env in enumerate(envs)]).astype(np.float64)
+    raw = envs.reset([seed + i for i in range(n_envs)]).astype(np.float64)
     sim_clock.add(wall0, cpu0)
-    obs_dim, act_dim = raw.shape[1], envs[0].low.shape[0]
+    obs_dim, act_dim = raw.shape[1], envs.local.envs[0].low.shape[0]
     norm = Normalizer(obs_dim, n_envs, cfg)
 
     net = _build_actor_critic(obs_dim, act_dim, cfg, gen)
@@ -626,17 +631,9 @@ def train(cfg: PPOConfig, body: Body, task: str, size: int, seed: int, sim_clock
                     action = mean + std * torch.randn(mean.shape, generator=gen)
                     logp = (-((action - mean) ** 2) / two_var - log_std - _LOG_SQRT_2PI).sum(-1)
                 act_np = action.numpy().astype(np.float64)
-                rewards = np.zeros(n_envs)
-                dones = np.zeros(n_envs, dtype=bool)
                 wall0, cpu0 = time.perf_counter(), time.process_time()
-                for i, env in enumerate(envs):
-                    o, r, terminated, truncated = env.step(act_np[i])
-                    if terminated or truncated:  # time-outs are terminal, as in E1
-                        dones[i] = True
-                        finished_episodes += 1
-                        o = env.reset()
-                    raw[i] = o
-                    rewards[i] = r
+                raw, rewards, dones = envs.step(act_np)  # ended episodes auto-reset (time-outs terminal)
+                finished_episodes += int(dones.sum())
                 sim_clock.add(wall0, cpu0)
                 obs_np[t + 1] = norm.observations(raw, update=True)
                 rew_np[t] = norm.rewards(rewards, dones)
@@ -705,10 +702,10 @@ def train(cfg: PPOConfig, body: Body, task: str, size: int, seed: int, sim_clock
             if (j % cfg.eval_interval == 0 and finished_episodes > 1) or (j == cfg.last_update and not curve):
                 evaluate(j)
     finally:
-        for env in envs:
-            env.close()
+        envs.close()
+        sim_clock.cpu += envs.helper_cpu_s
     assert best is not None
-    return TrainResult(curve, cfg.n_updates * cfg.steps_per_update, eval_steps, best[1])
+    return TrainResult(curve, cfg.n_updates * cfg.steps_per_update, eval_steps, best[1], envs.helper_cpu_s)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -751,10 +748,11 @@ class ShortPPOProtocol(FitnessProtocol):
         torch.set_num_threads(1)
         t_start, cpu_start = time.perf_counter(), time.process_time()
         try:
-            result = train(cfg, body, task, size, seed, sim_clock, eval_clock)
+            result = train(cfg, body, task, size, seed, sim_clock, eval_clock, cores=self.cores)
         finally:
             wall, cpu = time.perf_counter() - t_start, time.process_time() - cpu_start
             torch.set_num_threads(previous_threads)
+        cpu += result.helper_cpu_s
 
         best_update, fitness = max(result.curve, key=lambda ur: ur[1])  # first of equal maxima
         details = self.record(seed)
@@ -772,6 +770,7 @@ class ShortPPOProtocol(FitnessProtocol):
                 "cpu_s": round(cpu, 3),
                 "sim_cpu_s": round(sim_clock.cpu, 3),
                 "eval_cpu_s": round(eval_clock.cpu, 3),
+                "cores": self.cores,
             }
         )
         return Outcome(float(fitness), result.env_steps, details, artifacts={"policy": result.policy})

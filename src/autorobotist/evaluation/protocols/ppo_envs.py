@@ -1,0 +1,201 @@
+"""PPO's training envs, stepped on one core or on several (EvoGym 1.0 stepped its 4 envs in 4 processes).
+
+:class:`TrainingEnvs` holds the ``n_envs`` envs of one training run and steps them all per call
+(each with auto-reset at its episode end, as the training loop needs).  With ``cores = 1`` every env
+is a :class:`~autorobotist.tasks.fused.FusedEnv` in this process.  With ``cores = c > 1`` the envs are
+split into ``c`` contiguous groups: the first is stepped here, each other one in a helper process
+(``python -m autorobotist.evaluation.protocols.ppo_envs``, a socket pair, pickled numpy arrays); a
+step sends every helper its actions, steps the local group, then collects the helpers' results in env
+order.  Each env is deterministic and independent of the others and the learner stays in this
+process, so the fitness is the 1-core fitness bit for bit (tested).
+
+Helpers are plain subprocesses (the evaluation pool's workers are daemonic and may not fork
+multiprocessing children); one exits when its socket closes, so a killed evaluation leaves none.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import socket
+import subprocess
+import sys
+import time
+from multiprocessing.connection import Connection
+from typing import Any
+
+import numpy as np
+
+from autorobotist.design.body import Body
+
+
+class EnvGroup:
+    """Envs ``seeds`` of one training run in this process; see :meth:`step`."""
+
+    def __init__(self, task: str, size: int, body: Body, offset: float, count: int) -> None:
+        from autorobotist.tasks.envs import make_env
+        from autorobotist.tasks.fused import FusedEnv
+
+        self.envs = [FusedEnv(make_env(task, size, body), task, offset) for _ in range(count)]
+
+    def reset(self, seeds: list[int]) -> np.ndarray:
+        """Reset env ``i`` with ``seeds[i]``: observations ``(k, obs_dim)``."""
+        return np.stack([env.reset(seed=s) for env, s in zip(self.envs, seeds, strict=True)])
+
+    def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Step env ``i`` with ``actions[i]`` (policy space, ``(k, act_dim)`` float64); an env whose
+        episode ended (terminated or truncated) is reset and returns its first observation.
+        Returns observations ``(k, obs_dim)``, rewards ``(k,)`` and ends ``(k,)`` bool."""
+        k = len(self.envs)
+        rewards = np.zeros(k)
+        dones = np.zeros(k, dtype=bool)
+        obs = []
+        for i, env in enumerate(self.envs):
+            o, r, terminated, truncated = env.step(actions[i])
+            if terminated or truncated:  # time-outs are terminal, as in E1
+                dones[i] = True
+                o = env.reset()
+            obs.append(o)
+            rewards[i] = r
+        return np.stack(obs), rewards, dones
+
+    def close(self) -> None:
+        for env in self.envs:
+            env.close()
+
+
+class _RemoteGroup:
+    """An :class:`EnvGroup` in a helper process."""
+
+    def __init__(self, task: str, size: int, body: Body, offset: float, count: int) -> None:
+        parent, child = socket.socketpair()
+        env = dict(os.environ)
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "autorobotist.evaluation.protocols.ppo_envs", str(child.fileno())],
+            pass_fds=(child.fileno(),), stdin=subprocess.DEVNULL, stdout=2, env=env,
+        )
+        child.close()
+        self.conn = Connection(parent.detach())
+        self.conn.send(("init", task, size, body.grid.tolist(), offset, count))
+        status = self.conn.recv()
+        if status[0] != "ok":
+            self.close()
+            raise RuntimeError(f"PPO env helper failed to start: {status[1]}")
+        self.cpu_s = 0.0
+
+    def close(self) -> None:
+        try:
+            self.conn.send(("close",))
+            reply = self.conn.recv()
+            if reply and reply[0] == "cpu":
+                self.cpu_s = float(reply[1])
+        except (OSError, EOFError):
+            pass
+        with contextlib.suppress(OSError):
+            self.conn.close()
+        try:
+            self.proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait()
+
+
+class TrainingEnvs:
+    """The ``n_envs`` training envs of one run, on ``cores`` cores (at most one group per env)."""
+
+    def __init__(self, task: str, size: int, body: Body, offset: float, n_envs: int, cores: int = 1) -> None:
+        if isinstance(cores, bool) or not isinstance(cores, int) or cores < 1:
+            raise ValueError(f"cores per evaluation must be an integer >= 1, got {cores!r}")
+        groups = min(cores, n_envs)
+        counts = [n_envs // groups + (1 if g < n_envs % groups else 0) for g in range(groups)]
+        self.counts = counts
+        self.local = EnvGroup(task, size, body, offset, counts[0])
+        self.remotes: list[_RemoteGroup] = []
+        try:
+            for count in counts[1:]:
+                self.remotes.append(_RemoteGroup(task, size, body, offset, count))
+        except BaseException:
+            self.close()
+            raise
+        self.helper_cpu_s = 0.0
+
+    @property
+    def cores(self) -> int:
+        return 1 + len(self.remotes)
+
+    def _split(self, values: list[Any] | np.ndarray) -> list[Any]:
+        out, start = [], 0
+        for count in self.counts:
+            out.append(values[start:start + count])
+            start += count
+        return out
+
+    def reset(self, seeds: list[int]) -> np.ndarray:
+        """Reset every env (env ``i`` with ``seeds[i]``): ``(n_envs, obs_dim)``."""
+        parts = self._split(list(seeds))
+        for remote, part in zip(self.remotes, parts[1:], strict=True):
+            remote.conn.send(("reset", part))
+        local = self.local.reset(parts[0])
+        return np.concatenate([local] + [self._recv(r) for r in self.remotes])
+
+    def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Step every env with its row of ``actions`` ``(n_envs, act_dim)``; see :meth:`EnvGroup.step`."""
+        parts = self._split(actions)
+        for remote, part in zip(self.remotes, parts[1:], strict=True):
+            remote.conn.send(("step", part))
+        results = [self.local.step(parts[0])] + [self._recv(r) for r in self.remotes]
+        return (np.concatenate([r[0] for r in results]), np.concatenate([r[1] for r in results]),
+                np.concatenate([r[2] for r in results]))
+
+    @staticmethod
+    def _recv(remote: _RemoteGroup) -> Any:
+        try:
+            reply = remote.conn.recv()
+        except (EOFError, OSError) as exc:
+            code = remote.proc.poll()
+            raise RuntimeError(f"PPO env helper process died (exit code {code})") from exc
+        if reply[0] == "error":
+            raise RuntimeError(f"PPO env helper failed: {reply[1]}")
+        return reply[1]
+
+    def close(self) -> None:
+        self.local.close()
+        for remote in self.remotes:
+            remote.close()
+            self.helper_cpu_s += remote.cpu_s
+        self.remotes = []
+
+
+def _serve(conn: Connection) -> None:  # pragma: no cover - runs in a helper process
+    """A helper's loop: build the group on ``init``, answer ``reset`` / ``step``, stop on ``close``/EOF."""
+    group: EnvGroup | None = None
+    t0 = time.process_time()
+    while True:
+        try:
+            msg = conn.recv()
+        except (EOFError, OSError):
+            return
+        try:
+            if msg[0] == "init":
+                _, task, size, grid, offset, count = msg
+                group = EnvGroup(task, size, Body(np.asarray(grid, dtype=np.int8)), offset, count)
+                conn.send(("ok", None))
+            elif msg[0] == "reset":
+                conn.send(("obs", group.reset(msg[1])))
+            elif msg[0] == "step":
+                conn.send(("step", group.step(msg[1])))
+            elif msg[0] == "close":
+                if group is not None:
+                    group.close()
+                conn.send(("cpu", time.process_time() - t0))
+                return
+        except Exception as exc:  # reported to the parent, which raises it
+            conn.send(("error", f"{type(exc).__name__}: {exc}"))
+            return
+
+
+if __name__ == "__main__":  # pragma: no cover - the helper process
+    import warnings
+
+    warnings.filterwarnings("ignore")
+    _serve(Connection(int(sys.argv[1])))
