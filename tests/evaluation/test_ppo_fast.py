@@ -68,3 +68,56 @@ def test_flat_adam_self_check_can_fail():
     opt_flat.step()
     assert not all(torch.equal(a, b) for a, b in zip(ref, mine, strict=True))
     assert ppo.FlatAdam is FlatAdam
+
+
+def test_two_cores_give_the_one_core_result_bit_for_bit():
+    body = sample_body(5, np.random.default_rng(21))
+    one = train(CFG, body, "Pusher-v0", 5, 2, _Clock(), _Clock(), cores=1)
+    sim = _Clock()
+    two = train(CFG, body, "Pusher-v0", 5, 2, sim, _Clock(), cores=2)
+    assert two.curve == one.curve and two.policy == one.policy
+    assert two.helper_cpu_s > 0 and one.helper_cpu_s == 0
+    three = train(CFG, body, "Pusher-v0", 5, 2, _Clock(), _Clock(), cores=3)  # groups of 2, 1, 1 envs
+    assert three.curve == one.curve and three.policy == one.policy
+
+
+def test_cores_per_evaluation_reaches_the_protocol_through_the_pool():
+    from autorobotist.evaluation import EvalJob, PoolExecutor
+    from autorobotist.evaluation.protocols import make_protocol
+
+    proto = make_protocol("ppo-short", {"total_timesteps": 1024, "eval_interval": 1})
+    job = EvalJob(sample("biped"), "Walker-v0", 5, proto.name, proto.params(), 0)
+    results = {}
+    for cores in (1, 2):
+        with PoolExecutor(workers=1, cores_per_eval=cores) as ex:
+            [(_, res)] = list(ex.run([job]))
+        assert res.error is None, res.error
+        results[cores] = res
+        assert res.details["cores"] == cores
+    assert results[1].fitness == results[2].fitness
+    assert results[1].details["eval_curve"] == results[2].details["eval_curve"]
+    assert job.key == EvalJob(job.body, job.task, job.size, job.protocol, job.protocol_params, 0, cores=2).key
+
+
+@pytest.mark.parametrize("bad", [0, -1, 257, True, 1.5])
+def test_bad_cores_per_evaluation_is_refused(bad):
+    from autorobotist.evaluation import PoolExecutor
+    from autorobotist.evaluation.protocols.ppo_envs import TrainingEnvs
+
+    with pytest.raises(ValueError, match="cores per evaluation"):
+        PoolExecutor(workers=1, cores_per_eval=bad)
+    if bad not in (257,):
+        with pytest.raises(ValueError, match="cores per evaluation"):
+            TrainingEnvs("Walker-v0", 5, sample("biped"), 1.0, 4, cores=bad)
+
+
+def test_the_pool_packs_workers_by_cores_per_evaluation(monkeypatch):
+    import os
+
+    from autorobotist.evaluation import PoolExecutor
+
+    monkeypatch.setattr(os, "cpu_count", lambda: 16)
+    assert PoolExecutor(cores_per_eval=4).workers == 4
+    assert PoolExecutor(cores_per_eval=3).workers == 5
+    assert PoolExecutor().workers == 16
+    assert PoolExecutor(cores_per_eval=32).workers == 1
