@@ -150,6 +150,7 @@ class FusedEnv:
         self.wrapped = env
         self.env = env.unwrapped
         self.sim = self.env._sim
+        self._bind_simulator()
         self.offset = float(offset)
         box = self.env.action_space
         self.low = np.asarray(box.low, np.float64).copy()
@@ -185,15 +186,43 @@ class FusedEnv:
         """Whether this env steps through its task's pieces (else through the env's own ``step``)."""
         return self.spec is not None
 
+    def _bind_simulator(self) -> None:
+        """Reads and ``set_action`` straight on the C++ ``Sim`` base of EvoGym's ``EvoSim`` where the sim
+        is exactly an ``EvoSim``: the same calls its Python methods make after their argument checks
+        (raw reads are the C++ arrays divided by ``EvoSim.VOXEL_SIZE``; the action goes as the
+        ``(n, 2)`` float64 array of actuator index and target that ``EvoSim.set_action`` stacks)."""
+        import evogym.sim as evosim
+
+        sim = self.sim
+        self._direct = type(sim) is evosim.EvoSim
+        if not self._direct:
+            self._pos, self._vel = sim.object_pos_at_time, sim.object_vel_at_time
+            self._ort, self._set_action = sim.object_orientation_at_time, sim.set_action
+            return
+        base, scale = evosim.Sim, evosim.EvoSim.VOXEL_SIZE
+        self._pos = lambda t, name: base.object_pos_at_time(sim, t, name) / scale
+        self._vel = lambda t, name: base.object_vel_at_time(sim, t, name) / scale
+        self._ort = lambda t, name: base.object_orientation_at_time(sim, t, name)
+        indices = sim.get_actuator_indices("robot")
+        action_buf = np.stack((indices, np.zeros(indices.shape[0])), axis=1)
+
+        def set_action(name: str, action: np.ndarray) -> None:
+            flat = action.flatten()
+            if flat.shape != indices.shape:
+                raise ValueError(f"expected action with {len(indices)} values but got {len(flat)} for {name}")
+            action_buf[:, 1] = flat
+            base.set_action(sim, name, action_buf)
+
+        self._set_action = set_action
+
     def _read(self) -> tuple[np.ndarray, np.ndarray | None, np.ndarray, np.ndarray | None]:
         """Raw robot positions and velocities, raw package positions and velocities (``(2, k)``)."""
         t = self.sim.get_time()
-        raw_pos = self.sim.object_pos_at_time(t, "robot")
+        raw_pos = self._pos(t, "robot")
         needs_vel = "vel_com" in self.spec.obs or self.spec.package
-        raw_vel = self.sim.object_vel_at_time(t, "robot") if needs_vel else None
+        raw_vel = self._vel(t, "robot") if needs_vel else None
         if self.spec.package:
-            pkg_pos, pkg_vel = self.sim.object_pos_at_time(t, "package"), self.sim.object_vel_at_time(t, "package")
-            return raw_pos, raw_vel, pkg_pos, pkg_vel
+            return raw_pos, raw_vel, self._pos(t, "package"), self._vel(t, "package")
         return raw_pos, raw_vel, None, None  # type: ignore[return-value]
 
     def reset(self, seed: int | None = None) -> np.ndarray:
@@ -224,7 +253,7 @@ class FusedEnv:
         spec, sim = self.spec, self.sim
         before = self._state
         assert spec is not None and before is not None, "reset() before step()"
-        sim.set_action("robot", a)
+        self._set_action("robot", a)
         done = sim.step()
         raw_pos, raw_vel, raw_pkg_pos, raw_pkg_vel = self._read()
         now = _State(raw_pos * VOXEL_SIZE, raw_pkg_pos * VOXEL_SIZE if raw_pkg_pos is not None else None)
@@ -236,7 +265,7 @@ class FusedEnv:
             elif piece == "rel_pos":
                 parts.append(rel_pos_obs(raw_pos))
             elif piece == "ort":
-                parts.append(np.array([sim.object_orientation_at_time(sim.get_time(), "robot")]))
+                parts.append(np.array([self._ort(sim.get_time(), "robot")]))
             elif piece == "package":
                 robot_vel, package_vel = raw_vel * VOXEL_SIZE, raw_pkg_vel * VOXEL_SIZE
                 if self._package_obs_method is not None:
@@ -244,7 +273,7 @@ class FusedEnv:
                 else:
                     parts.append(package_obs(now.robot_com, robot_vel, now.package_com, package_vel))
             elif piece == "floor":
-                ground = sim.object_pos_at_time(sim.get_time(), "ground")
+                ground = self._pos(sim.get_time(), "ground")
                 parts.append(floor_obs(raw_pos, ground, spec.sight))
             else:
                 raise ValueError(f"unknown observation piece {piece!r}")
