@@ -78,6 +78,10 @@ def _configure_run(p: argparse.ArgumentParser) -> None:
     _add_llm_args(p)
     # agent options (ignored by the GA); the agent module documents them
     p.add_argument("--llm", default=None, help="LLM backend: offline, openai:MODEL, replay:runs/NAME")
+    p.add_argument("--llm-concurrency", type=int, default=None, metavar="N",
+                   help="LLM calls of one generation that may be in flight at once (the Propose calls of the "
+                        "elite parents; 1..64; default 4 for a language model, 1 for the offline heuristic); "
+                        "1 sends them one after the other as before; part of the run's configuration")
     p.add_argument("--no-diagnose", action="store_true")
     p.add_argument("--no-merge", action="store_true")
     p.add_argument("--pure-llm", action="store_true")
@@ -104,6 +108,13 @@ def _agent_options(args: argparse.Namespace) -> dict:
             opts[flag] = True
     if args.llm:
         opts["llm"] = args.llm
+    if args.llm_concurrency is not None:
+        from autorobotist.llm.base import check_concurrency
+
+        try:
+            opts["llm_concurrency"] = check_concurrency(args.llm_concurrency, "--llm-concurrency")
+        except ValueError as exc:
+            raise CLIError(str(exc)) from exc
     if args.import_library:
         opts["import_library"] = args.import_library
     if args.reference is not None:

@@ -19,6 +19,11 @@ from typing import Any
 #: The operations of the agent ↔ backend contract (docs/llm-operations.md).
 OPERATIONS: tuple[str, ...] = ("propose_init", "propose", "attribute", "add", "diagnose", "merge")
 
+#: Requests of one batch in flight at once when a run's ``llm_concurrency`` is not set and its backend is a
+#: language model (:func:`default_concurrency`); the most a run may ask for is :data:`MAX_CONCURRENCY`.
+DEFAULT_CONCURRENCY = 4
+MAX_CONCURRENCY = 64
+
 #: Default model of the paper (Appendix B, "LLM backbone") and its sampling temperature.
 DEFAULT_MODEL = "gpt-5.5"
 DEFAULT_TEMPERATURE = 1.0
@@ -54,6 +59,23 @@ class LLMReplayMiss(LLMError):
 
 class LLMConfigError(ValueError):
     """A backend cannot be configured as asked (unknown spec, missing key, unreadable records)."""
+
+
+def check_concurrency(value: object, what: str = "llm_concurrency") -> int:
+    """``value`` as a concurrency (an integer 1..:data:`MAX_CONCURRENCY`); :class:`LLMConfigError` naming
+    ``what`` otherwise (booleans and floats such as 2.5 are refused, 4.0 is 4)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or value != int(value):
+        raise LLMConfigError(f"{what} must be an integer 1..{MAX_CONCURRENCY}, got {value!r}")
+    n = int(value)
+    if not 1 <= n <= MAX_CONCURRENCY:
+        raise LLMConfigError(f"{what} must be an integer 1..{MAX_CONCURRENCY}, got {n}")
+    return n
+
+
+def default_concurrency(is_language_model: bool) -> int:
+    """A run's concurrency when it sets none: :data:`DEFAULT_CONCURRENCY` for a language model, 1 for a
+    heuristic backend (it answers in microseconds, and 1 keeps its runs identical to earlier versions)."""
+    return DEFAULT_CONCURRENCY if is_language_model else 1
 
 
 def sha256_text(text: str) -> str:
@@ -156,6 +178,9 @@ class LLMBackend(ABC):
     """Registry name (the part of the spec before ':')."""
     is_language_model: bool = True
     """False for heuristic backends, so reports never present their output as an LLM's."""
+    concurrent_calls: bool = False
+    """True when :meth:`complete` may run in several threads at once and gains from it (a network
+    backend, thread-safe); heuristic and replay backends answer a batch one request after the other."""
 
     def __init__(self) -> None:
         self._usage = LLMUsage()
@@ -196,6 +221,18 @@ class LLMBackend(ABC):
             resp.backend = self.label
         self._account(resp)
         return resp
+
+    @property
+    def concurrency(self) -> int:
+        """How many requests of one :meth:`complete_many` batch may be in flight at once (1 here; the
+        recording layer of a run sets the run's ``llm_concurrency``)."""
+        return 1
+
+    def complete_many(self, reqs: list[LLMRequest]) -> list[LLMResponse]:
+        """Answer independent requests (none needs another's answer); the responses come in request
+        order.  Here one after the other; :class:`~autorobotist.llm.recording.RecordingBackend` may answer
+        them concurrently."""
+        return [self.complete(r) for r in reqs]
 
     @abstractmethod
     def _complete(self, req: LLMRequest) -> LLMResponse:

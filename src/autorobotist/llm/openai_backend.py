@@ -242,6 +242,7 @@ class OpenAIBackend(LLMBackend):
 
     name = "openai"
     is_language_model = True
+    concurrent_calls = True  # state under self._lock; the openai client is thread-safe
 
     def __init__(
         self,

@@ -21,12 +21,14 @@ from typing import Any
 
 from autorobotist.llm.base import (
     ERR_REPLAY_MISS,
+    ERR_UNAVAILABLE,
     LLMBackend,
     LLMConfigError,
     LLMReplayMiss,
     LLMRequest,
     LLMResponse,
     LLMUsage,
+    check_concurrency,
     sha256_text,
 )
 from autorobotist.llm.sanitize import scrub, scrub_text, strip_control
@@ -59,6 +61,12 @@ class RecordingBackend(LLMBackend):
     Records hold the keys of :data:`RECORD_KEYS`; ``params`` keeps only sampling parameters, and any
     occurrence of OPENAI_API_KEY (read from ``env``) in text fields is replaced by ``[REDACTED]``.
     ``start_seq`` continues numbering in a resumed run.  Exceptions raised by ``sink`` propagate.
+
+    ``concurrency`` (1..64): :meth:`complete_many` keeps up to that many requests of a batch in flight
+    when the inner backend allows it (``concurrent_calls``).  Records are written by the calling thread
+    in request order, numbered in that order, whatever order the answers arrive in; a request the inner
+    backend refused because its circuit opened during the batch (``unavailable``, no attempt made) is
+    not recorded, as a sequential run never sends it.
     """
 
     name = "recording"
@@ -70,8 +78,10 @@ class RecordingBackend(LLMBackend):
         *,
         start_seq: int = 0,
         env: Mapping[str, str] | None = None,
+        concurrency: int = 1,
     ) -> None:
         super().__init__()
+        self._concurrency = check_concurrency(concurrency)
         self.inner = inner
         self.sink = sink
         self._seq = start_seq
@@ -96,8 +106,37 @@ class RecordingBackend(LLMBackend):
     def next_seq(self) -> int:
         return self._seq
 
+    @property
+    def concurrency(self) -> int:
+        return self._concurrency
+
     def complete(self, req: LLMRequest) -> LLMResponse:
         resp = self.inner.complete(req)
+        self._record(req, resp)
+        return resp
+
+    def complete_many(self, reqs: list[LLMRequest]) -> list[LLMResponse]:
+        n = min(self._concurrency, len(reqs))
+        if n <= 1 or not self.inner.concurrent_calls:
+            return [self.complete(r) for r in reqs]
+        from concurrent.futures import ThreadPoolExecutor
+
+        out: list[LLMResponse] = []
+        pool = ThreadPoolExecutor(max_workers=n, thread_name_prefix="llm")
+        try:
+            futures = [pool.submit(self.inner.complete, r) for r in reqs]
+            for req, fut in zip(reqs, futures, strict=True):
+                resp = fut.result()  # in request order: record i is written once answers 0..i are in
+                if not (resp.error_kind == ERR_UNAVAILABLE and resp.attempts == 0):
+                    self._record(req, resp)
+                out.append(resp)
+        except BaseException:
+            pool.shutdown(wait=False, cancel_futures=True)  # requests not yet started are never sent
+            raise
+        pool.shutdown(wait=True)
+        return out
+
+    def _record(self, req: LLMRequest, resp: LLMResponse) -> None:
         with self._seq_lock:
             seq = self._seq
             self._seq += 1
@@ -123,7 +162,6 @@ class RecordingBackend(LLMBackend):
             "time": time.time(),
         }
         self.sink(record)
-        return resp
 
     def _complete(self, req: LLMRequest) -> LLMResponse:  # pragma: no cover - complete() is overridden
         return self.inner.complete(req)

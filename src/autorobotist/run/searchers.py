@@ -14,7 +14,7 @@ import numpy as np
 
 from autorobotist.run.config import RunConfig, RunContext
 from autorobotist.run.observers import LibraryObserver, committed_library
-from autorobotist.run.services import build_llm, record_llm
+from autorobotist.run.services import build_llm, llm_concurrency, record_llm
 from autorobotist.run.transfer import load_source
 from autorobotist.search.auto import AgentConfig, AutoRobotist
 from autorobotist.search.base import Searcher, TransferError
@@ -49,6 +49,7 @@ def _build_auto(cfg: RunConfig, rng: np.random.Generator, ctx: RunContext) -> Se
         library = SkillLibrary(delta_max=acfg.delta_max)
     templates = TemplateSet.from_dir(acfg.prompts) if acfg.prompts else TemplateSet.package()
     llm = ctx.llm if ctx.llm is not None else build_llm(opts["llm"], llm_options=opts.get("llm_options"))
+    llm_concurrency(opts, llm)  # checked before the run folder exists
     agent = AutoRobotist(acfg, cfg.budget, rng, llm, task.name, task.description, library=library,
                          transfer=transfer)
     agent.templates = templates
@@ -72,7 +73,7 @@ SEARCHERS: dict[str, SearcherBuilder] = {
 OPTIONS: dict[str, frozenset[str]] = {
     "ga": frozenset(GAConfig.__dataclass_fields__) - {"size", "pop_size"},
     "auto": (frozenset(AgentConfig.__dataclass_fields__) - {"size", "pop_size"})
-    | {"llm", "llm_options", "import_library"},
+    | {"llm", "llm_options", "llm_concurrency", "import_library"},
     "upsample": frozenset({"source", "source_method", "source_elites"}),
 }
 """Method name -> the option names its builder reads (``size`` and ``pop_size`` are run fields)."""
@@ -98,7 +99,7 @@ def attach_store(searcher: Searcher, cfg: RunConfig, store: RunStore) -> None:
     is written after every generation (other searchers need nothing)."""
     if isinstance(searcher, AutoRobotist):
         searcher.llm = record_llm(searcher.llm, store, cfg.options.get("llm", ""), searcher.templates,
-                                  lambda: searcher.generation)
+                                  lambda: searcher.generation, llm_concurrency(cfg.options, searcher.llm))
         observer = LibraryObserver(store.path)
         searcher.observers.append(observer)
         committed = committed_library(store)

@@ -3,8 +3,9 @@
 ``resolve_config`` fills what a configuration leaves to the environment (the canonical task name,
 the default LLM backend spec of an ``auto`` run) before it is stored; ``build_llm`` builds the
 backend from its spec (``replay:runs/NAME`` reads that run's store); ``record_llm`` wraps a backend
-so every call is written to the run store, and notes the backend and the prompt templates in the
-store's meta.
+so every call is written to the run store (independent requests of one batch answered up to the run's
+``llm_concurrency`` at once, :func:`llm_concurrency`), and notes the backend and the prompt templates
+in the store's meta.
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ import sys
 from typing import Any
 
 from autorobotist.llm import OFFLINE_LABEL, default_backend_spec, make_backend
-from autorobotist.llm.base import LLMBackend
+from autorobotist.llm.base import LLMBackend, check_concurrency, default_concurrency
 from autorobotist.llm.recording import RecordingBackend, load_replay_source
 from autorobotist.run.config import RunConfig
 from autorobotist.skills.prompts import TemplateError, TemplateSet
@@ -55,9 +56,21 @@ def build_llm(spec: str, announce: bool = False, llm_options: dict[str, Any] | N
     return backend
 
 
+def llm_concurrency(options: dict[str, Any], llm: LLMBackend) -> int:
+    """The run's ``llm_concurrency`` option, checked (an integer 1..64); unset: 4 for a language-model
+    backend, 1 for a heuristic one (:func:`autorobotist.llm.base.default_concurrency`).
+
+    It decides how the agent sends a generation's Propose calls (1: one parent after the other, as
+    before it existed; 2 or more: one batch, see ``docs/agent.md``), so it is part of the run's
+    configuration and a resume keeps it."""
+    value = options.get("llm_concurrency")
+    return default_concurrency(llm.is_language_model) if value is None else check_concurrency(value)
+
+
 def record_llm(llm: LLMBackend, store: RunStore, spec: str, templates: TemplateSet,
-               generation: Any) -> RecordingBackend:
-    """``llm`` wrapped so every call goes to ``store`` (numbered on from the records already there).
+               generation: Any, concurrency: int = 1) -> RecordingBackend:
+    """``llm`` wrapped so every call goes to ``store`` (numbered on from the records already there);
+    ``concurrency``: requests of one batch in flight at once (records still in request order).
 
     ``generation()`` gives the generation a record belongs to (None before the searcher exists).
     A resumed run must keep the prompt templates it started with (sha256 in meta ``prompt_templates``).
@@ -72,7 +85,7 @@ def record_llm(llm: LLMBackend, store: RunStore, spec: str, templates: TemplateS
     def sink(record: dict[str, Any]) -> None:
         store.write_llm_record(record, generation())
 
-    wrapped = RecordingBackend(llm, sink, start_seq=start)
+    wrapped = RecordingBackend(llm, sink, start_seq=start, concurrency=concurrency)
     store.set_meta("llm_backend", spec)
     store.set_meta("llm_label", wrapped.label)
     store.set_meta("llm_is_language_model", "1" if wrapped.is_language_model else "0")

@@ -218,6 +218,36 @@ class AutoRobotist(Searcher):
             return None
         return resp.text
 
+    def _call_batch(self, operation: str, contexts: list[dict[str, Any]]) -> list[str | None]:
+        """:meth:`_call` for independent contexts, sent as one batch (``LLMBackend.complete_many``): the
+        answers in context order.  A request the backend refused because its circuit opened during the
+        batch degrades exactly as :meth:`_call` does once the backend is unavailable."""
+        from autorobotist.llm.base import ERR_UNAVAILABLE, LLMRequest
+
+        if not self.llm.available:
+            return [self._call(operation, ctx) for ctx in contexts]
+        params: dict[str, Any] = {"temperature": self.config.temperature}
+        if self.config.model:
+            params["model"] = self.config.model
+        reqs = []
+        for ctx in contexts:
+            ctx = visible_context(operation, ctx, self.config)
+            prompt = render_operation(operation, ctx, no_l2l3=self.config.no_l2l3 and operation == "propose",
+                                      templates=self.templates)
+            reqs.append(LLMRequest(operation, prompt, ctx, dict(params)))
+        texts: list[str | None] = []
+        for ctx, resp in zip(contexts, self.llm.complete_many(reqs), strict=True):
+            if resp.error_kind == ERR_UNAVAILABLE and resp.attempts == 0 and not self.llm.available:
+                texts.append(self._call(operation, ctx))  # never sent: the sequential path's degradation
+                continue
+            self.llm_calls[operation] = self.llm_calls.get(operation, 0) + 1
+            if resp.error:
+                self.library.note_rejections(operation, [f"LLM error: {resp.error}"], self.generation)
+                texts.append(None)
+            else:
+                texts.append(resp.text)
+        return texts
+
     # ----- helpers ------------------------------------------------------------------------
     def _remaining(self) -> int:
         return self.budget - self.evaluations
@@ -263,8 +293,16 @@ class AutoRobotist(Searcher):
         for slot in range(n_a):
             per_parent.setdefault(slot % len(elites), []).append(slot)
         skills = self._skills()
-        for pi, slots in per_parent.items():
-            out += self._propose_for(elites[pi], len(slots), skills)
+        if self.llm.concurrency > 1 and len(per_parent) > 1:
+            # the parents' calls are independent: draw every parent's skills, send the calls as one batch
+            # (the backend may answer them concurrently), then use the answers in parent order
+            prepared = [self._propose_context(elites[pi], len(slots), skills) for pi, slots in per_parent.items()]
+            texts = self._call_batch("propose", [ctx for ctx, _ in prepared])
+            for (pi, slots), (_, assigned), text in zip(per_parent.items(), prepared, texts, strict=True):
+                out += self._propose_children(elites[pi], len(slots), assigned, text)
+        else:
+            for pi, slots in per_parent.items():
+                out += self._propose_for(elites[pi], len(slots), skills)
         # Path B: GA mutations of uniformly drawn elites
         for _ in range(n - n_a):
             parent = elites[int(self.rng.integers(len(elites)))]
@@ -321,7 +359,12 @@ class AutoRobotist(Searcher):
                 "reference_bodies": refs}
 
     def _propose_for(self, parent: dict[str, Any], n_slots: int, skills: list[Any]) -> list[Candidate]:
-        pbody = Body.from_list(parent["body"])
+        ctx, assigned = self._propose_context(parent, n_slots, skills)
+        return self._propose_children(parent, n_slots, assigned, self._call("propose", ctx))
+
+    def _propose_context(self, parent: dict[str, Any], n_slots: int,
+                         skills: list[Any]) -> tuple[dict[str, Any], list[Any]]:
+        """The propose context of ``parent`` and its slots' sampled skills (None: no skill)."""
         assigned = self.library.sample(skills, self.rng, n_slots) if skills else [None] * n_slots
         slot_views = []
         for i, s in enumerate(assigned):
@@ -336,7 +379,12 @@ class AutoRobotist(Searcher):
         }
         if self.transfer is not None:
             ctx.update(self._transfer_context())
-        text = self._call("propose", ctx)
+        return ctx, assigned
+
+    def _propose_children(self, parent: dict[str, Any], n_slots: int, assigned: list[Any],
+                          text: str | None) -> list[Candidate]:
+        """``parent``'s Path A children from the answer ``text`` (None: no answer); GA fills the rest."""
+        pbody = Body.from_list(parent["body"])
         slot_skills = {i: (s.skill_id if s is not None else None) for i, s in enumerate(assigned)}
         results: dict[int, P.SlotResult] = {}
         failure = UNAVAILABLE_FALLBACK if self.degraded else "no LLM answer"
