@@ -27,7 +27,7 @@ import numpy as np
 from autorobotist.design.ops import sample_body
 
 _N = re.compile(r"exactly (\d+)")
-_GRID = re.compile(r"(\d+)\s*[x×]\s*\d+ grid")
+_GRID = re.compile(r"<(\d+)x\1 matrix")
 
 
 def designs_for(prompt: str, size: int = 5) -> str:

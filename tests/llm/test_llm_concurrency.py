@@ -145,7 +145,7 @@ def test_a_failing_request_leaves_the_records_before_it_and_raises():
 
 @pytest.mark.parametrize("bad", [0, -1, 65, 2.5, True, "4", None])
 def test_bad_concurrency_is_refused_naming_the_setting(bad):
-    with pytest.raises(LLMConfigError, match="llm_concurrency must be an integer 1..64"):
+    with pytest.raises(LLMConfigError, match=r"llm_concurrency must be an integer 1\.\.64"):
         check_concurrency(bad)
     with pytest.raises(LLMConfigError):
         RecordingBackend(OfflineBackend(), lambda r: None, concurrency=bad)

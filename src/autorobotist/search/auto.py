@@ -218,14 +218,16 @@ class AutoRobotist(Searcher):
             return None
         return resp.text
 
-    def _call_batch(self, operation: str, contexts: list[dict[str, Any]]) -> list[str | None]:
-        """:meth:`_call` for independent contexts, sent as one batch (``LLMBackend.complete_many``): the
-        answers in context order.  A request the backend refused because its circuit opened during the
-        batch degrades exactly as :meth:`_call` does once the backend is unavailable."""
+    def _call_batch(self, operation: str, contexts: list[dict[str, Any]]) -> list[Any]:
+        """Render the independent ``contexts`` and send them as one batch (``LLMBackend.complete_many``,
+        which may answer them concurrently): one response per context, in context order, or None for a
+        request never sent because the backend is (or became, during the batch) unavailable.  The caller
+        hands each response to :meth:`_answer` (None: to :meth:`_call`, which degrades) in that order,
+        so the bookkeeping is that of one call after the other."""
         from autorobotist.llm.base import ERR_UNAVAILABLE, LLMRequest
 
         if not self.llm.available:
-            return [self._call(operation, ctx) for ctx in contexts]
+            return [None] * len(contexts)
         params: dict[str, Any] = {"temperature": self.config.temperature}
         if self.config.model:
             params["model"] = self.config.model
@@ -235,18 +237,16 @@ class AutoRobotist(Searcher):
             prompt = render_operation(operation, ctx, no_l2l3=self.config.no_l2l3 and operation == "propose",
                                       templates=self.templates)
             reqs.append(LLMRequest(operation, prompt, ctx, dict(params)))
-        texts: list[str | None] = []
-        for ctx, resp in zip(contexts, self.llm.complete_many(reqs), strict=True):
-            if resp.error_kind == ERR_UNAVAILABLE and resp.attempts == 0 and not self.llm.available:
-                texts.append(self._call(operation, ctx))  # never sent: the sequential path's degradation
-                continue
-            self.llm_calls[operation] = self.llm_calls.get(operation, 0) + 1
-            if resp.error:
-                self.library.note_rejections(operation, [f"LLM error: {resp.error}"], self.generation)
-                texts.append(None)
-            else:
-                texts.append(resp.text)
-        return texts
+        return [None if resp.error_kind == ERR_UNAVAILABLE and resp.attempts == 0 and not self.llm.available
+                else resp for resp in self.llm.complete_many(reqs)]
+
+    def _answer(self, operation: str, resp: Any) -> str | None:
+        """The text of a batch's response (None when it failed), counted and noted as :meth:`_call` does."""
+        self.llm_calls[operation] = self.llm_calls.get(operation, 0) + 1
+        if resp.error:
+            self.library.note_rejections(operation, [f"LLM error: {resp.error}"], self.generation)
+            return None
+        return resp.text
 
     # ----- helpers ------------------------------------------------------------------------
     def _remaining(self) -> int:
@@ -297,8 +297,9 @@ class AutoRobotist(Searcher):
             # the parents' calls are independent: draw every parent's skills, send the calls as one batch
             # (the backend may answer them concurrently), then use the answers in parent order
             prepared = [self._propose_context(elites[pi], len(slots), skills) for pi, slots in per_parent.items()]
-            texts = self._call_batch("propose", [ctx for ctx, _ in prepared])
-            for (pi, slots), (_, assigned), text in zip(per_parent.items(), prepared, texts, strict=True):
+            resps = self._call_batch("propose", [ctx for ctx, _ in prepared])
+            for (pi, slots), (ctx, assigned), resp in zip(per_parent.items(), prepared, resps, strict=True):
+                text = self._call("propose", ctx) if resp is None else self._answer("propose", resp)
                 out += self._propose_children(elites[pi], len(slots), assigned, text)
         else:
             for pi, slots in per_parent.items():
