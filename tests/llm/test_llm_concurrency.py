@@ -153,5 +153,5 @@ def test_bad_concurrency_is_refused_naming_the_setting(bad):
 
 def test_the_default_is_concurrent_for_language_models_only():
     assert check_concurrency(4.0) == 4
-    assert default_concurrency(True) == DEFAULT_CONCURRENCY == 4
+    assert default_concurrency(True) == DEFAULT_CONCURRENCY == 5
     assert default_concurrency(False) == 1

@@ -80,7 +80,7 @@ def _configure_run(p: argparse.ArgumentParser) -> None:
     p.add_argument("--llm", default=None, help="LLM backend: offline, openai:MODEL, replay:runs/NAME")
     p.add_argument("--llm-concurrency", type=int, default=None, metavar="N",
                    help="LLM calls of one generation that may be in flight at once (the Propose calls of the "
-                        "elite parents; 1..64; default 4 for a language model, 1 for the offline heuristic); "
+                        "elite parents; 1..64; default 5 for a language model, 1 for the offline heuristic); "
                         "1 sends them one after the other as before; part of the run's configuration")
     p.add_argument("--no-diagnose", action="store_true")
     p.add_argument("--no-merge", action="store_true")

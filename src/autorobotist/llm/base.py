@@ -20,8 +20,9 @@ from typing import Any
 OPERATIONS: tuple[str, ...] = ("propose_init", "propose", "attribute", "add", "diagnose", "merge")
 
 #: Requests of one batch in flight at once when a run's ``llm_concurrency`` is not set and its backend is a
-#: language model (:func:`default_concurrency`); the most a run may ask for is :data:`MAX_CONCURRENCY`.
-DEFAULT_CONCURRENCY = 4
+#: language model (:func:`default_concurrency`): the paper's ``elite_k`` = 5, so a generation's Propose calls
+#: all go at once; the most a run may ask for is :data:`MAX_CONCURRENCY`.
+DEFAULT_CONCURRENCY = 5
 MAX_CONCURRENCY = 64
 
 #: Default model of the paper (Appendix B, "LLM backbone") and its sampling temperature.

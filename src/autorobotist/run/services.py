@@ -57,7 +57,7 @@ def build_llm(spec: str, announce: bool = False, llm_options: dict[str, Any] | N
 
 
 def llm_concurrency(options: dict[str, Any], llm: LLMBackend) -> int:
-    """The run's ``llm_concurrency`` option, checked (an integer 1..64); unset: 4 for a language-model
+    """The run's ``llm_concurrency`` option, checked (an integer 1..64); unset: 5 for a language-model
     backend, 1 for a heuristic one (:func:`autorobotist.llm.base.default_concurrency`).
 
     It decides how the agent sends a generation's Propose calls (1: one parent after the other, as
