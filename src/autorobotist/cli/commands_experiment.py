@@ -41,7 +41,23 @@ def _configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--keep-policies", default=None, metavar="none|all|top-K",
                    help="keep each run's trained PPO controllers (runs' policies/ folders), as run --keep-policies; "
                         "default: the config's keep_policies")
+    p.add_argument("--llm-latency", type=_latency, default=None, metavar="S",
+                   help="with --dry-run: seconds one call to a language model takes, for the critical path "
+                        "(default 30; 0 leaves LLM time out)")
     add_cache_args(p)
+
+
+def _latency(text: str) -> float:
+    """argparse type of ``--llm-latency``: a finite number of seconds >= 0."""
+    import math
+
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number of seconds, got {text!r}") from None
+    if not math.isfinite(value) or value < 0:
+        raise argparse.ArgumentTypeError(f"must be a finite number of seconds >= 0, got {text!r}")
+    return value
 
 
 @command("experiment", "Run a grid of runs (tasks × sizes × variants × seeds) and write the paper's tables.",
@@ -75,7 +91,7 @@ def cmd_experiment(args: argparse.Namespace) -> int:
             raise CLIError(str(exc)) from exc
     out = default_out(spec) if args.out is None else Path(args.out)
     if args.dry_run:
-        print(describe_plan(spec, plan_experiment(spec, out), out, args.workers, args.executor))
+        print(describe_plan(spec, plan_experiment(spec, out), out, args.workers, args.executor, args.llm_latency))
         return 0
     if args.tables_only:
         table, written = write_summary(spec, plan_experiment(spec, out), out)

@@ -8,12 +8,10 @@ pinned core, median steps/s of 5 random bodies), plus a per-step learner cost fo
   length (every candidate × the episode length when ``screen_steps`` is None).  With the defaults that
   is 6,750 steps, ≈ 11 s for a 5×5 Walker body and ≈ 1.5× that at 10×10 (README: ≈ 10 s).
   Bodies with few actuators dedupe to fewer candidates, so this is an upper estimate.
-- ``paper`` / ``ppo-short``: training steps × (1 / sim speed + learner cost per step) + the
-  deterministic evaluation episodes.  EvoGym 1.0's schedule: updates j = 0 … U with
-  U = total_timesteps / 512 (so U + 1 updates), one evaluation after every update with
-  ``j % eval_interval == 0`` (j ≥ eval_interval; the paper: 20).  The learner cost per step is the
-  one ``bench/bench_protocols.py`` measured for the version-2 recipe (0.43 ms CPU on a loaded
-  2-vCPU machine; ≈ 0.19 ms on a zero-cost env, so this is an upper estimate).
+- ``paper`` / ``ppo-short``: training steps × (1 / sim speed + the PPO env-side cost + the learner cost
+  per step) + the deterministic evaluation episodes at the sim speed.  EvoGym 1.0's schedule: updates
+  j = 0 … U with U = total_timesteps / 512 (so U + 1 updates), one evaluation after every update with
+  ``j % eval_interval == 0`` (j ≥ eval_interval; the paper: 20).
 - ``debug``: its ``delay_s`` (≈ 0 otherwise).
 - other protocols: :data:`UNKNOWN_PROTOCOL_S` per evaluation, flagged as a guess.
 
@@ -21,8 +19,43 @@ The simulator speeds are those of the build in use (:mod:`autorobotist.evaluatio
 the patched "fast-static" build unless ``AUTOROBOTIST_SIMULATOR=stock``): stock speeds measured on
 the reference machine times the patched/stock speed-up that ``bench/bench_sim.py`` measured side by
 side (:data:`PATCHED_SPEEDUP`).  On other hardware scale by the ratio of ``bench/bench_sim.py``
-speeds.  LLM time of ``auto`` runs with a language-model backend is wall time outside the workers
-and is not included.
+speeds.
+
+**Wall time** (the dry-run's critical path, :func:`run_path`): a run's generations go one after the
+other, each waiting for its slowest body and then for the agent's LLM calls.  The slowest body of a
+generation is taken as a full n×n grid: the simulation part of its cost scaled by n² over the median
+voxel count of the bodies the speeds were measured on (:data:`MEDIAN_VOXELS`; an upper estimate, the
+simulator's cost grows about linearly with the voxels), the env-side and learner parts unchanged;
+with ``cores_per_eval`` c that wall is divided by c (core-hours are not).  The LLM phase of a
+generation of an ``auto`` run with a language model is a stated per-call latency (``--llm-latency``,
+:data:`LLM_LATENCY_S`) × (⌈Propose calls / llm_concurrency⌉ + the other calls, which go one after the
+other, :data:`OTHER_LLM_CALLS`).  An experiment on W workers (cores) takes max(core-hours / W, the
+longest chain of runs: a 10×10 transfer run after its 5×5 source).
+
+Calibration table (everything the estimates rest on; recalibrate here, nowhere else):
+
+=================================  =============================================================
+constant                           what, and where it was measured
+=================================  =============================================================
+:data:`SIM_STEPS_PER_S`            env steps/s per task and size, stock build (EvoGym's env step:
+                                   C++ simulation + its Python ``step``), bench/bench_sim.py
+:data:`PATCHED_SPEEDUP`            patched / stock speed per task and size, bench/bench_sim.py
+:data:`ENV_SIDE_S_PER_STEP`        PPO's env-side work per training step beyond that env step
+                                   (vector-env layers, action clip and mask, observation / reward
+                                   normaliser, rollout storage)
+:data:`LEARNER_S_PER_STEP`         the learner per training step (rollout policy inference, GAE,
+                                   SGD / Adam)
+:data:`MEDIAN_VOXELS`              voxels of the median measured body (the slowest-body scaling)
+:data:`LLM_LATENCY_S`              default per-call latency of a language model (dry-run only)
+:data:`OTHER_LLM_CALLS`            LLM calls per generation besides Propose (bench/bench_agent.py)
+:data:`UNKNOWN_PROTOCOL_S`         cost assumed for a protocol without a model
+=================================  =============================================================
+
+``ENV_SIDE_S_PER_STEP`` + ``LEARNER_S_PER_STEP`` = 0.43 ms is what bench/bench_protocols.py measured
+beyond simulation for the version-2 recipe (0.43 ms CPU on a loaded 2-vCPU machine; ≈ 0.19 ms on a
+zero-cost env, so an upper estimate); it is split between the two in the proportions of the issue-20
+profile of a 5×5 training step (env-side layers 11 %, learner 27 % of the step), until both are
+measured apart.
 """
 
 from __future__ import annotations
@@ -56,10 +89,23 @@ PATCHED_SPEEDUP: dict[str, tuple[float, float]] = {
 """Patched / stock simulation speed, (5×5, 10×10): median per-body ratio measured side by side by
 bench/bench_sim.py on Dec 16 (bench/RESULTS.md, "Simulator speed"; the run prints this table)."""
 REFERENCE_MACHINE = "2-CPU Intel Xeon (bench/RESULTS.md, simulator speed)"
-LEARNER_S_PER_STEP = 0.43e-3
-"""PPO (version 2, EvoGym 1.0's recipe) cost per training env step beyond simulation (policy inference,
-the normaliser, GAE, SGD; one torch thread): 0.43 ms CPU, measured by bench/bench_protocols.py on a
-loaded machine (bench/RESULTS.md, "Fitness protocols")."""
+ENV_SIDE_S_PER_STEP = 0.13e-3
+"""PPO's env-side work per training step beyond EvoGym's env step (the vector-env layers, action clip
+and mask, observation / reward normaliser, rollout storage; one core): 0.13 ms, the env-side share
+of the 0.43 ms bench/bench_protocols.py measured beyond simulation (see the calibration table)."""
+LEARNER_S_PER_STEP = 0.30e-3
+"""PPO learner (version 2, EvoGym 1.0's recipe) per training env step: rollout policy inference, GAE,
+SGD / Adam (one torch thread): 0.30 ms, the learner share of those 0.43 ms."""
+MEDIAN_VOXELS: dict[int, int] = {5: 17, 10: 66}
+"""Voxels of the median random feasible body (``sample_body``, 500 draws): the bodies the simulator
+speeds were measured on.  The slowest body of a generation is taken as the full grid (n² voxels)."""
+LLM_LATENCY_S = 30.0
+"""Default per-call latency of a language-model backend in the dry-run's wall time (``--llm-latency``):
+a stated assumption, not a measurement (a long JSON answer of a large model)."""
+OTHER_LLM_CALLS: dict[int, float] = {5: 4.3, 10: 4.6}
+"""LLM calls per generation besides Propose (attribute, add, diagnose, merge, re-attribution), by grid
+side: bench/bench_agent.py's 9.3 (5×5) and 9.6 (10×10) calls per generation less the 5 Propose
+calls (offline backend, bench/RESULTS.md "Agent overhead")."""
 PAPER_STEPS = 512_000
 UNKNOWN_PROTOCOL_S = 10.0
 
@@ -72,6 +118,17 @@ class EvalCost:
     env_steps: int
     basis: str
     guess: bool = False
+    sim_s: float = 0.0
+    """The part of ``seconds`` spent in env steps (it grows with the body's voxels)."""
+    size: int = 5
+    """Grid side n."""
+
+    @property
+    def slowest_s(self) -> float:
+        """Core-seconds of the costliest body of a generation: a full n×n grid, whose simulation part
+        is n² / :data:`MEDIAN_VOXELS` times that of the median body the speeds were measured on."""
+        median = MEDIAN_VOXELS.get(self.size, max(1, round(0.66 * self.size**2)))
+        return self.seconds + self.sim_s * (self.size**2 / median - 1.0)
 
 
 def _sps(task: str, size: int, simulator: str) -> float:
@@ -115,7 +172,8 @@ def eval_cost(protocol: str, params: dict[str, Any], task: str, size: int,
         else:
             steps = (n_screen + n_cem) * int(screen) + int(params.get("n_final", 0)) * ep
         return EvalCost(steps / sps, steps,
-                        f"open-loop: {steps:,} env steps at {sps:.0f} steps/s ({simulator} simulator)")
+                        f"open-loop: {steps:,} env steps at {sps:.0f} steps/s ({simulator} simulator)",
+                        sim_s=steps / sps, size=size)
     if protocol in ("paper", "ppo-short"):
         n_steps = int(params.get("n_envs", 4)) * int(params.get("n_steps", 128))
         total = int(params.get("total_timesteps", PAPER_STEPS))
@@ -124,11 +182,52 @@ def eval_cost(protocol: str, params: dict[str, Any], task: str, size: int,
         total = updates * n_steps
         n_eval = max(1, last // max(1, int(params.get("eval_interval", 50))))
         eval_steps = n_eval * episode
-        seconds = (total + eval_steps) / sps + total * LEARNER_S_PER_STEP
+        sim = (total + eval_steps) / sps
+        seconds = sim + total * (ENV_SIDE_S_PER_STEP + LEARNER_S_PER_STEP)
         return EvalCost(seconds, total + eval_steps,
                         f"{protocol}: {total:,} training steps at {sps:.0f} steps/s ({simulator} simulator) "
-                        f"+ {LEARNER_S_PER_STEP * 1e3:.2f} ms/step learner + {n_eval} eval episodes")
+                        f"+ {ENV_SIDE_S_PER_STEP * 1e3:.2f} ms/step env side + {LEARNER_S_PER_STEP * 1e3:.2f} "
+                        f"ms/step learner + {n_eval} eval episodes", sim_s=sim, size=size)
     return EvalCost(UNKNOWN_PROTOCOL_S, 0, f"{protocol}: unknown cost, assumed {UNKNOWN_PROTOCOL_S:g} s", True)
+
+
+def llm_phase_s(latency_s: float, propose_calls: int, concurrency: int, other_calls: float) -> float:
+    """Wall seconds of one generation's LLM calls: ⌈Propose calls / concurrency⌉ rounds of concurrent
+    calls, then the other calls one after the other, each taking ``latency_s``."""
+    if propose_calls < 0 or concurrency < 1 or latency_s < 0 or other_calls < 0:
+        raise ValueError(f"llm_phase_s needs propose_calls >= 0, concurrency >= 1, latency >= 0 and other "
+                         f"calls >= 0, got {propose_calls}, {concurrency}, {latency_s}, {other_calls}")
+    return latency_s * (math.ceil(propose_calls / concurrency) + other_calls)
+
+
+@dataclass(frozen=True)
+class RunPath:
+    """A run's critical path: its generations one after the other."""
+
+    generations: int
+    body_s: float
+    """Wall seconds of the slowest body of a generation (its core-seconds / cores_per_eval)."""
+    llm_s: float
+    """Wall seconds of a generation's LLM phase (0 without a language model)."""
+
+    @property
+    def seconds(self) -> float:
+        return self.generations * (self.body_s + self.llm_s)
+
+
+def run_path(generations: int, slowest_body_s: float, cores_per_eval: int = 1, llm_s: float = 0.0) -> RunPath:
+    """The critical path of a run of ``generations`` generations: each waits for its slowest body
+    (``slowest_body_s`` core-seconds on ``cores_per_eval`` cores) and then for its LLM phase."""
+    if generations < 0 or cores_per_eval < 1:
+        raise ValueError(f"run_path needs generations >= 0 and cores_per_eval >= 1, got {generations}, "
+                         f"{cores_per_eval}")
+    return RunPath(generations, slowest_body_s / cores_per_eval, llm_s)
+
+
+def experiment_wall_s(core_s: float, workers: int, critical_s: float) -> float:
+    """Wall seconds of an experiment on ``workers`` cores: the work spread over them, but never less
+    than its longest chain of generations."""
+    return max(core_s / max(1, workers), critical_s)
 
 
 def format_duration(seconds: float) -> str:

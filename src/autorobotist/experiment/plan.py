@@ -4,7 +4,7 @@
 its state from the run folder (``new``, ``resume`` or ``done``); a run whose stored configuration
 differs from the plan is refused (:func:`_config_mismatch`).  :func:`estimate` and
 :func:`describe_plan` give the dry-run report (evaluations, core-hours, the LLM backends the plan
-needs, checked by :func:`check_llm_backends`).  Running the plan is
+needs, checked by :func:`check_llm_backends`; the critical path, :func:`critical_path`).  Running the plan is
 :mod:`autorobotist.experiment.runner`; its tables, :mod:`autorobotist.experiment.results`.
 """
 
@@ -18,7 +18,19 @@ from pathlib import Path
 from typing import Any
 
 from autorobotist.evaluation.types import canonical_json
-from autorobotist.experiment.cost import REFERENCE_MACHINE, EvalCost, eval_cost, format_duration
+from autorobotist.experiment.cost import (
+    LLM_LATENCY_S,
+    MEDIAN_VOXELS,
+    OTHER_LLM_CALLS,
+    REFERENCE_MACHINE,
+    EvalCost,
+    RunPath,
+    eval_cost,
+    experiment_wall_s,
+    format_duration,
+    llm_phase_s,
+    run_path,
+)
 from autorobotist.experiment.spec import SOURCE_SIZE, ExperimentError, ExperimentSpec, VariantSpec
 from autorobotist.experiment.tables import DONE_STATUSES
 from autorobotist.run.config import RunConfig
@@ -85,6 +97,18 @@ class Estimate:
     bases: dict[str, EvalCost] = field(default_factory=dict)
     """One cost basis per (task, size), keyed ``"<task> <n>x<n>"``."""
     guesses: bool = False
+    paths: dict[str, RunPath] = field(default_factory=dict)
+    """Each run's own critical path still to go (its generations one after the other), by run key."""
+    chain: list[str] = field(default_factory=list)
+    """The longest chain of runs still to go (a source run before its dependant), first run first."""
+    critical_s: float = 0.0
+    """Wall seconds of that chain: no number of workers finishes the plan sooner."""
+    llm_latency_s: float = LLM_LATENCY_S
+    """Per-call latency of a language-model backend the paths assume."""
+
+    def wall_s(self, workers: int) -> float:
+        """Wall seconds of what is still to do on ``workers`` cores."""
+        return experiment_wall_s(self.core_s_todo, workers, self.critical_s)
 
 
 def _planned_config(spec: ExperimentSpec, task: str, size: int, v: VariantSpec, seed: int,
@@ -206,9 +230,10 @@ def plan_experiment(spec: ExperimentSpec, out: str | Path) -> list[PlannedRun]:
     return list(runs.values())
 
 
-def estimate(spec: ExperimentSpec, plan: list[PlannedRun]) -> Estimate:
-    """Evaluations and core-seconds of the plan (see :mod:`autorobotist.experiment.cost`)."""
-    est = Estimate()
+def estimate(spec: ExperimentSpec, plan: list[PlannedRun], llm_latency_s: float | None = None) -> Estimate:
+    """Evaluations, core-seconds and the critical path of the plan (see :mod:`autorobotist.experiment.cost`);
+    ``llm_latency_s``: per-call latency of a language-model backend (None: :data:`LLM_LATENCY_S`)."""
+    est = Estimate(llm_latency_s=LLM_LATENCY_S if llm_latency_s is None else float(llm_latency_s))
     for p in plan:
         c = eval_cost(spec.protocol, spec.params, p.task, p.size)
         est.bases.setdefault(f"{p.task} {p.size}x{p.size}", c)
@@ -219,7 +244,52 @@ def estimate(spec: ExperimentSpec, plan: list[PlannedRun]) -> Estimate:
         est.core_s += total * c.seconds
         est.per_run_s[p.key] = p.remaining * c.seconds
         est.core_s_todo += p.remaining * c.seconds
+        est.paths[p.key] = planned_path(spec, p, c, est.llm_latency_s)
+    est.chain, est.critical_s = critical_path(plan, est.paths)
     return est
+
+
+def planned_path(spec: ExperimentSpec, p: PlannedRun, cost: EvalCost, llm_latency_s: float) -> RunPath:
+    """``p``'s own critical path still to go: its remaining generations (an upsample step: one), each
+    its slowest body on ``spec.cores_per_eval`` cores, then (an auto run with a language model) its LLM
+    phase at ``llm_latency_s`` per call."""
+    if p.state == "done":
+        return RunPath(0, 0.0, 0.0)
+    generations = math.ceil(p.remaining / spec.pop_size) if p.budget is not None else 1
+    return run_path(generations, cost.slowest_s, spec.cores_per_eval, _llm_phase(spec, p, llm_latency_s))
+
+
+def _llm_phase(spec: ExperimentSpec, p: PlannedRun, llm_latency_s: float) -> float:
+    """Wall seconds of one generation's LLM calls of ``p`` (0 unless an auto run with a language model)."""
+    if p.config is None or p.config.method != "auto":
+        return 0.0
+    from autorobotist.llm import default_backend_spec
+    from autorobotist.llm.base import check_concurrency, default_concurrency
+
+    opts = p.config.options
+    backend = str(opts.get("llm") or default_backend_spec())
+    if not backend.startswith("openai"):  # the offline heuristic and replays answer in milliseconds
+        return 0.0
+    value = opts.get("llm_concurrency")
+    concurrency = default_concurrency(True) if value is None else check_concurrency(value)
+    path_a = spec.pop_size if opts.get("pure_llm") else round(spec.pop_size * int(opts.get("path_a", 15)) / 25)
+    propose = min(int(opts.get("elite_k", 5)), path_a)
+    other = OTHER_LLM_CALLS.get(p.size, max(OTHER_LLM_CALLS.values()))
+    return llm_phase_s(llm_latency_s, propose, concurrency, other)
+
+
+def critical_path(plan: list[PlannedRun], paths: dict[str, RunPath]) -> tuple[list[str], float]:
+    """The longest chain of runs still to go (a run after the source it imports from or upsamples) and
+    its wall seconds: each run's own path plus that of the chain before it.  ``plan`` lists sources first."""
+    best: dict[str, tuple[float, list[str]]] = {}
+    for p in plan:
+        own = paths[p.key].seconds
+        before, chain = best.get(p.source_key or "", (0.0, []))
+        best[p.key] = (before + own, [*chain, p.key] if own > 0 else chain)
+    if not best:
+        return [], 0.0
+    seconds, chain = max(best.values(), key=lambda t: t[0])
+    return chain, seconds
 
 
 def default_parallel_runs(slots: int, pop_size: int) -> int:
@@ -233,9 +303,9 @@ def default_parallel_runs(slots: int, pop_size: int) -> int:
 
 
 def describe_plan(spec: ExperimentSpec, plan: list[PlannedRun], out: Path, workers: int | None = None,
-                  executor: str = "pool") -> str:
-    """The dry-run report: the grid, evaluation counts and the cost estimate."""
-    est = estimate(spec, plan)
+                  executor: str = "pool", llm_latency_s: float | None = None) -> str:
+    """The dry-run report: the grid, evaluation counts, the cost estimate and the critical path."""
+    est = estimate(spec, plan, llm_latency_s)
     n_workers = workers or os.cpu_count() or 1
     lines = [f"experiment {spec.name} -> {out}",
              f"protocol {spec.protocol} {canonical_json(spec.params)}",
@@ -272,20 +342,47 @@ def describe_plan(spec: ExperimentSpec, plan: list[PlannedRun], out: Path, worke
     lines.append(f"estimated cost: {est.core_s / 3600:,.1f} core-hours in all, "
                  f"{est.core_s_todo / 3600:,.1f} core-hours to do")
     if est.core_s_todo > 0:
+        lines += describe_critical_path(spec, plan, est)
         walls = [n_workers] + [n for n in (16, 64, 256) if n > n_workers]
-        lines.append("wall time at full utilisation: " + "; ".join(
-            f"{n} workers ≈ {format_duration(est.core_s_todo / n)}" for n in walls)
-            + f" (this command: --executor {executor}, {n_workers} workers)")
+
+        def wall(n: int) -> str:
+            bound = ", the critical path" if est.critical_s >= est.core_s_todo / n else ""
+            return f"{n} workers ≈ {format_duration(est.wall_s(n))}{bound}"
+
+        lines.append("wall time = max(core-hours / workers, critical path): " + "; ".join(wall(n) for n in walls)
+                     + f" (this command: --executor {executor}, {n_workers} workers; a worker is one core)")
     if est.guesses:
         lines.append("note: the protocol's cost is unknown; the estimate assumes 10 s per evaluation")
     try:
         lines += check_llm_backends(plan)
     except ExperimentError as exc:
         lines.append(f"WARNING: {exc}")
-    if any(p.variant.method == "auto" for p in plan):
-        lines.append("note: auto runs with a language-model backend also spend LLM time per generation "
-                     "(not included)")
     return "\n".join(lines)
+
+
+def describe_critical_path(spec: ExperimentSpec, plan: list[PlannedRun], est: Estimate) -> list[str]:
+    """The dry-run lines of the critical path: the chain, and per run its generations × (slowest body +
+    LLM phase)."""
+    if not est.chain:
+        return []
+    voxels = ", ".join(f"{v} at {n}x{n}" for n, v in MEDIAN_VOXELS.items())
+    lines = [f"critical path ≈ {format_duration(est.critical_s)} (no number of workers finishes sooner): the "
+             "longest chain of runs, each generation waiting for its slowest body, then for its LLM calls"]
+    for key in est.chain:
+        path = est.paths[key]
+        llm = f" + LLM {format_duration(path.llm_s)}" if path.llm_s else ""
+        lines.append(f"  {key}: {path.generations} generations × (slowest body {format_duration(path.body_s)}"
+                     f"{llm}) ≈ {format_duration(path.seconds)}")
+    lines.append(f"  slowest body: a full n×n grid, its simulation time scaled by n² / the median measured body's "
+                 f"voxels ({voxels}); wall = core-seconds / cores_per_eval ({spec.cores_per_eval})")
+    if any(est.paths[p.key].llm_s for p in plan):
+        other = ", ".join(f"{v:g} at {n}x{n}" for n, v in OTHER_LLM_CALLS.items())
+        lines.append(f"  LLM per generation (auto runs with a language model): {est.llm_latency_s:g} s per call "
+                     f"(--llm-latency) × (⌈Propose calls / llm_concurrency⌉ + other calls one after the other: "
+                     f"{other})")
+    elif any(p.variant.method == "auto" and p.state != "done" for p in plan):
+        lines.append("  LLM time: 0 (no auto run uses a language model, or --llm-latency 0)")
+    return lines
 
 
 def upsample_function() -> Callable[..., Any] | None:

@@ -27,7 +27,9 @@ UPSAMPLE_SIZE = 10
 
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.+-]*$")
 _TOP_KEYS = {"name", "description", "protocol", "params", "seeds", "budgets", "tasks", "sizes", "variants",
-             "table", "pop_size", "source_experiment", "prompts", "on_llm_failure", "keep_policies"}
+             "table", "pop_size", "source_experiment", "prompts", "on_llm_failure", "keep_policies",
+             "cores_per_eval"}
+MAX_CORES_PER_EVAL = 64
 _VARIANT_KEYS = {"name", "kind", "method", "options", "sizes", "source", "budget", "label"}
 _TABLE_DEFAULTS: dict[str, dict[str, str]] = {
     "table1": {"ga": "ga", "auto": "auto"},
@@ -110,6 +112,10 @@ class ExperimentSpec:
     """Trained PPO controllers every run keeps in ``<run>/policies/<body hash>.npz``: ``none``, ``all`` or
     ``top-K`` (the K best bodies), as ``run --keep-policies``.  An output option: not part of any run's
     configuration, so changing it never makes a run folder "another configuration"."""
+    cores_per_eval: int = 1
+    """Cores one evaluation may use (1..64): divides a body's wall time on the dry-run's critical path,
+    not its core-hours.  An execution setting (fitness is the same on any number of cores), not part of
+    any run's configuration."""
     source_text: str = ""
     """The YAML text the spec was read from (copied into the experiment folder)."""
 
@@ -192,6 +198,7 @@ class ExperimentSpec:
             raise ExperimentError(f"on_llm_failure must be 'degrade' or 'stop', got {failure!r}")
         spec.on_llm_failure = failure
         spec.keep_policies = _keep_policies(d.get("keep_policies"))
+        spec.cores_per_eval = _cores_per_eval(d.get("cores_per_eval", 1))
         spec._check_variants()
         for task in spec.tasks:  # resolve every budget once so errors surface before anything runs
             for v in spec.variants:
@@ -318,6 +325,13 @@ def _positive_int(x: Any, what: str) -> int:
     if isinstance(x, bool) or not isinstance(x, int) or x < 1:
         raise ExperimentError(f"{what} must be a positive integer, got {x!r}")
     return int(x)
+
+
+def _cores_per_eval(x: Any) -> int:
+    """The ``cores_per_eval`` value: an integer 1..:data:`MAX_CORES_PER_EVAL` (not a bool, not 2.5)."""
+    if isinstance(x, bool) or not isinstance(x, int) or not 1 <= x <= MAX_CORES_PER_EVAL:
+        raise ExperimentError(f"cores_per_eval must be an integer 1..{MAX_CORES_PER_EVAL}, got {x!r}")
+    return x
 
 
 def _keep_policies(x: Any) -> str:

@@ -1,0 +1,147 @@
+"""The dry-run's wall time (issue 20): each run's critical path, the experiment's longest chain, and
+wall = max(core-hours / workers, critical path)."""
+
+from __future__ import annotations
+
+import math
+import re
+
+import pytest
+
+from autorobotist.cli.main import main
+from autorobotist.experiment import ExperimentSpec, plan_experiment
+from autorobotist.experiment.cost import (
+    ENV_SIDE_S_PER_STEP,
+    LEARNER_S_PER_STEP,
+    LLM_LATENCY_S,
+    MEDIAN_VOXELS,
+    OTHER_LLM_CALLS,
+    RunPath,
+    eval_cost,
+    experiment_wall_s,
+    llm_phase_s,
+    run_path,
+)
+from autorobotist.experiment.plan import critical_path, estimate
+from autorobotist.experiment.spec import ExperimentError
+
+
+def test_llm_phase_is_rounds_of_concurrent_propose_calls_then_the_others_in_sequence():
+    assert llm_phase_s(30.0, 5, 1, 4.3) == pytest.approx(30 * 9.3)
+    assert llm_phase_s(30.0, 5, 4, 4.3) == pytest.approx(30 * 6.3)  # 4 at once, then the fifth
+    assert llm_phase_s(30.0, 5, 5, 4.3) == pytest.approx(30 * 5.3)
+    assert llm_phase_s(30.0, 5, 64, 4.3) == pytest.approx(30 * 5.3)
+    assert llm_phase_s(0.0, 5, 1, 4.3) == 0.0
+    with pytest.raises(ValueError):
+        llm_phase_s(30.0, 5, 0, 4.3)
+
+
+def test_a_runs_path_is_generations_times_slowest_body_on_its_cores_plus_llm():
+    p = run_path(30, 600.0, 1, 150.0)
+    assert p.seconds == 30 * 750.0
+    two = run_path(30, 600.0, 2, 150.0)
+    assert two.body_s == 300.0 and two.seconds == 30 * 450.0  # cores divide the body's wall, not the LLM's
+    assert run_path(0, 600.0).seconds == 0.0
+    with pytest.raises(ValueError):
+        run_path(3, 600.0, 0)
+
+
+def test_experiment_wall_is_the_larger_of_spread_work_and_the_critical_path():
+    assert experiment_wall_s(1000.0, 10, 50.0) == 100.0  # work-bound
+    assert experiment_wall_s(1000.0, 100, 50.0) == 50.0  # path-bound: more workers do not help
+    assert experiment_wall_s(1000.0, 0, 0.0) == 1000.0
+
+
+def test_the_slowest_body_is_a_full_grid_scaling_only_the_simulation():
+    c = eval_cost("paper", {}, "Walker-v0", 5, simulator="stock")
+    learner = c.seconds - c.sim_s
+    steps = 1001 * 512
+    assert learner == pytest.approx(steps * (ENV_SIDE_S_PER_STEP + LEARNER_S_PER_STEP))
+    measured = ENV_SIDE_S_PER_STEP + LEARNER_S_PER_STEP
+    assert measured == pytest.approx(0.43e-3)  # the total bench_protocols.py measured, split in two
+    assert c.slowest_s == pytest.approx(learner + c.sim_s * 25 / MEDIAN_VOXELS[5])
+    ten = eval_cost("open-loop", {}, "Walker-v0", 10, simulator="stock")
+    assert ten.slowest_s == pytest.approx(ten.seconds * 100 / MEDIAN_VOXELS[10])
+    assert eval_cost("debug", {"delay_s": 2.0}, "Walker-v0", 5).slowest_s == 2.0
+
+
+def _spec(**extra) -> ExperimentSpec:
+    d = {"name": "t", "protocol": "paper", "budgets": 50, "tasks": ["Walker-v0"], "sizes": [5, 10],
+         "variants": [{"name": "ga", "method": "ga", "sizes": [5]},
+                      {"name": "auto", "method": "auto", "sizes": [5], "options": {"llm": "openai:m"}},
+                      {"name": "ref", "method": "auto", "sizes": [10],
+                       "options": {"llm": "openai:m", "import_library_from": "auto", "llm_concurrency": 2}}]}
+    d.update(extra)
+    return ExperimentSpec.from_dict(d)
+
+
+def test_the_critical_path_chains_a_transfer_run_after_its_source(tmp_path, monkeypatch):
+    monkeypatch.setenv("AUTOROBOTIST_SIMULATOR", "stock")
+    spec = _spec()
+    plan = plan_experiment(spec, tmp_path)
+    est = estimate(spec, plan, llm_latency_s=20.0)
+    c5 = eval_cost("paper", spec.params, "Walker-v0", 5, "stock")
+    c10 = eval_cost("paper", spec.params, "Walker-v0", 10, "stock")
+    gens = math.ceil(50 / 25)
+    ga = est.paths["Walker-v0-5x5-ga-s0"]
+    assert ga == RunPath(gens, c5.slowest_s, 0.0)  # no LLM
+    auto = est.paths["Walker-v0-5x5-auto-s0"]
+    assert auto.llm_s == pytest.approx(20.0 * (1 + OTHER_LLM_CALLS[5]))  # 5 proposes at the default 5
+    ref = est.paths["Walker-v0-10x10-ref-s0"]
+    assert ref.llm_s == pytest.approx(20.0 * (3 + OTHER_LLM_CALLS[10]))  # concurrency 2: three rounds
+    assert ref.body_s == pytest.approx(c10.slowest_s)
+    assert est.chain == ["Walker-v0-5x5-auto-s0", "Walker-v0-10x10-ref-s0"]
+    assert est.critical_s == pytest.approx(auto.seconds + ref.seconds)
+    assert est.wall_s(10**6) == pytest.approx(est.critical_s)
+    assert est.wall_s(1) == pytest.approx(est.core_s_todo)
+    assert estimate(spec, plan, 0.0).paths["Walker-v0-5x5-auto-s0"].llm_s == 0.0
+    assert estimate(spec, plan).llm_latency_s == LLM_LATENCY_S
+
+
+def test_cores_per_eval_divides_the_path_not_the_core_hours(tmp_path):
+    one, two = _spec(), _spec(cores_per_eval=2)
+    e1 = estimate(one, plan_experiment(one, tmp_path))
+    e2 = estimate(two, plan_experiment(two, tmp_path))
+    assert e2.core_s == e1.core_s
+    k = "Walker-v0-5x5-ga-s0"
+    assert e2.paths[k].body_s == pytest.approx(e1.paths[k].body_s / 2)
+
+
+@pytest.mark.parametrize("bad", [0, 65, 2.5, True, "2", None])
+def test_cores_per_eval_must_be_an_integer_1_to_64(bad):
+    with pytest.raises(ExperimentError, match=r"cores_per_eval must be an integer 1\.\.64"):
+        _spec(cores_per_eval=bad)
+
+
+def test_finished_runs_and_chains_drop_out():
+    from autorobotist.experiment.plan import PlannedRun
+
+    class V:
+        kind = "search"
+
+    a = PlannedRun("a", "Walker-v0", 5, V(), 0, None, 50, None)  # type: ignore[arg-type]
+    b = PlannedRun("b", "Walker-v0", 10, V(), 0, None, 50, None, source_key="a")  # type: ignore[arg-type]
+    paths = {"a": RunPath(2, 100.0, 0.0), "b": RunPath(2, 300.0, 0.0)}
+    assert critical_path([a, b], paths) == (["a", "b"], 800.0)
+    paths["a"] = RunPath(0, 0.0, 0.0)  # the source is finished: the chain is the dependant alone
+    assert critical_path([a, b], paths) == (["b"], 600.0)
+    assert critical_path([], {}) == ([], 0.0)
+
+
+def test_the_dry_run_prints_the_critical_path_and_bounded_walls(tmp_path, capsys, monkeypatch):
+    monkeypatch.setenv("AUTOROBOTIST_SIMULATOR", "stock")
+    monkeypatch.delenv("OPENAI_API_KEY", raising=False)
+    monkeypatch.setenv("OPENAI_BASE_URL", "http://127.0.0.1:9/v1")
+    cfg = tmp_path / "t.yaml"
+    cfg.write_text("name: t\nprotocol: paper\nbudgets: 50\ntasks: [Walker-v0]\nsizes: [5]\ncores_per_eval: 2\n"
+                   "variants:\n  - {name: auto, method: auto, options: {llm: 'openai:m'}}\n")
+    assert main(["experiment", str(cfg), "--dry-run", "--out", str(tmp_path / "x"), "--llm-latency", "60"]) == 0
+    text = capsys.readouterr().out
+    assert re.search(r"critical path ≈ [\d.]+ (min|h)", text)
+    assert re.search(r"Walker-v0-5x5-auto-s0: 2 generations × \(slowest body [\d.]+ min \+ LLM 5\.3 min\)", text)
+    assert "cores_per_eval (2)" in text and "60 s per call (--llm-latency)" in text
+    assert "256 workers ≈" in text and ", the critical path" in text
+    with pytest.raises(SystemExit) as exc:
+        main(["experiment", str(cfg), "--dry-run", "--llm-latency", "-1"])
+    assert exc.value.code == 2
+    assert "--llm-latency: must be a finite number of seconds >= 0, got '-1'" in capsys.readouterr().err
