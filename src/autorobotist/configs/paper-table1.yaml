@@ -1,6 +1,7 @@
 # Table 1 of the paper: 5x5 cold-start search, GA vs Auto-Robotist, with the paper's PPO protocol
-# (Appendix B: 512k env steps per body) and budgets.  About 2,400 core-hours per seed: see
-# `autorobotist experiment paper-table1.yaml --dry-run` and docs/experiments.md (Ray cluster).
+# (Appendix B: 512k env steps per body) and budgets.  Cost per seed and the critical path (the wall
+# time no number of workers beats): `autorobotist experiment paper-table1.yaml --dry-run`, quoted in
+# docs/experiments.md (Ray cluster).
 name: paper-table1
 description: "5x5 cold-start skill discovery (paper Table 1): GA vs Auto-Robotist, paper protocol and budgets"
 protocol: paper
