@@ -110,7 +110,9 @@ def test_every_hostile_shape_through_a_whole_agent_run(tmp_path, monkeypatch):
     long_answer = ("long_text", 190_000)  # under max_text_chars: accepted, so its text must not multiply
     script = [c for c in HOSTILE_CASES if c != "401_echo_key"] + [long_answer, "401_echo_key"]
     p = make_protocol("debug")
-    cfg = RunConfig("Walker-v0", 5, "auto", 150, "debug", p.params(), 0, options={"llm": "openai:test-model"})
+    # one call at a time (a language model's default is 5 at once), so record i answers script[i]
+    cfg = RunConfig("Walker-v0", 5, "auto", 150, "debug", p.params(), 0,
+                    options={"llm": "openai:test-model", "llm_concurrency": 1})
     with FakeOpenAI(script, default=("echo_key", "text")) as srv:
         llm = _backend(srv.base_url, max_retries=0)
         out = start_run(cfg, tmp_path / "run", executor=InlineExecutor(), progress=False, ctx=RunContext(llm=llm))
