@@ -155,3 +155,20 @@ def test_the_default_is_concurrent_for_language_models_only():
     assert check_concurrency(4.0) == 4
     assert default_concurrency(True) == DEFAULT_CONCURRENCY == 5
     assert default_concurrency(False) == 1
+
+
+def test_an_interrupted_batch_returns_at_once_and_starts_no_further_calls():
+    class Interrupted(SlowEcho):
+        def _complete(self, req: LLMRequest) -> LLMResponse:
+            if req.prompt.endswith(" 0"):
+                raise KeyboardInterrupt  # as Ctrl-C would end the wait
+            return super()._complete(req)
+
+    inner = Interrupted([0.4] * 8)
+    rec = RecordingBackend(inner, lambda r: None, concurrency=2)
+    t0 = time.perf_counter()
+    with pytest.raises(KeyboardInterrupt):
+        rec.complete_many(_reqs(8))
+    assert time.perf_counter() - t0 < 0.3  # not waiting for the 0.4 s call still in flight
+    time.sleep(1.0)
+    assert len(inner.finished) <= 2  # the calls in flight finished in the background; none started after

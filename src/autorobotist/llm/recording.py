@@ -119,21 +119,40 @@ class RecordingBackend(LLMBackend):
         n = min(self._concurrency, len(reqs))
         if n <= 1 or not self.inner.concurrent_calls:
             return [self.complete(r) for r in reqs]
-        from concurrent.futures import ThreadPoolExecutor
+        # daemon threads: an interrupted run (Ctrl-C) neither waits for calls in flight nor starts new ones
+        answers: list[tuple[LLMResponse | None, BaseException | None]] = [(None, None)] * len(reqs)
+        done = [threading.Event() for _ in reqs]
+        pending = iter(range(len(reqs)))
+        take, stop = threading.Lock(), threading.Event()
 
+        def work() -> None:
+            while not stop.is_set():
+                with take:
+                    i = next(pending, None)
+                if i is None:
+                    return
+                try:
+                    answers[i] = (self.inner.complete(reqs[i]), None)
+                except BaseException as exc:  # handed to the calling thread, raised there in request order
+                    answers[i] = (None, exc)
+                finally:
+                    done[i].set()
+
+        for k in range(n):
+            threading.Thread(target=work, name=f"llm-{k}", daemon=True).start()
         out: list[LLMResponse] = []
-        pool = ThreadPoolExecutor(max_workers=n, thread_name_prefix="llm")
         try:
-            futures = [pool.submit(self.inner.complete, r) for r in reqs]
-            for req, fut in zip(reqs, futures, strict=True):
-                resp = fut.result()  # in request order: record i is written once answers 0..i are in
+            for i, req in enumerate(reqs):
+                done[i].wait()  # in request order: record i is written once answers 0..i are in
+                resp, exc = answers[i]
+                if exc is not None:
+                    raise exc
+                assert resp is not None
                 if not (resp.error_kind == ERR_UNAVAILABLE and resp.attempts == 0):
                     self._record(req, resp)
                 out.append(resp)
-        except BaseException:
-            pool.shutdown(wait=False, cancel_futures=True)  # requests not yet started are never sent
-            raise
-        pool.shutdown(wait=True)
+        finally:
+            stop.set()
         return out
 
     def _record(self, req: LLMRequest, resp: LLMResponse) -> None:
