@@ -145,3 +145,18 @@ def test_the_dry_run_prints_the_critical_path_and_bounded_walls(tmp_path, capsys
         main(["experiment", str(cfg), "--dry-run", "--llm-latency", "-1"])
     assert exc.value.code == 2
     assert "--llm-latency: must be a finite number of seconds >= 0, got '-1'" in capsys.readouterr().err
+
+
+def test_propose_calls_per_generation_follow_the_agent_options(tmp_path):
+    def llm_s(options: dict) -> float:
+        spec = ExperimentSpec.from_dict({"name": "t", "protocol": "debug", "budgets": 50, "tasks": ["Walker-v0"],
+                                         "variants": [{"name": "a", "method": "auto",
+                                                       "options": {"llm": "openai:m", **options}}]})
+        return estimate(spec, plan_experiment(spec, tmp_path), 10.0).paths["Walker-v0-5x5-a-s0"].llm_s
+
+    other = OTHER_LLM_CALLS[5]
+    assert llm_s({"llm_concurrency": 1}) == pytest.approx(10.0 * (5 + other))  # elite_k = 5 parents
+    assert llm_s({"llm_concurrency": 1, "elite_k": 8}) == pytest.approx(10.0 * (8 + other))
+    assert llm_s({"llm_concurrency": 1, "path_a": 2}) == pytest.approx(10.0 * (2 + other))  # 2 slots, 2 parents
+    assert llm_s({"llm_concurrency": 3, "elite_k": 8}) == pytest.approx(10.0 * (3 + other))
+    assert llm_s({"llm": "offline"}) == 0.0

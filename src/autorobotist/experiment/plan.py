@@ -272,8 +272,8 @@ def _llm_phase(spec: ExperimentSpec, p: PlannedRun, llm_latency_s: float) -> flo
         return 0.0
     value = opts.get("llm_concurrency")
     concurrency = default_concurrency(True) if value is None else check_concurrency(value)
-    path_a = spec.pop_size if opts.get("pure_llm") else round(spec.pop_size * int(opts.get("path_a", 15)) / 25)
-    propose = min(int(opts.get("elite_k", 5)), path_a)
+    path_a = spec.pop_size if opts.get("pure_llm") else min(spec.pop_size, int(opts.get("path_a", 15)))
+    propose = min(int(opts.get("elite_k", 5)), path_a)  # one call per elite parent with a Path A slot
     other = OTHER_LLM_CALLS.get(p.size, max(OTHER_LLM_CALLS.values()))
     return llm_phase_s(llm_latency_s, propose, concurrency, other)
 
