@@ -79,7 +79,15 @@ def main() -> None:
                      f"{r['gen_s'] / seq['gen_s']:.2f}× |")
     table = "\n".join(lines)
     note = (f"Calls of generation 1: {ops}. Candidates and record texts identical across concurrency 2..8: "
-            f"{'yes' if same else 'NO'}.")
+            f"{'yes' if same else 'NO'}.\n\n"
+            "The default (`llm_concurrency` unset, a language-model backend) is 5 = `elite_k`: all Propose calls "
+            "of a generation at once. Only the Propose calls are concurrent; the library updates (attribute, "
+            "add, diagnose, merge) stay one after the other. With the 9.3 calls per generation the offline "
+            "heuristic makes at 5×5 (section \"Agent overhead\"), 5 of them Propose, a real model's generation "
+            "would take (1 + 4.3) / 9.3 ≈ 0.57 of its sequential LLM time (arithmetic from those counts, not "
+            "a measurement). Concurrency 1 keeps the interleaved order of earlier versions (each parent's "
+            "skills drawn after the previous parent's answer was used), so its run may differ from the "
+            "batched one where a Path A slot falls back to GA (docs/agent.md).")
     print(table)
     print(note)
     if args.results:
