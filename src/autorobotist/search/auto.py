@@ -218,6 +218,36 @@ class AutoRobotist(Searcher):
             return None
         return resp.text
 
+    def _call_batch(self, operation: str, contexts: list[dict[str, Any]]) -> list[Any]:
+        """Render the independent ``contexts`` and send them as one batch (``LLMBackend.complete_many``,
+        which may answer them concurrently): one response per context, in context order, or None for a
+        request never sent because the backend is (or became, during the batch) unavailable.  The caller
+        hands each response to :meth:`_answer` (None: to :meth:`_call`, which degrades) in that order,
+        so the bookkeeping is that of one call after the other."""
+        from autorobotist.llm.base import ERR_UNAVAILABLE, LLMRequest
+
+        if not self.llm.available:
+            return [None] * len(contexts)
+        params: dict[str, Any] = {"temperature": self.config.temperature}
+        if self.config.model:
+            params["model"] = self.config.model
+        reqs = []
+        for ctx in contexts:
+            ctx = visible_context(operation, ctx, self.config)
+            prompt = render_operation(operation, ctx, no_l2l3=self.config.no_l2l3 and operation == "propose",
+                                      templates=self.templates)
+            reqs.append(LLMRequest(operation, prompt, ctx, dict(params)))
+        return [None if resp.error_kind == ERR_UNAVAILABLE and resp.attempts == 0 and not self.llm.available
+                else resp for resp in self.llm.complete_many(reqs)]
+
+    def _answer(self, operation: str, resp: Any) -> str | None:
+        """The text of a batch's response (None when it failed), counted and noted as :meth:`_call` does."""
+        self.llm_calls[operation] = self.llm_calls.get(operation, 0) + 1
+        if resp.error:
+            self.library.note_rejections(operation, [f"LLM error: {resp.error}"], self.generation)
+            return None
+        return resp.text
+
     # ----- helpers ------------------------------------------------------------------------
     def _remaining(self) -> int:
         return self.budget - self.evaluations
@@ -263,8 +293,17 @@ class AutoRobotist(Searcher):
         for slot in range(n_a):
             per_parent.setdefault(slot % len(elites), []).append(slot)
         skills = self._skills()
-        for pi, slots in per_parent.items():
-            out += self._propose_for(elites[pi], len(slots), skills)
+        if self.llm.concurrency > 1 and len(per_parent) > 1:
+            # the parents' calls are independent: draw every parent's skills, send the calls as one batch
+            # (the backend may answer them concurrently), then use the answers in parent order
+            prepared = [self._propose_context(elites[pi], len(slots), skills) for pi, slots in per_parent.items()]
+            resps = self._call_batch("propose", [ctx for ctx, _ in prepared])
+            for (pi, slots), (ctx, assigned), resp in zip(per_parent.items(), prepared, resps, strict=True):
+                text = self._call("propose", ctx) if resp is None else self._answer("propose", resp)
+                out += self._propose_children(elites[pi], len(slots), assigned, text)
+        else:
+            for pi, slots in per_parent.items():
+                out += self._propose_for(elites[pi], len(slots), skills)
         # Path B: GA mutations of uniformly drawn elites
         for _ in range(n - n_a):
             parent = elites[int(self.rng.integers(len(elites)))]
@@ -321,7 +360,12 @@ class AutoRobotist(Searcher):
                 "reference_bodies": refs}
 
     def _propose_for(self, parent: dict[str, Any], n_slots: int, skills: list[Any]) -> list[Candidate]:
-        pbody = Body.from_list(parent["body"])
+        ctx, assigned = self._propose_context(parent, n_slots, skills)
+        return self._propose_children(parent, n_slots, assigned, self._call("propose", ctx))
+
+    def _propose_context(self, parent: dict[str, Any], n_slots: int,
+                         skills: list[Any]) -> tuple[dict[str, Any], list[Any]]:
+        """The propose context of ``parent`` and its slots' sampled skills (None: no skill)."""
         assigned = self.library.sample(skills, self.rng, n_slots) if skills else [None] * n_slots
         slot_views = []
         for i, s in enumerate(assigned):
@@ -336,7 +380,12 @@ class AutoRobotist(Searcher):
         }
         if self.transfer is not None:
             ctx.update(self._transfer_context())
-        text = self._call("propose", ctx)
+        return ctx, assigned
+
+    def _propose_children(self, parent: dict[str, Any], n_slots: int, assigned: list[Any],
+                          text: str | None) -> list[Candidate]:
+        """``parent``'s Path A children from the answer ``text`` (None: no answer); GA fills the rest."""
+        pbody = Body.from_list(parent["body"])
         slot_skills = {i: (s.skill_id if s is not None else None) for i, s in enumerate(assigned)}
         results: dict[int, P.SlotResult] = {}
         failure = UNAVAILABLE_FALLBACK if self.degraded else "no LLM answer"
