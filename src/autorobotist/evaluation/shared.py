@@ -55,7 +55,7 @@ from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from autorobotist.evaluation.engine import Executor, InlineExecutor, PoolExecutor
+from autorobotist.evaluation.engine import Executor, InlineExecutor, PoolExecutor, check_cores
 from autorobotist.evaluation.types import EvalJob, EvalResult
 
 _STOP = object()
@@ -132,24 +132,28 @@ class SharedExecutor:
 
     @classmethod
     def create(cls, kind: str = "pool", workers: int | None = None, timeout_s: float | None = None,
-               warm_up: bool = True, **options: Any) -> SharedExecutor:
+               warm_up: bool = True, cores_per_eval: int = 1, **options: Any) -> SharedExecutor:
         """Shared workers of an executor kind: ``pool`` (default: all cores), ``inline`` or ``ray``.
 
         ``warm_up`` runs one instant ``debug`` evaluation per worker first (worker start-up and imports
         then count neither against the first jobs' timeouts nor in :meth:`utilisation`).
-        ``options`` go to the ray executor (``address``, ``cpus_per_task``, ``max_retries``, ...).
+        ``cores_per_eval``: cores each evaluation may use (the pool's default slots are all cores / it;
+        Ray asks that many CPUs per task).  ``options`` go to the ray executor (``address``,
+        ``max_retries``, ...).
         """
         if workers is not None and workers < 1:
             raise ValueError(f"workers must be >= 1, got {workers}")
+        cores = check_cores(cores_per_eval)
         if kind == "pool":
-            n = workers or os.cpu_count() or 1
-            return cls(n, make_slot=lambda: PoolExecutor(1, timeout_s=timeout_s), name="pool", warm_up=warm_up)
+            n = workers or max(1, (os.cpu_count() or 1) // cores)
+            return cls(n, make_slot=lambda: PoolExecutor(1, timeout_s=timeout_s, cores_per_eval=cores), name="pool",
+                       warm_up=warm_up)
         if kind == "inline":
-            return cls(workers or 1, make_slot=InlineExecutor, name="inline", warm_up=warm_up)
+            return cls(workers or 1, make_slot=lambda: InlineExecutor(cores), name="inline", warm_up=warm_up)
         if kind == "ray":
             from autorobotist.evaluation import make_executor
 
-            ray_ex = make_executor("ray", workers=workers, timeout_s=timeout_s, **options)
+            ray_ex = make_executor("ray", workers=workers, timeout_s=timeout_s, cores_per_eval=cores, **options)
             try:
                 return cls(ray_ex.workers, shared=ray_ex, name="ray", warm_up=warm_up)
             except BaseException:

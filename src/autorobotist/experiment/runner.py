@@ -186,7 +186,8 @@ def run_experiment(spec: ExperimentSpec, out: str | Path | None = None, *, execu
             opts = dict(executor_options or {})
             if executor == "ray" and ray_address is not None:
                 opts["address"] = ray_address
-            shared = SharedExecutor.create(executor, workers=workers, timeout_s=timeout_s, **opts)
+            shared = SharedExecutor.create(executor, workers=workers, timeout_s=timeout_s,
+                                           cores_per_eval=spec.cores_per_eval, **opts)
             parallel = parallel_runs or default_parallel_runs(shared.slots, spec.pop_size)
             say(f"{shared.slots} {executor} workers, up to {parallel} runs in flight")
             remaining_evals = sum(p.remaining for p in todo)

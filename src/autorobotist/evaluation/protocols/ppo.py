@@ -262,6 +262,17 @@ class _TimedEnv(gym.Wrapper):
         return out
 
 
+def mean_var(batch: np.ndarray) -> tuple[Any, Any]:
+    """``(np.mean(batch, axis=0), np.var(batch, axis=0))`` bit for bit: numpy's own steps (``add.reduce``,
+    a true divide by the count; the squared deviations from that mean reduced and divided again)
+    without its Python layers.  ``batch`` ``(n, *shape)`` float64."""
+    n = batch.shape[0]
+    mean = np.add.reduce(batch, 0) / n
+    x = batch - mean
+    np.square(x, out=x)
+    return mean, np.add.reduce(x, 0) / n
+
+
 class RunningMeanStd:
     """Parallel running mean / variance (sb3 semantics: mean 0, var 1, count 1e-4 at the start)."""
 
@@ -272,7 +283,8 @@ class RunningMeanStd:
 
     def update(self, batch: np.ndarray) -> None:
         """Fold in ``batch`` of shape ``(n, *shape)``."""
-        b_mean, b_var, b_count = np.mean(batch, axis=0), np.var(batch, axis=0), batch.shape[0]
+        b_mean, b_var = mean_var(batch)
+        b_count = batch.shape[0]
         delta = b_mean - self.mean
         tot = self.count + b_count
         self.mean = self.mean + delta * b_count / tot
@@ -555,6 +567,16 @@ def train(cfg: PPOConfig, body: Body, task: str, size: int, seed: int, sim_clock
     mean_w, mean_b = net.mean_head.weight, net.mean_head.bias
     value_w, value_b = net.value_head.weight, net.value_head.bias
 
+    def critic(x: Any) -> Any:
+        """V(x) for rows ``x`` ``(m, obs_dim)``: ``(m,)``."""
+        h = x
+        for w, b in critic_wb:
+            h = torch.tanh(F.linear(h, w, b))
+        return F.linear(h, value_w, value_b).squeeze(-1)
+
+    # The rollout's values stay one call per step: on this project's machine torch's GEMM gives a row
+    # other bits in a 516-row call than in a 4-row one (checked), so batching them would change V.
+
     # Rollout storage, IK layout: index t of obs/values/masks is the state before step t; numpy views
     # (``*_np``) share the tensors' memory, so a float64 → float32 assignment is ``astype`` + copy.
     obs_buf = torch.zeros(n_steps + 1, n_envs, obs_dim)
@@ -620,10 +642,7 @@ def train(cfg: PPOConfig, body: Body, task: str, size: int, seed: int, sim_clock
             for t in range(n_steps):
                 with torch.inference_mode():
                     x = obs_buf[t]
-                    h = x
-                    for w, b in critic_wb:
-                        h = torch.tanh(F.linear(h, w, b))
-                    value = F.linear(h, value_w, value_b).squeeze(-1)
+                    val_np[t] = critic(x).numpy()
                     h = x
                     for w, b in actor_wb:
                         h = torch.tanh(F.linear(h, w, b))
@@ -639,15 +658,11 @@ def train(cfg: PPOConfig, body: Body, task: str, size: int, seed: int, sim_clock
                 rew_np[t] = norm.rewards(rewards, dones)
                 act_buf[t] = action
                 logp_buf[t] = logp
-                val_np[t] = value.numpy()
                 mask_np[t + 1] = ~dones
 
             # ---- GAE returns (IK RolloutStorage.compute_returns, use_gae=True), float32 -----------
             with torch.inference_mode():
-                h = obs_buf[n_steps]
-                for w, b in critic_wb:
-                    h = torch.tanh(F.linear(h, w, b))
-                val_np[n_steps] = F.linear(h, value_w, value_b).squeeze(-1).numpy()
+                val_np[n_steps] = critic(obs_buf[n_steps]).numpy()
             gae = np.zeros(n_envs, np.float32)
             for t in reversed(range(n_steps)):
                 delta = rew_np[t] + gamma32 * val_np[t + 1] * mask_np[t + 1] - val_np[t]
@@ -668,10 +683,7 @@ def train(cfg: PPOConfig, body: Body, task: str, size: int, seed: int, sim_clock
                 for k in range(n_mb):
                     idx = perm[k * cfg.batch_size:(k + 1) * cfg.batch_size]
                     x = b_obs[idx]
-                    h = x
-                    for w, b in critic_wb:
-                        h = torch.tanh(F.linear(h, w, b))
-                    values = F.linear(h, value_w, value_b).squeeze(-1)
+                    values = critic(x)
                     h = x
                     for w, b in actor_wb:
                         h = torch.tanh(F.linear(h, w, b))
