@@ -92,12 +92,14 @@ def _recording_train(cfg: PPOConfig, body: Body, task: str, size: int, seed: int
         return orig_reset(self, seed)
 
     FusedEnv.step, FusedEnv.reset = step, reset  # type: ignore[method-assign]
+    sim = _Clock()
     try:
         t0 = time.process_time()
-        result = fast.train(cfg, body, task, size, 0, _Clock(), _Clock())
+        result = fast.train(cfg, body, task, size, 0, sim, _Clock())
         cpu = time.process_time() - t0
     finally:
         FusedEnv.step, FusedEnv.reset = orig_step, orig_reset  # type: ignore[method-assign]
+    result.sim_cpu = sim.cpu  # the training envs' step/reset calls (simulator + the Python step)
     return result, cpu, [ops[k] for k in order]
 
 
@@ -129,7 +131,7 @@ def cmd_steps(args: argparse.Namespace) -> None:
     for size in args.sizes:
         for task in tasks:
             body = bench_body(task, size)
-            cpu_ref, cpu_new = [], []
+            cpu_ref, cpu_new, sim_new = [], [], []
             same = True
             env_ops: list = []
             for _ in range(args.repeats):
@@ -138,16 +140,20 @@ def cmd_steps(args: argparse.Namespace) -> None:
                 cpu_ref.append(time.process_time() - t0)
                 r_new, cpu, env_ops = _recording_train(cfg, body, task, size, 0)
                 cpu_new.append(cpu)
+                sim_new.append(r_new.sim_cpu)
                 same &= r_ref.curve == r_new.curve and r_ref.policy == r_new.policy
             floor_s, floor_steps = floor_seconds(task, size, body, env_ops)
             steps = cfg.n_updates * cfg.steps_per_update
             row = {"kind": "steps", "task": task, "size": size, "body": body.hash, "updates": cfg.n_updates,
                    "steps": steps, "identical": bool(same),
                    "ref_us": 1e6 * min(cpu_ref) / steps, "new_us": 1e6 * min(cpu_new) / steps,
-                   "floor_us": 1e6 * floor_s / floor_steps}
+                   "floor_us": 1e6 * floor_s / floor_steps,
+                   "env_us": 1e6 * sim_new[cpu_new.index(min(cpu_new))] / steps}
             row["speedup"] = row["ref_us"] / row["new_us"]
             row["ref_ratio"] = row["ref_us"] / row["floor_us"]
             row["new_ratio"] = row["new_us"] / row["floor_us"]
+            row["env_side_us"] = row["env_us"] - row["floor_us"]  # the Python step around the simulator
+            row["learner_us"] = row["new_us"] - row["env_us"]  # inference, normaliser, SGD, evaluation
             append(row)
             log(f"{task} {size}x{size}: today {row['ref_us']:.0f} µs/step, new {row['new_us']:.0f}, "
                 f"floor {row['floor_us']:.0f}; ×{row['speedup']:.2f}; new/floor {row['new_ratio']:.2f} "
