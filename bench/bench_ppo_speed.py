@@ -131,13 +131,15 @@ def cmd_steps(args: argparse.Namespace) -> None:
     for size in args.sizes:
         for task in tasks:
             body = bench_body(task, size)
-            cpu_ref, cpu_new, sim_new = [], [], []
+            cpu_ref, cpu_new, sim_new, sim_ref = [], [], [], []
             same = True
             env_ops: list = []
             for _ in range(args.repeats):
                 t0 = time.process_time()
-                r_ref = train_reference(cfg, body, task, size, 0, _Clock(), _Clock())
+                ref_sim = _Clock()
+                r_ref = train_reference(cfg, body, task, size, 0, ref_sim, _Clock())
                 cpu_ref.append(time.process_time() - t0)
+                sim_ref.append(ref_sim.cpu)
                 r_new, cpu, env_ops = _recording_train(cfg, body, task, size, 0)
                 cpu_new.append(cpu)
                 sim_new.append(r_new.sim_cpu)
@@ -148,12 +150,15 @@ def cmd_steps(args: argparse.Namespace) -> None:
                    "steps": steps, "identical": bool(same),
                    "ref_us": 1e6 * min(cpu_ref) / steps, "new_us": 1e6 * min(cpu_new) / steps,
                    "floor_us": 1e6 * floor_s / floor_steps,
-                   "env_us": 1e6 * sim_new[cpu_new.index(min(cpu_new))] / steps}
+                   "env_us": 1e6 * sim_new[cpu_new.index(min(cpu_new))] / steps,
+                   "ref_env_us": 1e6 * sim_ref[cpu_ref.index(min(cpu_ref))] / steps,
+                   "voxels": int(np.count_nonzero(body.grid))}
             row["speedup"] = row["ref_us"] / row["new_us"]
             row["ref_ratio"] = row["ref_us"] / row["floor_us"]
             row["new_ratio"] = row["new_us"] / row["floor_us"]
             row["env_side_us"] = row["env_us"] - row["floor_us"]  # the Python step around the simulator
             row["learner_us"] = row["new_us"] - row["env_us"]  # inference, normaliser, SGD, evaluation
+            row["floor_fraction"] = row["floor_us"] / row["ref_env_us"]  # C++ share of EvoGym's wrapped step
             append(row)
             log(f"{task} {size}x{size}: today {row['ref_us']:.0f} µs/step, new {row['new_us']:.0f}, "
                 f"floor {row['floor_us']:.0f}; ×{row['speedup']:.2f}; new/floor {row['new_ratio']:.2f} "
