@@ -36,14 +36,27 @@ def test_llm_phase_is_rounds_of_concurrent_propose_calls_then_the_others_in_sequ
         llm_phase_s(30.0, 5, 0, 4.3)
 
 
-def test_a_runs_path_is_generations_times_slowest_body_on_its_cores_plus_llm():
-    p = run_path(30, 600.0, 1, 150.0)
+def test_a_runs_path_is_generations_times_slowest_body_plus_llm():
+    p = run_path(30, 600.0, 150.0)
     assert p.seconds == 30 * 750.0
-    two = run_path(30, 600.0, 2, 150.0)
-    assert two.body_s == 300.0 and two.seconds == 30 * 450.0  # cores divide the body's wall, not the LLM's
     assert run_path(0, 600.0).seconds == 0.0
     with pytest.raises(ValueError):
-        run_path(3, 600.0, 0)
+        run_path(-1, 600.0)
+
+
+def test_cores_per_evaluation_spread_only_the_training_envs():
+    c = eval_cost("paper", {}, "Walker-v0", 5, simulator="patched")
+    learner_and_eval = c.seconds - c.parallel_s
+    assert learner_and_eval > 0 and c.parallel_s > 0 and c.groups == 4
+    assert c.wall_s(1) == pytest.approx(c.seconds)
+    assert c.wall_s(2) == pytest.approx(learner_and_eval + c.parallel_s / 2)
+    assert c.wall_s(8) == pytest.approx(learner_and_eval + c.parallel_s / 4)  # at most one core per env
+    assert c.wall_s(2, slowest=True) < c.slowest_s
+    assert c.wall_s(1, slowest=True) == pytest.approx(c.slowest_s)
+    with pytest.raises(ValueError):
+        c.wall_s(0)
+    ol = eval_cost("open-loop", {}, "Walker-v0", 5)
+    assert ol.wall_s(4) == pytest.approx(ol.seconds)  # one core: nothing to spread
 
 
 def test_experiment_wall_is_the_larger_of_spread_work_and_the_critical_path():
@@ -57,8 +70,6 @@ def test_the_slowest_body_is_a_full_grid_scaling_only_the_simulation():
     learner = c.seconds - c.sim_s
     steps = 1001 * 512
     assert learner == pytest.approx(steps * (ENV_SIDE_S_PER_STEP + LEARNER_S_PER_STEP))
-    measured = ENV_SIDE_S_PER_STEP + LEARNER_S_PER_STEP
-    assert measured == pytest.approx(0.43e-3)  # the total bench_protocols.py measured, split in two
     assert c.slowest_s == pytest.approx(learner + c.sim_s * 25 / MEDIAN_VOXELS[5])
     ten = eval_cost("open-loop", {}, "Walker-v0", 10, simulator="stock")
     assert ten.slowest_s == pytest.approx(ten.seconds * 100 / MEDIAN_VOXELS[10])
@@ -98,13 +109,17 @@ def test_the_critical_path_chains_a_transfer_run_after_its_source(tmp_path, monk
     assert estimate(spec, plan).llm_latency_s == LLM_LATENCY_S
 
 
-def test_cores_per_eval_divides_the_path_not_the_core_hours(tmp_path):
+def test_cores_per_eval_shortens_the_path_not_the_core_hours(tmp_path):
     one, two = _spec(), _spec(cores_per_eval=2)
     e1 = estimate(one, plan_experiment(one, tmp_path))
     e2 = estimate(two, plan_experiment(two, tmp_path))
     assert e2.core_s == e1.core_s
     k = "Walker-v0-5x5-ga-s0"
-    assert e2.paths[k].body_s == pytest.approx(e1.paths[k].body_s / 2)
+    c = eval_cost("paper", one.params, "Walker-v0", 5)
+    assert e1.paths[k].body_s == pytest.approx(c.slowest_s)
+    assert e2.paths[k].body_s == pytest.approx(c.wall_s(2, slowest=True))
+    assert e1.paths[k].body_s / 2 < e2.paths[k].body_s < e1.paths[k].body_s  # the learner is not spread
+    assert e2.held_s_todo > e2.core_s_todo == e1.core_s_todo == e1.held_s_todo  # 2 cores held per evaluation
 
 
 @pytest.mark.parametrize("bad", [0, 65, 2.5, True, "2", None])
@@ -139,7 +154,7 @@ def test_the_dry_run_prints_the_critical_path_and_bounded_walls(tmp_path, capsys
     text = capsys.readouterr().out
     assert re.search(r"critical path ≈ [\d.]+ (min|h)", text)
     assert re.search(r"Walker-v0-5x5-auto-s0: 2 generations × \(slowest body [\d.]+ min \+ LLM 5\.3 min\)", text)
-    assert "cores_per_eval (2)" in text and "60 s per call (--llm-latency)" in text
+    assert "on cores_per_eval 2:" in text and "60 s per call (--llm-latency)" in text
     assert "256 workers ≈" in text and ", the critical path" in text
     with pytest.raises(SystemExit) as exc:
         main(["experiment", str(cfg), "--dry-run", "--llm-latency", "-1"])

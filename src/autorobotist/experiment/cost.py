@@ -40,22 +40,23 @@ constant                           what, and where it was measured
 :data:`SIM_STEPS_PER_S`            env steps/s per task and size, stock build (EvoGym's env step:
                                    C++ simulation + its Python ``step``), bench/bench_sim.py
 :data:`PATCHED_SPEEDUP`            patched / stock speed per task and size, bench/bench_sim.py
-:data:`ENV_SIDE_S_PER_STEP`        PPO's env-side work per training step beyond that env step
-                                   (vector-env layers, action clip and mask, observation / reward
-                                   normaliser, rollout storage)
-:data:`LEARNER_S_PER_STEP`         the learner per training step (rollout policy inference, GAE,
-                                   SGD / Adam)
+:data:`FLOOR_FRACTION`             the C++ simulator's share of that env step per task and size,
+                                   bench/bench_ppo_speed.py steps
+:data:`ENV_SIDE_S_PER_STEP`        the fast PPO loop's env side per training step beyond the C++
+                                   simulator (``FusedEnv``), bench/bench_ppo_speed.py steps
+:data:`LEARNER_S_PER_STEP`         the fast PPO loop's learner per training step (inference,
+                                   normaliser, storage, GAE, SGD / Adam), bench/bench_ppo_speed.py
 :data:`MEDIAN_VOXELS`              voxels of the median measured body (the slowest-body scaling)
 :data:`LLM_LATENCY_S`              default per-call latency of a language model (dry-run only)
 :data:`OTHER_LLM_CALLS`            LLM calls per generation besides Propose (bench/bench_agent.py)
 :data:`UNKNOWN_PROTOCOL_S`         cost assumed for a protocol without a model
 =================================  =============================================================
 
-``ENV_SIDE_S_PER_STEP`` + ``LEARNER_S_PER_STEP`` = 0.43 ms is what bench/bench_protocols.py measured
-beyond simulation for the version-2 recipe (0.43 ms CPU on a loaded 2-vCPU machine; ≈ 0.19 ms on a
-zero-cost env, so an upper estimate); it is split between the two in the proportions of the issue-20
-profile of a 5×5 training step (env-side layers 11 %, learner 27 % of the step), until both are
-measured apart.
+A PPO training step costs ``FLOOR_FRACTION / sim speed + ENV_SIDE_S_PER_STEP +
+LEARNER_S_PER_STEP``; an evaluation episode step ``1 / sim speed`` (an upper estimate).  With
+``cores_per_eval`` c the training envs' part (simulator and env side) is spread over ``min(c, n_envs)``
+cores and the learner is not (``ppo_envs.py``): :meth:`EvalCost.wall_s`.  An evaluation holds its c
+cores for that whole wall, so the experiment's wall on W cores spreads c × wall per evaluation.
 """
 
 from __future__ import annotations
@@ -89,13 +90,27 @@ PATCHED_SPEEDUP: dict[str, tuple[float, float]] = {
 """Patched / stock simulation speed, (5×5, 10×10): median per-body ratio measured side by side by
 bench/bench_sim.py on Dec 16 (bench/RESULTS.md, "Simulator speed"; the run prints this table)."""
 REFERENCE_MACHINE = "2-CPU Intel Xeon (bench/RESULTS.md, simulator speed)"
-ENV_SIDE_S_PER_STEP = 0.13e-3
-"""PPO's env-side work per training step beyond EvoGym's env step (the vector-env layers, action clip
-and mask, observation / reward normaliser, rollout storage; one core): 0.13 ms, the env-side share
-of the 0.43 ms bench/bench_protocols.py measured beyond simulation (see the calibration table)."""
-LEARNER_S_PER_STEP = 0.30e-3
-"""PPO learner (version 2, EvoGym 1.0's recipe) per training env step: rollout policy inference, GAE,
-SGD / Adam (one torch thread): 0.30 ms, the learner share of those 0.43 ms."""
+FLOOR_FRACTION: dict[str, tuple[float, float]] = {
+    "Walker-v0": (0.62, 0.75),
+    "BridgeWalker-v0": (0.90, 0.90),
+    "Balancer-v0": (0.62, 0.75),
+    "Carrier-v0": (0.62, 0.75),
+    "Climber-v0": (0.62, 0.75),
+    "Jumper-v0": (0.62, 0.75),
+    "Pusher-v0": (0.62, 0.75),
+}
+"""The C++ simulator's share of EvoGym's env step through gymnasium's wrappers (what
+:data:`SIM_STEPS_PER_S` measures), (5×5, 10×10): the simulator alone on recorded actions ÷ the
+reference loop's env-step time, side by side, ``bench/bench_ppo_speed.py steps``.  The fast PPO loop
+(``tasks/fused.py``) pays the simulator plus :data:`ENV_SIDE_S_PER_STEP` instead of the wrapped step."""
+ENV_SIDE_S_PER_STEP = 0.05e-3
+"""The fast loop's env side per training step beyond the C++ simulator (``FusedEnv``: reads,
+observation and reward pieces, auto-reset, the vector-env layer): ``bench/bench_ppo_speed.py steps``,
+env-step time − simulator alone, median over the 14 task × size rows."""
+LEARNER_S_PER_STEP = 0.20e-3
+"""The fast loop's learner per training step (rollout policy inference, normaliser, storage, GAE,
+SGD / Adam; one torch thread): ``bench/bench_ppo_speed.py steps``, training time − env-step time,
+median over the 14 task × size rows."""
 MEDIAN_VOXELS: dict[int, int] = {5: 17, 10: 66}
 """Voxels of the median random feasible body (``sample_body``, 500 draws): the bodies the simulator
 speeds were measured on.  The slowest body of a generation is taken as the full grid (n² voxels)."""
@@ -122,13 +137,33 @@ class EvalCost:
     """The part of ``seconds`` spent in env steps (it grows with the body's voxels)."""
     size: int = 5
     """Grid side n."""
+    parallel_s: float = 0.0
+    """The part of ``seconds`` that cores per evaluation spread: the training envs' steps (simulator
+    and env side); 0 for protocols that use one core."""
+    parallel_sim_s: float = 0.0
+    """The simulation part of ``parallel_s``."""
+    groups: int = 1
+    """The most cores that part can use (PPO: ``n_envs``)."""
+
+    def _scale(self) -> float:
+        median = MEDIAN_VOXELS.get(self.size, max(1, round(0.66 * self.size**2)))
+        return self.size**2 / median
 
     @property
     def slowest_s(self) -> float:
         """Core-seconds of the costliest body of a generation: a full n×n grid, whose simulation part
         is n² / :data:`MEDIAN_VOXELS` times that of the median body the speeds were measured on."""
-        median = MEDIAN_VOXELS.get(self.size, max(1, round(0.66 * self.size**2)))
-        return self.seconds + self.sim_s * (self.size**2 / median - 1.0)
+        return self.seconds + self.sim_s * (self._scale() - 1.0)
+
+    def wall_s(self, cores: int = 1, slowest: bool = False) -> float:
+        """Wall seconds of the evaluation (``slowest``: of the costliest body) on ``cores`` cores: the
+        parallel part spread over ``min(cores, groups)``, the rest on one core."""
+        if cores < 1:
+            raise ValueError(f"cores per evaluation must be >= 1, got {cores}")
+        k = self._scale() - 1.0 if slowest else 0.0
+        total = self.seconds + self.sim_s * k
+        parallel = self.parallel_s + self.parallel_sim_s * k
+        return total - parallel + parallel / min(cores, max(1, self.groups))
 
 
 def _sps(task: str, size: int, simulator: str) -> float:
@@ -182,12 +217,18 @@ def eval_cost(protocol: str, params: dict[str, Any], task: str, size: int,
         total = updates * n_steps
         n_eval = max(1, last // max(1, int(params.get("eval_interval", 50))))
         eval_steps = n_eval * episode
-        sim = (total + eval_steps) / sps
-        seconds = sim + total * (ENV_SIDE_S_PER_STEP + LEARNER_S_PER_STEP)
+        five, ten = FLOOR_FRACTION.get(task, (1.0, 1.0))
+        floor = (five if size <= 5 else ten) / sps  # the C++ simulator per step
+        train_sim = total * floor
+        eval_sim = eval_steps / sps
+        env_side, learner = total * ENV_SIDE_S_PER_STEP, total * LEARNER_S_PER_STEP
+        seconds = train_sim + eval_sim + env_side + learner
         return EvalCost(seconds, total + eval_steps,
-                        f"{protocol}: {total:,} training steps at {sps:.0f} steps/s ({simulator} simulator) "
-                        f"+ {ENV_SIDE_S_PER_STEP * 1e3:.2f} ms/step env side + {LEARNER_S_PER_STEP * 1e3:.2f} "
-                        f"ms/step learner + {n_eval} eval episodes", sim_s=sim, size=size)
+                        f"{protocol}: {total:,} training steps at {1e3 * floor:.2f} ms simulator "
+                        f"({simulator}) + {ENV_SIDE_S_PER_STEP * 1e3:.2f} ms env side + "
+                        f"{LEARNER_S_PER_STEP * 1e3:.2f} ms learner + {n_eval} eval episodes",
+                        sim_s=train_sim + eval_sim, size=size, parallel_s=train_sim + env_side,
+                        parallel_sim_s=train_sim, groups=int(params.get("n_envs", 4)))
     return EvalCost(UNKNOWN_PROTOCOL_S, 0, f"{protocol}: unknown cost, assumed {UNKNOWN_PROTOCOL_S:g} s", True)
 
 
@@ -206,7 +247,7 @@ class RunPath:
 
     generations: int
     body_s: float
-    """Wall seconds of the slowest body of a generation (its core-seconds / cores_per_eval)."""
+    """Wall seconds of the slowest body of a generation (on the experiment's cores per evaluation)."""
     llm_s: float
     """Wall seconds of a generation's LLM phase (0 without a language model)."""
 
@@ -215,13 +256,12 @@ class RunPath:
         return self.generations * (self.body_s + self.llm_s)
 
 
-def run_path(generations: int, slowest_body_s: float, cores_per_eval: int = 1, llm_s: float = 0.0) -> RunPath:
+def run_path(generations: int, slowest_body_s: float, llm_s: float = 0.0) -> RunPath:
     """The critical path of a run of ``generations`` generations: each waits for its slowest body
-    (``slowest_body_s`` core-seconds on ``cores_per_eval`` cores) and then for its LLM phase."""
-    if generations < 0 or cores_per_eval < 1:
-        raise ValueError(f"run_path needs generations >= 0 and cores_per_eval >= 1, got {generations}, "
-                         f"{cores_per_eval}")
-    return RunPath(generations, slowest_body_s / cores_per_eval, llm_s)
+    (``slowest_body_s`` wall seconds, :meth:`EvalCost.wall_s`) and then for its LLM phase."""
+    if generations < 0:
+        raise ValueError(f"run_path needs generations >= 0, got {generations}")
+    return RunPath(generations, slowest_body_s, llm_s)
 
 
 def experiment_wall_s(core_s: float, workers: int, critical_s: float) -> float:

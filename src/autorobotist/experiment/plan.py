@@ -92,6 +92,9 @@ class Estimate:
     evaluations_todo: int = 0
     core_s: float = 0.0
     core_s_todo: float = 0.0
+    held_s_todo: float = 0.0
+    """Core-seconds held by what is still to do: an evaluation on c cores per evaluation holds its c
+    cores for its whole wall (= ``core_s_todo`` at 1 core per evaluation)."""
     per_run_s: dict[str, float] = field(default_factory=dict)
     """Core-seconds still to do per run key."""
     bases: dict[str, EvalCost] = field(default_factory=dict)
@@ -108,7 +111,7 @@ class Estimate:
 
     def wall_s(self, workers: int) -> float:
         """Wall seconds of what is still to do on ``workers`` cores."""
-        return experiment_wall_s(self.core_s_todo, workers, self.critical_s)
+        return experiment_wall_s(self.held_s_todo or self.core_s_todo, workers, self.critical_s)
 
 
 def _planned_config(spec: ExperimentSpec, task: str, size: int, v: VariantSpec, seed: int,
@@ -244,6 +247,7 @@ def estimate(spec: ExperimentSpec, plan: list[PlannedRun], llm_latency_s: float 
         est.core_s += total * c.seconds
         est.per_run_s[p.key] = p.remaining * c.seconds
         est.core_s_todo += p.remaining * c.seconds
+        est.held_s_todo += p.remaining * spec.cores_per_eval * c.wall_s(spec.cores_per_eval)
         est.paths[p.key] = planned_path(spec, p, c, est.llm_latency_s)
     est.chain, est.critical_s = critical_path(plan, est.paths)
     return est
@@ -256,7 +260,7 @@ def planned_path(spec: ExperimentSpec, p: PlannedRun, cost: EvalCost, llm_latenc
     if p.state == "done":
         return RunPath(0, 0.0, 0.0)
     generations = math.ceil(p.remaining / spec.pop_size) if p.budget is not None else 1
-    return run_path(generations, cost.slowest_s, spec.cores_per_eval, _llm_phase(spec, p, llm_latency_s))
+    return run_path(generations, cost.wall_s(spec.cores_per_eval, slowest=True), _llm_phase(spec, p, llm_latency_s))
 
 
 def _llm_phase(spec: ExperimentSpec, p: PlannedRun, llm_latency_s: float) -> float:
@@ -341,12 +345,15 @@ def describe_plan(spec: ExperimentSpec, plan: list[PlannedRun], out: Path, worke
         lines.append(f"  {where:22s} {c.seconds:10.1f} s  ({c.basis})")
     lines.append(f"estimated cost: {est.core_s / 3600:,.1f} core-hours in all, "
                  f"{est.core_s_todo / 3600:,.1f} core-hours to do")
+    if spec.cores_per_eval > 1 and est.core_s_todo > 0:
+        lines.append(f"cores_per_eval {spec.cores_per_eval}: each evaluation holds {spec.cores_per_eval} cores for its "
+                     f"wall, {est.held_s_todo / 3600:,.1f} core-hours held (the learner uses one of them)")
     if est.core_s_todo > 0:
         lines += describe_critical_path(spec, plan, est)
         walls = [n_workers] + [n for n in (16, 64, 256) if n > n_workers]
 
         def wall(n: int) -> str:
-            bound = ", the critical path" if est.critical_s >= est.core_s_todo / n else ""
+            bound = ", the critical path" if est.critical_s >= (est.held_s_todo or est.core_s_todo) / n else ""
             return f"{n} workers ≈ {format_duration(est.wall_s(n))}{bound}"
 
         lines.append("wall time = max(core-hours / workers, critical path): " + "; ".join(wall(n) for n in walls)
@@ -374,7 +381,8 @@ def describe_critical_path(spec: ExperimentSpec, plan: list[PlannedRun], est: Es
         lines.append(f"  {key}: {path.generations} generations × (slowest body {format_duration(path.body_s)}"
                      f"{llm}) ≈ {format_duration(path.seconds)}")
     lines.append(f"  slowest body: a full n×n grid, its simulation time scaled by n² / the median measured body's "
-                 f"voxels ({voxels}); wall = core-seconds / cores_per_eval ({spec.cores_per_eval})")
+                 f"voxels ({voxels}); on cores_per_eval {spec.cores_per_eval}: the training envs' part spread "
+                 "over min(cores, n_envs), the learner on one core")
     if any(est.paths[p.key].llm_s for p in plan):
         other = ", ".join(f"{v:g} at {n}x{n}" for n, v in OTHER_LLM_CALLS.items())
         lines.append(f"  LLM per generation (auto runs with a language model): {est.llm_latency_s:g} s per call "
