@@ -24,6 +24,9 @@ Hostile shapes (issue 11; :data:`HOSTILE_CASES` lists one of each):
 
 ``reject_params`` makes the server answer 400 to any request carrying one of those body keys
 (e.g. ``{"response_format"}``), naming the parameter.
+
+``respond(body)`` (optional) replaces ``script``/``default``: it gets each request's JSON body and
+returns the behaviour for it, so an answer can depend on the prompt (:mod:`scripted_model`).
 """
 
 from __future__ import annotations
@@ -85,8 +88,10 @@ class FakeOpenAI:
         default: Behaviour = "ok",
         reject_params: set[str] | None = None,
         hang_s: float = 5.0,
+        respond: Any = None,
     ) -> None:
         self.script: deque[Behaviour] = deque(script or [])
+        self.respond = respond
         self.default = default
         self.reject_params = set(reject_params or ())
         self.hang_s = hang_s
@@ -222,7 +227,7 @@ class FakeOpenAI:
                     err = {"message": msg, "type": "invalid_request_error", "param": rejected[0]}
                     self._send(400, {"error": err})
                     return
-                beh = fake._next()
+                beh = fake.respond(body) if fake.respond is not None else fake._next()
                 kind, arg = (beh, None) if isinstance(beh, str) else beh
                 if kind == "ok":
                     self._ok(body, DEFAULT_CONTENT if arg is None else arg)

@@ -340,12 +340,14 @@ class AutoRobotist(Searcher):
         slot_skills = {i: (s.skill_id if s is not None else None) for i, s in enumerate(assigned)}
         results: dict[int, P.SlotResult] = {}
         failure = UNAVAILABLE_FALLBACK if self.degraded else "no LLM answer"
-        # A4: the prompt showed no leaves, so no answer can target one (a named leaf id is a guess)
-        known = ({sid: set() for sid in self.library.skills} if self.config.no_l2l3
-                 else self.library.known_leaves())
+        # credit only what the prompt showed for each slot: its skill and the leaves listed for it (under A4
+        # none, so a named leaf id is a guess)
+        shown_leaves = {int(s["slot_index"]): {lf["leaf_id"] for lf in s["leaves"]}
+                        for s in visible_context("propose", ctx, self.config)["slots"]}
         if text is not None:
             try:
-                parsed = P.parse_propose(text, n_slots, self.config.size, known, slot_skills)
+                parsed = P.parse_propose(text, n_slots, self.config.size, self.library.known_leaves(), slot_skills,
+                                         shown_leaves)
                 vetted = P.vet_proposals(parsed, self.config.size, self.seen, parent["hash"])
                 results = {s.slot_index: s for s in vetted.slots}
                 if vetted.rejected:

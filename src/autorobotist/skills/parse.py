@@ -505,6 +505,7 @@ def parse_propose(
     grid_size: int,
     known_skill_leaves: Mapping[str, Collection[str]],
     slot_skills: Mapping[int, str | None] | None = None,
+    shown_leaves: Mapping[int, Collection[str]] | None = None,
 ) -> ProposeResult:
     """Parse a ``propose`` answer into one result per slot ``0..n_slots-1``.
 
@@ -512,10 +513,15 @@ def parse_propose(
     of the wrong shape, or names a skill id not in ``known_skill_leaves``.  An ``intended_leaf_id``
     that is not a leaf of the named skill is set to None with a note; the body is kept.  When
     ``slot_skills`` (slot → assigned skill id) is given, a design without ``based_on_skill`` gets the
-    slot's skill, and a design naming another known skill keeps it with a note.  A ``based_on_skill``
+    slot's skill.  A ``based_on_skill``
     that names no skill (after id normalisation, :func:`match_id`) keeps the body: the design counts as
     untargeted (skill and leaf None, with a note) and is attributed like any other child.  Body
     validity and duplicates are checked separately by :func:`vet_body` / :func:`vet_proposals`.
+
+    Credit goes only to what the prompt showed for the slot (issue 17): with ``slot_skills``, a design
+    naming another skill than its slot's (one of the library or not) is kept as an untargeted edit
+    (skill and leaf None: no eq. 2 update), and with ``shown_leaves`` (slot → the leaf ids its prompt
+    listed) an ``intended_leaf_id`` outside that set is dropped; each with a note saying why.
     """
     doc, doc_notes = extract_doc(text, "designs", "propose")
     items = _top_list(doc, "designs", "propose", doc_notes)
@@ -551,23 +557,28 @@ def parse_propose(
                 d_notes.append(f"slot {slot}: based_on_skill {named!r} names no skill; the body is kept as an "
                                "untargeted edit (attributed like any other child)")
                 skill = None
-        if assigned is not None and skill is not None and skill != assigned:
-            d_notes.append(f"slot {slot}: assigned skill {assigned!r} but the design names {skill!r}")
+        if slot_skills is not None and skill is not None and skill != assigned:
+            shown = f"the slot's skill {assigned!r}" if assigned is not None else "no skill for this slot"
+            d_notes.append(f"slot {slot}: credit refused: the design names skill {skill!r} but the prompt showed "
+                           f"{shown}; kept as an untargeted edit (no rule is credited)")
+            skill = None
         leaf = _as_opt_str(_get(item, "intended_leaf_id"))
         if leaf is not None and skill is None:
             d_notes.append(f"slot {slot}: intended_leaf_id {leaf!r} without a known skill; set to None")
             leaf = None
         if leaf is not None:
             leaves = known_skill_leaves.get(skill, ()) if skill is not None else ()
+            if shown_leaves is not None:
+                leaves = set(leaves) & set(shown_leaves.get(slot, ()))
             if leaf not in leaves:
                 hit, how = match_id(leaf, leaves)
                 if hit is not None:
                     d_notes.append(f"slot {slot}: leaf {how}")
                     leaf = hit
             if leaf not in leaves:
-                d_notes.append(
-                    f"slot {slot}: intended_leaf_id {leaf!r} is not a leaf of skill {skill!r}; set to None"
-                )
+                where = "shown for skill" if shown_leaves is not None else "a leaf of skill"
+                d_notes.append(f"slot {slot}: credit refused: intended_leaf_id {leaf!r} is not {where} {skill!r}; "
+                               "set to None")
                 leaf = None
         design = ProposedDesign(slot, body, _as_text(item.get("reasoning")), skill, leaf, d_notes)
         notes.extend(d_notes)

@@ -1,0 +1,118 @@
+"""Issue 17: the library's evidence stays true under a real model, driven through the openai-compatible
+backend on a loopback fake endpoint (tests/llm/fake_openai.py, tests/llm/scripted_model.py)."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "llm"))
+from fake_openai import FakeOpenAI  # noqa: E402
+from scripted_model import ScriptedModel  # noqa: E402
+
+from autorobotist.evaluation import InlineExecutor  # noqa: E402
+from autorobotist.evaluation.protocols import make_protocol  # noqa: E402
+from autorobotist.llm.openai_backend import OpenAIBackend  # noqa: E402
+from autorobotist.run.loop import EvalSettings, SearchLoop  # noqa: E402
+from autorobotist.search.auto import AgentConfig, AutoRobotist  # noqa: E402
+from autorobotist.skills.library import SkillLibrary  # noqa: E402
+
+TASK = "Pusher-v0"
+COND = "a compact block of soft voxels with actuators spread over the lower rows that pushes forward steadily"
+
+
+@pytest.fixture(autouse=True)
+def _loopback(monkeypatch):
+    for name in ("OPENAI_API_KEY", "OPENAI_BASE_URL", "HTTP_PROXY", "HTTPS_PROXY", "ALL_PROXY", "http_proxy",
+                 "https_proxy", "all_proxy"):
+        monkeypatch.delenv(name, raising=False)
+    monkeypatch.setenv("NO_PROXY", "127.0.0.1,localhost")
+
+
+def seeded_library() -> SkillLibrary:
+    """Two skills of the task, each with one positive and one negative rule (ids pos_0 / neg_1 in both)."""
+    lib = SkillLibrary()
+    for sid in ("alpha_block", "beta_frame"):
+        s = lib.add_skill(sid, [TASK], "block", COND, 0)
+        s.new_leaf("positive", "wide_base", "A wide flat base of soft voxels helped the body push.", 0)
+        s.new_leaf("negative", "top_heavy", "Rigid mass on top made the body tip over and lose ground.", 0)
+    return lib
+
+
+def scripted_run(model: ScriptedModel, budget: int = 150, seed: int = 0, **backend_opts):
+    """An in-memory agent run (debug protocol) whose backend talks HTTP to the scripted fake; returns the
+    agent, the candidates it proposed and the eq. 2 updates made (skill, leaf, obs)."""
+    spec = get_task_spec()
+    updates: list[tuple[str, str, int]] = []
+    original = SkillLibrary.update_targeted_leaf
+
+    def counting(self, skill, leaf_id, obs):
+        updates.append((getattr(skill, "skill_id", skill), leaf_id, obs.obs_id))
+        return original(self, skill, leaf_id, obs)
+
+    candidates: list = []
+    with FakeOpenAI(respond=model) as srv:
+        llm = OpenAIBackend("scripted", api_key="sk-test-0123456789", base_url=srv.base_url, env={}, seed=0,
+                            timeout_s=5.0, sleep=lambda s: None, **backend_opts)
+        agent = AutoRobotist(AgentConfig(size=5), budget, np.random.default_rng(seed), llm, spec.name,
+                             spec.description, library=seeded_library(), warn=lambda m: None)
+        ask = agent.ask
+
+        def asking():
+            out = ask()
+            candidates.extend(out)
+            return out
+
+        agent.ask = asking  # type: ignore[method-assign]
+        SkillLibrary.update_targeted_leaf = counting  # type: ignore[method-assign]
+        try:
+            p = make_protocol("debug")
+            SearchLoop(agent, EvalSettings(spec.name, 5, "debug", p.params(), seed), InlineExecutor()).run()
+        finally:
+            SkillLibrary.update_targeted_leaf = original  # type: ignore[method-assign]
+    return agent, candidates, updates
+
+
+def get_task_spec():
+    from autorobotist.tasks import get_task
+
+    return get_task(TASK)
+
+
+def test_an_answer_naming_an_unshown_rule_credits_nothing():
+    """The scripted model always answers beta_frame / pos_0: only slots whose prompt showed beta_frame (and
+    its pos_0) may credit it; alpha_block slots keep their body as an untargeted edit, with the reason."""
+    agent, cands, updates = scripted_run(ScriptedModel(target=("beta_frame", "pos_0")))
+    by_hash = {c.body.hash: c for c in cands}
+    obs = {o.obs_id: o for _, o in agent.library.observations()}
+    from autorobotist.design.body import Body
+
+    shown, unshown = 0, 0
+    for sid, leaf, oid in updates:
+        meta = by_hash[Body.from_list(obs[oid].child_body).hash].meta
+        if meta.get("assigned_skill") == sid:
+            shown += 1
+        else:
+            unshown += 1
+    assert unshown == 0, f"{unshown} eq. 2 updates credited to a rule the prompt did not show"
+    assert shown > 0, "slots that showed beta_frame/pos_0 still credit it"
+    refused = [c for c in cands if c.origin == "llm" and c.meta["assigned_skill"] == "alpha_block"]
+    assert refused and all(c.meta["skill"] is None and c.meta["intended_leaf"] is None for c in refused)
+    assert all(any("credit refused" in n and "'beta_frame'" in n for n in c.meta["notes"]) for c in refused)
+
+
+def test_a_leaf_the_slot_did_not_show_is_not_credited():
+    """Under A4 the prompt lists no leaves: a guessed leaf id is dropped (same rule, no special case)."""
+    from autorobotist.skills.parse import parse_propose
+
+    text = ('{"designs": [{"slot_index": 0, "body": [[3,3,3,3,3],[3,3,3,3,3],[3,3,3,3,3],[3,3,3,3,3],'
+            '[3,3,3,3,4]], "based_on_skill": "alpha_block", "intended_leaf_id": "neg_1"}]}')
+    known = {"alpha_block": {"pos_0", "neg_1"}}
+    d = parse_propose(text, 1, 5, known, {0: "alpha_block"}, {0: {"pos_0"}}).designs[0]
+    assert d.based_on_skill == "alpha_block" and d.intended_leaf_id is None
+    assert any("credit refused" in n and "neg_1" in n for n in d.notes)
+    d = parse_propose(text, 1, 5, known, {0: "alpha_block"}, {0: {"pos_0", "neg_1"}}).designs[0]
+    assert d.intended_leaf_id == "neg_1"
