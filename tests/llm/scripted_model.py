@@ -7,8 +7,13 @@ six operations with well-formed JSON of the schemas in docs/llm-operations.md:
 - ``propose``: per slot, the parent with two or three cells changed (an actuator is always kept), naming
   ``based_on_skill`` / ``intended_leaf_id`` as ``target`` says: ``"slot"`` (the slot's skill and the
   first leaf listed for it), or a fixed ``(skill_id, leaf_id)`` pair such as ``("beta_frame", "pos_0")``;
-- ``attribute``: every design to ``attribute_to`` (None: the unassigned pool);
-- ``add``: ``no_add``; ``diagnose``: no decision (the observations stay rule-free); ``merge``: no cluster.
+- ``attribute``: every design to ``attribute_to``: ``"first"`` (the first skill listed), a skill id, or
+  None (the unassigned pool);
+- ``add``: with ``add=True`` a new skill (the next unused id of :data:`SKILL_IDS`) inspired by the first
+  strong design with gain > 0, else ``no_add``;
+- ``diagnose``: each rule-free observation with gain > 0 matches the first positive leaf (or creates
+  ``wide_base``), with gain < 0 the first negative one (or creates ``top_heavy``), else ``no_leaf``;
+- ``merge``: no cluster.
 
 ``fail_every=k`` answers HTTP 500 to every k-th distinct request (a retry of a failed request, the same
 JSON body, fails again), as a partly failing hosted endpoint does; ``fail_calls`` lists more distinct
@@ -31,6 +36,11 @@ _WRITE = re.compile(r"Write exactly (\d+) edited")
 _CREATE = re.compile(r"Create exactly (\d+) robot bodies")
 _LOCAL = re.compile(r"Design local_index=(\d+)")
 _GRID = re.compile(r"<(\d+)x\d+ matrix")
+_OBS = re.compile(r"obs_id=(\d+) fitness=\S+ gain=(\S+)")
+_SKILL = re.compile(r"^- skill_id=(\S+)", re.MULTILINE)
+SKILL_IDS = ("wide_block", "tall_frame", "low_crawler", "split_walker", "arched_body", "dense_pusher")
+CONDITION = ("a compact body of soft voxels with actuators spread along its base that pushes forward steadily "
+             "on flat ground")
 
 
 def operation_of(prompt: str) -> str:
@@ -51,10 +61,11 @@ def operation_of(prompt: str) -> str:
 class ScriptedModel:
     """``respond`` hook of :class:`FakeOpenAI` (see the module docstring)."""
 
-    def __init__(self, target: str | tuple[str, str] = "slot", attribute_to: str | None = None,
-                 fail_every: int = 0, fail_calls: tuple[int, ...] = (), seed: int = 0) -> None:
+    def __init__(self, target: str | tuple[str, str] = "slot", attribute_to: str | None = "first",
+                 add: bool = True, fail_every: int = 0, fail_calls: tuple[int, ...] = (), seed: int = 0) -> None:
         self.target = target
         self.attribute_to = attribute_to
+        self.add = add
         self.fail_every = fail_every
         self.fail_calls = set(fail_calls)
         self.rng = np.random.default_rng(seed)
@@ -113,15 +124,47 @@ class ScriptedModel:
         return {"designs": designs}
 
     def _attribute(self, prompt: str) -> dict[str, Any]:
-        return {"assignments": [{"local_index": int(i), "skill_id": self.attribute_to, "reason": "scripted"}
+        sid = self.attribute_to
+        if sid == "first":
+            listed = _SKILL.findall(prompt.split("Designs to sort")[0])
+            sid = listed[0] if listed else None
+        return {"assignments": [{"local_index": int(i), "skill_id": sid, "reason": "scripted"}
                                 for i in _LOCAL.findall(prompt)]}
 
     def _add(self, prompt: str) -> dict[str, Any]:
-        return {"decision": {"action": "no_add", "inspired_obs_ids": [], "skill": None,
-                             "reasoning": {"text": "scripted"}}}
+        strong = prompt.split("Weakest designs")[0]
+        good = [int(o) for o, g in _OBS.findall(strong) if g not in ("null", "None") and float(g) > 0]
+        taken = set(_SKILL.findall(prompt.split("Skills already registered")[-1]))
+        free = [s for s in SKILL_IDS if s not in taken]
+        if not (self.add and good and free):
+            return {"decision": {"action": "no_add", "inspired_obs_ids": [], "skill": None,
+                                 "reasoning": {"text": "scripted"}}}
+        skill = {"skill_id": free[0], "task_family": [], "l1": {"structure": "block", "condition": CONDITION},
+                 "l2": {"positive": [], "negative": []}, "l3": {"observations": []}}
+        return {"decision": {"action": "add", "inspired_obs_ids": good[:1], "skill": skill,
+                             "reasoning": {"duplicate_risk": "low", "text": "scripted"}}}
 
     def _diagnose(self, prompt: str) -> dict[str, Any]:
-        return {"leaf_assignments": [], "standalone_new_leaves": []}
+        leaves = json.loads(prompt.split("Current L2 leaves, with their statistics:\n")[1]
+                            .split("\n\nObservations without a leaf")[0])
+        pending = json.loads(prompt.split("Observations without a leaf (each needs a decision):\n")[1]
+                             .split("\n\nContext observations")[0])
+        first = {pol: next((lf["leaf_id"] for lf in leaves if lf["polarity"] == pol), None)
+                 for pol in ("positive", "negative")}
+        out = []
+        for o in pending:
+            g = o.get("gain")
+            pol = None if g is None or g == 0 else "positive" if g > 0 else "negative"
+            if pol is None or first[pol] == "new":
+                out.append({"obs_id": o["obs_id"], "decision": "no_leaf"})
+            elif first[pol] is not None:
+                out.append({"obs_id": o["obs_id"], "decision": "match_existing", "leaf_id": first[pol]})
+            else:
+                claim = "wide_base" if pol == "positive" else "top_heavy"
+                out.append({"obs_id": o["obs_id"], "decision": "new_leaf", "polarity": pol, "claim": claim,
+                            "description": f"A scripted {pol} rule about the {claim.replace('_', ' ')} of the body."})
+                first[pol] = "new"  # one new leaf per polarity per answer
+        return {"leaf_assignments": out, "standalone_new_leaves": []}
 
     def _merge(self, prompt: str) -> dict[str, Any]:
         return {"clusters": []}

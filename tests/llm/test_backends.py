@@ -266,6 +266,32 @@ def test_circuit_opens_when_endpoint_is_down_for_the_whole_run(caplog):
     assert be.available
 
 
+def test_circuit_half_opens_after_a_cool_down_of_refused_calls():
+    """Issue 17: after ``cooldown_calls`` refused calls one trial goes to the server; a failed trial re-opens
+    the circuit for another cool-down, a working one closes it."""
+    with FakeOpenAI(["500", "500", "500", "ok", "ok"]) as srv:
+        be = backend(srv.base_url, max_retries=0, failure_threshold=2, cooldown_calls=3)
+        assert [be.complete(req()).ok for _ in range(2)] == [False, False] and not be.available
+        refused = [be.complete(req()) for _ in range(3)]
+        assert all(r.error_kind == ERR_UNAVAILABLE and r.attempts == 0 for r in refused) and srv.n_requests == 2
+        trial = be.complete(req())  # the 3rd request: HTTP 500, so the circuit stays open
+        assert trial.error_kind == ERR_HTTP and srv.n_requests == 3 and not be.available
+        assert all(be.complete(req()).error_kind == ERR_UNAVAILABLE for _ in range(3)) and srv.n_requests == 3
+        state = json.loads(json.dumps(be.state_dict()))
+        assert be.complete(req()).ok and be.available and srv.n_requests == 4  # the trial works: closed
+        assert be.complete(req()).ok and srv.n_requests == 5
+        fresh = backend(srv.base_url, max_retries=0, failure_threshold=2, cooldown_calls=3)
+        fresh.load_state_dict(state)  # a resumed run continues the cool-down where it was
+        assert not fresh.available and fresh.complete(req()).ok and fresh.available
+
+
+def test_a_rejected_key_keeps_the_circuit_open():
+    with FakeOpenAI(["401_echo_key"], default="ok") as srv:
+        be = backend(srv.base_url, cooldown_calls=1)
+        assert not be.complete(req()).ok and not be.available
+        assert all(be.complete(req()).error_kind == ERR_UNAVAILABLE for _ in range(5)) and srv.n_requests == 1
+
+
 def test_success_resets_failure_count():
     with FakeOpenAI(["500", "ok", "500", "ok", "500"]) as srv:
         be = backend(srv.base_url, max_retries=0, failure_threshold=2)

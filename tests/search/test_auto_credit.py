@@ -116,3 +116,59 @@ def test_a_leaf_the_slot_did_not_show_is_not_credited():
     assert any("credit refused" in n and "neg_1" in n for n in d.notes)
     d = parse_propose(text, 1, 5, known, {0: "alpha_block"}, {0: {"pos_0", "neg_1"}}).designs[0]
     assert d.intended_leaf_id == "neg_1"
+
+
+# ----- item 2: a partly failing endpoint is flagged, its upkeep failures are visible, the agent keeps using it ----
+def flaky_run(tmp_path, model: ScriptedModel, name: str, budget: int = 250, **backend_opts):
+    from autorobotist.run.runner import RunConfig, RunContext, start_run
+
+    p = make_protocol("debug")
+    cfg = RunConfig(TASK, 5, "auto", budget, "debug", p.params(), 0, options={"llm": "openai:scripted"})
+    with FakeOpenAI(respond=model) as srv:
+        llm = OpenAIBackend("scripted", api_key="sk-test-0123456789", base_url=srv.base_url, env={}, seed=0,
+                            timeout_s=5.0, sleep=lambda s: None, **backend_opts)
+        out = start_run(cfg, tmp_path / name, executor=InlineExecutor(), progress=False, ctx=RunContext(llm=llm))
+    assert out.reason == "finished"
+    return tmp_path / name
+
+
+def test_a_one_in_three_failing_endpoint_is_flagged_with_its_upkeep_failures(tmp_path, capsys):
+    from autorobotist.cli.main import main
+    from autorobotist.report.fallback import run_fallback_share
+
+    model = ScriptedModel(fail_every=3)
+    run = flaky_run(tmp_path, model, "flaky")
+    fb = run_fallback_share(run)
+    assert fb.share is not None and 0.2 < fb.share < 0.5, fb.line()  # near the failing share (1 in 3)
+    assert fb.unavailable == 0 and not fb.mostly_ga and fb.flagged
+    failed_upkeep = sum(n for op, n in model.failed.items() if op in ("attribute", "add", "diagnose", "merge"))
+    assert failed_upkeep > 0 and fb.upkeep_failed >= failed_upkeep
+    capsys.readouterr()
+    assert main(["show", str(run)]) == 0
+    text = capsys.readouterr().out
+    assert "WARNING: Path A:" in text and "upkeep calls failed:" in text and "FLAGGED" in text
+    assert main(["show", str(run), "--fallback-flag", "0.9"]) == 0
+    assert "WARNING" not in capsys.readouterr().out
+    assert main(["show", str(run), "--fallback-flag", "2"]) == 2
+    assert "--fallback-flag must be a share between 0 and 1" in capsys.readouterr().err
+    assert main(["compare", str(run), str(run)]) == 0
+    assert "WARNING: A: Path A:" in capsys.readouterr().out
+    from autorobotist.report.html import write_report
+
+    html = write_report([run], tmp_path / "report").read_text()
+    assert "⚠ fallback" in html and "upkeep calls failed:" in html
+
+
+def test_the_circuit_half_opens_after_an_outage_and_the_agent_keeps_using_the_endpoint(tmp_path):
+    """A burst of failures opens the circuit (5 in a row); after the cool-down a trial call goes through and
+    closes it, so the run is not a GA run for the rest of its budget."""
+    from autorobotist.report.fallback import run_fallback_share
+    from autorobotist.store import RunStore
+
+    run = flaky_run(tmp_path, ScriptedModel(fail_calls=tuple(range(2, 8))), "burst")
+    fb = run_fallback_share(run)
+    assert fb.unavailable > 0 and fb.share is not None and fb.share < 0.5, fb.line()
+    with RunStore.open(run) as s:
+        last = max(r.generation for r in s.evaluations())
+        late = [r for r in s.evaluations() if r.generation == last and r.meta.get("path") == "A"]
+    assert late and all(r.origin == "llm" for r in late)

@@ -42,6 +42,9 @@ def _add_llm_args(p: argparse.ArgumentParser) -> None:
                    help="retries of a failed attempt (429/5xx/timeouts; default 4)")
     g.add_argument("--llm-deadline", type=seconds, default=None, metavar="S",
                    help="wall-clock limit of one call, retries and waits included (default 180); then GA fallback")
+    g.add_argument("--llm-cooldown", type=int, default=None, metavar="N",
+                   help="calls refused while the circuit is open before a trial call (default 10); a working "
+                        "trial closes the circuit")
 
 
 def _llm_options(args: argparse.Namespace, base: dict | None = None) -> dict:
@@ -50,7 +53,7 @@ def _llm_options(args: argparse.Namespace, base: dict | None = None) -> dict:
 
     opts = dict(base or {})
     for flag, name in (("llm_timeout", "timeout_s"), ("llm_retries", "max_retries"),
-                       ("llm_deadline", "call_deadline_s")):
+                       ("llm_deadline", "call_deadline_s"), ("llm_cooldown", "cooldown_calls")):
         value = getattr(args, flag, None)
         if value is not None:
             opts[name] = value
@@ -59,7 +62,8 @@ def _llm_options(args: argparse.Namespace, base: dict | None = None) -> dict:
     except ValueError as exc:
         raise CLIError(str(exc).replace("openai backend option timeout_s", "--llm-timeout")
                        .replace("openai backend option max_retries", "--llm-retries")
-                       .replace("openai backend option call_deadline_s", "--llm-deadline")) from exc
+                       .replace("openai backend option call_deadline_s", "--llm-deadline")
+                       .replace("openai backend option cooldown_calls", "--llm-cooldown")) from exc
 
 
 def _configure_run(p: argparse.ArgumentParser) -> None:
@@ -184,14 +188,32 @@ def cmd_resume(args: argparse.Namespace) -> int:
     return _exit_code(outcome, ("finished", "already finished"))
 
 
+def _add_flag_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--fallback-flag", type=float, default=None, metavar="SHARE",
+                   help="flag an agent run whose Path A GA-fallback share or failed share of library-upkeep "
+                        "calls is above SHARE (default 0.1)")
+
+
+def _flag_share(args: argparse.Namespace) -> float:
+    from autorobotist.report.fallback import FLAG_SHARE, check_flag_share
+
+    if args.fallback_flag is None:
+        return FLAG_SHARE
+    try:
+        return check_flag_share(args.fallback_flag)
+    except ValueError as exc:
+        raise CLIError(str(exc)) from exc
+
+
 def _configure_show(p: argparse.ArgumentParser) -> None:
     p.add_argument("run", metavar="runs/NAME")
     p.add_argument("--json", action="store_true")
+    _add_flag_arg(p)
 
 
-def run_summary(path: str | Path) -> dict:
+def run_summary(path: str | Path, flag_share: float | None = None) -> dict:
     """The facts ``show`` prints (also used by reports)."""
-    from autorobotist.report.fallback import fallback_share
+    from autorobotist.report.fallback import FLAG_SHARE, fallback_share, library_audit
     from autorobotist.store import RunStore
     from autorobotist.store.run import best_record
 
@@ -211,7 +233,9 @@ def run_summary(path: str | Path) -> dict:
             "best_eval_index": best.eval_index if best else None,
             "best_body": best.body if best else None,
             "wall_s": sum(r.wall_s for r in recs),
-            "ga_fallback": fallback_share(recs).to_dict() if cfg.get("method") == "auto" else None,
+            "ga_fallback": fallback_share(recs, store.llm_records(), library_audit(path),
+                                          FLAG_SHARE if flag_share is None else flag_share).to_dict()
+            if cfg.get("method") == "auto" else None,
             "prompt_templates": json.loads(prompts) if prompts else None,
         }
 
@@ -220,7 +244,8 @@ def run_summary(path: str | Path) -> dict:
 def cmd_show(args: argparse.Namespace) -> int:
     from autorobotist.design import Body
 
-    s = run_summary(args.run)
+    flag = _flag_share(args)
+    s = run_summary(args.run, flag)
     if args.json:
         print_json(s)
         return 0
@@ -228,11 +253,10 @@ def cmd_show(args: argparse.Namespace) -> int:
     print(f"status {s['status']}, {s['evaluations']}/{s['budget']} evaluations"
           f" ({s['failed']} failed), {s['generations']} generations")
     if s["ga_fallback"] is not None:
-        from autorobotist.report.fallback import FallbackShare, GenerationShare
+        from autorobotist.report.fallback import run_fallback_share
 
-        fb = FallbackShare([GenerationShare(g["generation"], g["path_a"], g["fallback"], g["unavailable"])
-                            for g in s["ga_fallback"]["per_generation"]])
-        print(("WARNING: " if fb.mostly_ga else "") + fb.line())
+        fb = run_fallback_share(args.run, flag)
+        print(("WARNING: " if fb.flagged else "") + fb.line())
         hit = [g for g in fb.generations if g.fallback]
         if hit:
             print("  per generation (fell back / Path A slots): "
@@ -253,6 +277,7 @@ def _configure_compare(p: argparse.ArgumentParser) -> None:
     p.add_argument("--budget", type=int, default=None, help="compare the first B evaluations of both")
     p.add_argument("--truncate", action="store_true", help="different budgets: compare the common prefix")
     p.add_argument("--json", action="store_true")
+    _add_flag_arg(p)
 
 
 def compare_runs(a: str | Path, g: str | Path, budget: int | None = None, truncate: bool = False):
@@ -292,11 +317,12 @@ def _protocol_label(run: str | Path) -> str:
 def cmd_compare(args: argparse.Namespace) -> int:
     from autorobotist.report.fallback import run_fallback_share
 
+    flag = _flag_share(args)
     c = compare_runs(args.run_a, args.baseline, args.budget, args.truncate)
     d = c.to_dict()
     shares = {}
     for key, path in (("a", args.run_a), ("b", args.baseline)):
-        fb = run_fallback_share(path)
+        fb = run_fallback_share(path, flag)
         shares[key] = fb if fb.share is not None else None
         d[f"ga_fallback_{key}"] = fb.to_dict() if fb.share is not None else None
     if args.json:
@@ -315,7 +341,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
     for key, name in (("a", "A"), ("b", "baseline")):
         fb = shares[key]
         if fb is not None:
-            print(("WARNING: " if fb.mostly_ga else "") + f"{name}: {fb.line()}")
+            print(("WARNING: " if fb.flagged else "") + f"{name}: {fb.line()}")
     return 0
 
 

@@ -30,9 +30,11 @@ def collect_results(plan: list[PlannedRun]) -> Results:
                     r.fitness = store.fitness_curve_input()
                     r.budget = store.config.get("budget", p.budget)
                     if store.config.get("method") == "auto":
-                        from autorobotist.report.fallback import fallback_share
+                        from autorobotist.report.fallback import fallback_share, library_audit
 
-                        r.ga_share = fallback_share(store.evaluations()).share
+                        fb = fallback_share(store.evaluations(), store.llm_records(), library_audit(p.path))
+                        r.ga_share, r.upkeep_share = fb.share, fb.upkeep_share
+                        r.upkeep = "; ".join(f"{op} {o.failed}/{o.calls}" for op, o in fb.upkeep.items() if o.failed)
             except StoreError:
                 r.status = "unreadable"
         results[(p.task, p.size, p.variant.name, p.seed)] = r
@@ -40,18 +42,22 @@ def collect_results(plan: list[PlannedRun]) -> Results:
 
 
 def write_runs_csv(results: Results, path: Path) -> Path:
-    """``runs.csv``: key, task, size, variant, seed, status, evaluations, budget, best fitness, GA fallback share."""
+    """``runs.csv``: key, task, size, variant, seed, status, evaluations, budget, best fitness, GA fallback share,
+    failed share of library-upkeep calls, the failed / made upkeep calls per operation, and ``flagged``
+    (1 when either share is above the run's ``flag_share``, the experiment's ``fallback_flag``)."""
     rows = sorted(results.values(), key=lambda r: (r.size, r.task, r.seed, r.variant))
     tmp = path.with_name(path.name + ".tmp")
     with open(tmp, "w", newline="") as fh:
         w = csv.writer(fh, lineterminator="\n")
         w.writerow(["run", "task", "size", "variant", "seed", "status", "evaluations", "budget", "best_fitness",
-                    "ga_fallback_share"])
+                    "ga_fallback_share", "upkeep_failed_share", "upkeep_failures", "flagged"])
         for r in rows:
             best = r.best if r.fitness else None
             w.writerow([r.key, r.task, r.size, r.variant, r.seed, r.status, len(r.fitness), r.budget or "",
                         "" if best is None or not math.isfinite(best) else round(best, 6),
-                        "" if r.ga_share is None else round(r.ga_share, 4)])
+                        "" if r.ga_share is None else round(r.ga_share, 4),
+                        "" if r.upkeep_share is None else round(r.upkeep_share, 4), r.upkeep,
+                        int(r.flagged)])
     tmp.replace(path)
     return path
 
@@ -60,6 +66,8 @@ def write_summary(spec: ExperimentSpec, plan: list[PlannedRun], out: Path) -> tu
     """Write ``runs.csv`` and the spec's table (Markdown + CSV) from what is on disk now."""
     out.mkdir(parents=True, exist_ok=True)
     results = collect_results(plan)
+    for r in results.values():
+        r.flag_share = spec.fallback_flag
     written = [write_runs_csv(results, out / "runs.csv")]
     table = build_table(spec, results)
     if table is not None:

@@ -27,7 +27,8 @@ UPSAMPLE_SIZE = 10
 
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.+-]*$")
 _TOP_KEYS = {"name", "description", "protocol", "params", "seeds", "budgets", "tasks", "sizes", "variants",
-             "table", "pop_size", "source_experiment", "prompts", "on_llm_failure", "keep_policies"}
+             "table", "pop_size", "source_experiment", "prompts", "on_llm_failure", "keep_policies",
+             "fallback_flag"}
 _VARIANT_KEYS = {"name", "kind", "method", "options", "sizes", "source", "budget", "label"}
 _TABLE_DEFAULTS: dict[str, dict[str, str]] = {
     "table1": {"ga": "ga", "auto": "auto"},
@@ -106,6 +107,9 @@ class ExperimentSpec:
     """Folder of prompt templates for every auto variant that sets no ``prompts`` option of its own."""
     on_llm_failure: str | None = None
     """``degrade`` or ``stop`` for every auto run (overrides the variants' option; None: theirs)."""
+    fallback_flag: float = 0.10
+    """Tables and ``runs.csv`` flag an agent run whose Path A GA-fallback share or failed share of
+    library-upkeep calls is above this share (a reporting option, not part of any run's configuration)."""
     keep_policies: str = "none"
     """Trained PPO controllers every run keeps in ``<run>/policies/<body hash>.npz``: ``none``, ``all`` or
     ``top-K`` (the K best bodies), as ``run --keep-policies``.  An output option: not part of any run's
@@ -191,6 +195,13 @@ class ExperimentSpec:
         if failure is not None and failure not in ("degrade", "stop"):
             raise ExperimentError(f"on_llm_failure must be 'degrade' or 'stop', got {failure!r}")
         spec.on_llm_failure = failure
+        if d.get("fallback_flag") is not None:
+            from autorobotist.report.fallback import check_flag_share
+
+            try:
+                spec.fallback_flag = check_flag_share(d["fallback_flag"], "fallback_flag")
+            except ValueError as exc:
+                raise ExperimentError(str(exc)) from exc
         spec.keep_policies = _keep_policies(d.get("keep_policies"))
         spec._check_variants()
         for task in spec.tasks:  # resolve every budget once so errors surface before anything runs

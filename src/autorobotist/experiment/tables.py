@@ -48,6 +48,17 @@ class RunResult:
     budget: int | None = None
     ga_share: float | None = None
     """Share of the run's Path A slots that fell back to GA mutation (None: no Path A slots)."""
+    upkeep_share: float | None = None
+    """Failed share of the run's library-upkeep calls (attribute, add, diagnose, merge; None: none made)."""
+    upkeep: str = ""
+    """Failed / made upkeep calls per operation, e.g. ``attribute 3/9; diagnose 4/12`` ("" when none failed)."""
+    flag_share: float = 0.10
+    """Threshold of :attr:`flagged` (the experiment's ``fallback_flag``; set by :func:`build_table`)."""
+
+    @property
+    def flagged(self) -> bool:
+        """The GA-fallback share or the failed upkeep share is above :attr:`flag_share`."""
+        return any(x is not None and x > self.flag_share for x in (self.ga_share, self.upkeep_share))
 
     @property
     def mostly_ga(self) -> bool:
@@ -186,17 +197,30 @@ def _complete(results: Results, task: str, size: int, variant: str, seeds: Seque
                         "not the agent")
                 if note not in notes:
                     notes.append(note)
+            elif r.flagged:
+                ga = "no" if r.ga_share is None else f"{100 * r.ga_share:.1f}%"
+                up = "" if r.upkeep_share is None else (
+                    f", {100 * r.upkeep_share:.1f}% of its library-upkeep calls failed"
+                    + (f" ({r.upkeep})" if r.upkeep else ""))
+                note = (f"{_family(task)} {size}×{size}: {variant} seed {seed}: {ga} of its Path A slots fell back "
+                        f"to GA mutation{up}; its cells ({FLAG}) are above the {100 * r.flag_share:.0f}% "
+                        "fallback threshold")
+                if note not in notes:
+                    notes.append(note)
             out[seed] = r
     return out
 
 
 MOSTLY_GA_FLAG = "⚠ mostly GA"
+FLAG = "⚠ fallback"
+"""Cell flag of a run above the experiment's ``fallback_flag`` threshold (but not mostly GA)."""
 
 
 def _best_cell(runs: dict[int, RunResult]) -> Cell:
     if not runs:
         return Cell()
-    flag = MOSTLY_GA_FLAG if any(r.mostly_ga for r in runs.values()) else ""
+    flag = (MOSTLY_GA_FLAG if any(r.mostly_ga for r in runs.values())
+            else FLAG if any(r.flagged for r in runs.values()) else "")
     return Cell(summarise([r.best for r in runs.values()]), flag=flag)
 
 
@@ -327,6 +351,8 @@ TABLE_BUILDERS = {"table1": table1, "table2": table2, "variants": variants_table
 def build_table(spec: ExperimentSpec, results: Results) -> Table | None:
     """The table the spec asks for (None for ``table: none``)."""
     builder = TABLE_BUILDERS.get(spec.table.kind)
+    for r in results.values():
+        r.flag_share = spec.fallback_flag
     return builder(spec, results) if builder else None
 
 

@@ -3,8 +3,8 @@
 Works with api.openai.com and with OpenAI-compatible servers (vLLM, Ollama, llama.cpp) through
 OPENAI_BASE_URL; a base URL without OPENAI_API_KEY uses a dummy key.  The backend owns retries
 (exponential backoff with jitter, honouring Retry-After), a per-run token / cost budget and a
-consecutive-failure circuit; it never raises for service failures and never lets the API key into a
-response, an error text, a log line or its repr.
+consecutive-failure circuit that half-opens after a cool-down of refused calls; it never raises for
+service failures and never lets the API key into a response, an error text, a log line or its repr.
 """
 
 from __future__ import annotations
@@ -153,7 +153,12 @@ class OpenAIConfig:
     price_out_per_1k: float = 0.0
     """USD per 1,000 completion tokens."""
     failure_threshold: int = 5
-    """Consecutive failed calls after which the backend marks itself unavailable."""
+    """Consecutive failed calls after which the backend marks itself unavailable (the circuit opens)."""
+    cooldown_calls: int = 10
+    """Half-open circuit: calls refused while it is open before the next call is sent as a trial (a working
+    trial closes the circuit, a failed one re-opens it for another cool-down).  Counted in calls, not
+    seconds, so a run and its replay take the same path.  A non-retryable error (a rejected key) keeps
+    the circuit open for good (``reset_circuit`` or a resumed run retries)."""
     system_prompt: str | None = None
     """Optional system message; in JSON mode a short one is added when the prompt never says 'JSON'."""
 
@@ -175,7 +180,7 @@ def _check_config(c: OpenAIConfig) -> None:
     for name in ("backoff_base_s", "backoff_max_s", "jitter", "retry_after_max_s", "slow_call_s",
                  "price_in_per_1k", "price_out_per_1k"):
         finite(name, 0.0, False)
-    for name, low in (("max_retries", 0), ("failure_threshold", 1), ("max_response_bytes", 1),
+    for name, low in (("max_retries", 0), ("failure_threshold", 1), ("cooldown_calls", 1), ("max_response_bytes", 1),
                       ("max_text_chars", 1)):
         v = getattr(c, name)
         if isinstance(v, bool) or not isinstance(v, int) or v < low:
@@ -282,6 +287,8 @@ class OpenAIBackend(LLMBackend):
         self._consecutive_failures = 0
         self._available = True
         self._unavailable_reason = ""
+        self._permanent = False
+        self._refused = 0
         # Adaptations learnt from 400 answers, kept for the rest of the run.
         self._json_mode = self.config.json_mode
         self._send_temperature = True
@@ -338,16 +345,27 @@ class OpenAIBackend(LLMBackend):
             self._available = True
             self._consecutive_failures = 0
             self._unavailable_reason = ""
+            self._permanent = False
+            self._refused = 0
 
     def _record_outcome(self, ok: bool, error: str = "", fatal: bool = False) -> None:
         with self._lock:
             if ok:
                 self._consecutive_failures = 0
+                if not self._available:  # a half-open trial worked: close the circuit
+                    self._available = True
+                    self._unavailable_reason = ""
+                    log.warning("LLM backend %s answers again: circuit closed", self.label)
                 return
             self._consecutive_failures += 1
             n = self._consecutive_failures
-            if self._available and (fatal or n >= self.config.failure_threshold):
+            self._permanent = self._permanent or fatal
+            if not self._available:  # a failed half-open trial: another cool-down
+                self._refused = 0
+                self._unavailable_reason = f"{self._unavailable_reason.split(' (last: ')[0]} (last: {error})"
+            elif fatal or n >= self.config.failure_threshold:
                 self._available = False
+                self._refused = 0
                 why = (
                     "a non-retryable error"
                     if fatal and n < self.config.failure_threshold
@@ -356,9 +374,11 @@ class OpenAIBackend(LLMBackend):
                 self._unavailable_reason = f"{why} (last: {error})"
                 log.warning(
                     "LLM BACKEND UNAVAILABLE: %s marked unavailable after %s; the agent falls back "
-                    "to GA mutation for the rest of the run",
+                    "to GA mutation %s",
                     self.label,
                     self._unavailable_reason,
+                    "for the rest of the run" if self._permanent
+                    else f"and tries again after {self.config.cooldown_calls} refused calls",
                 )
 
     # ----- the call -----------------------------------------------------------------------------
@@ -392,7 +412,10 @@ class OpenAIBackend(LLMBackend):
     def _complete(self, req: LLMRequest) -> LLMResponse:
         with self._lock:
             if not self._available:
-                return self._refusal(req, ERR_UNAVAILABLE, f"LLM backend unavailable: {self._unavailable_reason}")
+                if self._permanent or self._refused < self.config.cooldown_calls:
+                    self._refused += 1
+                    return self._refusal(req, ERR_UNAVAILABLE, f"LLM backend unavailable: {self._unavailable_reason}")
+                self._refused = 0  # half-open: this call is the trial
             over = self.budget_exceeded()
         if over:
             return self._refusal(req, ERR_BUDGET, over)
@@ -585,6 +608,8 @@ class OpenAIBackend(LLMBackend):
                 "consecutive_failures": self._consecutive_failures,
                 "available": self._available,
                 "unavailable_reason": self._unavailable_reason,
+                "permanent": self._permanent,
+                "refused_since_open": self._refused,
                 "json_mode": self._json_mode,
                 "send_temperature": self._send_temperature,
                 "token_param": self._token_param,
@@ -599,6 +624,8 @@ class OpenAIBackend(LLMBackend):
             self._consecutive_failures = int(state.get("consecutive_failures", 0))
             self._available = bool(state.get("available", True))
             self._unavailable_reason = str(state.get("unavailable_reason", ""))
+            self._permanent = bool(state.get("permanent", False))
+            self._refused = int(state.get("refused_since_open", 0))
             self._json_mode = bool(state.get("json_mode", self.config.json_mode))
             self._send_temperature = bool(state.get("send_temperature", True))
             self._token_param = str(state.get("token_param", self._token_param))

@@ -84,13 +84,15 @@ def header(runs: list[RunData], baselines: set[int], started: float) -> dict[str
     unfinished = [f"{r.label} ({r.status})" for r in runs if r.status != "finished"]
     if unfinished:
         banners.append(_banner("banner note", "Not finished: " + ", ".join(unfinished)))
-    shares = {i: fallback_share(r.evals) for i, r in enumerate(runs) if r.method == "auto"}
+    shares = {i: fallback_share(r.evals, r.llm, r.library.audit if r.library is not None else ())
+              for i, r in enumerate(runs) if r.method == "auto"}
     for i, fb in shares.items():
-        if fb.fallback:
+        if fb.fallback or fb.upkeep_failed:
             per = ", ".join(f"g{g.generation} {g.fallback}/{g.path_a}" for g in fb.generations if g.fallback)
-            banners.append(_banner("banner offline" if fb.mostly_ga else "banner note",
+            banners.append(_banner("banner offline" if fb.flagged else "banner note",
                                    f": {runs[i].label}: {fb.line()}. Per generation (fell back / Path A slots): "
-                                   f"{per}.", "mostly GA" if fb.mostly_ga else "GA fallback",
+                                   f"{per or 'none'}.", "mostly GA" if fb.mostly_ga else
+                                   "fallback above threshold" if fb.flagged else "GA fallback",
                                    data_fallback=runs[i].label))
     sets = []
     for r in runs:
@@ -108,7 +110,10 @@ def header(runs: list[RunData], baselines: set[int], started: float) -> dict[str
         failed = sum(1 for e in r.evals if e.fitness is None)
         fb = shares.get(i)
         ga = "—" if fb is None or fb.share is None else (
-            f"{100 * fb.share:.0f}% ({fb.fallback}/{fb.path_a})" + (" ⚠ mostly GA" if fb.mostly_ga else ""))
+            f"{100 * fb.share:.0f}% ({fb.fallback}/{fb.path_a})" + (
+                " ⚠ mostly GA" if fb.mostly_ga else " ⚠ fallback" if fb.flagged else ""))
+        if fb is not None and fb.upkeep_failed:
+            ga += f"; upkeep {fb.upkeep_failed}/{fb.upkeep_calls} failed"
         rows.append({"label": r.label, "baseline": i in baselines, "cells": [
             r.method, r.task, f"{r.size}×{r.size}", r.protocol, r.seed, r.config.get("budget", "?"),
             f"{len(r.evals)}" + (f" ({failed} failed)" if failed else ""), len(r.generations), r.status,

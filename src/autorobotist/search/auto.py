@@ -195,16 +195,14 @@ class AutoRobotist(Searcher):
 
     # ----- LLM plumbing -------------------------------------------------------------------
     def _call(self, operation: str, context: dict[str, Any]) -> str | None:
-        """Render, send, and return the answer text (None when the backend failed or is down)."""
-        from autorobotist.llm.base import LLMRequest
+        """Render, send, and return the answer text (None when the backend failed or is down).
 
-        if not self.llm.available:
-            if not self.degraded:
-                self.degraded = True
-                self.warn(f"LLM backend {self.llm.label!r} is unavailable: Path A slots and library updates "
-                          "fall back to GA mutation for the rest of the run")
-                self.library.note_rejections("llm", ["backend unavailable: degraded to GA path"], self.generation)
-            return None
+        The call is made even while the backend reports itself unavailable: a backend whose circuit
+        half-opens (the openai backend) counts the refused calls of its cool-down and lets a trial
+        through; a working answer ends the degraded state.  Every failed call is in the audit
+        (``rejected`` with ``op`` and "LLM error: ..."), so failed library upkeep is counted per operation."""
+        from autorobotist.llm.base import ERR_UNAVAILABLE, LLMRequest
+
         context = visible_context(operation, context, self.config)
         prompt = render_operation(operation, context, no_l2l3=self.config.no_l2l3 and operation == "propose",
                                   templates=self.templates)
@@ -214,8 +212,17 @@ class AutoRobotist(Searcher):
         self.llm_calls[operation] = self.llm_calls.get(operation, 0) + 1
         resp = self.llm.complete(LLMRequest(operation, prompt, context, params))
         if resp.error:
+            if resp.error_kind == ERR_UNAVAILABLE and not self.degraded:
+                self.degraded = True
+                self.warn(f"LLM backend {self.llm.label!r} is unavailable: Path A slots and library updates "
+                          "fall back to GA mutation until it answers again")
+                self.library.note_rejections("llm", ["backend unavailable: degraded to GA path"], self.generation)
             self.library.note_rejections(operation, [f"LLM error: {resp.error}"], self.generation)
             return None
+        if self.degraded:
+            self.degraded = False
+            self.warn(f"LLM backend {self.llm.label!r} answers again: Path A and library updates resume")
+            self.library.note_rejections("llm", ["backend answers again: degraded state ended"], self.generation)
         return resp.text
 
     # ----- helpers ------------------------------------------------------------------------
