@@ -10,15 +10,16 @@ import numpy as np
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "llm"))
-from fake_openai import FakeOpenAI  # noqa: E402
-from scripted_model import ScriptedModel  # noqa: E402
+from fake_openai import FakeOpenAI
+from scripted_model import ScriptedModel
 
-from autorobotist.evaluation import InlineExecutor  # noqa: E402
-from autorobotist.evaluation.protocols import make_protocol  # noqa: E402
-from autorobotist.llm.openai_backend import OpenAIBackend  # noqa: E402
-from autorobotist.run.loop import EvalSettings, SearchLoop  # noqa: E402
-from autorobotist.search.auto import AgentConfig, AutoRobotist  # noqa: E402
-from autorobotist.skills.library import SkillLibrary  # noqa: E402
+from autorobotist.evaluation import InlineExecutor
+from autorobotist.evaluation.protocols import make_protocol
+from autorobotist.llm.openai_backend import OpenAIBackend
+from autorobotist.run.loop import EvalSettings, SearchLoop
+from autorobotist.search.auto import AgentConfig, AutoRobotist
+from autorobotist.skills.library import SkillLibrary
+from autorobotist.tasks import get_task
 
 TASK = "Pusher-v0"
 COND = "a compact block of soft voxels with actuators spread over the lower rows that pushes forward steadily"
@@ -45,7 +46,7 @@ def seeded_library() -> SkillLibrary:
 def scripted_run(model: ScriptedModel, budget: int = 150, seed: int = 0, **backend_opts):
     """An in-memory agent run (debug protocol) whose backend talks HTTP to the scripted fake; returns the
     agent, the candidates it proposed and the eq. 2 updates made (skill, leaf, obs)."""
-    spec = get_task_spec()
+    spec = get_task(TASK)
     updates: list[tuple[str, str, int]] = []
     original = SkillLibrary.update_targeted_leaf
 
@@ -76,12 +77,6 @@ def scripted_run(model: ScriptedModel, budget: int = 150, seed: int = 0, **backe
     return agent, candidates, updates
 
 
-def get_task_spec():
-    from autorobotist.tasks import get_task
-
-    return get_task(TASK)
-
-
 def test_an_answer_naming_an_unshown_rule_credits_nothing():
     """The scripted model always answers beta_frame / pos_0: only slots whose prompt showed beta_frame (and
     its pos_0) may credit it; alpha_block slots keep their body as an untargeted edit, with the reason."""
@@ -91,7 +86,7 @@ def test_an_answer_naming_an_unshown_rule_credits_nothing():
     from autorobotist.design.body import Body
 
     shown, unshown = 0, 0
-    for sid, leaf, oid in updates:
+    for sid, _leaf, oid in updates:
         meta = by_hash[Body.from_list(obs[oid].child_body).hash].meta
         if meta.get("assigned_skill") == sid:
             shown += 1
