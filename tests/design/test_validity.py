@@ -67,3 +67,22 @@ def test_repair_refuses_ambiguous_and_shape():
     assert not r.ok and "disconnected" in r.reason
     r = repair(Body(np.full((4, 5), 3)), 5)
     assert not r.ok and "wrong shape" in r.reason
+
+
+def test_repair_is_local_a_fixed_heavy_body_is_refused():
+    """Issue 17: at most MAX_REPAIR_CELLS (2) cells change; 10 FIXED cells are not a local fix."""
+    from autorobotist.design.validity import MAX_REPAIR_CELLS
+
+    g = sample("block").grid.copy()
+    cells = [tuple(c) for c in np.argwhere(g > 0)][:10]
+    for r, c in cells:
+        g[r, c] = 5
+    r = repair(Body(g), 5)
+    assert not r.ok and "10 cells hold FIXED" in r.reason and "not a local fix" in r.reason
+    g2 = sample("block").grid.copy()
+    g2[tuple(cells[0])] = 5
+    assert repair(Body(g2), 5).ok and MAX_REPAIR_CELLS == 2
+    g3 = sample("block").grid.copy()
+    for r_, c_ in cells[:3]:
+        g3[r_, c_] = 7
+    assert not repair(Body(g3), 5).ok

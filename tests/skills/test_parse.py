@@ -171,6 +171,15 @@ def test_vet_body_repairs_local_problems() -> None:
     assert body is not None and int(body.grid[3, 2]) == 0 and any("stray" in a for a in actions)
 
 
+def test_vet_body_refuses_a_fixed_heavy_body() -> None:
+    """Issue 17: a body with 10 FIXED cells is refused (not "repaired" into 10 soft cells and credited)."""
+    heavy = [row[:] for row in CHILD]
+    for r, c in [(0, 0), (0, 1), (0, 2), (0, 3), (0, 4), (1, 0), (1, 4), (2, 0), (2, 4), (3, 0)]:
+        heavy[r][c] = 5
+    body, reason, _ = vet_body(Body.from_list(heavy), 5)
+    assert body is None and "not repairable" in reason and "10 cells hold FIXED" in reason
+
+
 def test_vet_body_rejects_unrepairable_and_duplicates() -> None:
     split = [[1, 1, 0, 3, 3], [1, 1, 0, 3, 3], [0, 0, 0, 0, 0], [0, 0, 0, 0, 0], [0, 0, 0, 0, 0]]
     body, reason, _ = vet_body(Body.from_list(split), 5)

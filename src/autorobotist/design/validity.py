@@ -136,14 +136,22 @@ class RepairResult:
         return self.body is not None
 
 
-def repair(body: Body, size: int | None = None, max_stray: int = 1) -> RepairResult:
+MAX_REPAIR_CELLS = 2
+"""A repair changes at most this many cells in all; a body needing more is refused (issue 17)."""
+
+
+def repair(body: Body, size: int | None = None, max_stray: int = 1,
+           max_cells: int = MAX_REPAIR_CELLS) -> RepairResult:
     """Fix only local, unambiguous problems; otherwise say why not.
 
     Repairs: FIXED (5) and out-of-range values become empty when that cell is isolated, else soft;
     detached groups of at most ``max_stray`` voxels are removed when one main component is clearly
     the largest; a body with no actuator gets one when exactly one cell of the main body is an
     obvious candidate (the single soft voxel, or the single rigid voxel when no soft exists).
-    Wrong shapes are never repaired.
+    **Local** means at most ``max_cells`` (:data:`MAX_REPAIR_CELLS`, 2) cells change in all: a body with
+    more FIXED / out-of-range cells, or needing more changes together, is refused with the count (it
+    would be evaluated, and credited to a rule, as a body the model did not write).  Wrong shapes are
+    never repaired.
     """
     g = np.array(body.grid, dtype=np.int64)
     actions: list[str] = []
@@ -152,6 +160,9 @@ def repair(body: Body, size: int | None = None, max_stray: int = 1) -> RepairRes
         want = f"{size}x{size}" if size is not None else "square"
         return RepairResult(None, actions, f"wrong shape {n_rows}x{n_cols} (expected {want}) cannot be repaired")
     bad = np.argwhere((g < 0) | (g > 4))
+    if len(bad) > max_cells:
+        return RepairResult(None, actions, f"{len(bad)} cells hold FIXED (5) or out-of-range values; a repair "
+                                           f"changes at most {max_cells} cells (not a local fix)")
     for r, c in bad:
         neighbours = [
             g[rr, cc]
@@ -173,6 +184,9 @@ def repair(body: Body, size: int | None = None, max_stray: int = 1) -> RepairRes
                 actions,
                 f"disconnected into groups of sizes {[len(c) for c in comps]}: no unambiguous local fix",
             )
+        if len(actions) + n_stray > max_cells:
+            return RepairResult(None, actions, f"{len(actions)} illegal cell(s) and {n_stray} stray voxel(s): a "
+                                               f"repair changes at most {max_cells} cells (not a local fix)")
         for comp in stray:
             for r, c in comp:
                 actions.append(f"removed stray {Voxel(int(g[r, c])).name.lower()} voxel")
@@ -185,6 +199,9 @@ def repair(body: Body, size: int | None = None, max_stray: int = 1) -> RepairRes
             return RepairResult(
                 None, actions, f"no actuator and {len(cand)} candidate cells: which to flip is ambiguous"
             )
+        if len(actions) + 1 > max_cells:
+            return RepairResult(None, actions, f"no actuator after {len(actions)} other repairs: a repair changes "
+                                               f"at most {max_cells} cells (not a local fix)")
         r, c = cand[0]
         actions.append(f"flipped the single {Voxel(int(g[r, c])).name.lower()} voxel to a vertical actuator")
         g[r, c] = Voxel.V_ACT
