@@ -3,6 +3,8 @@
 import pytest
 
 from autorobotist.cli.main import main
+from autorobotist.design.body import Body
+from autorobotist.design.ops import upsample
 from autorobotist.run.transfer import TransferError, load_source
 from autorobotist.run.upsample import upsample_run
 from autorobotist.search.auto import AgentConfig, AutoRobotist
@@ -49,6 +51,36 @@ def test_prior_only_generations_retrieve_only_imported_skills(source):
         assert all(s.imported for s in agent._skills())
     agent.generation = 5
     assert "native_rail" in {s.skill_id for s in agent._skills()}
+
+
+def test_prior_only_window_restricts_sampling_not_attribution(source):
+    """Issue 17: in generations 0-4 of a transfer run propose slots sample imported skills only, but
+    Attribute and re-attribution route among native skills too, so a skill born in that window gathers
+    evidence from its birth."""
+    import numpy as np
+
+    from autorobotist.llm import make_backend
+
+    lib, transfer = load_source(source, "Carrier-v0")
+    lib.add_skill("native_rail", ["Carrier-v0"], "rail",
+                  "a long horizontal rail of rigid voxels carried on several short actuated legs", 0)
+    seen = []
+    offline = make_backend("offline")
+
+    class Spy(type(offline)):  # the offline heuristic, keeping each attribute context
+        def _complete(self, req):
+            if req.operation == "attribute":
+                seen.append([s["skill_id"] for s in req.context["skills"]])
+            return super()._complete(req)
+
+    agent = AutoRobotist(AgentConfig(size=10), 100, np.random.default_rng(0), Spy(), "Carrier-v0", library=lib,
+                         transfer=transfer)
+    agent.generation = 1
+    assert all(s.imported for s in agent._skills())
+    obs = [lib.new_observation(upsample(Body.from_list(e["body"])), "Carrier-v0", 10, 1.0, parent_fitness=0.5,
+                               generation=1) for e in transfer.elites[:2]]
+    agent._attribute(obs, 1)
+    assert seen and "native_rail" in seen[0]
 
 
 @pytest.mark.parametrize("reference", [True, False])

@@ -247,8 +247,15 @@ class AutoRobotist(Searcher):
         raise SearchExhausted(f"no new feasible mutation of elite {parent['hash']} even at rate 0.5")
 
     def _skills(self) -> list[Any]:
+        """The skills propose slots are sampled from (and a transfer's cold start shows): during a transfer
+        run's first ``prior_only_generations`` only the imported ones (§3.6 restricts *sampling* to the prior)."""
         prior_only = self.transfer is not None and self.generation < self.config.prior_only_generations
         return self.library.retrieve(self.task, self.config.size, imported_only=prior_only)
+
+    def _routable_skills(self) -> list[Any]:
+        """The skills Attribute and re-attribution route among: every skill of the task, native ones formed in
+        the prior-only window included, so they gather evidence from their birth (issue 17)."""
+        return self.library.retrieve(self.task, self.config.size)
 
     # ----- ask ----------------------------------------------------------------------------
     def ask(self) -> list[Candidate]:
@@ -421,7 +428,7 @@ class AutoRobotist(Searcher):
 
     def _attribute(self, obs: list[Any], gen: int) -> None:
         lib = self.library
-        skills = self._skills()
+        skills = self._routable_skills()
         if not obs:
             return
         if not skills:
@@ -493,7 +500,7 @@ class AutoRobotist(Searcher):
 
     def _reattribute(self, gen: int) -> None:
         lib = self.library
-        skills = self._skills()
+        skills = self._routable_skills()
         if not skills or not lib.unassigned:
             return
         pool = list(lib.unassigned)
