@@ -552,3 +552,63 @@ def test_a_positive_majority_keeps_the_positive_rule_and_contradictions_are_list
     assert skill.contradictions() == [[pos, neg]]  # what the browsers flag in an old library
     lib.resolve_contradictions("beam_walker", gen=3)
     assert skill.leaves == [pos] and pos.support == 3 and pos.avg_gain == pytest.approx(1.6 / 3)
+
+
+# ----- issue 17: rule polarity is revisited ---------------------------------------------------------------
+def test_a_positive_rule_driven_below_zero_by_eq2_is_contested_and_prompts_list_it_apart() -> None:
+    from autorobotist.skills.prompts import render_operation
+    from autorobotist.skills.records import CONTEST_SUPPORT
+
+    lib = lib_with_skill()
+    s = lib.get("beam_walker")
+    good = s.new_leaf("positive", "wide_feet", "Feet spread across the whole base helped the walker.", 0)
+    s.new_leaf("positive", "stiff_beam", "A stiff rigid beam on top carried the legs well.", 0)
+    for i in range(CONTEST_SUPPORT):
+        lib.update_targeted_leaf(s, good.leaf_id, make_obs(lib, -0.5 if i else 0.2))
+        assert good.contested == (i == CONTEST_SUPPORT - 1)  # ḡ < 0 and support ≥ 5 only at the end
+    events = [e for e in lib.audit if e["event"] == "rule_contested"]
+    assert len(events) == 1 and events[0]["leaf_id"] == good.leaf_id and events[0]["support"] == CONTEST_SUPPORT
+    assert [lf.leaf_id for lf in s.top_positive_leaves()] == ["pos_1"]  # Attribute / Add no longer see it
+    ctx = {"task": "Walker-v0", "task_desc": "walk", "grid_size": 5, "n_designs": 1, "mutation_range": [1, 3],
+           "parent_body": PARENT, "parent_fitness": 1.0, "slots": [s.slot_view(0)], "history": [],
+           "reference_bodies": [], "transfer": None}
+    prompt = render_operation("propose", ctx)
+    positive = prompt.split("L2 positive rules:")[1].split("L2 negative rules:")[0]
+    assert "wide_feet" not in positive and "stiff_beam" in positive
+    assert "L2 contested rules" in prompt and "wide_feet (stated positive)" in prompt
+    for _ in range(10):  # the evidence turns again: uncontested, and it says so
+        lib.update_targeted_leaf(s, good.leaf_id, make_obs(lib, 2.0))
+    assert not good.contested and lib.audit[-1]["event"] == "rule_uncontested"
+
+
+def test_the_offline_heuristic_neither_targets_nor_avoids_a_contested_rule() -> None:
+    from autorobotist.llm import LLMRequest, make_backend
+
+    lib = lib_with_skill()
+    s = lib.get("beam_walker")
+    lf = s.new_leaf("positive", "wide_feet", "Feet spread across the whole base helped the walker.", 0)
+    lf.support, lf.avg_gain = 8, -0.7
+    ctx = {"task": "Walker-v0", "task_desc": "walk", "grid_size": 5, "n_designs": 3, "mutation_range": [1, 3],
+           "parent_body": BODY, "parent_fitness": 1.0, "slots": [s.slot_view(i) for i in range(3)], "history": [],
+           "reference_bodies": [], "transfer": None}
+    text = make_backend("offline").complete(LLMRequest("propose", "p", ctx, {})).text
+    assert [d["intended_leaf_id"] for d in json.loads(text)["designs"]] == [None, None, None]
+
+
+def test_import_folds_old_contradictions_and_lists_cross_skill_ones() -> None:
+    src = lib_with_skill()
+    src.add_skill("shell_roller", ["Walker-v0"], "shell", COND2, gen=0)
+    a, b = src.get("beam_walker"), src.get("shell_roller")
+    a.new_leaf("positive", "wide_feet", "Feet spread across the whole base helped the walker.", 0).support = 3
+    a.new_leaf("negative", "wide_feet", "Feet spread across the whole base slowed the walker.", 0).support = 1
+    b.new_leaf("negative", "wide_feet", "Wide feet kept the shell from rolling forward.", 0).support = 4
+    a.positive[0].avg_gain, a.negative[0].avg_gain, b.negative[0].avg_gain = 0.5, -0.1, -0.3
+    assert len(a.contradictions()) == 1  # an old library: not folded when it was written
+    dst = SkillLibrary()
+    dst.import_library(src, 0, {"experiment": "old"})
+    assert dst.get("beam_walker").contradictions() == []  # folded on import
+    assert [e["event"] for e in dst.audit].count("contradiction_resolved") == 1
+    clash = [e for e in dst.audit if e["event"] == "import_contradictions"]
+    assert clash and clash[0]["contradictions"][0]["claim"] == "wide_feet"
+    assert {r["skill_id"] for r in clash[0]["contradictions"][0]["rules"]} == {"beam_walker", "shell_roller"}
+    assert dst.cross_skill_contradictions("Walker-v0") == clash[0]["contradictions"]

@@ -58,6 +58,16 @@ def cmd_library(args: argparse.Namespace) -> int:
             if lf.leaf_id in clash:
                 print(f"    CONTRADICTION: {', '.join(clash[lf.leaf_id])} states the same claim with the opposite "
                       "polarity; both are shown with their evidence (ḡ, support) - neither is established")
+            if lf.contested:
+                print(f"    CONTESTED: a {lf.polarity} rule whose mean gain has the opposite sign over {lf.support} "
+                      "observations; prompts list it apart, not as an established rule")
+    across = lib.cross_skill_contradictions()
+    if across:
+        print(f"\nclaims held with both polarities by different skills: {len(across)}")
+        for c in across:
+            held = ", ".join(f"{r['skill_id']}/{r['leaf_id']} {r['polarity']} (g={r['avg_gain']:+.3f}, "
+                             f"support {r['support']})" for r in c["rules"])
+            print(f"  {c['claim']}: {held} - archetype-dependent, not a general rule")
     folded = [a for a in lib.audit if a.get("event") == "contradiction_resolved"]
     if folded:
         print(f"\ncontradictions resolved: {len(folded)}")

@@ -233,6 +233,8 @@ class OfflineBackend(LLMBackend):
                     targets[k] = float(np.mean([r[k] for r in ref]))
                     weights[k] = 0.3
         leaves = [lf for lf in slot.get("leaves") or [] if isinstance(lf, Mapping) and lf.get("leaf_id")]
+        # a contested rule (its evidence runs against its polarity) is neither targeted nor avoided
+        leaves = [lf for lf in leaves if not lf.get("contested")]
         positive = [lf for lf in leaves if str(lf.get("polarity", "")).startswith("pos")]
         avoid = [
             t

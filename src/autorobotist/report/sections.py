@@ -311,6 +311,7 @@ def _skill_card(r: RunData, s: Skill, share: float | None, obs: dict[int, Observ
         rules.append({"positive": leaf.polarity == "positive", "polarity": leaf.polarity, "leaf_id": leaf.leaf_id,
                       "claim": leaf.claim, "description": leaf.description,
                       "clash": ", ".join(clash[leaf.leaf_id]) if leaf.leaf_id in clash else None,
+                      "contested": leaf.contested,
                       "avg_gain": signed(leaf.avg_gain), "support": leaf.support, "evidence": evidence,
                       "more": len(leaf.obs_ids) - len(shown)})
     free = [o for o in s.observations if o.leaf_id is None]

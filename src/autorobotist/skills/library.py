@@ -250,6 +250,7 @@ class SkillLibrary:
         leaf.add_evidence(obs.obs_id, obs.gain)
         if obs.leaf_id is None and s.observation(obs.obs_id) is not None:
             obs.leaf_id = leaf_id
+        self.review_polarity(s.skill_id, obs.generation)
         return leaf
 
     # ----- add --------------------------------------------------------------------------------
@@ -417,6 +418,54 @@ class SkillLibrary:
             if obs is not None and obs.pending:
                 bump(obs)
         self.resolve_contradictions(skill_id, gen)
+        self.review_polarity(skill_id, gen)
+        return out
+
+    # ----- rule polarity ------------------------------------------------------------------------
+    def review_polarity(self, skill_id: str, gen: int) -> list[dict[str, Any]]:
+        """Record when a rule of ``skill_id`` becomes contested (its ḡ has the sign against its polarity with
+        support ≥ :data:`~autorobotist.skills.records.CONTEST_SUPPORT`) or stops being so: one
+        ``rule_contested`` / ``rule_uncontested`` audit event per change.  The state itself is derived
+        (:attr:`Leaf.contested`): prompts list a contested rule apart from the rules of its polarity, the
+        offline heuristic neither targets nor avoids it, and Attribute / Add no longer see it as a top
+        positive leaf.  Returns the events logged."""
+        skill = self.get(skill_id)
+        last: dict[str, bool] = {}
+        for e in self.audit:
+            if e.get("event") in ("rule_contested", "rule_uncontested") and e.get("skill_id") == skill_id:
+                last[str(e.get("leaf_id"))] = e["event"] == "rule_contested"
+        events = []
+        for lf in skill.leaves:
+            if lf.contested != last.get(lf.leaf_id, False):
+                events.append(self._log(
+                    "rule_contested" if lf.contested else "rule_uncontested", gen, skill_id=skill_id,
+                    leaf_id=lf.leaf_id, claim=lf.claim, polarity=lf.polarity, avg_gain=lf.avg_gain,
+                    support=lf.support,
+                    reason=(f"a {lf.polarity} rule whose mean gain is {lf.avg_gain:+.3f} over {lf.support} "
+                            "observations: the evidence runs against it" if lf.contested else
+                            f"its mean gain ({lf.avg_gain:+.3f}) agrees with its polarity again")))
+        return events
+
+    def cross_skill_contradictions(self, task: str | None = None) -> list[dict[str, Any]]:
+        """Claims (compared in snake_case) held as a positive rule by one skill and a negative rule by another
+        (of ``task``'s family when given): ``[{claim, rules: [{skill_id, leaf_id, polarity, avg_gain,
+        support}]}]`` sorted by claim.  Not folded: skills are different archetypes, where a sub-pattern may
+        help one and hurt the other; ``library show``, the report and an import list them so neither
+        polarity is read as a general rule."""
+        from autorobotist.skills.rules import normalise_name
+
+        skills = self.retrieve(task) if task is not None else [self.skills[s] for s in sorted(self.skills)]
+        by_claim: dict[str, list[dict[str, Any]]] = {}
+        for s in skills:
+            for lf in s.leaves:
+                by_claim.setdefault(normalise_name(lf.claim), []).append(
+                    {"skill_id": s.skill_id, "leaf_id": lf.leaf_id, "polarity": lf.polarity,
+                     "avg_gain": lf.avg_gain, "support": lf.support})
+        out = []
+        for claim in sorted(by_claim):
+            rules = by_claim[claim]
+            if len({r["skill_id"] for r in rules}) > 1 and len({r["polarity"] for r in rules}) == 2:
+                out.append({"claim": claim, "rules": rules})
         return out
 
     # ----- contradictory rules ----------------------------------------------------------------
@@ -533,6 +582,7 @@ class SkillLibrary:
             absorbed_sources={s.skill_id: s.source for s in absorbed if s.source},
         )
         self.resolve_contradictions(survivor.skill_id, gen)
+        self.review_polarity(survivor.skill_id, gen)
         return MergeOutcome(survivor.skill_id, [s.skill_id for s in absorbed], leaf_map, moved)
 
     def apply_merge(self, parsed: MergeResult, gen: int) -> list[MergeOutcome]:
@@ -646,6 +696,15 @@ class SkillLibrary:
             self.skills[sid] = new
             done.append(sid)
         self._log("import", gen, skill_ids=done, source=dict(source or {}))
+        for sid in done:  # a library written before contradictions were folded may still hold some
+            self.resolve_contradictions(sid, gen)
+            self.review_polarity(sid, gen)
+        clashes = [c for c in self.cross_skill_contradictions()
+                   if any(r["skill_id"] in done for r in c["rules"])]
+        if clashes:
+            self._log("import_contradictions", gen, contradictions=clashes,
+                      reason="the same claim is a positive rule of one skill and a negative rule of another: "
+                             "archetype-dependent, not a general rule")
         return done
 
     # ----- persistence ------------------------------------------------------------------------

@@ -289,15 +289,22 @@ def _leaf_line(leaf: Mapping[str, Any], pad: str) -> list[str]:
 
 
 def _leaves_block(leaves: Sequence[Mapping[str, Any]], pad: str) -> list[str]:
+    """Positive and negative rules; a contested rule (evidence against its polarity) is listed apart."""
     out: list[str] = []
     for polarity, title in (("positive", "L2 positive rules"), ("negative", "L2 negative rules")):
-        chosen = [lf for lf in leaves if lf.get("polarity") == polarity]
+        chosen = [lf for lf in leaves if lf.get("polarity") == polarity and not lf.get("contested")]
         out.append(f"{pad}{title}:")
         if chosen:
             for lf in chosen:
                 out += _leaf_line(lf, pad + "  ")
         else:
             out.append(f"{pad}  (none yet)")
+    contested = [lf for lf in leaves if lf.get("contested")]
+    if contested:
+        out.append(f"{pad}L2 contested rules (stated as positive or negative, but their mean gain now has the "
+                   "opposite sign; neither build on them nor avoid them on their word):")
+        for lf in contested:
+            out += _leaf_line({**lf, "claim": f"{lf.get('claim')} (stated {lf.get('polarity')})"}, pad + "  ")
     return out
 
 

@@ -131,6 +131,11 @@ def base_task(name: str) -> str:
 
 
 # ----- records --------------------------------------------------------------------------------
+CONTEST_SUPPORT = 5
+"""A rule whose running mean gain has the sign against its polarity (ḡ < 0 for a positive rule, ḡ > 0 for a
+negative one) with at least this support is *contested* (:attr:`Leaf.contested`, issue 17)."""
+
+
 @dataclass
 class Leaf:
     """An L2 rule: a positive (tends to help) or negative (failure mode) structural sub-pattern."""
@@ -164,9 +169,18 @@ class Leaf:
             self.avg_gain += (float(gain) - self.avg_gain) / self.support
         return True
 
+    @property
+    def contested(self) -> bool:
+        """The evidence runs against the rule's polarity: ḡ < 0 for a positive rule (ḡ > 0 for a negative
+        one) with support ≥ :data:`CONTEST_SUPPORT`.  Derived from the statistics, so it follows eq. 2 both
+        ways; prompts list such a rule apart, never as an established rule of its polarity."""
+        wrong = self.avg_gain < 0 if self.polarity == POSITIVE else self.avg_gain > 0
+        return wrong and self.support >= CONTEST_SUPPORT
+
     def view(self) -> dict[str, Any]:
-        """The leaf as the LLM contexts show it (docs/llm-operations.md)."""
-        return {
+        """The leaf as the LLM contexts show it (docs/llm-operations.md); a contested rule carries
+        ``"contested": true``."""
+        out = {
             "leaf_id": self.leaf_id,
             "polarity": self.polarity,
             "claim": self.claim,
@@ -174,6 +188,9 @@ class Leaf:
             "avg_gain": self.avg_gain,
             "support": self.support,
         }
+        if self.contested:
+            out["contested"] = True
+        return out
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -373,8 +390,9 @@ class Skill:
         return [g for g in by_claim.values() if len({lf.polarity for lf in g}) == 2]
 
     def top_positive_leaves(self, k: int = 2) -> list[Leaf]:
-        """The ``k`` positive leaves with the highest avg_gain (then support, then id)."""
-        return sorted(self.positive, key=lambda lf: (-lf.avg_gain, -lf.support, lf.leaf_id))[:k]
+        """The ``k`` positive leaves with the highest avg_gain (then support, then id); contested ones excluded."""
+        return sorted((lf for lf in self.positive if not lf.contested),
+                      key=lambda lf: (-lf.avg_gain, -lf.support, lf.leaf_id))[:k]
 
     # ----- observations -----------------------------------------------------------------------
     def observation(self, obs_id: int) -> Observation | None:
