@@ -155,3 +155,15 @@ def test_transfer_context_reaches_the_first_prompt(source, tmp_path):
     with RunStore.open(tmp_path / "plain") as s:
         plain = s.llm_records()[0]["prompt"]
     assert "Transfer context" not in plain and "imported library" not in plain and "Reference 1" not in plain
+
+
+@pytest.mark.parametrize("reference", [True, False])
+def test_same_grid_transfer_injects_source_elites_only_with_reference(tmp_path, source, reference):
+    """Issue 17: ``--no-reference`` means no source elites at all: not shown, and not injected as parents."""
+    out = tmp_path / "same"
+    assert main(["run", "--task", "Carrier-v0", "--size", "5", "--method", "auto", "--llm", "offline",
+                 "--budget", "50", "--protocol", "debug", "--out", str(out), "--executor", "inline", "--quiet",
+                 "--import-library", str(source), "--reference" if reference else "--no-reference"]) == 0
+    with RunStore.open(out) as s:
+        injected = [r for r in s.evaluations() if r.origin == "inject"]
+    assert (len(injected) == 5) if reference else not injected

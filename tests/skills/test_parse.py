@@ -414,6 +414,28 @@ def test_parse_diagnose_gain_signs_and_errors() -> None:
     assert parse_diagnose('{"leaf_assignments": []}', [1], []).unresolved == [1]
 
 
+def test_standalone_leaf_support_must_have_the_gain_sign_of_its_polarity() -> None:
+    """Issue 17: a standalone positive leaf supported by observations with negative gains is not created."""
+    leaf = {"polarity": "positive", "claim": "wide_feet", "description": "Feet spread over the whole base.",
+            "supporting_obs_ids": [1, 2, 3]}
+    doc = json.dumps({"leaf_assignments": [], "standalone_new_leaves": [leaf]})
+    res = parse_diagnose(doc, [1, 2, 3], [], gains={1: 0.5, 2: -0.2, 3: -0.4})
+    assert res.standalone == [] and "got 1" in res.rejected[0]
+    assert any("obs 2 dropped" in n and "gain > 0" in n for n in res.notes)
+    res = parse_diagnose(doc, [1, 2, 3], [], gains={1: 0.5, 2: 0.2, 3: -0.4})
+    assert [st.supporting_obs_ids for st in res.standalone] == [[1, 2]]
+
+
+def test_an_echoed_schema_example_before_the_answer_is_skipped() -> None:
+    """Issue 17: a model that repeats the prompt's JSON example (here with a concrete body) and then answers."""
+    echo = design(0, [[0] * 5] * 5, "the slot's skill_id, or null", "a leaf_id such as pos_0, or null")
+    text = ("You asked for this form:\n" + answer(designs=[echo]) + "\nMy answer:\n"
+            + answer(designs=[design(0, CHILD, "beam_walker", "pos_0")]))
+    res = parse_propose(text, 1, 5, KNOWN, {0: "beam_walker"})
+    assert res.designs and res.designs[0].body.to_list() == CHILD and res.designs[0].intended_leaf_id == "pos_0"
+    assert any("read the last one as the answer" in n for n in res.notes)
+
+
 # ----- merge ----------------------------------------------------------------------------------
 def test_parse_merge() -> None:
     doc = {

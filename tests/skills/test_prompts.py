@@ -190,6 +190,32 @@ def test_no_l2l3_removes_rules_and_history() -> None:
     assert render_operation("propose", CONTEXTS["propose"], no_l2l3=True) == ablated
 
 
+def test_a4_prompt_does_not_ask_for_rules_or_history() -> None:
+    """Issue 17: the A4 propose prompt shows no rules and no history, so its text does not tell the model to
+    use L2 rules and history or to name an intended_leaf_id; the full prompt keeps those instructions."""
+    full = render_propose(CONTEXTS["propose"])
+    ablated = render_propose(CONTEXTS["propose"], no_l2l3=True)
+    for gone in ("The concrete edits come from the L2 rules and the parent's history",
+                 "the L2 rule it tries to realise", '"a leaf_id such as pos_0, or null"',
+                 "the L2 rules and the parent's history decide which cells change", "Every history entry"):
+        assert gone in full and gone not in ablated, gone
+    assert "Give null as `intended_leaf_id`" in ablated and '"intended_leaf_id": null' in ablated
+
+
+def test_an_own_template_lacking_what_the_run_fills_is_warned_about(tmp_path) -> None:
+    """Issue 17: the paper's Appendix A propose_init has no transfer-context or library block; a transfer run
+    with it warns instead of silently losing the transfer context."""
+    from autorobotist.skills.prompts import TemplateSet, lost_context
+
+    (tmp_path / "propose_init.txt").write_text("Create {n_designs} robots for {task}.\n")
+    own = TemplateSet.from_dir(tmp_path)
+    msgs = lost_context(own, transfer=True, reference=True)
+    assert len(msgs) == 3 and all("propose_init.txt" in m for m in msgs)
+    assert any("{transfer_context_block}" in m for m in msgs) and any("{library_block}" in m for m in msgs)
+    assert lost_context(own, transfer=False, reference=False) == []
+    assert lost_context(TemplateSet.package(), transfer=True, reference=True) == []
+
+
 def test_transfer_and_reference_blocks() -> None:
     refs = [{"body": PARENT, "fitness": 3.0}]
     same = render_propose(

@@ -21,7 +21,7 @@ from autorobotist.search.base import Searcher, TransferError
 from autorobotist.search.ga import GAConfig, GeneticAlgorithm
 from autorobotist.search.upsample import UpsampleSearcher
 from autorobotist.skills.library import SkillLibrary
-from autorobotist.skills.prompts import TemplateSet
+from autorobotist.skills.prompts import TemplateSet, lost_context
 from autorobotist.store.run import RunStore
 from autorobotist.tasks import get_task
 
@@ -52,6 +52,8 @@ def _build_auto(cfg: RunConfig, rng: np.random.Generator, ctx: RunContext) -> Se
     agent = AutoRobotist(acfg, cfg.budget, rng, llm, task.name, task.description, library=library,
                          transfer=transfer)
     agent.templates = templates
+    for msg in lost_context(templates, transfer is not None, acfg.reference, history=not acfg.no_l2l3):
+        agent.warn(msg)
     return agent
 
 

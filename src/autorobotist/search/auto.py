@@ -287,8 +287,8 @@ class AutoRobotist(Searcher):
 
     def _cold_start(self, n: int) -> list[Candidate]:
         out: list[Candidate] = []
-        if self.transfer is not None and self.transfer.source_grid == self.config.size:
-            # same-grid transfer: the static elite-inject pool enters the first generation
+        if self.transfer is not None and self.transfer.source_grid == self.config.size and self.config.reference:
+            # same-grid transfer with reference: the static elite-inject pool enters the first generation
             for e in self.transfer.elites[: min(self.config.elite_inject, n)]:
                 b = Body.from_list(e["body"])
                 if b.hash not in self.seen:

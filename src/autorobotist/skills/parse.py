@@ -215,7 +215,25 @@ def extract_doc(text: str | None, key: str, op: str) -> tuple[dict[str, Any], li
         if len(wrapped) == 1:
             notes.append(f"{op}: {key!r} found one level down, inside a wrapper object")
             doc = wrapped[0]
+    later = _last_object_with(str(text or ""), key)
+    if later is not None and later != doc:
+        notes.append(f"{op}: several JSON objects hold {key!r}; read the last one as the answer (an earlier one "
+                     "echoed the schema example)")
+        doc = later
     return doc, notes
+
+
+def _last_object_with(text: str, key: str) -> dict[str, Any] | None:
+    """The last JSON object of ``text`` (fenced or a top-level span) that holds ``key``, when there are at least
+    two such objects; else None.  A model that echoes the prompt's schema example before its answer writes
+    the answer last."""
+    raw = text.strip()
+    if _loads_object(raw) is not None:
+        return None  # the whole answer is one JSON document
+    found = [o for b in _FENCE.findall(raw) if (o := _loads_object(b.strip())) is not None and _has(o, key)]
+    if len(found) < 2:
+        found = [o for span in _balanced_objects(raw) if (o := _loads_object(span)) is not None and _has(o, key)]
+    return found[-1] if len(found) >= 2 else None
 
 
 def _top_list(doc: dict[str, Any], key: str, op: str, notes: list[str] | None = None) -> list[Any]:
@@ -945,8 +963,9 @@ def parse_diagnose(
     reason.  A ``description_update`` that fails is dropped while the match is kept.  Standalone leaves
     need at least two distinct supporting ids from ``obs_ids`` ∪ ``context_obs_ids``.  With ``gains``
     (obs_id → gain), a new positive leaf needs gain > 0 and a new negative leaf gain < 0 (unknown
-    gains are not checked).  Whether supporting observations belong to the skill is checked when the
-    result is applied (:meth:`SkillLibrary.apply_diagnosis`).
+    gains are not checked); a standalone leaf's supporting observation whose gain has the wrong sign is
+    dropped (with a note) before the two-observation rule is applied.  Whether supporting observations
+    belong to the skill is checked when the result is applied (:meth:`SkillLibrary.apply_diagnosis`).
     """
     doc, notes = extract_doc(text, "leaf_assignments", "diagnose")
     if not _has(doc, "leaf_assignments") and "standalone_new_leaves" not in doc:
@@ -1062,6 +1081,8 @@ def parse_diagnose(
             oid = _as_int(v)
             if oid is None or oid not in allowed_support:
                 notes.append(f"{where}: supporting obs {v!r} is not among the observations shown; dropped")
+            elif polarity in POLARITIES and (sign := gain_sign_problem(oid, polarity)):
+                notes.append(f"{where}: supporting obs {oid} dropped: {sign}")  # issue 17: the sign is checked
             elif oid not in support:
                 support.append(oid)
         if len(support) < 2:

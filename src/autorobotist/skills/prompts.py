@@ -52,7 +52,8 @@ TEMPLATE_FIELDS: dict[str, frozenset[str]] = {
                                "transfer_context_block", "library_block", "static_reference_block"}),
     "propose": frozenset({"task", "task_desc", "grid_size", "n_designs", "mutation_range", "parent_body",
                           "parent_fitness", "skill_assignments_block", "history_block", "transfer_context_block",
-                          "static_reference_block", "voxel_legend", "body_requirements"}),
+                          "static_reference_block", "voxel_legend", "body_requirements", "rules_guidance",
+                          "leaf_guidance", "leaf_schema", "rules_requirements"}),
     "attribute": frozenset({"skills_block", "designs_block"}),
     "add": frozenset({"task", "task_name", "n_high", "n_low", "high_designs", "low_designs",
                       "existing_skills_block", "low_skill_hint"}),
@@ -64,6 +65,53 @@ TEMPLATE_FIELDS: dict[str, frozenset[str]] = {
     "reference_same_grid": frozenset(),
     "reference_cross_grid": frozenset({"source_grid"}),
 }
+#: Text of the ``propose`` template that speaks of L2 rules and history: the full agent's, and A4's (issue 17:
+#: under ``no_l2l3`` the prompt shows neither, so it does not ask the model to use them).
+PROPOSE_RULES_TEXT: dict[str, dict[str, str]] = {
+    "full": {
+        "rules_guidance": (
+            "2. The concrete edits come from the L2 rules and the parent's history.\n"
+            "   Where they suit this parent, build in the sub-patterns of the positive L2 "
+            "rules.\n"
+            "   Where they are relevant, steer clear of the failure patterns named by the "
+            "negative L2 rules.\n"
+            "   Use the history so that no edit is repeated and no edit that already hurt "
+            "this parent is tried again.\n"
+            "\n"
+            "Every history entry is raw evidence and nothing more:\n"
+            "- child_fitness: the fitness that the edited child reached\n"
+            "- voxel_diff: the cells that changed from the parent to the child\n"
+            "- child_body: the complete body of that child\n"
+            "Decide for yourself which edits look promising, which look harmful and which "
+            "are inconclusive.\n"
+        ),
+        "leaf_guidance": (
+            "- Each design also states `intended_leaf_id`, the L2 rule it tries to realise. "
+            "Copy the id exactly as it appears after \"leaf_id=\" in the rules listing (for "
+            "example \"pos_0\" or \"neg_1\"); never give the claim text instead. Give null when "
+            "the assigned skill has no rules.\n"
+        ),
+        "leaf_schema": "\"a leaf_id such as pos_0, or null\"",
+        "rules_requirements": (
+            "- L1 decides the direction of an edit; the L2 rules and the parent's history "
+            "decide which cells change.\n"
+            "- The history may rule out edits that repeat earlier ones or clearly hurt, but "
+            "it never replaces the slot's L1 direction.\n"
+        ),
+    },
+    "a4": {
+        "rules_guidance": (
+            "2. The concrete edits are yours to choose: this configuration shows no rules "
+            "and no history of earlier edits.\n"
+            "   Keep what already works in the parent and change only what moves it towards "
+            "the L1 archetype.\n"
+        ),
+        "leaf_guidance": "- Give null as `intended_leaf_id`: no rules are shown in this configuration.\n",
+        "leaf_schema": "null",
+        "rules_requirements": "- L1 decides the direction of an edit and which cells change.\n",
+    },
+}
+
 #: Placeholders a template must use: without them the operation cannot work.
 REQUIRED_FIELDS: dict[str, frozenset[str]] = {
     "propose_init": frozenset({"n_designs"}),
@@ -131,6 +179,29 @@ def template_problems(name: str, text: str) -> list[str]:
     missing = sorted(REQUIRED_FIELDS.get(name, frozenset()) - used)
     if missing:
         out.append(f"missing required field(s) {missing}")
+    return out
+
+
+#: Optional placeholders whose absence makes a run lose context it has: (template, field) → when it is needed.
+RUN_CONTEXT_FIELDS: dict[tuple[str, str], str] = {
+    ("propose_init", "transfer_context_block"): "transfer",
+    ("propose_init", "library_block"): "transfer",
+    ("propose_init", "static_reference_block"): "reference",
+    ("propose", "transfer_context_block"): "transfer",
+    ("propose", "static_reference_block"): "reference",
+    ("propose", "history_block"): "history",
+}
+
+
+def lost_context(templates: TemplateSet, transfer: bool, reference: bool, history: bool = True) -> list[str]:
+    """One warning per template of the set that lacks a placeholder this run fills (issue 17): e.g. the paper's
+    Appendix A ``propose_init`` has no transfer-context block, so a transfer run would silently lose it."""
+    need = {"transfer": transfer, "reference": transfer and reference, "history": history}
+    out = []
+    for (name, fld), when in RUN_CONTEXT_FIELDS.items():
+        if need[when] and name in templates.overridden and fld not in placeholders(templates.text(name)):
+            out.append(f"prompt template {name}.txt of {templates.source} has no {{{fld}}} placeholder: this "
+                       f"run's {fld.replace('_block', '').replace('_', ' ')} will not reach the model")
     return out
 
 
@@ -505,6 +576,7 @@ def render_propose(context: Mapping[str, Any], no_l2l3: bool = False, templates:
             history_block=hist,
             transfer_context_block=_transfer_block(transfer, task, n, templates),
             static_reference_block=_reference_block(context.get("reference_bodies") or [], transfer, n, templates),
+            **PROPOSE_RULES_TEXT["a4" if no_l2l3 else "full"],
             **_shared(n, templates),
         )
     )
