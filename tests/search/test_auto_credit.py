@@ -167,3 +167,31 @@ def test_the_circuit_half_opens_after_an_outage_and_the_agent_keeps_using_the_en
         last = max(r.generation for r in s.evaluations())
         late = [r for r in s.evaluations() if r.generation == last and r.meta.get("path") == "A"]
     assert late and all(r.origin == "llm" for r in late)
+
+
+def test_tables_and_runs_csv_flag_a_run_above_the_fallback_threshold(tmp_path):
+    from autorobotist.experiment.results import write_runs_csv
+    from autorobotist.experiment.spec import ExperimentError, ExperimentSpec
+    from autorobotist.experiment.tables import RunResult, build_table
+
+    def spec(**extra):
+        return ExperimentSpec.from_dict({"name": "t", "protocol": "debug", "tasks": ["Walker-v0"], "budgets": 50,
+                                         "variants": [{"name": "auto", "method": "auto"}, {"name": "ga", "method": "ga"}],
+                                         "table": "table1", **extra})
+
+    fit = [0.1 * i for i in range(50)]
+    auto = RunResult("k1", "Walker-v0", 5, "auto", 0, "finished", fit, 50, ga_share=0.347, upkeep_share=0.3,
+                     upkeep="attribute 3/10; diagnose 3/10")
+    res = {("Walker-v0", 5, "auto", 0): auto,
+           ("Walker-v0", 5, "ga", 0): RunResult("k2", "Walker-v0", 5, "ga", 0, "finished", fit, 50)}
+    md = build_table(spec(), res).markdown()
+    assert "⚠ fallback" in md and "mostly GA" not in md
+    assert "34.7% of its Path A slots fell back" in md and "30.0% of its library-upkeep calls failed" in md
+    assert "(attribute 3/10; diagnose 3/10)" in md and "above the 10% fallback threshold" in md
+    write_runs_csv(res, tmp_path / "runs.csv")
+    rows = (tmp_path / "runs.csv").read_text().splitlines()
+    assert rows[0].endswith("ga_fallback_share,upkeep_failed_share,upkeep_failures,flagged")
+    assert rows[1].endswith("0.347,0.3,attribute 3/10; diagnose 3/10,1") and rows[2].endswith(",0")
+    assert "⚠" not in build_table(spec(fallback_flag=0.5), res).markdown()
+    with pytest.raises(ExperimentError, match="fallback_flag must be a share between 0 and 1"):
+        spec(fallback_flag=10)

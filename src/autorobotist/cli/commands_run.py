@@ -43,7 +43,7 @@ def _add_llm_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--llm-deadline", type=seconds, default=None, metavar="S",
                    help="wall-clock limit of one call, retries and waits included (default 180); then GA fallback")
     g.add_argument("--llm-cooldown", type=int, default=None, metavar="N",
-                   help="calls refused while the circuit is open before a trial call (default 10); a working "
+                   help="calls refused while the circuit is open before a trial call (default 5); a working "
                         "trial closes the circuit")
 
 

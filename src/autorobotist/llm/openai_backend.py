@@ -154,7 +154,7 @@ class OpenAIConfig:
     """USD per 1,000 completion tokens."""
     failure_threshold: int = 5
     """Consecutive failed calls after which the backend marks itself unavailable (the circuit opens)."""
-    cooldown_calls: int = 10
+    cooldown_calls: int = 5
     """Half-open circuit: calls refused while it is open before the next call is sent as a trial (a working
     trial closes the circuit, a failed one re-opens it for another cool-down).  Counted in calls, not
     seconds, so a run and its replay take the same path.  A non-retryable error (a rejected key) keeps
