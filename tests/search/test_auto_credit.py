@@ -175,9 +175,9 @@ def test_tables_and_runs_csv_flag_a_run_above_the_fallback_threshold(tmp_path):
     from autorobotist.experiment.tables import RunResult, build_table
 
     def spec(**extra):
+        variants = [{"name": "auto", "method": "auto"}, {"name": "ga", "method": "ga"}]
         return ExperimentSpec.from_dict({"name": "t", "protocol": "debug", "tasks": ["Walker-v0"], "budgets": 50,
-                                         "variants": [{"name": "auto", "method": "auto"}, {"name": "ga", "method": "ga"}],
-                                         "table": "table1", **extra})
+                                         "variants": variants, "table": "table1", **extra})
 
     fit = [0.1 * i for i in range(50)]
     auto = RunResult("k1", "Walker-v0", 5, "auto", 0, "finished", fit, 50, ga_share=0.347, upkeep_share=0.3,

@@ -52,8 +52,7 @@ TEMPLATE_FIELDS: dict[str, frozenset[str]] = {
                                "transfer_context_block", "library_block", "static_reference_block"}),
     "propose": frozenset({"task", "task_desc", "grid_size", "n_designs", "mutation_range", "parent_body",
                           "parent_fitness", "skill_assignments_block", "history_block", "transfer_context_block",
-                          "static_reference_block", "voxel_legend", "body_requirements", "rules_guidance",
-                          "leaf_guidance", "leaf_schema", "rules_requirements"}),
+                          "static_reference_block", "voxel_legend", "body_requirements"}),
     "attribute": frozenset({"skills_block", "designs_block"}),
     "add": frozenset({"task", "task_name", "n_high", "n_low", "high_designs", "low_designs",
                       "existing_skills_block", "low_skill_hint"}),
@@ -65,8 +64,10 @@ TEMPLATE_FIELDS: dict[str, frozenset[str]] = {
     "reference_same_grid": frozenset(),
     "reference_cross_grid": frozenset({"source_grid"}),
 }
-#: Text of the ``propose`` template that speaks of L2 rules and history: the full agent's, and A4's (issue 17:
-#: under ``no_l2l3`` the prompt shows neither, so it does not ask the model to use them).
+#: Passages of the ``propose`` template that speak of L2 rules and history (``full``) and what an A4 prompt
+#: says instead (issue 17: under ``no_l2l3`` the prompt shows neither, so it does not ask the model to use
+#: them).  Applied to the rendered A4 prompt wherever a template holds the passage verbatim, so the
+#: template files (and the sha256 a run keeps of them) stay as they are.
 PROPOSE_RULES_TEXT: dict[str, dict[str, str]] = {
     "full": {
         "rules_guidance": (
@@ -561,7 +562,7 @@ def render_propose(context: Mapping[str, Any], no_l2l3: bool = False, templates:
     for s in slots:
         slot_lines += _slot_block(s, no_l2l3)
     hist = "(not shown in this configuration)" if no_l2l3 else _history_block(history)
-    return _finish(
+    text = _finish(
         render(
             "propose",
             templates,
@@ -576,10 +577,13 @@ def render_propose(context: Mapping[str, Any], no_l2l3: bool = False, templates:
             history_block=hist,
             transfer_context_block=_transfer_block(transfer, task, n, templates),
             static_reference_block=_reference_block(context.get("reference_bodies") or [], transfer, n, templates),
-            **PROPOSE_RULES_TEXT["a4" if no_l2l3 else "full"],
             **_shared(n, templates),
         )
     )
+    if no_l2l3:
+        for key, full in PROPOSE_RULES_TEXT["full"].items():
+            text = text.replace(full, PROPOSE_RULES_TEXT["a4"][key])
+    return text
 
 
 def render_attribute(context: Mapping[str, Any], templates: TemplateSet | None = None) -> str:
