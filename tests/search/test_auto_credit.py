@@ -152,6 +152,9 @@ def test_a_one_in_three_failing_endpoint_is_flagged_with_its_upkeep_failures(tmp
 
     html = write_report([run], tmp_path / "report").read_text()
     assert "⚠ fallback" in html and "upkeep calls failed:" in html
+    html = write_report([run], tmp_path / "report", fallback_flag=0.9).read_text()
+    assert "⚠ fallback" not in html and "upkeep calls failed:" in html
+    assert main(["report", str(run), "-o", str(tmp_path / "r2"), "--fallback-flag", "-1"]) == 2
 
 
 def test_the_circuit_half_opens_after_an_outage_and_the_agent_keeps_using_the_endpoint(tmp_path):

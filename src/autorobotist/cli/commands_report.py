@@ -20,6 +20,9 @@ def _configure_report(p: argparse.ArgumentParser) -> None:
     p.add_argument("--rollouts", action="store_true", help="also render each run's best body moving (seconds per run)")
     p.add_argument("--rollout-steps", type=int, default=None, metavar="N",
                    help="rollout episode length (default: the fitness episode length)")
+    p.add_argument("--fallback-flag", type=float, default=None, metavar="SHARE",
+                   help="flag an agent run whose Path A GA-fallback share or failed share of library-upkeep "
+                        "calls is above SHARE (default 0.1)")
 
 
 @command("report", "Write a static HTML report (curves, metrics, elites, skill library, LLM audit) of runs.",
@@ -33,8 +36,14 @@ def cmd_report(args: argparse.Namespace) -> int:
     if args.rollout_steps is not None and not 1 <= args.rollout_steps <= MAX_ROLLOUT_STEPS:
         raise CLIError(f"--rollout-steps must be in 1..{MAX_ROLLOUT_STEPS:,}, got {args.rollout_steps}")
     out = Path(args.output) if args.output else path / "report"
+    from autorobotist.report.fallback import check_flag_share
+
+    try:
+        flag = None if args.fallback_flag is None else check_flag_share(args.fallback_flag)
+    except ValueError as exc:
+        raise CLIError(str(exc)) from exc
     index = write_report([path], out, baseline=args.baseline, rollouts=args.rollouts,
-                         rollout_steps=args.rollout_steps, progress=args.rollouts)
+                         rollout_steps=args.rollout_steps, progress=args.rollouts, fallback_flag=flag)
     print(index)
     return 0
 

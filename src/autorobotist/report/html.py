@@ -113,7 +113,7 @@ def _prepare_out(out: Path) -> None:
 
 def write_report(runs: Sequence[str | Path] | str | Path, out_dir: str | Path, baseline: str | Path | None = None,
                  rollouts: bool = False, *, rollout_steps: int | None = None, progress: bool = False,
-                 title: str | None = None) -> Path:
+                 title: str | None = None, fallback_flag: float | None = None) -> Path:
     """Write the static report of ``runs`` to ``out_dir/index.html`` (images in ``out_dir/img``); returns its path.
 
     ``runs``: run folders and/or folders of runs (see :func:`~autorobotist.report.data.find_runs`).
@@ -123,6 +123,8 @@ def write_report(runs: Sequence[str | Path] | str | Path, out_dir: str | Path, b
     GIF (seconds per run); ``rollout_steps`` overrides its episode length.  A folder written before by
     this function is rewritten (its old images and LLM pages are removed); LLM requests of a run with
     very much text go to a page of their own (``llm_<k>.html``, see :data:`LLM_INLINE_CHARS`).
+    ``fallback_flag``: the share above which an agent run's GA fallback or failed upkeep is flagged
+    (default :data:`~autorobotist.report.fallback.FLAG_SHARE`).
     """
     started = time.time()
     paths = expand_runs(runs)
@@ -162,7 +164,7 @@ def write_report(runs: Sequence[str | Path] | str | Path, out_dir: str | Path, b
             (out / block["page"]).write_text(render("llm_page.html.j2", title=f"LLM requests — {block['label']}",
                                                     block=block, nonce=nonce), encoding="utf-8")
     present = [(sid, name, template, content[sid]) for sid, name, template in SECTIONS if content[sid] is not None]
-    header = sections.header(data, baselines, started)
+    header = sections.header(data, baselines, started, fallback_flag)
     elapsed = time.time() - started
     footer = (f"{len(data)} run(s), {sum(len(r.evals) for r in data)} evaluations, {images.count} images; "
               f"written in {elapsed:.1f} s. Runs: " + ", ".join(str(p) for p in paths))

@@ -17,7 +17,7 @@ from typing import Any
 
 from autorobotist.llm.offline import OFFLINE_LABEL
 from autorobotist.report.data import RunData
-from autorobotist.report.fallback import fallback_share
+from autorobotist.report.fallback import FLAG_SHARE, fallback_share
 from autorobotist.report.images import ReportImages
 from autorobotist.report.metrics import Comparison, compare, compare_seeds
 from autorobotist.skills.library import Observation, Skill, SkillLibrary
@@ -58,7 +58,8 @@ def _banner(cls: str, text: str, strong: str | None = None, **attrs: str) -> dic
 
 
 # ----- header and runs table ----------------------------------------------------------------
-def header(runs: list[RunData], baselines: set[int], started: float) -> dict[str, Any]:
+def header(runs: list[RunData], baselines: set[int], started: float,
+           fallback_flag: float | None = None) -> dict[str, Any]:
     """The page header (``sub``, ``meta``), the banners that open the main column, the runs table."""
     from autorobotist import __version__
 
@@ -84,7 +85,8 @@ def header(runs: list[RunData], baselines: set[int], started: float) -> dict[str
     unfinished = [f"{r.label} ({r.status})" for r in runs if r.status != "finished"]
     if unfinished:
         banners.append(_banner("banner note", "Not finished: " + ", ".join(unfinished)))
-    shares = {i: fallback_share(r.evals, r.llm, r.library.audit if r.library is not None else ())
+    flag = FLAG_SHARE if fallback_flag is None else fallback_flag
+    shares = {i: fallback_share(r.evals, r.llm, r.library.audit if r.library is not None else (), flag)
               for i, r in enumerate(runs) if r.method == "auto"}
     for i, fb in shares.items():
         if fb.fallback or fb.upkeep_failed:
