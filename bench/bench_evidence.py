@@ -9,7 +9,11 @@
   library-upkeep calls (attribute, add, diagnose, merge: LLM records with an error plus answers the audit
   calls unusable), and whether the cell is flagged at 10 % (this change) or only above 50 % (before).
 
-Both measure this checkout and, with ``--before-src DIR`` (the ``src`` of a checkout before the change), the
+``polarity``: offline runs (Walker-v0, Pusher-v0; debug protocol): rules whose mean gain has the sign against
+  their polarity with support >= 5 at the end, and how many propose prompts of the last generation still list
+  such a rule under "L2 positive rules" / "L2 negative rules".
+
+All measure this checkout and, with ``--before-src DIR`` (the ``src`` of a checkout before the change), the
 same in a subprocess on that code; every number is computed here from the run stores, not by the package.
 
 Usage::
@@ -121,14 +125,54 @@ def measure_flaky(name: str, seed: int, budget: int, root: Path) -> dict:
             "upkeep_share": share, "flag_10": ga > 0.10 or share > 0.10, "flag_50": ga > 0.5}
 
 
-def measure(seeds: list[int], budget: int) -> dict:
+def measure_polarity(task: str, seed: int, budget: int, root: Path) -> dict:
+    import re
+
+    from autorobotist.evaluation import InlineExecutor
+    from autorobotist.evaluation.protocols import make_protocol
+    from autorobotist.run.runner import RunConfig, RunContext, start_run
+    from autorobotist.store import RunStore
+
+    p = make_protocol("debug")
+    cfg = RunConfig(task, 5, "auto", budget, "debug", p.params(), seed, options={"llm": "offline"})
+    out = root / f"{task}-{seed}"
+    start_run(cfg, out, executor=InlineExecutor(), progress=False, ctx=RunContext())
+    lib = json.loads((out / "library.json").read_text())
+    wrong = []
+    for s in lib["skills"].values():
+        for pol, leaves in (("positive", s["positive"]), ("negative", s["negative"])):
+            for lf in leaves:
+                if lf["support"] >= 5 and (lf["avg_gain"] < 0 if pol == "positive" else lf["avg_gain"] > 0):
+                    wrong.append((s["skill_id"], lf["leaf_id"], pol, lf["avg_gain"], lf["support"]))
+    with RunStore.open(out, readonly=True) as st:
+        recs = [r for r in st.llm_records(with_generation=True) if r["operation"] == "propose"]
+    last = [r["prompt"] for r in recs if r["_generation"] == max(x["_generation"] for x in recs)] if recs else []
+    listed = 0
+    for prompt in last:
+        for sid, leaf, pol, _, _ in wrong:
+            for block in re.split(r"^Slot \d+: ", prompt, flags=re.MULTILINE)[1:]:
+                if block.startswith(f"skill_id={sid}\n"):
+                    title = "L2 positive rules:" if pol == "positive" else "L2 negative rules:"
+                    section = block.split(title)[1].split("L2 ")[0] if title in block else ""
+                    listed += f"leaf_id={leaf} " in section
+    return {"task": task, "seed": seed, "wrong_sign": len(wrong), "listed_as_polarity": listed,
+            "prompts": len(last), "rules": [f"{a}/{b} {c} g={d:+.2f} m={e}" for a, b, c, d, e in wrong]}
+
+
+def measure(seeds: list[int], budget: int, what: list[str]) -> dict:
     import logging
 
     logging.disable(logging.WARNING)
-    credit = [measure_credit(s, 150) for s in seeds]
+    out: dict = {}
+    if "credit" in what:
+        out["credit"] = [measure_credit(s, 150) for s in seeds]
     with tempfile.TemporaryDirectory() as d:
-        flaky = [measure_flaky(n, s, budget, Path(d)) for n in ENDPOINTS for s in seeds]
-    return {"credit": credit, "flaky": flaky}
+        if "flaky" in what:
+            out["flaky"] = [measure_flaky(n, s, budget, Path(d)) for n in ENDPOINTS for s in seeds]
+        if "polarity" in what:
+            out["polarity"] = [measure_polarity(t, s, budget, Path(d)) for t in ("Walker-v0", "Pusher-v0")
+                               for s in seeds]
+    return out
 
 
 def main() -> None:
@@ -136,9 +180,11 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     ap.add_argument("--budget", type=int, default=250)
     ap.add_argument("--before-src", default=None)
+    ap.add_argument("--what", nargs="+", default=["credit", "flaky", "polarity"],
+                    choices=["credit", "flaky", "polarity"])
     ap.add_argument("--json", action="store_true", help="print the raw measurement (used for --before-src)")
     args = ap.parse_args()
-    after = measure(args.seeds, args.budget)
+    after = measure(args.seeds, args.budget, args.what)
     if args.json:
         print(json.dumps(after))
         return
@@ -146,20 +192,26 @@ def main() -> None:
     if args.before_src:
         env = {**os.environ, "PYTHONPATH": args.before_src}
         out = subprocess.run([sys.executable, __file__, "--json", "--budget", str(args.budget), "--seeds",
-                              *map(str, args.seeds)], env=env, capture_output=True, text=True, check=True)
+                              *map(str, args.seeds), "--what", *args.what], env=env, capture_output=True, text=True,
+                             check=True)
         sides = {"before": json.loads(out.stdout.strip().splitlines()[-1]), **sides}
     for side, m in sides.items():
-        c = m["credit"]
-        print(f"[{side}] credit (scripted beta_frame/pos_0, budget 150, seeds {args.seeds}): eq. 2 updates "
-              f"{sum(x['updates'] for x in c)}, to shown rules {sum(x['shown'] for x in c)}, "
-              f"to unshown rules {sum(x['unshown'] for x in c)}")
-        for name in ENDPOINTS:
+        c = m.get("credit", [])
+        if c:
+            print(f"[{side}] credit (scripted beta_frame/pos_0, budget 150, seeds {args.seeds}): eq. 2 updates "
+                  f"{sum(x['updates'] for x in c)}, to shown rules {sum(x['shown'] for x in c)}, "
+                  f"to unshown rules {sum(x['unshown'] for x in c)}")
+        for name in ENDPOINTS if "flaky" in m else ():
             rows = [r for r in m["flaky"] if r["endpoint"] == name]
             ga = [f"{100 * r['ga_share']:.1f}" for r in rows]
             up = [f"{r['upkeep_failed']}/{r['upkeep_calls']}" for r in rows]
             print(f"[{side}] {name:13s} GA share % {', '.join(ga)}; upkeep failed {', '.join(up)}; "
                   f"flagged at 10%: {sum(r['flag_10'] for r in rows)}/{len(rows)}, "
                   f"above 50% (old flag): {sum(r['flag_50'] for r in rows)}/{len(rows)}")
+        for r in m.get("polarity", []):
+            print(f"[{side}] offline {r['task']} seed {r['seed']}: rules against their polarity (support >= 5) "
+                  f"{r['wrong_sign']} {r['rules']}; listed with their polarity in the last generation's "
+                  f"{r['prompts']} propose prompts: {r['listed_as_polarity']} times")
 
 
 if __name__ == "__main__":
