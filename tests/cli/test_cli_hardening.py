@@ -61,6 +61,12 @@ def test_bad_llm_retries_exit_2(tmp_path, capsys):
     assert code == 2 and "--llm-retries must be an integer >= 0" in capsys.readouterr().err
 
 
+def test_bad_llm_cooldown_exit_2(tmp_path, capsys):
+    code = main([*RUN, "--protocol", "debug", "--method", "auto", "--llm", "offline", "--llm-cooldown", "0",
+                 "--out", str(tmp_path / "r")])
+    assert code == 2 and "--llm-cooldown must be an integer >= 1" in capsys.readouterr().err
+
+
 def test_a_run_where_every_evaluation_failed_exits_non_zero(tmp_path, capsys):
     code = main(["run", "--task", "walker", "--budget", "5", "--pop-size", "5", "--executor", "inline", "--quiet",
                  "--no-cache", "--protocol", "debug", "--param", "fail=raise", "--out", str(tmp_path / "r")])
