@@ -15,6 +15,9 @@ six operations with well-formed JSON of the schemas in docs/llm-operations.md:
   ``wide_base``), with gain < 0 the first negative one (or creates ``top_heavy``), else ``no_leaf``;
 - ``merge``: no cluster.
 
+``fixed_heavy=True`` turns 10 non-empty cells of every proposed child into FIXED (5), a body the agent
+must refuse rather than "repair".
+
 ``fail_every=k`` answers HTTP 500 to every k-th distinct request (a retry of a failed request, the same
 JSON body, fails again), as a partly failing hosted endpoint does; ``fail_calls`` lists more distinct
 requests (0-based) to fail, e.g. a burst.  ``counts`` tallies the operations answered.
@@ -62,7 +65,9 @@ class ScriptedModel:
     """``respond`` hook of :class:`FakeOpenAI` (see the module docstring)."""
 
     def __init__(self, target: str | tuple[str, str] = "slot", attribute_to: str | None = "first",
-                 add: bool = True, fail_every: int = 0, fail_calls: tuple[int, ...] = (), seed: int = 0) -> None:
+                 add: bool = True, fail_every: int = 0, fail_calls: tuple[int, ...] = (), seed: int = 0,
+                 fixed_heavy: bool = False) -> None:
+        self.fixed_heavy = fixed_heavy
         self.target = target
         self.attribute_to = attribute_to
         self.add = add
@@ -114,6 +119,9 @@ class ScriptedModel:
                 child[r, c] = int(self.rng.choice([v for v in (1, 2, 3, 4) if v != child[r, c]]))
             if not np.isin(child, (3, 4)).any():
                 child[cells[0]] = 3
+            if self.fixed_heavy:
+                for r, c in [tuple(x) for x in np.argwhere(child > 0)][:10]:
+                    child[r, c] = 5
             if self.target == "slot":
                 leaves = _LEAF.findall(blocks[i].split("Earlier edits")[0]) if i < len(blocks) else []
                 skill, leaf = slots.get(i) or None, (leaves[0] if leaves else None)

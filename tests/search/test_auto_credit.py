@@ -198,3 +198,13 @@ def test_tables_and_runs_csv_flag_a_run_above_the_fallback_threshold(tmp_path):
     assert "⚠" not in build_table(spec(fallback_flag=0.5), res).markdown()
     with pytest.raises(ExperimentError, match="fallback_flag must be a share between 0 and 1"):
         spec(fallback_flag=10)
+
+
+def test_fixed_heavy_bodies_from_the_endpoint_are_refused_not_repaired():
+    """Issue 17, item 3: a model sending bodies with 10 FIXED cells gets no body evaluated as its own and no
+    rule credited; each slot falls back to GA with the reason."""
+    _, cands, updates = scripted_run(ScriptedModel(fixed_heavy=True), budget=60)
+    path_a = [c for c in cands if c.meta.get("path") == "A"]
+    assert path_a and all(c.origin == "fallback" for c in path_a)
+    assert all("not a local fix" in c.meta["fallback"] for c in path_a)
+    assert updates == []
