@@ -34,10 +34,11 @@ def _loopback(monkeypatch):
 
 
 def seeded_library() -> SkillLibrary:
-    """Two skills of the task, each with one positive and one negative rule (ids pos_0 / neg_1 in both)."""
+    """Two skills of the task, each with one positive and one negative rule (ids pos_0 / neg_1 in both), and
+    ``walker_frame`` of another task (never shown in this task's prompts)."""
     lib = SkillLibrary()
-    for sid in ("alpha_block", "beta_frame"):
-        s = lib.add_skill(sid, [TASK], "block", COND, 0)
+    for sid, task in (("alpha_block", TASK), ("beta_frame", TASK), ("walker_frame", "Walker-v0")):
+        s = lib.add_skill(sid, [task], "block", COND, 0)
         s.new_leaf("positive", "wide_base", "A wide flat base of soft voxels helped the body push.", 0)
         s.new_leaf("negative", "top_heavy", "Rigid mass on top made the body tip over and lose ground.", 0)
     return lib
@@ -97,6 +98,17 @@ def test_an_answer_naming_an_unshown_rule_credits_nothing():
     refused = [c for c in cands if c.origin == "llm" and c.meta["assigned_skill"] == "alpha_block"]
     assert refused and all(c.meta["skill"] is None and c.meta["intended_leaf"] is None for c in refused)
     assert all(any("credit refused" in n and "'beta_frame'" in n for n in c.meta["notes"]) for c in refused)
+
+
+def test_attribute_and_eq2_never_reach_a_skill_no_prompt_showed():
+    """A model naming ``walker_frame`` (another task's skill) in every answer: Attribute routes nothing to it and
+    eq. 2 credits none of its rules."""
+    agent, _, updates = scripted_run(ScriptedModel(target=("walker_frame", "pos_0"), attribute_to="walker_frame"),
+                                     budget=100)
+    walker = agent.library.get("walker_frame")
+    assert walker.observations == [] and all(lf.support == 0 for lf in walker.leaves)
+    assert not any(sid == "walker_frame" for sid, _, _ in updates)
+    assert any("unknown skill id 'walker_frame'" in e.get("reason", "") for e in agent.library.audit)
 
 
 def test_a_leaf_the_slot_did_not_show_is_not_credited():
