@@ -120,7 +120,12 @@ def test_every_hostile_shape_through_a_whole_agent_run(tmp_path, monkeypatch):
     assert served >= len(HOSTILE_CASES)  # every shape was played
     with RunStore.open(tmp_path / "run", readonly=True) as s:
         records = s.llm_records()
-    assert len(records) == served  # one record per call (no retries here), failures included
+    # calls refused by an open circuit are recorded too (issue 17: the agent keeps calling, the circuit
+    # half-opens); the calls that reached the server are one record each (no retries here)
+    refused = [r for r in records if not r["attempts"]]
+    assert all(r["error_kind"] == "unavailable" for r in refused)
+    records = [r for r in records if r["attempts"]]
+    assert len(records) == served
     kinds = {r["error_kind"] for r in records}
     assert {ERR_MALFORMED, "http_error", "empty_response"} <= kinds
     # calls are sequential, so record i answers script[i]: each failure is recorded as one failed call
