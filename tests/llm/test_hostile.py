@@ -163,7 +163,9 @@ def test_llm_timeout_retries_and_deadline_from_the_cli(tmp_path, monkeypatch, ca
     assert config["options"]["llm_options"] == {"timeout_s": 0.3, "max_retries": 0, "call_deadline_s": 5.0}
     with RunStore.open(tmp_path / "r", readonly=True) as s:
         records = s.llm_records()
-    assert records and all("timed out after 0.3s" in r["error"] and r["attempts"] == 1 for r in records)
+    sent = [r for r in records if r["attempts"]]  # the others: refused by the open circuit (issue 17)
+    assert sent and all("timed out after 0.3s" in r["error"] and r["attempts"] == 1 for r in sent)
+    assert all(r["error_kind"] == "unavailable" for r in records if not r["attempts"])
     assert "UNAVAILABLE" in caplog.text  # after 5 quick failures, not 5 x 180 s
 
 
