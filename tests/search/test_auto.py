@@ -231,6 +231,11 @@ def test_openai_endpoint_down_for_whole_run(tmp_path, monkeypatch, capsys):
     with RunStore.open(tmp_path / "down") as s:
         records = s.llm_records()
     assert records and all(r["error"] for r in records)
-    assert len(records) <= 6  # the circuit opens after 5 consecutive failures: no more calls
+    # the circuit opens after 5 consecutive failures; then one trial per 5 refused calls (issue 17: it
+    # half-opens), the refused calls recorded without reaching the server
+    sent = [r for r in records if r["attempts"]]
+    refused = [r for r in records if not r["attempts"]]
+    assert refused and all(r["error_kind"] == "unavailable" for r in refused)
+    assert len(sent) <= 5 + len(refused) // 5 + 1
     data = b"".join(p.read_bytes() for p in (tmp_path / "down").rglob("*") if p.is_file())
     assert secret.encode() not in data

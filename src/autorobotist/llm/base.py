@@ -171,6 +171,13 @@ class LLMBackend(ABC):
         """False once the backend has given up (circuit open); the agent then degrades to the GA path."""
         return True
 
+    @property
+    def half_open(self) -> bool:
+        """True when an unavailable backend will try again by itself (its circuit half-opens after a cool-down
+        of refused calls): the agent then keeps calling it, so the cool-down runs and a working trial ends the
+        degraded state.  False (the default): an unavailable backend is not called again."""
+        return False
+
     def complete(self, req: LLMRequest) -> LLMResponse:
         """Answer ``req``; service failures come back as ``error`` set, never as exceptions.
 

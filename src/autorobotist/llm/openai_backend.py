@@ -306,6 +306,11 @@ class OpenAIBackend(LLMBackend):
         return self._available
 
     @property
+    def half_open(self) -> bool:
+        """The circuit half-opens after ``cooldown_calls`` refused calls, unless a rejected key opened it."""
+        return not self._permanent
+
+    @property
     def unavailable_reason(self) -> str:
         """Why the circuit opened ('' while available)."""
         return self._unavailable_reason

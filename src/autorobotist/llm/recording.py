@@ -93,6 +93,10 @@ class RecordingBackend(LLMBackend):
         return self.inner.available
 
     @property
+    def half_open(self) -> bool:
+        return self.inner.half_open
+
+    @property
     def next_seq(self) -> int:
         return self._seq
 

@@ -20,6 +20,7 @@ from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+from autorobotist.search.auto import SKIPPED_CALL
 from autorobotist.search.auto import UNAVAILABLE_FALLBACK as UNAVAILABLE
 
 MOSTLY_GA = 0.5
@@ -58,7 +59,8 @@ class OpFailures:
 def upkeep_failures(llm_records: Iterable[Mapping[str, Any]], audit: Iterable[Mapping[str, Any]] = ()
                     ) -> dict[str, OpFailures]:
     """Per upkeep operation: calls (LLM records) and failed ones (records with an error, plus answers the
-    library audit records as unusable as a whole)."""
+    library audit records as unusable as a whole); a call the agent skipped because the backend was
+    unavailable (audit reason :data:`~autorobotist.search.auto.SKIPPED_CALL`) counts as made and failed."""
     out = {op: OpFailures() for op in UPKEEP_OPS}
     for r in llm_records:
         op = out.get(str(r.get("operation")))
@@ -67,7 +69,11 @@ def upkeep_failures(llm_records: Iterable[Mapping[str, Any]], audit: Iterable[Ma
             op.failed += int(r.get("error") is not None)
     for e in audit:
         name = _AUDIT_OP.get(str(e.get("op")))
-        if e.get("event") == "rejected" and name and "answer unusable" in str(e.get("reason", "")):
+        reason = str(e.get("reason", ""))
+        if e.get("event") == "rejected" and name and "answer unusable" in reason:
+            out[name].failed += 1
+        elif e.get("event") == "rejected" and name and reason == SKIPPED_CALL:
+            out[name].calls += 1
             out[name].failed += 1
     return out
 

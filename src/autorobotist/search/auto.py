@@ -62,6 +62,8 @@ ADD_EVIDENCE = ("pool", "generation")
 ON_LLM_FAILURE = ("degrade", "stop")
 UNAVAILABLE_FALLBACK = "LLM backend unavailable"
 """``meta.fallback`` of a Path A slot filled by GA because the backend had become unavailable."""
+SKIPPED_CALL = "LLM backend unavailable: call skipped"
+"""Audit reason of a call not made because the backend is unavailable (and does not half-open)."""
 
 
 class LLMUnavailableStop(SearchHalted):
@@ -197,12 +199,17 @@ class AutoRobotist(Searcher):
     def _call(self, operation: str, context: dict[str, Any]) -> str | None:
         """Render, send, and return the answer text (None when the backend failed or is down).
 
-        The call is made even while the backend reports itself unavailable: a backend whose circuit
-        half-opens (the openai backend) counts the refused calls of its cool-down and lets a trial
-        through; a working answer ends the degraded state.  Every failed call is in the audit
-        (``rejected`` with ``op`` and "LLM error: ..."), so failed library upkeep is counted per operation."""
+        A backend whose circuit half-opens (``llm.half_open``: the openai backend) is called even while it
+        reports itself unavailable: it counts the refused calls of its cool-down and lets a trial through,
+        and a working answer ends the degraded state.  Any other unavailable backend is not called again.
+        Every failed or skipped call is in the audit (``rejected`` with ``op``), so failed library upkeep is
+        counted per operation (:func:`autorobotist.report.fallback.upkeep_failures`)."""
         from autorobotist.llm.base import ERR_UNAVAILABLE, LLMRequest
 
+        if not self.llm.available and not self.llm.half_open:
+            self._degrade()
+            self.library.note_rejections(operation, [SKIPPED_CALL], self.generation)
+            return None
         context = visible_context(operation, context, self.config)
         prompt = render_operation(operation, context, no_l2l3=self.config.no_l2l3 and operation == "propose",
                                   templates=self.templates)
@@ -212,11 +219,8 @@ class AutoRobotist(Searcher):
         self.llm_calls[operation] = self.llm_calls.get(operation, 0) + 1
         resp = self.llm.complete(LLMRequest(operation, prompt, context, params))
         if resp.error:
-            if resp.error_kind == ERR_UNAVAILABLE and not self.degraded:
-                self.degraded = True
-                self.warn(f"LLM backend {self.llm.label!r} is unavailable: Path A slots and library updates "
-                          "fall back to GA mutation until it answers again")
-                self.library.note_rejections("llm", ["backend unavailable: degraded to GA path"], self.generation)
+            if resp.error_kind == ERR_UNAVAILABLE:
+                self._degrade()
             self.library.note_rejections(operation, [f"LLM error: {resp.error}"], self.generation)
             return None
         if self.degraded:
@@ -224,6 +228,14 @@ class AutoRobotist(Searcher):
             self.warn(f"LLM backend {self.llm.label!r} answers again: Path A and library updates resume")
             self.library.note_rejections("llm", ["backend answers again: degraded state ended"], self.generation)
         return resp.text
+
+    def _degrade(self) -> None:
+        if not self.degraded:
+            self.degraded = True
+            again = "until it answers again" if self.llm.half_open else "for the rest of the run"
+            self.warn(f"LLM backend {self.llm.label!r} is unavailable: Path A slots and library updates "
+                      f"fall back to GA mutation {again}")
+            self.library.note_rejections("llm", ["backend unavailable: degraded to GA path"], self.generation)
 
     # ----- helpers ------------------------------------------------------------------------
     def _remaining(self) -> int:
