@@ -579,6 +579,10 @@ def test_a_positive_rule_driven_below_zero_by_eq2_is_contested_and_prompts_list_
     for _ in range(10):  # the evidence turns again: uncontested, and it says so
         lib.update_targeted_leaf(s, good.leaf_id, make_obs(lib, 2.0))
     assert not good.contested and lib.audit[-1]["event"] == "rule_uncontested"
+    from autorobotist.report.sections import _audit
+
+    rows = [r for r in _audit(lib)["rows"] if r["kind"] in ("rule_contested", "rule_uncontested")]
+    assert [r["kind"] for r in rows] == ["rule_contested", "rule_uncontested"] and "wide_feet" in rows[0]["text"]
 
 
 def test_the_offline_heuristic_neither_targets_nor_avoids_a_contested_rule() -> None:

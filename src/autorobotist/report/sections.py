@@ -28,7 +28,7 @@ ELITES_SHOWN = 8
 EVIDENCE_SHOWN = 12
 """Supporting observations drawn per rule (most recent first); the rest are counted."""
 TIMELINE_EVENTS = ("add", "merge", "import", "new_leaf", "leaf_description_update", "reattribution",
-                   "contradiction_resolved")
+                   "contradiction_resolved", "rule_contested", "rule_uncontested", "import_contradictions")
 """Library audit events shown in the timeline (the others are only counted)."""
 
 
@@ -346,6 +346,15 @@ def _audit_row(ev: dict[str, Any]) -> dict[str, Any]:
     elif kind == "contradiction_resolved":
         row.update(claim=ev.get("claim", ""), folded=", ".join(sorted(ev.get("leaf_id_map", {}))),
                    text=f" ({ev.get('polarity', '')}, ḡ {signed(ev.get('avg_gain'))}, support {ev.get('support')})")
+    elif kind in ("rule_contested", "rule_uncontested"):
+        row["text"] = (f"{ev.get('skill_id', '')} / {ev.get('leaf_id', '')} {ev.get('claim', '')} "
+                       f"({ev.get('polarity', '')}, ḡ {signed(ev.get('avg_gain'))}, support {ev.get('support')}): "
+                       f"{ev.get('reason', '')}")
+    elif kind == "import_contradictions":
+        row["text"] = "; ".join(
+            f"{c.get('claim')}: " + ", ".join(f"{r.get('skill_id')}/{r.get('leaf_id')} {r.get('polarity')}"
+                                              for r in c.get("rules", []))
+            for c in ev.get("contradictions", [])) + " — archetype-dependent, not a general rule"
     elif kind == "reattribution":
         row["text"] = (f"{len(ev.get('moved', {}))} pool observation(s) moved; {ev.get('left_in_pool', '?')} left in "
                        "the pool")
