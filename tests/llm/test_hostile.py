@@ -122,7 +122,12 @@ def test_every_hostile_shape_through_a_whole_agent_run(tmp_path, monkeypatch):
     assert served >= len(HOSTILE_CASES)  # every shape was played
     with RunStore.open(tmp_path / "run", readonly=True) as s:
         records = s.llm_records()
-    assert len(records) == served  # one record per call (no retries here), failures included
+    # calls refused by an open circuit are recorded too (issue 17: the agent keeps calling, the circuit
+    # half-opens); the calls that reached the server are one record each (no retries here)
+    refused = [r for r in records if not r["attempts"]]
+    assert all(r["error_kind"] == "unavailable" for r in refused)
+    records = [r for r in records if r["attempts"]]
+    assert len(records) == served
     kinds = {r["error_kind"] for r in records}
     assert {ERR_MALFORMED, "http_error", "empty_response"} <= kinds
     # calls are sequential, so record i answers script[i]: each failure is recorded as one failed call
@@ -160,7 +165,9 @@ def test_llm_timeout_retries_and_deadline_from_the_cli(tmp_path, monkeypatch, ca
     assert config["options"]["llm_options"] == {"timeout_s": 0.3, "max_retries": 0, "call_deadline_s": 5.0}
     with RunStore.open(tmp_path / "r", readonly=True) as s:
         records = s.llm_records()
-    assert records and all("timed out after 0.3s" in r["error"] and r["attempts"] == 1 for r in records)
+    sent = [r for r in records if r["attempts"]]  # the others: refused by the open circuit (issue 17)
+    assert sent and all("timed out after 0.3s" in r["error"] and r["attempts"] == 1 for r in sent)
+    assert all(r["error_kind"] == "unavailable" for r in records if not r["attempts"])
     assert "UNAVAILABLE" in caplog.text  # after 5 quick failures, not 5 x 180 s
 
 

@@ -34,6 +34,8 @@ class Executor:
 
     name = "executor"
     workers = 1
+    cores_per_eval = 1
+    """Cores each evaluation may use (:attr:`EvalJob.cores` of the jobs it runs)."""
 
     def run(self, jobs: Sequence[EvalJob]) -> Iterator[tuple[int, EvalResult]]:
         raise NotImplementedError

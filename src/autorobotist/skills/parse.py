@@ -215,7 +215,25 @@ def extract_doc(text: str | None, key: str, op: str) -> tuple[dict[str, Any], li
         if len(wrapped) == 1:
             notes.append(f"{op}: {key!r} found one level down, inside a wrapper object")
             doc = wrapped[0]
+    later = _last_object_with(str(text or ""), key)
+    if later is not None and later != doc:
+        notes.append(f"{op}: several JSON objects hold {key!r}; read the last one as the answer (an earlier one "
+                     "echoed the schema example)")
+        doc = later
     return doc, notes
+
+
+def _last_object_with(text: str, key: str) -> dict[str, Any] | None:
+    """The last JSON object of ``text`` (fenced or a top-level span) that holds ``key``, when there are at least
+    two such objects; else None.  A model that echoes the prompt's schema example before its answer writes
+    the answer last."""
+    raw = text.strip()
+    if _loads_object(raw) is not None:
+        return None  # the whole answer is one JSON document
+    found = [o for b in _FENCE.findall(raw) if (o := _loads_object(b.strip())) is not None and _has(o, key)]
+    if len(found) < 2:
+        found = [o for span in _balanced_objects(raw) if (o := _loads_object(span)) is not None and _has(o, key)]
+    return found[-1] if len(found) >= 2 else None
 
 
 def _top_list(doc: dict[str, Any], key: str, op: str, notes: list[str] | None = None) -> list[Any]:
@@ -505,6 +523,7 @@ def parse_propose(
     grid_size: int,
     known_skill_leaves: Mapping[str, Collection[str]],
     slot_skills: Mapping[int, str | None] | None = None,
+    shown_leaves: Mapping[int, Collection[str]] | None = None,
 ) -> ProposeResult:
     """Parse a ``propose`` answer into one result per slot ``0..n_slots-1``.
 
@@ -512,10 +531,15 @@ def parse_propose(
     of the wrong shape, or names a skill id not in ``known_skill_leaves``.  An ``intended_leaf_id``
     that is not a leaf of the named skill is set to None with a note; the body is kept.  When
     ``slot_skills`` (slot → assigned skill id) is given, a design without ``based_on_skill`` gets the
-    slot's skill, and a design naming another known skill keeps it with a note.  A ``based_on_skill``
+    slot's skill.  A ``based_on_skill``
     that names no skill (after id normalisation, :func:`match_id`) keeps the body: the design counts as
     untargeted (skill and leaf None, with a note) and is attributed like any other child.  Body
     validity and duplicates are checked separately by :func:`vet_body` / :func:`vet_proposals`.
+
+    Credit goes only to what the prompt showed for the slot (issue 17): with ``slot_skills``, a design
+    naming another skill than its slot's (one of the library or not) is kept as an untargeted edit
+    (skill and leaf None: no eq. 2 update), and with ``shown_leaves`` (slot → the leaf ids its prompt
+    listed) an ``intended_leaf_id`` outside that set is dropped; each with a note saying why.
     """
     doc, doc_notes = extract_doc(text, "designs", "propose")
     items = _top_list(doc, "designs", "propose", doc_notes)
@@ -551,23 +575,28 @@ def parse_propose(
                 d_notes.append(f"slot {slot}: based_on_skill {named!r} names no skill; the body is kept as an "
                                "untargeted edit (attributed like any other child)")
                 skill = None
-        if assigned is not None and skill is not None and skill != assigned:
-            d_notes.append(f"slot {slot}: assigned skill {assigned!r} but the design names {skill!r}")
+        if slot_skills is not None and skill is not None and skill != assigned:
+            shown = f"the slot's skill {assigned!r}" if assigned is not None else "no skill for this slot"
+            d_notes.append(f"slot {slot}: credit refused: the design names skill {skill!r} but the prompt showed "
+                           f"{shown}; kept as an untargeted edit (no rule is credited)")
+            skill = None
         leaf = _as_opt_str(_get(item, "intended_leaf_id"))
         if leaf is not None and skill is None:
             d_notes.append(f"slot {slot}: intended_leaf_id {leaf!r} without a known skill; set to None")
             leaf = None
         if leaf is not None:
             leaves = known_skill_leaves.get(skill, ()) if skill is not None else ()
+            if shown_leaves is not None:
+                leaves = set(leaves) & set(shown_leaves.get(slot, ()))
             if leaf not in leaves:
                 hit, how = match_id(leaf, leaves)
                 if hit is not None:
                     d_notes.append(f"slot {slot}: leaf {how}")
                     leaf = hit
             if leaf not in leaves:
-                d_notes.append(
-                    f"slot {slot}: intended_leaf_id {leaf!r} is not a leaf of skill {skill!r}; set to None"
-                )
+                where = "shown for skill" if shown_leaves is not None else "a leaf of skill"
+                d_notes.append(f"slot {slot}: credit refused: intended_leaf_id {leaf!r} is not {where} {skill!r}; "
+                               "set to None")
                 leaf = None
         design = ProposedDesign(slot, body, _as_text(item.get("reasoning")), skill, leaf, d_notes)
         notes.extend(d_notes)
@@ -934,8 +963,9 @@ def parse_diagnose(
     reason.  A ``description_update`` that fails is dropped while the match is kept.  Standalone leaves
     need at least two distinct supporting ids from ``obs_ids`` ∪ ``context_obs_ids``.  With ``gains``
     (obs_id → gain), a new positive leaf needs gain > 0 and a new negative leaf gain < 0 (unknown
-    gains are not checked).  Whether supporting observations belong to the skill is checked when the
-    result is applied (:meth:`SkillLibrary.apply_diagnosis`).
+    gains are not checked); a standalone leaf's supporting observation whose gain has the wrong sign is
+    dropped (with a note) before the two-observation rule is applied.  Whether supporting observations
+    belong to the skill is checked when the result is applied (:meth:`SkillLibrary.apply_diagnosis`).
     """
     doc, notes = extract_doc(text, "leaf_assignments", "diagnose")
     if not _has(doc, "leaf_assignments") and "standalone_new_leaves" not in doc:
@@ -1051,6 +1081,8 @@ def parse_diagnose(
             oid = _as_int(v)
             if oid is None or oid not in allowed_support:
                 notes.append(f"{where}: supporting obs {v!r} is not among the observations shown; dropped")
+            elif polarity in POLARITIES and (sign := gain_sign_problem(oid, polarity)):
+                notes.append(f"{where}: supporting obs {oid} dropped: {sign}")  # issue 17: the sign is checked
             elif oid not in support:
                 support.append(oid)
         if len(support) < 2:

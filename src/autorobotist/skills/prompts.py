@@ -25,6 +25,7 @@ import numpy as np
 
 from autorobotist.design.body import Body
 from autorobotist.skills.library import json_text
+from autorobotist.skills.prompt_a4 import a4_text
 
 TEMPLATE_NAMES: tuple[str, ...] = (
     "voxel_legend",
@@ -131,6 +132,29 @@ def template_problems(name: str, text: str) -> list[str]:
     missing = sorted(REQUIRED_FIELDS.get(name, frozenset()) - used)
     if missing:
         out.append(f"missing required field(s) {missing}")
+    return out
+
+
+#: Optional placeholders whose absence makes a run lose context it has: (template, field) → when it is needed.
+RUN_CONTEXT_FIELDS: dict[tuple[str, str], str] = {
+    ("propose_init", "transfer_context_block"): "transfer",
+    ("propose_init", "library_block"): "transfer",
+    ("propose_init", "static_reference_block"): "reference",
+    ("propose", "transfer_context_block"): "transfer",
+    ("propose", "static_reference_block"): "reference",
+    ("propose", "history_block"): "history",
+}
+
+
+def lost_context(templates: TemplateSet, transfer: bool, reference: bool, history: bool = True) -> list[str]:
+    """One warning per template of the set that lacks a placeholder this run fills (issue 17): e.g. the paper's
+    Appendix A ``propose_init`` has no transfer-context block, so a transfer run would silently lose it."""
+    need = {"transfer": transfer, "reference": transfer and reference, "history": history}
+    out = []
+    for (name, fld), when in RUN_CONTEXT_FIELDS.items():
+        if need[when] and name in templates.overridden and fld not in placeholders(templates.text(name)):
+            out.append(f"prompt template {name}.txt of {templates.source} has no {{{fld}}} placeholder: this "
+                       f"run's {fld.replace('_block', '').replace('_', ' ')} will not reach the model")
     return out
 
 
@@ -289,15 +313,22 @@ def _leaf_line(leaf: Mapping[str, Any], pad: str) -> list[str]:
 
 
 def _leaves_block(leaves: Sequence[Mapping[str, Any]], pad: str) -> list[str]:
+    """Positive and negative rules; a contested rule (evidence against its polarity) is listed apart."""
     out: list[str] = []
     for polarity, title in (("positive", "L2 positive rules"), ("negative", "L2 negative rules")):
-        chosen = [lf for lf in leaves if lf.get("polarity") == polarity]
+        chosen = [lf for lf in leaves if lf.get("polarity") == polarity and not lf.get("contested")]
         out.append(f"{pad}{title}:")
         if chosen:
             for lf in chosen:
                 out += _leaf_line(lf, pad + "  ")
         else:
             out.append(f"{pad}  (none yet)")
+    contested = [lf for lf in leaves if lf.get("contested")]
+    if contested:
+        out.append(f"{pad}L2 contested rules (stated as positive or negative, but their mean gain now has the "
+                   "opposite sign; neither build on them nor avoid them on their word):")
+        for lf in contested:
+            out += _leaf_line({**lf, "claim": f"{lf.get('claim')} (stated {lf.get('polarity')})"}, pad + "  ")
     return out
 
 
@@ -483,7 +514,7 @@ def render_propose(context: Mapping[str, Any], no_l2l3: bool = False, templates:
     for s in slots:
         slot_lines += _slot_block(s, no_l2l3)
     hist = "(not shown in this configuration)" if no_l2l3 else _history_block(history)
-    return _finish(
+    text = _finish(
         render(
             "propose",
             templates,
@@ -501,6 +532,7 @@ def render_propose(context: Mapping[str, Any], no_l2l3: bool = False, templates:
             **_shared(n, templates),
         )
     )
+    return a4_text(text) if no_l2l3 else text
 
 
 def render_attribute(context: Mapping[str, Any], templates: TemplateSet | None = None) -> str:
