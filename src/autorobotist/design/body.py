@@ -8,6 +8,9 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
+import zipfile
+import zlib
 from dataclasses import dataclass
 from enum import IntEnum
 from pathlib import Path
@@ -32,10 +35,79 @@ _GLYPHS = {0: ".", 1: "R", 2: "S", 3: "H", 4: "V", 5: "F"}
 _FROM_GLYPH = {g: v for v, g in _GLYPHS.items()}
 #: Largest body file read (a 100x100 grid as JSON is ~30 kB).
 MAX_BODY_FILE_BYTES = 1_000_000
+#: Largest ``arr_0`` an ``.npz`` body file may unpack to (a 100x100 float64 grid is 80 kB).
+MAX_NPZ_ARRAY_BYTES = 8_000_000
 
 
 class BodyFormatError(ValueError):
     """A body file or text could not be parsed into a grid."""
+
+
+#: The range of values a grid may hold (it is stored as int8; legal bodies use 0..4).
+_CELL_RANGE = (-128, 127)
+
+
+def _cell_text(v: object) -> str:
+    """A short description of one grid entry for an error message (never a 4,300-digit number)."""
+    if isinstance(v, (int, np.integer)) and not isinstance(v, bool):
+        n = int(v)
+        return str(n) if n.bit_length() <= 64 else f"an integer of {n.bit_length()} bits"
+    if isinstance(v, (float, np.floating)):
+        return f"{float(v):g}"
+    return f"a {type(v).__name__}"
+
+
+def _range_error(lo: object, hi: object) -> BodyFormatError:
+    return BodyFormatError(f"voxel values must be small integers (0..4 are legal), got range "
+                           f"[{_cell_text(lo)}, {_cell_text(hi)}]")
+
+
+def _object_cells(arr: np.ndarray) -> np.ndarray:
+    """An object array's entries as int64: each must be a finite integral number in ``_CELL_RANGE``."""
+    cells = arr.ravel().tolist()
+    for v in cells:
+        if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, float, np.integer, np.floating)):
+            raise BodyFormatError(f"body entries must be integers, got {_cell_text(v)}")
+        if isinstance(v, (float, np.floating)) and not (math.isfinite(v) and float(v).is_integer()):
+            raise BodyFormatError(f"a body grid must hold integers, got {_cell_text(v)}")
+    ints = [int(v) for v in cells]
+    if ints and (min(ints) < _CELL_RANGE[0] or max(ints) > _CELL_RANGE[1]):
+        raise _range_error(min(ints), max(ints))
+    return np.array(ints, dtype=np.int64).reshape(arr.shape)
+
+
+def _grid_array(value: object) -> np.ndarray:
+    """``value`` as a 2-D int8 array; any other input is a :class:`BodyFormatError`, never another error.
+
+    Refused: anything that is not a rectangular 2-D grid (ragged, nested deeper, a scalar), entries
+    that are not numbers (strings, bools, None, complex), non-finite or non-integral floats, and values
+    outside [-128, 127], however large (``10**30``, ``1e308``, a 2**64 that numpy would hold as uint64).
+    """
+    try:  # Python rows are read cell by cell (numpy would turn [True, 1] into ints, [10**30] into objects)
+        arr = np.asarray(value, dtype=object) if isinstance(value, (list, tuple)) else np.asarray(value)
+    except (ValueError, TypeError, OverflowError, RecursionError) as exc:
+        raise BodyFormatError(f"a body must be a rectangular 2-D grid of integers ({type(exc).__name__} "
+                              "reading it)") from None
+    if arr.ndim != 2:
+        got = f"shape {arr.shape}" if arr.ndim <= 4 else f"{arr.ndim} dimensions"
+        raise BodyFormatError(f"a body must be a 2-D grid, got an array of {got}")
+    kind = arr.dtype.kind
+    if kind == "O":
+        return _object_cells(arr).astype(np.int8)
+    if kind not in "iuf":
+        what = {"b": "bool", "U": "str", "S": "bytes", "c": "complex"}.get(kind, str(arr.dtype))
+        raise BodyFormatError(f"body entries must be integers, got {what} values")
+    if not arr.size:
+        return arr.astype(np.int8)
+    if kind == "f":
+        if not np.all(np.isfinite(arr)) or not np.all(arr == np.round(arr)):
+            raise BodyFormatError("a body grid must hold integers")
+        lo, hi = float(arr.min()), float(arr.max())
+    else:
+        lo, hi = int(arr.min()), int(arr.max())
+    if lo < _CELL_RANGE[0] or hi > _CELL_RANGE[1]:
+        raise _range_error(lo, hi)
+    return arr.astype(np.int8)
 
 
 @dataclass(frozen=True, eq=False)
@@ -50,16 +122,7 @@ class Body:
     grid: np.ndarray
 
     def __post_init__(self) -> None:
-        arr = np.asarray(self.grid)
-        if arr.ndim != 2:
-            raise BodyFormatError(f"a body must be a 2-D grid, got an array of shape {arr.shape}")
-        if (arr.size and not np.issubdtype(arr.dtype, np.integer)
-                and (not np.all(np.isfinite(arr)) or not np.all(arr == np.round(arr)))):
-            raise BodyFormatError("a body grid must hold integers")
-        arr = np.array(arr, dtype=np.int64)
-        if arr.size and (arr.min() < -128 or arr.max() > 127):
-            raise BodyFormatError(f"voxel values must be small integers, got range [{arr.min()}, {arr.max()}]")
-        arr = arr.astype(np.int8)
+        arr = _grid_array(self.grid)
         arr.setflags(write=False)
         object.__setattr__(self, "grid", arr)
 
@@ -180,6 +243,8 @@ class Body:
             obj = json.loads(text)
         except json.JSONDecodeError as exc:
             raise BodyFormatError(f"invalid JSON: {exc.msg} at line {exc.lineno}") from exc
+        except (ValueError, RecursionError) as exc:  # an integer of over 4,300 digits; nesting too deep
+            raise BodyFormatError(f"invalid JSON body ({type(exc).__name__}: {str(exc)[:120]})") from None
         if isinstance(obj, dict):
             if "body" not in obj:
                 raise BodyFormatError("JSON object has no 'body' key")
@@ -192,15 +257,27 @@ class Body:
 
     @classmethod
     def load_npz(cls, path: str | Path) -> Body:
+        """Read ``arr_0`` of an EvoGym ``.npz``; any unreadable file (truncated, not a zip, pickled
+        objects, an array that would decompress to more than :data:`MAX_NPZ_ARRAY_BYTES`, a grid that
+        is not a body) is a :class:`BodyFormatError` naming the file."""
         try:
-            with np.load(path) as data:
+            with np.load(path, allow_pickle=False) as data:
                 if "arr_0" not in data:
                     raise BodyFormatError(f"{path}: no arr_0 (body) array in the .npz file")
-                return cls(data["arr_0"])
-        except (OSError, ValueError) as exc:
-            if isinstance(exc, BodyFormatError):
-                raise
-            raise BodyFormatError(f"{path}: not a readable .npz file ({exc})") from exc
+                size = data.zip.getinfo("arr_0.npy").file_size
+                if size > MAX_NPZ_ARRAY_BYTES:
+                    raise BodyFormatError(f"{path}: arr_0 would be {size:,} bytes unpacked, too large for a body "
+                                          f"(limit {MAX_NPZ_ARRAY_BYTES:,})")
+                grid = data["arr_0"]
+        except BodyFormatError:
+            raise
+        except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, zlib.error) as exc:
+            raise BodyFormatError(f"{path}: not a readable .npz file ({type(exc).__name__}: "
+                                  f"{str(exc)[:200]})") from None
+        try:
+            return cls(grid)
+        except BodyFormatError as exc:
+            raise BodyFormatError(f"{path}: {exc}") from None
 
     @classmethod
     def load(cls, path: str | Path) -> Body:

@@ -238,7 +238,7 @@ def _as_int(value: Any) -> int | None:
         return value
     if isinstance(value, float) and value.is_integer():
         return int(value)
-    if isinstance(value, str) and re.fullmatch(r"\s*-?\d+\s*", value):
+    if isinstance(value, str) and re.fullmatch(r"\s*-?\d{1,4000}\s*", value):  # int() stops at 4,300 digits
         return int(value)
     return None
 
@@ -284,7 +284,8 @@ def _row_ints(text: str) -> list[int] | None:
     """One body row from text: "0 1 3", "0,1,3", "[0, 1, 3]," or "013"; None if it is not a row."""
     t = _ROW_BRACKETS.sub(" ", text).strip().rstrip(",").strip()
     if _ROW_SEPARATED.match(t):
-        return [int(x) for x in re.findall(r"-?\d+", t)]
+        nums = re.findall(r"-?\d+", t)
+        return [int(x) for x in nums] if all(len(x) <= 4000 for x in nums) else None
     if _ROW_DIGITS.match(t):
         return [int(ch) for ch in t.strip()]
     return None
@@ -297,8 +298,8 @@ def _int_cell(v: Any) -> int | None:
         return v
     if isinstance(v, float) and v.is_integer():
         return int(v)
-    if isinstance(v, str) and re.fullmatch(r"\s*-?\d+(?:\.0+)?\s*", v):
-        return int(float(v))
+    if isinstance(v, str) and re.fullmatch(r"\s*-?\d{1,4000}(?:\.0+)?\s*", v):
+        return int(v.strip().split(".")[0])  # not via float: "1000...0.0" would be inf
     return None
 
 
@@ -351,7 +352,7 @@ def _grid_rows(value: Any, n: int, notes: list[str], depth: int = 0) -> list[lis
             for v in r:
                 iv = _int_cell(v)
                 if iv is None:
-                    return f"body entries must be integers, got {v!r}"
+                    return f"body entries must be integers, got {repr(v)[:60]}"
                 coerced |= not isinstance(v, int) or isinstance(v, bool)
                 row.append(iv)
             out.append(row)
