@@ -116,7 +116,7 @@ def test_every_parser_survives_a_hostile_value_at_every_position(name, doc, pars
                 parse(_substituted(doc, path, raw))
             except ParseError:
                 pass
-            except Exception as exc:  # noqa: BLE001 - the point of the test
+            except Exception as exc:  # the point of the test
                 crashes.append(f"{path} = {raw[:40]}: {type(exc).__name__}: {str(exc)[:100]}")
     assert crashes == [], f"{len(crashes)} crashes, first: {crashes[:5]}"
 
@@ -134,7 +134,7 @@ def test_parse_body_refuses_huge_and_odd_cells_with_a_reason(value) -> None:
 
 def test_a_huge_voxel_in_propose_is_one_rejected_slot() -> None:
     """The case of issue 21: the other slot's body is kept."""
-    bad = {**_design(0), "body": [[10**30] + row[1:] for row in CHILD]}
+    bad = {**_design(0), "body": [[10**30, *row[1:]] for row in CHILD]}
     res = parse_propose(json.dumps({"designs": [bad, _design(1)]}), 2, 5, KNOWN)
     assert res.failed_slots == [0] and [d.slot_index for d in res.designs] == [1]
     assert "small integers" in res.rejected[0]
