@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from autorobotist.cli.common import CLIError, command, print_json
+from autorobotist.cli.common import CLIError, command, print_json, refuse_run_files
 
 
 def _configure(p: argparse.ArgumentParser) -> None:
@@ -37,7 +37,7 @@ def cmd_library(args: argparse.Namespace) -> int:
     if args.action == "export":
         text = json_text(lib.to_dict()) + "\n"
         if args.output:
-            Path(args.output).write_text(text)
+            refuse_run_files(args.output).write_text(text)
             print(f"wrote {args.output}")
         else:
             print(text, end="")

@@ -6,7 +6,7 @@ import argparse
 import math
 from pathlib import Path
 
-from autorobotist.cli.common import CLIError, command
+from autorobotist.cli.common import CLIError, command, refuse_run_files
 
 #: Longest rollout rendered (10x the longest EvoGym episode): memory grows with every frame.
 MAX_ROLLOUT_STEPS = 10_000
@@ -61,6 +61,7 @@ def cmd_rollout(args: argparse.Namespace) -> int:
         raise CLIError(f"--fps must be a finite number > 0, got {args.fps}")
     if not Path(args.run, "run.sqlite").exists():
         raise CLIError(f"{args.run} is not a run folder (no run.sqlite)")
+    refuse_run_files(args.output)
     res, rec = rollout_run(args.run, args.rank, args.output, steps=args.steps, fps=args.fps, progress=not args.quiet)
     ctrl = res.controller
     print(res.path)

@@ -10,7 +10,7 @@ import sys
 from pathlib import Path
 
 from autorobotist.cli.commands_eval import add_cache_args, add_protocol_args, open_cache
-from autorobotist.cli.common import CLIError, command, parse_params, print_json, seconds
+from autorobotist.cli.common import CLIError, command, parse_params, print_json, refuse_run_files, seconds
 
 
 def _add_exec_args(p: argparse.ArgumentParser) -> None:
@@ -342,7 +342,7 @@ def cmd_curve(args: argparse.Namespace) -> int:
         curves[f"{Path(r).name} ({cfg.get('method')})"] = best_so_far(fit)
         if title is None:  # the first run names the plot
             title = f"{cfg.get('task')} {cfg.get('size')}x{cfg.get('size')}"
-    out = plot_curves(curves, args.output, title=title)
+    out = plot_curves(curves, refuse_run_files(args.output), title=title)
     print(f"wrote {out}")
     return 0
 
@@ -358,6 +358,8 @@ def cmd_export(args: argparse.Namespace) -> int:
     from autorobotist.design import Body
     from autorobotist.store import RunStore
 
+    if args.output:
+        refuse_run_files(args.output)
     with RunStore.open(args.run, readonly=True) as s:
         recs = s.evaluations()
     if args.format == "npz":

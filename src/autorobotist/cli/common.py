@@ -6,6 +6,7 @@ import argparse
 import json
 import math
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 Configure = Callable[[argparse.ArgumentParser], None]
@@ -56,3 +57,29 @@ def seconds(text: str) -> float:
 
 def print_json(obj: Any) -> None:
     print(json.dumps(obj, indent=2, sort_keys=True, default=str))
+
+
+#: The folders of a run folder that commands may write their output into (``export``'s default, ``report``'s).
+RUN_OUTPUT_FOLDERS = ("exports", "report")
+
+
+def refuse_run_files(path: str | Path, flag: str = "-o") -> Path:
+    """``path`` as a Path, unless writing there could overwrite a run's own files.
+
+    A path inside a run folder (one holding ``run.sqlite``: the store, its WAL, ``config.json``, the
+    library, kept policies) is refused with a :class:`CLIError`, except below the run's ``exports/``
+    and ``report/`` folders; symbolic links are followed.
+    """
+    p = Path(path)
+    try:
+        target = p.resolve()
+    except (OSError, RuntimeError):  # a link loop: opening it fails with its own message
+        return p
+    for folder in (target, *target.parents):
+        if (folder / "run.sqlite").exists():
+            rel = target.relative_to(folder).parts
+            if len(rel) > 1 and rel[0] in RUN_OUTPUT_FOLDERS:
+                return p
+            raise CLIError(f"{flag} {path} is inside the run folder {folder}: writing there could overwrite the "
+                           f"run's own files; choose a path outside it (or below {folder / 'exports'})")
+    return p
