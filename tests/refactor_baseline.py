@@ -7,7 +7,10 @@ the ``library/gen_NNNN.json`` snapshots) with the wall times and timestamps remo
 ``tests/test_refactor_baseline.py`` re-runs them and compares the dumps byte for byte with the files
 in ``tests/data/refactor-baseline/``, recorded with the code before the moves of issue 13 (first on
 the main of that time; re-recorded after issue 11, which added the LLM-record timeline tables, with
-main's code of the old layout, and checked identical to the new layout's output).
+main's code of the old layout, and checked identical to the new layout's output).  Issue 21 re-recorded
+``ga.json``, ``auto.json`` and ``replay.json`` once: the per-generation ``"mean"`` became ``math.fsum``
+(exactly rounded, identical on Python 3.11 and 3.13; a plain ``sum`` is compensated only from 3.12 on),
+which changed 5 lines (one mean in ga, two in auto and replay, in the last digit); nothing else.
 
 ``ga-interrupted/`` is the GA run's folder, written by the code of that time and cut back to the middle
 of its third generation; the test resumes a copy (``autorobotist resume``) and expects the GA dump.

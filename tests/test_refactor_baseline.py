@@ -48,14 +48,32 @@ def test_replay_reproduces_the_agent_run(texts):
 NEWER_THAN_THE_FOLDER = ("llm_marks",)
 
 
+def _old_generations(folder: Path) -> set[int]:
+    import sqlite3
+
+    db = sqlite3.connect(f"file:{folder / 'run.sqlite'}?mode=ro", uri=True)
+    try:
+        return {int(g) for (g,) in db.execute("SELECT generation FROM generations")}
+    finally:
+        db.close()
+
+
 def test_an_old_run_folder_resumes_to_the_same_run(tmp_path):
     import json
 
     shutil.copytree(DATA / "ga-interrupted", tmp_path / "ga")
-    assert main(["resume", str(tmp_path / "ga"), "--executor", "inline", "--no-cache", "--quiet"]) == 0
+    # the generations the folder already holds keep their statistics as the code of that time computed
+    # them: their "mean" was a plain sum() (issue 21 made it math.fsum, exact on every Python); the
+    # generations the resume writes must match the baseline in full
+    old = _old_generations(tmp_path / "ga")
+    assert old and main(["resume", str(tmp_path / "ga"), "--executor", "inline", "--no-cache", "--quiet"]) == 0
     got = dump_run(tmp_path / "ga", tmp_path)
     expected = json.loads((DATA / "ga.json").read_text())
     for key in NEWER_THAN_THE_FOLDER:
         got.pop(key, None)
         expected.pop(key, None)
+    for dump in (got, expected):
+        for row in dump["generations"]:
+            if row["generation"] in old:
+                row["stats"].pop("mean")
     assert canonical(got) == canonical(expected)

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import time
 from collections.abc import Iterable, Mapping
 from typing import Any
@@ -587,7 +588,7 @@ def _target_gap(a: Mapping[str, float], b: Mapping[str, float]) -> float:
     keys = set(a) | set(b)
     if not keys:
         return 0.0
-    return sum(abs(a[k] - b[k]) / SCALE[k] if k in a and k in b else 0.5 for k in keys) / len(keys)
+    return math.fsum(abs(a[k] - b[k]) / SCALE[k] if k in a and k in b else 0.5 for k in keys) / len(keys)
 
 
 def _pick_phrases(

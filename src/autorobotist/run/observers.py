@@ -22,7 +22,7 @@ def generation_stats(evaluated: list[Evaluated]) -> dict[str, Any]:
     stats: dict[str, Any] = {"n": len(evaluated), "failed": len(evaluated) - len(ok)}
     if ok:
         ok_sorted = sorted(ok)
-        stats.update(max=ok_sorted[-1], min=ok_sorted[0], mean=sum(ok) / len(ok),
+        stats.update(max=ok_sorted[-1], min=ok_sorted[0], mean=math.fsum(ok) / len(ok),
                      median=ok_sorted[len(ok) // 2])
     origins: dict[str, int] = {}
     for e in evaluated:

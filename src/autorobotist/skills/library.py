@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import copy
 import json
+import math
 import os
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field, fields
@@ -434,7 +435,7 @@ class SkillLibrary:
         events: list[dict[str, Any]] = []
         for group in skill.contradictions():
             support = sum(lf.support for lf in group)
-            mean = sum(lf.support * lf.avg_gain for lf in group) / support if support else 0.0
+            mean = math.fsum(lf.support * lf.avg_gain for lf in group) / support if support else 0.0
             if mean > 0:
                 polarity = POSITIVE
             elif mean < 0:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import copy
 import json
+import math
 import re
 from collections.abc import Sequence
 from dataclasses import MISSING, dataclass, field, fields
@@ -304,7 +305,7 @@ class L1:
 def skill_weight(gains: Sequence[float | None], delta_max: float = DELTA_MAX) -> float:
     """Eq. 1: w = (1 + Σ clip(g/δ_max, 0, 1)) / (2 + n) over the gains that are not None."""
     gs = [float(g) for g in gains if g is not None]
-    total = sum(min(max(g / delta_max, 0.0), 1.0) for g in gs)
+    total = math.fsum(min(max(g / delta_max, 0.0), 1.0) for g in gs)  # fsum: the same on every Python
     return (1.0 + total) / (2.0 + len(gs))
 
 
