@@ -122,9 +122,11 @@ if [ "$INSTALLED" != "$PATCH_ID" ]; then
 fi
 
 # 4. torch (CPU build, pinned), then the package itself with dev extras.
+# TORCH_INDEX_URL (e.g. https://download.pytorch.org/whl/cpu) is where pip looks for torch, for a
+# Python whose CPU wheel is not at hand: from PyPI alone `torch==X` is the multi-GB CUDA build.
 if ! "$VPY" -c "import torch" >/dev/null 2>&1; then
-  log "installing torch==$TORCH_VERSION (CPU)"
-  "$VPY" -m pip install -q "torch==$TORCH_VERSION"
+  log "installing torch==$TORCH_VERSION (CPU)${TORCH_INDEX_URL:+ from $TORCH_INDEX_URL}"
+  "$VPY" -m pip install -q "torch==$TORCH_VERSION" ${TORCH_INDEX_URL:+--index-url "$TORCH_INDEX_URL"}
 fi
 log "installing autorobotist[dev] (editable)"
 "$VPY" -m pip install -q -e "$ROOT[dev]"
