@@ -152,6 +152,7 @@ class RunStore:
         self._db = db
         self._lock = lock
         self.readonly = readonly
+        self._private: Path | None = None
 
     # ----- opening ------------------------------------------------------------------------
     @staticmethod
@@ -204,18 +205,49 @@ class RunStore:
         return store
 
     @staticmethod
-    def _connect_readonly(db_path: Path) -> sqlite3.Connection:
-        """A read-only connection that also works on read-only folders and mounts (no -wal/-shm created)."""
+    def _connect_readonly(db_path: Path) -> tuple[sqlite3.Connection, Path | None]:
+        """A read-only connection that also works on read-only folders and mounts (no -wal/-shm created).
+
+        Returns the connection and the private folder it reads from (None: the run folder itself).  A
+        WAL database in a folder we cannot write and without its ``-shm`` file cannot be opened in
+        place: ``immutable=1`` would ignore the write-ahead log and show the data of the last
+        checkpoint as current (a killed run copied to read-only media showed 175 of its 250
+        evaluations).  So when the ``-wal`` file holds anything, the database and its log are copied
+        to a private temporary folder and read there (SQLite replays the log); only a database whose
+        log is absent or empty is opened ``immutable``.
+        """
         from urllib.parse import quote
 
         uri = f"file:{quote(str(db_path.resolve()))}"
         try:
             db = sqlite3.connect(f"{uri}?mode=ro", uri=True, timeout=30, isolation_level=None)
             db.execute("SELECT 1 FROM sqlite_master LIMIT 1").fetchall()
-            return db
+            return db, None
         except sqlite3.OperationalError:
-            # a WAL database in a folder we cannot write: nobody can be writing it either
-            return sqlite3.connect(f"{uri}?immutable=1", uri=True, isolation_level=None)
+            pass
+        wal = db_path.with_name(db_path.name + "-wal")
+        try:
+            wal_bytes = wal.stat().st_size if wal.exists() else 0
+        except OSError as exc:
+            raise StoreError(f"{wal}: the run's write-ahead log cannot be read ({exc}); showing the store "
+                             "without it would show old data as current") from exc
+        if not wal_bytes:  # everything is in the main file: nobody can be writing it either
+            return sqlite3.connect(f"{uri}?immutable=1", uri=True, isolation_level=None), None
+        import shutil
+        import tempfile
+
+        private = Path(tempfile.mkdtemp(prefix="autorobotist-readonly-"))
+        try:
+            shutil.copyfile(db_path, private / db_path.name)
+            shutil.copyfile(wal, private / wal.name)
+            db = sqlite3.connect(str(private / db_path.name), timeout=30, isolation_level=None)
+            db.execute("SELECT 1 FROM sqlite_master LIMIT 1").fetchall()
+        except (OSError, sqlite3.Error) as exc:
+            shutil.rmtree(private, ignore_errors=True)
+            raise StoreError(f"{db_path.parent} is read-only and its write-ahead log {wal.name} ({wal_bytes:,} "
+                             f"bytes) cannot be read without {db_path.name}-shm ({type(exc).__name__}: {exc}); "
+                             "copy the run folder somewhere writable to read it") from exc
+        return db, private
 
     @classmethod
     def open(cls, path: str | Path, readonly: bool = False, writer: bool = False) -> RunStore:
@@ -230,9 +262,10 @@ class RunStore:
         if not dbp.exists():
             raise StoreError(f"{p} is not a run folder (no run.sqlite)")
         lock = RunLock(p).acquire() if writer and not readonly else None
+        private: Path | None = None
         try:
             try:
-                db = cls._connect_readonly(dbp) if readonly else cls._connect(dbp)
+                db, private = cls._connect_readonly(dbp) if readonly else (cls._connect(dbp), None)
                 row = db.execute("SELECT value FROM meta WHERE key='schema_version'").fetchone()
             except sqlite3.DatabaseError as exc:
                 raise StoreError(f"{dbp} cannot be read: {exc}") from exc
@@ -251,11 +284,22 @@ class RunStore:
         except BaseException:
             if lock is not None:
                 lock.release()
+            if private is not None:
+                import shutil
+
+                shutil.rmtree(private, ignore_errors=True)
             raise
-        return cls(p, db, lock, readonly)
+        store = cls(p, db, lock, readonly)
+        store._private = private
+        return store
 
     def close(self) -> None:
         self._db.close()
+        if self._private is not None:  # the private copy of a read-only WAL store
+            import shutil
+
+            shutil.rmtree(self._private, ignore_errors=True)
+            self._private = None
         if self._lock is not None:
             self._lock.release()
             self._lock = None
