@@ -121,10 +121,37 @@ def placeholders(text: str) -> set[str]:
     return found
 
 
-def template_problems(name: str, text: str) -> list[str]:
-    """Why ``text`` cannot serve as template ``name``: unknown placeholders, missing required ones."""
-    used = placeholders(text)
+#: Largest template file read from ``--prompts`` (the shipped ones are under 4 kB).
+MAX_TEMPLATE_BYTES = 64 * 1024
+#: Largest number in a placeholder's format spec (``{x:>12.3f}``): a width of 100,000,000 made every prompt 100 MB.
+MAX_SPEC_NUMBER = 64
+#: How often one placeholder may appear in a template (each copy of a library block is kilobytes).
+MAX_PLACEHOLDER_USES = 8
+
+
+def _bound_problems(text: str) -> list[str]:
+    """Size, format-width and repetition bounds of a template text."""
     out = []
+    if len(text) > MAX_TEMPLATE_BYTES:
+        out.append(f"{len(text):,} characters is too long for a template (limit {MAX_TEMPLATE_BYTES:,})")
+    uses: dict[str, int] = {}
+    for m in _PLACEHOLDER.finditer(text):
+        uses[m.group(1)] = uses.get(m.group(1), 0) + 1
+        spec = m.group(2) or ""
+        big = [n for n in re.findall(r"\d+", spec) if len(n) > 3 or int(n) > MAX_SPEC_NUMBER]
+        if big:
+            out.append(f"format spec {{{m.group(1)}:{spec[:40]}}} has a width or precision over {MAX_SPEC_NUMBER}")
+    over = sorted(n for n, k in uses.items() if k > MAX_PLACEHOLDER_USES)
+    if over:
+        out.append(f"field(s) {over} used more than {MAX_PLACEHOLDER_USES} times")
+    return out
+
+
+def template_problems(name: str, text: str) -> list[str]:
+    """Why ``text`` cannot serve as template ``name``: unknown placeholders, missing required ones, and
+    the bounds (:data:`MAX_TEMPLATE_BYTES`, :data:`MAX_SPEC_NUMBER`, :data:`MAX_PLACEHOLDER_USES`)."""
+    used = placeholders(text)
+    out = _bound_problems(text)
     unknown = sorted(used - TEMPLATE_FIELDS[name])
     if unknown:
         out.append(f"unknown field(s) {unknown} (this template can use {sorted(TEMPLATE_FIELDS[name])})")
@@ -132,6 +159,22 @@ def template_problems(name: str, text: str) -> list[str]:
     if missing:
         out.append(f"missing required field(s) {missing}")
     return out
+
+
+def _read_template_file(path: Path) -> str:
+    """A ``--prompts`` file's text; a FIFO, a device, an oversized or a non-UTF-8 file is a TemplateError naming it."""
+    try:
+        if not path.is_file():  # a FIFO would block start-up forever
+            raise TemplateError(f"--prompts {path}: not a regular file")
+        size = path.stat().st_size
+        if size > MAX_TEMPLATE_BYTES:
+            raise TemplateError(f"--prompts {path}: {size:,} bytes is too large for a template "
+                                f"(limit {MAX_TEMPLATE_BYTES:,})")
+        return path.read_text(encoding="utf-8")
+    except UnicodeDecodeError:
+        raise TemplateError(f"--prompts {path}: not a UTF-8 text file") from None
+    except OSError as exc:
+        raise TemplateError(f"--prompts {path}: cannot be read ({exc.strerror or exc})") from None
 
 
 class TemplateSet:
@@ -169,7 +212,7 @@ class TemplateSet:
             raise TemplateError(f"--prompts {d}: no <name>.txt template files; known names: {list(TEMPLATE_NAMES)}")
         texts = {n: load_template(n) for n in TEMPLATE_NAMES}
         for n, p in files.items():
-            texts[n] = p.read_text(encoding="utf-8")
+            texts[n] = _read_template_file(p)
         return cls(texts, str(d), list(files))
 
     def text(self, name: str) -> str:
