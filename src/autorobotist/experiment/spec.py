@@ -37,6 +37,12 @@ _TABLE_DEFAULTS: dict[str, dict[str, str]] = {
 }
 
 
+MAX_RUNS = 10_000
+"""Most runs (tasks × sizes × variants × seeds) one experiment may plan: ``seeds: 100000000`` took 4 GB in 10 s."""
+MAX_SEED = 2**63 - 1
+"""Largest seed (numpy's generators and the run store take 64-bit seeds; ``run --seed`` checks the same)."""
+
+
 class ExperimentError(ValueError):
     """The experiment configuration is invalid, or its runs cannot be planned or run."""
 
@@ -192,6 +198,11 @@ class ExperimentSpec:
             raise ExperimentError(f"on_llm_failure must be 'degrade' or 'stop', got {failure!r}")
         spec.on_llm_failure = failure
         spec.keep_policies = _keep_policies(d.get("keep_policies"))
+        n_runs = len(spec.tasks) * len(spec.seeds) * sum(len(spec.variant_sizes(v)) for v in spec.variants)
+        if n_runs > MAX_RUNS:
+            raise ExperimentError(f"the grid has {n_runs:,} runs ({len(spec.tasks)} tasks x {len(spec.seeds)} seeds x "
+                                  f"{len(spec.variants)} variants and their sizes); an experiment may plan at most "
+                                  f"{MAX_RUNS:,}: split it")
         spec._check_variants()
         for task in spec.tasks:  # resolve every budget once so errors surface before anything runs
             for v in spec.variants:
@@ -279,7 +290,7 @@ class ExperimentSpec:
                 if v.method not in SEARCHERS:
                     raise ExperimentError(f"variant {v.name!r}: unknown method {v.method!r}; "
                                           f"known: {sorted(SEARCHERS)}")
-                _check_options(v)
+                _check_options(v, self.variant_sizes(v), self.pop_size)
             dep = v.depends_on
             if dep is None:
                 continue
@@ -336,12 +347,30 @@ def _seeds(x: Any) -> list[int]:
     if isinstance(x, int) and not isinstance(x, bool):
         if x < 1:
             raise ExperimentError(f"seeds: a count must be >= 1, got {x}")
+        if x > MAX_RUNS:
+            raise ExperimentError(f"seeds: a count of {_count(x)} is more runs than an experiment may plan "
+                                  f"(at most {MAX_RUNS:,} runs)")
         return list(range(x))
     if isinstance(x, list) and x and all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in x):
+        if len(x) > MAX_RUNS:
+            raise ExperimentError(f"seeds: {len(x):,} seeds is more runs than an experiment may plan "
+                                  f"(at most {MAX_RUNS:,} runs)")
+        big = [s for s in x if s > MAX_SEED]
+        if big:
+            raise ExperimentError(f"seeds must be in 0..2^63-1 (as run --seed), got {_count(big[0])}")
         if len(set(x)) != len(x):
             raise ExperimentError(f"seeds must be distinct, got {x}")
         return [int(s) for s in x]
-    raise ExperimentError(f"seeds must be a count (e.g. 3) or a list of non-negative integers, got {x!r}")
+    try:
+        shown = repr(x)[:200]
+    except ValueError:  # an integer of over 4,300 digits
+        shown = f"a {type(x).__name__} holding a huge number"
+    raise ExperimentError(f"seeds must be a count (e.g. 3) or a list of non-negative integers, got {shown}")
+
+
+def _count(n: int) -> str:
+    """``n`` for an error line (a 5,000-digit number is described, not printed)."""
+    return f"{n:,}" if n.bit_length() <= 128 else f"an integer of {n.bit_length()} bits"
 
 
 def _tasks(x: Any) -> list[str]:
@@ -413,8 +442,9 @@ def _variant(v: Any, i: int) -> VariantSpec:
     return VariantSpec(name, "search", method, options, imp, None, tuple(sizes) if sizes else None, budget, label)
 
 
-def _check_options(v: VariantSpec) -> None:
-    """Reject option names the method does not know (a typo would otherwise be ignored silently)."""
+def _check_options(v: VariantSpec, sizes: list[int], pop_size: int) -> None:
+    """Reject option names the method does not know (a typo would otherwise be ignored silently), and
+    values of the wrong type or out of range (``temperature: hot``, ``mutation_rate: 5.0``)."""
     from autorobotist.run.searchers import OPTIONS
 
     if v.method == "ga" and v.import_library_from:
@@ -433,6 +463,13 @@ def _check_options(v: VariantSpec) -> None:
     unknown = sorted(set(v.options) - known)
     if unknown:
         raise ExperimentError(f"variant {v.name!r}: unknown {v.method} option(s) {unknown}; known: {sorted(known)}")
+    from autorobotist.run.searchers import check_options as check_values
+
+    for size in sizes:
+        try:  # types and ranges, from the searchers' one declaration (as `run` checks them)
+            check_values(v.method, v.options, size, pop_size)
+        except ValueError as exc:
+            raise ExperimentError(f"variant {v.name!r}: {exc}") from None
 
 
 def _table(x: Any) -> TableSpec:

@@ -8,10 +8,14 @@ to its run store (the agent's LLM recording and library snapshots).
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import typing
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
+from autorobotist.evaluation.protocols.base import type_problem
 from autorobotist.run.config import RunConfig, RunContext
 from autorobotist.run.observers import LibraryObserver, committed_library
 from autorobotist.run.services import build_llm, record_llm
@@ -29,7 +33,8 @@ SearcherBuilder = Callable[[RunConfig, np.random.Generator, RunContext], Searche
 
 
 class UnknownOptionError(ValueError):
-    """A run configuration names an option its method does not know (the message lists the known ones)."""
+    """A run configuration names an option its method does not know (the message lists the known ones), or
+    gives one a value of the wrong type or out of its range."""
 
 
 def _build_ga(cfg: RunConfig, rng: np.random.Generator, ctx: RunContext) -> Searcher:
@@ -78,18 +83,99 @@ OPTIONS: dict[str, frozenset[str]] = {
 """Method name -> the option names its builder reads (``size`` and ``pop_size`` are run fields)."""
 
 
-def check_options(method: str, options: dict[str, object]) -> None:
-    """Raise :class:`UnknownOptionError` for an option ``method`` does not know, naming the known ones."""
+POP = "pop_size"
+"""A bound that is the run's population size."""
+CELLS = "cells"
+"""A bound that is the number of voxels of the run's grid (size²)."""
+
+
+@dataclass(frozen=True)
+class Bound:
+    """The range of a numeric option: ``lo <= value <= hi`` (``lo_open``: ``lo < value``); a bound may be
+    :data:`POP` or :data:`CELLS`, resolved against the run."""
+
+    lo: float | str | None = None
+    hi: float | str | None = None
+    lo_open: bool = False
+
+    def text(self) -> str:
+        lo = "" if self.lo is None else f"{self.lo} {'<' if self.lo_open else '<='} "
+        hi = "" if self.hi is None else f" <= {self.hi}"
+        return f"{lo}value{hi}"
+
+
+#: The one declaration of every searcher option's range; its type is the config field's annotation
+#: (:data:`OPTION_TYPES`), checked like protocol parameters (finite numbers, ``bool`` no number).
+OPTION_BOUNDS: dict[str, dict[str, Bound]] = {
+    "ga": {
+        "mutation_rate": Bound(0.0, 1.0, lo_open=True), "max_attempts": Bound(1, 100_000),
+        "max_survival": Bound(0.0, 1.0), "stall_limit": Bound(1, 10_000_000),
+    },
+    "auto": {
+        "path_a": Bound(0, POP), "elite_k": Bound(1, POP), "mutation_range": Bound(1, CELLS),
+        "temperature": Bound(0.0, 2.0), "delta_max": Bound(0.0, None, lo_open=True),
+        "reattribution_threshold": Bound(1, 100_000), "add_contrast": Bound(1, POP),
+        "history_limit": Bound(0, 1000), "diagnose_limit": Bound(1, 1000), "prior_only_generations": Bound(0, 100_000),
+        "elite_inject": Bound(0, 1000), "mutation_rate": Bound(0.0, 1.0, lo_open=True),
+    },
+}
+OPTION_TYPES: dict[str, dict[str, Any]] = {
+    "ga": typing.get_type_hints(GAConfig),
+    "auto": {**typing.get_type_hints(AgentConfig), "llm": str, "import_library": str},
+    "upsample": {},
+}
+"""Method name -> option name -> the type its value must have (from the config dataclasses)."""
+
+
+def _value_problem(method: str, key: str, value: Any, size: int, pop_size: int) -> str | None:
+    """Why ``value`` cannot be option ``key`` of ``method`` (type, then range), or None."""
+    problem = type_problem(value, OPTION_TYPES[method].get(key, Any))
+    if problem:
+        return f"must be {problem}"
+    bound = OPTION_BOUNDS.get(method, {}).get(key)
+    if bound is None or value is None:
+        return None
+    limits = {POP: pop_size, CELLS: size * size}
+    lo = limits.get(bound.lo, bound.lo) if isinstance(bound.lo, str) else bound.lo
+    hi = limits.get(bound.hi, bound.hi) if isinstance(bound.hi, str) else bound.hi
+    values = list(value) if isinstance(value, (list, tuple)) else [value]
+    if key == "mutation_range" and (len(values) != 2 or values[0] > values[1]):
+        return "a pair [low, high] with low <= high"
+    for v in values:
+        if (lo is not None and (v < lo or (bound.lo_open and v <= lo))) or (hi is not None and v > hi):
+            shown = bound.text().replace(POP, f"pop_size ({pop_size})").replace(CELLS, f"size² ({size * size})")
+            return f"satisfy {shown}"
+    return None
+
+
+def _shown(value: object) -> str:
+    """``value`` for an error line: short, and never a 4,300-digit number (str() of one raises)."""
+    if isinstance(value, int) and not isinstance(value, bool) and value.bit_length() > 64:
+        return f"an integer of {value.bit_length()} bits"
+    try:
+        text = repr(value)
+    except ValueError:
+        text = f"a {type(value).__name__}"
+    return text if len(text) <= 80 else text[:79] + "…"
+
+
+def check_options(method: str, options: Mapping[str, object], size: int = 5, pop_size: int = 25) -> None:
+    """Raise :class:`UnknownOptionError` for an option ``method`` does not know (naming the known ones), or
+    whose value has the wrong type or is out of its declared range (:data:`OPTION_BOUNDS`)."""
     unknown = sorted(set(options) - OPTIONS[method])
     if unknown:
         raise UnknownOptionError(f"unknown {method} option(s) {unknown}; known: {sorted(OPTIONS[method])}")
+    for key, value in options.items():
+        problem = _value_problem(method, key, value, size, pop_size)
+        if problem:
+            raise UnknownOptionError(f"{method} option {key} {problem}, got {_shown(value)}")
 
 
 def build_searcher(cfg: RunConfig, ctx: RunContext) -> Searcher:
     """The searcher of ``cfg`` (seeded with ``cfg.seed``), its options checked first; writes nothing."""
     if cfg.method not in SEARCHERS:
         raise ValueError(f"unknown method {cfg.method!r}; known: {sorted(SEARCHERS)}")
-    check_options(cfg.method, cfg.options)
+    check_options(cfg.method, cfg.options, cfg.size, cfg.pop_size)
     return SEARCHERS[cfg.method](cfg, np.random.default_rng(cfg.seed), ctx)
 
 

@@ -148,6 +148,10 @@ def _type_problem(value: Any, tp: Any) -> str | None:
     return None
 
 
+type_problem = _type_problem
+"""Public name of :func:`_type_problem`: the same checks for other configurations (the searchers' options)."""
+
+
 def _describe(tp: Any) -> str:
     return {float: "finite numbers", int: "integers", str: "strings", bool: "booleans"}.get(tp, str(tp))
 
