@@ -102,3 +102,53 @@ def test_exports_folder_of_a_run_and_outside_paths_still_work(auto_run, tmp_path
     assert main(["library", "export", str(auto_run), "-o", str(tmp_path / "lib.json")]) == 0
     assert (auto_run / "exports" / "all.csv").read_text().startswith("eval_index,")
     shutil.rmtree(auto_run / "exports")
+
+
+# ----- terminal output (Medium 6, Low: scrubbing after stripping) --------------------------------------
+EVIL = "\x1b]0;pwned title\x07\x1b[2J\x1b[31mred\x1b[0m \u202eevil\r over\x08"
+CONTROL = ("\x1b", "\x07", "\u202e", "\r", "\x08")
+
+
+def test_library_show_strips_control_and_bidi_characters(auto_run, tmp_path, capsys) -> None:
+    run = tmp_path / "evil"
+    shutil.copytree(auto_run, run)
+    lib = json.loads((run / "library.json").read_text())
+    skill = next(iter(lib["skills"].values())) if isinstance(lib["skills"], dict) else lib["skills"][0]
+    skill["l1"]["condition"] = f"a beam {EVIL} on legs"
+    (run / "library.json").write_text(json.dumps(lib))
+    capsys.readouterr()
+    assert main(["library", "show", str(run)]) == 0
+    out = capsys.readouterr().out
+    assert "a beam" in out and "evil" in out and not any(c in out for c in CONTROL), repr(out[:300])
+    assert main(["library", "export", str(run)]) == 0  # a data file: passed through as written
+    exported = json.loads(capsys.readouterr().out)
+    skills = exported["skills"].values() if isinstance(exported["skills"], dict) else exported["skills"]
+    assert f"a beam {EVIL} on legs" in [s["l1"]["condition"] for s in skills]
+
+
+def test_a_secret_split_by_a_control_character_is_still_scrubbed(monkeypatch) -> None:
+    from autorobotist.llm.sanitize import REDACTED, register_secret, scrub, scrub_text
+
+    key = "sk-canary-4f1e9d2c7b3a"
+    register_secret(key)
+    hidden = key[:6] + "\x07" + key[6:]
+    assert scrub(f"echo {hidden} here") == f"echo {REDACTED} here"
+    stored = scrub_text(json.dumps({"reasoning": f"echo {hidden}", "other": "line\nbreak"}))
+    assert key[6:] not in stored and REDACTED in stored
+    assert scrub_text(json.dumps({"plain": "line\nbreak"})) == json.dumps({"plain": "line\nbreak"})
+
+
+def test_evaluate_inline_json_prints_only_json(tmp_path) -> None:
+    """EvoGym's "Using Evolution Gym Simulator" banner no longer precedes the JSON on stdout (a Low)."""
+    import subprocess
+    import sys
+
+    body = tmp_path / "b.json"
+    body.write_text(json.dumps({"body": [[3, 3, 3, 3, 3]] * 5}))
+    tiny = ["--param", "n_structured=1", "--param", "n_random=0", "--param", "cem_iterations=0",
+            "--param", "screen_steps=null", "--param", "episode_steps=20", "--param", "frequencies=[4.0]"]
+    proc = subprocess.run([sys.executable, "-m", "autorobotist", "evaluate", "--task", "walker", "--body", str(body),
+                           "--protocol", "open-loop", *tiny, "--inline", "--json", "--no-cache"],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert json.loads(proc.stdout)["fitness"] is not None  # the whole of stdout is the JSON

@@ -62,6 +62,10 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     protocol = make_protocol(args.protocol, parse_params(args.param))
     job = EvalJob(body, spec.name, args.size, protocol.name, protocol.params(), args.seed)
     cache = open_cache(args)
+    if args.inline and protocol.name != "debug":  # the simulator's banner would precede the JSON on stdout
+        from autorobotist.evaluation.worker import silence_simulator_banner
+
+        silence_simulator_banner()
     executor = InlineExecutor() if args.inline else PoolExecutor(1, timeout_s=args.timeout)
     with executor:
         (result,) = evaluate([job], executor, cache)

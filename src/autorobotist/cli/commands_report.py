@@ -62,6 +62,9 @@ def cmd_rollout(args: argparse.Namespace) -> int:
     if not Path(args.run, "run.sqlite").exists():
         raise CLIError(f"{args.run} is not a run folder (no run.sqlite)")
     refuse_run_files(args.output)
+    from autorobotist.evaluation.worker import silence_simulator_banner
+
+    silence_simulator_banner()  # EvoGym's banner would be the first line of stdout, before the GIF's path
     res, rec = rollout_run(args.run, args.rank, args.output, steps=args.steps, fps=args.fps, progress=not args.quiet)
     ctrl = res.controller
     print(res.path)

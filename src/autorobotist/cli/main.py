@@ -8,9 +8,11 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import io
 import os
 import signal
 import sys
+from typing import TextIO
 
 from autorobotist.cli import (
     commands_demo,
@@ -92,9 +94,52 @@ def _one_line(msg: object, limit: int = 2000) -> str:
     return clip(strip_control(scrub(str(msg))).replace("\n", " "), limit)
 
 
+class TerminalSafeStdout(io.TextIOBase):
+    """stdout while a command runs: control characters (ANSI escapes, ``\\r``, BEL...) and bidi overrides
+    stripped, then secrets scrubbed, in everything printed.  Model-written text (skill conditions, leaf
+    descriptions, labels) reaches ``library show``, ``show``, ``compare``, experiment tables...: none of it
+    may retitle, clear or reorder the user's terminal.  Newlines and tabs pass."""
+
+    def __init__(self, inner: TextIO):
+        self.inner = inner
+
+    def write(self, text: str) -> int:
+        from autorobotist.llm.sanitize import scrub, strip_control
+
+        self.inner.write(scrub(strip_control(text)))
+        return len(text)
+
+    def flush(self) -> None:
+        self.inner.flush()
+
+    def isatty(self) -> bool:
+        return self.inner.isatty()
+
+    def fileno(self) -> int:
+        return self.inner.fileno()
+
+    @property
+    def encoding(self) -> str:  # type: ignore[override]
+        return getattr(self.inner, "encoding", "utf-8")
+
+
+def _writes_data(args: argparse.Namespace) -> bool:
+    """Commands whose stdout is a data file (CSV, JSONL, library JSON): passed through unchanged."""
+    return args._handler is commands_run.cmd_export or (
+        args._handler is commands_library.cmd_library and getattr(args, "action", "") == "export")
+
+
 def _dispatch(args: argparse.Namespace, terminated: list[int]) -> int:
     try:
-        return int(args._handler(args) or 0)
+        if _writes_data(args):
+            return int(args._handler(args) or 0)
+        saved, sys.stdout = sys.stdout, TerminalSafeStdout(sys.stdout)
+        try:
+            return int(args._handler(args) or 0)
+        finally:
+            with contextlib.suppress(Exception):
+                sys.stdout.flush()
+            sys.stdout = saved
     except KeyboardInterrupt:
         print("autorobotist: terminated" if terminated else "autorobotist: interrupted", file=sys.stderr)
         return 143 if terminated else 130

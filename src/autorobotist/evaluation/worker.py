@@ -76,8 +76,23 @@ def prepare_worker() -> None:
     warnings.filterwarnings("ignore", message=".*is out of date")
     warnings.filterwarnings("ignore", message="pkg_resources is deprecated")
     sys.stdout = _QuietStdout(sys.stdout)
-    # EvoGym's C++ core prints its version banner straight to file descriptor 1 when the first
-    # simulation of a process is built: build a tiny one with fd 1 pointed at /dev/null.
+    silence_simulator_banner()
+
+
+_banner_silenced = False
+
+
+def silence_simulator_banner() -> None:
+    """Keep EvoGym's version banner off stdout (once per process; in-process evaluation and rollouts
+    call it too, so ``evaluate --inline --json`` prints nothing but the JSON).
+
+    EvoGym's C++ core prints "Using Evolution Gym Simulator ..." straight to file descriptor 1 when the
+    first simulation of a process is built: build a tiny one with fd 1 pointed at /dev/null.
+    """
+    global _banner_silenced
+    if _banner_silenced:
+        return
+    _banner_silenced = True
     sys.stdout.flush()
     saved = os.dup(1)
     devnull = os.open(os.devnull, os.O_WRONLY)

@@ -57,22 +57,49 @@ def _all_secrets(env: Mapping[str, str] | None = None) -> list[str]:
     return sorted(out, key=len, reverse=True)
 
 
-def scrub(text: str, env: Mapping[str, str] | None = None) -> str:
-    """``text`` with every known secret and anything key-shaped replaced by ``[REDACTED]``."""
-    if not text:
-        return text
-    for s in _all_secrets(env):
+def _scrub_plain(text: str, secrets: list[str]) -> str:
+    for s in secrets:
         if s in text:
             text = text.replace(s, REDACTED)
     return KEYLIKE.sub(REDACTED, text)
 
 
+def scrub(text: str, env: Mapping[str, str] | None = None) -> str:
+    """``text`` with every known secret and anything key-shaped replaced by ``[REDACTED]``.
+
+    A secret with control characters inside (``sk-RE\\x07AL...``, invisible on a terminal) is found on
+    the control-free copy, which is then what is returned (scrubbed)."""
+    if not text:
+        return text
+    secrets = _all_secrets(env)
+    out = _scrub_plain(text, secrets)
+    if _CONTROL.search(out):
+        stripped = _scrub_plain(_CONTROL.sub("", out), secrets)
+        if stripped.count(REDACTED) > out.count(REDACTED):
+            return stripped
+    return out
+
+
+#: JSON ``\\uXXXX`` escapes of the characters :func:`strip_control` removes (json.dumps writes them so).
+_ESCAPED_CONTROL = re.compile(r"\\u(?:00[01][0-9a-fA-F]|007[fF]|00[89][0-9a-fA-F]|200[eEfF]|202[a-eA-E]|206[6-9])"
+                              r"|\\[bfnrt]")
+
+
 def scrub_text(text: str) -> str:
-    """:func:`scrub` for serialised JSON / HTML: also catches a secret written with JSON escapes."""
+    """:func:`scrub` for serialised JSON / HTML: also catches a secret written with JSON escapes, or with
+    escaped control characters inside it."""
     text = scrub(text)
-    if "\\u" in text:
-        for s in _all_secrets():
+    if "\\" in text:
+        secrets = _all_secrets()
+        for s in secrets:
             text = re.sub(_escaped_pattern(s), REDACTED, text)
+        if _ESCAPED_CONTROL.search(text):
+            bare = _ESCAPED_CONTROL.sub("", text)
+            found = _scrub_plain(bare, secrets)
+            for s in secrets:
+                found = re.sub(_escaped_pattern(s), REDACTED, found)
+            if found.count(REDACTED) > text.count(REDACTED):
+                return found
     return text
 
 
