@@ -152,3 +152,51 @@ def test_evaluate_inline_json_prints_only_json(tmp_path) -> None:
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
     assert json.loads(proc.stdout)["fitness"] is not None  # the whole of stdout is the JSON
+
+
+# ----- Lows ----------------------------------------------------------------------------------------
+GA = ["run", "--task", "walker", "--budget", "10", "--pop-size", "5", "--executor", "inline", "--quiet",
+      "--protocol", "debug", "--method", "ga"]
+
+
+def test_an_infinite_cached_fitness_is_a_corrupt_row_and_show_json_stays_json(tmp_path, capsys) -> None:
+    cache = tmp_path / "c.sqlite"
+    assert main([*GA, "--cache", str(cache), "--out", str(tmp_path / "a")]) == 0
+    con = sqlite3.connect(cache)
+    con.execute("UPDATE evaluations SET fitness = ?", (float("inf"),))
+    con.commit()
+    con.close()
+    capsys.readouterr()
+    assert main([*GA, "--cache", str(cache), "--out", str(tmp_path / "b")]) == 0
+    err = capsys.readouterr().err
+    assert "WARNING: evaluation cache" in err and "not a finite number" in err
+    con = sqlite3.connect(tmp_path / "b" / "run.sqlite")
+    fits = [f for (f,) in con.execute("SELECT fitness FROM evaluations")]
+    con.execute("UPDATE evaluations SET fitness = ? WHERE eval_index = 0", (float("inf"),))  # a tampered store
+    con.commit()
+    con.close()
+    assert fits and all(f is not None and f != float("inf") for f in fits)
+    assert main(["show", str(tmp_path / "b"), "--json"]) == 0
+    shown = json.loads(capsys.readouterr().out, parse_constant=lambda c: pytest.fail(f"bare {c} in JSON"))
+    assert shown["best_fitness"] == "inf"
+
+
+def test_markdown_table_cells_cannot_split_rows_or_inject_markup() -> None:
+    from autorobotist.experiment.tables import md_cell
+
+    assert md_cell("a|b\n<script>x</script>\x1b[2J") == "a\\|b &lt;script&gt;x&lt;/script&gt;"
+    assert md_cell("Walker 5×5") == "Walker 5×5"
+
+
+@pytest.mark.parametrize("url", ["not-a-url", "ftp://example.org/v1", "http://", "http://host:port/v1"])
+def test_a_base_url_that_is_not_http_is_refused_at_start(tmp_path, capsys, monkeypatch, url) -> None:
+    monkeypatch.setenv("OPENAI_BASE_URL", url)
+    monkeypatch.setenv("OPENAI_API_KEY", "sk-test-notaurl-000000")
+    code = main([*RUN, "--method", "auto", "--llm", "openai:m", "--out", str(tmp_path / "r")])
+    _one_line_exit_2(capsys, code, "is not an http:// or https:// URL")
+    assert not (tmp_path / "r").exists()
+
+
+def test_more_workers_than_cores_is_a_warning(tmp_path, capsys) -> None:
+    assert main([*GA, "--no-cache", "--workers", "1000", "--out", str(tmp_path / "w")]) == 0
+    assert "WARNING: --workers 1000 is more than" in capsys.readouterr().err

@@ -6,6 +6,7 @@ import argparse
 import contextlib
 import csv
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -28,6 +29,10 @@ def _executor(args: argparse.Namespace):
 
     if args.workers is not None and args.workers < 1:
         raise CLIError(f"--workers must be >= 1, got {args.workers}")
+    cores = os.cpu_count() or 1
+    if args.workers is not None and args.workers > cores:
+        print(f"WARNING: --workers {args.workers} is more than this machine's {cores} CPU cores: the extra worker "
+              "processes only share the cores (each holds its own simulator and memory)", file=sys.stderr)
     if args.ray_address and args.executor != "ray":
         raise CLIError("--ray-address goes with --executor ray")
     options = {"address": args.ray_address} if args.executor == "ray" else {}

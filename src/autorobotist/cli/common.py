@@ -55,8 +55,20 @@ def seconds(text: str) -> float:
     return value
 
 
+def _finite(obj: Any) -> Any:
+    """``obj`` with NaN and infinities as the strings "nan" / "inf" / "-inf" (JSON has no such numbers)."""
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return str(obj)
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_finite(v) for v in obj]
+    return obj
+
+
 def print_json(obj: Any) -> None:
-    print(json.dumps(obj, indent=2, sort_keys=True, default=str))
+    """``obj`` as valid JSON (a stored ``inf`` printed a bare ``Infinity`` no JSON parser reads)."""
+    print(json.dumps(_finite(obj), indent=2, sort_keys=True, default=str, allow_nan=False))
 
 
 #: The folders of a run folder that commands may write their output into (``export``'s default, ``report``'s).

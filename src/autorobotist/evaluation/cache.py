@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import sqlite3
 import sys
 import threading
@@ -110,10 +111,13 @@ class EvalCache:
         if row is None:
             self.misses += 1
             return None
+        fitness = float(row[0])
+        if not math.isfinite(fitness):  # only successful, finite fitness is ever put: the row was tampered with
+            raise ValueError(f"a corrupt row: cached fitness {fitness} is not a finite number")
         self.hits += 1
         details = json.loads(row[2])
         details["cached_wall_s"] = row[1]
-        return EvalResult(job, float(row[0]), None, 0.0, cached=True, details=details, artifacts=artifacts)
+        return EvalResult(job, fitness, None, 0.0, cached=True, details=details, artifacts=artifacts)
 
     @_guarded
     def put(self, result: EvalResult) -> None:

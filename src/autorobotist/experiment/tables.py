@@ -114,6 +114,15 @@ class Cell:
         return {key: num(s.mean), f"{key}_ci_low": num(s.ci_low), f"{key}_ci_high": num(s.ci_high), f"{key}_n": s.n}
 
 
+def md_cell(text: str) -> str:
+    """``text`` as one Markdown table cell: control characters gone, newlines as spaces, ``|`` escaped and
+    HTML's ``& < >`` as entities (a variant label ``a|b<script>`` can neither split the row nor inject markup)."""
+    from autorobotist.llm.sanitize import strip_control
+
+    flat = " ".join(strip_control(str(text)).split())
+    return flat.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;").replace("|", "\\|")
+
+
 @dataclass
 class Table:
     """A rendered table: ``headers`` for Markdown, ``keys`` for CSV (one per numeric column)."""
@@ -132,12 +141,12 @@ class Table:
     notes: list[str] = field(default_factory=list)
 
     def markdown(self) -> str:
-        head = [*self.row_headers, *self.headers]
+        head = [md_cell(h) for h in [*self.row_headers, *self.headers]]
         align = ["---"] * len(self.row_headers) + ["---:"] * len(self.headers)
         lines = [f"### {self.title}", "", self.caption, "", "| " + " | ".join(head) + " |",
                  "|" + "|".join(align) + "|"]
         for labels, _, cells in self.rows:
-            lines.append("| " + " | ".join([*labels, *(c.text() for c in cells)]) + " |")
+            lines.append("| " + " | ".join([*map(md_cell, labels), *(c.text() for c in cells)]) + " |")
         if not self.rows:
             lines.append("| " + " | ".join(["(no runs)"] + [""] * (len(head) - 1)) + " |")
         if self.notes:

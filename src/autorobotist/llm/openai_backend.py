@@ -265,6 +265,16 @@ class OpenAIBackend(LLMBackend):
         self.model = model or DEFAULT_MODEL
         key = api_key if api_key is not None else env.get("OPENAI_API_KEY", "").strip() or None
         self.base_url = base_url if base_url is not None else env.get("OPENAI_BASE_URL", "").strip() or None
+        if self.base_url is not None:  # "not-a-url" or ftp:// spent 22 s in retries, then the run fell back to GA
+            try:
+                parts = urlsplit(self.base_url)
+                ok = parts.scheme in ("http", "https") and bool(parts.hostname) and (parts.port or 1) > 0
+                shown = repr(_public_url(self.base_url))
+            except ValueError:  # a port that is not a number, a bad IPv6 literal
+                ok, shown = False, "(unparsable)"
+            if not ok:
+                raise LLMConfigError(f"the LLM base URL {shown} (OPENAI_BASE_URL) is not an http:// or https:// URL "
+                                     "with a host, e.g. http://127.0.0.1:8000/v1")
         if key is None:
             if self.base_url is None:
                 raise LLMConfigError(
