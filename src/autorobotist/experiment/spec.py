@@ -126,7 +126,10 @@ class ExperimentSpec:
         import yaml
 
         p = Path(path)
-        text = p.read_text()
+        try:
+            text = p.read_text(encoding="utf-8")
+        except UnicodeDecodeError:
+            raise ExperimentError(f"{p}: not a UTF-8 text file (an experiment is a YAML file)") from None
         try:
             data = yaml.safe_load(text)
         except yaml.YAMLError as exc:

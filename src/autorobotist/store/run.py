@@ -342,7 +342,16 @@ class RunStore:
 
     @property
     def config(self) -> dict[str, Any]:
-        return json.loads(self.meta("config") or "{}")
+        """The run configuration; a store without one (or with a damaged one) is a :class:`StoreError`."""
+        text = self.meta("config")
+        try:
+            cfg = json.loads(text) if text else None
+        except ValueError:
+            cfg = None
+        if not isinstance(cfg, dict) or not cfg:
+            raise StoreError(f"{self.path}: the store holds no readable run configuration (meta 'config'); "
+                             "it cannot be shown, reported or resumed")
+        return cfg
 
     @property
     def status(self) -> str:
@@ -419,17 +428,26 @@ class RunStore:
             args = (generation,)
         rows = self._db.execute(q + " ORDER BY eval_index", args).fetchall()
         return [
-            EvalRecord(r[0], r[1], r[2], json.loads(r[3]), r[4], r[5], r[6], json.loads(r[7]), r[8], r[9],
-                       r[10], json.loads(r[11]), r[12], r[13], bool(r[14]), json.loads(r[15]))
+            EvalRecord(r[0], r[1], r[2], json.loads(r[3]), r[4], r[5], r[6], json.loads(r[7]),
+                       self._fitness(r[8], r[0]), r[9], r[10], json.loads(r[11]), r[12], r[13], bool(r[14]),
+                       json.loads(r[15]))
             for r in rows
         ]
+
+    def _fitness(self, value: Any, eval_index: Any) -> float | None:
+        """A stored fitness: a number or NULL; anything else (text written into the file) is a StoreError."""
+        if value is None or (isinstance(value, (int, float)) and not isinstance(value, bool)):
+            return value
+        raise StoreError(f"{self.path}: evaluation #{eval_index} has a fitness that is not a number "
+                         f"({type(value).__name__}); the store was modified outside autorobotist")
 
     def n_evaluations(self) -> int:
         return int(self._db.execute("SELECT COUNT(*) FROM evaluations").fetchone()[0])
 
     def fitness_curve_input(self) -> list[float | None]:
         """Per-evaluation fitness in eval_index order (None for failures): input of best_so_far."""
-        return [r[0] for r in self._db.execute("SELECT fitness FROM evaluations ORDER BY eval_index")]
+        rows = self._db.execute("SELECT eval_index, fitness FROM evaluations ORDER BY eval_index")
+        return [self._fitness(f, i) for i, f in rows]
 
     def best(self) -> EvalRecord | None:
         """The best successful evaluation (ties: the earliest)."""
@@ -437,7 +455,8 @@ class RunStore:
 
     def best_fitness(self) -> float | None:
         """The best fitness recorded so far (None before the first success)."""
-        return self._db.execute("SELECT MAX(fitness) FROM evaluations").fetchone()[0]
+        best = self._db.execute("SELECT MAX(fitness) FROM evaluations").fetchone()[0]
+        return self._fitness(best, "(best)")  # SQLite ranks text above every number
 
     def n_generations(self) -> int:
         return int(self._db.execute("SELECT COUNT(*) FROM generations").fetchone()[0])
