@@ -541,6 +541,13 @@ def rollout_run(run: str | Path | RunData, rank: int = 1, out: str | Path = "rol
     rec = ranked[rank - 1]
     kept = Path(data.path) / "policies" / f"{rec.body_hash}.npz"
     policy = kept.read_bytes() if kept.is_file() else None
+    if policy is not None:  # a damaged kept policy is named, before anything is simulated
+        from autorobotist.evaluation.protocols.ppo import PolicyController
+
+        try:
+            PolicyController(policy)
+        except ValueError as exc:
+            raise ReportError(f"{kept}: {exc}") from None
     res = rollout_gif(Body.from_list(rec.body), data.task, data.size, out, protocol=rec.protocol, params=rec.params,
                       seed=rec.seed, details=rec.details, steps=steps, fps=fps, progress=progress, policy=policy)
     return res, rec

@@ -376,15 +376,35 @@ class PolicyController:
     """A saved PPO policy as a controller: deterministic mean action, frozen observation normalisation
     and the action offset, exactly as in the evaluation episodes that measured its fitness."""
 
+    #: Largest unpacked policy read (a 5x5 or 10x10 actor is well under 1 MB; a 1.6 MB zip bomb reached 1.6 GB).
+    MAX_UNPACKED_BYTES = 64 * 1024 * 1024
+
     def __init__(self, data: bytes):
-        with np.load(io.BytesIO(data)) as z:
-            self.meta: dict[str, Any] = json.loads(z["meta"].tobytes().decode())
-            self.obs_mean, self.obs_var = z["obs_mean"], z["obs_var"]
-            self.layers = [(z[f"actor/{i}.weight"], z[f"actor/{i}.bias"]) for i in self.meta["actor_layers"]]
-            self.mean_w, self.mean_b = z["actor/mean_head.weight"], z["actor/mean_head.bias"]
-        self.normalize = bool(self.meta["normalize_observations"])
-        self.clip_obs = float(self.meta["clip_obs"])
-        self.offset = float(self.meta["action_offset"])
+        """Read a :func:`policy_bytes` file; anything else (truncated, a zip bomb, pickled objects, missing
+        arrays, non-finite weights) is a ValueError saying what is wrong.  Never unpickles."""
+        import zipfile
+        import zlib
+
+        try:
+            with zipfile.ZipFile(io.BytesIO(data)) as zf:
+                unpacked = sum(i.file_size for i in zf.infolist())
+            if unpacked > self.MAX_UNPACKED_BYTES:
+                raise ValueError(f"it would unpack to {unpacked:,} bytes (limit {self.MAX_UNPACKED_BYTES:,})")
+            with np.load(io.BytesIO(data), allow_pickle=False) as z:
+                self.meta: dict[str, Any] = json.loads(z["meta"].tobytes().decode())
+                self.obs_mean, self.obs_var = z["obs_mean"], z["obs_var"]
+                self.layers = [(z[f"actor/{i}.weight"], z[f"actor/{i}.bias"]) for i in self.meta["actor_layers"]]
+                self.mean_w, self.mean_b = z["actor/mean_head.weight"], z["actor/mean_head.bias"]
+            self.normalize = bool(self.meta["normalize_observations"])
+            self.clip_obs = float(self.meta["clip_obs"])
+            self.offset = float(self.meta["action_offset"])
+        except (OSError, ValueError, KeyError, TypeError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
+            raise ValueError(f"not a readable saved policy ({type(exc).__name__}: {str(exc)[:200]})") from None
+        arrays = [self.obs_mean, self.obs_var, self.mean_w, self.mean_b, *(a for layer in self.layers for a in layer)]
+        if not all(np.issubdtype(a.dtype, np.number) and np.all(np.isfinite(a)) for a in arrays) or not (
+                math.isfinite(self.clip_obs) and math.isfinite(self.offset)):
+            raise ValueError("the saved policy holds non-finite weights or statistics: it cannot be the controller "
+                             "that earned a fitness")
 
     def policy_action(self, obs: np.ndarray) -> np.ndarray:
         """The policy's mean action (policy space) for one raw observation ``(obs_dim,)``."""
