@@ -200,3 +200,16 @@ def test_a_base_url_that_is_not_http_is_refused_at_start(tmp_path, capsys, monke
 def test_more_workers_than_cores_is_a_warning(tmp_path, capsys) -> None:
     assert main([*GA, "--no-cache", "--workers", "1000", "--out", str(tmp_path / "w")]) == 0
     assert "WARNING: --workers 1000 is more than" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("protocol, param, name", [
+    ("open-loop", "n_random=100000000000000000000000", "n_random"),
+    ("open-loop", "episode_steps=1000000000", "episode_steps"),
+    ("ppo-short", "total_timesteps=100000000000000000000000", "total_timesteps"),
+    ("ppo-short", "n_envs=10000000", "n_envs"),
+    ("ppo-short", "net_arch=[100000000]", "net_arch"),
+])
+def test_protocol_counts_have_an_upper_bound(tmp_path, capsys, protocol, param, name) -> None:
+    code = main([*GA, "--no-cache", "--protocol", protocol, "--param", param, "--out", str(tmp_path / "r")])
+    _one_line_exit_2(capsys, code, name, "at most")
+    assert not (tmp_path / "r").exists()

@@ -146,6 +146,10 @@ def _relative(phases: np.ndarray) -> np.ndarray:
 ACTION_BOUNDS = (0.6, 1.6)
 
 
+MAX_COUNT = 100_000
+"""Largest value of an open-loop count (gaits, CEM sizes, episode steps): bounded so a typo cannot run forever."""
+
+
 @dataclass
 class OpenLoopConfig:
     gaits: tuple[str, ...] = tuple(GAITS)
@@ -200,6 +204,11 @@ class OpenLoopConfig:
                 raise ValueError(f"open-loop: {name} must be >= 1 or None, got {value}")
         if self.time_unit_steps < 1:
             raise ValueError(f"open-loop: time_unit_steps must be >= 1, got {self.time_unit_steps}")
+        for name in ("n_random", "cem_iterations", "cem_population", "cem_elites", "n_final", "n_structured",
+                     "screen_steps", "episode_steps", "time_unit_steps"):
+            value = getattr(self, name)
+            if value is not None and int(value) > MAX_COUNT:  # n_random=10**23 ran until killed
+                raise ValueError(f"open-loop: {name} must be at most {MAX_COUNT:,}, got {value:.3g}")
         if self.cem_iterations and (self.cem_population < 1 or self.cem_elites < 1):
             raise ValueError("open-loop: cem_population and cem_elites must be >= 1 when cem_iterations > 0")
         if self.n_final < 1 and self.screen_steps is not None:

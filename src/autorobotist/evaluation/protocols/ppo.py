@@ -92,6 +92,12 @@ EVOGYM1_LR_HORIZON_STEPS = 10_000_000
 # ---------------------------------------------------------------------------------------------
 # Config
 # ---------------------------------------------------------------------------------------------
+MAX_TIMESTEPS = 10**9
+"""Largest ``total_timesteps`` (about 2,000x the paper's 512,512)."""
+MAX_COUNT = 1_000_000
+"""Largest value of the other PPO counts (envs, steps per rollout, epochs, layer widths...)."""
+
+
 @dataclass
 class PPOConfig:
     """PPO hyperparameters; the defaults are the paper's Appendix B / EvoGym 1.0's."""
@@ -151,6 +157,11 @@ class PPOConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"PPO: {name} must be an integer >= 1, got {value!r}")
+            top = MAX_TIMESTEPS if name == "total_timesteps" else MAX_COUNT
+            if value > top:  # 10**23 would run until killed
+                raise ValueError(f"PPO: {name} must be at most {top:,}, got {value:.3g}")
+        if any(w > MAX_COUNT for w in self.net_arch):
+            raise ValueError(f"PPO: net_arch layer widths must be at most {MAX_COUNT:,}")
         for name in ("learning_rate", "adam_eps", "clip_range", "max_grad_norm", "clip_obs", "clip_reward"):
             _check_real(name, getattr(self, name), low=0.0, low_open=True)
         for name in ("ent_coef", "vf_coef", "action_head_gain"):
