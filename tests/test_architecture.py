@@ -18,8 +18,9 @@ SRC = Path(__file__).resolve().parents[1] / "src" / "autorobotist"
 PKG = "autorobotist"
 
 # search: the pure ask/tell searchers; they may use the bodies, the skill library and the LLM contract
-# (llm/base.py, and llm/sanitize.py: text clipping and scrubbing, which imports nothing of the project)
-SEARCH_MAY_IMPORT = ("design", "skills", "llm.base", "llm.sanitize", "search")
+# (llm/base.py, and sanitize.py — also importable as llm/sanitize.py —: text clipping and scrubbing, which
+# imports nothing of the project)
+SEARCH_MAY_IMPORT = ("design", "skills", "llm.base", "llm.sanitize", "sanitize", "search")
 # design sits at the bottom: nothing of the project above it
 DESIGN_MAY_IMPORT = ("design",)
 

@@ -24,10 +24,10 @@ PROPOSE = load_template("propose")
 
 
 @pytest.mark.parametrize("text, why", [
-    (PROPOSE.replace("{parent_fitness}", "{parent_fitness:>100000000}"), "width or precision"),
-    (PROPOSE.replace("{parent_fitness}", "{parent_fitness:>9000000000}"), "width or precision"),
-    (PROPOSE.replace("{parent_fitness}", "{parent_fitness:.99999f}"), "width or precision"),
-    (PROPOSE.replace("{parent_fitness}", "{parent_fitness:065}"), "width or precision"),
+    (PROPOSE.replace("{parent_fitness}", "{parent_fitness:>100000000}"), "width or precision >"),
+    (PROPOSE.replace("{parent_fitness}", "{parent_fitness:>9000000000}"), "width or precision >"),
+    (PROPOSE.replace("{parent_fitness}", "{parent_fitness:.99999f}"), "width or precision >"),
+    (PROPOSE.replace("{parent_fitness}", "{parent_fitness:065}"), "width or precision >"),
     (PROPOSE + "x" * MAX_TEMPLATE_BYTES, "too large"),
     (PROPOSE + "{parent_body}" * (MAX_PLACEHOLDER_USES + 1), "more than"),
 ])
@@ -65,5 +65,5 @@ def test_run_with_a_huge_width_exits_2_before_creating_the_run(tmp_path, capsys)
                  "--protocol", "debug", "--executor", "inline", "--quiet", "--no-cache", "--prompts", str(prompts),
                  "--out", str(tmp_path / "r")])
     err = capsys.readouterr().err
-    assert code == 2 and len(err.strip().splitlines()) == 1 and "width or precision" in err
+    assert code == 2 and len(err.strip().splitlines()) == 1 and "width or precision >" in err
     assert not (tmp_path / "r").exists()

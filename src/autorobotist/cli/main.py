@@ -89,7 +89,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def _one_line(msg: object, limit: int = 2000) -> str:
     """An error message fit for a terminal: no control characters or secrets, at most ``limit`` characters."""
-    from autorobotist.llm.sanitize import clip, scrub, strip_control
+    from autorobotist.sanitize import clip, scrub, strip_control
 
     return clip(strip_control(scrub(str(msg))).replace("\n", " "), limit)
 
@@ -104,7 +104,7 @@ class TerminalSafeStdout(io.TextIOBase):
         self.inner = inner
 
     def write(self, text: str) -> int:
-        from autorobotist.llm.sanitize import scrub, strip_control
+        from autorobotist.sanitize import scrub, strip_control
 
         self.inner.write(scrub(strip_control(text)))
         return len(text)

@@ -117,7 +117,7 @@ class Cell:
 def md_cell(text: str) -> str:
     """``text`` as one Markdown table cell: control characters gone, newlines as spaces, ``|`` escaped and
     HTML's ``& < >`` as entities (a variant label ``a|b<script>`` can neither split the row nor inject markup)."""
-    from autorobotist.llm.sanitize import strip_control
+    from autorobotist.sanitize import strip_control
 
     flat = " ".join(strip_control(str(text)).split())
     return flat.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;").replace("|", "\\|")

@@ -47,11 +47,11 @@ from typing import Any
 import jinja2
 from markupsafe import Markup
 
-from autorobotist.llm.sanitize import scrub_text
 from autorobotist.report import sections
 from autorobotist.report.data import ReportError, expand_runs, find_runs, labels, load_run
 from autorobotist.report.images import ReportImages
 from autorobotist.report.sections import OFFLINE_BANNER
+from autorobotist.sanitize import scrub_text
 
 __all__ = ["LLM_INLINE_CHARS", "MARKER", "OFFLINE_BANNER", "ReportError", "render", "write_report"]
 

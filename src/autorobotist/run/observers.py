@@ -10,8 +10,8 @@ from pathlib import Path
 from typing import Any
 
 from autorobotist.evaluation.types import EvalResult
-from autorobotist.llm.sanitize import scrub_text
 from autorobotist.run.loop import EvalSettings, Observer
+from autorobotist.sanitize import scrub_text
 from autorobotist.search.base import Candidate, Evaluated, Searcher
 from autorobotist.skills.library import SkillLibrary, json_text
 from autorobotist.store.run import EvalRecord, RunStore

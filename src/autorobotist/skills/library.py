@@ -43,7 +43,7 @@ from typing import Any
 import numpy as np
 
 from autorobotist.design.body import Body
-from autorobotist.llm.sanitize import clip, scrub_text
+from autorobotist.sanitize import clip, scrub_text
 from autorobotist.skills.parse import AddDecision, DiagnoseResult, MergeResult
 from autorobotist.skills.records import (
     ATTEMPT_CAP,

@@ -134,14 +134,12 @@ def _bound_problems(text: str) -> list[str]:
     out = []
     if len(text) > MAX_TEMPLATE_BYTES:
         out.append(f"{len(text):,} characters is too long for a template (limit {MAX_TEMPLATE_BYTES:,})")
-    uses: dict[str, int] = {}
-    for m in _PLACEHOLDER.finditer(text):
-        uses[m.group(1)] = uses.get(m.group(1), 0) + 1
-        spec = m.group(2) or ""
-        big = [n for n in re.findall(r"\d+", spec) if len(n) > 3 or int(n) > MAX_SPEC_NUMBER]
-        if big:
-            out.append(f"format spec {{{m.group(1)}:{spec[:40]}}} has a width or precision over {MAX_SPEC_NUMBER}")
-    over = sorted(n for n, k in uses.items() if k > MAX_PLACEHOLDER_USES)
+    found = list(_PLACEHOLDER.finditer(text))
+    for m in found:
+        if any(len(n) > 3 or int(n) > MAX_SPEC_NUMBER for n in re.findall(r"\d+", m.group(2) or "")):
+            out.append(f"format spec {{{m.group(1)}:{m.group(2)[:40]}}} has a width or precision > {MAX_SPEC_NUMBER}")
+    names = [m.group(1) for m in found]
+    over = sorted({n for n in names if names.count(n) > MAX_PLACEHOLDER_USES})
     if over:
         out.append(f"field(s) {over} used more than {MAX_PLACEHOLDER_USES} times")
     return out

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from autorobotist.llm.sanitize import scrub_text
+from autorobotist.sanitize import scrub_text
 from autorobotist.store.lock import LOCK_FILENAME, RunLock, lock_holder
 
 SCHEMA_VERSION = 1
@@ -140,7 +140,7 @@ def best_record(records: list[EvalRecord]) -> EvalRecord | None:
 
 
 def _dumps(obj: Any) -> str:
-    """Compact JSON of ``obj``, with every known secret removed (see :mod:`autorobotist.llm.sanitize`)."""
+    """Compact JSON of ``obj``, with every known secret removed (see :mod:`autorobotist.sanitize`)."""
     return scrub_text(json.dumps(obj, sort_keys=True, separators=(",", ":"), default=str))
 
 
