@@ -6,11 +6,12 @@ import argparse
 import contextlib
 import csv
 import json
+import os
 import sys
 from pathlib import Path
 
 from autorobotist.cli.commands_eval import add_cache_args, add_protocol_args, open_cache
-from autorobotist.cli.common import CLIError, command, parse_params, print_json, seconds
+from autorobotist.cli.common import CLIError, command, parse_params, print_json, refuse_run_files, seconds
 
 
 def _add_exec_args(p: argparse.ArgumentParser) -> None:
@@ -31,6 +32,10 @@ def _executor(args: argparse.Namespace):
 
     if args.workers is not None and args.workers < 1:
         raise CLIError(f"--workers must be >= 1, got {args.workers}")
+    cores = os.cpu_count() or 1
+    if args.workers is not None and args.workers > cores:
+        print(f"WARNING: --workers {args.workers} is more than this machine's {cores} CPU cores: the extra worker "
+              "processes only share the cores (each holds its own simulator and memory)", file=sys.stderr)
     if args.ray_address and args.executor != "ray":
         raise CLIError("--ray-address goes with --executor ray")
     cores = getattr(args, "cores_per_eval", 1)
@@ -386,7 +391,7 @@ def cmd_curve(args: argparse.Namespace) -> int:
         curves[f"{Path(r).name} ({cfg.get('method')})"] = best_so_far(fit)
         if title is None:  # the first run names the plot
             title = f"{cfg.get('task')} {cfg.get('size')}x{cfg.get('size')}"
-    out = plot_curves(curves, args.output, title=title)
+    out = plot_curves(curves, refuse_run_files(args.output), title=title)
     print(f"wrote {out}")
     return 0
 
@@ -402,6 +407,8 @@ def cmd_export(args: argparse.Namespace) -> int:
     from autorobotist.design import Body
     from autorobotist.store import RunStore
 
+    if args.output:
+        refuse_run_files(args.output)
     with RunStore.open(args.run, readonly=True) as s:
         recs = s.evaluations()
     if args.format == "npz":

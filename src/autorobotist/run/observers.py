@@ -10,8 +10,8 @@ from pathlib import Path
 from typing import Any
 
 from autorobotist.evaluation.types import EvalResult
-from autorobotist.llm.sanitize import scrub_text
 from autorobotist.run.loop import EvalSettings, Observer
+from autorobotist.sanitize import scrub_text
 from autorobotist.search.base import Candidate, Evaluated, Searcher
 from autorobotist.skills.library import SkillLibrary, json_text
 from autorobotist.store.run import EvalRecord, RunStore
@@ -22,7 +22,7 @@ def generation_stats(evaluated: list[Evaluated]) -> dict[str, Any]:
     stats: dict[str, Any] = {"n": len(evaluated), "failed": len(evaluated) - len(ok)}
     if ok:
         ok_sorted = sorted(ok)
-        stats.update(max=ok_sorted[-1], min=ok_sorted[0], mean=sum(ok) / len(ok),
+        stats.update(max=ok_sorted[-1], min=ok_sorted[0], mean=math.fsum(ok) / len(ok),
                      median=ok_sorted[len(ok) // 2])
     origins: dict[str, int] = {}
     for e in evaluated:

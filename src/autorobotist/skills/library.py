@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import copy
 import json
+import math
 import os
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field, fields
@@ -42,7 +43,7 @@ from typing import Any
 import numpy as np
 
 from autorobotist.design.body import Body
-from autorobotist.llm.sanitize import clip, scrub_text
+from autorobotist.sanitize import clip, scrub_text
 from autorobotist.skills.parse import AddDecision, DiagnoseResult, MergeResult
 from autorobotist.skills.records import (
     ATTEMPT_CAP,
@@ -483,7 +484,7 @@ class SkillLibrary:
         events: list[dict[str, Any]] = []
         for group in skill.contradictions():
             support = sum(lf.support for lf in group)
-            mean = sum(lf.support * lf.avg_gain for lf in group) / support if support else 0.0
+            mean = math.fsum(lf.support * lf.avg_gain for lf in group) / support if support else 0.0
             if mean > 0:
                 polarity = POSITIVE
             elif mean < 0:

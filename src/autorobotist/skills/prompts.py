@@ -122,10 +122,35 @@ def placeholders(text: str) -> set[str]:
     return found
 
 
-def template_problems(name: str, text: str) -> list[str]:
-    """Why ``text`` cannot serve as template ``name``: unknown placeholders, missing required ones."""
-    used = placeholders(text)
+#: Largest template file read from ``--prompts`` (the shipped ones are under 4 kB).
+MAX_TEMPLATE_BYTES = 64 * 1024
+#: Largest number in a placeholder's format spec (``{x:>12.3f}``): a width of 100,000,000 made every prompt 100 MB.
+MAX_SPEC_NUMBER = 64
+#: How often one placeholder may appear in a template (each copy of a library block is kilobytes).
+MAX_PLACEHOLDER_USES = 8
+
+
+def _bound_problems(text: str) -> list[str]:
+    """Size, format-width and repetition bounds of a template text."""
     out = []
+    if len(text) > MAX_TEMPLATE_BYTES:
+        out.append(f"{len(text):,} characters is too long for a template (limit {MAX_TEMPLATE_BYTES:,})")
+    found = list(_PLACEHOLDER.finditer(text))
+    for m in found:
+        if any(len(n) > 3 or int(n) > MAX_SPEC_NUMBER for n in re.findall(r"\d+", m.group(2) or "")):
+            out.append(f"format spec {{{m.group(1)}:{m.group(2)[:40]}}} has a width or precision > {MAX_SPEC_NUMBER}")
+    names = [m.group(1) for m in found]
+    over = sorted({n for n in names if names.count(n) > MAX_PLACEHOLDER_USES})
+    if over:
+        out.append(f"field(s) {over} used more than {MAX_PLACEHOLDER_USES} times")
+    return out
+
+
+def template_problems(name: str, text: str) -> list[str]:
+    """Why ``text`` cannot serve as template ``name``: unknown placeholders, missing required ones, and
+    the bounds (:data:`MAX_TEMPLATE_BYTES`, :data:`MAX_SPEC_NUMBER`, :data:`MAX_PLACEHOLDER_USES`)."""
+    used = placeholders(text)
+    out = _bound_problems(text)
     unknown = sorted(used - TEMPLATE_FIELDS[name])
     if unknown:
         out.append(f"unknown field(s) {unknown} (this template can use {sorted(TEMPLATE_FIELDS[name])})")
@@ -156,6 +181,22 @@ def lost_context(templates: TemplateSet, transfer: bool, reference: bool, histor
             out.append(f"prompt template {name}.txt of {templates.source} has no {{{fld}}} placeholder: this "
                        f"run's {fld.replace('_block', '').replace('_', ' ')} will not reach the model")
     return out
+
+
+def _read_template_file(path: Path) -> str:
+    """A ``--prompts`` file's text; a FIFO, a device, an oversized or a non-UTF-8 file is a TemplateError naming it."""
+    try:
+        if not path.is_file():  # a FIFO would block start-up forever
+            raise TemplateError(f"--prompts {path}: not a regular file")
+        size = path.stat().st_size
+        if size > MAX_TEMPLATE_BYTES:
+            raise TemplateError(f"--prompts {path}: {size:,} bytes is too large for a template "
+                                f"(limit {MAX_TEMPLATE_BYTES:,})")
+        return path.read_text(encoding="utf-8")
+    except UnicodeDecodeError:
+        raise TemplateError(f"--prompts {path}: not a UTF-8 text file") from None
+    except OSError as exc:
+        raise TemplateError(f"--prompts {path}: cannot be read ({exc.strerror or exc})") from None
 
 
 class TemplateSet:
@@ -193,7 +234,7 @@ class TemplateSet:
             raise TemplateError(f"--prompts {d}: no <name>.txt template files; known names: {list(TEMPLATE_NAMES)}")
         texts = {n: load_template(n) for n in TEMPLATE_NAMES}
         for n, p in files.items():
-            texts[n] = p.read_text(encoding="utf-8")
+            texts[n] = _read_template_file(p)
         return cls(texts, str(d), list(files))
 
     def text(self, name: str) -> str:
