@@ -172,7 +172,7 @@ def cmd_full(args: argparse.Namespace) -> None:
     for name in args.bodies:
         body = bodies[name]
         variants = ["reference", "new"] + [f"new-{c}cores" for c in args.cores if c > 1]
-        for variant in variants:
+        for variant in [v for v in variants if args.variants is None or v in args.variants]:
             t0, w0 = time.process_time(), time.perf_counter()
             if variant == "reference":
                 res = train_reference(PPOConfig(), body, "Walker-v0", 5, 0, _Clock(), _Clock())
@@ -180,8 +180,9 @@ def cmd_full(args: argparse.Namespace) -> None:
                 curve = res.curve
             else:
                 cores = int(variant.split("-")[1].removesuffix("cores")) if "cores" in variant else 1
-                params = {"cores": cores} if cores > 1 else {}
-                out = make_protocol("paper", params).evaluate(body, "Walker-v0", 5, 0)
+                protocol = make_protocol("paper")
+                protocol.cores = cores  # an execution setting, as the worker sets it from EvalJob.cores
+                out = protocol.evaluate(body, "Walker-v0", 5, 0)
                 fitness, curve = out.fitness, out.details["eval_curve"]
             cpu, wall = time.process_time() - t0, time.perf_counter() - w0
             append({"kind": "full", "body": name, "variant": variant, "cpu_min": cpu / 60, "wall_min": wall / 60,
@@ -278,6 +279,7 @@ def main(argv: list[str] | None = None) -> int:
     p = sub.add_parser("full")
     p.add_argument("--bodies", nargs="*", default=["biped", "random"])
     p.add_argument("--cores", nargs="*", type=int, default=[2])
+    p.add_argument("--variants", nargs="*", default=None, help="only these variants (reference, new, new-2cores)")
     p = sub.add_parser("profile")
     p.add_argument("--tasks", nargs="*")
     p.add_argument("--updates", type=int, default=9)

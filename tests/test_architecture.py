@@ -167,6 +167,7 @@ LARGE_FILES = {
     "skills/library.py": "the skill library's operations (Add, Diagnose, Merge, re-attribution, retrieval, I/O)",
     "llm/offline.py": "the offline heuristic backend's operations (descriptors and vocabulary are their own files)",
     "evaluation/protocols/ppo.py": "the `paper` / `ppo-short` PPO, top to bottom in one module (CleanRL style)",
+    "skills/prompts.py": "prompt templates: the shipped and --prompts sets, their checks and bounds, rendering",
     "search/auto.py": "the Auto-Robotist agent's ask/tell: Path A/B proposals and the library upkeep after evaluation",
 }
 

@@ -204,7 +204,7 @@ class AutoRobotist(Searcher):
         and a working answer ends the degraded state.  Any other unavailable backend is not called again.
         Every failed or skipped call is in the audit (``rejected`` with ``op``), so failed library upkeep is
         counted per operation (:func:`autorobotist.report.fallback.upkeep_failures`)."""
-        from autorobotist.llm.base import ERR_UNAVAILABLE, LLMRequest
+        from autorobotist.llm.base import LLMRequest
 
         if not self.llm.available and not self.llm.half_open:
             self._degrade()
@@ -216,18 +216,7 @@ class AutoRobotist(Searcher):
         params: dict[str, Any] = {"temperature": self.config.temperature}
         if self.config.model:
             params["model"] = self.config.model
-        self.llm_calls[operation] = self.llm_calls.get(operation, 0) + 1
-        resp = self.llm.complete(LLMRequest(operation, prompt, context, params))
-        if resp.error:
-            if resp.error_kind == ERR_UNAVAILABLE:
-                self._degrade()
-            self.library.note_rejections(operation, [f"LLM error: {resp.error}"], self.generation)
-            return None
-        if self.degraded:
-            self.degraded = False
-            self.warn(f"LLM backend {self.llm.label!r} answers again: Path A and library updates resume")
-            self.library.note_rejections("llm", ["backend answers again: degraded state ended"], self.generation)
-        return resp.text
+        return self._answer(operation, self.llm.complete(LLMRequest(operation, prompt, context, params)))
 
     def _degrade(self) -> None:
         if not self.degraded:
@@ -260,8 +249,8 @@ class AutoRobotist(Searcher):
                 else resp for resp in self.llm.complete_many(reqs)]
 
     def _answer(self, operation: str, resp: Any) -> str | None:
-        """The text of a batch's response (None when it failed), counted, noted, degraded and revived as
-        :meth:`_call` does after its own request."""
+        """The text of a response (None when it failed), counted and noted; an unavailable backend degrades
+        the agent, a working answer ends a degraded state (:meth:`_call` and the batch path alike)."""
         from autorobotist.llm.base import ERR_UNAVAILABLE
 
         self.llm_calls[operation] = self.llm_calls.get(operation, 0) + 1
