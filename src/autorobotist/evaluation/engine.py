@@ -8,6 +8,13 @@ Executors
   segfaults, is killed, or runs past the per-job timeout yields an error result for *its* job only;
   it is replaced and the other jobs continue.
 
+Retry policy (the same for the pool and the Ray executor): a Python exception in the evaluation
+and a timeout are the body's result at once; a worker process that *dies* during the evaluation
+(segfault, ``os._exit``, killed) gets the job again in a fresh worker, up to
+:data:`CRASH_ATTEMPTS` runs in all (a worker killed once from outside loses nothing; a body that
+always crashes its worker costs ``CRASH_ATTEMPTS`` runs on both executors).  The Ray executor also
+retries infrastructure failures (a lost node, a broken node) elsewhere without counting them.
+
 Results stream back in completion order (:meth:`Executor.run`), so a caller can persist each one
 as soon as it exists; :func:`evaluate` returns them in job order.
 """
@@ -26,6 +33,9 @@ from dataclasses import dataclass
 from autorobotist.evaluation.cache import EvalCache
 from autorobotist.evaluation.types import EvalJob, EvalResult
 from autorobotist.evaluation.worker import run_job, worker_main
+
+CRASH_ATTEMPTS = 2
+"""Runs of a job whose worker process dies during it, before the death is the job's error result."""
 
 
 class Executor:
@@ -123,6 +133,7 @@ class PoolExecutor(Executor):
             self._pool.append(self._spawn())
         pending: deque[int] = deque(range(len(jobs)))
         remaining = len(jobs)
+        deaths: dict[int, int] = {}
         try:
             while remaining:
                 for w in self._pool:
@@ -151,7 +162,14 @@ class PoolExecutor(Executor):
                         w.proc.join(timeout=1)
                         code = w.proc.exitcode
                         why = _signal_name(code) if code is not None and code < 0 else f"exit code {code}"
-                        result = EvalResult(jobs[i], None, f"worker process died ({why})", now - w.started)
+                        deaths[i] = deaths.get(i, 0) + 1
+                        if deaths[i] < CRASH_ATTEMPTS:  # again, in a fresh worker (CRASH_ATTEMPTS policy)
+                            self._kill(w)
+                            self._pool[k] = self._spawn()
+                            pending.appendleft(i)
+                            continue
+                        result = EvalResult(jobs[i], None, f"worker process died ({why}) on all {deaths[i]} attempts",
+                                            now - w.started, details={"attempts": deaths[i]})
                         replace = True
                     elif (result is None and self.timeout_s is not None and w.ready
                           and now - w.started > self.timeout_s):

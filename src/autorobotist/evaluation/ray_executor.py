@@ -7,41 +7,51 @@ just works.
 
 Semantics (the same contract as :class:`~autorobotist.evaluation.engine.PoolExecutor`):
 
-- Each job runs as one Ray task (``num_cpus=cpus_per_task``) calling
-  :func:`~autorobotist.evaluation.worker.run_job`; its result is returned to the driver (results are
-  small, so Ray keeps them inline in the driver's memory rather than in a node's object store) and
-  yielded in completion order.  At most :attr:`RayExecutor.workers` tasks of one :meth:`run` call
-  are in flight.  The task is a Ray *streaming generator*: it first yields a "started" mark, so the
-  timeout counts from the moment the evaluation really runs on a worker, not from submission
-  (queueing, worker start-up and the worker's one-time imports are not charged to the job).  Ray's
-  own retries of one submission (``max_retries``) share that submission's clock; each resubmission
-  by this executor gets a new one.
-- A Python exception inside the job is already an error result (``run_job`` catches it).
-- A *lost* evaluation — the worker process died (segfault, ``os._exit``, OOM kill) or its node
-  died — is retried: first by Ray itself (``max_retries`` system-failure retries), then by this
-  executor, which resubmits the job up to ``resubmits`` more times.  When every attempt is lost the
-  job gets an error result naming the failure and the attempts; it is never dropped, and a job is
-  yielded exactly once (results of abandoned attempts are discarded).
-- A job running longer than ``timeout_s`` is cancelled with ``ray.cancel(force=True)`` (which
-  kills its worker process; Ray starts a new one) and gets a ``timeout: ...`` error result.
-- Ray-level failures that are not lost workers (e.g. an argument that cannot be deserialised on the
-  worker) become error results for that job only.
+- **Nodes are checked, then trusted** (:mod:`autorobotist.evaluation.ray_nodes`): every node is
+  checked before it takes work (imports, versions, simulator build and code hash equal to the
+  driver's, one tiny real evaluation); a node that fails is excluded and named on the log.  Each
+  job runs as one Ray task (``num_cpus=cpus_per_task``) pinned to a fit node with a free slot, so
+  the executor follows the cluster: a node that joins adds its slots once checked, one that leaves
+  loses them, a node without CPUs (a 0-CPU head) has none.  ``tasks_per_slot`` tasks may be queued
+  per slot (default 2: the next evaluation starts on the node without a round trip to the driver).
+- Each task is a Ray *streaming generator*: it first yields a "started" mark with its process's
+  node, code hash and simulator build (checked against the driver's), so the timeout counts from
+  the moment the evaluation really runs, not from submission.
+- **Failures** (the retry policy is :data:`~autorobotist.evaluation.engine.CRASH_ATTEMPTS`, the same
+  as the pool's):
 
-``address=None`` uses the Ray runtime already initialised in this process, or starts a local one
-with ``ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)`` (shut down again
-by :meth:`close`), its workers at normal priority (``RAY_worker_niceness=0`` unless set: Ray's
-default, nice 15, starves evaluations on a machine with other work).  ``address="auto"`` or
-``"ray://host:10001"`` / ``"host:6379"`` joins an existing cluster, whose nodes must have
-autorobotist (with EvoGym) installed in the same environment; see ``docs/experiments.md``.
+  - a Python exception inside the job is an error result (``run_job`` catches it): the body's;
+  - the worker process dies (segfault, ``os._exit``, OOM kill) while its node lives on: the job is
+    run again in a fresh worker, up to ``CRASH_ATTEMPTS`` runs in all, then an error result;
+  - an *infrastructure* failure (the node died or left, a Ray system error, the package or a
+    dependency cannot be imported on the worker, another code hash in the worker): not the body's
+    and never charged to the budget: the node is excluded when the failure is its own, and the job
+    is resubmitted elsewhere (Ray's own retries are off); after :data:`INFRA_RETRIES` infrastructure
+    failures of one job, or when no node could take work for ``lost_grace_s``, :meth:`run` raises
+    :class:`RayClusterError` (the shared executor then stops the runs resumably);
+  - a job running longer than ``timeout_s`` is cancelled with ``ray.cancel(force=True)`` (which kills
+    its worker process; Ray starts a new one) and gets a ``timeout: ...`` error result (not retried,
+    as on the pool).
+
+``address=None`` joins ``$RAY_ADDRESS`` when that is set (as ``ray job submit`` does), else starts a
+local runtime with ``ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)``
+(shut down again by :meth:`close`), its workers at normal priority (``RAY_worker_niceness=0``
+unless set).  ``address="local"`` always starts a local runtime.  ``"auto"`` or ``"host:6379"``
+joins an existing cluster after checking that its address answers (:data:`CONNECT_TIMEOUT_S`), so an
+unreachable cluster is a :class:`RayUnavailableError` in seconds, not a hang.  On a joined cluster
+``workers`` caps the evaluations running at once.  See ``docs/cluster.md``.
 
 The executor is safe to use from several threads at once (each :meth:`run` call keeps its own
-in-flight set; Ray's task API is thread-safe), which :mod:`autorobotist.evaluation.shared` relies on.
+in-flight set; slots are shared under a lock), which :mod:`autorobotist.evaluation.shared` relies on.
 """
 
 from __future__ import annotations
 
 import contextlib
 import os
+import signal
+import socket
+import sys
 import threading
 import time
 from collections import deque
@@ -49,19 +59,27 @@ from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from autorobotist.evaluation.engine import Executor
+from autorobotist.evaluation.engine import CRASH_ATTEMPTS, Executor
 from autorobotist.evaluation.types import EvalJob, EvalResult
 
-DEFAULT_MAX_RETRIES = 2
-"""Ray's own retries of a task whose worker died (Ray's ``max_retries``)."""
-DEFAULT_RESUBMITS = 1
-"""Our resubmissions after Ray gave up on a task whose worker or node died."""
+INFRA_RETRIES = 5
+"""Infrastructure failures of one job (lost node, system error) after which :meth:`RayExecutor.run` gives up."""
+CONNECT_TIMEOUT_S = 15.0
+"""How long the address of a cluster to join may refuse connections before :class:`RayUnavailableError`."""
+WAIT_FOR_NODES_S = 60.0
+"""How long a new executor waits for a first fit node (nodes still joining or being checked)."""
+LOST_GRACE_S = 60.0
+"""How long :meth:`RayExecutor.run` waits with no fit node before :class:`RayClusterError`."""
 POLL_S = 0.25
 """Longest wait for a result before in-flight tasks are checked against the timeout."""
 
 
 class RayUnavailableError(ValueError):
     """Ray is not installed, or the cluster cannot be reached."""
+
+
+class RayClusterError(RuntimeError):
+    """The cluster can no longer run evaluations (every node lost or excluded, repeated system failures)."""
 
 
 def evaluate_in_worker(job: EvalJob) -> EvalResult:
@@ -82,16 +100,18 @@ def _import_ray() -> Any:
     return ray
 
 
-def _lost_errors(ray: Any) -> tuple[type[BaseException], ...]:
-    """Ray exceptions meaning 'the evaluation was lost with its worker or node', worth a retry."""
-    names = ("WorkerCrashedError", "NodeDiedError", "ObjectLostError", "OwnerDiedError",
-             "ObjectReconstructionFailedError", "LocalRayletDiedError", "ObjectFetchTimedOutError",
-             "OutOfMemoryError")
+_INFRA_NAMES = ("NodeDiedError", "LocalRayletDiedError", "ObjectLostError", "RaySystemError", "RpcError",
+                "TaskUnschedulableError", "RuntimeEnvSetupError", "ObjectStoreFullError", "OutOfDiskError",
+                "TaskPlacementGroupRemoved", "ActorDiedError")
+_CRASH_NAMES = ("WorkerCrashedError", "OutOfMemoryError")
+
+
+def _ray_errors(ray: Any, names: Sequence[str]) -> tuple[type[BaseException], ...]:
     return tuple(getattr(ray.exceptions, n) for n in names if hasattr(ray.exceptions, n))
 
 
 STARTED = "autorobotist:evaluation-started"
-"""First item every task yields: the driver starts the job's timeout clock when it arrives."""
+"""First item every task yields (with node id, code hash, simulator build): the job's clock starts."""
 
 
 def prepare_worker() -> None:
@@ -106,12 +126,22 @@ def prepare_worker() -> None:
     import autorobotist.evaluation.protocols  # noqa: F401  (registers the protocols)
 
 
+def worker_fingerprint() -> tuple[str, str, str]:
+    """``(node id, code hash, simulator build)`` of this Ray worker process."""
+    import ray
+
+    from autorobotist.evaluation.node_check import code_hash
+    from autorobotist.evaluation.simulator import simulator_build
+
+    return ray.get_runtime_context().get_node_id(), code_hash(), simulator_build()
+
+
 def _streaming(fn: Callable[[EvalJob], EvalResult]) -> Callable[[EvalJob], Iterator[Any]]:
-    """Wrap ``fn`` into the Ray generator task: set-up, then yields :data:`STARTED`, then ``fn(job)``."""
+    """Wrap ``fn`` into the Ray generator task: set-up, then yields the started mark, then ``fn(job)``."""
 
     def evaluate_streaming(job: EvalJob) -> Iterator[Any]:
         prepare_worker()
-        yield STARTED
+        yield (STARTED, *worker_fingerprint())
         yield fn(job)
 
     return evaluate_streaming
@@ -121,92 +151,212 @@ def _streaming(fn: Callable[[EvalJob], EvalResult]) -> Callable[[EvalJob], Itera
 class _Attempt:
     index: int
     submitted: float
+    node: Any
     started: float | None = None
     """``time.perf_counter()`` when the task reported that it runs (None: still queued / starting)."""
-    attempt: int = 1
-    """1-based count of our submissions of this job (Ray's internal retries are not counted)."""
+    released: bool = False
+
+
+def _first_line(exc: BaseException) -> str:
+    from autorobotist.evaluation.ray_nodes import _first_line as first
+
+    return first(exc)
+
+
+def _check_reachable(address: str, timeout_s: float) -> None:
+    """Raise :class:`RayUnavailableError` unless the cluster's GCS port accepts a TCP connection."""
+    if address.startswith("ray://") or address in ("auto", "local"):
+        return
+    host, _, port = address.rpartition(":")
+    if not host or not port.isdigit():
+        raise RayUnavailableError(f"--ray-address must be auto, local, HOST:PORT or ray://HOST:PORT, got {address!r}")
+    deadline = time.monotonic() + timeout_s
+    last = ""
+    while True:
+        try:
+            with socket.create_connection((host, int(port)), timeout=min(5.0, timeout_s)):
+                return
+        except OSError as exc:
+            last = f"{type(exc).__name__}: {exc}"
+        if time.monotonic() >= deadline:
+            raise RayUnavailableError(
+                f"cannot reach the Ray cluster at {address}: no answer on {host}:{port} for {timeout_s:g} s ({last}); "
+                "is `ray start --head` running there, and is the port open?")
+        time.sleep(1.0)
+
+
+def _log_stderr(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
 
 
 class RayExecutor(Executor):
-    """Run evaluations as Ray tasks; yields ``(index, result)`` in completion order.
+    """Run evaluations as Ray tasks on checked nodes; yields ``(index, result)`` in completion order.
 
     Parameters
-    - ``workers``: tasks in flight per :meth:`run` call, and the CPUs of a local runtime this
-      executor starts; None = the cluster's CPUs divided by ``cpus_per_task``.
+    - ``workers``: the CPUs of a local runtime this executor starts; on a joined cluster a cap on
+      the evaluations running at once (None = every fit node's slots).
     - ``timeout_s``: per-evaluation limit in seconds (None = no limit).
-    - ``address``: None (local runtime), ``"auto"`` or a cluster address.
-    - ``cpus_per_task``: Ray ``num_cpus`` of each evaluation task.
-    - ``max_retries``: Ray's retries of a task whose worker died.
-    - ``resubmits``: further resubmissions by this executor once Ray gave up.
+    - ``address``: None (``$RAY_ADDRESS``, else a local runtime), ``"local"``, ``"auto"`` or ``HOST:PORT``.
+    - ``cpus_per_task``: Ray ``num_cpus`` of each evaluation task (one slot = this many CPUs).
+    - ``tasks_per_slot``: tasks in flight per slot (queued on the node); 1 = none queued.
+    - ``crash_attempts``: runs of a job whose worker process dies (default: the pool's policy).
+    - ``check_nodes``: check every node before it takes work (default); False trusts every node.
     - ``runtime_env``: passed to ``ray.init`` (e.g. ``{"env_vars": {...}}``); None = none.
     - ``task_fn``: the function run in the workers (default :func:`evaluate_in_worker`); it must be
       importable there (or pickled by value) and map an ``EvalJob`` to an ``EvalResult``.
+    - ``log``: where node events go (joined, excluded, left; default stderr).
+    - ``lost_grace_s`` / ``wait_for_nodes_s``: see :data:`LOST_GRACE_S`, :data:`WAIT_FOR_NODES_S`.
     """
 
     name = "ray"
     thread_safe = True
 
     def __init__(self, workers: int | None = None, timeout_s: float | None = None, address: str | None = None,
-                 cpus_per_task: float = 1.0, max_retries: int = DEFAULT_MAX_RETRIES,
-                 resubmits: int = DEFAULT_RESUBMITS, runtime_env: dict[str, Any] | None = None,
-                 task_fn: Callable[[EvalJob], EvalResult] | None = None):
+                 cpus_per_task: float = 1.0, tasks_per_slot: int = 2, crash_attempts: int = CRASH_ATTEMPTS,
+                 check_nodes: bool = True, runtime_env: dict[str, Any] | None = None,
+                 task_fn: Callable[[EvalJob], EvalResult] | None = None, log: Callable[[str], None] | None = None,
+                 lost_grace_s: float = LOST_GRACE_S, wait_for_nodes_s: float = WAIT_FOR_NODES_S,
+                 connect_timeout_s: float = CONNECT_TIMEOUT_S):
         if workers is not None and workers < 1:
             raise ValueError(f"the ray executor needs at least 1 worker, got {workers}")
         if cpus_per_task <= 0:
             raise ValueError(f"cpus_per_task must be positive, got {cpus_per_task}")
-        if max_retries < 0 or resubmits < 0:
-            raise ValueError(f"max_retries and resubmits must be >= 0, got {max_retries} and {resubmits}")
+        if tasks_per_slot < 1 or crash_attempts < 1:
+            raise ValueError(f"tasks_per_slot and crash_attempts must be >= 1, got {tasks_per_slot} and "
+                             f"{crash_attempts}")
         ray = _import_ray()
+        from autorobotist.evaluation.ray_nodes import NodePool
+
         self._ray = ray
         self.timeout_s = timeout_s
+        self.log = log or _log_stderr
+        if address is None and os.environ.get("RAY_ADDRESS"):
+            address = os.environ["RAY_ADDRESS"]
+            self.log(f"ray: joining the cluster at {address} ($RAY_ADDRESS)"
+                     + (f"; --workers {workers} caps the evaluations running at once" if workers else ""))
         self.address = address
         self.cpus_per_task = float(cpus_per_task)
-        self.max_retries = int(max_retries)
-        self.resubmits = int(resubmits)
+        self.crash_attempts = int(crash_attempts)
+        self.lost_grace_s = float(lost_grace_s)
         self._owns_runtime = False
         self._lock = threading.Lock()
         self._closed = False
+        local = address in (None, "local")
         if not ray.is_initialized():
-            kwargs: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False}
-            if runtime_env:
-                kwargs["runtime_env"] = runtime_env
-            try:
-                if address is None:
-                    # Ray runs its workers at nice 15 by default; evaluations are the main work, so a local
-                    # runtime runs them at normal priority, like the pool (a set RAY_worker_niceness wins)
-                    os.environ.setdefault("RAY_worker_niceness", "0")
-                    ray.init(num_cpus=workers, **kwargs)
-                else:
-                    ray.init(address=address, **kwargs)
-            except (ConnectionError, RuntimeError) as exc:
-                where = "a local Ray runtime" if address is None else f"the Ray cluster at {address!r}"
-                raise RayUnavailableError(f"cannot start or reach {where}: {exc}") from exc
-            self._owns_runtime = True
-        cluster_cpus = float(ray.cluster_resources().get("CPU", 0.0))
-        if cluster_cpus < self.cpus_per_task:
-            raise RayUnavailableError(
-                f"the Ray cluster has {cluster_cpus:g} CPUs, fewer than cpus_per_task={self.cpus_per_task:g}"
-            )
-        capacity = max(1, int(cluster_cpus // self.cpus_per_task))
-        self.workers = int(workers) if workers is not None else capacity
-        self.cluster_cpus = cluster_cpus
-        self._lost = _lost_errors(ray)
-        self._remote = ray.remote(num_cpus=self.cpus_per_task, max_retries=self.max_retries,
-                                  retry_exceptions=False, num_returns="streaming",
-                                  )(_streaming(task_fn or evaluate_in_worker))
+            self._init(ray, address, workers, runtime_env, connect_timeout_s)
+        self.local = local
+        driver = None
+        if check_nodes:
+            from autorobotist.evaluation.node_check import environment_report
+
+            driver = environment_report(evaluate=True)
+        self.driver_report = driver
+        # a runtime this executor started has exactly `workers` CPUs: no separate cap
+        cap = None if (self._owns_runtime and local) else workers
+        self.nodes = NodePool(ray, self.cpus_per_task, driver, tasks_per_slot=tasks_per_slot, max_slots=cap,
+                              log=self.log)
+        try:
+            self._wait_for_first_node(wait_for_nodes_s)
+        except BaseException:
+            self.close()
+            raise
+        self.cluster_cpus = sum(n.cpus for n in self.nodes.nodes.values() if n.state == "fit")
+        self._crash = _ray_errors(ray, _CRASH_NAMES)
+        self._infra = _ray_errors(ray, _INFRA_NAMES)
+        self._fn = _streaming(task_fn or evaluate_in_worker)
+        self._remote = ray.remote(num_cpus=self.cpus_per_task, max_retries=0, retry_exceptions=False,
+                                  num_returns="streaming")(self._fn)
         self.resubmitted = 0
-        """Jobs resubmitted by this executor after a lost worker (all calls so far)."""
+        """Jobs resubmitted after a worker crash or an infrastructure failure (all calls so far)."""
+        self.infra_failures = 0
+        """Infrastructure failures seen (never charged to a job)."""
 
-    # ------------------------------------------------------------------------------------------
-    def _submit(self, job: EvalJob) -> Any:
-        return self._remote.remote(job)
+    # ----- start-up -------------------------------------------------------------------------------
+    def _init(self, ray: Any, address: str | None, workers: int | None, runtime_env: dict[str, Any] | None,
+              connect_timeout_s: float) -> None:
+        kwargs: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False}
+        if runtime_env:
+            kwargs["runtime_env"] = runtime_env
+        where = "a local Ray runtime" if address in (None, "local") else f"the Ray cluster at {address!r}"
+        if address not in (None, "local"):
+            target = address
+            if address == "auto":
+                try:
+                    from ray._private.services import canonicalize_bootstrap_address
 
-    def _lost_result(self, job: EvalJob, exc: BaseException, attempts: int, elapsed: float) -> EvalResult:
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
-        tries = attempts * (1 + self.max_retries)
-        return EvalResult(job, None, f"ray worker lost ({type(exc).__name__}: {first}) after {tries} attempts "
-                                     f"({attempts} submissions × {1 + self.max_retries} Ray tries)", elapsed,
-                          details={"ray_submissions": attempts})
+                    target = canonicalize_bootstrap_address(address) or address
+                except Exception as exc:
+                    raise RayUnavailableError(f"cannot find a Ray cluster for --ray-address auto: {exc}") from exc
+            _check_reachable(target, connect_timeout_s)
+        # ray.init installs a SIGTERM handler that exits with status 15 and a C++ stack dump: keep ours
+        # (the CLI's: stop like Ctrl-C, exit 143), as with the pool
+        main_thread = threading.current_thread() is threading.main_thread()
+        previous = signal.getsignal(signal.SIGTERM) if main_thread else None
+        try:
+            if address in (None, "local"):
+                # Ray runs its workers at nice 15 by default; evaluations are the main work, so a local
+                # runtime runs them at normal priority, like the pool (a set RAY_worker_niceness wins)
+                os.environ.setdefault("RAY_worker_niceness", "0")
+                ray.init(address="local", num_cpus=workers, **kwargs)
+            else:
+                ray.init(address=address, **kwargs)
+        except (ConnectionError, RuntimeError, ValueError) as exc:
+            raise RayUnavailableError(f"cannot start or reach {where}: {exc}") from exc
+        finally:
+            if main_thread and previous is not None:
+                signal.signal(signal.SIGTERM, previous)
+        self._owns_runtime = True
+
+    def _wait_for_first_node(self, wait_s: float) -> None:
+        deadline = time.monotonic() + max(wait_s, 0.0)
+        while True:
+            self.nodes.refresh(force=True)
+            if self.nodes.capacity() > 0 and self.nodes.pending_checks() == 0:
+                return
+            if self.nodes.capacity() > 0 and time.monotonic() > deadline:
+                return  # some fit, others still being checked: they join when their check ends
+            if time.monotonic() > deadline or (self.nodes.pending_checks() == 0 and self._owns_runtime
+                                               and self.local):
+                raise RayUnavailableError(f"no node of the Ray cluster can evaluate: {self.nodes.describe()}")
+            time.sleep(0.2)
+
+    # ----- capacity (followed by the shared executor) ---------------------------------------------
+    @property
+    def workers(self) -> int:  # type: ignore[override]
+        """Evaluations that can run at once now (at least 1, for callers that size by it)."""
+        self.nodes.refresh()
+        return max(1, self.nodes.capacity())
+
+    def capacity(self) -> int:
+        """Slots of the fit nodes now (0 when none)."""
+        self.nodes.refresh()
+        return self.nodes.capacity()
+
+    def dispatch_slots(self) -> int:
+        """How many :meth:`run` calls of one job each can usefully be in flight (slots × tasks per slot)."""
+        self.nodes.refresh()
+        return self.nodes.dispatch_limit()
+
+    # ----- running --------------------------------------------------------------------------------
+    def _submit(self, job: EvalJob, node: Any) -> Any:
+        from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
+
+        return self._remote.options(
+            scheduling_strategy=NodeAffinitySchedulingStrategy(node.node_id, soft=False)).remote(job)
+
+    def _release(self, att: _Attempt) -> None:
+        if not att.released:
+            att.released = True
+            self.nodes.release(att.node)
+
+    def _infra_failure(self, att: _Attempt, why: str, own_fault: bool) -> None:
+        """Count an infrastructure failure of ``att``'s job; exclude its node when the failure is the node's."""
+        with self._lock:
+            self.infra_failures += 1
+        if own_fault:
+            self.nodes.exclude(att.node, why)
+        else:
+            self.nodes.refresh(force=True)
 
     def run(self, jobs: Sequence[EvalJob]) -> Iterator[tuple[int, EvalResult]]:
         ray = self._ray
@@ -214,11 +364,56 @@ class RayExecutor(Executor):
             raise RuntimeError("the ray executor is closed")
         pending: deque[int] = deque(range(len(jobs)))
         inflight: dict[Any, _Attempt] = {}
+        crashes: dict[int, int] = {}
+        infra: dict[int, int] = {}
+        idle_since: float | None = None
+
+        def retry(att: _Attempt, kind: str, why: str) -> EvalResult | None:
+            """Put the job back (None) or give the error result / raise when its attempts are used up."""
+            i = att.index
+            if kind == "infra":
+                infra[i] = infra.get(i, 0) + 1
+                if infra[i] > INFRA_RETRIES:
+                    raise RayClusterError(f"evaluation {jobs[i].tag or i} failed {infra[i]} times for reasons of "
+                                          f"the cluster, not the body (last: {why}); nodes: {self.nodes.describe()}")
+            else:
+                crashes[i] = crashes.get(i, 0) + 1
+                if crashes[i] >= self.crash_attempts:
+                    return EvalResult(jobs[i], None, f"ray worker died ({why}) on all {crashes[i]} attempts",
+                                      time.perf_counter() - (att.started or att.submitted),
+                                      details={"attempts": crashes[i]})
+            with self._lock:
+                self.resubmitted += 1
+            pending.appendleft(i)
+            return None
+
         try:
             while pending or inflight:
-                while pending and len(inflight) < self.workers:
+                self.nodes.refresh()
+                while pending:
+                    node = self.nodes.acquire()
+                    if node is None:
+                        break
                     i = pending.popleft()
-                    inflight[self._submit(jobs[i])] = _Attempt(i, time.perf_counter())
+                    try:
+                        ref = self._submit(jobs[i], node)
+                    except BaseException:
+                        self.nodes.release(node)
+                        pending.appendleft(i)
+                        raise
+                    inflight[ref] = _Attempt(i, time.perf_counter(), node)
+                if not inflight:
+                    now = time.perf_counter()
+                    if self.nodes.capacity() == 0 and self.nodes.pending_checks() == 0:
+                        idle_since = idle_since if idle_since is not None else now
+                        if now - idle_since > self.lost_grace_s:
+                            raise RayClusterError(f"no Ray node could take an evaluation for {self.lost_grace_s:g} s: "
+                                                  f"{self.nodes.describe()}")
+                    else:
+                        idle_since = None
+                    time.sleep(POLL_S)
+                    continue
+                idle_since = None
                 ready, _ = ray.wait(list(inflight), num_returns=1, timeout=POLL_S)
                 if ready:  # take everything that is ready now, not just the first
                     more, _ = ray.wait(list(inflight), num_returns=len(inflight), timeout=0)
@@ -228,46 +423,72 @@ class RayExecutor(Executor):
                     job = jobs[att.index]
                     now = time.perf_counter()
                     elapsed = now - (att.started if att.started is not None else att.submitted)
+                    result: EvalResult | None = None
                     try:
                         value = ray.get(next(gen))
                     except StopIteration:
                         result = EvalResult(job, None, "ray task ended without a result", elapsed)
-                    except self._lost as exc:
-                        del inflight[gen]
-                        if att.attempt <= self.resubmits:
-                            with self._lock:
-                                self.resubmitted += 1
-                            inflight[self._submit(job)] = _Attempt(att.index, time.perf_counter(),
-                                                                   attempt=att.attempt + 1)
-                            continue
-                        yield att.index, self._lost_result(job, exc, att.attempt, elapsed)
-                        continue
                     except ray.exceptions.TaskCancelledError:
                         result = EvalResult(job, None, "ray task was cancelled", elapsed)
-                    except ray.exceptions.RayTaskError as exc:  # an exception escaped task_fn
+                    except ray.exceptions.RayTaskError as exc:  # an exception escaped task_fn (or its imports)
                         cause = exc.cause if getattr(exc, "cause", None) is not None else exc
+                        if isinstance(cause, ImportError):  # the worker's environment, not the body
+                            del inflight[gen]
+                            self._release(att)
+                            self._infra_failure(att, f"cannot import in the worker: {_first_line(exc)}", True)
+                            retry(att, "infra", _first_line(exc))
+                            continue
                         result = EvalResult(job, None, f"{type(cause).__name__}: {cause}", elapsed)
-                    except ray.exceptions.RayError as exc:
-                        result = EvalResult(job, None, f"ray error ({type(exc).__name__}: {exc})", elapsed)
+                    except self._crash as exc:
+                        del inflight[gen]
+                        self._release(att)
+                        if not self.nodes.is_alive(att.node):  # the node died, not the body's worker
+                            self._infra_failure(att, _first_line(exc), False)
+                            retry(att, "infra", f"node {att.node.name} lost: {_first_line(exc)}")
+                            continue
+                        result = retry(att, "crash", _first_line(exc))
+                        if result is None:
+                            continue
+                        yield att.index, result
+                        continue
+                    except (*self._infra, ray.exceptions.RayError) as exc:
+                        del inflight[gen]
+                        self._release(att)
+                        own = isinstance(exc, ray.exceptions.RaySystemError)
+                        self._infra_failure(att, f"ray system error: {_first_line(exc)}", own)
+                        retry(att, "infra", _first_line(exc))
+                        continue
                     else:
-                        if isinstance(value, str) and value == STARTED:
+                        if isinstance(value, tuple) and value and value[0] == STARTED:
                             if att.started is None:
                                 att.started = now
+                            problem = self._fingerprint_problem(value)
+                            if problem:
+                                del inflight[gen]
+                                self._release(att)
+                                with contextlib.suppress(Exception):
+                                    ray.cancel(gen, force=True)
+                                self._infra_failure(att, problem, True)
+                                retry(att, "infra", problem)
                             continue
                         if not isinstance(value, EvalResult):
                             result = EvalResult(job, None, f"ray task returned {type(value).__name__}, "
                                                            "expected an EvalResult", elapsed)
                         else:
                             result = value
-                            if att.attempt > 1:
-                                result.details = {**result.details, "ray_submissions": att.attempt}
+                            n = crashes.get(att.index, 0) + infra.get(att.index, 0)
+                            if n:
+                                result.details = {**result.details, "ray_submissions": n + 1}
                     del inflight[gen]
+                    self._release(att)
+                    assert result is not None
                     yield att.index, result
                 if self.timeout_s is not None:
                     now = time.perf_counter()
                     for gen, att in list(inflight.items()):
                         if att.started is not None and now - att.started > self.timeout_s:
                             del inflight[gen]
+                            self._release(att)
                             with contextlib.suppress(Exception):
                                 ray.cancel(gen, force=True)
                             yield att.index, EvalResult(
@@ -275,9 +496,21 @@ class RayExecutor(Executor):
                                 now - att.started)
         finally:
             # the caller stopped early, was interrupted, or we are done: nothing may keep running
-            for gen in inflight:
+            for gen, att in inflight.items():
+                self._release(att)
                 with contextlib.suppress(Exception):  # best effort on shutdown
                     ray.cancel(gen, force=True)
+
+    def _fingerprint_problem(self, mark: tuple[Any, ...]) -> str | None:
+        """Why a worker's started mark shows it must not evaluate (another code hash or simulator), or None."""
+        if self.driver_report is None or len(mark) < 4:
+            return None
+        _, _node, code, sim = mark[:4]
+        if code != self.driver_report.get("code_hash"):
+            return f"the worker runs other code (code hash {code} != driver's {self.driver_report.get('code_hash')})"
+        if sim != self.driver_report.get("simulator"):
+            return f"the worker runs another simulator build ({sim} != driver's {self.driver_report.get('simulator')})"
+        return None
 
     def close(self) -> None:
         """Shut down the local runtime this executor started (a joined cluster is left running)."""
@@ -286,4 +519,3 @@ class RayExecutor(Executor):
         self._closed = True
         if self._owns_runtime and self._ray.is_initialized():
             self._ray.shutdown()
-

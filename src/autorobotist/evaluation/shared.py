@@ -91,6 +91,8 @@ class SlotStats:
     """``time.perf_counter()`` when the latest result arrived."""
     per_label: dict[str, int] = field(default_factory=dict)
     """Jobs evaluated per proxy label (run)."""
+    capacity_s: float = 0.0
+    """Elastic mode: the executor's capacity (slots) integrated over time since the first job."""
 
 
 class SharedExecutor:
@@ -108,7 +110,7 @@ class SharedExecutor:
             raise ValueError("pass exactly one of make_slot (one executor per slot) or shared")
         if shared is not None and not getattr(shared, "thread_safe", False):
             raise ValueError(f"executor {shared.name!r} is not thread-safe: pass a make_slot factory instead")
-        self.slots = int(slots)
+        self._fixed_slots = int(slots)
         self.name = name
         self._make_slot = make_slot
         self._shared = shared
@@ -120,15 +122,61 @@ class SharedExecutor:
         """Why the executor failed and aborted (None while it works)."""
         self.stats = SlotStats()
         self._warm_up = warm_up
+        self.elastic = shared is not None and callable(getattr(shared, "dispatch_slots", None))
+        """The workers follow the executor's capacity (a Ray cluster's nodes joining and leaving)."""
         if warm_up and shared is not None:
             # one instant evaluation per slot, so every worker has started and imported the evaluation code
             # before real jobs arrive (their timeouts then measure the evaluation, and utilisation too)
-            for _ in shared.run([_warm_up_job()] * self.slots):
+            for _ in shared.run([_warm_up_job()] * self._fixed_slots):
                 pass
-        self._threads = [threading.Thread(target=self._slot_main, name=f"{name}-slot-{k}", daemon=True)
-                         for k in range(self.slots)]
-        for t in self._threads:
-            t.start()
+        self._threads: dict[int, threading.Thread] = {}
+        self._stopped = threading.Event()
+        self._adjust_threads()
+        self._supervisor: threading.Thread | None = None
+        if self.elastic:
+            self._supervisor = threading.Thread(target=self._supervise, name=f"{name}-supervisor", daemon=True)
+            self._supervisor.start()
+
+    # ----- slots: fixed, or following the executor's capacity -------------------------------------
+    @property
+    def slots(self) -> int:
+        """Evaluations that can run at once now (an elastic executor's capacity, at least 1)."""
+        if self.elastic:
+            return max(1, int(self._shared.capacity()))  # type: ignore[union-attr]
+        return self._fixed_slots
+
+    def _target_threads(self) -> int:
+        if self.elastic:
+            return max(1, int(self._shared.dispatch_slots()))  # type: ignore[union-attr]
+        return self._fixed_slots
+
+    def _adjust_threads(self) -> None:
+        """Start slot threads up to the target (surplus threads retire by themselves after their job)."""
+        target = self._target_threads()
+        with self._lock:
+            if self._closed:
+                return
+            for k in range(target):
+                if k not in self._threads:
+                    t = threading.Thread(target=self._slot_main, args=(k,), name=f"{self.name}-slot-{k}",
+                                         daemon=True)
+                    self._threads[k] = t
+                    t.start()
+
+    def _supervise(self, period_s: float = 1.0) -> None:
+        """Elastic mode: follow the capacity, and integrate it over time for :meth:`utilisation`."""
+        last = time.perf_counter()
+        while not self._stopped.wait(period_s):
+            try:
+                cap = int(self._shared.capacity())  # type: ignore[union-attr]
+                self._adjust_threads()
+            except Exception:  # the cluster is failing: the slots' run() calls report it
+                cap = 0
+            now = time.perf_counter()
+            with self._lock:
+                if self.stats.first_job is not None:
+                    self.stats.capacity_s += cap * (now - max(last, self.stats.first_job))
+            last = now
 
     @classmethod
     def create(cls, kind: str = "pool", workers: int | None = None, timeout_s: float | None = None,
@@ -178,12 +226,29 @@ class SharedExecutor:
             self._tickets.discard(ticket)
 
     # ----- the worker side ----------------------------------------------------------------------
-    def _slot_main(self) -> None:
+    def _retire(self, k: int) -> bool:
+        """Elastic mode: whether slot thread ``k`` is surplus (the capacity shrank); it then leaves."""
+        if not self.elastic or k < self._target_threads():
+            return False
+        with self._lock:
+            if self._threads.get(k) is threading.current_thread():
+                del self._threads[k]
+        return True
+
+    def _slot_main(self, k: int = 0) -> None:
         own = self._shared is None
         ex: Executor | None = self._shared
         try:
             while True:
-                item = self._queue.get()
+                if self.elastic:
+                    if self._retire(k):
+                        return
+                    try:
+                        item = self._queue.get(timeout=1.0)
+                    except queue.Empty:
+                        continue
+                else:
+                    item = self._queue.get()
                 if item is _STOP:
                     return
                 ticket, i, job = item
@@ -253,11 +318,14 @@ class SharedExecutor:
                     self._queue.get_nowait()
             except queue.Empty:
                 pass
+        self._stopped.set()
+        with self._lock:
+            threads = list(self._threads.values())
         if not already:
-            for _ in self._threads:
+            for _ in range(len(threads) + 1):
                 self._queue.put(_STOP)
         if not abort:
-            for t in self._threads:
+            for t in threads:
                 t.join(join_timeout_s)
         if self._shared is not None and not already:
             if abort:
@@ -273,14 +341,22 @@ class SharedExecutor:
         self.close(abort=exc_type is not None)
 
     def utilisation(self) -> dict[str, float]:
-        """Busy fractions over the wall time from the first job to the latest result."""
+        """Fractions over the wall time from the first job to the latest result.
+
+        ``eval_fraction`` is the real utilisation: time inside evaluations / (slots × wall time), with
+        slots integrated over time in elastic mode (``slots`` is then the time average).
+        ``busy_fraction`` counts a slot busy from taking a job to its result (dispatch and queueing
+        included; with several tasks in flight per slot it can pass 1).
+        """
         with self._lock:
             st = self.stats
             span = (st.last_result or 0.0) - (st.first_job or 0.0)
-            jobs, busy, ev = st.jobs, st.busy_s, st.eval_s
+            jobs, busy, ev, cap_s = st.jobs, st.busy_s, st.eval_s, st.capacity_s
         span = max(span, 1e-9)
-        return {"slots": float(self.slots), "jobs": float(jobs), "wall_s": span,
-                "busy_fraction": busy / (self.slots * span), "eval_fraction": ev / (self.slots * span)}
+        slots = cap_s / span if self.elastic and cap_s > 0 else float(self.slots)
+        slots = max(slots, 1e-9)
+        return {"slots": slots, "jobs": float(jobs), "wall_s": span,
+                "busy_fraction": busy / (slots * span), "eval_fraction": ev / (slots * span)}
 
 
 def _warm_up_job() -> EvalJob:
