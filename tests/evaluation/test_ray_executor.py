@@ -13,6 +13,7 @@ from autorobotist.evaluation import EvalJob, InlineExecutor, evaluate, make_exec
 
 ray = pytest.importorskip("ray")
 
+from autorobotist.evaluation.engine import CRASH_ATTEMPTS  # noqa: E402
 from autorobotist.evaluation.ray_executor import RayExecutor, evaluate_in_worker  # noqa: E402
 
 
@@ -66,23 +67,47 @@ def test_crash_isolation_segfault_exit_raise_hang(ray_runtime, debug_jobs):
     rse = debug_jobs(1, seed=3, fail="raise")
     hang = debug_jobs(1, seed=4, fail="hang")
     all_jobs = [good[0], seg[0], good[1], ext[0], rse[0], hang[0], good[2]]
-    ex = RayExecutor(workers=2, timeout_s=3, max_retries=0, resubmits=1)
+    ex = RayExecutor(workers=2, timeout_s=3)
     t0 = time.perf_counter()
     rs = evaluate(all_jobs, ex)
     wall = time.perf_counter() - t0
     assert [r.job for r in rs] == all_jobs
     assert [r.ok for r in rs] == [True, False, True, False, False, False, True]
-    assert rs[1].error.startswith("ray worker lost (WorkerCrashedError") and "2 submissions" in rs[1].error
-    assert rs[3].error.startswith("ray worker lost") and rs[3].details["ray_submissions"] == 2
+    # the pool's policy: a job whose worker dies runs CRASH_ATTEMPTS times, then it is the body's error
+    assert rs[1].error.startswith("ray worker died (WorkerCrashedError")
+    assert f"all {CRASH_ATTEMPTS} attempts" in rs[1].error
+    assert rs[3].error.startswith("ray worker died") and rs[3].details["attempts"] == CRASH_ATTEMPTS
     assert "requested failure" in rs[4].error  # a Python exception is an ordinary error result
     assert rs[5].error.startswith("timeout: evaluation exceeded 3 s")
     assert all(r.fitness is None for r in rs if not r.ok)
-    assert ex.resubmitted == 2  # segfault and exit, once each
-    assert wall < 40
+    assert ex.resubmitted == 2 * (CRASH_ATTEMPTS - 1)  # segfault and exit
+    assert ex.infra_failures == 0
+    assert wall < 60
     # the runtime survived: the next evaluation works
     (again,) = evaluate(good[:1], ex)
     assert again.ok and again.fitness == rs[0].fitness
     ex.close()
+
+
+def test_a_body_that_always_crashes_is_tried_as_often_on_ray_as_on_the_pool(ray_runtime, tmp_path, debug_jobs):
+    """One retry policy: count the runs of an always-crashing body on both executors."""
+    from autorobotist.evaluation import PoolExecutor
+
+    def counting_crash(job):  # pickled by value: counts its runs in a file, then dies
+        with open(job.tag, "a") as fh:
+            fh.write("x")
+        os._exit(7)
+
+    (base,) = debug_jobs(1, seed=9)
+    ray_job = EvalJob(base.body, base.task, base.size, base.protocol, base.protocol_params, 0, str(tmp_path / "ray"))
+    ex = RayExecutor(workers=1, task_fn=counting_crash)
+    (r,) = evaluate([ray_job], ex)
+    ex.close()
+    assert not r.ok and (tmp_path / "ray").read_text() == "x" * CRASH_ATTEMPTS
+    (crash,) = debug_jobs(1, seed=9, fail="exit")
+    with PoolExecutor(1) as pool:
+        (p,) = evaluate([crash], pool)
+    assert p.error.startswith("worker process died (exit code 3)") and p.details["attempts"] == CRASH_ATTEMPTS
 
 
 def test_lost_worker_is_resubmitted_and_counted_once(ray_runtime, tmp_path, debug_jobs):
@@ -98,22 +123,13 @@ def test_lost_worker_is_resubmitted_and_counted_once(ray_runtime, tmp_path, debu
     base = debug_jobs(2)
     tagged = [EvalJob(j.body, j.task, j.size, j.protocol, j.protocol_params, j.seed, str(marker_dir / f"m{i}"))
               for i, j in enumerate(base)]
-    # our own resubmission (Ray's retries off)
-    ex = RayExecutor(workers=2, max_retries=0, resubmits=1, task_fn=crash_once)
+    ex = RayExecutor(workers=2, task_fn=crash_once)
     got = list(ex.run(tagged))
     assert sorted(i for i, _ in got) == [0, 1]  # each job exactly once
     assert all(r.ok and r.details["ray_submissions"] == 2 for _, r in got)
     assert ex.resubmitted == 2
     inline = evaluate(base, InlineExecutor())
     assert [dict(got)[i].fitness for i in range(2)] == [r.fitness for r in inline]
-    ex.close()
-    # Ray's own retry (our resubmission off)
-    for m in marker_dir.glob("m*"):
-        m.unlink()
-    ex = RayExecutor(workers=2, max_retries=1, resubmits=0, task_fn=crash_once)
-    got = dict(ex.run(tagged))
-    assert all(got[i].ok and "ray_submissions" not in got[i].details for i in range(2))
-    assert ex.resubmitted == 0
     ex.close()
 
 

@@ -432,7 +432,10 @@ class RayExecutor(Executor):
                         result = EvalResult(job, None, "ray task was cancelled", elapsed)
                     except ray.exceptions.RayTaskError as exc:  # an exception escaped task_fn (or its imports)
                         cause = exc.cause if getattr(exc, "cause", None) is not None else exc
-                        if isinstance(cause, ImportError):  # the worker's environment, not the body
+                        # run_job turns the body's exceptions into error results: what escapes is the
+                        # worker's environment (the task function or its imports cannot be loaded)
+                        if isinstance(cause, ImportError) or "ModuleNotFoundError" in str(exc) \
+                                or "ImportError" in str(exc):
                             del inflight[gen]
                             self._release(att)
                             self._infra_failure(att, f"cannot import in the worker: {_first_line(exc)}", True)
