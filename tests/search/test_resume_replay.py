@@ -157,7 +157,9 @@ def test_a_wholly_failed_generation_0_can_be_retried(tmp_path):
     run = tmp_path / "run"
     cfg = _cfg("offline", budget=50)
     out = start_run(cfg, run, executor=BrokenInstall(), progress=False, ctx=RunContext(llm=make_backend("offline")))
-    assert out.reason.startswith("exhausted") and out.best_fitness is None and out.evaluations == 25
+    # 25 of 25 failed: past the failure share, the run stops and says why (it used to say "exhausted")
+    assert out.reason.startswith("stopped: 25 of the 25 evaluations") and "libGL" in out.reason
+    assert out.best_fitness is None and out.evaluations == 25
     again = resume_run(run, executor=InlineExecutor(), progress=False, ctx=RunContext(llm=make_backend("offline")))
     assert again.reason.startswith("exhausted")  # a plain resume cannot get past it
     fixed = resume_run(run, executor=InlineExecutor(), progress=False, ctx=RunContext(llm=make_backend("offline")),

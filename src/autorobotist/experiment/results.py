@@ -40,16 +40,17 @@ def collect_results(plan: list[PlannedRun]) -> Results:
 
 
 def write_runs_csv(results: Results, path: Path) -> Path:
-    """``runs.csv``: key, task, size, variant, seed, status, evaluations, budget, best fitness, GA fallback share."""
+    """``runs.csv``: key, task, size, variant, seed, status, evaluations, failed evaluations, budget, best fitness,
+    GA fallback share."""
     rows = sorted(results.values(), key=lambda r: (r.size, r.task, r.seed, r.variant))
     tmp = path.with_name(path.name + ".tmp")
     with open(tmp, "w", newline="") as fh:
         w = csv.writer(fh, lineterminator="\n")
-        w.writerow(["run", "task", "size", "variant", "seed", "status", "evaluations", "budget", "best_fitness",
-                    "ga_fallback_share"])
+        w.writerow(["run", "task", "size", "variant", "seed", "status", "evaluations", "failed", "budget",
+                    "best_fitness", "ga_fallback_share"])
         for r in rows:
             best = r.best if r.fitness else None
-            w.writerow([r.key, r.task, r.size, r.variant, r.seed, r.status, len(r.fitness), r.budget or "",
+            w.writerow([r.key, r.task, r.size, r.variant, r.seed, r.status, len(r.fitness), r.failed, r.budget or "",
                         "" if best is None or not math.isfinite(best) else round(best, 6),
                         "" if r.ga_share is None else round(r.ga_share, 4)])
     tmp.replace(path)

@@ -57,6 +57,11 @@ class RunResult:
         return self.ga_share is not None and self.ga_share > MOSTLY_GA
 
     @property
+    def failed(self) -> int:
+        """Evaluations of the run that failed (no fitness)."""
+        return sum(f is None for f in self.fitness)
+
+    @property
     def complete(self) -> bool:
         return self.status in DONE_STATUSES and bool(self.fitness)
 
@@ -179,6 +184,9 @@ def _complete(results: Results, task: str, size: int, variant: str, seeds: Seque
             if r.status == "exhausted":
                 notes.append(f"{_family(task)} {size}×{size}: {variant} seed {seed} stopped early "
                              f"(search exhausted after {len(r.fitness)} evaluations)")
+            if r.failed:
+                notes.append(f"{_family(task)} {size}×{size}: {variant} seed {seed}: {r.failed} of its "
+                             f"{len(r.fitness)} evaluations failed (no fitness; see runs.csv and the run's errors)")
             if r.mostly_ga:
                 assert r.ga_share is not None
                 note = (f"{_family(task)} {size}×{size}: {variant} seed {seed}: {100 * r.ga_share:.0f}% of its Path A "

@@ -32,6 +32,24 @@ class EvalSettings:
         return EvalJob(c.body, self.task, self.size, self.protocol, self.params, self.seed, tag)
 
 
+MAX_FAILURE_SHARE = 0.5
+"""A run stops ("stopped: ...", not "finished") once more than this share of its evaluations failed ..."""
+MIN_EVALUATIONS_FOR_SHARE = 20
+"""... among at least this many evaluations of the current session (so one bad body early cannot stop it)."""
+
+
+def failure_stop_reason(failed: int, total: int, first_error: str | None,
+                        max_share: float | None = MAX_FAILURE_SHARE,
+                        min_evaluations: int = MIN_EVALUATIONS_FOR_SHARE) -> str | None:
+    """The stop reason when ``failed`` of ``total`` evaluations passes the threshold, else None."""
+    if max_share is None or total < max(1, min_evaluations) or failed <= max_share * total:
+        return None
+    why = f"; first error: {first_error[:300]}" if first_error else ""
+    return (f"stopped: {failed} of the {total} evaluations of this session failed (over {100 * max_share:.0f}%{why}); "
+            "the workers may be broken: check them (`autorobotist doctor`), then resume "
+            "(`resume --retry-failed` re-evaluates the failures of the latest generation)")
+
+
 class Observer:
     """Hooks called by :class:`SearchLoop`; override what you need."""
 
@@ -66,6 +84,7 @@ class SearchLoop:
         cache: EvalCache | None = None,
         observers: Sequence[Observer] = (),
         should_stop: Callable[[], bool] | None = None,
+        max_failure_share: float | None = MAX_FAILURE_SHARE,
     ):
         self.searcher = searcher
         self.settings = settings
@@ -73,13 +92,19 @@ class SearchLoop:
         self.cache = cache
         self.observers = list(observers)
         self.should_stop = should_stop or (lambda: False)
+        self.max_failure_share = max_failure_share
+        """Stop once more than this share of this session's evaluations failed (None: never)."""
+        self.failed = 0
+        self.evaluated = 0
+        self.first_error: str | None = None
 
     def _emit(self, hook: str, *args: Any) -> None:
         for obs in self.observers:
             getattr(obs, hook)(*args)
 
     def run(self, pending: PendingBatch | None = None) -> str:
-        """Run to the end; returns the reason it stopped (``budget``, ``exhausted: ...``, ``stopped``)."""
+        """Run to the end; returns the reason it stopped (``budget``, ``exhausted: ...``, ``stopped``,
+        ``stopped: N of the last M evaluations failed ...`` past :data:`MAX_FAILURE_SHARE`)."""
         from autorobotist.search.base import SearchExhausted, SearchHalted
 
         s = self.searcher
@@ -114,10 +139,18 @@ class SearchLoop:
                 pos = todo[k]
                 ev = Evaluated(candidates[pos], result.fitness, result.error, eval_index + pos)
                 done[pos] = ev
+                self.evaluated += 1
+                if not result.ok:
+                    self.failed += 1
+                    self.first_error = self.first_error or result.error
                 self._emit("on_result", gen, pos, ev, result)
             evaluated = [done[i] for i in range(len(candidates))]
             s.tell(evaluated)
             self._emit("on_generation", gen, s, evaluated)
             eval_index += len(candidates)
+            stop = failure_stop_reason(self.failed, self.evaluated, self.first_error, self.max_failure_share)
+            if stop is not None:
+                reason = stop
+                break
         self._emit("on_finish", s, reason)
         return reason
