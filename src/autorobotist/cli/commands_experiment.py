@@ -99,7 +99,7 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     if outcome.utilisation:
         u = outcome.utilisation
         print(f"{int(u['jobs'])} evaluations on {int(u['slots'])} workers in {u['wall_s']:.1f} s, "
-              f"workers {100 * u['busy_fraction']:.0f}% busy")
+              f"workers {100 * u['eval_fraction']:.0f}% busy evaluating")
     print("wrote " + ", ".join(str(p) for p in outcome.written))
     bad = {k: o for k, o in outcome.outcomes.items() if o.status != "done"}
     for key, o in bad.items():

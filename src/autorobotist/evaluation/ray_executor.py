@@ -70,6 +70,11 @@ WAIT_FOR_NODES_S = 60.0
 """How long a new executor waits for a first fit node (nodes still joining or being checked)."""
 LOST_GRACE_S = 60.0
 """How long :meth:`RayExecutor.run` waits with no fit node before :class:`RayClusterError`."""
+CLUSTER_LOST_S = 20.0
+"""How long the cluster may be gone (no node alive, or no answer) before :class:`RayClusterError`: well
+within the 60 s after which Ray ends a driver that lost its cluster, so the runs stop with a summary."""
+NODE_GONE_S = 5.0
+"""An evaluation whose node left this long ago and gave no error yet is taken as lost (resubmitted)."""
 POLL_S = 0.25
 """Longest wait for a result before in-flight tasks are checked against the timeout."""
 
@@ -390,6 +395,18 @@ class RayExecutor(Executor):
         try:
             while pending or inflight:
                 self.nodes.refresh()
+                if self.nodes.lost_for() > CLUSTER_LOST_S:
+                    raise RayClusterError(f"the Ray cluster is gone (no node alive or no answer for "
+                                          f"{CLUSTER_LOST_S:g} s): {self.nodes.describe()}")
+                for gen, att in list(inflight.items()):  # on a node that left: lost, even before Ray says so
+                    gone = att.node.gone_at
+                    if att.node.state == "gone" and gone is not None and time.monotonic() - gone > NODE_GONE_S:
+                        del inflight[gen]
+                        self._release(att)
+                        with contextlib.suppress(Exception):
+                            ray.cancel(gen, force=True)
+                        self._infra_failure(att, f"node {att.node.name} left", False)
+                        retry(att, "infra", f"node {att.node.name} left the cluster")
                 while pending:
                     node = self.nodes.acquire()
                     if node is None:

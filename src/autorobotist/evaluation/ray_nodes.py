@@ -63,6 +63,8 @@ class Node:
     probe: Any = None
     probe_started: float = 0.0
     report: dict[str, Any] = field(default_factory=dict)
+    gone_at: float | None = None
+    """``time.monotonic()`` when the node was seen leaving."""
 
     @property
     def name(self) -> str:
@@ -91,8 +93,39 @@ class NodePool:
         self.inflight = 0
         self.refresh_error: str | None = None
         """Why the last ``ray.nodes()`` failed (None: it worked)."""
+        self._lost_since: float | None = None
+        self.call_timeout_s = 5.0
+        """Longest wait for one ``ray.nodes()`` answer."""
+        self._call: tuple[threading.Event, dict[str, Any]] | None = None
 
     # ----- membership -----------------------------------------------------------------------------
+    def _list_nodes(self) -> list[dict[str, Any]] | None:
+        """``ray.nodes()`` in a helper thread, waited for at most ``call_timeout_s`` (a dead GCS makes it
+        block for a minute); None when it failed or gave no answer (``refresh_error`` says which)."""
+        with self._lock:
+            call = self._call
+            if call is None or call[0].is_set():
+                done, box = threading.Event(), {}
+
+                def list_nodes() -> None:
+                    try:
+                        box["value"] = self._ray.nodes()
+                    except Exception as exc:
+                        box["error"] = exc
+                    done.set()
+
+                threading.Thread(target=list_nodes, name="ray-nodes", daemon=True).start()
+                call = self._call = (done, box)
+        done, box = call
+        if not done.wait(self.call_timeout_s):
+            self.refresh_error = f"the cluster's GCS gave no answer within {self.call_timeout_s:g} s"
+            return None
+        if "error" in box:
+            exc = box["error"]
+            self.refresh_error = f"{type(exc).__name__}: {exc}"
+            return None
+        return list(box["value"])
+
     def refresh(self, force: bool = False) -> None:
         """Re-read the cluster's nodes (at most every ``refresh_s`` unless ``force``) and collect checks."""
         with self._lock:
@@ -100,13 +133,14 @@ class NodePool:
             if not force and now - self._last_refresh < self.refresh_s:
                 return
             self._last_refresh = now
-            try:
-                listing = self._ray.nodes()
-            except Exception as exc:  # the GCS is gone: every node is unreachable
-                self.refresh_error = f"{type(exc).__name__}: {exc}"
+        listing = self._list_nodes()  # without the lock: other threads go on placing work meanwhile
+        with self._lock:
+            now = time.monotonic()
+            if listing is None:  # the GCS is gone or hangs: no node is reachable
                 for n in self.nodes.values():
                     if n.state == "fit":
-                        n.state, n.reason = "gone", "cluster unreachable"
+                        n.state, n.reason, n.gone_at = "gone", "cluster unreachable", now
+                self._track_lost(now)
                 return
             self.refresh_error = None
             seen = set()
@@ -119,23 +153,45 @@ class NodePool:
                     if node is not None and node.state not in ("gone", "excluded"):
                         if node.state == "fit":
                             self.log(f"ray: node {node.name} left the cluster ({node.slots} slots fewer)")
-                        node.state, node.reason = "gone", "left the cluster"
+                        node.state, node.reason, node.gone_at = "gone", "left the cluster", now
                     continue
                 if node is not None:
+                    if node.state == "gone":  # back (after a GCS hiccup, or restarted): checked again
+                        node.gone_at = None
+                        self.log(f"ray: node {node.name} is back")
+                        self._admit(node)
                     continue
                 cpus = float((info.get("Resources") or {}).get("CPU", 0.0))
                 node = Node(nid, str(info.get("NodeManagerAddress", "?")), cpus, int(cpus // self.cpus_per_task))
                 self.nodes[nid] = node
-                if node.slots < 1:
-                    node.state, node.reason = "no-cpus", f"{cpus:g} CPUs (< {self.cpus_per_task:g} per task)"
-                elif self.driver_report is None:
-                    node.state = "fit"
-                else:
-                    self._start_check(node)
+                self._admit(node)
             for nid, node in self.nodes.items():
                 if nid not in seen and node.state not in ("gone", "excluded"):
-                    node.state, node.reason = "gone", "no longer listed"
+                    node.state, node.reason, node.gone_at = "gone", "no longer listed", now
             self._collect_checks()
+            self._track_lost(now)
+
+    def _admit(self, node: Node) -> None:
+        """A node seen alive: no slots without CPUs, else fit at once (no check) or checked first."""
+        if node.slots < 1:
+            node.state, node.reason = "no-cpus", f"{node.cpus:g} CPUs (< {self.cpus_per_task:g} per task)"
+        elif self.driver_report is None:
+            node.state, node.reason = "fit", ""
+        else:
+            node.reason = ""
+            self._start_check(node)
+
+    def _track_lost(self, now: float) -> None:
+        alive = self.refresh_error is None and any(n.state != "gone" for n in self.nodes.values())
+        if alive:
+            self._lost_since = None
+        elif self._lost_since is None:
+            self._lost_since = now
+
+    def lost_for(self) -> float:
+        """Seconds since the last node left or the cluster stopped answering (0: it is there)."""
+        with self._lock:
+            return 0.0 if self._lost_since is None else time.monotonic() - self._lost_since
 
     def _start_check(self, node: Node) -> None:
         from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy

@@ -214,7 +214,7 @@ def run_experiment(spec: ExperimentSpec, out: str | Path | None = None, *, execu
                     left = max(0.0, remaining_evals - u["jobs"])
                     eta = format_duration(left / rate) if rate > 0 else "?"
                     say(f"  ... {int(u['jobs'])}/{remaining_evals} evaluations this session, "
-                        f"workers {100 * u['busy_fraction']:.0f}% busy, ETA ≈ {eta}")
+                        f"workers {100 * u['eval_fraction']:.0f}% busy evaluating, ETA ≈ {eta}")
                     return
                 p = by_key[key]
                 if event == "start":

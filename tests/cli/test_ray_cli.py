@@ -1,0 +1,104 @@
+"""The CLI on Ray: an unreachable cluster is a quick error, SIGTERM is the pool's, a dying cluster a summary.
+
+Each test that needs a cluster starts its own (``ray.cluster_utils.Cluster`` in its own temp dir, or
+the CLI's own local runtime) and stops only that; never ``ray stop``.
+"""
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("ray")
+
+SRC = Path(__file__).resolve().parents[2] / "src"
+TINY = ("name: tiny\nprotocol: debug\nparams: {delay_s: 0.3}\nseeds: 1\nbudgets: 100\ntasks: [Walker-v0]\n"
+        "sizes: [5]\nvariants: [{name: ga, method: ga}]\ntable: variants\n")
+
+
+def cli(*args: str) -> list[str]:
+    return [sys.executable, "-m", "autorobotist.cli.main", *args]
+
+
+def env() -> dict[str, str]:
+    e = {**os.environ, "PYTHONPATH": str(SRC)}
+    e.pop("RAY_ADDRESS", None)
+    return e
+
+
+def closed_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]  # closed again on exit: nothing listens there
+
+
+def test_unreachable_cluster_is_a_clear_error_within_60_s(tmp_path):
+    cfg = tmp_path / "tiny.yaml"
+    cfg.write_text(TINY)
+    t0 = time.monotonic()
+    out = subprocess.run(cli("experiment", str(cfg), "--out", str(tmp_path / "x"), "--executor", "ray",
+                             "--ray-address", f"127.0.0.1:{closed_port()}", "--quiet", "--no-cache"),
+                         capture_output=True, text=True, timeout=60, env=env())
+    assert time.monotonic() - t0 < 60
+    assert out.returncode == 2, out.stderr[-2000:]
+    last = out.stderr.strip().splitlines()[-1]
+    assert last.startswith("autorobotist: error: cannot reach the Ray cluster at 127.0.0.1:"), last
+
+
+@pytest.mark.slow
+def test_sigterm_on_ray_exits_143_with_one_line(tmp_path):
+    cfg = tmp_path / "tiny.yaml"
+    cfg.write_text(TINY)
+    p = subprocess.Popen(cli("experiment", str(cfg), "--out", str(tmp_path / "x"), "--executor", "ray",
+                             "--workers", "1", "--heartbeat", "1", "--no-cache"),
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env())
+    try:
+        assert p.stderr is not None
+        for line in p.stderr:
+            if "evaluations this session" in line:
+                break
+        p.send_signal(signal.SIGTERM)
+        _, err = p.communicate(timeout=60)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert p.returncode == 143, err[-3000:]
+    assert err.strip().splitlines()[-1] == "autorobotist: terminated"
+    assert "Traceback" not in err and "*** SIGTERM" not in err
+
+
+@pytest.mark.slow
+def test_a_cluster_dying_mid_run_gives_a_summary_not_a_bare_exit(tmp_path):
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "evaluation"))
+    from ray_cluster_util import local_cluster
+
+    cfg = tmp_path / "tiny.yaml"
+    cfg.write_text(TINY)
+    out_dir = tmp_path / "x"
+    with local_cluster(head_cpus=1) as c:
+        c.add_node(num_cpus=1)
+        p = subprocess.Popen(cli("experiment", str(cfg), "--out", str(out_dir), "--executor", "ray",
+                                 "--ray-address", c.address, "--heartbeat", "1", "--no-cache"),
+                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env())
+        try:
+            assert p.stdout is not None
+            for line in p.stdout:
+                if "evaluations this session" in line:
+                    break
+            c.shutdown()  # the whole cluster dies mid-run
+            t0 = time.monotonic()
+            text, _ = p.communicate(timeout=120)
+            took = time.monotonic() - t0
+        finally:
+            if p.poll() is None:
+                p.kill()
+    assert p.returncode == 1, text[-3000:]
+    assert took < 60  # before Ray's own 60 s end of a driver that lost its cluster
+    assert "RayClusterError: the Ray cluster is gone" in text
+    assert "run the same command again to resume them" in text
+    assert (out_dir / "runs.csv").exists() and (out_dir / "variants.md").exists()
