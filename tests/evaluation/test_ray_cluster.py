@@ -121,3 +121,15 @@ def test_ray_address_in_the_environment_joins_that_cluster_and_workers_caps(clus
         assert all(r.ok for r in evaluate(debug_jobs(2), ex))
     finally:
         ex.close()
+
+
+def test_doctor_names_every_unfit_node(cluster, capsys):
+    from autorobotist.cli.main import main
+
+    assert main(["doctor", "--ray-address", cluster.address, "--wait", "120"]) == 1
+    out = capsys.readouterr().out
+    assert "this machine" in out and "check evaluation ok" in out
+    assert "EXCLUDED: the check failed" in out and "No module named 'autorobotist'" in out
+    assert "EXCLUDED: differs from the driver: code_hash" in out
+    assert "no CPUs: runs no evaluation" in out  # the 0-CPU head
+    assert "1 of 4 nodes fit: 1 evaluation slots; 2 excluded" in out

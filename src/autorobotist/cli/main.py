@@ -14,6 +14,7 @@ import sys
 
 from autorobotist.cli import (
     commands_demo,
+    commands_doctor,
     commands_eval,
     commands_experiment,
     commands_library,
@@ -39,6 +40,7 @@ _HANDLERS: tuple[Handler, ...] = (
     commands_report.cmd_report,
     commands_report.cmd_rollout,
     commands_experiment.cmd_experiment,
+    commands_doctor.cmd_doctor,
 )
 
 COMMANDS: dict[str, tuple[str, Configure, Handler]] = {

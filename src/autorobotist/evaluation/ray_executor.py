@@ -271,6 +271,7 @@ class RayExecutor(Executor):
         self._fn = _streaming(task_fn or evaluate_in_worker)
         self._remote = ray.remote(num_cpus=self.cpus_per_task, max_retries=0, retry_exceptions=False,
                                   num_returns="streaming")(self._fn)
+        self._pinned: dict[str, Any] = {}
         self.resubmitted = 0
         """Jobs resubmitted after a worker crash or an infrastructure failure (all calls so far)."""
         self.infra_failures = 0
@@ -344,10 +345,14 @@ class RayExecutor(Executor):
 
     # ----- running --------------------------------------------------------------------------------
     def _submit(self, job: EvalJob, node: Any) -> Any:
-        from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
+        remote = self._pinned.get(node.node_id)
+        if remote is None:  # one handle per node, built once (options() costs a few hundred µs)
+            from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 
-        return self._remote.options(
-            scheduling_strategy=NodeAffinitySchedulingStrategy(node.node_id, soft=False)).remote(job)
+            remote = self._remote.options(scheduling_strategy=NodeAffinitySchedulingStrategy(node.node_id, soft=False))
+            with self._lock:
+                self._pinned[node.node_id] = remote
+        return remote.remote(job)
 
     def _release(self, att: _Attempt) -> None:
         if not att.released:

@@ -47,6 +47,7 @@ ticket.  Cache hits are served by the run's own ``evaluate_iter`` before anythin
 from __future__ import annotations
 
 import contextlib
+import itertools
 import os
 import queue
 import threading
@@ -91,8 +92,6 @@ class SlotStats:
     """``time.perf_counter()`` when the latest result arrived."""
     per_label: dict[str, int] = field(default_factory=dict)
     """Jobs evaluated per proxy label (run)."""
-    capacity_s: float = 0.0
-    """Elastic mode: the executor's capacity (slots) integrated over time since the first job."""
 
 
 class SharedExecutor:
@@ -131,6 +130,8 @@ class SharedExecutor:
                 pass
         self._threads: dict[int, threading.Thread] = {}
         self._stopped = threading.Event()
+        self._capacity_steps: list[tuple[float, int]] = [(time.perf_counter(), self._fixed_slots)]
+        """Elastic mode: ``(time, capacity)`` whenever the capacity changed (a step function)."""
         self._adjust_threads()
         self._supervisor: threading.Thread | None = None
         if self.elastic:
@@ -164,19 +165,26 @@ class SharedExecutor:
                     t.start()
 
     def _supervise(self, period_s: float = 1.0) -> None:
-        """Elastic mode: follow the capacity, and integrate it over time for :meth:`utilisation`."""
-        last = time.perf_counter()
+        """Elastic mode: follow the capacity, and record its changes over time for :meth:`utilisation`."""
         while not self._stopped.wait(period_s):
             try:
                 cap = int(self._shared.capacity())  # type: ignore[union-attr]
                 self._adjust_threads()
             except Exception:  # the cluster is failing: the slots' run() calls report it
                 cap = 0
-            now = time.perf_counter()
             with self._lock:
-                if self.stats.first_job is not None:
-                    self.stats.capacity_s += cap * (now - max(last, self.stats.first_job))
-            last = now
+                if self._capacity_steps[-1][1] != cap:
+                    self._capacity_steps.append((time.perf_counter(), cap))
+
+    def _capacity_seconds(self, t0: float, t1: float) -> float:
+        """The capacity (slots) integrated over ``[t0, t1]`` from its recorded steps."""
+        steps = [*self._capacity_steps, (float("inf"), 0)]
+        total = 0.0
+        for (a, cap), (b, _) in itertools.pairwise(steps):
+            lo, hi = max(a, t0), min(b, t1)
+            if hi > lo:
+                total += cap * (hi - lo)
+        return total
 
     @classmethod
     def create(cls, kind: str = "pool", workers: int | None = None, timeout_s: float | None = None,
@@ -350,8 +358,10 @@ class SharedExecutor:
         """
         with self._lock:
             st = self.stats
-            span = (st.last_result or 0.0) - (st.first_job or 0.0)
-            jobs, busy, ev, cap_s = st.jobs, st.busy_s, st.eval_s, st.capacity_s
+            t0, t1 = st.first_job or 0.0, st.last_result or 0.0
+            span = t1 - t0
+            jobs, busy, ev = st.jobs, st.busy_s, st.eval_s
+            cap_s = self._capacity_seconds(t0, t1) if self.elastic else 0.0
         span = max(span, 1e-9)
         slots = cap_s / span if self.elastic and cap_s > 0 else float(self.slots)
         slots = max(slots, 1e-9)

@@ -1,0 +1,70 @@
+"""``autorobotist doctor``: is this machine (and every node of a Ray cluster) fit to evaluate?"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import Any
+
+from autorobotist.cli.common import CLIError, command, seconds
+
+
+def _configure(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--ray-address", default=None, metavar="auto|ADDR",
+                   help="also check every node of this Ray cluster (default: $RAY_ADDRESS when set, else only "
+                        "this machine)")
+    p.add_argument("--cpus-per-task", type=float, default=1.0, metavar="N",
+                   help="CPUs of one evaluation task (a node's slots = its CPUs // N; default 1)")
+    p.add_argument("--wait", type=seconds, default=180.0, metavar="S",
+                   help="longest wait for the nodes' checks (seconds, default 180)")
+
+
+def _describe(rep: dict[str, Any]) -> str:
+    keys = ("python", "autorobotist", "code_hash", "simulator", "evogym", "torch", "numpy", "ray")
+    return ", ".join(f"{k} {rep[k]}" for k in keys if k in rep)
+
+
+@command("doctor", "Check that this machine and every node of a Ray cluster evaluate exactly as this one does.",
+         _configure)
+def cmd_doctor(args: argparse.Namespace) -> int:
+    import os
+
+    from autorobotist.evaluation.node_check import environment_report
+
+    rep = environment_report(evaluate=True)
+    probe = rep.get("probe_fitness")
+    ok_here = isinstance(probe, float)
+    print(f"this machine ({rep['host']}): {_describe(rep)}; "
+          f"check evaluation {'ok' if ok_here else 'FAILED: ' + str(probe)}")
+    address = args.ray_address or os.environ.get("RAY_ADDRESS") or None
+    if address is None:
+        if not ok_here:
+            return 1
+        print("no Ray cluster given (--ray-address): only this machine was checked")
+        return 0
+    if args.cpus_per_task <= 0:
+        raise CLIError(f"--cpus-per-task must be > 0, got {args.cpus_per_task:g}")
+    from autorobotist.evaluation.ray_executor import RayExecutor
+
+    ex = RayExecutor(address=address, cpus_per_task=args.cpus_per_task, log=lambda msg: None,
+                     wait_for_nodes_s=args.wait)
+    try:
+        pool = ex.nodes
+        import time
+
+        deadline = time.monotonic() + args.wait
+        while pool.pending_checks() and time.monotonic() < deadline:  # every node's check, not just the first
+            time.sleep(0.5)
+            pool.refresh(force=True)
+        nodes = sorted(pool.nodes.values(), key=lambda n: (n.ip, n.node_id))
+        for n in nodes:
+            what = {"fit": f"fit, {n.slots} slots", "no-cpus": "no CPUs: runs no evaluation"}.get(n.state)
+            what = what or f"{n.state.upper()}: {n.reason}"
+            print(f"node {n.name}: {n.cpus:g} CPUs, {what}")
+        bad = [n for n in nodes if n.state in ("excluded", "checking")]
+        print(f"{sum(n.state == 'fit' for n in nodes)} of {len(nodes)} nodes fit: {pool.capacity()} evaluation slots"
+              + (f"; {len(bad)} excluded (fix them, or they take no work)" if bad else ""))
+    finally:
+        ex.close()
+    sys.stdout.flush()
+    return 1 if bad or not ok_here else 0
