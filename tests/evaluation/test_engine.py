@@ -3,7 +3,15 @@
 import numpy as np
 import pytest
 
-from autorobotist.evaluation import EvalCache, EvalJob, InlineExecutor, PoolExecutor, evaluate, evaluate_iter
+from autorobotist.evaluation import (
+    EvalCache,
+    EvalJob,
+    EvalResult,
+    InlineExecutor,
+    PoolExecutor,
+    evaluate,
+    evaluate_iter,
+)
 
 
 def test_inline_results_in_job_order(debug_jobs):
@@ -87,3 +95,19 @@ def test_cache_keeps_a_results_artifacts(tmp_path, debug_jobs):
     assert hit is not None and hit.cached and hit.artifacts == {"policy": b"\x00\x01weights"}
     cache.put(EvalResult(job, 2.0, None, 0.1))  # a re-put replaces them
     assert EvalCache(tmp_path / "c.sqlite").get(job).artifacts == {}
+
+
+def test_a_shared_pool_whose_worker_fails_its_warm_up_stops_instead_of_failing_every_job(debug_jobs):
+    """The warm-up result is checked: a broken worker aborts the shared executor (runs stop resumably)."""
+    from autorobotist.evaluation.engine import Executor
+    from autorobotist.evaluation.shared import ExecutorClosedError, SharedExecutor
+
+    class Broken(Executor):
+        def run(self, jobs):
+            for i, job in enumerate(jobs):
+                yield i, EvalResult(job, None, "ModuleNotFoundError: No module named 'evogym'", 0.0)
+
+    shared = SharedExecutor(1, make_slot=Broken, name="pool")
+    with pytest.raises(ExecutorClosedError, match=r"failed its warm-up evaluation .*No module named 'evogym'"):
+        list(shared.executor("r").run(debug_jobs(3)))
+    shared.close(abort=True)

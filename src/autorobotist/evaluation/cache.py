@@ -2,7 +2,10 @@
 
 The key is :func:`cache_key`: hash of :attr:`EvalJob.key` (body hash, task, size, protocol, protocol
 params, seed) and the simulator build (:mod:`autorobotist.evaluation.simulator`), so a result of the
-stock simulator is never served to a patched-simulator run or vice versa.
+stock simulator is never served to a patched-simulator run or vice versa.  The build is the
+driver's; evaluations computed elsewhere come from workers proven to run the same build (the Ray
+executor excludes a node whose simulator build or code differs: :mod:`.node_check`), so the key also
+names the build that computed the result.
 Only successful evaluations are stored, with their artifacts (e.g. a PPO run's trained policy, table
 ``artifacts``).  Hits come back as results with ``cached=True``.
 """

@@ -126,8 +126,8 @@ class SharedExecutor:
         if warm_up and shared is not None:
             # one instant evaluation per slot, so every worker has started and imported the evaluation code
             # before real jobs arrive (their timeouts then measure the evaluation, and utilisation too)
-            for _ in shared.run([_warm_up_job()] * self._fixed_slots):
-                pass
+            for _, r in shared.run([_warm_up_job()] * self._fixed_slots):
+                _check_warm_up(r, name)
         self._threads: dict[int, threading.Thread] = {}
         self._stopped = threading.Event()
         self._capacity_steps: list[tuple[float, int]] = [(time.perf_counter(), self._fixed_slots)]
@@ -266,9 +266,9 @@ class SharedExecutor:
                     if ex is None:
                         assert self._make_slot is not None
                         ex = self._make_slot()
-                        if self._warm_up:
-                            for _ in ex.run([_warm_up_job()]):
-                                pass
+                        if self._warm_up:  # a worker that cannot evaluate must not burn the runs' budgets
+                            for _, r in ex.run([_warm_up_job()]):
+                                _check_warm_up(r, self.name)
                     t0 = time.perf_counter()
                     with self._lock:
                         if self.stats.first_job is None:
@@ -367,6 +367,16 @@ class SharedExecutor:
         slots = max(slots, 1e-9)
         return {"slots": slots, "jobs": float(jobs), "wall_s": span,
                 "busy_fraction": busy / (slots * span), "eval_fraction": ev / (slots * span)}
+
+
+class WarmUpError(RuntimeError):
+    """A worker's warm-up evaluation failed: its environment cannot evaluate (a broken install)."""
+
+
+def _check_warm_up(result: EvalResult, name: str) -> None:
+    if not result.ok:
+        raise WarmUpError(f"a {name} worker failed its warm-up evaluation ({result.error}); "
+                          "check the installation (`autorobotist doctor`)")
 
 
 def _warm_up_job() -> EvalJob:
