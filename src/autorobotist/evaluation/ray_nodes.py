@@ -41,9 +41,9 @@ def node_report_task() -> dict[str, Any]:
     import ray
 
     from autorobotist.evaluation.node_check import environment_report
-    from autorobotist.evaluation.ray_executor import prepare_worker
 
-    prepare_worker()
+    # no torch import here (its version comes from the package metadata): a check worker that
+    # imported torch made every later evaluation task on its node ~20 ms slower (bench_dispatch.py)
     rep = environment_report(evaluate=True)
     rep["node_id"] = ray.get_runtime_context().get_node_id()
     return rep
