@@ -133,3 +133,29 @@ def test_doctor_names_every_unfit_node(cluster, capsys):
     assert "EXCLUDED: differs from the driver: code_hash" in out
     assert "no CPUs: runs no evaluation" in out  # the 0-CPU head
     assert "1 of 4 nodes fit: 1 evaluation slots; 2 excluded" in out
+
+
+def test_an_experiment_with_broken_nodes_costs_no_budget_and_equals_inline(cluster, tmp_path):
+    import csv
+
+    from autorobotist.experiment import ExperimentSpec, run_experiment
+    from autorobotist.store import RunStore
+
+    spec = ExperimentSpec.from_dict({
+        "name": "b", "protocol": "debug", "seeds": 1, "budgets": 30, "tasks": ["Walker-v0"], "sizes": [5],
+        "variants": [{"name": "ga", "method": "ga"}, {"name": "auto", "method": "auto", "options": {"llm": "offline"}}],
+        "table": "table1"})
+    lines: list[str] = []
+    ray_out = run_experiment(spec, tmp_path / "ray", executor="ray", ray_address=cluster.address, log=lines.append,
+                             executor_options={"log": lines.append})
+    assert ray_out.ok
+    text = "\n".join(lines)
+    assert text.count("excluded") >= 2 and "No module named 'autorobotist'" in text and "code_hash" in text
+    rows = list(csv.DictReader((tmp_path / "ray" / "runs.csv").read_text().splitlines()))
+    assert [int(r["failed"]) for r in rows] == [0, 0] and all(r["status"] == "finished" for r in rows)
+    inline_out = run_experiment(spec, tmp_path / "inline", executor="inline", log=None)
+    assert inline_out.ok
+    for p in ray_out.final:  # evaluation by evaluation, the same as in-process
+        with RunStore.open(p.path) as a, RunStore.open(tmp_path / "inline" / p.path.name) as b:
+            assert [(r.body_hash, r.fitness) for r in a.evaluations()] == \
+                   [(r.body_hash, r.fitness) for r in b.evaluations()]
