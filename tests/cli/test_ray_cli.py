@@ -102,3 +102,4 @@ def test_a_cluster_dying_mid_run_gives_a_summary_not_a_bare_exit(tmp_path):
     assert "RayClusterError: the Ray cluster is gone" in text
     assert "run the same command again to resume them" in text
     assert (out_dir / "runs.csv").exists() and (out_dir / "variants.md").exists()
+    assert "interrupted" in (out_dir / "runs.csv").read_text()  # the run's status says why it stopped

@@ -18,6 +18,7 @@ from typing import Any
 from autorobotist.evaluation import make_executor
 from autorobotist.evaluation.cache import EvalCache
 from autorobotist.evaluation.engine import Executor
+from autorobotist.evaluation.shared import ExecutorClosedError
 from autorobotist.run.config import RunConfig, RunContext
 from autorobotist.run.loop import Observer, PendingBatch, SearchLoop
 from autorobotist.run.observers import PolicyObserver, ProgressObserver, StoreObserver, parse_keep_policies
@@ -89,7 +90,7 @@ def _run(store: RunStore, cfg: RunConfig, searcher: Searcher, executor: Executor
     loop = SearchLoop(searcher, settings, executor, cache, observers)
     try:
         reason = loop.run(pending)
-    except KeyboardInterrupt:  # Ctrl-C or SIGTERM: nothing computed is lost, `resume` continues
+    except (KeyboardInterrupt, ExecutorClosedError):  # Ctrl-C, SIGTERM, workers gone: `resume` continues
         store.set_meta("status", "interrupted")
         raise
     best = store.best()
