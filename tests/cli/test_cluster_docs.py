@@ -74,3 +74,21 @@ def test_documented_command_runs_as_written(args, tmp_path, monkeypatch, capsys)
     ((_name, out, kwargs),) = calls
     assert out.is_absolute() and str(out).startswith(str(tmp_path))  # absolute --out, as ray job submit needs
     assert kwargs["executor"] == "ray"
+
+
+def test_ray_runtime_env_reaches_the_executor(tmp_path, monkeypatch):
+    calls = []
+
+    def recorder(spec, out, **kwargs):
+        calls.append(kwargs)
+        return SimpleNamespace(table=None, utilisation=None, written=[], outcomes={}, ok=True, final=[])
+
+    import autorobotist.experiment
+
+    monkeypatch.setattr(autorobotist.experiment, "run_experiment", recorder)
+    base = ["experiment", "quick-table1", "--out", str(tmp_path / "q"), "--executor", "ray"]
+    assert main([*base, "--ray-runtime-env", '{"env_vars": {"A": "1"}}']) == 0
+    assert calls[-1]["executor_options"] == {"runtime_env": {"env_vars": {"A": "1"}}}
+    assert main([*base, "--ray-runtime-env", "[1]"]) == 2
+    assert main([*base, "--ray-runtime-env", "{bad"]) == 2
+    assert main(["experiment", "quick-table1", "--ray-runtime-env", "{}", "--out", str(tmp_path / "p")]) == 2

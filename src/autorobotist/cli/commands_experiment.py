@@ -29,6 +29,9 @@ def _configure(p: argparse.ArgumentParser) -> None:
                    help="evaluation workers (default: all cores, or the Ray cluster's CPUs)")
     p.add_argument("--ray-address", default=None, metavar="auto|ADDR",
                    help="join a Ray cluster (auto, or host:port / ray://host:10001); default: a local runtime")
+    p.add_argument("--ray-runtime-env", default=None, metavar="JSON",
+                   help='with --executor ray: Ray runtime_env for the evaluation workers, e.g. '
+                        '\'{"env_vars": {"AUTOROBOTIST_SIMULATOR": "patched"}}\' (docs/cluster.md)')
     p.add_argument("--parallel-runs", type=int, default=None, metavar="K",
                    help="runs in flight at once (default: enough to keep the workers busy)")
     p.add_argument("--timeout", type=seconds, default=None, help="per-evaluation timeout in seconds")
@@ -42,6 +45,23 @@ def _configure(p: argparse.ArgumentParser) -> None:
                    help="keep each run's trained PPO controllers (runs' policies/ folders), as run --keep-policies; "
                         "default: the config's keep_policies")
     add_cache_args(p)
+
+
+def _runtime_env_option(args: argparse.Namespace) -> dict[str, object] | None:
+    """``--ray-runtime-env JSON`` as the ray executor's ``runtime_env`` option (a JSON object)."""
+    if args.ray_runtime_env is None:
+        return None
+    if args.executor != "ray":
+        raise CLIError("--ray-runtime-env needs --executor ray")
+    import json
+
+    try:
+        env = json.loads(args.ray_runtime_env)
+    except json.JSONDecodeError as exc:
+        raise CLIError(f"--ray-runtime-env must be a JSON object: {exc}") from None
+    if not isinstance(env, dict):
+        raise CLIError(f"--ray-runtime-env must be a JSON object, got {type(env).__name__}")
+    return {"runtime_env": env}
 
 
 @command("experiment", "Run a grid of runs (tasks × sizes × variants × seeds) and write the paper's tables.",
@@ -63,6 +83,7 @@ def cmd_experiment(args: argparse.Namespace) -> int:
             raise CLIError(f"--{name.replace('_', '-')} must be >= 1, got {value}")
     if args.ray_address and args.executor != "ray":
         raise CLIError("--ray-address needs --executor ray")
+    executor_options = _runtime_env_option(args)
     spec = ExperimentSpec.load(find_config(args.config))
     if args.on_llm_failure:
         spec.on_llm_failure = args.on_llm_failure
@@ -93,7 +114,7 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     log = None if args.quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
     outcome = run_experiment(spec, out, executor=args.executor, workers=args.workers, ray_address=args.ray_address,
                              parallel_runs=args.parallel_runs, timeout_s=args.timeout, cache=open_cache(args),
-                             log=log, heartbeat_s=args.heartbeat or None)
+                             log=log, heartbeat_s=args.heartbeat or None, executor_options=executor_options)
     if outcome.table is not None:
         print(outcome.table.markdown())
     if outcome.utilisation:
