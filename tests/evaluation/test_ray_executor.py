@@ -153,3 +153,14 @@ def test_thread_safe_under_a_shared_executor(ray_runtime, debug_jobs):
     assert [r.job for r in out["a"]] == a and [r.job for r in out["b"]] == b
     assert [r.fitness for r in out["a"]] == [r.fitness for r in evaluate(a, InlineExecutor())]
     assert shared.stats.per_label == {"a": 6, "b": 6}
+
+
+def test_cores_per_eval_asks_that_many_cpus_per_task(ray_runtime, debug_jobs):
+    """cpus_per_task / cores_per_eval is the one knob: a 2-CPU node gives one 2-core slot."""
+    ex = RayExecutor(cores_per_eval=2, log=lambda m: None)
+    try:
+        assert ex.cpus_per_task == 2.0 and ex.capacity() == 1
+        (r,) = evaluate(debug_jobs(1), ex)
+        assert r.ok and r.job.cores == 2
+    finally:
+        ex.close()

@@ -59,7 +59,7 @@ from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from autorobotist.evaluation.engine import CRASH_ATTEMPTS, Executor
+from autorobotist.evaluation.engine import CRASH_ATTEMPTS, Executor, check_cores, with_cores
 from autorobotist.evaluation.types import EvalJob, EvalResult
 
 INFRA_RETRIES = 5
@@ -202,7 +202,9 @@ class RayExecutor(Executor):
       the evaluations running at once (None = every fit node's slots).
     - ``timeout_s``: per-evaluation limit in seconds (None = no limit).
     - ``address``: None (``$RAY_ADDRESS``, else a local runtime), ``"local"``, ``"auto"`` or ``HOST:PORT``.
-    - ``cpus_per_task``: Ray ``num_cpus`` of each evaluation task (one slot = this many CPUs).
+    - ``cpus_per_task``: Ray ``num_cpus`` of each evaluation task (one slot = this many CPUs); each
+      evaluation may use that many cores (rounded down: PPO steps its training envs on them).
+    - ``cores_per_eval``: the same as an integer (the executors' common name); overrides ``cpus_per_task``.
     - ``tasks_per_slot``: tasks in flight per slot (queued on the node); 1 = none queued.
     - ``crash_attempts``: runs of a job whose worker process dies (default: the pool's policy).
     - ``check_nodes``: check every node before it takes work (default); False trusts every node.
@@ -217,13 +219,16 @@ class RayExecutor(Executor):
     thread_safe = True
 
     def __init__(self, workers: int | None = None, timeout_s: float | None = None, address: str | None = None,
-                 cpus_per_task: float = 1.0, tasks_per_slot: int = 2, crash_attempts: int = CRASH_ATTEMPTS,
+                 cpus_per_task: float = 1.0, cores_per_eval: int | None = None,
+                 tasks_per_slot: int = 2, crash_attempts: int = CRASH_ATTEMPTS,
                  check_nodes: bool = True, runtime_env: dict[str, Any] | None = None,
                  task_fn: Callable[[EvalJob], EvalResult] | None = None, log: Callable[[str], None] | None = None,
                  lost_grace_s: float = LOST_GRACE_S, wait_for_nodes_s: float = WAIT_FOR_NODES_S,
                  connect_timeout_s: float = CONNECT_TIMEOUT_S):
         if workers is not None and workers < 1:
             raise ValueError(f"the ray executor needs at least 1 worker, got {workers}")
+        if cores_per_eval is not None:  # cores per evaluation: each task asks Ray for that many CPUs
+            cpus_per_task = float(check_cores(cores_per_eval))
         if cpus_per_task <= 0:
             raise ValueError(f"cpus_per_task must be positive, got {cpus_per_task}")
         if tasks_per_slot < 1 or crash_attempts < 1:
@@ -352,7 +357,7 @@ class RayExecutor(Executor):
             remote = self._remote.options(scheduling_strategy=NodeAffinitySchedulingStrategy(node.node_id, soft=False))
             with self._lock:
                 self._pinned[node.node_id] = remote
-        return remote.remote(job)
+        return remote.remote(with_cores(job, max(1, int(self.cpus_per_task))))
 
     def _release(self, att: _Attempt) -> None:
         if not att.released:

@@ -8,12 +8,10 @@ pinned core, median steps/s of 5 random bodies), plus a per-step learner cost fo
   length (every candidate × the episode length when ``screen_steps`` is None).  With the defaults that
   is 6,750 steps, ≈ 11 s for a 5×5 Walker body and ≈ 1.5× that at 10×10 (README: ≈ 10 s).
   Bodies with few actuators dedupe to fewer candidates, so this is an upper estimate.
-- ``paper`` / ``ppo-short``: training steps × (1 / sim speed + learner cost per step) + the
-  deterministic evaluation episodes.  EvoGym 1.0's schedule: updates j = 0 … U with
-  U = total_timesteps / 512 (so U + 1 updates), one evaluation after every update with
-  ``j % eval_interval == 0`` (j ≥ eval_interval; the paper: 20).  The learner cost per step is the
-  one ``bench/bench_protocols.py`` measured for the version-2 recipe (0.43 ms CPU on a loaded
-  2-vCPU machine; ≈ 0.19 ms on a zero-cost env, so this is an upper estimate).
+- ``paper`` / ``ppo-short``: training steps × (1 / sim speed + the PPO env-side cost + the learner cost
+  per step) + the deterministic evaluation episodes at the sim speed.  EvoGym 1.0's schedule: updates
+  j = 0 … U with U = total_timesteps / 512 (so U + 1 updates), one evaluation after every update with
+  ``j % eval_interval == 0`` (j ≥ eval_interval; the paper: 20).
 - ``debug``: its ``delay_s`` (≈ 0 otherwise).
 - other protocols: :data:`UNKNOWN_PROTOCOL_S` per evaluation, flagged as a guess.
 
@@ -21,8 +19,44 @@ The simulator speeds are those of the build in use (:mod:`autorobotist.evaluatio
 the patched "fast-static" build unless ``AUTOROBOTIST_SIMULATOR=stock``): stock speeds measured on
 the reference machine times the patched/stock speed-up that ``bench/bench_sim.py`` measured side by
 side (:data:`PATCHED_SPEEDUP`).  On other hardware scale by the ratio of ``bench/bench_sim.py``
-speeds.  LLM time of ``auto`` runs with a language-model backend is wall time outside the workers
-and is not included.
+speeds.
+
+**Wall time** (the dry-run's critical path, :func:`run_path`): a run's generations go one after the
+other, each waiting for its slowest body and then for the agent's LLM calls.  The slowest body of a
+generation is taken as a full n×n grid: the simulation part of its cost scaled by n² over the median
+voxel count of the bodies the speeds were measured on (:data:`MEDIAN_VOXELS`; an upper estimate, the
+simulator's cost grows about linearly with the voxels), the env-side and learner parts unchanged;
+with ``cores_per_eval`` c that wall is divided by c (core-hours are not).  The LLM phase of a
+generation of an ``auto`` run with a language model is a stated per-call latency (``--llm-latency``,
+:data:`LLM_LATENCY_S`) × (⌈Propose calls / llm_concurrency⌉ + the other calls, which go one after the
+other, :data:`OTHER_LLM_CALLS`).  An experiment on W workers (cores) takes max(core-hours / W, the
+longest chain of runs: a 10×10 transfer run after its 5×5 source).
+
+Calibration table (everything the estimates rest on; recalibrate here, nowhere else):
+
+=================================  =============================================================
+constant                           what, and where it was measured
+=================================  =============================================================
+:data:`SIM_STEPS_PER_S`            env steps/s per task and size, stock build (EvoGym's env step:
+                                   C++ simulation + its Python ``step``), bench/bench_sim.py
+:data:`PATCHED_SPEEDUP`            patched / stock speed per task and size, bench/bench_sim.py
+:data:`FLOOR_FRACTION`             the C++ simulator's share of that env step per task and size,
+                                   bench/bench_ppo_speed.py steps
+:data:`ENV_SIDE_S_PER_STEP`        the fast PPO loop's env side per training step beyond the C++
+                                   simulator (``FusedEnv``), bench/bench_ppo_speed.py steps
+:data:`LEARNER_S_PER_STEP`         the fast PPO loop's learner per training step (inference,
+                                   normaliser, storage, GAE, SGD / Adam), bench/bench_ppo_speed.py
+:data:`MEDIAN_VOXELS`              voxels of the median measured body (the slowest-body scaling)
+:data:`LLM_LATENCY_S`              default per-call latency of a language model (dry-run only)
+:data:`OTHER_LLM_CALLS`            LLM calls per generation besides Propose (bench/bench_agent.py)
+:data:`UNKNOWN_PROTOCOL_S`         cost assumed for a protocol without a model
+=================================  =============================================================
+
+A PPO training step costs ``FLOOR_FRACTION / sim speed + ENV_SIDE_S_PER_STEP +
+LEARNER_S_PER_STEP``; an evaluation episode step ``1 / sim speed`` (an upper estimate).  With
+``cores_per_eval`` c the training envs' part (simulator and env side) is spread over ``min(c, n_envs)``
+cores and the learner is not (``ppo_envs.py``): :meth:`EvalCost.wall_s`.  An evaluation holds its c
+cores for that whole wall, so the experiment's wall on W cores spreads c × wall per evaluation.
 """
 
 from __future__ import annotations
@@ -56,10 +90,37 @@ PATCHED_SPEEDUP: dict[str, tuple[float, float]] = {
 """Patched / stock simulation speed, (5×5, 10×10): median per-body ratio measured side by side by
 bench/bench_sim.py on Dec 16 (bench/RESULTS.md, "Simulator speed"; the run prints this table)."""
 REFERENCE_MACHINE = "2-CPU Intel Xeon (bench/RESULTS.md, simulator speed)"
-LEARNER_S_PER_STEP = 0.43e-3
-"""PPO (version 2, EvoGym 1.0's recipe) cost per training env step beyond simulation (policy inference,
-the normaliser, GAE, SGD; one torch thread): 0.43 ms CPU, measured by bench/bench_protocols.py on a
-loaded machine (bench/RESULTS.md, "Fitness protocols")."""
+FLOOR_FRACTION: dict[str, tuple[float, float]] = {
+    "Walker-v0": (0.62, 0.75),
+    "BridgeWalker-v0": (0.90, 0.90),
+    "Balancer-v0": (0.62, 0.75),
+    "Carrier-v0": (0.62, 0.75),
+    "Climber-v0": (0.62, 0.75),
+    "Jumper-v0": (0.62, 0.75),
+    "Pusher-v0": (0.62, 0.75),
+}
+"""The C++ simulator's share of EvoGym's env step through gymnasium's wrappers (what
+:data:`SIM_STEPS_PER_S` measures), (5×5, 10×10): the simulator alone on recorded actions ÷ the
+reference loop's env-step time, side by side, ``bench/bench_ppo_speed.py steps``.  The fast PPO loop
+(``tasks/fused.py``) pays the simulator plus :data:`ENV_SIDE_S_PER_STEP` instead of the wrapped step."""
+ENV_SIDE_S_PER_STEP = 0.05e-3
+"""The fast loop's env side per training step beyond the C++ simulator (``FusedEnv``: reads,
+observation and reward pieces, auto-reset, the vector-env layer): ``bench/bench_ppo_speed.py steps``,
+env-step time − simulator alone, median over the 14 task × size rows."""
+LEARNER_S_PER_STEP = 0.20e-3
+"""The fast loop's learner per training step (rollout policy inference, normaliser, storage, GAE,
+SGD / Adam; one torch thread): ``bench/bench_ppo_speed.py steps``, training time − env-step time,
+median over the 14 task × size rows."""
+MEDIAN_VOXELS: dict[int, int] = {5: 17, 10: 66}
+"""Voxels of the median random feasible body (``sample_body``, 500 draws): the bodies the simulator
+speeds were measured on.  The slowest body of a generation is taken as the full grid (n² voxels)."""
+LLM_LATENCY_S = 30.0
+"""Default per-call latency of a language-model backend in the dry-run's wall time (``--llm-latency``):
+a stated assumption, not a measurement (a long JSON answer of a large model)."""
+OTHER_LLM_CALLS: dict[int, float] = {5: 4.3, 10: 4.6}
+"""LLM calls per generation besides Propose (attribute, add, diagnose, merge, re-attribution), by grid
+side: bench/bench_agent.py's 9.3 (5×5) and 9.6 (10×10) calls per generation less the 5 Propose
+calls (offline backend, bench/RESULTS.md "Agent overhead")."""
 PAPER_STEPS = 512_000
 UNKNOWN_PROTOCOL_S = 10.0
 
@@ -72,6 +133,37 @@ class EvalCost:
     env_steps: int
     basis: str
     guess: bool = False
+    sim_s: float = 0.0
+    """The part of ``seconds`` spent in env steps (it grows with the body's voxels)."""
+    size: int = 5
+    """Grid side n."""
+    parallel_s: float = 0.0
+    """The part of ``seconds`` that cores per evaluation spread: the training envs' steps (simulator
+    and env side); 0 for protocols that use one core."""
+    parallel_sim_s: float = 0.0
+    """The simulation part of ``parallel_s``."""
+    groups: int = 1
+    """The most cores that part can use (PPO: ``n_envs``)."""
+
+    def _scale(self) -> float:
+        median = MEDIAN_VOXELS.get(self.size, max(1, round(0.66 * self.size**2)))
+        return self.size**2 / median
+
+    @property
+    def slowest_s(self) -> float:
+        """Core-seconds of the costliest body of a generation: a full n×n grid, whose simulation part
+        is n² / :data:`MEDIAN_VOXELS` times that of the median body the speeds were measured on."""
+        return self.seconds + self.sim_s * (self._scale() - 1.0)
+
+    def wall_s(self, cores: int = 1, slowest: bool = False) -> float:
+        """Wall seconds of the evaluation (``slowest``: of the costliest body) on ``cores`` cores: the
+        parallel part spread over ``min(cores, groups)``, the rest on one core."""
+        if cores < 1:
+            raise ValueError(f"cores per evaluation must be >= 1, got {cores}")
+        k = self._scale() - 1.0 if slowest else 0.0
+        total = self.seconds + self.sim_s * k
+        parallel = self.parallel_s + self.parallel_sim_s * k
+        return total - parallel + parallel / min(cores, max(1, self.groups))
 
 
 def _sps(task: str, size: int, simulator: str) -> float:
@@ -115,7 +207,8 @@ def eval_cost(protocol: str, params: dict[str, Any], task: str, size: int,
         else:
             steps = (n_screen + n_cem) * int(screen) + int(params.get("n_final", 0)) * ep
         return EvalCost(steps / sps, steps,
-                        f"open-loop: {steps:,} env steps at {sps:.0f} steps/s ({simulator} simulator)")
+                        f"open-loop: {steps:,} env steps at {sps:.0f} steps/s ({simulator} simulator)",
+                        sim_s=steps / sps, size=size)
     if protocol in ("paper", "ppo-short"):
         n_steps = int(params.get("n_envs", 4)) * int(params.get("n_steps", 128))
         total = int(params.get("total_timesteps", PAPER_STEPS))
@@ -124,11 +217,57 @@ def eval_cost(protocol: str, params: dict[str, Any], task: str, size: int,
         total = updates * n_steps
         n_eval = max(1, last // max(1, int(params.get("eval_interval", 50))))
         eval_steps = n_eval * episode
-        seconds = (total + eval_steps) / sps + total * LEARNER_S_PER_STEP
+        five, ten = FLOOR_FRACTION.get(task, (1.0, 1.0))
+        floor = (five if size <= 5 else ten) / sps  # the C++ simulator per step
+        train_sim = total * floor
+        eval_sim = eval_steps / sps
+        env_side, learner = total * ENV_SIDE_S_PER_STEP, total * LEARNER_S_PER_STEP
+        seconds = train_sim + eval_sim + env_side + learner
         return EvalCost(seconds, total + eval_steps,
-                        f"{protocol}: {total:,} training steps at {sps:.0f} steps/s ({simulator} simulator) "
-                        f"+ {LEARNER_S_PER_STEP * 1e3:.2f} ms/step learner + {n_eval} eval episodes")
+                        f"{protocol}: {total:,} training steps at {1e3 * floor:.2f} ms simulator "
+                        f"({simulator}) + {ENV_SIDE_S_PER_STEP * 1e3:.2f} ms env side + "
+                        f"{LEARNER_S_PER_STEP * 1e3:.2f} ms learner + {n_eval} eval episodes",
+                        sim_s=train_sim + eval_sim, size=size, parallel_s=train_sim + env_side,
+                        parallel_sim_s=train_sim, groups=int(params.get("n_envs", 4)))
     return EvalCost(UNKNOWN_PROTOCOL_S, 0, f"{protocol}: unknown cost, assumed {UNKNOWN_PROTOCOL_S:g} s", True)
+
+
+def llm_phase_s(latency_s: float, propose_calls: int, concurrency: int, other_calls: float) -> float:
+    """Wall seconds of one generation's LLM calls: ⌈Propose calls / concurrency⌉ rounds of concurrent
+    calls, then the other calls one after the other, each taking ``latency_s``."""
+    if propose_calls < 0 or concurrency < 1 or latency_s < 0 or other_calls < 0:
+        raise ValueError(f"llm_phase_s needs propose_calls >= 0, concurrency >= 1, latency >= 0 and other "
+                         f"calls >= 0, got {propose_calls}, {concurrency}, {latency_s}, {other_calls}")
+    return latency_s * (math.ceil(propose_calls / concurrency) + other_calls)
+
+
+@dataclass(frozen=True)
+class RunPath:
+    """A run's critical path: its generations one after the other."""
+
+    generations: int
+    body_s: float
+    """Wall seconds of the slowest body of a generation (on the experiment's cores per evaluation)."""
+    llm_s: float
+    """Wall seconds of a generation's LLM phase (0 without a language model)."""
+
+    @property
+    def seconds(self) -> float:
+        return self.generations * (self.body_s + self.llm_s)
+
+
+def run_path(generations: int, slowest_body_s: float, llm_s: float = 0.0) -> RunPath:
+    """The critical path of a run of ``generations`` generations: each waits for its slowest body
+    (``slowest_body_s`` wall seconds, :meth:`EvalCost.wall_s`) and then for its LLM phase."""
+    if generations < 0:
+        raise ValueError(f"run_path needs generations >= 0, got {generations}")
+    return RunPath(generations, slowest_body_s, llm_s)
+
+
+def experiment_wall_s(core_s: float, workers: int, critical_s: float) -> float:
+    """Wall seconds of an experiment on ``workers`` cores: the work spread over them, but never less
+    than its longest chain of generations."""
+    return max(core_s / max(1, workers), critical_s)
 
 
 def format_duration(seconds: float) -> str:

@@ -83,6 +83,7 @@ import numpy as np
 
 from autorobotist.design.body import Body
 from autorobotist.evaluation.protocols.base import FitnessProtocol, Outcome
+from autorobotist.evaluation.protocols.ppo_optim import FlatAdam, clip_grad_norm_flat
 
 LR_SCHEDULES = ("evogym1", "linear-to-zero", "constant")
 EVOGYM1_LR_HORIZON_STEPS = 10_000_000
@@ -262,6 +263,17 @@ class _TimedEnv(gym.Wrapper):
         return out
 
 
+def mean_var(batch: np.ndarray) -> tuple[Any, Any]:
+    """``(np.mean(batch, axis=0), np.var(batch, axis=0))`` bit for bit: numpy's own steps (``add.reduce``,
+    a true divide by the count; the squared deviations from that mean reduced and divided again)
+    without its Python layers.  ``batch`` ``(n, *shape)`` float64."""
+    n = batch.shape[0]
+    mean = np.add.reduce(batch, 0) / n
+    x = batch - mean
+    np.square(x, out=x)
+    return mean, np.add.reduce(x, 0) / n
+
+
 class RunningMeanStd:
     """Parallel running mean / variance (sb3 semantics: mean 0, var 1, count 1e-4 at the start)."""
 
@@ -272,7 +284,8 @@ class RunningMeanStd:
 
     def update(self, batch: np.ndarray) -> None:
         """Fold in ``batch`` of shape ``(n, *shape)``."""
-        b_mean, b_var, b_count = np.mean(batch, axis=0), np.var(batch, axis=0), batch.shape[0]
+        b_mean, b_var = mean_var(batch)
+        b_count = batch.shape[0]
         delta = b_mean - self.mean
         tot = self.count + b_count
         self.mean = self.mean + delta * b_count / tot
@@ -412,40 +425,77 @@ class TrainResult:
     eval_env_steps: int
     policy: bytes
     """The policy at the best evaluation (:func:`policy_bytes`)."""
+    helper_cpu_s: float = 0.0
+    """Process CPU seconds of the env helper processes (``cores > 1``), not in this process's clock."""
 
 
 def train(cfg: PPOConfig, body: Body, task: str, size: int, seed: int, sim_clock: _Clock,
-          eval_clock: _Clock) -> TrainResult:
-    """Train a controller for ``body`` with E1's PPO; see the module docstring for every detail."""
+          eval_clock: _Clock, cores: int = 1) -> TrainResult:
+    """Train a controller for ``body`` with E1's PPO; see the module docstring for every detail.
+
+    Bit for bit the loop of :mod:`.ppo_reference` (same curve, same policy bytes; tested), written for
+    speed: the envs are :class:`~autorobotist.tasks.fused.FusedEnv` (the upstream step without the
+    wrapper layers), the rollout actor calls ``F.linear`` / ``tanh`` on pre-bound weights under
+    ``inference_mode`` with the per-rollout constants (σ, the log-density's denominator) hoisted, the
+    rollout storage is written through numpy views, GAE runs in numpy float32 (the same float32
+    operations in the same order), and Adam is :class:`FlatAdam` where its self-check passes.  With
+    ``cores > 1`` the training envs are stepped on that many cores (:mod:`.ppo_envs`); the learner
+    stays here, so the result is the same bit for bit.
+    """
     import torch
     from torch import nn
+    from torch.nn import functional as F
 
+    from autorobotist.evaluation.protocols.ppo_envs import TrainingEnvs
     from autorobotist.tasks.envs import make_env
+    from autorobotist.tasks.fused import FusedEnv
 
     gen = torch.Generator().manual_seed(int(seed))
     n_envs, n_steps = cfg.n_envs, cfg.n_steps
 
-    def make(clock: _Clock) -> gym.Env:
-        return ActionOffset(_TimedEnv(make_env(task, size, body), clock), cfg.action_offset)
+    def make() -> FusedEnv:
+        return FusedEnv(make_env(task, size, body), task, cfg.action_offset)
 
-    envs = [make(sim_clock) for _ in range(n_envs)]
-    raw = np.stack([env.reset(seed=seed + i)[0] for i, env in enumerate(envs)]).astype(np.float64)
-    obs_dim, act_dim = raw.shape[1], envs[0].action_space.shape[0]
+    envs = TrainingEnvs(task, size, body, cfg.action_offset, n_envs, cores)
+    wall0, cpu0 = time.perf_counter(), time.process_time()
+    raw = envs.reset([seed + i for i in range(n_envs)]).astype(np.float64)
+    sim_clock.add(wall0, cpu0)
+    obs_dim, act_dim = raw.shape[1], envs.local.envs[0].low.shape[0]
     norm = Normalizer(obs_dim, n_envs, cfg)
 
     net = _build_actor_critic(obs_dim, act_dim, cfg, gen)
     params = list(net.parameters())
-    optimizer = torch.optim.Adam(params, lr=cfg.learning_rate, eps=cfg.adam_eps)
+    flat_adam = FlatAdam.matches_torch([tuple(p.shape) for p in params], cfg.learning_rate, cfg.adam_eps)
+    optimizer: Any = (FlatAdam(params, lr=cfg.learning_rate, eps=cfg.adam_eps) if flat_adam
+                      else torch.optim.Adam(params, lr=cfg.learning_rate, eps=cfg.adam_eps))
     actor_layers = [str(i) for i, m in enumerate(net.actor) if isinstance(m, nn.Linear)]
+    actor_wb = [(m.weight, m.bias) for m in net.actor if isinstance(m, nn.Linear)]
+    critic_wb = [(m.weight, m.bias) for m in net.critic if isinstance(m, nn.Linear)]
+    mean_w, mean_b = net.mean_head.weight, net.mean_head.bias
+    value_w, value_b = net.value_head.weight, net.value_head.bias
 
-    # Rollout storage, IK layout: index t of obs/values/masks is the state before step t.
+    def critic(x: Any) -> Any:
+        """V(x) for rows ``x`` ``(m, obs_dim)``: ``(m,)``."""
+        h = x
+        for w, b in critic_wb:
+            h = torch.tanh(F.linear(h, w, b))
+        return F.linear(h, value_w, value_b).squeeze(-1)
+
+    # The rollout's values stay one call per step: on this project's machine torch's GEMM gives a row
+    # other bits in a 516-row call than in a 4-row one (checked), so batching them would change V.
+
+    # Rollout storage, IK layout: index t of obs/values/masks is the state before step t; numpy views
+    # (``*_np``) share the tensors' memory, so a float64 → float32 assignment is ``astype`` + copy.
     obs_buf = torch.zeros(n_steps + 1, n_envs, obs_dim)
     act_buf = torch.zeros(n_steps, n_envs, act_dim)
     logp_buf = torch.zeros(n_steps, n_envs)
     val_buf = torch.zeros(n_steps + 1, n_envs)
     rew_buf = torch.zeros(n_steps, n_envs)
     mask_buf = torch.ones(n_steps + 1, n_envs)
-    obs_buf[0] = torch.as_tensor(norm.observations(raw, update=True), dtype=torch.float32)
+    obs_np, val_np, rew_np, mask_np = obs_buf.numpy(), val_buf.numpy(), rew_buf.numpy(), mask_buf.numpy()
+    obs_np[0] = norm.observations(raw, update=True)
+    returns_np = np.zeros((n_steps, n_envs), np.float32)
+    gamma32, gl32 = np.float32(cfg.gamma), np.float32(cfg.gamma * cfg.gae_lambda)
 
     curve: list[list[float]] = []
     best: tuple[float, bytes] | None = None
@@ -456,7 +506,8 @@ def train(cfg: PPOConfig, body: Body, task: str, size: int, seed: int, sim_clock
     def evaluate(j: int) -> None:
         """One deterministic episode on a fresh env with the frozen observation statistics; raw return."""
         nonlocal eval_steps, best
-        env = make(eval_clock)
+        wall0, cpu0 = time.perf_counter(), time.process_time()
+        env = make()
         mean, var = norm.obs_rms.mean.copy(), norm.obs_rms.var.copy()
         actor = {f"{name}": p.detach().numpy().copy() for name, p in net.actor.state_dict().items()}
         actor |= {f"mean_head.{k}": v.detach().numpy().copy() for k, v in net.mean_head.state_dict().items()}
@@ -466,64 +517,66 @@ def train(cfg: PPOConfig, body: Body, task: str, size: int, seed: int, sim_clock
         controller_bytes = policy_bytes(actor, mean, var, meta)
         controller = PolicyController(controller_bytes)
         try:
-            obs, _ = env.reset(seed=seed + 1000)
+            obs = env.reset(seed=seed + 1000)
             total = 0.0
             while True:
-                # the controller's own offset is applied by ActionOffset here: pass the policy action
-                obs, reward, terminated, truncated, _ = env.step(controller.policy_action(np.asarray(obs)))
+                # the env applies the action offset: pass the policy action
+                obs, reward, terminated, truncated = env.step(controller.policy_action(obs))
                 total += float(reward)
                 eval_steps += 1
                 if terminated or truncated:
                     break
         finally:
             env.close()
+            eval_clock.add(wall0, cpu0)
         curve.append([j, total])
         if best is None or total > best[0]:
             best = (total, controller_bytes)
 
     try:
         for j in range(cfg.n_updates):
-            for group in optimizer.param_groups:
-                group["lr"] = cfg.learning_rate_at(j)
+            if flat_adam:
+                optimizer.lr = cfg.learning_rate_at(j)
+            else:
+                for group in optimizer.param_groups:
+                    group["lr"] = cfg.learning_rate_at(j)
 
             # ---- rollout: n_steps on each env, auto-reset at episode ends --------------------------
+            with torch.inference_mode():
+                log_std = net.log_std.detach().clone()
+                std = log_std.exp()
+                two_var = 2.0 * (2.0 * log_std).exp()
             for t in range(n_steps):
-                with torch.no_grad():
+                with torch.inference_mode():
                     x = obs_buf[t]
-                    value = net.value_head(net.critic(x)).squeeze(-1)
-                    mean = net.mean_head(net.actor(x))
-                    std = net.log_std.exp()
+                    val_np[t] = critic(x).numpy()
+                    h = x
+                    for w, b in actor_wb:
+                        h = torch.tanh(F.linear(h, w, b))
+                    mean = F.linear(h, mean_w, mean_b)
                     action = mean + std * torch.randn(mean.shape, generator=gen)
-                    logp = _log_prob(mean, net.log_std, action)
+                    logp = (-((action - mean) ** 2) / two_var - log_std - _LOG_SQRT_2PI).sum(-1)
                 act_np = action.numpy().astype(np.float64)
-                rewards = np.zeros(n_envs)
-                dones = np.zeros(n_envs, dtype=bool)
-                for i, env in enumerate(envs):
-                    o, r, terminated, truncated, _ = env.step(act_np[i])
-                    if terminated or truncated:  # time-outs are terminal, as in E1
-                        dones[i] = True
-                        finished_episodes += 1
-                        o, _ = env.reset()
-                    raw[i] = o
-                    rewards[i] = r
-                x_next = norm.observations(raw, update=True)
-                r_train = norm.rewards(rewards, dones)
-                obs_buf[t + 1] = torch.from_numpy(x_next.astype(np.float32))
+                wall0, cpu0 = time.perf_counter(), time.process_time()
+                raw, rewards, dones = envs.step(act_np)  # ended episodes auto-reset (time-outs terminal)
+                finished_episodes += int(dones.sum())
+                sim_clock.add(wall0, cpu0)
+                obs_np[t + 1] = norm.observations(raw, update=True)
+                rew_np[t] = norm.rewards(rewards, dones)
                 act_buf[t] = action
                 logp_buf[t] = logp
-                val_buf[t] = value
-                rew_buf[t] = torch.from_numpy(r_train.astype(np.float32))
-                mask_buf[t + 1] = torch.from_numpy((~dones).astype(np.float32))
+                mask_np[t + 1] = ~dones
 
-            # ---- GAE returns (IK RolloutStorage.compute_returns, use_gae=True) -------------------
+            # ---- GAE returns (IK RolloutStorage.compute_returns, use_gae=True), float32 -----------
+            with torch.inference_mode():
+                val_np[n_steps] = critic(obs_buf[n_steps]).numpy()
+            gae = np.zeros(n_envs, np.float32)
+            for t in reversed(range(n_steps)):
+                delta = rew_np[t] + gamma32 * val_np[t + 1] * mask_np[t + 1] - val_np[t]
+                gae = delta + gl32 * mask_np[t + 1] * gae
+                returns_np[t] = gae + val_np[t]
+            returns = torch.from_numpy(returns_np)
             with torch.no_grad():
-                val_buf[n_steps] = net.value_head(net.critic(obs_buf[n_steps])).squeeze(-1)
-                returns = torch.zeros(n_steps, n_envs)
-                gae = torch.zeros(n_envs)
-                for t in reversed(range(n_steps)):
-                    delta = rew_buf[t] + cfg.gamma * val_buf[t + 1] * mask_buf[t + 1] - val_buf[t]
-                    gae = delta + cfg.gamma * cfg.gae_lambda * mask_buf[t + 1] * gae
-                    returns[t] = gae + val_buf[t]
                 adv = returns - val_buf[:-1]
                 adv = (adv - adv.mean()) / (adv.std() + 1e-5)  # over the whole rollout
 
@@ -537,8 +590,11 @@ def train(cfg: PPOConfig, body: Body, task: str, size: int, seed: int, sim_clock
                 for k in range(n_mb):
                     idx = perm[k * cfg.batch_size:(k + 1) * cfg.batch_size]
                     x = b_obs[idx]
-                    values = net.value_head(net.critic(x)).squeeze(-1)
-                    new_logp = _log_prob(net.mean_head(net.actor(x)), net.log_std, b_act[idx])
+                    values = critic(x)
+                    h = x
+                    for w, b in actor_wb:
+                        h = torch.tanh(F.linear(h, w, b))
+                    new_logp = _log_prob(F.linear(h, mean_w, mean_b), net.log_std, b_act[idx])
                     entropy = (0.5 + _LOG_SQRT_2PI + net.log_std).sum()
                     ratio = torch.exp(new_logp - b_logp[idx])
                     surr1 = ratio * b_adv[idx]
@@ -552,7 +608,11 @@ def train(cfg: PPOConfig, body: Body, task: str, size: int, seed: int, sim_clock
                         value_loss = 0.5 * (b_ret[idx] - values).pow(2).mean()
                     optimizer.zero_grad()
                     (value_loss * cfg.vf_coef + action_loss - entropy * cfg.ent_coef).backward()
-                    nn.utils.clip_grad_norm_(params, cfg.max_grad_norm)
+                    if flat_adam:
+                        with torch.no_grad():
+                            clip_grad_norm_flat(optimizer.gather_grads(), optimizer.grad, cfg.max_grad_norm)
+                    else:
+                        nn.utils.clip_grad_norm_(params, cfg.max_grad_norm)
                     optimizer.step()
             obs_buf[0] = obs_buf[n_steps]
             mask_buf[0] = mask_buf[n_steps]
@@ -561,10 +621,10 @@ def train(cfg: PPOConfig, body: Body, task: str, size: int, seed: int, sim_clock
             if (j % cfg.eval_interval == 0 and finished_episodes > 1) or (j == cfg.last_update and not curve):
                 evaluate(j)
     finally:
-        for env in envs:
-            env.close()
+        envs.close()
+        sim_clock.cpu += envs.helper_cpu_s
     assert best is not None
-    return TrainResult(curve, cfg.n_updates * cfg.steps_per_update, eval_steps, best[1])
+    return TrainResult(curve, cfg.n_updates * cfg.steps_per_update, eval_steps, best[1], envs.helper_cpu_s)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -607,10 +667,11 @@ class ShortPPOProtocol(FitnessProtocol):
         torch.set_num_threads(1)
         t_start, cpu_start = time.perf_counter(), time.process_time()
         try:
-            result = train(cfg, body, task, size, seed, sim_clock, eval_clock)
+            result = train(cfg, body, task, size, seed, sim_clock, eval_clock, cores=self.cores)
         finally:
             wall, cpu = time.perf_counter() - t_start, time.process_time() - cpu_start
             torch.set_num_threads(previous_threads)
+        cpu += result.helper_cpu_s
 
         best_update, fitness = max(result.curve, key=lambda ur: ur[1])  # first of equal maxima
         details = self.record(seed)
@@ -628,6 +689,7 @@ class ShortPPOProtocol(FitnessProtocol):
                 "cpu_s": round(cpu, 3),
                 "sim_cpu_s": round(sim_clock.cpu, 3),
                 "eval_cpu_s": round(eval_clock.cpu, 3),
+                "cores": self.cores,
             }
         )
         return Outcome(float(fitness), result.env_steps, details, artifacts={"policy": result.policy})
@@ -657,5 +719,5 @@ class PaperPPOProtocol(ShortPPOProtocol):
         return proto
 
 
-__all__ = ["ActionOffset", "Normalizer", "PPOConfig", "PaperPPOProtocol", "PolicyController", "ShortPPOConfig",
-           "ShortPPOProtocol", "policy_bytes", "train"]
+__all__ = ["ActionOffset", "FlatAdam", "Normalizer", "PPOConfig", "PaperPPOProtocol", "PolicyController",
+           "ShortPPOConfig", "ShortPPOProtocol", "policy_bytes", "train"]

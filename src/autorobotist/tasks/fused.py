@@ -1,0 +1,316 @@
+"""A task's env step without gymnasium's wrapper layers, reproducing the upstream step bit for bit.
+
+:func:`autorobotist.tasks.envs.make_env` returns EvoGym's env inside gymnasium's wrappers (order
+enforcing, the passive checker, the time limit), and PPO adds its action offset and a timer: five
+Python layers per step, each env stepped alone.  The upstream ``step`` then reads the robot's
+positions twice (before and after the physics step, the first equal to the previous step's second),
+goes through three Python layers per state read, and repeats the action clip that the action offset
+already did.  :class:`FusedEnv` does the same arithmetic once, from the pieces its task's
+:class:`~autorobotist.tasks.registry.StepSpec` names:
+
+* the action: ``clip(a + offset, low, high)`` once (upstream clips again to [0.6, 1.6] and zeroes
+  ``|a| < 1e-8``: both are identities on an already clipped action, NaN included);
+* the state: each object's raw positions (and velocities) read once per step; the "before" positions
+  are the previous step's "after" arrays (the simulator's history at the same time step);
+* the observation and reward: the upstream expressions, in the upstream order, on the same arrays
+  (``np.mean`` over the binding's column-major arrays, the ``× VOXEL_SIZE`` scaling where upstream
+  applies it), so every float is the upstream one; package and Balancer rewards call the
+  reward method upstream calls (the env's own, or the one above the class defining ``step``),
+  which holds the task's parameters (thresholds, the 10×10 targets);
+* the time limit: gymnasium's ``TimeLimit`` rule (truncated once ``max_episode_steps`` steps ran).
+
+An env whose class resolves ``step`` to another function than the one the spec describes (a future
+EvoGym, a new variant) is stepped through its own ``step``, still without the wrapper layers.  The
+bitwise equality with the wrapped gymnasium env is tested per task and size on recorded actions
+(``tests/tasks/test_fused.py``).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from autorobotist.tasks.registry import StepSpec, get_task
+
+VOXEL_SIZE = 0.1
+"""EvoGym's ``BenchmarkBase.VOXEL_SIZE`` (checked against the env at construction)."""
+
+UNSTABLE_MESSAGE = "SIMULATION UNSTABLE... TERMINATING"
+"""What upstream prints when the simulator reports an unstable state (kept: same logs)."""
+
+
+# ----- the pieces (upstream expressions, on raw binding arrays of shape (2, n)) ---------------
+def mean_rows(x: np.ndarray) -> np.ndarray:
+    """``np.mean(x, axis=1)`` bit for bit (numpy's own steps: ``add.reduce`` then a true divide by
+    the count), without its Python layers; ``x`` ``(2, n)`` float64 → ``(2,)``."""
+    return np.add.reduce(x, 1) / x.shape[1]
+
+
+def vel_com_obs(raw_vel: np.ndarray) -> np.ndarray:
+    """``BenchmarkBase.get_vel_com_obs``: mean raw velocity, then scaled; ``(2,)``."""
+    m = mean_rows(raw_vel)
+    return np.array([m[0], m[1]]) * VOXEL_SIZE
+
+
+def rel_pos_obs(raw_pos: np.ndarray) -> np.ndarray:
+    """``BenchmarkBase.get_relative_pos_obs``: positions minus their mean, flattened, scaled; ``(2n,)``."""
+    m = mean_rows(raw_pos)
+    return (raw_pos - np.array([m]).T).flatten() * VOXEL_SIZE
+
+
+def floor_obs(raw_pos: np.ndarray, raw_terrain: np.ndarray, sight_dist: int, sight_range: float = 5) -> np.ndarray:
+    """``BenchmarkBase.get_floor_obs`` for one terrain object: ``(2·sight_dist + 1,)``."""
+    object_pos_com = mean_rows(raw_pos)
+    terrain_pos = raw_terrain
+    right_mask = terrain_pos[0, :] > (object_pos_com[0] - (sight_dist + 0.5))
+    terrain_pos = terrain_pos[:, right_mask]
+    left_mask = terrain_pos[0, :] < (object_pos_com[0] + (sight_dist + 0.5))
+    terrain_pos = terrain_pos[:, left_mask]
+    bot_mask = terrain_pos[1, :] < (object_pos_com[1])
+    terrain_pos = terrain_pos[:, bot_mask]
+    elevations = np.zeros(sight_dist * 2 + 1) - sight_range + object_pos_com[1]
+    for i in range(-sight_dist, sight_dist + 1):
+        less_than_mask = terrain_pos[0, :] > (object_pos_com[0] + (i - 0.5))
+        greater_than_mask = terrain_pos[0, :] < (object_pos_com[0] + (i + 0.5))
+        selected = terrain_pos[1, (less_than_mask & greater_than_mask)]
+        if selected.size:  # upstream: try np.max(...) except: pass
+            elevations[i + sight_dist] = np.max(selected)
+    elevations = object_pos_com[1] - elevations
+    elevations = np.clip(elevations, 0, sight_range)
+    return elevations * VOXEL_SIZE
+
+
+def package_obs(robot_com: np.ndarray, robot_vel: np.ndarray, package_com: np.ndarray,
+                package_vel: np.ndarray) -> np.ndarray:
+    """``PackageBase.get_obs`` from the centres (scaled positions' means) and scaled velocities: ``(6,)``."""
+    rv, bv = mean_rows(robot_vel), mean_rows(package_vel)
+    return np.array([rv[0], rv[1], package_com[0] - robot_com[0], package_com[1] - robot_com[1], bv[0], bv[1]])
+
+
+def carry_reward(pkg_i: np.ndarray, pkg_f: np.ndarray, rob_i: np.ndarray, rob_f: np.ndarray,
+                 thresh_height: float) -> Any:
+    """``CarrySmallRect.get_reward_carry`` from the package and robot centres before / after."""
+    reward = (pkg_f[0] - pkg_i[0]) * 0.5
+    reward += (rob_f[0] - rob_i[0]) * 0.5
+    if pkg_f[1] < thresh_height:
+        reward += 10 * (pkg_f[1] - pkg_i[1])
+    return reward
+
+
+def push_reward(pkg_i: np.ndarray, pkg_f: np.ndarray, rob_i: np.ndarray, rob_f: np.ndarray,
+                thresh_height: float) -> Any:
+    """``PackageBase.get_reward`` (Pusher) from the package and robot centres before / after."""
+    reward = (pkg_f[0] - pkg_i[0]) * 0.75
+    reward += (rob_f[0] - rob_i[0]) * 0.5
+    reward += abs(rob_i[0] - pkg_i[0]) - abs(rob_f[0] - pkg_f[0])
+    if pkg_f[1] < thresh_height:
+        reward += 10 * (pkg_f[1] - pkg_i[1])
+    return reward
+
+
+def balance_reward(com_i: np.ndarray, com_f: np.ndarray) -> Any:
+    """``Balance.get_reward`` from the robot centre before / after."""
+    reward = abs(17 * VOXEL_SIZE - com_i[0]) - abs(17 * VOXEL_SIZE - com_f[0])
+    reward += (abs(5.0 * VOXEL_SIZE - com_i[1]) - abs(5.0 * VOXEL_SIZE - com_f[1]))
+    return reward
+
+
+UPSTREAM_REWARDS: dict[str, str] = {
+    "env": "Balance.get_reward",
+    "carry": "CarrySmallRect.get_reward_carry",
+    "push": "PackageBase.get_reward",
+}
+"""The upstream reward method each method-backed reward piece reproduces from the centres; an env
+that resolves it to another function (the 10×10 Balancer's shifted target) gets its own method called
+on the positions instead."""
+
+
+class _State:
+    """One time step's reads: scaled robot positions ``(2, n)`` and their centre ``(2,)``; for package
+    tasks the package's."""
+
+    __slots__ = ("package_com", "package_pos", "robot_com", "robot_pos")
+
+    def __init__(self, robot_pos: np.ndarray, package_pos: np.ndarray | None) -> None:
+        self.robot_pos = robot_pos
+        self.robot_com = mean_rows(robot_pos)
+        self.package_pos = package_pos
+        self.package_com = mean_rows(package_pos) if package_pos is not None else None
+
+
+class FusedEnv:
+    """One training or evaluation env of a task, stepped as its upstream ``step`` would be.
+
+    ``env`` is what :func:`~autorobotist.tasks.envs.make_env` returned (kept, to close it);
+    actions are in the policy's space, shifted by ``offset`` and clipped to the simulator's bounds.
+    """
+
+    def __init__(self, env: Any, task: str, offset: float = 0.0) -> None:
+        self.wrapped = env
+        self.env = env.unwrapped
+        self.sim = self.env._sim
+        self._bind_simulator()
+        self.offset = float(offset)
+        box = self.env.action_space
+        self.low = np.asarray(box.low, np.float64).copy()
+        self.high = np.asarray(box.high, np.float64).copy()
+        spec_limit = env.spec.max_episode_steps if env.spec is not None else None
+        self.max_steps: int | None = int(spec_limit) if spec_limit is not None else None
+        self.elapsed = 0
+        spec: StepSpec | None = get_task(task).step
+        if spec is not None and getattr(self.env, "VOXEL_SIZE", None) != VOXEL_SIZE:
+            spec = None
+        if spec is not None and getattr(type(self.env).step, "__qualname__", "") != spec.upstream_step:
+            spec = None  # the class steps differently from what the spec describes: use its own step
+        self.spec = spec
+        # upstream's ``super().get_obs`` / ``super().get_reward`` resolve after the class owning ``step``
+        owner = next(c for c in type(self.env).__mro__ if "step" in c.__dict__)
+        self._above = super(owner, self.env)
+        self._reward_method: Any = None  # None: the piece's formula on the cached centres
+        if spec is not None and spec.reward in UPSTREAM_REWARDS:
+            holder = self._above if spec.reward == "push" else self.env
+            name = "get_reward_carry" if spec.reward == "carry" else "get_reward"
+            method = getattr(holder, name)
+            if getattr(method, "__qualname__", "") != UPSTREAM_REWARDS[spec.reward]:
+                self._reward_method = method
+        self._package_obs_method: Any = None  # None: package_obs on the cached centres
+        if spec is not None and "package" in spec.obs:
+            method = self._above.get_obs
+            if getattr(method, "__qualname__", "") != "PackageBase.get_obs":
+                self._package_obs_method = method
+        self._state: _State | None = None
+
+    @property
+    def fused(self) -> bool:
+        """Whether this env steps through its task's pieces (else through the env's own ``step``)."""
+        return self.spec is not None
+
+    def _bind_simulator(self) -> None:
+        """Reads and ``set_action`` straight on the C++ ``Sim`` base of EvoGym's ``EvoSim`` where the sim
+        is exactly an ``EvoSim``: the same calls its Python methods make after their argument checks
+        (raw reads are the C++ arrays divided by ``EvoSim.VOXEL_SIZE``; the action goes as the
+        ``(n, 2)`` float64 array of actuator index and target that ``EvoSim.set_action`` stacks)."""
+        import evogym.sim as evosim
+
+        sim = self.sim
+        self._direct = type(sim) is evosim.EvoSim
+        if not self._direct:
+            self._pos, self._vel = sim.object_pos_at_time, sim.object_vel_at_time
+            self._ort, self._set_action = sim.object_orientation_at_time, sim.set_action
+            return
+        base, scale = evosim.Sim, evosim.EvoSim.VOXEL_SIZE
+        self._pos = lambda t, name: base.object_pos_at_time(sim, t, name) / scale
+        self._vel = lambda t, name: base.object_vel_at_time(sim, t, name) / scale
+        self._ort = lambda t, name: base.object_orientation_at_time(sim, t, name)
+        indices = sim.get_actuator_indices("robot")
+        action_buf = np.stack((indices, np.zeros(indices.shape[0])), axis=1)
+
+        def set_action(name: str, action: np.ndarray) -> None:
+            flat = action.flatten()
+            if flat.shape != indices.shape:
+                raise ValueError(f"expected action with {len(indices)} values but got {len(flat)} for {name}")
+            action_buf[:, 1] = flat
+            base.set_action(sim, name, action_buf)
+
+        self._set_action = set_action
+
+    def _read(self) -> tuple[np.ndarray, np.ndarray | None, np.ndarray, np.ndarray | None]:
+        """Raw robot positions and velocities, raw package positions and velocities (``(2, k)``)."""
+        t = self.sim.get_time()
+        raw_pos = self._pos(t, "robot")
+        needs_vel = "vel_com" in self.spec.obs or self.spec.package
+        raw_vel = self._vel(t, "robot") if needs_vel else None
+        if self.spec.package:
+            return raw_pos, raw_vel, self._pos(t, "package"), self._vel(t, "package")
+        return raw_pos, raw_vel, None, None  # type: ignore[return-value]
+
+    def reset(self, seed: int | None = None) -> np.ndarray:
+        """Reset the simulation (upstream ``reset``, which builds the first observation)."""
+        obs, _ = self.env.reset(seed=seed)
+        self.elapsed = 0
+        if self.spec is not None:
+            t = self.sim.get_time()
+            package = self.sim.object_pos_at_time(t, "package") * VOXEL_SIZE if self.spec.package else None
+            self._state = _State(self.sim.object_pos_at_time(t, "robot") * VOXEL_SIZE, package)
+        return obs
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool]:
+        """One step for the policy action ``(n_actuators,)``: ``(obs, reward, terminated, truncated)``."""
+        a = np.clip(np.asarray(action, dtype=np.float64) + self.offset, self.low, self.high)
+        if self.spec is None:
+            obs, reward, terminated, truncated, _ = self.env.step(a)
+        else:
+            obs, reward, terminated = self._fused_step(a)
+            truncated = False
+        if self.max_steps is not None:
+            self.elapsed += 1
+            if self.elapsed >= self.max_steps:
+                truncated = True
+        return obs, reward, bool(terminated), bool(truncated)
+
+    def _fused_step(self, a: np.ndarray) -> tuple[np.ndarray, Any, bool]:
+        spec, sim = self.spec, self.sim
+        before = self._state
+        assert spec is not None and before is not None, "reset() before step()"
+        self._set_action("robot", a)
+        done = sim.step()
+        raw_pos, raw_vel, raw_pkg_pos, raw_pkg_vel = self._read()
+        now = _State(raw_pos * VOXEL_SIZE, raw_pkg_pos * VOXEL_SIZE if raw_pkg_pos is not None else None)
+
+        parts = []
+        for piece in spec.obs:
+            if piece == "vel_com":
+                parts.append(vel_com_obs(raw_vel))
+            elif piece == "rel_pos":
+                parts.append(rel_pos_obs(raw_pos))
+            elif piece == "ort":
+                parts.append(np.array([self._ort(sim.get_time(), "robot")]))
+            elif piece == "package":
+                robot_vel, package_vel = raw_vel * VOXEL_SIZE, raw_pkg_vel * VOXEL_SIZE
+                if self._package_obs_method is not None:
+                    parts.append(self._package_obs_method(now.robot_pos, robot_vel, now.package_pos, package_vel))
+                else:
+                    parts.append(package_obs(now.robot_com, robot_vel, now.package_com, package_vel))
+            elif piece == "floor":
+                ground = self._pos(sim.get_time(), "ground")
+                parts.append(floor_obs(raw_pos, ground, spec.sight))
+            else:
+                raise ValueError(f"unknown observation piece {piece!r}")
+        obs = np.concatenate(parts)
+
+        com_1, com_2 = before.robot_com, now.robot_com
+        kind, method = spec.reward, self._reward_method
+        if kind == "dx":
+            reward = com_2[0] - com_1[0]
+        elif kind == "dy":
+            reward = com_2[1] - com_1[1]
+        elif kind == "jump":
+            reward = (com_2[1] - com_1[1]) * 10 - abs(com_2[0] - com_1[0]) * 5
+        elif kind == "env":
+            reward = method(before.robot_pos, now.robot_pos) if method else balance_reward(com_1, com_2)
+        elif kind in ("carry", "push"):
+            if method:
+                reward = method(before.package_pos, now.package_pos, before.robot_pos, now.robot_pos)
+            else:
+                formula = carry_reward if kind == "carry" else push_reward
+                reward = formula(before.package_com, now.package_com, com_1, com_2, self.env.thresh_height)
+        else:
+            raise ValueError(f"unknown reward piece {kind!r}")
+        if done:
+            print(UNSTABLE_MESSAGE)
+            reward -= 3.0
+        if spec.goal is not None:
+            axis, voxels = spec.goal
+            if com_2[axis] > voxels * VOXEL_SIZE:
+                done = True
+                reward += 1.0
+        self._state = now
+        return obs, reward, done
+
+    def close(self) -> None:
+        self.wrapped.close()
+
+
+__all__ = ["FusedEnv", "balance_reward", "carry_reward", "floor_obs", "mean_rows", "package_obs", "push_reward",
+           "rel_pos_obs", "vel_com_obs"]
