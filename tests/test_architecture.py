@@ -18,8 +18,9 @@ SRC = Path(__file__).resolve().parents[1] / "src" / "autorobotist"
 PKG = "autorobotist"
 
 # search: the pure ask/tell searchers; they may use the bodies, the skill library and the LLM contract
-# (llm/base.py, and llm/sanitize.py: text clipping and scrubbing, which imports nothing of the project)
-SEARCH_MAY_IMPORT = ("design", "skills", "llm.base", "llm.sanitize", "search")
+# (llm/base.py, and sanitize.py — also importable as llm/sanitize.py —: text clipping and scrubbing, which
+# imports nothing of the project)
+SEARCH_MAY_IMPORT = ("design", "skills", "llm.base", "llm.sanitize", "sanitize", "search")
 # design sits at the bottom: nothing of the project above it
 DESIGN_MAY_IMPORT = ("design",)
 
@@ -166,6 +167,7 @@ LARGE_FILES = {
     "skills/library.py": "the skill library's operations (Add, Diagnose, Merge, re-attribution, retrieval, I/O)",
     "llm/offline.py": "the offline heuristic backend's operations (descriptors and vocabulary are their own files)",
     "evaluation/protocols/ppo.py": "the `paper` / `ppo-short` PPO, top to bottom in one module (CleanRL style)",
+    "search/auto.py": "the Auto-Robotist agent's ask/tell: Path A/B proposals and the library upkeep after evaluation",
 }
 
 

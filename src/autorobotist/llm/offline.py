@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import time
 from collections.abc import Iterable, Mapping
 from typing import Any
@@ -233,6 +234,8 @@ class OfflineBackend(LLMBackend):
                     targets[k] = float(np.mean([r[k] for r in ref]))
                     weights[k] = 0.3
         leaves = [lf for lf in slot.get("leaves") or [] if isinstance(lf, Mapping) and lf.get("leaf_id")]
+        # a contested rule (its evidence runs against its polarity) is neither targeted nor avoided
+        leaves = [lf for lf in leaves if not lf.get("contested")]
         positive = [lf for lf in leaves if str(lf.get("polarity", "")).startswith("pos")]
         avoid = [
             t
@@ -587,7 +590,7 @@ def _target_gap(a: Mapping[str, float], b: Mapping[str, float]) -> float:
     keys = set(a) | set(b)
     if not keys:
         return 0.0
-    return sum(abs(a[k] - b[k]) / SCALE[k] if k in a and k in b else 0.5 for k in keys) / len(keys)
+    return math.fsum(abs(a[k] - b[k]) / SCALE[k] if k in a and k in b else 0.5 for k in keys) / len(keys)
 
 
 def _pick_phrases(

@@ -17,7 +17,7 @@ from typing import Any
 
 from autorobotist.llm.offline import OFFLINE_LABEL
 from autorobotist.report.data import RunData
-from autorobotist.report.fallback import fallback_share
+from autorobotist.report.fallback import FLAG_SHARE, fallback_share
 from autorobotist.report.images import ReportImages
 from autorobotist.report.metrics import Comparison, compare, compare_seeds
 from autorobotist.skills.library import Observation, Skill, SkillLibrary
@@ -28,7 +28,7 @@ ELITES_SHOWN = 8
 EVIDENCE_SHOWN = 12
 """Supporting observations drawn per rule (most recent first); the rest are counted."""
 TIMELINE_EVENTS = ("add", "merge", "import", "new_leaf", "leaf_description_update", "reattribution",
-                   "contradiction_resolved")
+                   "contradiction_resolved", "rule_contested", "rule_uncontested", "import_contradictions")
 """Library audit events shown in the timeline (the others are only counted)."""
 
 
@@ -58,7 +58,8 @@ def _banner(cls: str, text: str, strong: str | None = None, **attrs: str) -> dic
 
 
 # ----- header and runs table ----------------------------------------------------------------
-def header(runs: list[RunData], baselines: set[int], started: float) -> dict[str, Any]:
+def header(runs: list[RunData], baselines: set[int], started: float,
+           fallback_flag: float | None = None) -> dict[str, Any]:
     """The page header (``sub``, ``meta``), the banners that open the main column, the runs table."""
     from autorobotist import __version__
 
@@ -84,13 +85,16 @@ def header(runs: list[RunData], baselines: set[int], started: float) -> dict[str
     unfinished = [f"{r.label} ({r.status})" for r in runs if r.status != "finished"]
     if unfinished:
         banners.append(_banner("banner note", "Not finished: " + ", ".join(unfinished)))
-    shares = {i: fallback_share(r.evals) for i, r in enumerate(runs) if r.method == "auto"}
+    flag = FLAG_SHARE if fallback_flag is None else fallback_flag
+    shares = {i: fallback_share(r.evals, r.llm, r.library.audit if r.library is not None else (), flag)
+              for i, r in enumerate(runs) if r.method == "auto"}
     for i, fb in shares.items():
-        if fb.fallback:
+        if fb.fallback or fb.upkeep_failed:
             per = ", ".join(f"g{g.generation} {g.fallback}/{g.path_a}" for g in fb.generations if g.fallback)
-            banners.append(_banner("banner offline" if fb.mostly_ga else "banner note",
+            banners.append(_banner("banner offline" if fb.flagged else "banner note",
                                    f": {runs[i].label}: {fb.line()}. Per generation (fell back / Path A slots): "
-                                   f"{per}.", "mostly GA" if fb.mostly_ga else "GA fallback",
+                                   f"{per or 'none'}.", "mostly GA" if fb.mostly_ga else
+                                   "fallback above threshold" if fb.flagged else "GA fallback",
                                    data_fallback=runs[i].label))
     sets = []
     for r in runs:
@@ -108,7 +112,10 @@ def header(runs: list[RunData], baselines: set[int], started: float) -> dict[str
         failed = sum(1 for e in r.evals if e.fitness is None)
         fb = shares.get(i)
         ga = "—" if fb is None or fb.share is None else (
-            f"{100 * fb.share:.0f}% ({fb.fallback}/{fb.path_a})" + (" ⚠ mostly GA" if fb.mostly_ga else ""))
+            f"{100 * fb.share:.0f}% ({fb.fallback}/{fb.path_a})" + (
+                " ⚠ mostly GA" if fb.mostly_ga else " ⚠ fallback" if fb.flagged else ""))
+        if fb is not None and fb.upkeep_failed:
+            ga += f"; upkeep {fb.upkeep_failed}/{fb.upkeep_calls} failed"
         rows.append({"label": r.label, "baseline": i in baselines, "cells": [
             r.method, r.task, f"{r.size}×{r.size}", r.protocol, r.seed, r.config.get("budget", "?"),
             f"{len(r.evals)}" + (f" ({failed} failed)" if failed else ""), len(r.generations), r.status,
@@ -306,6 +313,7 @@ def _skill_card(r: RunData, s: Skill, share: float | None, obs: dict[int, Observ
         rules.append({"positive": leaf.polarity == "positive", "polarity": leaf.polarity, "leaf_id": leaf.leaf_id,
                       "claim": leaf.claim, "description": leaf.description,
                       "clash": ", ".join(clash[leaf.leaf_id]) if leaf.leaf_id in clash else None,
+                      "contested": leaf.contested,
                       "avg_gain": signed(leaf.avg_gain), "support": leaf.support, "evidence": evidence,
                       "more": len(leaf.obs_ids) - len(shown)})
     free = [o for o in s.observations if o.leaf_id is None]
@@ -338,6 +346,15 @@ def _audit_row(ev: dict[str, Any]) -> dict[str, Any]:
     elif kind == "contradiction_resolved":
         row.update(claim=ev.get("claim", ""), folded=", ".join(sorted(ev.get("leaf_id_map", {}))),
                    text=f" ({ev.get('polarity', '')}, ḡ {signed(ev.get('avg_gain'))}, support {ev.get('support')})")
+    elif kind in ("rule_contested", "rule_uncontested"):
+        row["text"] = (f"{ev.get('skill_id', '')} / {ev.get('leaf_id', '')} {ev.get('claim', '')} "
+                       f"({ev.get('polarity', '')}, ḡ {signed(ev.get('avg_gain'))}, support {ev.get('support')}): "
+                       f"{ev.get('reason', '')}")
+    elif kind == "import_contradictions":
+        row["text"] = "; ".join(
+            f"{c.get('claim')}: " + ", ".join(f"{r.get('skill_id')}/{r.get('leaf_id')} {r.get('polarity')}"
+                                              for r in c.get("rules", []))
+            for c in ev.get("contradictions", [])) + " — archetype-dependent, not a general rule"
     elif kind == "reattribution":
         row["text"] = (f"{len(ev.get('moved', {}))} pool observation(s) moved; {ev.get('left_in_pool', '?')} left in "
                        "the pool")

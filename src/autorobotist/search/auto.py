@@ -62,6 +62,8 @@ ADD_EVIDENCE = ("pool", "generation")
 ON_LLM_FAILURE = ("degrade", "stop")
 UNAVAILABLE_FALLBACK = "LLM backend unavailable"
 """``meta.fallback`` of a Path A slot filled by GA because the backend had become unavailable."""
+SKIPPED_CALL = "LLM backend unavailable: call skipped"
+"""Audit reason of a call not made because the backend is unavailable (and does not half-open)."""
 
 
 class LLMUnavailableStop(SearchHalted):
@@ -195,15 +197,18 @@ class AutoRobotist(Searcher):
 
     # ----- LLM plumbing -------------------------------------------------------------------
     def _call(self, operation: str, context: dict[str, Any]) -> str | None:
-        """Render, send, and return the answer text (None when the backend failed or is down)."""
-        from autorobotist.llm.base import LLMRequest
+        """Render, send, and return the answer text (None when the backend failed or is down).
 
-        if not self.llm.available:
-            if not self.degraded:
-                self.degraded = True
-                self.warn(f"LLM backend {self.llm.label!r} is unavailable: Path A slots and library updates "
-                          "fall back to GA mutation for the rest of the run")
-                self.library.note_rejections("llm", ["backend unavailable: degraded to GA path"], self.generation)
+        A backend whose circuit half-opens (``llm.half_open``: the openai backend) is called even while it
+        reports itself unavailable: it counts the refused calls of its cool-down and lets a trial through,
+        and a working answer ends the degraded state.  Any other unavailable backend is not called again.
+        Every failed or skipped call is in the audit (``rejected`` with ``op``), so failed library upkeep is
+        counted per operation (:func:`autorobotist.report.fallback.upkeep_failures`)."""
+        from autorobotist.llm.base import ERR_UNAVAILABLE, LLMRequest
+
+        if not self.llm.available and not self.llm.half_open:
+            self._degrade()
+            self.library.note_rejections(operation, [SKIPPED_CALL], self.generation)
             return None
         context = visible_context(operation, context, self.config)
         prompt = render_operation(operation, context, no_l2l3=self.config.no_l2l3 and operation == "propose",
@@ -214,9 +219,23 @@ class AutoRobotist(Searcher):
         self.llm_calls[operation] = self.llm_calls.get(operation, 0) + 1
         resp = self.llm.complete(LLMRequest(operation, prompt, context, params))
         if resp.error:
+            if resp.error_kind == ERR_UNAVAILABLE:
+                self._degrade()
             self.library.note_rejections(operation, [f"LLM error: {resp.error}"], self.generation)
             return None
+        if self.degraded:
+            self.degraded = False
+            self.warn(f"LLM backend {self.llm.label!r} answers again: Path A and library updates resume")
+            self.library.note_rejections("llm", ["backend answers again: degraded state ended"], self.generation)
         return resp.text
+
+    def _degrade(self) -> None:
+        if not self.degraded:
+            self.degraded = True
+            again = "until it answers again" if self.llm.half_open else "for the rest of the run"
+            self.warn(f"LLM backend {self.llm.label!r} is unavailable: Path A slots and library updates "
+                      f"fall back to GA mutation {again}")
+            self.library.note_rejections("llm", ["backend unavailable: degraded to GA path"], self.generation)
 
     def _call_batch(self, operation: str, contexts: list[dict[str, Any]]) -> list[Any]:
         """Render the independent ``contexts`` and send them as one batch (``LLMBackend.complete_many``,
@@ -241,11 +260,20 @@ class AutoRobotist(Searcher):
                 else resp for resp in self.llm.complete_many(reqs)]
 
     def _answer(self, operation: str, resp: Any) -> str | None:
-        """The text of a batch's response (None when it failed), counted and noted as :meth:`_call` does."""
+        """The text of a batch's response (None when it failed), counted, noted, degraded and revived as
+        :meth:`_call` does after its own request."""
+        from autorobotist.llm.base import ERR_UNAVAILABLE
+
         self.llm_calls[operation] = self.llm_calls.get(operation, 0) + 1
         if resp.error:
+            if resp.error_kind == ERR_UNAVAILABLE:
+                self._degrade()
             self.library.note_rejections(operation, [f"LLM error: {resp.error}"], self.generation)
             return None
+        if self.degraded:
+            self.degraded = False
+            self.warn(f"LLM backend {self.llm.label!r} answers again: Path A and library updates resume")
+            self.library.note_rejections("llm", ["backend answers again: degraded state ended"], self.generation)
         return resp.text
 
     # ----- helpers ------------------------------------------------------------------------
@@ -270,8 +298,15 @@ class AutoRobotist(Searcher):
         raise SearchExhausted(f"no new feasible mutation of elite {parent['hash']} even at rate 0.5")
 
     def _skills(self) -> list[Any]:
+        """The skills propose slots are sampled from (and a transfer's cold start shows): during a transfer
+        run's first ``prior_only_generations`` only the imported ones (§3.6 restricts *sampling* to the prior)."""
         prior_only = self.transfer is not None and self.generation < self.config.prior_only_generations
         return self.library.retrieve(self.task, self.config.size, imported_only=prior_only)
+
+    def _routable_skills(self) -> list[Any]:
+        """The skills Attribute and re-attribution route among: every skill of the task, native ones formed in
+        the prior-only window included, so they gather evidence from their birth (issue 17)."""
+        return self.library.retrieve(self.task, self.config.size)
 
     # ----- ask ----------------------------------------------------------------------------
     def ask(self) -> list[Candidate]:
@@ -300,7 +335,7 @@ class AutoRobotist(Searcher):
             resps = self._call_batch("propose", [ctx for ctx, _ in prepared])
             for (pi, slots), (ctx, assigned), resp in zip(per_parent.items(), prepared, resps, strict=True):
                 text = self._call("propose", ctx) if resp is None else self._answer("propose", resp)
-                out += self._propose_children(elites[pi], len(slots), assigned, text)
+                out += self._propose_children(elites[pi], len(slots), assigned, text, ctx)
         else:
             for pi, slots in per_parent.items():
                 out += self._propose_for(elites[pi], len(slots), skills)
@@ -312,8 +347,8 @@ class AutoRobotist(Searcher):
 
     def _cold_start(self, n: int) -> list[Candidate]:
         out: list[Candidate] = []
-        if self.transfer is not None and self.transfer.source_grid == self.config.size:
-            # same-grid transfer: the static elite-inject pool enters the first generation
+        if self.transfer is not None and self.transfer.source_grid == self.config.size and self.config.reference:
+            # same-grid transfer with reference: the static elite-inject pool enters the first generation
             for e in self.transfer.elites[: min(self.config.elite_inject, n)]:
                 b = Body.from_list(e["body"])
                 if b.hash not in self.seen:
@@ -361,7 +396,7 @@ class AutoRobotist(Searcher):
 
     def _propose_for(self, parent: dict[str, Any], n_slots: int, skills: list[Any]) -> list[Candidate]:
         ctx, assigned = self._propose_context(parent, n_slots, skills)
-        return self._propose_children(parent, n_slots, assigned, self._call("propose", ctx))
+        return self._propose_children(parent, n_slots, assigned, self._call("propose", ctx), ctx)
 
     def _propose_context(self, parent: dict[str, Any], n_slots: int,
                          skills: list[Any]) -> tuple[dict[str, Any], list[Any]]:
@@ -383,18 +418,21 @@ class AutoRobotist(Searcher):
         return ctx, assigned
 
     def _propose_children(self, parent: dict[str, Any], n_slots: int, assigned: list[Any],
-                          text: str | None) -> list[Candidate]:
-        """``parent``'s Path A children from the answer ``text`` (None: no answer); GA fills the rest."""
+                          text: str | None, ctx: dict[str, Any]) -> list[Candidate]:
+        """``parent``'s Path A children from the answer ``text`` (None: no answer) to the prompt built from
+        ``ctx``; GA fills the rest."""
         pbody = Body.from_list(parent["body"])
         slot_skills = {i: (s.skill_id if s is not None else None) for i, s in enumerate(assigned)}
         results: dict[int, P.SlotResult] = {}
         failure = UNAVAILABLE_FALLBACK if self.degraded else "no LLM answer"
-        # A4: the prompt showed no leaves, so no answer can target one (a named leaf id is a guess)
-        known = ({sid: set() for sid in self.library.skills} if self.config.no_l2l3
-                 else self.library.known_leaves())
+        # credit only what the prompt showed for each slot: its skill and the leaves listed for it (under A4
+        # none, so a named leaf id is a guess)
+        shown_leaves = {int(s["slot_index"]): {lf["leaf_id"] for lf in s["leaves"]}
+                        for s in visible_context("propose", ctx, self.config)["slots"]}
         if text is not None:
             try:
-                parsed = P.parse_propose(text, n_slots, self.config.size, known, slot_skills)
+                parsed = P.parse_propose(text, n_slots, self.config.size, self.library.known_leaves(), slot_skills,
+                                         shown_leaves)
                 vetted = P.vet_proposals(parsed, self.config.size, self.seen, parent["hash"])
                 results = {s.slot_index: s for s in vetted.slots}
                 if vetted.rejected:
@@ -461,7 +499,7 @@ class AutoRobotist(Searcher):
 
     def _attribute(self, obs: list[Any], gen: int) -> None:
         lib = self.library
-        skills = self._skills()
+        skills = self._routable_skills()
         if not obs:
             return
         if not skills:
@@ -533,7 +571,7 @@ class AutoRobotist(Searcher):
 
     def _reattribute(self, gen: int) -> None:
         lib = self.library
-        skills = self._skills()
+        skills = self._routable_skills()
         if not skills or not lib.unassigned:
             return
         pool = list(lib.unassigned)

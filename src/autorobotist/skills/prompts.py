@@ -25,6 +25,7 @@ import numpy as np
 
 from autorobotist.design.body import Body
 from autorobotist.skills.library import json_text
+from autorobotist.skills.prompt_a4 import a4_text
 
 TEMPLATE_NAMES: tuple[str, ...] = (
     "voxel_legend",
@@ -121,10 +122,35 @@ def placeholders(text: str) -> set[str]:
     return found
 
 
-def template_problems(name: str, text: str) -> list[str]:
-    """Why ``text`` cannot serve as template ``name``: unknown placeholders, missing required ones."""
-    used = placeholders(text)
+#: Largest template file read from ``--prompts`` (the shipped ones are under 4 kB).
+MAX_TEMPLATE_BYTES = 64 * 1024
+#: Largest number in a placeholder's format spec (``{x:>12.3f}``): a width of 100,000,000 made every prompt 100 MB.
+MAX_SPEC_NUMBER = 64
+#: How often one placeholder may appear in a template (each copy of a library block is kilobytes).
+MAX_PLACEHOLDER_USES = 8
+
+
+def _bound_problems(text: str) -> list[str]:
+    """Size, format-width and repetition bounds of a template text."""
     out = []
+    if len(text) > MAX_TEMPLATE_BYTES:
+        out.append(f"{len(text):,} characters is too long for a template (limit {MAX_TEMPLATE_BYTES:,})")
+    found = list(_PLACEHOLDER.finditer(text))
+    for m in found:
+        if any(len(n) > 3 or int(n) > MAX_SPEC_NUMBER for n in re.findall(r"\d+", m.group(2) or "")):
+            out.append(f"format spec {{{m.group(1)}:{m.group(2)[:40]}}} has a width or precision > {MAX_SPEC_NUMBER}")
+    names = [m.group(1) for m in found]
+    over = sorted({n for n in names if names.count(n) > MAX_PLACEHOLDER_USES})
+    if over:
+        out.append(f"field(s) {over} used more than {MAX_PLACEHOLDER_USES} times")
+    return out
+
+
+def template_problems(name: str, text: str) -> list[str]:
+    """Why ``text`` cannot serve as template ``name``: unknown placeholders, missing required ones, and
+    the bounds (:data:`MAX_TEMPLATE_BYTES`, :data:`MAX_SPEC_NUMBER`, :data:`MAX_PLACEHOLDER_USES`)."""
+    used = placeholders(text)
+    out = _bound_problems(text)
     unknown = sorted(used - TEMPLATE_FIELDS[name])
     if unknown:
         out.append(f"unknown field(s) {unknown} (this template can use {sorted(TEMPLATE_FIELDS[name])})")
@@ -132,6 +158,45 @@ def template_problems(name: str, text: str) -> list[str]:
     if missing:
         out.append(f"missing required field(s) {missing}")
     return out
+
+
+#: Optional placeholders whose absence makes a run lose context it has: (template, field) → when it is needed.
+RUN_CONTEXT_FIELDS: dict[tuple[str, str], str] = {
+    ("propose_init", "transfer_context_block"): "transfer",
+    ("propose_init", "library_block"): "transfer",
+    ("propose_init", "static_reference_block"): "reference",
+    ("propose", "transfer_context_block"): "transfer",
+    ("propose", "static_reference_block"): "reference",
+    ("propose", "history_block"): "history",
+}
+
+
+def lost_context(templates: TemplateSet, transfer: bool, reference: bool, history: bool = True) -> list[str]:
+    """One warning per template of the set that lacks a placeholder this run fills (issue 17): e.g. the paper's
+    Appendix A ``propose_init`` has no transfer-context block, so a transfer run would silently lose it."""
+    need = {"transfer": transfer, "reference": transfer and reference, "history": history}
+    out = []
+    for (name, fld), when in RUN_CONTEXT_FIELDS.items():
+        if need[when] and name in templates.overridden and fld not in placeholders(templates.text(name)):
+            out.append(f"prompt template {name}.txt of {templates.source} has no {{{fld}}} placeholder: this "
+                       f"run's {fld.replace('_block', '').replace('_', ' ')} will not reach the model")
+    return out
+
+
+def _read_template_file(path: Path) -> str:
+    """A ``--prompts`` file's text; a FIFO, a device, an oversized or a non-UTF-8 file is a TemplateError naming it."""
+    try:
+        if not path.is_file():  # a FIFO would block start-up forever
+            raise TemplateError(f"--prompts {path}: not a regular file")
+        size = path.stat().st_size
+        if size > MAX_TEMPLATE_BYTES:
+            raise TemplateError(f"--prompts {path}: {size:,} bytes is too large for a template "
+                                f"(limit {MAX_TEMPLATE_BYTES:,})")
+        return path.read_text(encoding="utf-8")
+    except UnicodeDecodeError:
+        raise TemplateError(f"--prompts {path}: not a UTF-8 text file") from None
+    except OSError as exc:
+        raise TemplateError(f"--prompts {path}: cannot be read ({exc.strerror or exc})") from None
 
 
 class TemplateSet:
@@ -169,7 +234,7 @@ class TemplateSet:
             raise TemplateError(f"--prompts {d}: no <name>.txt template files; known names: {list(TEMPLATE_NAMES)}")
         texts = {n: load_template(n) for n in TEMPLATE_NAMES}
         for n, p in files.items():
-            texts[n] = p.read_text(encoding="utf-8")
+            texts[n] = _read_template_file(p)
         return cls(texts, str(d), list(files))
 
     def text(self, name: str) -> str:
@@ -289,15 +354,22 @@ def _leaf_line(leaf: Mapping[str, Any], pad: str) -> list[str]:
 
 
 def _leaves_block(leaves: Sequence[Mapping[str, Any]], pad: str) -> list[str]:
+    """Positive and negative rules; a contested rule (evidence against its polarity) is listed apart."""
     out: list[str] = []
     for polarity, title in (("positive", "L2 positive rules"), ("negative", "L2 negative rules")):
-        chosen = [lf for lf in leaves if lf.get("polarity") == polarity]
+        chosen = [lf for lf in leaves if lf.get("polarity") == polarity and not lf.get("contested")]
         out.append(f"{pad}{title}:")
         if chosen:
             for lf in chosen:
                 out += _leaf_line(lf, pad + "  ")
         else:
             out.append(f"{pad}  (none yet)")
+    contested = [lf for lf in leaves if lf.get("contested")]
+    if contested:
+        out.append(f"{pad}L2 contested rules (stated as positive or negative, but their mean gain now has the "
+                   "opposite sign; neither build on them nor avoid them on their word):")
+        for lf in contested:
+            out += _leaf_line({**lf, "claim": f"{lf.get('claim')} (stated {lf.get('polarity')})"}, pad + "  ")
     return out
 
 
@@ -483,7 +555,7 @@ def render_propose(context: Mapping[str, Any], no_l2l3: bool = False, templates:
     for s in slots:
         slot_lines += _slot_block(s, no_l2l3)
     hist = "(not shown in this configuration)" if no_l2l3 else _history_block(history)
-    return _finish(
+    text = _finish(
         render(
             "propose",
             templates,
@@ -501,6 +573,7 @@ def render_propose(context: Mapping[str, Any], no_l2l3: bool = False, templates:
             **_shared(n, templates),
         )
     )
+    return a4_text(text) if no_l2l3 else text
 
 
 def render_attribute(context: Mapping[str, Any], templates: TemplateSet | None = None) -> str:
