@@ -159,7 +159,7 @@ def test_cores_per_eval_asks_that_many_cpus_per_task(ray_runtime, debug_jobs):
     """cpus_per_task / cores_per_eval is the one knob: a 2-CPU node gives one 2-core slot."""
     ex = RayExecutor(cores_per_eval=2, log=lambda m: None)
     try:
-        assert ex.cpus_per_task == 2.0 and ex.capacity() == 1
+        assert ex.cpus_per_task == 2.0 and ex.cores_per_eval == 2 and ex.capacity() == 1
         (r,) = evaluate(debug_jobs(1), ex)
         assert r.ok and r.job.cores == 2
     finally:

@@ -246,6 +246,7 @@ class RayExecutor(Executor):
                      + (f"; --workers {workers} caps the evaluations running at once" if workers else ""))
         self.address = address
         self.cpus_per_task = float(cpus_per_task)
+        self.cores_per_eval = max(1, int(self.cpus_per_task))
         self.crash_attempts = int(crash_attempts)
         self.lost_grace_s = float(lost_grace_s)
         self._owns_runtime = False
@@ -357,7 +358,7 @@ class RayExecutor(Executor):
             remote = self._remote.options(scheduling_strategy=NodeAffinitySchedulingStrategy(node.node_id, soft=False))
             with self._lock:
                 self._pinned[node.node_id] = remote
-        return remote.remote(with_cores(job, max(1, int(self.cpus_per_task))))
+        return remote.remote(with_cores(job, self.cores_per_eval))
 
     def _release(self, att: _Attempt) -> None:
         if not att.released:
