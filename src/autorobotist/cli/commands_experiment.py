@@ -29,6 +29,9 @@ def _configure(p: argparse.ArgumentParser) -> None:
                    help="evaluation workers (default: all cores, or the Ray cluster's CPUs)")
     p.add_argument("--ray-address", default=None, metavar="auto|ADDR",
                    help="join a Ray cluster (auto, or host:port / ray://host:10001); default: a local runtime")
+    p.add_argument("--ray-runtime-env", default=None, metavar="JSON",
+                   help='with --executor ray: Ray runtime_env for the evaluation workers, e.g. '
+                        '\'{"env_vars": {"AUTOROBOTIST_SIMULATOR": "patched"}}\' (docs/cluster.md)')
     p.add_argument("--parallel-runs", type=int, default=None, metavar="K",
                    help="runs in flight at once (default: enough to keep the workers busy)")
     p.add_argument("--timeout", type=seconds, default=None, help="per-evaluation timeout in seconds")
@@ -45,6 +48,23 @@ def _configure(p: argparse.ArgumentParser) -> None:
                    help="with --dry-run: seconds one call to a language model takes, for the critical path "
                         "(default 30; 0 leaves LLM time out)")
     add_cache_args(p)
+
+
+def _runtime_env_option(args: argparse.Namespace) -> dict[str, object] | None:
+    """``--ray-runtime-env JSON`` as the ray executor's ``runtime_env`` option (a JSON object)."""
+    if args.ray_runtime_env is None:
+        return None
+    if args.executor != "ray":
+        raise CLIError("--ray-runtime-env needs --executor ray")
+    import json
+
+    try:
+        env = json.loads(args.ray_runtime_env)
+    except json.JSONDecodeError as exc:
+        raise CLIError(f"--ray-runtime-env must be a JSON object: {exc}") from None
+    if not isinstance(env, dict):
+        raise CLIError(f"--ray-runtime-env must be a JSON object, got {type(env).__name__}")
+    return {"runtime_env": env}
 
 
 def _latency(text: str) -> float:
@@ -79,6 +99,7 @@ def cmd_experiment(args: argparse.Namespace) -> int:
             raise CLIError(f"--{name.replace('_', '-')} must be >= 1, got {value}")
     if args.ray_address and args.executor != "ray":
         raise CLIError("--ray-address needs --executor ray")
+    executor_options = _runtime_env_option(args)
     spec = ExperimentSpec.load(find_config(args.config))
     if args.on_llm_failure:
         spec.on_llm_failure = args.on_llm_failure
@@ -109,13 +130,13 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     log = None if args.quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
     outcome = run_experiment(spec, out, executor=args.executor, workers=args.workers, ray_address=args.ray_address,
                              parallel_runs=args.parallel_runs, timeout_s=args.timeout, cache=open_cache(args),
-                             log=log, heartbeat_s=args.heartbeat or None)
+                             log=log, heartbeat_s=args.heartbeat or None, executor_options=executor_options)
     if outcome.table is not None:
         print(outcome.table.markdown())
     if outcome.utilisation:
         u = outcome.utilisation
         print(f"{int(u['jobs'])} evaluations on {int(u['slots'])} workers in {u['wall_s']:.1f} s, "
-              f"workers {100 * u['busy_fraction']:.0f}% busy")
+              f"workers {100 * u['eval_fraction']:.0f}% busy evaluating")
     print("wrote " + ", ".join(str(p) for p in outcome.written))
     bad = {k: o for k, o in outcome.outcomes.items() if o.status != "done"}
     for key, o in bad.items():

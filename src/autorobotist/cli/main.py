@@ -16,6 +16,7 @@ from typing import TextIO
 
 from autorobotist.cli import (
     commands_demo,
+    commands_doctor,
     commands_eval,
     commands_experiment,
     commands_library,
@@ -41,6 +42,7 @@ _HANDLERS: tuple[Handler, ...] = (
     commands_report.cmd_report,
     commands_report.cmd_rollout,
     commands_experiment.cmd_experiment,
+    commands_doctor.cmd_doctor,
 )
 
 COMMANDS: dict[str, tuple[str, Configure, Handler]] = {

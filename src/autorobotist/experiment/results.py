@@ -42,18 +42,18 @@ def collect_results(plan: list[PlannedRun]) -> Results:
 
 
 def write_runs_csv(results: Results, path: Path) -> Path:
-    """``runs.csv``: key, task, size, variant, seed, status, evaluations, budget, best fitness, GA fallback share,
-    failed share of library-upkeep calls, the failed / made upkeep calls per operation, and ``flagged``
-    (1 when either share is above the run's ``flag_share``, the experiment's ``fallback_flag``)."""
+    """``runs.csv``: key, task, size, variant, seed, status, evaluations, failed evaluations, budget, best fitness,
+    GA fallback share, failed share of library-upkeep calls, the failed / made upkeep calls per operation, and
+    ``flagged`` (1 when either share is above the run's ``flag_share``, the experiment's ``fallback_flag``)."""
     rows = sorted(results.values(), key=lambda r: (r.size, r.task, r.seed, r.variant))
     tmp = path.with_name(path.name + ".tmp")
     with open(tmp, "w", newline="") as fh:
         w = csv.writer(fh, lineterminator="\n")
-        w.writerow(["run", "task", "size", "variant", "seed", "status", "evaluations", "budget", "best_fitness",
-                    "ga_fallback_share", "upkeep_failed_share", "upkeep_failures", "flagged"])
+        w.writerow(["run", "task", "size", "variant", "seed", "status", "evaluations", "failed", "budget",
+                    "best_fitness", "ga_fallback_share", "upkeep_failed_share", "upkeep_failures", "flagged"])
         for r in rows:
             best = r.best if r.fitness else None
-            w.writerow([r.key, r.task, r.size, r.variant, r.seed, r.status, len(r.fitness), r.budget or "",
+            w.writerow([r.key, r.task, r.size, r.variant, r.seed, r.status, len(r.fitness), r.failed, r.budget or "",
                         "" if best is None or not math.isfinite(best) else round(best, 6),
                         "" if r.ga_share is None else round(r.ga_share, 4),
                         "" if r.upkeep_share is None else round(r.upkeep_share, 4), r.upkeep,
