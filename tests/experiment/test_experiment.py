@@ -381,7 +381,7 @@ def test_shipped_configs_by_bare_name(tmp_path, capsys, monkeypatch):
     monkeypatch.setenv("AUTOROBOTIST_SIMULATOR", "stock")
     assert main(["experiment", "paper-table1.yaml", "--dry-run"]) == 0
     stock = capsys.readouterr().out
-    assert re.search(r"estimated cost: 2,\d{3}\.\d core-hours", stock)  # the stock simulator
+    assert re.search(r"estimated cost: [\d,]+\.\d core-hours", stock)  # the stock simulator: more (below)
     assert "(stock simulator)" in stock and "(patched simulator)" in text
     hours = {name: float(re.search(r"estimated cost: ([\d,.]+) core-hours", s).group(1).replace(",", ""))
              for name, s in (("patched", text), ("stock", stock))}

@@ -40,8 +40,8 @@ constant                           what, and where it was measured
 :data:`SIM_STEPS_PER_S`            env steps/s per task and size, stock build (EvoGym's env step:
                                    C++ simulation + its Python ``step``), bench/bench_sim.py
 :data:`PATCHED_SPEEDUP`            patched / stock speed per task and size, bench/bench_sim.py
-:data:`FLOOR_FRACTION`             the C++ simulator's share of that env step per task and size,
-                                   bench/bench_ppo_speed.py steps
+:data:`UPSTREAM_STEP_PY_S`         the Python part of that env step per task and size (what the
+                                   fast loop replaces), bench/bench_ppo_speed.py steps
 :data:`ENV_SIDE_S_PER_STEP`        the fast PPO loop's env side per training step beyond the C++
                                    simulator (``FusedEnv``), bench/bench_ppo_speed.py steps
 :data:`LEARNER_S_PER_STEP`         the fast PPO loop's learner per training step (inference,
@@ -52,8 +52,10 @@ constant                           what, and where it was measured
 :data:`UNKNOWN_PROTOCOL_S`         cost assumed for a protocol without a model
 =================================  =============================================================
 
-A PPO training step costs ``FLOOR_FRACTION / sim speed + ENV_SIDE_S_PER_STEP +
-LEARNER_S_PER_STEP``; an evaluation episode step ``1 / sim speed`` (an upper estimate).  With
+A PPO training step costs ``1 / sim speed − UPSTREAM_STEP_PY_S + ENV_SIDE_S_PER_STEP +
+LEARNER_S_PER_STEP`` (the simulator, then the fast loop's env side and learner; the simulator
+counted as at least a fifth of the wrapped step); an evaluation episode step ``1 / sim speed``
+(an upper estimate).  With
 ``cores_per_eval`` c the training envs' part (simulator and env side) is spread over ``min(c, n_envs)``
 cores and the learner is not (``ppo_envs.py``): :meth:`EvalCost.wall_s`.  An evaluation holds its c
 cores for that whole wall, so the experiment's wall on W cores spreads c × wall per evaluation.
@@ -90,19 +92,20 @@ PATCHED_SPEEDUP: dict[str, tuple[float, float]] = {
 """Patched / stock simulation speed, (5×5, 10×10): median per-body ratio measured side by side by
 bench/bench_sim.py on Dec 16 (bench/RESULTS.md, "Simulator speed"; the run prints this table)."""
 REFERENCE_MACHINE = "2-CPU Intel Xeon (bench/RESULTS.md, simulator speed)"
-FLOOR_FRACTION: dict[str, tuple[float, float]] = {
-    "Walker-v0": (0.62, 0.75),
-    "BridgeWalker-v0": (0.90, 0.90),
-    "Balancer-v0": (0.62, 0.75),
-    "Carrier-v0": (0.62, 0.75),
-    "Climber-v0": (0.62, 0.75),
-    "Jumper-v0": (0.62, 0.75),
-    "Pusher-v0": (0.62, 0.75),
+UPSTREAM_STEP_PY_S: dict[str, tuple[float, float]] = {
+    "Walker-v0": (0.10e-3, 0.10e-3),
+    "BridgeWalker-v0": (0.10e-3, 0.10e-3),
+    "Balancer-v0": (0.10e-3, 0.10e-3),
+    "Carrier-v0": (0.10e-3, 0.10e-3),
+    "Climber-v0": (0.10e-3, 0.10e-3),
+    "Jumper-v0": (0.10e-3, 0.10e-3),
+    "Pusher-v0": (0.10e-3, 0.10e-3),
 }
-"""The C++ simulator's share of EvoGym's env step through gymnasium's wrappers (what
-:data:`SIM_STEPS_PER_S` measures), (5×5, 10×10): the simulator alone on recorded actions ÷ the
-reference loop's env-step time, side by side, ``bench/bench_ppo_speed.py steps``.  The fast PPO loop
-(``tasks/fused.py``) pays the simulator plus :data:`ENV_SIDE_S_PER_STEP` instead of the wrapped step."""
+"""Seconds per step of Python in EvoGym's env step through gymnasium's wrappers (what
+:data:`SIM_STEPS_PER_S` includes beyond the C++ simulator), (5×5, 10×10): the reference loop's
+env-step time − the simulator alone on the same recorded actions, side by side
+(``bench/bench_ppo_speed.py steps``, one seeded random body per task and size).  The fast PPO loop
+(``tasks/fused.py``) pays the simulator plus :data:`ENV_SIDE_S_PER_STEP` instead."""
 ENV_SIDE_S_PER_STEP = 0.05e-3
 """The fast loop's env side per training step beyond the C++ simulator (``FusedEnv``: reads,
 observation and reward pieces, auto-reset, the vector-env layer): ``bench/bench_ppo_speed.py steps``,
@@ -217,8 +220,8 @@ def eval_cost(protocol: str, params: dict[str, Any], task: str, size: int,
         total = updates * n_steps
         n_eval = max(1, last // max(1, int(params.get("eval_interval", 50))))
         eval_steps = n_eval * episode
-        five, ten = FLOOR_FRACTION.get(task, (1.0, 1.0))
-        floor = (five if size <= 5 else ten) / sps  # the C++ simulator per step
+        five, ten = UPSTREAM_STEP_PY_S.get(task, (0.0, 0.0))
+        floor = max(0.2 / sps, 1.0 / sps - (five if size <= 5 else ten))  # the C++ simulator per step
         train_sim = total * floor
         eval_sim = eval_steps / sps
         env_side, learner = total * ENV_SIDE_S_PER_STEP, total * LEARNER_S_PER_STEP
