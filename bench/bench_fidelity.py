@@ -47,21 +47,43 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _results import cpu_model, machine_line, read_jsonl, spearman, spearman_p_exact, write_section  # noqa: E402
 
 from autorobotist.design.body import Body  # noqa: E402
-from autorobotist.design.ops import mutate, sample_body  # noqa: E402
+from autorobotist.design.ops import mutate, sample_body, upsample  # noqa: E402
 from autorobotist.design.samples import sample  # noqa: E402
 from autorobotist.evaluation.protocols import make_protocol  # noqa: E402
 
 TASKS = ("Walker-v0", "Carrier-v0", "Pusher-v0")
+"""The first panel's tasks (5×5), in the order their bodies were drawn: their 57 results must never change."""
+NEW_TASKS = ("BridgeWalker-v0", "Balancer-v0", "Climber-v0", "Jumper-v0")
+"""The four 5×5 tasks added by issue 19 (their own seeded generator, so the first panel is untouched)."""
+LARGE_TASKS = ("Walker-v0", "Carrier-v0")
+"""The tasks run at 10×10 (issue 19): upsampled samples, their mutants and random 10×10 bodies."""
 SIZE = 5
+LARGE = 10
 PER_TASK = 6
 PANEL_SEED = 2026
+SAMPLES = {
+    "Walker-v0": ("biped", "tripod"), "Carrier-v0": ("block", "biped"), "Pusher-v0": ("crawler", "biped"),
+    "BridgeWalker-v0": ("biped", "tripod"), "Balancer-v0": ("block", "tripod"),
+    "Climber-v0": ("block", "crawler"), "Jumper-v0": ("block", "biped"),
+}
+"""The two sample bodies of each task's panel (10×10: the same samples tiled 2×2)."""
 SECOND_SEED_PER_TASK = 6
 """Bodies per task that also run `paper` with seed 1 (all six: the seed-to-seed ρ is the noise ceiling)."""
 VERIFY_SHORT = 3
 PREFIXES = (("64k", 64_000), ("128k", 128_000), ("256k", 256_000))
 SHORT_STEPS = 102_400
-PAPER_GA_MAX = {"Walker-v0": 9.54, "Carrier-v0": 6.40, "Jumper-v0": 5.58, "Pusher-v0": 8.45}
-"""The paper's Table 1 GA maxima (5×5, 'paper' PPO fitness), for scale."""
+PAPER_GA_MAX = {
+    ("Walker-v0", 5): 9.54, ("BridgeWalker-v0", 5): 3.65, ("Balancer-v0", 5): 0.13, ("Carrier-v0", 5): 6.40,
+    ("Climber-v0", 5): 0.57, ("Jumper-v0", 5): 5.58, ("Pusher-v0", 5): 8.45,
+    ("Walker-v0", 10): 9.31, ("BridgeWalker-v0", 10): 2.46, ("Balancer-v0", 10): 0.09, ("Carrier-v0", 10): 1.38,
+    ("Climber-v0", 10): 0.63, ("Jumper-v0", 10): 5.94, ("Pusher-v0", 10): 8.47,
+}
+"""The paper's GA maxima, for scale ('paper' PPO fitness, EvoGym 1.0 environments): 5×5 from its Table
+"5×5 cold-start skill discovery" (GA column, budget 250–750 evaluations by task), 10×10 from its Table
+"10×10 cross-scale transfer" (GA, full search, 1,000 evaluations)."""
+WALKER_TRACK_END = 10.5
+"""5×5 Walker-v0 runs that reach the end of the track all score 10.56–10.58 (seeds 0 and 1): a body at or
+above this is capped, and its rank among capped bodies is noise."""
 DATA = Path(__file__).resolve().parent / "data" / "fidelity-panel.jsonl"
 RESULTS = Path(__file__).resolve().parent / "RESULTS.md"
 SECTION = "## Fidelity panel (bench/bench_fidelity.py)"
@@ -74,43 +96,75 @@ def log(msg: str) -> None:
 # ---------------------------------------------------------------------------------------------
 # The panel
 # ---------------------------------------------------------------------------------------------
-def panel() -> list[dict[str, Any]]:
-    """``[{task, name, kind, body}]``: per task 2 samples, 2 mutants of samples, 2 random bodies (seeded)."""
-    rng = np.random.default_rng(PANEL_SEED)
-    samples = {"Walker-v0": ("biped", "tripod"), "Carrier-v0": ("block", "biped"), "Pusher-v0": ("crawler", "biped")}
+def _group(tasks: tuple[str, ...], size: int, rng: np.random.Generator) -> list[dict[str, Any]]:
+    """Per task 2 samples (tiled 2×2 at 10×10), 2 mutants of them (rate 0.2), 2 random bodies, from ``rng``."""
     out: list[dict[str, Any]] = []
-    for task in TASKS:
-        bodies: list[tuple[str, str, Body]] = [(f"sample:{k}", "sample", sample(k)) for k in samples[task]]
+    for task in tasks:
+        def base(k: str) -> Body:
+            return sample(k) if size == SIZE else upsample(sample(k), size // SIZE)
+
+        bodies: list[tuple[str, str, Body]] = [(f"sample:{k}", "sample", base(k)) for k in SAMPLES[task]]
         seen = {b.hash for _, _, b in bodies}
-        for k in samples[task]:
-            child = mutate(sample(k), rng, rate=0.2, exclude=seen)
+        for k in SAMPLES[task]:
+            child = mutate(base(k), rng, rate=0.2, exclude=seen)
             bodies.append((f"mutant:{k}", "mutant", child))
             seen.add(child.hash)
         while len(bodies) < PER_TASK:
-            b = sample_body(SIZE, rng)
+            b = sample_body(size, rng)
             if b.hash not in seen:
                 bodies.append((f"random:{len(bodies) - 3}", "random", b))
                 seen.add(b.hash)
-        out += [{"task": task, "name": n, "kind": kind, "body": b} for n, kind, b in bodies]
+        out += [{"task": task, "size": size, "name": n, "kind": kind, "body": b} for n, kind, b in bodies]
     return out
 
 
-def planned_jobs(verify_short: int) -> list[tuple[dict[str, Any], str, dict[str, Any], int]]:
-    """(panel entry, protocol, params, seed) in the order they run: open-loop (cheap) first, then
-    ``paper`` seed 0 interleaved across tasks, the ``ppo-short`` checks, then the second seeds."""
+def panel() -> list[dict[str, Any]]:
+    """``[{task, size, name, kind, body}]``: per task 2 samples, 2 mutants of samples, 2 random bodies.
+
+    Three seeded groups, each with its own generator so that adding one never changes another: the
+    first panel (Walker, Carrier, Pusher at 5×5, ``default_rng(2026)``, drawn exactly as before), the
+    four further 5×5 tasks (``default_rng([2026, 5])``) and the 10×10 tasks (``default_rng([2026, 10])``).
+    """
+    return (_group(TASKS, SIZE, np.random.default_rng(PANEL_SEED))
+            + _group(NEW_TASKS, SIZE, np.random.default_rng([PANEL_SEED, SIZE]))
+            + _group(LARGE_TASKS, LARGE, np.random.default_rng([PANEL_SEED, LARGE])))
+
+
+Job = tuple[dict[str, Any], str, dict[str, Any], int]
+
+
+def planned_jobs(verify_short: int) -> list[Job]:
+    """(panel entry, protocol, params, seed) in the order they run, cheapest results first.
+
+    The first panel exactly as before (open-loop, ``paper`` seed 0 interleaved across tasks, the
+    ``ppo-short`` checks, seed 1); then for the issue-19 bodies: open-loop for all (5×5, then 10×10),
+    ``paper`` seed 0 on Balancer, Climber, Jumper, then BridgeWalker (about 3× dearer), then 10×10,
+    then seed 1 in the same order.  Within a step the tasks are interleaved so n grows evenly.
+    """
     entries = panel()
-    by_task = {t: [e for e in entries if e["task"] == t] for t in TASKS}
-    interleaved = [by_task[t][i] for i in range(PER_TASK) for t in TASKS]
+
+    def interleave(tasks: tuple[str, ...], size: int) -> list[dict[str, Any]]:
+        by_task = {t: [e for e in entries if e["task"] == t and e["size"] == size] for t in tasks}
+        return [by_task[t][i] for i in range(PER_TASK) for t in tasks]
+
+    first = interleave(TASKS, SIZE)
     paper = make_protocol("paper").params()
-    jobs = [(e, "open-loop", make_protocol("open-loop").params(), 0) for e in interleaved]
-    jobs += [(e, "paper", paper, 0) for e in interleaved]
-    jobs += [(e, "ppo-short", make_protocol("ppo-short").params(), 0) for e in interleaved[:verify_short]]
-    jobs += [(by_task[t][i], "paper", paper, 1) for i in range(SECOND_SEED_PER_TASK) for t in TASKS]
+    open_loop = make_protocol("open-loop").params()
+    jobs: list[Job] = [(e, "open-loop", open_loop, 0) for e in first]
+    jobs += [(e, "paper", paper, 0) for e in first]
+    jobs += [(e, "ppo-short", make_protocol("ppo-short").params(), 0) for e in first[:verify_short]]
+    jobs += [(e, "paper", paper, 1) for e in first[: SECOND_SEED_PER_TASK * len(TASKS)]]
+    cheap5 = interleave(("Balancer-v0", "Climber-v0", "Jumper-v0"), SIZE)
+    bridge = interleave(("BridgeWalker-v0",), SIZE)
+    large = interleave(LARGE_TASKS, LARGE)
+    jobs += [(e, "open-loop", open_loop, 0) for e in interleave(NEW_TASKS, SIZE) + large]
+    for seed in (0, 1):
+        jobs += [(e, "paper", paper, seed) for e in cheap5 + bridge + large]
     return jobs
 
 
-def _key(body_hash: str, task: str, protocol: str, params: dict[str, Any], seed: int) -> str:
-    return json.dumps([body_hash, task, protocol, params, seed], sort_keys=True)
+def _key(body_hash: str, task: str, size: int, protocol: str, params: dict[str, Any], seed: int) -> str:
+    return json.dumps([body_hash, task, size, protocol, params, seed], sort_keys=True)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -121,22 +175,22 @@ def run(workers: int, verify_short: int, limit: int | None) -> None:
     from autorobotist.evaluation.types import EvalJob
 
     DATA.parent.mkdir(parents=True, exist_ok=True)
-    done = {_key(r["hash"], r["task"], r["protocol"], r["params"], r["seed"])
+    done = {_key(r["hash"], r["task"], r.get("size", SIZE), r["protocol"], r["params"], r["seed"])
             for r in read_jsonl(DATA) if r.get("fitness") is not None}
     todo = [(e, p, prm, s) for e, p, prm, s in planned_jobs(verify_short)
-            if _key(e["body"].hash, e["task"], p, prm, s) not in done]
+            if _key(e["body"].hash, e["task"], e["size"], p, prm, s) not in done]
     if limit is not None:
         todo = todo[:limit]
-    entries = {(e["body"].hash, e["task"]): e for e, *_ in todo}
-    jobs = [EvalJob(e["body"], e["task"], SIZE, p, prm, seed=s) for e, p, prm, s in todo]
+    entries = {(e["body"].hash, e["task"], e["size"]): e for e, *_ in todo}
+    jobs = [EvalJob(e["body"], e["task"], e["size"], p, prm, seed=s) for e, p, prm, s in todo]
     log(f"{len(jobs)} evaluations to run ({len(done)} done before), {workers} workers")
     t0 = time.perf_counter()
     with PoolExecutor(workers) as pool:
         for k, (_, r) in enumerate(pool.run(jobs), 1):
-            e = entries[(r.job.body.hash, r.job.task)]
+            e = entries[(r.job.body.hash, r.job.task, r.job.size)]
             d = r.details
             row = {
-                "task": r.job.task, "name": e["name"], "kind": e["kind"], "hash": r.job.body.hash,
+                "task": r.job.task, "size": r.job.size, "name": e["name"], "kind": e["kind"], "hash": r.job.body.hash,
                 "body": r.job.body.to_text(), "protocol": r.job.protocol, "params": r.job.protocol_params,
                 "seed": r.job.seed, "fitness": r.fitness, "error": r.error, "wall_s": round(r.wall_s, 2),
                 "cpu_s": d.get("cpu_s"), "sim_cpu_s": d.get("sim_cpu_s"), "env_steps": d.get("env_steps"),
@@ -146,7 +200,8 @@ def run(workers: int, verify_short: int, limit: int | None) -> None:
             with DATA.open("a") as fh:  # one line per finished evaluation, flushed at once
                 fh.write(json.dumps(row) + "\n")
             fit = "error: " + str(r.error) if r.fitness is None else f"{r.fitness:.3f}"
-            log(f"{k}/{len(jobs)} {r.job.protocol} seed {r.job.seed} {r.job.task} {e['name']}: {fit} "
+            log(f"{k}/{len(jobs)} {r.job.protocol} seed {r.job.seed} {r.job.task} {r.job.size}x{r.job.size} "
+                f"{e['name']}: {fit} "
                 f"in {r.wall_s:.0f} s; elapsed {time.perf_counter() - t0:.0f} s")
     log("done")
 
@@ -302,7 +357,7 @@ def main() -> None:
         run(args.workers, args.verify_short, args.limit)
     if args.cmd == "list":
         for e, p, _, s in planned_jobs(VERIFY_SHORT):
-            print(e["task"], e["name"], e["body"].hash, p, s)
+            print(e["task"], f"{e['size']}x{e['size']}", e["name"], e["body"].hash, p, s)
         return
     text = report()
     write_section(RESULTS, SECTION, text)
