@@ -1,10 +1,11 @@
-"""Shared helper of the benchmarks: replace one section of bench/RESULTS.md."""
+"""Shared helpers of the benchmarks: the machine line, one section of bench/RESULTS.md, rank statistics."""
 
 from __future__ import annotations
 
 import os
 import platform
 import subprocess
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -108,3 +109,146 @@ def read_jsonl(path: Path) -> list[dict]:
             except json.JSONDecodeError:
                 continue
     return out
+
+
+# ---------------------------------------------------------------------------------------------
+# Rank statistics over several groups (tasks) of bodies: pooled ρ, permutation p, bootstrap, screening
+# ---------------------------------------------------------------------------------------------
+def standardised_ranks(x: list[float] | np.ndarray) -> np.ndarray:
+    """Average ranks of ``x`` centred to mean 0 and scaled to (population) standard deviation 1; all zeros
+    when ``x`` is constant."""
+    import numpy as np
+
+    r = ranks(np.asarray(x, float))
+    sd = r.std()
+    return (r - r.mean()) / sd if sd > 0 else np.zeros(len(r))
+
+
+def pooled_spearman(groups: list[tuple[list[float], list[float]]]) -> float:
+    """Spearman ρ pooled over groups with ranks taken within each group.
+
+    The Pearson correlation of the within-group standardised ranks of all bodies: it equals the mean of
+    the per-group ρ weighted by group size (a constant group contributes zeros).  NaN when no group
+    has varying values on both sides.
+    """
+    import numpy as np
+
+    za = np.concatenate([standardised_ranks(a) for a, _ in groups]) if groups else np.zeros(0)
+    zb = np.concatenate([standardised_ranks(b) for _, b in groups]) if groups else np.zeros(0)
+    den = float(np.sqrt((za**2).sum() * (zb**2).sum()))
+    return float((za * zb).sum() / den) if den > 0 else float("nan")
+
+
+def pooled_permutation_p(groups: list[tuple[list[float], list[float]]], n_perm: int = 5000, seed: int = 0) -> float:
+    """Two-sided Monte Carlo permutation p-value of :func:`pooled_spearman`: the second side is shuffled
+    within each group (the null: no agreement inside any group); ``(hits + 1) / (n_perm + 1)``, seeded."""
+    import math
+
+    import numpy as np
+
+    rho = pooled_spearman(groups)
+    if math.isnan(rho):
+        return float("nan")
+    rng = np.random.default_rng(seed)
+    za = [standardised_ranks(a) for a, _ in groups]
+    zb = [standardised_ranks(b) for _, b in groups]
+    den = float(np.sqrt(sum((z**2).sum() for z in za) * sum((z**2).sum() for z in zb)))
+    hits = 0
+    for _ in range(n_perm):
+        r = sum(float((a * rng.permutation(b)).sum()) for a, b in zip(za, zb, strict=True)) / den
+        hits += abs(r) >= abs(rho) - 1e-12
+    return (hits + 1) / (n_perm + 1)
+
+
+def bootstrap_ci(
+    groups: list[list[list[float]]],
+    stat: Callable[[list[list[list[float]]]], float],
+    n_boot: int = 1000,
+    seed: int = 0,
+    level: float = 0.95,
+) -> tuple[float, float, int]:
+    """Percentile bootstrap interval of ``stat`` with bodies resampled with replacement within each group.
+
+    ``groups`` is a list of groups, each a list of equal-length columns (one value per body); ``stat``
+    gets the resampled groups in the same shape.  Returns (low, high, number of finite replicates); a
+    replicate whose statistic is undefined (NaN, e.g. a resample of one repeated body) is dropped.
+    Seeded: the same input and seed give the same interval.
+    """
+    import math
+
+    import numpy as np
+
+    rng = np.random.default_rng(seed)
+    vals = []
+    for _ in range(n_boot):
+        sample = []
+        for cols in groups:
+            n = len(cols[0])
+            idx = rng.integers(0, n, n)
+            sample.append([[c[i] for i in idx] for c in cols])
+        v = stat(sample)
+        if not math.isnan(v):
+            vals.append(v)
+    if not vals:
+        return float("nan"), float("nan"), 0
+    lo, hi = np.quantile(vals, [(1 - level) / 2, 1 - (1 - level) / 2])
+    return float(lo), float(hi), len(vals)
+
+
+def screen_resample(
+    cheap: list[float], full: list[float], k: int, generation: int = 25, n_gen: int = 2000, seed: int = 0
+) -> dict[str, float]:
+    """What screening by ``cheap`` (keep the best ``k`` of a generation, then run the full protocol on
+    those) keeps of the generation's top bodies by ``full``, estimated by resampling the panel.
+
+    Each simulated generation draws ``generation`` bodies with replacement from the panel's bodies
+    (index i has ``cheap[i]``, ``full[i]``); the screen keeps the ``k`` draws best by ``cheap`` (ties,
+    e.g. copies of one body, broken at random).  Over the distinct bodies of the generation: ``best``
+    is the fraction of generations whose best body by ``full`` survives the screen, ``top3`` the mean
+    fraction of its top 3 distinct bodies that survive (generations with fewer than 3 distinct bodies
+    skipped).  Seeded.  Limits: with n panel bodies a generation holds at most n distinct ones, so
+    ``k / generation`` acts as the fraction of the panel kept, not as k distinct bodies.
+    """
+    import numpy as np
+
+    c, f = np.asarray(cheap, float), np.asarray(full, float)
+    if len(c) != len(f) or len(c) < 2:
+        raise ValueError(f"screening needs two equal-length value lists of at least 2 bodies, got {len(c)}, {len(f)}")
+    if not 1 <= k <= generation:
+        raise ValueError(f"k must be in 1..{generation}, got {k}")
+    rng = np.random.default_rng(seed)
+    best = top3 = 0.0
+    n3 = 0
+    for _ in range(n_gen):
+        draws = rng.integers(0, len(c), generation)
+        order = np.lexsort((rng.random(generation), -c[draws]))  # by cheap descending, random tie-break
+        kept = set(draws[order[:k]].tolist())
+        distinct = sorted(set(draws.tolist()), key=lambda i: -f[i])
+        best += distinct[0] in kept
+        if len(distinct) >= 3:
+            top3 += len(kept & set(distinct[:3])) / 3.0
+            n3 += 1
+    return {"best": best / n_gen, "top3": top3 / n3 if n3 else float("nan")}
+
+
+def screen_gaussian(rho: float, k: int, generation: int = 25, n_gen: int = 20000, seed: int = 0) -> dict[str, float]:
+    """The same screening question under a model: ``generation`` distinct bodies whose cheap and full
+    fitness are bivariate normal with the Pearson correlation ``2 sin(π ρ / 6)`` that gives Spearman
+    ``rho``; returns the fraction of generations whose best body by full survives the top-``k`` cheap
+    screen (``best``) and the mean surviving fraction of the top 3 (``top3``).  Seeded."""
+    import math
+
+    import numpy as np
+
+    if not -1.0 <= rho <= 1.0:
+        raise ValueError(f"rho must be in [-1, 1], got {rho}")
+    if not 1 <= k <= generation:
+        raise ValueError(f"k must be in 1..{generation}, got {k}")
+    r = 2.0 * math.sin(math.pi * rho / 6.0)
+    rng = np.random.default_rng(seed)
+    x = rng.standard_normal((n_gen, generation))
+    y = r * x + math.sqrt(max(0.0, 1.0 - r * r)) * rng.standard_normal((n_gen, generation))
+    kept = np.argsort(-x, axis=1)[:, :k]
+    top = np.argsort(-y, axis=1)[:, :3]
+    in_kept = (top[:, :, None] == kept[:, None, :]).any(axis=2)
+    return {"best": float(in_kept[:, 0].mean()), "top3": float(in_kept.mean())}
