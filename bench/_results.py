@@ -206,7 +206,8 @@ def screen_resample(
     e.g. copies of one body, broken at random).  Over the distinct bodies of the generation: ``best``
     is the fraction of generations whose best body by ``full`` survives the screen, ``top3`` the mean
     fraction of its top 3 distinct bodies that survive (generations with fewer than 3 distinct bodies
-    skipped).  Seeded.  Limits: with n panel bodies a generation holds at most n distinct ones, so
+    skipped), ``lost`` the mean of (best ``full`` of the generation − best ``full`` kept).  Seeded.
+    Limits: with n panel bodies a generation holds at most n distinct ones, so
     ``k / generation`` acts as the fraction of the panel kept, not as k distinct bodies.
     """
     import numpy as np
@@ -217,7 +218,7 @@ def screen_resample(
     if not 1 <= k <= generation:
         raise ValueError(f"k must be in 1..{generation}, got {k}")
     rng = np.random.default_rng(seed)
-    best = top3 = 0.0
+    best = top3 = lost = 0.0
     n3 = 0
     for _ in range(n_gen):
         draws = rng.integers(0, len(c), generation)
@@ -225,10 +226,11 @@ def screen_resample(
         kept = set(draws[order[:k]].tolist())
         distinct = sorted(set(draws.tolist()), key=lambda i: -f[i])
         best += distinct[0] in kept
+        lost += f[distinct[0]] - max(f[i] for i in kept)
         if len(distinct) >= 3:
             top3 += len(kept & set(distinct[:3])) / 3.0
             n3 += 1
-    return {"best": best / n_gen, "top3": top3 / n3 if n3 else float("nan")}
+    return {"best": best / n_gen, "top3": top3 / n3 if n3 else float("nan"), "lost": lost / n_gen}
 
 
 def screen_gaussian(rho: float, k: int, generation: int = 25, n_gen: int = 20000, seed: int = 0) -> dict[str, float]:

@@ -88,9 +88,9 @@ def test_screen_resample_keeps_the_best_when_cheap_agrees_and_loses_it_when_reve
 
     full = [1.0, 2.0, 3.0, 4.0, 5.0, 6.0]
     same = screen_resample(full, full, k=5, seed=0, n_gen=500)
-    assert same["best"] == 1.0
+    assert same["best"] == 1.0 and same["lost"] == 0.0
     reverse = screen_resample([-x for x in full], full, k=5, seed=0, n_gen=500)
-    assert reverse["best"] < 0.05 and reverse["top3"] < same["top3"]
+    assert reverse["best"] < 0.05 and reverse["top3"] < same["top3"] and reverse["lost"] > 1.0
     everything = screen_resample([-x for x in full], full, k=25, seed=0, n_gen=200)
     assert everything["best"] == 1.0 and everything["top3"] == 1.0
     with pytest.raises(ValueError, match="k must be"):
@@ -109,3 +109,45 @@ def test_screen_gaussian_matches_the_limits() -> None:
     assert 0.2 < mid["best"] < 1.0 and screen_gaussian(0.8, k=12, n_gen=5000)["best"] > mid["best"]
     with pytest.raises(ValueError, match="rho must be"):
         screen_gaussian(1.5, k=5)
+
+
+def test_the_extended_plan_keeps_the_first_panel_and_its_results() -> None:
+    import json
+
+    import bench_fidelity as bf
+    from _results import read_jsonl
+
+    jobs = bf.planned_jobs(bf.VERIFY_SHORT)
+    first = {bf._key(e["body"].hash, e["task"], e["size"], p, prm, s) for e, p, prm, s in jobs[:57]}
+    rows = [r for r in read_jsonl(bf.DATA) if r.get("size", 5) == 5 and r["task"] in bf.TASKS]
+    assert len(rows) == 57
+    keys = {bf._key(r["hash"], r["task"], r.get("size", 5), r["protocol"], r["params"], r["seed"]) for r in rows}
+    assert keys == first
+    later = jobs[57:]
+    assert len(later) == 4 * 6 * 3 + 2 * 6 * 3  # open-loop, seed 0, seed 1 for 24 bodies at 5×5 and 12 at 10×10
+    assert len({json.dumps([e["body"].hash, e["task"], e["size"], p, s]) for e, p, _, s in jobs}) == len(jobs)
+    # every body gets open-loop and paper seed 0 before any new body runs seed 1
+    first_seed1 = next(i for i, (_, p, _, s) in enumerate(later) if p == "paper" and s == 1)
+    assert all(s == 0 for _, _, _, s in later[:first_seed1])
+    assert sum(1 for _, p, _, s in later[:first_seed1] if p == "paper") == 36
+    assert {e["size"] for e, *_ in later} == {5, 10} and all(e["body"].shape == (e["size"],) * 2 for e, *_ in later)
+
+
+def test_report_states_a_partial_panel(tmp_path, monkeypatch) -> None:
+    import json
+
+    import bench_fidelity as bf
+    from _results import read_jsonl
+
+    rows = [r for r in read_jsonl(bf.DATA) if r["task"] == "Walker-v0" and r.get("size", 5) == 5]
+    keep = {r["hash"] for r in rows if r["protocol"] == "paper" and r["seed"] == 0}
+    keep = set(sorted(keep)[:4])  # four Walker bodies: numbers, but no conclusion
+    data = tmp_path / "panel.jsonl"
+    data.write_text("".join(json.dumps(r) + "\n" for r in rows if r["hash"] in keep))
+    monkeypatch.setattr(bf, "DATA", data)
+    monkeypatch.setattr(bf, "N_BOOT", 50)
+    monkeypatch.setattr(bf, "N_PERM", 50)
+    text = bf.report()
+    assert "| Walker-v0 | 4/6 | 4/6 | 4/6 |" in text
+    assert "| Walker-v0 | 4 | " in text and "too few bodies (n = 4 < 5): no conclusion" in text
+    assert "Still missing results: Walker-v0, Carrier-v0, Pusher-v0, BridgeWalker-v0" in text
