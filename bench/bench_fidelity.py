@@ -16,7 +16,8 @@ Jumper-v0, issue 19) and Walker-v0 and Carrier-v0 at 10×10 (samples tiled 2×2)
   (``tests/evaluation/test_ppo.py``), so elsewhere its fitness is read off the ``paper`` curve.
 
 The queue runs cheapest results first (:func:`planned_jobs`): open-loop for every new body, ``paper``
-seed 0 on Balancer, Climber, Jumper, then BridgeWalker, then 10×10, then seed 1 in the same order.
+seed 0 on Balancer, Climber, Jumper (one task after another), then BridgeWalker, then 10×10 (Walker,
+then Carrier), then seed 1 in the same order.
 Each finished evaluation is appended as one JSON line to ``bench/data/fidelity-panel.jsonl`` (body,
 task, size, protocol, its parameters, seed, fitness, curve, CPU and wall time, the library and
 simulator versions, the machine); a rerun skips what is there, so an interrupted panel resumes (an
@@ -157,7 +158,8 @@ def planned_jobs(verify_short: int) -> list[Job]:
     The first panel exactly as before (open-loop, ``paper`` seed 0 interleaved across tasks, the
     ``ppo-short`` checks, seed 1); then for the issue-19 bodies: open-loop for all (5×5, then 10×10),
     ``paper`` seed 0 on Balancer, Climber, Jumper, then BridgeWalker (about 3× dearer), then 10×10,
-    then seed 1 in the same order.  Within a step the tasks are interleaved so n grows evenly.
+    then seed 1 in the same order.  Open-loop is interleaved across tasks; the full runs go one task at a
+    time, so that each task reaches n ≥ 5 (where a conclusion is possible) before the next starts.
     """
     entries = panel()
 
@@ -172,10 +174,11 @@ def planned_jobs(verify_short: int) -> list[Job]:
     jobs += [(e, "paper", paper, 0) for e in first]
     jobs += [(e, "ppo-short", make_protocol("ppo-short").params(), 0) for e in first[:verify_short]]
     jobs += [(e, "paper", paper, 1) for e in first[: SECOND_SEED_PER_TASK * len(TASKS)]]
-    cheap5 = interleave(("Balancer-v0", "Climber-v0", "Jumper-v0"), SIZE)
+    # full runs one task after another, so that tasks reach a decidable n (≥ 5) one by one
+    cheap5 = [e for t in ("Balancer-v0", "Climber-v0", "Jumper-v0") for e in interleave((t,), SIZE)]
     bridge = interleave(("BridgeWalker-v0",), SIZE)
-    large = interleave(LARGE_TASKS, LARGE)
-    jobs += [(e, "open-loop", open_loop, 0) for e in interleave(NEW_TASKS, SIZE) + large]
+    large = [e for t in LARGE_TASKS for e in interleave((t,), LARGE)]
+    jobs += [(e, "open-loop", open_loop, 0) for e in interleave(NEW_TASKS, SIZE) + interleave(LARGE_TASKS, LARGE)]
     for seed in (0, 1):
         jobs += [(e, "paper", paper, seed) for e in cheap5 + bridge + large]
     return jobs
