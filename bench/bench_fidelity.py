@@ -556,12 +556,16 @@ def report() -> str:
             if d:
                 lines.append(f"| {label} | {name} | {d['n']} | {_fmt(d['prefix'])} | {_fmt(d['open_loop'])} | "
                              f"{_fmt(d['prefix'] - d['open_loop'])} {_ci(d['diff_ci'])} |")
-    first = next((label for label, _ in PREFIXES if pv["cross"].get(label)
-                  and pv["cross"][label]["prefix"] >= pv["cross"][label]["open_loop"]), None)
     if pv["cross"]:
-        lines.append("")
-        lines.append(f"Cross-seed, the first prefix whose ρ reaches open-loop's: {first}." if first else
-                     "Cross-seed, no prefix up to 256k reaches open-loop's ρ (point estimates).")
+        cross = pv["cross"]
+        reach = next((label for label, _ in PREFIXES if label in cross
+                      and cross[label]["prefix"] >= cross[label]["open_loop"]), None)
+        tie = next((label for label, _ in PREFIXES if label in cross and cross[label]["diff_ci"][1] >= 0), None)
+        lines += ["", "Cross-seed: " + (f"the first prefix whose ρ reaches open-loop's is {reach}" if reach else
+                                        "no prefix up to 256k reaches open-loop's ρ (point estimates)")
+                  + "; " + (f"the first whose difference interval includes 0 (not distinguishable from open-loop "
+                            f"at this n) is {tie}" if tie else "every prefix is below open-loop (intervals below 0)")
+                  + f" ({max(d['n'] for d in cross.values())} bodies with both seeds)."]
 
     sc = s["screening"]
     lines += ["", f"### Screening: open-loop for all {GENERATION} bodies of a generation, full `paper` for the best k",
