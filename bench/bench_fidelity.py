@@ -580,6 +580,10 @@ def report() -> str:
               "GA population (2 random bodies of 6). *Model*: 25 distinct bodies whose open-loop and `paper` "
               "fitness are bivariate normal with the pooled open-loop ρ (Pearson 2 sin(πρ/6)); at the interval's "
               "ends too, and at the pooled seed-to-seed ρ for comparison (a second `paper` seed as the screen). "
+              "Both are optimistic for a real GA generation: the panel spans hand-made samples to random bodies, "
+              "while a generation's bodies are mutants of a few elites with a narrower fitness range, where rank "
+              "agreement is likely lower (range restriction); the top bodies are those of `paper` seed 0, itself "
+              "noisy. "
               f"A blind screen keeps the best body with probability k / {GENERATION}.", "",
               "| estimate | " + " | ".join(f"k = {k}: best kept, top-3 kept" for k in SCREEN_KS) + " |",
               "|---|" + "---:|" * len(SCREEN_KS)]
