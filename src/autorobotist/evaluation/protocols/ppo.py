@@ -83,6 +83,7 @@ import numpy as np
 
 from autorobotist.design.body import Body
 from autorobotist.evaluation.protocols.base import FitnessProtocol, Outcome
+from autorobotist.evaluation.protocols.ppo_optim import FlatAdam, clip_grad_norm_flat
 
 LR_SCHEDULES = ("evogym1", "linear-to-zero", "constant")
 EVOGYM1_LR_HORIZON_STEPS = 10_000_000
@@ -262,6 +263,17 @@ class _TimedEnv(gym.Wrapper):
         return out
 
 
+def mean_var(batch: np.ndarray) -> tuple[Any, Any]:
+    """``(np.mean(batch, axis=0), np.var(batch, axis=0))`` bit for bit: numpy's own steps (``add.reduce``,
+    a true divide by the count; the squared deviations from that mean reduced and divided again)
+    without its Python layers.  ``batch`` ``(n, *shape)`` float64."""
+    n = batch.shape[0]
+    mean = np.add.reduce(batch, 0) / n
+    x = batch - mean
+    np.square(x, out=x)
+    return mean, np.add.reduce(x, 0) / n
+
+
 class RunningMeanStd:
     """Parallel running mean / variance (sb3 semantics: mean 0, var 1, count 1e-4 at the start)."""
 
@@ -272,7 +284,8 @@ class RunningMeanStd:
 
     def update(self, batch: np.ndarray) -> None:
         """Fold in ``batch`` of shape ``(n, *shape)``."""
-        b_mean, b_var, b_count = np.mean(batch, axis=0), np.var(batch, axis=0), batch.shape[0]
+        b_mean, b_var = mean_var(batch)
+        b_count = batch.shape[0]
         delta = b_mean - self.mean
         tot = self.count + b_count
         self.mean = self.mean + delta * b_count / tot
@@ -412,23 +425,28 @@ class TrainResult:
     eval_env_steps: int
     policy: bytes
     """The policy at the best evaluation (:func:`policy_bytes`)."""
+    helper_cpu_s: float = 0.0
+    """Process CPU seconds of the env helper processes (``cores > 1``), not in this process's clock."""
 
 
 def train(cfg: PPOConfig, body: Body, task: str, size: int, seed: int, sim_clock: _Clock,
-          eval_clock: _Clock) -> TrainResult:
+          eval_clock: _Clock, cores: int = 1) -> TrainResult:
     """Train a controller for ``body`` with E1's PPO; see the module docstring for every detail.
 
     Bit for bit the loop of :mod:`.ppo_reference` (same curve, same policy bytes; tested), written for
     speed: the envs are :class:`~autorobotist.tasks.fused.FusedEnv` (the upstream step without the
     wrapper layers), the rollout actor calls ``F.linear`` / ``tanh`` on pre-bound weights under
     ``inference_mode`` with the per-rollout constants (σ, the log-density's denominator) hoisted, the
-    rollout storage is written through numpy views, and GAE runs in numpy float32 (the same float32
-    operations in the same order).
+    rollout storage is written through numpy views, GAE runs in numpy float32 (the same float32
+    operations in the same order), and Adam is :class:`FlatAdam` where its self-check passes.  With
+    ``cores > 1`` the training envs are stepped on that many cores (:mod:`.ppo_envs`); the learner
+    stays here, so the result is the same bit for bit.
     """
     import torch
     from torch import nn
     from torch.nn import functional as F
 
+    from autorobotist.evaluation.protocols.ppo_envs import TrainingEnvs
     from autorobotist.tasks.envs import make_env
     from autorobotist.tasks.fused import FusedEnv
 
@@ -438,21 +456,33 @@ def train(cfg: PPOConfig, body: Body, task: str, size: int, seed: int, sim_clock
     def make() -> FusedEnv:
         return FusedEnv(make_env(task, size, body), task, cfg.action_offset)
 
-    envs = [make() for _ in range(n_envs)]
+    envs = TrainingEnvs(task, size, body, cfg.action_offset, n_envs, cores)
     wall0, cpu0 = time.perf_counter(), time.process_time()
-    raw = np.stack([env.reset(seed=seed + i) for i, env in enumerate(envs)]).astype(np.float64)
+    raw = envs.reset([seed + i for i in range(n_envs)]).astype(np.float64)
     sim_clock.add(wall0, cpu0)
-    obs_dim, act_dim = raw.shape[1], envs[0].low.shape[0]
+    obs_dim, act_dim = raw.shape[1], envs.local.envs[0].low.shape[0]
     norm = Normalizer(obs_dim, n_envs, cfg)
 
     net = _build_actor_critic(obs_dim, act_dim, cfg, gen)
     params = list(net.parameters())
-    optimizer = torch.optim.Adam(params, lr=cfg.learning_rate, eps=cfg.adam_eps)
+    flat_adam = FlatAdam.matches_torch([tuple(p.shape) for p in params], cfg.learning_rate, cfg.adam_eps)
+    optimizer: Any = (FlatAdam(params, lr=cfg.learning_rate, eps=cfg.adam_eps) if flat_adam
+                      else torch.optim.Adam(params, lr=cfg.learning_rate, eps=cfg.adam_eps))
     actor_layers = [str(i) for i, m in enumerate(net.actor) if isinstance(m, nn.Linear)]
     actor_wb = [(m.weight, m.bias) for m in net.actor if isinstance(m, nn.Linear)]
     critic_wb = [(m.weight, m.bias) for m in net.critic if isinstance(m, nn.Linear)]
     mean_w, mean_b = net.mean_head.weight, net.mean_head.bias
     value_w, value_b = net.value_head.weight, net.value_head.bias
+
+    def critic(x: Any) -> Any:
+        """V(x) for rows ``x`` ``(m, obs_dim)``: ``(m,)``."""
+        h = x
+        for w, b in critic_wb:
+            h = torch.tanh(F.linear(h, w, b))
+        return F.linear(h, value_w, value_b).squeeze(-1)
+
+    # The rollout's values stay one call per step: on this project's machine torch's GEMM gives a row
+    # other bits in a 516-row call than in a 4-row one (checked), so batching them would change V.
 
     # Rollout storage, IK layout: index t of obs/values/masks is the state before step t; numpy views
     # (``*_np``) share the tensors' memory, so a float64 → float32 assignment is ``astype`` + copy.
@@ -505,8 +535,11 @@ def train(cfg: PPOConfig, body: Body, task: str, size: int, seed: int, sim_clock
 
     try:
         for j in range(cfg.n_updates):
-            for group in optimizer.param_groups:
-                group["lr"] = cfg.learning_rate_at(j)
+            if flat_adam:
+                optimizer.lr = cfg.learning_rate_at(j)
+            else:
+                for group in optimizer.param_groups:
+                    group["lr"] = cfg.learning_rate_at(j)
 
             # ---- rollout: n_steps on each env, auto-reset at episode ends --------------------------
             with torch.inference_mode():
@@ -516,10 +549,7 @@ def train(cfg: PPOConfig, body: Body, task: str, size: int, seed: int, sim_clock
             for t in range(n_steps):
                 with torch.inference_mode():
                     x = obs_buf[t]
-                    h = x
-                    for w, b in critic_wb:
-                        h = torch.tanh(F.linear(h, w, b))
-                    value = F.linear(h, value_w, value_b).squeeze(-1)
+                    val_np[t] = critic(x).numpy()
                     h = x
                     for w, b in actor_wb:
                         h = torch.tanh(F.linear(h, w, b))
@@ -527,31 +557,19 @@ def train(cfg: PPOConfig, body: Body, task: str, size: int, seed: int, sim_clock
                     action = mean + std * torch.randn(mean.shape, generator=gen)
                     logp = (-((action - mean) ** 2) / two_var - log_std - _LOG_SQRT_2PI).sum(-1)
                 act_np = action.numpy().astype(np.float64)
-                rewards = np.zeros(n_envs)
-                dones = np.zeros(n_envs, dtype=bool)
                 wall0, cpu0 = time.perf_counter(), time.process_time()
-                for i, env in enumerate(envs):
-                    o, r, terminated, truncated = env.step(act_np[i])
-                    if terminated or truncated:  # time-outs are terminal, as in E1
-                        dones[i] = True
-                        finished_episodes += 1
-                        o = env.reset()
-                    raw[i] = o
-                    rewards[i] = r
+                raw, rewards, dones = envs.step(act_np)  # ended episodes auto-reset (time-outs terminal)
+                finished_episodes += int(dones.sum())
                 sim_clock.add(wall0, cpu0)
                 obs_np[t + 1] = norm.observations(raw, update=True)
                 rew_np[t] = norm.rewards(rewards, dones)
                 act_buf[t] = action
                 logp_buf[t] = logp
-                val_np[t] = value.numpy()
                 mask_np[t + 1] = ~dones
 
             # ---- GAE returns (IK RolloutStorage.compute_returns, use_gae=True), float32 -----------
             with torch.inference_mode():
-                h = obs_buf[n_steps]
-                for w, b in critic_wb:
-                    h = torch.tanh(F.linear(h, w, b))
-                val_np[n_steps] = F.linear(h, value_w, value_b).squeeze(-1).numpy()
+                val_np[n_steps] = critic(obs_buf[n_steps]).numpy()
             gae = np.zeros(n_envs, np.float32)
             for t in reversed(range(n_steps)):
                 delta = rew_np[t] + gamma32 * val_np[t + 1] * mask_np[t + 1] - val_np[t]
@@ -572,8 +590,11 @@ def train(cfg: PPOConfig, body: Body, task: str, size: int, seed: int, sim_clock
                 for k in range(n_mb):
                     idx = perm[k * cfg.batch_size:(k + 1) * cfg.batch_size]
                     x = b_obs[idx]
-                    values = net.value_head(net.critic(x)).squeeze(-1)
-                    new_logp = _log_prob(net.mean_head(net.actor(x)), net.log_std, b_act[idx])
+                    values = critic(x)
+                    h = x
+                    for w, b in actor_wb:
+                        h = torch.tanh(F.linear(h, w, b))
+                    new_logp = _log_prob(F.linear(h, mean_w, mean_b), net.log_std, b_act[idx])
                     entropy = (0.5 + _LOG_SQRT_2PI + net.log_std).sum()
                     ratio = torch.exp(new_logp - b_logp[idx])
                     surr1 = ratio * b_adv[idx]
@@ -587,7 +608,11 @@ def train(cfg: PPOConfig, body: Body, task: str, size: int, seed: int, sim_clock
                         value_loss = 0.5 * (b_ret[idx] - values).pow(2).mean()
                     optimizer.zero_grad()
                     (value_loss * cfg.vf_coef + action_loss - entropy * cfg.ent_coef).backward()
-                    nn.utils.clip_grad_norm_(params, cfg.max_grad_norm)
+                    if flat_adam:
+                        with torch.no_grad():
+                            clip_grad_norm_flat(optimizer.gather_grads(), optimizer.grad, cfg.max_grad_norm)
+                    else:
+                        nn.utils.clip_grad_norm_(params, cfg.max_grad_norm)
                     optimizer.step()
             obs_buf[0] = obs_buf[n_steps]
             mask_buf[0] = mask_buf[n_steps]
@@ -596,10 +621,10 @@ def train(cfg: PPOConfig, body: Body, task: str, size: int, seed: int, sim_clock
             if (j % cfg.eval_interval == 0 and finished_episodes > 1) or (j == cfg.last_update and not curve):
                 evaluate(j)
     finally:
-        for env in envs:
-            env.close()
+        envs.close()
+        sim_clock.cpu += envs.helper_cpu_s
     assert best is not None
-    return TrainResult(curve, cfg.n_updates * cfg.steps_per_update, eval_steps, best[1])
+    return TrainResult(curve, cfg.n_updates * cfg.steps_per_update, eval_steps, best[1], envs.helper_cpu_s)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -642,10 +667,11 @@ class ShortPPOProtocol(FitnessProtocol):
         torch.set_num_threads(1)
         t_start, cpu_start = time.perf_counter(), time.process_time()
         try:
-            result = train(cfg, body, task, size, seed, sim_clock, eval_clock)
+            result = train(cfg, body, task, size, seed, sim_clock, eval_clock, cores=self.cores)
         finally:
             wall, cpu = time.perf_counter() - t_start, time.process_time() - cpu_start
             torch.set_num_threads(previous_threads)
+        cpu += result.helper_cpu_s
 
         best_update, fitness = max(result.curve, key=lambda ur: ur[1])  # first of equal maxima
         details = self.record(seed)
@@ -663,6 +689,7 @@ class ShortPPOProtocol(FitnessProtocol):
                 "cpu_s": round(cpu, 3),
                 "sim_cpu_s": round(sim_clock.cpu, 3),
                 "eval_cpu_s": round(eval_clock.cpu, 3),
+                "cores": self.cores,
             }
         )
         return Outcome(float(fitness), result.env_steps, details, artifacts={"policy": result.policy})
@@ -692,5 +719,5 @@ class PaperPPOProtocol(ShortPPOProtocol):
         return proto
 
 
-__all__ = ["ActionOffset", "Normalizer", "PPOConfig", "PaperPPOProtocol", "PolicyController", "ShortPPOConfig",
-           "ShortPPOProtocol", "policy_bytes", "train"]
+__all__ = ["ActionOffset", "FlatAdam", "Normalizer", "PPOConfig", "PaperPPOProtocol", "PolicyController",
+           "ShortPPOConfig", "ShortPPOProtocol", "policy_bytes", "train"]

@@ -1,0 +1,123 @@
+"""The fast PPO loop (``ppo.train``) is the reference loop (``ppo_reference.train_reference``) bit for bit."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from autorobotist.design import sample_body
+from autorobotist.design.samples import sample
+from autorobotist.evaluation.protocols import ppo
+from autorobotist.evaluation.protocols.ppo import FlatAdam, ShortPPOConfig, _Clock, train
+from autorobotist.evaluation.protocols.ppo_reference import train_reference
+
+CFG = ShortPPOConfig(total_timesteps=512 * 4, eval_interval=2)  # 5 updates, evaluations after 2 and 4
+
+
+def _both(body, task: str, size: int, seed: int = 0):
+    a = train_reference(CFG, body, task, size, seed, _Clock(), _Clock())
+    b = train(CFG, body, task, size, seed, _Clock(), _Clock())
+    return a, b
+
+
+@pytest.mark.parametrize(("task", "size", "body_name"), [
+    ("Walker-v0", 5, "biped"),
+    ("Walker-v0", 5, "random"),
+    ("Carrier-v0", 5, "random"),
+    ("Pusher-v0", 5, "random"),
+    ("Jumper-v0", 10, "random"),
+])
+def test_fast_loop_gives_the_reference_curve_and_policy_bytes(task, size, body_name):
+    body = sample("biped") if body_name == "biped" else sample_body(size, np.random.default_rng([11, size]))
+    ref, fast = _both(body, task, size, seed=3)
+    assert len(ref.curve) >= 1
+    assert fast.curve == ref.curve  # floats compared exactly
+    assert fast.policy == ref.policy  # the saved actor weights and observation statistics, byte for byte
+    assert (fast.env_steps, fast.eval_env_steps) == (ref.env_steps, ref.eval_env_steps)
+
+
+def test_the_torch_adam_fallback_is_also_the_reference(monkeypatch):
+    """Where FlatAdam's self-check fails, torch's Adam is used: the same result."""
+    monkeypatch.setattr(FlatAdam, "matches_torch", staticmethod(lambda *a, **k: False))
+    body = sample("biped")
+    ref, fast = _both(body, "Walker-v0", 5, seed=1)
+    assert fast.curve == ref.curve and fast.policy == ref.policy
+
+
+def test_flat_adam_matches_torch_adam_here():
+    """On this machine the flat buffer's kernels round as torch's per-parameter Adam (else the
+    fallback above is what runs; this test says so)."""
+    shapes = [(64, 34), (64,), (64, 64), (64,), (1, 64), (1,), (8, 64), (8,), (8,)]
+    assert FlatAdam.matches_torch(shapes, 2.5e-4, 1e-5, steps=6)
+
+
+def test_flat_adam_self_check_can_fail():
+    """The self-check compares real results: a FlatAdam with another ε differs from torch's."""
+    import torch
+
+    shapes = [(5, 3), (3,)]
+    gen = torch.Generator().manual_seed(0)
+    ref = [torch.randn(s, generator=gen).requires_grad_() for s in shapes]
+    mine = [p.detach().clone().requires_grad_() for p in ref]
+    opt_ref, opt_flat = torch.optim.Adam(ref, lr=1e-3, eps=1e-5), FlatAdam(mine, lr=1e-3, eps=1e-3)
+    for a, b in zip(ref, mine, strict=True):
+        g = torch.randn(a.shape, generator=gen)
+        a.grad, b.grad = g.clone(), g.clone()
+    opt_ref.step()
+    opt_flat.gather_grads()
+    opt_flat.step()
+    assert not all(torch.equal(a, b) for a, b in zip(ref, mine, strict=True))
+    assert ppo.FlatAdam is FlatAdam
+
+
+def test_two_cores_give_the_one_core_result_bit_for_bit():
+    body = sample_body(5, np.random.default_rng(21))
+    one = train(CFG, body, "Pusher-v0", 5, 2, _Clock(), _Clock(), cores=1)
+    sim = _Clock()
+    two = train(CFG, body, "Pusher-v0", 5, 2, sim, _Clock(), cores=2)
+    assert two.curve == one.curve and two.policy == one.policy
+    assert two.helper_cpu_s > 0 and one.helper_cpu_s == 0
+    three = train(CFG, body, "Pusher-v0", 5, 2, _Clock(), _Clock(), cores=3)  # groups of 2, 1, 1 envs
+    assert three.curve == one.curve and three.policy == one.policy
+
+
+def test_cores_per_evaluation_reaches_the_protocol_through_the_pool():
+    from autorobotist.evaluation import EvalJob, PoolExecutor
+    from autorobotist.evaluation.protocols import make_protocol
+
+    proto = make_protocol("ppo-short", {"total_timesteps": 1024, "eval_interval": 1})
+    job = EvalJob(sample("biped"), "Walker-v0", 5, proto.name, proto.params(), 0)
+    results = {}
+    for cores in (1, 2):
+        with PoolExecutor(workers=1, cores_per_eval=cores) as ex:
+            [(_, res)] = list(ex.run([job]))
+        assert res.error is None, res.error
+        results[cores] = res
+        assert res.details["cores"] == cores
+    assert results[1].fitness == results[2].fitness
+    assert results[1].details["eval_curve"] == results[2].details["eval_curve"]
+    assert job.key == EvalJob(job.body, job.task, job.size, job.protocol, job.protocol_params, 0, cores=2).key
+
+
+@pytest.mark.parametrize("bad", [0, -1, 257, True, 1.5])
+def test_bad_cores_per_evaluation_is_refused(bad):
+    from autorobotist.evaluation import PoolExecutor
+    from autorobotist.evaluation.protocols.ppo_envs import TrainingEnvs
+
+    with pytest.raises(ValueError, match="cores per evaluation"):
+        PoolExecutor(workers=1, cores_per_eval=bad)
+    if bad not in (257,):
+        with pytest.raises(ValueError, match="cores per evaluation"):
+            TrainingEnvs("Walker-v0", 5, sample("biped"), 1.0, 4, cores=bad)
+
+
+def test_the_pool_packs_workers_by_cores_per_evaluation(monkeypatch):
+    import os
+
+    from autorobotist.evaluation import PoolExecutor
+
+    monkeypatch.setattr(os, "cpu_count", lambda: 16)
+    assert PoolExecutor(cores_per_eval=4).workers == 4
+    assert PoolExecutor(cores_per_eval=3).workers == 5
+    assert PoolExecutor().workers == 16
+    assert PoolExecutor(cores_per_eval=32).workers == 1
