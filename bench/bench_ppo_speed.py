@@ -232,10 +232,13 @@ def cmd_report(_: argparse.Namespace) -> None:
         steps[(r["task"], r["size"])] = r  # the latest measurement of each
     if steps:
         lines += ["| task | size | today µs/step | new µs/step | floor µs/step | speed-up | today/floor | "
-                  "new/floor | identical | load |", "|---|---|---:|---:|---:|---:|---:|---:|---|---:|"]
+                  "new/floor | new env side µs | new learner µs | EvoGym's Python step µs | identical | load |",
+                  "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---:|"]
         for (task, size), r in sorted(steps.items(), key=lambda kv: (kv[0][1], kv[0][0])):
+            extra = (f"{r['env_side_us']:.0f} | {r['learner_us']:.0f} | {r['ref_env_us'] - r['floor_us']:.0f}"
+                     if "ref_env_us" in r else "— | — | —")
             lines.append(f"| {task} | {size}×{size} | {r['ref_us']:.0f} | {r['new_us']:.0f} | {r['floor_us']:.0f} | "
-                         f"{r['speedup']:.2f}× | {r['ref_ratio']:.2f} | {r['new_ratio']:.2f} | "
+                         f"{r['speedup']:.2f}× | {r['ref_ratio']:.2f} | {r['new_ratio']:.2f} | {extra} | "
                          f"{'yes' if r['identical'] else '**no**'} | {r['load'][0]:.1f} |")
         lines.append("")
     full = _rows("full")
@@ -243,9 +246,14 @@ def cmd_report(_: argparse.Namespace) -> None:
         lines += ["Whole `paper` evaluations (1001 updates, 512,512 steps, Walker-v0 5×5, seed 0):", "",
                   "| body | variant | fitness | CPU min | wall min | load |", "|---|---|---:|---:|---:|---:|"]
         for r in full:
+            load = "5–9†" if r["load"][0] is None else f"{r['load'][0]:.1f}"
             lines.append(f"| {r['body']} | {r['variant']} | {r['fitness']!r} | {r['cpu_min']:.2f} | "
-                         f"{r['wall_min']:.2f} | {r['load'][0]:.1f} |")
+                         f"{r['wall_min']:.2f} | {load} |")
         lines.append("")
+        if any(r["load"][0] is None for r in full):
+            lines += ["† reconstructed from the benchmark's log lines (the data lines of this session's first runs "
+                      "were lost before they were committed): fitness, CPU and wall as logged; the 1-minute load "
+                      "was 5–9 during these runs (other sessions' tests on the 2 cores).", ""]
     prof = _rows("profile")
     if prof:
         lines += ["Where a new 10×10 training step's time goes (cProfile, own time per function, top 12):", ""]
