@@ -165,6 +165,48 @@ def cmd_steps(args: argparse.Namespace) -> None:
                 f"(today {row['ref_ratio']:.2f}); identical={same}")
 
 
+def cmd_marginal(args: argparse.Namespace) -> None:
+    """Per-step costs as the difference of two budgets (so env creation and the final evaluation episode
+    cancel): reference vs new, interleaved; the new loop's env-step and evaluation clocks split it."""
+    lo, hi = args.lo, args.hi
+    for size in args.sizes:
+        for task in args.tasks or list(TASKS):
+            body = bench_body(task, size)
+            cpu: dict[tuple[str, int], float] = {}
+            env: dict[int, float] = {}
+            ref_env: dict[int, float] = {}
+            ops: list = []
+            for u in (lo, hi):
+                cfg = ShortPPOConfig(total_timesteps=512 * u, eval_interval=10 ** 6)
+                t0 = time.process_time()
+                ref_sim = _Clock()
+                train_reference(cfg, body, task, size, 0, ref_sim, _Clock())
+                cpu[("ref", u)] = time.process_time() - t0
+                ref_env[u] = ref_sim.cpu
+                r_new, c, env_ops = _recording_train(cfg, body, task, size, 0)
+                cpu[("new", u)] = c
+                env[u] = r_new.sim_cpu
+                ops = env_ops
+            steps = 512 * (hi - lo)
+            floor_s, floor_steps = floor_seconds(task, size, body, ops)
+            row = {"kind": "marginal", "task": task, "size": size, "body": body.hash, "updates": [lo + 1, hi + 1],
+                   "voxels": int(np.count_nonzero(body.grid)),
+                   "ref_us": 1e6 * (cpu[("ref", hi)] - cpu[("ref", lo)]) / steps,
+                   "new_us": 1e6 * (cpu[("new", hi)] - cpu[("new", lo)]) / steps,
+                   "env_us": 1e6 * (env[hi] - env[lo]) / steps,
+                   "ref_env_us": 1e6 * (ref_env[hi] - ref_env[lo]) / steps,
+                   "floor_us": 1e6 * floor_s / floor_steps}
+            row["speedup"] = row["ref_us"] / row["new_us"]
+            row["new_ratio"] = row["new_us"] / row["floor_us"]
+            row["ref_ratio"] = row["ref_us"] / row["floor_us"]
+            row["env_side_us"] = row["env_us"] - row["floor_us"]
+            row["learner_us"] = row["new_us"] - row["env_us"]
+            append(row)
+            log(f"{task} {size}x{size} marginal: today {row['ref_us']:.0f} µs/step, new {row['new_us']:.0f} "
+                f"(env side {row['env_side_us']:.0f}, learner {row['learner_us']:.0f}), floor {row['floor_us']:.0f}; "
+                f"×{row['speedup']:.2f}; new/floor {row['new_ratio']:.2f} (today {row['ref_ratio']:.2f})")
+
+
 def cmd_full(args: argparse.Namespace) -> None:
     from autorobotist.evaluation.protocols import make_protocol
 
@@ -241,6 +283,19 @@ def cmd_report(_: argparse.Namespace) -> None:
                          f"{r['speedup']:.2f}× | {r['ref_ratio']:.2f} | {r['new_ratio']:.2f} | {extra} | "
                          f"{'yes' if r['identical'] else '**no**'} | {r['load'][0]:.1f} |")
         lines.append("")
+    marginal = {(r["task"], r["size"]): r for r in _rows("marginal")}
+    if marginal:
+        lines += ["Per-step costs as the difference of two budgets (the updates given; env creation and the final "
+                  "evaluation episode cancel), reference and new interleaved in one run:", "",
+                  "| task | size | today µs/step | new µs/step | floor µs/step | speed-up | today/floor | new/floor | "
+                  "new env side µs | new learner µs | EvoGym's Python step µs | load |",
+                  "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+        for (task, size), r in sorted(marginal.items(), key=lambda kv: (kv[0][1], kv[0][0])):
+            lines.append(f"| {task} | {size}×{size} | {r['ref_us']:.0f} | {r['new_us']:.0f} | {r['floor_us']:.0f} | "
+                         f"{r['speedup']:.2f}× | {r['ref_ratio']:.2f} | {r['new_ratio']:.2f} | "
+                         f"{r['env_side_us']:.0f} | {r['learner_us']:.0f} | {r['ref_env_us'] - r['floor_us']:.0f} | "
+                         f"{r['load'][0]:.1f} |")
+        lines.append("")
     full = _rows("full")
     if full:
         lines += ["Whole `paper` evaluations (1001 updates, 512,512 steps, Walker-v0 5×5, seed 0):", "",
@@ -284,6 +339,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--sizes", nargs="*", type=int, default=[5, 10])
     p.add_argument("--updates", type=int, default=9, help="the run does updates + 1")
     p.add_argument("--repeats", type=int, default=2)
+    p = sub.add_parser("marginal")
+    p.add_argument("--tasks", nargs="*")
+    p.add_argument("--sizes", nargs="*", type=int, default=[5])
+    p.add_argument("--lo", type=int, default=3)
+    p.add_argument("--hi", type=int, default=15)
     p = sub.add_parser("full")
     p.add_argument("--bodies", nargs="*", default=["biped", "random"])
     p.add_argument("--cores", nargs="*", type=int, default=[2])
@@ -293,7 +353,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--updates", type=int, default=9)
     sub.add_parser("report")
     args = ap.parse_args(argv)
-    {"steps": cmd_steps, "full": cmd_full, "profile": cmd_profile, "report": cmd_report}[args.cmd](args)
+    {"steps": cmd_steps, "marginal": cmd_marginal, "full": cmd_full, "profile": cmd_profile,
+     "report": cmd_report}[args.cmd](args)
     return 0
 
 

@@ -93,27 +93,31 @@ PATCHED_SPEEDUP: dict[str, tuple[float, float]] = {
 bench/bench_sim.py on Dec 16 (bench/RESULTS.md, "Simulator speed"; the run prints this table)."""
 REFERENCE_MACHINE = "2-CPU Intel Xeon (bench/RESULTS.md, simulator speed)"
 UPSTREAM_STEP_PY_S: dict[str, tuple[float, float]] = {
-    "Walker-v0": (0.10e-3, 0.10e-3),
-    "BridgeWalker-v0": (0.10e-3, 0.10e-3),
-    "Balancer-v0": (0.10e-3, 0.10e-3),
-    "Carrier-v0": (0.10e-3, 0.10e-3),
-    "Climber-v0": (0.10e-3, 0.10e-3),
-    "Jumper-v0": (0.10e-3, 0.10e-3),
-    "Pusher-v0": (0.10e-3, 0.10e-3),
+    "Walker-v0": (0.17e-3, 0.17e-3),
+    "BridgeWalker-v0": (0.55e-3, 0.55e-3),
+    "Balancer-v0": (0.12e-3, 0.12e-3),
+    "Carrier-v0": (0.17e-3, 0.17e-3),
+    "Climber-v0": (0.15e-3, 0.15e-3),
+    "Jumper-v0": (0.15e-3, 0.15e-3),
+    "Pusher-v0": (0.15e-3, 0.15e-3),
 }
 """Seconds per step of Python in EvoGym's env step through gymnasium's wrappers (what
 :data:`SIM_STEPS_PER_S` includes beyond the C++ simulator), (5×5, 10×10): the reference loop's
 env-step time − the simulator alone on the same recorded actions, side by side
-(``bench/bench_ppo_speed.py steps``, one seeded random body per task and size).  The fast PPO loop
-(``tasks/fused.py``) pays the simulator plus :data:`ENV_SIDE_S_PER_STEP` instead."""
-ENV_SIDE_S_PER_STEP = 0.05e-3
+(``bench/bench_ppo_speed.py steps``, one seeded random body per task, Dec 17, load 1.6–2.4):
+measured for Walker, BridgeWalker, Balancer and Carrier at 5×5; Climber, Jumper and Pusher take the
+median of those (0.15 ms), and every 10×10 value is its 5×5 value (not yet measured at 10×10).
+The fast PPO loop (``tasks/fused.py``) pays the simulator plus :data:`ENV_SIDE_S_PER_STEP` instead."""
+ENV_SIDE_S_PER_STEP = 0.10e-3
 """The fast loop's env side per training step beyond the C++ simulator (``FusedEnv``: reads,
 observation and reward pieces, auto-reset, the vector-env layer): ``bench/bench_ppo_speed.py steps``,
-env-step time − simulator alone, median over the 14 task × size rows."""
-LEARNER_S_PER_STEP = 0.20e-3
+env-step time − simulator alone, median over the measured rows (90–100 µs on Walker, Balancer,
+Carrier 5×5; it includes the benchmark's action recording, ≈ 5 µs)."""
+LEARNER_S_PER_STEP = 0.27e-3
 """The fast loop's learner per training step (rollout policy inference, normaliser, storage, GAE,
 SGD / Adam; one torch thread): ``bench/bench_ppo_speed.py steps``, training time − env-step time,
-median over the 14 task × size rows."""
+median over the measured rows (216–505 µs).  An upper estimate: those 9-update runs also carry env
+creation and one evaluation episode, which a 1001-update run spreads over 100× more steps."""
 MEDIAN_VOXELS: dict[int, int] = {5: 17, 10: 66}
 """Voxels of the median random feasible body (``sample_body``, 500 draws): the bodies the simulator
 speeds were measured on.  The slowest body of a generation is taken as the full grid (n² voxels)."""
