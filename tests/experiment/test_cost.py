@@ -69,7 +69,7 @@ def test_the_slowest_body_is_a_full_grid_scaling_only_the_simulation():
     c = eval_cost("paper", {}, "Walker-v0", 5, simulator="stock")
     learner = c.seconds - c.sim_s
     steps = 1001 * 512
-    assert learner == pytest.approx(steps * (ENV_SIDE_S_PER_STEP + LEARNER_S_PER_STEP))
+    assert learner == pytest.approx(steps * (ENV_SIDE_S_PER_STEP[0] + LEARNER_S_PER_STEP[0]))
     assert c.slowest_s == pytest.approx(learner + c.sim_s * 25 / MEDIAN_VOXELS[5])
     ten = eval_cost("open-loop", {}, "Walker-v0", 10, simulator="stock")
     assert ten.slowest_s == pytest.approx(ten.seconds * 100 / MEDIAN_VOXELS[10])

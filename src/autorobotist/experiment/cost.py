@@ -93,31 +93,33 @@ PATCHED_SPEEDUP: dict[str, tuple[float, float]] = {
 bench/bench_sim.py on Dec 16 (bench/RESULTS.md, "Simulator speed"; the run prints this table)."""
 REFERENCE_MACHINE = "2-CPU Intel Xeon (bench/RESULTS.md, simulator speed)"
 UPSTREAM_STEP_PY_S: dict[str, tuple[float, float]] = {
-    "Walker-v0": (0.17e-3, 0.17e-3),
+    "Walker-v0": (0.17e-3, 0.33e-3),
     "BridgeWalker-v0": (0.55e-3, 0.55e-3),
-    "Balancer-v0": (0.12e-3, 0.12e-3),
-    "Carrier-v0": (0.17e-3, 0.17e-3),
-    "Climber-v0": (0.15e-3, 0.15e-3),
-    "Jumper-v0": (0.15e-3, 0.15e-3),
-    "Pusher-v0": (0.15e-3, 0.15e-3),
+    "Balancer-v0": (0.12e-3, 0.44e-3),
+    "Carrier-v0": (0.17e-3, 0.47e-3),
+    "Climber-v0": (0.17e-3, 0.44e-3),
+    "Jumper-v0": (0.41e-3, 0.44e-3),
+    "Pusher-v0": (0.20e-3, 0.44e-3),
 }
 """Seconds per step of Python in EvoGym's env step through gymnasium's wrappers (what
 :data:`SIM_STEPS_PER_S` includes beyond the C++ simulator), (5×5, 10×10): the reference loop's
 env-step time − the simulator alone on the same recorded actions, side by side
-(``bench/bench_ppo_speed.py steps``, one seeded random body per task, Dec 17, load 1.6–2.4):
-measured for Walker, BridgeWalker, Balancer and Carrier at 5×5; Climber, Jumper and Pusher take the
-median of those (0.15 ms), and every 10×10 value is its 5×5 value (not yet measured at 10×10).
+(``bench/bench_ppo_speed.py steps``, one seeded random body per task and size, Dec 17, load 1.6–3.1):
+measured at 5×5 for every task but Climber (its replay came out slower than the loop, noise: it takes
+Walker's 0.17 ms) and at 10×10 for Walker, Carrier and Pusher; the other 10×10 values are the median
+of those (0.44 ms; BridgeWalker keeps its larger 5×5 value).
 The fast PPO loop (``tasks/fused.py``) pays the simulator plus :data:`ENV_SIDE_S_PER_STEP` instead."""
-ENV_SIDE_S_PER_STEP = 0.10e-3
-"""The fast loop's env side per training step beyond the C++ simulator (``FusedEnv``: reads,
-observation and reward pieces, auto-reset, the vector-env layer): ``bench/bench_ppo_speed.py steps``,
-env-step time − simulator alone, median over the measured rows (90–100 µs on Walker, Balancer,
-Carrier 5×5; it includes the benchmark's action recording, ≈ 5 µs)."""
-LEARNER_S_PER_STEP = 0.27e-3
-"""The fast loop's learner per training step (rollout policy inference, normaliser, storage, GAE,
-SGD / Adam; one torch thread): ``bench/bench_ppo_speed.py steps``, training time − env-step time,
-median over the measured rows (216–505 µs).  An upper estimate: those 9-update runs also carry env
-creation and one evaluation episode, which a 1001-update run spreads over 100× more steps."""
+ENV_SIDE_S_PER_STEP: tuple[float, float] = (0.10e-3, 0.25e-3)
+"""The fast loop's env side per training step beyond the C++ simulator, (5×5, 10×10) (``FusedEnv``:
+reads, observation and reward pieces, auto-reset, the vector-env layer): ``bench/bench_ppo_speed.py
+steps``, env-step time − simulator alone, median over the measured rows (5×5: 90–205 µs on six tasks;
+10×10: 148–354 µs on three; it includes the benchmark's action recording, ≈ 5 µs)."""
+LEARNER_S_PER_STEP: tuple[float, float] = (0.26e-3, 0.42e-3)
+"""The fast loop's learner per training step, (5×5, 10×10) (rollout policy inference, normaliser,
+storage, GAE, SGD / Adam; one torch thread): ``bench/bench_ppo_speed.py steps``, training time −
+env-step time, median over the measured rows (5×5 216–505 µs, 10×10 398–446 µs).  An upper estimate:
+those 9-update runs also carry env creation and one evaluation episode, which a 1001-update run
+spreads over 100× more steps."""
 MEDIAN_VOXELS: dict[int, int] = {5: 17, 10: 66}
 """Voxels of the median random feasible body (``sample_body``, 500 draws): the bodies the simulator
 speeds were measured on.  The slowest body of a generation is taken as the full grid (n² voxels)."""
@@ -228,12 +230,13 @@ def eval_cost(protocol: str, params: dict[str, Any], task: str, size: int,
         floor = max(0.2 / sps, 1.0 / sps - (five if size <= 5 else ten))  # the C++ simulator per step
         train_sim = total * floor
         eval_sim = eval_steps / sps
-        env_side, learner = total * ENV_SIDE_S_PER_STEP, total * LEARNER_S_PER_STEP
+        k = 0 if size <= 5 else 1
+        env_side, learner = total * ENV_SIDE_S_PER_STEP[k], total * LEARNER_S_PER_STEP[k]
         seconds = train_sim + eval_sim + env_side + learner
         return EvalCost(seconds, total + eval_steps,
                         f"{protocol}: {total:,} training steps at {1e3 * floor:.2f} ms simulator "
-                        f"({simulator}) + {ENV_SIDE_S_PER_STEP * 1e3:.2f} ms env side + "
-                        f"{LEARNER_S_PER_STEP * 1e3:.2f} ms learner + {n_eval} eval episodes",
+                        f"({simulator}) + {ENV_SIDE_S_PER_STEP[k] * 1e3:.2f} ms env side + "
+                        f"{LEARNER_S_PER_STEP[k] * 1e3:.2f} ms learner + {n_eval} eval episodes",
                         sim_s=train_sim + eval_sim, size=size, parallel_s=train_sim + env_side,
                         parallel_sim_s=train_sim, groups=int(params.get("n_envs", 4)))
     return EvalCost(UNKNOWN_PROTOCOL_S, 0, f"{protocol}: unknown cost, assumed {UNKNOWN_PROTOCOL_S:g} s", True)
