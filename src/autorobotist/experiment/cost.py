@@ -234,8 +234,8 @@ def eval_cost(protocol: str, params: dict[str, Any], task: str, size: int,
         env_side, learner = total * ENV_SIDE_S_PER_STEP[k], total * LEARNER_S_PER_STEP[k]
         seconds = train_sim + eval_sim + env_side + learner
         return EvalCost(seconds, total + eval_steps,
-                        f"{protocol}: {total:,} training steps at {1e3 * floor:.2f} ms simulator "
-                        f"({simulator}) + {ENV_SIDE_S_PER_STEP[k] * 1e3:.2f} ms env side + "
+                        f"{protocol}: {total:,} training steps at {1e3 * floor:.2f} ms in the simulator "
+                        f"({simulator} simulator) + {ENV_SIDE_S_PER_STEP[k] * 1e3:.2f} ms env side + "
                         f"{LEARNER_S_PER_STEP[k] * 1e3:.2f} ms learner + {n_eval} eval episodes",
                         sim_s=train_sim + eval_sim, size=size, parallel_s=train_sim + env_side,
                         parallel_sim_s=train_sim, groups=int(params.get("n_envs", 4)))
