@@ -309,6 +309,19 @@ def cmd_report(_: argparse.Namespace) -> None:
             lines += ["† reconstructed from the benchmark's log lines (the data lines of this session's first runs "
                       "were lost before they were committed): fitness, CPU and wall as logged; the 1-minute load "
                       "was 5–9 during these runs (other sessions' tests on the 2 cores).", ""]
+    cores = _rows("cores")
+    if cores:
+        lines += ["Cores per evaluation, short runs (`ppo-short`, the biped, 1 and 2 cores interleaved ×3, wall "
+                  "seconds; each 2-core run includes the helper process's start-up, ≈ 1.5 s):", ""]
+        for r in cores:
+            one = ", ".join(f"{w:.1f}" for w in r["wall_1"])
+            two = ", ".join(f"{w:.1f}" for w in r["wall_2"])
+            lines.append(f"- {r['task']} {r['size']}×{r['size']}, {r['updates']} updates: 1 core {one} s; "
+                         f"2 cores {two} s; best 2-core / best 1-core {r['ratio_min']:.2f}; "
+                         f"identical={r['identical']}; load {r['load'][0]:.1f}")
+        lines += ["", "On this VM identical runs vary by up to 1.6× in wall time (the same 2-env stepping loop took "
+                  "1,286 and 792 µs per call in one script), so no multi-core gain is shown here yet; see the issue-20 "
+                  "closing note.", ""]
     prof = _rows("profile")
     if prof:
         lines += ["Where a new 10×10 training step's time goes (cProfile, own time per function, top 12):", ""]
