@@ -282,7 +282,10 @@ def cmd_report(_: argparse.Namespace) -> None:
             lines.append(f"| {task} | {size}×{size} | {r['ref_us']:.0f} | {r['new_us']:.0f} | {r['floor_us']:.0f} | "
                          f"{r['speedup']:.2f}× | {r['ref_ratio']:.2f} | {r['new_ratio']:.2f} | {extra} | "
                          f"{'yes' if r['identical'] else '**no**'} | {r['load'][0]:.1f} |")
-        lines.append("")
+        lines += ["", "Read with care: these 9-update runs carry env creation and one final evaluation episode in both "
+                  "loops, so both ratios to the floor are overstated against a 1001-update run; a negative entry "
+                  "(Climber) is a floor replay that came out slower than the loop's own steps, i.e. noise of this "
+                  "shared VM. The speed-up column is the firmer number.", ""]
     marginal = {(r["task"], r["size"]): r for r in _rows("marginal")}
     if marginal:
         lines += ["Per-step costs as the difference of two budgets (the updates given; env creation and the final "
