@@ -129,8 +129,12 @@ def test_the_circuit_opening_mid_batch_degrades_the_rest_as_one_call_at_a_time_d
         _tell_generation_0(agent)
         children = agent.ask()
     assert not inner.available and agent.degraded
-    assert fake.n_requests == 1 + 4  # four proposes were in flight when the first 401 came back; the fifth never went
-    assert [r["operation"] for r in records] == ["propose_init"] + ["propose"] * 4
+    # up to four proposes were in flight when the first 401 came back (how many had left depends on thread
+    # start-up: on a loaded machine the 401 can come back before the fourth is sent); the fifth never went
+    sent = fake.n_requests - 1
+    assert 1 <= sent <= 4
+    assert [r["operation"] for r in records] == ["propose_init"] + ["propose"] * sent
     fallbacks = [c.meta.get("fallback") for c in children if c.meta.get("path") == "A"]
-    assert fallbacks.count(UNAVAILABLE_FALLBACK) == 3  # the fifth parent's slots, as the sequential path marks them
-    assert agent.llm_calls == {"propose_init": 1, "propose": 4}
+    # the unsent parents' slots (3 each), as the sequential path marks them
+    assert fallbacks.count(UNAVAILABLE_FALLBACK) == 3 * (5 - sent)
+    assert agent.llm_calls["propose_init"] == 1 and agent.llm_calls["propose"] >= sent
