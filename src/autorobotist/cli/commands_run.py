@@ -29,6 +29,7 @@ def _add_exec_args(p: argparse.ArgumentParser) -> None:
 
 def _executor(args: argparse.Namespace):
     from autorobotist.evaluation import make_executor
+    from autorobotist.evaluation.engine import check_cores
 
     if args.workers is not None and args.workers < 1:
         raise CLIError(f"--workers must be >= 1, got {args.workers}")
@@ -38,9 +39,10 @@ def _executor(args: argparse.Namespace):
               "processes only share the cores (each holds its own simulator and memory)", file=sys.stderr)
     if args.ray_address and args.executor != "ray":
         raise CLIError("--ray-address goes with --executor ray")
-    cores = getattr(args, "cores_per_eval", 1)
-    if isinstance(cores, bool) or not isinstance(cores, int) or not 1 <= cores <= 256:
-        raise CLIError(f"--cores-per-eval must be an integer in 1..256, got {cores!r}")
+    try:
+        cores = check_cores(getattr(args, "cores_per_eval", 1))
+    except ValueError as exc:
+        raise CLIError(f"--cores-per-eval: {exc}") from None
     options: dict[str, object] = {"address": args.ray_address} if args.executor == "ray" else {}
     options["cores_per_eval"] = cores
     return make_executor(args.executor, workers=args.workers, timeout_s=args.timeout, **options)

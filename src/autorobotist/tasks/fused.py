@@ -164,6 +164,7 @@ class FusedEnv:
         if spec is not None and getattr(type(self.env).step, "__qualname__", "") != spec.upstream_step:
             spec = None  # the class steps differently from what the spec describes: use its own step
         self.spec = spec
+        self._needs_vel = spec is not None and ("vel_com" in spec.obs or spec.package)
         # upstream's ``super().get_obs`` / ``super().get_reward`` resolve after the class owning ``step``
         owner = next(c for c in type(self.env).__mro__ if "step" in c.__dict__)
         self._above = super(owner, self.env)
@@ -219,8 +220,7 @@ class FusedEnv:
         """Raw robot positions and velocities, raw package positions and velocities (``(2, k)``)."""
         t = self.sim.get_time()
         raw_pos = self._pos(t, "robot")
-        needs_vel = "vel_com" in self.spec.obs or self.spec.package
-        raw_vel = self._vel(t, "robot") if needs_vel else None
+        raw_vel = self._vel(t, "robot") if self._needs_vel else None
         if self.spec.package:
             return raw_pos, raw_vel, self._pos(t, "package"), self._vel(t, "package")
         return raw_pos, raw_vel, None, None  # type: ignore[return-value]
