@@ -164,3 +164,4 @@ def test_cores_per_eval_asks_that_many_cpus_per_task(ray_runtime, debug_jobs):
         assert r.ok and r.job.cores == 2
     finally:
         ex.close()
+

@@ -102,7 +102,24 @@ def _import_ray() -> Any:
         raise RayUnavailableError(
             "the ray executor needs Ray: pip install 'autorobotist[ray]' (or `pip install \"ray>=2.9\"`)"
         ) from exc
+    _no_auto_init(ray)
     return ray
+
+
+def _no_auto_init(ray: Any) -> None:
+    """Turn off Ray's implicit ``ray.init()`` in this driver: the executor always connects explicitly,
+    and a call that comes after ``close()`` (a generator finalised by a slot thread during shutdown)
+    must fail quietly, not start a fresh local Ray instance on the way out."""
+    with contextlib.suppress(Exception):  # private switch; without it, the is_initialized guards hold
+        ray._private.auto_init_hook.enable_auto_connect = False
+
+
+def _cancel(ray: Any, ref: Any) -> None:
+    """Best-effort ``ray.cancel(ref, force=True)``; nothing once the runtime is shut down."""
+    if not ray.is_initialized():
+        return
+    with contextlib.suppress(Exception):
+        ray.cancel(ref, force=True)
 
 
 _INFRA_NAMES = ("NodeDiedError", "LocalRayletDiedError", "ObjectLostError", "RaySystemError", "RpcError",
@@ -252,6 +269,7 @@ class RayExecutor(Executor):
         self._owns_runtime = False
         self._lock = threading.Lock()
         self._closed = False
+        self._stopping = threading.Event()
         local = address in (None, "local")
         if not ray.is_initialized():
             self._init(ray, address, workers, runtime_env, connect_timeout_s)
@@ -404,7 +422,7 @@ class RayExecutor(Executor):
             return None
 
         try:
-            while pending or inflight:
+            while (pending or inflight) and not self._stopping.is_set():
                 self.nodes.refresh()
                 if self.nodes.lost_for() > CLUSTER_LOST_S:
                     raise RayClusterError(f"the Ray cluster is gone (no node alive or no answer for "
@@ -414,8 +432,7 @@ class RayExecutor(Executor):
                     if att.node.state == "gone" and gone is not None and time.monotonic() - gone > NODE_GONE_S:
                         del inflight[gen]
                         self._release(att)
-                        with contextlib.suppress(Exception):
-                            ray.cancel(gen, force=True)
+                        _cancel(ray, gen)
                         self._infra_failure(att, f"node {att.node.name} left", False)
                         retry(att, "infra", f"node {att.node.name} left the cluster")
                 while pending:
@@ -497,8 +514,7 @@ class RayExecutor(Executor):
                             if problem:
                                 del inflight[gen]
                                 self._release(att)
-                                with contextlib.suppress(Exception):
-                                    ray.cancel(gen, force=True)
+                                _cancel(ray, gen)
                                 self._infra_failure(att, problem, True)
                                 retry(att, "infra", problem)
                             continue
@@ -520,8 +536,7 @@ class RayExecutor(Executor):
                         if att.started is not None and now - att.started > self.timeout_s:
                             del inflight[gen]
                             self._release(att)
-                            with contextlib.suppress(Exception):
-                                ray.cancel(gen, force=True)
+                            _cancel(ray, gen)
                             yield att.index, EvalResult(
                                 jobs[att.index], None, f"timeout: evaluation exceeded {self.timeout_s:g} s",
                                 now - att.started)
@@ -529,8 +544,7 @@ class RayExecutor(Executor):
             # the caller stopped early, was interrupted, or we are done: nothing may keep running
             for gen, att in inflight.items():
                 self._release(att)
-                with contextlib.suppress(Exception):  # best effort on shutdown
-                    ray.cancel(gen, force=True)
+                _cancel(ray, gen)  # best effort; nothing after close()
 
     def _fingerprint_problem(self, mark: tuple[Any, ...]) -> str | None:
         """Why a worker's started mark shows it must not evaluate (another code hash or simulator), or None."""
@@ -542,6 +556,12 @@ class RayExecutor(Executor):
         if sim != self.driver_report.get("simulator"):
             return f"the worker runs another simulator build ({sim} != driver's {self.driver_report.get('simulator')})"
         return None
+
+    def interrupt(self) -> None:
+        """Make every ``run()`` in progress stop within one poll (``POLL_S``), cancelling its tasks in
+        flight; called before :meth:`close` when the experiment is interrupted, so no thread is inside
+        a Ray call when the runtime shuts down."""
+        self._stopping.set()
 
     def close(self) -> None:
         """Shut down the local runtime this executor started (a joined cluster is left running)."""

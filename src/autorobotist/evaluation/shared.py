@@ -60,6 +60,9 @@ from autorobotist.evaluation.engine import Executor, InlineExecutor, PoolExecuto
 from autorobotist.evaluation.types import EvalJob, EvalResult
 
 _STOP = object()
+ABORT_JOIN_S = 5.0
+"""On an aborting close, how long the slots get to leave a shared executor's ``run()`` before its runtime
+is shut down (a Ray slot leaves within one 0.25 s poll)."""
 
 
 class ExecutorClosedError(RuntimeError):
@@ -341,9 +344,18 @@ class SharedExecutor:
                 t.join(join_timeout_s)
         if self._shared is not None and not already:
             if abort:
-                # the shared executor's in-flight tasks are cancelled by the slots' own run() cleanup
-                # when they return; closing the runtime now would race with them
-                return
+                # the slots are inside the shared executor's run(): make them leave it (their cleanup
+                # cancels the tasks in flight) before the runtime shuts down, or a slot's Ray call
+                # would meet a shut-down runtime (Ray then ends the process with status 1)
+                interrupt = getattr(self._shared, "interrupt", None)
+                if interrupt is None:
+                    return
+                interrupt()
+                deadline = time.monotonic() + ABORT_JOIN_S
+                for t in threads:
+                    t.join(max(0.0, deadline - time.monotonic()))
+                if any(t.is_alive() for t in threads):
+                    return  # a slot is stuck in a call: leave the runtime to end with the process
             self._shared.close()
 
     def __enter__(self) -> SharedExecutor:
