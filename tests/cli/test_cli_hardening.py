@@ -170,6 +170,21 @@ def _children(pid: int) -> list[int]:
     return out
 
 
+def _pool_workers(pid: int) -> list[int]:
+    """The pool worker processes among ``pid``'s children (not multiprocessing's resource tracker)."""
+    import pathlib
+
+    out = []
+    for child in _children(pid):
+        try:
+            cmd = pathlib.Path(f"/proc/{child}/cmdline").read_bytes()
+        except OSError:
+            continue
+        if b"--multiprocessing-fork" in cmd and b"resource_tracker" not in cmd:
+            out.append(child)
+    return out
+
+
 def _running(pid: int) -> bool:
     """Whether ``pid`` exists and is not a zombie."""
     import pathlib
@@ -193,7 +208,8 @@ def test_signals_stop_the_run_cleanly_without_orphans_or_tracebacks(tmp_path, si
     from autorobotist.store import RunStore, lock_holder
 
     out = tmp_path / "r"
-    proc = subprocess.Popen([sys.executable, "-m", "autorobotist", "run", "--task", "walker", "--budget", "40",
+    # a budget the run cannot finish before the signal, even on a loaded machine (it is stopped at once)
+    proc = subprocess.Popen([sys.executable, "-m", "autorobotist", "run", "--task", "walker", "--budget", "400",
                              "--pop-size", "10", "--protocol", "debug", "--param", "delay_s=0.5", "--workers", "2",
                              "--quiet", "--no-cache", "--out", str(out)], stdout=subprocess.DEVNULL,
                             stderr=subprocess.PIPE, text=True, start_new_session=True)
@@ -202,7 +218,7 @@ def test_signals_stop_the_run_cleanly_without_orphans_or_tracebacks(tmp_path, si
         workers: list[int] = []
         while time.time() < deadline and (len(workers) < 2 or lock_holder(out) != proc.pid):
             time.sleep(0.1)
-            workers = [c for c in _children(proc.pid) if c != proc.pid]
+            workers = _pool_workers(proc.pid)  # both started: no worker start-up is in progress
         time.sleep(1.0)
         if sig == "SIGTERM":
             proc.send_signal(signal.SIGTERM)  # the main process only

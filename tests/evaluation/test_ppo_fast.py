@@ -121,3 +121,38 @@ def test_the_pool_packs_workers_by_cores_per_evaluation(monkeypatch):
     assert PoolExecutor(cores_per_eval=3).workers == 5
     assert PoolExecutor().workers == 16
     assert PoolExecutor(cores_per_eval=32).workers == 1
+
+
+def test_a_helper_steps_exactly_as_the_local_group_and_reports_its_failures():
+    """The raw-bytes step transport: same observations (dtype too), rewards and ends as in-process; a
+    helper's exception and a killed helper each surface as one RuntimeError naming the cause."""
+    from autorobotist.evaluation.protocols.ppo_envs import EnvGroup, TrainingEnvs
+
+    body = sample("biped")
+    rng = np.random.default_rng(3)
+    local = EnvGroup("Walker-v0", 5, body, 1.0, 4)
+    split = TrainingEnvs("Walker-v0", 5, body, 1.0, 4, cores=2)
+    try:
+        a, b = local.reset([0, 1, 2, 3]), split.reset([0, 1, 2, 3])
+        assert a.dtype == b.dtype and np.array_equal(a, b)
+        act_dim = local.envs[0].low.shape[0]
+        for _ in range(60):
+            acts = rng.uniform(-2, 2, size=(4, act_dim))
+            for x, y in zip(local.step(acts), split.step(acts), strict=True):
+                assert x.dtype == y.dtype and x.shape == y.shape and x.tobytes() == y.tobytes()
+        helper = split.remotes[0]
+        helper.send_step(np.zeros((2, act_dim + 3)))  # actions the helper's envs cannot take
+        with pytest.raises(RuntimeError, match="PPO env helper failed: ValueError"):
+            helper.recv_step()
+    finally:
+        local.close()
+        split.close()
+    killed = TrainingEnvs("Walker-v0", 5, body, 1.0, 4, cores=2)
+    try:
+        killed.reset([0, 1, 2, 3])
+        killed.remotes[0].proc.kill()
+        killed.remotes[0].proc.wait()
+        with pytest.raises(RuntimeError, match=r"PPO env helper process died \(exit code -9\)"):
+            killed.step(np.zeros((4, act_dim)))
+    finally:
+        killed.close()

@@ -4,9 +4,12 @@
 (each with auto-reset at its episode end, as the training loop needs).  With ``cores = 1`` every env
 is a :class:`~autorobotist.tasks.fused.FusedEnv` in this process.  With ``cores = c > 1`` the envs are
 split into ``c`` contiguous groups: the first is stepped here, each other one in a helper process
-(``python -m autorobotist.evaluation.protocols.ppo_envs``, a socket pair, pickled numpy arrays); a
-step sends every helper its actions, steps the local group, then collects the helpers' results in env
-order.  Each env is deterministic and independent of the others and the learner stays in this
+(``python -m autorobotist.evaluation.protocols.ppo_envs``, a socket pair); a step sends every helper
+its actions, steps the local group, then collects the helpers' results in env order.  Steps travel as
+raw float64 bytes (no pickling; control messages are pickled), and each side polls its socket for up
+to ``SPIN_S`` before it blocks: the two processes step in lock-step about every millisecond, and a
+process that sleeps for each reply pays a wake-up and cold caches on every step (measured on this
+project's VM: a 2-env step cost 1.0–1.5 ms in blocking lock-step against 0.8 ms free-running).  Each env is deterministic and independent of the others and the learner stays in this
 process, so the fitness is the 1-core fitness bit for bit (tested).
 
 Helpers are plain subprocesses (the evaluation pool's workers are daemonic and may not fork
@@ -17,6 +20,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import pickle
 import socket
 import subprocess
 import sys
@@ -27,6 +31,22 @@ from typing import Any
 import numpy as np
 
 from autorobotist.design.body import Body
+
+SPIN_S = 0.002
+"""How long a side polls its socket before blocking on it (seconds): covers the learner's per-step
+inference between two steps; a longer wait (the PPO update) blocks."""
+
+_STEP, _OK, _ERROR = b"S", b"R", b"E"
+
+
+def _wait(conn: Connection, spin_s: float = SPIN_S) -> None:
+    """Poll ``conn`` for up to ``spin_s`` (keeping this core awake), then return; the caller's read blocks."""
+    if conn.poll(0):
+        return
+    deadline = time.perf_counter() + spin_s
+    while time.perf_counter() < deadline:
+        if conn.poll(0):
+            return
 
 
 class EnvGroup:
@@ -76,20 +96,63 @@ class _RemoteGroup:
         )
         child.close()
         self.conn = Connection(parent.detach())
-        self.conn.send(("init", task, size, body.grid.tolist(), offset, count))
-        status = self.conn.recv()
+        self.count = count
+        self.obs_dtype: np.dtype | None = None
+        self.obs_dim = 0
+        self.cpu_s = 0.0
+        self.send(("init", task, size, body.grid.tolist(), offset, count))
+        status = self.recv()
         if status[0] != "ok":
             self.close()
             raise RuntimeError(f"PPO env helper failed to start: {status[1]}")
-        self.cpu_s = 0.0
+
+    def send(self, msg: tuple[Any, ...]) -> None:
+        """A control message (pickled)."""
+        self._send_bytes(pickle.dumps(msg, protocol=pickle.HIGHEST_PROTOCOL))
+
+    def recv(self) -> Any:
+        """A control reply; raises if the helper died or reported an error."""
+        data = self._recv_bytes()
+        return pickle.loads(data[1:])
+
+    def send_step(self, actions: np.ndarray) -> None:
+        """The actions ``(count, act_dim)`` of one step, as raw float64 bytes."""
+        self._send_bytes(_STEP + np.ascontiguousarray(actions, dtype=np.float64).tobytes())
+
+    def _send_bytes(self, data: bytes) -> None:
+        try:
+            self.conn.send_bytes(data)
+        except OSError as exc:
+            raise RuntimeError(f"PPO env helper process died (exit code {self.proc.poll()})") from exc
+
+    def recv_step(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The helper's step result: observations ``(count, obs_dim)``, rewards ``(count,)``, ends ``(count,)``."""
+        assert self.obs_dtype is not None, "reset() before step()"
+        data = memoryview(self._recv_bytes())[1:]
+        k, n_obs = self.count, self.count * self.obs_dim * self.obs_dtype.itemsize
+        obs = np.frombuffer(data[:n_obs], dtype=self.obs_dtype).reshape(k, self.obs_dim)
+        rewards = np.frombuffer(data[n_obs:n_obs + 8 * k], dtype=np.float64)
+        dones = np.frombuffer(data[n_obs + 8 * k:], dtype=np.bool_)
+        return obs, rewards, dones
+
+    def _recv_bytes(self) -> bytes:
+        try:
+            _wait(self.conn)
+            data = self.conn.recv_bytes()
+        except (EOFError, OSError) as exc:
+            code = self.proc.poll()
+            raise RuntimeError(f"PPO env helper process died (exit code {code})") from exc
+        if data[:1] == _ERROR:
+            raise RuntimeError(f"PPO env helper failed: {data[1:].decode(errors='replace')}")
+        return data
 
     def close(self) -> None:
         try:
-            self.conn.send(("close",))
-            reply = self.conn.recv()
+            self.send(("close",))
+            reply = self.recv()
             if reply and reply[0] == "cpu":
                 self.cpu_s = float(reply[1])
-        except (OSError, EOFError):
+        except (OSError, EOFError, RuntimeError):
             pass
         with contextlib.suppress(OSError):
             self.conn.close()
@@ -134,29 +197,23 @@ class TrainingEnvs:
         """Reset every env (env ``i`` with ``seeds[i]``): ``(n_envs, obs_dim)``."""
         parts = self._split(list(seeds))
         for remote, part in zip(self.remotes, parts[1:], strict=True):
-            remote.conn.send(("reset", part))
+            remote.send(("reset", part))
         local = self.local.reset(parts[0])
-        return np.concatenate([local] + [self._recv(r) for r in self.remotes])
+        out = [local]
+        for remote in self.remotes:
+            obs = remote.recv()[1]
+            remote.obs_dtype, remote.obs_dim = obs.dtype, obs.shape[1]
+            out.append(obs)
+        return np.concatenate(out)
 
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Step every env with its row of ``actions`` ``(n_envs, act_dim)``; see :meth:`EnvGroup.step`."""
         parts = self._split(actions)
         for remote, part in zip(self.remotes, parts[1:], strict=True):
-            remote.conn.send(("step", part))
-        results = [self.local.step(parts[0])] + [self._recv(r) for r in self.remotes]
+            remote.send_step(part)
+        results = [self.local.step(parts[0])] + [r.recv_step() for r in self.remotes]
         return (np.concatenate([r[0] for r in results]), np.concatenate([r[1] for r in results]),
                 np.concatenate([r[2] for r in results]))
-
-    @staticmethod
-    def _recv(remote: _RemoteGroup) -> Any:
-        try:
-            reply = remote.conn.recv()
-        except (EOFError, OSError) as exc:
-            code = remote.proc.poll()
-            raise RuntimeError(f"PPO env helper process died (exit code {code})") from exc
-        if reply[0] == "error":
-            raise RuntimeError(f"PPO env helper failed: {reply[1]}")
-        return reply[1]
 
     def close(self) -> None:
         self.local.close()
@@ -167,30 +224,42 @@ class TrainingEnvs:
 
 
 def _serve(conn: Connection) -> None:  # pragma: no cover - runs in a helper process
-    """A helper's loop: build the group on ``init``, answer ``reset`` / ``step``, stop on ``close``/EOF."""
+    """A helper's loop: build the group on ``init``, answer ``reset`` / steps, stop on ``close``/EOF."""
     group: EnvGroup | None = None
     t0 = time.process_time()
+
+    def reply(msg: tuple[Any, ...]) -> None:
+        conn.send_bytes(_OK + pickle.dumps(msg, protocol=pickle.HIGHEST_PROTOCOL))
+
     while True:
         try:
-            msg = conn.recv()
+            _wait(conn)
+            data = conn.recv_bytes()
         except (EOFError, OSError):
             return
         try:
+            if data[:1] == _STEP:
+                assert group is not None, "step before init"
+                actions = np.frombuffer(data, dtype=np.float64, offset=1).reshape(len(group.envs), -1)
+                obs, rewards, dones = group.step(actions)
+                conn.send_bytes(_OK + obs.tobytes() + rewards.astype(np.float64).tobytes()
+                                + dones.astype(np.bool_).tobytes())
+                continue
+            msg = pickle.loads(data)
             if msg[0] == "init":
                 _, task, size, grid, offset, count = msg
                 group = EnvGroup(task, size, Body(np.asarray(grid, dtype=np.int8)), offset, count)
-                conn.send(("ok", None))
+                reply(("ok", None))
             elif msg[0] == "reset":
-                conn.send(("obs", group.reset(msg[1])))
-            elif msg[0] == "step":
-                conn.send(("step", group.step(msg[1])))
+                assert group is not None, "reset before init"
+                reply(("obs", group.reset(msg[1])))
             elif msg[0] == "close":
                 if group is not None:
                     group.close()
-                conn.send(("cpu", time.process_time() - t0))
+                reply(("cpu", time.process_time() - t0))
                 return
         except Exception as exc:  # reported to the parent, which raises it
-            conn.send(("error", f"{type(exc).__name__}: {exc}"))
+            conn.send_bytes(_ERROR + f"{type(exc).__name__}: {exc}".encode())
             return
 
 
