@@ -9,7 +9,8 @@ its actions, steps the local group, then collects the helpers' results in env or
 raw float64 bytes (no pickling; control messages are pickled), and each side polls its socket for up
 to ``SPIN_S`` before it blocks: the two processes step in lock-step about every millisecond, and a
 process that sleeps for each reply pays a wake-up and cold caches on every step (measured on this
-project's VM: a 2-env step cost 1.0–1.5 ms in blocking lock-step against 0.8 ms free-running).  Each env is deterministic and independent of the others and the learner stays in this
+project's VM: a 2-env step cost 1.0–1.5 ms in blocking lock-step against 0.8 ms free-running).
+Each env is deterministic and independent of the others and the learner stays in this
 process, so the fitness is the 1-core fitness bit for bit (tested).
 
 Helpers are plain subprocesses (the evaluation pool's workers are daemonic and may not fork
