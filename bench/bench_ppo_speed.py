@@ -232,6 +232,32 @@ def cmd_full(args: argparse.Namespace) -> None:
             log(f"{name} {variant}: fitness {fitness!r}, CPU {cpu / 60:.2f} min, wall {wall / 60:.2f} min")
 
 
+def cmd_cores(args: argparse.Namespace) -> None:
+    """Wall time of the same training on 1 and on ``c`` cores per evaluation, interleaved, identical checked."""
+    cfg = ShortPPOConfig(total_timesteps=512 * args.updates, eval_interval=10 ** 6)
+    for spec in args.bodies:
+        name, task, size_s = spec.split(":")
+        size = int(size_s)
+        body = sample(name) if name != "random" else bench_body(task, size)
+        fast.train(ShortPPOConfig(total_timesteps=512, eval_interval=10 ** 6), body, task, size, 0,
+                   _Clock(), _Clock())  # imports and first-call set-up, outside the clock
+        walls: dict[int, list[float]] = {c: [] for c in [1, *args.cores]}
+        results: dict[int, Any] = {}
+        for _ in range(args.repeats):
+            for c in walls:
+                w0 = time.perf_counter()
+                results[c] = fast.train(cfg, body, task, size, 0, _Clock(), _Clock(), cores=c)
+                walls[c].append(time.perf_counter() - w0)
+        same = all(r.curve == results[1].curve and r.policy == results[1].policy for r in results.values())
+        for c in args.cores:
+            row = {"kind": "cores", "transport": "raw bytes, poll before block", "task": task, "size": size,
+                   "body": name, "updates": cfg.n_updates, "cores": c, "wall_1": walls[1], "wall_c": walls[c],
+                   "ratio_min": min(walls[c]) / min(walls[1]), "identical": bool(same)}
+            append(row)
+            log(f"{name} {task} {size}x{size}, {cfg.n_updates} updates: 1 core {min(walls[1]):.1f} s, {c} cores "
+                f"{min(walls[c]):.1f} s (best of {args.repeats}); ratio {row['ratio_min']:.2f}; identical={same}")
+
+
 def cmd_profile(args: argparse.Namespace) -> None:
     import cProfile
     import io
@@ -286,19 +312,23 @@ def cmd_report(_: argparse.Namespace) -> None:
                   "loops, so both ratios to the floor are overstated against a 1001-update run; a negative entry "
                   "(Climber) is a floor replay that came out slower than the loop's own steps, i.e. noise of this "
                   "shared VM. The speed-up column is the firmer number.", ""]
-    marginal = {(r["task"], r["size"]): r for r in _rows("marginal")}
+    marginal = _rows("marginal")
     if marginal:
         lines += ["Per-step costs as the difference of two budgets (the updates given; env creation and the final "
-                  "evaluation episode cancel), reference and new interleaved in one run:", "",
-                  "| task | size | today µs/step | new µs/step | floor µs/step | speed-up | today/floor | new/floor | "
-                  "new env side µs | new learner µs | EvoGym's Python step µs | load |",
-                  "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
-        for (task, size), r in sorted(marginal.items(), key=lambda kv: (kv[0][1], kv[0][0])):
-            lines.append(f"| {task} | {size}×{size} | {r['ref_us']:.0f} | {r['new_us']:.0f} | {r['floor_us']:.0f} | "
-                         f"{r['speedup']:.2f}× | {r['ref_ratio']:.2f} | {r['new_ratio']:.2f} | "
-                         f"{r['env_side_us']:.0f} | {r['learner_us']:.0f} | {r['ref_env_us'] - r['floor_us']:.0f} | "
-                         f"{r['load'][0]:.1f} |")
-        lines.append("")
+                  "evaluation episode cancel), reference and new interleaved in one run; every measurement is "
+                  "listed (the difference of two runs doubles this VM's run-to-run noise):", "",
+                  "| when (UTC) | task | size | updates | today µs/step | new µs/step | floor µs/step | speed-up | "
+                  "today/floor | new/floor | new env side µs | new learner µs | load |",
+                  "|---|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+        for r in sorted(marginal, key=lambda r: (r["size"], r["task"], r["when"])):
+            lines.append(f"| {r['when'][:16].replace('T', ' ')} | {r['task']} | {r['size']}×{r['size']} | "
+                         f"{r['updates'][0]}→{r['updates'][1]} | {r['ref_us']:.0f} | {r['new_us']:.0f} | "
+                         f"{r['floor_us']:.0f} | {r['speedup']:.2f}× | {r['ref_ratio']:.2f} | {r['new_ratio']:.2f} | "
+                         f"{r['env_side_us']:.0f} | {r['learner_us']:.0f} | {r['load'][0]:.1f} |")
+        lines += ["", "A row whose new loop comes out slower than the reference (speed-up < 1) or whose env side is "
+                  "negative contradicts the steps table above and the bit-identical work both loops do: it is this "
+                  "VM's noise (identical 10-second runs differ by up to 20 % even at load ≈ 1), not the loop. The "
+                  "runs at 6→36 updates (the longest) give 1.75–1.76 on Walker, Carrier and Pusher at 5×5.", ""]
     full = _rows("full")
     if full:
         lines += ["Whole `paper` evaluations (1001 updates, 512,512 steps, Walker-v0 5×5, seed 0):", "",
@@ -313,18 +343,27 @@ def cmd_report(_: argparse.Namespace) -> None:
                       "were lost before they were committed): fitness, CPU and wall as logged; the 1-minute load "
                       "was 5–9 during these runs (other sessions' tests on the 2 cores).", ""]
     cores = _rows("cores")
+    old = [r for r in cores if "transport" not in r]
+    cores = [r for r in cores if "transport" in r]
     if cores:
-        lines += ["Cores per evaluation, short runs (`ppo-short`, the biped, 1 and 2 cores interleaved ×3, wall "
-                  "seconds; each 2-core run includes the helper process's start-up, ≈ 1.5 s):", ""]
-        for r in cores:
-            one = ", ".join(f"{w:.1f}" for w in r["wall_1"])
-            two = ", ".join(f"{w:.1f}" for w in r["wall_2"])
-            lines.append(f"- {r['task']} {r['size']}×{r['size']}, {r['updates']} updates: 1 core {one} s; "
-                         f"2 cores {two} s; best 2-core / best 1-core {r['ratio_min']:.2f}; "
-                         f"identical={r['identical']}; load {r['load'][0]:.1f}")
-        lines += ["", "On this VM identical runs vary by up to 1.6× in wall time (the same 2-env stepping loop took "
-                  "1,286 and 792 µs per call in one script), so no multi-core gain is shown here yet; see the issue-20 "
-                  "closing note.", ""]
+        lines += ["Cores per evaluation (`ppo.train` with its training envs on 1 and on c cores, interleaved, "
+                  "best of the repeats, wall seconds including the helper processes' start-up; `identical`: the "
+                  "same curve and policy bytes on every core count):", "",
+                  "| body | task | size | updates | cores | 1-core wall s | c-core wall s | c-core / 1-core | "
+                  "identical | load |", "|---|---|---|---:|---:|---:|---:|---:|---|---:|"]
+        latest = {(r["body"], r["task"], r["size"], r["cores"]): r for r in cores}
+        for r in latest.values():
+            lines.append(f"| {r['body']} | {r['task']} | {r['size']}×{r['size']} | {r['updates']} | {r['cores']} | "
+                         f"{min(r['wall_1']):.1f} | {min(r['wall_c']):.1f} | {r['ratio_min']:.2f} | "
+                         f"{'yes' if r['identical'] else '**no**'} | {r['load'][0]:.1f} |")
+        lines.append("")
+    if old:
+        lines += ["Before the step transport was changed (pickled arrays, blocking reads), 2 cores were slower "
+                  "than 1 on this VM:", ""]
+        for r in old:
+            lines.append(f"- {r['task']} {r['size']}×{r['size']}, {r['updates']} updates: best 2-core / best "
+                         f"1-core {r['ratio_min']:.2f}; identical={r['identical']}; load {r['load'][0]:.1f}")
+        lines.append("")
     prof = _rows("profile")
     if prof:
         lines += ["Where a new 10×10 training step's time goes (cProfile, own time per function, top 12):", ""]
@@ -364,12 +403,18 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--bodies", nargs="*", default=["biped", "random"])
     p.add_argument("--cores", nargs="*", type=int, default=[2])
     p.add_argument("--variants", nargs="*", default=None, help="only these variants (reference, new, new-2cores)")
+    p = sub.add_parser("cores")
+    p.add_argument("--bodies", nargs="*", default=["biped:Walker-v0:5", "random:Walker-v0:10"],
+                   help="NAME:TASK:SIZE; NAME is a sample body or 'random' (the task's seeded random body)")
+    p.add_argument("--cores", nargs="*", type=int, default=[2])
+    p.add_argument("--updates", type=int, default=100, help="the run does updates + 1")
+    p.add_argument("--repeats", type=int, default=2)
     p = sub.add_parser("profile")
     p.add_argument("--tasks", nargs="*")
     p.add_argument("--updates", type=int, default=9)
     sub.add_parser("report")
     args = ap.parse_args(argv)
-    {"steps": cmd_steps, "marginal": cmd_marginal, "full": cmd_full, "profile": cmd_profile,
+    {"steps": cmd_steps, "marginal": cmd_marginal, "full": cmd_full, "cores": cmd_cores, "profile": cmd_profile,
      "report": cmd_report}[args.cmd](args)
     return 0
 
