@@ -69,7 +69,8 @@ def test_the_slowest_body_is_a_full_grid_scaling_only_the_simulation():
     c = eval_cost("paper", {}, "Walker-v0", 5, simulator="stock")
     learner = c.seconds - c.sim_s
     steps = 1001 * 512
-    assert learner == pytest.approx(steps * (ENV_SIDE_S_PER_STEP[0] + LEARNER_S_PER_STEP[0]))
+    eval_steps = c.env_steps - steps  # the evaluation episodes go through the same fused env step
+    assert learner == pytest.approx(steps * LEARNER_S_PER_STEP[0] + (steps + eval_steps) * ENV_SIDE_S_PER_STEP[0])
     assert c.slowest_s == pytest.approx(learner + c.sim_s * 25 / MEDIAN_VOXELS[5])
     ten = eval_cost("open-loop", {}, "Walker-v0", 10, simulator="stock")
     assert ten.slowest_s == pytest.approx(ten.seconds * 100 / MEDIAN_VOXELS[10])
@@ -175,3 +176,18 @@ def test_propose_calls_per_generation_follow_the_agent_options(tmp_path):
     assert llm_s({"llm_concurrency": 1, "path_a": 2}) == pytest.approx(10.0 * (2 + other))  # 2 slots, 2 parents
     assert llm_s({"llm_concurrency": 3, "elite_k": 8}) == pytest.approx(10.0 * (3 + other))
     assert llm_s({"llm": "offline"}) == 0.0
+
+
+def test_ppo_training_is_priced_at_the_measured_training_floor():
+    """PPO's simulator cost is the floor measured on a PPO run's own actions (not bench_sim's random ones);
+    the stock build costs that times the measured patched/stock ratio."""
+    from autorobotist.experiment.cost import PATCHED_SPEEDUP, TRAIN_SIM_S_PER_STEP
+
+    steps = 1001 * 512
+    for task, size, k in (("Walker-v0", 5, 0), ("Carrier-v0", 10, 1)):
+        patched = eval_cost("paper", {}, task, size, simulator="patched")
+        stock = eval_cost("paper", {}, task, size, simulator="stock")
+        train = TRAIN_SIM_S_PER_STEP[task][k]
+        assert patched.parallel_sim_s == pytest.approx(steps * train)
+        assert stock.parallel_sim_s == pytest.approx(steps * train * PATCHED_SPEEDUP[task][k])
+        assert f"{1e3 * train:.2f} ms in the simulator" in patched.basis

@@ -8,8 +8,11 @@ pinned core, median steps/s of 5 random bodies), plus a per-step learner cost fo
   length (every candidate × the episode length when ``screen_steps`` is None).  With the defaults that
   is 6,750 steps, ≈ 11 s for a 5×5 Walker body and ≈ 1.5× that at 10×10 (README: ≈ 10 s).
   Bodies with few actuators dedupe to fewer candidates, so this is an upper estimate.
-- ``paper`` / ``ppo-short``: training steps × (1 / sim speed + the PPO env-side cost + the learner cost
-  per step) + the deterministic evaluation episodes at the sim speed.  EvoGym 1.0's schedule: updates
+- ``paper`` / ``ppo-short``: training steps × (the simulator's cost per training step + the PPO
+  env-side cost + the learner cost per step) + the deterministic evaluation episodes (simulator and
+  env side).  The simulator's cost is the one measured on a PPO run's own actions
+  (:data:`TRAIN_SIM_S_PER_STEP`), not the random-action speed of ``bench/bench_sim.py``, which is
+  1.2–2× faster than what training sees.  EvoGym 1.0's schedule: updates
   j = 0 … U with U = total_timesteps / 512 (so U + 1 updates), one evaluation after every update with
   ``j % eval_interval == 0`` (j ≥ eval_interval; the paper: 20).
 - ``debug``: its ``delay_s`` (≈ 0 otherwise).
@@ -42,20 +45,23 @@ constant                           what, and where it was measured
 :data:`PATCHED_SPEEDUP`            patched / stock speed per task and size, bench/bench_sim.py
 :data:`UPSTREAM_STEP_PY_S`         the Python part of that env step per task and size (what the
                                    fast loop replaces), bench/bench_ppo_speed.py steps
+:data:`TRAIN_SIM_S_PER_STEP`       the patched C++ simulator per PPO training step (a PPO run's
+                                   actions replayed), bench/bench_ppo_speed.py steps / marginal
 :data:`ENV_SIDE_S_PER_STEP`        the fast PPO loop's env side per training step beyond the C++
-                                   simulator (``FusedEnv``), bench/bench_ppo_speed.py steps
+                                   simulator (``FusedEnv``), bench/bench_ppo_speed.py marginal
 :data:`LEARNER_S_PER_STEP`         the fast PPO loop's learner per training step (inference,
                                    normaliser, storage, GAE, SGD / Adam), bench/bench_ppo_speed.py
+                                   marginal
 :data:`MEDIAN_VOXELS`              voxels of the median measured body (the slowest-body scaling)
 :data:`LLM_LATENCY_S`              default per-call latency of a language model (dry-run only)
 :data:`OTHER_LLM_CALLS`            LLM calls per generation besides Propose (bench/bench_agent.py)
 :data:`UNKNOWN_PROTOCOL_S`         cost assumed for a protocol without a model
 =================================  =============================================================
 
-A PPO training step costs ``1 / sim speed − UPSTREAM_STEP_PY_S + ENV_SIDE_S_PER_STEP +
-LEARNER_S_PER_STEP`` (the simulator, then the fast loop's env side and learner; the simulator
-counted as at least a fifth of the wrapped step); an evaluation episode step ``1 / sim speed``
-(an upper estimate).  With
+A PPO training step costs ``TRAIN_SIM_S_PER_STEP + ENV_SIDE_S_PER_STEP + LEARNER_S_PER_STEP`` (the
+simulator, then the fast loop's env side and learner; the stock build's simulator: × its
+``PATCHED_SPEEDUP``; a task without a training floor: ``1 / sim speed − UPSTREAM_STEP_PY_S``); an
+evaluation episode step the simulator and the env side.  With
 ``cores_per_eval`` c the training envs' part (simulator and env side) is spread over ``min(c, n_envs)``
 cores and the learner is not (``ppo_envs.py``): :meth:`EvalCost.wall_s`.  An evaluation holds its c
 cores for that whole wall, so the experiment's wall on W cores spreads c × wall per evaluation.
@@ -109,17 +115,36 @@ measured at 5×5 for every task but Climber (its replay came out slower than the
 Walker's 0.17 ms) and at 10×10 for Walker, Carrier and Pusher; the other 10×10 values are the median
 of those (0.44 ms; BridgeWalker keeps its larger 5×5 value).
 The fast PPO loop (``tasks/fused.py``) pays the simulator plus :data:`ENV_SIDE_S_PER_STEP` instead."""
-ENV_SIDE_S_PER_STEP: tuple[float, float] = (0.10e-3, 0.25e-3)
+TRAIN_SIM_S_PER_STEP: dict[str, tuple[float, float]] = {
+    "Walker-v0": (0.284e-3, 1.142e-3),
+    "BridgeWalker-v0": (2.477e-3, 2.613e-3),
+    "Balancer-v0": (0.328e-3, 0.975e-3),
+    "Carrier-v0": (0.469e-3, 1.202e-3),
+    "Climber-v0": (0.451e-3, 1.043e-3),
+    "Jumper-v0": (0.371e-3, 0.979e-3),
+    "Pusher-v0": (0.367e-3, 1.387e-3),
+}
+"""Seconds of the patched C++ simulator per PPO training step of a median body, (5×5, 10×10):
+``bench/bench_ppo_speed.py`` floors (``set_action`` + ``step`` on bare simulators replaying the
+actions a PPO run took: the conditions training sees), scaled to :data:`MEDIAN_VOXELS` by the
+measured body's voxels, median of the Dec 17 rows (bench/data/ppo-speed.jsonl).  1.2–2× what
+:data:`SIM_STEPS_PER_S` × :data:`PATCHED_SPEEDUP` imply: bench/bench_sim.py steps with uniform random
+actions, under which the patched build's static-voxel shortcut gains more than under a policy's
+actions.  The stock build's training step is this × the task's :data:`PATCHED_SPEEDUP`."""
+ENV_SIDE_S_PER_STEP: tuple[float, float] = (0.09e-3, 0.22e-3)
 """The fast loop's env side per training step beyond the C++ simulator, (5×5, 10×10) (``FusedEnv``:
 reads, observation and reward pieces, auto-reset, the vector-env layer): ``bench/bench_ppo_speed.py
-steps``, env-step time − simulator alone, median over the measured rows (5×5: 90–205 µs on six tasks;
-10×10: 148–354 µs on three; it includes the benchmark's action recording, ≈ 5 µs)."""
-LEARNER_S_PER_STEP: tuple[float, float] = (0.26e-3, 0.42e-3)
+marginal`` (the difference of two budgets, so env creation and the final evaluation episode cancel),
+env-step time − simulator alone on the recorded actions, median of the Dec 17 quiet-machine rows
+(load ≈ 1; rows the benchmark's report marks as noise, a new loop slower than the reference or a
+negative env side, left out): 5×5 45–140 µs on four tasks (median 94), 10×10 118 and 312 µs
+(Carrier, Pusher)."""
+LEARNER_S_PER_STEP: tuple[float, float] = (0.15e-3, 0.21e-3)
 """The fast loop's learner per training step, (5×5, 10×10) (rollout policy inference, normaliser,
-storage, GAE, SGD / Adam; one torch thread): ``bench/bench_ppo_speed.py steps``, training time −
-env-step time, median over the measured rows (5×5 216–505 µs, 10×10 398–446 µs).  An upper estimate:
-those 9-update runs also carry env creation and one evaluation episode, which a 1001-update run
-spreads over 100× more steps."""
+storage, GAE, SGD / Adam; one torch thread): ``bench/bench_ppo_speed.py marginal``, training time −
+env-step time, the same rows as :data:`ENV_SIDE_S_PER_STEP`: 5×5 126–168 µs (median 146), 10×10 174
+and 242 µs.  (The 9-update ``steps`` runs of the loaded machine gave 0.26 / 0.42 ms: they carry env
+creation and an evaluation episode, and the load.)"""
 MEDIAN_VOXELS: dict[int, int] = {5: 17, 10: 66}
 """Voxels of the median random feasible body (``sample_body``, 500 draws): the bodies the simulator
 speeds were measured on.  The slowest body of a generation is taken as the full grid (n² voxels)."""
@@ -184,6 +209,16 @@ def _sps(task: str, size: int, simulator: str) -> float:
     return sps
 
 
+def _train_sim_s(task: str, size: int, simulator: str, sps: float) -> float:
+    """C++ simulator seconds per PPO training step of a median body (:data:`TRAIN_SIM_S_PER_STEP`; a task
+    without a measurement: the env step of :data:`SIM_STEPS_PER_S` less its Python part)."""
+    k = 0 if size <= 5 else 1
+    if task in TRAIN_SIM_S_PER_STEP:
+        floor = TRAIN_SIM_S_PER_STEP[task][k]
+        return floor * PATCHED_SPEEDUP.get(task, (1.0, 1.0))[k] if simulator == "stock" else floor
+    return max(0.2 / sps, 1.0 / sps - UPSTREAM_STEP_PY_S.get(task, (0.0, 0.0))[k])
+
+
 def eval_cost(protocol: str, params: dict[str, Any], task: str, size: int,
               simulator: str | None = None) -> EvalCost:
     """Core-seconds of one evaluation of ``protocol`` with ``params`` on ``task`` at ``size``.
@@ -226,18 +261,18 @@ def eval_cost(protocol: str, params: dict[str, Any], task: str, size: int,
         total = updates * n_steps
         n_eval = max(1, last // max(1, int(params.get("eval_interval", 50))))
         eval_steps = n_eval * episode
-        five, ten = UPSTREAM_STEP_PY_S.get(task, (0.0, 0.0))
-        floor = max(0.2 / sps, 1.0 / sps - (five if size <= 5 else ten))  # the C++ simulator per step
-        train_sim = total * floor
-        eval_sim = eval_steps / sps
         k = 0 if size <= 5 else 1
-        env_side, learner = total * ENV_SIDE_S_PER_STEP[k], total * LEARNER_S_PER_STEP[k]
+        floor = _train_sim_s(task, size, simulator, sps)  # the C++ simulator per training step
+        train_sim = total * floor
+        eval_sim = eval_steps * floor  # the deterministic policy's episodes: the same simulator ...
+        env_side = (total + eval_steps) * ENV_SIDE_S_PER_STEP[k]  # ... and the same fused env step
+        learner = total * LEARNER_S_PER_STEP[k]
         seconds = train_sim + eval_sim + env_side + learner
         return EvalCost(seconds, total + eval_steps,
                         f"{protocol}: {total:,} training steps at {1e3 * floor:.2f} ms in the simulator "
                         f"({simulator} simulator) + {ENV_SIDE_S_PER_STEP[k] * 1e3:.2f} ms env side + "
                         f"{LEARNER_S_PER_STEP[k] * 1e3:.2f} ms learner + {n_eval} eval episodes",
-                        sim_s=train_sim + eval_sim, size=size, parallel_s=train_sim + env_side,
+                        sim_s=train_sim + eval_sim, size=size, parallel_s=train_sim + total * ENV_SIDE_S_PER_STEP[k],
                         parallel_sim_s=train_sim, groups=int(params.get("n_envs", 4)))
     return EvalCost(UNKNOWN_PROTOCOL_S, 0, f"{protocol}: unknown cost, assumed {UNKNOWN_PROTOCOL_S:g} s", True)
 
