@@ -258,6 +258,50 @@ def cmd_cores(args: argparse.Namespace) -> None:
                 f"{min(walls[c]):.1f} s (best of {args.repeats}); ratio {row['ratio_min']:.2f}; identical={same}")
 
 
+def cmd_native_profile(args: argparse.Namespace) -> None:
+    """Shares of a training run's CPU samples by shared library (``perf record``, after a warm-up
+    delay so imports are excluded): the simulator, the Python interpreter, torch, numpy, libc."""
+    import shutil
+    import subprocess
+    import tempfile
+
+    perf = shutil.which("perf")
+    if perf is None:
+        raise SystemExit("native-profile needs Linux perf (apt install linux-perf)")
+    code = ("import sys, warnings; warnings.filterwarnings('ignore'); "
+            f"sys.path[:0] = [{str(Path(__file__).parent)!r}, {str(Path(__file__).parents[1] / 'src')!r}]; "
+            "from bench_ppo_speed import bench_body; from autorobotist.evaluation.protocols import ppo; "
+            "from autorobotist.evaluation.protocols.ppo import ShortPPOConfig, _Clock; "
+            "import torch; torch.set_num_threads(1); "
+            f"b = bench_body({{task!r}}, {{size}}); "
+            f"ppo.train(ShortPPOConfig(total_timesteps=512 * {args.updates}, eval_interval=10 ** 6), b, "
+            "{task!r}, {size}, 0, _Clock(), _Clock())")
+    for task in args.tasks or ["Walker-v0"]:
+        for size in args.sizes:
+            with tempfile.TemporaryDirectory() as tmp:
+                data = Path(tmp) / "perf.data"
+                subprocess.run([perf, "record", "-q", "-D", str(int(1000 * args.delay)), "-F", "499", "-o", str(data),
+                                "--", sys.executable, "-c", code.format(task=task, size=size)],
+                               check=True, capture_output=True, env={**os.environ, "OMP_NUM_THREADS": "1"})
+                out = subprocess.run([perf, "report", "-i", str(data), "--no-children", "--sort", "dso", "--stdio"],
+                                     check=True, capture_output=True, text=True).stdout
+            shares: dict[str, float] = {}
+            for line in out.splitlines():
+                parts = line.split()
+                if len(parts) == 2 and parts[0].endswith("%"):
+                    name = parts[1]
+                    group = ("simulator (C++)" if name.startswith("simulator_cpp") else
+                             "Python interpreter" if name.startswith("libpython") else
+                             "torch" if name.startswith(("libtorch", "libc10")) else
+                             "numpy" if name.startswith("_multiarray") else
+                             "libc / libm" if name.startswith(("libc.so", "libm.so")) else "other")
+                    shares[group] = shares.get(group, 0.0) + float(parts[0].rstrip("%")) / 100
+            append({"kind": "native_profile", "task": task, "size": size, "updates": args.updates + 1,
+                    "delay_s": args.delay, "shares": shares})
+            log(f"{task} {size}x{size} native profile: " + ", ".join(f"{k} {100 * v:.1f} %" for k, v in
+                                                                     sorted(shares.items(), key=lambda kv: -kv[1])))
+
+
 def cmd_profile(args: argparse.Namespace) -> None:
     import cProfile
     import io
@@ -364,6 +408,20 @@ def cmd_report(_: argparse.Namespace) -> None:
             lines.append(f"- {r['task']} {r['size']}×{r['size']}, {r['updates']} updates: best 2-core / best "
                          f"1-core {r['ratio_min']:.2f}; identical={r['identical']}; load {r['load'][0]:.1f}")
         lines.append("")
+    native = _rows("native_profile")
+    if native:
+        lines += ["Where a new training step's CPU goes by library (`perf record` of a fast-loop run after its "
+                  "imports; `bench_ppo_speed.py native-profile`; the simulator's build has no symbols, so its "
+                  "functions are not split):", "",
+                  "| task | size | updates | simulator (C++) | Python interpreter | torch | numpy | libc / libm | "
+                  "other | load |",
+                  "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+        for r in native:
+            sh = r["shares"]
+            cells = " | ".join(f"{100 * sh.get(k, 0.0):.1f} %" for k in
+                               ("simulator (C++)", "Python interpreter", "torch", "numpy", "libc / libm", "other"))
+            lines.append(f"| {r['task']} | {r['size']}×{r['size']} | {r['updates']} | {cells} | {r['load'][0]:.1f} |")
+        lines.append("")
     prof = _rows("profile")
     if prof:
         lines += ["Where a new 10×10 training step's time goes (cProfile, own time per function, top 12):", ""]
@@ -409,12 +467,19 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--cores", nargs="*", type=int, default=[2])
     p.add_argument("--updates", type=int, default=100, help="the run does updates + 1")
     p.add_argument("--repeats", type=int, default=2)
+    p = sub.add_parser("native-profile")
+    p.add_argument("--tasks", nargs="*")
+    p.add_argument("--sizes", nargs="*", type=int, default=[10])
+    p.add_argument("--updates", type=int, default=30, help="the run does updates + 1")
+    p.add_argument("--delay", type=float, default=12.0,
+                   help="seconds before sampling starts (imports, env set-up); keep it well below the run's length")
     p = sub.add_parser("profile")
     p.add_argument("--tasks", nargs="*")
     p.add_argument("--updates", type=int, default=9)
     sub.add_parser("report")
     args = ap.parse_args(argv)
-    {"steps": cmd_steps, "marginal": cmd_marginal, "full": cmd_full, "cores": cmd_cores, "profile": cmd_profile,
+    {"steps": cmd_steps, "marginal": cmd_marginal, "full": cmd_full, "cores": cmd_cores,
+     "native-profile": cmd_native_profile, "profile": cmd_profile,
      "report": cmd_report}[args.cmd](args)
     return 0
 
