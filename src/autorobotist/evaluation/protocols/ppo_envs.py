@@ -129,9 +129,11 @@ class _RemoteGroup:
     def recv_step(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The helper's step result: observations ``(count, obs_dim)``, rewards ``(count,)``, ends ``(count,)``."""
         assert self.obs_dtype is not None, "reset() before step()"
-        data = memoryview(self._recv_bytes())[1:]
-        k, n_obs = self.count, self.count * self.obs_dim * self.obs_dtype.itemsize
-        obs = np.frombuffer(data[:n_obs], dtype=self.obs_dtype).reshape(k, self.obs_dim)
+        raw = self._recv_bytes()
+        dtype = np.dtype(raw[1:2].decode())  # the observations' own dtype, as in-process stacking gives it
+        data = memoryview(raw)[2:]
+        k, n_obs = self.count, self.count * self.obs_dim * dtype.itemsize
+        obs = np.frombuffer(data[:n_obs], dtype=dtype).reshape(k, self.obs_dim)
         rewards = np.frombuffer(data[n_obs:n_obs + 8 * k], dtype=np.float64)
         dones = np.frombuffer(data[n_obs + 8 * k:], dtype=np.bool_)
         return obs, rewards, dones
@@ -243,8 +245,8 @@ def _serve(conn: Connection) -> None:  # pragma: no cover - runs in a helper pro
                 assert group is not None, "step before init"
                 actions = np.frombuffer(data, dtype=np.float64, offset=1).reshape(len(group.envs), -1)
                 obs, rewards, dones = group.step(actions)
-                conn.send_bytes(_OK + obs.tobytes() + rewards.astype(np.float64).tobytes()
-                                + dones.astype(np.bool_).tobytes())
+                conn.send_bytes(_OK + obs.dtype.char.encode() + obs.tobytes()
+                                + rewards.astype(np.float64).tobytes() + dones.astype(np.bool_).tobytes())
                 continue
             msg = pickle.loads(data)
             if msg[0] == "init":
