@@ -123,10 +123,13 @@ def test_cores_per_eval_shortens_the_path_not_the_core_hours(tmp_path):
     assert e2.held_s_todo > e2.core_s_todo == e1.core_s_todo == e1.held_s_todo  # 2 cores held per evaluation
 
 
-@pytest.mark.parametrize("bad", [0, 65, 2.5, True, "2", None])
-def test_cores_per_eval_must_be_an_integer_1_to_64(bad):
-    with pytest.raises(ExperimentError, match=r"cores_per_eval must be an integer 1\.\.64"):
+@pytest.mark.parametrize("bad", [0, 257, 2.5, True, "2", None])
+def test_cores_per_eval_must_be_an_integer_in_the_executors_bound(bad):
+    from autorobotist.evaluation.engine import MAX_CORES_PER_EVAL
+
+    with pytest.raises(ExperimentError, match=rf"cores_per_eval must be an integer 1\.\.{MAX_CORES_PER_EVAL}"):
         _spec(cores_per_eval=bad)
+    assert _spec(cores_per_eval=MAX_CORES_PER_EVAL).cores_per_eval == MAX_CORES_PER_EVAL
 
 
 def test_finished_runs_and_chains_drop_out():

@@ -65,10 +65,14 @@ def with_cores(job: EvalJob, cores: int) -> EvalJob:
     return dataclasses.replace(job, cores=cores) if cores > 1 and job.cores == 1 else job
 
 
+MAX_CORES_PER_EVAL = 256
+"""The most cores one evaluation may ask for (the one bound: executors, the CLI, experiment configs)."""
+
+
 def check_cores(cores: object) -> int:
-    """Cores per evaluation: an integer 1..256, or a one-line ValueError naming the setting."""
-    if isinstance(cores, bool) or not isinstance(cores, int) or not 1 <= cores <= 256:
-        raise ValueError(f"cores per evaluation must be an integer in 1..256, got {cores!r}")
+    """Cores per evaluation: an integer 1..:data:`MAX_CORES_PER_EVAL`, or a one-line ValueError naming the setting."""
+    if isinstance(cores, bool) or not isinstance(cores, int) or not 1 <= cores <= MAX_CORES_PER_EVAL:
+        raise ValueError(f"cores per evaluation must be an integer in 1..{MAX_CORES_PER_EVAL}, got {cores!r}")
     return cores
 
 

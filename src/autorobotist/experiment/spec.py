@@ -29,7 +29,6 @@ _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.+-]*$")
 _TOP_KEYS = {"name", "description", "protocol", "params", "seeds", "budgets", "tasks", "sizes", "variants",
              "table", "pop_size", "source_experiment", "prompts", "on_llm_failure", "keep_policies",
              "cores_per_eval", "fallback_flag"}
-MAX_CORES_PER_EVAL = 64
 _VARIANT_KEYS = {"name", "kind", "method", "options", "sizes", "source", "budget", "label"}
 _TABLE_DEFAULTS: dict[str, dict[str, str]] = {
     "table1": {"ga": "ga", "auto": "auto"},
@@ -352,7 +351,10 @@ def _positive_int(x: Any, what: str) -> int:
 
 
 def _cores_per_eval(x: Any) -> int:
-    """The ``cores_per_eval`` value: an integer 1..:data:`MAX_CORES_PER_EVAL` (not a bool, not 2.5)."""
+    """The ``cores_per_eval`` value: an integer 1..``MAX_CORES_PER_EVAL`` (the executors' bound; not a bool,
+    not 2.5)."""
+    from autorobotist.evaluation.engine import MAX_CORES_PER_EVAL
+
     if isinstance(x, bool) or not isinstance(x, int) or not 1 <= x <= MAX_CORES_PER_EVAL:
         raise ExperimentError(f"cores_per_eval must be an integer 1..{MAX_CORES_PER_EVAL}, got {x!r}")
     return x
