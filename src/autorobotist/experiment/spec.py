@@ -122,8 +122,8 @@ class ExperimentSpec:
     configuration, so changing it never makes a run folder "another configuration"."""
     cores_per_eval: int = 1
     """Cores one evaluation may use (1..256, the executors' bound): divides a body's wall time on the
-    dry-run's critical path, not its core-hours.  An execution setting (fitness is the same on any number of cores), not part of
-    any run's configuration."""
+    dry-run's critical path, not its core-hours.  An execution setting (fitness is the same on any
+    number of cores), not part of any run's configuration."""
     source_text: str = ""
     """The YAML text the spec was read from (copied into the experiment folder)."""
 
