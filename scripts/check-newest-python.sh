@@ -4,7 +4,8 @@
 # `make test` runs everything on the venv's Python (3.11 by default: the only one for which the pinned
 # CPU torch wheel is at hand).  Float results that depend on the interpreter (Python 3.12 made sum()
 # of floats compensated) show up in the run baseline, so this runs, on the newest Python >= 3.12
-# found, in a light venv without EvoGym or torch (.venv-newest, a minute to create): the byte-identity
+# found, in a light venv without EvoGym or torch (.venv-newest, a minute to create; pillow for the report
+# helpers the skills tests read): the byte-identity
 # test of the run baseline (debug protocol: no simulator), the stored-sums test, the body and answer
 # parsing tests and the architecture check.  No Python >= 3.12, or packages that cannot be installed,
 # is a skip with one line, never a failure; a failing test is a failure.
@@ -33,7 +34,7 @@ if [ ! -x "$VENV/bin/python" ] || [ "$("$VENV/bin/python" -c 'import platform; p
   "$PY" -m venv "$VENV" || { echo "[newest-python] skipped: cannot create a venv with $PY"; exit 0; }
 fi
 if ! "$VENV/bin/python" -m pip install -q "numpy>=1.24" "gymnasium>=1.0" "pyyaml>=6" "jinja2>=3.1" "openai>=1.30" \
-      "tqdm>=4.60" "pytest>=8" "pytest-timeout>=2" >/dev/null 2>&1; then
+      "tqdm>=4.60" "pillow>=9" "pytest>=8" "pytest-timeout>=2" >/dev/null 2>&1; then
   echo "[newest-python] skipped: the test packages cannot be installed for Python $VER"
   exit 0
 fi
