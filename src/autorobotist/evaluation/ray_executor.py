@@ -43,6 +43,11 @@ unreachable cluster is a :class:`RayUnavailableError` in seconds, not a hang.  O
 
 The executor is safe to use from several threads at once (each :meth:`run` call keeps its own
 in-flight set; slots are shared under a lock), which :mod:`autorobotist.evaluation.shared` relies on.
+:meth:`interrupt` makes every :meth:`run` leave within one poll (an interrupted experiment calls it,
+then joins its slots, then :meth:`close`).  Importing Ray through this module turns off Ray's
+implicit ``ray.init()`` for the process: the executor connects explicitly, and a Ray call that comes
+after the runtime was shut down must fail, not start a new local Ray instance (code embedding the
+executor calls ``ray.init`` itself).
 """
 
 from __future__ import annotations
