@@ -343,18 +343,18 @@ def cmd_report(_: argparse.Namespace) -> None:
     for r in _rows("steps"):
         steps[(r["task"], r["size"])] = r  # the latest measurement of each
     if steps:
-        lines += ["| task | size | today µs/step | new µs/step | floor µs/step | speed-up | today/floor | "
+        lines += ["| task | size | updates | today µs/step | new µs/step | floor µs/step | speed-up | today/floor | "
                   "new/floor | new env side µs | new learner µs | EvoGym's Python step µs | identical | load |",
-                  "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---:|"]
+                  "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---:|"]
         for (task, size), r in sorted(steps.items(), key=lambda kv: (kv[0][1], kv[0][0])):
             extra = (f"{r['env_side_us']:.0f} | {r['learner_us']:.0f} | {r['ref_env_us'] - r['floor_us']:.0f}"
                      if "ref_env_us" in r else "— | — | —")
-            lines.append(f"| {task} | {size}×{size} | {r['ref_us']:.0f} | {r['new_us']:.0f} | {r['floor_us']:.0f} | "
-                         f"{r['speedup']:.2f}× | {r['ref_ratio']:.2f} | {r['new_ratio']:.2f} | {extra} | "
-                         f"{'yes' if r['identical'] else '**no**'} | {r['load'][0]:.1f} |")
-        lines += ["", "Read with care: these 9-update runs carry env creation and one final evaluation episode in both "
-                  "loops, so both ratios to the floor are overstated against a 1001-update run; a negative entry "
-                  "(Climber) is a floor replay that came out slower than the loop's own steps, i.e. noise of this "
+            lines.append(f"| {task} | {size}×{size} | {r['updates']} | {r['ref_us']:.0f} | {r['new_us']:.0f} | "
+                         f"{r['floor_us']:.0f} | {r['speedup']:.2f}× | {r['ref_ratio']:.2f} | {r['new_ratio']:.2f} | "
+                         f"{extra} | {'yes' if r['identical'] else '**no**'} | {r['load'][0]:.1f} |")
+        lines += ["", "Read with care: these short runs (the updates column) carry env creation and one final "
+                  "evaluation episode in both loops, so both ratios to the floor are overstated against a "
+                  "1001-update run; a negative entry (Climber) is a floor replay that came out slower than the loop's own steps, i.e. noise of this "
                   "shared VM. The speed-up column is the firmer number.", ""]
     marginal = _rows("marginal")
     if marginal:
