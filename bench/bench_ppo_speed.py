@@ -354,8 +354,8 @@ def cmd_report(_: argparse.Namespace) -> None:
                          f"{extra} | {'yes' if r['identical'] else '**no**'} | {r['load'][0]:.1f} |")
         lines += ["", "Read with care: these short runs (the updates column) carry env creation and one final "
                   "evaluation episode in both loops, so both ratios to the floor are overstated against a "
-                  "1001-update run; a negative entry (Climber) is a floor replay that came out slower than the loop's own steps, i.e. noise of this "
-                  "shared VM. The speed-up column is the firmer number.", ""]
+                  "1001-update run; a negative entry (Climber) is a floor replay that came out slower than the "
+                  "loop's own steps, i.e. noise of this shared VM. The speed-up column is the firmer number.", ""]
     marginal = _rows("marginal")
     if marginal:
         lines += ["Per-step costs as the difference of two budgets (the updates given; env creation and the final "
