@@ -27,6 +27,9 @@ def _configure(p: argparse.ArgumentParser) -> None:
                    help="pool: local worker processes (default); ray: Ray tasks (local runtime or a cluster)")
     p.add_argument("--workers", type=int, default=None,
                    help="evaluation workers (default: all cores, or the Ray cluster's CPUs)")
+    p.add_argument("--cores-per-eval", type=int, default=None, metavar="N",
+                   help="cores one evaluation may use (PPO steps its 4 training envs on them; same fitness); "
+                        "default: the config's cores_per_eval (1)")
     p.add_argument("--ray-address", default=None, metavar="auto|ADDR",
                    help="join a Ray cluster (auto, or host:port / ray://host:10001); default: a local runtime")
     p.add_argument("--ray-runtime-env", default=None, metavar="JSON",
@@ -110,6 +113,13 @@ def cmd_experiment(args: argparse.Namespace) -> int:
             spec.keep_policies = normalise_keep_policies(args.keep_policies)
         except ValueError as exc:
             raise CLIError(str(exc)) from exc
+    if args.cores_per_eval is not None:  # an execution setting: it overrides the config's for this command
+        from autorobotist.evaluation.engine import check_cores
+
+        try:
+            spec.cores_per_eval = check_cores(args.cores_per_eval)
+        except ValueError as exc:
+            raise CLIError(f"--cores-per-eval: {exc}") from None
     out = default_out(spec) if args.out is None else Path(args.out)
     if args.dry_run:
         print(describe_plan(spec, plan_experiment(spec, out), out, args.workers, args.executor, args.llm_latency))
