@@ -98,8 +98,8 @@ class _RemoteGroup:
         child.close()
         self.conn = Connection(parent.detach())
         self.count = count
-        self.obs_dtype: np.dtype | None = None
-        self.obs_dim = 0
+        self.obs_dim: int | None = None
+        """Observation width, known from the first reset (each step reply carries its own dtype)."""
         self.cpu_s = 0.0
         self.send(("init", task, size, body.grid.tolist(), offset, count))
         status = self.recv()
@@ -128,7 +128,7 @@ class _RemoteGroup:
 
     def recv_step(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The helper's step result: observations ``(count, obs_dim)``, rewards ``(count,)``, ends ``(count,)``."""
-        assert self.obs_dtype is not None, "reset() before step()"
+        assert self.obs_dim is not None, "reset() before step()"
         raw = self._recv_bytes()
         dtype = np.dtype(raw[1:2].decode())  # the observations' own dtype, as in-process stacking gives it
         data = memoryview(raw)[2:]
@@ -205,7 +205,7 @@ class TrainingEnvs:
         out = [local]
         for remote in self.remotes:
             obs = remote.recv()[1]
-            remote.obs_dtype, remote.obs_dim = obs.dtype, obs.shape[1]
+            remote.obs_dim = obs.shape[1]
             out.append(obs)
         return np.concatenate(out)
 
