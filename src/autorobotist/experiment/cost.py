@@ -266,13 +266,14 @@ def eval_cost(protocol: str, params: dict[str, Any], task: str, size: int,
         train_sim = total * floor
         eval_sim = eval_steps * floor  # the deterministic policy's episodes: the same simulator ...
         env_side = (total + eval_steps) * ENV_SIDE_S_PER_STEP[k]  # ... and the same fused env step
+        train_env_side = total * ENV_SIDE_S_PER_STEP[k]  # the part cores per evaluation spread, with train_sim
         learner = total * LEARNER_S_PER_STEP[k]
         seconds = train_sim + eval_sim + env_side + learner
         return EvalCost(seconds, total + eval_steps,
                         f"{protocol}: {total:,} training steps at {1e3 * floor:.2f} ms in the simulator "
                         f"({simulator} simulator) + {ENV_SIDE_S_PER_STEP[k] * 1e3:.2f} ms env side + "
                         f"{LEARNER_S_PER_STEP[k] * 1e3:.2f} ms learner + {n_eval} eval episodes",
-                        sim_s=train_sim + eval_sim, size=size, parallel_s=train_sim + total * ENV_SIDE_S_PER_STEP[k],
+                        sim_s=train_sim + eval_sim, size=size, parallel_s=train_sim + train_env_side,
                         parallel_sim_s=train_sim, groups=int(params.get("n_envs", 4)))
     return EvalCost(UNKNOWN_PROTOCOL_S, 0, f"{protocol}: unknown cost, assumed {UNKNOWN_PROTOCOL_S:g} s", True)
 
