@@ -115,7 +115,7 @@ PYEOF
   log "built $WHEEL"
 fi
 INSTALLED=$(AUTOROBOTIST_SIMULATOR=patched "$VPY" -c \
-  "import evogym.simulator_cpp as s; print(getattr(s, 'AUTOROBOTIST_SIMULATOR_BUILD', 'stock'))" 2>/dev/null || true)
+  "import evogym.simulator_cpp as s; print(getattr(s, 'AUTOROBOTIST_PATCH_ID', getattr(s, 'AUTOROBOTIST_SIMULATOR_BUILD', 'stock')))" 2>/dev/null || true)
 if [ "$INSTALLED" != "$PATCH_ID" ]; then
   log "installing evogym with the $PATCH_ID simulator (was: ${INSTALLED:-none})"
   "$VPY" -m pip install -q --no-deps --force-reinstall "$WHEEL"

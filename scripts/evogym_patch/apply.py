@@ -5,15 +5,22 @@ Usage: python apply.py SRC_DIR [--stock-so PATH]      (or: python apply.py --pri
 * Checks the sha256 of every upstream file it edits and fails loudly (exit 1) when the source is
   not the evogym 2.0.0 it was written for.
 * Adds ``FastStatic.cpp`` (the fast substep, see its header comment) and ``FastStaticId.h`` (the
-  build id) to ``evogym/simulator/SimulatorCPP``; hooks the substep into ``Environment::step``
+  ids) to ``evogym/simulator/SimulatorCPP``; hooks the substep into ``Environment::step``
   (falling back to the stock code when the world's layout is not one it handles); exposes the
-  build id as ``evogym.simulator_cpp.AUTOROBOTIST_SIMULATOR_BUILD``.
+  simulator build id as ``evogym.simulator_cpp.AUTOROBOTIST_SIMULATOR_BUILD``.
+* Adds ``FusedStep.cpp`` (a task env's step in one call, no physics: see its header comment),
+  compiled with ``-ffp-contract=off``, as ``evogym.simulator_cpp.FusedStepper``.
+* Two ids: the *simulator build* (``SIMULATOR_BUILD``) names the physics, and is in every cached
+  evaluation's key; it changes only when the physics sources change (``physics_digest()``, checked
+  against ``PHYSICS_SHA256``: a physics edit without a new id fails loudly).  The *patch id*
+  (``patch_id()``, ``AUTOROBOTIST_PATCH_ID``) names the whole wheel, helpers included: setup
+  rebuilds when it changes, while cached fitnesses stay valid.
 * Makes ``evogym/__init__.py`` honour ``AUTOROBOTIST_SIMULATOR=stock`` by loading the unpatched
   extension shipped next to it (``evogym/stock_simulator/``, copied from ``--stock-so``).
 * Idempotent: a marker file records the applied build id; applying the same patch again changes
   nothing, a different one is refused (extract a fresh source tree instead).
 
-Prints the build id on stdout.
+Prints the patch id on stdout.
 """
 
 from __future__ import annotations
@@ -32,6 +39,7 @@ UPSTREAM_SHA256 = {
     f"{SIM}/PhysicsEngine.h": "911227b61f85fec32e803d92fb97f782caae60b10e5e9f45275c66531d43afb6",
     f"{SIM}/Environment.cpp": "85f67d552d8523b1797fafd534ba794e5c27baa3e8b67087759c99876ba00cce",
     f"{SIM}/PythonBindings.cpp": "e195e9814be45d4518a0d4c06882e84e7307f4330392aa740c62915ed988622e",
+    f"{SIM}/CMakeLists.txt": "16aaddec6735309f47169bb083697e379ef032f9ebb033745dfe4b957e25211a",
     "evogym/__init__.py": "0e4b952fe5ba03230669c614ac5c9770134a47ba2f4b855747bd0a1e121e33ab",
 }
 
@@ -117,12 +125,47 @@ if _choice == "stock":  # the unpatched extension, built from the same sdist (Au
 '''
 
 
+INVALIDATE_OLD = "\tpoints_pos_last = points_pos;\n\tpoints_vel_true = points_vel;\n"
+INVALIDATE_NEW = INVALIDATE_OLD + "\tphysics_handler.fs_invalidate();\n"
+
+SIMULATOR_BUILD = "fast-static-61716f0648b9"
+"""The physics' id, recorded with (and keyed into) every evaluation.  Change it, and PHYSICS_SHA256,
+whenever ``physics_digest()`` changes: a new id makes every cached fitness a miss."""
+
+PHYSICS_SHA256 = "5a90c3a0135bc3b3ccec5da4938ac5c9efa35102be0be3732292b7bec55b6231"
+"""``physics_digest()`` of the sources that ``SIMULATOR_BUILD`` names."""
+
+FUSED_CMAKE = """
+# Auto-Robotist fused step: every product and sum a separate IEEE operation, as numpy computes them
+if(NOT MSVC)
+    set_source_files_properties(${SOURCE_DIR}/FusedStep.cpp PROPERTIES COMPILE_OPTIONS "-ffp-contract=off")
+endif()
+"""
+
+
+def physics_digest() -> str:
+    """sha256 of everything this patch changes in the physics: the substep and its hooks."""
+    h = hashlib.sha256((HERE / "FastStatic.cpp").read_bytes())
+    for text in (HEADER_MEMBERS, STOCK_STEP, PATCHED_STEP, INVALIDATE_OLD, INVALIDATE_NEW):
+        h.update(b"\0" + text.encode())
+    return h.hexdigest()
+
+
+def simulator_build() -> str:
+    """``SIMULATOR_BUILD``, after checking that the physics sources are the ones it names."""
+    got = physics_digest()
+    if got != PHYSICS_SHA256:
+        fail(f"the simulator's physics sources changed (digest {got}, recorded {PHYSICS_SHA256}): give them a "
+             f"new SIMULATOR_BUILD and set PHYSICS_SHA256 in {Path(__file__).name}")
+    return SIMULATOR_BUILD
+
+
 def patch_id() -> str:
-    """fast-static-<sha256 prefix of this script and the added source>."""
+    """``<simulator build>+fused-<sha256 prefix of this script and the fused step>``: the wheel's id."""
     h = hashlib.sha256()
-    for name in ("apply.py", "FastStatic.cpp"):
+    for name in ("apply.py", "FusedStep.cpp"):
         h.update((HERE / name).read_bytes())
-    return "fast-static-" + h.hexdigest()[:12]
+    return simulator_build() + "+fused-" + h.hexdigest()[:12]
 
 
 def fail(msg: str) -> None:
@@ -141,8 +184,12 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("src", type=Path, nargs="?", help="extracted evogym-2.0.0 sdist")
     ap.add_argument("--stock-so", type=Path, help="stock simulator_cpp*.so to ship as evogym/stock_simulator/")
-    ap.add_argument("--print-id", action="store_true", help="print the build id and exit")
+    ap.add_argument("--print-id", action="store_true", help="print the patch id and exit")
+    ap.add_argument("--print-physics-digest", action="store_true", help="print physics_digest() and exit")
     args = ap.parse_args()
+    if args.print_physics_digest:
+        print(physics_digest())
+        return
     pid = patch_id()
     if args.print_id:
         print(pid)
@@ -168,19 +215,27 @@ def main() -> None:
     sim = src / SIM
     replace_once(sim / "PhysicsEngine.h", "\tvoid update_actuators();\n};", "\tvoid update_actuators();\n" + HEADER_MEMBERS + "};")
     replace_once(sim / "Environment.cpp", STOCK_STEP, PATCHED_STEP)
-    replace_once(
-        sim / "Environment.cpp",
-        "\tpoints_pos_last = points_pos;\n\tpoints_vel_true = points_vel;\n",
-        "\tpoints_pos_last = points_pos;\n\tpoints_vel_true = points_vel;\n\tphysics_handler.fs_invalidate();\n",
-    )
+    replace_once(sim / "Environment.cpp", INVALIDATE_OLD, INVALIDATE_NEW)
     replace_once(
         sim / "PythonBindings.cpp",
         '\tm.doc() = "A module for Robot API in c++";',
-        '\tm.doc() = "A module for Robot API in c++";\n\tm.attr("AUTOROBOTIST_SIMULATOR_BUILD") = AUTOROBOTIST_SIMULATOR_BUILD;',
+        '\tm.doc() = "A module for Robot API in c++";\n\tm.attr("AUTOROBOTIST_SIMULATOR_BUILD") = AUTOROBOTIST_SIMULATOR_BUILD;'
+        '\n\tm.attr("AUTOROBOTIST_PATCH_ID") = AUTOROBOTIST_PATCH_ID;\n\tautorobotist_bind_fused_step(m);',
     )
     replace_once(sim / "PythonBindings.cpp", '#include "Camera.h"\n', '#include "Camera.h"\n#include "FastStaticId.h"\n')
+    replace_once(
+        sim / "PythonBindings.cpp",
+        "namespace py = pybind11;\n",
+        "namespace py = pybind11;\n\nvoid autorobotist_bind_fused_step(py::module_& m);  // FusedStep.cpp\n",
+    )
+    cmake = sim / "CMakeLists.txt"
+    cmake.write_text(cmake.read_text() + FUSED_CMAKE)
     shutil.copyfile(HERE / "FastStatic.cpp", sim / "FastStatic.cpp")
-    (sim / "FastStaticId.h").write_text(f'#pragma once\n#define AUTOROBOTIST_SIMULATOR_BUILD "{pid}"\n')
+    shutil.copyfile(HERE / "FusedStep.cpp", sim / "FusedStep.cpp")
+    (sim / "FastStaticId.h").write_text(
+        f'#pragma once\n#define AUTOROBOTIST_SIMULATOR_BUILD "{simulator_build()}"\n'
+        f'#define AUTOROBOTIST_PATCH_ID "{pid}"\n'
+    )
 
     init = src / "evogym/__init__.py"
     init.write_text(INIT_PY + init.read_text())

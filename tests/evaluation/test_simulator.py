@@ -140,3 +140,36 @@ def test_bad_simulator_choice_is_a_clear_error(monkeypatch):
     proc = subprocess.run([sys.executable, "-c", "import evogym"], env=env, capture_output=True, text=True)
     if stock_available():  # the patched evogym checks the variable on import
         assert proc.returncode != 0 and "AUTOROBOTIST_SIMULATOR must be 'patched' or 'stock'" in proc.stderr
+
+
+def _patch_script():
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[2] / "scripts" / "evogym_patch" / "apply.py"
+    spec = importlib.util.spec_from_file_location("evogym_patch_apply", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_simulator_build_names_the_physics_and_the_patch_id_the_wheel():
+    """The cache's build id changes only with the physics (FastStatic.cpp and its hooks): the C++ fused
+    step (no physics) has its own part of the wheel's id, so adding it kept every cached fitness."""
+    apply = _patch_script()
+    assert apply.physics_digest() == apply.PHYSICS_SHA256
+    assert apply.simulator_build() == apply.SIMULATOR_BUILD == "fast-static-61716f0648b9"
+    assert apply.patch_id().startswith(apply.SIMULATOR_BUILD + "+fused-")
+    import evogym.simulator_cpp as cpp
+
+    if getattr(cpp, "AUTOROBOTIST_PATCH_ID", None) is not None:  # the patched build (not stock) is loaded
+        assert cpp.AUTOROBOTIST_SIMULATOR_BUILD == apply.SIMULATOR_BUILD == simulator_build()
+        assert apply.patch_id() == cpp.AUTOROBOTIST_PATCH_ID, "the installed evogym is stale: run scripts/setup.sh"
+
+
+def test_a_physics_edit_without_a_new_build_id_fails_loudly(monkeypatch, capsys):
+    apply = _patch_script()
+    monkeypatch.setattr(apply, "PHYSICS_SHA256", "0" * 64)
+    with pytest.raises(SystemExit):
+        apply.patch_id()
+    assert "physics sources changed" in capsys.readouterr().err

@@ -1,4 +1,5 @@
-"""FusedEnv reproduces each task's gymnasium env bit for bit (observation, reward, end flags)."""
+"""FusedEnv reproduces each task's gymnasium env bit for bit (observation, reward, end flags), with
+its C++ half (the patched simulator's FusedStepper) and with its numpy pieces alone."""
 
 from __future__ import annotations
 
@@ -7,16 +8,28 @@ import pytest
 
 from autorobotist.design import sample_body
 from autorobotist.evaluation.protocols.ppo import ActionOffset
+from autorobotist.tasks import fused as fused_module
 from autorobotist.tasks.envs import make_env
-from autorobotist.tasks.fused import FusedEnv, mean_rows
+from autorobotist.tasks.fused import STEP_VAR, FusedEnv, mean_rows
 from autorobotist.tasks.registry import TASKS
+
+
+def _has_native_half() -> bool:
+    import evogym.simulator_cpp as cpp
+
+    return hasattr(cpp, "FusedStepper")
+
+
+NATIVE = {(task, size) for task in TASKS for size in (5, 10)} - {("Jumper-v0", 5), ("Jumper-v0", 10),
+                                                                ("Balancer-v0", 10)}
+"""Where the C++ half serves (Jumper's floor piece and the 10×10 Balancer's own reward stay in numpy)."""
 
 
 def _bits(x) -> bytes:
     return np.asarray(x, dtype=np.float64).tobytes()
 
 
-def _compare(task: str, size: int, body, steps: int, seed: int = 0) -> tuple[int, bool]:
+def _compare(task: str, size: int, body, steps: int, seed: int = 0) -> tuple[int, bool, bool]:
     ref = ActionOffset(make_env(task, size, body), 1.0)
     fused = FusedEnv(make_env(task, size, body), task, 1.0)
     o_ref, _ = ref.reset(seed=seed)
@@ -34,22 +47,54 @@ def _compare(task: str, size: int, body, steps: int, seed: int = 0) -> tuple[int
             episodes += 1
             o_ref, _ = ref.reset()
             assert _bits(o_ref) == _bits(fused.reset())
-    fused_used = fused.fused
+    fused_used, native_used = fused.fused, fused.native
     ref.close()
     fused.close()
-    return episodes, fused_used
+    return episodes, fused_used, native_used
 
 
+@pytest.mark.parametrize("half", ["native", "python"])
 @pytest.mark.parametrize("size", [5, 10])
 @pytest.mark.parametrize("task", list(TASKS))
-def test_fused_step_is_the_gymnasium_step_bit_for_bit(task, size):
-    """Recorded random actions; for two cases past the time limit, so a reset is compared too (the
-    time limit and reset are the same code for every task)."""
+def test_fused_step_is_the_gymnasium_step_bit_for_bit(task, size, half, monkeypatch):
+    """Recorded random actions (beyond the bounds too); for two cases past the time limit, so a reset
+    is compared too (the time limit and reset are the same code for every task)."""
+    monkeypatch.setenv(STEP_VAR, half)
     body = sample_body(size, np.random.default_rng([7, size, list(TASKS).index(task)]))
-    whole = (task, size) in {("Walker-v0", 5), ("Climber-v0", 10)}
-    episodes, fused_used = _compare(task, size, body, steps=TASKS[task].episode_steps + 20 if whole else 200)
+    whole = (task, size) in {("Walker-v0", 5), ("Climber-v0", 10), ("Carrier-v0", 5)}
+    episodes, fused_used, native_used = _compare(task, size, body,
+                                                 steps=TASKS[task].episode_steps + 20 if whole else 200)
     assert fused_used, "every registered task has a StepSpec matching its upstream step"
     assert episodes >= 1 or not whole
+    expect_native = half == "native" and (task, size) in NATIVE and _has_native_half()
+    assert native_used == expect_native
+
+
+@pytest.mark.skipif(not _has_native_half(), reason="the installed simulator has no C++ fused step")
+def test_the_patched_simulator_serves_the_native_half_on_the_study_tasks():
+    """scripts/setup.sh installs the C++ half: the tasks that pay for most training use it."""
+    for task in ("Walker-v0", "Carrier-v0", "Pusher-v0"):
+        env = FusedEnv(make_env(task, 5, sample_body(5, np.random.default_rng(1))), task, 1.0)
+        assert env.native, task
+        env.close()
+
+
+@pytest.mark.parametrize("half", ["native", "python"])
+def test_a_wrong_action_length_is_one_clear_error(half, monkeypatch):
+    monkeypatch.setenv(STEP_VAR, half)
+    body = sample_body(5, np.random.default_rng(2))
+    env = FusedEnv(make_env("Walker-v0", 5, body), "Walker-v0", 1.0)
+    env.reset(seed=0)
+    n = env.low.shape[0]
+    with pytest.raises(ValueError, match=f"expected action with {n} values but got {n + 1}"):
+        env.step(np.zeros(n + 1))
+    env.close()
+
+
+def test_an_unknown_half_is_refused_by_name(monkeypatch):
+    monkeypatch.setenv(STEP_VAR, "fortran")
+    with pytest.raises(ValueError, match="AUTOROBOTIST_FUSED_STEP must be one of native, python, got 'fortran'"):
+        fused_module.step_choice()
 
 
 def test_an_env_whose_step_differs_from_its_spec_uses_its_own_step(monkeypatch):

@@ -19,14 +19,23 @@ already did.  :class:`FusedEnv` does the same arithmetic once, from the pieces i
   which holds the task's parameters (thresholds, the 10×10 targets);
 * the time limit: gymnasium's ``TimeLimit`` rule (truncated once ``max_episode_steps`` steps ran).
 
+Where the patched simulator has its C++ half (``evogym.simulator_cpp.FusedStepper``, added by
+``scripts/evogym_patch/FusedStep.cpp``), the action clip, the simulator step, the state reads and
+the observation of the pieces ``vel_com``, ``ort``, ``rel_pos`` and ``package`` are one C++ call
+reproducing the numpy expressions below (``np.mean`` of a column-major ``(2, n)`` array sums each
+row left to right from ``+0.0``); the reward stays here, from the centres it returns.  The Python
+pieces serve the rest (Jumper's ``floor``, an env's own reward method, the stock simulator) and
+``AUTOROBOTIST_FUSED_STEP=python`` (to compare the two: both give the same bits).
+
 An env whose class resolves ``step`` to another function than the one the spec describes (a future
 EvoGym, a new variant) is stepped through its own ``step``, still without the wrapper layers.  The
-bitwise equality with the wrapped gymnasium env is tested per task and size on recorded actions
-(``tests/tasks/test_fused.py``).
+bitwise equality with the wrapped gymnasium env is tested per task and size on recorded actions,
+for both halves (``tests/tasks/test_fused.py``).
 """
 
 from __future__ import annotations
 
+import os
 from typing import Any
 
 import numpy as np
@@ -38,6 +47,23 @@ VOXEL_SIZE = 0.1
 
 UNSTABLE_MESSAGE = "SIMULATION UNSTABLE... TERMINATING"
 """What upstream prints when the simulator reports an unstable state (kept: same logs)."""
+
+STEP_VAR = "AUTOROBOTIST_FUSED_STEP"
+"""Environment variable choosing the fused step's half: ``native`` (default: the C++ half where the
+simulator has it) or ``python`` (the numpy pieces only).  Both give the same bits; it is read when
+an env is built, so worker processes inherit it."""
+STEP_CHOICES = ("native", "python")
+
+NATIVE_PIECES = {"vel_com": 1, "ort": 2, "rel_pos": 3, "package": 4}
+"""Observation pieces the C++ half builds, with its codes (``FusedStep.cpp``'s ``Piece``)."""
+
+
+def step_choice() -> str:
+    """``$AUTOROBOTIST_FUSED_STEP`` (``"native"`` when unset); ValueError for anything else."""
+    value = os.environ.get(STEP_VAR, "").strip().lower() or "native"
+    if value not in STEP_CHOICES:
+        raise ValueError(f"{STEP_VAR} must be one of {', '.join(STEP_CHOICES)}, got {os.environ[STEP_VAR]!r}")
+    return value
 
 
 # ----- the pieces (upstream expressions, on raw binding arrays of shape (2, n)) ---------------
@@ -181,11 +207,40 @@ class FusedEnv:
             if getattr(method, "__qualname__", "") != "PackageBase.get_obs":
                 self._package_obs_method = method
         self._state: _State | None = None
+        self._stepper: Any = self._native_stepper()
+        self._centres: list[float] = []  # the native half's last centres: robot x, y, package x, y
 
     @property
     def fused(self) -> bool:
         """Whether this env steps through its task's pieces (else through the env's own ``step``)."""
         return self.spec is not None
+
+    @property
+    def native(self) -> bool:
+        """Whether this env's fused step runs in the simulator's C++ half."""
+        return self._stepper is not None
+
+    def _native_stepper(self) -> Any:
+        """The C++ half for this env, or None where a piece, the reward or the simulator needs Python."""
+        spec = self.spec
+        if spec is None or step_choice() != "native" or not self._direct:
+            return None
+        if self._reward_method is not None or self._package_obs_method is not None:
+            return None
+        if any(piece not in NATIVE_PIECES for piece in spec.obs):
+            return None
+        import evogym.simulator_cpp as cpp  # the stock extension (AUTOROBOTIST_SIMULATOR=stock) has no half
+
+        cls = getattr(cpp, "FusedStepper", None)
+        if cls is None:
+            return None
+        import evogym.sim as evosim
+
+        stepper = cls(self.sim, [NATIVE_PIECES[p] for p in spec.obs], self._indices.astype(np.float64),
+                      self.low, self.high, self.offset, evosim.EvoSim.VOXEL_SIZE, VOXEL_SIZE)
+        self._native_obs = stepper.obs()  # (obs_dim,) float64, rewritten by every step
+        self._native_state = stepper.state()  # (4,) float64: robot centre, package centre
+        return stepper
 
     def _bind_simulator(self) -> None:
         """Reads and ``set_action`` straight on the C++ ``Sim`` base of EvoGym's ``EvoSim`` where the sim
@@ -205,6 +260,7 @@ class FusedEnv:
         self._vel = lambda t, name: base.object_vel_at_time(sim, t, name) / scale
         self._ort = lambda t, name: base.object_orientation_at_time(sim, t, name)
         indices = sim.get_actuator_indices("robot")
+        self._indices = indices
         action_buf = np.stack((indices, np.zeros(indices.shape[0])), axis=1)
 
         def set_action(name: str, action: np.ndarray) -> None:
@@ -229,7 +285,10 @@ class FusedEnv:
         """Reset the simulation (upstream ``reset``, which builds the first observation)."""
         obs, _ = self.env.reset(seed=seed)
         self.elapsed = 0
-        if self.spec is not None:
+        if self._stepper is not None:
+            self._stepper.read_state()
+            self._centres = self._native_state.tolist()
+        elif self.spec is not None:
             t = self.sim.get_time()
             package = self.sim.object_pos_at_time(t, "package") * VOXEL_SIZE if self.spec.package else None
             self._state = _State(self.sim.object_pos_at_time(t, "robot") * VOXEL_SIZE, package)
@@ -237,7 +296,18 @@ class FusedEnv:
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool]:
         """One step for the policy action ``(n_actuators,)``: ``(obs, reward, terminated, truncated)``."""
-        a = np.clip(np.asarray(action, dtype=np.float64) + self.offset, self.low, self.high)
+        if self._stepper is not None:
+            obs, reward, terminated = self._native_step(action)
+            truncated = False
+            if self.max_steps is not None:
+                self.elapsed += 1
+                if self.elapsed >= self.max_steps:
+                    truncated = True
+            return obs, reward, terminated, truncated
+        a = np.asarray(action, dtype=np.float64)
+        if a.size != self.low.shape[0]:  # as set_action words it (the clip would fail on the shapes)
+            raise ValueError(f"expected action with {self.low.shape[0]} values but got {a.size} for robot")
+        a = np.clip(a + self.offset, self.low, self.high)
         if self.spec is None:
             obs, reward, terminated, truncated, _ = self.env.step(a)
         else:
@@ -307,6 +377,39 @@ class FusedEnv:
                 reward += 1.0
         self._state = now
         return obs, reward, done
+
+    def _native_step(self, action: np.ndarray) -> tuple[np.ndarray, Any, bool]:
+        """:meth:`_fused_step` with its action, physics, reads and observation in one C++ call; the
+        reward from the centres, as there (float64 scalars, same operations)."""
+        spec = self.spec
+        assert spec is not None and self._centres, "reset() before step()"
+        done = self._stepper.step(action)
+        obs = self._native_obs.copy()
+        before, now = self._centres, self._native_state.tolist()
+        self._centres = now
+        kind = spec.reward
+        if kind == "dx":
+            reward = now[0] - before[0]
+        elif kind == "dy":
+            reward = now[1] - before[1]
+        elif kind == "jump":
+            reward = (now[1] - before[1]) * 10 - abs(now[0] - before[0]) * 5
+        elif kind == "env":
+            reward = balance_reward(before, now)
+        elif kind in ("carry", "push"):
+            formula = carry_reward if kind == "carry" else push_reward
+            reward = formula(before[2:], now[2:], before, now, self.env.thresh_height)
+        else:
+            raise ValueError(f"unknown reward piece {kind!r}")
+        if done:
+            print(UNSTABLE_MESSAGE)
+            reward -= 3.0
+        if spec.goal is not None:
+            axis, voxels = spec.goal
+            if now[axis] > voxels * VOXEL_SIZE:
+                done = True
+                reward += 1.0
+        return obs, np.float64(reward), done
 
     def close(self) -> None:
         self.wrapped.close()

@@ -1,0 +1,171 @@
+// Auto-Robotist patch to the EvoGym 2.0.0 simulator ("fused step"): one task env step in one call --
+// the action's offset and clip, the simulator's own set_action and step, and the observation and
+// centres that autorobotist.tasks.fused builds from the state afterwards -- reproducing that module's
+// numpy expressions bit for bit.  No physics here: Sim::set_action and Sim::step are called as they
+// are, so this file is not part of the simulator build id (FAST_STATIC physics), only of the wheel's.
+//
+// The numpy expressions it reproduces, on the binding's (2, n) column-major arrays:
+//   raw      = C++ array / EvoSim.VOXEL_SIZE                    (EvoSim.object_pos_at_time)
+//   mean     = np.add.reduce(x, 1) / n: numpy walks a column-major (2, n) array column by column,
+//              so each row is summed left to right from +0.0 (0.0 + -0.0 is +0.0, as numpy gives)
+//   vel_com  = mean(raw_vel) * VOXEL                            (2,)
+//   ort      = Sim::object_orientation_at_time                  (1,)
+//   rel_pos  = (raw_pos - mean(raw_pos)) * VOXEL, row 0 then row 1    (2n,)
+//   package  = mean(raw_vel * VOXEL), package centre - robot centre, mean(raw_pkg_vel * VOXEL)   (6,)
+//   centres  = mean(raw_pos * VOXEL), mean(raw_pkg_pos * VOXEL) (the reward's inputs)
+// Each product and sum is a separate IEEE double operation: this file is compiled with
+// -ffp-contract=off (the patch adds it to the CMake source properties), so no multiply-add is fused.
+#include "Sim.h"
+
+#include <pybind11/numpy.h>
+#include <pybind11/pybind11.h>
+#include <pybind11/stl.h>
+
+#include <algorithm>
+#include <string>
+#include <vector>
+
+namespace py = pybind11;
+
+// a float64 input array, converted (copied) when it is not one already
+using In = py::array_t<double, py::array::c_style | py::array::forcecast>;
+
+namespace {
+
+enum Piece { VEL_COM = 1, ORT = 2, REL_POS = 3, PACKAGE = 4 };
+
+// numpy's mean of row r of a (2, n) column-major array, each element first mapped by f
+template <class F>
+double row_mean(const Matrix<double, 2, Dynamic>& x, int r, F f) {
+	double s = 0.0;
+	for (Eigen::Index j = 0; j < x.cols(); j++) s += f(x(r, j));
+	return s / (double)x.cols();
+}
+
+class FusedStepper {
+public:
+	// indices: the robot's actuator indices in EvoSim's order (what EvoSim.set_action stacks beside the action)
+	FusedStepper(Sim& sim, std::vector<int> plan, In indices, In low, In high, double offset,
+				 double scale, double voxel)
+		: sim_(sim), plan_(std::move(plan)), offset_(offset), scale_(scale), voxel_(voxel) {
+		n_act_ = (int)indices.size();
+		if (low.size() != n_act_ || high.size() != n_act_)
+			throw py::value_error("FusedStepper: action bounds do not match the robot's actuators");
+		action_.resize(n_act_, 2);
+		for (int i = 0; i < n_act_; i++) action_(i, 0) = indices.data()[i];
+		low_.assign(low.data(), low.data() + n_act_);
+		high_.assign(high.data(), high.data() + n_act_);
+		long n_points = sim_.object_pos_at_time(sim_.get_time(), "robot").cols();
+		for (int p : plan_) {
+			if (p == VEL_COM) obs_dim_ += 2;
+			else if (p == ORT) obs_dim_ += 1;
+			else if (p == REL_POS) obs_dim_ += 2 * n_points;
+			else if (p == PACKAGE) { obs_dim_ += 6; package_ = true; }
+			else throw py::value_error("FusedStepper: unknown observation piece " + std::to_string(p));
+		}
+		obs_ = py::array_t<double>(obs_dim_);
+		state_ = py::array_t<double>(4);
+		std::fill(state_.mutable_data(), state_.mutable_data() + 4, 0.0);
+	}
+
+	// the state now: robot centre and (package tasks) package centre into state()
+	void read_state() {
+		long t = sim_.get_time();
+		double* st = state_.mutable_data();
+		const double sc = scale_, vx = voxel_;
+		auto pos_scaled = [sc, vx](double v) { return v / sc * vx; };
+		Matrix<double, 2, Dynamic> pos = sim_.object_pos_at_time(t, "robot");
+		st[0] = row_mean(pos, 0, pos_scaled);
+		st[1] = row_mean(pos, 1, pos_scaled);
+		if (package_) {
+			Matrix<double, 2, Dynamic> pkg = sim_.object_pos_at_time(t, "package");
+			st[2] = row_mean(pkg, 0, pos_scaled);
+			st[3] = row_mean(pkg, 1, pos_scaled);
+		}
+	}
+
+	// one step for the policy action (n_actuators,): the simulator's "unstable" flag; obs() and state()
+	// then hold the new observation and centres
+	bool step(In action) {
+		if (action.size() != n_act_)
+			throw py::value_error("expected action with " + std::to_string(n_act_) + " values but got " +
+								  std::to_string(action.size()) + " for robot");
+		const double* a = action.data();
+		for (int i = 0; i < n_act_; i++) {  // np.clip(a + offset, low, high), NaN kept
+			double v = a[i] + offset_;
+			if (v < low_[i]) v = low_[i];
+			if (high_[i] < v) v = high_[i];
+			action_(i, 1) = v;
+		}
+		sim_.set_action("robot", action_);
+		bool done = sim_.step();
+		long t = sim_.get_time();
+		const double sc = scale_, vx = voxel_;
+		auto raw = [sc](double v) { return v / sc; };
+		auto raw_scaled = [sc, vx](double v) { return v / sc * vx; };
+		Matrix<double, 2, Dynamic> pos = sim_.object_pos_at_time(t, "robot");
+		Matrix<double, 2, Dynamic> vel, pkg, pkg_vel;
+		double* st = state_.mutable_data();
+		st[0] = row_mean(pos, 0, raw_scaled);
+		st[1] = row_mean(pos, 1, raw_scaled);
+		if (package_) {
+			pkg = sim_.object_pos_at_time(t, "package");
+			st[2] = row_mean(pkg, 0, raw_scaled);
+			st[3] = row_mean(pkg, 1, raw_scaled);
+		}
+		double* o = obs_.mutable_data();
+		for (int p : plan_) {
+			if (p == VEL_COM || p == PACKAGE) {
+				if (vel.cols() == 0) vel = sim_.object_vel_at_time(t, "robot");
+			}
+			if (p == VEL_COM) {
+				*o++ = row_mean(vel, 0, raw) * vx;
+				*o++ = row_mean(vel, 1, raw) * vx;
+			} else if (p == ORT) {
+				*o++ = sim_.object_orientation_at_time(t, "robot");
+			} else if (p == REL_POS) {
+				const double m0 = row_mean(pos, 0, raw), m1 = row_mean(pos, 1, raw);
+				const Eigen::Index n = pos.cols();
+				for (Eigen::Index j = 0; j < n; j++) *o++ = (pos(0, j) / sc - m0) * vx;
+				for (Eigen::Index j = 0; j < n; j++) *o++ = (pos(1, j) / sc - m1) * vx;
+			} else {  // PACKAGE
+				pkg_vel = sim_.object_vel_at_time(t, "package");
+				*o++ = row_mean(vel, 0, raw_scaled);
+				*o++ = row_mean(vel, 1, raw_scaled);
+				*o++ = st[2] - st[0];
+				*o++ = st[3] - st[1];
+				*o++ = row_mean(pkg_vel, 0, raw_scaled);
+				*o++ = row_mean(pkg_vel, 1, raw_scaled);
+			}
+		}
+		return done;
+	}
+
+	py::array_t<double> obs() const { return obs_; }
+	py::array_t<double> state() const { return state_; }
+
+private:
+	Sim& sim_;
+	std::vector<int> plan_;
+	double offset_, scale_, voxel_;
+	int n_act_ = 0;
+	long obs_dim_ = 0;
+	bool package_ = false;
+	MatrixXd action_;
+	std::vector<double> low_, high_;
+	py::array_t<double> obs_, state_;
+};
+
+}  // namespace
+
+void autorobotist_bind_fused_step(py::module_& m) {
+	py::class_<FusedStepper>(m, "FusedStepper")
+		.def(py::init<Sim&, std::vector<int>, In, In, In, double, double, double>(),
+			 py::keep_alive<1, 2>(), py::arg("sim"), py::arg("plan"), py::arg("indices"), py::arg("low"), py::arg("high"),
+			 py::arg("offset"), py::arg("scale"), py::arg("voxel"))
+		.def("read_state", &FusedStepper::read_state)
+		.def("step", &FusedStepper::step, py::arg("action"))
+		.def("obs", &FusedStepper::obs)
+		.def("state", &FusedStepper::state);
+	m.attr("AUTOROBOTIST_FUSED_STEP") = 1;
+}
