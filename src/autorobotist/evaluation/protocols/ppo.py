@@ -274,6 +274,11 @@ class _TimedEnv(gym.Wrapper):
         return out
 
 
+clip_floats: Any = getattr(getattr(getattr(np, "_core", None), "umath", None), "clip", np.clip)
+"""``np.clip`` for float arrays and float bounds without its Python layer: the ufunc ``np.clip`` calls
+(numpy 2's ``_methods._clip``), so the same bits; ``np.clip`` itself where numpy keeps it elsewhere."""
+
+
 def mean_var(batch: np.ndarray) -> tuple[Any, Any]:
     """``(np.mean(batch, axis=0), np.var(batch, axis=0))`` bit for bit: numpy's own steps (``add.reduce``,
     a true divide by the count; the squared deviations from that mean reduced and divided again)
@@ -331,14 +336,14 @@ class Normalizer:
             return rewards
         self.ret = self.ret * self.cfg.gamma + rewards
         self.ret_rms.update(self.ret)
-        out = np.clip(rewards / np.sqrt(self.ret_rms.var + self.EPS), -self.cfg.clip_reward, self.cfg.clip_reward)
+        out = clip_floats(rewards / np.sqrt(self.ret_rms.var + self.EPS), -self.cfg.clip_reward, self.cfg.clip_reward)
         self.ret[dones] = 0.0
         return out
 
 
 def normalize_obs(obs: np.ndarray, mean: np.ndarray, var: np.ndarray, clip: float) -> np.ndarray:
     """``clip((obs - mean) / sqrt(var + 1e-8), ±clip)``; ``obs`` ``(..., obs_dim)``."""
-    return np.clip((obs - mean) / np.sqrt(var + Normalizer.EPS), -clip, clip)
+    return clip_floats((obs - mean) / np.sqrt(var + Normalizer.EPS), -clip, clip)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -524,6 +529,7 @@ def train(cfg: PPOConfig, body: Body, task: str, size: int, seed: int, sim_clock
     rew_buf = torch.zeros(n_steps, n_envs)
     mask_buf = torch.ones(n_steps + 1, n_envs)
     obs_np, val_np, rew_np, mask_np = obs_buf.numpy(), val_buf.numpy(), rew_buf.numpy(), mask_buf.numpy()
+    act_np_buf, logp_np = act_buf.numpy(), logp_buf.numpy()
     obs_np[0] = norm.observations(raw, update=True)
     returns_np = np.zeros((n_steps, n_envs), np.float32)
     gamma32, gl32 = np.float32(cfg.gamma), np.float32(cfg.gamma * cfg.gae_lambda)
@@ -594,8 +600,8 @@ def train(cfg: PPOConfig, body: Body, task: str, size: int, seed: int, sim_clock
                 sim_clock.add(wall0, cpu0)
                 obs_np[t + 1] = norm.observations(raw, update=True)
                 rew_np[t] = norm.rewards(rewards, dones)
-                act_buf[t] = action
-                logp_buf[t] = logp
+                act_np_buf[t] = action.numpy()
+                logp_np[t] = logp.numpy()
                 mask_np[t + 1] = ~dones
 
             # ---- GAE returns (IK RolloutStorage.compute_returns, use_gae=True), float32 -----------

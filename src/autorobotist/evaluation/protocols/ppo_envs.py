@@ -70,15 +70,18 @@ class EnvGroup:
         k = len(self.envs)
         rewards = np.zeros(k)
         dones = np.zeros(k, dtype=bool)
-        obs = []
+        obs: np.ndarray | None = None
         for i, env in enumerate(self.envs):
             o, r, terminated, truncated = env.step(actions[i])
             if terminated or truncated:  # time-outs are terminal, as in E1
                 dones[i] = True
                 o = env.reset()
-            obs.append(o)
+            if obs is None:  # what np.stack gives: the first observation's dtype and width
+                obs = np.empty((k, o.shape[0]), o.dtype)
+            obs[i] = o
             rewards[i] = r
-        return np.stack(obs), rewards, dones
+        assert obs is not None, "a group has at least one env"
+        return obs, rewards, dones
 
     def close(self) -> None:
         for env in self.envs:
@@ -211,6 +214,8 @@ class TrainingEnvs:
 
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Step every env with its row of ``actions`` ``(n_envs, act_dim)``; see :meth:`EnvGroup.step`."""
+        if not self.remotes:  # one core: the local group is every env
+            return self.local.step(actions)
         parts = self._split(actions)
         for remote, part in zip(self.remotes, parts[1:], strict=True):
             remote.send_step(part)
