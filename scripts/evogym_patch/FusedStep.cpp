@@ -12,6 +12,9 @@
 //   ort      = Sim::object_orientation_at_time                  (1,)
 //   rel_pos  = (raw_pos - mean(raw_pos)) * VOXEL, row 0 then row 1    (2n,)
 //   package  = mean(raw_vel * VOXEL), package centre - robot centre, mean(raw_pkg_vel * VOXEL)   (6,)
+//   floor    = BenchmarkBase.get_floor_obs of the "ground" object, sight voxels each side: the highest
+//              ground point below the robot's raw centre in each 1-voxel column, as a distance
+//              clipped to [0, 5] (np.clip's scalar rule: NaN kept, max then min), times VOXEL  (2s+1,)
 //   centres  = mean(raw_pos * VOXEL), mean(raw_pkg_pos * VOXEL) (the reward's inputs)
 // Each product and sum is a separate IEEE double operation: this file is compiled with
 // -ffp-contract=off (the patch adds it to the CMake source properties), so no multiply-add is fused.
@@ -22,6 +25,7 @@
 #include <pybind11/stl.h>
 
 #include <algorithm>
+#include <cmath>
 #include <string>
 #include <vector>
 
@@ -32,7 +36,13 @@ using In = py::array_t<double, py::array::c_style | py::array::forcecast>;
 
 namespace {
 
-enum Piece { VEL_COM = 1, ORT = 2, REL_POS = 3, PACKAGE = 4 };
+enum Piece { VEL_COM = 1, ORT = 2, REL_POS = 3, PACKAGE = 4, FLOOR = 5 };
+
+// np.clip(x, lo, hi) for one float64: numpy's _NPY_MIN(_NPY_MAX(x, lo), hi)
+double np_clip(double x, double lo, double hi) {
+	double v = std::isnan(x) ? x : (x > lo ? x : lo);
+	return std::isnan(v) ? v : (v < hi ? v : hi);
+}
 
 // numpy's mean of row r of a (2, n) column-major array, each element first mapped by f
 template <class F>
@@ -45,9 +55,10 @@ double row_mean(const Matrix<double, 2, Dynamic>& x, int r, F f) {
 class FusedStepper {
 public:
 	// indices: the robot's actuator indices in EvoSim's order (what EvoSim.set_action stacks beside the action)
+	// sight: voxels each side of the floor piece (FLOOR in plan)
 	FusedStepper(Sim& sim, std::vector<int> plan, In indices, In low, In high, double offset,
-				 double scale, double voxel)
-		: sim_(sim), plan_(std::move(plan)), offset_(offset), scale_(scale), voxel_(voxel) {
+				 double scale, double voxel, int sight)
+		: sim_(sim), plan_(std::move(plan)), offset_(offset), scale_(scale), voxel_(voxel), sight_(sight) {
 		n_act_ = (int)indices.size();
 		if (low.size() != n_act_ || high.size() != n_act_)
 			throw py::value_error("FusedStepper: action bounds do not match the robot's actuators");
@@ -61,8 +72,13 @@ public:
 			else if (p == ORT) obs_dim_ += 1;
 			else if (p == REL_POS) obs_dim_ += 2 * n_points;
 			else if (p == PACKAGE) { obs_dim_ += 6; package_ = true; }
+			else if (p == FLOOR) {
+				if (sight_ < 0) throw py::value_error("FusedStepper: the floor piece needs sight >= 0");
+				obs_dim_ += 2 * sight_ + 1;
+			}
 			else throw py::value_error("FusedStepper: unknown observation piece " + std::to_string(p));
 		}
+		seen_.assign(2 * std::max(sight_, 0) + 1, 0);
 		obs_ = py::array_t<double>(obs_dim_);
 		state_ = py::array_t<double>(4);
 		std::fill(state_.mutable_data(), state_.mutable_data() + 4, 0.0);
@@ -128,6 +144,9 @@ public:
 				const Eigen::Index n = pos.cols();
 				for (Eigen::Index j = 0; j < n; j++) *o++ = (pos(0, j) / sc - m0) * vx;
 				for (Eigen::Index j = 0; j < n; j++) *o++ = (pos(1, j) / sc - m1) * vx;
+			} else if (p == FLOOR) {
+				write_floor(pos, sim_.object_pos_at_time(t, "ground"), o);
+				o += 2 * sight_ + 1;
 			} else {  // PACKAGE
 				pkg_vel = sim_.object_vel_at_time(t, "package");
 				*o++ = row_mean(vel, 0, raw_scaled);
@@ -141,6 +160,31 @@ public:
 		return done;
 	}
 
+	// BenchmarkBase.get_floor_obs(robot, ["ground"], sight) from the robot's and the ground's C++ arrays
+	void write_floor(const Matrix<double, 2, Dynamic>& pos, const Matrix<double, 2, Dynamic>& ground, double* o) const {
+		const double sc = scale_;
+		auto raw = [sc](double v) { return v / sc; };
+		const double cx = row_mean(pos, 0, raw), cy = row_mean(pos, 1, raw);
+		const double sight_range = 5.0;
+		const double reach = sight_ + 0.5;
+		for (int i = 0; i < 2 * sight_ + 1; i++) o[i] = (0.0 - sight_range) + cy;  // np.zeros(..) - 5 + cy
+		for (Eigen::Index j = 0; j < ground.cols(); j++) {
+			const double gx = ground(0, j) / sc, gy = ground(1, j) / sc;
+			if (!(gx > cx - reach) || !(gx < cx + reach) || !(gy < cy)) continue;
+			for (int i = -sight_; i <= sight_; i++) {
+				if (gx > cx + (i - 0.5) && gx < cx + (i + 0.5)) {
+					double& e = o[i + sight_];
+					if (!seen_[i + sight_] || gy > e) e = gy;  // np.max of the column's points
+					seen_[i + sight_] = 1;
+				}
+			}
+		}
+		for (int i = 0; i < 2 * sight_ + 1; i++) {
+			o[i] = np_clip(cy - o[i], 0.0, sight_range) * voxel_;
+			seen_[i] = 0;
+		}
+	}
+
 	py::array_t<double> obs() const { return obs_; }
 	py::array_t<double> state() const { return state_; }
 
@@ -148,7 +192,9 @@ private:
 	Sim& sim_;
 	std::vector<int> plan_;
 	double offset_, scale_, voxel_;
+	int sight_ = 0;
 	int n_act_ = 0;
+	mutable std::vector<char> seen_;  // per floor column: a ground point was found (write_floor)
 	long obs_dim_ = 0;
 	bool package_ = false;
 	MatrixXd action_;
@@ -160,9 +206,9 @@ private:
 
 void autorobotist_bind_fused_step(py::module_& m) {
 	py::class_<FusedStepper>(m, "FusedStepper")
-		.def(py::init<Sim&, std::vector<int>, In, In, In, double, double, double>(),
+		.def(py::init<Sim&, std::vector<int>, In, In, In, double, double, double, int>(),
 			 py::keep_alive<1, 2>(), py::arg("sim"), py::arg("plan"), py::arg("indices"), py::arg("low"), py::arg("high"),
-			 py::arg("offset"), py::arg("scale"), py::arg("voxel"))
+			 py::arg("offset"), py::arg("scale"), py::arg("voxel"), py::arg("sight") = 0)
 		.def("read_state", &FusedStepper::read_state)
 		.def("step", &FusedStepper::step, py::arg("action"))
 		.def("obs", &FusedStepper::obs)

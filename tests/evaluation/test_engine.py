@@ -111,3 +111,51 @@ def test_a_shared_pool_whose_worker_fails_its_warm_up_stops_instead_of_failing_e
     with pytest.raises(ExecutorClosedError, match=r"failed its warm-up evaluation .*No module named 'evogym'"):
         list(shared.executor("r").run(debug_jobs(3)))
     shared.close(abort=True)
+
+
+def test_a_ctrl_c_during_a_worker_start_is_not_lost(monkeypatch):
+    """A SIGINT landing while a pool worker starts raises KeyboardInterrupt here once the start is over
+    (it used to be ignored for the start, so a Ctrl-C in that window was dropped), and leaves no worker
+    behind."""
+    import multiprocessing as mp
+    import os
+    import signal
+
+    from autorobotist.evaluation.engine import PoolExecutor
+
+    pool = PoolExecutor(workers=1)
+    process_class = pool._ctx.Process
+    real_start = process_class.start
+
+    def start(self):
+        os.kill(os.getpid(), signal.SIGINT)  # arrives inside the start's window
+        real_start(self)
+
+    monkeypatch.setattr(process_class, "start", start)
+    with pytest.raises(KeyboardInterrupt):
+        pool._spawn()
+    assert [p for p in mp.active_children() if p.is_alive()] == []
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    assert signal.SIGINT not in signal.pthread_sigmask(signal.SIG_BLOCK, set())
+
+
+def test_a_pool_worker_ignores_ctrl_c_from_its_start(debug_jobs):
+    """The parent stops the pool on Ctrl-C; its workers ignore it (no tracebacks) and do not block it."""
+    import sys
+
+    from autorobotist.evaluation.engine import PoolExecutor
+
+    if not sys.platform.startswith("linux"):
+        pytest.skip("reads /proc")
+    from pathlib import Path
+
+    pool = PoolExecutor(workers=1)
+    try:
+        list(pool.run(debug_jobs(1)))
+        (w,) = pool._pool
+        lines = Path(f"/proc/{w.proc.pid}/status").read_text().splitlines()
+        status = dict(line.split(":\t", 1) for line in lines if ":\t" in line)
+        bit = 1 << (2 - 1)  # SIGINT
+        assert int(status["SigIgn"], 16) & bit and not int(status["SigBlk"], 16) & bit
+    finally:
+        pool.close()

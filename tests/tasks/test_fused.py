@@ -20,9 +20,8 @@ def _has_native_half() -> bool:
     return hasattr(cpp, "FusedStepper")
 
 
-NATIVE = {(task, size) for task in TASKS for size in (5, 10)} - {("Jumper-v0", 5), ("Jumper-v0", 10),
-                                                                ("Balancer-v0", 10)}
-"""Where the C++ half serves (Jumper's floor piece and the 10×10 Balancer's own reward stay in numpy)."""
+NATIVE = {(task, size) for task in TASKS for size in (5, 10)} - {("Balancer-v0", 10)}
+"""Where the C++ half serves (the 10×10 Balancer's own reward method stays in numpy)."""
 
 
 def _bits(x) -> bytes:
@@ -61,7 +60,7 @@ def test_fused_step_is_the_gymnasium_step_bit_for_bit(task, size, half, monkeypa
     is compared too (the time limit and reset are the same code for every task)."""
     monkeypatch.setenv(STEP_VAR, half)
     body = sample_body(size, np.random.default_rng([7, size, list(TASKS).index(task)]))
-    whole = (task, size) in {("Walker-v0", 5), ("Climber-v0", 10), ("Carrier-v0", 5)}
+    whole = (task, size) in {("Walker-v0", 5), ("Climber-v0", 10), ("Carrier-v0", 5), ("Jumper-v0", 5)}
     episodes, fused_used, native_used = _compare(task, size, body,
                                                  steps=TASKS[task].episode_steps + 20 if whole else 200)
     assert fused_used, "every registered task has a StepSpec matching its upstream step"

@@ -106,6 +106,35 @@ class _Worker:
     """Set up (EvoGym and torch imported): a job's time limit counts from then, not from the spawn."""
 
 
+@contextlib.contextmanager
+def _child_without_ctrl_c() -> Iterator[None]:
+    """Start a worker inside this block: a Ctrl-C reaching the whole process group during its start
+    prints no traceback in it (the parent stops the pool), does not cut the start in half, and is not
+    lost here.
+
+    * This thread blocks SIGINT for the duration, and the child inherits the signal mask: SIGINT stays
+      blocked in it until its first line ignores it (``worker._tie_to_parent``).
+    * This process records a SIGINT that arrives meanwhile (any thread may receive it) instead of
+      raising mid-start, and re-raises it once the start is over, to the handler it had before
+      (KeyboardInterrupt, as usual).
+    (Ignoring SIGINT here instead, which the child would inherit too, loses a Ctrl-C that lands in
+    the window: the kernel hands it to one of this process's threads, which drops it.)"""
+    caught: list[int] = []
+    previous = None
+    with contextlib.suppress(ValueError):  # not the main thread: the main thread gets it as usual
+        previous = signal.signal(signal.SIGINT, lambda signum, frame: caught.append(signum))
+    old_mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT}) if hasattr(signal, "pthread_sigmask") else None
+    try:
+        yield
+    finally:
+        if old_mask is not None:
+            signal.pthread_sigmask(signal.SIG_SETMASK, old_mask)
+        if previous is not None:
+            signal.signal(signal.SIGINT, previous)
+    if caught:
+        signal.raise_signal(signal.SIGINT)
+
+
 class PoolExecutor(Executor):
     """A local pool of ``workers`` processes with per-job ``timeout_s`` (None = no limit).
 
@@ -132,17 +161,17 @@ class PoolExecutor(Executor):
     def _spawn(self) -> _Worker:
         parent, child = self._ctx.Pipe()
         proc = self._ctx.Process(target=worker_main, args=(child,), daemon=True)
-        # the child starts with Ctrl-C ignored (inherited), so even its start-up prints no traceback:
-        # the parent stops the pool
-        previous = None
-        with contextlib.suppress(ValueError):  # not the main thread
-            previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
         try:
-            proc.start()
+            with _child_without_ctrl_c():
+                proc.start()
+        except BaseException:  # a Ctrl-C delivered as the start ends: no half-owned worker is left
+            if proc.pid is not None:
+                proc.kill()
+                proc.join(timeout=5)
+            parent.close()
+            raise
         finally:
-            if previous is not None:
-                signal.signal(signal.SIGINT, previous)
-        child.close()
+            child.close()
         return _Worker(proc, parent)
 
     def _kill(self, w: _Worker) -> None:

@@ -114,6 +114,8 @@ def _tie_to_parent() -> None:
     """Ignore Ctrl-C (the parent stops the pool; no worker tracebacks) and, on Linux, die with the parent
     (a parent killed by SIGTERM or SIGKILL leaves no orphan computing)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if hasattr(signal, "pthread_sigmask"):  # the pool starts workers with SIGINT blocked: ignored now
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
     if sys.platform.startswith("linux"):
         with contextlib.suppress(Exception):
             import ctypes

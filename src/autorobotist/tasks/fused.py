@@ -21,10 +21,10 @@ already did.  :class:`FusedEnv` does the same arithmetic once, from the pieces i
 
 Where the patched simulator has its C++ half (``evogym.simulator_cpp.FusedStepper``, added by
 ``scripts/evogym_patch/FusedStep.cpp``), the action clip, the simulator step, the state reads and
-the observation of the pieces ``vel_com``, ``ort``, ``rel_pos`` and ``package`` are one C++ call
-reproducing the numpy expressions below (``np.mean`` of a column-major ``(2, n)`` array sums each
-row left to right from ``+0.0``); the reward stays here, from the centres it returns.  The Python
-pieces serve the rest (Jumper's ``floor``, an env's own reward method, the stock simulator) and
+the observation (every piece below) are one C++ call reproducing the numpy expressions below
+(``np.mean`` of a column-major ``(2, n)`` array sums each row left to right from ``+0.0``); the
+reward stays here, from the centres it returns.  The Python pieces serve the rest (an env's own
+reward or observation method, such as the 10×10 Balancer's; the stock simulator) and
 ``AUTOROBOTIST_FUSED_STEP=python`` (to compare the two: both give the same bits).
 
 An env whose class resolves ``step`` to another function than the one the spec describes (a future
@@ -54,7 +54,7 @@ simulator has it) or ``python`` (the numpy pieces only).  Both give the same bit
 an env is built, so worker processes inherit it."""
 STEP_CHOICES = ("native", "python")
 
-NATIVE_PIECES = {"vel_com": 1, "ort": 2, "rel_pos": 3, "package": 4}
+NATIVE_PIECES = {"vel_com": 1, "ort": 2, "rel_pos": 3, "package": 4, "floor": 5}
 """Observation pieces the C++ half builds, with its codes (``FusedStep.cpp``'s ``Piece``)."""
 
 
@@ -237,7 +237,7 @@ class FusedEnv:
         import evogym.sim as evosim
 
         stepper = cls(self.sim, [NATIVE_PIECES[p] for p in spec.obs], self._indices.astype(np.float64),
-                      self.low, self.high, self.offset, evosim.EvoSim.VOXEL_SIZE, VOXEL_SIZE)
+                      self.low, self.high, self.offset, evosim.EvoSim.VOXEL_SIZE, VOXEL_SIZE, spec.sight)
         self._native_obs = stepper.obs()  # (obs_dim,) float64, rewritten by every step
         self._native_state = stepper.state()  # (4,) float64: robot centre, package centre
         return stepper
