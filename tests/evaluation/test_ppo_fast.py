@@ -156,3 +156,25 @@ def test_a_helper_steps_exactly_as_the_local_group_and_reports_its_failures():
             killed.step(np.zeros((4, act_dim)))
     finally:
         killed.close()
+
+
+def test_helpers_start_while_the_local_group_is_built_and_are_closed_when_it_fails(monkeypatch):
+    """Helpers are started first (their imports overlap the local envs' creation); a local group that
+    fails to build leaves no helper running, and the error is the local one."""
+    import subprocess
+
+    from autorobotist.evaluation.protocols import ppo_envs
+
+    started: list[subprocess.Popen] = []
+    real_popen = subprocess.Popen
+
+    def popen(*args, **kwargs):
+        proc = real_popen(*args, **kwargs)
+        started.append(proc)
+        return proc
+
+    monkeypatch.setattr(ppo_envs.subprocess, "Popen", popen)
+    monkeypatch.setenv("AUTOROBOTIST_FUSED_STEP", "bogus")  # the local FusedEnv refuses it
+    with pytest.raises(ValueError, match="AUTOROBOTIST_FUSED_STEP must be one of"):
+        ppo_envs.TrainingEnvs("Walker-v0", 5, sample("biped"), 1.0, 4, cores=3)
+    assert len(started) == 2 and all(p.poll() is not None for p in started)

@@ -131,20 +131,20 @@ measured body's voxels, median of the Dec 17 rows (bench/data/ppo-speed.jsonl). 
 :data:`SIM_STEPS_PER_S` × :data:`PATCHED_SPEEDUP` imply: bench/bench_sim.py steps with uniform random
 actions, under which the patched build's static-voxel shortcut gains more than under a policy's
 actions.  The stock build's training step is this × the task's :data:`PATCHED_SPEEDUP`."""
-ENV_SIDE_S_PER_STEP: tuple[float, float] = (0.09e-3, 0.22e-3)
-"""The fast loop's env side per training step beyond the C++ simulator, (5×5, 10×10) (``FusedEnv``:
-reads, observation and reward pieces, auto-reset, the vector-env layer): ``bench/bench_ppo_speed.py
-marginal`` (the difference of two budgets, so env creation and the final evaluation episode cancel),
-env-step time − simulator alone on the recorded actions, median of the Dec 17 quiet-machine rows
-(load ≈ 1; rows the benchmark's report marks as noise, a new loop slower than the reference or a
-negative env side, left out): 5×5 45–140 µs on four tasks (median 94), 10×10 118 and 312 µs
-(Carrier, Pusher)."""
-LEARNER_S_PER_STEP: tuple[float, float] = (0.15e-3, 0.21e-3)
+ENV_SIDE_S_PER_STEP: tuple[float, float] = (0.049e-3, 0.124e-3)
+"""The fast loop's env side per training step beyond the C++ simulator, (5×5, 10×10) (``FusedEnv``
+with its C++ half, auto-reset, the vector-env layer; in a tight loop that step costs what the bare
+simulator does, so this is mostly the simulator running on caches the learner has just used):
+``bench/bench_ppo_speed.py marginal`` (the difference of two budgets, so env creation and the final
+evaluation episode cancel), env-step time − simulator alone (``EvoSim.set_action`` + ``step``) on the
+recorded actions, median of the Dec 17 17:25–17:38 UTC quiet-machine rows (load ≈ 1, the code of
+this calibration): 5×5 26–58 µs on nine rows over six tasks (median 49; Jumper measured before its
+floor piece moved to C++, 240 µs, left out), 10×10 121, 124 and 237 µs (Walker, Carrier, Pusher)."""
+LEARNER_S_PER_STEP: tuple[float, float] = (0.129e-3, 0.233e-3)
 """The fast loop's learner per training step, (5×5, 10×10) (rollout policy inference, normaliser,
 storage, GAE, SGD / Adam; one torch thread): ``bench/bench_ppo_speed.py marginal``, training time −
-env-step time, the same rows as :data:`ENV_SIDE_S_PER_STEP`: 5×5 126–168 µs (median 146), 10×10 174
-and 242 µs.  (The 9-update ``steps`` runs of the loaded machine gave 0.26 / 0.42 ms: they carry env
-creation and an evaluation episode, and the load.)"""
+env-step time, the same rows as :data:`ENV_SIDE_S_PER_STEP`: 5×5 116–191 µs (median 129), 10×10 202,
+233 and 242 µs."""
 MEDIAN_VOXELS: dict[int, int] = {5: 17, 10: 66}
 """Voxels of the median random feasible body (``sample_body``, 500 draws): the bodies the simulator
 speeds were measured on.  The slowest body of a generation is taken as the full grid (n² voxels)."""

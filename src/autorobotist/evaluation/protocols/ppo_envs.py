@@ -104,11 +104,24 @@ class _RemoteGroup:
         self.obs_dim: int | None = None
         """Observation width, known from the first reset (each step reply carries its own dtype)."""
         self.cpu_s = 0.0
+        self.ready = False
+        """Whether the helper has said its envs are built (:meth:`wait_ready`): the caller builds its own
+        meanwhile, so the helper's start-up (imports, env creation) overlaps the caller's."""
         self.send(("init", task, size, body.grid.tolist(), offset, count))
-        status = self.recv()
+
+    def wait_ready(self) -> None:
+        """Wait for the helper's answer to ``init``; raises (and closes it) if it failed to start."""
+        if self.ready:
+            return
+        try:
+            status = self.recv()
+        except RuntimeError:
+            self.close()
+            raise
         if status[0] != "ok":
             self.close()
             raise RuntimeError(f"PPO env helper failed to start: {status[1]}")
+        self.ready = True
 
     def send(self, msg: tuple[Any, ...]) -> None:
         """A control message (pickled)."""
@@ -178,15 +191,17 @@ class TrainingEnvs:
         groups = min(cores, n_envs)
         counts = [n_envs // groups + (1 if g < n_envs % groups else 0) for g in range(groups)]
         self.counts = counts
-        self.local = EnvGroup(task, size, body, offset, counts[0])
         self.remotes: list[_RemoteGroup] = []
-        try:
+        self.helper_cpu_s = 0.0
+        try:  # helpers first: they start (imports, envs) while the local group is built
             for count in counts[1:]:
                 self.remotes.append(_RemoteGroup(task, size, body, offset, count))
+            self.local = EnvGroup(task, size, body, offset, counts[0])
+            for remote in self.remotes:
+                remote.wait_ready()
         except BaseException:
             self.close()
             raise
-        self.helper_cpu_s = 0.0
 
     @property
     def cores(self) -> int:
@@ -224,7 +239,9 @@ class TrainingEnvs:
                 np.concatenate([r[2] for r in results]))
 
     def close(self) -> None:
-        self.local.close()
+        local: EnvGroup | None = getattr(self, "local", None)  # None: closed while starting
+        if local is not None:
+            local.close()
         for remote in self.remotes:
             remote.close()
             self.helper_cpu_s += remote.cpu_s
