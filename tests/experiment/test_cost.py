@@ -11,6 +11,7 @@ import pytest
 from autorobotist.cli.main import main
 from autorobotist.experiment import ExperimentSpec, plan_experiment
 from autorobotist.experiment.cost import (
+    ENV_SIDE_PY_S_PER_STEP,
     ENV_SIDE_S_PER_STEP,
     LEARNER_S_PER_STEP,
     LLM_LATENCY_S,
@@ -70,8 +71,12 @@ def test_the_slowest_body_is_a_full_grid_scaling_only_the_simulation():
     learner = c.seconds - c.sim_s
     steps = 1001 * 512
     eval_steps = c.env_steps - steps  # the evaluation episodes go through the same fused env step
-    assert learner == pytest.approx(steps * LEARNER_S_PER_STEP[0] + (steps + eval_steps) * ENV_SIDE_S_PER_STEP[0])
+    # the stock build has no C++ half of the env step: its env side is the numpy pieces'
+    assert learner == pytest.approx(steps * LEARNER_S_PER_STEP[0] + (steps + eval_steps) * ENV_SIDE_PY_S_PER_STEP[0])
     assert c.slowest_s == pytest.approx(learner + c.sim_s * 25 / MEDIAN_VOXELS[5])
+    patched = eval_cost("paper", {}, "Walker-v0", 5, simulator="patched")
+    assert patched.seconds - patched.sim_s == pytest.approx(
+        steps * LEARNER_S_PER_STEP[0] + (steps + eval_steps) * ENV_SIDE_S_PER_STEP[0])
     ten = eval_cost("open-loop", {}, "Walker-v0", 10, simulator="stock")
     assert ten.slowest_s == pytest.approx(ten.seconds * 100 / MEDIAN_VOXELS[10])
     assert eval_cost("debug", {"delay_s": 2.0}, "Walker-v0", 5).slowest_s == 2.0

@@ -49,6 +49,7 @@ constant                           what, and where it was measured
                                    actions replayed), bench/bench_ppo_speed.py steps / marginal
 :data:`ENV_SIDE_S_PER_STEP`        the fast PPO loop's env side per training step beyond the C++
                                    simulator (``FusedEnv``), bench/bench_ppo_speed.py marginal
+:data:`ENV_SIDE_PY_S_PER_STEP`     the same without the simulator's C++ half (the stock build)
 :data:`LEARNER_S_PER_STEP`         the fast PPO loop's learner per training step (inference,
                                    normaliser, storage, GAE, SGD / Adam), bench/bench_ppo_speed.py
                                    marginal
@@ -60,8 +61,8 @@ constant                           what, and where it was measured
 
 A PPO training step costs ``TRAIN_SIM_S_PER_STEP + ENV_SIDE_S_PER_STEP + LEARNER_S_PER_STEP`` (the
 simulator, then the fast loop's env side and learner; the stock build's simulator: × its
-``PATCHED_SPEEDUP``; a task without a training floor: ``1 / sim speed − UPSTREAM_STEP_PY_S``); an
-evaluation episode step the simulator and the env side.  With
+``PATCHED_SPEEDUP``, and its env side ``ENV_SIDE_PY_S_PER_STEP``; a task without a training floor:
+``1 / sim speed − UPSTREAM_STEP_PY_S``); an evaluation episode step the simulator and the env side.  With
 ``cores_per_eval`` c the training envs' part (simulator and env side) is spread over ``min(c, n_envs)``
 cores and the learner is not (``ppo_envs.py``): :meth:`EvalCost.wall_s`.  An evaluation holds its c
 cores for that whole wall, so the experiment's wall on W cores spreads c × wall per evaluation.
@@ -131,20 +132,25 @@ measured body's voxels, median of the Dec 17 rows (bench/data/ppo-speed.jsonl). 
 :data:`SIM_STEPS_PER_S` × :data:`PATCHED_SPEEDUP` imply: bench/bench_sim.py steps with uniform random
 actions, under which the patched build's static-voxel shortcut gains more than under a policy's
 actions.  The stock build's training step is this × the task's :data:`PATCHED_SPEEDUP`."""
-ENV_SIDE_S_PER_STEP: tuple[float, float] = (0.049e-3, 0.124e-3)
+ENV_SIDE_S_PER_STEP: tuple[float, float] = (0.047e-3, 0.123e-3)
 """The fast loop's env side per training step beyond the C++ simulator, (5×5, 10×10) (``FusedEnv``
 with its C++ half, auto-reset, the vector-env layer; in a tight loop that step costs what the bare
 simulator does, so this is mostly the simulator running on caches the learner has just used):
 ``bench/bench_ppo_speed.py marginal`` (the difference of two budgets, so env creation and the final
 evaluation episode cancel), env-step time − simulator alone (``EvoSim.set_action`` + ``step``) on the
-recorded actions, median of the Dec 17 17:25–17:38 UTC quiet-machine rows (load ≈ 1, the code of
-this calibration): 5×5 26–58 µs on nine rows over six tasks (median 49; Jumper measured before its
-floor piece moved to C++, 240 µs, left out), 10×10 121, 124 and 237 µs (Walker, Carrier, Pusher)."""
-LEARNER_S_PER_STEP: tuple[float, float] = (0.129e-3, 0.233e-3)
+recorded actions, median of the Dec 17 17:25–17:46 UTC quiet-machine rows (load ≈ 1, the code of
+this calibration; Jumper's row from after its floor piece moved to C++): 5×5 26–58 µs on ten rows
+over all seven tasks (median 47), 10×10 86–237 µs on Walker, Carrier, Pusher and Jumper (median
+123)."""
+ENV_SIDE_PY_S_PER_STEP: tuple[float, float] = (0.09e-3, 0.22e-3)
+"""The same env side where the simulator has no C++ half of the env step (the stock build: the
+fused step's numpy pieces), (5×5, 10×10): ``marginal`` rows of Dec 17 14:07–14:39 UTC, before the C++
+half existed (5×5 45–140 µs on four tasks, median 94; 10×10 118 and 312 µs)."""
+LEARNER_S_PER_STEP: tuple[float, float] = (0.126e-3, 0.218e-3)
 """The fast loop's learner per training step, (5×5, 10×10) (rollout policy inference, normaliser,
 storage, GAE, SGD / Adam; one torch thread): ``bench/bench_ppo_speed.py marginal``, training time −
-env-step time, the same rows as :data:`ENV_SIDE_S_PER_STEP`: 5×5 116–191 µs (median 129), 10×10 202,
-233 and 242 µs."""
+env-step time, the same rows as :data:`ENV_SIDE_S_PER_STEP`: 5×5 116–191 µs (median 126), 10×10
+192–242 µs (median 218)."""
 MEDIAN_VOXELS: dict[int, int] = {5: 17, 10: 66}
 """Voxels of the median random feasible body (``sample_body``, 500 draws): the bodies the simulator
 speeds were measured on.  The slowest body of a generation is taken as the full grid (n² voxels)."""
@@ -265,13 +271,14 @@ def eval_cost(protocol: str, params: dict[str, Any], task: str, size: int,
         floor = _train_sim_s(task, size, simulator, sps)  # the C++ simulator per training step
         train_sim = total * floor
         eval_sim = eval_steps * floor  # the deterministic policy's episodes: the same simulator ...
-        env_side = (total + eval_steps) * ENV_SIDE_S_PER_STEP[k]  # ... and the same fused env step
-        train_env_side = total * ENV_SIDE_S_PER_STEP[k]  # the part cores per evaluation spread, with train_sim
+        side = (ENV_SIDE_PY_S_PER_STEP if simulator == "stock" else ENV_SIDE_S_PER_STEP)[k]  # no C++ half in stock
+        env_side = (total + eval_steps) * side  # ... and the same fused env step
+        train_env_side = total * side  # the part cores per evaluation spread, with train_sim
         learner = total * LEARNER_S_PER_STEP[k]
         seconds = train_sim + eval_sim + env_side + learner
         return EvalCost(seconds, total + eval_steps,
                         f"{protocol}: {total:,} training steps at {1e3 * floor:.2f} ms in the simulator "
-                        f"({simulator} simulator) + {ENV_SIDE_S_PER_STEP[k] * 1e3:.2f} ms env side + "
+                        f"({simulator} simulator) + {side * 1e3:.2f} ms env side + "
                         f"{LEARNER_S_PER_STEP[k] * 1e3:.2f} ms learner + {n_eval} eval episodes",
                         sim_s=train_sim + eval_sim, size=size, parallel_s=train_sim + train_env_side,
                         parallel_sim_s=train_sim, groups=int(params.get("n_envs", 4)))
