@@ -258,9 +258,133 @@ def cmd_cores(args: argparse.Namespace) -> None:
                 f"{min(walls[c]):.1f} s (best of {args.repeats}); ratio {row['ratio_min']:.2f}; identical={same}")
 
 
+SYMBOLS_SO = ROOT.parent / ".cache" / "build" / "simulator-symbols" / "simulator_cpp.so"
+"""Where ``native-profile --build-symbols`` puts the simulator built with symbols."""
+
+
+def build_symbols_so() -> Path:
+    """The installed patched simulator's source (scripts/setup.sh's ``.cache/build/evogym-2.0.0-patched``)
+    built again with ``-O3 -g`` and not stripped (pybind11 strips Release builds; RelWithDebInfo with
+    Release's ``-O3`` keeps the code and the symbols): :data:`SYMBOLS_SO`.  Profiling only."""
+    import shutil
+    import subprocess
+    import tempfile
+    import zipfile
+
+    src = ROOT.parent / ".cache" / "build" / "evogym-2.0.0-patched"
+    if not (src / "setup.py").is_file():
+        raise SystemExit(f"{src} is missing: run scripts/setup.sh first (it builds the patched simulator there)")
+    with tempfile.TemporaryDirectory() as tmp:
+        work = Path(tmp) / "src"
+        shutil.copytree(src, work, ignore=shutil.ignore_patterns("build", "dist", "*.egg-info"))
+        setup = work / "setup.py"
+        text = setup.read_text()
+        for old, new in (("        cfg = 'Release'\n", "        cfg = 'RelWithDebInfo'\n"),
+                         ("cmake_args += ['-DCMAKE_BUILD_TYPE=' + cfg]",
+                          "cmake_args += ['-DCMAKE_BUILD_TYPE=' + cfg, "
+                          "'-DCMAKE_CXX_FLAGS_RELWITHDEBINFO=-O3 -g -DNDEBUG']")):
+            if old not in text:
+                raise SystemExit(f"{setup}: cannot find {old.strip()!r}; evogym's setup.py changed")
+            text = text.replace(old, new)
+        setup.write_text(text)
+        log("building the patched simulator with symbols (about a minute)")
+        subprocess.run([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "--no-build-isolation", "-w",
+                        str(Path(tmp) / "dist"), "."], cwd=work, check=True)
+        wheel = next((Path(tmp) / "dist").glob("evogym-*.whl"))
+        with zipfile.ZipFile(wheel) as z:
+            name = next(n for n in z.namelist() if n.startswith("evogym/simulator_cpp") and n.endswith(".so"))
+            SYMBOLS_SO.parent.mkdir(parents=True, exist_ok=True)
+            SYMBOLS_SO.write_bytes(z.read(name))
+    return SYMBOLS_SO
+
+
+_REPLAY = """
+import sys, time, warnings
+warnings.filterwarnings("ignore")
+so, ops_path = sys.argv[1], sys.argv[2]
+if so != "-":  # that build as evogym.simulator_cpp, before evogym is imported
+    import importlib.machinery as M, importlib.util as U
+    loader = M.ExtensionFileLoader("evogym.simulator_cpp", so)
+    spec = U.spec_from_file_location("evogym.simulator_cpp", so, loader=loader)
+    mod = U.module_from_spec(spec); sys.modules["evogym.simulator_cpp"] = mod; spec.loader.exec_module(mod)
+import pickle
+import evogym.simulator_cpp as cpp
+from autorobotist.tasks.envs import make_env
+task, size, body, env_ops = pickle.loads(open(ops_path, "rb").read())
+total, steps = 0.0, 0
+for seq in env_ops:
+    env = make_env(task, size, body)
+    sim = env.unwrapped._sim
+    sim.reset()
+    t0 = time.process_time()
+    for a in seq:
+        if a is None:
+            sim.reset()
+            continue
+        sim.set_action("robot", a)
+        sim.step()
+        steps += 1
+    total += time.process_time() - t0
+    env.close()
+print(cpp.AUTOROBOTIST_SIMULATOR_BUILD, total, steps)
+"""
+
+
+def cmd_floor_builds(args: argparse.Namespace) -> None:
+    """The training floor (``EvoSim.set_action`` + ``step`` on bare simulators replaying a short PPO run's
+    own actions) of two simulator builds side by side: ``--old`` (a patched wheel or its
+    ``simulator_cpp*.so``) against the installed build, each in its own process, interleaved (old, new,
+    old, new), one seeded random body per task and size; how the cost model's ``TRAIN_SIM_S_PER_STEP``
+    moves with a physics change."""
+    import pickle
+    import subprocess
+    import tempfile
+    import zipfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        old = Path(args.old)
+        if old.suffix == ".whl":
+            with zipfile.ZipFile(old) as z:
+                name = next(n for n in z.namelist() if n.startswith("evogym/simulator_cpp") and n.endswith(".so"))
+                so = Path(tmp) / Path(name).name
+                so.write_bytes(z.read(name))
+        else:
+            so = old
+        cfg = ShortPPOConfig(total_timesteps=512 * args.updates, eval_interval=10 ** 6)
+        env = {**os.environ, "PYTHONPATH": str(ROOT.parent / "src")}
+        for size in args.sizes:
+            for task in args.tasks or list(TASKS):
+                body = bench_body(task, size)
+                _, _, ops = _recording_train(cfg, body, task, size, 0)
+                ops_path = Path(tmp) / "ops.pkl"
+                ops_path.write_bytes(pickle.dumps((task, size, body, ops)))
+                got: dict[str, list[float]] = {"old": [], "new": []}
+                builds: dict[str, str] = {}
+                for _ in range(args.repeats):
+                    for variant, path in (("old", str(so)), ("new", "-")):
+                        out = subprocess.run([sys.executable, "-c", _REPLAY, path, str(ops_path)], check=True,
+                                             capture_output=True, text=True, env=env).stdout.split()
+                        builds[variant] = out[-3]
+                        got[variant].append(1e6 * float(out[-2]) / int(out[-1]))
+                row = {"kind": "floor_builds", "task": task, "size": size, "body": body.hash,
+                       "updates": cfg.n_updates, "old_build": builds["old"], "new_build": builds["new"],
+                       "old_us": min(got["old"]), "new_us": min(got["new"])}
+                row["ratio"] = row["new_us"] / row["old_us"]
+                append(row)
+                log(f"{task} {size}x{size} floor: {builds['old']} {row['old_us']:.0f} µs/step, {builds['new']} "
+                    f"{row['new_us']:.0f}; new/old {row['ratio']:.3f}")
+
+
+def _symbol(cell: str) -> str:
+    """A symbol from ``perf report``'s symbol column, without the padding and the empty columns after it."""
+    return cell.split("  ")[0].strip()
+
+
 def cmd_native_profile(args: argparse.Namespace) -> None:
     """Shares of a training run's CPU samples by shared library (``perf record``, after a warm-up
-    delay so imports are excluded): the simulator, the Python interpreter, torch, numpy, libc."""
+    delay so imports are excluded): the simulator, the Python interpreter, torch, numpy, libc; with
+    ``--symbols`` (a simulator built with symbols, :func:`build_symbols_so`, loaded in place of the
+    installed one: the same source and optimisation) also the simulator's functions."""
     import shutil
     import subprocess
     import tempfile
@@ -268,23 +392,50 @@ def cmd_native_profile(args: argparse.Namespace) -> None:
     perf = shutil.which("perf")
     if perf is None:
         raise SystemExit("native-profile needs Linux perf (apt install linux-perf)")
+    so: Path | None = None
+    if args.build_symbols:
+        so = build_symbols_so()
+    elif args.symbols:
+        so = SYMBOLS_SO
+        if not so.is_file():
+            raise SystemExit(f"{so} is missing: run native-profile --build-symbols once")
+    load = ""
+    if so is not None:  # the symbols build as evogym.simulator_cpp, before evogym is imported
+        load = ("import importlib.machinery as M, importlib.util as U; "
+                f"l = M.ExtensionFileLoader('evogym.simulator_cpp', {str(so)!r}); "
+                f"s = U.spec_from_file_location('evogym.simulator_cpp', {str(so)!r}, loader=l); "
+                "m = U.module_from_spec(s); sys.modules['evogym.simulator_cpp'] = m; s.loader.exec_module(m); ")
     code = ("import sys, warnings; warnings.filterwarnings('ignore'); "
             f"sys.path[:0] = [{str(Path(__file__).parent)!r}, {str(Path(__file__).parents[1] / 'src')!r}]; "
+            + load +
             "from bench_ppo_speed import bench_body; from autorobotist.evaluation.protocols import ppo; "
             "from autorobotist.evaluation.protocols.ppo import ShortPPOConfig, _Clock; "
             "import torch; torch.set_num_threads(1); "
             f"b = bench_body({{task!r}}, {{size}}); "
             f"ppo.train(ShortPPOConfig(total_timesteps=512 * {args.updates}, eval_interval=10 ** 6), b, "
-            "{task!r}, {size}, 0, _Clock(), _Clock())")
+            "{task!r}, {size}, 0, _Clock(), _Clock()); "
+            "import evogym.simulator_cpp as cpp; print('BUILD', cpp.AUTOROBOTIST_SIMULATOR_BUILD)")
     for task in args.tasks or ["Walker-v0"]:
         for size in args.sizes:
             with tempfile.TemporaryDirectory() as tmp:
                 data = Path(tmp) / "perf.data"
-                subprocess.run([perf, "record", "-q", "-D", str(int(1000 * args.delay)), "-F", "499", "-o", str(data),
-                                "--", sys.executable, "-c", code.format(task=task, size=size)],
-                               check=True, capture_output=True, env={**os.environ, "OMP_NUM_THREADS": "1"})
+                run = subprocess.run([perf, "record", "-q", "-D", str(int(1000 * args.delay)), "-F", "499", "-o",
+                                      str(data), "--", sys.executable, "-c", code.format(task=task, size=size)],
+                                     check=True, capture_output=True, text=True,
+                                     env={**os.environ, "OMP_NUM_THREADS": "1"})
+                build = next((line.split()[1] for line in run.stdout.splitlines() if line.startswith("BUILD ")), "?")
                 out = subprocess.run([perf, "report", "-i", str(data), "--no-children", "--sort", "dso", "--stdio"],
                                      check=True, capture_output=True, text=True).stdout
+                functions: dict[str, float] = {}
+                if so is not None:
+                    by_symbol = subprocess.run(
+                        [perf, "report", "-i", str(data), "--no-children", "--sort", "dso,symbol", "--stdio"],
+                        check=True, capture_output=True, text=True).stdout
+                    for line in by_symbol.splitlines():
+                        parts = line.split(None, 3)
+                        if (len(parts) == 4 and parts[0].endswith("%") and parts[1].startswith("simulator_cpp")
+                                and parts[2] == "[.]"):
+                            functions[_symbol(parts[3])] = float(parts[0].rstrip("%")) / 100
             shares: dict[str, float] = {}
             for line in out.splitlines():
                 parts = line.split()
@@ -296,10 +447,16 @@ def cmd_native_profile(args: argparse.Namespace) -> None:
                              "numpy" if name.startswith("_multiarray") else
                              "libc / libm" if name.startswith(("libc.so", "libm.so")) else "other")
                     shares[group] = shares.get(group, 0.0) + float(parts[0].rstrip("%")) / 100
-            append({"kind": "native_profile", "task": task, "size": size, "updates": args.updates + 1,
-                    "delay_s": args.delay, "shares": shares})
+            row: dict[str, Any] = {"kind": "native_profile", "task": task, "size": size, "updates": args.updates + 1,
+                                   "delay_s": args.delay, "simulator": build, "shares": shares}
+            if functions:
+                top = sorted(functions.items(), key=lambda kv: -kv[1])[:8]
+                row["simulator_functions"] = {k: round(v, 4) for k, v in top}
+            append(row)
             log(f"{task} {size}x{size} native profile: " + ", ".join(f"{k} {100 * v:.1f} %" for k, v in
                                                                      sorted(shares.items(), key=lambda kv: -kv[1])))
+            if functions:
+                log("  simulator functions: " + ", ".join(f"{k} {100 * v:.1f} %" for k, v in top))
 
 
 def cmd_profile(args: argparse.Namespace) -> None:
@@ -411,8 +568,8 @@ def cmd_report(_: argparse.Namespace) -> None:
     native = _rows("native_profile")
     if native:
         lines += ["Where a new training step's CPU goes by library (`perf record` of a fast-loop run after its "
-                  "imports; `bench_ppo_speed.py native-profile`; the simulator's build has no symbols, so its "
-                  "functions are not split):", "",
+                  "imports; `bench_ppo_speed.py native-profile`; the installed simulator has no symbols: its "
+                  "functions are split below where a row was run with `--symbols`):", "",
                   "| task | size | updates | simulator (C++) | Python interpreter | torch | numpy | libc / libm | "
                   "other | load |",
                   "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
@@ -422,6 +579,18 @@ def cmd_report(_: argparse.Namespace) -> None:
                                ("simulator (C++)", "Python interpreter", "torch", "numpy", "libc / libm", "other"))
             lines.append(f"| {r['task']} | {r['size']}×{r['size']} | {r['updates']} | {cells} | {r['load'][0]:.1f} |")
         lines.append("")
+        funcs = [r for r in native if r.get("simulator_functions")]
+        if funcs:
+            lines += ["The simulator's own functions in those runs (`native-profile --symbols`: the same patched "
+                      "source built with `-O3 -g` and not stripped, loaded in place of the installed build; share of "
+                      "all the run's samples, top 8; `fs_*` are the fast-static substep's, "
+                      "`count_object_self_collisions` is stock's end-of-substep self-collision check):", ""]
+            for r in funcs:
+                top = ", ".join(f"`{_symbol(k)}` {100 * v:.1f} %" for k, v in r["simulator_functions"].items())
+                lines.append(f"- {r['task']} {r['size']}×{r['size']}, simulator "
+                             f"{r.get('simulator', 'fast-static-61716f0648b9')} ({r['updates']} updates, load "
+                             f"{r['load'][0]:.1f}): {top}")
+            lines.append("")
     prof = _rows("profile")
     if prof:
         lines += ["Where a new 10×10 training step's time goes (cProfile, own time per function, top 12):", ""]
@@ -473,13 +642,23 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--updates", type=int, default=30, help="the run does updates + 1")
     p.add_argument("--delay", type=float, default=12.0,
                    help="seconds before sampling starts (imports, env set-up); keep it well below the run's length")
+    p.add_argument("--symbols", action="store_true",
+                   help="profile with the simulator built with symbols (.cache/build/simulator-symbols), "
+                        "its functions too")
+    p.add_argument("--build-symbols", action="store_true", help="build that simulator first (implies --symbols)")
+    p = sub.add_parser("floor-builds")
+    p.add_argument("--old", required=True, help="the other build: a patched evogym wheel or its simulator_cpp*.so")
+    p.add_argument("--tasks", nargs="*")
+    p.add_argument("--sizes", nargs="*", type=int, default=[5, 10])
+    p.add_argument("--updates", type=int, default=5, help="the recorded run does updates + 1")
+    p.add_argument("--repeats", type=int, default=2)
     p = sub.add_parser("profile")
     p.add_argument("--tasks", nargs="*")
     p.add_argument("--updates", type=int, default=9)
     sub.add_parser("report")
     args = ap.parse_args(argv)
     {"steps": cmd_steps, "marginal": cmd_marginal, "full": cmd_full, "cores": cmd_cores,
-     "native-profile": cmd_native_profile, "profile": cmd_profile,
+     "native-profile": cmd_native_profile, "profile": cmd_profile, "floor-builds": cmd_floor_builds,
      "report": cmd_report}[args.cmd](args)
     return 0
 

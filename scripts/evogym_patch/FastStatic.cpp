@@ -27,6 +27,10 @@
 //   * runs update_actuators, the four RK4 stages and the soft edge constraints on a compact gather
 //     of M, F and G1 points with each spring in its original order, only for the springs that
 //     touch the points whose forces a stage needs; the rigid-edge pass is stock's.
+//   * counts, while it visits a robot's self-pair, the leaf pairs stock's end-of-substep check
+//     (is_any_robot_self_colliding) counts: that check walks the same tree with the same bounding
+//     boxes (refitted once, at the start of the substep) by the same recursion, so its leaf pairs are
+//     the ones this traversal visits, and its answer is taken from the count instead of a second walk.
 // Floating-point expressions are written in the same association as stock's Eigen expressions;
 // with SSE2 (no FMA, no -ffast-math) packet and scalar arithmetic agree bit for bit, and tanh of a
 // double is std::tanh on both paths.  Signed zeros are kept too: stock adds the masked update
@@ -331,6 +335,7 @@ void PhysicsEngine::fs_resolve_collisions() {
 	if (collision_forces.cols() != N)
 		collision_forces.resize(2, N);
 	collision_forces.setZero();
+	fs_self_count.assign(O, 0);
 	if (++fs_substep_count == 0) {  // wrapped around: forget every stamp
 		for (size_t o = 0; o < fs_pair_stamp.size(); o++)
 			std::fill(fs_pair_stamp[o].begin(), fs_pair_stamp[o].end(), 0u);
@@ -355,6 +360,16 @@ void PhysicsEngine::fs_resolve_object_collisions(int ia, SimObject* object_a, BB
 		return;
 
 	if (a_node->is_leaf && b_node->is_leaf) {
+		if (!only_static && object_a == object_b && object_a->is_robot) {
+			// stock count_object_self_collisions' leaf test: distinct, non-adjacent grid cells
+			const int g1 = object_a->boxels[a_node->boxel_index].grid_index;
+			const int g2 = object_b->boxels[b_node->boxel_index].grid_index;
+			if (g1 != g2) {
+				const int w = object_a->grid_w;
+				if (!(abs(g1 % w - g2 % w) < 1.001 && abs(g1 / w - g2 / w) < 1.001))
+					fs_self_count[ia]++;
+			}
+		}
 		object_a->boxels[a_node->boxel_index].is_colliding = true;
 		object_b->boxels[b_node->boxel_index].is_colliding = true;
 		bool both_static = fs_boxel_static[ia][a_node->boxel_index] && fs_boxel_static[ib][b_node->boxel_index];
@@ -828,12 +843,26 @@ void PhysicsEngine::fs_resolve_edge_constraints() {
 	}
 }
 
+bool PhysicsEngine::fs_robot_self_colliding() {
+	if (!fs_self_valid)
+		return is_any_robot_self_colliding();
+	for (int i = 0; i < objects->size(); i++) {
+		if (!objects->at(i)->is_robot)
+			continue;
+		if (fs_self_count[i] * 1.0 > objects->at(i)->surface_boxels_index.size())
+			return true;
+	}
+	return false;
+}
+
 bool PhysicsEngine::fs_substep(double dt) {
+	fs_self_valid = false;
 	if (!fs_layout_current())
 		fs_build_layout();
 	if (!fs_enabled)
 		return false;
 	fs_resolve_collisions();
+	fs_self_valid = true;
 	fs_update_actuators();
 	fs_step_rk4(dt);
 	fs_resolve_edge_constraints();

@@ -61,6 +61,8 @@ HEADER_MEMBERS = """
 	vector<int> fs_pair_leaves;
 	unsigned fs_substep_count = 0;
 	bool fs_hit = false;
+	vector<int> fs_self_count;  // per object: non-adjacent leaf pairs of its self-pair this substep
+	bool fs_self_valid = false;  // fs_self_count is this substep's (the fast substep ran)
 
 	bool fs_layout_current() const;
 	void fs_build_layout();
@@ -76,6 +78,8 @@ HEADER_MEMBERS = """
 
 	// one physics substep, bit-identical to stock; false: layout not handled, run the stock substep
 	bool fs_substep(double dt);
+	// is_any_robot_self_colliding() of this substep, from the counts its collision pass took
+	bool fs_robot_self_colliding();
 	void fs_invalidate();
 """
 
@@ -125,14 +129,17 @@ if _choice == "stock":  # the unpatched extension, built from the same sdist (Au
 '''
 
 
+SELF_CHECK_OLD = "\treturn physics_handler.is_any_robot_self_colliding();\n"
+SELF_CHECK_NEW = "\treturn physics_handler.fs_robot_self_colliding();  // Auto-Robotist fast-static patch\n"
+
 INVALIDATE_OLD = "\tpoints_pos_last = points_pos;\n\tpoints_vel_true = points_vel;\n"
 INVALIDATE_NEW = INVALIDATE_OLD + "\tphysics_handler.fs_invalidate();\n"
 
-SIMULATOR_BUILD = "fast-static-61716f0648b9"
+SIMULATOR_BUILD = "fast-static-96cbad5a1986"
 """The physics' id, recorded with (and keyed into) every evaluation.  Change it, and PHYSICS_SHA256,
 whenever ``physics_digest()`` changes: a new id makes every cached fitness a miss."""
 
-PHYSICS_SHA256 = "5a90c3a0135bc3b3ccec5da4938ac5c9efa35102be0be3732292b7bec55b6231"
+PHYSICS_SHA256 = "96cbad5a1986cc3a5a71cf4b08ab6d6025a63122d353ddcbe0f723ac5a7e0d24"
 """``physics_digest()`` of the sources that ``SIMULATOR_BUILD`` names."""
 
 FUSED_CMAKE = """
@@ -146,7 +153,8 @@ endif()
 def physics_digest() -> str:
     """sha256 of everything this patch changes in the physics: the substep and its hooks."""
     h = hashlib.sha256((HERE / "FastStatic.cpp").read_bytes())
-    for text in (HEADER_MEMBERS, STOCK_STEP, PATCHED_STEP, INVALIDATE_OLD, INVALIDATE_NEW):
+    for text in (HEADER_MEMBERS, STOCK_STEP, PATCHED_STEP, INVALIDATE_OLD, INVALIDATE_NEW, SELF_CHECK_OLD,
+                 SELF_CHECK_NEW):
         h.update(b"\0" + text.encode())
     return h.hexdigest()
 
@@ -216,6 +224,7 @@ def main() -> None:
     replace_once(sim / "PhysicsEngine.h", "\tvoid update_actuators();\n};", "\tvoid update_actuators();\n" + HEADER_MEMBERS + "};")
     replace_once(sim / "Environment.cpp", STOCK_STEP, PATCHED_STEP)
     replace_once(sim / "Environment.cpp", INVALIDATE_OLD, INVALIDATE_NEW)
+    replace_once(sim / "Environment.cpp", SELF_CHECK_OLD, SELF_CHECK_NEW)
     replace_once(
         sim / "PythonBindings.cpp",
         '\tm.doc() = "A module for Robot API in c++";',

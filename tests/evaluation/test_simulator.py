@@ -155,10 +155,10 @@ def _patch_script():
 
 def test_the_simulator_build_names_the_physics_and_the_patch_id_the_wheel():
     """The cache's build id changes only with the physics (FastStatic.cpp and its hooks): the C++ fused
-    step (no physics) has its own part of the wheel's id, so adding it kept every cached fitness."""
+    step (no physics) has its own part of the wheel's id, so changing it keeps every cached fitness."""
     apply = _patch_script()
     assert apply.physics_digest() == apply.PHYSICS_SHA256
-    assert apply.simulator_build() == apply.SIMULATOR_BUILD == "fast-static-61716f0648b9"
+    assert apply.simulator_build() == apply.SIMULATOR_BUILD == "fast-static-" + apply.PHYSICS_SHA256[:12]
     assert apply.patch_id().startswith(apply.SIMULATOR_BUILD + "+fused-")
     import evogym.simulator_cpp as cpp
 
