@@ -565,6 +565,18 @@ def cmd_report(_: argparse.Namespace) -> None:
             lines.append(f"- {r['task']} {r['size']}×{r['size']}, {r['updates']} updates: best 2-core / best "
                          f"1-core {r['ratio_min']:.2f}; identical={r['identical']}; load {r['load'][0]:.1f}")
         lines.append("")
+    builds = _rows("floor_builds")
+    if builds:
+        lines += ["Training floors of two simulator builds side by side (`bench_ppo_speed.py floor-builds`: "
+                  "`EvoSim.set_action` + `step` on bare simulators replaying the same short PPO run's actions, "
+                  "each build in its own process, interleaved, best of the repeats; µs per step):", "",
+                  "| when (UTC) | task | size | old build | µs/step | new build | µs/step | new / old | load |",
+                  "|---|---|---|---|---:|---|---:|---:|---:|"]
+        for r in builds:
+            lines.append(f"| {r['when'][:16].replace('T', ' ')} | {r['task']} | {r['size']}×{r['size']} | "
+                         f"{r['old_build']} | {r['old_us']:.0f} | {r['new_build']} | {r['new_us']:.0f} | "
+                         f"{r['ratio']:.3f} | {r['load'][0]:.1f} |")
+        lines.append("")
     native = _rows("native_profile")
     if native:
         lines += ["Where a new training step's CPU goes by library (`perf record` of a fast-loop run after its "

@@ -188,14 +188,16 @@ def test_propose_calls_per_generation_follow_the_agent_options(tmp_path):
 
 def test_ppo_training_is_priced_at_the_measured_training_floor():
     """PPO's simulator cost is the floor measured on a PPO run's own actions (not bench_sim's random ones);
-    the stock build costs that times the measured patched/stock ratio."""
-    from autorobotist.experiment.cost import PATCHED_SPEEDUP, TRAIN_SIM_S_PER_STEP
+    the installed patched build costs that times its measured gain over the build the floors were measured
+    on; the stock build costs the floor times the measured patched/stock ratio (of that older build)."""
+    from autorobotist.experiment.cost import PATCHED_SPEEDUP, PHYSICS_GAIN, TRAIN_SIM_S_PER_STEP
 
     steps = 1001 * 512
     for task, size, k in (("Walker-v0", 5, 0), ("Carrier-v0", 10, 1)):
         patched = eval_cost("paper", {}, task, size, simulator="patched")
         stock = eval_cost("paper", {}, task, size, simulator="stock")
         train = TRAIN_SIM_S_PER_STEP[task][k]
-        assert patched.parallel_sim_s == pytest.approx(steps * train)
+        assert 0.8 < PHYSICS_GAIN[task][k] <= 1.0
+        assert patched.parallel_sim_s == pytest.approx(steps * train * PHYSICS_GAIN[task][k])
         assert stock.parallel_sim_s == pytest.approx(steps * train * PATCHED_SPEEDUP[task][k])
-        assert f"{1e3 * train:.2f} ms in the simulator" in patched.basis
+        assert f"{1e3 * train * PHYSICS_GAIN[task][k]:.2f} ms in the simulator" in patched.basis

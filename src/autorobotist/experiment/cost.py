@@ -47,6 +47,8 @@ constant                           what, and where it was measured
                                    fast loop replaces), bench/bench_ppo_speed.py steps
 :data:`TRAIN_SIM_S_PER_STEP`       the patched C++ simulator per PPO training step (a PPO run's
                                    actions replayed), bench/bench_ppo_speed.py steps / marginal
+:data:`PHYSICS_GAIN`               the installed patched build's floor / that of the build the floors
+                                   were measured on, bench/bench_ppo_speed.py floor-builds
 :data:`ENV_SIDE_S_PER_STEP`        the fast PPO loop's env side per training step beyond the C++
                                    simulator (``FusedEnv``), bench/bench_ppo_speed.py marginal
 :data:`ENV_SIDE_PY_S_PER_STEP`     the same without the simulator's C++ half (the stock build)
@@ -59,8 +61,8 @@ constant                           what, and where it was measured
 :data:`UNKNOWN_PROTOCOL_S`         cost assumed for a protocol without a model
 =================================  =============================================================
 
-A PPO training step costs ``TRAIN_SIM_S_PER_STEP + ENV_SIDE_S_PER_STEP + LEARNER_S_PER_STEP`` (the
-simulator, then the fast loop's env side and learner; the stock build's simulator: × its
+A PPO training step costs ``TRAIN_SIM_S_PER_STEP × PHYSICS_GAIN + ENV_SIDE_S_PER_STEP +
+LEARNER_S_PER_STEP`` (the simulator, then the fast loop's env side and learner; the stock build's simulator: × its
 ``PATCHED_SPEEDUP``, and its env side ``ENV_SIDE_PY_S_PER_STEP``; a task without a training floor:
 ``1 / sim speed − UPSTREAM_STEP_PY_S``); an evaluation episode step the simulator and the env side.  With
 ``cores_per_eval`` c the training envs' part (simulator and env side) is spread over ``min(c, n_envs)``
@@ -125,31 +127,49 @@ TRAIN_SIM_S_PER_STEP: dict[str, tuple[float, float]] = {
     "Jumper-v0": (0.371e-3, 0.979e-3),
     "Pusher-v0": (0.367e-3, 1.387e-3),
 }
-"""Seconds of the patched C++ simulator per PPO training step of a median body, (5×5, 10×10):
+"""Seconds of the patched C++ simulator (build ``fast-static-61716f0648b9``; the installed build: ×
+:data:`PHYSICS_GAIN`) per PPO training step of a median body, (5×5, 10×10):
 ``bench/bench_ppo_speed.py`` floors (``set_action`` + ``step`` on bare simulators replaying the
 actions a PPO run took: the conditions training sees), scaled to :data:`MEDIAN_VOXELS` by the
 measured body's voxels, median of the Dec 17 rows (bench/data/ppo-speed.jsonl).  1.2–2× what
 :data:`SIM_STEPS_PER_S` × :data:`PATCHED_SPEEDUP` imply: bench/bench_sim.py steps with uniform random
 actions, under which the patched build's static-voxel shortcut gains more than under a policy's
 actions.  The stock build's training step is this × the task's :data:`PATCHED_SPEEDUP`."""
-ENV_SIDE_S_PER_STEP: tuple[float, float] = (0.047e-3, 0.123e-3)
+PHYSICS_GAIN: dict[str, tuple[float, float]] = {
+    "Walker-v0": (0.934, 0.877),
+    "BridgeWalker-v0": (1.000, 0.983),
+    "Balancer-v0": (0.910, 0.879),
+    "Carrier-v0": (0.932, 0.903),
+    "Climber-v0": (0.933, 0.900),
+    "Jumper-v0": (0.899, 0.899),
+    "Pusher-v0": (0.928, 0.903),
+}
+"""The installed patched build's training floor over the build :data:`TRAIN_SIM_S_PER_STEP` was measured
+on (``fast-static-61716f0648b9``), (5×5, 10×10): ``bench/bench_ppo_speed.py floor-builds`` (both builds
+replaying the same PPO run's actions, interleaved, Dec 17 18:11–18:15 UTC, load ≈ 1; a ratio above 1
+is noise, the change only removes work, and is taken as 1: BridgeWalker 5×5 measured 1.013).  Build
+``fast-static-96cbad5a1986`` answers the end-of-substep self-collision check from the collision pass
+(docs/simulator.md).  The stock build's cost is unchanged: :data:`PATCHED_SPEEDUP` is relative to the
+older build."""
+ENV_SIDE_S_PER_STEP: tuple[float, float] = (0.037e-3, 0.123e-3)
 """The fast loop's env side per training step beyond the C++ simulator, (5×5, 10×10) (``FusedEnv``
 with its C++ half, auto-reset, the vector-env layer; in a tight loop that step costs what the bare
 simulator does, so this is mostly the simulator running on caches the learner has just used):
 ``bench/bench_ppo_speed.py marginal`` (the difference of two budgets, so env creation and the final
 evaluation episode cancel), env-step time − simulator alone (``EvoSim.set_action`` + ``step``) on the
-recorded actions, median of the Dec 17 17:25–17:46 UTC quiet-machine rows (load ≈ 1, the code of
-this calibration; Jumper's row from after its floor piece moved to C++): 5×5 26–58 µs on ten rows
-over all seven tasks (median 47), 10×10 86–237 µs on Walker, Carrier, Pusher and Jumper (median
-123)."""
+recorded actions, median of every Dec 17 quiet-machine row (load ≈ 1) measured with the env step's
+C++ half, 17:25–18:19 UTC (Jumper's from after its floor piece moved to C++; six 5×5 rows on the
+simulator build ``fast-static-96cbad5a1986``, the rest on ``fast-static-61716f0648b9``): 5×5 18–58 µs
+on sixteen rows over all seven tasks (median 37), 10×10 86–237 µs on Walker, Carrier, Pusher and
+Jumper (median 123)."""
 ENV_SIDE_PY_S_PER_STEP: tuple[float, float] = (0.09e-3, 0.22e-3)
 """The same env side where the simulator has no C++ half of the env step (the stock build: the
 fused step's numpy pieces), (5×5, 10×10): ``marginal`` rows of Dec 17 14:07–14:39 UTC, before the C++
 half existed (5×5 45–140 µs on four tasks, median 94; 10×10 118 and 312 µs)."""
-LEARNER_S_PER_STEP: tuple[float, float] = (0.126e-3, 0.218e-3)
+LEARNER_S_PER_STEP: tuple[float, float] = (0.122e-3, 0.218e-3)
 """The fast loop's learner per training step, (5×5, 10×10) (rollout policy inference, normaliser,
 storage, GAE, SGD / Adam; one torch thread): ``bench/bench_ppo_speed.py marginal``, training time −
-env-step time, the same rows as :data:`ENV_SIDE_S_PER_STEP`: 5×5 116–191 µs (median 126), 10×10
+env-step time, the same rows as :data:`ENV_SIDE_S_PER_STEP`: 5×5 113–191 µs (median 122), 10×10
 192–242 µs (median 218)."""
 MEDIAN_VOXELS: dict[int, int] = {5: 17, 10: 66}
 """Voxels of the median random feasible body (``sample_body``, 500 draws): the bodies the simulator
@@ -221,7 +241,9 @@ def _train_sim_s(task: str, size: int, simulator: str, sps: float) -> float:
     k = 0 if size <= 5 else 1
     if task in TRAIN_SIM_S_PER_STEP:
         floor = TRAIN_SIM_S_PER_STEP[task][k]
-        return floor * PATCHED_SPEEDUP.get(task, (1.0, 1.0))[k] if simulator == "stock" else floor
+        if simulator == "stock":
+            return floor * PATCHED_SPEEDUP.get(task, (1.0, 1.0))[k]
+        return floor * PHYSICS_GAIN.get(task, (1.0, 1.0))[k]
     return max(0.2 / sps, 1.0 / sps - UPSTREAM_STEP_PY_S.get(task, (0.0, 0.0))[k])
 
 
