@@ -227,8 +227,11 @@ def cmd_full(args: argparse.Namespace) -> None:
                 out = protocol.evaluate(body, "Walker-v0", 5, 0)
                 fitness, curve = out.fitness, out.details["eval_curve"]
             cpu, wall = time.process_time() - t0, time.perf_counter() - w0
+            from autorobotist.evaluation.simulator import simulator_build
+
+            code = "reference loop" if variant == "reference" else "fast loop"
             append({"kind": "full", "body": name, "variant": variant, "cpu_min": cpu / 60, "wall_min": wall / 60,
-                    "fitness": fitness, "curve": curve})
+                    "fitness": fitness, "curve": curve, "code": f"{code}; simulator {simulator_build()}"})
             log(f"{name} {variant}: fitness {fitness!r}, CPU {cpu / 60:.2f} min, wall {wall / 60:.2f} min")
 
 
@@ -533,11 +536,13 @@ def cmd_report(_: argparse.Namespace) -> None:
     full = _rows("full")
     if full:
         lines += ["Whole `paper` evaluations (1001 updates, 512,512 steps, Walker-v0 5×5, seed 0):", "",
-                  "| body | variant | fitness | CPU min | wall min | load |", "|---|---|---:|---:|---:|---:|"]
+                  "| when (UTC) | body | variant | code | fitness | CPU min | wall min | load |",
+                  "|---|---|---|---|---:|---:|---:|---:|"]
         for r in full:
             load = "5–9†" if r["load"][0] is None else f"{r['load'][0]:.1f}"
-            lines.append(f"| {r['body']} | {r['variant']} | {r['fitness']!r} | {r['cpu_min']:.2f} | "
-                         f"{r['wall_min']:.2f} | {load} |")
+            when = (r.get("when") or "")[:16].replace("T", " ") or "?"
+            lines.append(f"| {when} | {r['body']} | {r['variant']} | {r.get('code', '?')} | {r['fitness']!r} | "
+                         f"{r['cpu_min']:.2f} | {r['wall_min']:.2f} | {load} |")
         lines.append("")
         if any(r["load"][0] is None for r in full):
             lines += ["† reconstructed from the benchmark's log lines (the data lines of this session's first runs "
