@@ -302,33 +302,20 @@ def build_symbols_so() -> Path:
 
 
 _REPLAY = """
-import sys, time, warnings
+import sys, warnings
 warnings.filterwarnings("ignore")
-so, ops_path = sys.argv[1], sys.argv[2]
+so, ops_path, bench_dir = sys.argv[1], sys.argv[2], sys.argv[3]
 if so != "-":  # that build as evogym.simulator_cpp, before evogym is imported
     import importlib.machinery as M, importlib.util as U
     loader = M.ExtensionFileLoader("evogym.simulator_cpp", so)
     spec = U.spec_from_file_location("evogym.simulator_cpp", so, loader=loader)
     mod = U.module_from_spec(spec); sys.modules["evogym.simulator_cpp"] = mod; spec.loader.exec_module(mod)
 import pickle
+sys.path.insert(0, bench_dir)
 import evogym.simulator_cpp as cpp
-from autorobotist.tasks.envs import make_env
+from bench_ppo_speed import floor_seconds
 task, size, body, env_ops = pickle.loads(open(ops_path, "rb").read())
-total, steps = 0.0, 0
-for seq in env_ops:
-    env = make_env(task, size, body)
-    sim = env.unwrapped._sim
-    sim.reset()
-    t0 = time.process_time()
-    for a in seq:
-        if a is None:
-            sim.reset()
-            continue
-        sim.set_action("robot", a)
-        sim.step()
-        steps += 1
-    total += time.process_time() - t0
-    env.close()
+total, steps = floor_seconds(task, size, body, env_ops)
 print(cpp.AUTOROBOTIST_SIMULATOR_BUILD, total, steps)
 """
 
@@ -365,8 +352,8 @@ def cmd_floor_builds(args: argparse.Namespace) -> None:
                 builds: dict[str, str] = {}
                 for _ in range(args.repeats):
                     for variant, path in (("old", str(so)), ("new", "-")):
-                        out = subprocess.run([sys.executable, "-c", _REPLAY, path, str(ops_path)], check=True,
-                                             capture_output=True, text=True, env=env).stdout.split()
+                        out = subprocess.run([sys.executable, "-c", _REPLAY, path, str(ops_path), str(ROOT)],
+                                             check=True, capture_output=True, text=True, env=env).stdout.split()
                         builds[variant] = out[-3]
                         got[variant].append(1e6 * float(out[-2]) / int(out[-1]))
                 row = {"kind": "floor_builds", "task": task, "size": size, "body": body.hash,

@@ -142,6 +142,37 @@ def balance_reward(com_i: np.ndarray, com_f: np.ndarray) -> Any:
     return reward
 
 
+def piece_reward(kind: str, com_1: Any, com_2: Any, package_1: Any, package_2: Any, thresh_height: Any) -> Any:
+    """The reward piece ``kind`` from the robot centres before / after (``(2,)``) and, for ``"carry"`` /
+    ``"push"``, the package centres and the env's ``thresh_height``: the upstream expressions."""
+    if kind == "dx":
+        return com_2[0] - com_1[0]
+    if kind == "dy":
+        return com_2[1] - com_1[1]
+    if kind == "jump":
+        return (com_2[1] - com_1[1]) * 10 - abs(com_2[0] - com_1[0]) * 5
+    if kind == "env":
+        return balance_reward(com_1, com_2)
+    if kind in ("carry", "push"):
+        formula = carry_reward if kind == "carry" else push_reward
+        return formula(package_1, package_2, com_1, com_2, thresh_height)
+    raise ValueError(f"unknown reward piece {kind!r}")
+
+
+def _episode_end(spec: StepSpec, reward: Any, done: bool, com: Any) -> tuple[Any, bool]:
+    """Upstream's end of ``step``: −3 (and its message) when the simulator was unstable, +1 and the end
+    when the robot centre ``com`` passed the goal line."""
+    if done:
+        print(UNSTABLE_MESSAGE)
+        reward -= 3.0
+    if spec.goal is not None:
+        axis, voxels = spec.goal
+        if com[axis] > voxels * VOXEL_SIZE:
+            done = True
+            reward += 1.0
+    return reward, done
+
+
 UPSTREAM_REWARDS: dict[str, str] = {
     "env": "Balance.get_reward",
     "carry": "CarrySmallRect.get_reward_carry",
@@ -296,23 +327,18 @@ class FusedEnv:
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool]:
         """One step for the policy action ``(n_actuators,)``: ``(obs, reward, terminated, truncated)``."""
+        truncated = False
         if self._stepper is not None:
             obs, reward, terminated = self._native_step(action)
-            truncated = False
-            if self.max_steps is not None:
-                self.elapsed += 1
-                if self.elapsed >= self.max_steps:
-                    truncated = True
-            return obs, reward, terminated, truncated
-        a = np.asarray(action, dtype=np.float64)
-        if a.size != self.low.shape[0]:  # as set_action words it (the clip would fail on the shapes)
-            raise ValueError(f"expected action with {self.low.shape[0]} values but got {a.size} for robot")
-        a = np.clip(a + self.offset, self.low, self.high)
-        if self.spec is None:
-            obs, reward, terminated, truncated, _ = self.env.step(a)
         else:
-            obs, reward, terminated = self._fused_step(a)
-            truncated = False
+            a = np.asarray(action, dtype=np.float64)
+            if a.size != self.low.shape[0]:  # as set_action words it (the clip would fail on the shapes)
+                raise ValueError(f"expected action with {self.low.shape[0]} values but got {a.size} for robot")
+            a = np.clip(a + self.offset, self.low, self.high)
+            if self.spec is None:
+                obs, reward, terminated, truncated, _ = self.env.step(a)
+            else:
+                obs, reward, terminated = self._fused_step(a)
         if self.max_steps is not None:
             self.elapsed += 1
             if self.elapsed >= self.max_steps:
@@ -351,30 +377,14 @@ class FusedEnv:
 
         com_1, com_2 = before.robot_com, now.robot_com
         kind, method = spec.reward, self._reward_method
-        if kind == "dx":
-            reward = com_2[0] - com_1[0]
-        elif kind == "dy":
-            reward = com_2[1] - com_1[1]
-        elif kind == "jump":
-            reward = (com_2[1] - com_1[1]) * 10 - abs(com_2[0] - com_1[0]) * 5
-        elif kind == "env":
-            reward = method(before.robot_pos, now.robot_pos) if method else balance_reward(com_1, com_2)
-        elif kind in ("carry", "push"):
-            if method:
-                reward = method(before.package_pos, now.package_pos, before.robot_pos, now.robot_pos)
-            else:
-                formula = carry_reward if kind == "carry" else push_reward
-                reward = formula(before.package_com, now.package_com, com_1, com_2, self.env.thresh_height)
+        if method is not None and kind == "env":
+            reward = method(before.robot_pos, now.robot_pos)
+        elif method is not None and kind in ("carry", "push"):
+            reward = method(before.package_pos, now.package_pos, before.robot_pos, now.robot_pos)
         else:
-            raise ValueError(f"unknown reward piece {kind!r}")
-        if done:
-            print(UNSTABLE_MESSAGE)
-            reward -= 3.0
-        if spec.goal is not None:
-            axis, voxels = spec.goal
-            if com_2[axis] > voxels * VOXEL_SIZE:
-                done = True
-                reward += 1.0
+            reward = piece_reward(kind, com_1, com_2, before.package_com, now.package_com,
+                                  getattr(self.env, "thresh_height", None))
+        reward, done = _episode_end(spec, reward, done, com_2)
         self._state = now
         return obs, reward, done
 
@@ -387,33 +397,13 @@ class FusedEnv:
         obs = self._native_obs.copy()
         before, now = self._centres, self._native_state.tolist()
         self._centres = now
-        kind = spec.reward
-        if kind == "dx":
-            reward = now[0] - before[0]
-        elif kind == "dy":
-            reward = now[1] - before[1]
-        elif kind == "jump":
-            reward = (now[1] - before[1]) * 10 - abs(now[0] - before[0]) * 5
-        elif kind == "env":
-            reward = balance_reward(before, now)
-        elif kind in ("carry", "push"):
-            formula = carry_reward if kind == "carry" else push_reward
-            reward = formula(before[2:], now[2:], before, now, self.env.thresh_height)
-        else:
-            raise ValueError(f"unknown reward piece {kind!r}")
-        if done:
-            print(UNSTABLE_MESSAGE)
-            reward -= 3.0
-        if spec.goal is not None:
-            axis, voxels = spec.goal
-            if now[axis] > voxels * VOXEL_SIZE:
-                done = True
-                reward += 1.0
+        reward = piece_reward(spec.reward, before, now, before[2:], now[2:], getattr(self.env, "thresh_height", None))
+        reward, done = _episode_end(spec, reward, done, now)
         return obs, np.float64(reward), done
 
     def close(self) -> None:
         self.wrapped.close()
 
 
-__all__ = ["FusedEnv", "balance_reward", "carry_reward", "floor_obs", "mean_rows", "package_obs", "push_reward",
-           "rel_pos_obs", "vel_com_obs"]
+__all__ = ["FusedEnv", "balance_reward", "carry_reward", "floor_obs", "mean_rows", "package_obs", "piece_reward",
+           "push_reward", "rel_pos_obs", "vel_com_obs"]
