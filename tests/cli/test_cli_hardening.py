@@ -208,11 +208,18 @@ def test_signals_stop_the_run_cleanly_without_orphans_or_tracebacks(tmp_path, si
     from autorobotist.store import RunStore, lock_holder
 
     out = tmp_path / "r"
+
+    def ctrl_c_as_in_a_terminal() -> None:
+        # a test run started in the background (`make test &`) inherits SIGINT ignored, and so would the
+        # run below (Python keeps an inherited ignore): give it the disposition a terminal's job has
+        signal.signal(signal.SIGINT, signal.SIG_DFL)
+
     # a budget the run cannot finish before the signal, even on a loaded machine (it is stopped at once)
     proc = subprocess.Popen([sys.executable, "-m", "autorobotist", "run", "--task", "walker", "--budget", "400",
                              "--pop-size", "10", "--protocol", "debug", "--param", "delay_s=0.5", "--workers", "2",
                              "--quiet", "--no-cache", "--out", str(out)], stdout=subprocess.DEVNULL,
-                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+                            stderr=subprocess.PIPE, text=True, start_new_session=True,
+                            preexec_fn=ctrl_c_as_in_a_terminal)
     try:
         deadline = time.time() + 60
         workers: list[int] = []

@@ -132,11 +132,17 @@ def test_a_ctrl_c_during_a_worker_start_is_not_lost(monkeypatch):
         real_start(self)
 
     monkeypatch.setattr(process_class, "start", start)
-    with pytest.raises(KeyboardInterrupt):
-        pool._spawn()
-    assert [p for p in mp.active_children() if p.is_alive()] == []
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
-    assert signal.SIGINT not in signal.pthread_sigmask(signal.SIG_BLOCK, set())
+    # Python's own Ctrl-C handler, as in a terminal (a test run started in the background inherits SIGINT
+    # ignored, and a Ctrl-C is then nothing to lose)
+    inherited = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            pool._spawn()
+        assert [p for p in mp.active_children() if p.is_alive()] == []
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+        assert signal.SIGINT not in signal.pthread_sigmask(signal.SIG_BLOCK, set())
+    finally:
+        signal.signal(signal.SIGINT, inherited)
 
 
 def test_a_pool_worker_ignores_ctrl_c_from_its_start(debug_jobs):
