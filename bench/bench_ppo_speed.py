@@ -590,7 +590,8 @@ def cmd_report(_: argparse.Namespace) -> None:
                       "all the run's samples, top 8; `fs_*` are the fast-static substep's, "
                       "`count_object_self_collisions` is stock's end-of-substep self-collision check):", ""]
             for r in funcs:
-                top = ", ".join(f"`{_symbol(k)}` {100 * v:.1f} %" for k, v in r["simulator_functions"].items())
+                ranked = sorted(r["simulator_functions"].items(), key=lambda kv: -kv[1])
+                top = ", ".join(f"`{_symbol(k)}` {100 * v:.1f} %" for k, v in ranked)
                 lines.append(f"- {r['task']} {r['size']}×{r['size']}, simulator "
                              f"{r.get('simulator', 'fast-static-61716f0648b9')} ({r['updates']} updates, load "
                              f"{r['load'][0]:.1f}): {top}")
