@@ -490,7 +490,9 @@ def cmd_report(_: argparse.Namespace) -> None:
     for r in _rows("steps"):
         steps[(r["task"], r["size"])] = r  # the latest measurement of each
     if steps:
-        lines += ["| task | size | updates | today µs/step | new µs/step | floor µs/step | speed-up | today/floor | "
+        whens = sorted((r.get("when") or "")[:16].replace("T", " ") for r in steps.values())
+        lines += [f"The latest measurement of each task and size ({whens[0]} to {whens[-1]} UTC):", "",
+                  "| task | size | updates | today µs/step | new µs/step | floor µs/step | speed-up | today/floor | "
                   "new/floor | new env side µs | new learner µs | EvoGym's Python step µs | identical | load |",
                   "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---:|"]
         for (task, size), r in sorted(steps.items(), key=lambda kv: (kv[0][1], kv[0][0])):
@@ -501,8 +503,10 @@ def cmd_report(_: argparse.Namespace) -> None:
                          f"{extra} | {'yes' if r['identical'] else '**no**'} | {r['load'][0]:.1f} |")
         lines += ["", "Read with care: these short runs (the updates column) carry env creation and one final "
                   "evaluation episode in both loops, so both ratios to the floor are overstated against a "
-                  "1001-update run; a negative entry (Climber) is a floor replay that came out slower than the "
-                  "loop's own steps, i.e. noise of this shared VM. The speed-up column is the firmer number.", ""]
+                  "1001-update run; a negative env side is a floor replay that came out slower than the "
+                  "loop's own steps, i.e. noise of this shared VM (the env step's C++ half costs what the bare "
+                  "simulator does, so the difference is small and the noise shows). The speed-up column is the "
+                  "firmer number; the marginal rows below are the per-step costs.", ""]
     marginal = _rows("marginal")
     if marginal:
         lines += ["Per-step costs as the difference of two budgets (the updates given; env creation and the final "
