@@ -301,15 +301,18 @@ def build_symbols_so() -> Path:
     return SYMBOLS_SO
 
 
-_REPLAY = """
+_LOAD_SO = ("import importlib.machinery as M, importlib.util as U; "
+            "l = M.ExtensionFileLoader('evogym.simulator_cpp', so); "
+            "s = U.spec_from_file_location('evogym.simulator_cpp', so, loader=l); "
+            "m = U.module_from_spec(s); sys.modules['evogym.simulator_cpp'] = m; s.loader.exec_module(m)")
+"""Python statements (one line) loading the simulator build at path ``so`` as ``evogym.simulator_cpp``, before
+evogym is imported: how a benchmark child process runs another build than the installed one."""
+
+_REPLAY = f"""
 import sys, warnings
 warnings.filterwarnings("ignore")
 so, ops_path, bench_dir = sys.argv[1], sys.argv[2], sys.argv[3]
-if so != "-":  # that build as evogym.simulator_cpp, before evogym is imported
-    import importlib.machinery as M, importlib.util as U
-    loader = M.ExtensionFileLoader("evogym.simulator_cpp", so)
-    spec = U.spec_from_file_location("evogym.simulator_cpp", so, loader=loader)
-    mod = U.module_from_spec(spec); sys.modules["evogym.simulator_cpp"] = mod; spec.loader.exec_module(mod)
+if so != "-": {_LOAD_SO}
 import pickle
 sys.path.insert(0, bench_dir)
 import evogym.simulator_cpp as cpp
@@ -391,10 +394,7 @@ def cmd_native_profile(args: argparse.Namespace) -> None:
             raise SystemExit(f"{so} is missing: run native-profile --build-symbols once")
     load = ""
     if so is not None:  # the symbols build as evogym.simulator_cpp, before evogym is imported
-        load = ("import importlib.machinery as M, importlib.util as U; "
-                f"l = M.ExtensionFileLoader('evogym.simulator_cpp', {str(so)!r}); "
-                f"s = U.spec_from_file_location('evogym.simulator_cpp', {str(so)!r}, loader=l); "
-                "m = U.module_from_spec(s); sys.modules['evogym.simulator_cpp'] = m; s.loader.exec_module(m); ")
+        load = f"so = {str(so)!r}; {_LOAD_SO}; "
     code = ("import sys, warnings; warnings.filterwarnings('ignore'); "
             f"sys.path[:0] = [{str(Path(__file__).parent)!r}, {str(Path(__file__).parents[1] / 'src')!r}]; "
             + load +
