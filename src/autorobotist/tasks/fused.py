@@ -238,6 +238,7 @@ class FusedEnv:
             if getattr(method, "__qualname__", "") != "PackageBase.get_obs":
                 self._package_obs_method = method
         self._state: _State | None = None
+        self._thresh_height: Any = getattr(self.env, "thresh_height", None)  # package rewards' parameter, set once
         self._stepper: Any = self._native_stepper()
         self._centres: list[float] = []  # the native half's last centres: robot x, y, package x, y
 
@@ -383,7 +384,7 @@ class FusedEnv:
             reward = method(before.package_pos, now.package_pos, before.robot_pos, now.robot_pos)
         else:
             reward = piece_reward(kind, com_1, com_2, before.package_com, now.package_com,
-                                  getattr(self.env, "thresh_height", None))
+                                  self._thresh_height)
         reward, done = _episode_end(spec, reward, done, com_2)
         self._state = now
         return obs, reward, done
@@ -397,7 +398,7 @@ class FusedEnv:
         obs = self._native_obs.copy()
         before, now = self._centres, self._native_state.tolist()
         self._centres = now
-        reward = piece_reward(spec.reward, before, now, before[2:], now[2:], getattr(self.env, "thresh_height", None))
+        reward = piece_reward(spec.reward, before, now, before[2:], now[2:], self._thresh_height)
         reward, done = _episode_end(spec, reward, done, now)
         return obs, np.float64(reward), done
 
