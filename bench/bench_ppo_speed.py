@@ -326,7 +326,7 @@ print(cpp.AUTOROBOTIST_SIMULATOR_BUILD, total, steps)
 def cmd_floor_builds(args: argparse.Namespace) -> None:
     """The training floor (``EvoSim.set_action`` + ``step`` on bare simulators replaying a short PPO run's
     own actions) of two simulator builds side by side: ``--old`` (a patched wheel or its
-    ``simulator_cpp*.so``) against the installed build, each in its own process, interleaved (old, new,
+    ``simulator_cpp*.so``) against the installed build (or ``--new``), each in its own process, interleaved (old, new,
     old, new), one seeded random body per task and size; how the cost model's ``TRAIN_SIM_S_PER_STEP``
     moves with a physics change."""
     import pickle
@@ -335,14 +335,19 @@ def cmd_floor_builds(args: argparse.Namespace) -> None:
     import zipfile
 
     with tempfile.TemporaryDirectory() as tmp:
-        old = Path(args.old)
-        if old.suffix == ".whl":
-            with zipfile.ZipFile(old) as z:
+        def extension(build: str, label: str) -> str:
+            """The simulator_cpp*.so of a wheel or a .so path (``-``: the installed build)."""
+            path = Path(build)
+            if build == "-" or path.suffix != ".whl":
+                return build
+            with zipfile.ZipFile(path) as z:
                 name = next(n for n in z.namelist() if n.startswith("evogym/simulator_cpp") and n.endswith(".so"))
-                so = Path(tmp) / Path(name).name
+                (Path(tmp) / label).mkdir()
+                so = Path(tmp) / label / Path(name).name
                 so.write_bytes(z.read(name))
-        else:
-            so = old
+            return str(so)
+
+        so, new_so = extension(args.old, "old"), extension(args.new, "new")
         cfg = ShortPPOConfig(total_timesteps=512 * args.updates, eval_interval=10 ** 6)
         env = {**os.environ, "PYTHONPATH": str(ROOT.parent / "src")}
         for size in args.sizes:
@@ -354,7 +359,7 @@ def cmd_floor_builds(args: argparse.Namespace) -> None:
                 got: dict[str, list[float]] = {"old": [], "new": []}
                 builds: dict[str, str] = {}
                 for _ in range(args.repeats):
-                    for variant, path in (("old", str(so)), ("new", "-")):
+                    for variant, path in (("old", so), ("new", new_so)):
                         out = subprocess.run([sys.executable, "-c", _REPLAY, path, str(ops_path), str(ROOT)],
                                              check=True, capture_output=True, text=True, env=env).stdout.split()
                         builds[variant] = out[-3]
@@ -657,6 +662,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--build-symbols", action="store_true", help="build that simulator first (implies --symbols)")
     p = sub.add_parser("floor-builds")
     p.add_argument("--old", required=True, help="the other build: a patched evogym wheel or its simulator_cpp*.so")
+    p.add_argument("--new", default="-", help="the build to compare it with (default -: the installed one); a wheel "
+                                             "or a .so, e.g. a candidate build before it is installed")
     p.add_argument("--tasks", nargs="*")
     p.add_argument("--sizes", nargs="*", type=int, default=[5, 10])
     p.add_argument("--updates", type=int, default=5, help="the recorded run does updates + 1")

@@ -31,6 +31,12 @@
 //     (is_any_robot_self_colliding) counts: that check walks the same tree with the same bounding
 //     boxes (refitted once, at the start of the substep) by the same recursion, so its leaf pairs are
 //     the ones this traversal visits, and its answer is taken from the count instead of a second walk.
+//   * walks the object pairs' trees on a compact copy of their nodes (box, area, children; refreshed
+//     after each refit), by stock's recursion, so it visits the same node pairs in the same order;
+//   * computes the springs' lengths and forces (update_actuators, the RK4 stages, the soft edge
+//     constraints) two springs at a time in SSE2 lanes: the same correctly rounded IEEE operations
+//     (sqrt, division, products, sums) as the scalar expressions, a branch's 0.0 as a mask's zero bits;
+//     the forces are still added to the points one spring after the other, in stock's order.
 // Floating-point expressions are written in the same association as stock's Eigen expressions;
 // with SSE2 (no FMA, no -ffast-math) packet and scalar arithmetic agree bit for bit, and tanh of a
 // double is std::tanh on both paths.  Signed zeros are kept too: stock adds the masked update
@@ -40,6 +46,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstring>
+#include <emmintrin.h>
 
 enum { FS_M = 0, FS_F = 1, FS_G = 2 };
 
@@ -196,8 +203,22 @@ void PhysicsEngine::fs_build_layout() {
 	}
 	fs_g_cache.clear();
 	fs_pair_leaves.assign(O, 0);
-	fs_pair_stamp.assign(O, vector<unsigned>());
-	fs_substep_count = 0;
+	fs_pair_bits.assign(O, vector<unsigned long long>());
+	fs_pair_set.clear();
+	fs_nodes.assign(O, vector<FsNode>());
+	for (int o = 0; o < O; o++) {
+		SimObject* obj = objects->at(o);
+		fs_nodes[o].resize(obj->nodes.size());
+		for (size_t k = 0; k < obj->nodes.size(); k++) {
+			const BBTreeNode& src = obj->nodes[k];
+			FsNode& dst = fs_nodes[o][k];
+			dst.a = src.a_index;
+			dst.b = src.b_index;
+			dst.boxel = src.boxel_index;
+			dst.leaf = src.is_leaf ? 1 : 0;
+			dst.g = (src.is_leaf && fs_boxel_static[o][src.boxel_index]) ? 1 : 0;
+		}
+	}
 	for (int o = 0; o < O; o++) {
 		SimObject* obj = objects->at(o);
 		int L = obj->surface_boxels_index.size();
@@ -209,7 +230,7 @@ void PhysicsEngine::fs_build_layout() {
 		if (!leaves_first)
 			continue;
 		fs_pair_leaves[o] = L;
-		fs_pair_stamp[o].assign((size_t)L * L, 0u);
+		fs_pair_bits[o].assign(((size_t)L * L + 63) / 64, 0ull);
 	}
 
 	// start from the flag state stock leaves before its first substep clears everything
@@ -257,8 +278,10 @@ void PhysicsEngine::fs_refresh_static() {
 	}
 	const int O = objects->size();
 	for (int o = 0; o < O; o++)
-		if (fs_object_static[o])
+		if (fs_object_static[o]) {
 			objects->at(o)->recompute_bbs(*pos);
+			fs_copy_boxes(o);
+		}
 
 	// a fixed point holding -0.0 becomes +0.0 when stock adds its masked RK4 update (x + 0.0)
 	fs_static_negative_zero = false;
@@ -280,9 +303,7 @@ void PhysicsEngine::fs_refresh_static() {
 	saved_edges.swap(fs_dirty_edges);
 	for (int i = 0; i < O; i++) {
 		for (int j = i; j < O; j++) {
-			SimObject* a = objects->at(i);
-			SimObject* b = objects->at(j);
-			fs_resolve_object_collisions(i, a, &a->nodes[a->tree_root], j, b, &b->nodes[b->tree_root], true);
+			fs_resolve_object_collisions(i, j, true);
 		}
 	}
 	fs_static_flag_points.swap(fs_dirty_points);
@@ -297,8 +318,14 @@ void PhysicsEngine::fs_resolve_collisions() {
 	const int O = objects->size();
 
 	for (int i = 0; i < O; i++)
-		if (!fs_object_static[i])
+		if (!fs_object_static[i]) {
 			objects->at(i)->recompute_bbs(*pos);
+			fs_copy_boxes(i);
+		}
+	// forget last substep's "no point inside" marks (the bits set, by list)
+	for (size_t k = 0; k < fs_pair_set.size(); k++)
+		fs_pair_bits[fs_pair_set[k].first][fs_pair_set[k].second >> 6] = 0ull;
+	fs_pair_set.clear();
 
 	// visualization only: stock clears every surface boxel's flag and its traversal sets each one
 	// again (every leaf meets itself); last substep's point and edge flags are cleared by list
@@ -336,90 +363,107 @@ void PhysicsEngine::fs_resolve_collisions() {
 		collision_forces.resize(2, N);
 	collision_forces.setZero();
 	fs_self_count.assign(O, 0);
-	if (++fs_substep_count == 0) {  // wrapped around: forget every stamp
-		for (size_t o = 0; o < fs_pair_stamp.size(); o++)
-			std::fill(fs_pair_stamp[o].begin(), fs_pair_stamp[o].end(), 0u);
-		fs_substep_count = 1;
-	}
 	for (int i = 0; i < O; i++) {
 		for (int j = i; j < O; j++) {
 			if (fs_object_static[i] && fs_object_static[j])
 				continue;
-			SimObject* a = objects->at(i);
-			SimObject* b = objects->at(j);
-			fs_resolve_object_collisions(i, a, &a->nodes[a->tree_root], j, b, &b->nodes[b->tree_root], false);
+			fs_resolve_object_collisions(i, j, false);
 		}
 	}
 }
 
-// stock resolve_object_collisions; only_static: visit just the leaf pairs of two all-G boxels,
-// otherwise just the others
-void PhysicsEngine::fs_resolve_object_collisions(int ia, SimObject* object_a, BBTreeNode* a_node, int ib, SimObject* object_b, BBTreeNode* b_node, bool only_static) {
+// the bounding boxes and areas of object o's tree nodes, as recompute_bbs just left them
+void PhysicsEngine::fs_copy_boxes(int o) {
+	SimObject* obj = objects->at(o);
+	FsNode* dst = fs_nodes[o].data();
+	const size_t n = fs_nodes[o].size();
+	for (size_t k = 0; k < n; k++) {
+		const BoundingBox& bb = obj->nodes[k].bbox;
+		dst[k].x0 = bb.min_pos[0];
+		dst[k].y0 = bb.min_pos[1];
+		dst[k].x1 = bb.max_pos[0];
+		dst[k].y1 = bb.max_pos[1];
+		dst[k].area = (bb.max_pos[0] - bb.min_pos[0]) * (bb.max_pos[1] - bb.min_pos[1]);  // BoundingBox::area
+	}
+}
 
-	if (!a_node->bbox.in(&b_node->bbox))
+// stock resolve_object_collisions(object_a, object_b) from the roots, on the compact copy of the trees
+// (fs_nodes: the same boxes, areas and children, so the same recursion); only_static: visit just the
+// leaf pairs of two all-G boxels, otherwise just the others
+void PhysicsEngine::fs_resolve_object_collisions(int ia, int ib, bool only_static) {
+	FsPairWalk w;
+	w.A = fs_nodes[ia].data();
+	w.B = fs_nodes[ib].data();
+	w.object_a = objects->at(ia);
+	w.object_b = objects->at(ib);
+	w.ia = ia;
+	w.only_static = only_static;
+	w.same = ia == ib;
+	w.count_self = !only_static && w.same && w.object_a->is_robot;
+	w.L = (!only_static && w.same) ? fs_pair_leaves[ia] : 0;
+	w.bits = w.L > 0 ? fs_pair_bits[ia].data() : nullptr;
+	fs_walk(w, w.object_a->tree_root, w.object_b->tree_root);
+}
+
+void PhysicsEngine::fs_walk(const FsPairWalk& w, int an, int bn) {
+	const FsNode& a_node = w.A[an];
+	const FsNode& b_node = w.B[bn];
+
+	// BoundingBox::in: its "+ F_ERROR_TOL" adds 0.0, which changes no comparison
+	if (a_node.x0 > b_node.x1 || a_node.x1 < b_node.x0 || a_node.y0 > b_node.y1 || a_node.y1 < b_node.y0)
 		return;
 
-	if (a_node->is_leaf && b_node->is_leaf) {
-		if (!only_static && object_a == object_b && object_a->is_robot) {
+	if (a_node.leaf && b_node.leaf) {
+		SimObject* object_a = w.object_a;
+		SimObject* object_b = w.object_b;
+		if (w.count_self) {
 			// stock count_object_self_collisions' leaf test: distinct, non-adjacent grid cells
-			const int g1 = object_a->boxels[a_node->boxel_index].grid_index;
-			const int g2 = object_b->boxels[b_node->boxel_index].grid_index;
+			const int g1 = object_a->boxels[a_node.boxel].grid_index;
+			const int g2 = object_b->boxels[b_node.boxel].grid_index;
 			if (g1 != g2) {
-				const int w = object_a->grid_w;
-				if (!(abs(g1 % w - g2 % w) < 1.001 && abs(g1 / w - g2 / w) < 1.001))
-					fs_self_count[ia]++;
+				const int gw = object_a->grid_w;
+				if (!(abs(g1 % gw - g2 % gw) < 1.001 && abs(g1 / gw - g2 / gw) < 1.001))
+					fs_self_count[w.ia]++;
 			}
 		}
-		object_a->boxels[a_node->boxel_index].is_colliding = true;
-		object_b->boxels[b_node->boxel_index].is_colliding = true;
-		bool both_static = fs_boxel_static[ia][a_node->boxel_index] && fs_boxel_static[ib][b_node->boxel_index];
-		if (both_static != only_static)
+		object_a->boxels[a_node.boxel].is_colliding = true;
+		object_b->boxels[b_node.boxel].is_colliding = true;
+		bool both_static = a_node.g && b_node.g;
+		if (both_static != w.only_static)
 			return;
 		// a boxel against itself: all its points are its own neighbours, nothing happens
-		if (object_a == object_b && a_node->boxel_index == b_node->boxel_index)
+		if (w.same && a_node.boxel == b_node.boxel)
 			return;
 		// an object against itself visits each leaf pair twice, (A, B) and (B, A); positions do not
 		// change during the traversal, so when the first visit found no point inside the other
 		// boxel, the second would find none either and add nothing
-		if (!only_static && object_a == object_b && fs_pair_leaves[ia] > 0) {
-			const int L = fs_pair_leaves[ia];
-			int na = a_node - &object_a->nodes[0], nb = b_node - &object_b->nodes[0];
-			if (na < L && nb < L) {
-				unsigned& stamp = fs_pair_stamp[ia][(size_t)std::min(na, nb) * L + std::max(na, nb)];
-				if (stamp == fs_substep_count)
-					return;
-				fs_hit = false;
-				fs_resolve_boxel_collisions(&object_a->boxels[a_node->boxel_index], &object_b->boxels[b_node->boxel_index]);
-				fs_resolve_boxel_collisions(&object_b->boxels[b_node->boxel_index], &object_a->boxels[a_node->boxel_index]);
-				if (!fs_hit)
-					stamp = fs_substep_count;
+		if (w.L > 0 && an < w.L && bn < w.L) {
+			const size_t key = (size_t)std::min(an, bn) * w.L + std::max(an, bn);
+			unsigned long long& word = w.bits[key >> 6];
+			const unsigned long long bit = 1ull << (key & 63);
+			if (word & bit)
 				return;
+			fs_hit = false;
+			fs_resolve_boxel_collisions(&object_a->boxels[a_node.boxel], &object_b->boxels[b_node.boxel]);
+			fs_resolve_boxel_collisions(&object_b->boxels[b_node.boxel], &object_a->boxels[a_node.boxel]);
+			if (!fs_hit) {
+				word |= bit;
+				fs_pair_set.emplace_back(w.ia, key);
 			}
+			return;
 		}
-		fs_resolve_boxel_collisions(&object_a->boxels[a_node->boxel_index], &object_b->boxels[b_node->boxel_index]);
-		fs_resolve_boxel_collisions(&object_b->boxels[b_node->boxel_index], &object_a->boxels[a_node->boxel_index]);
+		fs_resolve_boxel_collisions(&object_a->boxels[a_node.boxel], &object_b->boxels[b_node.boxel]);
+		fs_resolve_boxel_collisions(&object_b->boxels[b_node.boxel], &object_a->boxels[a_node.boxel]);
 		return;
 	}
 
-	if (a_node->is_leaf) {
-		fs_resolve_object_collisions(ia, object_a, a_node, ib, object_b, &object_b->nodes[b_node->a_index], only_static);
-		fs_resolve_object_collisions(ia, object_a, a_node, ib, object_b, &object_b->nodes[b_node->b_index], only_static);
-		return;
-	}
-
-	if (b_node->is_leaf) {
-		fs_resolve_object_collisions(ia, object_a, &object_a->nodes[a_node->a_index], ib, object_b, b_node, only_static);
-		fs_resolve_object_collisions(ia, object_a, &object_a->nodes[a_node->b_index], ib, object_b, b_node, only_static);
-		return;
-	}
-
-	if (a_node->bbox.area() < b_node->bbox.area()) {
-		fs_resolve_object_collisions(ia, object_a, a_node, ib, object_b, &object_b->nodes[b_node->a_index], only_static);
-		fs_resolve_object_collisions(ia, object_a, a_node, ib, object_b, &object_b->nodes[b_node->b_index], only_static);
+	if (a_node.leaf || (!b_node.leaf && a_node.area < b_node.area)) {
+		fs_walk(w, an, b_node.a);
+		fs_walk(w, an, b_node.b);
 	}
 	else {
-		fs_resolve_object_collisions(ia, object_a, &object_a->nodes[a_node->a_index], ib, object_b, b_node, only_static);
-		fs_resolve_object_collisions(ia, object_a, &object_a->nodes[a_node->b_index], ib, object_b, b_node, only_static);
+		fs_walk(w, a_node.a, bn);
+		fs_walk(w, a_node.b, bn);
 	}
 }
 
@@ -577,7 +621,23 @@ void PhysicsEngine::fs_update_actuators() {
 	double convergence_factor = 0.006;
 	const int m = fs_edges12.size();
 	const double* P = pos->data();
-	for (int j = 0; j < m; j++) {
+	const double* goal = length_eq_goal->data();
+	double* leq = length_eq->data();
+	const __m128d conv = _mm_set1_pd(convergence_factor);
+	int j = 0;
+	for (; j + 1 < m; j += 2) {  // two springs in SSE2 lanes, the scalar loop's operations
+		const int e0 = fs_edges12[j], e1 = fs_edges12[j + 1];
+		const int a0 = (*a_index)[e0], b0 = (*b_index)[e0], a1 = (*a_index)[e1], b1 = (*b_index)[e1];
+		__m128d qx = _mm_sub_pd(_mm_set_pd(P[2 * a1], P[2 * a0]), _mm_set_pd(P[2 * b1], P[2 * b0]));
+		__m128d qy = _mm_sub_pd(_mm_set_pd(P[2 * a1 + 1], P[2 * a0 + 1]), _mm_set_pd(P[2 * b1 + 1], P[2 * b0 + 1]));
+		__m128d dist = _mm_sqrt_pd(_mm_add_pd(_mm_mul_pd(qx, qx), _mm_mul_pd(qy, qy)));
+		__m128d additive = _mm_mul_pd(_mm_sub_pd(_mm_set_pd(goal[e1], goal[e0]), dist), conv);
+		__m128d value = _mm_add_pd(dist, additive);
+		_mm_storel_pd(leq + e0, value);
+		_mm_storeh_pd(leq + e1, value);
+		_mm_storeu_pd(fs_length_eq.data() + j, value);
+	}
+	for (; j < m; j++) {
 		int e = fs_edges12[j];
 		int a = (*a_index)[e], b = (*b_index)[e];
 		double qx = P[2 * a] - P[2 * b];
@@ -614,7 +674,24 @@ void PhysicsEngine::fs_forces(vector<double>* s, vector<double>* k, const vector
 	}
 	const int m = sel ? (int)sel->size() : (int)fs_edges12.size();
 	const int* sl = sel ? sel->data() : nullptr;
-	for (int t = 0; t < m; t++) {
+	// two springs per iteration in SSE2 lanes: the same correctly rounded operations in the same
+	// order as the scalar expression below (sqrt and division are the cost; packed, two for one)
+	int t = 0;
+	for (; t + 1 < m; t += 2) {
+		const int j0 = sl ? sl[t] : t, j1 = sl ? sl[t + 1] : t + 1;
+		const int a0 = ca[j0], a1 = ca[j1], b0 = cb[j0], b1 = cb[j1];
+		__m128d vx = _mm_sub_pd(_mm_set_pd(sx[a1], sx[a0]), _mm_set_pd(sx[b1], sx[b0]));
+		__m128d vy = _mm_sub_pd(_mm_set_pd(sy[a1], sy[a0]), _mm_set_pd(sy[b1], sy[b0]));
+		__m128d dist = _mm_sqrt_pd(_mm_add_pd(_mm_mul_pd(vx, vx), _mm_mul_pd(vy, vy)));
+		__m128d mag = _mm_div_pd(_mm_mul_pd(_mm_sub_pd(dist, _mm_set_pd(leq[j1], leq[j0])),
+		                                    _mm_set_pd(ks[j1], ks[j0])), dist);
+		__m128d ox = _mm_mul_pd(vx, mag), oy = _mm_mul_pd(vy, mag);
+		_mm_storel_pd(qx + j0, ox);
+		_mm_storeh_pd(qx + j1, ox);
+		_mm_storel_pd(qy + j0, oy);
+		_mm_storeh_pd(qy + j1, oy);
+	}
+	for (; t < m; t++) {
 		int j = sl ? sl[t] : t;
 		double vx = sx[ca[j]] - sx[cb[j]];
 		double vy = sy[ca[j]] - sy[cb[j]];
@@ -770,7 +847,35 @@ void PhysicsEngine::fs_resolve_edge_constraints() {
 	double* P = pos->data();
 	double* cx = fs_qx.data();
 	double* cy = fs_qy.data();
-	for (int t = 0; t < m; t++) {
+	// two springs per iteration in SSE2 lanes, the scalar loop's operations and selections exactly
+	// (a branch not taken leaves +0.0, which the mask's zero bits are)
+	const double* il = init_length_eq->data();
+	const __m128d over = _mm_set1_pd(1 + thresh_diff), under = _mm_set1_pd(1 - thresh_diff);
+	const __m128d two = _mm_set1_pd(2.0), eight = _mm_set1_pd(0.8);
+	int t = 0;
+	for (; t + 1 < m; t += 2) {
+		const int e0 = fs_edges12[fs_sel34[t]], e1 = fs_edges12[fs_sel34[t + 1]];
+		const int a0 = (*a_index)[e0], b0 = (*b_index)[e0], a1 = (*a_index)[e1], b1 = (*b_index)[e1];
+		__m128d vx = _mm_sub_pd(_mm_set_pd(P[2 * a1], P[2 * a0]), _mm_set_pd(P[2 * b1], P[2 * b0]));
+		__m128d vy = _mm_sub_pd(_mm_set_pd(P[2 * a1 + 1], P[2 * a0 + 1]), _mm_set_pd(P[2 * b1 + 1], P[2 * b0 + 1]));
+		__m128d dist = _mm_sqrt_pd(_mm_add_pd(_mm_mul_pd(vx, vx), _mm_mul_pd(vy, vy)));
+		__m128d init = _mm_set_pd(il[e1], il[e0]);
+		__m128d d2 = _mm_mul_pd(dist, two);
+		__m128d mag_over = _mm_div_pd(_mm_sub_pd(dist, _mm_mul_pd(init, over)), d2);
+		__m128d mag_under = _mm_div_pd(_mm_sub_pd(dist, _mm_mul_pd(init, under)), d2);
+		__m128d stress = _mm_div_pd(dist, init);
+		__m128d is_over = _mm_cmpgt_pd(stress, over), is_under = _mm_cmplt_pd(stress, under);
+		__m128d ox = _mm_and_pd(is_over, _mm_mul_pd(vx, mag_over));
+		__m128d oy = _mm_and_pd(is_over, _mm_mul_pd(vy, mag_over));
+		__m128d ux = _mm_and_pd(is_under, _mm_mul_pd(vx, mag_under));
+		__m128d uy = _mm_and_pd(is_under, _mm_mul_pd(vy, mag_under));
+		__m128d rx = _mm_mul_pd(_mm_add_pd(ox, ux), eight), ry = _mm_mul_pd(_mm_add_pd(oy, uy), eight);
+		_mm_storel_pd(cx + t, rx);
+		_mm_storeh_pd(cx + t + 1, rx);
+		_mm_storel_pd(cy + t, ry);
+		_mm_storeh_pd(cy + t + 1, ry);
+	}
+	for (; t < m; t++) {
 		int e = fs_edges12[fs_sel34[t]];
 		int a = (*a_index)[e], b = (*b_index)[e];
 		double vx = P[2 * a] - P[2 * b];
@@ -792,12 +897,12 @@ void PhysicsEngine::fs_resolve_edge_constraints() {
 		cx[t] = (ox + ux) * 0.8;
 		cy[t] = (oy + uy) * 0.8;
 	}
-	for (int t = 0; t < m; t++) {
+	for (t = 0; t < m; t++) {
 		int a = (*a_index)[fs_edges12[fs_sel34[t]]];
 		P[2 * a] -= (*fixed)(0, a) ? 0.0 : cx[t];
 		P[2 * a + 1] -= (*fixed)(1, a) ? 0.0 : cy[t];
 	}
-	for (int t = 0; t < m; t++) {
+	for (t = 0; t < m; t++) {
 		int b = (*b_index)[fs_edges12[fs_sel34[t]]];
 		P[2 * b] += (*fixed)(0, b) ? 0.0 : cx[t];
 		P[2 * b + 1] += (*fixed)(1, b) ? 0.0 : cy[t];

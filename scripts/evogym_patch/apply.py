@@ -57,9 +57,11 @@ HEADER_MEMBERS = """
 	vector<double> fs_state[4], fs_stage[4], fs_k[4][4];
 	vector<double> fs_fx, fs_fy, fs_qx, fs_qy;
 	vector<int> fs_dirty_points, fs_dirty_edges, fs_static_flag_points, fs_static_flag_edges;
-	vector<vector<unsigned>> fs_pair_stamp;
+	struct FsNode { double x0, y0, x1, y1, area; int a, b, boxel; char leaf, g; };  // a tree node, compact
+	vector<vector<FsNode>> fs_nodes;  // per object: its tree, boxes as of this substep's refit
+	vector<vector<unsigned long long>> fs_pair_bits;  // per object: self-pair leaf pairs with no point inside
+	vector<pair<int, size_t>> fs_pair_set;  // the bits set this substep (object, pair)
 	vector<int> fs_pair_leaves;
-	unsigned fs_substep_count = 0;
 	bool fs_hit = false;
 	vector<int> fs_self_count;  // per object: non-adjacent leaf pairs of its self-pair this substep
 	bool fs_self_valid = false;  // fs_self_count is this substep's (the fast substep ran)
@@ -68,7 +70,13 @@ HEADER_MEMBERS = """
 	void fs_build_layout();
 	void fs_refresh_static();
 	void fs_resolve_collisions();
-	void fs_resolve_object_collisions(int ia, SimObject* object_a, BBTreeNode* a_node, int ib, SimObject* object_b, BBTreeNode* b_node, bool only_static);
+	void fs_copy_boxes(int o);
+	struct FsPairWalk {  // one object pair's traversal: what every visit of a node pair reads
+		const FsNode* A; const FsNode* B; SimObject* object_a; SimObject* object_b;
+		unsigned long long* bits; int ia, L; bool only_static, same, count_self;
+	};
+	void fs_resolve_object_collisions(int ia, int ib, bool only_static);
+	void fs_walk(const FsPairWalk& w, int an, int bn);
 	void fs_resolve_boxel_collisions(Boxel* main, Boxel* ref);
 	void fs_resolve_point_boxel_collisions(int p_index, Boxel* main, Boxel* ref);
 	void fs_update_actuators();
@@ -135,11 +143,11 @@ SELF_CHECK_NEW = "\treturn physics_handler.fs_robot_self_colliding();  // Auto-R
 INVALIDATE_OLD = "\tpoints_pos_last = points_pos;\n\tpoints_vel_true = points_vel;\n"
 INVALIDATE_NEW = INVALIDATE_OLD + "\tphysics_handler.fs_invalidate();\n"
 
-SIMULATOR_BUILD = "fast-static-96cbad5a1986"
+SIMULATOR_BUILD = "fast-static-472749e6ccd0"
 """The physics' id, recorded with (and keyed into) every evaluation.  Change it, and PHYSICS_SHA256,
 whenever ``physics_digest()`` changes: a new id makes every cached fitness a miss."""
 
-PHYSICS_SHA256 = "96cbad5a1986cc3a5a71cf4b08ab6d6025a63122d353ddcbe0f723ac5a7e0d24"
+PHYSICS_SHA256 = "472749e6ccd00edf108396eef7f7aea007be128e4fcd9e361e91371125c9bf1d"
 """``physics_digest()`` of the sources that ``SIMULATOR_BUILD`` names."""
 
 FUSED_CMAKE = """
