@@ -358,19 +358,24 @@ def cmd_floor_builds(args: argparse.Namespace) -> None:
                 ops_path.write_bytes(pickle.dumps((task, size, body, ops)))
                 got: dict[str, list[float]] = {"old": [], "new": []}
                 builds: dict[str, str] = {}
-                for _ in range(args.repeats):
-                    for variant, path in (("old", so), ("new", new_so)):
+                for r in range(args.repeats):  # interleaved, the order alternating: old new, new old, ...
+                    for variant, path in (("old", so), ("new", new_so))[::1 if r % 2 == 0 else -1]:
                         out = subprocess.run([sys.executable, "-c", _REPLAY, path, str(ops_path), str(ROOT)],
                                              check=True, capture_output=True, text=True, env=env).stdout.split()
                         builds[variant] = out[-3]
                         got[variant].append(1e6 * float(out[-2]) / int(out[-1]))
+                paired = sorted(n / o for n, o in zip(got["new"], got["old"], strict=True))
                 row = {"kind": "floor_builds", "task": task, "size": size, "body": body.hash,
                        "updates": cfg.n_updates, "old_build": builds["old"], "new_build": builds["new"],
-                       "old_us": min(got["old"]), "new_us": min(got["new"])}
+                       "old_us": min(got["old"]), "new_us": min(got["new"]),
+                       "old_all_us": got["old"], "new_all_us": got["new"],
+                       "ratio_paired_median": paired[len(paired) // 2] if len(paired) % 2 else
+                       (paired[len(paired) // 2 - 1] + paired[len(paired) // 2]) / 2}
                 row["ratio"] = row["new_us"] / row["old_us"]
                 append(row)
                 log(f"{task} {size}x{size} floor: {builds['old']} {row['old_us']:.0f} µs/step, {builds['new']} "
-                    f"{row['new_us']:.0f}; new/old {row['ratio']:.3f}")
+                    f"{row['new_us']:.0f}; new/old {row['ratio']:.3f} (best of {args.repeats}), median of the "
+                    f"{args.repeats} interleaved pairs {row['ratio_paired_median']:.3f}")
 
 
 def _symbol(cell: str) -> str:
@@ -570,13 +575,18 @@ def cmd_report(_: argparse.Namespace) -> None:
     if builds:
         lines += ["Training floors of two simulator builds side by side (`bench_ppo_speed.py floor-builds`: "
                   "`EvoSim.set_action` + `step` on bare simulators replaying the same short PPO run's actions, "
-                  "each build in its own process, interleaved, best of the repeats; µs per step):", "",
-                  "| when (UTC) | task | size | old build | µs/step | new build | µs/step | new / old | load |",
-                  "|---|---|---|---|---:|---|---:|---:|---:|"]
+                  "each build in its own process, interleaved, best of the repeats; µs per step; rows since "
+                  "Dec 17 21:30 also give the median of the interleaved pairs' ratios, the steadier figure on a "
+                  "noisy machine):", "",
+                  "| when (UTC) | task | size | old build | µs/step | new build | µs/step | new / old | "
+                  "median pair | pairs | load |",
+                  "|---|---|---|---|---:|---|---:|---:|---:|---:|---:|"]
         for r in builds:
+            med = f"{r['ratio_paired_median']:.3f}" if "ratio_paired_median" in r else "—"
+            pairs = len(r["old_all_us"]) if "old_all_us" in r else "—"
             lines.append(f"| {r['when'][:16].replace('T', ' ')} | {r['task']} | {r['size']}×{r['size']} | "
                          f"{r['old_build']} | {r['old_us']:.0f} | {r['new_build']} | {r['new_us']:.0f} | "
-                         f"{r['ratio']:.3f} | {r['load'][0]:.1f} |")
+                         f"{r['ratio']:.3f} | {med} | {pairs} | {r['load'][0]:.1f} |")
         lines.append("")
     native = _rows("native_profile")
     if native:
