@@ -136,21 +136,31 @@ measured body's voxels, median of the Dec 17 rows (bench/data/ppo-speed.jsonl). 
 actions, under which the patched build's static-voxel shortcut gains more than under a policy's
 actions.  The stock build's training step is this × the task's :data:`PATCHED_SPEEDUP`."""
 PHYSICS_GAIN: dict[str, tuple[float, float]] = {
-    "Walker-v0": (0.934, 0.877),
-    "BridgeWalker-v0": (1.000, 0.983),
-    "Balancer-v0": (0.910, 0.879),
-    "Carrier-v0": (0.932, 0.903),
-    "Climber-v0": (0.933, 0.900),
-    "Jumper-v0": (0.899, 0.899),
-    "Pusher-v0": (0.928, 0.903),
+    "Walker-v0": (0.873, 0.775),
+    "BridgeWalker-v0": (0.935, 0.852),
+    "Balancer-v0": (0.838, 0.723),
+    "Carrier-v0": (0.909, 0.809),
+    "Climber-v0": (0.924, 0.863),
+    "Jumper-v0": (0.899, 0.812),
+    "Pusher-v0": (0.858, 0.812),
 }
 """The installed patched build's training floor over the build :data:`TRAIN_SIM_S_PER_STEP` was measured
-on (``fast-static-61716f0648b9``), (5×5, 10×10): ``bench/bench_ppo_speed.py floor-builds`` (both builds
-replaying the same PPO run's actions, interleaved, Dec 17 18:11–18:15 UTC, load ≈ 1; a ratio above 1
-is noise, the change only removes work, and is taken as 1: BridgeWalker 5×5 measured 1.013).  Build
-``fast-static-96cbad5a1986`` answers the end-of-substep self-collision check from the collision pass
-(docs/simulator.md).  The stock build's cost is unchanged: :data:`PATCHED_SPEEDUP` is relative to the
-older build."""
+on (``fast-static-61716f0648b9``), (5×5, 10×10): the product of two ``bench/bench_ppo_speed.py
+floor-builds`` ratios, each build replaying the same PPO run's actions in its own process, interleaved:
+
+1. ``fast-static-96cbad5a1986`` / ``fast-static-61716f0648b9`` (Dec 17 18:11–18:15 UTC, load ≈ 1, best of
+   2; BridgeWalker 5×5 measured 1.013, taken as 1): the end-of-substep self-collision check answered
+   from the collision pass;
+2. ``fast-static-472749e6ccd0`` / ``fast-static-96cbad5a1986`` (Dec 17 21:29–21:58 UTC, load 1.0–1.6, on
+   a noisy 2-vCPU AMD EPYC VM; 7 pairs per task at 5×5, 14 at 10×10 from two runs, each run's pairs in
+   alternating order): the less favourable of the best-of-all ratio and the median of the pairs' ratios,
+   a ratio above 1 taken as 1 (Jumper 5×5: 1.037; the change removes no result, only time): the
+   collision walk on a compact copy of the trees and the springs two at a time in SSE2 lanes
+   (docs/simulator.md).  5×5 0.92–1.0 (Walker 0.934), 10×10 0.82–0.96 (Walker 0.884, BridgeWalker
+   0.866).  Single runs of the same pair of builds gave 0.72–0.94 at 10×10 (best of 5, old always first):
+   the ratios are good to about ±5 %.
+
+The stock build's cost is unchanged: :data:`PATCHED_SPEEDUP` is relative to the older build."""
 ENV_SIDE_S_PER_STEP: tuple[float, float] = (0.037e-3, 0.123e-3)
 """The fast loop's env side per training step beyond the C++ simulator, (5×5, 10×10) (``FusedEnv``
 with its C++ half, auto-reset, the vector-env layer; in a tight loop that step costs what the bare
