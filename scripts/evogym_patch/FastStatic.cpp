@@ -46,7 +46,10 @@
 #include <algorithm>
 #include <cmath>
 #include <cstring>
+#if defined(__SSE2__)  // x86-64 always; elsewhere the scalar loops below do every spring
 #include <emmintrin.h>
+#define FS_SSE2 1
+#endif
 
 enum { FS_M = 0, FS_F = 1, FS_G = 2 };
 
@@ -621,10 +624,11 @@ void PhysicsEngine::fs_update_actuators() {
 	double convergence_factor = 0.006;
 	const int m = fs_edges12.size();
 	const double* P = pos->data();
+	int j = 0;
+#ifdef FS_SSE2
 	const double* goal = length_eq_goal->data();
 	double* leq = length_eq->data();
 	const __m128d conv = _mm_set1_pd(convergence_factor);
-	int j = 0;
 	for (; j + 1 < m; j += 2) {  // two springs in SSE2 lanes, the scalar loop's operations
 		const int e0 = fs_edges12[j], e1 = fs_edges12[j + 1];
 		const int a0 = (*a_index)[e0], b0 = (*b_index)[e0], a1 = (*a_index)[e1], b1 = (*b_index)[e1];
@@ -637,6 +641,7 @@ void PhysicsEngine::fs_update_actuators() {
 		_mm_storeh_pd(leq + e1, value);
 		_mm_storeu_pd(fs_length_eq.data() + j, value);
 	}
+#endif
 	for (; j < m; j++) {
 		int e = fs_edges12[j];
 		int a = (*a_index)[e], b = (*b_index)[e];
@@ -677,6 +682,7 @@ void PhysicsEngine::fs_forces(vector<double>* s, vector<double>* k, const vector
 	// two springs per iteration in SSE2 lanes: the same correctly rounded operations in the same
 	// order as the scalar expression below (sqrt and division are the cost; packed, two for one)
 	int t = 0;
+#ifdef FS_SSE2
 	for (; t + 1 < m; t += 2) {
 		const int j0 = sl ? sl[t] : t, j1 = sl ? sl[t + 1] : t + 1;
 		const int a0 = ca[j0], a1 = ca[j1], b0 = cb[j0], b1 = cb[j1];
@@ -691,6 +697,7 @@ void PhysicsEngine::fs_forces(vector<double>* s, vector<double>* k, const vector
 		_mm_storel_pd(qy + j0, oy);
 		_mm_storeh_pd(qy + j1, oy);
 	}
+#endif
 	for (; t < m; t++) {
 		int j = sl ? sl[t] : t;
 		double vx = sx[ca[j]] - sx[cb[j]];
@@ -849,10 +856,11 @@ void PhysicsEngine::fs_resolve_edge_constraints() {
 	double* cy = fs_qy.data();
 	// two springs per iteration in SSE2 lanes, the scalar loop's operations and selections exactly
 	// (a branch not taken leaves +0.0, which the mask's zero bits are)
+	int t = 0;
+#ifdef FS_SSE2
 	const double* il = init_length_eq->data();
 	const __m128d over = _mm_set1_pd(1 + thresh_diff), under = _mm_set1_pd(1 - thresh_diff);
 	const __m128d two = _mm_set1_pd(2.0), eight = _mm_set1_pd(0.8);
-	int t = 0;
 	for (; t + 1 < m; t += 2) {
 		const int e0 = fs_edges12[fs_sel34[t]], e1 = fs_edges12[fs_sel34[t + 1]];
 		const int a0 = (*a_index)[e0], b0 = (*b_index)[e0], a1 = (*a_index)[e1], b1 = (*b_index)[e1];
@@ -875,6 +883,7 @@ void PhysicsEngine::fs_resolve_edge_constraints() {
 		_mm_storel_pd(cy + t, ry);
 		_mm_storeh_pd(cy + t + 1, ry);
 	}
+#endif
 	for (; t < m; t++) {
 		int e = fs_edges12[fs_sel34[t]];
 		int a = (*a_index)[e], b = (*b_index)[e];

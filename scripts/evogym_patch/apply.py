@@ -143,11 +143,11 @@ SELF_CHECK_NEW = "\treturn physics_handler.fs_robot_self_colliding();  // Auto-R
 INVALIDATE_OLD = "\tpoints_pos_last = points_pos;\n\tpoints_vel_true = points_vel;\n"
 INVALIDATE_NEW = INVALIDATE_OLD + "\tphysics_handler.fs_invalidate();\n"
 
-SIMULATOR_BUILD = "fast-static-472749e6ccd0"
+SIMULATOR_BUILD = "fast-static-0d4cd5b2860a"
 """The physics' id, recorded with (and keyed into) every evaluation.  Change it, and PHYSICS_SHA256,
 whenever ``physics_digest()`` changes: a new id makes every cached fitness a miss."""
 
-PHYSICS_SHA256 = "472749e6ccd00edf108396eef7f7aea007be128e4fcd9e361e91371125c9bf1d"
+PHYSICS_SHA256 = "0d4cd5b2860a03a5ef966f566d65ed1791f5696002efb5c7a3ca9261022716b2"
 """``physics_digest()`` of the sources that ``SIMULATOR_BUILD`` names."""
 
 FUSED_CMAKE = """

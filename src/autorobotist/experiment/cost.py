@@ -151,7 +151,8 @@ floor-builds`` ratios, each build replaying the same PPO run's actions in its ow
 1. ``fast-static-96cbad5a1986`` / ``fast-static-61716f0648b9`` (Dec 17 18:11–18:15 UTC, load ≈ 1, best of
    2; BridgeWalker 5×5 measured 1.013, taken as 1): the end-of-substep self-collision check answered
    from the collision pass;
-2. ``fast-static-472749e6ccd0`` / ``fast-static-96cbad5a1986`` (Dec 17 21:29–21:58 UTC, load 1.0–1.6, on
+2. ``fast-static-472749e6ccd0`` / ``fast-static-96cbad5a1986`` (the installed ``fast-static-0d4cd5b2860a`` is
+   the same x86-64 code plus a guard for platforms without SSE2; Dec 17 21:29–21:58 UTC, load 1.0–1.6, on
    a noisy 2-vCPU AMD EPYC VM; 7 pairs per task at 5×5, 14 at 10×10 from two runs, each run's pairs in
    alternating order): the less favourable of the best-of-all ratio and the median of the pairs' ratios,
    a ratio above 1 taken as 1 (Jumper 5×5: 1.037; the change removes no result, only time): the
