@@ -22,6 +22,7 @@ recorded with every line (``os.getloadavg``), since other work on a 2-core machi
 from __future__ import annotations
 
 import argparse
+import contextlib
 import datetime as dt
 import json
 import os
@@ -55,9 +56,21 @@ def log(msg: str) -> None:
     print(f"[{time.strftime('%H:%M:%S')}] {msg}", flush=True)
 
 
+def cpu_model() -> str:
+    """The CPU's model name (``/proc/cpuinfo``) and torch's CPU capability: a fitness repeats bit for bit
+    only on the same kind of CPU (docs/protocols.md)."""
+    name = "?"
+    with contextlib.suppress(OSError):
+        name = next((line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()
+                     if line.startswith("model name")), "?")
+    import torch
+
+    return f"{name} ({torch.backends.cpu.get_cpu_capability()})"
+
+
 def append(row: dict[str, Any]) -> None:
     row = {"when": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
-           "load": [round(x, 2) for x in os.getloadavg()], **row}
+           "load": [round(x, 2) for x in os.getloadavg()], "cpu": cpu_model(), **row}
     DATA.parent.mkdir(parents=True, exist_ok=True)
     with DATA.open("a") as fh:
         fh.write(json.dumps(row, sort_keys=True) + "\n")
@@ -536,13 +549,16 @@ def cmd_report(_: argparse.Namespace) -> None:
                   "runs at 6→36 updates (the longest) give 1.75–1.76 on Walker, Carrier and Pusher at 5×5.", ""]
     full = _rows("full")
     if full:
-        lines += ["Whole `paper` evaluations (1001 updates, 512,512 steps, Walker-v0 5×5, seed 0):", "",
-                  "| when (UTC) | body | variant | code | fitness | CPU min | wall min | load |",
-                  "|---|---|---|---|---:|---:|---:|---:|"]
+        lines += ["Whole `paper` evaluations (1001 updates, 512,512 steps, Walker-v0 5×5, seed 0; rows without a "
+                  "CPU are the reference Intel Xeon's; the same code gives another fitness on another kind of "
+                  "CPU, docs/protocols.md):", "",
+                  "| when (UTC) | body | variant | code | CPU | fitness | CPU min | wall min | load |",
+                  "|---|---|---|---|---|---:|---:|---:|---:|"]
         for r in full:
             load = "5–9†" if r["load"][0] is None else f"{r['load'][0]:.1f}"
             when = (r.get("when") or "")[:16].replace("T", " ") or "?"
-            lines.append(f"| {when} | {r['body']} | {r['variant']} | {r.get('code', '?')} | {r['fitness']!r} | "
+            lines.append(f"| {when} | {r['body']} | {r['variant']} | {r.get('code', '?')} | "
+                         f"{r.get('cpu', 'Intel Xeon')} | {r['fitness']!r} | "
                          f"{r['cpu_min']:.2f} | {r['wall_min']:.2f} | {load} |")
         lines.append("")
         if any(r["load"][0] is None for r in full):
