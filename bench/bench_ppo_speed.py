@@ -24,8 +24,10 @@ from __future__ import annotations
 import argparse
 import contextlib
 import datetime as dt
+import functools
 import json
 import os
+import statistics
 import sys
 import time
 import warnings
@@ -56,6 +58,7 @@ def log(msg: str) -> None:
     print(f"[{time.strftime('%H:%M:%S')}] {msg}", flush=True)
 
 
+@functools.cache
 def cpu_model() -> str:
     """The CPU's model name (``/proc/cpuinfo``) and torch's CPU capability: a fitness repeats bit for bit
     only on the same kind of CPU (docs/protocols.md)."""
@@ -377,13 +380,12 @@ def cmd_floor_builds(args: argparse.Namespace) -> None:
                                              check=True, capture_output=True, text=True, env=env).stdout.split()
                         builds[variant] = out[-3]
                         got[variant].append(1e6 * float(out[-2]) / int(out[-1]))
-                paired = sorted(n / o for n, o in zip(got["new"], got["old"], strict=True))
+                paired = [n / o for n, o in zip(got["new"], got["old"], strict=True)]
                 row = {"kind": "floor_builds", "task": task, "size": size, "body": body.hash,
                        "updates": cfg.n_updates, "old_build": builds["old"], "new_build": builds["new"],
                        "old_us": min(got["old"]), "new_us": min(got["new"]),
                        "old_all_us": got["old"], "new_all_us": got["new"],
-                       "ratio_paired_median": paired[len(paired) // 2] if len(paired) % 2 else
-                       (paired[len(paired) // 2 - 1] + paired[len(paired) // 2]) / 2}
+                       "ratio_paired_median": statistics.median(paired)}
                 row["ratio"] = row["new_us"] / row["old_us"]
                 append(row)
                 log(f"{task} {size}x{size} floor: {builds['old']} {row['old_us']:.0f} µs/step, {builds['new']} "
