@@ -245,14 +245,16 @@ def cmd_full(args: argparse.Namespace) -> None:
             cpu, wall = time.process_time() - t0, time.perf_counter() - w0
             from autorobotist.evaluation.simulator import simulator_build
 
-            code = "reference loop" if variant == "reference" else "fast loop"
+            code = ("reference loop" if variant == "reference" else "fast loop" if "cores" not in variant
+                    else "fast loop, critic half in the helper")
             append({"kind": "full", "body": name, "variant": variant, "cpu_min": cpu / 60, "wall_min": wall / 60,
                     "fitness": fitness, "curve": curve, "code": f"{code}; simulator {simulator_build()}"})
             log(f"{name} {variant}: fitness {fitness!r}, CPU {cpu / 60:.2f} min, wall {wall / 60:.2f} min")
 
 
 def cmd_cores(args: argparse.Namespace) -> None:
-    """Wall time of the same training on 1 and on ``c`` cores per evaluation, interleaved, identical checked."""
+    """Wall time of the same training on 1 and on ``c`` cores per evaluation, the learner whole in the first
+    process and split (its critic half in the first helper), interleaved; identical results checked."""
     cfg = ShortPPOConfig(total_timesteps=512 * args.updates, eval_interval=10 ** 6)
     for spec in args.bodies:
         name, task, size_s = spec.split(":")
@@ -260,21 +262,27 @@ def cmd_cores(args: argparse.Namespace) -> None:
         body = sample(name) if name != "random" else bench_body(task, size)
         fast.train(ShortPPOConfig(total_timesteps=512, eval_interval=10 ** 6), body, task, size, 0,
                    _Clock(), _Clock())  # imports and first-call set-up, outside the clock
-        walls: dict[int, list[float]] = {c: [] for c in [1, *args.cores]}
-        results: dict[int, Any] = {}
+        variants = [(1, False)] + [(c, split) for c in args.cores for split in (False, True)]
+        walls: dict[tuple[int, bool], list[float]] = {v: [] for v in variants}
+        results: dict[tuple[int, bool], Any] = {}
         for _ in range(args.repeats):
-            for c in walls:
+            for c, split in variants:
                 w0 = time.perf_counter()
-                results[c] = fast.train(cfg, body, task, size, 0, _Clock(), _Clock(), cores=c)
-                walls[c].append(time.perf_counter() - w0)
-        same = all(r.curve == results[1].curve and r.policy == results[1].policy for r in results.values())
-        for c in args.cores:
-            row = {"kind": "cores", "transport": "raw bytes, poll before block", "task": task, "size": size,
-                   "body": name, "updates": cfg.n_updates, "cores": c, "wall_1": walls[1], "wall_c": walls[c],
-                   "ratio_min": min(walls[c]) / min(walls[1]), "identical": bool(same)}
+                results[c, split] = fast.train(cfg, body, task, size, 0, _Clock(), _Clock(), cores=c,
+                                               split_learner=split)
+                walls[c, split].append(time.perf_counter() - w0)
+        same = all(r.curve == results[1, False].curve and r.policy == results[1, False].policy
+                   for r in results.values())
+        for c, split in variants[1:]:
+            learner = "critic half in the helper" if split else "all in the first process"
+            row = {"kind": "cores", "transport": "raw bytes, poll before block", "learner": learner, "task": task,
+                   "size": size, "body": name, "updates": cfg.n_updates, "cores": c, "wall_1": walls[1, False],
+                   "wall_c": walls[c, split], "ratio_min": min(walls[c, split]) / min(walls[1, False]),
+                   "identical": bool(same)}
             append(row)
-            log(f"{name} {task} {size}x{size}, {cfg.n_updates} updates: 1 core {min(walls[1]):.1f} s, {c} cores "
-                f"{min(walls[c]):.1f} s (best of {args.repeats}); ratio {row['ratio_min']:.2f}; identical={same}")
+            log(f"{name} {task} {size}x{size}, {cfg.n_updates} updates: 1 core {min(walls[1, False]):.1f} s, {c} "
+                f"cores ({learner}) {min(walls[c, split]):.1f} s (best of {args.repeats}); ratio "
+                f"{row['ratio_min']:.2f}; identical={same}")
 
 
 SYMBOLS_SO = ROOT.parent / ".cache" / "build" / "simulator-symbols" / "simulator_cpp.so"
@@ -574,11 +582,15 @@ def cmd_report(_: argparse.Namespace) -> None:
         lines += ["Cores per evaluation (`ppo.train` with its training envs on 1 and on c cores, interleaved, "
                   "best of the repeats, wall seconds including the helper processes' start-up; `identical`: the "
                   "same curve and policy bytes on every core count):", "",
-                  "| body | task | size | updates | cores | 1-core wall s | c-core wall s | c-core / 1-core | "
-                  "identical | load |", "|---|---|---|---:|---:|---:|---:|---:|---|---:|"]
-        latest = {(r["body"], r["task"], r["size"], r["cores"]): r for r in cores}
+                  "| body | task | size | updates | cores | learner | CPU | 1-core wall s | c-core wall s | "
+                  "c-core / 1-core | identical | load |", "|---|---|---|---:|---:|---|---|---:|---:|---:|---|---:|"]
+        latest = {(r["body"], r["task"], r["size"], r["updates"], r["cores"], r["transport"], r.get("learner"),
+                   r.get("cpu")): r for r in cores}
         for r in latest.values():
+            learner = r.get("learner") or ("critic half in the helper" if "critic half" in r["transport"]
+                                           else "all in the first process")
             lines.append(f"| {r['body']} | {r['task']} | {r['size']}×{r['size']} | {r['updates']} | {r['cores']} | "
+                         f"{learner} | {r.get('cpu', 'Intel Xeon')} | "
                          f"{min(r['wall_1']):.1f} | {min(r['wall_c']):.1f} | {r['ratio_min']:.2f} | "
                          f"{'yes' if r['identical'] else '**no**'} | {r['load'][0]:.1f} |")
         lines.append("")

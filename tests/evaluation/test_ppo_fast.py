@@ -70,15 +70,39 @@ def test_flat_adam_self_check_can_fail():
     assert ppo.FlatAdam is FlatAdam
 
 
-def test_two_cores_give_the_one_core_result_bit_for_bit():
+@pytest.mark.parametrize("split_learner", [False, True])
+def test_two_cores_give_the_one_core_result_bit_for_bit(split_learner):
+    """With the learner whole here, and split (its critic half in the first helper: ``ppo_critic``)."""
     body = sample_body(5, np.random.default_rng(21))
     one = train(CFG, body, "Pusher-v0", 5, 2, _Clock(), _Clock(), cores=1)
     sim = _Clock()
-    two = train(CFG, body, "Pusher-v0", 5, 2, sim, _Clock(), cores=2)
+    two = train(CFG, body, "Pusher-v0", 5, 2, sim, _Clock(), cores=2, split_learner=split_learner)
     assert two.curve == one.curve and two.policy == one.policy
     assert two.helper_cpu_s > 0 and one.helper_cpu_s == 0
-    three = train(CFG, body, "Pusher-v0", 5, 2, _Clock(), _Clock(), cores=3)  # groups of 2, 1, 1 envs
-    assert three.curve == one.curve and three.policy == one.policy
+    three = train(CFG, body, "Pusher-v0", 5, 2, _Clock(), _Clock(), cores=3, split_learner=split_learner)
+    assert three.curve == one.curve and three.policy == one.policy  # groups of 2, 1, 1 envs
+
+
+def test_the_learner_is_split_only_for_long_runs_on_several_cores(monkeypatch):
+    """The helper's torch import (about 1.5 s) pays back only over many updates: by default a run of
+    fewer than ``SPLIT_LEARNER_MIN_UPDATES`` updates, or on one core, keeps the learner whole."""
+    from autorobotist.evaluation.protocols import ppo_envs
+
+    seen: list[bool] = []
+    real = ppo_envs.TrainingEnvs.__init__
+
+    def spy(self, *args, critic=False, **kwargs):
+        seen.append(critic)
+        real(self, *args, critic=critic, **kwargs)
+
+    monkeypatch.setattr(ppo_envs.TrainingEnvs, "__init__", spy)
+    tiny = ShortPPOConfig(total_timesteps=512, eval_interval=1)  # 2 updates
+    for cores in (1, 2):
+        train(tiny, sample("biped"), "Walker-v0", 5, 0, _Clock(), _Clock(), cores=cores)
+    monkeypatch.setattr(ppo, "SPLIT_LEARNER_MIN_UPDATES", 2)
+    for cores in (1, 2):
+        train(tiny, sample("biped"), "Walker-v0", 5, 0, _Clock(), _Clock(), cores=cores)
+    assert seen == [False, False, False, True]
 
 
 def test_cores_per_evaluation_reaches_the_protocol_through_the_pool():

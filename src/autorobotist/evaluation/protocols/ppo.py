@@ -83,7 +83,14 @@ import numpy as np
 
 from autorobotist.design.body import Body
 from autorobotist.evaluation.protocols.base import FitnessProtocol, Outcome
-from autorobotist.evaluation.protocols.ppo_optim import FlatAdam, clip_grad_norm_flat
+from autorobotist.evaluation.protocols.ppo_critic import (
+    CRITIC_PARAMS,
+    LearnerHalf,
+    clip_coefficient,
+    clipped_value_loss,
+    split_names,
+)
+from autorobotist.evaluation.protocols.ppo_optim import FlatAdam
 
 LR_SCHEDULES = ("evogym1", "linear-to-zero", "constant")
 EVOGYM1_LR_HORIZON_STEPS = 10_000_000
@@ -465,8 +472,14 @@ class TrainResult:
     """Process CPU seconds of the env helper processes (``cores > 1``), not in this process's clock."""
 
 
+SPLIT_LEARNER_MIN_UPDATES = 256
+"""On several cores, the critic half of the update moves into an env helper for runs of at least this many
+updates: the helper then imports torch (about 1.5 s of wall at the start) and each 5×5 update gains about
+6 ms (``bench/RESULTS.md``, "Cores per evaluation"), so shorter runs keep the learner whole."""
+
+
 def train(cfg: PPOConfig, body: Body, task: str, size: int, seed: int, sim_clock: _Clock,
-          eval_clock: _Clock, cores: int = 1) -> TrainResult:
+          eval_clock: _Clock, cores: int = 1, split_learner: bool | None = None) -> TrainResult:
     """Train a controller for ``body`` with E1's PPO; see the module docstring for every detail.
 
     Bit for bit the loop of :mod:`.ppo_reference` (same curve, same policy bytes; tested), written for
@@ -475,14 +488,16 @@ def train(cfg: PPOConfig, body: Body, task: str, size: int, seed: int, sim_clock
     ``inference_mode`` with the per-rollout constants (σ, the log-density's denominator) hoisted, the
     rollout storage is written through numpy views, GAE runs in numpy float32 (the same float32
     operations in the same order), and Adam is :class:`FlatAdam` where its self-check passes.  With
-    ``cores > 1`` the training envs are stepped on that many cores (:mod:`.ppo_envs`); the learner
-    stays here, so the result is the same bit for bit.
+    ``cores > 1`` the training envs are stepped on that many cores (:mod:`.ppo_envs`) and, with
+    ``split_learner`` (default: runs of :data:`SPLIT_LEARNER_MIN_UPDATES` updates or more), each
+    minibatch's critic half runs in the first helper beside the actor's half here (:mod:`.ppo_critic`);
+    the result is the same bit for bit.
     """
     import torch
     from torch import nn
     from torch.nn import functional as F
 
-    from autorobotist.evaluation.protocols.ppo_envs import TrainingEnvs
+    from autorobotist.evaluation.protocols.ppo_envs import RemoteCritic, TrainingEnvs
     from autorobotist.tasks.envs import make_env
     from autorobotist.tasks.fused import FusedEnv
 
@@ -492,7 +507,10 @@ def train(cfg: PPOConfig, body: Body, task: str, size: int, seed: int, sim_clock
     def make() -> FusedEnv:
         return FusedEnv(make_env(task, size, body), task, cfg.action_offset)
 
-    envs = TrainingEnvs(task, size, body, cfg.action_offset, n_envs, cores)
+    if split_learner is None:
+        split_learner = cfg.n_updates >= SPLIT_LEARNER_MIN_UPDATES
+    split_learner = bool(split_learner) and type(cores) is int and min(cores, n_envs) > 1
+    envs = TrainingEnvs(task, size, body, cfg.action_offset, n_envs, cores, critic=split_learner)
     wall0, cpu0 = time.perf_counter(), time.process_time()
     raw = envs.reset([seed + i for i in range(n_envs)]).astype(np.float64)
     sim_clock.add(wall0, cpu0)
@@ -500,17 +518,23 @@ def train(cfg: PPOConfig, body: Body, task: str, size: int, seed: int, sim_clock
     norm = Normalizer(obs_dim, n_envs, cfg)
 
     net = _build_actor_critic(obs_dim, act_dim, cfg, gen)
-    params = list(net.parameters())
+    named = list(net.named_parameters())
+    params = [p for _, p in named]
     flat_adam = FlatAdam.matches_torch([tuple(p.shape) for p in params], cfg.learning_rate, cfg.adam_eps)
-    optimizer: Any = (FlatAdam(params, lr=cfg.learning_rate, eps=cfg.adam_eps) if flat_adam
-                      else torch.optim.Adam(params, lr=cfg.learning_rate, eps=cfg.adam_eps))
+    # One core: one optimiser over every parameter.  Several: the learner in two halves (ppo_critic), the
+    # actor's here and the critic's in the first env helper, beside it.
+    actor_pos, critic_pos = split_names([n for n, _ in named])
+    learner = LearnerHalf([params[i] for i in actor_pos] if split_learner else params, cfg.learning_rate,
+                          cfg.adam_eps, flat_adam)
+    order = {pos: k for k, pos in enumerate([*actor_pos, *critic_pos])}
+    """Parameter position → its norm's index in ``[*actor norms, *critic norms]`` (the split learner)."""
     actor_layers = [str(i) for i, m in enumerate(net.actor) if isinstance(m, nn.Linear)]
     actor_wb = [(m.weight, m.bias) for m in net.actor if isinstance(m, nn.Linear)]
     critic_wb = [(m.weight, m.bias) for m in net.critic if isinstance(m, nn.Linear)]
     mean_w, mean_b = net.mean_head.weight, net.mean_head.bias
     value_w, value_b = net.value_head.weight, net.value_head.bias
 
-    def critic(x: Any) -> Any:
+    def critic_values(x: Any) -> Any:
         """V(x) for rows ``x`` ``(m, obs_dim)``: ``(m,)``."""
         h = x
         for w, b in critic_wb:
@@ -531,6 +555,13 @@ def train(cfg: PPOConfig, body: Body, task: str, size: int, seed: int, sim_clock
     obs_np, val_np, rew_np, mask_np = obs_buf.numpy(), val_buf.numpy(), rew_buf.numpy(), mask_buf.numpy()
     act_np_buf, logp_np = act_buf.numpy(), logp_buf.numpy()
     obs_np[0] = norm.observations(raw, update=True)
+    critic: RemoteCritic | None = None
+    if split_learner:  # the critic half moves into the first helper, with its initial weights
+        critic = envs.host_critic({n: p.detach().numpy().copy() for n, p in named if n.startswith(CRITIC_PARAMS)},
+                                  {"n_hidden": len(cfg.net_arch), "lr": cfg.learning_rate, "eps": cfg.adam_eps,
+                                   "flat": flat_adam, "clip_range": cfg.clip_range,
+                                   "clip_value_loss": cfg.clip_value_loss, "vf_coef": cfg.vf_coef},
+                                  cfg.batch_size)
     returns_np = np.zeros((n_steps, n_envs), np.float32)
     gamma32, gl32 = np.float32(cfg.gamma), np.float32(cfg.gamma * cfg.gae_lambda)
 
@@ -539,6 +570,8 @@ def train(cfg: PPOConfig, body: Body, task: str, size: int, seed: int, sim_clock
     finished_episodes = 0
     eval_steps = 0
     n_mb = cfg.steps_per_update // cfg.batch_size
+    order = {pos: k for k, pos in enumerate([*actor_pos, *critic_pos])}
+    """Parameter position → its norm's index in ``[*actor norms, *critic norms]``."""
 
     def evaluate(j: int) -> None:
         """One deterministic episode on a fresh env with the frozen observation statistics; raw return."""
@@ -572,11 +605,8 @@ def train(cfg: PPOConfig, body: Body, task: str, size: int, seed: int, sim_clock
 
     try:
         for j in range(cfg.n_updates):
-            if flat_adam:
-                optimizer.lr = cfg.learning_rate_at(j)
-            else:
-                for group in optimizer.param_groups:
-                    group["lr"] = cfg.learning_rate_at(j)
+            lr = cfg.learning_rate_at(j)
+            learner.set_lr(lr)
 
             # ---- rollout: n_steps on each env, auto-reset at episode ends --------------------------
             with torch.inference_mode():
@@ -586,7 +616,7 @@ def train(cfg: PPOConfig, body: Body, task: str, size: int, seed: int, sim_clock
             for t in range(n_steps):
                 with torch.inference_mode():
                     x = obs_buf[t]
-                    val_np[t] = critic(x).numpy()
+                    val_np[t] = critic_values(x).numpy()
                     h = x
                     for w, b in actor_wb:
                         h = torch.tanh(F.linear(h, w, b))
@@ -606,7 +636,7 @@ def train(cfg: PPOConfig, body: Body, task: str, size: int, seed: int, sim_clock
 
             # ---- GAE returns (IK RolloutStorage.compute_returns, use_gae=True), float32 -----------
             with torch.inference_mode():
-                val_np[n_steps] = critic(obs_buf[n_steps]).numpy()
+                val_np[n_steps] = critic_values(obs_buf[n_steps]).numpy()
             gae = np.zeros(n_envs, np.float32)
             for t in reversed(range(n_steps)):
                 delta = rew_np[t] + gamma32 * val_np[t + 1] * mask_np[t + 1] - val_np[t]
@@ -622,12 +652,15 @@ def train(cfg: PPOConfig, body: Body, task: str, size: int, seed: int, sim_clock
             b_act = act_buf.reshape(-1, act_dim)
             b_logp, b_val = logp_buf.reshape(-1), val_buf[:-1].reshape(-1)
             b_ret, b_adv = returns.reshape(-1), adv.reshape(-1)
-            for _ in range(cfg.n_epochs):
-                perm = torch.randperm(cfg.steps_per_update, generator=gen)
+            perms = [torch.randperm(cfg.steps_per_update, generator=gen) for _ in range(cfg.n_epochs)]
+            if critic is not None:  # its half of every minibatch runs beside this one
+                critic.begin_update(lr, b_obs, b_val, b_ret, perms)
+            for perm in perms:
                 for k in range(n_mb):
                     idx = perm[k * cfg.batch_size:(k + 1) * cfg.batch_size]
                     x = b_obs[idx]
-                    values = critic(x)
+                    if critic is None:
+                        values = critic_values(x)
                     h = x
                     for w, b in actor_wb:
                         h = torch.tanh(F.linear(h, w, b))
@@ -637,20 +670,22 @@ def train(cfg: PPOConfig, body: Body, task: str, size: int, seed: int, sim_clock
                     surr1 = ratio * b_adv[idx]
                     surr2 = torch.clamp(ratio, 1.0 - cfg.clip_range, 1.0 + cfg.clip_range) * b_adv[idx]
                     action_loss = -torch.min(surr1, surr2).mean()
-                    if cfg.clip_value_loss:
-                        v_clipped = b_val[idx] + (values - b_val[idx]).clamp(-cfg.clip_range, cfg.clip_range)
-                        value_loss = 0.5 * torch.max((values - b_ret[idx]).pow(2),
-                                                     (v_clipped - b_ret[idx]).pow(2)).mean()
-                    else:
-                        value_loss = 0.5 * (b_ret[idx] - values).pow(2).mean()
-                    optimizer.zero_grad()
-                    (value_loss * cfg.vf_coef + action_loss - entropy * cfg.ent_coef).backward()
-                    if flat_adam:
-                        with torch.no_grad():
-                            clip_grad_norm_flat(optimizer.gather_grads(), optimizer.grad, cfg.max_grad_norm)
-                    else:
-                        nn.utils.clip_grad_norm_(params, cfg.max_grad_norm)
-                    optimizer.step()
+                    learner.zero_grad()
+                    if critic is None:
+                        value_loss = clipped_value_loss(values, b_val[idx], b_ret[idx], cfg.clip_range,
+                                                        cfg.clip_value_loss)
+                        (value_loss * cfg.vf_coef + action_loss - entropy * cfg.ent_coef).backward()
+                        with torch.no_grad():  # clip_grad_norm_, then Adam
+                            learner.clipped_step(clip_coefficient(learner.grad_norms(), cfg.max_grad_norm))
+                    else:  # the loss's last two terms give the actor's gradients, its first (the helper) the critic's
+                        (action_loss - entropy * cfg.ent_coef).backward()
+                        norms = [*learner.grad_norms(), *critic.minibatch_norms()]
+                        with torch.no_grad():  # clip_grad_norm_'s coefficient: every tensor, in parameter order
+                            coef = clip_coefficient([norms[order[i]] for i in range(len(params))], cfg.max_grad_norm)
+                        critic.clipped_step(coef)
+                        learner.clipped_step(coef)
+            if critic is not None:  # the helper's updated critic computes the next rollout's values here
+                critic.end_update([*critic_wb, (value_w, value_b)])
             obs_buf[0] = obs_buf[n_steps]
             mask_buf[0] = mask_buf[n_steps]
 
@@ -659,7 +694,7 @@ def train(cfg: PPOConfig, body: Body, task: str, size: int, seed: int, sim_clock
                 evaluate(j)
     finally:
         envs.close()
-        sim_clock.cpu += envs.helper_cpu_s
+        sim_clock.cpu += envs.helper_cpu_s - envs.helper_critic_cpu_s  # the helpers' env steps
     assert best is not None
     return TrainResult(curve, cfg.n_updates * cfg.steps_per_update, eval_steps, best[1], envs.helper_cpu_s)
 

@@ -10,8 +10,9 @@ raw float64 bytes (no pickling; control messages are pickled), and each side pol
 to ``SPIN_S`` before it blocks: the two processes step in lock-step about every millisecond, and a
 process that sleeps for each reply pays a wake-up and cold caches on every step (measured on this
 project's VM: a 2-env step cost 1.0–1.5 ms in blocking lock-step against 0.8 ms free-running).
-Each env is deterministic and independent of the others and the learner stays in this
-process, so the fitness is the 1-core fitness bit for bit (tested).
+Each env is deterministic and independent of the others, so the fitness is the 1-core fitness bit
+for bit (tested).  The first helper also hosts the learner's critic half during updates
+(:class:`RemoteCritic`, :mod:`.ppo_critic`); the rest of the learner stays in this process.
 
 Helpers are plain subprocesses (the evaluation pool's workers are daemonic and may not fork
 multiprocessing children); one exits when its socket closes, so a killed evaluation leaves none.
@@ -37,7 +38,7 @@ SPIN_S = 0.002
 """How long a side polls its socket before blocking on it (seconds): covers the learner's per-step
 inference between two steps; a longer wait (the PPO update) blocks."""
 
-_STEP, _OK, _ERROR = b"S", b"R", b"E"
+_STEP, _OK, _ERROR, _COEF = b"S", b"R", b"E", b"C"
 
 
 def _wait(conn: Connection, spin_s: float = SPIN_S) -> None:
@@ -91,7 +92,8 @@ class EnvGroup:
 class _RemoteGroup:
     """An :class:`EnvGroup` in a helper process."""
 
-    def __init__(self, task: str, size: int, body: Body, offset: float, count: int) -> None:
+    def __init__(self, task: str, size: int, body: Body, offset: float, count: int, critic: bool = False) -> None:
+        """``critic``: this helper will host the learner's critic half (it imports torch while starting)."""
         parent, child = socket.socketpair()
         env = dict(os.environ)
         self.proc = subprocess.Popen(
@@ -104,10 +106,12 @@ class _RemoteGroup:
         self.obs_dim: int | None = None
         """Observation width, known from the first reset (each step reply carries its own dtype)."""
         self.cpu_s = 0.0
+        self.critic_cpu_s = 0.0
+        """Of :attr:`cpu_s`, the seconds spent on the learner's critic half (:meth:`TrainingEnvs.host_critic`)."""
         self.ready = False
         """Whether the helper has said its envs are built (:meth:`wait_ready`): the caller builds its own
         meanwhile, so the helper's start-up (imports, env creation) overlaps the caller's."""
-        self.send(("init", task, size, body.grid.tolist(), offset, count))
+        self.send(("init", task, size, body.grid.tolist(), offset, count, critic))
 
     def wait_ready(self) -> None:
         """Wait for the helper's answer to ``init``; raises (and closes it) if it failed to start."""
@@ -140,7 +144,7 @@ class _RemoteGroup:
         try:
             self.conn.send_bytes(data)
         except OSError as exc:
-            raise RuntimeError(f"PPO env helper process died (exit code {self.proc.poll()})") from exc
+            raise RuntimeError(f"PPO env helper process died (exit code {self._exit_code()})") from exc
 
     def recv_step(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The helper's step result: observations ``(count, obs_dim)``, rewards ``(count,)``, ends ``(count,)``."""
@@ -154,13 +158,27 @@ class _RemoteGroup:
         dones = np.frombuffer(data[n_obs + 8 * k:], dtype=np.bool_)
         return obs, rewards, dones
 
+    def _exit_code(self) -> int | None:
+        """The dead helper's exit code (its socket closes a moment before the process is gone)."""
+        try:
+            return self.proc.wait(timeout=2)
+        except subprocess.TimeoutExpired:
+            return None
+
+    def send_raw(self, data: bytes) -> None:
+        """A raw message (its first byte says what it is)."""
+        self._send_bytes(data)
+
+    def recv_raw(self) -> memoryview:
+        """A raw reply without its status byte; raises if the helper died or reported an error."""
+        return memoryview(self._recv_bytes())[1:]
+
     def _recv_bytes(self) -> bytes:
         try:
             _wait(self.conn)
             data = self.conn.recv_bytes()
         except (EOFError, OSError) as exc:
-            code = self.proc.poll()
-            raise RuntimeError(f"PPO env helper process died (exit code {code})") from exc
+            raise RuntimeError(f"PPO env helper process died (exit code {self._exit_code()})") from exc
         if data[:1] == _ERROR:
             raise RuntimeError(f"PPO env helper failed: {data[1:].decode(errors='replace')}")
         return data
@@ -170,7 +188,7 @@ class _RemoteGroup:
             self.send(("close",))
             reply = self.recv()
             if reply and reply[0] == "cpu":
-                self.cpu_s = float(reply[1])
+                self.cpu_s, self.critic_cpu_s = float(reply[1]), float(reply[2])
         except (OSError, EOFError, RuntimeError):
             pass
         with contextlib.suppress(OSError):
@@ -185,7 +203,9 @@ class _RemoteGroup:
 class TrainingEnvs:
     """The ``n_envs`` training envs of one run, on ``cores`` cores (at most one group per env)."""
 
-    def __init__(self, task: str, size: int, body: Body, offset: float, n_envs: int, cores: int = 1) -> None:
+    def __init__(self, task: str, size: int, body: Body, offset: float, n_envs: int, cores: int = 1,
+                 critic: bool = False) -> None:
+        """``critic``: the first helper will host the learner's critic half (:meth:`host_critic`)."""
         if isinstance(cores, bool) or not isinstance(cores, int) or cores < 1:
             raise ValueError(f"cores per evaluation must be an integer >= 1, got {cores!r}")
         groups = min(cores, n_envs)
@@ -193,9 +213,10 @@ class TrainingEnvs:
         self.counts = counts
         self.remotes: list[_RemoteGroup] = []
         self.helper_cpu_s = 0.0
+        self.helper_critic_cpu_s = 0.0
         try:  # helpers first: they start (imports, envs) while the local group is built
-            for count in counts[1:]:
-                self.remotes.append(_RemoteGroup(task, size, body, offset, count))
+            for g, count in enumerate(counts[1:]):
+                self.remotes.append(_RemoteGroup(task, size, body, offset, count, critic=critic and g == 0))
             self.local = EnvGroup(task, size, body, offset, counts[0])
             for remote in self.remotes:
                 remote.wait_ready()
@@ -238,6 +259,10 @@ class TrainingEnvs:
         return (np.concatenate([r[0] for r in results]), np.concatenate([r[1] for r in results]),
                 np.concatenate([r[2] for r in results]))
 
+    def host_critic(self, state: dict[str, np.ndarray], kwargs: dict[str, Any], batch_size: int) -> RemoteCritic:
+        """Move the learner's critic half (:class:`~.ppo_critic.CriticHost`) into the first helper."""
+        return RemoteCritic(self.remotes[0], state, kwargs, batch_size)
+
     def close(self) -> None:
         local: EnvGroup | None = getattr(self, "local", None)  # None: closed while starting
         if local is not None:
@@ -245,12 +270,69 @@ class TrainingEnvs:
         for remote in self.remotes:
             remote.close()
             self.helper_cpu_s += remote.cpu_s
+            self.helper_critic_cpu_s += remote.critic_cpu_s
         self.remotes = []
+
+
+class RemoteCritic:
+    """The learner's critic half in a helper (:class:`~.ppo_critic.CriticHost`): each minibatch's value-loss
+    backward pass and Adam step run there while the learner does the actor's; the two meet at the
+    gradient-norm clip (the helper's per-tensor norms in, the coefficient out), and after the update the
+    helper's critic weights come back for the next rollout's values.  Tensors travel as raw float32 /
+    int64 bytes, so bit for bit."""
+
+    def __init__(self, remote: _RemoteGroup, state: dict[str, np.ndarray], kwargs: dict[str, Any],
+                 batch_size: int) -> None:
+        self.remote = remote
+        remote.send(("critic", state, kwargs, batch_size))
+        status = remote.recv()
+        if status[0] != "ok":  # pragma: no cover - the helper reports errors as _ERROR
+            raise RuntimeError(f"PPO env helper could not host the critic: {status}")
+
+    def begin_update(self, lr: float, obs: Any, old_values: Any, returns: Any, perms: list[Any]) -> None:
+        """See :meth:`~.ppo_critic.CriticHost.begin_update` (tensors)."""
+        self.remote.send(("update", float(lr), obs.numpy(), old_values.numpy(), returns.numpy(),
+                          [p.numpy() for p in perms]))
+
+    def minibatch_norms(self) -> list[Any]:
+        import torch
+
+        return list(torch.from_numpy(np.frombuffer(self.remote.recv_raw(), dtype=np.float32).copy()).unbind())
+
+    def clipped_step(self, coef: Any) -> None:
+        self.remote.send_raw(_COEF + coef.numpy().tobytes())
+
+    def end_update(self, layers: list[tuple[Any, Any]]) -> None:
+        """Copy the helper's critic weights, after the update, into ``layers`` (the learner's (weight, bias)
+        pairs, the value head last)."""
+        import torch
+
+        flat = np.frombuffer(self.remote.recv_raw(), dtype=np.float32)
+        start = 0
+        with torch.no_grad():
+            for p in (p for wb in layers for p in wb):
+                p.copy_(torch.from_numpy(flat[start:start + p.numel()].copy()).view(p.shape))
+                start += p.numel()
+        if start != flat.size:
+            raise RuntimeError(f"PPO env helper sent {flat.size} critic weights, expected {start}")
+
+
+def _host_critic(msg: tuple[Any, ...]) -> Any:  # pragma: no cover - runs in a helper process
+    """The helper's :class:`~.ppo_critic.CriticHost` from the learner's ``critic`` message."""
+    import torch
+
+    from autorobotist.evaluation.protocols.ppo_critic import CriticHost, CriticLearner
+
+    _, state, kwargs, batch_size = msg
+    torch.set_num_threads(1)  # as the learner's process
+    return CriticHost(CriticLearner(state, **kwargs), batch_size)
 
 
 def _serve(conn: Connection) -> None:  # pragma: no cover - runs in a helper process
     """A helper's loop: build the group on ``init``, answer ``reset`` / steps, stop on ``close``/EOF."""
     group: EnvGroup | None = None
+    critic: Any = None
+    critic_cpu = 0.0
     t0 = time.process_time()
 
     def reply(msg: tuple[Any, ...]) -> None:
@@ -272,16 +354,39 @@ def _serve(conn: Connection) -> None:  # pragma: no cover - runs in a helper pro
                 continue
             msg = pickle.loads(data)
             if msg[0] == "init":
-                _, task, size, grid, offset, count = msg
+                _, task, size, grid, offset, count, will_host_critic = msg
+                if will_host_critic:  # now, while the learner builds its envs, not when it sends the critic
+                    import torch
                 group = EnvGroup(task, size, Body(np.asarray(grid, dtype=np.int8)), offset, count)
                 reply(("ok", None))
+            elif msg[0] == "critic":
+                critic = _host_critic(msg)
+                reply(("ok", None))
+            elif msg[0] == "update":
+                import torch
+
+                assert critic is not None, "update before the critic"
+                c0 = time.process_time()
+                critic.begin_update(msg[1], *(torch.from_numpy(a) for a in msg[2:5]),
+                                    [torch.from_numpy(p) for p in msg[5]])
+                while critic.minibatches_left:
+                    norms = torch.stack(critic.minibatch_norms())
+                    conn.send_bytes(_OK + norms.numpy().tobytes())
+                    _wait(conn)
+                    coef = conn.recv_bytes()
+                    if coef[:1] != _COEF:
+                        raise RuntimeError(f"expected a clip coefficient, got message {coef[:1]!r}")
+                    critic.clipped_step(torch.from_numpy(np.frombuffer(coef, dtype=np.float32, offset=1).copy())
+                                        .reshape(()))
+                conn.send_bytes(_OK + critic.weights().tobytes())
+                critic_cpu += time.process_time() - c0
             elif msg[0] == "reset":
                 assert group is not None, "reset before init"
                 reply(("obs", group.reset(msg[1])))
             elif msg[0] == "close":
                 if group is not None:
                     group.close()
-                reply(("cpu", time.process_time() - t0))
+                reply(("cpu", time.process_time() - t0, critic_cpu))
                 return
         except Exception as exc:  # reported to the parent, which raises it
             conn.send_bytes(_ERROR + f"{type(exc).__name__}: {exc}".encode())
