@@ -264,25 +264,28 @@ def cmd_cores(args: argparse.Namespace) -> None:
                    _Clock(), _Clock())  # imports and first-call set-up, outside the clock
         variants = [(1, False)] + [(c, split) for c in args.cores for split in (False, True)]
         walls: dict[tuple[int, bool], list[float]] = {v: [] for v in variants}
+        learner: dict[tuple[int, bool], list[float]] = {v: [] for v in variants}
         results: dict[tuple[int, bool], Any] = {}
         for _ in range(args.repeats):
             for c, split in variants:
+                sim, ev = _Clock(), _Clock()
                 w0 = time.perf_counter()
-                results[c, split] = fast.train(cfg, body, task, size, 0, _Clock(), _Clock(), cores=c,
-                                               split_learner=split)
+                results[c, split] = fast.train(cfg, body, task, size, 0, sim, ev, cores=c, split_learner=split)
                 walls[c, split].append(time.perf_counter() - w0)
+                learner[c, split].append(walls[c, split][-1] - sim.seconds - ev.seconds)
         same = all(r.curve == results[1, False].curve and r.policy == results[1, False].policy
                    for r in results.values())
         for c, split in variants[1:]:
-            learner = "critic half in the helper" if split else "all in the first process"
-            row = {"kind": "cores", "transport": "raw bytes, poll before block", "learner": learner, "task": task,
+            how = "critic half in the helper" if split else "all in the first process"
+            row = {"kind": "cores", "transport": "raw bytes, poll before block", "learner": how, "task": task,
                    "size": size, "body": name, "updates": cfg.n_updates, "cores": c, "wall_1": walls[1, False],
                    "wall_c": walls[c, split], "ratio_min": min(walls[c, split]) / min(walls[1, False]),
-                   "identical": bool(same)}
+                   "learner_1": learner[1, False], "learner_c": learner[c, split], "identical": bool(same)}
             append(row)
             log(f"{name} {task} {size}x{size}, {cfg.n_updates} updates: 1 core {min(walls[1, False]):.1f} s, {c} "
-                f"cores ({learner}) {min(walls[c, split]):.1f} s (best of {args.repeats}); ratio "
-                f"{row['ratio_min']:.2f}; identical={same}")
+                f"cores ({how}) {min(walls[c, split]):.1f} s (best of {args.repeats}); ratio "
+                f"{row['ratio_min']:.2f}; learner (wall outside env steps and evaluations, with start-up) "
+                f"{min(learner[1, False]):.2f} s vs {min(learner[c, split]):.2f} s; identical={same}")
 
 
 SYMBOLS_SO = ROOT.parent / ".cache" / "build" / "simulator-symbols" / "simulator_cpp.so"
@@ -580,10 +583,12 @@ def cmd_report(_: argparse.Namespace) -> None:
     cores = [r for r in cores if "transport" in r]
     if cores:
         lines += ["Cores per evaluation (`ppo.train` with its training envs on 1 and on c cores, interleaved, "
-                  "best of the repeats, wall seconds including the helper processes' start-up; `identical`: the "
-                  "same curve and policy bytes on every core count):", "",
+                  "best of the repeats, wall seconds including the helper processes' start-up; `learner s`: the "
+                  "best wall outside env steps and evaluation episodes, start-up included, 1 core / c cores, where "
+                  "recorded; `identical`: the same curve and policy bytes on every core count and learner):", "",
                   "| body | task | size | updates | cores | learner | CPU | 1-core wall s | c-core wall s | "
-                  "c-core / 1-core | identical | load |", "|---|---|---|---:|---:|---|---|---:|---:|---:|---|---:|"]
+                  "c-core / 1-core | learner s | identical | load |",
+                  "|---|---|---|---:|---:|---|---|---:|---:|---:|---:|---|---:|"]
         latest = {(r["body"], r["task"], r["size"], r["updates"], r["cores"], r["transport"], r.get("learner"),
                    r.get("cpu")): r for r in cores}
         for r in latest.values():
@@ -592,7 +597,13 @@ def cmd_report(_: argparse.Namespace) -> None:
             lines.append(f"| {r['body']} | {r['task']} | {r['size']}×{r['size']} | {r['updates']} | {r['cores']} | "
                          f"{learner} | {r.get('cpu', 'Intel Xeon')} | "
                          f"{min(r['wall_1']):.1f} | {min(r['wall_c']):.1f} | {r['ratio_min']:.2f} | "
-                         f"{'yes' if r['identical'] else '**no**'} | {r['load'][0]:.1f} |")
+                         + (f"{min(r['learner_1']):.2f} / {min(r['learner_c']):.2f}" if "learner_1" in r else "—")
+                         + f" | {'yes' if r['identical'] else '**no**'} | {r['load'][0]:.1f} |")
+        lines += ["", "On the AMD EPYC VM the same 2-core measurement varies from run to run far more than on the "
+                  "Xeon (5×5 biped: 0.77–0.83 at 61 updates, 0.90 at 251). The split learner's gain is in the "
+                  "`learner s` column: its per-update saving (about 6 ms at 5×5) against the helper's torch import "
+                  "(about 1.5 s), which is why runs of fewer than 256 updates keep the learner whole "
+                  "(`SPLIT_LEARNER_MIN_UPDATES`)."]
         lines.append("")
     if old:
         lines += ["Before the step transport was changed (pickled arrays, blocking reads), 2 cores were slower "
