@@ -1,21 +1,23 @@
-"""The critic half of PPO's learner, so that it can run beside the actor on a second core, bit for bit.
+"""The critic half of PPO's update, so that it can run beside the actor's on a second core, bit for bit.
 
 E1's actor and critic are separate MLPs; their only meeting points in an update are the loss (a sum, so
 each network's gradients come from its own term alone) and the global gradient-norm clip (the norm of
 the per-tensor norms, in parameter order).  :class:`CriticLearner` holds the critic MLP and value head
-with their own optimiser and does the critic's share of everything: V(x) in the rollout, the clipped
-value loss of each minibatch, its backward pass, the per-tensor gradient norms, and the clipped Adam
-step once the learner has combined every norm into the clip coefficient (:func:`clip_coefficient`).
-The actor's share stays in :func:`~autorobotist.evaluation.protocols.ppo.train`.
+with their own optimiser and does the critic's share of a minibatch: the clipped value loss, its
+backward pass, the per-tensor gradient norms, and the clipped Adam step once the learner has combined
+every norm into the clip coefficient (:func:`clip_coefficient`).  :class:`CriticHost` drives it through
+an update's minibatches.  The actor's share (:class:`LearnerHalf` over the actor's parameters) stays in
+:func:`~autorobotist.evaluation.protocols.ppo.train`.
 
 Splitting changes no bit: the gradient of ``vf · value_loss + action_loss − ent · entropy`` with respect
 to a critic parameter is the gradient of ``vf · value_loss`` alone (the sum's backward passes 1 to each
 term), the per-tensor norms are per tensor, the total norm stacks them in the original order, and
-Adam and the clip's scaling are elementwise (tested against the one-backward reference loop).
+Adam and the clip's scaling are elementwise (tested against the one-backward update).
 
-With one core the learner calls a :class:`CriticLearner` in its own process; with more, the first env
-helper (:mod:`.ppo_envs`) hosts it and computes V(x_t) while the learner computes the actor's action
-for the same x_t, and does its half of every minibatch while the learner does the other half.
+With several cores and a long run, the first env helper (:mod:`.ppo_envs`, :class:`~.ppo_envs.RemoteCritic`)
+hosts a :class:`CriticHost` and does its half of every minibatch while the learner does the other half;
+after each update its weights come back for the rollout's values.  On one core the learner keeps the
+one-backward update (one :class:`LearnerHalf` over every parameter).
 """
 
 from __future__ import annotations

@@ -2,9 +2,9 @@
 
 torch's ``Adam`` (single-tensor path, the CPU default) runs about eight small kernels per parameter
 tensor per step; for PPO's ten tensors of a few thousand floats that is dispatch cost, not arithmetic.
-:class:`FlatAdam` runs the same arithmetic once over one buffer holding every parameter, and
-:func:`clip_grad_norm_flat` does ``clip_grad_norm_``'s arithmetic (per-tensor norms, their norm, the
-clamped coefficient) and scales that buffer's gradient copy.  Whether the CPU kernels round a long
+:class:`FlatAdam` runs the same arithmetic once over one buffer holding every parameter; its gradient
+copy is where ``clip_grad_norm_``'s coefficient scales the gradients
+(:class:`~.ppo_critic.LearnerHalf`).  Whether the CPU kernels round a long
 buffer as they round each small tensor is a property of the machine's vector code, so
 :meth:`FlatAdam.matches_torch` checks it on the run's parameter shapes before training uses it.
 """
@@ -97,15 +97,4 @@ class FlatAdam:
                    a.detach().numpy().tobytes() == b.detach().numpy().tobytes() for a, b in zip(ref, mine, strict=True))
 
 
-def clip_grad_norm_flat(grads: list[Any], flat_grad: Any, max_norm: float) -> None:
-    """``nn.utils.clip_grad_norm_`` (its foreach path: per-tensor norms, their norm, the clamped
-    coefficient) on the gradient views ``grads``, scaling the flat buffer ``flat_grad`` that holds them."""
-    import torch
-
-    norms = torch._foreach_norm(grads, 2.0)
-    total_norm = torch.linalg.vector_norm(torch.stack(norms), 2.0)
-    clip_coef = float(max_norm) / (total_norm + 1e-6)
-    flat_grad.mul_(torch.clamp(clip_coef, max=1.0))
-
-
-__all__ = ["FlatAdam", "clip_grad_norm_flat"]
+__all__ = ["FlatAdam"]
