@@ -44,6 +44,29 @@ def test_the_torch_adam_fallback_is_also_the_reference(monkeypatch):
     assert fast.curve == ref.curve and fast.policy == ref.policy
 
 
+def test_the_per_step_log_density_fallback_is_also_the_reference(monkeypatch):
+    """Where one log-density call per rollout would not give the per-step bits, one call per step runs:
+    the same result."""
+    monkeypatch.setattr(ppo, "rollout_log_prob_batches", lambda *a: False)
+    ref, fast = _both(sample("biped"), "Walker-v0", 5, seed=1)
+    assert fast.curve == ref.curve and fast.policy == ref.policy
+
+
+@pytest.mark.parametrize("act_dim", [1, 7, 8, 9, 16, 33, 64])
+def test_rollout_log_densities_batch_here(act_dim):
+    """On this machine the rollout's log-densities in one call give the per-step bits (else the fallback
+    above runs; this test says so), and the check compares real results: a perturbed batch differs."""
+    import torch
+
+    assert ppo.rollout_log_prob_batches(128, 4, act_dim)
+    log_std = torch.full((act_dim,), 0.1)
+    a, m = torch.randn(128, 4, act_dim), torch.zeros(128, 4, act_dim)
+    two_var = 2.0 * (2.0 * log_std).exp()
+    one = ppo._rollout_log_prob(a, m, two_var, log_std)
+    assert one.shape == (128, 4)
+    assert not torch.equal(one, ppo._rollout_log_prob(a * (1 + 1e-6), m, two_var, log_std))
+
+
 def test_flat_adam_matches_torch_adam_here():
     """On this machine the flat buffer's kernels round as torch's per-parameter Adam (else the
     fallback above is what runs; this test says so)."""

@@ -71,6 +71,7 @@ evaluation) comes back as the artifact ``"policy"`` (:func:`policy_bytes`), whic
 from __future__ import annotations
 
 import dataclasses
+import functools
 import io
 import json
 import math
@@ -389,6 +390,32 @@ def _build_actor_critic(obs_dim: int, act_dim: int, cfg: PPOConfig, gen: Any) ->
     return net
 
 
+def _rollout_log_prob(actions: Any, mean: Any, two_var: Any, log_std: Any) -> Any:
+    """The rollout's Gaussian log-density with its per-rollout constants hoisted (``two_var`` = 2σ²):
+    ``actions`` and ``mean`` ``(..., act_dim)`` → ``(...)``."""
+    return (-((actions - mean) ** 2) / two_var - log_std - _LOG_SQRT_2PI).sum(-1)
+
+
+@functools.cache
+def rollout_log_prob_batches(n_steps: int, n_envs: int, act_dim: int) -> bool:
+    """Whether :func:`_rollout_log_prob` over a whole rollout ``(n_steps, n_envs, act_dim)`` gives, on this
+    machine, the bits of one call per step ``(n_envs, act_dim)``: elementwise IEEE operations then a sum
+    over each row, whose order could depend on the kernel torch picks for the batch's shape.  Checked on
+    random values (tiny, large and negative entries) before a run relies on it."""
+    import torch
+
+    gen = torch.Generator().manual_seed(act_dim)
+    log_std = torch.randn(act_dim, generator=gen) * 0.5
+    two_var = 2.0 * (2.0 * log_std).exp()
+    mean = torch.randn(n_steps, n_envs, act_dim, generator=gen) * torch.tensor([1e-6, 1.0, 1e3]).repeat(
+        act_dim // 3 + 1)[:act_dim]
+    actions = mean + log_std.exp() * torch.randn(n_steps, n_envs, act_dim, generator=gen)
+    with torch.inference_mode():
+        each = torch.stack([_rollout_log_prob(actions[t], mean[t], two_var, log_std) for t in range(n_steps)])
+        whole = _rollout_log_prob(actions, mean, two_var, log_std)
+    return each.numpy().tobytes() == whole.numpy().tobytes()
+
+
 def _log_prob(mean: Any, log_std: Any, actions: Any) -> Any:
     """Diagonal Gaussian log-density summed over the action dimension: ``(batch,)``."""
     return (-((actions - mean) ** 2) / (2.0 * (2.0 * log_std).exp()) - log_std - _LOG_SQRT_2PI).sum(-1)
@@ -554,6 +581,9 @@ def train(cfg: PPOConfig, body: Body, task: str, size: int, seed: int, sim_clock
     mask_buf = torch.ones(n_steps + 1, n_envs)
     obs_np, val_np, rew_np, mask_np = obs_buf.numpy(), val_buf.numpy(), rew_buf.numpy(), mask_buf.numpy()
     act_np_buf, logp_np = act_buf.numpy(), logp_buf.numpy()
+    # The log-densities of a rollout's actions in one call after it, where that gives the per-step bits.
+    mean_buf = torch.zeros(n_steps, n_envs, act_dim) if rollout_log_prob_batches(n_steps, n_envs, act_dim) else None
+    mean_np = None if mean_buf is None else mean_buf.numpy()
     obs_np[0] = norm.observations(raw, update=True)
     critic: RemoteCritic | None = None
     if split_learner:  # the critic half moves into the first helper, with its initial weights
@@ -622,7 +652,8 @@ def train(cfg: PPOConfig, body: Body, task: str, size: int, seed: int, sim_clock
                         h = torch.tanh(F.linear(h, w, b))
                     mean = F.linear(h, mean_w, mean_b)
                     action = mean + std * torch.randn(mean.shape, generator=gen)
-                    logp = (-((action - mean) ** 2) / two_var - log_std - _LOG_SQRT_2PI).sum(-1)
+                    if mean_np is None:
+                        logp_np[t] = _rollout_log_prob(action, mean, two_var, log_std).numpy()
                 act_np = action.numpy().astype(np.float64)
                 wall0, cpu0 = time.perf_counter(), time.process_time()
                 raw, rewards, dones = envs.step(act_np)  # ended episodes auto-reset (time-outs terminal)
@@ -631,8 +662,13 @@ def train(cfg: PPOConfig, body: Body, task: str, size: int, seed: int, sim_clock
                 obs_np[t + 1] = norm.observations(raw, update=True)
                 rew_np[t] = norm.rewards(rewards, dones)
                 act_np_buf[t] = action.numpy()
-                logp_np[t] = logp.numpy()
+                if mean_np is not None:
+                    mean_np[t] = mean.numpy()
                 mask_np[t + 1] = ~dones
+
+            if mean_buf is not None:
+                with torch.inference_mode():
+                    logp_np[:] = _rollout_log_prob(act_buf, mean_buf, two_var, log_std).numpy()
 
             # ---- GAE returns (IK RolloutStorage.compute_returns, use_gae=True), float32 -----------
             with torch.inference_mode():
