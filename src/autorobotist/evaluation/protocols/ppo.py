@@ -516,8 +516,8 @@ def train(cfg: PPOConfig, body: Body, task: str, size: int, seed: int, sim_clock
     actions' log-densities are computed once per rollout where :func:`rollout_log_prob_batches` says
     that gives the per-step bits, the rollout storage is written through numpy views, GAE runs in
     numpy float32 (the same float32 operations in the same order), and Adam is :class:`FlatAdam` where
-    its self-check passes.  With
-    ``cores > 1`` the training envs are stepped on that many cores (:mod:`.ppo_envs`) and, with
+    its self-check passes.  With ``cores > 1`` the training envs are stepped on that many cores
+    (:mod:`.ppo_envs`) and, with
     ``split_learner`` (default: runs of :data:`SPLIT_LEARNER_MIN_UPDATES` updates or more), each
     minibatch's critic half runs in the first helper beside the actor's half here (:mod:`.ppo_critic`);
     the result is the same bit for bit.
