@@ -602,8 +602,6 @@ def train(cfg: PPOConfig, body: Body, task: str, size: int, seed: int, sim_clock
     finished_episodes = 0
     eval_steps = 0
     n_mb = cfg.steps_per_update // cfg.batch_size
-    order = {pos: k for k, pos in enumerate([*actor_pos, *critic_pos])}
-    """Parameter position → its norm's index in ``[*actor norms, *critic norms]``."""
 
     def evaluate(j: int) -> None:
         """One deterministic episode on a fresh env with the frozen observation statistics; raw return."""

@@ -33,7 +33,7 @@ CRITIC_PARAMS = ("critic.", "value_head.")
 def split_names(names: list[str]) -> tuple[list[int], list[int]]:
     """Positions of the actor's and of the critic's parameters in ``names`` (``named_parameters`` order)."""
     critic = [i for i, n in enumerate(names) if n.startswith(CRITIC_PARAMS)]
-    return [i for i in range(len(names)) if i not in set(critic)], critic
+    return [i for i, n in enumerate(names) if not n.startswith(CRITIC_PARAMS)], critic
 
 
 def clipped_value_loss(values: Any, old_values: Any, returns: Any, clip_range: float, clip: bool) -> Any:
@@ -80,10 +80,7 @@ class LearnerHalf:
                 group["lr"] = lr
 
     def zero_grad(self) -> None:
-        if self.flat:
-            self.optimizer.zero_grad()
-        else:
-            self.optimizer.zero_grad(set_to_none=True)
+        self.optimizer.zero_grad()  # FlatAdam and torch's Adam both set the gradients to None
 
     def grad_norms(self) -> list[Any]:
         """The per-tensor 2-norms of the gradients (0-d float32 tensors, parameter order)."""

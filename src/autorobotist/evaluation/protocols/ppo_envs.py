@@ -285,9 +285,7 @@ class RemoteCritic:
                  batch_size: int) -> None:
         self.remote = remote
         remote.send(("critic", state, kwargs, batch_size))
-        status = remote.recv()
-        if status[0] != "ok":  # pragma: no cover - the helper reports errors as _ERROR
-            raise RuntimeError(f"PPO env helper could not host the critic: {status}")
+        remote.recv()  # ("ok", None); a helper that cannot host it answers _ERROR, which recv raises
 
     def begin_update(self, lr: float, obs: Any, old_values: Any, returns: Any, perms: list[Any]) -> None:
         """See :meth:`~.ppo_critic.CriticHost.begin_update` (tensors)."""
