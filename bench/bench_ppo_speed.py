@@ -22,7 +22,6 @@ recorded with every line (``os.getloadavg``), since other work on a 2-core machi
 from __future__ import annotations
 
 import argparse
-import contextlib
 import datetime as dt
 import functools
 import json
@@ -38,6 +37,8 @@ import numpy as np
 
 warnings.filterwarnings("ignore", category=UserWarning)
 warnings.filterwarnings("ignore", category=DeprecationWarning)
+
+import _results  # noqa: E402  (bench/, the script's own folder)
 
 from autorobotist.design import sample_body  # noqa: E402
 from autorobotist.design.body import Body  # noqa: E402
@@ -60,15 +61,11 @@ def log(msg: str) -> None:
 
 @functools.cache
 def cpu_model() -> str:
-    """The CPU's model name (``/proc/cpuinfo``) and torch's CPU capability: a fitness repeats bit for bit
-    only on the same kind of CPU (docs/protocols.md)."""
-    name = "?"
-    with contextlib.suppress(OSError):
-        name = next((line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()
-                     if line.startswith("model name")), "?")
+    """The CPU's model name (:func:`_results.cpu_model`) and torch's CPU capability: a fitness repeats bit
+    for bit only on the same kind of CPU (docs/protocols.md)."""
     import torch
 
-    return f"{name} ({torch.backends.cpu.get_cpu_capability()})"
+    return f"{_results.cpu_model()} ({torch.backends.cpu.get_cpu_capability()})"
 
 
 def append(row: dict[str, Any]) -> None:
