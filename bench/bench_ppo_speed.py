@@ -11,6 +11,8 @@ Sub-commands (results appended to ``bench/data/ppo-speed.jsonl``, one JSON line 
 - ``full``: one whole ``paper`` evaluation (1001 updates) of the sample biped and of a random body,
   reference vs new (CPU minutes, fitness; must be equal), and the new loop with
   ``--cores`` cores per evaluation (wall).
+- ``values``: one update's rollout critic values, one call per step vs the steps per call that
+  ``ppo.rollout_value_steps`` allows on the machine (ms, identical bits checked).
 - ``profile``: where a new training step's time goes at 10×10 (cProfile of a short run; top entries).
 - ``report``: (re)write the section ``## PPO evaluation speed (bench/bench_ppo_speed.py)`` of
   bench/RESULTS.md from the data file.
@@ -24,6 +26,7 @@ from __future__ import annotations
 import argparse
 import datetime as dt
 import functools
+import itertools
 import json
 import os
 import statistics
@@ -283,6 +286,47 @@ def cmd_cores(args: argparse.Namespace) -> None:
                 f"cores ({how}) {min(walls[c, split]):.1f} s (best of {args.repeats}); ratio "
                 f"{row['ratio_min']:.2f}; learner (wall outside env steps and evaluations, with start-up) "
                 f"{min(learner[1, False]):.2f} s vs {min(learner[c, split]):.2f} s; identical={same}")
+
+
+def cmd_values(args: argparse.Namespace) -> None:
+    """The rollout's critic values of one update (``n_steps + 1`` steps of 4 envs' rows): one call per step
+    (the loop before) against the steps per call that ``rollout_value_steps`` allows here, interleaved, on
+    the observation width of each task's seeded random body; the same bits checked."""
+    import torch
+
+    from autorobotist.evaluation.protocols.ppo_envs import TrainingEnvs
+
+    n_steps, n_envs, hidden = 128, 4, (64, 64)
+    tasks = args.tasks or sorted(TASKS)
+    for size in args.sizes:
+        for task in tasks:
+            envs = TrainingEnvs(task, size, bench_body(task, size), 1.0, n_envs, 1)
+            try:
+                obs_dim = envs.reset([0] * n_envs).shape[1]
+            finally:
+                envs.close()
+            k = fast.rollout_value_steps(n_steps, n_envs, obs_dim, hidden)
+            gen = torch.Generator().manual_seed(BODY_SEED)
+            widths = [obs_dim, *hidden]
+            layers = [(torch.randn(o, i, generator=gen) * 0.2, torch.randn(o, generator=gen))
+                      for i, o in itertools.pairwise(widths)]
+            head = (torch.randn(1, widths[-1], generator=gen), torch.randn(1, generator=gen))
+            obs = torch.randn(n_steps + 1, n_envs, obs_dim, generator=gen)
+            times: dict[int, list[float]] = {1: [], k: []}
+            with torch.inference_mode():
+                same = torch.equal(fast.rollout_values(obs, 1, layers, *head),
+                                   fast.rollout_values(obs, k, layers, *head))
+                for _ in range(args.repeats):
+                    for steps in dict.fromkeys((1, k)):
+                        t0 = time.perf_counter()
+                        for _ in range(args.calls):
+                            fast.rollout_values(obs, steps, layers, *head)
+                        times[steps].append(1e3 * (time.perf_counter() - t0) / args.calls)
+            row = {"kind": "values", "task": task, "size": size, "obs_dim": obs_dim, "steps_per_call": k,
+                   "per_step_ms": times[1], "batched_ms": times[k], "identical": bool(same)}
+            append(row)
+            log(f"{task} {size}x{size} (obs_dim {obs_dim}): {k} steps per call; one update's values "
+                f"{min(times[1]):.2f} ms per step vs {min(times[k]):.2f} ms batched; identical={same}")
 
 
 SYMBOLS_SO = ROOT.parent / ".cache" / "build" / "simulator-symbols" / "simulator_cpp.so"
@@ -557,6 +601,22 @@ def cmd_report(_: argparse.Namespace) -> None:
                   "negative contradicts the steps table above and the bit-identical work both loops do: it is this "
                   "VM's noise (identical 10-second runs differ by up to 20 % even at load ≈ 1), not the loop. The "
                   "runs at 6→36 updates (the longest) give 1.75–1.76 on Walker, Carrier and Pusher at 5×5.", ""]
+    values = {}
+    for r in _rows("values"):
+        values[(r["task"], r["size"])] = r  # the latest measurement of each
+    if values:
+        lines += ["The rollout's critic values of one update (129 steps × 4 envs' rows; `bench_ppo_speed.py values`): "
+                  "one call per step, as the loop did before, against the steps per call that "
+                  "`ppo.rollout_value_steps` allows on the machine, interleaved, best of the repeats, on the "
+                  "observation width of each task's seeded random body; `identical`: the same bits:", "",
+                  "| task | size | obs_dim | CPU | steps per call | per step ms | batched ms | ratio | identical | "
+                  "load |", "|---|---|---:|---|---:|---:|---:|---:|---|---:|"]
+        for (task, size), r in sorted(values.items(), key=lambda kv: (kv[0][1], kv[0][0])):
+            lines.append(f"| {task} | {size}×{size} | {r['obs_dim']} | {r.get('cpu', '—')} | {r['steps_per_call']} | "
+                         f"{min(r['per_step_ms']):.2f} | {min(r['batched_ms']):.2f} | "
+                         f"{min(r['batched_ms']) / min(r['per_step_ms']):.2f} | "
+                         f"{'yes' if r['identical'] else '**no**'} | {r['load'][0]:.1f} |")
+        lines.append("")
     full = _rows("full")
     if full:
         lines += ["Whole `paper` evaluations (1001 updates, 512,512 steps, Walker-v0 5×5, seed 0; rows without a "
@@ -698,6 +758,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--cores", nargs="*", type=int, default=[2])
     p.add_argument("--updates", type=int, default=100, help="the run does updates + 1")
     p.add_argument("--repeats", type=int, default=2)
+    p = sub.add_parser("values")
+    p.add_argument("--tasks", nargs="*")
+    p.add_argument("--sizes", nargs="*", type=int, default=[5, 10])
+    p.add_argument("--calls", type=int, default=50, help="timed updates' worth of value calls per repeat")
+    p.add_argument("--repeats", type=int, default=3)
     p = sub.add_parser("native-profile")
     p.add_argument("--tasks", nargs="*")
     p.add_argument("--sizes", nargs="*", type=int, default=[10])
@@ -722,7 +787,8 @@ def main(argv: list[str] | None = None) -> int:
     sub.add_parser("report")
     args = ap.parse_args(argv)
     {"steps": cmd_steps, "marginal": cmd_marginal, "full": cmd_full, "cores": cmd_cores,
-     "native-profile": cmd_native_profile, "profile": cmd_profile, "floor-builds": cmd_floor_builds,
+     "native-profile": cmd_native_profile, "profile": cmd_profile, "values": cmd_values,
+     "floor-builds": cmd_floor_builds,
      "report": cmd_report}[args.cmd](args)
     return 0
 

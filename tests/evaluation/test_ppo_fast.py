@@ -52,6 +52,40 @@ def test_the_per_step_log_density_fallback_is_also_the_reference(monkeypatch):
     assert fast.curve == ref.curve and fast.policy == ref.policy
 
 
+@pytest.mark.parametrize("steps_per_call", [1, 3, 8])
+def test_chunked_rollout_values_are_also_the_reference(monkeypatch, steps_per_call):
+    """The rollout's critic values in calls of 1 step (the fallback), 3 (an uneven last call) or 8 steps'
+    rows: the reference result wherever the check allows that size."""
+    monkeypatch.setattr(ppo, "rollout_value_steps", lambda *a: steps_per_call)
+    ref, fast = _both(sample("biped"), "Walker-v0", 5, seed=2)
+    assert fast.curve == ref.curve and fast.policy == ref.policy
+
+
+@pytest.mark.parametrize("obs_dim", [58, 134, 302])
+def test_the_value_batch_size_checked_gives_the_per_step_bits(obs_dim):
+    """Whatever size the check picks here, it gives every row the bits of one call per step, on other
+    weights and observations than the check's own."""
+    import torch
+
+    k = ppo.rollout_value_steps(128, 4, obs_dim, (64, 64))
+    assert 1 <= k <= 129
+    gen = torch.Generator().manual_seed(99)
+    layers = [(torch.randn(64, obs_dim, generator=gen) * 0.2, torch.randn(64, generator=gen)),
+              (torch.randn(64, 64, generator=gen) * 0.2, torch.randn(64, generator=gen))]
+    head = (torch.randn(1, 64, generator=gen), torch.randn(1, generator=gen))
+    obs = torch.randn(129, 4, obs_dim, generator=gen)
+    with torch.inference_mode():
+        each = torch.stack([ppo._mlp_value(obs[t], layers, *head) for t in range(129)])
+        assert torch.equal(ppo.rollout_values(obs, k, layers, *head), each)
+
+
+def test_the_value_batch_check_can_fail(monkeypatch):
+    """A critic whose rows depend on the call's size is caught: one call per step."""
+    real = ppo._mlp_value
+    monkeypatch.setattr(ppo, "_mlp_value", lambda x, *a: real(x, *a) + x.shape[0] * 1e-3)
+    assert ppo.rollout_value_steps.__wrapped__(16, 4, 20, (8,)) == 1
+
+
 @pytest.mark.parametrize("act_dim", [1, 7, 8, 9, 16, 33, 64])
 def test_rollout_log_densities_batch_here(act_dim):
     """On this machine the rollout's log-densities in one call give the per-step bits (else the fallback

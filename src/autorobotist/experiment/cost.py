@@ -67,7 +67,9 @@ LEARNER_S_PER_STEP`` (the simulator, then the fast loop's env side and learner; 
 ``1 / sim speed − UPSTREAM_STEP_PY_S``); an evaluation episode step the simulator and the env side.  With
 ``cores_per_eval`` c the training envs' part (simulator and env side) is spread over ``min(c, n_envs)``
 cores and the learner is not (``ppo_envs.py``; a long run also moves the critic half of each update to
-a helper, ``ppo_critic.py``, which the model leaves out: its walls at c > 1 are a few per cent high):
+a helper, ``ppo_critic.py``, which the model leaves out: its walls at c > 1 are a few per cent high;
+:data:`LEARNER_S_PER_STEP` predates the batched rollout log-densities and critic values, so every
+estimate is a few per cent high):
 :meth:`EvalCost.wall_s`.  An evaluation holds its c
 cores for that whole wall, so the experiment's wall on W cores spreads c × wall per evaluation.
 """

@@ -73,6 +73,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import io
+import itertools
 import json
 import math
 import time
@@ -416,6 +417,50 @@ def rollout_log_prob_batches(n_steps: int, n_envs: int, act_dim: int) -> bool:
     return each.numpy().tobytes() == whole.numpy().tobytes()
 
 
+def _mlp_value(x: Any, layers: list[tuple[Any, Any]], head_w: Any, head_b: Any) -> Any:
+    """The critic: tanh layers ``layers`` then a linear head, rows ``x`` ``(m, obs_dim)`` → ``(m,)``."""
+    from torch.nn.functional import linear
+
+    h = x
+    for w, b in layers:
+        h = linear(h, w, b).tanh()
+    return linear(h, head_w, head_b).squeeze(-1)
+
+
+def rollout_values(obs: Any, steps_per_call: int, layers: list[tuple[Any, Any]], head_w: Any,
+                   head_b: Any) -> Any:
+    """V of a rollout's observations ``obs`` ``(n_steps + 1, n_envs, obs_dim)`` → ``(n_steps + 1, n_envs)``,
+    in calls of ``steps_per_call`` steps' rows (the last call takes what is left)."""
+    import torch
+
+    n, n_envs, obs_dim = obs.shape
+    return torch.cat([_mlp_value(obs[s:s + steps_per_call].reshape(-1, obs_dim), layers, head_w, head_b)
+                      for s in range(0, n, steps_per_call)]).reshape(n, n_envs)
+
+
+@functools.cache
+def rollout_value_steps(n_steps: int, n_envs: int, obs_dim: int, hidden: tuple[int, ...]) -> int:
+    """How many steps' rows one critic call may take, on this machine, and give every row the bits of one
+    call per step ``(n_envs, obs_dim)``: the most of ``n_steps + 1`` (the whole rollout), 64, 32, 16, 8, 4
+    and 2 that does, else 1.  A GEMM's rounding depends on the kernel the BLAS picks for the shapes (and
+    the rows' alignment, which a buffer of the rollout's own shape reproduces), not on the values; it is
+    checked on random weights and observations of the run's shapes before a run relies on it."""
+    import torch
+
+    gen = torch.Generator().manual_seed(obs_dim)
+    widths = [obs_dim, *hidden]
+    layers = [(torch.randn(o, i, generator=gen) / math.sqrt(i), torch.randn(o, generator=gen) * 0.1)
+              for i, o in itertools.pairwise(widths)]
+    head_w, head_b = torch.randn(1, widths[-1], generator=gen), torch.randn(1, generator=gen)
+    obs = torch.randn(n_steps + 1, n_envs, obs_dim, generator=gen) * 3.0
+    with torch.inference_mode():
+        each = rollout_values(obs, 1, layers, head_w, head_b).numpy().tobytes()
+        for k in sorted({n_steps + 1, 64, 32, 16, 8, 4, 2}, reverse=True):
+            if 1 < k <= n_steps + 1 and rollout_values(obs, k, layers, head_w, head_b).numpy().tobytes() == each:
+                return k
+    return 1
+
+
 def _log_prob(mean: Any, log_std: Any, actions: Any) -> Any:
     """Diagonal Gaussian log-density summed over the action dimension: ``(batch,)``."""
     return (-((actions - mean) ** 2) / (2.0 * (2.0 * log_std).exp()) - log_std - _LOG_SQRT_2PI).sum(-1)
@@ -565,13 +610,11 @@ def train(cfg: PPOConfig, body: Body, task: str, size: int, seed: int, sim_clock
 
     def critic_values(x: Any) -> Any:
         """V(x) for rows ``x`` ``(m, obs_dim)``: ``(m,)``."""
-        h = x
-        for w, b in critic_wb:
-            h = torch.tanh(F.linear(h, w, b))
-        return F.linear(h, value_w, value_b).squeeze(-1)
+        return _mlp_value(x, critic_wb, value_w, value_b)
 
-    # The rollout's values stay one call per step: on this project's machine torch's GEMM gives a row
-    # other bits in a 516-row call than in a 4-row one (checked), so batching them would change V.
+    # The rollout's values after it, in calls of as many steps as give the per-step bits on this machine
+    # (the critic does not change during a rollout).
+    value_steps = rollout_value_steps(n_steps, n_envs, obs_dim, tuple(cfg.net_arch))
 
     # Rollout storage, IK layout: index t of obs/values/masks is the state before step t; numpy views
     # (``*_np``) share the tensors' memory, so a float64 → float32 assignment is ``astype`` + copy.
@@ -645,9 +688,7 @@ def train(cfg: PPOConfig, body: Body, task: str, size: int, seed: int, sim_clock
                 two_var = 2.0 * (2.0 * log_std).exp()
             for t in range(n_steps):
                 with torch.inference_mode():
-                    x = obs_buf[t]
-                    val_np[t] = critic_values(x).numpy()
-                    h = x
+                    h = obs_buf[t]
                     for w, b in actor_wb:
                         h = torch.tanh(F.linear(h, w, b))
                     mean = F.linear(h, mean_w, mean_b)
@@ -672,7 +713,7 @@ def train(cfg: PPOConfig, body: Body, task: str, size: int, seed: int, sim_clock
 
             # ---- GAE returns (IK RolloutStorage.compute_returns, use_gae=True), float32 -----------
             with torch.inference_mode():
-                val_np[n_steps] = critic_values(obs_buf[n_steps]).numpy()
+                val_buf[:] = rollout_values(obs_buf, value_steps, critic_wb, value_w, value_b)
             gae = np.zeros(n_envs, np.float32)
             for t in reversed(range(n_steps)):
                 delta = rew_np[t] + gamma32 * val_np[t + 1] * mask_np[t + 1] - val_np[t]
