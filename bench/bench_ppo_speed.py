@@ -71,6 +71,21 @@ def cpu_model() -> str:
     return f"{_results.cpu_model()} ({torch.backends.cpu.get_cpu_capability()})"
 
 
+@functools.cache
+def _commit() -> str:
+    """The checkout's short commit, ``+`` when it has uncommitted changes (``?`` outside git)."""
+    import subprocess
+
+    try:
+        sha = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True,
+                             check=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=ROOT,
+                               capture_output=True, text=True, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "?"
+    return sha + ("+" if dirty else "")
+
+
 def append(row: dict[str, Any]) -> None:
     row = {"when": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
            "load": [round(x, 2) for x in os.getloadavg()], "cpu": cpu_model(), **row}
@@ -248,7 +263,8 @@ def cmd_full(args: argparse.Namespace) -> None:
             code = ("reference loop" if variant == "reference" else "fast loop" if "cores" not in variant
                     else "fast loop, critic half in the helper")
             append({"kind": "full", "body": name, "variant": variant, "cpu_min": cpu / 60, "wall_min": wall / 60,
-                    "fitness": fitness, "curve": curve, "code": f"{code}; simulator {simulator_build()}"})
+                    "fitness": fitness, "curve": curve,
+                    "code": f"{code}; commit {_commit()}; simulator {simulator_build()}"})
             log(f"{name} {variant}: fitness {fitness!r}, CPU {cpu / 60:.2f} min, wall {wall / 60:.2f} min")
 
 
