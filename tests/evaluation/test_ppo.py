@@ -24,7 +24,7 @@ pytestmark = pytest.mark.filterwarnings("ignore::UserWarning", "ignore::Deprecat
 # U = 2: updates j = 0, 1, 2 (3 x 512 steps); Walker episodes are 500 steps, so training episodes have
 # finished by j = 2 and only the last update is evaluated (by the "> 1 finished episode" rule).
 TINY = {"total_timesteps": 1024, "eval_interval": 1}
-RECORD_KEYS = {"protocol", "params", "seed", "versions", "env_steps"}
+RECORD_KEYS = {"protocol", "params", "seed", "versions", "cpu", "env_steps"}
 
 
 # ----- the recipe's numbers ----------------------------------------------------------------------
@@ -151,6 +151,9 @@ def test_ppo_short_is_deterministic_and_records_details():
     assert a.env_steps == a.details["env_steps"] == 3 * 512 and a.details["n_updates"] == 3
     assert a.details["eval_env_steps"] == 500  # one full-length Walker episode
     assert set(a.details) >= RECORD_KEYS and "torch" in a.details["versions"]
+    import torch
+
+    assert a.details["cpu"].endswith(f"({torch.backends.cpu.get_cpu_capability()})")  # the model and torch's ISA
     assert a.details["params"]["version"] == 2
     assert a.details["sim_s"] > 0 and a.details["learner_s"] > 0
     assert a.artifacts["policy"] == b.artifacts["policy"]

@@ -25,7 +25,7 @@ TINY_OPEN_LOOP = {
     "n_final": 1,
     "episode_steps": 200,
 }
-RECORD_KEYS = {"protocol", "params", "seed", "versions", "env_steps"}
+RECORD_KEYS = {"protocol", "params", "seed", "versions", "cpu", "env_steps"}
 
 
 def single_voxel() -> Body:

@@ -20,7 +20,7 @@ def _configure(p: argparse.ArgumentParser) -> None:
 
 
 def _describe(rep: dict[str, Any]) -> str:
-    keys = ("python", "autorobotist", "code_hash", "simulator", "evogym", "torch", "numpy", "ray")
+    keys = ("python", "autorobotist", "code_hash", "simulator", "evogym", "torch", "numpy", "ray", "cpu")
     return ", ".join(f"{k} {rep[k]}" for k in keys if k in rep)
 
 
@@ -29,7 +29,7 @@ def _describe(rep: dict[str, Any]) -> str:
 def cmd_doctor(args: argparse.Namespace) -> int:
     import os
 
-    from autorobotist.evaluation.node_check import environment_report
+    from autorobotist.evaluation.node_check import environment_report, mixed_cpu_note
 
     rep = environment_report(evaluate=True)
     probe = rep.get("probe_fitness")
@@ -61,6 +61,9 @@ def cmd_doctor(args: argparse.Namespace) -> int:
             what = {"fit": f"fit, {n.slots} slots", "no-cpus": "no CPUs: runs no evaluation"}.get(n.state)
             what = what or f"{n.state.upper()}: {n.reason}"
             print(f"node {n.name}: {n.cpus:g} CPUs, {what}")
+        note = mixed_cpu_note([n.report or {} for n in nodes if n.state == "fit"])
+        if note:
+            print(note)
         bad = [n for n in nodes if n.state in ("excluded", "checking")]
         print(f"{sum(n.state == 'fit' for n in nodes)} of {len(nodes)} nodes fit: {pool.capacity()} evaluation slots"
               + (f"; {len(bad)} excluded (fix them, or they take no work)" if bad else ""))

@@ -26,11 +26,14 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+from autorobotist.evaluation.protocols.base import cpu_model
 from autorobotist.evaluation.types import EvalJob
 
 MUST_MATCH = ("python", "autorobotist", "code_hash", "numpy", "gymnasium", "evogym", "torch", "simulator",
               "probe_fitness")
-"""Report keys a worker must share with the driver (``ray`` is compared too when both have it)."""
+"""Report keys a worker must share with the driver (``ray`` is compared too when both have it).  ``cpu`` is
+reported, not compared: a PPO fitness repeats bit for bit only on the same kind of CPU, and every result
+records the CPU that computed it (``details["cpu"]``), but a driver need not run on its workers' kind."""
 
 
 @functools.lru_cache(maxsize=1)
@@ -109,6 +112,7 @@ def environment_report(evaluate: bool = True) -> dict[str, Any]:
         "gymnasium": _version("gymnasium"),
         "evogym": _version("evogym"),
         "torch": _version("torch"),
+        "cpu": cpu_model(),
     }
     ray_version = _version("ray")
     if ray_version != "missing":
@@ -136,3 +140,13 @@ def compare_reports(driver: dict[str, Any], worker: dict[str, Any]) -> list[str]
         if k in driver and worker.get(k) != driver[k]:
             out.append(f"{k} {worker.get(k, 'missing')!s} != driver's {driver[k]!s}")
     return out
+
+
+def mixed_cpu_note(reports: list[dict[str, Any]]) -> str | None:
+    """A one-line warning when the nodes of ``reports`` (fit nodes' reports) have several kinds of CPU, else None."""
+    kinds = sorted({str(rep.get("cpu", "unknown CPU")) for rep in reports})
+    if len(kinds) < 2:
+        return None
+    return (f"note: the fit nodes have {len(kinds)} kinds of CPU ({'; '.join(kinds)}): a PPO fitness computed on one "
+            "kind can differ in its last bits from one computed on another, so a rerun need not repeat a run's "
+            "numbers bit for bit; every result records its CPU (details 'cpu')")

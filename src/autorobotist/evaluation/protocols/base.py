@@ -6,7 +6,9 @@ A protocol is a small object built from a dict of parameters; ``evaluate`` is de
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import functools
 import math
 import platform
 import types
@@ -84,8 +86,10 @@ class FitnessProtocol:
         raise NotImplementedError
 
     def record(self, seed: int) -> dict[str, Any]:
-        """What reproduces an evaluation, for ``Outcome.details``: protocol, params, seed, versions."""
-        return {"protocol": self.name, "params": self.params(), "seed": seed, "versions": self.versions()}
+        """What reproduces an evaluation, for ``Outcome.details``: protocol, params, seed, versions, and the
+        machine's CPU (:func:`cpu_kind`; not part of the cache key)."""
+        return {"protocol": self.name, "params": self.params(), "seed": seed, "versions": self.versions(),
+                "cpu": cpu_kind()}
 
     @staticmethod
     def versions() -> dict[str, str]:
@@ -111,6 +115,29 @@ class FitnessProtocol:
 
         out["simulator"] = simulator_build()  # "fast-static-<hash>" or "stock"
         return out
+
+
+def cpu_kind() -> str:
+    """The CPU model (:func:`cpu_model`) and, where torch is imported, its CPU capability, e.g.
+    ``"AMD EPYC (AVX2)"``.  A PPO fitness repeats bit for bit only on the same kind of CPU: the BLAS
+    picks other kernels (which round otherwise) on another one."""
+    import sys
+
+    torch = sys.modules.get("torch")
+    capability = getattr(getattr(getattr(torch, "backends", None), "cpu", None), "get_cpu_capability", None)
+    return f"{cpu_model()} ({capability()})" if capability is not None else cpu_model()
+
+
+@functools.cache
+def cpu_model() -> str:
+    """``/proc/cpuinfo``'s model name, else the platform's processor string."""
+    from pathlib import Path
+
+    model = ""
+    with contextlib.suppress(OSError):
+        model = next((line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()
+                      if line.startswith("model name")), "")
+    return model or platform.processor() or platform.machine() or "unknown CPU"
 
 
 def _type_problem(value: Any, tp: Any) -> str | None:
