@@ -559,7 +559,8 @@ def train(cfg: PPOConfig, body: Body, task: str, size: int, seed: int, sim_clock
     wrapper layers), the rollout actor calls ``F.linear`` / ``tanh`` on pre-bound weights under
     ``inference_mode`` with the per-rollout constants (σ, the log-density's denominator) hoisted, the
     actions' log-densities are computed once per rollout where :func:`rollout_log_prob_batches` says
-    that gives the per-step bits, the rollout storage is written through numpy views, GAE runs in
+    that gives the per-step bits, the rollout's critic values after it in calls of
+    :func:`rollout_value_steps` steps' rows, the rollout storage is written through numpy views, GAE runs in
     numpy float32 (the same float32 operations in the same order), and Adam is :class:`FlatAdam` where
     its self-check passes.  With ``cores > 1`` the training envs are stepped on that many cores
     (:mod:`.ppo_envs`) and, with
