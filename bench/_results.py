@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import os
-import platform
 import subprocess
 from collections.abc import Callable
 from pathlib import Path
@@ -14,14 +13,11 @@ if TYPE_CHECKING:  # pragma: no cover
 
 
 def cpu_model() -> str:
-    """The CPU model name from /proc/cpuinfo (the platform's processor string elsewhere)."""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown CPU"
+    """The CPU model name (:func:`autorobotist.evaluation.protocols.base.cpu_model`: /proc/cpuinfo, else the
+    platform's processor string), as evaluation records name it."""
+    from autorobotist.evaluation.protocols.base import cpu_model as model
+
+    return model()
 
 
 def load_average() -> float:

@@ -41,7 +41,6 @@ import numpy as np
 warnings.filterwarnings("ignore", category=UserWarning)
 warnings.filterwarnings("ignore", category=DeprecationWarning)
 
-import _results  # noqa: E402  (bench/, the script's own folder)
 
 from autorobotist.design import sample_body  # noqa: E402
 from autorobotist.design.body import Body  # noqa: E402
@@ -64,11 +63,13 @@ def log(msg: str) -> None:
 
 @functools.cache
 def cpu_model() -> str:
-    """The CPU's model name (:func:`_results.cpu_model`) and torch's CPU capability: a fitness repeats bit
-    for bit only on the same kind of CPU (docs/protocols.md)."""
-    import torch
+    """The CPU's model name and torch's CPU capability, as evaluation records name it (``details.cpu``): a
+    fitness repeats bit for bit only on the same kind of CPU (docs/protocols.md)."""
+    import torch  # noqa: F401  (cpu_kind names torch's capability once torch is loaded)
 
-    return f"{_results.cpu_model()} ({torch.backends.cpu.get_cpu_capability()})"
+    from autorobotist.evaluation.protocols.base import cpu_kind
+
+    return cpu_kind()
 
 
 @functools.cache
