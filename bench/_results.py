@@ -8,16 +8,10 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from autorobotist.evaluation.protocols.base import cpu_model  # the CPU name evaluation records use
+
 if TYPE_CHECKING:  # pragma: no cover
     import numpy as np
-
-
-def cpu_model() -> str:
-    """The CPU model name (:func:`autorobotist.evaluation.protocols.base.cpu_model`: /proc/cpuinfo, else the
-    platform's processor string), as evaluation records name it."""
-    from autorobotist.evaluation.protocols.base import cpu_model as model
-
-    return model()
 
 
 def load_average() -> float:

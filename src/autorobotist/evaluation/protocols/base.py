@@ -123,9 +123,11 @@ def cpu_kind() -> str:
     picks other kernels (which round otherwise) on another one."""
     import sys
 
-    torch = sys.modules.get("torch")
-    capability = getattr(getattr(getattr(torch, "backends", None), "cpu", None), "get_cpu_capability", None)
-    return f"{cpu_model()} ({capability()})" if capability is not None else cpu_model()
+    if "torch" not in sys.modules:  # not imported here: no PPO ran, and importing it costs seconds
+        return cpu_model()
+    import torch
+
+    return f"{cpu_model()} ({torch.backends.cpu.get_cpu_capability()})"
 
 
 @functools.cache
