@@ -26,7 +26,6 @@ from __future__ import annotations
 import argparse
 import datetime as dt
 import functools
-import itertools
 import json
 import os
 import statistics
@@ -324,10 +323,7 @@ def cmd_values(args: argparse.Namespace) -> None:
                 envs.close()
             k = fast.rollout_value_steps(n_steps, n_envs, obs_dim, hidden)
             gen = torch.Generator().manual_seed(BODY_SEED)
-            widths = [obs_dim, *hidden]
-            layers = [(torch.randn(o, i, generator=gen) * 0.2, torch.randn(o, generator=gen))
-                      for i, o in itertools.pairwise(widths)]
-            head = (torch.randn(1, widths[-1], generator=gen), torch.randn(1, generator=gen))
+            layers, *head = fast.random_critic(obs_dim, hidden, gen)
             obs = torch.randn(n_steps + 1, n_envs, obs_dim, generator=gen)
             times: dict[int, list[float]] = {1: [], k: []}
             with torch.inference_mode():

@@ -438,6 +438,17 @@ def rollout_values(obs: Any, steps_per_call: int, layers: list[tuple[Any, Any]],
                       for s in range(0, n, steps_per_call)]).reshape(n, n_envs)
 
 
+def random_critic(obs_dim: int, hidden: tuple[int, ...], gen: Any) -> tuple[list[tuple[Any, Any]], Any, Any]:
+    """A critic of random weights from ``gen`` for :func:`rollout_values`: tanh layers ``obs_dim → hidden``
+    (weights ``(out, in)`` scaled by 1/√in, biases ``(out,)``), and a head ``(1, hidden[-1])``, ``(1,)``."""
+    import torch
+
+    widths = [obs_dim, *hidden]
+    layers = [(torch.randn(o, i, generator=gen) / math.sqrt(i), torch.randn(o, generator=gen) * 0.1)
+              for i, o in itertools.pairwise(widths)]
+    return layers, torch.randn(1, widths[-1], generator=gen), torch.randn(1, generator=gen)
+
+
 @functools.cache
 def rollout_value_steps(n_steps: int, n_envs: int, obs_dim: int, hidden: tuple[int, ...]) -> int:
     """How many steps' rows one critic call may take, on this machine, and give every row the bits of one
@@ -448,10 +459,7 @@ def rollout_value_steps(n_steps: int, n_envs: int, obs_dim: int, hidden: tuple[i
     import torch
 
     gen = torch.Generator().manual_seed(obs_dim)
-    widths = [obs_dim, *hidden]
-    layers = [(torch.randn(o, i, generator=gen) / math.sqrt(i), torch.randn(o, generator=gen) * 0.1)
-              for i, o in itertools.pairwise(widths)]
-    head_w, head_b = torch.randn(1, widths[-1], generator=gen), torch.randn(1, generator=gen)
+    layers, head_w, head_b = random_critic(obs_dim, hidden, gen)
     obs = torch.randn(n_steps + 1, n_envs, obs_dim, generator=gen) * 3.0
     with torch.inference_mode():
         each = rollout_values(obs, 1, layers, head_w, head_b).numpy().tobytes()
