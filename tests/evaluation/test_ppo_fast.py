@@ -130,14 +130,50 @@ def test_flat_adam_self_check_can_fail():
 @pytest.mark.parametrize("split_learner", [False, True])
 def test_two_cores_give_the_one_core_result_bit_for_bit(split_learner):
     """With the learner whole here, and split (its critic half in the first helper: ``ppo_critic``)."""
+    cfg = ShortPPOConfig(total_timesteps=512 * 6, eval_interval=1)  # 7 updates, evaluations from update 3 on
     body = sample_body(5, np.random.default_rng(21))
-    one = train(CFG, body, "Pusher-v0", 5, 2, _Clock(), _Clock(), cores=1)
+    one = train(cfg, body, "Pusher-v0", 5, 2, _Clock(), _Clock(), cores=1)
     sim = _Clock()
-    two = train(CFG, body, "Pusher-v0", 5, 2, sim, _Clock(), cores=2, split_learner=split_learner)
+    two = train(cfg, body, "Pusher-v0", 5, 2, sim, _Clock(), cores=2, split_learner=split_learner)
+    assert len(one.curve) >= 3  # so the helpers ran some of the evaluation episodes
     assert two.curve == one.curve and two.policy == one.policy
     assert two.helper_cpu_s > 0 and one.helper_cpu_s == 0
-    three = train(CFG, body, "Pusher-v0", 5, 2, _Clock(), _Clock(), cores=3, split_learner=split_learner)
+    three = train(cfg, body, "Pusher-v0", 5, 2, _Clock(), _Clock(), cores=3, split_learner=split_learner)
     assert three.curve == one.curve and three.policy == one.policy  # groups of 2, 1, 1 envs
+
+
+def test_evaluation_episodes_run_in_the_helpers_with_the_local_returns():
+    """``TrainingEnvs.episodes`` deals the policies round-robin over this process and the helpers: each
+    (return, steps) is the one-process result, in the policies' order, and the helpers' CPU for them is
+    counted apart."""
+    from autorobotist.evaluation.protocols.ppo_envs import EnvGroup, TrainingEnvs
+
+    body = sample("biped")
+    runs = [train(ShortPPOConfig(total_timesteps=512 * (k + 1), eval_interval=10**6), body, "Walker-v0", 5, k,
+                  _Clock(), _Clock()) for k in range(3)]
+    policies = [r.policy for r in runs]  # three different policies
+    local = EnvGroup("Walker-v0", 5, body, 1.0, 1)
+    try:
+        expected = local.episodes(policies, 1000)
+    finally:
+        local.close()
+    assert len({ret for ret, _ in expected}) == 3 and all(steps > 0 for _, steps in expected)
+    split = TrainingEnvs("Walker-v0", 5, body, 1.0, 4, cores=3)
+    try:
+        assert split.episodes(policies, 1000) == expected  # policy 0 here, 1 and 2 in the two helpers
+        assert split.episodes(policies[:1], 1000) == expected[:1]  # the helpers idle
+    finally:
+        split.close()
+    assert split.helper_eval_cpu_s > 0
+    assert split.helper_eval_cpu_s < split.helper_cpu_s
+
+
+@pytest.mark.parametrize("cores", [1, 2])
+def test_the_last_update_is_evaluated_when_no_other_was(cores):
+    """No update meets the evaluation rule: the last one is evaluated, once, on any number of cores."""
+    cfg = ShortPPOConfig(total_timesteps=512 * 2, eval_interval=10**6)
+    result = train(cfg, sample("biped"), "Walker-v0", 5, 0, _Clock(), _Clock(), cores=cores)
+    assert [j for j, _ in result.curve] == [cfg.last_update]
 
 
 def test_the_learner_is_split_only_for_long_runs_on_several_cores(monkeypatch):

@@ -469,6 +469,21 @@ def rollout_value_steps(n_steps: int, n_envs: int, obs_dim: int, hidden: tuple[i
     return 1
 
 
+def run_episode(env: Any, controller_bytes: bytes, seed: int) -> tuple[float, int]:
+    """One deterministic evaluation episode of the policy ``controller_bytes`` (:func:`policy_bytes`) on
+    ``env`` (a :class:`~autorobotist.tasks.fused.FusedEnv`, which applies the action offset) reset with
+    ``seed``: the raw return and the number of steps."""
+    controller = PolicyController(controller_bytes)
+    obs = env.reset(seed=seed)
+    total, steps = 0.0, 0
+    while True:
+        obs, reward, terminated, truncated = env.step(controller.policy_action(obs))
+        total += float(reward)
+        steps += 1
+        if terminated or truncated:
+            return total, steps
+
+
 def _log_prob(mean: Any, log_std: Any, actions: Any) -> Any:
     """Diagonal Gaussian log-density summed over the action dimension: ``(batch,)``."""
     return (-((actions - mean) ** 2) / (2.0 * (2.0 * log_std).exp()) - log_std - _LOG_SQRT_2PI).sum(-1)
@@ -564,8 +579,9 @@ def train(cfg: PPOConfig, body: Body, task: str, size: int, seed: int, sim_clock
 
     Bit for bit the loop of :mod:`.ppo_reference` (same curve, same policy bytes; tested), written for
     speed: the envs are :class:`~autorobotist.tasks.fused.FusedEnv` (the upstream step without the
-    wrapper layers), the rollout actor calls ``F.linear`` / ``tanh`` on pre-bound weights under
-    ``inference_mode`` with the per-rollout constants (σ, the log-density's denominator) hoisted, the
+    wrapper layers), the rollout actor runs in one ``inference_mode`` block per rollout as ``addmm`` on
+    the transposed weights into reused scratch tensors (``F.linear``'s own call) with in-place ``tanh_``
+    and the per-rollout constants (σ, the log-density's denominator) hoisted, the
     actions' log-densities are computed once per rollout where :func:`rollout_log_prob_batches` says
     that gives the per-step bits, the rollout's critic values after it in calls of
     :func:`rollout_value_steps` steps' rows, the rollout storage is written through numpy views, GAE runs in
@@ -573,22 +589,18 @@ def train(cfg: PPOConfig, body: Body, task: str, size: int, seed: int, sim_clock
     its self-check passes.  With ``cores > 1`` the training envs are stepped on that many cores
     (:mod:`.ppo_envs`) and, with
     ``split_learner`` (default: runs of :data:`SPLIT_LEARNER_MIN_UPDATES` updates or more), each
-    minibatch's critic half runs in the first helper beside the actor's half here (:mod:`.ppo_critic`);
-    the result is the same bit for bit.
+    minibatch's critic half runs in the first helper beside the actor's half here (:mod:`.ppo_critic`),
+    and the evaluation episodes wait until there is one for each process, which then run side by side
+    (each depends only on its frozen policy); the result is the same bit for bit.
     """
     import torch
     from torch import nn
     from torch.nn import functional as F
 
     from autorobotist.evaluation.protocols.ppo_envs import RemoteCritic, TrainingEnvs
-    from autorobotist.tasks.envs import make_env
-    from autorobotist.tasks.fused import FusedEnv
 
     gen = torch.Generator().manual_seed(int(seed))
     n_envs, n_steps = cfg.n_envs, cfg.n_steps
-
-    def make() -> FusedEnv:
-        return FusedEnv(make_env(task, size, body), task, cfg.action_offset)
 
     if split_learner is None:
         split_learner = cfg.n_updates >= SPLIT_LEARNER_MIN_UPDATES
@@ -638,6 +650,12 @@ def train(cfg: PPOConfig, body: Body, task: str, size: int, seed: int, sim_clock
     # The log-densities of a rollout's actions in one call after it, where that gives the per-step bits.
     mean_buf = torch.zeros(n_steps, n_envs, act_dim) if rollout_log_prob_batches(n_steps, n_envs, act_dim) else None
     mean_np = None if mean_buf is None else mean_buf.numpy()
+    # The rollout actor's scratch: one hidden layer's rows ``(n_envs, width)`` each, the action mean and
+    # the noise ``(n_envs, act_dim)`` (fresh tensors' alignment, as a per-step allocation would have).
+    hidden_out = [torch.empty(n_envs, w.shape[0]) for w, _ in actor_wb]
+    mean_out, noise = torch.empty(n_envs, act_dim), torch.empty(n_envs, act_dim)
+    mean_out_np = mean_out.numpy()
+    addmm, mul = torch.addmm, torch.mul
     obs_np[0] = norm.observations(raw, update=True)
     critic: RemoteCritic | None = None
     if split_learner:  # the critic half moves into the first helper, with its initial weights
@@ -655,35 +673,39 @@ def train(cfg: PPOConfig, body: Body, task: str, size: int, seed: int, sim_clock
     eval_steps = 0
     n_mb = cfg.steps_per_update // cfg.batch_size
 
+    pending: list[tuple[int, bytes]] = []
+    """Evaluations due but not yet run: ``(update j, the policy's bytes at j)``, in update order."""
+
     def evaluate(j: int) -> None:
-        """One deterministic episode on a fresh env with the frozen observation statistics; raw return."""
-        nonlocal eval_steps, best
-        wall0, cpu0 = time.perf_counter(), time.process_time()
-        env = make()
+        """Freeze the deterministic policy at update ``j`` (with the observation statistics) for one episode."""
         mean, var = norm.obs_rms.mean.copy(), norm.obs_rms.var.copy()
         actor = {f"{name}": p.detach().numpy().copy() for name, p in net.actor.state_dict().items()}
         actor |= {f"mean_head.{k}": v.detach().numpy().copy() for k, v in net.mean_head.state_dict().items()}
         meta = {"actor_layers": actor_layers, "normalize_observations": cfg.normalize_observations,
                 "clip_obs": cfg.clip_obs, "action_offset": cfg.action_offset, "update": j,
                 "task": task, "size": size, "body_hash": body.hash, "seed": seed}
-        controller_bytes = policy_bytes(actor, mean, var, meta)
-        controller = PolicyController(controller_bytes)
+        pending.append((j, policy_bytes(actor, mean, var, meta)))
+        if len(pending) >= envs.cores:
+            run_pending()
+
+    def run_pending() -> None:
+        """The pending evaluations' episodes, one per process (this one and each helper) at a time; their
+        returns join the curve in update order, so the curve and the best policy are those of running each
+        at its update (an episode depends only on the frozen policy)."""
+        nonlocal eval_steps, best
+        if not pending:
+            return
+        wall0, cpu0 = time.perf_counter(), time.process_time()
         try:
-            obs = env.reset(seed=seed + 1000)
-            total = 0.0
-            while True:
-                # the env applies the action offset: pass the policy action
-                obs, reward, terminated, truncated = env.step(controller.policy_action(obs))
-                total += float(reward)
-                eval_steps += 1
-                if terminated or truncated:
-                    break
+            outcomes = envs.episodes([data for _, data in pending], seed + 1000)
         finally:
-            env.close()
             eval_clock.add(wall0, cpu0)
-        curve.append([j, total])
-        if best is None or total > best[0]:
-            best = (total, controller_bytes)
+        for (j, data), (total, steps) in zip(pending, outcomes, strict=True):
+            curve.append([j, total])
+            eval_steps += steps
+            if best is None or total > best[0]:
+                best = (total, data)
+        pending.clear()
 
     try:
         for j in range(cfg.n_updates):
@@ -691,30 +713,33 @@ def train(cfg: PPOConfig, body: Body, task: str, size: int, seed: int, sim_clock
             learner.set_lr(lr)
 
             # ---- rollout: n_steps on each env, auto-reset at episode ends --------------------------
+            # One inference-mode block for the whole rollout; the actor's layers write into the aligned
+            # scratch tensors (``F.linear`` with a bias is this ``addmm`` on ``w.t()``; in-place ``tanh_``,
+            # ``normal_`` into a reused tensor and ``std · noise + mean`` are elementwise, so the same bits).
             with torch.inference_mode():
                 log_std = net.log_std.detach().clone()
                 std = log_std.exp()
                 two_var = 2.0 * (2.0 * log_std).exp()
-            for t in range(n_steps):
-                with torch.inference_mode():
+                layers_t = [(b, w.t(), out) for (w, b), out in zip(actor_wb, hidden_out, strict=True)]
+                mean_wt = mean_w.t()
+                for t in range(n_steps):
                     h = obs_buf[t]
-                    for w, b in actor_wb:
-                        h = torch.tanh(F.linear(h, w, b))
-                    mean = F.linear(h, mean_w, mean_b)
-                    action = mean + std * torch.randn(mean.shape, generator=gen)
+                    for b, wt, out in layers_t:
+                        h = addmm(b, h, wt, out=out).tanh_()
+                    mean = addmm(mean_b, h, mean_wt, out=mean_out)
+                    action = mul(std, noise.normal_(generator=gen), out=act_buf[t]).add_(mean)
                     if mean_np is None:
                         logp_np[t] = _rollout_log_prob(action, mean, two_var, log_std).numpy()
-                act_np = action.numpy().astype(np.float64)
-                wall0, cpu0 = time.perf_counter(), time.process_time()
-                raw, rewards, dones = envs.step(act_np)  # ended episodes auto-reset (time-outs terminal)
-                finished_episodes += int(dones.sum())
-                sim_clock.add(wall0, cpu0)
-                obs_np[t + 1] = norm.observations(raw, update=True)
-                rew_np[t] = norm.rewards(rewards, dones)
-                act_np_buf[t] = action.numpy()
-                if mean_np is not None:
-                    mean_np[t] = mean.numpy()
-                mask_np[t + 1] = ~dones
+                    else:
+                        mean_np[t] = mean_out_np
+                    act_np = act_np_buf[t].astype(np.float64)
+                    wall0, cpu0 = time.perf_counter(), time.process_time()
+                    raw, rewards, dones = envs.step(act_np)  # ended episodes auto-reset (time-outs terminal)
+                    finished_episodes += int(dones.sum())
+                    sim_clock.add(wall0, cpu0)
+                    obs_np[t + 1] = norm.observations(raw, update=True)
+                    rew_np[t] = norm.rewards(rewards, dones)
+                    mask_np[t + 1] = ~dones
 
             if mean_buf is not None:
                 with torch.inference_mode():
@@ -776,11 +801,15 @@ def train(cfg: PPOConfig, body: Body, task: str, size: int, seed: int, sim_clock
             mask_buf[0] = mask_buf[n_steps]
 
             # ---- evaluation (E1 run.py: j % eval_interval == 0 and > 1 finished episode) ---------
-            if (j % cfg.eval_interval == 0 and finished_episodes > 1) or (j == cfg.last_update and not curve):
+            if ((j % cfg.eval_interval == 0 and finished_episodes > 1)
+                    or (j == cfg.last_update and not curve and not pending)):
                 evaluate(j)
+        run_pending()
     finally:
         envs.close()
-        sim_clock.cpu += envs.helper_cpu_s - envs.helper_critic_cpu_s  # the helpers' env steps
+        # the helpers' CPU: their env steps to the simulation clock, their evaluation episodes to that clock
+        sim_clock.cpu += envs.helper_cpu_s - envs.helper_critic_cpu_s - envs.helper_eval_cpu_s
+        eval_clock.cpu += envs.helper_eval_cpu_s
     assert best is not None
     return TrainResult(curve, cfg.n_updates * cfg.steps_per_update, eval_steps, best[1], envs.helper_cpu_s)
 

@@ -12,7 +12,9 @@ process that sleeps for each reply pays a wake-up and cold caches on every step 
 project's VM: a 2-env step cost 1.0–1.5 ms in blocking lock-step against 0.8 ms free-running).
 Each env is deterministic and independent of the others, so the fitness is the 1-core fitness bit
 for bit (tested).  The first helper also hosts the learner's critic half during updates
-(:class:`RemoteCritic`, :mod:`.ppo_critic`); the rest of the learner stays in this process.
+(:class:`RemoteCritic`, :mod:`.ppo_critic`); the rest of the learner stays in this process.  The
+evaluation episodes are dealt over the processes too (:meth:`TrainingEnvs.episodes`): an episode
+depends only on the frozen policy it runs, so any process gives the same return.
 
 Helpers are plain subprocesses (the evaluation pool's workers are daemonic and may not fork
 multiprocessing children); one exits when its socket closes, so a killed evaluation leaves none.
@@ -59,6 +61,27 @@ class EnvGroup:
         from autorobotist.tasks.fused import FusedEnv
 
         self.envs = [FusedEnv(make_env(task, size, body), task, offset) for _ in range(count)]
+        self._make = lambda: FusedEnv(make_env(task, size, body), task, offset)
+        self.eval_cpu_s = 0.0
+        """Process CPU seconds spent in :meth:`episodes`."""
+
+    def episodes(self, policies: list[bytes], seed: int) -> list[tuple[float, int]]:
+        """One deterministic evaluation episode per policy (:func:`~.ppo.run_episode`), each on a fresh env
+        reset with ``seed``: ``[(return, steps), ...]`` in order."""
+        from autorobotist.evaluation.protocols.ppo import run_episode
+
+        cpu0 = time.process_time()
+        out = []
+        try:
+            for data in policies:
+                env = self._make()
+                try:
+                    out.append(run_episode(env, data, seed))
+                finally:
+                    env.close()
+        finally:
+            self.eval_cpu_s += time.process_time() - cpu0
+        return out
 
     def reset(self, seeds: list[int]) -> np.ndarray:
         """Reset env ``i`` with ``seeds[i]``: observations ``(k, obs_dim)``."""
@@ -108,6 +131,8 @@ class _RemoteGroup:
         self.cpu_s = 0.0
         self.critic_cpu_s = 0.0
         """Of :attr:`cpu_s`, the seconds spent on the learner's critic half (:meth:`TrainingEnvs.host_critic`)."""
+        self.eval_cpu_s = 0.0
+        """Of :attr:`cpu_s`, the seconds spent on evaluation episodes (:meth:`TrainingEnvs.episodes`)."""
         self.ready = False
         """Whether the helper has said its envs are built (:meth:`wait_ready`): the caller builds its own
         meanwhile, so the helper's start-up (imports, env creation) overlaps the caller's."""
@@ -188,7 +213,7 @@ class _RemoteGroup:
             self.send(("close",))
             reply = self.recv()
             if reply and reply[0] == "cpu":
-                self.cpu_s, self.critic_cpu_s = float(reply[1]), float(reply[2])
+                self.cpu_s, self.critic_cpu_s, self.eval_cpu_s = (float(x) for x in reply[1:4])
         except (OSError, EOFError, RuntimeError):
             pass
         with contextlib.suppress(OSError):
@@ -214,6 +239,7 @@ class TrainingEnvs:
         self.remotes: list[_RemoteGroup] = []
         self.helper_cpu_s = 0.0
         self.helper_critic_cpu_s = 0.0
+        self.helper_eval_cpu_s = 0.0
         try:  # helpers first: they start (imports, envs) while the local group is built
             for g, count in enumerate(counts[1:]):
                 self.remotes.append(_RemoteGroup(task, size, body, offset, count, critic=critic and g == 0))
@@ -259,6 +285,20 @@ class TrainingEnvs:
         return (np.concatenate([r[0] for r in results]), np.concatenate([r[1] for r in results]),
                 np.concatenate([r[2] for r in results]))
 
+    def episodes(self, policies: list[bytes], seed: int) -> list[tuple[float, int]]:
+        """One deterministic evaluation episode per policy, each on a fresh env reset with ``seed``
+        (:meth:`EnvGroup.episodes`), dealt round-robin over this process and the helpers, which run theirs
+        meanwhile: ``[(return, steps), ...]`` in the policies' order.  An episode depends only on its policy,
+        so where it runs does not change its result."""
+        shares = [policies[g::self.cores] for g in range(self.cores)]
+        for remote, share in zip(self.remotes, shares[1:], strict=True):
+            if share:
+                remote.send(("episodes", share, seed))
+        local = self.local.episodes(shares[0], seed)
+        results = [local] + [remote.recv()[1] if share else [] for remote, share in zip(self.remotes, shares[1:],
+                                                                                         strict=True)]
+        return [results[i % self.cores][i // self.cores] for i in range(len(policies))]
+
     def host_critic(self, state: dict[str, np.ndarray], kwargs: dict[str, Any], batch_size: int) -> RemoteCritic:
         """Move the learner's critic half (:class:`~.ppo_critic.CriticHost`) into the first helper."""
         return RemoteCritic(self.remotes[0], state, kwargs, batch_size)
@@ -271,6 +311,7 @@ class TrainingEnvs:
             remote.close()
             self.helper_cpu_s += remote.cpu_s
             self.helper_critic_cpu_s += remote.critic_cpu_s
+            self.helper_eval_cpu_s += remote.eval_cpu_s
         self.remotes = []
 
 
@@ -378,13 +419,16 @@ def _serve(conn: Connection) -> None:  # pragma: no cover - runs in a helper pro
                                         .reshape(()))
                 conn.send_bytes(_OK + critic.weights().tobytes())
                 critic_cpu += time.process_time() - c0
+            elif msg[0] == "episodes":
+                assert group is not None, "episodes before init"
+                reply(("returns", group.episodes(msg[1], msg[2])))
             elif msg[0] == "reset":
                 assert group is not None, "reset before init"
                 reply(("obs", group.reset(msg[1])))
             elif msg[0] == "close":
                 if group is not None:
                     group.close()
-                reply(("cpu", time.process_time() - t0, critic_cpu))
+                reply(("cpu", time.process_time() - t0, critic_cpu, group.eval_cpu_s if group is not None else 0.0))
                 return
         except Exception as exc:  # reported to the parent, which raises it
             conn.send_bytes(_ERROR + f"{type(exc).__name__}: {exc}".encode())
