@@ -11,6 +11,10 @@ Sub-commands (results appended to ``bench/data/ppo-speed.jsonl``, one JSON line 
 - ``full``: one whole ``paper`` evaluation (1001 updates) of the sample biped and of a random body,
   reference vs new (CPU minutes, fitness; must be equal), and the new loop with
   ``--cores`` cores per evaluation (wall).
+- ``interleaved``: whole trainings of several variants (a commit's ``ppo.py`` or this checkout's, on
+  1 or more cores per evaluation) in one process, update by update: each variant runs one update, then
+  hands over to the next, so a slow spell of the machine falls on every variant alike.  The wall of a
+  variant is the sum of its own turns; the fitnesses and policy bytes must be equal (checked, recorded).
 - ``values``: one update's rollout critic values, one call per step vs the steps per call that
   ``ppo.rollout_value_steps`` allows on the machine (ms, identical bits checked).
 - ``profile``: where a new training step's time goes at 10×10 (cProfile of a short run; top entries).
@@ -302,6 +306,107 @@ def cmd_cores(args: argparse.Namespace) -> None:
                 f"cores ({how}) {min(walls[c, split]):.1f} s (best of {args.repeats}); ratio "
                 f"{row['ratio_min']:.2f}; learner (wall outside env steps and evaluations, with start-up) "
                 f"{min(learner[1, False]):.2f} s vs {min(learner[c, split]):.2f} s; identical={same}")
+
+
+def _ppo_module(rev: str) -> Any:
+    """``ppo.py`` at git revision ``rev`` as a module of its own (``HEAD`` of a dirty tree is not the
+    working tree: pass ``working`` for this checkout's); the modules it imports are this checkout's."""
+    import subprocess
+    import types
+
+    if rev == "working":
+        return fast
+    src = subprocess.run(["git", "show", f"{rev}:src/autorobotist/evaluation/protocols/ppo.py"], cwd=ROOT,
+                         capture_output=True, text=True, check=True).stdout
+    name = f"_bench_ppo_{rev.replace('~', '_').replace('^', '_')}"
+    module = types.ModuleType(name)
+    module.__file__ = f"{rev}:ppo.py"
+    sys.modules[name] = module  # dataclasses look their module up
+    exec(compile(src, module.__file__, "exec"), module.__dict__)
+    return module
+
+
+def cmd_interleaved(args: argparse.Namespace) -> None:
+    """Variants ``REV@CORES`` trained side by side, one update each in turn (a baton passed at every
+    update's ``learning_rate_at``), in threads of this process; see the module docstring."""
+    import threading
+
+    body = sample(args.body) if args.body != "random" else bench_body(args.task, args.size)
+    specs = []
+    for spec in args.variants:
+        rev, _, cores = spec.partition("@")
+        if not rev or not cores.isdigit() or int(cores) < 1:
+            raise SystemExit(f"bench_ppo_speed interleaved: variant {spec!r} is not REV@CORES (e.g. HEAD~1@2)")
+        specs.append((rev, int(cores), _ppo_module(rev)))
+    n = len(specs)
+    turn = threading.Condition()
+    state = {"turn": 0}
+    finished = [False] * n
+    walls = [0.0] * n
+    results: list[Any] = [None] * n
+    errors: list[BaseException] = []
+
+    def pass_on(k: int) -> None:
+        with turn:
+            nxt = (k + 1) % n
+            while finished[nxt] and nxt != k:
+                nxt = (nxt + 1) % n
+            state["turn"] = nxt
+            turn.notify_all()
+
+    def take(k: int) -> float:
+        with turn:
+            turn.wait_for(lambda: state["turn"] == k)
+        return time.perf_counter()
+
+    def run(k: int) -> None:
+        _, cores, module = specs[k]
+        cfg = module.PPOConfig() if args.updates is None else module.ShortPPOConfig(
+            total_timesteps=512 * args.updates, eval_interval=50)
+        started = [take(k)]
+
+        def learning_rate_at(j: int, _real: Any = cfg.learning_rate_at) -> float:
+            walls[k] += time.perf_counter() - started[0]
+            pass_on(k)
+            started[0] = take(k)
+            return _real(j)
+
+        object.__setattr__(cfg, "learning_rate_at", learning_rate_at)
+        try:
+            results[k] = module.train(cfg, body, args.task, args.size, 0, module._Clock(), module._Clock(),
+                                      cores=cores)
+        except BaseException as exc:  # reported after the other variants have finished
+            errors.append(exc)
+        finally:
+            walls[k] += time.perf_counter() - started[0]
+            finished[k] = True
+            pass_on(k)
+
+    threads = [threading.Thread(target=run, args=(k,)) for k in range(n)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    if errors:
+        raise errors[0]
+    same = all(r.curve == results[0].curve and r.policy == results[0].policy for r in results)
+    updates = results[0].env_steps // 512
+    variants = [{"rev": rev, "commit": _commit() if rev == "working" else _rev_commit(rev), "cores": cores,
+                 "wall_s": walls[k], "fitness": max(c[1] for c in results[k].curve)}
+                for k, (rev, cores, _) in enumerate(specs)]
+    append({"kind": "interleaved", "body": args.body, "task": args.task, "size": args.size, "updates": updates,
+            "variants": variants, "identical": bool(same)})
+    for v in variants:
+        log(f"{args.body} {args.task} {args.size}x{args.size} {v['rev']}@{v['cores']}: {v['wall_s']:.1f} s, "
+            f"fitness {v['fitness']!r}")
+    log(f"identical: {same}")
+
+
+def _rev_commit(rev: str) -> str:
+    import subprocess
+
+    return subprocess.run(["git", "rev-parse", "--short", rev], cwd=ROOT, capture_output=True, text=True,
+                          check=True).stdout.strip()
 
 
 def cmd_values(args: argparse.Namespace) -> None:
@@ -648,6 +753,25 @@ def cmd_report(_: argparse.Namespace) -> None:
             lines += ["† reconstructed from the benchmark's log lines (the data lines of this session's first runs "
                       "were lost before they were committed): fitness, CPU and wall as logged; the 1-minute load "
                       "was 5–9 during these runs (other sessions' tests on the 2 cores).", ""]
+    inter = _rows("interleaved")
+    if inter:
+        lines += ["Whole trainings side by side (`bench_ppo_speed.py interleaved`: the variants in one process, one "
+                  "update each in turn, so a slow spell of the machine falls on all of them; wall seconds of each "
+                  "variant's own turns; `REV@c`: that commit's `ppo.py` on c cores per evaluation; the ratios "
+                  "divide by the first variant on 1 core of the same commit):", "",
+                  "| when (UTC) | body | task | size | updates | CPU | variant | commit | wall s | ratio | fitness | "
+                  "identical | load |",
+                  "|---|---|---|---|---:|---|---|---|---:|---:|---:|---|---:|"]
+        for r in inter:
+            ones = {v["commit"]: v["wall_s"] for v in reversed(r["variants"]) if v["cores"] == 1}
+            for v in r["variants"]:
+                base = ones.get(v["commit"])
+                ratio = f"{v['wall_s'] / base:.2f}" if base else "—"
+                lines.append(f"| {r['when'][:16].replace('T', ' ')} | {r['body']} | {r['task']} | "
+                             f"{r['size']}×{r['size']} | {r['updates']} | {r['cpu']} | {v['rev']}@{v['cores']} | "
+                             f"{v['commit']} | {v['wall_s']:.1f} | {ratio} | {v['fitness']!r} | "
+                             f"{'yes' if r['identical'] else '**no**'} | {r['load'][0]:.1f} |")
+        lines.append("")
     cores = _rows("cores")
     old = [r for r in cores if "transport" not in r]
     cores = [r for r in cores if "transport" in r]
@@ -771,6 +895,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--cores", nargs="*", type=int, default=[2])
     p.add_argument("--updates", type=int, default=100, help="the run does updates + 1")
     p.add_argument("--repeats", type=int, default=2)
+    p = sub.add_parser("interleaved")
+    p.add_argument("--variants", nargs="+", required=True,
+                   help="REV@CORES: ppo.py at git revision REV ('working': this checkout's) on CORES cores")
+    p.add_argument("--body", default="biped", help="a sample body, or 'random' (the task's seeded random body)")
+    p.add_argument("--task", default="Walker-v0")
+    p.add_argument("--size", type=int, default=5)
+    p.add_argument("--updates", type=int, default=None, help="the run does updates + 1 (default: the paper's 1001)")
     p = sub.add_parser("values")
     p.add_argument("--tasks", nargs="*")
     p.add_argument("--sizes", nargs="*", type=int, default=[5, 10])
@@ -800,6 +931,7 @@ def main(argv: list[str] | None = None) -> int:
     sub.add_parser("report")
     args = ap.parse_args(argv)
     {"steps": cmd_steps, "marginal": cmd_marginal, "full": cmd_full, "cores": cmd_cores,
+     "interleaved": cmd_interleaved,
      "native-profile": cmd_native_profile, "profile": cmd_profile, "values": cmd_values,
      "floor-builds": cmd_floor_builds,
      "report": cmd_report}[args.cmd](args)
