@@ -771,7 +771,12 @@ def cmd_report(_: argparse.Namespace) -> None:
                              f"{r['size']}×{r['size']} | {r['updates']} | {r['cpu']} | {v['rev']}@{v['cores']} | "
                              f"{v['commit']} | {v['wall_s']:.1f} | {ratio} | {v['fitness']!r} | "
                              f"{'yes' if r['identical'] else '**no**'} | {r['load'][0]:.1f} |")
-        lines.append("")
+        lines += ["", "A `+` after a commit: the tree had uncommitted changes (in the rows of Dec 18 06:50–07:03 "
+                  "only docs/protocols.md). Interleaving is steadier against the machine's drifts but not free: "
+                  "at every turn a variant finds its caches cold, and a multi-core variant's helpers have been "
+                  "blocked through the other turns, so these c-core ratios are likely higher than those of runs "
+                  "one after the other (the 5×5 biped gave 0.70–0.74 that way, table above). During the biped "
+                  "run of 06:50 a 30-second socket test also ran on the machine.", ""]
     cores = _rows("cores")
     old = [r for r in cores if "transport" not in r]
     cores = [r for r in cores if "transport" in r]
