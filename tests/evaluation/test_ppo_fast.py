@@ -166,6 +166,12 @@ def test_evaluation_episodes_run_in_the_helpers_with_the_local_returns():
         split.close()
     assert split.helper_eval_cpu_s > 0
     assert split.helper_eval_cpu_s < split.helper_cpu_s
+    broken = TrainingEnvs("Walker-v0", 5, body, 1.0, 4, cores=2)
+    try:  # the second policy goes to the helper, which cannot read it
+        with pytest.raises(RuntimeError, match="PPO env helper failed: ValueError"):
+            broken.episodes([policies[0], b"not a policy"], 1000)
+    finally:
+        broken.close()
 
 
 @pytest.mark.parametrize("cores", [1, 2])
