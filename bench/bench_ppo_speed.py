@@ -77,13 +77,15 @@ def cpu_model() -> str:
 
 @functools.cache
 def _commit() -> str:
-    """The checkout's short commit, ``+`` when it has uncommitted changes (``?`` outside git)."""
+    """The checkout's short commit, ``+`` when its code (``src``, ``bench`` but its data) has uncommitted
+    changes (``?`` outside git)."""
     import subprocess
 
     try:
         sha = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True,
                              check=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=ROOT,
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--", "src", "bench",
+                                ":(exclude)bench/data", ":(exclude)bench/RESULTS.md"], cwd=ROOT.parent,
                                capture_output=True, text=True, check=True).stdout.strip()
     except (OSError, subprocess.CalledProcessError):
         return "?"
@@ -771,12 +773,13 @@ def cmd_report(_: argparse.Namespace) -> None:
                              f"{r['size']}×{r['size']} | {r['updates']} | {r['cpu']} | {v['rev']}@{v['cores']} | "
                              f"{v['commit']} | {v['wall_s']:.1f} | {ratio} | {v['fitness']!r} | "
                              f"{'yes' if r['identical'] else '**no**'} | {r['load'][0]:.1f} |")
-        lines += ["", "A `+` after a commit: the tree had uncommitted changes (in the rows of Dec 18 06:50–07:03 "
-                  "only docs/protocols.md). Interleaving is steadier against the machine's drifts but not free: "
+        lines += ["", "A `+` after a commit: the tree had uncommitted changes (in the rows of Dec 18 06:50–07:17, "
+                  "here and in the table above, only docs, tests or this data file; since then only code counts). "
+                  "Interleaving is steadier against the machine's drifts but not free: "
                   "at every turn a variant finds its caches cold, and a multi-core variant's helpers have been "
                   "blocked through the other turns, so these c-core ratios are likely higher than those of runs "
-                  "one after the other (the 5×5 biped gave 0.70–0.74 that way, table above). During the biped "
-                  "run of 06:50 a 30-second socket test also ran on the machine.", ""]
+                  "one after the other (the 5×5 biped gave 0.66–0.69 that way on Dec 18, table above). During the "
+                  "biped run of 06:50 a 30-second socket test also ran on the machine.", ""]
     cores = _rows("cores")
     old = [r for r in cores if "transport" not in r]
     cores = [r for r in cores if "transport" in r]
