@@ -72,9 +72,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import io
 import itertools
-import json
 import math
 import time
 from dataclasses import dataclass
@@ -93,6 +91,14 @@ from autorobotist.evaluation.protocols.ppo_critic import (
     split_names,
 )
 from autorobotist.evaluation.protocols.ppo_optim import FlatAdam
+from autorobotist.evaluation.protocols.ppo_policy import (
+    OBS_EPS,
+    PolicyController,
+    clip_floats,
+    normalize_obs,
+    policy_bytes,
+    run_episode,
+)
 
 LR_SCHEDULES = ("evogym1", "linear-to-zero", "constant")
 EVOGYM1_LR_HORIZON_STEPS = 10_000_000
@@ -283,9 +289,6 @@ class _TimedEnv(gym.Wrapper):
         return out
 
 
-clip_floats: Any = getattr(getattr(getattr(np, "_core", None), "umath", None), "clip", np.clip)
-"""``np.clip`` for float arrays and float bounds without its Python layer: the ufunc ``np.clip`` calls
-(numpy 2's ``_methods._clip``), so the same bits; ``np.clip`` itself where numpy keeps it elsewhere."""
 
 
 def mean_var(batch: np.ndarray) -> tuple[Any, Any]:
@@ -323,7 +326,7 @@ class Normalizer:
     """sb3 ``VecNormalize`` over ``n_envs`` envs: observations (running statistics, clip) and rewards
     (divided by the std of the running discounted return, clip), as E1 wrapped its training envs."""
 
-    EPS = 1e-8
+    EPS = OBS_EPS
 
     def __init__(self, obs_dim: int, n_envs: int, cfg: PPOConfig):
         self.cfg = cfg
@@ -348,11 +351,6 @@ class Normalizer:
         out = clip_floats(rewards / np.sqrt(self.ret_rms.var + self.EPS), -self.cfg.clip_reward, self.cfg.clip_reward)
         self.ret[dones] = 0.0
         return out
-
-
-def normalize_obs(obs: np.ndarray, mean: np.ndarray, var: np.ndarray, clip: float) -> np.ndarray:
-    """``clip((obs - mean) / sqrt(var + 1e-8), ±clip)``; ``obs`` ``(..., obs_dim)``."""
-    return clip_floats((obs - mean) / np.sqrt(var + Normalizer.EPS), -clip, clip)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -469,85 +467,9 @@ def rollout_value_steps(n_steps: int, n_envs: int, obs_dim: int, hidden: tuple[i
     return 1
 
 
-def run_episode(env: Any, controller_bytes: bytes, seed: int) -> tuple[float, int]:
-    """One deterministic evaluation episode of the policy ``controller_bytes`` (:func:`policy_bytes`) on
-    ``env`` (a :class:`~autorobotist.tasks.fused.FusedEnv`, which applies the action offset) reset with
-    ``seed``: the raw return and the number of steps."""
-    controller = PolicyController(controller_bytes)
-    obs = env.reset(seed=seed)
-    total, steps = 0.0, 0
-    while True:
-        obs, reward, terminated, truncated = env.step(controller.policy_action(obs))
-        total += float(reward)
-        steps += 1
-        if terminated or truncated:
-            return total, steps
-
-
 def _log_prob(mean: Any, log_std: Any, actions: Any) -> Any:
     """Diagonal Gaussian log-density summed over the action dimension: ``(batch,)``."""
     return (-((actions - mean) ** 2) / (2.0 * (2.0 * log_std).exp()) - log_std - _LOG_SQRT_2PI).sum(-1)
-
-
-# ---------------------------------------------------------------------------------------------
-# Saved policies: what earned the fitness, for rollouts
-# ---------------------------------------------------------------------------------------------
-def policy_bytes(actor: dict[str, np.ndarray], obs_mean: np.ndarray, obs_var: np.ndarray,
-                 meta: dict[str, Any]) -> bytes:
-    """A policy as ``.npz`` bytes: the actor's arrays (``actor/<name>``), the frozen observation
-    statistics (``obs_mean``, ``obs_var``, shape ``(obs_dim,)``) and ``meta`` (JSON)."""
-    buf = io.BytesIO()
-    arrays = {f"actor/{k}": v for k, v in actor.items()}
-    np.savez_compressed(buf, obs_mean=obs_mean, obs_var=obs_var,
-                        meta=np.frombuffer(json.dumps(meta, sort_keys=True).encode(), np.uint8), **arrays)
-    return buf.getvalue()
-
-
-class PolicyController:
-    """A saved PPO policy as a controller: deterministic mean action, frozen observation normalisation
-    and the action offset, exactly as in the evaluation episodes that measured its fitness."""
-
-    #: Largest unpacked policy read (a 5x5 or 10x10 actor is well under 1 MB; a 1.6 MB zip bomb reached 1.6 GB).
-    MAX_UNPACKED_BYTES = 64 * 1024 * 1024
-
-    def __init__(self, data: bytes):
-        """Read a :func:`policy_bytes` file; anything else (truncated, a zip bomb, pickled objects, missing
-        arrays, non-finite weights) is a ValueError saying what is wrong.  Never unpickles."""
-        import zipfile
-        import zlib
-
-        try:
-            with zipfile.ZipFile(io.BytesIO(data)) as zf:
-                unpacked = sum(i.file_size for i in zf.infolist())
-            if unpacked > self.MAX_UNPACKED_BYTES:
-                raise ValueError(f"it would unpack to {unpacked:,} bytes (limit {self.MAX_UNPACKED_BYTES:,})")
-            with np.load(io.BytesIO(data), allow_pickle=False) as z:
-                self.meta: dict[str, Any] = json.loads(z["meta"].tobytes().decode())
-                self.obs_mean, self.obs_var = z["obs_mean"], z["obs_var"]
-                self.layers = [(z[f"actor/{i}.weight"], z[f"actor/{i}.bias"]) for i in self.meta["actor_layers"]]
-                self.mean_w, self.mean_b = z["actor/mean_head.weight"], z["actor/mean_head.bias"]
-            self.normalize = bool(self.meta["normalize_observations"])
-            self.clip_obs = float(self.meta["clip_obs"])
-            self.offset = float(self.meta["action_offset"])
-        except (OSError, ValueError, KeyError, TypeError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
-            raise ValueError(f"not a readable saved policy ({type(exc).__name__}: {str(exc)[:200]})") from None
-        arrays = [self.obs_mean, self.obs_var, self.mean_w, self.mean_b, *(a for layer in self.layers for a in layer)]
-        if not all(np.issubdtype(a.dtype, np.number) and np.all(np.isfinite(a)) for a in arrays) or not (
-                math.isfinite(self.clip_obs) and math.isfinite(self.offset)):
-            raise ValueError("the saved policy holds non-finite weights or statistics: it cannot be the controller "
-                             "that earned a fitness")
-
-    def policy_action(self, obs: np.ndarray) -> np.ndarray:
-        """The policy's mean action (policy space) for one raw observation ``(obs_dim,)``."""
-        x = normalize_obs(obs, self.obs_mean, self.obs_var, self.clip_obs) if self.normalize else obs
-        h = np.asarray(x, np.float32)
-        for w, b in self.layers:
-            h = np.tanh(h @ w.T + b)
-        return h @ self.mean_w.T + self.mean_b
-
-    def __call__(self, obs: np.ndarray) -> np.ndarray:
-        """The simulator's actuation for one raw observation: ``clip(mean + offset, 0.6, 1.6)``."""
-        return np.clip(self.policy_action(obs).astype(np.float64) + self.offset, 0.6, 1.6)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -906,5 +828,18 @@ class PaperPPOProtocol(ShortPPOProtocol):
         return proto
 
 
-__all__ = ["ActionOffset", "FlatAdam", "Normalizer", "PPOConfig", "PaperPPOProtocol", "PolicyController",
-           "ShortPPOConfig", "ShortPPOProtocol", "policy_bytes", "train"]
+__all__ = [
+    "ActionOffset",
+    "FlatAdam",
+    "Normalizer",
+    "PPOConfig",
+    "PaperPPOProtocol",
+    "PolicyController",
+    "ShortPPOConfig",
+    "ShortPPOProtocol",
+    "clip_floats",
+    "normalize_obs",
+    "policy_bytes",
+    "run_episode",
+    "train",
+]

@@ -66,9 +66,9 @@ class EnvGroup:
         """Process CPU seconds spent in :meth:`episodes`."""
 
     def episodes(self, policies: list[bytes], seed: int) -> list[tuple[float, int]]:
-        """One deterministic evaluation episode per policy (:func:`~.ppo.run_episode`), each on a fresh env
+        """One deterministic evaluation episode per policy (:func:`~.ppo_policy.run_episode`), each on a fresh env
         reset with ``seed``: ``[(return, steps), ...]`` in order."""
-        from autorobotist.evaluation.protocols.ppo import run_episode
+        from autorobotist.evaluation.protocols.ppo_policy import run_episode
 
         cpu0 = time.process_time()
         out = []
