@@ -82,8 +82,7 @@ def _commit() -> str:
     import subprocess
 
     try:
-        sha = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True,
-                             check=True).stdout.strip()
+        sha = _rev_commit("HEAD")
         dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--", "src", "bench",
                                 ":(exclude)bench/data", ":(exclude)bench/RESULTS.md"], cwd=ROOT.parent,
                                capture_output=True, text=True, check=True).stdout.strip()
@@ -405,6 +404,7 @@ def cmd_interleaved(args: argparse.Namespace) -> None:
 
 
 def _rev_commit(rev: str) -> str:
+    """The short commit of git revision ``rev``."""
     import subprocess
 
     return subprocess.run(["git", "rev-parse", "--short", rev], cwd=ROOT, capture_output=True, text=True,

@@ -289,8 +289,6 @@ class _TimedEnv(gym.Wrapper):
         return out
 
 
-
-
 def mean_var(batch: np.ndarray) -> tuple[Any, Any]:
     """``(np.mean(batch, axis=0), np.var(batch, axis=0))`` bit for bit: numpy's own steps (``add.reduce``,
     a true divide by the count; the squared deviations from that mean reduced and divided again)

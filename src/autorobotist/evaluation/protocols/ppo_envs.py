@@ -60,8 +60,9 @@ class EnvGroup:
         from autorobotist.tasks.envs import make_env
         from autorobotist.tasks.fused import FusedEnv
 
-        self.envs = [FusedEnv(make_env(task, size, body), task, offset) for _ in range(count)]
         self._make = lambda: FusedEnv(make_env(task, size, body), task, offset)
+        """A fresh env of this run (the training envs, and one per evaluation episode)."""
+        self.envs = [self._make() for _ in range(count)]
         self.eval_cpu_s = 0.0
         """Process CPU seconds spent in :meth:`episodes`."""
 
