@@ -15,6 +15,14 @@ Sub-commands (results appended to ``bench/data/ppo-speed.jsonl``, one JSON line 
   1 or more cores per evaluation) in one process, update by update: each variant runs one update, then
   hands over to the next, so a slow spell of the machine falls on every variant alike.  The wall of a
   variant is the sum of its own turns; the fitnesses and policy bytes must be equal (checked, recorded).
+- ``halves``: per task and size, the env step of :class:`~autorobotist.tasks.fused.FusedEnv` with its C++
+  half, with its numpy pieces (``AUTOROBOTIST_FUSED_STEP=python``) and the bare simulator
+  (``set_action`` + ``step``), on the same recorded actions, interleaved in chunks of steps; µs per step,
+  the median chunk (robust to this VM's slow spells); the two halves' observations and rewards must be
+  equal bit for bit (checked, recorded).
+- ``vcpu``: this machine's cores side by side: one process per core steps the same envs for a while,
+  and each 0.1 s's speed is recorded; how often each core runs slow, and what a lock-step of the two
+  (the 2-core evaluation's barrier at every step) loses to that alone.
 - ``values``: one update's rollout critic values, one call per step vs the steps per call that
   ``ppo.rollout_value_steps`` allows on the machine (ms, identical bits checked).
 - ``profile``: where a new training step's time goes at 10×10 (cProfile of a short run; top entries).
@@ -511,6 +519,143 @@ print(cpp.AUTOROBOTIST_SIMULATOR_BUILD, total, steps)
 """
 
 
+def cmd_halves(args: argparse.Namespace) -> None:
+    """FusedEnv's C++ half vs its numpy pieces vs the bare simulator, interleaved, per task and size."""
+    import evogym.sim as evosim
+
+    from autorobotist.tasks.envs import make_env
+    from autorobotist.tasks.fused import STEP_VAR, FusedEnv
+
+    chunk = args.chunk
+    for size in args.sizes:
+        for task in args.tasks or list(TASKS):
+            body = bench_body(task, size)
+            envs: dict[str, FusedEnv] = {}
+            previous = os.environ.get(STEP_VAR)
+            try:
+                for half in ("native", "python", "floor"):
+                    os.environ[STEP_VAR] = "python" if half == "floor" else half
+                    envs[half] = FusedEnv(make_env(task, size, body), task, 1.0)
+            finally:
+                if previous is None:
+                    os.environ.pop(STEP_VAR, None)
+                else:
+                    os.environ[STEP_VAR] = previous
+            native = envs["native"].native
+            floor_env = envs["floor"]
+            base, sim = evosim.Sim, floor_env.sim
+            action_buf = np.stack((floor_env._indices, np.zeros(floor_env._indices.shape[0])), axis=1)
+            rng = np.random.default_rng([BODY_SEED, size])
+            n_act = floor_env.low.shape[0]
+            limit = floor_env.max_steps or 10 ** 9
+            times: dict[str, list[float]] = {h: [] for h in envs}
+            identical = True
+            for env in envs.values():
+                env.reset(seed=0)
+            steps_done = 0
+            t_end = time.perf_counter() + args.seconds
+            while time.perf_counter() < t_end:
+                acts = rng.normal(0.0, 0.6, (chunk, n_act))
+                if steps_done + chunk >= limit:  # a fresh episode, outside the timed chunks
+                    for env in envs.values():
+                        env.reset(seed=0)
+                    steps_done = 0
+                clipped = np.clip(acts + 1.0, floor_env.low, floor_env.high)
+                out: dict[str, list] = {}
+                for half, env in envs.items():
+                    if half == "floor":
+                        t0 = time.perf_counter()
+                        for a in clipped:
+                            action_buf[:, 1] = a
+                            base.set_action(sim, "robot", action_buf)
+                            sim.step()
+                        times[half].append(time.perf_counter() - t0)
+                        continue
+                    step = env.step
+                    t0 = time.perf_counter()
+                    res = [step(a) for a in acts]
+                    times[half].append(time.perf_counter() - t0)
+                    out[half] = res
+                for (o1, r1, te1, tr1), (o2, r2, te2, tr2) in zip(out["native"], out["python"], strict=True):
+                    identical &= (o1.tobytes() == o2.tobytes() and np.float64(r1).tobytes() == np.float64(r2).tobytes()
+                                  and (te1, tr1) == (te2, tr2))
+                steps_done += chunk
+                if any(te or tr for _, _, te, tr in out["python"]):
+                    for env in envs.values():
+                        env.reset(seed=0)
+                    steps_done = 0
+            for env in envs.values():
+                env.close()
+            us = {h: 1e6 * statistics.median(v) / chunk for h, v in times.items()}
+            row = {"kind": "halves", "task": task, "size": size, "body": body.hash, "chunk": chunk,
+                   "chunks": len(times["native"]), "native": bool(native), "identical": bool(identical),
+                   "native_us": us["native"], "python_us": us["python"], "floor_us": us["floor"],
+                   "commit": _commit()}
+            append(row)
+            log(f"{task} {size}x{size}: C++ half {us['native']:.0f} µs/step (native={native}), numpy pieces "
+                f"{us['python']:.0f}, bare simulator {us['floor']:.0f}; identical={identical}")
+
+
+def _vcpu_worker(cpu: int, start: float, seconds: float, path: str) -> None:  # pragma: no cover - a child
+    """Pinned to ``cpu`` from ``start`` (time.time()), step two 5×5 Walker envs of the sample biped for
+    ``seconds``, and save each 0.1 s's µs per env step to ``path`` (``.npy``, ``(k, 2)``: start, µs)."""
+    from autorobotist.evaluation.protocols.ppo_envs import EnvGroup
+
+    os.sched_setaffinity(0, {cpu})
+    group = EnvGroup("Walker-v0", 5, sample("biped"), 1.0, 2)
+    group.reset([0, 1])
+    acts = np.random.default_rng(cpu).uniform(-0.4, 0.6, (256, 2, group.envs[0].low.shape[0]))
+    while time.time() < start:
+        time.sleep(0.001)
+    out, i, t_end = [], 0, start + seconds
+    while time.time() < t_end:
+        t0, n = time.perf_counter(), 0
+        while time.perf_counter() - t0 < 0.1:
+            group.step(acts[i % 256])
+            i, n = i + 1, n + 1
+        out.append((t0, 1e6 * (time.perf_counter() - t0) / (2 * n)))
+    np.save(path, np.array(out))
+
+
+def cmd_vcpu(args: argparse.Namespace) -> None:
+    """Each core's speed over time, both busy at once (one process each), and a lock-step's loss to it."""
+    import multiprocessing as mp
+    import tempfile
+
+    cpus = sorted(os.sched_getaffinity(0))[:2]
+    if len(cpus) < 2:
+        raise SystemExit("vcpu: needs 2 cores")
+    ctx = mp.get_context("spawn")
+    with tempfile.TemporaryDirectory() as tmp:
+        paths = [os.path.join(tmp, f"cpu{c}.npy") for c in cpus]
+        start = time.time() + 8.0  # after both have built their envs
+        procs = [ctx.Process(target=_vcpu_worker, args=(c, start, args.seconds, p))
+                 for c, p in zip(cpus, paths, strict=True)]
+        for proc in procs:
+            proc.start()
+        for proc in procs:
+            proc.join()
+        if any(proc.exitcode != 0 for proc in procs):
+            raise SystemExit("vcpu: a worker failed")
+        rates = [np.load(p)[:, 1] for p in paths]
+    k = min(len(r) for r in rates)
+    a, b = rates[0][:k], rates[1][:k]
+    per = []
+    for c, r in zip(cpus, (a, b), strict=True):
+        med = float(np.median(r))
+        per.append({"cpu": c, "median_us": med, "p90_us": float(np.percentile(r, 90)),
+                    "slow_share": float(np.mean(r > 1.3 * med))})
+    slow_a, slow_b = a > 1.3 * np.median(a), b > 1.3 * np.median(b)
+    row = {"kind": "vcpu", "seconds": args.seconds, "windows": int(k), "cores": per,
+           "either_slow": float(np.mean(slow_a | slow_b)), "both_slow": float(np.mean(slow_a & slow_b)),
+           # a lock-step of the two waits for the slower each window; against each core's own average pace
+           "lockstep_loss": float(np.mean(np.maximum(a, b)) / np.mean((a + b) / 2) - 1)}
+    append(row)
+    log(" ".join(f"cpu{p['cpu']}: median {p['median_us']:.0f} µs/env-step, slow {100 * p['slow_share']:.1f} %;"
+                 for p in per) + f" either slow {100 * row['either_slow']:.1f} %; lock-step loss "
+        f"{100 * row['lockstep_loss']:.1f} %")
+
+
 def cmd_floor_builds(args: argparse.Namespace) -> None:
     """The training floor (``EvoSim.set_action`` + ``step`` on bare simulators replaying a short PPO run's
     own actions) of two simulator builds side by side: ``--old`` (a patched wheel or its
@@ -704,6 +849,43 @@ def cmd_report(_: argparse.Namespace) -> None:
                   "loop's own steps, i.e. noise of this shared VM (the env step's C++ half costs what the bare "
                   "simulator does, so the difference is small and the noise shows). The speed-up column is the "
                   "firmer number; the marginal rows below are the per-step costs.", ""]
+    halves = {}
+    for r in _rows("halves"):
+        halves[(r["task"], r["size"])] = r  # the latest measurement of each
+    if halves:
+        whens = sorted(r["when"][:16].replace("T", " ") for r in halves.values())
+        lines += [f"The env step alone (`bench_ppo_speed.py halves`, {whens[0]} to {whens[-1]} UTC): "
+                  "`FusedEnv` with its C++ half, with its numpy pieces (`AUTOROBOTIST_FUSED_STEP=python`) and the "
+                  "bare simulator (`set_action` + `step`) on the same random actions, interleaved in chunks of "
+                  "steps, the median chunk's wall µs per step; `identical`: both halves gave the same "
+                  "observations, rewards and ends bit for bit:", "",
+                  "| task | size | C++ half µs | numpy pieces µs | bare simulator µs | C++ half / bare | "
+                  "numpy / bare | C++ half used | identical | chunks | commit | load |",
+                  "|---|---|---:|---:|---:|---:|---:|---|---|---:|---|---:|"]
+        for (task, size), r in sorted(halves.items(), key=lambda kv: (kv[0][1], kv[0][0])):
+            lines.append(f"| {task} | {size}×{size} | {r['native_us']:.0f} | {r['python_us']:.0f} | "
+                         f"{r['floor_us']:.0f} | {r['native_us'] / r['floor_us']:.2f} | "
+                         f"{r['python_us'] / r['floor_us']:.2f} | {'yes' if r['native'] else 'no'} | "
+                         f"{'yes' if r['identical'] else '**no**'} | {r['chunks']} | {r['commit']} | "
+                         f"{r['load'][0]:.1f} |")
+        lines.append("")
+    vcpu = _rows("vcpu")
+    if vcpu:
+        lines += ["This machine's two cores side by side (`bench_ppo_speed.py vcpu`: one process pinned to each "
+                  "core steps two 5×5 Walker envs of the sample biped, each 0.1 s's pace recorded; `slow`: the "
+                  "share of windows over 1.3× the core's median; the lock-step loss: what waiting each window for "
+                  "the slower core costs against each core's own average pace, which a 2-core evaluation, with "
+                  "its barrier at every env step, pays on top of its own work):", "",
+                  "| when (UTC) | CPU | seconds | core: median µs/env-step, slow | either slow | both slow | "
+                  "lock-step loss | load |",
+                  "|---|---|---:|---|---:|---:|---:|---:|"]
+        for r in vcpu:
+            cores_txt = "; ".join(f"cpu{c['cpu']}: {c['median_us']:.0f}, {100 * c['slow_share']:.1f} %"
+                                  for c in r["cores"])
+            lines.append(f"| {r['when'][:16].replace('T', ' ')} | {r['cpu']} | {r['seconds']:.0f} | {cores_txt} | "
+                         f"{100 * r['either_slow']:.1f} % | {100 * r['both_slow']:.1f} % | "
+                         f"{100 * r['lockstep_loss']:.1f} % | {r['load'][0]:.1f} |")
+        lines.append("")
     marginal = _rows("marginal")
     if marginal:
         lines += ["Per-step costs as the difference of two budgets (the updates given; env creation and the final "
@@ -910,6 +1092,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--task", default="Walker-v0")
     p.add_argument("--size", type=int, default=5)
     p.add_argument("--updates", type=int, default=None, help="the run does updates + 1 (default: the paper's 1001)")
+    p = sub.add_parser("halves")
+    p.add_argument("--tasks", nargs="*")
+    p.add_argument("--sizes", nargs="*", type=int, default=[5, 10])
+    p.add_argument("--seconds", type=float, default=6.0, help="per task and size, all three variants together")
+    p.add_argument("--chunk", type=int, default=25, help="steps per timed chunk")
+    p = sub.add_parser("vcpu")
+    p.add_argument("--seconds", type=float, default=60.0)
     p = sub.add_parser("values")
     p.add_argument("--tasks", nargs="*")
     p.add_argument("--sizes", nargs="*", type=int, default=[5, 10])
@@ -941,7 +1130,7 @@ def main(argv: list[str] | None = None) -> int:
     {"steps": cmd_steps, "marginal": cmd_marginal, "full": cmd_full, "cores": cmd_cores,
      "interleaved": cmd_interleaved,
      "native-profile": cmd_native_profile, "profile": cmd_profile, "values": cmd_values,
-     "floor-builds": cmd_floor_builds,
+     "floor-builds": cmd_floor_builds, "halves": cmd_halves, "vcpu": cmd_vcpu,
      "report": cmd_report}[args.cmd](args)
     return 0
 

@@ -16,6 +16,8 @@
 //              ground point below the robot's raw centre in each 1-voxel column, as a distance
 //              clipped to [0, 5] (np.clip's scalar rule: NaN kept, max then min), times VOXEL  (2s+1,)
 //   centres  = mean(raw_pos * VOXEL), mean(raw_pkg_pos * VOXEL) (the reward's inputs)
+//   reward centre (with a reward shift s, (2,)) = mean(raw_pos * VOXEL - s): the centre of the
+//              positions a reward reads that shifts them first (the 10x10 Balancer's height target)
 // Each product and sum is a separate IEEE double operation: this file is compiled with
 // -ffp-contract=off (the patch adds it to the CMake source properties), so no multiply-add is fused.
 #include "Sim.h"
@@ -56,12 +58,17 @@ class FusedStepper {
 public:
 	// indices: the robot's actuator indices in EvoSim's order (what EvoSim.set_action stacks beside the action)
 	// sight: voxels each side of the floor piece (FLOOR in plan)
+	// reward_shift: empty, or the (x, y) the reward subtracts from every robot position (state()[4:6])
 	FusedStepper(Sim& sim, std::vector<int> plan, In indices, In low, In high, double offset,
-				 double scale, double voxel, int sight)
-		: sim_(sim), plan_(std::move(plan)), offset_(offset), scale_(scale), voxel_(voxel), sight_(sight) {
+				 double scale, double voxel, int sight, std::vector<double> reward_shift)
+		: sim_(sim), plan_(std::move(plan)), offset_(offset), scale_(scale), voxel_(voxel), sight_(sight),
+		  shift_(std::move(reward_shift)) {
 		n_act_ = (int)indices.size();
 		if (low.size() != n_act_ || high.size() != n_act_)
 			throw py::value_error("FusedStepper: action bounds do not match the robot's actuators");
+		if (!shift_.empty() && shift_.size() != 2)
+			throw py::value_error("FusedStepper: the reward shift has 2 values (x, y), got " +
+								  std::to_string(shift_.size()));
 		action_.resize(n_act_, 2);
 		for (int i = 0; i < n_act_; i++) action_(i, 0) = indices.data()[i];
 		low_.assign(low.data(), low.data() + n_act_);
@@ -80,24 +87,16 @@ public:
 		}
 		seen_.assign(2 * std::max(sight_, 0) + 1, 0);
 		obs_ = py::array_t<double>(obs_dim_);
-		state_ = py::array_t<double>(4);
-		std::fill(state_.mutable_data(), state_.mutable_data() + 4, 0.0);
+		state_ = py::array_t<double>(6);
+		std::fill(state_.mutable_data(), state_.mutable_data() + 6, 0.0);
 	}
 
-	// the state now: robot centre and (package tasks) package centre into state()
+	// the state now: robot centre, (package tasks) package centre and (with a reward shift) the reward
+	// centre into state()
 	void read_state() {
 		long t = sim_.get_time();
-		double* st = state_.mutable_data();
-		const double sc = scale_, vx = voxel_;
-		auto pos_scaled = [sc, vx](double v) { return v / sc * vx; };
 		Matrix<double, 2, Dynamic> pos = sim_.object_pos_at_time(t, "robot");
-		st[0] = row_mean(pos, 0, pos_scaled);
-		st[1] = row_mean(pos, 1, pos_scaled);
-		if (package_) {
-			Matrix<double, 2, Dynamic> pkg = sim_.object_pos_at_time(t, "package");
-			st[2] = row_mean(pkg, 0, pos_scaled);
-			st[3] = row_mean(pkg, 1, pos_scaled);
-		}
+		write_centres(pos, t);
 	}
 
 	// one step for the policy action (n_actuators,): the simulator's "unstable" flag; obs() and state()
@@ -120,15 +119,11 @@ public:
 		auto raw = [sc](double v) { return v / sc; };
 		auto raw_scaled = [sc, vx](double v) { return v / sc * vx; };
 		Matrix<double, 2, Dynamic> pos = sim_.object_pos_at_time(t, "robot");
-		Matrix<double, 2, Dynamic> vel, pkg, pkg_vel;
-		double* st = state_.mutable_data();
-		st[0] = row_mean(pos, 0, raw_scaled);
-		st[1] = row_mean(pos, 1, raw_scaled);
-		if (package_) {
-			pkg = sim_.object_pos_at_time(t, "package");
-			st[2] = row_mean(pkg, 0, raw_scaled);
-			st[3] = row_mean(pkg, 1, raw_scaled);
-		}
+		Matrix<double, 2, Dynamic> vel, pkg_vel;
+		write_centres(pos, t);
+		const double* st = state_.data();
+		bool have_raw_centre = false;
+		double m0 = 0.0, m1 = 0.0;  // the robot's raw centre (rel_pos and floor both read it)
 		double* o = obs_.mutable_data();
 		for (int p : plan_) {
 			if (p == VEL_COM || p == PACKAGE) {
@@ -139,14 +134,20 @@ public:
 				*o++ = row_mean(vel, 1, raw) * vx;
 			} else if (p == ORT) {
 				*o++ = sim_.object_orientation_at_time(t, "robot");
-			} else if (p == REL_POS) {
-				const double m0 = row_mean(pos, 0, raw), m1 = row_mean(pos, 1, raw);
-				const Eigen::Index n = pos.cols();
-				for (Eigen::Index j = 0; j < n; j++) *o++ = (pos(0, j) / sc - m0) * vx;
-				for (Eigen::Index j = 0; j < n; j++) *o++ = (pos(1, j) / sc - m1) * vx;
-			} else if (p == FLOOR) {
-				write_floor(pos, sim_.object_pos_at_time(t, "ground"), o);
-				o += 2 * sight_ + 1;
+			} else if (p == REL_POS || p == FLOOR) {
+				if (!have_raw_centre) {
+					m0 = row_mean(pos, 0, raw);
+					m1 = row_mean(pos, 1, raw);
+					have_raw_centre = true;
+				}
+				if (p == REL_POS) {
+					const Eigen::Index n = pos.cols();
+					for (Eigen::Index j = 0; j < n; j++) *o++ = (pos(0, j) / sc - m0) * vx;
+					for (Eigen::Index j = 0; j < n; j++) *o++ = (pos(1, j) / sc - m1) * vx;
+				} else {
+					write_floor(m0, m1, sim_.object_pos_at_time(t, "ground"), o);
+					o += 2 * sight_ + 1;
+				}
 			} else {  // PACKAGE
 				pkg_vel = sim_.object_vel_at_time(t, "package");
 				*o++ = row_mean(vel, 0, raw_scaled);
@@ -160,11 +161,10 @@ public:
 		return done;
 	}
 
-	// BenchmarkBase.get_floor_obs(robot, ["ground"], sight) from the robot's and the ground's C++ arrays
-	void write_floor(const Matrix<double, 2, Dynamic>& pos, const Matrix<double, 2, Dynamic>& ground, double* o) const {
+	// BenchmarkBase.get_floor_obs(robot, ["ground"], sight) from the robot's raw centre (cx, cy) and the
+	// ground's C++ array
+	void write_floor(double cx, double cy, const Matrix<double, 2, Dynamic>& ground, double* o) {
 		const double sc = scale_;
-		auto raw = [sc](double v) { return v / sc; };
-		const double cx = row_mean(pos, 0, raw), cy = row_mean(pos, 1, raw);
 		const double sight_range = 5.0;
 		const double reach = sight_ + 0.5;
 		for (int i = 0; i < 2 * sight_ + 1; i++) o[i] = (0.0 - sight_range) + cy;  // np.zeros(..) - 5 + cy
@@ -185,6 +185,25 @@ public:
 		}
 	}
 
+	// state()'s centres from the robot's C++ positions (and, for package tasks, the package's at time t)
+	void write_centres(const Matrix<double, 2, Dynamic>& pos, long t) {
+		const double sc = scale_, vx = voxel_;
+		auto raw_scaled = [sc, vx](double v) { return v / sc * vx; };
+		double* st = state_.mutable_data();
+		st[0] = row_mean(pos, 0, raw_scaled);
+		st[1] = row_mean(pos, 1, raw_scaled);
+		if (package_) {
+			Matrix<double, 2, Dynamic> pkg = sim_.object_pos_at_time(t, "package");
+			st[2] = row_mean(pkg, 0, raw_scaled);
+			st[3] = row_mean(pkg, 1, raw_scaled);
+		}
+		if (!shift_.empty()) {  // numpy: mean(pos * VOXEL - shift[:, None], 1)
+			const double s0 = shift_[0], s1 = shift_[1];
+			st[4] = row_mean(pos, 0, [sc, vx, s0](double v) { return v / sc * vx - s0; });
+			st[5] = row_mean(pos, 1, [sc, vx, s1](double v) { return v / sc * vx - s1; });
+		}
+	}
+
 	py::array_t<double> obs() const { return obs_; }
 	py::array_t<double> state() const { return state_; }
 
@@ -193,8 +212,9 @@ private:
 	std::vector<int> plan_;
 	double offset_, scale_, voxel_;
 	int sight_ = 0;
+	std::vector<double> shift_;  // the reward's shift of the robot's positions (x, y), or empty
 	int n_act_ = 0;
-	mutable std::vector<char> seen_;  // per floor column: a ground point was found (write_floor)
+	std::vector<char> seen_;  // per floor column: a ground point was found (write_floor)
 	long obs_dim_ = 0;
 	bool package_ = false;
 	MatrixXd action_;
@@ -206,12 +226,13 @@ private:
 
 void autorobotist_bind_fused_step(py::module_& m) {
 	py::class_<FusedStepper>(m, "FusedStepper")
-		.def(py::init<Sim&, std::vector<int>, In, In, In, double, double, double, int>(),
+		.def(py::init<Sim&, std::vector<int>, In, In, In, double, double, double, int, std::vector<double>>(),
 			 py::keep_alive<1, 2>(), py::arg("sim"), py::arg("plan"), py::arg("indices"), py::arg("low"), py::arg("high"),
-			 py::arg("offset"), py::arg("scale"), py::arg("voxel"), py::arg("sight") = 0)
+			 py::arg("offset"), py::arg("scale"), py::arg("voxel"), py::arg("sight") = 0,
+			 py::arg("reward_shift") = std::vector<double>())
 		.def("read_state", &FusedStepper::read_state)
 		.def("step", &FusedStepper::step, py::arg("action"))
 		.def("obs", &FusedStepper::obs)
 		.def("state", &FusedStepper::state);
-	m.attr("AUTOROBOTIST_FUSED_STEP") = 1;
+	m.attr("AUTOROBOTIST_FUSED_STEP") = 2;  // 2: the reward shift (state()[4:6])
 }

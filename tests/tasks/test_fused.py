@@ -20,8 +20,9 @@ def _has_native_half() -> bool:
     return hasattr(cpp, "FusedStepper")
 
 
-NATIVE = {(task, size) for task in TASKS for size in (5, 10)} - {("Balancer-v0", 10)}
-"""Where the C++ half serves (the 10×10 Balancer's own reward method stays in numpy)."""
+NATIVE = {(task, size) for task in TASKS for size in (5, 10)}
+"""Where the C++ half serves: every task at both sizes (the 10×10 Balancer's shifted reward through
+its shifted centres, fused.SHIFTED_REWARDS)."""
 
 
 def _bits(x) -> bytes:
@@ -127,3 +128,33 @@ def test_mean_rows_is_numpys_mean_bit_for_bit():
         assert mean_rows(x).tobytes() == np.mean(x, axis=1).tobytes()
         c = np.ascontiguousarray(x)
         assert mean_rows(c).tobytes() == np.mean(c, axis=1).tobytes()
+
+
+@pytest.mark.skipif(not _has_native_half(), reason="the installed simulator has no C++ fused step")
+def test_a_wheel_without_the_reward_shift_keeps_the_shifted_reward_in_numpy(monkeypatch):
+    """An extension older than the reward shift (a wheel built before it) is not used for the 10×10
+    Balancer, whose numpy pieces then give the gymnasium step; the other tasks keep their C++ half."""
+    import evogym.simulator_cpp as cpp
+
+    monkeypatch.setattr(cpp, "AUTOROBOTIST_FUSED_STEP", fused_module.NATIVE_SHIFT_VERSION - 1)
+    body = sample_body(10, np.random.default_rng(4))
+    env = FusedEnv(make_env("Balancer-v0", 10, body), "Balancer-v0", 1.0)
+    assert env.fused and not env.native
+    env.close()
+    env = FusedEnv(make_env("Walker-v0", 10, body), "Walker-v0", 1.0)
+    assert env.native
+    env.close()
+    _, fused_used, native_used = _compare("Balancer-v0", 10, body, steps=60)
+    assert fused_used and not native_used
+
+
+@pytest.mark.skipif(not _has_native_half(), reason="the installed simulator has no C++ fused step")
+def test_a_reward_shift_of_the_wrong_length_is_one_clear_error():
+    import evogym.simulator_cpp as cpp
+
+    body = sample_body(5, np.random.default_rng(5))
+    env = FusedEnv(make_env("Balancer-v0", 5, body), "Balancer-v0", 1.0)
+    with pytest.raises(ValueError, match="the reward shift has 2 values"):
+        cpp.FusedStepper(env.sim, [2, 3], env._indices.astype(np.float64), env.low, env.high, 1.0, 0.1, 0.1, 0,
+                         [0.0, 0.2, 0.3])
+    env.close()

@@ -23,8 +23,9 @@ Where the patched simulator has its C++ half (``evogym.simulator_cpp.FusedSteppe
 ``scripts/evogym_patch/FusedStep.cpp``), the action clip, the simulator step, the state reads and
 the observation (every piece below) are one C++ call reproducing the numpy expressions below
 (``np.mean`` of a column-major ``(2, n)`` array sums each row left to right from ``+0.0``); the
-reward stays here, from the centres it returns.  The Python pieces serve the rest (an env's own
-reward or observation method, such as the 10×10 Balancer's; the stock simulator) and
+reward stays here, from the centres it returns (for a reward that shifts the positions first, the
+10×10 Balancer's, the centres of the shifted positions: :data:`SHIFTED_REWARDS`).  The Python pieces
+serve the rest (an env's own reward or observation method; the stock simulator) and
 ``AUTOROBOTIST_FUSED_STEP=python`` (to compare the two: both give the same bits).
 
 An env whose class resolves ``step`` to another function than the one the spec describes (a future
@@ -180,7 +181,17 @@ UPSTREAM_REWARDS: dict[str, str] = {
 }
 """The upstream reward method each method-backed reward piece reproduces from the centres; an env
 that resolves it to another function (the 10×10 Balancer's shifted target) gets its own method called
-on the positions instead."""
+on the positions instead (the Python half), or, where :data:`SHIFTED_REWARDS` describes it, the
+piece's formula on the centres of the shifted positions (the C++ half)."""
+
+SHIFTED_REWARDS: dict[str, str] = {"Balancer10x10.get_reward": "_reward_shift"}
+"""Reward methods that are their piece's upstream method on the robot's positions minus an env
+attribute (its name here; a ``(2, 1)`` array): the C++ half returns the centre of the shifted
+positions (``np.mean(pos - shift, 1)``, state slots 4 and 5), from which the piece's formula gives the
+method's reward bit for bit (tested in ``tests/tasks/test_fused.py``)."""
+
+NATIVE_SHIFT_VERSION = 2
+"""``evogym.simulator_cpp.AUTOROBOTIST_FUSED_STEP`` from which the C++ half takes a reward shift."""
 
 
 class _State:
@@ -226,12 +237,18 @@ class FusedEnv:
         owner = next(c for c in type(self.env).__mro__ if "step" in c.__dict__)
         self._above = super(owner, self.env)
         self._reward_method: Any = None  # None: the piece's formula on the cached centres
+        self._reward_shift: list[float] | None = None  # the C++ half's shift for that method (SHIFTED_REWARDS)
         if spec is not None and spec.reward in UPSTREAM_REWARDS:
             holder = self._above if spec.reward == "push" else self.env
             name = "get_reward_carry" if spec.reward == "carry" else "get_reward"
             method = getattr(holder, name)
-            if getattr(method, "__qualname__", "") != UPSTREAM_REWARDS[spec.reward]:
+            qualname = getattr(method, "__qualname__", "")
+            if qualname != UPSTREAM_REWARDS[spec.reward]:
                 self._reward_method = method
+                if qualname in SHIFTED_REWARDS and spec.reward == "env":
+                    shift = np.asarray(getattr(self.env, SHIFTED_REWARDS[qualname]), np.float64)
+                    if shift.shape == (2, 1):
+                        self._reward_shift = shift[:, 0].tolist()
         self._package_obs_method: Any = None  # None: package_obs on the cached centres
         if spec is not None and "package" in spec.obs:
             method = self._above.get_obs
@@ -240,7 +257,7 @@ class FusedEnv:
         self._state: _State | None = None
         self._thresh_height: Any = getattr(self.env, "thresh_height", None)  # package rewards' parameter, set once
         self._stepper: Any = self._native_stepper()
-        self._centres: list[float] = []  # the native half's last centres: robot x, y, package x, y
+        self._centres: list[float] = []  # the native half's last centres: robot x, y, package x, y (, shifted robot)
 
     @property
     def fused(self) -> bool:
@@ -257,21 +274,28 @@ class FusedEnv:
         spec = self.spec
         if spec is None or step_choice() != "native" or not self._direct:
             return None
-        if self._reward_method is not None or self._package_obs_method is not None:
+        if self._reward_method is not None and self._reward_shift is None:
             return None
-        if any(piece not in NATIVE_PIECES for piece in spec.obs):
+        if self._package_obs_method is not None or any(piece not in NATIVE_PIECES for piece in spec.obs):
             return None
         import evogym.simulator_cpp as cpp  # the stock extension (AUTOROBOTIST_SIMULATOR=stock) has no half
 
         cls = getattr(cpp, "FusedStepper", None)
         if cls is None:
             return None
+        shift: list[float] = []
+        if self._reward_shift is not None:
+            if getattr(cpp, "AUTOROBOTIST_FUSED_STEP", 1) < NATIVE_SHIFT_VERSION:
+                return None  # an older wheel: its half takes no shift (setup.sh rebuilds it)
+            shift = self._reward_shift
         import evogym.sim as evosim
 
         stepper = cls(self.sim, [NATIVE_PIECES[p] for p in spec.obs], self._indices.astype(np.float64),
-                      self.low, self.high, self.offset, evosim.EvoSim.VOXEL_SIZE, VOXEL_SIZE, spec.sight)
+                      self.low, self.high, self.offset, evosim.EvoSim.VOXEL_SIZE, VOXEL_SIZE, spec.sight,
+                      *([shift] if shift else []))
         self._native_obs = stepper.obs()  # (obs_dim,) float64, rewritten by every step
-        self._native_state = stepper.state()  # (4,) float64: robot centre, package centre
+        # (4,) or (6,) float64: robot centre, package centre and (version 2) the shifted robot centre
+        self._native_state = stepper.state()
         return stepper
 
     def _bind_simulator(self) -> None:
@@ -398,7 +422,10 @@ class FusedEnv:
         obs = self._native_obs.copy()
         before, now = self._centres, self._native_state.tolist()
         self._centres = now
-        reward = piece_reward(spec.reward, before, now, before[2:], now[2:], self._thresh_height)
+        if self._reward_shift is not None:  # the method's reward: the piece's formula on the shifted centres
+            reward = piece_reward(spec.reward, before[4:6], now[4:6], None, None, self._thresh_height)
+        else:
+            reward = piece_reward(spec.reward, before, now, before[2:4], now[2:4], self._thresh_height)
         reward, done = _episode_end(spec, reward, done, now)
         return obs, np.float64(reward), done
 
