@@ -642,6 +642,7 @@ def train(cfg: PPOConfig, body: Body, task: str, size: int, seed: int, sim_clock
                 two_var = 2.0 * (2.0 * log_std).exp()
                 layers_t = [(b, w.t(), out) for (w, b), out in zip(actor_wb, hidden_out, strict=True)]
                 mean_wt = mean_w.t()
+                rewards, dones = np.zeros(n_envs), np.zeros(n_envs, dtype=bool)  # step t's, folded in at t + 1
                 for t in range(n_steps):
                     h = obs_buf[t]
                     for b, wt, out in layers_t:
@@ -654,12 +655,19 @@ def train(cfg: PPOConfig, body: Body, task: str, size: int, seed: int, sim_clock
                         mean_np[t] = mean_out_np
                     act_np = act_np_buf[t].astype(np.float64)
                     wall0, cpu0 = time.perf_counter(), time.process_time()
-                    raw, rewards, dones = envs.step(act_np)  # ended episodes auto-reset (time-outs terminal)
-                    finished_episodes += int(dones.sum())
+                    envs.start_step(act_np)  # the helpers step their envs from here (several cores)
+                    sim_clock.add(wall0, cpu0)
+                    if t:  # the last step's rewards and ends, which the next actions do not need, meanwhile
+                        rew_np[t - 1] = norm.rewards(rewards, dones)
+                        mask_np[t] = ~dones
+                        finished_episodes += int(dones.sum())
+                    wall0, cpu0 = time.perf_counter(), time.process_time()
+                    raw, rewards, dones = envs.finish_step(act_np)  # ended episodes auto-reset (time-outs terminal)
                     sim_clock.add(wall0, cpu0)
                     obs_np[t + 1] = norm.observations(raw, update=True)
-                    rew_np[t] = norm.rewards(rewards, dones)
-                    mask_np[t + 1] = ~dones
+                rew_np[n_steps - 1] = norm.rewards(rewards, dones)
+                mask_np[n_steps] = ~dones
+                finished_episodes += int(dones.sum())
 
             if mean_buf is not None:
                 with torch.inference_mode():

@@ -277,12 +277,23 @@ class TrainingEnvs:
 
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Step every env with its row of ``actions`` ``(n_envs, act_dim)``; see :meth:`EnvGroup.step`."""
+        self.start_step(actions)
+        return self.finish_step(actions)
+
+    def start_step(self, actions: np.ndarray) -> None:
+        """Send each helper its rows of ``actions`` ``(n_envs, act_dim)``: they step their envs meanwhile
+        (nothing to do on one core).  :meth:`finish_step` with the same actions completes the step."""
+        start = self.counts[0]
+        for remote, count in zip(self.remotes, self.counts[1:], strict=True):
+            remote.send_step(actions[start:start + count])
+            start += count
+
+    def finish_step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Step the local envs with their rows of ``actions`` and collect the helpers' results of
+        :meth:`start_step`: :meth:`step`'s observations, rewards and ends, in env order."""
         if not self.remotes:  # one core: the local group is every env
             return self.local.step(actions)
-        parts = self._split(actions)
-        for remote, part in zip(self.remotes, parts[1:], strict=True):
-            remote.send_step(part)
-        results = [self.local.step(parts[0])] + [r.recv_step() for r in self.remotes]
+        results = [self.local.step(actions[:self.counts[0]])] + [r.recv_step() for r in self.remotes]
         return (np.concatenate([r[0] for r in results]), np.concatenate([r[1] for r in results]),
                 np.concatenate([r[2] for r in results]))
 
