@@ -23,6 +23,9 @@ Sub-commands (results appended to ``bench/data/ppo-speed.jsonl``, one JSON line 
 - ``vcpu``: this machine's cores side by side: one process per core steps the same envs for a while,
   and each 0.1 s's speed is recorded; how often each core runs slow, and what a lock-step of the two
   (the 2-core evaluation's barrier at every step) loses to that alone.
+- ``actor-rows``: whether the rollout actor's rows of each env group (a process's share on several
+  cores) computed alone give the 4-row batch's bits on this machine, per observation width and split
+  (they would let each process compute its own envs' actions; recorded, not used).
 - ``values``: one update's rollout critic values, one call per step vs the steps per call that
   ``ppo.rollout_value_steps`` allows on the machine (ms, identical bits checked).
 - ``profile``: where a new training step's time goes at 10×10 (cProfile of a short run; top entries).
@@ -38,6 +41,7 @@ from __future__ import annotations
 import argparse
 import datetime as dt
 import functools
+import itertools
 import json
 import os
 import statistics
@@ -596,6 +600,45 @@ def cmd_halves(args: argparse.Namespace) -> None:
                 f"{us['python']:.0f}, bare simulator {us['floor']:.0f}; identical={identical}")
 
 
+def _actor_rows_identical(counts: tuple[int, ...], obs_dim: int, act_dim: int, steps: int = 64) -> bool:
+    """The rollout actor (``addmm`` into scratch rows, ``tanh_``, the mean head: ``ppo.train``'s calls) on
+    random weights: does each group of ``counts`` rows, computed alone in its own buffer, give the bits of
+    the whole batch at every step of a rollout buffer?"""
+    import torch
+
+    gen = torch.Generator().manual_seed(obs_dim * 1000 + act_dim)
+    widths = [obs_dim, 64, 64]
+    layers = [(torch.randn(o, i, generator=gen) / i ** 0.5, torch.randn(o, generator=gen) * 0.1)
+              for i, o in itertools.pairwise(widths)]
+    mean_w, mean_b = torch.randn(act_dim, 64, generator=gen) * 0.1, torch.randn(act_dim, generator=gen) * 0.01
+    n = sum(counts)
+    obs = (torch.randn(steps, n, obs_dim, generator=gen) * 3.0).clamp_(-10.0, 10.0)
+
+    def actor(h: Any, m: int) -> Any:
+        for w, b in layers:
+            h = torch.addmm(b, h, w.t(), out=torch.empty(m, w.shape[0])).tanh_()
+        return torch.addmm(mean_b, h, mean_w.t(), out=torch.empty(m, act_dim))
+
+    with torch.inference_mode():
+        for t in range(steps):
+            whole = actor(obs[t], n).numpy()
+            start = 0
+            for count in counts:
+                rows = obs[t][start:start + count].clone()
+                if actor(rows, count).numpy().tobytes() != whole[start:start + count].tobytes():
+                    return False
+                start += count
+    return True
+
+
+def cmd_actor_rows(args: argparse.Namespace) -> None:
+    splits = [(4,), (2, 2), (2, 1, 1), (1, 1, 1, 1), (3, 1)]  # (4,): the control, the whole batch again
+    for obs_dim in args.obs_dims:
+        result = {"+".join(map(str, c)): _actor_rows_identical(c, obs_dim, args.act_dim) for c in splits}
+        append({"kind": "actor_rows", "obs_dim": obs_dim, "act_dim": args.act_dim, "identical": result})
+        log(f"obs_dim {obs_dim}, act_dim {args.act_dim}: " + ", ".join(f"{k}: {v}" for k, v in result.items()))
+
+
 def _vcpu_worker(cpu: int, start: float, seconds: float, path: str) -> None:  # pragma: no cover - a child
     """Pinned to ``cpu`` from ``start`` (time.time()), step two 5×5 Walker envs of the sample biped for
     ``seconds``, and save each 0.1 s's µs per env step to ``path`` (``.npy``, ``(k, 2)``: start, µs)."""
@@ -869,6 +912,18 @@ def cmd_report(_: argparse.Namespace) -> None:
                          f"{'yes' if r['identical'] else '**no**'} | {r['chunks']} | {r['commit']} | "
                          f"{r['load'][0]:.1f} |")
         lines.append("")
+    arows = _rows("actor_rows")
+    if arows:
+        lines += ["Whether each process could compute its own envs' actions (`bench_ppo_speed.py actor-rows`: the "
+                  "rollout actor's rows of each group of a split of the 4 envs, computed alone in their own "
+                  "buffer, against the 4-row batch, on random weights, 64 steps; `yes`: the same bits in every "
+                  "row):", ""]
+        for r in arows:
+            cells = ", ".join(f"{k}: {'yes' if v else 'no'}" for k, v in r["identical"].items())
+            lines.append(f"- {r['when'][:16].replace('T', ' ')}, {r['cpu']}, obs_dim {r['obs_dim']}, act_dim "
+                         f"{r['act_dim']}: {cells}")
+        lines += ["", "Where a split says no, its rows depend on the batch's row count (the kernel the BLAS picks), "
+                  "so the processes cannot each act for their own envs without changing the learning.", ""]
     vcpu = _rows("vcpu")
     if vcpu:
         lines += ["This machine's two cores side by side (`bench_ppo_speed.py vcpu`: one process pinned to each "
@@ -1097,6 +1152,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--sizes", nargs="*", type=int, default=[5, 10])
     p.add_argument("--seconds", type=float, default=6.0, help="per task and size, all three variants together")
     p.add_argument("--chunk", type=int, default=25, help="steps per timed chunk")
+    p = sub.add_parser("actor-rows")
+    p.add_argument("--obs-dims", nargs="*", type=int, default=[20, 58, 130, 333])
+    p.add_argument("--act-dim", type=int, default=11)
     p = sub.add_parser("vcpu")
     p.add_argument("--seconds", type=float, default=60.0)
     p = sub.add_parser("values")
@@ -1131,6 +1189,7 @@ def main(argv: list[str] | None = None) -> int:
      "interleaved": cmd_interleaved,
      "native-profile": cmd_native_profile, "profile": cmd_profile, "values": cmd_values,
      "floor-builds": cmd_floor_builds, "halves": cmd_halves, "vcpu": cmd_vcpu,
+     "actor-rows": cmd_actor_rows,
      "report": cmd_report}[args.cmd](args)
     return 0
 
