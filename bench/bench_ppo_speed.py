@@ -11,8 +11,8 @@ Sub-commands (results appended to ``bench/data/ppo-speed.jsonl``, one JSON line 
 - ``full``: one whole ``paper`` evaluation (1001 updates) of the sample biped and of a random body,
   reference vs new (CPU minutes, fitness; must be equal), and the new loop with
   ``--cores`` cores per evaluation (wall).
-- ``interleaved``: whole trainings of several variants (a commit's ``ppo.py`` or this checkout's, on
-  1 or more cores per evaluation) in one process, update by update: each variant runs one update, then
+- ``interleaved``: whole trainings of several variants (a commit's ``ppo.py`` and ``ppo_envs.py``, or this
+  checkout's, on 1 or more cores per evaluation) in one process, update by update: each variant runs one update, then
   hands over to the next, so a slow spell of the machine falls on every variant alike.  The wall of a
   variant is the sum of its own turns; the fitnesses and policy bytes must be equal (checked, recorded).
 - ``halves``: per task and size, the env step of :class:`~autorobotist.tasks.fused.FusedEnv` with its C++
@@ -321,17 +321,38 @@ def cmd_cores(args: argparse.Namespace) -> None:
                 f"{min(learner[1, False]):.2f} s vs {min(learner[c, split]):.2f} s; identical={same}")
 
 
+ENVS_MODULE = "autorobotist.evaluation.protocols.ppo_envs"
+
+
 def _ppo_module(rev: str) -> Any:
-    """``ppo.py`` at git revision ``rev`` as a module of its own (``HEAD`` of a dirty tree is not the
-    working tree: pass ``working`` for this checkout's); the modules it imports are this checkout's."""
+    """``ppo.py`` and its env transport ``ppo_envs.py`` at git revision ``rev`` as modules of their own
+    (``HEAD`` of a dirty tree is not the working tree: pass ``working`` for this checkout's).  The
+    revision's ``ppo_envs.py`` is written to a temporary directory on ``PYTHONPATH``, so its helper
+    processes run that revision's code too; the other modules they import are this checkout's."""
+    import atexit
+    import shutil
     import subprocess
+    import tempfile
     import types
 
     if rev == "working":
         return fast
-    src = subprocess.run(["git", "show", f"{rev}:src/autorobotist/evaluation/protocols/ppo.py"], cwd=ROOT,
-                         capture_output=True, text=True, check=True).stdout
-    name = f"_bench_ppo_{rev.replace('~', '_').replace('^', '_')}"
+
+    def show(path: str) -> str:
+        return subprocess.run(["git", "show", f"{rev}:src/autorobotist/evaluation/protocols/{path}"], cwd=ROOT,
+                              capture_output=True, text=True, check=True).stdout
+
+    tag = rev.replace("~", "_").replace("^", "_")
+    envs_name = f"_bench_ppo_envs_{tag}"
+    tmp = tempfile.mkdtemp(prefix="bench-ppo-")
+    atexit.register(shutil.rmtree, tmp, True)
+    envs_src = show("ppo_envs.py").replace(f'"{ENVS_MODULE}"', f'"{envs_name}"')  # its helpers' -m target
+    Path(tmp, f"{envs_name}.py").write_text(envs_src)
+    os.environ["PYTHONPATH"] = os.pathsep.join(p for p in (tmp, os.environ.get("PYTHONPATH")) if p)
+    sys.path.insert(0, tmp)
+    envs = __import__(envs_name)
+    src = show("ppo.py").replace(f"from {ENVS_MODULE} import", f"from {envs.__name__} import")
+    name = f"_bench_ppo_{tag}"
     module = types.ModuleType(name)
     module.__file__ = f"{rev}:ppo.py"
     sys.modules[name] = module  # dataclasses look their module up
@@ -1016,7 +1037,9 @@ def cmd_report(_: argparse.Namespace) -> None:
                   "at every turn a variant finds its caches cold, and a multi-core variant's helpers have been "
                   "blocked through the other turns, so these c-core ratios are likely higher than those of runs "
                   "one after the other (the 5×5 biped gave 0.66–0.69 that way on Dec 18, table above). During the "
-                  "biped run of 06:50 a 30-second socket test also ran on the machine.", ""]
+                  "biped run of 06:50 a 30-second socket test also ran on the machine. Until Dec 18 10:00 a commit's "
+                  "variant took only its `ppo.py` from the commit (its env transport, `ppo_envs.py`, was the "
+                  "checkout's); since then it takes both.", ""]
     cores = _rows("cores")
     old = [r for r in cores if "transport" not in r]
     cores = [r for r in cores if "transport" in r]

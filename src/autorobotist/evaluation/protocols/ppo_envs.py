@@ -4,10 +4,11 @@
 (each with auto-reset at its episode end, as the training loop needs).  With ``cores = 1`` every env
 is a :class:`~autorobotist.tasks.fused.FusedEnv` in this process.  With ``cores = c > 1`` the envs are
 split into ``c`` contiguous groups: the first is stepped here, each other one in a helper process
-(``python -m autorobotist.evaluation.protocols.ppo_envs``, a socket pair); a step sends every helper
-its actions, steps the local group, then collects the helpers' results in env order.  Steps travel as
-raw float64 bytes (no pickling; control messages are pickled), and each side polls its socket for up
-to ``SPIN_S`` before it blocks: the two processes step in lock-step about every millisecond, and a
+(``python -m autorobotist.evaluation.protocols.ppo_envs``, a socket pair, :class:`_Channel`); a step
+sends every helper its actions, steps the local group, then collects the helpers' results in env
+order.  Steps travel as raw float64 bytes (no pickling; control messages are pickled), read into and
+written from buffers kept for the run, and each side polls its socket for up to ``SPIN_S`` before it
+blocks: the two processes step in lock-step about every millisecond, and a
 process that sleeps for each reply pays a wake-up and cold caches on every step (measured on this
 project's VM: a 2-env step cost 1.0–1.5 ms in blocking lock-step against 0.8 ms free-running).
 Each env is deterministic and independent of the others, so the fitness is the 1-core fitness bit
@@ -25,11 +26,12 @@ from __future__ import annotations
 import contextlib
 import os
 import pickle
+import select
 import socket
+import struct
 import subprocess
 import sys
 import time
-from multiprocessing.connection import Connection
 from typing import Any
 
 import numpy as np
@@ -43,13 +45,59 @@ inference between two steps; a longer wait (the PPO update) blocks."""
 _STEP, _OK, _ERROR, _COEF = b"S", b"R", b"E", b"C"
 
 
-def _wait(conn: Connection, spin_s: float = SPIN_S) -> None:
+_HEADER = struct.Struct("!i")
+
+
+class _Channel:
+    """One end of a socket pair carrying frames as :class:`multiprocessing.connection.Connection` frames
+    them (a 4-byte big-endian length, then the bytes), with a poll object made once and reads into a
+    caller's buffer: a step's frame costs two ``recv_into`` and one ``sendmsg``, no Python framing
+    loops.  A closed peer raises EOFError on a read, OSError on a write."""
+
+    def __init__(self, sock: socket.socket) -> None:
+        self.sock = sock
+        self._poller = select.poll()
+        self._poller.register(sock.fileno(), select.POLLIN)
+        self._header = bytearray(_HEADER.size)
+
+    def poll(self) -> bool:
+        """Whether a read would not block (data, or the peer closed)."""
+        return bool(self._poller.poll(0))
+
+    def send_bytes(self, data: bytes | bytearray | memoryview) -> None:
+        header = _HEADER.pack(len(data))
+        sent = self.sock.sendmsg([header, data])
+        if sent < len(header) + len(data):  # a large frame the socket took in part: the rest in full
+            self.sock.sendall((header + bytes(data))[sent:])
+
+    def _read_into(self, view: memoryview) -> None:
+        got, n = 0, len(view)
+        while got < n:
+            k = self.sock.recv_into(view[got:], n - got)
+            if k == 0:
+                raise EOFError("the peer closed the channel")
+            got += k
+
+    def recv_bytes(self, into: bytearray | None = None) -> bytearray:
+        """The next frame's bytes: in ``into`` when the frame has exactly its length (then ``into`` is
+        returned), else in a new buffer."""
+        self._read_into(memoryview(self._header))
+        (n,) = _HEADER.unpack(self._header)
+        buf = into if into is not None and len(into) == n else bytearray(n)
+        self._read_into(memoryview(buf))
+        return buf
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+def _wait(conn: _Channel, spin_s: float = SPIN_S) -> None:
     """Poll ``conn`` for up to ``spin_s`` (keeping this core awake), then return; the caller's read blocks."""
-    if conn.poll(0):
+    if conn.poll():
         return
     deadline = time.perf_counter() + spin_s
     while time.perf_counter() < deadline:
-        if conn.poll(0):
+        if conn.poll():
             return
 
 
@@ -125,8 +173,13 @@ class _RemoteGroup:
             pass_fds=(child.fileno(),), stdin=subprocess.DEVNULL, stdout=2, env=env,
         )
         child.close()
-        self.conn = Connection(parent.detach())
+        self.conn = _Channel(parent)
         self.count = count
+        self._send: tuple[bytearray, np.ndarray] | None = None
+        """The step frame sent, kept for the run: ``_STEP`` then the actions ``(count, act_dim)`` float64."""
+        self._reply: tuple[bytearray, np.ndarray, np.ndarray, np.ndarray] | None = None
+        """The step reply read, kept for the run (from the first reply's layout): the frame, and views of
+        its observations ``(count, obs_dim)``, rewards ``(count,)`` and ends ``(count,)``."""
         self.obs_dim: int | None = None
         """Observation width, known from the first reset (each step reply carries its own dtype)."""
         self.cpu_s = 0.0
@@ -164,7 +217,13 @@ class _RemoteGroup:
 
     def send_step(self, actions: np.ndarray) -> None:
         """The actions ``(count, act_dim)`` of one step, as raw float64 bytes."""
-        self._send_bytes(_STEP + np.ascontiguousarray(actions, dtype=np.float64).tobytes())
+        if self._send is None or self._send[1].shape != actions.shape:
+            frame = bytearray(1 + 8 * actions.size)
+            frame[:1] = _STEP
+            self._send = frame, np.frombuffer(frame, dtype=np.float64, offset=1).reshape(actions.shape)
+        frame, view = self._send
+        view[:] = actions
+        self._send_bytes(frame)
 
     def _send_bytes(self, data: bytes) -> None:
         try:
@@ -173,15 +232,20 @@ class _RemoteGroup:
             raise RuntimeError(f"PPO env helper process died (exit code {self._exit_code()})") from exc
 
     def recv_step(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The helper's step result: observations ``(count, obs_dim)``, rewards ``(count,)``, ends ``(count,)``."""
+        """The helper's step result: observations ``(count, obs_dim)``, rewards ``(count,)``, ends ``(count,)``.
+        They are views of the reply buffer, which the next step overwrites: copy them first (as
+        :meth:`TrainingEnvs.finish_step` does)."""
         assert self.obs_dim is not None, "reset() before step()"
-        raw = self._recv_bytes()
+        kept = self._reply
+        raw = self._recv_bytes(kept[0] if kept is not None else None)
+        if kept is not None and raw is kept[0] and raw[1:2] == kept[1].dtype.char.encode():
+            return kept[1], kept[2], kept[3]
         dtype = np.dtype(raw[1:2].decode())  # the observations' own dtype, as in-process stacking gives it
-        data = memoryview(raw)[2:]
         k, n_obs = self.count, self.count * self.obs_dim * dtype.itemsize
-        obs = np.frombuffer(data[:n_obs], dtype=dtype).reshape(k, self.obs_dim)
-        rewards = np.frombuffer(data[n_obs:n_obs + 8 * k], dtype=np.float64)
-        dones = np.frombuffer(data[n_obs + 8 * k:], dtype=np.bool_)
+        obs = np.frombuffer(raw, dtype=dtype, count=k * self.obs_dim, offset=2).reshape(k, self.obs_dim)
+        rewards = np.frombuffer(raw, dtype=np.float64, count=k, offset=2 + n_obs)
+        dones = np.frombuffer(raw, dtype=np.bool_, count=k, offset=2 + n_obs + 8 * k)
+        self._reply = raw, obs, rewards, dones  # read the next replies into this one's buffer
         return obs, rewards, dones
 
     def _exit_code(self) -> int | None:
@@ -199,10 +263,10 @@ class _RemoteGroup:
         """A raw reply without its status byte; raises if the helper died or reported an error."""
         return memoryview(self._recv_bytes())[1:]
 
-    def _recv_bytes(self) -> bytes:
+    def _recv_bytes(self, into: bytearray | None = None) -> bytearray:
         try:
             _wait(self.conn)
-            data = self.conn.recv_bytes()
+            data = self.conn.recv_bytes(into)
         except (EOFError, OSError) as exc:
             raise RuntimeError(f"PPO env helper process died (exit code {self._exit_code()})") from exc
         if data[:1] == _ERROR:
@@ -379,9 +443,11 @@ def _host_critic(msg: tuple[Any, ...]) -> Any:  # pragma: no cover - runs in a h
     return CriticHost(CriticLearner(state, **kwargs), batch_size)
 
 
-def _serve(conn: Connection) -> None:  # pragma: no cover - runs in a helper process
+def _serve(conn: _Channel) -> None:  # pragma: no cover - runs in a helper process
     """A helper's loop: build the group on ``init``, answer ``reset`` / steps, stop on ``close``/EOF."""
     group: EnvGroup | None = None
+    step_in: bytearray | None = None  # the step frame read, kept from the first step's length
+    step_out: tuple[bytearray, np.ndarray, np.ndarray, np.ndarray] | None = None  # the reply and its views
     critic: Any = None
     critic_cpu = 0.0
     t0 = time.process_time()
@@ -392,16 +458,27 @@ def _serve(conn: Connection) -> None:  # pragma: no cover - runs in a helper pro
     while True:
         try:
             _wait(conn)
-            data = conn.recv_bytes()
+            data = conn.recv_bytes(step_in)
         except (EOFError, OSError):
             return
         try:
             if data[:1] == _STEP:
                 assert group is not None, "step before init"
+                step_in = data
                 actions = np.frombuffer(data, dtype=np.float64, offset=1).reshape(len(group.envs), -1)
                 obs, rewards, dones = group.step(actions)
-                conn.send_bytes(_OK + obs.dtype.char.encode() + obs.tobytes()
-                                + rewards.astype(np.float64).tobytes() + dones.astype(np.bool_).tobytes())
+                if step_out is None or step_out[1].shape != obs.shape or step_out[1].dtype != obs.dtype:
+                    k, n_obs = obs.shape[0], obs.nbytes
+                    frame = bytearray(2 + n_obs + 9 * k)
+                    frame[:2] = _OK + obs.dtype.char.encode()
+                    obs_view = np.frombuffer(frame, dtype=obs.dtype, count=obs.size, offset=2).reshape(obs.shape)
+                    step_out = (frame, obs_view, np.frombuffer(frame, dtype=np.float64, count=k, offset=2 + n_obs),
+                                np.frombuffer(frame, dtype=np.bool_, count=k, offset=2 + n_obs + 8 * k))
+                frame, obs_view, rewards_view, dones_view = step_out
+                obs_view[:] = obs
+                rewards_view[:] = rewards
+                dones_view[:] = dones
+                conn.send_bytes(frame)
                 continue
             msg = pickle.loads(data)
             if msg[0] == "init":
@@ -451,4 +528,4 @@ if __name__ == "__main__":  # pragma: no cover - the helper process
     import warnings
 
     warnings.filterwarnings("ignore")
-    _serve(Connection(int(sys.argv[1])))
+    _serve(_Channel(socket.socket(fileno=int(sys.argv[1]))))
