@@ -91,6 +91,15 @@ class _Channel:
         self.sock.close()
 
 
+def _reply_views(frame: bytearray, dtype: np.dtype, k: int, obs_dim: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A step reply's layout, both sides': ``_OK``, the observations' dtype char, then views of the
+    observations ``(k, obs_dim)`` of ``dtype``, the rewards ``(k,)`` float64 and the ends ``(k,)`` bool."""
+    n_obs = k * obs_dim * dtype.itemsize
+    return (np.frombuffer(frame, dtype=dtype, count=k * obs_dim, offset=2).reshape(k, obs_dim),
+            np.frombuffer(frame, dtype=np.float64, count=k, offset=2 + n_obs),
+            np.frombuffer(frame, dtype=np.bool_, count=k, offset=2 + n_obs + 8 * k))
+
+
 def _wait(conn: _Channel, spin_s: float = SPIN_S) -> None:
     """Poll ``conn`` for up to ``spin_s`` (keeping this core awake), then return; the caller's read blocks."""
     if conn.poll():
@@ -241,10 +250,7 @@ class _RemoteGroup:
         if kept is not None and raw is kept[0] and raw[1:2] == kept[1].dtype.char.encode():
             return kept[1], kept[2], kept[3]
         dtype = np.dtype(raw[1:2].decode())  # the observations' own dtype, as in-process stacking gives it
-        k, n_obs = self.count, self.count * self.obs_dim * dtype.itemsize
-        obs = np.frombuffer(raw, dtype=dtype, count=k * self.obs_dim, offset=2).reshape(k, self.obs_dim)
-        rewards = np.frombuffer(raw, dtype=np.float64, count=k, offset=2 + n_obs)
-        dones = np.frombuffer(raw, dtype=np.bool_, count=k, offset=2 + n_obs + 8 * k)
+        obs, rewards, dones = _reply_views(raw, dtype, self.count, self.obs_dim)
         self._reply = raw, obs, rewards, dones  # read the next replies into this one's buffer
         return obs, rewards, dones
 
@@ -347,10 +353,8 @@ class TrainingEnvs:
     def start_step(self, actions: np.ndarray) -> None:
         """Send each helper its rows of ``actions`` ``(n_envs, act_dim)``: they step their envs meanwhile
         (nothing to do on one core).  :meth:`finish_step` with the same actions completes the step."""
-        start = self.counts[0]
-        for remote, count in zip(self.remotes, self.counts[1:], strict=True):
-            remote.send_step(actions[start:start + count])
-            start += count
+        for remote, part in zip(self.remotes, self._split(actions)[1:], strict=True):
+            remote.send_step(part)
 
     def finish_step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Step the local envs with their rows of ``actions`` and collect the helpers' results of
@@ -468,12 +472,9 @@ def _serve(conn: _Channel) -> None:  # pragma: no cover - runs in a helper proce
                 actions = np.frombuffer(data, dtype=np.float64, offset=1).reshape(len(group.envs), -1)
                 obs, rewards, dones = group.step(actions)
                 if step_out is None or step_out[1].shape != obs.shape or step_out[1].dtype != obs.dtype:
-                    k, n_obs = obs.shape[0], obs.nbytes
-                    frame = bytearray(2 + n_obs + 9 * k)
+                    frame = bytearray(2 + obs.nbytes + 9 * obs.shape[0])
                     frame[:2] = _OK + obs.dtype.char.encode()
-                    obs_view = np.frombuffer(frame, dtype=obs.dtype, count=obs.size, offset=2).reshape(obs.shape)
-                    step_out = (frame, obs_view, np.frombuffer(frame, dtype=np.float64, count=k, offset=2 + n_obs),
-                                np.frombuffer(frame, dtype=np.bool_, count=k, offset=2 + n_obs + 8 * k))
+                    step_out = (frame, *_reply_views(frame, obs.dtype, *obs.shape))
                 frame, obs_view, rewards_view, dones_view = step_out
                 obs_view[:] = obs
                 rewards_view[:] = rewards
