@@ -41,7 +41,6 @@ from __future__ import annotations
 import argparse
 import datetime as dt
 import functools
-import itertools
 import json
 import os
 import statistics
@@ -546,8 +545,6 @@ print(cpp.AUTOROBOTIST_SIMULATOR_BUILD, total, steps)
 
 def cmd_halves(args: argparse.Namespace) -> None:
     """FusedEnv's C++ half vs its numpy pieces vs the bare simulator, interleaved, per task and size."""
-    import evogym.sim as evosim
-
     from autorobotist.tasks.envs import make_env
     from autorobotist.tasks.fused import STEP_VAR, FusedEnv
 
@@ -568,8 +565,7 @@ def cmd_halves(args: argparse.Namespace) -> None:
                     os.environ[STEP_VAR] = previous
             native = envs["native"].native
             floor_env = envs["floor"]
-            base, sim = evosim.Sim, floor_env.sim
-            action_buf = np.stack((floor_env._indices, np.zeros(floor_env._indices.shape[0])), axis=1)
+            set_action, sim = floor_env._set_action, floor_env.sim  # EvoSim's C++ set_action, bound once
             rng = np.random.default_rng([BODY_SEED, size])
             n_act = floor_env.low.shape[0]
             limit = floor_env.max_steps or 10 ** 9
@@ -591,8 +587,7 @@ def cmd_halves(args: argparse.Namespace) -> None:
                     if half == "floor":
                         t0 = time.perf_counter()
                         for a in clipped:
-                            action_buf[:, 1] = a
-                            base.set_action(sim, "robot", action_buf)
+                            set_action("robot", a)
                             sim.step()
                         times[half].append(time.perf_counter() - t0)
                         continue
@@ -628,9 +623,7 @@ def _actor_rows_identical(counts: tuple[int, ...], obs_dim: int, act_dim: int, s
     import torch
 
     gen = torch.Generator().manual_seed(obs_dim * 1000 + act_dim)
-    widths = [obs_dim, 64, 64]
-    layers = [(torch.randn(o, i, generator=gen) / i ** 0.5, torch.randn(o, generator=gen) * 0.1)
-              for i, o in itertools.pairwise(widths)]
+    layers, _, _ = fast.random_critic(obs_dim, (64, 64), gen)  # random tanh layers of the run's shapes
     mean_w, mean_b = torch.randn(act_dim, 64, generator=gen) * 0.1, torch.randn(act_dim, generator=gen) * 0.01
     n = sum(counts)
     obs = (torch.randn(steps, n, obs_dim, generator=gen) * 3.0).clamp_(-10.0, 10.0)
