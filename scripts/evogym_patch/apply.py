@@ -10,6 +10,9 @@ Usage: python apply.py SRC_DIR [--stock-so PATH]      (or: python apply.py --pri
   simulator build id as ``evogym.simulator_cpp.AUTOROBOTIST_SIMULATOR_BUILD``.
 * Adds ``FusedStep.cpp`` (a task env's step in one call, no physics: see its header comment),
   compiled with ``-ffp-contract=off``, as ``evogym.simulator_cpp.FusedStepper``.
+* Adds ``Normalize.cpp`` (the PPO loop's observation and reward normalisation, no physics: see its
+  header comment), compiled the same way, as ``evogym.simulator_cpp.ObsNormalizer`` and
+  ``reward_normalize``.
 * Two ids: the *simulator build* (``SIMULATOR_BUILD``) names the physics, and is in every cached
   evaluation's key; it changes only when the physics sources change (``physics_digest()``, checked
   against ``PHYSICS_SHA256``: a physics edit without a new id fails loudly).  The *patch id*
@@ -154,6 +157,7 @@ FUSED_CMAKE = """
 # Auto-Robotist fused step: every product and sum a separate IEEE operation, as numpy computes them
 if(NOT MSVC)
     set_source_files_properties(${SOURCE_DIR}/FusedStep.cpp PROPERTIES COMPILE_OPTIONS "-ffp-contract=off")
+    set_source_files_properties(${SOURCE_DIR}/Normalize.cpp PROPERTIES COMPILE_OPTIONS "-ffp-contract=off")
 endif()
 """
 
@@ -179,7 +183,7 @@ def simulator_build() -> str:
 def patch_id() -> str:
     """``<simulator build>+fused-<sha256 prefix of this script and the fused step>``: the wheel's id."""
     h = hashlib.sha256()
-    for name in ("apply.py", "FusedStep.cpp"):
+    for name in ("apply.py", "FusedStep.cpp", "Normalize.cpp"):
         h.update((HERE / name).read_bytes())
     return simulator_build() + "+fused-" + h.hexdigest()[:12]
 
@@ -237,18 +241,20 @@ def main() -> None:
         sim / "PythonBindings.cpp",
         '\tm.doc() = "A module for Robot API in c++";',
         '\tm.doc() = "A module for Robot API in c++";\n\tm.attr("AUTOROBOTIST_SIMULATOR_BUILD") = AUTOROBOTIST_SIMULATOR_BUILD;'
-        '\n\tm.attr("AUTOROBOTIST_PATCH_ID") = AUTOROBOTIST_PATCH_ID;\n\tautorobotist_bind_fused_step(m);',
+        '\n\tm.attr("AUTOROBOTIST_PATCH_ID") = AUTOROBOTIST_PATCH_ID;\n\tautorobotist_bind_fused_step(m);\n\tautorobotist_bind_normalize(m);',
     )
     replace_once(sim / "PythonBindings.cpp", '#include "Camera.h"\n', '#include "Camera.h"\n#include "FastStaticId.h"\n')
     replace_once(
         sim / "PythonBindings.cpp",
         "namespace py = pybind11;\n",
-        "namespace py = pybind11;\n\nvoid autorobotist_bind_fused_step(py::module_& m);  // FusedStep.cpp\n",
+        "namespace py = pybind11;\n\nvoid autorobotist_bind_fused_step(py::module_& m);  // FusedStep.cpp\n"
+        "void autorobotist_bind_normalize(py::module_& m);  // Normalize.cpp\n",
     )
     cmake = sim / "CMakeLists.txt"
     cmake.write_text(cmake.read_text() + FUSED_CMAKE)
     shutil.copyfile(HERE / "FastStatic.cpp", sim / "FastStatic.cpp")
     shutil.copyfile(HERE / "FusedStep.cpp", sim / "FusedStep.cpp")
+    shutil.copyfile(HERE / "Normalize.cpp", sim / "Normalize.cpp")
     (sim / "FastStaticId.h").write_text(
         f'#pragma once\n#define AUTOROBOTIST_SIMULATOR_BUILD "{simulator_build()}"\n'
         f'#define AUTOROBOTIST_PATCH_ID "{pid}"\n'

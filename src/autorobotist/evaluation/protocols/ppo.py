@@ -90,9 +90,9 @@ from autorobotist.evaluation.protocols.ppo_critic import (
     clipped_value_loss,
     split_names,
 )
+from autorobotist.evaluation.protocols.ppo_normalize import Normalizer, RunningMeanStd, mean_var, native_kernels
 from autorobotist.evaluation.protocols.ppo_optim import FlatAdam
 from autorobotist.evaluation.protocols.ppo_policy import (
-    OBS_EPS,
     PolicyController,
     clip_floats,
     normalize_obs,
@@ -289,68 +289,6 @@ class _TimedEnv(gym.Wrapper):
         return out
 
 
-def mean_var(batch: np.ndarray) -> tuple[Any, Any]:
-    """``(np.mean(batch, axis=0), np.var(batch, axis=0))`` bit for bit: numpy's own steps (``add.reduce``,
-    a true divide by the count; the squared deviations from that mean reduced and divided again)
-    without its Python layers.  ``batch`` ``(n, *shape)`` float64."""
-    n = batch.shape[0]
-    mean = np.add.reduce(batch, 0) / n
-    x = batch - mean
-    np.square(x, out=x)
-    return mean, np.add.reduce(x, 0) / n
-
-
-class RunningMeanStd:
-    """Parallel running mean / variance (sb3 semantics: mean 0, var 1, count 1e-4 at the start)."""
-
-    def __init__(self, shape: tuple[int, ...] = ()):
-        self.mean = np.zeros(shape, np.float64)
-        self.var = np.ones(shape, np.float64)
-        self.count = 1e-4
-
-    def update(self, batch: np.ndarray) -> None:
-        """Fold in ``batch`` of shape ``(n, *shape)``."""
-        b_mean, b_var = mean_var(batch)
-        b_count = batch.shape[0]
-        delta = b_mean - self.mean
-        tot = self.count + b_count
-        self.mean = self.mean + delta * b_count / tot
-        m2 = self.var * self.count + b_var * b_count + np.square(delta) * self.count * b_count / tot
-        self.var = m2 / tot
-        self.count = b_count + self.count
-
-
-class Normalizer:
-    """sb3 ``VecNormalize`` over ``n_envs`` envs: observations (running statistics, clip) and rewards
-    (divided by the std of the running discounted return, clip), as E1 wrapped its training envs."""
-
-    EPS = OBS_EPS
-
-    def __init__(self, obs_dim: int, n_envs: int, cfg: PPOConfig):
-        self.cfg = cfg
-        self.obs_rms = RunningMeanStd((obs_dim,))
-        self.ret_rms = RunningMeanStd(())
-        self.ret = np.zeros(n_envs, np.float64)
-
-    def observations(self, obs: np.ndarray, update: bool) -> np.ndarray:
-        """``obs`` ``(n_envs, obs_dim)`` float64 → normalised (updating the statistics first if asked)."""
-        if not self.cfg.normalize_observations:
-            return obs
-        if update:
-            self.obs_rms.update(obs)
-        return normalize_obs(obs, self.obs_rms.mean, self.obs_rms.var, self.cfg.clip_obs)
-
-    def rewards(self, rewards: np.ndarray, dones: np.ndarray) -> np.ndarray:
-        """Raw rewards ``(n_envs,)`` → training rewards; the running return restarts where ``dones``."""
-        if not self.cfg.normalize_rewards:
-            return rewards
-        self.ret = self.ret * self.cfg.gamma + rewards
-        self.ret_rms.update(self.ret)
-        out = clip_floats(rewards / np.sqrt(self.ret_rms.var + self.EPS), -self.cfg.clip_reward, self.cfg.clip_reward)
-        self.ret[dones] = 0.0
-        return out
-
-
 # ---------------------------------------------------------------------------------------------
 # The actor-critic (IK's MLPBase + DiagGaussian)
 # ---------------------------------------------------------------------------------------------
@@ -530,7 +468,7 @@ def train(cfg: PPOConfig, body: Body, task: str, size: int, seed: int, sim_clock
     raw = envs.reset([seed + i for i in range(n_envs)]).astype(np.float64)
     sim_clock.add(wall0, cpu0)
     obs_dim, act_dim = raw.shape[1], envs.local.envs[0].low.shape[0]
-    norm = Normalizer(obs_dim, n_envs, cfg)
+    norm = Normalizer(obs_dim, n_envs, cfg, native_kernels(n_envs, obs_dim, cfg))
 
     net = _build_actor_critic(obs_dim, act_dim, cfg, gen)
     named = list(net.named_parameters())
@@ -576,7 +514,7 @@ def train(cfg: PPOConfig, body: Body, task: str, size: int, seed: int, sim_clock
     mean_out, noise = torch.empty(n_envs, act_dim), torch.empty(n_envs, act_dim)
     mean_out_np = mean_out.numpy()
     addmm, mul = torch.addmm, torch.mul
-    obs_np[0] = norm.observations(raw, update=True)
+    norm.observations_into(raw, obs_np[0], update=True)
     critic: RemoteCritic | None = None
     if split_learner:  # the critic half moves into the first helper, with its initial weights
         critic = envs.host_critic({n: p.detach().numpy().copy() for n, p in named if n.startswith(CRITIC_PARAMS)},
@@ -658,14 +596,14 @@ def train(cfg: PPOConfig, body: Body, task: str, size: int, seed: int, sim_clock
                     envs.start_step(act_np)  # the helpers step their envs from here (several cores)
                     sim_clock.add(wall0, cpu0)
                     if t:  # the last step's rewards and ends, which the next actions do not need, meanwhile
-                        rew_np[t - 1] = norm.rewards(rewards, dones)
+                        norm.rewards_into(rewards, dones, rew_np[t - 1])
                         mask_np[t] = ~dones
                         finished_episodes += int(dones.sum())
                     wall0, cpu0 = time.perf_counter(), time.process_time()
                     raw, rewards, dones = envs.finish_step(act_np)  # ended episodes auto-reset (time-outs terminal)
                     sim_clock.add(wall0, cpu0)
-                    obs_np[t + 1] = norm.observations(raw, update=True)
-                rew_np[n_steps - 1] = norm.rewards(rewards, dones)
+                    norm.observations_into(raw, obs_np[t + 1], update=True)
+                norm.rewards_into(rewards, dones, rew_np[n_steps - 1])
                 mask_np[n_steps] = ~dones
                 finished_episodes += int(dones.sum())
 
@@ -841,9 +779,11 @@ __all__ = [
     "PPOConfig",
     "PaperPPOProtocol",
     "PolicyController",
+    "RunningMeanStd",
     "ShortPPOConfig",
     "ShortPPOProtocol",
     "clip_floats",
+    "mean_var",
     "normalize_obs",
     "policy_bytes",
     "run_episode",
