@@ -581,21 +581,27 @@ def train(cfg: PPOConfig, body: Body, task: str, size: int, seed: int, sim_clock
                 layers_t = [(b, w.t(), out) for (w, b), out in zip(actor_wb, hidden_out, strict=True)]
                 mean_wt = mean_w.t()
                 rewards, dones = np.zeros(n_envs), np.zeros(n_envs, dtype=bool)  # step t's, folded in at t + 1
+                noise.normal_(generator=gen)  # step 0's noise; step t + 1's is drawn during step t (below)
                 for t in range(n_steps):
                     h = obs_buf[t]
                     for b, wt, out in layers_t:
                         h = addmm(b, h, wt, out=out).tanh_()
                     mean = addmm(mean_b, h, mean_wt, out=mean_out)
-                    action = mul(std, noise.normal_(generator=gen), out=act_buf[t]).add_(mean)
-                    if mean_np is None:
-                        logp_np[t] = _rollout_log_prob(action, mean, two_var, log_std).numpy()
-                    else:
-                        mean_np[t] = mean_out_np
+                    action = mul(std, noise, out=act_buf[t]).add_(mean)
                     act_np = act_np_buf[t].astype(np.float64)
                     wall0, cpu0 = time.perf_counter(), time.process_time()
                     envs.start_step(act_np)  # the helpers step their envs from here (several cores)
                     sim_clock.add(wall0, cpu0)
-                    if t:  # the last step's rewards and ends, which the next actions do not need, meanwhile
+                    # Meanwhile, what the next actions do not need: this step's log-density inputs, the
+                    # next step's noise (the generator's draws keep their order: one normal_ per step, in
+                    # step order, nothing else draws during a rollout), the last step's rewards and ends.
+                    if mean_np is None:
+                        logp_np[t] = _rollout_log_prob(action, mean, two_var, log_std).numpy()
+                    else:
+                        mean_np[t] = mean_out_np
+                    if t + 1 < n_steps:
+                        noise.normal_(generator=gen)
+                    if t:
                         norm.rewards_into(rewards, dones, rew_np[t - 1])
                         mask_np[t] = ~dones
                         finished_episodes += int(dones.sum())
