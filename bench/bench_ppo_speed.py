@@ -26,6 +26,9 @@ Sub-commands (results appended to ``bench/data/ppo-speed.jsonl``, one JSON line 
 - ``actor-rows``: whether the rollout actor's rows of each env group (a process's share on several
   cores) computed alone give the 4-row batch's bits on this machine, per observation width and split
   (they would let each process compute its own envs' actions; recorded, not used).
+- ``helpers``: a 2-core evaluation's helper, started fresh against one kept from this process's last
+  run (``TrainingEnvs.close(keep=True)``): the wall of building the envs (the helper's start, its
+  torch import as the critic's host) and of closing them, interleaved, each repeat.
 - ``values``: one update's rollout critic values, one call per step vs the steps per call that
   ``ppo.rollout_value_steps`` allows on the machine (ms, identical bits checked).
 - ``profile``: where a new training step's time goes at 10×10 (cProfile of a short run; top entries).
@@ -713,6 +716,38 @@ def cmd_vcpu(args: argparse.Namespace) -> None:
         f"{100 * row['lockstep_loss']:.1f} %")
 
 
+def cmd_helpers(args: argparse.Namespace) -> None:
+    """A 2-core evaluation's start (``TrainingEnvs`` with the critic's host, its reset) and end (its close)
+    with a fresh helper and with one kept from the last run, interleaved."""
+    from autorobotist.evaluation.protocols import ppo_envs
+
+    body = sample(args.body)
+
+    def run(keep: bool) -> tuple[float, float]:
+        t0 = time.perf_counter()
+        envs = ppo_envs.TrainingEnvs(args.task, args.size, body, 1.0, 4, cores=2, critic=True)
+        envs.reset([0, 1, 2, 3])
+        t1 = time.perf_counter()
+        envs.close(keep=keep)
+        return t1 - t0, time.perf_counter() - t1
+
+    fresh, kept = [], []
+    for _ in range(args.repeats):
+        ppo_envs.close_kept()
+        fresh.append(run(keep=False))
+        run(keep=True)  # leaves a helper kept (a fresh one: untimed)
+        kept.append(run(keep=True))
+    ppo_envs.close_kept()
+    row: dict[str, Any] = {"kind": "helpers", "body": args.body, "task": args.task, "size": args.size,
+                           "repeats": args.repeats}
+    for name, runs in (("fresh", fresh), ("kept", kept)):
+        row[f"{name}_start_s"] = float(np.median([a for a, _ in runs]))
+        row[f"{name}_close_s"] = float(np.median([b for _, b in runs]))
+    append(row)
+    log(f"helper fresh: start {row['fresh_start_s']:.3f} s, close {row['fresh_close_s']:.3f} s; kept: start "
+        f"{row['kept_start_s']:.3f} s, close {row['kept_close_s']:.3f} s (medians of {args.repeats})")
+
+
 def cmd_floor_builds(args: argparse.Namespace) -> None:
     """The training floor (``EvoSim.set_action`` + ``step`` on bare simulators replaying a short PPO run's
     own actions) of two simulator builds side by side: ``--old`` (a patched wheel or its
@@ -955,6 +990,19 @@ def cmd_report(_: argparse.Namespace) -> None:
                          f"{100 * r['either_slow']:.1f} % | {100 * r['both_slow']:.1f} % | "
                          f"{100 * r['lockstep_loss']:.1f} % | {r['load'][0]:.1f} |")
         lines.append("")
+    helpers = _rows("helpers")
+    if helpers:
+        lines += ["A 2-core evaluation's helper, fresh or kept from the process's last run (`bench_ppo_speed.py "
+                  "helpers`: `TrainingEnvs` with the critic's host, built and reset, then closed; the two "
+                  "interleaved, medians of the repeats; wall seconds):", "",
+                  "| when (UTC) | CPU | body | task | repeats | fresh: start | fresh: close | kept: start | "
+                  "kept: close | load |",
+                  "|---|---|---|---|---:|---:|---:|---:|---:|---:|"]
+        for r in helpers:
+            lines.append(f"| {r['when'][:16].replace('T', ' ')} | {r['cpu']} | {r['body']} | {r['task']} {r['size']}×"
+                         f"{r['size']} | {r['repeats']} | {r['fresh_start_s']:.3f} | {r['fresh_close_s']:.3f} | "
+                         f"{r['kept_start_s']:.3f} | {r['kept_close_s']:.3f} | {r['load'][0]:.1f} |")
+        lines.append("")
     marginal = _rows("marginal")
     if marginal:
         lines += ["Per-step costs as the difference of two budgets (the updates given; env creation and the final "
@@ -1173,6 +1221,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--act-dim", type=int, default=11)
     p = sub.add_parser("vcpu")
     p.add_argument("--seconds", type=float, default=60.0)
+    p = sub.add_parser("helpers")
+    p.add_argument("--body", default="biped")
+    p.add_argument("--task", default="Walker-v0")
+    p.add_argument("--size", type=int, default=5)
+    p.add_argument("--repeats", type=int, default=5)
     p = sub.add_parser("values")
     p.add_argument("--tasks", nargs="*")
     p.add_argument("--sizes", nargs="*", type=int, default=[5, 10])
@@ -1205,7 +1258,7 @@ def main(argv: list[str] | None = None) -> int:
      "interleaved": cmd_interleaved,
      "native-profile": cmd_native_profile, "profile": cmd_profile, "values": cmd_values,
      "floor-builds": cmd_floor_builds, "halves": cmd_halves, "vcpu": cmd_vcpu,
-     "actor-rows": cmd_actor_rows,
+     "actor-rows": cmd_actor_rows, "helpers": cmd_helpers,
      "report": cmd_report}[args.cmd](args)
     return 0
 

@@ -339,3 +339,97 @@ def test_the_helpers_channel_frames_as_multiprocessing_and_reads_into_kept_buffe
             mine.recv_bytes()  # ... and raises
     finally:
         mine.close()
+
+
+def _count_spawns(monkeypatch) -> list:
+    import subprocess
+
+    from autorobotist.evaluation.protocols import ppo_envs
+
+    started: list[subprocess.Popen] = []
+    real_popen = subprocess.Popen
+
+    def popen(*args, **kwargs):
+        started.append(real_popen(*args, **kwargs))
+        return started[-1]
+
+    monkeypatch.setattr(ppo_envs.subprocess, "Popen", popen)
+    return started
+
+
+def test_a_clean_run_hands_its_helper_to_the_next_run_with_the_same_bits(monkeypatch):
+    """A run that ends cleanly keeps its helper (envs and critic dropped) for this process's next run,
+    which starts no process and gives a fresh helper's result bit for bit; each run reports its own
+    helper CPU."""
+    from autorobotist.evaluation.protocols import ppo_envs
+
+    ppo_envs.close_kept()
+    started = _count_spawns(monkeypatch)
+    cfg = ShortPPOConfig(total_timesteps=512 * 3, eval_interval=1)
+    body = sample_body(5, np.random.default_rng(8))
+    one = train(cfg, body, "Carrier-v0", 5, 1, _Clock(), _Clock(), cores=1)
+    first = train(cfg, body, "Carrier-v0", 5, 1, _Clock(), _Clock(), cores=2, split_learner=True)
+    assert len(started) == 1 and [h.proc for h in ppo_envs._kept] == started
+    second = train(cfg, body, "Carrier-v0", 5, 1, _Clock(), _Clock(), cores=2, split_learner=True)
+    other = train(cfg, sample("biped"), "Walker-v0", 5, 1, _Clock(), _Clock(), cores=2, split_learner=True)
+    assert len(started) == 1 and started[0].poll() is None  # the same helper served all three
+    assert first.curve == one.curve == second.curve and first.policy == one.policy == second.policy
+    assert other.curve == train(cfg, sample("biped"), "Walker-v0", 5, 1, _Clock(), _Clock(), cores=1).curve
+    assert 0 < second.helper_cpu_s < first.helper_cpu_s  # the first run's included the helper's imports
+    ppo_envs.close_kept()
+    assert ppo_envs._kept == [] and started[0].wait(timeout=10) == 0
+
+
+def test_a_failed_run_closes_its_helpers(monkeypatch):
+    """A run that raises ends its helpers: none is kept, since its state is unknown."""
+    from autorobotist.evaluation.protocols import ppo_envs
+
+    ppo_envs.close_kept()
+    started = _count_spawns(monkeypatch)
+
+    def broken(*a, **k):
+        raise RuntimeError("the update broke")
+
+    monkeypatch.setattr(ppo, "clip_coefficient", broken)
+    with pytest.raises(RuntimeError, match="the update broke"):
+        train(ShortPPOConfig(total_timesteps=512, eval_interval=1), sample("biped"), "Walker-v0", 5, 0, _Clock(),
+              _Clock(), cores=2, split_learner=True)
+    assert len(started) == 1 and started[0].wait(timeout=10) is not None
+    assert ppo_envs._kept == []
+
+
+def test_kept_helpers_are_used_only_alive_with_the_same_environment_and_up_to_the_limit(monkeypatch):
+    """A kept helper that has died, or that started under another environment (e.g. another
+    ``AUTOROBOTIST_SIMULATOR``), is not used: a new one is started; ``MAX_KEPT`` bounds the kept ones
+    (the oldest ends), and 0 keeps none."""
+    from autorobotist.evaluation.protocols import ppo_envs
+    from autorobotist.evaluation.protocols.ppo_envs import TrainingEnvs
+
+    ppo_envs.close_kept()
+    started = _count_spawns(monkeypatch)
+    body = sample("biped")
+
+    def run(keep: bool = True) -> None:
+        envs = TrainingEnvs("Walker-v0", 5, body, 1.0, 4, cores=2)
+        envs.reset([0, 1, 2, 3])
+        envs.step(np.zeros((4, envs.local.envs[0].low.shape[0])))
+        envs.close(keep=keep)
+
+    run()
+    run()
+    assert len(started) == 1  # kept, then used
+    started[0].kill()
+    started[0].wait()
+    run()
+    assert len(started) == 2  # the dead one was dropped
+    monkeypatch.setenv("AUTOROBOTIST_BENCH_MARKER", "other")
+    run()
+    assert len(started) == 3  # another environment: a new helper; both are kept now
+    assert [h.proc for h in ppo_envs._kept] == started[1:]
+    monkeypatch.setattr(ppo_envs, "MAX_KEPT", 1)
+    run()
+    assert len(started) == 3 and [h.proc for h in ppo_envs._kept] == [started[2]]
+    assert started[1].wait(timeout=10) == 0  # the oldest ended when the limit was reached
+    monkeypatch.setattr(ppo_envs, "MAX_KEPT", 0)
+    run()
+    assert ppo_envs._kept == [] and started[2].wait(timeout=10) == 0

@@ -531,6 +531,7 @@ def train(cfg: PPOConfig, body: Body, task: str, size: int, seed: int, sim_clock
     eval_steps = 0
     n_mb = cfg.steps_per_update // cfg.batch_size
 
+    clean = False
     pending: list[tuple[int, bytes]] = []
     """Evaluations due but not yet run: ``(update j, the policy's bytes at j)``, in update order."""
 
@@ -677,8 +678,9 @@ def train(cfg: PPOConfig, body: Body, task: str, size: int, seed: int, sim_clock
                     or (j == cfg.last_update and not curve and not pending)):
                 evaluate(j)
         run_pending()
+        clean = True
     finally:
-        envs.close()
+        envs.close(keep=clean)  # a clean run hands its helpers back for this process's next run
         # the helpers' CPU: their env steps to the simulation clock, their evaluation episodes to that clock
         sim_clock.cpu += envs.helper_cpu_s - envs.helper_critic_cpu_s - envs.helper_eval_cpu_s
         eval_clock.cpu += envs.helper_eval_cpu_s

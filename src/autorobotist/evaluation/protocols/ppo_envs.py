@@ -19,10 +19,17 @@ depends only on the frozen policy it runs, so any process gives the same return.
 
 Helpers are plain subprocesses (the evaluation pool's workers are daemonic and may not fork
 multiprocessing children); one exits when its socket closes, so a killed evaluation leaves none.
+A run that ends cleanly hands its helpers back (:meth:`TrainingEnvs.close` with ``keep``): each drops
+its envs and critic, says so, and waits for the next run of this process, which then skips the
+helper's start (about 1.6 s with torch's import, the critic host's) and its exit (about 0.4 s).  At
+most :data:`MAX_KEPT` wait; a run that fails closes its helpers instead, and a helper that does not
+answer the hand-back as expected is closed.  A helper computes from what each run sends it (fresh
+envs, a fresh critic), so a kept one gives a fresh one's bits (tested).
 """
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import os
 import pickle
@@ -31,6 +38,7 @@ import socket
 import struct
 import subprocess
 import sys
+import threading
 import time
 from typing import Any
 
@@ -43,6 +51,9 @@ SPIN_S = 0.002
 inference between two steps; a longer wait (the PPO update) blocks."""
 
 _STEP, _OK, _ERROR, _COEF = b"S", b"R", b"E", b"C"
+
+MAX_KEPT = 8
+"""Most helpers a process keeps waiting for its next run (:meth:`TrainingEnvs.close`); 0 keeps none."""
 
 
 _HEADER = struct.Struct("!i")
@@ -173,8 +184,8 @@ class EnvGroup:
 class _RemoteGroup:
     """An :class:`EnvGroup` in a helper process."""
 
-    def __init__(self, task: str, size: int, body: Body, offset: float, count: int, critic: bool = False) -> None:
-        """``critic``: this helper will host the learner's critic half (it imports torch while starting)."""
+    def __init__(self) -> None:
+        """Start a helper process (no envs yet: :meth:`init`)."""
         parent, child = socket.socketpair()
         env = dict(os.environ)
         self.proc = subprocess.Popen(
@@ -183,6 +194,29 @@ class _RemoteGroup:
         )
         child.close()
         self.conn = _Channel(parent)
+        self.owner = os.getpid()
+        self.environ = env
+        """The environment it started with (``AUTOROBOTIST_SIMULATOR`` …): a run with another never gets it."""
+
+    @classmethod
+    def acquire(cls, task: str, size: int, body: Body, offset: float, count: int,
+                critic: bool = False) -> _RemoteGroup:
+        """A kept helper of this process that is still alive (:func:`_take_kept`), else a new one, told to
+        build ``count`` envs (:meth:`init`)."""
+        helper = _take_kept()
+        if helper is not None:
+            try:
+                helper.init(task, size, body, offset, count, critic)
+                return helper
+            except RuntimeError:  # it ended while waiting: a new one instead
+                helper.close(report=False)
+        helper = cls()
+        helper.init(task, size, body, offset, count, critic)
+        return helper
+
+    def init(self, task: str, size: int, body: Body, offset: float, count: int, critic: bool = False) -> None:
+        """Start building this run's ``count`` envs (:meth:`wait_ready` waits for them); ``critic``: this
+        helper will host the learner's critic half (it imports torch while starting, if not yet)."""
         self.count = count
         self._send: tuple[bytearray, np.ndarray] | None = None
         """The step frame sent, kept for the run: ``_STEP`` then the actions ``(count, act_dim)`` float64."""
@@ -279,11 +313,30 @@ class _RemoteGroup:
             raise RuntimeError(f"PPO env helper failed: {data[1:].decode(errors='replace')}")
         return data
 
-    def close(self) -> None:
+    def release(self) -> bool:
+        """Hand the helper back after a clean run: it drops this run's envs and critic and reports this
+        run's CPU (:attr:`cpu_s` …); then it waits in this process's kept helpers (:func:`_keep`).  False
+        (and the helper closed) where it did not answer as a helper between runs does, or none is kept."""
+        try:
+            self.send(("release",))
+            reply = self.recv()
+        except (OSError, EOFError, RuntimeError):
+            reply = None
+        if not (isinstance(reply, tuple) and len(reply) == 4 and reply[0] == "cpu"):
+            self.close()
+            return False
+        self.cpu_s, self.critic_cpu_s, self.eval_cpu_s = (float(x) for x in reply[1:4])
+        if not _keep(self):
+            self.close(report=False)
+            return False
+        return True
+
+    def close(self, report: bool = True) -> None:
+        """End the helper (``report``: take this run's CPU from its last answer first)."""
         try:
             self.send(("close",))
             reply = self.recv()
-            if reply and reply[0] == "cpu":
+            if report and reply and reply[0] == "cpu":
                 self.cpu_s, self.critic_cpu_s, self.eval_cpu_s = (float(x) for x in reply[1:4])
         except (OSError, EOFError, RuntimeError):
             pass
@@ -294,6 +347,59 @@ class _RemoteGroup:
         except subprocess.TimeoutExpired:
             self.proc.kill()
             self.proc.wait()
+
+
+_kept: list[_RemoteGroup] = []
+"""This process's helpers waiting for its next run (:meth:`_RemoteGroup.release`), oldest first."""
+_kept_lock = threading.Lock()
+
+
+def _take_kept() -> _RemoteGroup | None:
+    """The newest kept helper that this process started, that is still running and that started with this
+    process's environment as it is now; None if there is none.  Helpers kept by another process (this one
+    forked from it) are forgotten, never used: their sockets are shared."""
+    environ, me = dict(os.environ), os.getpid()
+    found, dead = None, []
+    with _kept_lock:
+        for helper in reversed(list(_kept)):
+            if helper.owner != me:
+                _kept.remove(helper)
+            elif helper.proc.poll() is not None:
+                _kept.remove(helper)
+                dead.append(helper)
+            elif helper.environ == environ:
+                _kept.remove(helper)
+                found = helper
+                break
+    for helper in dead:
+        helper.close(report=False)
+    return found
+
+
+def _keep(helper: _RemoteGroup) -> bool:
+    """Add ``helper`` to the kept ones (ending the oldest where :data:`MAX_KEPT` are kept already); False
+    where none may be kept or it belongs to another process."""
+    with _kept_lock:
+        if helper.owner != os.getpid() or MAX_KEPT <= 0:
+            return False
+        _kept.append(helper)
+        evicted = _kept[:-MAX_KEPT] if len(_kept) > MAX_KEPT else []
+        del _kept[:len(evicted)]
+    for old in evicted:
+        old.close(report=False)
+    return True
+
+
+def close_kept() -> None:
+    """End every helper this process keeps (also at this process's exit)."""
+    with _kept_lock:
+        helpers = [h for h in _kept if h.owner == os.getpid()]
+        _kept.clear()
+    for helper in helpers:
+        helper.close(report=False)
+
+
+atexit.register(close_kept)
 
 
 class TrainingEnvs:
@@ -313,7 +419,7 @@ class TrainingEnvs:
         self.helper_eval_cpu_s = 0.0
         try:  # helpers first: they start (imports, envs) while the local group is built
             for g, count in enumerate(counts[1:]):
-                self.remotes.append(_RemoteGroup(task, size, body, offset, count, critic=critic and g == 0))
+                self.remotes.append(_RemoteGroup.acquire(task, size, body, offset, count, critic=critic and g == 0))
             self.local = EnvGroup(task, size, body, offset, counts[0])
             for remote in self.remotes:
                 remote.wait_ready()
@@ -383,12 +489,17 @@ class TrainingEnvs:
         """Move the learner's critic half (:class:`~.ppo_critic.CriticHost`) into the first helper."""
         return RemoteCritic(self.remotes[0], state, kwargs, batch_size)
 
-    def close(self) -> None:
+    def close(self, keep: bool = False) -> None:
+        """Close the envs; ``keep``: the run ended cleanly, so hand the helpers back for this process's
+        next run (:meth:`_RemoteGroup.release`) instead of ending them."""
         local: EnvGroup | None = getattr(self, "local", None)  # None: closed while starting
         if local is not None:
             local.close()
         for remote in self.remotes:
-            remote.close()
+            if keep:
+                remote.release()
+            else:
+                remote.close()
             self.helper_cpu_s += remote.cpu_s
             self.helper_critic_cpu_s += remote.critic_cpu_s
             self.helper_eval_cpu_s += remote.eval_cpu_s
@@ -515,11 +626,14 @@ def _serve(conn: _Channel) -> None:  # pragma: no cover - runs in a helper proce
             elif msg[0] == "reset":
                 assert group is not None, "reset before init"
                 reply(("obs", group.reset(msg[1])))
-            elif msg[0] == "close":
+            elif msg[0] in ("close", "release"):  # this run's CPU; release: wait for the next run's init
                 if group is not None:
                     group.close()
                 reply(("cpu", time.process_time() - t0, critic_cpu, group.eval_cpu_s if group is not None else 0.0))
-                return
+                if msg[0] == "close":
+                    return
+                group, step_in, step_out, critic, critic_cpu = None, None, None, None, 0.0
+                t0 = time.process_time()
         except Exception as exc:  # reported to the parent, which raises it
             conn.send_bytes(_ERROR + f"{type(exc).__name__}: {exc}".encode())
             return
