@@ -14,7 +14,8 @@ Sub-commands (results appended to ``bench/data/ppo-speed.jsonl``, one JSON line 
 - ``interleaved``: whole trainings of several variants (a commit's ``ppo.py`` and ``ppo_envs.py``, or this
   checkout's, on 1 or more cores per evaluation) in one process, update by update: each variant runs one update, then
   hands over to the next, so a slow spell of the machine falls on every variant alike.  The wall of a
-  variant is the sum of its own turns; the fitnesses and policy bytes must be equal (checked, recorded).
+  variant is the sum of its own turns; the fitnesses and policy bytes must be equal (checked, recorded).  ``--warm``: a variant on several cores first runs a 2-update training, untimed, as a worker's earlier
+  evaluation, so its helpers are the ones its process kept (where its code keeps them).
 - ``halves``: per task and size, the env step of :class:`~autorobotist.tasks.fused.FusedEnv` with its C++
   half, with its numpy pieces (``AUTOROBOTIST_FUSED_STEP=python``) and the bare simulator
   (``set_action`` + ``step``), on the same recorded actions, interleaved in chunks of steps; µs per step,
@@ -409,6 +410,10 @@ def cmd_interleaved(args: argparse.Namespace) -> None:
 
         object.__setattr__(cfg, "learning_rate_at", learning_rate_at)
         try:
+            if args.warm and cores > 1:  # a worker's earlier evaluation: its helpers (kept, where it keeps them)
+                module.train(module.ShortPPOConfig(total_timesteps=512, eval_interval=1), body, args.task, args.size,
+                             1, module._Clock(), module._Clock(), cores=cores, split_learner=True)
+                started[0] = time.perf_counter()
             results[k] = module.train(cfg, body, args.task, args.size, 0, module._Clock(), module._Clock(),
                                       cores=cores)
         except BaseException as exc:  # reported after the other variants have finished
@@ -431,7 +436,7 @@ def cmd_interleaved(args: argparse.Namespace) -> None:
                  "wall_s": walls[k], "fitness": max(c[1] for c in results[k].curve)}
                 for k, (rev, cores, _) in enumerate(specs)]
     append({"kind": "interleaved", "body": args.body, "task": args.task, "size": args.size, "updates": updates,
-            "variants": variants, "identical": bool(same)})
+            "variants": variants, "identical": bool(same), "warm": bool(args.warm)})
     for v in variants:
         log(f"{args.body} {args.task} {args.size}x{args.size} {v['rev']}@{v['cores']}: {v['wall_s']:.1f} s, "
             f"fitness {v['fitness']!r}")
@@ -1211,6 +1216,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--task", default="Walker-v0")
     p.add_argument("--size", type=int, default=5)
     p.add_argument("--updates", type=int, default=None, help="the run does updates + 1 (default: the paper's 1001)")
+    p.add_argument("--warm", action="store_true",
+                   help="each variant on several cores first runs a 2-update training, untimed (a worker's earlier "
+                        "evaluation: the helpers it keeps are then warm)")
     p = sub.add_parser("halves")
     p.add_argument("--tasks", nargs="*")
     p.add_argument("--sizes", nargs="*", type=int, default=[5, 10])
