@@ -464,6 +464,7 @@ def train(cfg: PPOConfig, body: Body, task: str, size: int, seed: int, sim_clock
         split_learner = cfg.n_updates >= SPLIT_LEARNER_MIN_UPDATES
     split_learner = bool(split_learner) and type(cores) is int and min(cores, n_envs) > 1
     envs = TrainingEnvs(task, size, body, cfg.action_offset, n_envs, cores, critic=split_learner)
+    several = envs.cores > 1
     wall0, cpu0 = time.perf_counter(), time.process_time()
     raw = envs.reset([seed + i for i in range(n_envs)]).astype(np.float64)
     sim_clock.add(wall0, cpu0)
@@ -590,9 +591,10 @@ def train(cfg: PPOConfig, body: Body, task: str, size: int, seed: int, sim_clock
                     mean = addmm(mean_b, h, mean_wt, out=mean_out)
                     action = mul(std, noise, out=act_buf[t]).add_(mean)
                     act_np = act_np_buf[t].astype(np.float64)
-                    wall0, cpu0 = time.perf_counter(), time.process_time()
-                    envs.start_step(act_np)  # the helpers step their envs from here (several cores)
-                    sim_clock.add(wall0, cpu0)
+                    if several:  # the helpers step their envs from here
+                        wall0, cpu0 = time.perf_counter(), time.process_time()
+                        envs.start_step(act_np)
+                        sim_clock.add(wall0, cpu0)
                     # Meanwhile, what the next actions do not need: this step's log-density inputs, the
                     # next step's noise (the generator's draws keep their order: one normal_ per step, in
                     # step order, nothing else draws during a rollout), the last step's rewards and ends.

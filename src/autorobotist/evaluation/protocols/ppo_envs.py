@@ -459,6 +459,8 @@ class TrainingEnvs:
     def start_step(self, actions: np.ndarray) -> None:
         """Send each helper its rows of ``actions`` ``(n_envs, act_dim)``: they step their envs meanwhile
         (nothing to do on one core).  :meth:`finish_step` with the same actions completes the step."""
+        if not self.remotes:
+            return
         for remote, part in zip(self.remotes, self._split(actions)[1:], strict=True):
             remote.send_step(part)
 
