@@ -14,7 +14,8 @@ Sub-commands (results appended to ``bench/data/ppo-speed.jsonl``, one JSON line 
 - ``interleaved``: whole trainings of several variants (a commit's ``ppo.py`` and ``ppo_envs.py``, or this
   checkout's, on 1 or more cores per evaluation) in one process, update by update: each variant runs one update, then
   hands over to the next, so a slow spell of the machine falls on every variant alike.  The wall of a
-  variant is the sum of its own turns; the fitnesses and policy bytes must be equal (checked, recorded).  ``--warm``: a variant on several cores first runs a 2-update training, untimed, as a worker's earlier
+  variant is the sum of its own turns; the fitnesses and policy bytes must be equal (checked, recorded).
+  ``--warm``: a variant on several cores first runs a 2-update training, untimed, as a worker's earlier
   evaluation, so its helpers are the ones its process kept (where its code keeps them).
 - ``halves``: per task and size, the env step of :class:`~autorobotist.tasks.fused.FusedEnv` with its C++
   half, with its numpy pieces (``AUTOROBOTIST_FUSED_STEP=python``) and the bare simulator
