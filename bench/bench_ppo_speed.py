@@ -1074,8 +1074,9 @@ def cmd_report(_: argparse.Namespace) -> None:
             for v in r["variants"]:
                 base = ones.get(v["commit"])
                 ratio = f"{v['wall_s'] / base:.2f}" if base else "—"
+                warm = " (warm)" if r.get("warm") and v["cores"] > 1 else ""
                 lines.append(f"| {r['when'][:16].replace('T', ' ')} | {r['body']} | {r['task']} | "
-                             f"{r['size']}×{r['size']} | {r['updates']} | {r['cpu']} | {v['rev']}@{v['cores']} | "
+                             f"{r['size']}×{r['size']} | {r['updates']} | {r['cpu']} | {v['rev']}@{v['cores']}{warm} | "
                              f"{v['commit']} | {v['wall_s']:.1f} | {ratio} | {v['fitness']!r} | "
                              f"{'yes' if r['identical'] else '**no**'} | {r['load'][0]:.1f} |")
         lines += ["", "A `+` after a commit: the tree had uncommitted changes (in the rows of Dec 18 06:50–07:17, "
@@ -1086,7 +1087,8 @@ def cmd_report(_: argparse.Namespace) -> None:
                   "one after the other (the 5×5 biped gave 0.66–0.69 that way on Dec 18, table above). During the "
                   "biped run of 06:50 a 30-second socket test also ran on the machine. Until Dec 18 10:00 a commit's "
                   "variant took only its `ppo.py` from the commit (its env transport, `ppo_envs.py`, was the "
-                  "checkout's); since then it takes both.", ""]
+                  "checkout's); since then it takes both. `(warm)`: `--warm`, the variant first ran a 2-update "
+                  "training untimed, so its helpers are those its process kept (a worker's later evaluations).", ""]
     cores = _rows("cores")
     old = [r for r in cores if "transport" not in r]
     cores = [r for r in cores if "transport" in r]
