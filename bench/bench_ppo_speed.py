@@ -371,11 +371,15 @@ def cmd_interleaved(args: argparse.Namespace) -> None:
 
     body = sample(args.body) if args.body != "random" else bench_body(args.task, args.size)
     specs = []
+    learners: list[bool | None] = []
     for spec in args.variants:
-        rev, _, cores = spec.partition("@")
-        if not rev or not cores.isdigit() or int(cores) < 1:
-            raise SystemExit(f"bench_ppo_speed interleaved: variant {spec!r} is not REV@CORES (e.g. HEAD~1@2)")
+        rev, _, rest = spec.partition("@")
+        cores, _, learner = rest.partition(":")
+        if not rev or not cores.isdigit() or int(cores) < 1 or learner not in ("", "split", "whole"):
+            raise SystemExit(f"bench_ppo_speed interleaved: variant {spec!r} is not REV@CORES[:split|whole] "
+                             f"(e.g. HEAD~1@2, HEAD@2:whole)")
         specs.append((rev, int(cores), _ppo_module(rev)))
+        learners.append(None if not learner else learner == "split")
     n = len(specs)
     turn = threading.Condition()
     state = {"turn": 0}
@@ -415,8 +419,9 @@ def cmd_interleaved(args: argparse.Namespace) -> None:
                 module.train(module.ShortPPOConfig(total_timesteps=512, eval_interval=1), body, args.task, args.size,
                              1, module._Clock(), module._Clock(), cores=cores, split_learner=True)
                 started[0] = time.perf_counter()
+            split = {} if learners[k] is None else {"split_learner": learners[k]}
             results[k] = module.train(cfg, body, args.task, args.size, 0, module._Clock(), module._Clock(),
-                                      cores=cores)
+                                      cores=cores, **split)
         except BaseException as exc:  # reported after the other variants have finished
             errors.append(exc)
         finally:
@@ -435,6 +440,7 @@ def cmd_interleaved(args: argparse.Namespace) -> None:
     updates = results[0].env_steps // 512
     variants = [{"rev": rev, "commit": _commit() if rev == "working" else _rev_commit(rev), "cores": cores,
                  "wall_s": walls[k], "fitness": max(c[1] for c in results[k].curve)}
+                | ({} if learners[k] is None else {"learner": "split" if learners[k] else "whole"})
                 for k, (rev, cores, _) in enumerate(specs)]
     append({"kind": "interleaved", "body": args.body, "task": args.task, "size": args.size, "updates": updates,
             "variants": variants, "identical": bool(same), "warm": bool(args.warm)})
@@ -1074,7 +1080,8 @@ def cmd_report(_: argparse.Namespace) -> None:
             for v in r["variants"]:
                 base = ones.get(v["commit"])
                 ratio = f"{v['wall_s'] / base:.2f}" if base else "—"
-                warm = " (warm)" if r.get("warm") and v["cores"] > 1 else ""
+                warm = (f":{v['learner']}" if "learner" in v else "") + (" (warm)" if r.get("warm") and v["cores"] > 1
+                                                                         else "")
                 lines.append(f"| {r['when'][:16].replace('T', ' ')} | {r['body']} | {r['task']} | "
                              f"{r['size']}×{r['size']} | {r['updates']} | {r['cpu']} | {v['rev']}@{v['cores']}{warm} | "
                              f"{v['commit']} | {v['wall_s']:.1f} | {ratio} | {v['fitness']!r} | "
@@ -1214,7 +1221,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--repeats", type=int, default=2)
     p = sub.add_parser("interleaved")
     p.add_argument("--variants", nargs="+", required=True,
-                   help="REV@CORES: ppo.py at git revision REV ('working': this checkout's) on CORES cores")
+                   help="REV@CORES[:split|whole]: ppo.py at git revision REV ('working': this checkout's) on "
+                        "CORES cores (the learner split or whole; default: the run's own choice)")
     p.add_argument("--body", default="biped", help="a sample body, or 'random' (the task's seeded random body)")
     p.add_argument("--task", default="Walker-v0")
     p.add_argument("--size", type=int, default=5)
