@@ -445,7 +445,8 @@ def cmd_interleaved(args: argparse.Namespace) -> None:
     append({"kind": "interleaved", "body": args.body, "task": args.task, "size": args.size, "updates": updates,
             "variants": variants, "identical": bool(same), "warm": bool(args.warm)})
     for v in variants:
-        log(f"{args.body} {args.task} {args.size}x{args.size} {v['rev']}@{v['cores']}: {v['wall_s']:.1f} s, "
+        learner = f":{v['learner']}" if "learner" in v else ""
+        log(f"{args.body} {args.task} {args.size}x{args.size} {v['rev']}@{v['cores']}{learner}: {v['wall_s']:.1f} s, "
             f"fitness {v['fitness']!r}")
     log(f"identical: {same}")
 
