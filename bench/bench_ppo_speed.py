@@ -402,6 +402,12 @@ def cmd_interleaved(args: argparse.Namespace) -> None:
         return time.perf_counter()
 
     def run(k: int) -> None:
+        import torch
+
+        # one intra-op thread in this thread too, as an evaluation runs (ppo's protocols set it in their
+        # own thread): a thread started here otherwise runs torch's larger ops on several, and at 10×10
+        # that gives other bits (another fitness) than the product's single thread
+        torch.set_num_threads(1)
         _, cores, module = specs[k]
         cfg = module.PPOConfig() if args.updates is None else module.ShortPPOConfig(
             total_timesteps=512 * args.updates, eval_interval=50)
