@@ -1102,7 +1102,14 @@ def cmd_report(_: argparse.Namespace) -> None:
                   "biped run of 06:50 a 30-second socket test also ran on the machine. Until Dec 18 10:00 a commit's "
                   "variant took only its `ppo.py` from the commit (its env transport, `ppo_envs.py`, was the "
                   "checkout's); since then it takes both. `(warm)`: `--warm`, the variant first ran a 2-update "
-                  "training untimed, so its helpers are those its process kept (a worker's later evaluations).", ""]
+                  "training untimed, so its helpers are those its process kept (a worker's later evaluations). "
+                  "`:split` / `:whole`: the variant's learner fixed. Until Dec 18 13:40 a variant's thread ran "
+                  "torch with its default intra-op threads (the process's setting does not reach a new thread): "
+                  "at 10×10 that gave another fitness than the product's single thread (0.7395… for 1.0246… at "
+                  "151 updates of the random Walker body, 13:25 row, which caught it) and let a '1-core' variant "
+                  "use the second core for its larger ops; the 5×5 rows are unaffected (their ops are too small "
+                  "to be split; the biped's fitness is the product's). Since then each variant's thread sets one "
+                  "thread.", ""]
     cores = _rows("cores")
     old = [r for r in cores if "transport" not in r]
     cores = [r for r in cores if "transport" in r]
