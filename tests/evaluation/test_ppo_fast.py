@@ -281,9 +281,8 @@ def test_a_helper_steps_exactly_as_the_local_group_and_reports_its_failures():
         killed.close()
 
 
-def test_helpers_start_while_the_local_group_is_built_and_are_closed_when_it_fails(monkeypatch):
-    """Helpers are started first (their imports overlap the local envs' creation); a local group that
-    fails to build leaves no helper running, and the error is the local one."""
+def _count_spawns(monkeypatch) -> list:
+    """Every helper process started from now on (``ppo_envs`` spawns them with ``subprocess.Popen``)."""
     import subprocess
 
     from autorobotist.evaluation.protocols import ppo_envs
@@ -292,11 +291,19 @@ def test_helpers_start_while_the_local_group_is_built_and_are_closed_when_it_fai
     real_popen = subprocess.Popen
 
     def popen(*args, **kwargs):
-        proc = real_popen(*args, **kwargs)
-        started.append(proc)
-        return proc
+        started.append(real_popen(*args, **kwargs))
+        return started[-1]
 
     monkeypatch.setattr(ppo_envs.subprocess, "Popen", popen)
+    return started
+
+
+def test_helpers_start_while_the_local_group_is_built_and_are_closed_when_it_fails(monkeypatch):
+    """Helpers are started first (their imports overlap the local envs' creation); a local group that
+    fails to build leaves no helper running, and the error is the local one."""
+    from autorobotist.evaluation.protocols import ppo_envs
+
+    started = _count_spawns(monkeypatch)
     monkeypatch.setenv("AUTOROBOTIST_FUSED_STEP", "bogus")  # the local FusedEnv refuses it
     with pytest.raises(ValueError, match="AUTOROBOTIST_FUSED_STEP must be one of"):
         ppo_envs.TrainingEnvs("Walker-v0", 5, sample("biped"), 1.0, 4, cores=3)
@@ -339,22 +346,6 @@ def test_the_helpers_channel_frames_as_multiprocessing_and_reads_into_kept_buffe
             mine.recv_bytes()  # ... and raises
     finally:
         mine.close()
-
-
-def _count_spawns(monkeypatch) -> list:
-    import subprocess
-
-    from autorobotist.evaluation.protocols import ppo_envs
-
-    started: list[subprocess.Popen] = []
-    real_popen = subprocess.Popen
-
-    def popen(*args, **kwargs):
-        started.append(real_popen(*args, **kwargs))
-        return started[-1]
-
-    monkeypatch.setattr(ppo_envs.subprocess, "Popen", popen)
-    return started
 
 
 def test_a_clean_run_hands_its_helper_to_the_next_run_with_the_same_bits(monkeypatch):

@@ -322,13 +322,20 @@ class _RemoteGroup:
             reply = self.recv()
         except (OSError, EOFError, RuntimeError):
             reply = None
-        if not (isinstance(reply, tuple) and len(reply) == 4 and reply[0] == "cpu"):
+        if not self._take_cpu(reply):
             self.close()
             return False
-        self.cpu_s, self.critic_cpu_s, self.eval_cpu_s = (float(x) for x in reply[1:4])
         if not _keep(self):
             self.close(report=False)
             return False
+        return True
+
+    def _take_cpu(self, reply: Any) -> bool:
+        """Take this run's CPU (:attr:`cpu_s` …) from the helper's ``("cpu", total, critic, eval)`` answer
+        to ``close`` or ``release``; False where ``reply`` is not one."""
+        if not (isinstance(reply, tuple) and len(reply) == 4 and reply[0] == "cpu"):
+            return False
+        self.cpu_s, self.critic_cpu_s, self.eval_cpu_s = (float(x) for x in reply[1:4])
         return True
 
     def close(self, report: bool = True) -> None:
@@ -336,8 +343,8 @@ class _RemoteGroup:
         try:
             self.send(("close",))
             reply = self.recv()
-            if report and reply and reply[0] == "cpu":
-                self.cpu_s, self.critic_cpu_s, self.eval_cpu_s = (float(x) for x in reply[1:4])
+            if report:
+                self._take_cpu(reply)
         except (OSError, EOFError, RuntimeError):
             pass
         with contextlib.suppress(OSError):
@@ -459,8 +466,6 @@ class TrainingEnvs:
     def start_step(self, actions: np.ndarray) -> None:
         """Send each helper its rows of ``actions`` ``(n_envs, act_dim)``: they step their envs meanwhile
         (nothing to do on one core).  :meth:`finish_step` with the same actions completes the step."""
-        if not self.remotes:
-            return
         for remote, part in zip(self.remotes, self._split(actions)[1:], strict=True):
             remote.send_step(part)
 
