@@ -371,15 +371,13 @@ def cmd_interleaved(args: argparse.Namespace) -> None:
 
     body = sample(args.body) if args.body != "random" else bench_body(args.task, args.size)
     specs = []
-    learners: list[bool | None] = []
     for spec in args.variants:
         rev, _, rest = spec.partition("@")
         cores, _, learner = rest.partition(":")
         if not rev or not cores.isdigit() or int(cores) < 1 or learner not in ("", "split", "whole"):
             raise SystemExit(f"bench_ppo_speed interleaved: variant {spec!r} is not REV@CORES[:split|whole] "
                              f"(e.g. HEAD~1@2, HEAD@2:whole)")
-        specs.append((rev, int(cores), _ppo_module(rev)))
-        learners.append(None if not learner else learner == "split")
+        specs.append((rev, int(cores), _ppo_module(rev), learner))
     n = len(specs)
     turn = threading.Condition()
     state = {"turn": 0}
@@ -408,7 +406,7 @@ def cmd_interleaved(args: argparse.Namespace) -> None:
         # own thread): a thread started here otherwise runs torch's larger ops on several, and at 10×10
         # that gives other bits (another fitness) than the product's single thread
         torch.set_num_threads(1)
-        _, cores, module = specs[k]
+        _, cores, module, learner = specs[k]
         cfg = module.PPOConfig() if args.updates is None else module.ShortPPOConfig(
             total_timesteps=512 * args.updates, eval_interval=50)
         started = [take(k)]
@@ -425,7 +423,7 @@ def cmd_interleaved(args: argparse.Namespace) -> None:
                 module.train(module.ShortPPOConfig(total_timesteps=512, eval_interval=1), body, args.task, args.size,
                              1, module._Clock(), module._Clock(), cores=cores, split_learner=True)
                 started[0] = time.perf_counter()
-            split = {} if learners[k] is None else {"split_learner": learners[k]}
+            split = {"split_learner": learner == "split"} if learner else {}
             results[k] = module.train(cfg, body, args.task, args.size, 0, module._Clock(), module._Clock(),
                                       cores=cores, **split)
         except BaseException as exc:  # reported after the other variants have finished
@@ -446,15 +444,20 @@ def cmd_interleaved(args: argparse.Namespace) -> None:
     updates = results[0].env_steps // 512
     variants = [{"rev": rev, "commit": _commit() if rev == "working" else _rev_commit(rev), "cores": cores,
                  "wall_s": walls[k], "fitness": max(c[1] for c in results[k].curve)}
-                | ({} if learners[k] is None else {"learner": "split" if learners[k] else "whole"})
-                for k, (rev, cores, _) in enumerate(specs)]
+                | ({"learner": learner} if learner else {})
+                for k, (rev, cores, _, learner) in enumerate(specs)]
     append({"kind": "interleaved", "body": args.body, "task": args.task, "size": args.size, "updates": updates,
             "variants": variants, "identical": bool(same), "warm": bool(args.warm)})
     for v in variants:
-        learner = f":{v['learner']}" if "learner" in v else ""
-        log(f"{args.body} {args.task} {args.size}x{args.size} {v['rev']}@{v['cores']}{learner}: {v['wall_s']:.1f} s, "
+        log(f"{args.body} {args.task} {args.size}x{args.size} {_variant_label(v)}: {v['wall_s']:.1f} s, "
             f"fitness {v['fitness']!r}")
     log(f"identical: {same}")
+
+
+def _variant_label(v: dict[str, Any], warm: bool = False) -> str:
+    """An interleaved variant as ``REV@CORES[:learner][ (warm)]`` (``warm``: the row ran with ``--warm``)."""
+    learner = f":{v['learner']}" if "learner" in v else ""
+    return f"{v['rev']}@{v['cores']}{learner}" + (" (warm)" if warm and v["cores"] > 1 else "")
 
 
 def _rev_commit(rev: str) -> str:
@@ -1087,10 +1090,9 @@ def cmd_report(_: argparse.Namespace) -> None:
             for v in r["variants"]:
                 base = ones.get(v["commit"])
                 ratio = f"{v['wall_s'] / base:.2f}" if base else "—"
-                warm = (f":{v['learner']}" if "learner" in v else "") + (" (warm)" if r.get("warm") and v["cores"] > 1
-                                                                         else "")
                 lines.append(f"| {r['when'][:16].replace('T', ' ')} | {r['body']} | {r['task']} | "
-                             f"{r['size']}×{r['size']} | {r['updates']} | {r['cpu']} | {v['rev']}@{v['cores']}{warm} | "
+                             f"{r['size']}×{r['size']} | {r['updates']} | {r['cpu']} | "
+                             f"{_variant_label(v, r.get('warm', False))} | "
                              f"{v['commit']} | {v['wall_s']:.1f} | {ratio} | {v['fitness']!r} | "
                              f"{'yes' if r['identical'] else '**no**'} | {r['load'][0]:.1f} |")
         lines += ["", "A `+` after a commit: the tree had uncommitted changes (in the rows of Dec 18 06:50–07:17, "
