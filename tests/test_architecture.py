@@ -167,8 +167,6 @@ LARGE_FILES = {
     "skills/library.py": "the skill library's operations (Add, Diagnose, Merge, re-attribution, retrieval, I/O)",
     "llm/offline.py": "the offline heuristic backend's operations (descriptors and vocabulary are their own files)",
     "evaluation/protocols/ppo.py": "the `paper` / `ppo-short` PPO, top to bottom in one module (CleanRL style)",
-    "evaluation/protocols/ppo_envs.py": "PPO's training envs on one or several cores: the local group, the helper "
-                                        "processes (their loop, transport and reuse between runs)",
     "skills/prompts.py": "prompt templates: the shipped and --prompts sets, their checks and bounds, rendering",
     "search/auto.py": "the Auto-Robotist agent's ask/tell: Path A/B proposals and the library upkeep after evaluation",
 }

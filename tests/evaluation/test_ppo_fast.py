@@ -310,44 +310,6 @@ def test_helpers_start_while_the_local_group_is_built_and_are_closed_when_it_fai
     assert len(started) == 2 and all(p.poll() is not None for p in started)
 
 
-def test_the_helpers_channel_frames_as_multiprocessing_and_reads_into_kept_buffers():
-    """``_Channel`` frames like ``multiprocessing.connection.Connection`` (either side can be one), reads a
-    frame of the kept buffer's length into it and any other into a new one, sends a frame larger than the
-    socket's buffer in full, and says when the peer closed."""
-    import socket
-    import threading
-    from multiprocessing.connection import Connection
-
-    from autorobotist.evaluation.protocols.ppo_envs import _Channel
-
-    a, b = socket.socketpair()
-    mine, theirs = _Channel(a), Connection(b.detach())
-    try:
-        mine.send_bytes(b"hello")
-        assert theirs.recv_bytes() == b"hello"
-        theirs.send_bytes(b"12345")
-        kept = bytearray(5)
-        assert mine.poll()
-        assert mine.recv_bytes(kept) is kept and kept == b"12345"
-        theirs.send_bytes(b"longer frame")
-        other = mine.recv_bytes(kept)
-        assert other is not kept and other == b"longer frame" and kept == b"12345"
-        big = np.random.default_rng(0).bytes(5_000_000)  # far beyond a socket buffer: written while read
-        got: list[bytes] = []
-        reader = threading.Thread(target=lambda: got.append(theirs.recv_bytes()))
-        reader.start()
-        mine.send_bytes(big)
-        reader.join(timeout=30)
-        assert got == [big]
-        assert not mine.poll()
-        theirs.close()
-        assert mine.poll()  # the peer closed: a read would not block ...
-        with pytest.raises(EOFError):
-            mine.recv_bytes()  # ... and raises
-    finally:
-        mine.close()
-
-
 def test_a_clean_run_hands_its_helper_to_the_next_run_with_the_same_bits(monkeypatch):
     """A run that ends cleanly keeps its helper (envs and critic dropped) for this process's next run,
     which starts no process and gives a fresh helper's result bit for bit; each run reports its own

@@ -4,10 +4,10 @@
 (each with auto-reset at its episode end, as the training loop needs).  With ``cores = 1`` every env
 is a :class:`~autorobotist.tasks.fused.FusedEnv` in this process.  With ``cores = c > 1`` the envs are
 split into ``c`` contiguous groups: the first is stepped here, each other one in a helper process
-(``python -m autorobotist.evaluation.protocols.ppo_envs``, a socket pair, :class:`_Channel`); a step
+(``python -m autorobotist.evaluation.protocols.ppo_envs``, a socket pair, :class:`~.ppo_channel.Channel`); a step
 sends every helper its actions, steps the local group, then collects the helpers' results in env
 order.  Steps travel as raw float64 bytes (no pickling; control messages are pickled), read into and
-written from buffers kept for the run, and each side polls its socket for up to ``SPIN_S`` before it
+written from buffers kept for the run, and each side polls its socket for up to ``ppo_channel.SPIN_S`` before it
 blocks: the two processes step in lock-step about every millisecond, and a
 process that sleeps for each reply pays a wake-up and cold caches on every step (measured on this
 project's VM: a 2-env step cost 1.0–1.5 ms in blocking lock-step against 0.8 ms free-running).
@@ -33,9 +33,7 @@ import atexit
 import contextlib
 import os
 import pickle
-import select
 import socket
-import struct
 import subprocess
 import sys
 import threading
@@ -45,61 +43,12 @@ from typing import Any
 import numpy as np
 
 from autorobotist.design.body import Body
-
-SPIN_S = 0.002
-"""How long a side polls its socket before blocking on it (seconds): covers the learner's per-step
-inference between two steps; a longer wait (the PPO update) blocks."""
+from autorobotist.evaluation.protocols.ppo_channel import Channel, wait
 
 _STEP, _OK, _ERROR, _COEF = b"S", b"R", b"E", b"C"
 
 MAX_KEPT = 8
 """Most helpers a process keeps waiting for its next run (:meth:`TrainingEnvs.close`); 0 keeps none."""
-
-
-_HEADER = struct.Struct("!i")
-
-
-class _Channel:
-    """One end of a socket pair carrying frames as :class:`multiprocessing.connection.Connection` frames
-    them (a 4-byte big-endian length, then the bytes), with a poll object made once and reads into a
-    caller's buffer: a step's frame costs two ``recv_into`` and one ``sendmsg``, no Python framing
-    loops.  A closed peer raises EOFError on a read, OSError on a write."""
-
-    def __init__(self, sock: socket.socket) -> None:
-        self.sock = sock
-        self._poller = select.poll()
-        self._poller.register(sock.fileno(), select.POLLIN)
-        self._header = bytearray(_HEADER.size)
-
-    def poll(self) -> bool:
-        """Whether a read would not block (data, or the peer closed)."""
-        return bool(self._poller.poll(0))
-
-    def send_bytes(self, data: bytes | bytearray | memoryview) -> None:
-        header = _HEADER.pack(len(data))
-        sent = self.sock.sendmsg([header, data])
-        if sent < len(header) + len(data):  # a large frame the socket took in part: the rest in full
-            self.sock.sendall((header + bytes(data))[sent:])
-
-    def _read_into(self, view: memoryview) -> None:
-        got, n = 0, len(view)
-        while got < n:
-            k = self.sock.recv_into(view[got:], n - got)
-            if k == 0:
-                raise EOFError("the peer closed the channel")
-            got += k
-
-    def recv_bytes(self, into: bytearray | None = None) -> bytearray:
-        """The next frame's bytes: in ``into`` when the frame has exactly its length (then ``into`` is
-        returned), else in a new buffer."""
-        self._read_into(memoryview(self._header))
-        (n,) = _HEADER.unpack(self._header)
-        buf = into if into is not None and len(into) == n else bytearray(n)
-        self._read_into(memoryview(buf))
-        return buf
-
-    def close(self) -> None:
-        self.sock.close()
 
 
 def _reply_views(frame: bytearray, dtype: np.dtype, k: int, obs_dim: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -109,16 +58,6 @@ def _reply_views(frame: bytearray, dtype: np.dtype, k: int, obs_dim: int) -> tup
     return (np.frombuffer(frame, dtype=dtype, count=k * obs_dim, offset=2).reshape(k, obs_dim),
             np.frombuffer(frame, dtype=np.float64, count=k, offset=2 + n_obs),
             np.frombuffer(frame, dtype=np.bool_, count=k, offset=2 + n_obs + 8 * k))
-
-
-def _wait(conn: _Channel, spin_s: float = SPIN_S) -> None:
-    """Poll ``conn`` for up to ``spin_s`` (keeping this core awake), then return; the caller's read blocks."""
-    if conn.poll():
-        return
-    deadline = time.perf_counter() + spin_s
-    while time.perf_counter() < deadline:
-        if conn.poll():
-            return
 
 
 class EnvGroup:
@@ -193,7 +132,7 @@ class _RemoteGroup:
             pass_fds=(child.fileno(),), stdin=subprocess.DEVNULL, stdout=2, env=env,
         )
         child.close()
-        self.conn = _Channel(parent)
+        self.conn = Channel(parent)
         self.owner = os.getpid()
         self.environ = env
         """The environment it started with (``AUTOROBOTIST_SIMULATOR`` …): a run with another never gets it."""
@@ -305,7 +244,7 @@ class _RemoteGroup:
 
     def _recv_bytes(self, into: bytearray | None = None) -> bytearray:
         try:
-            _wait(self.conn)
+            wait(self.conn)
             data = self.conn.recv_bytes(into)
         except (EOFError, OSError) as exc:
             raise RuntimeError(f"PPO env helper process died (exit code {self._exit_code()})") from exc
@@ -565,7 +504,7 @@ def _host_critic(msg: tuple[Any, ...]) -> Any:  # pragma: no cover - runs in a h
     return CriticHost(CriticLearner(state, **kwargs), batch_size)
 
 
-def _serve(conn: _Channel) -> None:  # pragma: no cover - runs in a helper process
+def _serve(conn: Channel) -> None:  # pragma: no cover - runs in a helper process
     """A helper's loop: build the group on ``init``, answer ``reset`` / steps, stop on ``close``/EOF."""
     group: EnvGroup | None = None
     step_in: bytearray | None = None  # the step frame read, kept from the first step's length
@@ -579,7 +518,7 @@ def _serve(conn: _Channel) -> None:  # pragma: no cover - runs in a helper proce
 
     while True:
         try:
-            _wait(conn)
+            wait(conn)
             data = conn.recv_bytes(step_in)
         except (EOFError, OSError):
             return
@@ -619,7 +558,7 @@ def _serve(conn: _Channel) -> None:  # pragma: no cover - runs in a helper proce
                 while critic.minibatches_left:
                     norms = torch.stack(critic.minibatch_norms())
                     conn.send_bytes(_OK + norms.numpy().tobytes())
-                    _wait(conn)
+                    wait(conn)
                     coef = conn.recv_bytes()
                     if coef[:1] != _COEF:
                         raise RuntimeError(f"expected a clip coefficient, got message {coef[:1]!r}")
@@ -650,4 +589,4 @@ if __name__ == "__main__":  # pragma: no cover - the helper process
     import warnings
 
     warnings.filterwarnings("ignore")
-    _serve(_Channel(socket.socket(fileno=int(sys.argv[1]))))
+    _serve(Channel(socket.socket(fileno=int(sys.argv[1]))))
