@@ -8,6 +8,11 @@ Sub-commands (results appended to ``bench/data/ppo-speed.jsonl``, one JSON line 
   ("new"), interleaved (reference, new, reference, new), ``--updates`` updates each; both must give
   the same curve and policy bytes (checked, recorded).  The floor: the same actions (recorded from
   the new run) replayed through bare simulators, ``set_action`` + ``step`` only, timed the same way.
+- ``learner``: per task and size, the fast loop's learner, env steps, env side (beyond the floor) and
+  total per training step as medians over one run's updates (process CPU and the env-step clock read at
+  every update's start; the floor from a second run of the same seed, which takes the same actions,
+  replayed in chunks of one update's steps): the cost model's ``LEARNER_S_PER_STEP`` and
+  ``ENV_SIDE_S_PER_STEP``.  ``--cores 2`` times the same on two cores (walls).
 - ``full``: one whole ``paper`` evaluation (1001 updates) of the sample biped and of a random body,
   reference vs new (CPU minutes, fitness; must be equal), and the new loop with
   ``--cores`` cores per evaluation (wall).
@@ -257,6 +262,132 @@ def cmd_marginal(args: argparse.Namespace) -> None:
             log(f"{task} {size}x{size} marginal: today {row['ref_us']:.0f} µs/step, new {row['new_us']:.0f} "
                 f"(env side {row['env_side_us']:.0f}, learner {row['learner_us']:.0f}), floor {row['floor_us']:.0f}; "
                 f"×{row['speedup']:.2f}; new/floor {row['new_ratio']:.2f} (today {row['ref_ratio']:.2f})")
+
+
+def _update_marks(cfg: PPOConfig, sim: _Clock) -> tuple[PPOConfig, list[tuple[float, float, float, float]]]:
+    """``cfg`` with its ``learning_rate_at`` wrapped to record, at the start of every update, the process CPU,
+    the wall and ``sim``'s CPU and wall: ``(cfg, marks)``, one mark per update started."""
+    marks: list[tuple[float, float, float, float]] = []
+
+    def learning_rate_at(j: int, _real: Any = cfg.learning_rate_at) -> float:
+        marks.append((time.process_time(), time.perf_counter(), sim.cpu, sim.seconds))
+        return _real(j)
+
+    object.__setattr__(cfg, "learning_rate_at", learning_rate_at)
+    return cfg, marks
+
+
+def floor_chunks(task: str, size: int, body: Body, env_ops: list[list], chunk: int) -> list[float]:
+    """:func:`floor_seconds` in chunks: µs per step of ``set_action`` + ``step`` for each run of ``chunk``
+    recorded steps of one env on a bare simulator (a reset, where the env's episode ended, inside its chunk)."""
+    from autorobotist.tasks.envs import make_env
+
+    out = []
+    for seq in env_ops:
+        env = make_env(task, size, body)
+        sim = env.unwrapped._sim
+        sim.reset()
+        steps, t0 = 0, time.process_time()
+        for a in seq:
+            if a is None:
+                sim.reset()
+                continue
+            sim.set_action("robot", a)
+            sim.step()
+            steps += 1
+            if steps == chunk:
+                out.append(1e6 * (time.process_time() - t0) / steps)
+                steps, t0 = 0, time.process_time()
+        env.close()
+    return out
+
+
+def cmd_learner(args: argparse.Namespace) -> None:
+    """The fast loop's learner and env side per training step, as medians over a run's updates: between two
+    updates' starts, the process CPU less the training envs' (the env-step clock) is the learner's (rollout
+    inference, normaliser, storage, GAE, SGD / Adam), 512 env steps' worth; the env-step clock less the
+    simulator alone on the same actions (a second, recording run of the same seed takes the same actions,
+    replayed on bare simulators in chunks of one update's steps per env) is the env side.  A median over tens
+    of updates of one run is robust to this VM's slow spells, which the difference of two runs' totals
+    (``marginal``) is not; start-up and the final evaluation episode fall outside every update, so they need
+    no differencing.  One core, one torch thread; no evaluation episode during the timed updates
+    (``eval_interval`` beyond the run)."""
+    import torch
+
+    torch.set_num_threads(1)
+    for size in args.sizes:
+        for task in args.tasks or list(TASKS):
+            body = sample(args.body) if args.body else bench_body(task, size)
+            sim = _Clock()
+            cfg, marks = _update_marks(ShortPPOConfig(total_timesteps=512 * args.updates, eval_interval=10 ** 6), sim)
+            split = cfg.n_updates >= fast.SPLIT_LEARNER_MIN_UPDATES if args.split is None else args.split == "split"
+            result = fast.train(cfg, body, task, size, 0, sim, _Clock(), cores=args.cores, split_learner=split)
+            split = split and args.cores > 1
+            steps = cfg.steps_per_update
+            per = [((b[0] - a[0]) - (b[2] - a[2]), b[2] - a[2], b[0] - a[0],
+                    (b[1] - a[1]) - (b[3] - a[3]), b[3] - a[3], b[1] - a[1])
+                   for a, b in zip(marks[args.skip:], marks[args.skip + 1:], strict=False)]
+            learner, env, total, learner_wall, env_wall, wall = ([1e6 * x[i] / steps for x in per] for i in range(6))
+            recorded, _, ops = _recording_train(ShortPPOConfig(total_timesteps=512 * args.updates,
+                                                               eval_interval=10 ** 6), body, task, size, 0)
+            floor = floor_chunks(task, size, body, [seq[args.skip * cfg.n_steps:] for seq in ops], cfg.n_steps)
+
+            def q(xs: list[float], f: float) -> float:
+                return float(np.quantile(xs, f))
+
+            row = {"kind": "learner", "task": task, "size": size, "body": body.hash, "body_name": args.body or "random",
+                   "voxels": int(np.count_nonzero(body.grid)), "updates": len(per), "cores": args.cores,
+                   "split_learner": split,
+                   "learner_wall_us": q(learner_wall, 0.5), "env_wall_us": q(env_wall, 0.5), "wall_us": q(wall, 0.5),
+                   "learner_us": q(learner, 0.5), "learner_q1_us": q(learner, 0.25), "learner_q3_us": q(learner, 0.75),
+                   "env_us": q(env, 0.5), "total_us": q(total, 0.5), "floor_us": q(floor, 0.5),
+                   "same_run": result.curve == recorded.curve and result.policy == recorded.policy}
+            # on one core the env steps are all the envs' and the total the whole process's; on several they are
+            # this process's share only, so neither compares with the floor
+            one = args.cores == 1
+            row["env_side_us"] = row["env_us"] - row["floor_us"] if one else None
+            row["new_ratio"] = row["total_us"] / row["floor_us"] if one else None
+            append(row)
+            vs_floor = (f"env side {row['env_side_us']:.0f}), total {row['total_us']:.0f} (×{row['new_ratio']:.2f} "
+                        f"the floor)" if one else f"this process's share), total {row['total_us']:.0f}")
+            log(f"{task} {size}x{size} per update: learner {row['learner_us']:.1f} µs/step (quartiles "
+                f"{row['learner_q1_us']:.1f}–{row['learner_q3_us']:.1f}), env steps {row['env_us']:.0f} (floor "
+                f"{row['floor_us']:.0f}, {vs_floor}; wall: learner {row['learner_wall_us']:.1f}, env steps "
+                f"{row['env_wall_us']:.0f}, total {row['wall_us']:.0f}; {args.cores} core(s)"
+                f"{' (split learner)' if split else ''}, median of {len(per)} "
+                f"updates; recording run the same: {row['same_run']}")
+
+
+def learner_calibration(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """The cost model's learner, env side and several-core values from ``learner`` rows (``experiment/cost.py``
+    holds them, with this derivation): per task and size the median of its 1-core rows' learner and env steps;
+    per size the median over tasks of those learners (a task without rows) and of every 1-core row's env
+    side; and per size and learner kind (split / whole) over the 2-core rows, the median of the env steps'
+    wall over half the task's 1-core env steps, less 1 (the lock-step share), and of the learner's wall less
+    the task's 1-core learner (µs)."""
+    one = [r for r in rows if r.get("cores", 1) == 1]
+    tasks = sorted({(r["task"], r["size"]) for r in one})
+    learner = {key: statistics.median(r["learner_us"] for r in one if (r["task"], r["size"]) == key) for key in tasks}
+    env = {key: statistics.median(r["env_us"] for r in one if (r["task"], r["size"]) == key) for key in tasks}
+    out: dict[str, Any] = {"learner_us": learner, "passes": {k: sum((r["task"], r["size"]) == k for r in one)
+                                                              for k in tasks}}
+    for size in sorted({s for _, s in tasks}):
+        out.setdefault("learner_other_us", {})[size] = statistics.median(v for (_, s), v in learner.items()
+                                                                         if s == size)
+        out.setdefault("env_side_us", {})[size] = statistics.median(r["env_side_us"] for r in one if r["size"] == size)
+        two = [r for r in rows if r.get("cores", 1) == 2 and r["size"] == size and (r["task"], size) in env]
+        if two:  # the barrier and the transport do not depend on where the critic half runs: every 2-core row
+            lock = [r["env_wall_us"] / (env[(r["task"], size)] / 2) - 1 for r in two]
+            out.setdefault("lockstep", {})[size] = (statistics.median(lock), min(lock), max(lock), len(lock))
+        for kind in ("split", "whole"):
+            several = [r for r in two if bool(r.get("split_learner")) == (kind == "split")]
+            if several:
+                delta = [r["learner_wall_us"] - learner[(r["task"], size)] for r in several]
+                ratio = [r["wall_us"] / (learner[(r["task"], size)] + env[(r["task"], size)]) for r in several]
+                out.setdefault("several", {})[(kind, size)] = {
+                    "learner_delta_us": statistics.median(delta), "learner_delta_range": (min(delta), max(delta)),
+                    "wall_ratio": sorted((r["task"], x) for r, x in zip(several, ratio, strict=True))}
+    return out
 
 
 def cmd_full(args: argparse.Namespace) -> None:
@@ -1042,6 +1173,53 @@ def cmd_report(_: argparse.Namespace) -> None:
                   "negative contradicts the steps table above and the bit-identical work both loops do: it is this "
                   "VM's noise (identical 10-second runs differ by up to 20 % even at load ≈ 1), not the loop. The "
                   "runs at 6→36 updates (the longest) give 1.75–1.76 on Walker, Carrier and Pusher at 5×5.", ""]
+    per_update = _rows("learner")
+    if per_update:
+        lines += ["Per-step costs as medians over one run's updates (`bench_ppo_speed.py learner`: between two "
+                  "updates' starts, the process CPU less the env-step clock is the learner's, 512 env steps' "
+                  "worth; the env steps less the bare simulator on the same actions, replayed in chunks of 128 "
+                  "steps per env, is the env side; the run's seeded random body, one torch thread, updates 3–40 "
+                  "of 41, no evaluation episode among them). Robust to this VM's slow spells where the difference "
+                  "of two runs (`marginal`, above) is not; the cost model's learner and env side come from these "
+                  "rows. On 2 cores the CPU leaves out the helper's, and the walls are the learner's process's "
+                  "(split: the critic half of each update in the helper, as in runs of 256 updates or more):", "",
+                  "| when (UTC) | CPU | task | size | cores | learner µs/step (quartiles) | env steps µs | "
+                  "floor µs | env side µs | total µs | total/floor | wall: learner µs | wall: env steps µs | "
+                  "wall µs | same run | load |",
+                  "|---|---|---|---|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---|---:|"]
+        for r in sorted(per_update, key=lambda r: (r["size"], r.get("cores", 1), r["task"], r["when"])):
+            one = r.get("cores", 1) == 1
+
+            def cell(key: str, spec: str, r: dict[str, Any] = r, show: bool = True) -> str:
+                return format(r[key], spec) if show and r.get(key) is not None else "–"
+
+            lines.append(f"| {r['when'][:16].replace('T', ' ')} | {r['cpu']} | {r['task']} | {r['size']}×{r['size']} | "
+                         f"{r.get('cores', 1)}{' (split)' if r.get('split_learner') else ''} | "
+                         f"{r['learner_us']:.1f} ({r['learner_q1_us']:.1f}–{r['learner_q3_us']:.1f}) | "
+                         f"{r['env_us']:.0f} | {r['floor_us']:.0f} | {cell('env_side_us', '.0f', show=one)} | "
+                         f"{r['total_us']:.0f} | {cell('new_ratio', '.2f', show=one)} | "
+                         f"{cell('learner_wall_us', '.1f')} | {cell('env_wall_us', '.0f')} | "
+                         f"{cell('wall_us', '.0f')} | {'yes' if r['same_run'] else 'NO'} | {r['load'][0]:.1f} |")
+        cal = learner_calibration(per_update)
+        lines += ["", "What the cost model takes from these rows (`learner_calibration`; `experiment/cost.py` "
+                  "`LEARNER_S_PER_STEP`, `ENV_SIDE_S_PER_STEP`, `LOCKSTEP_SHARE`, `MULTI_LEARNER_S_PER_STEP`): "
+                  "per task the median of its 1-core rows' learner, µs per training step (runs in brackets):", "",
+                  "| size | " + " | ".join(sorted({t for t, _ in cal["learner_us"]})) + " | median |",
+                  "|---|" + "---:|" * (len({t for t, _ in cal["learner_us"]}) + 1)]
+        for size in sorted(cal["learner_other_us"]):
+            cells = [f"{v:.1f} ({cal['passes'][(t, s)]})" for (t, s), v in sorted(cal["learner_us"].items())
+                     if s == size]
+            lines.append(f"| {size}×{size} | " + " | ".join(cells) + f" | {cal['learner_other_us'][size]:.1f} |")
+        lines += ["", "- Env side (every 1-core row's, median): "
+                  + "; ".join(f"{s}×{s} {v:.1f} µs" for s, v in sorted(cal["env_side_us"].items())) + "."]
+        for size, (med, lo, hi, n) in sorted(cal.get("lockstep", {}).items()):
+            lines.append(f"- 2 cores, {size}×{size}: lock-step share {med:.3f} ({lo:.3f} to {hi:.3f}, {n} rows).")
+        for (kind, size), v in sorted(cal.get("several", {}).items(), key=lambda kv: (kv[0][1], kv[0][0])):
+            ratios = ", ".join(f"{t} {x:.2f}" for t, x in v["wall_ratio"])
+            lines.append(f"- 2 cores, {size}×{size}, learner {kind}: learner wall {v['learner_delta_us']:+.1f} µs/step "
+                         f"({v['learner_delta_range'][0]:+.1f} to {v['learner_delta_range'][1]:+.1f}); a training "
+                         f"update's wall over its 1-core time: {ratios}.")
+        lines.append("")
     values = {}
     for r in _rows("values"):
         values[(r["task"], r["size"])] = r  # the latest measurement of each
@@ -1225,6 +1403,17 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--sizes", nargs="*", type=int, default=[5])
     p.add_argument("--lo", type=int, default=3)
     p.add_argument("--hi", type=int, default=15)
+    p = sub.add_parser("learner")
+    p.add_argument("--tasks", nargs="*")
+    p.add_argument("--sizes", nargs="*", type=int, default=[5, 10])
+    p.add_argument("--updates", type=int, default=40, help="the run does updates + 1")
+    p.add_argument("--skip", type=int, default=2, help="first updates left out (warm-up)")
+    p.add_argument("--body", default=None, help="a sample body (default: the task's seeded random body)")
+    p.add_argument("--cores", type=int, default=1, help="cores per evaluation of the timed run (its walls; the "
+                                                        "CPU figures then leave out the helpers')")
+    p.add_argument("--split", choices=("split", "whole"), default=None,
+                   help="with several cores, the learner's critic half in the first helper or not (default: as "
+                        "ppo.train chooses for the run's length, whole below SPLIT_LEARNER_MIN_UPDATES)")
     p = sub.add_parser("full")
     p.add_argument("--bodies", nargs="*", default=["biped", "random"])
     p.add_argument("--cores", nargs="*", type=int, default=[2])
@@ -1289,7 +1478,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--updates", type=int, default=9)
     sub.add_parser("report")
     args = ap.parse_args(argv)
-    {"steps": cmd_steps, "marginal": cmd_marginal, "full": cmd_full, "cores": cmd_cores,
+    {"steps": cmd_steps, "marginal": cmd_marginal, "learner": cmd_learner, "full": cmd_full, "cores": cmd_cores,
      "interleaved": cmd_interleaved,
      "native-profile": cmd_native_profile, "profile": cmd_profile, "values": cmd_values,
      "floor-builds": cmd_floor_builds, "halves": cmd_halves, "vcpu": cmd_vcpu,

@@ -14,8 +14,11 @@ from autorobotist.experiment.cost import (
     ENV_SIDE_PY_S_PER_STEP,
     ENV_SIDE_S_PER_STEP,
     LEARNER_S_PER_STEP,
+    LEARNER_S_PER_STEP_OTHER,
     LLM_LATENCY_S,
+    LOCKSTEP_SHARE,
     MEDIAN_VOXELS,
+    MULTI_LEARNER_S_PER_STEP,
     OTHER_LLM_CALLS,
     RunPath,
     eval_cost,
@@ -46,18 +49,49 @@ def test_a_runs_path_is_generations_times_slowest_body_plus_llm():
 
 
 def test_cores_per_evaluation_spread_only_the_training_envs():
+    """On c cores the training envs' part takes its 1/c share × (1 + the measured lock-step share), and the
+    learner's wall changes by the measured amount for its kind (split in runs of 256 updates or more)."""
     c = eval_cost("paper", {}, "Walker-v0", 5, simulator="patched")
     learner_and_eval = c.seconds - c.parallel_s
     assert learner_and_eval > 0 and c.parallel_s > 0 and c.groups == 4
+    assert c.lockstep == LOCKSTEP_SHARE[0] and 0 <= c.lockstep < 0.5
+    assert c.several_s == pytest.approx(1001 * 512 * MULTI_LEARNER_S_PER_STEP["split"][0])
     assert c.wall_s(1) == pytest.approx(c.seconds)
-    assert c.wall_s(2) == pytest.approx(learner_and_eval + c.parallel_s / 2)
-    assert c.wall_s(8) == pytest.approx(learner_and_eval + c.parallel_s / 4)  # at most one core per env
+    spread = c.parallel_s * (1 + LOCKSTEP_SHARE[0])
+    assert c.wall_s(2) == pytest.approx(learner_and_eval + spread / 2 + c.several_s)
+    assert c.wall_s(8) == pytest.approx(learner_and_eval + spread / 4 + c.several_s)  # at most one core per env
+    assert c.wall_s(2) < c.wall_s(1)
     assert c.wall_s(2, slowest=True) < c.slowest_s
     assert c.wall_s(1, slowest=True) == pytest.approx(c.slowest_s)
     with pytest.raises(ValueError):
         c.wall_s(0)
+    short = eval_cost("ppo-short", {"total_timesteps": 512 * 40}, "Walker-v0", 10, simulator="patched")
+    assert short.several_s == pytest.approx(41 * 512 * MULTI_LEARNER_S_PER_STEP["whole"][1])  # below 256 updates
+    assert short.lockstep == LOCKSTEP_SHARE[1]
     ol = eval_cost("open-loop", {}, "Walker-v0", 5)
     assert ol.wall_s(4) == pytest.approx(ol.seconds)  # one core: nothing to spread
+
+
+def test_the_split_learners_threshold_is_the_training_loops():
+    from autorobotist.evaluation.protocols import ppo
+    from autorobotist.experiment import cost
+
+    assert cost.SPLIT_LEARNER_MIN_UPDATES == ppo.SPLIT_LEARNER_MIN_UPDATES
+
+
+def test_the_learner_is_priced_per_task_and_a_task_without_a_row_at_the_median():
+    from autorobotist.tasks.registry import TASKS
+
+    assert set(LEARNER_S_PER_STEP) == set(TASKS)
+    for k in (0, 1):
+        values = sorted(v[k] for v in LEARNER_S_PER_STEP.values())
+        assert LEARNER_S_PER_STEP_OTHER[k] == pytest.approx(values[len(values) // 2])
+    steps = 1001 * 512
+    for task in ("Walker-v0", "BridgeWalker-v0"):
+        c = eval_cost("paper", {}, task, 5, simulator="patched")
+        assert f"{1e3 * LEARNER_S_PER_STEP[task][0]:.3f} ms learner" in c.basis
+        assert c.seconds - c.sim_s == pytest.approx(
+            steps * LEARNER_S_PER_STEP[task][0] + c.env_steps * ENV_SIDE_S_PER_STEP[0])
 
 
 def test_experiment_wall_is_the_larger_of_spread_work_and_the_critical_path():
@@ -72,11 +106,12 @@ def test_the_slowest_body_is_a_full_grid_scaling_only_the_simulation():
     steps = 1001 * 512
     eval_steps = c.env_steps - steps  # the evaluation episodes go through the same fused env step
     # the stock build has no C++ half of the env step: its env side is the numpy pieces'
-    assert learner == pytest.approx(steps * LEARNER_S_PER_STEP[0] + (steps + eval_steps) * ENV_SIDE_PY_S_PER_STEP[0])
+    assert learner == pytest.approx(steps * LEARNER_S_PER_STEP["Walker-v0"][0]
+                                    + (steps + eval_steps) * ENV_SIDE_PY_S_PER_STEP[0])
     assert c.slowest_s == pytest.approx(learner + c.sim_s * 25 / MEDIAN_VOXELS[5])
     patched = eval_cost("paper", {}, "Walker-v0", 5, simulator="patched")
     assert patched.seconds - patched.sim_s == pytest.approx(
-        steps * LEARNER_S_PER_STEP[0] + (steps + eval_steps) * ENV_SIDE_S_PER_STEP[0])
+        steps * LEARNER_S_PER_STEP["Walker-v0"][0] + (steps + eval_steps) * ENV_SIDE_S_PER_STEP[0])
     ten = eval_cost("open-loop", {}, "Walker-v0", 10, simulator="stock")
     assert ten.slowest_s == pytest.approx(ten.seconds * 100 / MEDIAN_VOXELS[10])
     assert eval_cost("debug", {"delay_s": 2.0}, "Walker-v0", 5).slowest_s == 2.0

@@ -29,7 +29,8 @@ other, each waiting for its slowest body and then for the agent's LLM calls.  Th
 generation is taken as a full n×n grid: the simulation part of its cost scaled by n² over the median
 voxel count of the bodies the speeds were measured on (:data:`MEDIAN_VOXELS`; an upper estimate, the
 simulator's cost grows about linearly with the voxels), the env-side and learner parts unchanged;
-with ``cores_per_eval`` c that wall is divided by c (core-hours are not).  The LLM phase of a
+with ``cores_per_eval`` c its training envs' part is spread over c cores (:meth:`EvalCost.wall_s`; core-hours
+are not).  The LLM phase of a
 generation of an ``auto`` run with a language model is a stated per-call latency (``--llm-latency``,
 :data:`LLM_LATENCY_S`) × (⌈Propose calls / llm_concurrency⌉ + the other calls, which go one after the
 other, :data:`OTHER_LLM_CALLS`).  An experiment on W workers (cores) takes max(core-hours / W, the
@@ -50,11 +51,14 @@ constant                           what, and where it was measured
 :data:`PHYSICS_GAIN`               the installed patched build's floor / that of the build the floors
                                    were measured on, bench/bench_ppo_speed.py floor-builds
 :data:`ENV_SIDE_S_PER_STEP`        the fast PPO loop's env side per training step beyond the C++
-                                   simulator (``FusedEnv``), bench/bench_ppo_speed.py marginal
+                                   simulator (``FusedEnv``), bench/bench_ppo_speed.py learner
 :data:`ENV_SIDE_PY_S_PER_STEP`     the same without the simulator's C++ half (the stock build)
-:data:`LEARNER_S_PER_STEP`         the fast PPO loop's learner per training step (inference,
-                                   normaliser, storage, GAE, SGD / Adam), bench/bench_ppo_speed.py
-                                   marginal
+:data:`LEARNER_S_PER_STEP`         the fast PPO loop's learner per training step and task
+                                   (inference, normaliser, storage, GAE, SGD / Adam),
+                                   bench/bench_ppo_speed.py learner
+:data:`LOCKSTEP_SHARE`             how much longer the envs' share takes on several cores than
+                                   1/c of one core's, bench/bench_ppo_speed.py learner --cores 2
+:data:`MULTI_LEARNER_S_PER_STEP`   the learner's wall change on several cores, the same rows
 :data:`MEDIAN_VOXELS`              voxels of the median measured body (the slowest-body scaling)
 :data:`LLM_LATENCY_S`              default per-call latency of a language model (dry-run only)
 :data:`OTHER_LLM_CALLS`            LLM calls per generation besides Propose (bench/bench_agent.py)
@@ -66,10 +70,10 @@ LEARNER_S_PER_STEP`` (the simulator, then the fast loop's env side and learner; 
 ``PATCHED_SPEEDUP``, and its env side ``ENV_SIDE_PY_S_PER_STEP``; a task without a training floor:
 ``1 / sim speed − UPSTREAM_STEP_PY_S``); an evaluation episode step the simulator and the env side.  With
 ``cores_per_eval`` c the training envs' part (simulator and env side) is spread over ``min(c, n_envs)``
-cores and the learner is not (``ppo_envs.py``; a long run also moves the critic half of each update to
-a helper, ``ppo_critic.py``, which the model leaves out: its walls at c > 1 are a few per cent high;
-:data:`LEARNER_S_PER_STEP` predates the batched rollout log-densities and critic values, so every
-estimate is a few per cent high):
+cores and the learner is not (``ppo_envs.py``); the spread part takes :data:`LOCKSTEP_SHARE` longer
+than its share (the lock-step barrier, the transport), and the learner's wall changes by
+:data:`MULTI_LEARNER_S_PER_STEP` (its sends, less the critic half of each update that a long run
+moves to a helper, ``ppo_critic.py``), both measured on 2 cores:
 :meth:`EvalCost.wall_s`.  An evaluation holds its c
 cores for that whole wall, so the experiment's wall on W cores spreads c × wall per evaluation.
 """
@@ -166,26 +170,61 @@ floor-builds`` ratios, each build replaying the same PPO run's actions in its ow
    the ratios are good to about ±5 %.
 
 The stock build's cost is unchanged: :data:`PATCHED_SPEEDUP` is relative to the older build."""
-ENV_SIDE_S_PER_STEP: tuple[float, float] = (0.037e-3, 0.123e-3)
+ENV_SIDE_S_PER_STEP: tuple[float, float] = (0.0053e-3, 0.0337e-3)
 """The fast loop's env side per training step beyond the C++ simulator, (5×5, 10×10) (``FusedEnv``
 with its C++ half, auto-reset, the vector-env layer; in a tight loop that step costs what the bare
 simulator does, so this is mostly the simulator running on caches the learner has just used):
-``bench/bench_ppo_speed.py marginal`` (the difference of two budgets, so env creation and the final
-evaluation episode cancel), env-step time − simulator alone (``EvoSim.set_action`` + ``step``) on the
-recorded actions, median of every Dec 17 quiet-machine row (load ≈ 1) measured with the env step's
-C++ half, 17:25–18:19 UTC (Jumper's from after its floor piece moved to C++; six 5×5 rows on the
-simulator build ``fast-static-96cbad5a1986``, the rest on ``fast-static-61716f0648b9``): 5×5 18–58 µs
-on sixteen rows over all seven tasks (median 37), 10×10 86–237 µs on Walker, Carrier, Pusher and
-Jumper (median 123)."""
+``bench/bench_ppo_speed.py learner``, per update the env-step clock less the bare simulator
+(``EvoSim.set_action`` + ``step``) replaying the same actions, medians over updates 3–40 of one run of each
+task's seeded random body; the median of every 1-core row of the size (four runs of each task, Dec 18
+14:31–15:48 UTC, AMD EPYC VM: 5×5 −27 to 23 µs, 10×10 −63 to 260 µs; a negative row is the noise of two
+medians of nearly equal times).  The earlier value (37 and 123 µs, differences of two runs'
+totals, ``marginal``, Dec 17) carried this VM's run-to-run noise and predates the step's last changes."""
 ENV_SIDE_PY_S_PER_STEP: tuple[float, float] = (0.09e-3, 0.22e-3)
 """The same env side where the simulator has no C++ half of the env step (the stock build: the
 fused step's numpy pieces), (5×5, 10×10): ``marginal`` rows of Dec 17 14:07–14:39 UTC, before the C++
 half existed (5×5 45–140 µs on four tasks, median 94; 10×10 118 and 312 µs)."""
-LEARNER_S_PER_STEP: tuple[float, float] = (0.122e-3, 0.218e-3)
+LEARNER_S_PER_STEP: dict[str, tuple[float, float]] = {
+    "Balancer-v0": (0.0789e-3, 0.1143e-3),
+    "BridgeWalker-v0": (0.0875e-3, 0.1461e-3),
+    "Carrier-v0": (0.0756e-3, 0.123e-3),
+    "Climber-v0": (0.0792e-3, 0.1234e-3),
+    "Jumper-v0": (0.0904e-3, 0.1317e-3),
+    "Pusher-v0": (0.0872e-3, 0.1234e-3),
+    "Walker-v0": (0.0739e-3, 0.1186e-3),
+}
 """The fast loop's learner per training step, (5×5, 10×10) (rollout policy inference, normaliser,
-storage, GAE, SGD / Adam; one torch thread): ``bench/bench_ppo_speed.py marginal``, training time −
-env-step time, the same rows as :data:`ENV_SIDE_S_PER_STEP`: 5×5 113–191 µs (median 122), 10×10
-192–242 µs (median 218)."""
+storage, GAE, SGD / Adam; one torch thread): ``bench/bench_ppo_speed.py learner``, per update the process
+CPU less the env-step clock, median over updates 3–40 of one run of the task's seeded random body (the
+median voxel count), the median of the task's four runs (Dec 18 14:31–15:48 UTC, AMD EPYC VM; bench/RESULTS.md,
+"PPO evaluation speed").  The runs of one task differ by 1.07–1.5× at 5×5 and 1.3–2.0× at 10×10 with this
+VM's slow spells, so the 10×10 values are the less certain (their quietest runs: 89–124 µs).  It varies with the
+task through the caches the simulator leaves it (BridgeWalker's longer steps) and the observation's
+width.  The earlier single value (122 and 218 µs, ``marginal`` differences of Dec 17) predates the
+rollout actor's, the normaliser's and the step overlap's changes and carried the differences' noise."""
+LEARNER_S_PER_STEP_OTHER: tuple[float, float] = (0.0792e-3, 0.1234e-3)
+"""The learner per training step of a task :data:`LEARNER_S_PER_STEP` does not list: its median over the tasks."""
+LOCKSTEP_SHARE: tuple[float, float] = (0.114, 0.018)
+"""On several cores, how much longer the training envs' share takes than its 1-core time / c, (5×5, 10×10):
+every step waits for the slowest group (whose step time varies with the body's contacts, so the wait
+grows with the step) and for the transport of the actions and results.  ``bench/bench_ppo_speed.py
+learner --cores 2``: per task, the learner process's env-step wall per training step (median over
+updates 3–40) over half the same task's 1-core env steps (median of the 1-core rows), less 1; the median
+over the 2-core rows of Walker, Carrier, Pusher and BridgeWalker, each with the critic half split and whole
+(Dec 18 15:02–15:34 UTC; 5×5 0.01–0.19, 10×10 −0.03–0.17).  Measured on 2 cores only (the
+machine has 2): at 3 or 4 cores the barrier waits for more groups, so the model is optimistic there."""
+MULTI_LEARNER_S_PER_STEP: dict[str, tuple[float, float]] = {"split": (-0.0186e-3, -0.0399e-3),
+                                                           "whole": (0.0051e-3, -0.0118e-3)}
+"""On several cores, the change of the learner's wall per training step, (5×5, 10×10), by learner (``split``:
+the critic half of each update in the first helper, as runs of :data:`SPLIT_LEARNER_MIN_UPDATES` updates or
+more do; ``whole``: shorter runs): the sends of the actions (and the critic's messages), less the critic
+half's SGD where it moved.  The same rows as :data:`LOCKSTEP_SHARE`: per task, the learner process's
+non-env wall per training step less the task's 1-core learner; the median over the four tasks
+(split: 5×5 −24 to −11 µs, 10×10 −49 to −27; whole: 5×5 −1 to 6, 10×10 −26 to −5).  A training update of
+these bodies on 2 cores took 0.52–0.63 of its 1-core time at 5×5 and 0.51–0.61 at 10×10 with the split
+learner (0.62–0.70 and 0.52–0.57 whole), start-up and evaluation episodes aside."""
+SPLIT_LEARNER_MIN_UPDATES = 256
+"""``ppo.SPLIT_LEARNER_MIN_UPDATES`` (tested equal; not imported, so that a dry-run needs no torch)."""
 MEDIAN_VOXELS: dict[int, int] = {5: 17, 10: 66}
 """Voxels of the median random feasible body (``sample_body``, 500 draws): the bodies the simulator
 speeds were measured on.  The slowest body of a generation is taken as the full grid (n² voxels)."""
@@ -219,6 +258,11 @@ class EvalCost:
     """The simulation part of ``parallel_s``."""
     groups: int = 1
     """The most cores that part can use (PPO: ``n_envs``)."""
+    lockstep: float = 0.0
+    """On several cores the spread part takes ``(1 + lockstep) ×`` its share (PPO: :data:`LOCKSTEP_SHARE`)."""
+    several_s: float = 0.0
+    """Wall seconds the rest adds on several cores (PPO: training steps ×
+    :data:`MULTI_LEARNER_S_PER_STEP`; negative where the critic half moves to a helper)."""
 
     def _scale(self) -> float:
         median = MEDIAN_VOXELS.get(self.size, max(1, round(0.66 * self.size**2)))
@@ -232,13 +276,17 @@ class EvalCost:
 
     def wall_s(self, cores: int = 1, slowest: bool = False) -> float:
         """Wall seconds of the evaluation (``slowest``: of the costliest body) on ``cores`` cores: the
-        parallel part spread over ``min(cores, groups)``, the rest on one core."""
+        parallel part spread over ``min(cores, groups)`` (times ``1 +`` :attr:`lockstep` where that is more
+        than one core), the rest on one core (plus :attr:`several_s` where the part is spread)."""
         if cores < 1:
             raise ValueError(f"cores per evaluation must be >= 1, got {cores}")
         k = self._scale() - 1.0 if slowest else 0.0
         total = self.seconds + self.sim_s * k
         parallel = self.parallel_s + self.parallel_sim_s * k
-        return total - parallel + parallel / min(cores, max(1, self.groups))
+        spread = min(cores, max(1, self.groups))
+        if spread == 1:
+            return total
+        return total - parallel + parallel / spread * (1.0 + self.lockstep) + self.several_s
 
 
 def _sps(task: str, size: int, simulator: str) -> float:
@@ -311,14 +359,17 @@ def eval_cost(protocol: str, params: dict[str, Any], task: str, size: int,
         side = (ENV_SIDE_PY_S_PER_STEP if simulator == "stock" else ENV_SIDE_S_PER_STEP)[k]  # no C++ half in stock
         env_side = (total + eval_steps) * side  # ... and the same fused env step
         train_env_side = total * side  # the part cores per evaluation spread, with train_sim
-        learner = total * LEARNER_S_PER_STEP[k]
+        learner_step = LEARNER_S_PER_STEP.get(task, LEARNER_S_PER_STEP_OTHER)[k]
+        learner = total * learner_step
         seconds = train_sim + eval_sim + env_side + learner
         return EvalCost(seconds, total + eval_steps,
                         f"{protocol}: {total:,} training steps at {1e3 * floor:.2f} ms in the simulator "
-                        f"({simulator} simulator) + {side * 1e3:.2f} ms env side + "
-                        f"{LEARNER_S_PER_STEP[k] * 1e3:.2f} ms learner + {n_eval} eval episodes",
+                        f"({simulator} simulator) + {side * 1e3:.3f} ms env side + "
+                        f"{learner_step * 1e3:.3f} ms learner + {n_eval} eval episodes",
                         sim_s=train_sim + eval_sim, size=size, parallel_s=train_sim + train_env_side,
-                        parallel_sim_s=train_sim, groups=int(params.get("n_envs", 4)))
+                        parallel_sim_s=train_sim, groups=int(params.get("n_envs", 4)),
+                        lockstep=LOCKSTEP_SHARE[k], several_s=total * MULTI_LEARNER_S_PER_STEP[
+                            "split" if updates >= SPLIT_LEARNER_MIN_UPDATES else "whole"][k])
     return EvalCost(UNKNOWN_PROTOCOL_S, 0, f"{protocol}: unknown cost, assumed {UNKNOWN_PROTOCOL_S:g} s", True)
 
 
