@@ -339,6 +339,7 @@ def cmd_learner(args: argparse.Namespace) -> None:
                    "voxels": int(np.count_nonzero(body.grid)), "updates": len(per), "cores": args.cores,
                    "split_learner": split,
                    "learner_wall_us": q(learner_wall, 0.5), "env_wall_us": q(env_wall, 0.5), "wall_us": q(wall, 0.5),
+                   "wall_mean_us": float(np.mean(wall)), "total_mean_us": float(np.mean(total)),
                    "learner_us": q(learner, 0.5), "learner_q1_us": q(learner, 0.25), "learner_q3_us": q(learner, 0.75),
                    "env_us": q(env, 0.5), "total_us": q(total, 0.5), "floor_us": q(floor, 0.5),
                    "same_run": result.curve == recorded.curve and result.policy == recorded.policy}
@@ -353,7 +354,8 @@ def cmd_learner(args: argparse.Namespace) -> None:
             log(f"{task} {size}x{size} per update: learner {row['learner_us']:.1f} µs/step (quartiles "
                 f"{row['learner_q1_us']:.1f}–{row['learner_q3_us']:.1f}), env steps {row['env_us']:.0f} (floor "
                 f"{row['floor_us']:.0f}, {vs_floor}; wall: learner {row['learner_wall_us']:.1f}, env steps "
-                f"{row['env_wall_us']:.0f}, total {row['wall_us']:.0f}; {args.cores} core(s)"
+                f"{row['env_wall_us']:.0f}, total {row['wall_us']:.0f} (mean {row['wall_mean_us']:.0f}); "
+                f"{args.cores} core(s)"
                 f"{' (split learner)' if split else ''}, median of {len(per)} "
                 f"updates; recording run the same: {row['same_run']}")
 
@@ -364,7 +366,9 @@ def learner_calibration(rows: list[dict[str, Any]]) -> dict[str, Any]:
     per size the median over tasks of those learners (a task without rows) and of every 1-core row's env
     side; and per size and learner kind (split / whole) over the 2-core rows, the median of the env steps'
     wall over half the task's 1-core env steps, less 1 (the lock-step share), and of the learner's wall less
-    the task's 1-core learner (µs)."""
+    the task's 1-core learner (µs).  Only the seeded random bodies' rows count (the median body the model
+    prices; a sample body's rows, ``--body``, are left out)."""
+    rows = [r for r in rows if r.get("body_name", "random") == "random"]
     one = [r for r in rows if r.get("cores", 1) == 1]
     tasks = sorted({(r["task"], r["size"]) for r in one})
     learner = {key: statistics.median(r["learner_us"] for r in one if (r["task"], r["size"]) == key) for key in tasks}

@@ -46,3 +46,21 @@ def test_update_marks_record_one_mark_per_update_started() -> None:
     clock.cpu, clock.seconds = 1.5, 2.5
     assert cfg.learning_rate_at(0) == bench.ShortPPOConfig(total_timesteps=512 * 3).learning_rate_at(0)
     assert len(marks) == 1 and marks[0][2:] == (1.5, 2.5)
+
+
+def test_the_cost_models_loop_terms_are_what_the_learner_rows_give() -> None:
+    """``experiment/cost.py``'s learner, env side and 2-core terms are :func:`learner_calibration` of the
+    ``learner`` rows in bench/data/ppo-speed.jsonl (rounded as written there): new rows mean a recalibration."""
+    from autorobotist.experiment import cost
+
+    cal = bench.learner_calibration(bench._rows("learner"))
+    us = pytest.approx  # the constants hold 4 decimals of a millisecond
+    for (task, size), value in cal["learner_us"].items():
+        assert cost.LEARNER_S_PER_STEP[task][0 if size == 5 else 1] == us(value * 1e-6, abs=0.06e-6), (task, size)
+    for size, k in ((5, 0), (10, 1)):
+        assert cost.LEARNER_S_PER_STEP_OTHER[k] == us(cal["learner_other_us"][size] * 1e-6, abs=0.06e-6)
+        assert cost.ENV_SIDE_S_PER_STEP[k] == us(max(0.0, cal["env_side_us"][size]) * 1e-6, abs=0.06e-6)
+        assert cost.LOCKSTEP_SHARE[k] == us(cal["lockstep"][size][0], abs=0.0006)
+        for kind in ("split", "whole"):
+            assert cost.MULTI_LEARNER_S_PER_STEP[kind][k] == us(
+                cal["several"][(kind, size)]["learner_delta_us"] * 1e-6, abs=0.06e-6), (kind, size)
