@@ -427,14 +427,15 @@ def cmd_full(args: argparse.Namespace) -> None:
 def cmd_cores(args: argparse.Namespace) -> None:
     """Wall time of the same training on 1 and on ``c`` cores per evaluation, the learner whole in the first
     process and split (its critic half in the first helper), interleaved; identical results checked."""
-    cfg = ShortPPOConfig(total_timesteps=512 * args.updates, eval_interval=10 ** 6)
+    cfg = ShortPPOConfig(total_timesteps=512 * args.updates, eval_interval=args.eval_interval)
     for spec in args.bodies:
         name, task, size_s = spec.split(":")
         size = int(size_s)
         body = sample(name) if name != "random" else bench_body(task, size)
         fast.train(ShortPPOConfig(total_timesteps=512, eval_interval=10 ** 6), body, task, size, 0,
                    _Clock(), _Clock())  # imports and first-call set-up, outside the clock
-        variants = [(1, False)] + [(c, split) for c in args.cores for split in (False, True)]
+        variants = [(1, False)] + [(c, split) for c in args.cores for split in (False, True)
+                                   if args.learners in ("both", "split" if split else "whole")]
         walls: dict[tuple[int, bool], list[float]] = {v: [] for v in variants}
         learner: dict[tuple[int, bool], list[float]] = {v: [] for v in variants}
         results: dict[tuple[int, bool], Any] = {}
@@ -452,7 +453,8 @@ def cmd_cores(args: argparse.Namespace) -> None:
             row = {"kind": "cores", "transport": "raw bytes, poll before block", "learner": how, "task": task,
                    "size": size, "body": name, "updates": cfg.n_updates, "cores": c, "wall_1": walls[1, False],
                    "wall_c": walls[c, split], "ratio_min": min(walls[c, split]) / min(walls[1, False]),
-                   "learner_1": learner[1, False], "learner_c": learner[c, split], "identical": bool(same)}
+                   "learner_1": learner[1, False], "learner_c": learner[c, split], "identical": bool(same),
+                   "eval_interval": cfg.eval_interval}
             append(row)
             log(f"{name} {task} {size}x{size}, {cfg.n_updates} updates: 1 core {min(walls[1, False]):.1f} s, {c} "
                 f"cores ({how}) {min(walls[c, split]):.1f} s (best of {args.repeats}); ratio "
@@ -1302,20 +1304,27 @@ def cmd_report(_: argparse.Namespace) -> None:
                   "best of the repeats, wall seconds including the helper processes' start-up; `learner s`: the "
                   "best wall outside env steps and evaluation episodes, start-up included, 1 core / c cores, where "
                   "recorded; `identical`: the same curve and policy bytes on every core count and learner):", "",
-                  "| body | task | size | updates | cores | learner | CPU | 1-core wall s | c-core wall s | "
-                  "c-core / 1-core | learner s | identical | load |",
-                  "|---|---|---|---:|---:|---|---|---:|---:|---:|---:|---|---:|"]
+                  "| body | task | size | updates | evaluation episodes | cores | learner | CPU | 1-core wall s | "
+                  "c-core wall s | c-core / 1-core | each repeat | learner s | identical | load |",
+                  "|---|---|---|---:|---|---:|---|---|---:|---:|---:|---|---:|---|---:|"]
         latest = {(r["body"], r["task"], r["size"], r["updates"], r["cores"], r["transport"], r.get("learner"),
-                   r.get("cpu")): r for r in cores}
+                   r.get("cpu"), r.get("eval_interval", 10 ** 6)): r for r in cores}
         for r in latest.values():
             learner = r.get("learner") or ("critic half in the helper" if "critic half" in r["transport"]
                                            else "all in the first process")
-            lines.append(f"| {r['body']} | {r['task']} | {r['size']}×{r['size']} | {r['updates']} | {r['cores']} | "
-                         f"{learner} | {r.get('cpu', 'Intel Xeon')} | "
-                         f"{min(r['wall_1']):.1f} | {min(r['wall_c']):.1f} | {r['ratio_min']:.2f} | "
+            every = r.get("eval_interval", 10 ** 6)
+            evals = f"every {every} updates" if every < r["updates"] else "the last only"
+            each = ", ".join(f"{c / one:.2f}" for one, c in zip(r["wall_1"], r["wall_c"], strict=True))
+            lines.append(f"| {r['body']} | {r['task']} | {r['size']}×{r['size']} | {r['updates']} | {evals} | "
+                         f"{r['cores']} | {learner} | {r.get('cpu', 'Intel Xeon')} | "
+                         f"{min(r['wall_1']):.1f} | {min(r['wall_c']):.1f} | {r['ratio_min']:.2f} | {each} | "
                          + (f"{min(r['learner_1']):.2f} / {min(r['learner_c']):.2f}" if "learner_1" in r else "—")
                          + f" | {'yes' if r['identical'] else '**no**'} | {r['load'][0]:.1f} |")
-        lines += ["", "On the AMD EPYC VM the same 2-core measurement varies from run to run far more than on the "
+        lines += ["", "A whole `paper`-budget evaluation of the biped (1001 updates, an evaluation episode every 50: "
+                  "`cores --eval-interval 50 --learners split`) gave 0.63 and 0.64 in its two repeats on Dec 18, "
+                  "where the same evaluation interleaved update by update (`interleaved`, above) gave 0.70–0.71: "
+                  "that interleaving costs the 2-core variant more. "
+                  "On the AMD EPYC VM the same 2-core measurement varies from run to run far more than on the "
                   "Xeon (5×5 biped: 0.77–0.83 at 61 updates, 0.90 at 251). The split learner's gain is in the "
                   "`learner s` column: its per-update saving (about 6 ms at 5×5) against the helper's torch import "
                   "(about 1.5 s), which is why runs of fewer than 256 updates keep the learner whole "
@@ -1428,6 +1437,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--cores", nargs="*", type=int, default=[2])
     p.add_argument("--updates", type=int, default=100, help="the run does updates + 1")
     p.add_argument("--repeats", type=int, default=2)
+    p.add_argument("--eval-interval", type=int, default=10 ** 6,
+                   help="evaluation episodes every this many updates (50: the paper's; default: only the last)")
+    p.add_argument("--learners", choices=("both", "split", "whole"), default="both",
+                   help="the multi-core variants' learner: critic half in the helper, whole, or both")
     p = sub.add_parser("interleaved")
     p.add_argument("--variants", nargs="+", required=True,
                    help="REV@CORES[:split|whole]: ppo.py at git revision REV ('working': this checkout's) on "
