@@ -13,6 +13,9 @@ Sub-commands (results appended to ``bench/data/ppo-speed.jsonl``, one JSON line 
   every update's start; the floor from a second run of the same seed, which takes the same actions,
   replayed in chunks of one update's steps): the cost model's ``LEARNER_S_PER_STEP`` and
   ``ENV_SIDE_S_PER_STEP``.  ``--cores 2`` times the same on two cores (walls).
+- ``cores``: the same training on 1 and on ``--cores`` cores per evaluation (the learner whole and split,
+  or ``--learners`` one of them), the variants in turn each repeat: walls including start-up, best of the
+  repeats and each repeat's ratio; ``--eval-interval 50`` adds the paper's evaluation episodes.
 - ``full``: one whole ``paper`` evaluation (1001 updates) of the sample biped and of a random body,
   reference vs new (CPU minutes, fitness; must be equal), and the new loop with
   ``--cores`` cores per evaluation (wall).
