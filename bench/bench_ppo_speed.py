@@ -163,16 +163,18 @@ def _recording_train(cfg: PPOConfig, body: Body, task: str, size: int, seed: int
     return result, cpu, [ops[k] for k in order]
 
 
-def floor_seconds(task: str, size: int, body: Body, env_ops: list[list]) -> tuple[float, int]:
-    """CPU seconds of ``set_action`` + ``step`` for the recorded actions on bare simulators."""
+def _replay(task: str, size: int, body: Body, env_ops: list[list], chunk: int | None = None) -> list[tuple[float, int]]:
+    """Replay the recorded actions (``None``: a reset) with ``set_action`` + ``step`` on a bare simulator per
+    env: ``(CPU seconds, steps)`` of each env's whole sequence, or with ``chunk`` of each run of ``chunk``
+    steps (a reset inside its chunk; an env's last, shorter run left out)."""
     from autorobotist.tasks.envs import make_env
 
-    total, steps = 0.0, 0
+    out = []
     for seq in env_ops:
         env = make_env(task, size, body)
         sim = env.unwrapped._sim
         sim.reset()
-        t0 = time.process_time()
+        steps, t0 = 0, time.process_time()
         for a in seq:
             if a is None:
                 sim.reset()
@@ -180,9 +182,24 @@ def floor_seconds(task: str, size: int, body: Body, env_ops: list[list]) -> tupl
             sim.set_action("robot", a)
             sim.step()
             steps += 1
-        total += time.process_time() - t0
+            if steps == chunk:
+                out.append((time.process_time() - t0, steps))
+                steps, t0 = 0, time.process_time()
+        if chunk is None:
+            out.append((time.process_time() - t0, steps))
         env.close()
-    return total, steps
+    return out
+
+
+def floor_seconds(task: str, size: int, body: Body, env_ops: list[list]) -> tuple[float, int]:
+    """CPU seconds of ``set_action`` + ``step`` for the recorded actions on bare simulators, and the steps."""
+    runs = _replay(task, size, body, env_ops)
+    return sum(t for t, _ in runs), sum(n for _, n in runs)
+
+
+def floor_chunks(task: str, size: int, body: Body, env_ops: list[list], chunk: int) -> list[float]:
+    """:func:`floor_seconds` in chunks: µs per step of each run of ``chunk`` recorded steps of one env."""
+    return [1e6 * t / n for t, n in _replay(task, size, body, env_ops, chunk)]
 
 
 def cmd_steps(args: argparse.Namespace) -> None:
@@ -280,31 +297,6 @@ def _update_marks(cfg: PPOConfig, sim: _Clock) -> tuple[PPOConfig, list[tuple[fl
     return cfg, marks
 
 
-def floor_chunks(task: str, size: int, body: Body, env_ops: list[list], chunk: int) -> list[float]:
-    """:func:`floor_seconds` in chunks: µs per step of ``set_action`` + ``step`` for each run of ``chunk``
-    recorded steps of one env on a bare simulator (a reset, where the env's episode ended, inside its chunk)."""
-    from autorobotist.tasks.envs import make_env
-
-    out = []
-    for seq in env_ops:
-        env = make_env(task, size, body)
-        sim = env.unwrapped._sim
-        sim.reset()
-        steps, t0 = 0, time.process_time()
-        for a in seq:
-            if a is None:
-                sim.reset()
-                continue
-            sim.set_action("robot", a)
-            sim.step()
-            steps += 1
-            if steps == chunk:
-                out.append(1e6 * (time.process_time() - t0) / steps)
-                steps, t0 = 0, time.process_time()
-        env.close()
-    return out
-
-
 def cmd_learner(args: argparse.Namespace) -> None:
     """The fast loop's learner and env side per training step, as medians over a run's updates: between two
     updates' starts, the process CPU less the training envs' (the env-step clock) is the learner's (rollout
@@ -318,28 +310,29 @@ def cmd_learner(args: argparse.Namespace) -> None:
     import torch
 
     torch.set_num_threads(1)
+
+    def budget() -> PPOConfig:  # the timed run's and the recording run's (each wraps or patches its own)
+        return ShortPPOConfig(total_timesteps=512 * args.updates, eval_interval=10 ** 6)
+
     for size in args.sizes:
         for task in args.tasks or list(TASKS):
             body = sample(args.body) if args.body else bench_body(task, size)
             sim = _Clock()
-            cfg, marks = _update_marks(ShortPPOConfig(total_timesteps=512 * args.updates, eval_interval=10 ** 6), sim)
+            cfg, marks = _update_marks(budget(), sim)
             split = cfg.n_updates >= fast.SPLIT_LEARNER_MIN_UPDATES if args.split is None else args.split == "split"
             result = fast.train(cfg, body, task, size, 0, sim, _Clock(), cores=args.cores, split_learner=split)
             split = split and args.cores > 1
-            steps = cfg.steps_per_update
-            per = [((b[0] - a[0]) - (b[2] - a[2]), b[2] - a[2], b[0] - a[0],
-                    (b[1] - a[1]) - (b[3] - a[3]), b[3] - a[3], b[1] - a[1])
-                   for a, b in zip(marks[args.skip:], marks[args.skip + 1:], strict=False)]
-            learner, env, total, learner_wall, env_wall, wall = ([1e6 * x[i] / steps for x in per] for i in range(6))
-            recorded, _, ops = _recording_train(ShortPPOConfig(total_timesteps=512 * args.updates,
-                                                               eval_interval=10 ** 6), body, task, size, 0)
+            # per update (µs per env step): the marks' columns (process CPU, wall, env-step CPU, env-step wall)
+            cpu, wall, env, env_wall = (1e6 * np.diff(np.array(marks[args.skip:]), axis=0) / cfg.steps_per_update).T
+            learner, total, learner_wall = cpu - env, cpu, wall - env_wall
+            recorded, _, ops = _recording_train(budget(), body, task, size, 0)
             floor = floor_chunks(task, size, body, [seq[args.skip * cfg.n_steps:] for seq in ops], cfg.n_steps)
 
-            def q(xs: list[float], f: float) -> float:
+            def q(xs: np.ndarray | list[float], f: float) -> float:
                 return float(np.quantile(xs, f))
 
             row = {"kind": "learner", "task": task, "size": size, "body": body.hash, "body_name": args.body or "random",
-                   "voxels": int(np.count_nonzero(body.grid)), "updates": len(per), "cores": args.cores,
+                   "voxels": int(np.count_nonzero(body.grid)), "updates": len(total), "cores": args.cores,
                    "split_learner": split,
                    "learner_wall_us": q(learner_wall, 0.5), "env_wall_us": q(env_wall, 0.5), "wall_us": q(wall, 0.5),
                    "wall_mean_us": float(np.mean(wall)), "total_mean_us": float(np.mean(total)),
@@ -359,7 +352,7 @@ def cmd_learner(args: argparse.Namespace) -> None:
                 f"{row['floor_us']:.0f}, {vs_floor}; wall: learner {row['learner_wall_us']:.1f}, env steps "
                 f"{row['env_wall_us']:.0f}, total {row['wall_us']:.0f} (mean {row['wall_mean_us']:.0f}); "
                 f"{args.cores} core(s)"
-                f"{' (split learner)' if split else ''}, median of {len(per)} "
+                f"{' (split learner)' if split else ''}, median of {len(total)} "
                 f"updates; recording run the same: {row['same_run']}")
 
 
