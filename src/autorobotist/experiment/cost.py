@@ -81,6 +81,7 @@ cores for that whole wall, so the experiment's wall on W cores spreads c × wall
 from __future__ import annotations
 
 import math
+import statistics
 from dataclasses import dataclass
 from typing import Any
 
@@ -202,7 +203,8 @@ VM's slow spells, so the 10×10 values are the less certain (their quietest runs
 task through the caches the simulator leaves it (BridgeWalker's longer steps) and the observation's
 width.  The earlier single value (122 and 218 µs, ``marginal`` differences of Dec 17) predates the
 rollout actor's, the normaliser's and the step overlap's changes and carried the differences' noise."""
-LEARNER_S_PER_STEP_OTHER: tuple[float, float] = (0.0792e-3, 0.1234e-3)
+LEARNER_S_PER_STEP_OTHER: tuple[float, float] = (statistics.median(v[0] for v in LEARNER_S_PER_STEP.values()),
+                                                 statistics.median(v[1] for v in LEARNER_S_PER_STEP.values()))
 """The learner per training step of a task :data:`LEARNER_S_PER_STEP` does not list: its median over the tasks."""
 LOCKSTEP_SHARE: tuple[float, float] = (0.114, 0.018)
 """On several cores, how much longer the training envs' share takes than its 1-core time / c, (5×5, 10×10):
