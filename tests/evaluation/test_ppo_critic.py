@@ -24,6 +24,7 @@ from autorobotist.evaluation.protocols.ppo_critic import (
     LearnerHalf,
     clip_coefficient,
     clipped_value_loss,
+    combined_coefficient,
     split_names,
 )
 
@@ -75,7 +76,9 @@ def test_the_split_update_is_the_one_backward_update_bit_for_bit(flat):
     ref_opt = torch.optim.Adam(ref.parameters(), lr=3e-3, eps=cfg.adam_eps)
     actor = LearnerHalf([params[i] for i in actor_pos], 3e-3, cfg.adam_eps, flat)
     state = {n: p.detach().numpy().copy() for n, p in named if n.startswith(CRITIC_PARAMS)}
-    host = CriticHost(CriticLearner(state, 2, 3e-3, cfg.adam_eps, flat, cfg.clip_range, True, cfg.vf_coef), 16)
+    gather = [order[i] for i in range(len(params))]
+    host = CriticHost(CriticLearner(state, 2, 3e-3, cfg.adam_eps, flat, cfg.clip_range, True, cfg.vf_coef), 16,
+                      gather, 1e-3)
     obs, act, old_logp, old_val, ret, adv = _data()
     perms = [torch.randperm(N, generator=torch.Generator().manual_seed(e)) for e in range(2)]
     host.begin_update(3e-3, obs, old_val, ret, perms)
@@ -91,11 +94,18 @@ def test_the_split_update_is_the_one_backward_update_bit_for_bit(flat):
 
             actor.zero_grad()
             _actor_loss(mine, obs[idx], act[idx], old_logp[idx], adv[idx], cfg).backward()
-            norms = [*actor.grad_norms(), *host.minibatch_norms()]
+            actor_norms = actor.grad_norms()
+            critic_norms = host.minibatch_norms()
+            norms = [*actor_norms, *critic_norms]
             with torch.no_grad():
                 coef = clip_coefficient([norms[order[i]] for i in range(len(params))], 1e-3)
+                # the helper's coefficient, from the norms as they travel (float32 bytes): the same bits
+                wire = torch.stack(actor_norms).numpy().tobytes()
+                sent = list(torch.from_numpy(np.frombuffer(wire, dtype=np.float32).copy()).unbind())
+                helper_coef = combined_coefficient(sent, critic_norms, gather, 1e-3)
+                assert helper_coef.numpy().tobytes() == coef.numpy().tobytes()
             assert float(coef) < 1.0
-            host.clipped_step(coef)
+            host.clipped_step(sent)
             actor.clipped_step(coef)
     assert host.minibatches_left == 0
     ref_named = dict(ref.named_parameters())

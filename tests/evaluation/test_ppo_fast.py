@@ -343,7 +343,7 @@ def test_a_failed_run_closes_its_helpers(monkeypatch):
     def broken(*a, **k):
         raise RuntimeError("the update broke")
 
-    monkeypatch.setattr(ppo, "clip_coefficient", broken)
+    monkeypatch.setattr(ppo, "combined_coefficient", broken)
     with pytest.raises(RuntimeError, match="the update broke"):
         train(ShortPPOConfig(total_timesteps=512, eval_interval=1), sample("biped"), "Walker-v0", 5, 0, _Clock(),
               _Clock(), cores=2, split_learner=True)
@@ -353,8 +353,8 @@ def test_a_failed_run_closes_its_helpers(monkeypatch):
 
 def test_kept_helpers_are_used_only_alive_with_the_same_environment_and_up_to_the_limit(monkeypatch):
     """A kept helper that has died, or that started under another environment (e.g. another
-    ``AUTOROBOTIST_SIMULATOR``), is not used: a new one is started; ``MAX_KEPT`` bounds the kept ones
-    (the oldest ends), and 0 keeps none."""
+    ``AUTOROBOTIST_SIMULATOR``; not a variable a library sets on itself, ``SELF_SET_ENV``), is not used: a
+    new one is started; ``MAX_KEPT`` bounds the kept ones (the oldest ends), and 0 keeps none."""
     from autorobotist.evaluation.protocols import ppo_envs
     from autorobotist.evaluation.protocols.ppo_envs import TrainingEnvs
 
@@ -369,6 +369,7 @@ def test_kept_helpers_are_used_only_alive_with_the_same_environment_and_up_to_th
         envs.close(keep=keep)
 
     run()
+    monkeypatch.setenv("TORCHINDUCTOR_CACHE_DIR", "/tmp/set-by-torch")  # set by torch during a first run
     run()
     assert len(started) == 1  # kept, then used
     started[0].kill()

@@ -88,6 +88,7 @@ from autorobotist.evaluation.protocols.ppo_critic import (
     LearnerHalf,
     clip_coefficient,
     clipped_value_loss,
+    combined_coefficient,
     split_names,
 )
 from autorobotist.evaluation.protocols.ppo_normalize import Normalizer, RunningMeanStd, mean_var, native_kernels
@@ -267,6 +268,13 @@ class _Clock:
     def add(self, wall0: float, cpu0: float) -> None:
         self.seconds += time.perf_counter() - wall0
         self.cpu += time.process_time() - cpu0
+
+    def add_busy(self, wall0: float) -> None:
+        """Add a span that never waits (its CPU is its wall) without reading the process CPU clock, a
+        system call: the several-core rollout's send of each step's actions."""
+        elapsed = time.perf_counter() - wall0
+        self.seconds += elapsed
+        self.cpu += elapsed
 
 
 class _TimedEnv(gym.Wrapper):
@@ -481,7 +489,8 @@ def train(cfg: PPOConfig, body: Body, task: str, size: int, seed: int, sim_clock
     learner = LearnerHalf([params[i] for i in actor_pos] if split_learner else params, cfg.learning_rate,
                           cfg.adam_eps, flat_adam)
     order = {pos: k for k, pos in enumerate([*actor_pos, *critic_pos])}
-    """Parameter position → its norm's index in ``[*actor norms, *critic norms]`` (the split learner)."""
+    gather = [order[i] for i in range(len(params))]
+    """Parameter ``i``'s norm's index in ``[*actor norms, *critic norms]`` (the split learner)."""
     actor_layers = [str(i) for i, m in enumerate(net.actor) if isinstance(m, nn.Linear)]
     actor_wb = [(m.weight, m.bias) for m in net.actor if isinstance(m, nn.Linear)]
     critic_wb = [(m.weight, m.bias) for m in net.critic if isinstance(m, nn.Linear)]
@@ -506,6 +515,7 @@ def train(cfg: PPOConfig, body: Body, task: str, size: int, seed: int, sim_clock
     mask_buf = torch.ones(n_steps + 1, n_envs)
     obs_np, val_np, rew_np, mask_np = obs_buf.numpy(), val_buf.numpy(), rew_buf.numpy(), mask_buf.numpy()
     act_np_buf, logp_np = act_buf.numpy(), logp_buf.numpy()
+    obs_rows, act_rows = obs_buf.unbind(0), act_buf.unbind(0)  # step t's rows (views), made once
     # The log-densities of a rollout's actions in one call after it, where that gives the per-step bits.
     mean_buf = torch.zeros(n_steps, n_envs, act_dim) if rollout_log_prob_batches(n_steps, n_envs, act_dim) else None
     mean_np = None if mean_buf is None else mean_buf.numpy()
@@ -522,7 +532,7 @@ def train(cfg: PPOConfig, body: Body, task: str, size: int, seed: int, sim_clock
                                   {"n_hidden": len(cfg.net_arch), "lr": cfg.learning_rate, "eps": cfg.adam_eps,
                                    "flat": flat_adam, "clip_range": cfg.clip_range,
                                    "clip_value_loss": cfg.clip_value_loss, "vf_coef": cfg.vf_coef},
-                                  cfg.batch_size)
+                                  cfg.batch_size, gather, cfg.max_grad_norm)
     returns_np = np.zeros((n_steps, n_envs), np.float32)
     gamma32, gl32 = np.float32(cfg.gamma), np.float32(cfg.gamma * cfg.gae_lambda)
 
@@ -585,16 +595,16 @@ def train(cfg: PPOConfig, body: Body, task: str, size: int, seed: int, sim_clock
                 rewards, dones = np.zeros(n_envs), np.zeros(n_envs, dtype=bool)  # step t's, folded in at t + 1
                 noise.normal_(generator=gen)  # step 0's noise; step t + 1's is drawn during step t (below)
                 for t in range(n_steps):
-                    h = obs_buf[t]
+                    h = obs_rows[t]
                     for b, wt, out in layers_t:
                         h = addmm(b, h, wt, out=out).tanh_()
                     mean = addmm(mean_b, h, mean_wt, out=mean_out)
-                    action = mul(std, noise, out=act_buf[t]).add_(mean)
+                    action = mul(std, noise, out=act_rows[t]).add_(mean)
                     act_np = act_np_buf[t].astype(np.float64)
-                    if several:  # the helpers step their envs from here
-                        wall0, cpu0 = time.perf_counter(), time.process_time()
+                    if several:  # the helpers step their envs from here (a send does not wait: CPU = wall)
+                        wall0 = time.perf_counter()
                         envs.start_step(act_np)
-                        sim_clock.add(wall0, cpu0)
+                        sim_clock.add_busy(wall0)
                     # Meanwhile, what the next actions do not need: this step's log-density inputs, the
                     # next step's noise (the generator's draws keep their order: one normal_ per step, in
                     # step order, nothing else draws during a rollout), the last step's rewards and ends.
@@ -623,11 +633,15 @@ def train(cfg: PPOConfig, body: Body, task: str, size: int, seed: int, sim_clock
             # ---- GAE returns (IK RolloutStorage.compute_returns, use_gae=True), float32 -----------
             with torch.inference_mode():
                 val_buf[:] = rollout_values(obs_buf, value_steps, critic_wb, value_w, value_b)
+            # Each step's ``delta = r + γ·V' ·m' − V`` and ``γλ·m'`` are elementwise, so computed for the whole
+            # rollout at once (the same float32 operations, each rounded alike); only the recurrence
+            # ``gae = delta + γλ·m'·gae`` runs step by step, into the returns' rows, which then add ``V``.
+            delta = rew_np + gamma32 * val_np[1:] * mask_np[1:] - val_np[:-1]
+            decay = gl32 * mask_np[1:]
             gae = np.zeros(n_envs, np.float32)
             for t in reversed(range(n_steps)):
-                delta = rew_np[t] + gamma32 * val_np[t + 1] * mask_np[t + 1] - val_np[t]
-                gae = delta + gl32 * mask_np[t + 1] * gae
-                returns_np[t] = gae + val_np[t]
+                gae = np.add(delta[t], np.multiply(decay[t], gae, out=returns_np[t]), out=returns_np[t])
+            returns_np += val_np[:-1]
             returns = torch.from_numpy(returns_np)
             with torch.no_grad():
                 adv = returns - val_buf[:-1]
@@ -665,10 +679,11 @@ def train(cfg: PPOConfig, body: Body, task: str, size: int, seed: int, sim_clock
                             learner.clipped_step(clip_coefficient(learner.grad_norms(), cfg.max_grad_norm))
                     else:  # the loss's last two terms give the actor's gradients, its first (the helper) the critic's
                         (action_loss - entropy * cfg.ent_coef).backward()
-                        norms = [*learner.grad_norms(), *critic.minibatch_norms()]
+                        actor_norms = learner.grad_norms()
+                        critic.send_norms(actor_norms)  # the helper computes the same coefficient from them
                         with torch.no_grad():  # clip_grad_norm_'s coefficient: every tensor, in parameter order
-                            coef = clip_coefficient([norms[order[i]] for i in range(len(params))], cfg.max_grad_norm)
-                        critic.clipped_step(coef)
+                            coef = combined_coefficient(actor_norms, critic.minibatch_norms(), gather,
+                                                        cfg.max_grad_norm)
                         learner.clipped_step(coef)
             if critic is not None:  # the helper's updated critic computes the next rollout's values here
                 critic.end_update([*critic_wb, (value_w, value_b)])

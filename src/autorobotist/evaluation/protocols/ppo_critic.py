@@ -4,10 +4,11 @@ E1's actor and critic are separate MLPs; their only meeting points in an update 
 each network's gradients come from its own term alone) and the global gradient-norm clip (the norm of
 the per-tensor norms, in parameter order).  :class:`CriticLearner` holds the critic MLP and value head
 with their own optimiser and does the critic's share of a minibatch: the clipped value loss, its
-backward pass, the per-tensor gradient norms, and the clipped Adam step once the learner has combined
-every norm into the clip coefficient (:func:`clip_coefficient`).  :class:`CriticHost` drives it through
-an update's minibatches.  The actor's share (:class:`LearnerHalf` over the actor's parameters) stays in
-:func:`~autorobotist.evaluation.protocols.ppo.train`.
+backward pass, the per-tensor gradient norms, and the clipped Adam step once it has the actor's norms
+too: each half combines every norm into the same clip coefficient (:func:`combined_coefficient`), so the
+halves exchange norms once per minibatch and neither waits for the other's arithmetic.
+:class:`CriticHost` drives it through an update's minibatches.  The actor's share (:class:`LearnerHalf`
+over the actor's parameters) stays in :func:`~autorobotist.evaluation.protocols.ppo.train`.
 
 Splitting changes no bit: the gradient of ``vf · value_loss + action_loss − ent · entropy`` with respect
 to a critic parameter is the gradient of ``vf · value_loss`` alone (the sum's backward passes 1 to each
@@ -138,14 +139,25 @@ class CriticLearner:
         return self.half.grad_norms()
 
 
+def combined_coefficient(actor_norms: list[Any], critic_norms: list[Any], gather: list[int], max_norm: float) -> Any:
+    """:func:`clip_coefficient` over both halves' per-tensor gradient norms, ``gather[i]`` being parameter
+    ``i``'s index in ``[*actor_norms, *critic_norms]``.  Each half computes it from the same values (the
+    other half's norms travel as their float32 bytes), so both get the same bits."""
+    norms = [*actor_norms, *critic_norms]
+    return clip_coefficient([norms[g] for g in gather], max_norm)
+
+
 class CriticHost:
     """A :class:`CriticLearner` driven update by update: the critic half of
-    :func:`~autorobotist.evaluation.protocols.ppo.train`'s minibatches, hosted by an env helper."""
+    :func:`~autorobotist.evaluation.protocols.ppo.train`'s minibatches, hosted by an env helper.
+    ``gather`` and ``max_norm``: :func:`combined_coefficient`'s, for the clipped step."""
 
-    def __init__(self, learner: CriticLearner, batch_size: int) -> None:
+    def __init__(self, learner: CriticLearner, batch_size: int, gather: list[int], max_norm: float) -> None:
         self.learner, self.batch_size = learner, batch_size
+        self.gather, self.max_norm = list(gather), float(max_norm)
         self._batches: list[Any] = []
         self._b: tuple[Any, Any, Any] | None = None
+        self._norms: list[Any] = []
 
     def begin_update(self, lr: float, obs: Any, old_values: Any, returns: Any, perms: list[Any]) -> None:
         """An update: learning rate; the rollout's normalised observations ``(N, obs_dim)``, values ``(N,)``
@@ -166,10 +178,16 @@ class CriticHost:
         assert self._b is not None and self._batches, "minibatch_norms() outside an update"
         idx = self._batches.pop()
         b_obs, b_val, b_ret = self._b
-        return self.learner.minibatch_norms(b_obs[idx], b_val[idx], b_ret[idx])
+        self._norms = self.learner.minibatch_norms(b_obs[idx], b_val[idx], b_ret[idx])
+        return self._norms
 
-    def clipped_step(self, coef: Any) -> None:
-        """Scale the critic's gradients by the clip coefficient and take its Adam step."""
+    def clipped_step(self, actor_norms: list[Any]) -> None:
+        """The clip coefficient from the actor's per-tensor norms of this minibatch and the critic's
+        (:func:`combined_coefficient`, as the learner computes it), then the critic's scaled Adam step."""
+        import torch
+
+        with torch.no_grad():
+            coef = combined_coefficient(actor_norms, self._norms, self.gather, self.max_norm)
         self.learner.half.clipped_step(coef)
 
     def weights(self) -> np.ndarray:
@@ -177,4 +195,5 @@ class CriticHost:
         return np.concatenate([p.detach().numpy().reshape(-1) for p in self.learner.half.params])
 
 
-__all__ = ["CriticHost", "CriticLearner", "LearnerHalf", "clip_coefficient", "clipped_value_loss", "split_names"]
+__all__ = ["CriticHost", "CriticLearner", "LearnerHalf", "clip_coefficient", "clipped_value_loss",
+           "combined_coefficient", "split_names"]

@@ -45,10 +45,20 @@ import numpy as np
 from autorobotist.design.body import Body
 from autorobotist.evaluation.protocols.ppo_channel import Channel, wait
 
-_STEP, _OK, _ERROR, _COEF = b"S", b"R", b"E", b"C"
+_STEP, _OK, _ERROR, _NORMS = b"S", b"R", b"E", b"N"
 
 MAX_KEPT = 8
 """Most helpers a process keeps waiting for its next run (:meth:`TrainingEnvs.close`); 0 keeps none."""
+
+SELF_SET_ENV = frozenset({"TORCHINDUCTOR_CACHE_DIR"})
+"""Variables a library sets in its own process on first use, to what a helper derives for itself alike
+(torch sets its inductor cache directory during a first run): a kept helper that started before one was
+set still has this process's environment."""
+
+
+def _environment(environ: dict[str, str] | os._Environ[str]) -> dict[str, str]:
+    """What a kept helper's environment must equal to serve a run (:func:`_take_kept`)."""
+    return {k: v for k, v in environ.items() if k not in SELF_SET_ENV}
 
 
 def _reply_views(frame: bytearray, dtype: np.dtype, k: int, obs_dim: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -95,23 +105,28 @@ class EnvGroup:
         """Reset env ``i`` with ``seeds[i]``: observations ``(k, obs_dim)``."""
         return np.stack([env.reset(seed=s) for env, s in zip(self.envs, seeds, strict=True)])
 
-    def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def step(self, actions: np.ndarray, out: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Step env ``i`` with ``actions[i]`` (policy space, ``(k, act_dim)`` float64); an env whose
         episode ended (terminated or truncated) is reset and returns its first observation.
-        Returns observations ``(k, obs_dim)``, rewards ``(k,)`` and ends ``(k,)`` bool."""
+        Returns observations ``(k, obs_dim)``, rewards ``(k,)`` and ends ``(k,)`` bool: new arrays, or
+        ``out``'s, written in place (arrays of those shapes from an earlier step of this group: its
+        observations' dtype, as a new array takes the first observation's)."""
         k = len(self.envs)
-        rewards = np.zeros(k)
-        dones = np.zeros(k, dtype=bool)
-        obs: np.ndarray | None = None
+        if out is None:
+            obs, rewards, dones = None, np.zeros(k), np.zeros(k, dtype=bool)
+        else:
+            obs, rewards, dones = out
         for i, env in enumerate(self.envs):
             o, r, terminated, truncated = env.step(actions[i])
-            if terminated or truncated:  # time-outs are terminal, as in E1
-                dones[i] = True
+            done = terminated or truncated
+            if done:  # time-outs are terminal, as in E1
                 o = env.reset()
             if obs is None:  # what np.stack gives: the first observation's dtype and width
                 obs = np.empty((k, o.shape[0]), o.dtype)
             obs[i] = o
             rewards[i] = r
+            dones[i] = done
         assert obs is not None, "a group has at least one env"
         return obs, rewards, dones
 
@@ -193,9 +208,13 @@ class _RemoteGroup:
         self._send_bytes(pickle.dumps(msg, protocol=pickle.HIGHEST_PROTOCOL))
 
     def recv(self) -> Any:
-        """A control reply; raises if the helper died or reported an error."""
+        """A control reply; raises (RuntimeError) if the helper died, reported an error, or sent something
+        else (e.g. the next minibatch's norms of an update that the learner left by an exception)."""
         data = self._recv_bytes()
-        return pickle.loads(data[1:])
+        try:
+            return pickle.loads(data[1:])
+        except Exception as exc:
+            raise RuntimeError(f"PPO env helper sent a {len(data)}-byte frame where a reply was due") from exc
 
     def send_step(self, actions: np.ndarray) -> None:
         """The actions ``(count, act_dim)`` of one step, as raw float64 bytes."""
@@ -304,7 +323,7 @@ def _take_kept() -> _RemoteGroup | None:
     """The newest kept helper that this process started, that is still running and that started with this
     process's environment as it is now; None if there is none.  Helpers kept by another process (this one
     forked from it) are forgotten, never used: their sockets are shared."""
-    environ, me = dict(os.environ), os.getpid()
+    environ, me = _environment(os.environ), os.getpid()
     found, dead = None, []
     with _kept_lock:
         for helper in reversed(list(_kept)):
@@ -313,7 +332,7 @@ def _take_kept() -> _RemoteGroup | None:
             elif helper.proc.poll() is not None:
                 _kept.remove(helper)
                 dead.append(helper)
-            elif helper.environ == environ:
+            elif _environment(helper.environ) == environ:
                 _kept.remove(helper)
                 found = helper
                 break
@@ -359,6 +378,12 @@ class TrainingEnvs:
         groups = min(cores, n_envs)
         counts = [n_envs // groups + (1 if g < n_envs % groups else 0) for g in range(groups)]
         self.counts = counts
+        self._rows = [slice(sum(counts[:g]), sum(counts[:g + 1])) for g in range(groups)]
+        """Each group's rows of the envs' arrays, in group order."""
+        self._out: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        """:meth:`finish_step`'s result arrays on several cores, kept for the run (from its first step)."""
+        self._parts: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+        """Each group's rows of :attr:`_out` (views), in group order."""
         self.remotes: list[_RemoteGroup] = []
         self.helper_cpu_s = 0.0
         self.helper_critic_cpu_s = 0.0
@@ -377,16 +402,9 @@ class TrainingEnvs:
     def cores(self) -> int:
         return 1 + len(self.remotes)
 
-    def _split(self, values: list[Any] | np.ndarray) -> list[Any]:
-        out, start = [], 0
-        for count in self.counts:
-            out.append(values[start:start + count])
-            start += count
-        return out
-
     def reset(self, seeds: list[int]) -> np.ndarray:
         """Reset every env (env ``i`` with ``seeds[i]``): ``(n_envs, obs_dim)``."""
-        parts = self._split(list(seeds))
+        parts = [list(seeds)[rows] for rows in self._rows]
         for remote, part in zip(self.remotes, parts[1:], strict=True):
             remote.send(("reset", part))
         local = self.local.reset(parts[0])
@@ -405,17 +423,25 @@ class TrainingEnvs:
     def start_step(self, actions: np.ndarray) -> None:
         """Send each helper its rows of ``actions`` ``(n_envs, act_dim)``: they step their envs meanwhile
         (nothing to do on one core).  :meth:`finish_step` with the same actions completes the step."""
-        for remote, part in zip(self.remotes, self._split(actions)[1:], strict=True):
-            remote.send_step(part)
+        for remote, rows in zip(self.remotes, self._rows[1:], strict=True):
+            remote.send_step(actions[rows])
 
     def finish_step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Step the local envs with their rows of ``actions`` and collect the helpers' results of
-        :meth:`start_step`: :meth:`step`'s observations, rewards and ends, in env order."""
+        :meth:`start_step`: :meth:`step`'s observations, rewards and ends, in env order.  On several cores
+        they are arrays kept for the run, which the next step overwrites."""
         if not self.remotes:  # one core: the local group is every env
             return self.local.step(actions)
-        results = [self.local.step(actions[:self.counts[0]])] + [r.recv_step() for r in self.remotes]
-        return (np.concatenate([r[0] for r in results]), np.concatenate([r[1] for r in results]),
-                np.concatenate([r[2] for r in results]))
+        if self._out is None:  # the first step: its results give the arrays' layout
+            results = [self.local.step(actions[self._rows[0]])] + [r.recv_step() for r in self.remotes]
+            obs, rewards, dones = (np.concatenate([r[i] for r in results]) for i in range(3))
+            self._out = obs, rewards, dones
+            self._parts = [(obs[rows], rewards[rows], dones[rows]) for rows in self._rows]
+            return self._out
+        self.local.step(actions[self._rows[0]], out=self._parts[0])
+        for remote, (obs, rewards, dones) in zip(self.remotes, self._parts[1:], strict=True):
+            obs[:], rewards[:], dones[:] = remote.recv_step()
+        return self._out
 
     def episodes(self, policies: list[bytes], seed: int) -> list[tuple[float, int]]:
         """One deterministic evaluation episode per policy, each on a fresh env reset with ``seed``
@@ -431,9 +457,10 @@ class TrainingEnvs:
                                                                                          strict=True)]
         return [results[i % self.cores][i // self.cores] for i in range(len(policies))]
 
-    def host_critic(self, state: dict[str, np.ndarray], kwargs: dict[str, Any], batch_size: int) -> RemoteCritic:
+    def host_critic(self, state: dict[str, np.ndarray], kwargs: dict[str, Any], batch_size: int,
+                    gather: list[int], max_norm: float) -> RemoteCritic:
         """Move the learner's critic half (:class:`~.ppo_critic.CriticHost`) into the first helper."""
-        return RemoteCritic(self.remotes[0], state, kwargs, batch_size)
+        return RemoteCritic(self.remotes[0], state, kwargs, batch_size, gather, max_norm)
 
     def close(self, keep: bool = False) -> None:
         """Close the envs; ``keep``: the run ended cleanly, so hand the helpers back for this process's
@@ -455,14 +482,15 @@ class TrainingEnvs:
 class RemoteCritic:
     """The learner's critic half in a helper (:class:`~.ppo_critic.CriticHost`): each minibatch's value-loss
     backward pass and Adam step run there while the learner does the actor's; the two meet at the
-    gradient-norm clip (the helper's per-tensor norms in, the coefficient out), and after the update the
+    gradient-norm clip (each sends its per-tensor norms and computes the same coefficient from both
+    halves', :func:`~.ppo_critic.combined_coefficient`), and after the update the
     helper's critic weights come back for the next rollout's values.  Tensors travel as raw float32 /
     int64 bytes, so bit for bit."""
 
     def __init__(self, remote: _RemoteGroup, state: dict[str, np.ndarray], kwargs: dict[str, Any],
-                 batch_size: int) -> None:
+                 batch_size: int, gather: list[int], max_norm: float) -> None:
         self.remote = remote
-        remote.send(("critic", state, kwargs, batch_size))
+        remote.send(("critic", state, kwargs, batch_size, list(gather), float(max_norm)))
         remote.recv()  # ("ok", None); a helper that cannot host it answers _ERROR, which recv raises
 
     def begin_update(self, lr: float, obs: Any, old_values: Any, returns: Any, perms: list[Any]) -> None:
@@ -475,8 +503,12 @@ class RemoteCritic:
 
         return list(torch.from_numpy(np.frombuffer(self.remote.recv_raw(), dtype=np.float32).copy()).unbind())
 
-    def clipped_step(self, coef: Any) -> None:
-        self.remote.send_raw(_COEF + coef.numpy().tobytes())
+    def send_norms(self, norms: list[Any]) -> None:
+        """The actor's per-tensor gradient norms of this minibatch (0-d float32 tensors), from which the
+        helper computes the clip coefficient, as the learner does, for the critic's step."""
+        import torch
+
+        self.remote.send_raw(_NORMS + torch.stack(norms).numpy().tobytes())
 
     def end_update(self, layers: list[tuple[Any, Any]]) -> None:
         """Copy the helper's critic weights, after the update, into ``layers`` (the learner's (weight, bias)
@@ -499,9 +531,9 @@ def _host_critic(msg: tuple[Any, ...]) -> Any:  # pragma: no cover - runs in a h
 
     from autorobotist.evaluation.protocols.ppo_critic import CriticHost, CriticLearner
 
-    _, state, kwargs, batch_size = msg
+    _, state, kwargs, batch_size, gather, max_norm = msg
     torch.set_num_threads(1)  # as the learner's process
-    return CriticHost(CriticLearner(state, **kwargs), batch_size)
+    return CriticHost(CriticLearner(state, **kwargs), batch_size, gather, max_norm)
 
 
 def _serve(conn: Channel) -> None:  # pragma: no cover - runs in a helper process
@@ -527,16 +559,15 @@ def _serve(conn: Channel) -> None:  # pragma: no cover - runs in a helper proces
                 assert group is not None, "step before init"
                 step_in = data
                 actions = np.frombuffer(data, dtype=np.float64, offset=1).reshape(len(group.envs), -1)
-                obs, rewards, dones = group.step(actions)
-                if step_out is None or step_out[1].shape != obs.shape or step_out[1].dtype != obs.dtype:
+                if step_out is None:  # the first step: its result gives the reply's layout
+                    obs, rewards, dones = group.step(actions)
                     frame = bytearray(2 + obs.nbytes + 9 * obs.shape[0])
                     frame[:2] = _OK + obs.dtype.char.encode()
                     step_out = (frame, *_reply_views(frame, obs.dtype, *obs.shape))
-                frame, obs_view, rewards_view, dones_view = step_out
-                obs_view[:] = obs
-                rewards_view[:] = rewards
-                dones_view[:] = dones
-                conn.send_bytes(frame)
+                    step_out[1][:], step_out[2][:], step_out[3][:] = obs, rewards, dones
+                else:  # the envs write into the reply
+                    group.step(actions, out=step_out[1:])
+                conn.send_bytes(step_out[0])
                 continue
             msg = pickle.loads(data)
             if msg[0] == "init":
@@ -555,15 +586,14 @@ def _serve(conn: Channel) -> None:  # pragma: no cover - runs in a helper proces
                 c0 = time.process_time()
                 critic.begin_update(msg[1], *(torch.from_numpy(a) for a in msg[2:5]),
                                     [torch.from_numpy(p) for p in msg[5]])
-                while critic.minibatches_left:
-                    norms = torch.stack(critic.minibatch_norms())
-                    conn.send_bytes(_OK + norms.numpy().tobytes())
+                while critic.minibatches_left:  # norms out, the actor's in: both halves compute the clip
+                    conn.send_bytes(_OK + torch.stack(critic.minibatch_norms()).numpy().tobytes())
                     wait(conn)
-                    coef = conn.recv_bytes()
-                    if coef[:1] != _COEF:
-                        raise RuntimeError(f"expected a clip coefficient, got message {coef[:1]!r}")
-                    critic.clipped_step(torch.from_numpy(np.frombuffer(coef, dtype=np.float32, offset=1).copy())
-                                        .reshape(()))
+                    norms = conn.recv_bytes()
+                    if norms[:1] != _NORMS:
+                        raise RuntimeError(f"expected the actor's gradient norms, got message {norms[:1]!r}")
+                    critic.clipped_step(list(torch.from_numpy(np.frombuffer(norms, dtype=np.float32, offset=1).copy())
+                                             .unbind()))
                 conn.send_bytes(_OK + critic.weights().tobytes())
                 critic_cpu += time.process_time() - c0
             elif msg[0] == "episodes":
