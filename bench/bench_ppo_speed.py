@@ -422,16 +422,19 @@ def cmd_full(args: argparse.Namespace) -> None:
 
 def cmd_cores(args: argparse.Namespace) -> None:
     """Wall time of the same training on 1 and on ``c`` cores per evaluation, the learner whole in the first
-    process and split (its critic half in the first helper), interleaved; identical results checked."""
+    process and split (its critic half in the first helper), interleaved; identical results checked.  Each
+    variant runs once untimed first, so its timed runs find their helpers kept (``ppo_envs``), as every
+    evaluation of a pool worker but its first does (``helpers`` times a helper's start)."""
     cfg = ShortPPOConfig(total_timesteps=512 * args.updates, eval_interval=args.eval_interval)
     for spec in args.bodies:
         name, task, size_s = spec.split(":")
         size = int(size_s)
         body = sample(name) if name != "random" else bench_body(task, size)
-        fast.train(ShortPPOConfig(total_timesteps=512, eval_interval=10 ** 6), body, task, size, 0,
-                   _Clock(), _Clock())  # imports and first-call set-up, outside the clock
         variants = [(1, False)] + [(c, split) for c in args.cores for split in (False, True)
                                    if args.learners in ("both", "split" if split else "whole")]
+        for c, split in variants:  # imports, first-call set-up and the helpers' start, outside the clock:
+            fast.train(ShortPPOConfig(total_timesteps=512, eval_interval=10 ** 6), body, task, size, 0,
+                       _Clock(), _Clock(), cores=c, split_learner=split)  # kept, as for a worker's evaluations
         walls: dict[tuple[int, bool], list[float]] = {v: [] for v in variants}
         learner: dict[tuple[int, bool], list[float]] = {v: [] for v in variants}
         results: dict[tuple[int, bool], Any] = {}
@@ -450,7 +453,8 @@ def cmd_cores(args: argparse.Namespace) -> None:
                    "size": size, "body": name, "updates": cfg.n_updates, "cores": c, "wall_1": walls[1, False],
                    "wall_c": walls[c, split], "ratio_min": min(walls[c, split]) / min(walls[1, False]),
                    "learner_1": learner[1, False], "learner_c": learner[c, split], "identical": bool(same),
-                   "eval_interval": cfg.eval_interval}
+                   "eval_interval": cfg.eval_interval, "helpers": "kept from a warm-up run",
+                   "code": f"commit {_commit()}"}
             append(row)
             log(f"{name} {task} {size}x{size}, {cfg.n_updates} updates: 1 core {min(walls[1, False]):.1f} s, {c} "
                 f"cores ({how}) {min(walls[c, split]):.1f} s (best of {args.repeats}); ratio "
@@ -1297,14 +1301,17 @@ def cmd_report(_: argparse.Namespace) -> None:
     cores = [r for r in cores if "transport" in r]
     if cores:
         lines += ["Cores per evaluation (`ppo.train` with its training envs on 1 and on c cores, interleaved, "
-                  "best of the repeats, wall seconds including the helper processes' start-up; `learner s`: the "
+                  "best of the repeats, wall seconds; `helpers`: whether the helper processes' start-up (about "
+                  "1.6 s with the critic host's torch import) is in the wall (`started in the run`, rows before "
+                  "Dec 18 18:40) or the runs find them kept from an untimed warm-up run, as a pool worker's "
+                  "evaluations after its first do; `learner s`: the "
                   "best wall outside env steps and evaluation episodes, start-up included, 1 core / c cores, where "
                   "recorded; `identical`: the same curve and policy bytes on every core count and learner):", "",
-                  "| body | task | size | updates | evaluation episodes | cores | learner | CPU | 1-core wall s | "
-                  "c-core wall s | c-core / 1-core | each repeat | learner s | identical | load |",
-                  "|---|---|---|---:|---|---:|---|---|---:|---:|---:|---|---:|---|---:|"]
+                  "| body | task | size | updates | evaluation episodes | cores | learner | helpers | CPU | "
+                  "1-core wall s | c-core wall s | c-core / 1-core | each repeat | learner s | identical | load |",
+                  "|---|---|---|---:|---|---:|---|---|---|---:|---:|---:|---|---:|---|---:|"]
         latest = {(r["body"], r["task"], r["size"], r["updates"], r["cores"], r["transport"], r.get("learner"),
-                   r.get("cpu"), r.get("eval_interval", 10 ** 6)): r for r in cores}
+                   r.get("cpu"), r.get("eval_interval", 10 ** 6), r.get("helpers"), r.get("code")): r for r in cores}
         for r in latest.values():
             learner = r.get("learner") or ("critic half in the helper" if "critic half" in r["transport"]
                                            else "all in the first process")
@@ -1312,7 +1319,8 @@ def cmd_report(_: argparse.Namespace) -> None:
             evals = f"every {every} updates" if every < r["updates"] else "the last only"
             each = ", ".join(f"{c / one:.2f}" for one, c in zip(r["wall_1"], r["wall_c"], strict=True))
             lines.append(f"| {r['body']} | {r['task']} | {r['size']}×{r['size']} | {r['updates']} | {evals} | "
-                         f"{r['cores']} | {learner} | {r.get('cpu', 'Intel Xeon')} | "
+                         f"{r['cores']} | {learner} | {r.get('helpers', 'started in the run')} | "
+                         f"{r.get('cpu', 'Intel Xeon')} | "
                          f"{min(r['wall_1']):.1f} | {min(r['wall_c']):.1f} | {r['ratio_min']:.2f} | {each} | "
                          + (f"{min(r['learner_1']):.2f} / {min(r['learner_c']):.2f}" if "learner_1" in r else "—")
                          + f" | {'yes' if r['identical'] else '**no**'} | {r['load'][0]:.1f} |")
