@@ -462,13 +462,14 @@ def cmd_cores(args: argparse.Namespace) -> None:
                 f"{min(learner[1, False]):.2f} s vs {min(learner[c, split]):.2f} s; identical={same}")
 
 
-ENVS_MODULE = "autorobotist.evaluation.protocols.ppo_envs"
+PROTOCOLS_PACKAGE = "autorobotist.evaluation.protocols"
 
 
 def _ppo_module(rev: str) -> Any:
-    """``ppo.py`` and its env transport ``ppo_envs.py`` at git revision ``rev`` as modules of their own
-    (``HEAD`` of a dirty tree is not the working tree: pass ``working`` for this checkout's).  The
-    revision's ``ppo_envs.py`` is written to a temporary directory on ``PYTHONPATH``, so its helper
+    """``ppo.py`` and the loop's own modules (``ppo_*.py``: env transport, critic half, normaliser, optimiser,
+    policy files) at git revision ``rev`` as modules of their own (``HEAD`` of a dirty tree is not the
+    working tree: pass ``working`` for this checkout's).  The revision's ``ppo_*.py`` are written to a
+    temporary directory on ``PYTHONPATH``, each importing the others of the revision, so its helper
     processes run that revision's code too; the other modules they import are this checkout's."""
     import atexit
     import shutil
@@ -478,26 +479,33 @@ def _ppo_module(rev: str) -> Any:
 
     if rev == "working":
         return fast
+    package = "src/autorobotist/evaluation/protocols"
 
     def show(path: str) -> str:
-        return subprocess.run(["git", "show", f"{rev}:src/autorobotist/evaluation/protocols/{path}"], cwd=ROOT,
-                              capture_output=True, text=True, check=True).stdout
+        return subprocess.run(["git", "show", f"{rev}:{package}/{path}"], cwd=ROOT, capture_output=True,
+                              text=True, check=True).stdout
 
     tag = rev.replace("~", "_").replace("^", "_")
-    envs_name = f"_bench_ppo_envs_{tag}"
+    listed = subprocess.run(["git", "ls-tree", "--full-tree", "--name-only", f"{rev}:{package}"], cwd=ROOT,
+                            capture_output=True, text=True, check=True).stdout.split()
+    own = {Path(f).stem: f"_bench_{Path(f).stem}_{tag}" for f in listed if f.startswith("ppo_") and f.endswith(".py")}
+
+    def localise(src: str) -> str:  # the revision's modules import each other (and its helpers run its ppo_envs)
+        for stem, name in own.items():
+            src = src.replace(f"{PROTOCOLS_PACKAGE}.{stem}", name)
+        return src
+
     tmp = tempfile.mkdtemp(prefix="bench-ppo-")
     atexit.register(shutil.rmtree, tmp, True)
-    envs_src = show("ppo_envs.py").replace(f'"{ENVS_MODULE}"', f'"{envs_name}"')  # its helpers' -m target
-    Path(tmp, f"{envs_name}.py").write_text(envs_src)
+    for stem, name in own.items():
+        Path(tmp, f"{name}.py").write_text(localise(show(f"{stem}.py")))
     os.environ["PYTHONPATH"] = os.pathsep.join(p for p in (tmp, os.environ.get("PYTHONPATH")) if p)
     sys.path.insert(0, tmp)
-    envs = __import__(envs_name)
-    src = show("ppo.py").replace(f"from {ENVS_MODULE} import", f"from {envs.__name__} import")
     name = f"_bench_ppo_{tag}"
     module = types.ModuleType(name)
     module.__file__ = f"{rev}:ppo.py"
     sys.modules[name] = module  # dataclasses look their module up
-    exec(compile(src, module.__file__, "exec"), module.__dict__)
+    exec(compile(localise(show("ppo.py")), module.__file__, "exec"), module.__dict__)
     return module
 
 

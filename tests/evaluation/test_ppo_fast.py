@@ -259,10 +259,30 @@ def test_a_helper_steps_exactly_as_the_local_group_and_reports_its_failures():
         a, b = local.reset([0, 1, 2, 3]), split.reset([0, 1, 2, 3])
         assert a.dtype == b.dtype and np.array_equal(a, b)
         act_dim = local.envs[0].low.shape[0]
-        for _ in range(60):
+        kept = None
+        for k in range(60):
             acts = rng.uniform(-2, 2, size=(4, act_dim))
-            for x, y in zip(local.step(acts), split.step(acts), strict=True):
+            result = split.step(acts)
+            for x, y in zip(local.step(acts), result, strict=True):
                 assert x.dtype == y.dtype and x.shape == y.shape and x.tobytes() == y.tobytes()
+            if k:  # on several cores the step's arrays are kept for the run, overwritten by each step
+                assert all(y is z for y, z in zip(result, kept, strict=True))
+            kept = result
+        group = EnvGroup("Walker-v0", 5, body, 1.0, 2)  # a group's step into given arrays: the same bits
+        other = EnvGroup("Walker-v0", 5, body, 1.0, 2)
+        try:
+            group.reset([5, 6]), other.reset([5, 6])
+            out = group.step(np.zeros((2, act_dim)))
+            other.step(np.zeros((2, act_dim)))
+            for _ in range(40):
+                acts = rng.uniform(-2, 2, size=(2, act_dim))
+                into, fresh = group.step(acts, out=out), other.step(acts)
+                assert all(x is y for x, y in zip(into, out, strict=True))
+                for x, y in zip(into, fresh, strict=True):
+                    assert x.dtype == y.dtype and x.tobytes() == y.tobytes()
+        finally:
+            group.close()
+            other.close()
         helper = split.remotes[0]
         helper.send_step(np.zeros((2, act_dim + 3)))  # actions the helper's envs cannot take
         with pytest.raises(RuntimeError, match="PPO env helper failed: ValueError"):

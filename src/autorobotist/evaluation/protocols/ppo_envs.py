@@ -7,8 +7,8 @@ split into ``c`` contiguous groups: the first is stepped here, each other one in
 (``python -m autorobotist.evaluation.protocols.ppo_envs``, a socket pair, :class:`~.ppo_channel.Channel`); a step
 sends every helper its actions, steps the local group, then collects the helpers' results in env
 order.  Steps travel as raw float64 bytes (no pickling; control messages are pickled), read into and
-written from buffers kept for the run, and each side polls its socket for up to ``ppo_channel.SPIN_S`` before it
-blocks: the two processes step in lock-step about every millisecond, and a
+written from buffers kept for the run, and each side tries its reads without blocking for up to
+``ppo_channel.SPIN_S`` before it blocks: the two processes step in lock-step about every millisecond, and a
 process that sleeps for each reply pays a wake-up and cold caches on every step (measured on this
 project's VM: a 2-env step cost 1.0–1.5 ms in blocking lock-step against 0.8 ms free-running).
 Each env is deterministic and independent of the others, so the fitness is the 1-core fitness bit
@@ -43,7 +43,7 @@ from typing import Any
 import numpy as np
 
 from autorobotist.design.body import Body
-from autorobotist.evaluation.protocols.ppo_channel import Channel, wait
+from autorobotist.evaluation.protocols.ppo_channel import SPIN_S, Channel
 
 _STEP, _OK, _ERROR, _NORMS = b"S", b"R", b"E", b"N"
 
@@ -263,8 +263,7 @@ class _RemoteGroup:
 
     def _recv_bytes(self, into: bytearray | None = None) -> bytearray:
         try:
-            wait(self.conn)
-            data = self.conn.recv_bytes(into)
+            data = self.conn.recv_bytes(into, spin_s=SPIN_S)
         except (EOFError, OSError) as exc:
             raise RuntimeError(f"PPO env helper process died (exit code {self._exit_code()})") from exc
         if data[:1] == _ERROR:
@@ -550,8 +549,7 @@ def _serve(conn: Channel) -> None:  # pragma: no cover - runs in a helper proces
 
     while True:
         try:
-            wait(conn)
-            data = conn.recv_bytes(step_in)
+            data = conn.recv_bytes(step_in, spin_s=SPIN_S)
         except (EOFError, OSError):
             return
         try:
@@ -588,8 +586,7 @@ def _serve(conn: Channel) -> None:  # pragma: no cover - runs in a helper proces
                                     [torch.from_numpy(p) for p in msg[5]])
                 while critic.minibatches_left:  # norms out, the actor's in: both halves compute the clip
                     conn.send_bytes(_OK + torch.stack(critic.minibatch_norms()).numpy().tobytes())
-                    wait(conn)
-                    norms = conn.recv_bytes()
+                    norms = conn.recv_bytes(spin_s=SPIN_S)
                     if norms[:1] != _NORMS:
                         raise RuntimeError(f"expected the actor's gradient norms, got message {norms[:1]!r}")
                     critic.clipped_step(list(torch.from_numpy(np.frombuffer(norms, dtype=np.float32, offset=1).copy())
