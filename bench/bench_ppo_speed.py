@@ -1309,10 +1309,11 @@ def cmd_report(_: argparse.Namespace) -> None:
     cores = [r for r in cores if "transport" in r]
     if cores:
         lines += ["Cores per evaluation (`ppo.train` with its training envs on 1 and on c cores, interleaved, "
-                  "best of the repeats, wall seconds; `helpers`: whether the helper processes' start-up (about "
-                  "1.6 s with the critic host's torch import) is in the wall (`started in the run`, rows before "
-                  "Dec 18 18:40) or the runs find them kept from an untimed warm-up run, as a pool worker's "
-                  "evaluations after its first do; `learner s`: the "
+                  "best of the repeats, wall seconds; `helpers`: `kept from a warm-up run` where the timed runs "
+                  "find their helper processes kept from an untimed run, as a pool worker's evaluations after its "
+                  "first do, so their start-up (about 1.6 s with the critic host's torch import) is not in the "
+                  "wall; `not recorded` before Dec 18 18:40, where the first 2-core repeat started its helpers; "
+                  "`learner s`: the "
                   "best wall outside env steps and evaluation episodes, start-up included, 1 core / c cores, where "
                   "recorded; `identical`: the same curve and policy bytes on every core count and learner):", "",
                   "| body | task | size | updates | evaluation episodes | cores | learner | helpers | CPU | "
@@ -1327,15 +1328,21 @@ def cmd_report(_: argparse.Namespace) -> None:
             evals = f"every {every} updates" if every < r["updates"] else "the last only"
             each = ", ".join(f"{c / one:.2f}" for one, c in zip(r["wall_1"], r["wall_c"], strict=True))
             lines.append(f"| {r['body']} | {r['task']} | {r['size']}×{r['size']} | {r['updates']} | {evals} | "
-                         f"{r['cores']} | {learner} | {r.get('helpers', 'started in the run')} | "
+                         f"{r['cores']} | {learner} | {r.get('helpers', 'not recorded')} | "
                          f"{r.get('cpu', 'Intel Xeon')} | "
                          f"{min(r['wall_1']):.1f} | {min(r['wall_c']):.1f} | {r['ratio_min']:.2f} | {each} | "
                          + (f"{min(r['learner_1']):.2f} / {min(r['learner_c']):.2f}" if "learner_1" in r else "—")
                          + f" | {'yes' if r['identical'] else '**no**'} | {r['load'][0]:.1f} |")
         lines += ["", "A whole `paper`-budget evaluation of the biped (1001 updates, an evaluation episode every 50: "
-                  "`cores --eval-interval 50 --learners split`) gave 0.63 and 0.64 in its two repeats on Dec 18, "
-                  "where the same evaluation interleaved update by update (`interleaved`, above) gave 0.70–0.71: "
-                  "that interleaving costs the 2-core variant more. "
+                  "`cores --eval-interval 50 --learners split`) gave 0.63 and 0.64 in its two repeats on Dec 18 "
+                  "16:26–16:38 (helpers started in the first 2-core run), where the same evaluation interleaved "
+                  "update by update (`interleaved`, above) gave 0.70–0.71: that interleaving costs the 2-core "
+                  "variant more. After the 2-core path's trims of Dec 18 evening (step rows as views, the kept "
+                  "step arrays, GAE's elementwise terms at once, both learner halves computing the clip "
+                  "coefficient, a helper kept across torch's own environment variable), with kept helpers: 0.59 "
+                  "and 0.61 at commit eb7a661 (18:26–18:38; a slow spell at its start, see `vcpu`), and 0.60 and "
+                  "0.59 at f7d90fb, which also reads the channel without a poll call per step (18:44–18:55, a "
+                  "quiet machine: lock-step loss 4.5 % before, 1.0 % after). "
                   "On the AMD EPYC VM the same 2-core measurement varies from run to run far more than on the "
                   "Xeon (5×5 biped: 0.77–0.83 at 61 updates, 0.90 at 251). The split learner's gain is in the "
                   "`learner s` column: its per-update saving (about 6 ms at 5×5) against the helper's torch import "
