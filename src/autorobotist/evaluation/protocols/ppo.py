@@ -633,7 +633,7 @@ def train(cfg: PPOConfig, body: Body, task: str, size: int, seed: int, sim_clock
             # ---- GAE returns (IK RolloutStorage.compute_returns, use_gae=True), float32 -----------
             with torch.inference_mode():
                 val_buf[:] = rollout_values(obs_buf, value_steps, critic_wb, value_w, value_b)
-            # Each step's ``delta = r + γ·V' ·m' − V`` and ``γλ·m'`` are elementwise, so computed for the whole
+            # Each step's ``delta = r + γ·V'·m' − V`` and ``γλ·m'`` are elementwise, so computed for the whole
             # rollout at once (the same float32 operations, each rounded alike); only the recurrence
             # ``gae = delta + γλ·m'·gae`` runs step by step, into the returns' rows, which then add ``V``.
             delta = rew_np + gamma32 * val_np[1:] * mask_np[1:] - val_np[:-1]

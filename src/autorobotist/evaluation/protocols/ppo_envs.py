@@ -38,6 +38,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -56,7 +57,7 @@ SELF_SET_ENV = frozenset({"TORCHINDUCTOR_CACHE_DIR"})
 set still has this process's environment."""
 
 
-def _environment(environ: dict[str, str] | os._Environ[str]) -> dict[str, str]:
+def _environment(environ: Mapping[str, str]) -> dict[str, str]:
     """What a kept helper's environment must equal to serve a run (:func:`_take_kept`)."""
     return {k: v for k, v in environ.items() if k not in SELF_SET_ENV}
 
@@ -150,7 +151,8 @@ class _RemoteGroup:
         self.conn = Channel(parent)
         self.owner = os.getpid()
         self.environ = env
-        """The environment it started with (``AUTOROBOTIST_SIMULATOR`` …): a run with another never gets it."""
+        """The environment it started with (``AUTOROBOTIST_SIMULATOR`` …): a run with another never gets it
+        (:data:`SELF_SET_ENV` aside)."""
 
     @classmethod
     def acquire(cls, task: str, size: int, body: Body, offset: float, count: int,
