@@ -27,6 +27,7 @@ from autorobotist.evaluation.protocols.ppo_critic import (
     combined_coefficient,
     split_names,
 )
+from autorobotist.evaluation.protocols.ppo_envs import norms_from_bytes, norms_to_bytes
 
 OBS, ACT, N = 11, 3, 64
 
@@ -100,8 +101,7 @@ def test_the_split_update_is_the_one_backward_update_bit_for_bit(flat):
             with torch.no_grad():
                 coef = clip_coefficient([norms[order[i]] for i in range(len(params))], 1e-3)
                 # the helper's coefficient, from the norms as they travel (float32 bytes): the same bits
-                wire = torch.stack(actor_norms).numpy().tobytes()
-                sent = list(torch.from_numpy(np.frombuffer(wire, dtype=np.float32).copy()).unbind())
+                sent = norms_from_bytes(norms_to_bytes(actor_norms))
                 helper_coef = combined_coefficient(sent, critic_norms, gather, 1e-3)
                 assert helper_coef.numpy().tobytes() == coef.numpy().tobytes()
             assert float(coef) < 1.0

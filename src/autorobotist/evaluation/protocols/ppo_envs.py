@@ -62,6 +62,20 @@ def _environment(environ: Mapping[str, str]) -> dict[str, str]:
     return {k: v for k, v in environ.items() if k not in SELF_SET_ENV}
 
 
+def norms_to_bytes(norms: list[Any]) -> bytes:
+    """Per-tensor gradient norms (0-d float32 tensors) as the halves send them: their float32 bytes."""
+    import torch
+
+    return torch.stack(norms).numpy().tobytes()
+
+
+def norms_from_bytes(data: bytes | bytearray | memoryview, offset: int = 0) -> list[Any]:
+    """:func:`norms_to_bytes`'s norms back (from ``offset``): 0-d float32 tensors of the same values."""
+    import torch
+
+    return list(torch.from_numpy(np.frombuffer(data, dtype=np.float32, offset=offset).copy()).unbind())
+
+
 def _reply_views(frame: bytearray, dtype: np.dtype, k: int, obs_dim: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """A step reply's layout, both sides': ``_OK``, the observations' dtype char, then views of the
     observations ``(k, obs_dim)`` of ``dtype``, the rewards ``(k,)`` float64 and the ends ``(k,)`` bool."""
@@ -405,7 +419,8 @@ class TrainingEnvs:
 
     def reset(self, seeds: list[int]) -> np.ndarray:
         """Reset every env (env ``i`` with ``seeds[i]``): ``(n_envs, obs_dim)``."""
-        parts = [list(seeds)[rows] for rows in self._rows]
+        seeds = list(seeds)
+        parts = [seeds[rows] for rows in self._rows]
         for remote, part in zip(self.remotes, parts[1:], strict=True):
             remote.send(("reset", part))
         local = self.local.reset(parts[0])
@@ -500,16 +515,12 @@ class RemoteCritic:
                           [p.numpy() for p in perms]))
 
     def minibatch_norms(self) -> list[Any]:
-        import torch
-
-        return list(torch.from_numpy(np.frombuffer(self.remote.recv_raw(), dtype=np.float32).copy()).unbind())
+        return norms_from_bytes(self.remote.recv_raw())
 
     def send_norms(self, norms: list[Any]) -> None:
         """The actor's per-tensor gradient norms of this minibatch (0-d float32 tensors), from which the
         helper computes the clip coefficient, as the learner does, for the critic's step."""
-        import torch
-
-        self.remote.send_raw(_NORMS + torch.stack(norms).numpy().tobytes())
+        self.remote.send_raw(_NORMS + norms_to_bytes(norms))
 
     def end_update(self, layers: list[tuple[Any, Any]]) -> None:
         """Copy the helper's critic weights, after the update, into ``layers`` (the learner's (weight, bias)
@@ -587,12 +598,11 @@ def _serve(conn: Channel) -> None:  # pragma: no cover - runs in a helper proces
                 critic.begin_update(msg[1], *(torch.from_numpy(a) for a in msg[2:5]),
                                     [torch.from_numpy(p) for p in msg[5]])
                 while critic.minibatches_left:  # norms out, the actor's in: both halves compute the clip
-                    conn.send_bytes(_OK + torch.stack(critic.minibatch_norms()).numpy().tobytes())
+                    conn.send_bytes(_OK + norms_to_bytes(critic.minibatch_norms()))
                     norms = conn.recv_bytes(spin_s=SPIN_S)
                     if norms[:1] != _NORMS:
                         raise RuntimeError(f"expected the actor's gradient norms, got message {norms[:1]!r}")
-                    critic.clipped_step(list(torch.from_numpy(np.frombuffer(norms, dtype=np.float32, offset=1).copy())
-                                             .unbind()))
+                    critic.clipped_step(norms_from_bytes(norms, offset=1))
                 conn.send_bytes(_OK + critic.weights().tobytes())
                 critic_cpu += time.process_time() - c0
             elif msg[0] == "episodes":
