@@ -14,8 +14,9 @@ Sub-commands (results appended to ``bench/data/ppo-speed.jsonl``, one JSON line 
   replayed in chunks of one update's steps): the cost model's ``LEARNER_S_PER_STEP`` and
   ``ENV_SIDE_S_PER_STEP``.  ``--cores 2`` times the same on two cores (walls).
 - ``cores``: the same training on 1 and on ``--cores`` cores per evaluation (the learner whole and split,
-  or ``--learners`` one of them), the variants in turn each repeat: walls including start-up, best of the
-  repeats and each repeat's ratio; ``--eval-interval 50`` adds the paper's evaluation episodes.
+  or ``--learners`` one of them), the variants in turn each repeat, each after an untimed run that leaves
+  its helpers kept: walls, best of the repeats and each repeat's ratio; ``--eval-interval 50`` adds the
+  paper's evaluation episodes.
 - ``full``: one whole ``paper`` evaluation (1001 updates) of the sample biped and of a random body,
   reference vs new (CPU minutes, fitness; must be equal), and the new loop with
   ``--cores`` cores per evaluation (wall).
@@ -80,6 +81,9 @@ from autorobotist.tasks.registry import TASKS  # noqa: E402
 ROOT = Path(__file__).resolve().parent
 DATA = ROOT / "data" / "ppo-speed.jsonl"
 RESULTS_MD = ROOT / "RESULTS.md"
+TRANSPORT = "raw bytes, non-blocking reads before block"
+"""The step transport a ``cores`` row measured (``ppo_channel``; rows up to commit 93555bd say "raw bytes,
+poll before block", also where their ``code`` is f7d90fb or later, whose reads no longer poll)."""
 SECTION = "## PPO evaluation speed (bench/bench_ppo_speed.py)"
 BODY_SEED = 2026
 
@@ -449,7 +453,7 @@ def cmd_cores(args: argparse.Namespace) -> None:
                    for r in results.values())
         for c, split in variants[1:]:
             how = "critic half in the helper" if split else "all in the first process"
-            row = {"kind": "cores", "transport": "raw bytes, poll before block", "learner": how, "task": task,
+            row = {"kind": "cores", "transport": TRANSPORT, "learner": how, "task": task,
                    "size": size, "body": name, "updates": cfg.n_updates, "cores": c, "wall_1": walls[1, False],
                    "wall_c": walls[c, split], "ratio_min": min(walls[c, split]) / min(walls[1, False]),
                    "learner_1": learner[1, False], "learner_c": learner[c, split], "identical": bool(same),
