@@ -5,7 +5,7 @@
 name: paper-table1
 description: "5x5 cold-start skill discovery (paper Table 1): GA vs Auto-Robotist, paper protocol and budgets"
 protocol: paper
-seeds: 1            # the paper reports one run per cell; `seeds: 3` gives mean ± 95% CI (3x the cost)
+seeds: 1            # the paper reports one run per cell; `seeds: 3` gives mean ± 95% CI (3x the runs)
 pop_size: 25
 budgets:            # the paper's 5x5 budgets (Section 4.1, Appendix B); the same as `budgets: paper`
   Walker-v0: 250

@@ -1,6 +1,6 @@
-# The grid of paper-table1 at a cost a 2-core workstation finishes in well under an hour
-# (`--dry-run`: 0.7 core-hours, ≈ 22 min on 2 cores): the open-loop protocol with light settings (a
-# 200-step episode, few gait candidates, one refinement round) and a fifth of the paper's budgets.
+# The grid of paper-table1, small enough for a workstation (its cost: `autorobotist experiment
+# quick-table1 --dry-run`): the open-loop protocol with light settings (a 200-step episode, few gait
+# candidates, one refinement round) and a fifth of the paper's budgets.
 # Fitness values are NOT comparable with the paper's (no PPO, 200-step episodes); the pipeline is.
 name: quick-table1
 description: "paper Table 1 grid, light open-loop protocol, 0.2 x the paper's budgets"
@@ -25,5 +25,6 @@ variants:
   - name: auto
     method: auto
     label: Auto-Robotist
-    # no llm option: openai:gpt-5.5 when OPENAI_API_KEY is set, else the offline heuristic
+    # no llm option: the model of OPENAI_BASE_URL's server when that is set, openai:gpt-5.5 when only
+    # OPENAI_API_KEY is, else the offline heuristic (the tables and runs.csv name which one ran)
 table: table1

@@ -1,5 +1,5 @@
-# The grid of paper-table2 at a cost a 2-core workstation finishes in under an hour
-# (`--dry-run`: 1.4 core-hours, ≈ 43 min on 2 cores standalone; half that when the 5x5 runs of quick-table1 are reused):
+# The grid of paper-table2, small enough for a workstation (its cost, less when the 5x5 runs of
+# quick-table1 are reused: `autorobotist experiment quick-table2 --dry-run`):
 # the light open-loop protocol of quick-table1, the same 5x5 budgets, 40 evaluations per 10x10 search.
 name: quick-table2
 description: "paper Table 2 grid, light open-loop protocol, small budgets"

@@ -1,8 +1,10 @@
 """Summarise an experiment from what is on disk: ``runs.csv`` and the spec's table.
 
-:func:`collect_results` reads every planned run's status and fitness sequence from its run store;
-:func:`write_summary` writes ``runs.csv`` (:func:`write_runs_csv`) and the table of the spec
-(:mod:`autorobotist.experiment.tables`: ``table1``, ``table2`` or ``variants``, Markdown + CSV).
+:func:`collect_results` reads every planned run's status, fitness sequence and, for an agent run, what
+answered its LLM calls (:func:`autorobotist.llm.describe.agent_setup`; an upsample step shows its
+source run's) from its run store; :func:`write_summary` writes ``runs.csv`` (:func:`write_runs_csv`)
+and the table of the spec (:mod:`autorobotist.experiment.tables`: ``table1``, ``table2`` or
+``variants``, Markdown + CSV).
 """
 
 from __future__ import annotations
@@ -14,22 +16,30 @@ from pathlib import Path
 from autorobotist.experiment.plan import PlannedRun
 from autorobotist.experiment.spec import ExperimentSpec
 from autorobotist.experiment.tables import Results, RunResult, Table, build_table, write_table
+from autorobotist.llm.describe import agent_setup
+
+AGENT_METHODS = frozenset({"auto"})
+"""Methods whose runs ask an LLM backend (``run.services.LLM_METHODS``): their rows name it."""
 
 
 def collect_results(plan: list[PlannedRun]) -> Results:
-    """Read every planned run's fitness sequence and status from disk (for the tables)."""
+    """Read every planned run's fitness sequence, status and LLM setup from disk (for the tables)."""
     from autorobotist.store.run import RunStore, StoreError
 
     results: Results = {}
+    by_key: dict[str, RunResult] = {}
     for p in plan:
         r = RunResult(p.key, p.task, p.size, p.variant.name, p.seed, "missing", [], p.budget)
+        if p.config is not None and p.config.method in AGENT_METHODS:  # as planned, until the store says more
+            r.setup = agent_setup(p.config.options)
         if (p.path / "run.sqlite").exists():
             try:
                 with RunStore.open(p.path, readonly=True) as store:
                     r.status = store.status
                     r.fitness = store.fitness_curve_input()
                     r.budget = store.config.get("budget", p.budget)
-                    if store.config.get("method") == "auto":
+                    if store.config.get("method") in AGENT_METHODS:
+                        r.setup = agent_setup(store.config.get("options") or {}, store.meta("llm_label"))
                         from autorobotist.report.fallback import fallback_share, library_audit
 
                         fb = fallback_share(store.evaluations(), store.llm_records(), library_audit(p.path))
@@ -38,22 +48,33 @@ def collect_results(plan: list[PlannedRun]) -> Results:
             except StoreError:
                 r.status = "unreadable"
         results[(p.task, p.size, p.variant.name, p.seed)] = r
+        by_key[p.key] = r
+    for p in plan:  # an upsample step evaluates its source's elites: the source's agent produced them
+        source = by_key.get(p.source_key or "")
+        if p.kind == "upsample" and source is not None and source.setup is not None:
+            by_key[p.key].setup = source.setup
     return results
 
 
 def write_runs_csv(results: Results, path: Path) -> Path:
-    """``runs.csv``: key, task, size, variant, seed, status, evaluations, failed evaluations, budget, best fitness,
-    GA fallback share, failed share of library-upkeep calls, the failed / made upkeep calls per operation, and
-    ``flagged`` (1 when either share is above the run's ``flag_share``, the experiment's ``fallback_flag``)."""
+    """``runs.csv``: key, task, size, variant; for an agent run (or an upsample step of one) what answered its
+    LLM calls: ``llm_backend`` (:func:`~autorobotist.llm.describe.describe_backend`), ``agent_profile`` and
+    ``prompt_set`` ("" where the run records none; all three "" for a GA run); seed, status, evaluations, failed
+    evaluations, budget, best fitness, GA fallback share, failed share of library-upkeep calls, the failed / made
+    upkeep calls per operation, and ``flagged`` (1 when either share is above the run's ``flag_share``, the
+    experiment's ``fallback_flag``)."""
     rows = sorted(results.values(), key=lambda r: (r.size, r.task, r.seed, r.variant))
     tmp = path.with_name(path.name + ".tmp")
     with open(tmp, "w", newline="") as fh:
         w = csv.writer(fh, lineterminator="\n")
-        w.writerow(["run", "task", "size", "variant", "seed", "status", "evaluations", "failed", "budget",
-                    "best_fitness", "ga_fallback_share", "upkeep_failed_share", "upkeep_failures", "flagged"])
+        w.writerow(["run", "task", "size", "variant", "llm_backend", "agent_profile", "prompt_set", "seed", "status",
+                    "evaluations", "failed", "budget", "best_fitness", "ga_fallback_share", "upkeep_failed_share",
+                    "upkeep_failures", "flagged"])
         for r in rows:
             best = r.best if r.fitness else None
-            w.writerow([r.key, r.task, r.size, r.variant, r.seed, r.status, len(r.fitness), r.failed, r.budget or "",
+            setup = (r.setup.llm, r.setup.profile, r.setup.prompts) if r.setup else ("", "", "")
+            w.writerow([r.key, r.task, r.size, r.variant, *setup, r.seed, r.status, len(r.fitness), r.failed,
+                        r.budget or "",
                         "" if best is None or not math.isfinite(best) else round(best, 6),
                         "" if r.ga_share is None else round(r.ga_share, 4),
                         "" if r.upkeep_share is None else round(r.upkeep_share, 4), r.upkeep,

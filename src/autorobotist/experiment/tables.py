@@ -13,6 +13,12 @@ several print ``mean ± h`` with ``h`` the half-width of the 95% Student-t inter
 (:func:`~autorobotist.report.metrics.summarise`).  Δ, S and L are computed per seed on the runs of
 both methods with that seed and then summarised (:func:`~autorobotist.report.metrics.compare_seeds`).
 Only finished runs enter the tables; missing or unfinished runs are listed in the notes.
+
+Every table names what answered the agent columns' LLM calls (:mod:`autorobotist.llm.describe`): its
+caption gives each agent column's backend and model (``offline heuristic — no language model`` when
+none), and its CSV a ``<column>_llm`` column per agent column (``llm`` in the ``variants`` table).  A
+cell whose seeds ran on different setups is flagged ``⚠ mixed LLM`` and a note lists which seed ran on
+which.
 """
 
 from __future__ import annotations
@@ -23,9 +29,10 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 from autorobotist.experiment.spec import ExperimentSpec
+from autorobotist.llm.describe import AgentSetup
 from autorobotist.report.metrics import Summary, best_so_far, compare_seeds, summarise
 from autorobotist.tasks.registry import TASKS
 
@@ -54,6 +61,13 @@ class RunResult:
     """Failed / made upkeep calls per operation, e.g. ``attribute 3/9; diagnose 4/12`` ("" when none failed)."""
     flag_share: float = 0.10
     """Threshold of :attr:`flagged` (the experiment's ``fallback_flag``; set by :func:`build_table`)."""
+    setup: AgentSetup | None = None
+    """What answered the run's LLM calls (None: a run of a method without one, e.g. the GA)."""
+
+    @property
+    def llm(self) -> str:
+        """:attr:`setup` in words ("" for a run without an LLM backend)."""
+        return self.setup.text() if self.setup is not None else ""
 
     @property
     def flagged(self) -> bool:
@@ -139,6 +153,18 @@ def md_cell(text: str) -> str:
     return flat.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;").replace("|", "\\|")
 
 
+class Row(NamedTuple):
+    """One table row."""
+
+    labels: list[str]
+    """Markdown labels (e.g. the task's family)."""
+    csv_labels: list[str]
+    """CSV labels, one per :attr:`Table.row_keys`."""
+    cells: list[Cell]
+    extra: dict[str, str]
+    """CSV text columns after the numbers (:attr:`Table.extra_keys`), e.g. an agent column's LLM."""
+
+
 @dataclass
 class Table:
     """A rendered table: ``headers`` for Markdown, ``keys`` for CSV (one per numeric column)."""
@@ -152,16 +178,17 @@ class Table:
     """CSV names of the label columns (e.g. ``task, size``)."""
     headers: list[str]
     keys: list[str]
-    rows: list[tuple[list[str], list[str], list[Cell]]] = field(default_factory=list)
-    """(Markdown labels, CSV labels, cells) per row."""
+    rows: list[Row] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
+    extra_keys: list[str] = field(default_factory=list)
+    """CSV names of the text columns after the numbers (each row's :attr:`Row.extra`)."""
 
     def markdown(self) -> str:
         head = [md_cell(h) for h in [*self.row_headers, *self.headers]]
         align = ["---"] * len(self.row_headers) + ["---:"] * len(self.headers)
         lines = [f"### {self.title}", "", self.caption, "", "| " + " | ".join(head) + " |",
                  "|" + "|".join(align) + "|"]
-        for labels, _, cells in self.rows:
+        for labels, _, cells, _ in self.rows:
             lines.append("| " + " | ".join([*map(md_cell, labels), *(c.text() for c in cells)]) + " |")
         if not self.rows:
             lines.append("| " + " | ".join(["(no runs)"] + [""] * (len(head) - 1)) + " |")
@@ -173,13 +200,15 @@ class Table:
         fields = list(self.row_keys)
         for k in self.keys:
             fields += [k, f"{k}_ci_low", f"{k}_ci_high", f"{k}_n"]
+        fields += self.extra_keys
         buf = io.StringIO()
         w = csv.DictWriter(buf, fieldnames=fields, lineterminator="\n")
         w.writeheader()
-        for _, labels, cells in self.rows:
+        for _, labels, cells, extra in self.rows:
             row: dict[str, object] = dict(zip(self.row_keys, labels, strict=True))
             for k, c in zip(self.keys, cells, strict=True):
                 row.update(c.csv(k))
+            row.update({k: extra.get(k, "") for k in self.extra_keys})
             w.writerow(row)
         return buf.getvalue()
 
@@ -225,6 +254,12 @@ def _complete(results: Results, task: str, size: int, variant: str, seeds: Seque
                 if note not in notes:
                     notes.append(note)
             out[seed] = r
+    setups = _setups(out)
+    if len(setups) > 1:
+        note = (f"{_family(task)} {size}×{size}: {variant}: its seeds ran on different LLM setups, "
+                f"{_per_seed(setups)}; its cells ({MIXED_LLM_FLAG}) mix them")
+        if note not in notes:
+            notes.append(note)
     return out
 
 
@@ -233,12 +268,90 @@ FLAG = "⚠ fallback"
 """Cell flag of a run above the experiment's ``fallback_flag`` threshold (but not mostly GA)."""
 
 
+MIXED_LLM_FLAG = "⚠ mixed LLM"
+"""Cell flag of a cell whose seeds ran on different LLM backends, models, agent profiles or prompt sets."""
+
+
+def _setups(runs: dict[int, RunResult]) -> dict[str, list[int]]:
+    """Each LLM setup of ``runs`` in words -> the seeds that ran on it (runs without a backend left out)."""
+    out: dict[str, list[int]] = {}
+    for seed in sorted(runs):
+        if runs[seed].llm:
+            out.setdefault(runs[seed].llm, []).append(seed)
+    return out
+
+
+def _per_seed(setups: dict[str, list[int]]) -> str:
+    """``A (seeds 0, 1); B (seed 2)``."""
+
+    def seeds(s: list[int]) -> str:
+        return ("seed " if len(s) == 1 else "seeds ") + ", ".join(map(str, s))
+
+    return "; ".join(f"{text} ({seeds(s)})" for text, s in setups.items())
+
+
+def llm_text(runs: dict[int, RunResult]) -> str:
+    """What answered the LLM calls of a cell's runs: the one setup, ``mixed: A (seeds 0, 1); B (seed 2)``
+    when its seeds differ, or "" when none of them has an LLM backend."""
+    setups = _setups(runs)
+    return next(iter(setups), "") if len(setups) <= 1 else "mixed: " + _per_seed(setups)
+
+
+def _and(items: list[str]) -> str:
+    """``a``, ``a and b``, ``a, b and c``."""
+    return items[0] if len(items) == 1 else f"{', '.join(items[:-1])} and {items[-1]}"
+
+
 def _best_cell(runs: dict[int, RunResult]) -> Cell:
     if not runs:
         return Cell()
     flag = (MOSTLY_GA_FLAG if any(r.mostly_ga for r in runs.values())
             else FLAG if any(r.flagged for r in runs.values()) else "")
+    if len(_setups(runs)) > 1:
+        flag = f"{flag} {MIXED_LLM_FLAG}".strip()
     return Cell(summarise([r.best for r in runs.values()]), flag=flag)
+
+
+class _LLMColumns:
+    """The LLM setups each column's cells ran on: one CSV text per cell, and the caption's sentence."""
+
+    def __init__(self) -> None:
+        self.used: dict[str, dict[str, list[str]]] = {}
+        """Column header -> setup in words -> the rows (``Walker 5×5``) with a run on it."""
+        self.mixed: set[str] = set()
+        """Headers of the columns with a cell whose seeds ran on several setups."""
+
+    def cell(self, header: str, where: str, runs: dict[int, RunResult]) -> str:
+        """Note the setups of one cell's ``runs``; returns the cell's :func:`llm_text`."""
+        setups = _setups(runs)
+        for text in setups:
+            rows = self.used.setdefault(header, {}).setdefault(text, [])
+            if where not in rows:
+                rows.append(where)
+        if len(setups) > 1:
+            self.mixed.add(header)
+        return llm_text(runs)
+
+    def caption(self) -> str:
+        """``LLM backend of Auto-Robotist: offline heuristic — no language model.``: one sentence per
+        setup shared by columns ("" when no column has an agent run); a column whose rows ran on several
+        setups names the rows of each, and says which cells mix them."""
+        said: dict[str, list[str]] = {}
+        for header, setups in self.used.items():
+            if len(setups) == 1:
+                desc = md_cell(next(iter(setups)))
+            else:
+                desc = _and([f"{md_cell(text)} (in {', '.join(rows)})" for text, rows in setups.items()])
+                if header in self.mixed:
+                    desc += f"; its cells marked {MIXED_LLM_FLAG} mix seeds of several"
+            said.setdefault(desc, []).append(md_cell(header))
+        return " ".join(f"LLM backend of {_and(headers)}: {desc}." for desc, headers in said.items())
+
+
+def _with_llm(caption: str, columns: _LLMColumns) -> str:
+    """``caption`` followed by the columns' LLM sentence."""
+    llm = columns.caption()
+    return f"{caption} {llm}" if llm else caption
 
 
 def _vs(a: dict[int, RunResult], g: dict[int, RunResult], where: str, notes: list[str]) -> tuple[Cell, Cell, Cell]:
@@ -291,7 +404,8 @@ def table1(spec: ExperimentSpec, results: Results) -> Table:
               f"Δ = Auto-Robotist − GA; S = convergence speedup of Auto-Robotist relative to GA, "
               f"L = lead fraction over the budget. {_ci_caption(spec)}",
               ["Task"], ["task", "size"], ["GA", "Auto-Robotist", "Δ", "S", "L"],
-              ["ga", "auto_robotist", "delta", "S", "L"])
+              ["ga", "auto_robotist", "delta", "S", "L"], extra_keys=["auto_robotist_llm"])
+    llm = _LLMColumns()
     for size in sizes:
         for task in spec.tasks:
             where = f"{_family(task)} {size}×{size}"
@@ -300,7 +414,10 @@ def table1(spec: ExperimentSpec, results: Results) -> Table:
             cg, ca = _best_cell(g), _best_cell(a)
             _bold_max([cg, ca])
             label = _family(task) if len(sizes) == 1 else f"{_family(task)} {size}×{size}"
-            t.rows.append(([label], [task, str(size)], [cg, ca, *_vs(a, g, where, t.notes)]))
+            llm.cell("GA", where, g)
+            extra = {"auto_robotist_llm": llm.cell("Auto-Robotist", where, a)}
+            t.rows.append(Row([label], [task, str(size)], [cg, ca, *_vs(a, g, where, t.notes)], extra))
+    t.caption = _with_llm(t.caption, llm)
     return t
 
 
@@ -316,8 +433,10 @@ def table2(spec: ExperimentSpec, results: Results) -> Table:
               ["Upsampling GA", "Upsampling Auto-Robotist", "Full search GA", "Auto-Robotist w/o ref",
                "Auto-Robotist w/ ref", "Δ", "S", "L"],
               ["upsample_ga", "upsample_auto_robotist", "ga", "auto_robotist_noref", "auto_robotist_ref",
-               "delta", "S", "L"])
+               "delta", "S", "L"],
+              extra_keys=["upsample_auto_robotist_llm", "auto_robotist_noref_llm", "auto_robotist_ref_llm"])
     names = {v.name for v in spec.variants}
+    llm = _LLMColumns()
     for task in spec.tasks:
         where = f"{_family(task)} {size}×{size}"
 
@@ -328,8 +447,11 @@ def table2(spec: ExperimentSpec, results: Results) -> Table:
         up_g, up_a, g, noref, ref = (runs(r) for r in ("up_ga", "up_auto", "ga", "noref", "ref"))
         full = [_best_cell(g), _best_cell(noref), _best_cell(ref)]
         _bold_max(full)
-        t.rows.append(([_family(task)], [task], [_best_cell(up_g), _best_cell(up_a), *full,
-                                                 *_vs(ref, g, where, t.notes)]))
+        texts = [llm.cell(h, where, r) for h, r in zip(t.headers[:5], (up_g, up_a, g, noref, ref), strict=True)]
+        extra = dict(zip(t.extra_keys, (texts[1], texts[3], texts[4]), strict=True))
+        t.rows.append(Row([_family(task)], [task], [_best_cell(up_g), _best_cell(up_a), *full,
+                                                    *_vs(ref, g, where, t.notes)], extra))
+    t.caption = _with_llm(t.caption, llm)
     missing = [role for role in ("up_ga", "up_auto", "ga", "noref", "ref") if cols.get(role, "") not in names]
     if missing:
         t.notes.append("columns without a variant in this experiment: "
@@ -344,21 +466,25 @@ def variants_table(spec: ExperimentSpec, results: Results) -> Table:
               (f"Change = (variant − {ref}) / |{ref}| of the mean best fitness. " if ref else "")
               + _ci_caption(spec),
               ["Task", "Variant"], ["task", "size", "variant"], ["Best fitness", "Change vs " + (ref or "—")],
-              ["best_fitness", "change_pct"])
+              ["best_fitness", "change_pct"], extra_keys=["llm"])
+    llm = _LLMColumns()
     for task in spec.tasks:
         for size in sorted({s for v in spec.variants for s in spec.variant_sizes(v)}):
             base = _best_cell(_complete(results, task, size, ref, spec.seeds, [])) if ref else Cell()
             for v in spec.variants:
                 if size not in spec.variant_sizes(v):
                     continue
-                cell = _best_cell(_complete(results, task, size, v.name, spec.seeds, t.notes))
+                runs = _complete(results, task, size, v.name, spec.seeds, t.notes)
+                cell = _best_cell(runs)
                 change = Cell(signed=True, digits=1, suffix="%")
                 if v.name != ref and cell.value is not None and base.value not in (None, 0.0):
                     assert base.value is not None
                     pct = 100.0 * (cell.value - base.value) / abs(base.value)
                     change = Cell(Summary(pct, pct, pct, 1, 0.0), signed=True, digits=1, suffix="%")
                 label = f"{_family(task)} {size}×{size}"
-                t.rows.append(([label, v.label or v.name], [task, str(size), v.name], [cell, change]))
+                extra = {"llm": llm.cell(v.label or v.name, label, runs)}
+                t.rows.append(Row([label, v.label or v.name], [task, str(size), v.name], [cell, change], extra))
+    t.caption = _with_llm(t.caption, llm)
     return t
 
 

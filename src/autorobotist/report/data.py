@@ -82,6 +82,16 @@ class RunData:
         return [r.fitness for r in self.evals]
 
     @property
+    def llm_setup(self) -> str:
+        """What answered an agent run's LLM calls, in words (:func:`autorobotist.llm.describe.agent_setup`;
+        "" for a run of a method without an LLM backend)."""
+        if self.method != "auto":
+            return ""
+        from autorobotist.llm.describe import agent_setup
+
+        return agent_setup(self.config.get("options") or {}, self.meta.get("llm_label")).text()
+
+    @property
     def offline(self) -> bool:
         """True when the run's LLM backend was the offline heuristic (meta ``llm_is_language_model`` = "0")."""
         return self.meta.get("llm_is_language_model") == "0"

@@ -70,14 +70,16 @@ class ReportImages:
         return self.dir / name, f"img/{name}"
 
     def curves(self, runs: list[RunData], idx: list[int], baselines: set[int], key: int) -> str:
-        """The best-fitness-so-far plot of ``runs[i]`` for ``i`` in ``idx`` (one task and size)."""
-        from autorobotist.report.plots import plot_curves
+        """The best-fitness-so-far plot of ``runs[i]`` for ``i`` in ``idx`` (one task and size); each legend
+        entry names the run, its method and, for an agent run, its LLM backend
+        (:func:`autorobotist.report.plots.run_label`)."""
+        from autorobotist.report.plots import plot_curves, run_label
 
         curves = {}
         for i in idx:
             r = runs[i]
-            tag = f"{r.method}, baseline" if i in baselines else r.method
-            curves[f"{r.label} ({tag})"] = best_so_far(r.fitness)
+            label = run_label(r.label, r.method, r.llm_setup, "baseline" if i in baselines else "")
+            curves[label] = best_so_far(r.fitness)
         path, rel = self.path(f"curve_{key}.png")
         task, size = runs[idx[0]].task, runs[idx[0]].size
         protocols = ", ".join(sorted({runs[i].protocol for i in idx}))

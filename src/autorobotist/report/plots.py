@@ -15,7 +15,7 @@ from matplotlib.figure import Figure
 
 from autorobotist.report.metrics import BudgetMismatchError, CurveError, _as_curve, t_critical
 
-__all__ = ["plot_curve_bands", "plot_curves"]
+__all__ = ["plot_curve_bands", "plot_curves", "run_label"]
 
 CurveGroup = np.ndarray | Sequence[np.ndarray] | Sequence[Sequence[float]]
 
@@ -48,6 +48,14 @@ def _seed_stack(label: str, value: CurveGroup, budget: int | None) -> np.ndarray
             f"{label!r}: seed curves have different lengths {lengths}; pass budget=B to cut them"
         )
     return np.stack(curves)
+
+
+def run_label(name: str, method: str, llm: str = "", note: str = "") -> str:
+    """A run's legend entry: ``NAME (METHOD)``, ``NAME (METHOD, NOTE)``; an agent run adds what answered
+    its LLM calls, ``NAME (auto: offline heuristic — no language model)``
+    (:func:`autorobotist.llm.describe.agent_setup`), so that no agent curve leaves its backend unsaid."""
+    head = ", ".join(x for x in (method, note) if x)
+    return f"{name} ({head}: {llm})" if llm else f"{name} ({head})"
 
 
 def _finite_or_nan(y: np.ndarray) -> np.ndarray:
