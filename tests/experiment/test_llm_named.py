@@ -212,3 +212,29 @@ def test_experiments_doc_quotes_the_quick_configs_dry_run(name, tmp_path, monkey
                if line.startswith(f"| `{name}.yaml` |"))
     assert f"`--dry-run`: {est.core_s / 3600:,.1f} core-hours" in row
     assert f"≈ {format_duration(est.wall_s(2))} on 2 workers" in row
+
+
+def test_an_experiment_against_a_fake_openai_server_names_its_model(tmp_path, monkeypatch):
+    """A real tiny experiment whose agent asks a loopback OpenAI-compatible fake (tests/llm/fake_openai.py)
+    answering as a scripted model: the table, its CSV and runs.csv name the model and the server's host."""
+    monkeypatch.syspath_prepend(str(Path(__file__).resolve().parents[1] / "llm"))
+    from fake_openai import FakeOpenAI
+    from scripted_model import ScriptedModel
+
+    for name in ("OPENAI_API_KEY", "OPENAI_BASE_URL", "HTTP_PROXY", "HTTPS_PROXY", "ALL_PROXY", "http_proxy",
+                 "https_proxy", "all_proxy"):
+        monkeypatch.delenv(name, raising=False)
+    monkeypatch.setenv("NO_PROXY", "127.0.0.1,localhost")
+    model = "qwen2.5-7b-instruct"
+    spec = _spec(variants=[{"name": "ga", "method": "ga"},
+                           {"name": "auto", "method": "auto", "options": {"llm": f"openai:{model}"}}])
+    with FakeOpenAI(respond=ScriptedModel(), models=[model]) as srv:
+        monkeypatch.setenv("OPENAI_BASE_URL", srv.base_url)
+        res = run_experiment(spec, tmp_path / "fake", executor="inline", log=None)
+        port = srv.base_url.split(":")[2].split("/")[0]
+    assert res.ok
+    named = f"openai:{model} via 127.0.0.1:{port}"
+    out = tmp_path / "fake"
+    assert f"LLM backend of Auto-Robotist: {named}." in (out / "table1.md").read_text()
+    assert _rows(out / "table1.csv")[0]["auto_robotist_llm"] == named
+    assert next(r for r in _rows(out / "runs.csv") if r["variant"] == "auto")["llm_backend"] == named
