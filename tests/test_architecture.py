@@ -169,6 +169,7 @@ LARGE_FILES = {
     "evaluation/protocols/ppo.py": "the `paper` / `ppo-short` PPO, top to bottom in one module (CleanRL style)",
     "skills/prompts.py": "prompt templates: the shipped and --prompts sets, their checks and bounds, rendering",
     "search/auto.py": "the Auto-Robotist agent's ask/tell: Path A/B proposals and the library upkeep after evaluation",
+    "llm/openai_backend.py": "one chat-completions call end to end: attempts, retries, adaptations, circuit, budget",
 }
 
 

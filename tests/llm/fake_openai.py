@@ -27,17 +27,38 @@ Hostile shapes (issue 11; :data:`HOSTILE_CASES` lists one of each):
 
 ``respond(body)`` (optional) replaces ``script``/``default``: it gets each request's JSON body and
 returns the behaviour for it, so an answer can depend on the prompt (:mod:`scripted_model`).
+
+A request with ``"stream": true`` gets its normal answers as server-sent events (chunks of a few
+characters, a usage event when ``stream_options.include_usage`` asks for it), as vLLM, llama.cpp and
+Ollama send them; the hostile shapes keep their bytes.
+
+Emulation of a local model server (vLLM's documented bodies), all off by default:
+
+- ``models``: ``GET /v1/models`` lists them (None: 404, as a server that lists nothing);
+  ``max_model_len`` is added to each entry (vLLM);
+- ``serve_only``: completions for any other model answer vLLM's 404 ("The model `X` does not exist.");
+- ``context``: a prompt of more than ``context`` tokens (``ceil(chars / chars_per_token)`` plus 8 per
+  message), or one whose ``max_tokens`` does not fit beside it, answers vLLM's 400 length error;
+- ``slots``: that many requests decoded at once, the others queue (a one-slot server: ``slots=1``);
+- ``tokens_per_s``: the answer decodes at that speed (4 characters a token), streamed as it decodes.
+
+The preflight's proving completion (:data:`~autorobotist.llm.preflight.PROBE_PROMPT`) is answered
+``{"ok": true}`` whatever the script says, without taking a behaviour from it and without appearing in
+``requests``; it is listed in ``probe_requests``.
 """
 
 from __future__ import annotations
 
 import json
+import math
 import socket
 import threading
 import time
 from collections import deque
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from typing import Any
+
+from autorobotist.llm.preflight import PROBE_PROMPT
 
 Behaviour = str | tuple[str, Any]
 
@@ -89,7 +110,23 @@ class FakeOpenAI:
         reject_params: set[str] | None = None,
         hang_s: float = 5.0,
         respond: Any = None,
+        models: list[str] | None = None,
+        max_model_len: int | None = None,
+        serve_only: str | None = None,
+        context: int | None = None,
+        chars_per_token: float = 3.5,
+        slots: int | None = None,
+        tokens_per_s: float | None = None,
     ) -> None:
+        self.models = models
+        self.max_model_len = max_model_len
+        self.serve_only = serve_only
+        self.context = context
+        self.chars_per_token = chars_per_token
+        self.slots = threading.Semaphore(slots) if slots else None
+        self.tokens_per_s = tokens_per_s
+        self.probe_requests: list[dict[str, Any]] = []
+        self.length_errors = 0
         self.script: deque[Behaviour] = deque(script or [])
         self.respond = respond
         self.default = default
@@ -207,9 +244,61 @@ class FakeOpenAI:
                 content = json.dumps({"designs": designs, "notes": said}).replace("\\\\u", "\\u")
                 self._ok(body, content, model=said)
 
+            def do_GET(self) -> None:
+                if self.path.rstrip("/") == "/v1/models" and fake.models is not None:
+                    data = [{"id": m, "object": "model", "owned_by": "fake",
+                             **({"max_model_len": fake.max_model_len} if fake.max_model_len else {})}
+                            for m in fake.models]
+                    self._send(200, {"object": "list", "data": data})
+                    return
+                self._send(404, {"detail": "Not Found"})
+
+            def _prompt_tokens(self, body: dict[str, Any]) -> int:
+                msgs = body.get("messages") or []
+                chars = sum(len(str(m.get("content", ""))) for m in msgs)
+                return math.ceil(chars / fake.chars_per_token) + 8 * len(msgs)
+
+            def _emulated_refusal(self, body: dict[str, Any]) -> bool:
+                """vLLM's answers to a model it does not serve and to a prompt that does not fit."""
+                model = body.get("model")
+                if fake.serve_only is not None and model != fake.serve_only:
+                    err = {"message": f"The model `{model}` does not exist.", "type": "NotFoundError",
+                           "param": None, "code": 404}
+                    self._send(404, {"error": err, "object": "error"})
+                    return True
+                if fake.context:
+                    n = self._prompt_tokens(body)
+                    want = int(body.get("max_tokens") or body.get("max_completion_tokens") or 0)
+                    msg = None
+                    if n >= fake.context:
+                        msg = (f"This model's maximum context length is {fake.context} tokens. However, your "
+                               f"request has {n} input tokens. Please reduce the length of the input messages.")
+                    elif n + want > fake.context:
+                        msg = (f"'max_tokens' or 'max_completion_tokens' is too large: {want}. This model's maximum "
+                               f"context length is {fake.context} tokens and your request has {n} input tokens "
+                               f"({want} > {fake.context} - {n}).")
+                    if msg is not None:
+                        with fake._lock:
+                            fake.length_errors += 1
+                        self._send(400, {"error": {"message": msg, "type": "BadRequestError", "param": None,
+                                                   "code": 400}, "object": "error"})
+                        return True
+                return False
+
             def do_POST(self) -> None:
                 length = int(self.headers.get("Content-Length") or 0)
                 body = json.loads(self.rfile.read(length) or b"{}")
+                msgs = body.get("messages") or [{}]
+                if PROBE_PROMPT in str(msgs[-1].get("content", "")):
+                    with fake._lock:
+                        fake.probe_requests.append(body)
+                    rejected = sorted(fake.reject_params & set(body))
+                    if rejected:
+                        self._send(400, {"error": {"message": f"Unsupported parameter: '{rejected[0]}'",
+                                                   "type": "invalid_request_error", "param": rejected[0]}})
+                    elif not self._emulated_refusal(body):
+                        self._ok(body, '{"ok": true}')
+                    return
                 with fake._lock:
                     fake.requests.append(
                         {
@@ -226,6 +315,8 @@ class FakeOpenAI:
                     msg = f"Unsupported parameter: '{rejected[0]}' is not supported by this server."
                     err = {"message": msg, "type": "invalid_request_error", "param": rejected[0]}
                     self._send(400, {"error": err})
+                    return
+                if self._emulated_refusal(body):
                     return
                 beh = fake.respond(body) if fake.respond is not None else fake._next()
                 kind, arg = (beh, None) if isinstance(beh, str) else beh
@@ -276,6 +367,18 @@ class FakeOpenAI:
                     self._send(599, {"error": {"message": f"unknown scripted behaviour {beh!r}"}})
 
             def _ok(self, body: dict[str, Any], content: str, model: str | None = None) -> None:
+                if fake.slots is not None:
+                    with fake.slots:  # one request decoded per slot; the others wait their turn
+                        self._answer(body, content, model)
+                else:
+                    self._answer(body, content, model)
+
+            def _answer(self, body: dict[str, Any], content: str, model: str | None) -> None:
+                if body.get("stream"):
+                    self._stream(body, content, model)
+                    return
+                if fake.tokens_per_s:
+                    fake._stop.wait(len(content) / 4 / fake.tokens_per_s)
                 self._send(
                     200,
                     {
@@ -293,5 +396,41 @@ class FakeOpenAI:
                         "usage": {"prompt_tokens": 11, "completion_tokens": 7, "total_tokens": 18},
                     },
                 )
+
+            def _stream(self, body: dict[str, Any], content: str, model: str | None) -> None:
+                """``content`` as server-sent events, 16 characters an event, at ``tokens_per_s`` if set."""
+                name = model or body.get("model", "fake-model")
+                step = 16
+                pause = step / 4 / fake.tokens_per_s if fake.tokens_per_s else 0.0
+
+                def event(obj: dict[str, Any]) -> bytes:
+                    return b"data: " + json.dumps(obj).encode() + b"\n\n"
+
+                def chunk(delta: dict[str, Any], finish: str | None = None) -> bytes:
+                    return event({"id": "chatcmpl-fake", "object": "chat.completion.chunk", "model": name,
+                                  "choices": [{"index": 0, "delta": delta, "finish_reason": finish}]})
+
+                try:
+                    self.send_response(200)
+                    self.send_header("Content-Type", "text/event-stream")
+                    self.send_header("Cache-Control", "no-cache")
+                    self.end_headers()
+                    self.close_connection = True
+                    self.wfile.write(chunk({"role": "assistant", "content": ""}))
+                    for i in range(0, len(content), step):
+                        if pause and fake._stop.wait(pause):
+                            return
+                        self.wfile.write(chunk({"content": content[i:i + step]}))
+                        self.wfile.flush()
+                    self.wfile.write(chunk({}, "stop"))
+                    if (body.get("stream_options") or {}).get("include_usage"):
+                        self.wfile.write(event({"id": "chatcmpl-fake", "object": "chat.completion.chunk",
+                                                "model": name, "choices": [],
+                                                "usage": {"prompt_tokens": 11, "completion_tokens": 7,
+                                                          "total_tokens": 18}}))
+                    self.wfile.write(b"data: [DONE]\n\n")
+                    self.wfile.flush()
+                except (BrokenPipeError, ConnectionResetError):
+                    pass
 
         return Handler

@@ -83,7 +83,8 @@ def test_default_spec():
     assert default_backend_spec({}) == "offline"
     assert default_backend_spec({"OPENAI_API_KEY": "  "}) == "offline"
     assert default_backend_spec({"OPENAI_API_KEY": KEY}) == "openai:gpt-5.5"
-    assert default_backend_spec({"OPENAI_BASE_URL": "http://localhost:8000/v1"}) == "openai:gpt-5.5"
+    assert default_backend_spec({"OPENAI_BASE_URL": "http://localhost:8000/v1"}) == "openai"
+    assert default_backend_spec({"OPENAI_BASE_URL": "http://localhost:8000/v1", "OPENAI_API_KEY": KEY}) == "openai"
     assert default_backend_spec() == "offline"  # the test environment clears both
 
 
@@ -183,10 +184,17 @@ def test_retries_give_up_and_report():
 def test_timeout_is_retried_then_reported():
     with FakeOpenAI(["hang", "hang"], hang_s=3.0) as srv:
         t0 = time.perf_counter()
-        resp = backend(srv.base_url, timeout_s=0.3, max_retries=1).complete(req())
+        resp = backend(srv.base_url, timeout_s=0.3, first_token_timeout_s=0.3, max_retries=1).complete(req())
         elapsed = time.perf_counter() - t0
         assert not resp.ok and resp.error_kind == ERR_TIMEOUT and "timed out" in resp.error
         assert resp.attempts == 2 and elapsed < 2.5
+
+
+def test_a_queued_answer_waits_for_its_first_token_beyond_the_silence_timeout():
+    """A one-slot server answers a queued call late but then streams: the wait is the first-token timeout's."""
+    with FakeOpenAI(["hang"], hang_s=1.0) as srv:
+        resp = backend(srv.base_url, timeout_s=0.3, first_token_timeout_s=5.0, max_retries=0).complete(req())
+        assert resp.ok and resp.attempts == 1
 
 
 def test_response_format_rejection_falls_back_and_is_remembered():

@@ -71,8 +71,8 @@ def test_malformed_answers_fail_and_too_large_is_bounded():
 def test_hanging_and_trickling_endpoints_stop_at_the_call_deadline(caplog):
     caplog.set_level(logging.WARNING)
     with FakeOpenAI(default="hang", hang_s=20) as srv:
-        be = _backend(srv.base_url, timeout_s=0.3, call_deadline_s=2.0, max_retries=5, backoff_base_s=0.05,
-                      slow_call_s=1.0)
+        be = _backend(srv.base_url, timeout_s=0.3, first_token_timeout_s=0.3, call_deadline_s=2.0, max_retries=5,
+                      backoff_base_s=0.05, slow_call_s=1.0)
         hang = be.complete(LLMRequest("propose", "json", {}))
     with FakeOpenAI([("drip", 20)]) as srv:
         be = _backend(srv.base_url, timeout_s=3.0, call_deadline_s=2.0, max_retries=5, slow_call_s=1.0)
@@ -151,18 +151,20 @@ def test_every_hostile_shape_through_a_whole_agent_run(tmp_path, monkeypatch):
 
 def test_llm_timeout_retries_and_deadline_from_the_cli(tmp_path, monkeypatch, caplog):
     """A hanging endpoint costs what the flags say, visibly, and the settings are kept with the run."""
+    from autorobotist.cli.commands_run import EXIT_NO_MODEL_DESIGNS
     from autorobotist.cli.main import main
 
     caplog.set_level(logging.WARNING)
     with FakeOpenAI(default="hang", hang_s=20) as srv:
         monkeypatch.setenv("OPENAI_BASE_URL", srv.base_url)
         code = main(["run", "--task", "walker", "--budget", "50", "--method", "auto",
-                     "--llm", "openai:test-model", "--llm-timeout", "0.3", "--llm-retries", "0",
-                     "--llm-deadline", "5", "--protocol", "debug", "--executor", "inline", "--quiet",
-                     "--no-cache", "--out", str(tmp_path / "r")])
-    assert code == 0
+                     "--llm", "openai:test-model", "--llm-timeout", "0.3", "--llm-first-token", "0.3",
+                     "--llm-retries", "0", "--llm-deadline", "5", "--protocol", "debug", "--executor", "inline",
+                     "--quiet", "--no-cache", "--out", str(tmp_path / "r")])
+    assert code == EXIT_NO_MODEL_DESIGNS  # the run finished, but not one design came from the model
     config = json.loads((tmp_path / "r" / "config.json").read_text())
-    assert config["options"]["llm_options"] == {"timeout_s": 0.3, "max_retries": 0, "call_deadline_s": 5.0}
+    assert config["options"]["llm_options"] == {"timeout_s": 0.3, "first_token_timeout_s": 0.3, "max_retries": 0,
+                                                "call_deadline_s": 5.0}
     with RunStore.open(tmp_path / "r", readonly=True) as s:
         records = s.llm_records()
     sent = [r for r in records if r["attempts"]]  # the others: refused by the open circuit (issue 17)

@@ -1,8 +1,9 @@
 """``autorobotist demo``: the main job on embedded defaults (what `make demo` runs).
 
 1. evaluates the sample bodies on two tasks (fitness per body, with a progress bar);
-2. runs a short GA search and a short Auto-Robotist search (offline heuristic backend unless an LLM
-   endpoint is configured) on the same task, budget and protocol;
+2. runs a short GA search and a short Auto-Robotist search on the same task, budget and protocol; the
+   agent uses the offline heuristic backend unless ``--llm`` names one, whatever OPENAI_API_KEY or
+   OPENAI_BASE_URL say (a demo never spends money by surprise);
 3. prints the compare table and writes the best-fitness curves (and, when available, the report).
 """
 
@@ -25,6 +26,9 @@ def _configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--budget", type=int, default=DEMO_BUDGET)
     p.add_argument("--workers", type=int, default=None)
     p.add_argument("--fresh", action="store_true", help="delete an earlier demo folder first")
+    p.add_argument("--llm", default="offline", metavar="SPEC",
+                   help="the agent's LLM backend, as run --llm (default: offline, even when OPENAI_API_KEY or "
+                        "OPENAI_BASE_URL is set; --llm openai uses the model the endpoint serves)")
 
 
 def evaluate_samples(workers: int | None) -> None:
@@ -75,7 +79,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
     for method in methods:
         path = out / f"{DEMO_TASK.lower()}-{method}"
         paths[method] = path
-        cfg = RunConfig(DEMO_TASK, 5, method, args.budget, proto.name, proto.params(), 0)
+        options = {"llm": args.llm} if method == "auto" else {}
+        cfg = RunConfig(DEMO_TASK, 5, method, args.budget, proto.name, proto.params(), 0, options=options)
         print(f"\n== 2. {method} search on {DEMO_TASK} 5x5, budget {args.budget}, light open-loop protocol "
               "(no learning: not the paper's PPO fitness)")
         with make_executor("pool", workers=args.workers) as ex:

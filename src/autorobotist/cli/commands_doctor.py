@@ -17,6 +17,36 @@ def _configure(p: argparse.ArgumentParser) -> None:
                    help="CPUs of one evaluation task (a node's slots = its CPUs // N; default 1)")
     p.add_argument("--wait", type=seconds, default=180.0, metavar="S",
                    help="longest wait for the nodes' checks (seconds, default 180)")
+    p.add_argument("--llm", nargs="?", const="", default=None, metavar="SPEC",
+                   help="check the LLM endpoint instead (OPENAI_BASE_URL / OPENAI_API_KEY): the model it serves, its "
+                        "context, one test completion, as run does before it starts; SPEC as run --llm (default: "
+                        "the backend a run would use)")
+    p.add_argument("--llm-context", type=int, default=None, metavar="TOKENS",
+                   help="with --llm: the server's context length, where the server does not state it")
+
+
+def _check_llm(spec: str, context: int | None) -> int:
+    """``doctor --llm``: probe the endpoint a run would use; 0 when it can run the agent, 1 when not."""
+    from autorobotist.llm import OFFLINE_LABEL, default_backend_spec
+    from autorobotist.llm.preflight import LLMPreflightError
+    from autorobotist.run.services import preflight_llm
+
+    spec = spec or default_backend_spec()
+    if not spec.startswith("openai"):
+        print(f"LLM backend {spec}: nothing to probe"
+              + (f" ({OFFLINE_LABEL}; set OPENAI_BASE_URL for a local server, or OPENAI_API_KEY)"
+                 if spec == "offline" else ""))
+        return 0
+    try:
+        result = preflight_llm(spec, {"context_tokens": context} if context else None)
+    except LLMPreflightError as exc:
+        print(f"LLM endpoint FAILED: {exc}")
+        return 1
+    assert result is not None
+    print(result.line())
+    for warning in result.warnings:
+        print(f"WARNING: {warning}")
+    return 0
 
 
 def _describe(rep: dict[str, Any]) -> str:
@@ -31,6 +61,8 @@ def cmd_doctor(args: argparse.Namespace) -> int:
 
     from autorobotist.evaluation.node_check import environment_report, mixed_cpu_note
 
+    if args.llm is not None:
+        return _check_llm(args.llm, args.llm_context)
     rep = environment_report(evaluate=True)
     probe = rep.get("probe_fitness")
     ok_here = isinstance(probe, float)

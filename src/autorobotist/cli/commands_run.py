@@ -51,14 +51,32 @@ def _executor(args: argparse.Namespace):
 def _add_llm_args(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("LLM endpoint (openai backends)")
     g.add_argument("--llm-timeout", type=seconds, default=None, metavar="S",
-                   help="per-attempt HTTP timeout in seconds (default 60)")
+                   help="per-attempt timeout in seconds: connecting, and each silence of a streamed answer "
+                        "(default 60)")
+    g.add_argument("--llm-first-token", type=seconds, default=None, metavar="S",
+                   help="longest wait for an answer's first token: the server's queue and prompt reading "
+                        "(default 300)")
     g.add_argument("--llm-retries", type=int, default=None, metavar="N",
                    help="retries of a failed attempt (429/5xx/timeouts; default 4)")
     g.add_argument("--llm-deadline", type=seconds, default=None, metavar="S",
-                   help="wall-clock limit of one call, retries and waits included (default 180); then GA fallback")
+                   help="limit on the waits of one call (first tokens, retries and their delays; default 600); "
+                        "then GA fallback")
     g.add_argument("--llm-cooldown", type=int, default=None, metavar="N",
                    help="calls refused while the circuit is open before a trial call (default 5); a working "
                         "trial closes the circuit")
+    g.add_argument("--llm-context", type=int, default=None, metavar="TOKENS",
+                   help="the server's context length, where the server does not state it (vLLM, llama.cpp "
+                        "and Ollama do; the preflight reads it): answers and prompts are fitted to it")
+    g.add_argument("--llm-max-tokens", type=int, default=None, metavar="N",
+                   help="cap on the tokens of one answer (default 16384, lowered per call to what the "
+                        "context leaves)")
+
+
+_LLM_FLAGS = (("llm_timeout", "timeout_s", "--llm-timeout"), ("llm_first_token", "first_token_timeout_s",
+              "--llm-first-token"), ("llm_retries", "max_retries", "--llm-retries"),
+              ("llm_deadline", "call_deadline_s", "--llm-deadline"), ("llm_cooldown", "cooldown_calls",
+              "--llm-cooldown"), ("llm_context", "context_tokens", "--llm-context"),
+              ("llm_max_tokens", "max_tokens", "--llm-max-tokens"))
 
 
 def _llm_options(args: argparse.Namespace, base: dict | None = None) -> dict:
@@ -66,18 +84,17 @@ def _llm_options(args: argparse.Namespace, base: dict | None = None) -> dict:
     from autorobotist.llm.openai_backend import check_options
 
     opts = dict(base or {})
-    for flag, name in (("llm_timeout", "timeout_s"), ("llm_retries", "max_retries"),
-                       ("llm_deadline", "call_deadline_s"), ("llm_cooldown", "cooldown_calls")):
+    for flag, name, _ in _LLM_FLAGS:
         value = getattr(args, flag, None)
         if value is not None:
             opts[name] = value
     try:
         return check_options(opts)
     except ValueError as exc:
-        raise CLIError(str(exc).replace("openai backend option timeout_s", "--llm-timeout")
-                       .replace("openai backend option max_retries", "--llm-retries")
-                       .replace("openai backend option call_deadline_s", "--llm-deadline")
-                       .replace("openai backend option cooldown_calls", "--llm-cooldown")) from exc
+        message = str(exc)
+        for _, name, shown in _LLM_FLAGS:
+            message = message.replace(f"openai backend option {name} ", f"{shown} ")
+        raise CLIError(message) from exc
 
 
 def _configure_run(p: argparse.ArgumentParser) -> None:
@@ -176,13 +193,46 @@ def cmd_run(args: argparse.Namespace) -> int:
     return _exit_code(outcome, ("finished",))
 
 
+#: Exit code of an agent run that asked a language model for designs and evaluated none of its designs.
+EXIT_NO_MODEL_DESIGNS = 3
+
+
+def no_model_designs(path: str | Path) -> str | None:
+    """Why an ``auto`` run with a language-model backend (``openai:…``) got none of its designs from the
+    model, in one line; None when some came from it (or the run is not such a run, or evaluated nothing)."""
+    from autorobotist.report.fallback import run_fallback_share
+    from autorobotist.store import RunStore
+
+    with RunStore.open(path, readonly=True) as store:
+        cfg = store.config
+        spec = str((cfg.get("options") or {}).get("llm") or "")
+        if cfg.get("method") != "auto" or not spec.startswith("openai"):
+            return None
+        records = store.evaluations()
+        errors = [str(r["error"]) for r in store.llm_records() if r.get("error")]
+    reason = f"last LLM error: {errors[-1][:300]}" if errors else ""
+    if not records or any(r.origin in ("llm", "llm_init") for r in records):
+        return None
+    share = run_fallback_share(path)
+    why = f" ({share.line()})" if share.path_a else ""
+    return (f"no design of this run came from the language model {spec}: all {len(records)} evaluations were "
+            f"GA or random bodies{why}{'; ' + reason if reason else ''}; check the endpoint with "
+            "`autorobotist doctor --llm`, then `autorobotist resume` continues the run")
+
+
 def _exit_code(outcome, ok_reasons: tuple[str, ...]) -> int:
-    """0 for a run that ended as asked with at least one successful evaluation, else 1 (with a line why)."""
+    """0 for a run that ended as asked with at least one successful evaluation, else 1 (with a line why);
+    :data:`EXIT_NO_MODEL_DESIGNS` for an agent run whose language model gave none of its designs."""
     print(outcome.summary())
     if outcome.evaluations and outcome.best_fitness is None:
         print(f"autorobotist: error: every one of the {outcome.evaluations} evaluations failed (see "
               f"`autorobotist export {outcome.path}` for the errors)", file=sys.stderr)
         return 1
+    if outcome.evaluations:
+        why = no_model_designs(outcome.path)
+        if why is not None:
+            print(f"autorobotist: error: {why}", file=sys.stderr)
+            return EXIT_NO_MODEL_DESIGNS
     return 0 if outcome.reason in ok_reasons else 1
 
 
@@ -239,6 +289,7 @@ def _configure_show(p: argparse.ArgumentParser) -> None:
 def run_summary(path: str | Path, flag_share: float | None = None) -> dict:
     """The facts ``show`` prints (also used by reports)."""
     from autorobotist.report.fallback import FLAG_SHARE, fallback_share, library_audit
+    from autorobotist.report.usage import token_usage
     from autorobotist.store import RunStore
     from autorobotist.store.run import best_record
 
@@ -247,6 +298,9 @@ def run_summary(path: str | Path, flag_share: float | None = None) -> dict:
         recs = store.evaluations()
         best = best_record(recs)
         prompts = store.meta("prompt_templates")
+        llm_records = store.llm_records()
+        last = store.last_generation()
+        shortened = ((last or {}).get("searcher_state") or {}).get("prompts_shortened") if last else None
         return {
             "run": str(path), "status": store.display_status, "stop_reason": store.meta("stop_reason"),
             "task": cfg.get("task"), "size": cfg.get("size"), "method": cfg.get("method"),
@@ -258,10 +312,12 @@ def run_summary(path: str | Path, flag_share: float | None = None) -> dict:
             "best_eval_index": best.eval_index if best else None,
             "best_body": best.body if best else None,
             "wall_s": sum(r.wall_s for r in recs),
-            "ga_fallback": fallback_share(recs, store.llm_records(), library_audit(path),
+            "ga_fallback": fallback_share(recs, llm_records, library_audit(path),
                                           FLAG_SHARE if flag_share is None else flag_share).to_dict()
             if cfg.get("method") == "auto" else None,
             "prompt_templates": json.loads(prompts) if prompts else None,
+            "llm_tokens": token_usage(llm_records).to_dict() if cfg.get("method") == "auto" else None,
+            "prompts_shortened": shortened or None,
         }
 
 
@@ -286,6 +342,16 @@ def cmd_show(args: argparse.Namespace) -> int:
         if hit:
             print("  per generation (fell back / Path A slots): "
                   + ", ".join(f"g{g.generation} {g.fallback}/{g.path_a}" for g in hit))
+    if s["llm_tokens"] is not None and s["llm_tokens"]["calls"]:
+        from autorobotist.report.usage import token_usage
+        from autorobotist.store import RunStore
+
+        with RunStore.open(args.run, readonly=True) as store:
+            print(token_usage(store.llm_records()).line())
+    if s["prompts_shortened"]:
+        print("prompts shortened to fit the model's context: " + ", ".join(
+            f"{op} {v.get('prompts', 0)}" + (f" ({v['still_too_long']} still too long)" if v.get("still_too_long")
+                                             else "") for op, v in s["prompts_shortened"].items()))
     if s["prompt_templates"]:
         pt = s["prompt_templates"]
         own = f" (own: {', '.join(pt['overridden'])})" if pt["overridden"] else ""

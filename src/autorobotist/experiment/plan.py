@@ -144,9 +144,16 @@ def _config_mismatch(planned: RunConfig, stored: dict[str, Any]) -> list[str]:
             continue
         if k == "on_llm_failure":  # a policy for this session, not part of what the run computed so far
             continue
+        if k == "llm" and _same_endpoint_model(str(v), s.options.get(k)):
+            continue
         if canonical_json(s.options.get(k)) != canonical_json(v):
             out.append(f"option {k}: stored {s.options.get(k)!r}, planned {v!r}")
     return out
+
+
+def _same_endpoint_model(planned: str, stored: Any) -> bool:
+    """A planned ``openai`` (the model the server serves) matches the ``openai:MODEL`` its preflight stored."""
+    return planned.strip() == "openai" and isinstance(stored, str) and stored.startswith("openai:")
 
 
 def _inspect_run(p: PlannedRun) -> None:
@@ -419,23 +426,40 @@ def llm_specs(plan: list[PlannedRun]) -> dict[str, list[str]]:
     return out
 
 
+def llm_options_of(plan: list[PlannedRun]) -> dict[str, Any]:
+    """The ``llm_options`` of the plan's first auto run that sets them (the endpoint settings of the probe)."""
+    for p in plan:
+        if p.config is not None and p.config.method == "auto" and p.config.options.get("llm_options"):
+            return dict(p.config.options["llm_options"])
+    return {}
+
+
 def check_llm_backends(plan: list[PlannedRun]) -> list[str]:
     """Build every LLM backend the plan needs once; returns one line per spec, raises if one cannot be built.
 
-    Replay backends are checked when their run starts (they need the recorded run).
+    An ``openai`` endpoint is probed first (:func:`autorobotist.run.services.preflight_llm`: the model is
+    served, the key accepted, one test completion answered), so an experiment stops before its first run
+    when its model cannot answer; the probe's line is returned with the others.  Replay backends are
+    checked when their run starts (they need the recorded run).
     """
     from autorobotist.llm import OFFLINE_LABEL, make_backend
+    from autorobotist.run.services import preflight_llm
 
     lines = []
+    options = llm_options_of(plan)
     for spec, keys in llm_specs(plan).items():
         if spec.startswith("replay:"):
             lines.append(f"LLM {spec}: {len(keys)} runs (checked when they start)")
             continue
         try:
-            backend = make_backend(spec)
+            probed = preflight_llm(spec, options)
+            backend = make_backend(spec if probed is None else f"openai:{probed.model}")
         except (ValueError, KeyError, ImportError) as exc:
             raise ExperimentError(f"LLM backend {spec!r} of {len(keys)} auto run(s) (e.g. {keys[0]}) cannot be "
                                   f"used: {exc}") from exc
+        if probed is not None:
+            lines.append(probed.line())
+            lines += [f"WARNING: {w}" for w in probed.warnings]
         label = backend.label
         if not backend.is_language_model and OFFLINE_LABEL not in label:
             label += f"  [{OFFLINE_LABEL}]"

@@ -2,8 +2,9 @@
 
 The backends are listed in :data:`BACKENDS` (this module, above their implementations, which import
 only the contract in ``llm/base.py``).  Build one with :func:`make_backend` (``"openai:gpt-5.5"``,
-``"offline"``, ``"replay:runs/NAME"``); :func:`default_backend_spec` picks ``openai:gpt-5.5`` when
-OPENAI_API_KEY or OPENAI_BASE_URL is set, else ``offline``.  Backends return raw text;
+``"offline"``, ``"replay:runs/NAME"``); :func:`default_backend_spec` picks ``openai`` (the model a
+local server serves) when OPENAI_BASE_URL is set, ``openai:gpt-5.5`` when only OPENAI_API_KEY is, else
+``offline``.  Backends return raw text;
 ``skills/parse.py`` parses it.
 """
 
@@ -104,9 +105,16 @@ def _spec_help() -> str:
 
 
 def default_backend_spec(env: Mapping[str, str] | None = None) -> str:
-    """``openai:gpt-5.5`` when OPENAI_API_KEY or OPENAI_BASE_URL is set (non-empty), else ``offline``."""
+    """The backend a run uses when none is named.
+
+    ``openai`` when OPENAI_BASE_URL is set (no model: the preflight takes the one the server serves, or
+    the paper's default where it is one of several), ``openai:gpt-5.5`` when only OPENAI_API_KEY is set,
+    else ``offline``.
+    """
     env = os.environ if env is None else env
-    if env.get("OPENAI_API_KEY", "").strip() or env.get("OPENAI_BASE_URL", "").strip():
+    if env.get("OPENAI_BASE_URL", "").strip():
+        return "openai"
+    if env.get("OPENAI_API_KEY", "").strip():
         return f"openai:{DEFAULT_MODEL}"
     return "offline"
 

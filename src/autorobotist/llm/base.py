@@ -40,6 +40,19 @@ ERR_MALFORMED = "malformed_response"
 ERR_BACKEND = "backend_error"
 ERR_REPLAY_MISS = "replay_miss"
 ERR_BAD_CONTEXT = "bad_context"
+ERR_TOO_LONG = "prompt_too_long"
+"""The prompt leaves no room for an answer in the server's context (the agent shortens it or falls back;
+not a sign that the server is down, so it never counts towards the circuit)."""
+
+#: Characters per token assumed by :func:`estimate_tokens`: lower than English prose (about 4) because the
+#: prompts hold grids and JSON, whose digits and punctuation are short tokens.
+CHARS_PER_TOKEN = 3.0
+
+
+def estimate_tokens(text: str) -> int:
+    """A deliberately generous estimate of ``text``'s tokens (``len / CHARS_PER_TOKEN``, rounded up), used
+    to fit prompts and answers into a server's context before any server has counted them."""
+    return -(-len(text) // int(CHARS_PER_TOKEN)) if text else 0
 
 
 class LLMError(RuntimeError):
@@ -235,6 +248,11 @@ class LLMBackend(ABC):
         """How many requests of one :meth:`complete_many` batch may be in flight at once (1 here; the
         recording layer of a run sets the run's ``llm_concurrency``)."""
         return 1
+
+    def concurrency_limit(self) -> int | None:
+        """How many calls the service takes at once right now, as the backend has learnt it (fewer after
+        429 / 503 answers or queueing, more again as calls go through); None: no limit of its own."""
+        return None
 
     def complete_many(self, reqs: list[LLMRequest]) -> list[LLMResponse]:
         """Answer independent requests (none needs another's answer); the responses come in request

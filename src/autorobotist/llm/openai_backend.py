@@ -10,7 +10,6 @@ service failures and never lets the API key into a response, an error text, a lo
 from __future__ import annotations
 
 import email.utils
-import json
 import logging
 import math
 import os
@@ -32,13 +31,17 @@ from autorobotist.llm.base import (
     ERR_HTTP,
     ERR_MALFORMED,
     ERR_TIMEOUT,
+    ERR_TOO_LONG,
     ERR_UNAVAILABLE,
     LLMBackend,
     LLMConfigError,
     LLMRequest,
     LLMResponse,
     LLMUsage,
+    estimate_tokens,
 )
+from autorobotist.llm.openai_watch import Watch, http_client_module, stream_socket
+from autorobotist.llm.openai_wire import Answer, MalformedAnswer, StreamReader, length_error, parse_completion
 from autorobotist.llm.sanitize import clip, register_secret, safe_server_text, strip_control
 from autorobotist.llm.sanitize import scrub as scrub_known
 
@@ -46,6 +49,8 @@ log = logging.getLogger(__name__)
 
 #: Key used when a base URL is given without OPENAI_API_KEY (local servers ignore it).
 DUMMY_API_KEY = "sk-no-key-required"
+#: The endpoint used when OPENAI_BASE_URL is not set.
+OPENAI_API_URL = "https://api.openai.com/v1"
 _REDACTED = "[REDACTED]"
 _KEYLIKE = re.compile(r"\b(sk-[A-Za-z0-9_\-*]{6,}|Bearer\s+[A-Za-z0-9_\-.=*]{6,})")
 _RETRYABLE_STATUS = {408, 409, 429}
@@ -53,65 +58,11 @@ _FATAL_STATUS = {401, 403, 404}
 _MAX_ADAPTATIONS = 3
 #: Default per-call completion-token cap (bounds what one answer can cost or weigh).
 DEFAULT_MAX_TOKENS = 16384
-#: Token counts a server reports outside 0..this are ignored (estimated from the text instead).
-_MAX_TOKEN_COUNT = 10**9
-
-
-class MalformedAnswer(ValueError):
-    """An HTTP 200 answer that is not a chat completion we can use (not JSON, wrong shape, too large)."""
-
-
-@dataclass(frozen=True)
-class _Answer:
-    text: str
-    finish: str | None
-    tokens_in: int
-    tokens_out: int
-    model: str
-
-
-def _count(value: Any) -> int:
-    """A reported token count, or 0 when it is missing, not an integer, or absurd."""
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        return 0
-    if not math.isfinite(value) or not 0 <= value <= _MAX_TOKEN_COUNT:
-        return 0
-    return int(value)
-
-
-def _parse_completion(data: bytes) -> _Answer:
-    """The parts of a chat-completion body we use; :class:`MalformedAnswer` for anything else.
-
-    Nothing of the body's shape is trusted: HTML served as JSON, ``choices`` that is not a list,
-    non-numeric or huge token counts, a non-string ``content`` or ``model`` are all handled here.
-    """
-    try:
-        obj = json.loads(data.decode("utf-8", errors="replace"))
-    except (ValueError, RecursionError) as exc:
-        head = data[:80].decode("utf-8", errors="replace")
-        raise MalformedAnswer(f"answer is not JSON ({type(exc).__name__}); it starts {head!r}") from None
-    if not isinstance(obj, dict):
-        raise MalformedAnswer(f"answer is a JSON {type(obj).__name__}, not an object")
-    choices = obj.get("choices")
-    if not isinstance(choices, list):
-        raise MalformedAnswer(f"answer's 'choices' is a {type(choices).__name__}, not a list")
-    text, finish = "", None
-    if choices:
-        first = choices[0]
-        if not isinstance(first, dict):
-            raise MalformedAnswer(f"answer's choices[0] is a {type(first).__name__}, not an object")
-        msg = first.get("message")
-        content = msg.get("content") if isinstance(msg, dict) else None
-        if content is not None and not isinstance(content, str):
-            raise MalformedAnswer(f"answer's message content is a {type(content).__name__}, not a string")
-        text = content or ""
-        f = first.get("finish_reason")
-        finish = clip(strip_control(str(f)), 40) if f is not None else None
-    usage = obj.get("usage")
-    usage = usage if isinstance(usage, dict) else {}
-    model = obj.get("model")
-    return _Answer(text, finish, _count(usage.get("prompt_tokens")), _count(usage.get("completion_tokens")),
-                   model if isinstance(model, str) else "")
+#: A streamed answer may be this many times ``max_response_bytes`` on the wire (each token is an event of
+#: ~100–200 bytes); its text is bounded by ``max_text_chars``.
+STREAM_OVERHEAD = 16
+#: Fewest completion tokens worth asking for: a prompt leaving less room in the context is refused as too long.
+MIN_ANSWER_TOKENS = 128
 
 
 @dataclass(frozen=True)
@@ -122,12 +73,25 @@ class OpenAIConfig:
     """Sampling temperature (paper: 1.0); None leaves it to the server."""
     max_tokens: int | None = DEFAULT_MAX_TOKENS
     """Per-call completion-token cap (a bound on what one answer may cost); None leaves it to the server."""
+    context_tokens: int | None = None
+    """The server's context length in tokens (the preflight's finding, or ``--llm-context``): each request's
+    ``max_tokens`` is fitted to what the prompt leaves of it.  None: learnt from the first length error."""
+    stream: bool = True
+    """Stream answers (server-sent events, with ``stream_options.include_usage``), so ``timeout_s`` bounds
+    the silence between chunks rather than the whole answer; a server that answers with a whole JSON
+    body instead is read as one, and one that refuses the parameter gets plain requests."""
     timeout_s: float = 60.0
-    """Per-attempt HTTP timeout in seconds (connect, and each read of the answer)."""
+    """Per-attempt timeout in seconds: connecting, and each silence of a streamed answer once it has begun."""
+    first_token_timeout_s: float = 300.0
+    """Longest wait for an answer's first chunk (the server's queue and its reading of the prompt)."""
+    answer_timeout_s: float = 900.0
+    """Longest a streamed answer may keep arriving after its first chunk."""
     max_retries: int = 4
     """Retries after the first attempt for 408/409/429/5xx, connection errors and timeouts."""
-    call_deadline_s: float = 180.0
-    """Wall-clock limit of one call, retries and waits included; past it the call fails (GA fallback)."""
+    call_deadline_s: float = 600.0
+    """Wall-clock limit for the waits of one call (first chunks, whole JSON bodies, retries and their delays);
+    no attempt starts after it.  A streamed answer that is arriving is bounded by ``timeout_s`` and
+    ``answer_timeout_s`` instead."""
     backoff_base_s: float = 1.0
     """First retry delay; doubles per retry."""
     backoff_max_s: float = 60.0
@@ -137,7 +101,8 @@ class OpenAIConfig:
     retry_after_max_s: float = 60.0
     """Cap on a server's Retry-After."""
     max_response_bytes: int = 4 * 1024 * 1024
-    """Largest answer body read; a longer one is a failed call (read stops there: memory stays bounded)."""
+    """Largest answer body read; a longer one is a failed call (read stops there: memory stays bounded).  A
+    streamed answer may take ``STREAM_OVERHEAD`` (16) times this on the wire (its events' framing)."""
     max_text_chars: int = 200_000
     """Longest answer text accepted; a longer one is a failed call (only its start is kept in the record)."""
     slow_call_s: float = 30.0
@@ -175,7 +140,7 @@ def _check_config(c: OpenAIConfig) -> None:
             op = ">" if strict else ">="
             raise LLMConfigError(f"openai backend option {name} must be a finite number {op} {low:g}, got {v!r}")
 
-    for name in ("timeout_s", "call_deadline_s"):
+    for name in ("timeout_s", "call_deadline_s", "first_token_timeout_s", "answer_timeout_s"):
         finite(name, 0.0, True)
     for name in ("backoff_base_s", "backoff_max_s", "jitter", "retry_after_max_s", "slow_call_s",
                  "price_in_per_1k", "price_out_per_1k"):
@@ -188,6 +153,10 @@ def _check_config(c: OpenAIConfig) -> None:
     if c.max_tokens is not None and (isinstance(c.max_tokens, bool) or not isinstance(c.max_tokens, int)
                                      or c.max_tokens < 1):
         raise LLMConfigError(f"openai backend option max_tokens must be an integer >= 1 or None, got {c.max_tokens!r}")
+    if c.context_tokens is not None and (isinstance(c.context_tokens, bool) or not isinstance(c.context_tokens, int)
+                                         or not 2 * MIN_ANSWER_TOKENS <= c.context_tokens < 10**8):
+        raise LLMConfigError(f"openai backend option context_tokens must be an integer >= {2 * MIN_ANSWER_TOKENS} "
+                             f"or None, got {c.context_tokens!r}")
 
 
 def check_options(options: Mapping[str, Any] | None) -> dict[str, Any]:
@@ -237,6 +206,20 @@ def _public_url(url: str | None) -> str | None:
     return urlunsplit((parts.scheme, netloc, parts.path, "", ""))
 
 
+def check_base_url(url: str) -> None:
+    """:class:`LLMConfigError` (one line) unless ``url`` is an http:// or https:// URL with a host (a bad one
+    would only show as retries and then a GA run)."""
+    try:
+        parts = urlsplit(url)
+        ok = parts.scheme in ("http", "https") and bool(parts.hostname) and (parts.port or 1) > 0
+        shown = repr(_public_url(url))
+    except ValueError:  # a port that is not a number, a bad IPv6 literal
+        ok, shown = False, "(unparsable)"
+    if not ok:
+        raise LLMConfigError(f"the LLM base URL {shown} (OPENAI_BASE_URL) is not an http:// or https:// URL "
+                             "with a host, e.g. http://127.0.0.1:8000/v1")
+
+
 class OpenAIBackend(LLMBackend):
     """Chat-completions backend; see the module docstring.  Thread-safe.
 
@@ -271,16 +254,8 @@ class OpenAIBackend(LLMBackend):
         self.model = model or DEFAULT_MODEL
         key = api_key if api_key is not None else env.get("OPENAI_API_KEY", "").strip() or None
         self.base_url = base_url if base_url is not None else env.get("OPENAI_BASE_URL", "").strip() or None
-        if self.base_url is not None:  # "not-a-url" or ftp:// spent 22 s in retries, then the run fell back to GA
-            try:
-                parts = urlsplit(self.base_url)
-                ok = parts.scheme in ("http", "https") and bool(parts.hostname) and (parts.port or 1) > 0
-                shown = repr(_public_url(self.base_url))
-            except ValueError:  # a port that is not a number, a bad IPv6 literal
-                ok, shown = False, "(unparsable)"
-            if not ok:
-                raise LLMConfigError(f"the LLM base URL {shown} (OPENAI_BASE_URL) is not an http:// or https:// URL "
-                                     "with a host, e.g. http://127.0.0.1:8000/v1")
+        if self.base_url is not None:
+            check_base_url(self.base_url)
         if key is None:
             if self.base_url is None:
                 raise LLMConfigError(
@@ -305,6 +280,16 @@ class OpenAIBackend(LLMBackend):
         self._send_temperature = True
         host = urlsplit(self.base_url).hostname if self.base_url else "api.openai.com"
         self._token_param = "max_completion_tokens" if host == "api.openai.com" else "max_tokens"
+        self._stream = self.config.stream
+        self._stream_usage = True
+        # The server's context and how many tokens a prompt character is worth there (learnt from answers).
+        self._context = self.config.context_tokens
+        self._tokens_per_char = 0.0
+        # Calls the server takes at once (None: as many as the run sends), learnt from 429/503 and queueing.
+        self._limit: int | None = None
+        self._in_flight = 0
+        self._ok_streak = 0
+        self._fastest_first_s: float | None = None
 
     # ----- identity -----------------------------------------------------------------------------
     @property
@@ -425,6 +410,72 @@ class OpenAIBackend(LLMBackend):
         msgs.append({"role": "user", "content": prompt})
         return msgs
 
+    def _prompt_tokens(self, messages: list[dict[str, str]]) -> int:
+        """The prompt's tokens as this server counts them: the generous estimate, or the ratio the server's
+        own counts showed, whichever is larger (a few tokens per message for the chat template)."""
+        chars = sum(len(m["content"]) for m in messages)
+        est = sum(estimate_tokens(m["content"]) for m in messages) + 8 * len(messages)
+        with self._lock:
+            ratio = self._tokens_per_char
+        return max(est, math.ceil(chars * ratio) + 8 * len(messages))
+
+    def _answer_room(self, messages: list[dict[str, str]], cap: int | None) -> tuple[int | None, str]:
+        """``(max_tokens to send, '')``, or ``(None, why)`` when the prompt leaves no room in the context."""
+        with self._lock:
+            context = self._context
+        if not context:
+            return cap, ""
+        prompt = self._prompt_tokens(messages)
+        room = context - prompt - (16 + context // 64)
+        if room < MIN_ANSWER_TOKENS:
+            return None, (f"prompt too long for the server's context: about {prompt} tokens of {context}, "
+                          f"leaving under {MIN_ANSWER_TOKENS} for the answer")
+        return (min(cap, room) if cap else room), ""
+
+    def _learn_length(self, msg: str, messages: list[dict[str, str]]) -> bool:
+        """Take the context (and the prompt's exact tokens) from a length error; False when it is none."""
+        found = length_error(msg)
+        if found is None:
+            return False
+        with self._lock:
+            if found.context_tokens:
+                self._context = found.context_tokens
+            if found.prompt_tokens:
+                chars = max(1, sum(len(m["content"]) for m in messages))
+                self._tokens_per_char = max(self._tokens_per_char, (found.prompt_tokens - 8 * len(messages)) / chars)
+            elif self._context:  # no count given: assume the prompt is worth more than we thought
+                self._tokens_per_char = max(self._tokens_per_char * 1.25, 1.0 / 2.0)
+        return True
+
+    def concurrency_limit(self) -> int | None:
+        with self._lock:
+            return self._limit
+
+    def _fewer_at_once(self, why: str) -> None:
+        with self._lock:
+            now = max(1, self._in_flight)
+            new = max(1, (min(now, self._limit or now) + 1) // 2)
+            if self._limit is None or new < self._limit:
+                self._limit = new
+                log.warning("%s: %s; sending at most %d call%s at once", self.label, why, new, "" if new == 1 else "s")
+            self._ok_streak = 0
+
+    def _went_through(self, first_s: float | None) -> None:
+        """A call succeeded: its wait for the first chunk tells whether it queued behind others."""
+        with self._lock:
+            queued = False
+            if first_s is not None:
+                fastest = self._fastest_first_s
+                queued = fastest is not None and first_s > max(5.0, 4.0 * fastest) and self._in_flight > 0
+                self._fastest_first_s = first_s if fastest is None else min(fastest, first_s)
+            if not queued and self._limit is not None:
+                self._ok_streak += 1
+                if self._ok_streak >= 4 * self._limit:
+                    self._limit += 1
+                    self._ok_streak = 0
+        if queued:
+            self._fewer_at_once(f"a call waited {first_s:.0f}s for its first token (the server queues calls)")
+
     def _complete(self, req: LLMRequest) -> LLMResponse:
         with self._lock:
             if not self._available:
@@ -435,46 +486,74 @@ class OpenAIBackend(LLMBackend):
             over = self.budget_exceeded()
         if over:
             return self._refusal(req, ERR_BUDGET, over)
+        self._get_client()  # raises LLMConfigError when the package is missing
+        with self._lock:
+            self._in_flight += 1
+        try:
+            return self._call(req)
+        finally:
+            with self._lock:
+                self._in_flight -= 1
 
-        client = self._get_client()  # raises LLMConfigError when the package is missing
+    def _call(self, req: LLMRequest) -> LLMResponse:
         import openai
 
+        client = self._client
         c = self.config
         model = self._model_for(req)
         temperature = req.params.get("temperature", c.temperature)
-        max_tokens = req.params.get("max_tokens", c.max_tokens)
-        opts = {
+        cap = req.params.get("max_tokens", c.max_tokens)
+        opts: dict[str, Any] = {
             "json": self._json_mode,
             "temperature": self._send_temperature,
             "token_param": self._token_param,
+            "stream": self._stream,
+            "stream_usage": self._stream_usage,
         }
         t0 = time.perf_counter()
         deadline = t0 + c.call_deadline_s
-        sent = retries = adaptations = 0
+        sent = retries = adaptations = lengths = 0
         error = kind = ""
         fatal = False
         while True:
-            attempt_timeout = max(0.1, min(c.timeout_s, deadline - time.perf_counter()))
-            kwargs: dict[str, Any] = {
-                "model": model,
-                "messages": self._messages(req.prompt, opts["json"]),
-                "timeout": attempt_timeout,
-            }
+            messages = self._messages(req.prompt, opts["json"])
+            max_tokens, too_long = self._answer_room(messages, int(cap) if cap else None)
+            if too_long:  # the agent shortens its prompt or falls back; the server is not at fault
+                return LLMResponse(text="", error=too_long, error_kind=ERR_TOO_LONG, model=model, attempts=sent,
+                                   latency_s=time.perf_counter() - t0)
+            left = deadline - time.perf_counter()
+            attempt_timeout = max(0.1, min(c.timeout_s, left))
+            first_s = max(0.1, min(c.first_token_timeout_s, left))
+            kwargs: dict[str, Any] = {"model": model, "messages": messages,
+                                      "timeout": self._timeout(attempt_timeout, first_s)}
             if temperature is not None and opts["temperature"]:
                 kwargs["temperature"] = float(temperature)
             if max_tokens:
                 kwargs[str(opts["token_param"])] = int(max_tokens)
             if opts["json"]:
                 kwargs["response_format"] = {"type": "json_object"}
+            if opts["stream"]:
+                kwargs["stream"] = True
+                if opts["stream_usage"]:
+                    kwargs["stream_options"] = {"include_usage": True}
             retry_after: float | None = None
             sent += 1
+            started = time.monotonic()
+            watch: Watch | None = None
             try:
                 with client.chat.completions.with_streaming_response.create(**kwargs) as raw:
-                    data = self._read_body(raw, deadline)
-                answer = _parse_completion(data)
+                    watch = Watch(stream_socket(raw), first_s=first_s, silence_s=attempt_timeout,
+                                  answer_s=c.answer_timeout_s, start=started)
+                    with watch:
+                        answer = self._read_answer(raw, deadline, watch)
             except openai.APIStatusError as exc:
                 status = int(exc.status_code)
                 msg = safe_server_text(self.scrub(str(getattr(exc, "message", "") or exc)))
+                if status == 400 and lengths < 2 and self._learn_length(msg, messages):
+                    lengths += 1
+                    log.info("%s: the prompt and max_tokens exceed the context (%s); fitting max_tokens",
+                             self.label, msg[:200])
+                    continue
                 if status == 400 and adaptations < _MAX_ADAPTATIONS and self._adapt(opts, msg, kwargs):
                     adaptations += 1
                     log.info("%s: server rejected a parameter (%s); retrying without it", self.label, msg[:200])
@@ -483,8 +562,11 @@ class OpenAIBackend(LLMBackend):
                 retryable = status in _RETRYABLE_STATUS or status >= 500
                 fatal = status in _FATAL_STATUS
                 retry_after = parse_retry_after(getattr(exc.response, "headers", None))
+                if status in (429, 503):
+                    self._fewer_at_once(f"the server answered HTTP {status}")
             except openai.APITimeoutError:
-                error, kind, retryable = f"timed out after {attempt_timeout:g}s", ERR_TIMEOUT, True
+                waited = min(time.monotonic() - started, max(attempt_timeout, first_s))
+                error, kind, retryable = f"timed out after {waited:.3g}s", ERR_TIMEOUT, True
             except openai.APIConnectionError as exc:
                 cause = exc.__cause__ or exc
                 error = safe_server_text(self.scrub(f"connection error: {type(cause).__name__}: {cause}"))
@@ -497,7 +579,11 @@ class OpenAIBackend(LLMBackend):
                 error = safe_server_text(self.scrub(f"answer unreadable: {type(exc).__name__}: {exc}"))
                 kind, retryable = ERR_CONNECTION, True
             else:
+                self._learn_ratio(answer, messages)
+                self._went_through(watch.first_chunk_s if watch is not None else None)
                 return self._success(req, answer, model, opts, sent, time.perf_counter() - t0)
+            if watch is not None and watch.reason and kind != ERR_MALFORMED:
+                error, kind, retryable = watch.reason, ERR_TIMEOUT, True
             if not retryable or retries >= c.max_retries:
                 break
             delay = self._delay(retries + 1, retry_after)
@@ -523,7 +609,40 @@ class OpenAIBackend(LLMBackend):
             tokens_in=0,
         )
 
-    def _read_body(self, raw: Any, deadline: float) -> bytes:
+    def _timeout(self, attempt_s: float, first_s: float) -> Any:
+        """The client's timeouts: connecting and sending take ``attempt_s``; a read may wait ``first_s`` (the
+        watchdog bounds the silences of an answer that has begun)."""
+        return http_client_module().Timeout(attempt_s, read=max(attempt_s, first_s))
+
+    def _learn_ratio(self, answer: Answer, messages: list[dict[str, str]]) -> None:
+        """Remember how many tokens a character of prompt is on this server (from its reported count)."""
+        if not answer.tokens_in:
+            return
+        chars = sum(len(m["content"]) for m in messages)
+        if chars >= 200:
+            with self._lock:
+                self._tokens_per_char = max(self._tokens_per_char, (answer.tokens_in - 8 * len(messages)) / chars)
+
+    def _read_answer(self, raw: Any, deadline: float, watch: Watch) -> Answer:
+        """The answer of one attempt: a server-sent-events stream, or a whole JSON body."""
+        ctype = str(raw.headers.get("content-type", "")).lower()
+        if "text/event-stream" not in ctype:
+            return parse_completion(self._read_body(raw, deadline, watch))
+        reader = StreamReader(self.config.max_text_chars)  # keeps the text only: memory stays bounded by it
+        limit, size = STREAM_OVERHEAD * self.config.max_response_bytes, 0
+        for line in raw.iter_lines():
+            watch.chunk()
+            size += len(line) + 1
+            if size > limit:
+                raise MalformedAnswer(f"answer too large: over {limit} bytes (max_response_bytes)")
+            reader.feed(line.encode("utf-8", errors="replace") if isinstance(line, str) else line)
+            if reader.done:
+                break
+        if reader.events == 0:
+            raise MalformedAnswer("the stream ended without a single event")
+        return reader.answer()
+
+    def _read_body(self, raw: Any, deadline: float, watch: Watch | None = None) -> bytes:
         """The answer body, refusing more than ``max_response_bytes`` or reading past ``deadline``."""
         limit = self.config.max_response_bytes
         declared = raw.headers.get("content-length")
@@ -532,6 +651,8 @@ class OpenAIBackend(LLMBackend):
         chunks: list[bytes] = []
         size = 0
         for chunk in raw.iter_bytes():
+            if watch is not None:
+                watch.chunk()
             size += len(chunk)
             if size > limit:
                 raise MalformedAnswer(f"answer too large: over {limit} bytes (max_response_bytes)")
@@ -547,16 +668,23 @@ class OpenAIBackend(LLMBackend):
 
     @staticmethod
     def _adapt(opts: dict[str, Any], msg: str, sent: Mapping[str, Any]) -> bool:
-        """Change one request option after a 400 naming it; False when there is nothing left to try."""
+        """Change the one request option a 400 names; False when it names none we can drop (a length error
+        is handled before this and never drops JSON mode)."""
         low = msg.lower()
         param = str(opts["token_param"])
+        if "stream_options" in sent and "stream_options" in low:
+            opts["stream_usage"] = False
+            return True
+        if "stream" in sent and re.search(r"\bstream(ing)?\b", low):
+            opts["stream"] = False
+            return True
         if param in sent and param in low:
             opts["token_param"] = "max_tokens" if param == "max_completion_tokens" else "max_completion_tokens"
             return True
         if "temperature" in sent and "temperature" in low:
             opts["temperature"] = False
             return True
-        if opts["json"]:  # 'response_format' named, or an unexplained 400 while JSON mode is on
+        if opts["json"] and re.search(r"response_format|json|grammar", low):
             opts["json"] = False
             return True
         return False
@@ -570,7 +698,7 @@ class OpenAIBackend(LLMBackend):
             return base * (1.0 + c.jitter * self._rng.random())
 
     def _success(
-        self, req: LLMRequest, answer: _Answer, model: str, opts: dict[str, Any], sent: int, latency: float
+        self, req: LLMRequest, answer: Answer, model: str, opts: dict[str, Any], sent: int, latency: float
     ) -> LLMResponse:
         text = answer.text
         tokens_in = answer.tokens_in or len(req.prompt) // 4
@@ -583,6 +711,8 @@ class OpenAIBackend(LLMBackend):
             self._json_mode = bool(opts["json"])
             self._send_temperature = bool(opts["temperature"])
             self._token_param = str(opts["token_param"])
+            self._stream = bool(opts["stream"])
+            self._stream_usage = bool(opts["stream_usage"])
         self._warn_if_slow(latency)
         error = kind = None
         if not text.strip():
@@ -629,6 +759,10 @@ class OpenAIBackend(LLMBackend):
                 "json_mode": self._json_mode,
                 "send_temperature": self._send_temperature,
                 "token_param": self._token_param,
+                "stream": self._stream,
+                "stream_usage": self._stream_usage,
+                "context_tokens": self._context,
+                "tokens_per_char": self._tokens_per_char,
             }
 
     def load_state_dict(self, state: Mapping[str, Any]) -> None:
@@ -645,3 +779,9 @@ class OpenAIBackend(LLMBackend):
             self._json_mode = bool(state.get("json_mode", self.config.json_mode))
             self._send_temperature = bool(state.get("send_temperature", True))
             self._token_param = str(state.get("token_param", self._token_param))
+            self._stream = bool(state.get("stream", self._stream))
+            self._stream_usage = bool(state.get("stream_usage", self._stream_usage))
+            context = state.get("context_tokens")
+            self._context = self.config.context_tokens or (int(context) if isinstance(context, int) else None)
+            ratio = state.get("tokens_per_char")
+            self._tokens_per_char = float(ratio) if isinstance(ratio, (int, float)) and 0 <= ratio < 10 else 0.0

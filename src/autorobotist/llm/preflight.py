@@ -121,8 +121,10 @@ def _root(base: str) -> str:
 
 
 def httpx_transport(api_key: str) -> Transport:
-    """A :data:`Transport` over httpx with the bearer key (never in an error text)."""
-    import httpx
+    """A :data:`Transport` over the openai package's HTTP client with the bearer key (never in an error text)."""
+    from autorobotist.llm.openai_watch import http_client_module
+
+    httpx = http_client_module()
 
     headers = {"Authorization": f"Bearer {api_key}"}
 
@@ -300,8 +302,9 @@ def _prove(send: Transport, base: str, where: str, model: str, served: Sequence[
         if reply.status == 200:
             obj = reply.json()
             if not isinstance(obj, dict) or not isinstance(obj.get("choices"), list):
+                head = clip(reply.body[:80].decode(errors="replace"), 80)
                 raise LLMPreflightError(f"the LLM server {where} answered a test completion with something that "
-                                        f"is not a chat completion ({clip(reply.body[:80].decode(errors='replace'), 80)!r})")
+                                        f"is not a chat completion ({head!r})")
             return use_json, time.perf_counter() - t0
         msg = _message(reply)
         if reply.status == 400 and use_json and re.search(r"response_format|json", msg, re.IGNORECASE):

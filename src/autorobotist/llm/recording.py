@@ -63,7 +63,9 @@ class RecordingBackend(LLMBackend):
     ``start_seq`` continues numbering in a resumed run.  Exceptions raised by ``sink`` propagate.
 
     ``concurrency`` (1..64): :meth:`complete_many` keeps up to that many requests of a batch in flight
-    when the inner backend allows it (``concurrent_calls``).  Records are written by the calling thread
+    when the inner backend allows it (``concurrent_calls``), fewer while the inner backend's
+    :meth:`~autorobotist.llm.base.LLMBackend.concurrency_limit` says the service takes fewer (429 / 503
+    answers, queueing).  Records are written by the calling thread
     in request order, numbered in that order, whatever order the answers arrive in; a request the inner
     backend refused because its circuit opened during the batch (``unavailable``, no attempt made) is
     not recorded, as a sequential run never sends it.
@@ -114,6 +116,9 @@ class RecordingBackend(LLMBackend):
     def concurrency(self) -> int:
         return self._concurrency
 
+    def concurrency_limit(self) -> int | None:
+        return self.inner.concurrency_limit()
+
     def complete(self, req: LLMRequest) -> LLMResponse:
         resp = self.inner.complete(req)
         self._record(req, resp)
@@ -129,18 +134,30 @@ class RecordingBackend(LLMBackend):
         pending = iter(range(len(reqs)))
         take, stop = threading.Lock(), threading.Event()
 
+        gate = threading.Condition()
+        active = [0]
+
         def work() -> None:
             while not stop.is_set():
+                with gate:  # no more calls at once than the service takes now (the backend learns it)
+                    while active[0] >= (self.inner.concurrency_limit() or n) and not stop.is_set():
+                        gate.wait(0.2)
+                    active[0] += 1
                 with take:
                     i = next(pending, None)
-                if i is None:
-                    return
                 try:
-                    answers[i] = (self.inner.complete(reqs[i]), None)
-                except BaseException as exc:  # handed to the calling thread, raised there in request order
-                    answers[i] = (None, exc)
+                    if i is None:
+                        return
+                    try:
+                        answers[i] = (self.inner.complete(reqs[i]), None)
+                    except BaseException as exc:  # handed to the calling thread, raised there in request order
+                        answers[i] = (None, exc)
+                    finally:
+                        done[i].set()
                 finally:
-                    done[i].set()
+                    with gate:
+                        active[0] -= 1
+                        gate.notify_all()
 
         for k in range(n):
             threading.Thread(target=work, name=f"llm-{k}", daemon=True).start()

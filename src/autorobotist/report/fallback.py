@@ -8,10 +8,12 @@ experiment tables and the HTML report mark it (:data:`MOSTLY_GA`).
 
 Library upkeep fails silently otherwise: :func:`upkeep_failures` counts, per operation (attribute —
 re-attribution included —, add, diagnose, merge), the calls made and those that gave nothing usable
-(an LLM error, a refusal of an open circuit, or an answer unusable as a whole).  A run is *flagged*
-when its Path A fallback share or its failed share of upkeep calls is above a threshold the user sets
-(:data:`FLAG_SHARE`, 10 % by default; ``--fallback-flag`` of ``show`` / ``compare`` / ``report``, the
-experiment key ``fallback_flag``).
+(an LLM error, a refusal of an open circuit, an answer unusable as a whole, or an Add answer that asked
+to add a skill and had every part of it refused).  A run is *flagged* when its Path A fallback share or
+its failed share of upkeep calls is above a threshold the user sets (:data:`FLAG_SHARE`, 10 % by
+default; ``--fallback-flag`` of ``show`` / ``compare`` / ``report``, the experiment key
+``fallback_flag``), and when its library never formed: Add was asked and not one skill was ever added
+(:attr:`FallbackShare.library_never_formed`).
 """
 
 from __future__ import annotations
@@ -60,7 +62,9 @@ def upkeep_failures(llm_records: Iterable[Mapping[str, Any]], audit: Iterable[Ma
                     ) -> dict[str, OpFailures]:
     """Per upkeep operation: calls (LLM records) and failed ones (records with an error, plus answers the
     library audit records as unusable as a whole); a call the agent skipped because the backend was
-    unavailable (audit reason :data:`~autorobotist.search.auto.SKIPPED_CALL`) counts as made and failed."""
+    unavailable (audit reason :data:`~autorobotist.search.auto.SKIPPED_CALL`) counts as made and failed, and
+    an Add answer that asked to add a skill but was refused (audit ``no_add`` with ``requested_action``
+    ``add``: e.g. every ``inspired_obs_ids`` invalid) counts as failed."""
     out = {op: OpFailures() for op in UPKEEP_OPS}
     for r in llm_records:
         op = out.get(str(r.get("operation")))
@@ -75,7 +79,19 @@ def upkeep_failures(llm_records: Iterable[Mapping[str, Any]], audit: Iterable[Ma
         elif e.get("event") == "rejected" and name and reason == SKIPPED_CALL:
             out[name].calls += 1
             out[name].failed += 1
+        elif e.get("event") == "no_add" and e.get("requested_action") == "add":
+            out["add"].failed += 1
     return out
+
+
+def library_state(audit: Iterable[Mapping[str, Any]]) -> tuple[int, int]:
+    """``(Add decisions, skills added)`` of a library audit."""
+    decisions = added = 0
+    for e in audit:
+        if e.get("event") in ("add", "no_add"):
+            decisions += 1
+            added += int(e.get("event") == "add")
+    return decisions, added
 
 
 @dataclass
@@ -102,6 +118,15 @@ class FallbackShare:
     """Library-upkeep calls and failures per operation (:func:`upkeep_failures`)."""
     flag_share: float = FLAG_SHARE
     """The threshold :attr:`flagged` uses."""
+    add_decisions: int = 0
+    """Add decisions in the library audit (``add`` and ``no_add`` events)."""
+    skills_added: int = 0
+    """Skills the library ever added."""
+
+    @property
+    def library_never_formed(self) -> bool:
+        """Add was asked for and no skill was ever added: the run had no library to condition on."""
+        return self.add_decisions > 0 and self.skills_added == 0
 
     @property
     def path_a(self) -> int:
@@ -140,7 +165,8 @@ class FallbackShare:
     @property
     def flagged(self) -> bool:
         """The Path A fallback share or the failed upkeep share is above :attr:`flag_share`."""
-        return any(x is not None and x > self.flag_share for x in (self.share, self.upkeep_share))
+        return self.library_never_formed or any(
+            x is not None and x > self.flag_share for x in (self.share, self.upkeep_share))
 
     def upkeep_line(self) -> str:
         """e.g. ``upkeep calls failed: attribute 3/9, diagnose 4/12 (7/30, 23.3%)``."""
@@ -168,6 +194,8 @@ class FallbackShare:
                      f"(from generation {self.unavailable_from})")
         if self.upkeep:
             text += f"; {self.upkeep_line()}"
+        if self.library_never_formed:
+            text += f"; LIBRARY NEVER FORMED: 0 skills from {self.add_decisions} Add decisions"
         if self.mostly_ga:
             text += " - MOSTLY GA: this run measures the GA, not the agent"
         elif self.flagged:
@@ -180,6 +208,8 @@ class FallbackShare:
             "mostly_ga": self.mostly_ga, "unavailable_from": self.unavailable_from,
             "flag_share": self.flag_share, "flagged": self.flagged, "upkeep_share": self.upkeep_share,
             "upkeep": {op: {"calls": o.calls, "failed": o.failed} for op, o in self.upkeep.items()},
+            "add_decisions": self.add_decisions, "skills_added": self.skills_added,
+            "library_never_formed": self.library_never_formed,
             "per_generation": [{"generation": g.generation, "path_a": g.path_a, "fallback": g.fallback,
                                 "unavailable": g.unavailable, "share": g.share} for g in self.generations],
         }
@@ -199,8 +229,10 @@ def fallback_share(records: Iterable[Any], llm_records: Iterable[Mapping[str, An
         if r.origin == "fallback":
             g.fallback += 1
             g.unavailable += int(meta.get("fallback") == UNAVAILABLE)
+    audit = list(audit)
     upkeep = upkeep_failures(llm_records, audit) if llm_records is not None else {}
-    return FallbackShare([per[k] for k in sorted(per)], upkeep, flag_share)
+    decisions, added = library_state(audit)
+    return FallbackShare([per[k] for k in sorted(per)], upkeep, flag_share, decisions, added)
 
 
 def library_audit(path: Any) -> list[dict[str, Any]]:

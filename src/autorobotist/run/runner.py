@@ -10,6 +10,8 @@ caller passes one in ``ctx.llm``.
 
 from __future__ import annotations
 
+import json
+import sys
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -19,11 +21,12 @@ from autorobotist.evaluation import make_executor
 from autorobotist.evaluation.cache import EvalCache
 from autorobotist.evaluation.engine import Executor
 from autorobotist.evaluation.shared import ExecutorClosedError
+from autorobotist.llm.preflight import ProbeResult
 from autorobotist.run.config import RunConfig, RunContext
 from autorobotist.run.loop import Observer, PendingBatch, SearchLoop
 from autorobotist.run.observers import PolicyObserver, ProgressObserver, StoreObserver, parse_keep_policies
 from autorobotist.run.searchers import SEARCHERS, attach_store, build_searcher
-from autorobotist.run.services import LLM_METHODS, build_llm, resolve_config
+from autorobotist.run.services import LLM_METHODS, apply_probe, build_llm, preflight_llm, resolve_config
 from autorobotist.search.base import Candidate, Evaluated, Searcher
 from autorobotist.store.run import RunStore, StoreError
 
@@ -100,15 +103,29 @@ def _run(store: RunStore, cfg: RunConfig, searcher: Searcher, executor: Executor
 
 
 def _prepare(cfg: RunConfig, ctx: RunContext | None, announce: bool,
-             llm_options: dict[str, Any] | None = None) -> tuple[RunConfig, RunContext]:
-    """The resolved configuration and a context holding the LLM backend the run needs (built once);
-    ``llm_options`` override the configuration's for this backend only."""
+             llm_options: dict[str, Any] | None = None, new_run: bool = True
+             ) -> tuple[RunConfig, RunContext, ProbeResult | None]:
+    """The resolved configuration, a context holding the LLM backend the run needs (built once), and the
+    endpoint's preflight (:func:`autorobotist.run.services.preflight_llm`; None for other backends).
+
+    ``llm_options`` override the configuration's for this backend only.  An openai endpoint that cannot
+    serve the run raises :class:`~autorobotist.llm.preflight.LLMPreflightError` here, before a run
+    folder exists (``new_run``: the settled model and context go into the configuration)."""
     cfg = resolve_config(cfg)
     ctx = ctx or RunContext()
+    result = None
     if cfg.method in LLM_METHODS and ctx.llm is None:
         options = {**(cfg.options.get("llm_options") or {}), **(llm_options or {})}
+        if "context_tokens" not in options and cfg.options.get("llm_context"):
+            options["context_tokens"] = int(cfg.options["llm_context"])
+        result = preflight_llm(cfg.options["llm"], options)
+        cfg, options = apply_probe(cfg, result, options, new_run=new_run)
+        if result is not None and announce:
+            print(result.line(), file=sys.stderr)
+            for warning in result.warnings:
+                print(f"WARNING: {warning}", file=sys.stderr)
         ctx = replace(ctx, llm=build_llm(cfg.options["llm"], announce, options))
-    return cfg, ctx
+    return cfg, ctx, result
 
 
 def start_run(cfg: RunConfig, out: str | Path, *, executor: Executor | None = None,
@@ -124,7 +141,7 @@ def start_run(cfg: RunConfig, out: str | Path, *, executor: Executor | None = No
     in ``out/policies/`` (a run setting, recorded in the store, kept on resume; no effect on results).
     """
     parse_keep_policies(keep_policies)
-    cfg, ctx = _prepare(cfg, ctx, announce)
+    cfg, ctx, probed = _prepare(cfg, ctx, announce)
     searcher = build_searcher(cfg, ctx)  # before the run folder exists: a bad configuration writes nothing
     own = executor is None
     executor = executor or make_executor("pool", workers=workers)
@@ -132,6 +149,8 @@ def start_run(cfg: RunConfig, out: str | Path, *, executor: Executor | None = No
         with RunStore.create(out, cfg.to_dict()) as store:
             if keep_policies != "none":
                 store.set_meta("keep_policies", keep_policies)
+            if probed is not None:
+                store.set_meta("llm_preflight", json.dumps(probed.to_dict(), sort_keys=True))
             return _run(store, cfg, searcher, executor, cache, progress, observers or [], resume=False)
     finally:
         if own:
@@ -165,7 +184,9 @@ def resume_run(path: str | Path, *, executor: Executor | None = None, workers: i
             best = store.best()
             return RunOutcome(store.path, "already finished", store.n_evaluations(), cfg.budget,
                               best.fitness if best else None, best.eval_index if best else None, 0.0)
-        cfg, ctx = _prepare(cfg, ctx, announce, llm_options)
+        cfg, ctx, probed = _prepare(cfg, ctx, announce, llm_options, new_run=False)
+        if probed is not None:
+            store.set_meta("llm_preflight", json.dumps(probed.to_dict(), sort_keys=True))
         if keep_policies is not None and keep_policies != (store.meta("keep_policies", "none") or "none"):
             store.set_meta("keep_policies", keep_policies)
         own = executor is None

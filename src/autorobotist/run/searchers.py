@@ -80,7 +80,7 @@ SEARCHERS: dict[str, SearcherBuilder] = {
 OPTIONS: dict[str, frozenset[str]] = {
     "ga": frozenset(GAConfig.__dataclass_fields__) - {"size", "pop_size"},
     "auto": (frozenset(AgentConfig.__dataclass_fields__) - {"size", "pop_size"})
-    | {"llm", "llm_options", "llm_concurrency", "import_library"},
+    | {"llm", "llm_options", "llm_concurrency", "llm_host", "import_library"},
     "upsample": frozenset({"source", "source_method", "source_elites"}),
 }
 """Method name -> the option names its builder reads (``size`` and ``pop_size`` are run fields)."""
@@ -120,11 +120,12 @@ OPTION_BOUNDS: dict[str, dict[str, Bound]] = {
         "reattribution_threshold": Bound(1, 100_000), "add_contrast": Bound(1, POP),
         "history_limit": Bound(0, 1000), "diagnose_limit": Bound(1, 1000), "prior_only_generations": Bound(0, 100_000),
         "elite_inject": Bound(0, 1000), "mutation_rate": Bound(0.0, 1.0, lo_open=True),
+        "llm_context": Bound(256, 10**8),
     },
 }
 OPTION_TYPES: dict[str, dict[str, Any]] = {
     "ga": typing.get_type_hints(GAConfig),
-    "auto": {**typing.get_type_hints(AgentConfig), "llm": str, "import_library": str},
+    "auto": {**typing.get_type_hints(AgentConfig), "llm": str, "llm_host": str, "import_library": str},
     "upsample": {},
 }
 """Method name -> option name -> the type its value must have (from the config dataclasses)."""

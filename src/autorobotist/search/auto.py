@@ -36,7 +36,7 @@ generation (``"stop"``).
 from __future__ import annotations
 
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -55,6 +55,7 @@ from autorobotist.search.base import (
     rng_state,
 )
 from autorobotist.skills import parse as P
+from autorobotist.skills.fit import fit_context, prompt_budget
 from autorobotist.skills.library import SkillLibrary
 from autorobotist.skills.prompts import render_operation
 
@@ -143,6 +144,10 @@ class AgentConfig:
     on and is marked) or ``stop`` (the run stops before its next generation; resuming retries the backend)."""
     prompts: str | None = None
     """Folder of the researcher's own prompt templates (``<name>.txt``); None: the package's templates."""
+    llm_context: int | None = None
+    """Context window of the model in tokens (from the endpoint's preflight or ``--llm-context``); a prompt
+    that would leave too little room for its answer is shortened (:mod:`autorobotist.skills.fit`).
+    None: prompts are sent whole."""
 
     def __post_init__(self) -> None:
         if self.mutation_range is None:
@@ -188,6 +193,9 @@ class AutoRobotist(Searcher):
         self.archive: dict[str, dict[str, Any]] = {}
         self.seen: set[str] = set()
         self.history: dict[str, list[dict[str, Any]]] = {}
+        self.prompts_shortened: dict[str, dict[str, int]] = {}
+        """Per operation: prompts shortened to fit ``llm_context`` and the items removed
+        (:mod:`autorobotist.skills.fit`), plus ``still_too_long`` for prompts that did not fit even then."""
         self.degraded = False
         self.llm_calls: dict[str, int] = {}
         self.observers: list[Any] = []
@@ -210,13 +218,31 @@ class AutoRobotist(Searcher):
             self._degrade()
             self.library.note_rejections(operation, [SKIPPED_CALL], self.generation)
             return None
-        context = visible_context(operation, context, self.config)
-        prompt = render_operation(operation, context, no_l2l3=self.config.no_l2l3 and operation == "propose",
-                                  templates=self.templates)
+        context, prompt = self._render(operation, visible_context(operation, context, self.config))
         params: dict[str, Any] = {"temperature": self.config.temperature}
         if self.config.model:
             params["model"] = self.config.model
         return self._answer(operation, self.llm.complete(LLMRequest(operation, prompt, context, params)))
+
+    def _render(self, operation: str, context: dict[str, Any]) -> tuple[dict[str, Any], str]:
+        """The context and prompt sent for ``operation``: shortened to fit ``llm_context`` when the run has
+        one (:mod:`autorobotist.skills.fit`; what was removed is counted in :attr:`prompts_shortened`)."""
+        def render(ctx: Mapping[str, Any]) -> str:
+            return render_operation(operation, ctx, no_l2l3=self.config.no_l2l3 and operation == "propose",
+                                    templates=self.templates)
+
+        if not self.config.llm_context:
+            return context, render(context)
+        fit = fit_context(operation, context, render, prompt_budget(self.config.llm_context))
+        if fit.removed:
+            counts = self.prompts_shortened.setdefault(operation, {})
+            counts["prompts"] = counts.get("prompts", 0) + 1
+            for what, n in fit.removed.items():
+                counts[what] = counts.get(what, 0) + n
+        if not fit.fits:
+            counts = self.prompts_shortened.setdefault(operation, {})
+            counts["still_too_long"] = counts.get("still_too_long", 0) + 1
+        return fit.context, fit.prompt
 
     def _degrade(self) -> None:
         if not self.degraded:
@@ -241,9 +267,7 @@ class AutoRobotist(Searcher):
             params["model"] = self.config.model
         reqs = []
         for ctx in contexts:
-            ctx = visible_context(operation, ctx, self.config)
-            prompt = render_operation(operation, ctx, no_l2l3=self.config.no_l2l3 and operation == "propose",
-                                      templates=self.templates)
+            ctx, prompt = self._render(operation, visible_context(operation, ctx, self.config))
             reqs.append(LLMRequest(operation, prompt, ctx, dict(params)))
         return [None if resp.error_kind == ERR_UNAVAILABLE and resp.attempts == 0 and not self.llm.available
                 else resp for resp in self.llm.complete_many(reqs)]
@@ -618,13 +642,18 @@ class AutoRobotist(Searcher):
 
     def state_dict(self) -> dict[str, Any]:
         cfg = asdict(self.config)
-        return {
+        if cfg.get("llm_context") is None:  # a run without a context limit stores the state it always had
+            cfg.pop("llm_context", None)
+        state = {
             "name": self.name, "config": cfg, "budget": self.budget, "evaluations": self.evaluations,
             "generation": self.generation, "rng": rng_state(self.rng), "task": self.task,
             "archive": self.archive, "seen": sorted(self.seen), "history": self.history,
             "library": self.library.state_dict(), "degraded": self.degraded, "llm_calls": dict(self.llm_calls),
             "transfer": asdict(self.transfer) if self.transfer else None,
         }
+        if self.prompts_shortened:
+            state["prompts_shortened"] = {op: dict(v) for op, v in self.prompts_shortened.items()}
+        return state
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         if state.get("name") != self.name:
@@ -644,6 +673,7 @@ class AutoRobotist(Searcher):
         self.library.load_state_dict(state["library"])
         self.degraded = bool(state.get("degraded", False)) and self.config.on_llm_failure != "stop"
         self.llm_calls = dict(state.get("llm_calls", {}))
+        self.prompts_shortened = {op: dict(v) for op, v in (state.get("prompts_shortened") or {}).items()}
         t = state.get("transfer")
         self.transfer = Transfer(**t) if t else None
 
