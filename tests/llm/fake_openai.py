@@ -40,7 +40,9 @@ Emulation of a local model server (vLLM's documented bodies), all off by default
 - ``context``: a prompt of more than ``context`` tokens (``ceil(chars / chars_per_token)`` plus 8 per
   message), or one whose ``max_tokens`` does not fit beside it, answers vLLM's 400 length error;
 - ``slots``: that many requests decoded at once, the others queue (a one-slot server: ``slots=1``);
-- ``tokens_per_s``: the answer decodes at that speed (4 characters a token), streamed as it decodes.
+- ``tokens_per_s``: the answer decodes at that speed (4 characters a token), streamed as it decodes;
+- ``ollama``: ``GET /api/version`` and ``POST /api/show`` answer as Ollama's do (the model's
+  ``num_ctx`` parameter when ``ollama`` is an integer, else none: Ollama's default context applies).
 
 The preflight's proving completion (:data:`~autorobotist.llm.preflight.PROBE_PROMPT`) is answered
 ``{"ok": true}`` whatever the script says, without taking a behaviour from it and without appearing in
@@ -117,7 +119,9 @@ class FakeOpenAI:
         chars_per_token: float = 3.5,
         slots: int | None = None,
         tokens_per_s: float | None = None,
+        ollama: bool | int = False,
     ) -> None:
+        self.ollama = ollama
         self.models = models
         self.max_model_len = max_model_len
         self.serve_only = serve_only
@@ -251,6 +255,9 @@ class FakeOpenAI:
                             for m in fake.models]
                     self._send(200, {"object": "list", "data": data})
                     return
+                if self.path == "/api/version" and fake.ollama is not False:
+                    self._send(200, {"version": "0.9.0"})
+                    return
                 self._send(404, {"detail": "Not Found"})
 
             def _prompt_tokens(self, body: dict[str, Any]) -> int:
@@ -288,6 +295,10 @@ class FakeOpenAI:
             def do_POST(self) -> None:
                 length = int(self.headers.get("Content-Length") or 0)
                 body = json.loads(self.rfile.read(length) or b"{}")
+                if self.path == "/api/show" and fake.ollama is not False:
+                    params = "" if fake.ollama is True else f"num_ctx                        {int(fake.ollama)}"
+                    self._send(200, {"parameters": params, "model_info": {"qwen2.context_length": 32768}})
+                    return
                 msgs = body.get("messages") or [{}]
                 if PROBE_PROMPT in str(msgs[-1].get("content", "")):
                     with fake._lock:

@@ -638,6 +638,8 @@ class OpenAIBackend(LLMBackend):
             reader.feed(line.encode("utf-8", errors="replace") if isinstance(line, str) else line)
             if reader.done:
                 break
+        if watch.reason:  # the watchdog ended the stream: a timeout, whatever arrived before it
+            raise TimeoutError(watch.reason)
         if reader.events == 0:
             raise MalformedAnswer("the stream ended without a single event")
         return reader.answer()
@@ -659,6 +661,8 @@ class OpenAIBackend(LLMBackend):
             if time.perf_counter() > deadline:
                 raise MalformedAnswer(f"answer still arriving at the call deadline ({self.config.call_deadline_s:g}s)")
             chunks.append(chunk)
+        if watch is not None and watch.reason:
+            raise TimeoutError(watch.reason)
         return b"".join(chunks)
 
     def _warn_if_slow(self, latency: float, error: str = "") -> None:
