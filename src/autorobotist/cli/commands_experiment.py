@@ -51,6 +51,9 @@ def _configure(p: argparse.ArgumentParser) -> None:
                    help="with --dry-run: seconds one call to a language model takes, for the critical path "
                         "(default 30; 0 leaves LLM time out)")
     add_cache_args(p)
+    from autorobotist.cli.commands_run import _add_llm_args
+
+    _add_llm_args(p)
 
 
 def _runtime_env_option(args: argparse.Namespace) -> dict[str, object] | None:
@@ -106,6 +109,13 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     spec = ExperimentSpec.load(find_config(args.config))
     if args.on_llm_failure:
         spec.on_llm_failure = args.on_llm_failure
+    from autorobotist.cli.commands_run import _llm_options
+
+    endpoint = _llm_options(args)
+    if endpoint:  # this command's endpoint settings, over each agent variant's own
+        for v in spec.variants:
+            if v.method == "auto":
+                v.options["llm_options"] = {**(v.options.get("llm_options") or {}), **endpoint}
     if args.keep_policies is not None:
         from autorobotist.run.observers import normalise_keep_policies
 

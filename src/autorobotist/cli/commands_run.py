@@ -411,11 +411,18 @@ def cmd_compare(args: argparse.Namespace) -> int:
     flag = _flag_share(args)
     c = compare_runs(args.run_a, args.baseline, args.budget, args.truncate)
     d = c.to_dict()
-    shares = {}
+    from autorobotist.report.usage import token_usage
+    from autorobotist.store import RunStore
+
+    shares, usage = {}, {}
     for key, path in (("a", args.run_a), ("b", args.baseline)):
         fb = run_fallback_share(path, flag)
         shares[key] = fb if fb.share is not None else None
         d[f"ga_fallback_{key}"] = fb.to_dict() if fb.share is not None else None
+        with RunStore.open(path, readonly=True) as store:
+            used = token_usage(store.llm_records())
+        usage[key] = used if used.calls else None
+        d[f"llm_tokens_{key}"] = used.to_dict() if used.calls else None
     if args.json:
         print_json(d)
         return 0
@@ -433,6 +440,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
         fb = shares[key]
         if fb is not None:
             print(("WARNING: " if fb.flagged else "") + f"{name}: {fb.line()}")
+        if usage[key] is not None:
+            print(f"{name}: {usage[key].line()}")
     return 0
 
 

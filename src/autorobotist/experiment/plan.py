@@ -142,8 +142,8 @@ def _config_mismatch(planned: RunConfig, stored: dict[str, Any]) -> list[str]:
     for k, v in planned.options.items():
         if k in ("import_library", "prompts"):  # paths: the folder may have moved (prompts: hashes are checked)
             continue
-        if k == "on_llm_failure":  # a policy for this session, not part of what the run computed so far
-            continue
+        if k in ("on_llm_failure", "llm_options"):  # this session's policy and endpoint settings (timeouts,
+            continue                                # context, max_tokens): not what the run computed so far
         if k == "llm" and _same_endpoint_model(str(v), s.options.get(k)):
             continue
         if canonical_json(s.options.get(k)) != canonical_json(v):
@@ -367,11 +367,32 @@ def describe_plan(spec: ExperimentSpec, plan: list[PlannedRun], out: Path, worke
                      + f" (this command: --executor {executor}, {n_workers} workers; a worker is one core)")
     if est.guesses:
         lines.append("note: the protocol's cost is unknown; the estimate assumes 10 s per evaluation")
+    tokens = _token_estimate(plan)
+    if tokens is not None:
+        lines.append(tokens.line())
     try:
         lines += check_llm_backends(plan)
     except ExperimentError as exc:
         lines.append(f"WARNING: {exc}")
     return "\n".join(lines)
+
+
+def _token_estimate(plan: list[PlannedRun]) -> Any:
+    """The LLM-token estimate of the plan's agent runs to do whose backend is a language model."""
+    from autorobotist.experiment.tokens import estimate_tokens_todo
+
+    runs = []
+    for p in plan:
+        if p.state == "done" or p.config is None or p.config.method != "auto" or p.budget is None:
+            continue
+        spec = str(p.config.options.get("llm") or "")
+        if not spec:
+            from autorobotist.llm import default_backend_spec
+
+            spec = default_backend_spec()
+        if spec.startswith("openai"):
+            runs.append((p.size, max(0, p.budget - p.evaluations), p.config.pop_size))
+    return estimate_tokens_todo(runs) if runs else None
 
 
 def describe_critical_path(spec: ExperimentSpec, plan: list[PlannedRun], est: Estimate) -> list[str]:

@@ -93,7 +93,9 @@ def _run_search(p: PlannedRun, executor: Executor, cache: EvalCache | None) -> A
     from autorobotist.run.runner import resume_run, start_run
 
     if (p.path / "run.sqlite").exists():
-        outcome = resume_run(p.path, executor=executor, cache=cache, progress=False, keep_policies=p.keep_policies)
+        endpoint = (p.config.options.get("llm_options") if p.config is not None else None) or None
+        outcome = resume_run(p.path, executor=executor, cache=cache, progress=False, keep_policies=p.keep_policies,
+                             llm_options=endpoint)
     else:
         assert p.config is not None
         cfg = RunConfig.from_dict(json.loads(json.dumps(p.config.to_dict())))

@@ -20,6 +20,7 @@ from autorobotist.report.data import RunData
 from autorobotist.report.fallback import FLAG_SHARE, fallback_share
 from autorobotist.report.images import ReportImages
 from autorobotist.report.metrics import Comparison, compare, compare_seeds
+from autorobotist.report.usage import token_usage
 from autorobotist.skills.library import Observation, Skill, SkillLibrary
 from autorobotist.store.run import EvalRecord
 
@@ -116,6 +117,11 @@ def header(runs: list[RunData], baselines: set[int], started: float,
                 " ⚠ mostly GA" if fb.mostly_ga else " ⚠ fallback" if fb.flagged else ""))
         if fb is not None and fb.upkeep_failed:
             ga += f"; upkeep {fb.upkeep_failed}/{fb.upkeep_calls} failed"
+        if fb is not None and fb.library_never_formed:
+            ga += " ⚠ library never formed"
+        used = token_usage(r.llm)
+        if used.calls and r.meta.get("llm_is_language_model") == "1":
+            ga += f"; {used.tokens_in:,} + {used.tokens_out:,} LLM tokens"
         rows.append({"label": r.label, "baseline": i in baselines, "cells": [
             r.method, r.task, f"{r.size}×{r.size}", r.protocol, r.seed, r.config.get("budget", "?"),
             f"{len(r.evals)}" + (f" ({failed} failed)" if failed else ""), len(r.generations), r.status,

@@ -37,7 +37,7 @@ from __future__ import annotations
 
 import sys
 from collections.abc import Callable, Mapping
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -60,6 +60,9 @@ from autorobotist.skills.library import SkillLibrary
 from autorobotist.skills.prompts import render_operation
 
 ADD_EVIDENCE = ("pool", "generation")
+ATTRIBUTE_ANSWER_TOKENS = 48
+"""Answer tokens one design of an ``attribute`` call is allowed when a run fits its calls to a context
+(``{"local_index", "skill_id", "reason"}`` with a one-sentence reason)."""
 ON_LLM_FAILURE = ("degrade", "stop")
 UNAVAILABLE_FALLBACK = "LLM backend unavailable"
 """``meta.fallback`` of a Path A slot filled by GA because the backend had become unavailable."""
@@ -543,6 +546,59 @@ class AutoRobotist(Searcher):
                 lib.update_targeted_leaf(skill, o.intended_leaf, o)
 
     def _classify(self, obs: list[Any], skills: list[Any], gen: int, op: str) -> P.AttributeResult | None:
+        """``attribute`` routing ``obs`` among ``skills``; None when there is no usable answer.
+
+        One call, or, when the run has an ``llm_context`` the whole list does not fit (prompt and answer),
+        consecutive parts of ``obs`` in one call each (:meth:`_attribute_parts`), their answers joined."""
+        parts = self._attribute_parts(obs, skills)
+        if len(parts) > 1:
+            counts = self.prompts_shortened.setdefault("attribute", {})
+            counts["split_calls"] = counts.get("split_calls", 0) + len(parts)
+        joined: P.AttributeResult | None = None
+        start = 0
+        for part in parts:
+            res = self._classify_one(part, skills, gen, op)
+            if res is not None:
+                joined = joined or P.AttributeResult({})
+                joined.assignments.update({start + i: replace(a, local_index=start + i)
+                                           for i, a in res.assignments.items()})
+                joined.rejected += res.rejected
+                joined.missing += [start + i for i in res.missing]
+                joined.notes += res.notes
+            start += len(part)
+        return joined
+
+    def _attribute_parts(self, obs: list[Any], skills: list[Any]) -> list[list[Any]]:
+        """``obs`` whole, or cut into the fewest equal consecutive parts whose prompt fits the run's
+        ``llm_context`` and whose answers (:data:`ATTRIBUTE_ANSWER_TOKENS` a design) fit what it leaves."""
+        context = self.config.llm_context
+        if not context or len(obs) <= 1:
+            return [obs]
+        from autorobotist.llm.base import estimate_tokens
+        from autorobotist.skills.fit import answer_reserve
+
+        briefs = [s.brief() for s in skills]
+
+        def tokens(part: list[Any]) -> int:
+            ctx = {"skills": briefs, "designs": [{"local_index": i, "body": o.child_body} for i, o in enumerate(part)]}
+            return estimate_tokens(render_operation("attribute", visible_context("attribute", ctx, self.config),
+                                                    templates=self.templates))
+
+        def fits(part: list[Any]) -> bool:
+            return (len(part) * ATTRIBUTE_ANSWER_TOKENS <= answer_reserve(context)
+                    and tokens(part) <= prompt_budget(context))
+
+        whole = tokens(obs)
+        least = max(1, -(-len(obs) * ATTRIBUTE_ANSWER_TOKENS // max(1, answer_reserve(context))),
+                    -(-whole // max(1, prompt_budget(context))))
+        for n_parts in range(least, len(obs) + 1):
+            size = -(-len(obs) // n_parts)
+            parts = [obs[i:i + size] for i in range(0, len(obs), size)]
+            if all(fits(p) for p in parts):
+                return parts
+        return [[o] for o in obs]
+
+    def _classify_one(self, obs: list[Any], skills: list[Any], gen: int, op: str) -> P.AttributeResult | None:
         """One ``attribute`` call routing ``obs`` among ``skills``; None when there is no usable answer."""
         ctx = {"skills": [s.brief() for s in skills],
                "designs": [{"local_index": i, "body": o.child_body} for i, o in enumerate(obs)]}

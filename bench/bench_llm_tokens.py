@@ -1,0 +1,106 @@
+"""How many tokens an agent run sends and receives, per operation and grid size: the data behind the
+dry-run's token estimate and the "Using a real model" page.
+
+Runs one offline agent run per grid size (``debug`` protocol: the prompts depend on the search, not on
+the fitness protocol's cost) and reads its LLM records: per operation the calls per generation and the
+mean and largest prompt and answer, in estimated tokens (``llm/base.py::estimate_tokens``, characters /
+3).  The offline heuristic's answers are shorter than a model's (its reasoning fields are short), so the
+answer sizes are a floor.  Writes one row per (size, operation) to ``bench/data/llm-tokens.jsonl`` and
+the table the dry-run reads to ``src/autorobotist/experiment/llm_tokens.json``.
+
+Usage::
+
+    .venv/bin/python bench/bench_llm_tokens.py [--budget N] [--sizes 5 10] [--task Walker-v0]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from collections import defaultdict
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
+DATA = HERE / "data" / "llm-tokens.jsonl"
+TABLE = ROOT / "src" / "autorobotist" / "experiment" / "llm_tokens.json"
+
+
+def _commit() -> str:
+    try:
+        return subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"], capture_output=True,
+                              text=True, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def measure(task: str, size: int, budget: int, out: Path) -> list[dict]:
+    from autorobotist.cli.main import main
+    from autorobotist.llm.base import estimate_tokens
+    from autorobotist.store import RunStore
+
+    code = main(["run", "--task", task, "--size", str(size), "--method", "auto", "--llm", "offline",
+                 "--protocol", "debug", "--budget", str(budget), "--executor", "inline", "--no-cache",
+                 "--quiet", "--out", str(out)])
+    if code != 0:
+        raise SystemExit(f"the measuring run failed (exit {code})")
+    with RunStore.open(out, readonly=True) as s:
+        records = s.llm_records(with_generation=True)
+        generations = s.n_generations()
+    per: dict[str, list[tuple[int, int]]] = defaultdict(list)
+    for r in records:
+        per[str(r["operation"])].append((estimate_tokens(r["prompt"]), estimate_tokens(r["text"] or "")))
+    rows = []
+    for op, sizes in sorted(per.items()):
+        prompts, answers = [p for p, _ in sizes], [a for _, a in sizes]
+        rows.append({"task": task, "size": size, "operation": op, "budget": budget, "generations": generations,
+                     "calls": len(sizes), "calls_per_generation": len(sizes) / max(1, generations),
+                     "prompt_tokens_mean": sum(prompts) / len(prompts), "prompt_tokens_max": max(prompts),
+                     "answer_tokens_mean": sum(answers) / len(answers), "answer_tokens_max": max(answers)})
+    return rows
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--task", default="Walker-v0")
+    ap.add_argument("--sizes", type=int, nargs="+", default=[5, 10])
+    ap.add_argument("--budget", type=int, default=None, help="evaluations per run (default: the paper's per size)")
+    args = ap.parse_args()
+    stamp = {"commit": _commit(), "cpu": platform.processor() or platform.machine(),
+             "load_1min": os.getloadavg()[0], "time": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+             "backend": "offline heuristic (answers shorter than a model's)", "protocol": "debug"}
+    table: dict[str, dict] = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        from autorobotist.tasks import get_task
+
+        for size in args.sizes:
+            budget = args.budget or get_task(args.task).budget(size)
+            rows = measure(args.task, size, budget, Path(tmp) / f"run{size}")
+            DATA.parent.mkdir(parents=True, exist_ok=True)
+            with DATA.open("a") as f:
+                for row in rows:
+                    f.write(json.dumps({**stamp, **row}, sort_keys=True) + "\n")
+            table[str(size)] = {"budget": budget, "generations": rows[0]["generations"] if rows else 0}
+            table[str(size)]["operations"] = {r["operation"]: {k: round(r[k], 2) for k in ("calls_per_generation",
+                                                                             "prompt_tokens_mean",
+                                                                             "prompt_tokens_max",
+                                                                             "answer_tokens_mean",
+                                                                             "answer_tokens_max")}
+                                for r in rows}
+            for r in rows:
+                print(f"{size}x{size} {r['operation']:12s} {r['calls_per_generation']:5.2f}/gen  prompt "
+                      f"{r['prompt_tokens_mean']:7.0f} (max {r['prompt_tokens_max']:6d})  answer "
+                      f"{r['answer_tokens_mean']:6.0f} (max {r['answer_tokens_max']:5d})", file=sys.stderr)
+    TABLE.write_text(json.dumps({"source": "bench/bench_llm_tokens.py", **stamp, "task": args.task,
+                                 "sizes": table}, indent=1, sort_keys=True) + "\n")
+    print(f"wrote {DATA} and {TABLE}", file=sys.stderr)
+
+
+if __name__ == "__main__":
+    main()
