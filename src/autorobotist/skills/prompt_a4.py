@@ -2,8 +2,8 @@
 
 The package's ``propose`` template tells the model to build on the L2 rules and the parent's history and to
 name an ``intended_leaf_id``; an A4 prompt shows neither (issue 17), so :func:`a4_text` replaces those
-passages of the rendered prompt wherever a template holds them verbatim.  The template files, and the
-sha256 a run keeps of them, stay as they are.
+passages of the rendered prompt wherever a template holds them verbatim; in the paper's Appendix A template it
+removes the words about the history.  The template files, and the sha256 a run keeps of them, stay as they are.
 """
 
 from __future__ import annotations
@@ -58,8 +58,33 @@ PROPOSE_RULES_TEXT: dict[str, dict[str, str]] = {
 }
 
 
+#: Passages of the paper's Appendix A ``propose`` template (``prompts/paper/propose.txt``) that speak of the
+#: exact-parent history, and what an A4 prompt says instead: the same text without the history words (an A4
+#: prompt shows no history).  Its L2-rule passages stay as the paper wrote them.
+PAPER_HISTORY_TEXT: tuple[tuple[str, str], ...] = (
+    ("Previous mutation history on this exact parent:\n(not shown in this configuration)\n\n", ""),
+    ("2. Tactics from L2 rules and exact-parent history:\n", "2. Tactics from L2 rules:\n"),
+    ("   Use exact-parent history to avoid repeats and avoid edits that already failed on this parent.\n", ""),
+    ("Each history entry gives you raw evidence only:\n"
+     "- the exact child_fitness achieved on this parent\n"
+     "- the voxel_diff from parent to child\n"
+     "- the full child_body after that mutation\n"
+     "\n"
+     "Use this evidence directly to judge which edits seem promising, harmful, or ambiguous.\n\n", ""),
+    ("- You must produce new child bodies distinct from all history entries listed above.\n", ""),
+    ("- L1 chooses the mutation direction; L2 rules and exact-parent history choose the concrete edits\n",
+     "- L1 chooses the mutation direction; L2 rules choose the concrete edits\n"),
+    ("- History can veto repeated or clearly harmful edits, but it should not replace the assigned L1 direction\n",
+     ""),
+    ("- Do not repeat any exact child body already present in the history block\n", ""),
+)
+
+
 def a4_text(prompt: str) -> str:
-    """``prompt`` (a rendered ``propose`` prompt) with the full agent's rules-and-history passages replaced by A4's."""
+    """``prompt`` (a rendered ``propose`` prompt) with the full agent's rules-and-history passages replaced by A4's
+    (the project's templates) and the history passages of the paper's template removed (:data:`PAPER_HISTORY_TEXT`)."""
     for key, full in PROPOSE_RULES_TEXT["full"].items():
         prompt = prompt.replace(full, PROPOSE_RULES_TEXT["a4"][key])
+    for full, a4 in PAPER_HISTORY_TEXT:
+        prompt = prompt.replace(full, a4)
     return prompt

@@ -102,16 +102,24 @@ class PromptContextError(ValueError):
 
 
 # ----- templates ------------------------------------------------------------------------------
+PROMPT_SETS: tuple[str, ...] = ("project", "paper")
+"""The shipped template sets: ``project`` (``prompts/*.txt``, this project's wording) and ``paper``
+(``prompts/paper/*.txt``, the paper's Appendix A templates verbatim)."""
+
+
 @cache
-def load_template(name: str) -> str:
-    """The text of template ``name`` (without ``.txt``), read from the installed package."""
+def load_template(name: str, prompt_set: str = "project") -> str:
+    """The text of template ``name`` (without ``.txt``) of the shipped set ``prompt_set`` (:data:`PROMPT_SETS`)."""
     if name not in TEMPLATE_NAMES:
         raise TemplateError(f"unknown prompt template {name!r}; known: {list(TEMPLATE_NAMES)}")
-    path = resources.files("autorobotist").joinpath("prompts", f"{name}.txt")
+    if prompt_set not in PROMPT_SETS:
+        raise TemplateError(f"unknown prompt set {prompt_set!r}; known: {list(PROMPT_SETS)}")
+    where = ("prompts",) if prompt_set == "project" else ("prompts", prompt_set)
+    path = resources.files("autorobotist").joinpath(*where, f"{name}.txt")
     try:
         return path.read_text(encoding="utf-8")
     except FileNotFoundError as exc:
-        raise TemplateError(f"prompt template file prompts/{name}.txt is missing from the package") from exc
+        raise TemplateError(f"prompt template file {'/'.join(where)}/{name}.txt is missing from the package") from exc
 
 
 def placeholders(text: str) -> set[str]:
@@ -171,13 +179,17 @@ RUN_CONTEXT_FIELDS: dict[tuple[str, str], str] = {
 }
 
 
-def lost_context(templates: TemplateSet, transfer: bool, reference: bool, history: bool = True) -> list[str]:
-    """One warning per template of the set that lacks a placeholder this run fills (issue 17): e.g. the paper's
-    Appendix A ``propose_init`` has no transfer-context block, so a transfer run would silently lose it."""
+def lost_context(templates: TemplateSet, transfer: bool, reference: bool, history: bool = True,
+                 cold_start_context: bool = True) -> list[str]:
+    """One warning per template of the set that lacks a placeholder this run fills: e.g. the paper's Appendix A
+    ``propose_init`` has no transfer-context block, so a transfer run whose cold start shows the transfer
+    context (``cold_start_context``, the agent's ``transfer_init_context``) would silently lose it."""
     need = {"transfer": transfer, "reference": transfer and reference, "history": history}
     out = []
     for (name, fld), when in RUN_CONTEXT_FIELDS.items():
-        if need[when] and name in templates.overridden and fld not in placeholders(templates.text(name)):
+        if name == "propose_init" and not cold_start_context:
+            continue
+        if need[when] and fld not in placeholders(templates.text(name)):
             out.append(f"prompt template {name}.txt of {templates.source} has no {{{fld}}} placeholder: this "
                        f"run's {fld.replace('_block', '').replace('_', ' ')} will not reach the model")
     return out
@@ -202,26 +214,36 @@ def _read_template_file(path: Path) -> str:
 class TemplateSet:
     """The prompt templates of one run: ``name → text`` plus where they came from.
 
-    :meth:`package` is the shipped set; :meth:`from_dir` reads ``<name>.txt`` files from a folder,
-    every file overriding the shipped template of that name (the others stay the package's).  Every
-    template is checked with :func:`template_problems` when the set is built; unknown ``*.txt`` files
-    in the folder are an error too, so a misspelt file name never goes unnoticed.
+    :meth:`package` is a shipped set (:data:`PROMPT_SETS`); :meth:`from_dir` reads ``<name>.txt`` files from
+    a folder, every file overriding the template of that name of the shipped set ``base`` (the others stay
+    that set's).  Every template is checked with :func:`template_problems` when the set is built; unknown
+    ``*.txt`` files in the folder are an error too, so a misspelt file name never goes unnoticed.
     """
 
-    def __init__(self, texts: Mapping[str, str], source: str = "package", overridden: Sequence[str] = ()):
+    def __init__(self, texts: Mapping[str, str], source: str = "package", overridden: Sequence[str] = (),
+                 base: str = "project"):
         self.texts = dict(texts)
         self.source = source
         self.overridden = sorted(overridden)
+        self.base = base
+        """The shipped set the templates not overridden come from."""
         problems = [f"{n}.txt: {p}" for n in TEMPLATE_NAMES for p in template_problems(n, self.texts[n])]
         if problems:
             raise TemplateError(f"prompt templates from {source}: " + "; ".join(problems))
 
     @classmethod
-    def package(cls) -> TemplateSet:
-        return cls({n: load_template(n) for n in TEMPLATE_NAMES})
+    def package(cls, prompt_set: str = "project") -> TemplateSet:
+        """The shipped set ``prompt_set``: its source is ``package`` (``project``) or the set's name (``paper``)."""
+        return cls({n: load_template(n, prompt_set) for n in TEMPLATE_NAMES},
+                   "package" if prompt_set == "project" else prompt_set, base=prompt_set)
 
     @classmethod
-    def from_dir(cls, folder: str | Path) -> TemplateSet:
+    def for_run(cls, folder: str | Path | None, prompt_set: str = "project") -> TemplateSet:
+        """A run's set: the shipped ``prompt_set``, with the files of ``folder`` (``--prompts``) over it."""
+        return cls.from_dir(folder, prompt_set) if folder else cls.package(prompt_set)
+
+    @classmethod
+    def from_dir(cls, folder: str | Path, base: str = "project") -> TemplateSet:
         d = Path(folder)
         if not d.is_dir():
             raise TemplateError(f"--prompts {d}: not a folder of prompt templates (<name>.txt)")
@@ -232,10 +254,10 @@ class TemplateSet:
                                 f"known names: {list(TEMPLATE_NAMES)}")
         if not files:
             raise TemplateError(f"--prompts {d}: no <name>.txt template files; known names: {list(TEMPLATE_NAMES)}")
-        texts = {n: load_template(n) for n in TEMPLATE_NAMES}
+        texts = {n: load_template(n, base) for n in TEMPLATE_NAMES}
         for n, p in files.items():
             texts[n] = _read_template_file(p)
-        return cls(texts, str(d), list(files))
+        return cls(texts, str(d), list(files), base)
 
     def text(self, name: str) -> str:
         if name not in self.texts:
@@ -247,8 +269,12 @@ class TemplateSet:
         return {n: hashlib.sha256(self.texts[n].encode("utf-8")).hexdigest() for n in sorted(self.texts)}
 
     def describe(self) -> dict[str, Any]:
-        """``{source, overridden, sha256}``: stored in the run and shown by the report."""
-        return {"source": self.source, "overridden": list(self.overridden), "sha256": self.hashes()}
+        """``{source, overridden, sha256}`` (and ``base``, the shipped set under ``--prompts`` files, when it is
+        not ``project``): stored in the run and shown by the report."""
+        out: dict[str, Any] = {"source": self.source, "overridden": list(self.overridden), "sha256": self.hashes()}
+        if self.base != "project" and self.source != self.base:
+            out["base"] = self.base
+        return out
 
 
 def _text(name: str, templates: TemplateSet | None) -> str:
