@@ -137,7 +137,8 @@ class RepairResult:
 
 
 MAX_REPAIR_CELLS = 2
-"""A repair changes at most this many cells in all; a body needing more is refused (issue 17)."""
+"""A repair changes at most this many cells in all; a body needing more is refused, so a repaired body is
+still the design that was proposed (its evidence is credited to that design)."""
 
 
 def repair(body: Body, size: int | None = None, max_stray: int = 1,

@@ -6,7 +6,7 @@ pinned core, median steps/s of 5 random bodies), plus a per-step learner cost fo
 
 - ``open-loop``: (screening candidates + CEM samples) × ``screen_steps`` + ``n_final`` × the episode
   length (every candidate × the episode length when ``screen_steps`` is None).  With the defaults that
-  is 6,750 steps, ≈ 11 s for a 5×5 Walker body and ≈ 1.5× that at 10×10 (README: ≈ 10 s).
+  is 6,750 steps, ≈ 11 s for a 5×5 Walker body with the stock build and ≈ 1.5× that at 10×10.
   Bodies with few actuators dedupe to fewer candidates, so this is an upper estimate.
 - ``paper`` / ``ppo-short``: training steps × (the simulator's cost per training step + the PPO
   env-side cost + the learner cost per step) + the deterministic evaluation episodes (simulator and
@@ -36,7 +36,9 @@ generation of an ``auto`` run with a language model is a stated per-call latency
 other, :data:`OTHER_LLM_CALLS`).  An experiment on W workers (cores) takes max(core-hours / W, the
 longest chain of runs: a 10×10 transfer run after its 5×5 source).
 
-Calibration table (everything the estimates rest on; recalibrate here, nowhere else):
+Calibration table (everything the estimates rest on; recalibrate here, nowhere else).  The
+measurements behind each constant: ``bench/RESULTS.md`` (the section named) and, for the PPO loop's
+constants, the rows of ``bench/data/ppo-speed.jsonl`` that ``bench/bench_ppo_speed.py`` writes:
 
 =================================  =============================================================
 constant                           what, and where it was measured
@@ -96,8 +98,9 @@ SIM_STEPS_PER_S: dict[str, tuple[float, float]] = {
     "Jumper-v0": (599.0, 314.0),
     "Pusher-v0": (459.0, 306.0),
 }
-"""Median env steps per second on one core with the stock simulator, (5×5, 10×10), measured by
-bench/bench_sim.py on the reference machine (Dec 12, before the simulator patch)."""
+"""Median env steps per second on one core with the stock simulator, (5×5, 10×10):
+``bench/bench_sim.py`` on the reference machine (bench/RESULTS.md, "Stock simulator speed on the reference
+machine")."""
 PATCHED_SPEEDUP: dict[str, tuple[float, float]] = {
     "Walker-v0": (5.02, 2.69),
     "BridgeWalker-v0": (1.81, 1.73),
@@ -107,8 +110,8 @@ PATCHED_SPEEDUP: dict[str, tuple[float, float]] = {
     "Jumper-v0": (3.91, 2.36),
     "Pusher-v0": (4.16, 2.51),
 }
-"""Patched / stock simulation speed, (5×5, 10×10): median per-body ratio measured side by side by
-bench/bench_sim.py on Dec 16 (bench/RESULTS.md, "Simulator speed"; the run prints this table)."""
+"""Patched / stock simulation speed, (5×5, 10×10): the median per-body ratio, both builds side by side
+in one ``bench/bench_sim.py`` run (bench/RESULTS.md, "Simulator speed"; the run prints this table)."""
 REFERENCE_MACHINE = "2-CPU Intel Xeon (bench/RESULTS.md, simulator speed)"
 UPSTREAM_STEP_PY_S: dict[str, tuple[float, float]] = {
     "Walker-v0": (0.17e-3, 0.33e-3),
@@ -120,13 +123,12 @@ UPSTREAM_STEP_PY_S: dict[str, tuple[float, float]] = {
     "Pusher-v0": (0.20e-3, 0.44e-3),
 }
 """Seconds per step of Python in EvoGym's env step through gymnasium's wrappers (what
-:data:`SIM_STEPS_PER_S` includes beyond the C++ simulator), (5×5, 10×10): the reference loop's
-env-step time − the simulator alone on the same recorded actions, side by side
-(``bench/bench_ppo_speed.py steps``, one seeded random body per task and size, Dec 17, load 1.6–3.1):
-measured at 5×5 for every task but Climber (its replay came out slower than the loop, noise: it takes
-Walker's 0.17 ms) and at 10×10 for Walker, Carrier and Pusher; the other 10×10 values are the median
-of those (0.44 ms; BridgeWalker keeps its larger 5×5 value).
-The fast PPO loop (``tasks/fused.py``) pays the simulator plus :data:`ENV_SIDE_S_PER_STEP` instead."""
+:data:`SIM_STEPS_PER_S` includes beyond the C++ simulator), (5×5, 10×10): the reference loop's env-step
+time less the bare simulator on the same actions (``bench/bench_ppo_speed.py steps``,
+bench/data/ppo-speed.jsonl).  Measured at 5×5 for every task but Climber (its replay came out slower than
+the loop: noise; it takes Walker's value) and at 10×10 for Walker, Carrier and Pusher; the other 10×10
+values are their median (BridgeWalker keeps its larger 5×5 value).  The fast loop (``tasks/fused.py``)
+pays the simulator plus :data:`ENV_SIDE_S_PER_STEP` instead."""
 TRAIN_SIM_S_PER_STEP: dict[str, tuple[float, float]] = {
     "Walker-v0": (0.284e-3, 1.142e-3),
     "BridgeWalker-v0": (2.477e-3, 2.613e-3),
@@ -136,14 +138,12 @@ TRAIN_SIM_S_PER_STEP: dict[str, tuple[float, float]] = {
     "Jumper-v0": (0.371e-3, 0.979e-3),
     "Pusher-v0": (0.367e-3, 1.387e-3),
 }
-"""Seconds of the patched C++ simulator (build ``fast-static-61716f0648b9``; the installed build: ×
-:data:`PHYSICS_GAIN`) per PPO training step of a median body, (5×5, 10×10):
-``bench/bench_ppo_speed.py`` floors (``set_action`` + ``step`` on bare simulators replaying the
-actions a PPO run took: the conditions training sees), scaled to :data:`MEDIAN_VOXELS` by the
-measured body's voxels, median of the Dec 17 rows (bench/data/ppo-speed.jsonl).  1.2–2× what
-:data:`SIM_STEPS_PER_S` × :data:`PATCHED_SPEEDUP` imply: bench/bench_sim.py steps with uniform random
-actions, under which the patched build's static-voxel shortcut gains more than under a policy's
-actions.  The stock build's training step is this × the task's :data:`PATCHED_SPEEDUP`."""
+"""Seconds of the patched C++ simulator per PPO training step of a median body, (5×5, 10×10), on
+build ``fast-static-61716f0648b9`` (the installed build: × :data:`PHYSICS_GAIN`): bare simulators
+replaying the actions a PPO run took (``bench/bench_ppo_speed.py steps`` / ``marginal`` floors,
+bench/data/ppo-speed.jsonl), scaled to :data:`MEDIAN_VOXELS`.  1.2–2× what :data:`SIM_STEPS_PER_S` ×
+:data:`PATCHED_SPEEDUP` imply: uniform random actions let the static-voxel shortcut gain more than a
+policy's actions do.  The stock build's training step is this × the task's :data:`PATCHED_SPEEDUP`."""
 PHYSICS_GAIN: dict[str, tuple[float, float]] = {
     "Walker-v0": (0.873, 0.775),
     "BridgeWalker-v0": (0.935, 0.852),
@@ -153,38 +153,24 @@ PHYSICS_GAIN: dict[str, tuple[float, float]] = {
     "Jumper-v0": (0.899, 0.812),
     "Pusher-v0": (0.858, 0.812),
 }
-"""The installed patched build's training floor over the build :data:`TRAIN_SIM_S_PER_STEP` was measured
-on (``fast-static-61716f0648b9``), (5×5, 10×10): the product of two ``bench/bench_ppo_speed.py
-floor-builds`` ratios, each build replaying the same PPO run's actions in its own process, interleaved:
-
-1. ``fast-static-96cbad5a1986`` / ``fast-static-61716f0648b9`` (Dec 17 18:11–18:15 UTC, load ≈ 1, best of
-   2; BridgeWalker 5×5 measured 1.013, taken as 1): the end-of-substep self-collision check answered
-   from the collision pass;
-2. ``fast-static-472749e6ccd0`` / ``fast-static-96cbad5a1986`` (the installed ``fast-static-0d4cd5b2860a`` is
-   the same x86-64 code plus a guard for platforms without SSE2; Dec 17 21:29–21:58 UTC, load 1.0–1.6, on
-   a noisy 2-vCPU AMD EPYC VM; 7 pairs per task at 5×5, 14 at 10×10 from two runs, each run's pairs in
-   alternating order): the less favourable of the best-of-all ratio and the median of the pairs' ratios,
-   a ratio above 1 taken as 1 (Jumper 5×5: 1.037; the change removes no result, only time): the
-   collision walk on a compact copy of the trees and the springs two at a time in SSE2 lanes
-   (docs/simulator.md).  5×5 0.92–1.0 (Walker 0.934), 10×10 0.82–0.96 (Walker 0.884, BridgeWalker
-   0.866).  Single runs of the same pair of builds gave 0.72–0.94 at 10×10 (best of 5, old always first):
-   the ratios are good to about ±5 %.
-
-The stock build's cost is unchanged: :data:`PATCHED_SPEEDUP` is relative to the older build."""
+"""The installed patched build's training floor over that of ``fast-static-61716f0648b9`` (the build
+:data:`TRAIN_SIM_S_PER_STEP` was measured on), (5×5, 10×10): the product of two ``bench/bench_ppo_speed.py
+floor-builds`` ratios, ``fast-static-96cbad5a1986`` / ``fast-static-61716f0648b9`` and
+``fast-static-472749e6ccd0`` / ``fast-static-96cbad5a1986`` (``fast-static-0d4cd5b2860a`` is the latter's
+x86-64 code), each build replaying the same PPO run's actions in its own process, interleaved
+(bench/data/ppo-speed.jsonl).  Each ratio is the less favourable of the best-of-all ratio and the median of
+the pairs' ratios, one above 1 taken as 1 (a build change that removes no result cannot cost time); good
+to about ±5 %.  The stock build does not use it: :data:`PATCHED_SPEEDUP` is relative to the older build."""
 ENV_SIDE_S_PER_STEP: tuple[float, float] = (0.0053e-3, 0.0337e-3)
 """The fast loop's env side per training step beyond the C++ simulator, (5×5, 10×10) (``FusedEnv``
-with its C++ half, auto-reset, the vector-env layer; in a tight loop that step costs what the bare
-simulator does, so this is mostly the simulator running on caches the learner has just used):
-``bench/bench_ppo_speed.py learner``, per update the env-step clock less the bare simulator
-(``EvoSim.set_action`` + ``step``) replaying the same actions, medians over updates 3–40 of one run of each
-task's seeded random body; the median of every 1-core row of the size (four runs of each task, Dec 18
-14:31–15:48 UTC, AMD EPYC VM: 5×5 −27 to 23 µs, 10×10 −63 to 260 µs; a negative row is the noise of two
-medians of nearly equal times).  The earlier value (37 and 123 µs, differences of two runs'
-totals, ``marginal``, Dec 17) carried this VM's run-to-run noise and predates the step's last changes."""
+with its C++ half, auto-reset, the vector-env layer: mostly the simulator running on caches the learner
+has just used): ``bench/bench_ppo_speed.py learner``, the env-step clock less the bare simulator replaying
+the same actions, median over updates 3–40 of one run per task, then the median of the size's 1-core rows
+(bench/data/ppo-speed.jsonl; a negative row is the noise of two nearly equal medians)."""
 ENV_SIDE_PY_S_PER_STEP: tuple[float, float] = (0.09e-3, 0.22e-3)
-"""The same env side where the simulator has no C++ half of the env step (the stock build: the
-fused step's numpy pieces), (5×5, 10×10): ``marginal`` rows of Dec 17 14:07–14:39 UTC, before the C++
-half existed (5×5 45–140 µs on four tasks, median 94; 10×10 118 and 312 µs)."""
+"""The same env side where the simulator has no C++ half of the env step (the stock build: the fused
+step's numpy pieces), (5×5, 10×10): the median of the ``bench/bench_ppo_speed.py marginal`` rows of that
+loop (bench/data/ppo-speed.jsonl)."""
 LEARNER_S_PER_STEP: dict[str, tuple[float, float]] = {
     "Balancer-v0": (0.0789e-3, 0.1143e-3),
     "BridgeWalker-v0": (0.0875e-3, 0.1461e-3),
@@ -195,36 +181,29 @@ LEARNER_S_PER_STEP: dict[str, tuple[float, float]] = {
     "Walker-v0": (0.0739e-3, 0.1186e-3),
 }
 """The fast loop's learner per training step, (5×5, 10×10) (rollout policy inference, normaliser,
-storage, GAE, SGD / Adam; one torch thread): ``bench/bench_ppo_speed.py learner``, per update the process
-CPU less the env-step clock, median over updates 3–40 of one run of the task's seeded random body (the
-median voxel count), the median of the task's four runs (Dec 18 14:31–15:48 UTC, AMD EPYC VM; bench/RESULTS.md,
-"PPO evaluation speed").  The runs of one task differ by 1.07–1.5× at 5×5 and 1.3–2.0× at 10×10 with this
-VM's slow spells, so the 10×10 values are the less certain (their quietest runs: 89–124 µs).  It varies with the
-task through the caches the simulator leaves it (BridgeWalker's longer steps) and the observation's
-width.  The earlier single value (122 and 218 µs, ``marginal`` differences of Dec 17) predates the
-rollout actor's, the normaliser's and the step overlap's changes and carried the differences' noise."""
+storage, GAE, SGD / Adam; one torch thread): ``bench/bench_ppo_speed.py learner``, the process CPU less
+the env-step clock, median over updates 3–40 of one run of the task's seeded random body, then the median
+of the task's four runs (bench/data/ppo-speed.jsonl).  The runs of one task differ by up to 1.5× at 5×5
+and 2× at 10×10, so the 10×10 values are the less certain.  It varies with the task through the caches
+the simulator leaves it and the observation's width."""
 LEARNER_S_PER_STEP_OTHER: tuple[float, float] = (statistics.median(v[0] for v in LEARNER_S_PER_STEP.values()),
                                                  statistics.median(v[1] for v in LEARNER_S_PER_STEP.values()))
 """The learner per training step of a task :data:`LEARNER_S_PER_STEP` does not list: its median over the tasks."""
 LOCKSTEP_SHARE: tuple[float, float] = (0.114, 0.018)
 """On several cores, how much longer the training envs' share takes than its 1-core time / c, (5×5, 10×10):
-every step waits for the slowest group (whose step time varies with the body's contacts, so the wait
-grows with the step) and for the transport of the actions and results.  ``bench/bench_ppo_speed.py
-learner --cores 2``: per task, the learner process's env-step wall per training step (median over
-updates 3–40) over half the same task's 1-core env steps (median of the 1-core rows), less 1; the median
-over the 2-core rows of Walker, Carrier, Pusher and BridgeWalker, each with the critic half split and whole
-(Dec 18 15:02–15:34 UTC; 5×5 0.01–0.19, 10×10 −0.03–0.17).  Measured on 2 cores only (the
-machine has 2): at 3 or 4 cores the barrier waits for more groups, so the model is optimistic there."""
+every step waits for the slowest group and for the transport of the actions and results.
+``bench/bench_ppo_speed.py learner --cores 2``: the env-step wall per training step over half the task's
+1-core env steps, less 1; the median over the 2-core rows of Walker, Carrier, Pusher and BridgeWalker,
+learner split and whole (bench/data/ppo-speed.jsonl).  Measured on 2 cores only: at 3 or 4 cores the
+barrier waits for more groups, so the model is optimistic there."""
 MULTI_LEARNER_S_PER_STEP: dict[str, tuple[float, float]] = {"split": (-0.0186e-3, -0.0399e-3),
                                                            "whole": (0.0051e-3, -0.0118e-3)}
-"""On several cores, the change of the learner's wall per training step, (5×5, 10×10), by learner (``split``:
-the critic half of each update in the first helper, as runs of :data:`SPLIT_LEARNER_MIN_UPDATES` updates or
-more do; ``whole``: shorter runs): the sends of the actions (and the critic's messages), less the critic
-half's SGD where it moved.  The same rows as :data:`LOCKSTEP_SHARE`: per task, the learner process's
-non-env wall per training step less the task's 1-core learner; the median over the four tasks
-(split: 5×5 −24 to −11 µs, 10×10 −49 to −27; whole: 5×5 −1 to 6, 10×10 −26 to −5).  A training update of
-these bodies on 2 cores took 0.52–0.63 of its 1-core time at 5×5 and 0.51–0.61 at 10×10 with the split
-learner (0.62–0.70 and 0.52–0.57 whole), start-up and evaluation episodes aside."""
+"""On several cores, the change of the learner's wall per training step, (5×5, 10×10), by learner
+(``split``: the critic half of each update in the first helper, as runs of
+:data:`SPLIT_LEARNER_MIN_UPDATES` updates or more do; ``whole``: shorter runs): the sends of the actions
+(and the critic's messages), less the critic half's SGD where it moved.  The same rows as
+:data:`LOCKSTEP_SHARE`: the learner process's non-env wall per training step less the task's 1-core
+learner, the median over the four tasks."""
 SPLIT_LEARNER_MIN_UPDATES = 256
 """``ppo.SPLIT_LEARNER_MIN_UPDATES`` (tested equal; not imported, so that a dry-run needs no torch)."""
 MEDIAN_VOXELS: dict[int, int] = {5: 17, 10: 66}
