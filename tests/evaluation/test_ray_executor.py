@@ -21,7 +21,7 @@ from autorobotist.evaluation.ray_executor import RayExecutor, evaluate_in_worker
 def ray_runtime():
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("RAY_worker_niceness", "0")  # as RayExecutor's own local runtime: workers at normal priority
-        ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+        ray.init(address="local", num_cpus=2, include_dashboard=False, log_to_driver=False)  # its own, never another's
         yield
         ray.shutdown()
 
@@ -165,3 +165,28 @@ def test_cores_per_eval_asks_that_many_cpus_per_task(ray_runtime, debug_jobs):
     finally:
         ex.close()
 
+
+
+def test_a_failure_of_the_evaluations_machinery_is_an_infrastructure_failure(ray_runtime, tmp_path, debug_jobs):
+    """A result marked ``infrastructure`` (a PPO env helper that died, hung or went out of step) is never the
+    body's: the job is resubmitted, counted as an infrastructure failure, and its node stays in."""
+    from autorobotist.evaluation.types import EvalResult
+
+    def helper_dies_once(job):  # pickled by value
+        marker = Path(job.tag)
+        if not marker.exists():
+            marker.write_text("helper died once")
+            return EvalResult(job, None, "PPO env helper process died (exit code -9)", infrastructure=True)
+        return evaluate_in_worker(job)
+
+    (base,) = debug_jobs(1, seed=12)
+    job = EvalJob(base.body, base.task, base.size, base.protocol, base.protocol_params, base.seed,
+                  str(tmp_path / "m"))
+    ex = RayExecutor(workers=2, task_fn=helper_dies_once)
+    try:
+        (r,) = evaluate([job], ex)
+        assert r.ok and r.details["ray_submissions"] == 2
+        assert r.fitness == evaluate([base], InlineExecutor())[0].fitness
+        assert ex.infra_failures == 1 and ex.resubmitted == 1 and ex.capacity() == 2
+    finally:
+        ex.close()

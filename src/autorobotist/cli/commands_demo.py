@@ -90,10 +90,14 @@ def cmd_demo(args: argparse.Namespace) -> int:
                 outcome = start_run(cfg, path, executor=ex, cache=cache, announce=True)
         print(outcome.summary())
 
+    from autorobotist.llm.describe import agent_setup
+    from autorobotist.report.plots import run_label
+
     curves = {}
     for method, path in paths.items():
         with RunStore.open(path) as s:
-            curves[f"{method}"] = best_so_far(s.fitness_curve_input())
+            llm = agent_setup(s.config.get("options") or {}, s.meta("llm_label")).text() if method == "auto" else ""
+            curves[run_label(method, method, llm) if llm else method] = best_so_far(s.fitness_curve_input())
     png = plot_curves(curves, out / "curve.png", title=f"{DEMO_TASK} 5x5 (open-loop)")
     print(f"\ncurve: {png}")
     if "auto" in paths:

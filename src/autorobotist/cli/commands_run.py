@@ -22,7 +22,9 @@ def _add_exec_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--cores-per-eval", type=int, default=1, metavar="N",
                    help="cores one evaluation may use (PPO steps its 4 training envs on them; same fitness); "
                         "the pool's default workers become all cores / N, Ray asks N CPUs per task")
-    p.add_argument("--timeout", type=seconds, default=None, help="per-evaluation timeout in seconds")
+    p.add_argument("--timeout", type=seconds, default=None,
+                   help="per-evaluation limit in seconds: an evaluation over it is killed and recorded as failed "
+                        "(default: none)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     add_cache_args(p)
 
@@ -98,14 +100,16 @@ def _llm_options(args: argparse.Namespace, base: dict | None = None) -> dict:
 
 
 def _configure_run(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--task", required=True)
-    p.add_argument("--size", type=int, default=5)
+    p.add_argument("--task", required=True,
+                   help="task name, e.g. Walker-v0 or walker (`autorobotist tasks` lists them)")
+    p.add_argument("--size", type=int, default=5, help="grid side n of the n×n bodies: 5 or 10 (default 5)")
     p.add_argument("--method", default="ga", help="ga (EvoGym baseline) or auto (Auto-Robotist agent)")
     p.add_argument("--budget", type=int, default=None, help="unique evaluations (default: the paper's budget)")
     add_protocol_args(p)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--pop-size", type=int, default=25)
-    p.add_argument("--out", required=True, metavar="runs/NAME")
+    p.add_argument("--seed", type=int, default=0, help="seed of the searcher and of every evaluation (default 0)")
+    p.add_argument("--pop-size", type=int, default=25, help="bodies per generation (default 25, the paper's)")
+    p.add_argument("--out", required=True, metavar="runs/NAME",
+                   help="the run folder to create (run.sqlite, library, policies)")
     p.add_argument("--keep-policies", default="none", metavar="none|all|top-K",
                    help="keep the trained PPO controllers of the best K bodies (or all) in runs/NAME/policies/, "
                         "so `rollout` shows the controller that earned the fitness (default: none)")
@@ -116,15 +120,21 @@ def _configure_run(p: argparse.ArgumentParser) -> None:
     p.add_argument("--llm-concurrency", type=int, default=None, metavar="N",
                    help="LLM calls of one generation that may be in flight at once (the Propose calls of the "
                         "elite parents; 1..64; default 5 for a language model, 1 for the offline heuristic); "
-                        "1 sends them one after the other as before; part of the run's configuration")
-    p.add_argument("--no-diagnose", action="store_true")
-    p.add_argument("--no-merge", action="store_true")
-    p.add_argument("--pure-llm", action="store_true")
-    p.add_argument("--no-l2l3", action="store_true")
-    p.add_argument("--import-library", metavar="runs/SRC", default=None)
+                        "1 sends them one after the other; part of the run's configuration")
+    p.add_argument("--no-diagnose", action="store_true", help="ablation A1: no Diagnose step")
+    p.add_argument("--no-merge", action="store_true", help="ablation A2: no Merge step")
+    p.add_argument("--pure-llm", action="store_true",
+                   help="ablation A3: every slot of a generation is an LLM edit (Path A), no GA mutations")
+    p.add_argument("--no-l2l3", action="store_true",
+                   help="ablation A4: propose prompts without L2 rules and without the exact-parent history")
+    p.add_argument("--import-library", metavar="runs/SRC", default=None,
+                   help="transfer: start from the skill library of that run (L1 and L2 kept, L3 dropped)")
     ref = p.add_mutually_exclusive_group()
-    ref.add_argument("--reference", dest="reference", action="store_true", default=None)
-    ref.add_argument("--no-reference", dest="reference", action="store_false")
+    ref.add_argument("--reference", dest="reference", action="store_true", default=None,
+                     help="with --import-library: show the source run's 5 best bodies in every propose prompt "
+                          "(default when importing)")
+    ref.add_argument("--no-reference", dest="reference", action="store_false",
+                     help="with --import-library: neither show nor inject the source run's bodies")
     p.add_argument("--prompts", metavar="DIR", default=None,
                    help="folder of your own prompt templates (<name>.txt, e.g. the paper's Appendix A text)")
     p.add_argument("--add-evidence", choices=("pool", "generation"), default=None,
@@ -237,7 +247,7 @@ def _exit_code(outcome, ok_reasons: tuple[str, ...]) -> int:
 
 
 def _configure_resume(p: argparse.ArgumentParser) -> None:
-    p.add_argument("run", metavar="runs/NAME")
+    p.add_argument("run", metavar="runs/NAME", help="the run folder to continue")
     p.add_argument("--retry-failed", action="store_true",
                    help="evaluate the latest generation's failed evaluations again (after fixing a too-small "
                         "--timeout or a broken install), redoing that generation's library updates")
@@ -281,8 +291,8 @@ def _flag_share(args: argparse.Namespace) -> float:
 
 
 def _configure_show(p: argparse.ArgumentParser) -> None:
-    p.add_argument("run", metavar="runs/NAME")
-    p.add_argument("--json", action="store_true")
+    p.add_argument("run", metavar="runs/NAME", help="the run folder to show")
+    p.add_argument("--json", action="store_true", help="print the status as JSON")
     _add_flag_arg(p)
 
 
@@ -363,11 +373,11 @@ def cmd_show(args: argparse.Namespace) -> int:
 
 
 def _configure_compare(p: argparse.ArgumentParser) -> None:
-    p.add_argument("run_a", metavar="runs/A")
-    p.add_argument("baseline", metavar="runs/BASELINE")
+    p.add_argument("run_a", metavar="runs/A", help="the run under test (e.g. Auto-Robotist)")
+    p.add_argument("baseline", metavar="runs/BASELINE", help="the baseline run (e.g. the GA)")
     p.add_argument("--budget", type=int, default=None, help="compare the first B evaluations of both")
     p.add_argument("--truncate", action="store_true", help="different budgets: compare the common prefix")
-    p.add_argument("--json", action="store_true")
+    p.add_argument("--json", action="store_true", help="print the comparison as JSON")
     _add_flag_arg(p)
 
 
@@ -446,15 +456,16 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 
 def _configure_curve(p: argparse.ArgumentParser) -> None:
-    p.add_argument("runs", nargs="+", metavar="runs/NAME")
-    p.add_argument("-o", "--output", required=True, metavar="curve.png")
-    p.add_argument("--title", default=None)
+    p.add_argument("runs", nargs="+", metavar="runs/NAME", help="run folders, one line each")
+    p.add_argument("-o", "--output", required=True, metavar="curve.png", help="the image to write")
+    p.add_argument("--title", default=None, help="plot title (default: the first run's task and size)")
 
 
 @command("curve", "Plot best-fitness-so-far against evaluations, one line per run.", _configure_curve)
 def cmd_curve(args: argparse.Namespace) -> int:
+    from autorobotist.llm.describe import agent_setup
     from autorobotist.report.metrics import best_so_far
-    from autorobotist.report.plots import plot_curves
+    from autorobotist.report.plots import plot_curves, run_label
     from autorobotist.store import RunStore
 
     curves = {}
@@ -463,9 +474,12 @@ def cmd_curve(args: argparse.Namespace) -> int:
         with RunStore.open(r, readonly=True) as s:
             cfg = s.config
             fit = s.fitness_curve_input()
+            label = s.meta("llm_label")
         if not fit:
             raise CLIError(f"{r} has no evaluations yet")
-        curves[f"{Path(r).name} ({cfg.get('method')})"] = best_so_far(fit)
+        method = str(cfg.get("method"))
+        llm = agent_setup(cfg.get("options") or {}, label).text() if method == "auto" else ""
+        curves[run_label(Path(r).name, method, llm)] = best_so_far(fit)
         if title is None:  # the first run names the plot
             title = f"{cfg.get('task')} {cfg.get('size')}x{cfg.get('size')}"
     out = plot_curves(curves, refuse_run_files(args.output), title=title)
@@ -474,8 +488,9 @@ def cmd_curve(args: argparse.Namespace) -> int:
 
 
 def _configure_export(p: argparse.ArgumentParser) -> None:
-    p.add_argument("run", metavar="runs/NAME")
-    p.add_argument("--format", choices=("csv", "jsonl", "npz"), default="csv")
+    p.add_argument("run", metavar="runs/NAME", help="the run folder to export")
+    p.add_argument("--format", choices=("csv", "jsonl", "npz"), default="csv",
+                   help="csv or jsonl (one row per evaluation) or npz (EvoGym bodies); default csv")
     p.add_argument("-o", "--output", default=None, help="file (csv/jsonl; default stdout) or folder (npz)")
 
 
@@ -512,7 +527,7 @@ def cmd_export(args: argparse.Namespace) -> int:
 
 
 def _configure_upsample(p: argparse.ArgumentParser) -> None:
-    p.add_argument("source", metavar="runs/SRC")
+    p.add_argument("source", metavar="runs/SRC", help="the 5×5 run whose elite is upsampled")
     p.add_argument("--size", type=int, default=10, help="target grid side (default 10)")
     p.add_argument("--top", type=int, default=1, help="evaluate the top-k source bodies (default: the elite)")
     p.add_argument("--out", default=None, help="run folder (default: runs/SRC-upsample-SIZE)")

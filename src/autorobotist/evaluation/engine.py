@@ -12,8 +12,11 @@ Retry policy (the same for the pool and the Ray executor): a Python exception in
 and a timeout are the body's result at once; a worker process that *dies* during the evaluation
 (segfault, ``os._exit``, killed) gets the job again in a fresh worker, up to
 :data:`CRASH_ATTEMPTS` runs in all (a worker killed once from outside loses nothing; a body that
-always crashes its worker costs ``CRASH_ATTEMPTS`` runs on both executors).  The Ray executor also
-retries infrastructure failures (a lost node, a broken node) elsewhere without counting them.
+always crashes its worker costs ``CRASH_ATTEMPTS`` runs on both executors).  An evaluation whose own
+machinery failed (:class:`~autorobotist.evaluation.types.InfrastructureError`: a PPO env helper died,
+hung or went out of step; its result is marked ``infrastructure``) counts as such a death: the pool and
+the inline executor run it again under the same policy.  The Ray executor retries infrastructure
+failures (a lost node, a broken node, a failed helper) elsewhere without counting them.
 
 Results stream back in completion order (:meth:`Executor.run`), so a caller can persist each one
 as soon as it exists; :func:`evaluate` returns them in job order.
@@ -86,7 +89,22 @@ class InlineExecutor(Executor):
 
     def run(self, jobs: Sequence[EvalJob]) -> Iterator[tuple[int, EvalResult]]:
         for i, job in enumerate(jobs):
-            yield i, run_job(with_cores(job, self.cores_per_eval))
+            job = with_cores(job, self.cores_per_eval)
+            attempts = 1
+            result = run_job(job)
+            while result.infrastructure:  # a failure of the machinery: again, under the crash policy
+                if attempts >= CRASH_ATTEMPTS:
+                    result = gave_up(result, attempts)
+                    break
+                attempts += 1
+                result = run_job(job)
+            yield i, result
+
+
+def gave_up(result: EvalResult, attempts: int) -> EvalResult:
+    """The body's error result for a job whose machinery failed on all ``attempts`` runs (``result``: the last)."""
+    return EvalResult(result.job, None, f"{result.error} (on all {attempts} attempts)", result.wall_s,
+                      details={**result.details, "attempts": attempts})
 
 
 def _signal_name(code: int) -> str:
@@ -213,6 +231,13 @@ class PoolExecutor(Executor):
                         if tag == "ready":  # set up: the job's clock starts now
                             w.ready, w.started, result = True, now, None
                             continue
+                        if result is not None and result.infrastructure:  # the machinery's failure: a death
+                            deaths[i] = deaths.get(i, 0) + 1
+                            w.job_index = None  # the worker itself is fine (its failed helpers are gone)
+                            if deaths[i] < CRASH_ATTEMPTS:
+                                pending.appendleft(i)
+                                continue
+                            result = gave_up(result, deaths[i])
                     if result is None and (w.proc.sentinel in ready or not w.proc.is_alive()):
                         w.proc.join(timeout=1)
                         code = w.proc.exitcode

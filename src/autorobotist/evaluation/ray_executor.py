@@ -23,6 +23,10 @@ Semantics (the same contract as :class:`~autorobotist.evaluation.engine.PoolExec
   - a Python exception inside the job is an error result (``run_job`` catches it): the body's;
   - the worker process dies (segfault, ``os._exit``, OOM kill) while its node lives on: the job is
     run again in a fresh worker, up to ``CRASH_ATTEMPTS`` runs in all, then an error result;
+  - an evaluation whose own machinery failed (a result marked ``infrastructure``: a PPO env helper
+    that died, hung or went out of step) is not the body's result and is never charged: it counts as an
+    infrastructure failure (its node stays in) and runs again, up to ``CRASH_ATTEMPTS`` runs in all as on
+    the pool (a body whose simulation kills its helper every time must not stop the cluster's runs);
   - an *infrastructure* failure (the node died or left, a Ray system error, the package or a
     dependency cannot be imported on the worker, another code hash in the worker): not the body's
     and never charged to the budget: the node is excluded when the failure is its own, and the job
@@ -64,7 +68,7 @@ from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from autorobotist.evaluation.engine import CRASH_ATTEMPTS, Executor, check_cores, with_cores
+from autorobotist.evaluation.engine import CRASH_ATTEMPTS, Executor, check_cores, gave_up, with_cores
 from autorobotist.evaluation.types import EvalJob, EvalResult
 
 INFRA_RETRIES = 5
@@ -526,6 +530,18 @@ class RayExecutor(Executor):
                         if not isinstance(value, EvalResult):
                             result = EvalResult(job, None, f"ray task returned {type(value).__name__}, "
                                                            "expected an EvalResult", elapsed)
+                        elif value.infrastructure:  # its machinery failed (a PPO env helper): not the body's
+                            with self._lock:
+                                self.infra_failures += 1
+                            crashes[att.index] = crashes.get(att.index, 0) + 1
+                            result = gave_up(value, crashes[att.index])
+                            if crashes[att.index] < self.crash_attempts:  # again, never charged
+                                del inflight[gen]
+                                self._release(att)
+                                with self._lock:
+                                    self.resubmitted += 1
+                                pending.appendleft(att.index)
+                                continue
                         else:
                             result = value
                             n = crashes.get(att.index, 0) + infra.get(att.index, 0)

@@ -15,6 +15,13 @@ def canonical_json(obj: Any) -> str:
     return json.dumps(obj, sort_keys=True, separators=(",", ":"), default=str)
 
 
+class InfrastructureError(RuntimeError):
+    """The evaluation's own machinery failed, not the body: an env helper process died, hung past its
+    deadline or sent a frame out of step.  :func:`~autorobotist.evaluation.worker.run_job` marks its result
+    :attr:`EvalResult.infrastructure`; executors run such a job again and never hand the failure out as the
+    body's result while attempts are left."""
+
+
 @dataclass(frozen=True)
 class EvalJob:
     """One fitness query: train/optimise a controller for ``body`` on ``task`` at ``size``.
@@ -60,6 +67,9 @@ class EvalResult:
     details: dict[str, Any] = field(default_factory=dict)
     artifacts: dict[str, bytes] = field(default_factory=dict)
     """Binary by-products of the protocol (``"policy"`` for PPO); kept by runs that ask for them."""
+    infrastructure: bool = False
+    """The failure was the machinery's (:class:`InfrastructureError`), not the body's: the executor runs the
+    job again (the pool under its crash policy, Ray as an infrastructure failure)."""
 
     @property
     def ok(self) -> bool:

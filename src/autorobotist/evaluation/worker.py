@@ -11,7 +11,7 @@ import time
 import traceback
 import warnings
 
-from autorobotist.evaluation.types import EvalJob, EvalResult
+from autorobotist.evaluation.types import EvalJob, EvalResult, InfrastructureError
 
 
 def limit_threads() -> None:
@@ -27,7 +27,9 @@ def limit_threads() -> None:
 
 
 def run_job(job: EvalJob) -> EvalResult:
-    """Evaluate one job, turning any Python exception into an error result (never fitness 0.0)."""
+    """Evaluate one job, turning any Python exception into an error result (never fitness 0.0); an
+    :class:`~autorobotist.evaluation.types.InfrastructureError` gives one marked ``infrastructure``, which
+    the executors run again."""
     from autorobotist.design.validity import check
     from autorobotist.evaluation.protocols import make_protocol
 
@@ -50,7 +52,7 @@ def run_job(job: EvalJob) -> EvalResult:
     except Exception as exc:
         tb = traceback.format_exc(limit=6)
         return EvalResult(job, None, f"{type(exc).__name__}: {exc}", time.perf_counter() - t0,
-                          details={"traceback": tb})
+                          details={"traceback": tb}, infrastructure=isinstance(exc, InfrastructureError))
 
 
 class _QuietStdout(io.TextIOBase):

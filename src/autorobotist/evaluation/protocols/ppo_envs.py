@@ -4,7 +4,7 @@
 (each with auto-reset at its episode end, as the training loop needs).  With ``cores = 1`` every env
 is a :class:`~autorobotist.tasks.fused.FusedEnv` in this process.  With ``cores = c > 1`` the envs are
 split into ``c`` contiguous groups: the first is stepped here, each other one in a helper process
-(``python -m autorobotist.evaluation.protocols.ppo_envs``, a socket pair, :class:`~.ppo_channel.Channel`); a step
+(:data:`HELPER_BOOT`, :mod:`.ppo_helper`; a socket pair, :class:`~.ppo_channel.Channel`); a step
 sends every helper its actions, steps the local group, then collects the helpers' results in env
 order.  Steps travel as raw float64 bytes (no pickling; control messages are pickled), read into and
 written from buffers kept for the run, and each side tries its reads without blocking for up to
@@ -25,6 +25,12 @@ helper's start (about 1.6 s with torch's import, the critic host's) and its exit
 most :data:`MAX_KEPT` wait; a run that fails closes its helpers instead, and a helper that does not
 answer the hand-back as expected is closed.  A helper computes from what each run sends it (fresh
 envs, a fresh critic), so a kept one gives a fresh one's bits (tested).
+
+A helper that dies, hangs past :data:`REPLY_DEADLINE_S` or answers out of step is the machinery's failure,
+not the body's: :class:`~autorobotist.evaluation.types.InfrastructureError`, which the executors run again
+(a kept helper that fails its readiness check is first replaced by a fresh one).  An exception in a
+helper's computation is a RuntimeError, the body's result as it would be in this process.  Helpers ignore
+Ctrl-C (the learner's process decides) and end quietly when the learner has gone.
 """
 
 from __future__ import annotations
@@ -44,9 +50,23 @@ from typing import Any
 import numpy as np
 
 from autorobotist.design.body import Body
-from autorobotist.evaluation.protocols.ppo_channel import SPIN_S, Channel
+from autorobotist.evaluation.protocols.ppo_channel import SPIN_S, Channel, FrameError
+from autorobotist.evaluation.types import InfrastructureError
 
-_STEP, _OK, _ERROR, _NORMS = b"S", b"R", b"E", b"N"
+_STEP, _OK, _ERROR, _FAULT, _NORMS = b"S", b"R", b"E", b"F", b"N"
+"""Frame tags: a step's actions, a reply, an exception in the helper's computation (the body's, as it would
+be in this process), a message the helper could not take (out of step: the machinery's), the actor's norms."""
+
+HELPER_BOOT = ("import signal; signal.signal(signal.SIGINT, signal.SIG_IGN); "
+               "from autorobotist.evaluation.protocols.ppo_helper import helper_main; helper_main()")
+"""A helper's command (``python -c``): Ctrl-C is ignored before anything is imported (the learner's process
+decides what a Ctrl-C does, and a helper prints no traceback for it), then :func:`.ppo_helper.helper_main`."""
+
+REPLY_DEADLINE_S = 300.0
+"""Longest wait for a helper's reply (seconds): far above any due answer (a start with torch's import on a
+loaded machine, a share of evaluation episodes), so a helper past it has hung: an :class:`InfrastructureError`."""
+CLOSE_DEADLINE_S = 10.0
+"""Longest wait for a helper's answer to ``close`` / ``release`` (then it is killed)."""
 
 MAX_KEPT = 8
 """Most helpers a process keeps waiting for its next run (:meth:`TrainingEnvs.close`); 0 keeps none."""
@@ -151,14 +171,16 @@ class EnvGroup:
 
 
 class _RemoteGroup:
-    """An :class:`EnvGroup` in a helper process."""
+    """An :class:`EnvGroup` in a helper process.  A helper that dies, hangs past :data:`REPLY_DEADLINE_S`
+    or answers out of step raises :class:`~autorobotist.evaluation.types.InfrastructureError` (the
+    machinery's failure, run again by the executor); an exception in its computation is a RuntimeError."""
 
     def __init__(self) -> None:
         """Start a helper process (no envs yet: :meth:`init`)."""
         parent, child = socket.socketpair()
         env = dict(os.environ)
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "autorobotist.evaluation.protocols.ppo_envs", str(child.fileno())],
+            [sys.executable, "-c", HELPER_BOOT, str(child.fileno())],
             pass_fds=(child.fileno(),), stdin=subprocess.DEVNULL, stdout=2, env=env,
         )
         child.close()
@@ -167,6 +189,9 @@ class _RemoteGroup:
         self.environ = env
         """The environment it started with (``AUTOROBOTIST_SIMULATOR`` …): a run with another never gets it
         (:data:`SELF_SET_ENV` aside)."""
+        self.reused = False
+        """Whether it served an earlier run (kept, :func:`_take_kept`): one that then fails its readiness
+        check is replaced by a fresh one (:meth:`TrainingEnvs.__init__`)."""
 
     @classmethod
     def acquire(cls, task: str, size: int, body: Body, offset: float, count: int,
@@ -176,9 +201,10 @@ class _RemoteGroup:
         helper = _take_kept()
         if helper is not None:
             try:
+                helper.reused = True
                 helper.init(task, size, body, offset, count, critic)
                 return helper
-            except RuntimeError:  # it ended while waiting: a new one instead
+            except InfrastructureError:  # it ended while waiting: a new one instead
                 helper.close(report=False)
         helper = cls()
         helper.init(task, size, body, offset, count, critic)
@@ -203,6 +229,8 @@ class _RemoteGroup:
         self.ready = False
         """Whether the helper has said its envs are built (:meth:`wait_ready`): the caller builds its own
         meanwhile, so the helper's start-up (imports, env creation) overlaps the caller's."""
+        self.init_args = (task, size, body, offset, count, critic)
+        """This run's :meth:`init` arguments (a replacement helper gets the same)."""
         self.send(("init", task, size, body.grid.tolist(), offset, count, critic))
 
     def wait_ready(self) -> None:
@@ -210,27 +238,29 @@ class _RemoteGroup:
         if self.ready:
             return
         try:
-            status = self.recv()
+            self.recv("ok")
         except RuntimeError:
             self.close()
             raise
-        if status[0] != "ok":
-            self.close()
-            raise RuntimeError(f"PPO env helper failed to start: {status[1]}")
         self.ready = True
 
     def send(self, msg: tuple[Any, ...]) -> None:
         """A control message (pickled)."""
         self._send_bytes(pickle.dumps(msg, protocol=pickle.HIGHEST_PROTOCOL))
 
-    def recv(self) -> Any:
-        """A control reply; raises (RuntimeError) if the helper died, reported an error, or sent something
-        else (e.g. the next minibatch's norms of an update that the learner left by an exception)."""
-        data = self._recv_bytes()
+    def recv(self, expect: str | None = None, deadline_s: float | None = None) -> Any:
+        """A control reply (a tuple; ``expect``: its first item must be that); raises if the helper died,
+        hung, reported an error, or sent something else (e.g. the next minibatch's norms of an update that
+        the learner left by an exception)."""
+        data = self._recv_bytes(deadline_s=deadline_s)
         try:
-            return pickle.loads(data[1:])
-        except Exception as exc:
-            raise RuntimeError(f"PPO env helper sent a {len(data)}-byte frame where a reply was due") from exc
+            reply = pickle.loads(data[1:]) if data[:1] == _OK else None
+        except Exception:
+            reply = None
+        if not isinstance(reply, tuple) or not reply or (expect is not None and reply[0] != expect):
+            raise InfrastructureError(f"PPO env helper sent a {len(data)}-byte frame where a reply"
+                                      f"{f' {expect!r}' if expect else ''} was due: out of step")
+        return reply
 
     def send_step(self, actions: np.ndarray) -> None:
         """The actions ``(count, act_dim)`` of one step, as raw float64 bytes."""
@@ -246,7 +276,7 @@ class _RemoteGroup:
         try:
             self.conn.send_bytes(data)
         except OSError as exc:
-            raise RuntimeError(f"PPO env helper process died (exit code {self._exit_code()})") from exc
+            raise InfrastructureError(f"PPO env helper process died (exit code {self._exit_code()})") from exc
 
     def recv_step(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The helper's step result: observations ``(count, obs_dim)``, rewards ``(count,)``, ends ``(count,)``.
@@ -257,7 +287,13 @@ class _RemoteGroup:
         raw = self._recv_bytes(kept[0] if kept is not None else None)
         if kept is not None and raw is kept[0] and raw[1:2] == kept[1].dtype.char.encode():
             return kept[1], kept[2], kept[3]
-        dtype = np.dtype(raw[1:2].decode())  # the observations' own dtype, as in-process stacking gives it
+        try:  # the observations' own dtype, as in-process stacking gives it
+            dtype = np.dtype(raw[1:2].decode())
+        except (TypeError, ValueError, UnicodeDecodeError):
+            dtype = None
+        if raw[:1] != _OK or dtype is None or len(raw) != 2 + self.count * (self.obs_dim * dtype.itemsize + 9):
+            raise InfrastructureError(f"PPO env helper sent a {len(raw)}-byte frame where a step's reply was due: "
+                                      "out of step")
         obs, rewards, dones = _reply_views(raw, dtype, self.count, self.obs_dim)
         self._reply = raw, obs, rewards, dones  # read the next replies into this one's buffer
         return obs, rewards, dones
@@ -274,16 +310,29 @@ class _RemoteGroup:
         self._send_bytes(data)
 
     def recv_raw(self) -> memoryview:
-        """A raw reply without its status byte; raises if the helper died or reported an error."""
-        return memoryview(self._recv_bytes())[1:]
+        """A raw reply without its status byte; raises if the helper died, hung or reported an error."""
+        data = self._recv_bytes()
+        if data[:1] != _OK:
+            raise InfrastructureError(f"PPO env helper sent a frame tagged {bytes(data[:1])!r} where a raw reply "
+                                      "was due: out of step")
+        return memoryview(data)[1:]
 
-    def _recv_bytes(self, into: bytearray | None = None) -> bytearray:
+    def _recv_bytes(self, into: bytearray | None = None, deadline_s: float | None = None) -> bytearray:
+        """The next frame (see :meth:`Channel.recv_bytes`) within ``deadline_s`` (None:
+        :data:`REPLY_DEADLINE_S`); the helper's failures raised as their kind."""
+        deadline_s = REPLY_DEADLINE_S if deadline_s is None else deadline_s
         try:
-            data = self.conn.recv_bytes(into, spin_s=SPIN_S)
+            data = self.conn.recv_bytes(into, spin_s=SPIN_S, deadline_s=deadline_s)
+        except TimeoutError as exc:
+            raise InfrastructureError(f"PPO env helper did not answer within {deadline_s:g} s (hung)") from exc
+        except FrameError as exc:
+            raise InfrastructureError(f"PPO env helper sent {exc}") from exc
         except (EOFError, OSError) as exc:
-            raise RuntimeError(f"PPO env helper process died (exit code {self._exit_code()})") from exc
+            raise InfrastructureError(f"PPO env helper process died (exit code {self._exit_code()})") from exc
         if data[:1] == _ERROR:
             raise RuntimeError(f"PPO env helper failed: {data[1:].decode(errors='replace')}")
+        if data[:1] == _FAULT:
+            raise InfrastructureError(f"PPO env helper refused a message: {data[1:].decode(errors='replace')}")
         return data
 
     def release(self) -> bool:
@@ -292,7 +341,7 @@ class _RemoteGroup:
         (and the helper closed) where it did not answer as a helper between runs does, or none is kept."""
         try:
             self.send(("release",))
-            reply = self.recv()
+            reply = self.recv("cpu", deadline_s=CLOSE_DEADLINE_S)
         except (OSError, EOFError, RuntimeError):
             reply = None
         if not self._take_cpu(reply):
@@ -313,18 +362,21 @@ class _RemoteGroup:
 
     def close(self, report: bool = True) -> None:
         """End the helper (``report``: take this run's CPU from its last answer first)."""
-        try:
-            self.send(("close",))
-            reply = self.recv()
-            if report:
-                self._take_cpu(reply)
-        except (OSError, EOFError, RuntimeError):
-            pass
+        answered = False
+        if self.proc.poll() is None:
+            try:
+                self.send(("close",))
+                reply = self.recv("cpu", deadline_s=CLOSE_DEADLINE_S)
+                answered = True
+                if report:
+                    self._take_cpu(reply)
+            except (OSError, EOFError, RuntimeError):
+                pass
         with contextlib.suppress(OSError):
             self.conn.close()
         try:
-            self.proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
+            self.proc.wait(timeout=CLOSE_DEADLINE_S if answered else 1.0)
+        except subprocess.TimeoutExpired:  # out of step or hung: it may never read the close
             self.proc.kill()
             self.proc.wait()
 
@@ -407,8 +459,16 @@ class TrainingEnvs:
             for g, count in enumerate(counts[1:]):
                 self.remotes.append(_RemoteGroup.acquire(task, size, body, offset, count, critic=critic and g == 0))
             self.local = EnvGroup(task, size, body, offset, counts[0])
-            for remote in self.remotes:
-                remote.wait_ready()
+            for k, remote in enumerate(self.remotes):
+                try:
+                    remote.wait_ready()
+                except InfrastructureError:
+                    if not remote.reused:
+                        raise
+                    # a kept helper that died or went out of step since its last run: a fresh one instead
+                    self.remotes[k] = fresh = _RemoteGroup()
+                    fresh.init(*remote.init_args)
+                    fresh.wait_ready()
         except BaseException:
             self.close()
             raise
@@ -426,7 +486,7 @@ class TrainingEnvs:
         local = self.local.reset(parts[0])
         out = [local]
         for remote in self.remotes:
-            obs = remote.recv()[1]
+            obs = remote.recv("obs")[1]
             remote.obs_dim = obs.shape[1]
             out.append(obs)
         return np.concatenate(out)
@@ -469,8 +529,8 @@ class TrainingEnvs:
             if share:
                 remote.send(("episodes", share, seed))
         local = self.local.episodes(shares[0], seed)
-        results = [local] + [remote.recv()[1] if share else [] for remote, share in zip(self.remotes, shares[1:],
-                                                                                         strict=True)]
+        results = [local] + [remote.recv("returns")[1] if share else []
+                             for remote, share in zip(self.remotes, shares[1:], strict=True)]
         return [results[i % self.cores][i // self.cores] for i in range(len(policies))]
 
     def host_critic(self, state: dict[str, np.ndarray], kwargs: dict[str, Any], batch_size: int,
@@ -507,7 +567,7 @@ class RemoteCritic:
                  batch_size: int, gather: list[int], max_norm: float) -> None:
         self.remote = remote
         remote.send(("critic", state, kwargs, batch_size, list(gather), float(max_norm)))
-        remote.recv()  # ("ok", None); a helper that cannot host it answers _ERROR, which recv raises
+        remote.recv("ok")  # a helper that cannot host it answers _ERROR, which recv raises
 
     def begin_update(self, lr: float, obs: Any, old_values: Any, returns: Any, perms: list[Any]) -> None:
         """See :meth:`~.ppo_critic.CriticHost.begin_update` (tensors)."""
@@ -527,105 +587,15 @@ class RemoteCritic:
         pairs, the value head last)."""
         import torch
 
-        flat = np.frombuffer(self.remote.recv_raw(), dtype=np.float32)
+        raw = self.remote.recv_raw()
+        params = [p for wb in layers for p in wb]
+        expected = sum(p.numel() for p in params)
+        if len(raw) != 4 * expected:
+            raise InfrastructureError(f"PPO env helper sent {len(raw)} bytes of critic weights, expected "
+                                      f"{4 * expected}: out of step")
+        flat = np.frombuffer(raw, dtype=np.float32)
         start = 0
         with torch.no_grad():
-            for p in (p for wb in layers for p in wb):
+            for p in params:
                 p.copy_(torch.from_numpy(flat[start:start + p.numel()].copy()).view(p.shape))
                 start += p.numel()
-        if start != flat.size:
-            raise RuntimeError(f"PPO env helper sent {flat.size} critic weights, expected {start}")
-
-
-def _host_critic(msg: tuple[Any, ...]) -> Any:  # pragma: no cover - runs in a helper process
-    """The helper's :class:`~.ppo_critic.CriticHost` from the learner's ``critic`` message."""
-    import torch
-
-    from autorobotist.evaluation.protocols.ppo_critic import CriticHost, CriticLearner
-
-    _, state, kwargs, batch_size, gather, max_norm = msg
-    torch.set_num_threads(1)  # as the learner's process
-    return CriticHost(CriticLearner(state, **kwargs), batch_size, gather, max_norm)
-
-
-def _serve(conn: Channel) -> None:  # pragma: no cover - runs in a helper process
-    """A helper's loop: build the group on ``init``, answer ``reset`` / steps, stop on ``close``/EOF."""
-    group: EnvGroup | None = None
-    step_in: bytearray | None = None  # the step frame read, kept from the first step's length
-    step_out: tuple[bytearray, np.ndarray, np.ndarray, np.ndarray] | None = None  # the reply and its views
-    critic: Any = None
-    critic_cpu = 0.0
-    t0 = time.process_time()
-
-    def reply(msg: tuple[Any, ...]) -> None:
-        conn.send_bytes(_OK + pickle.dumps(msg, protocol=pickle.HIGHEST_PROTOCOL))
-
-    while True:
-        try:
-            data = conn.recv_bytes(step_in, spin_s=SPIN_S)
-        except (EOFError, OSError):
-            return
-        try:
-            if data[:1] == _STEP:
-                assert group is not None, "step before init"
-                step_in = data
-                actions = np.frombuffer(data, dtype=np.float64, offset=1).reshape(len(group.envs), -1)
-                if step_out is None:  # the first step: its result gives the reply's layout
-                    obs, rewards, dones = group.step(actions)
-                    frame = bytearray(2 + obs.nbytes + 9 * obs.shape[0])
-                    frame[:2] = _OK + obs.dtype.char.encode()
-                    step_out = (frame, *_reply_views(frame, obs.dtype, *obs.shape))
-                    step_out[1][:], step_out[2][:], step_out[3][:] = obs, rewards, dones
-                else:  # the envs write into the reply
-                    group.step(actions, out=step_out[1:])
-                conn.send_bytes(step_out[0])
-                continue
-            msg = pickle.loads(data)
-            if msg[0] == "init":
-                _, task, size, grid, offset, count, will_host_critic = msg
-                if will_host_critic:  # now, while the learner builds its envs, not when it sends the critic
-                    import torch
-                group = EnvGroup(task, size, Body(np.asarray(grid, dtype=np.int8)), offset, count)
-                reply(("ok", None))
-            elif msg[0] == "critic":
-                critic = _host_critic(msg)
-                reply(("ok", None))
-            elif msg[0] == "update":
-                import torch
-
-                assert critic is not None, "update before the critic"
-                c0 = time.process_time()
-                critic.begin_update(msg[1], *(torch.from_numpy(a) for a in msg[2:5]),
-                                    [torch.from_numpy(p) for p in msg[5]])
-                while critic.minibatches_left:  # norms out, the actor's in: both halves compute the clip
-                    conn.send_bytes(_OK + norms_to_bytes(critic.minibatch_norms()))
-                    norms = conn.recv_bytes(spin_s=SPIN_S)
-                    if norms[:1] != _NORMS:
-                        raise RuntimeError(f"expected the actor's gradient norms, got message {norms[:1]!r}")
-                    critic.clipped_step(norms_from_bytes(norms, offset=1))
-                conn.send_bytes(_OK + critic.weights().tobytes())
-                critic_cpu += time.process_time() - c0
-            elif msg[0] == "episodes":
-                assert group is not None, "episodes before init"
-                reply(("returns", group.episodes(msg[1], msg[2])))
-            elif msg[0] == "reset":
-                assert group is not None, "reset before init"
-                reply(("obs", group.reset(msg[1])))
-            elif msg[0] in ("close", "release"):  # this run's CPU; release: wait for the next run's init
-                if group is not None:
-                    group.close()
-                reply(("cpu", time.process_time() - t0, critic_cpu, group.eval_cpu_s if group is not None else 0.0))
-                if msg[0] == "close":
-                    return
-                group, step_in, step_out, critic, critic_cpu = None, None, None, None, 0.0
-                t0 = time.process_time()
-        except Exception as exc:  # reported to the parent, which raises it
-            conn.send_bytes(_ERROR + f"{type(exc).__name__}: {exc}".encode())
-            return
-
-
-if __name__ == "__main__":  # pragma: no cover - the helper process
-    import warnings
-
-    warnings.filterwarnings("ignore")
-    _serve(Channel(socket.socket(fileno=int(sys.argv[1]))))
