@@ -9,8 +9,8 @@ from autorobotist.cli.common import CLIError, command, print_json, refuse_run_fi
 
 
 def _configure(p: argparse.ArgumentParser) -> None:
-    p.add_argument("action", choices=("show", "export"))
-    p.add_argument("run", metavar="runs/NAME")
+    p.add_argument("action", choices=("show", "export"), help="show: print it readably; export: write its JSON")
+    p.add_argument("run", metavar="runs/NAME", help="an agent run folder")
     p.add_argument("--gen", type=int, default=None, help="the snapshot after this generation (default: latest)")
     p.add_argument("--json", action="store_true", help="show: print the library as JSON")
     p.add_argument("-o", "--output", default=None, help="export: file to write (default stdout)")

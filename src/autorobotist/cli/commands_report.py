@@ -49,9 +49,10 @@ def cmd_report(args: argparse.Namespace) -> int:
 
 
 def _configure_rollout(p: argparse.ArgumentParser) -> None:
-    p.add_argument("run", metavar="runs/NAME")
+    p.add_argument("run", metavar="runs/NAME", help="the run folder")
     p.add_argument("--rank", type=int, default=1, help="which body: 1 = the best (default), 2 = the second best ...")
-    p.add_argument("-o", "--output", default="rollout.gif", metavar="best.gif")
+    p.add_argument("-o", "--output", default="rollout.gif", metavar="best.gif",
+                   help="the GIF to write (default rollout.gif)")
     p.add_argument("--steps", type=int, default=None, help="episode length (default: the fitness episode length)")
     p.add_argument("--fps", type=float, default=25.0, help="GIF frames per second (default 25)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
