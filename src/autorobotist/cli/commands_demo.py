@@ -23,8 +23,9 @@ DEMO_PROTOCOL_PARAMS = {"frequencies": [5.0], "n_random": 2, "cem_iterations": 0
 
 def _configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", default="demo-out", help="folder for the demo's runs and pictures")
-    p.add_argument("--budget", type=int, default=DEMO_BUDGET)
-    p.add_argument("--workers", type=int, default=None)
+    p.add_argument("--budget", type=int, default=DEMO_BUDGET,
+                   help=f"evaluations of each of the two searches (default {DEMO_BUDGET})")
+    p.add_argument("--workers", type=int, default=None, help="evaluation worker processes (default: all cores)")
     p.add_argument("--fresh", action="store_true", help="delete an earlier demo folder first")
     p.add_argument("--llm", default="offline", metavar="SPEC",
                    help="the agent's LLM backend, as run --llm (default: offline, even when OPENAI_API_KEY or "
