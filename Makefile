@@ -19,7 +19,7 @@ test: $(STAMP)
 	$(PY) -m pytest -q
 
 # Opt-in: the tests against a real llama.cpp server (llama-cpp-python, a CPU-only source build; see the
-# README's "Tests against a real LLM server") on a tiny model the tests write; installed on first use.
+# README's "Tests") on a tiny model the tests write; installed on first use.
 test-llm: $(STAMP)
 	@$(PY) -c "import llama_cpp.server.app, gguf" >/dev/null 2>&1 || { \
 	  echo "[test-llm] installing llama-cpp-python[server] (built from source, CPU only) and gguf into $(VENV)"; \
@@ -29,9 +29,13 @@ test-llm: $(STAMP)
 lint: $(STAMP)
 	$(PY) -m ruff check src tests bench
 
+# A quick benchmark (several minutes on 2 cores): the simulator builds side by side on one body per task and
+# size, and the fitness protocols' timing on the sample bodies. It prints its results and leaves
+# bench/RESULTS.md alone; each bench/bench_*.py script's docstring says how to rewrite its section there.
+BENCH_OUT ?= /tmp/autorobotist-bench
 bench: $(STAMP)
-	$(PY) bench/bench_sim.py
-	$(PY) bench/bench_protocols.py
+	$(PY) bench/bench_sim.py --steps 100 --bodies 1 --ppo-steps 1024
+	$(PY) bench/bench_protocols.py timing --no-write --out $(BENCH_OUT)/protocols
 
 clean:
 	rm -rf $(VENV) .cache $(DEMO_OUT)
