@@ -53,6 +53,10 @@ def failure_stop_reason(failed: int, total: int, first_error: str | None,
 class Observer:
     """Hooks called by :class:`SearchLoop`; override what you need."""
 
+    before_commit = False
+    """Called before the observers that commit (the run store's): for files that must exist once their
+    evaluation is committed (a kept policy)."""
+
     def on_batch(self, generation: int, first_eval_index: int, candidates: list[Candidate],
                  searcher: Searcher) -> None: ...
 
@@ -90,7 +94,8 @@ class SearchLoop:
         self.settings = settings
         self.executor = executor
         self.cache = cache
-        self.observers = list(observers)
+        self.observers = sorted(observers, key=lambda o: not getattr(o, "before_commit", False))
+        """In the given order, those that write before the commit (:attr:`Observer.before_commit`) first."""
         self.should_stop = should_stop or (lambda: False)
         self.max_failure_share = max_failure_share
         """Stop once more than this share of this session's evaluations failed (None: never)."""

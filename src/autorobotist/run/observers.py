@@ -122,12 +122,21 @@ class PolicyObserver(Observer):
     One file per body, ``policies/<body_hash>.npz`` (written atomically), so ``rollout`` shows a body
     moving under the controller that earned its fitness.  With a limit K only the K best bodies'
     files stay (ranked as ``show`` ranks them); a resumed run continues from the files present.
+
+    Its :meth:`on_result` runs before the store's (:attr:`before_commit`): a policy is on disk before its
+    evaluation is committed, so a write that fails (a full disk) leaves that evaluation uncommitted, and
+    ``resume`` evaluates it again and writes its policy.  A failed write removes its partial file, and a
+    start or resume removes the ``policies/*.tmp`` that a killed run left.
     """
+
+    before_commit = True
 
     def __init__(self, store: RunStore, spec: str):
         self.store = store
         self.limit = parse_keep_policies(spec)
         self.folder = store.path / "policies"
+        for stale in sorted(self.folder.glob("*.tmp")) if self.folder.is_dir() else []:
+            stale.unlink(missing_ok=True)
 
     def on_result(self, generation: int, batch_pos: int, evaluated: Evaluated, result: EvalResult) -> None:
         from autorobotist.store.run import ranked_records
@@ -136,15 +145,22 @@ class PolicyObserver(Observer):
         if self.limit == 0 or data is None or not result.ok:
             return
         keep: set[str] | None = None
-        if self.limit is not None:
-            keep = {r.body_hash for r in ranked_records(self.store.evaluations())[: self.limit]}
+        if self.limit is not None:  # the committed evaluations and this one, which is not committed yet
+            this = EvalRecord(evaluated.eval_index, generation, batch_pos, [], evaluated.candidate.body.hash, None,
+                              "", {}, result.fitness, None, "", {}, 0, 0.0, False, {})
+            records = [r for r in self.store.evaluations() if r.eval_index != this.eval_index] + [this]
+            keep = {r.body_hash for r in ranked_records(records)[: self.limit]}
             if evaluated.candidate.body.hash not in keep:
                 return
         self.folder.mkdir(exist_ok=True)
         target = self.folder / f"{evaluated.candidate.body.hash}.npz"
         tmp = target.with_suffix(".tmp")
-        tmp.write_bytes(data)
-        tmp.replace(target)
+        try:
+            tmp.write_bytes(data)
+            tmp.replace(target)
+        except BaseException:
+            tmp.unlink(missing_ok=True)
+            raise
         if keep is not None:
             for f in self.folder.glob("*.npz"):
                 if f.stem not in keep:

@@ -22,6 +22,7 @@ Tables
 
 from __future__ import annotations
 
+import contextlib
 import json
 import sqlite3
 import time
@@ -95,6 +96,16 @@ CREATE TABLE IF NOT EXISTS llm_abandoned (
 
 class StoreError(ValueError):
     """The run folder is missing, unreadable, or of an incompatible schema version."""
+
+
+class StoreFullError(StoreError):
+    """A write to the run's database found the disk (or the database's size limit) full: nothing of that
+    write is committed; the run continues with ``resume`` once there is space."""
+
+
+def _is_full(exc: BaseException) -> bool:
+    """Whether ``exc`` is SQLite's "database or disk is full" (SQLITE_FULL)."""
+    return isinstance(exc, sqlite3.OperationalError) and "full" in str(exc).lower()
 
 
 @dataclass
@@ -320,13 +331,24 @@ class RunStore:
 
     @contextmanager
     def transaction(self) -> Iterator[sqlite3.Connection]:
-        self._db.execute("BEGIN IMMEDIATE")
+        """One write transaction: committed whole or not at all.  A full disk is a :class:`StoreFullError`
+        naming the run (one line at the command line, exit 2)."""
         try:
-            yield self._db
-        except BaseException:
-            self._db.execute("ROLLBACK")
-            raise
-        self._db.execute("COMMIT")
+            self._db.execute("BEGIN IMMEDIATE")
+            try:
+                yield self._db
+                self._db.execute("COMMIT")
+            except BaseException:
+                if self._db.in_transaction:  # SQLite has already rolled back after some errors (a full disk)
+                    with contextlib.suppress(sqlite3.Error):
+                        self._db.execute("ROLLBACK")
+                raise
+        except sqlite3.OperationalError as exc:
+            if not _is_full(exc):
+                raise
+            raise StoreFullError(f"{self.path}: the disk is full ({exc}) writing {self.path / 'run.sqlite'}: nothing "
+                                 f"of that write was kept; free some space, then `autorobotist resume {self.path}`"
+                                 ) from None
 
     # ----- meta ---------------------------------------------------------------------------
     def _set_meta(self, key: str, value: str) -> None:
