@@ -1,5 +1,5 @@
-"""README and docs/experiments.md quote the dry-run's own numbers for the paper configs (issue 20: not
-hand-copied old ones): a recalibration of ``experiment/cost.py`` that leaves them stale fails here."""
+"""README and docs/experiments.md quote the dry-run's own numbers for the paper configs (the dry-run is
+their one source): a recalibration of ``experiment/cost.py`` that leaves them stale fails here."""
 
 from __future__ import annotations
 
