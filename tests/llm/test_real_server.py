@@ -162,9 +162,13 @@ def test_max_tokens_beyond_the_context_is_cut_silently(server):
 def test_unknown_request_fields_are_ignored(server):
     # max_completion_tokens is not a field of llama-cpp-python's request: it is dropped without a word,
     # and max_tokens stays unset (generation up to the context's end).  A client must send max_tokens.
-    r = chat(server, max_tokens=None, max_completion_tokens=8, stop=["<|im_end|>"], temperature=1.0, seed=2)
+    # (The prompt leaves 100 tokens of the context, so the unbounded answer stays short.)
+    prompt = "x " * (N_CTX - 100)
+    r = chat(server, prompt, max_tokens=None, max_completion_tokens=8, temperature=1.0, seed=2)
     assert r.status_code == 200, r.text
-    assert r.json()["usage"]["completion_tokens"] >= 8 or r.json()["choices"][0]["finish_reason"] == "stop"
+    usage, finish = r.json()["usage"], r.json()["choices"][0]["finish_reason"]
+    assert usage["completion_tokens"] > 8 or finish == "stop"
+    assert finish == "stop" or usage["prompt_tokens"] + usage["completion_tokens"] == N_CTX
 
 
 def sse_events(server: LlamaServer, **params) -> list[str]:
@@ -330,16 +334,18 @@ def llm_errors_after(run: Path, seq: int) -> list[str | None]:
 def test_server_killed_and_restarted_mid_run_then_resume(tiny_model, tmp_path):
     srv = LlamaServer(tiny_model.path, tmp_path / "logs", n_ctx=AGENT_N_CTX).start()
     out = tmp_path / "run"
-    budget = 200
+    budget = 56
     # retries with backoff (1, 2, 4, 8 s) carry the calls over the server's restart
-    args = ["run", *RUN_ARGS, "--llm-retries", "4", "--budget", str(budget), "--out", str(out)]
+    args = ["run", *RUN_ARGS, "--llm-retries", "4", "--pop-size", "16", "--budget", str(budget), "--out", str(out)]
     run = subprocess.Popen([sys.executable, "-m", "autorobotist", *args], env=cli_env(srv),
                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
     try:
         deadline = time.monotonic() + 300
         while n_llm_records(out) < 3 and run.poll() is None and time.monotonic() < deadline:
             time.sleep(0.1)
-        assert run.poll() is None, "the run finished before the server could be killed"
+        if run.poll() is not None:
+            pytest.fail(f"the run ended (exit {run.returncode}) before the server could be killed: "
+                        f"{run.communicate()[1][-2000:]}")
         srv.kill()  # a crash of the server mid-run
         time.sleep(1.0)
         srv.start()  # back on the same port
