@@ -42,6 +42,8 @@ def _configure_evaluate(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--timeout", type=seconds, default=None, help="seconds before the evaluation is abandoned")
     p.add_argument("--inline", action="store_true", help="evaluate in this process (no worker)")
+    p.add_argument("--cores-per-eval", type=int, default=1, metavar="N",
+                   help="cores the evaluation may use (PPO steps its 4 training envs on them; same fitness)")
     p.add_argument("--json", action="store_true", help="print a JSON object")
     add_cache_args(p)
 
@@ -50,9 +52,14 @@ def _configure_evaluate(p: argparse.ArgumentParser) -> None:
 def cmd_evaluate(args: argparse.Namespace) -> int:
     from autorobotist.design import Body, check
     from autorobotist.evaluation import EvalJob, InlineExecutor, PoolExecutor, evaluate
+    from autorobotist.evaluation.engine import check_cores
     from autorobotist.evaluation.protocols import make_protocol
     from autorobotist.tasks import get_task
 
+    try:
+        cores = check_cores(args.cores_per_eval)
+    except ValueError as exc:
+        raise CLIError(f"--cores-per-eval: {exc}") from None
     spec = get_task(args.task)
     spec.env_id(args.size)
     body = Body.load(args.body)
@@ -66,7 +73,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         from autorobotist.evaluation.worker import silence_simulator_banner
 
         silence_simulator_banner()
-    executor = InlineExecutor() if args.inline else PoolExecutor(1, timeout_s=args.timeout)
+    executor = (InlineExecutor(cores_per_eval=cores) if args.inline
+                else PoolExecutor(1, timeout_s=args.timeout, cores_per_eval=cores))
     with executor:
         (result,) = evaluate([job], executor, cache)
     out = {

@@ -29,6 +29,7 @@ import dataclasses
 import multiprocessing as mp
 import os
 import signal
+import sys
 import time
 from collections import deque
 from collections.abc import Iterable, Iterator, Sequence
@@ -79,6 +80,39 @@ def check_cores(cores: object) -> int:
     return cores
 
 
+def oversubscription_note(workers: int, cores_per_eval: int, cpus: int | None = None) -> str | None:
+    """The one-line warning when ``workers`` evaluations of ``cores_per_eval`` cores each need more cores than
+    the machine's ``cpus`` (default: this machine's); None when they fit."""
+    cpus = cpus or os.cpu_count() or 1
+    need = workers * cores_per_eval
+    if need <= cpus:
+        return None
+    return (f"WARNING: {workers} worker{'s' if workers != 1 else ''} × {cores_per_eval} cores per evaluation = {need} "
+            f"cores, more than this machine's {cpus} CPUs: the evaluations share the cores (slower; the same results)")
+
+
+def single_core_note(jobs: Sequence[EvalJob], cores_per_eval: int, workers: int,
+                     cpus: int | None = None) -> str | None:
+    """The one-line warning when an executor gives each evaluation ``cores_per_eval`` > 1 cores but no job's
+    protocol uses more than one (:data:`~autorobotist.evaluation.protocols.MULTI_CORE`); None otherwise."""
+    if cores_per_eval <= 1 or not jobs:
+        return None
+    from autorobotist.evaluation.protocols import MULTI_CORE
+
+    names = sorted({j.protocol for j in jobs})
+    if any(n in MULTI_CORE for n in names):
+        return None
+    cpus = cpus or os.cpu_count() or 1
+    return (f"WARNING: protocol {', '.join(repr(n) for n in names)} evaluates on one core: with {cores_per_eval} cores "
+            f"per evaluation, {cores_per_eval - 1} of each evaluation's cores stay idle ({workers} at once on {cpus} "
+            f"CPUs, where 1 core per evaluation runs up to {cpus})")
+
+
+def _warn(msg: str | None) -> None:
+    if msg:
+        print(msg, file=sys.stderr, flush=True)
+
+
 class InlineExecutor(Executor):
     """Evaluate jobs one after another in this process."""
 
@@ -86,8 +120,12 @@ class InlineExecutor(Executor):
 
     def __init__(self, cores_per_eval: int = 1) -> None:
         self.cores_per_eval = check_cores(cores_per_eval)
+        self._noted = False
 
     def run(self, jobs: Sequence[EvalJob]) -> Iterator[tuple[int, EvalResult]]:
+        if not self._noted and jobs:
+            self._noted = True
+            _warn(single_core_note(jobs, self.cores_per_eval, 1))
         for i, job in enumerate(jobs):
             job = with_cores(job, self.cores_per_eval)
             attempts = 1
@@ -159,7 +197,10 @@ class PoolExecutor(Executor):
     Workers are started with the ``spawn`` method (no inherited simulator or torch state) and reused
     across calls to :meth:`run`; each evaluation may use ``cores_per_eval`` cores (PPO steps its
     training envs on them), and the default number of workers is the machine's cores divided by
-    that.  A dead or timed-out worker is replaced.  ``timeout_s`` counts from when
+    that.  Sizes count cores: ``workers × cores_per_eval`` over the machine's CPUs (with
+    ``cores_per_eval`` > 1) is a one-line warning on stderr (:func:`oversubscription_note`), and so is a
+    first batch whose protocol uses one core while each evaluation holds several (:func:`single_core_note`).
+    A dead or timed-out worker is replaced.  ``timeout_s`` counts from when
     the worker is set up (it reports ``ready``), so a slow start on a loaded machine is not a timeout.
     """
 
@@ -175,6 +216,10 @@ class PoolExecutor(Executor):
         self.timeout_s = timeout_s
         self._ctx = mp.get_context("spawn")
         self._pool: list[_Worker] = []
+        self._noted = False
+        """Whether :meth:`run` has checked its jobs' protocols against the cores per evaluation."""
+        if self.cores_per_eval > 1:  # one core per evaluation: the command line's --workers warning says it
+            _warn(oversubscription_note(n, self.cores_per_eval))
 
     def _spawn(self) -> _Worker:
         parent, child = self._ctx.Pipe()
@@ -202,6 +247,9 @@ class PoolExecutor(Executor):
     def run(self, jobs: Sequence[EvalJob]) -> Iterator[tuple[int, EvalResult]]:
         from multiprocessing.connection import wait
 
+        if not self._noted and jobs:
+            self._noted = True
+            _warn(single_core_note(jobs, self.cores_per_eval, self.workers))
         while len(self._pool) < min(self.workers, max(1, len(jobs))):
             self._pool.append(self._spawn())
         pending: deque[int] = deque(range(len(jobs)))

@@ -38,9 +38,10 @@ Semantics (the same contract as :class:`~autorobotist.evaluation.engine.PoolExec
     as on the pool).
 
 ``address=None`` joins ``$RAY_ADDRESS`` when that is set (as ``ray job submit`` does), else starts a
-local runtime with ``ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)``
-(shut down again by :meth:`close`), its workers at normal priority (``RAY_worker_niceness=0``
-unless set).  ``address="local"`` always starts a local runtime.  ``"auto"`` or ``"host:6379"``
+local runtime with ``ray.init(num_cpus=workers × cores per evaluation, include_dashboard=False,
+log_to_driver=False)`` (shut down again by :meth:`close`; more CPUs than the machine's is a one-line
+warning), its workers at normal priority (``RAY_worker_niceness=0`` unless set).
+``address="local"`` always starts a local runtime.  ``"auto"`` or ``"host:6379"``
 joins an existing cluster after checking that its address answers (:data:`CONNECT_TIMEOUT_S`), so an
 unreachable cluster is a :class:`RayUnavailableError` in seconds, not a hang.  On a joined cluster
 ``workers`` caps the evaluations running at once.  See ``docs/cluster.md``.
@@ -57,6 +58,7 @@ executor calls ``ray.init`` itself).
 from __future__ import annotations
 
 import contextlib
+import math
 import os
 import signal
 import socket
@@ -68,7 +70,15 @@ from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from autorobotist.evaluation.engine import CRASH_ATTEMPTS, Executor, check_cores, gave_up, with_cores
+from autorobotist.evaluation.engine import (
+    CRASH_ATTEMPTS,
+    Executor,
+    check_cores,
+    gave_up,
+    oversubscription_note,
+    single_core_note,
+    with_cores,
+)
 from autorobotist.evaluation.types import EvalJob, EvalResult
 
 INFRA_RETRIES = 5
@@ -224,8 +234,9 @@ class RayExecutor(Executor):
     """Run evaluations as Ray tasks on checked nodes; yields ``(index, result)`` in completion order.
 
     Parameters
-    - ``workers``: the CPUs of a local runtime this executor starts; on a joined cluster a cap on
-      the evaluations running at once (None = every fit node's slots).
+    - ``workers``: the evaluations at once of a local runtime this executor starts (it has
+      ``workers × cpus_per_task`` CPUs); on a joined cluster a cap on the evaluations running at once
+      (None = every fit node's slots).
     - ``timeout_s``: per-evaluation limit in seconds (None = no limit).
     - ``address``: None (``$RAY_ADDRESS``, else a local runtime), ``"local"``, ``"auto"`` or ``HOST:PORT``.
     - ``cpus_per_task``: Ray ``num_cpus`` of each evaluation task (one slot = this many CPUs); each
@@ -279,6 +290,8 @@ class RayExecutor(Executor):
         self._lock = threading.Lock()
         self._closed = False
         self._stopping = threading.Event()
+        self._noted = False
+        """Whether :meth:`run` has checked its jobs' protocols against the cores per evaluation."""
         local = address in (None, "local")
         if not ray.is_initialized():
             self._init(ray, address, workers, runtime_env, connect_timeout_s)
@@ -336,7 +349,13 @@ class RayExecutor(Executor):
                 # Ray runs its workers at nice 15 by default; evaluations are the main work, so a local
                 # runtime runs them at normal priority, like the pool (a set RAY_worker_niceness wins)
                 os.environ.setdefault("RAY_worker_niceness", "0")
-                ray.init(address="local", num_cpus=workers, **kwargs)
+                num_cpus = None  # every CPU of this machine
+                if workers is not None:  # `workers` evaluations at once, each of cpus_per_task CPUs
+                    num_cpus = max(1, math.ceil(workers * self.cpus_per_task - 1e-9))
+                    note = oversubscription_note(workers, self.cores_per_eval) if self.cores_per_eval > 1 else None
+                    if note:
+                        self.log(note)
+                ray.init(address="local", num_cpus=num_cpus, **kwargs)
             else:
                 ray.init(address=address, **kwargs)
         except (ConnectionError, RuntimeError, ValueError) as exc:
@@ -405,6 +424,11 @@ class RayExecutor(Executor):
         ray = self._ray
         if self._closed:
             raise RuntimeError("the ray executor is closed")
+        if not self._noted and jobs:
+            self._noted = True
+            note = single_core_note(jobs, self.cores_per_eval, self.workers, self.cluster_cpus)
+            if note:
+                self.log(note)
         pending: deque[int] = deque(range(len(jobs)))
         inflight: dict[Any, _Attempt] = {}
         crashes: dict[int, int] = {}

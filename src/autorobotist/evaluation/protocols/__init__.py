@@ -14,10 +14,13 @@ from autorobotist.evaluation.protocols.debug import DebugProtocol
 from autorobotist.evaluation.protocols.open_loop import OpenLoopProtocol
 from autorobotist.evaluation.protocols.ppo import PaperPPOProtocol, ShortPPOProtocol
 
-PROTOCOLS: dict[str, Callable[[dict[str, Any] | None], FitnessProtocol]] = {
-    p.name: p.from_params for p in (DebugProtocol, OpenLoopProtocol, ShortPPOProtocol, PaperPPOProtocol)
-}
+_LISTED: tuple[type[FitnessProtocol], ...] = (DebugProtocol, OpenLoopProtocol, ShortPPOProtocol, PaperPPOProtocol)
+
+PROTOCOLS: dict[str, Callable[[dict[str, Any] | None], FitnessProtocol]] = {p.name: p.from_params for p in _LISTED}
 """Protocol name -> ``from_params(params)``."""
+
+MULTI_CORE: frozenset[str] = frozenset(p.name for p in _LISTED if p.multi_core)
+"""Protocols whose evaluations use several cores when they may (:attr:`FitnessProtocol.multi_core`)."""
 
 
 def make_protocol(name: str, params: dict[str, Any] | None = None) -> FitnessProtocol:
@@ -27,4 +30,4 @@ def make_protocol(name: str, params: dict[str, Any] | None = None) -> FitnessPro
     return PROTOCOLS[name](params)
 
 
-__all__ = ["PROTOCOLS", "FitnessProtocol", "Outcome", "make_protocol"]
+__all__ = ["MULTI_CORE", "PROTOCOLS", "FitnessProtocol", "Outcome", "make_protocol"]

@@ -38,6 +38,9 @@ class FitnessProtocol:
     summary: ClassVar[str] = ""
     """What the protocol's number is, in one line (shown by ``tasks --protocols``)."""
     Config: ClassVar[type] = object
+    multi_core: ClassVar[bool] = False
+    """Whether an evaluation uses several cores when it may (:attr:`cores` > 1); False: one core, whatever
+    the executor's cores per evaluation (the others it holds stay idle)."""
     version: ClassVar[int] = 1
     """The recipe's version.  Above 1 it is part of :meth:`params` (so of every cache key and record) as
     ``"version"``; a parameter record of another version is refused by :meth:`from_params` (parameters

@@ -713,6 +713,8 @@ class ShortPPOProtocol(FitnessProtocol):
 
     name = "ppo-short"
     summary = "PPO, EvoGym 1.0's recipe, with a short budget (screening; not the paper's budget)"
+    multi_core = True
+    """Its training envs are stepped on the evaluation's cores (:mod:`.ppo_envs`)."""
     version = 2
     """1: sb3 defaults on EvoGym 2.0 (no offset, no normalisation; withdrawn); 2: EvoGym 1.0's recipe."""
     Config = ShortPPOConfig
