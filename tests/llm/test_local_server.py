@@ -242,7 +242,8 @@ def test_experiment_dry_run_reports_the_probe_without_failing(tmp_path, monkeypa
         monkeypatch.setenv("OPENAI_BASE_URL", srv.base_url)
         forget_probes()
         assert main(["experiment", "quick-table1", "--dry-run", "--out", str(tmp_path / "e")]) == 0
-    assert f"model '{MODEL}'" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert f"model '{MODEL}'" in out and "LLM tokens to expect: ≈" in out
 
 
 def test_concurrent_probes_of_one_endpoint_probe_once():
