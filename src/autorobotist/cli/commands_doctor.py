@@ -25,6 +25,14 @@ def _configure(p: argparse.ArgumentParser) -> None:
                    help="with --llm: the server's context length, where the server does not state it")
 
 
+def _node_line(n: Any) -> str:
+    """``node NAME: C CPUs (CPU model), fit, N slots`` / ``EXCLUDED: why`` / ``no CPUs``."""
+    what = {"fit": f"fit, {n.slots} slots", "no-cpus": "no CPUs: runs no evaluation"}.get(n.state)
+    what = what or f"{n.state.upper()}: {n.reason}"
+    cpu = (n.report or {}).get("cpu") if isinstance(n.report, dict) else None
+    return f"node {n.name}: {n.cpus:g} CPUs" + (f" ({cpu})" if cpu else "") + f", {what}"
+
+
 def _check_llm(spec: str, context: int | None) -> int:
     """``doctor --llm``: probe the endpoint a run would use; 0 when it can run the agent, 1 when not."""
     from autorobotist.llm import OFFLINE_LABEL, default_backend_spec
@@ -76,10 +84,19 @@ def cmd_doctor(args: argparse.Namespace) -> int:
         return 0
     if args.cpus_per_task <= 0:
         raise CLIError(f"--cpus-per-task must be > 0, got {args.cpus_per_task:g}")
-    from autorobotist.evaluation.ray_executor import RayExecutor
+    from autorobotist.evaluation.ray_executor import RayExecutor, RayUnavailableError
 
-    ex = RayExecutor(address=address, cpus_per_task=args.cpus_per_task, log=lambda msg: None,
-                     wait_for_nodes_s=args.wait)
+    try:
+        ex = RayExecutor(address=address, cpus_per_task=args.cpus_per_task, log=lambda msg: None,
+                         wait_for_nodes_s=args.wait)
+    except RayUnavailableError as exc:  # every node checked and none fit: the table, then exit 1
+        nodes = getattr(exc, "nodes", None)
+        if nodes is None:  # the cluster cannot be reached: one line, exit 2
+            raise
+        for n in sorted(nodes, key=lambda n: (n.ip, n.node_id)):
+            print(_node_line(n))
+        print(f"0 of {len(nodes)} nodes fit: no evaluation slots (fix the excluded nodes, or they take no work)")
+        return 1
     try:
         pool = ex.nodes
         import time
@@ -90,9 +107,7 @@ def cmd_doctor(args: argparse.Namespace) -> int:
             pool.refresh(force=True)
         nodes = sorted(pool.nodes.values(), key=lambda n: (n.ip, n.node_id))
         for n in nodes:
-            what = {"fit": f"fit, {n.slots} slots", "no-cpus": "no CPUs: runs no evaluation"}.get(n.state)
-            what = what or f"{n.state.upper()}: {n.reason}"
-            print(f"node {n.name}: {n.cpus:g} CPUs, {what}")
+            print(_node_line(n))
         note = mixed_cpu_note([n.report or {} for n in nodes if n.state == "fit"])
         if note:
             print(note)

@@ -70,7 +70,25 @@ def _runtime_env_option(args: argparse.Namespace) -> dict[str, object] | None:
         raise CLIError(f"--ray-runtime-env must be a JSON object: {exc}") from None
     if not isinstance(env, dict):
         raise CLIError(f"--ray-runtime-env must be a JSON object, got {type(env).__name__}")
+    secret = secret_like_vars(env)
+    if secret:
+        import sys
+
+        print(f"WARNING: --ray-runtime-env passes {', '.join(secret)}: a runtime_env is stored in Ray's job and "
+              "task metadata, where `ray job list` and the dashboard show it in clear; the LLM key is needed only "
+              "in the driver's environment (docs/cluster.md)", file=sys.stderr)
     return {"runtime_env": env}
+
+
+_SECRET_NAME = ("KEY", "TOKEN", "SECRET", "PASSWORD", "PASSWD", "CREDENTIAL")
+
+
+def secret_like_vars(runtime_env: dict) -> list[str]:
+    """The names of ``runtime_env["env_vars"]`` that look like secrets (``OPENAI_API_KEY``, ``*_TOKEN``, …)."""
+    env_vars = runtime_env.get("env_vars")
+    if not isinstance(env_vars, dict):
+        return []
+    return sorted(str(k) for k in env_vars if any(w in str(k).upper() for w in _SECRET_NAME))
 
 
 def _latency(text: str) -> float:

@@ -373,9 +373,13 @@ class RayExecutor(Executor):
                 return
             if self.nodes.capacity() > 0 and time.monotonic() > deadline:
                 return  # some fit, others still being checked: they join when their check ends
-            if time.monotonic() > deadline or (self.nodes.pending_checks() == 0 and self._owns_runtime
-                                               and self.local):
-                raise RayUnavailableError(f"no node of the Ray cluster can evaluate: {self.nodes.describe()}")
+            settled = self.nodes.pending_checks() == 0 and (
+                (self._owns_runtime and self.local)
+                or any(n.state == "excluded" for n in self.nodes.nodes.values()))
+            if time.monotonic() > deadline or settled:  # every node checked and none fit: no use waiting
+                exc = RayUnavailableError(f"no node of the Ray cluster can evaluate: {self.nodes.describe()}")
+                exc.nodes = list(self.nodes.nodes.values())  # type: ignore[attr-defined]  # for doctor's table
+                raise exc
             time.sleep(0.2)
 
     # ----- capacity (followed by the shared executor) ---------------------------------------------
