@@ -65,33 +65,62 @@ class StoreObserver(Observer):
         self.store.set_meta("finished", str(time.time()))
 
 
+def _is_terminal(stream: Any) -> bool:
+    try:
+        return bool(stream.isatty())
+    except (AttributeError, ValueError, OSError):  # no isatty, or a closed stream
+        return False
+
+
 class ProgressObserver(Observer):
-    """A live progress bar: evaluations done/budget, generation, best fitness, ETA."""
+    """Progress on stderr: on a terminal a live bar (evaluations done/budget, generation, best fitness,
+    ETA); in a log (stderr is a file or a pipe) one line per generation instead of the bar's
+    carriage-return frames: the generation, the best so far, evaluations done/budget, failures, elapsed."""
 
     def __init__(self, budget: int, done: int = 0, best: float | None = None, label: str = "",
-                 enabled: bool = True):
+                 enabled: bool = True, stream: Any = None):
         from tqdm import tqdm
 
         self.best = best
         self.failed = 0
-        self.bar = tqdm(total=budget, initial=done, desc=label or "search", unit="eval",
-                        disable=not enabled, file=sys.stderr, dynamic_ncols=True, mininterval=0.5,
+        self.done = done
+        self.budget = budget
+        self.label = label or "search"
+        self.stream = stream if stream is not None else sys.stderr
+        self.lines = enabled and not _is_terminal(self.stream)
+        """One line per generation (a log) instead of the bar (a terminal)."""
+        self.t0 = time.perf_counter()
+        self.bar = tqdm(total=budget, initial=done, desc=self.label, unit="eval",
+                        disable=not enabled or self.lines, file=self.stream, dynamic_ncols=True, mininterval=0.5,
                         bar_format="{desc}: {n_fmt}/{total_fmt} evals |{bar}| {postfix} "
                                    "[{elapsed}<{remaining}]")
         self._postfix(0)
 
+    def _best_text(self) -> str:
+        return "-" if self.best is None or math.isinf(self.best) else f"{self.best:.3f}"
+
     def _postfix(self, gen: int) -> None:
-        best = "-" if self.best is None or math.isinf(self.best) else f"{self.best:.3f}"
         extra = f" failed={self.failed}" if self.failed else ""
-        self.bar.set_postfix_str(f"gen={gen} best={best}{extra}")
+        self.bar.set_postfix_str(f"gen={gen} best={self._best_text()}{extra}")
 
     def on_result(self, generation: int, batch_pos: int, evaluated: Evaluated, result: EvalResult) -> None:
         if evaluated.ok:
             self.best = evaluated.fitness if self.best is None else max(self.best, evaluated.fitness)
         else:
             self.failed += 1
+        self.done += 1
         self.bar.update(1)
         self._postfix(generation)
+
+    def on_generation(self, generation: int, searcher: Searcher, evaluated: list[Evaluated]) -> None:
+        if not self.lines:
+            return
+        from tqdm import tqdm
+
+        failed = f", {self.failed} failed" if self.failed else ""
+        elapsed = tqdm.format_interval(time.perf_counter() - self.t0)
+        print(f"{self.label}: generation {generation}: best {self._best_text()}, {self.done}/{self.budget} "
+              f"evaluations{failed}, {elapsed} elapsed", file=self.stream, flush=True)
 
     def on_finish(self, searcher: Searcher, reason: str) -> None:
         self.bar.close()
