@@ -241,6 +241,82 @@ def test_more_concurrent_calls_than_slots_all_complete(server):
     assert wall < 120
 
 
+def test_a_streamed_prompt_longer_than_the_context_is_an_empty_200(server):
+    # Streamed, the same request gets no error at all: the event stream starts (200) before the model
+    # sees the prompt, and the ValueError ("Requested tokens (N) exceed context window of 2048") only
+    # reaches the server's log; the stream ends with no event, not even [DONE].
+    body = {"model": MODEL_ALIAS, "messages": [{"role": "user", "content": "x " * (N_CTX + 200)}],
+            "max_tokens": 32, "stream": True}
+    with httpx.Client(timeout=60, trust_env=False) as c, \
+            c.stream("POST", f"{server.base_url}/chat/completions", json=body) as r:
+        assert r.status_code == 200 and r.headers["content-type"].startswith("text/event-stream")
+        assert r.read() == b""
+
+
+def length_probe(server: LlamaServer, *, stream: bool):
+    """The project's backend as a run builds it from OPENAI_BASE_URL alone, after one over-long prompt."""
+    from autorobotist.llm.base import LLMRequest
+    from autorobotist.llm.openai_backend import OpenAIBackend
+
+    backend = OpenAIBackend(MODEL_ALIAS, env={"OPENAI_BASE_URL": server.base_url}, max_retries=0, max_tokens=32,
+                            stream=stream)
+    assert backend.state_dict()["context_tokens"] is None  # the server states none
+    first = backend.complete(LLMRequest("propose", "x " * (N_CTX + 200)))
+    return backend, first
+
+
+def test_the_backend_learns_the_context_from_the_length_error(server):
+    from autorobotist.llm.base import ERR_TOO_LONG, LLMRequest
+
+    backend, first = length_probe(server, stream=False)
+    assert first.error_kind == ERR_TOO_LONG
+    state = backend.state_dict()
+    assert state["context_tokens"] == N_CTX and state["json_mode"]  # a length error never drops JSON mode
+    assert state["consecutive_failures"] == 0  # the server is not at fault
+    # the next over-long prompt is refused before it is sent
+    again = backend.complete(LLMRequest("propose", "x " * (N_CTX + 100)))
+    assert again.error_kind == ERR_TOO_LONG and again.attempts == 0
+    short = backend.complete(LLMRequest("propose", "Reply with a JSON object."))
+    assert short.ok and short.text.startswith("{")
+
+
+@pytest.mark.xfail(strict=True, reason="llama-cpp-python answers a streamed over-long prompt with an empty 200 "
+                   "stream (test above); the streaming backend calls that a malformed answer ('the stream ended "
+                   "without a single event'), counts it as a server failure and never learns the context")
+def test_the_streaming_backend_learns_the_context_from_the_length_error(server):
+    from autorobotist.llm.base import ERR_TOO_LONG
+
+    backend, first = length_probe(server, stream=True)
+    state = backend.state_dict()
+    assert first.error_kind == ERR_TOO_LONG and state["context_tokens"] == N_CTX
+    assert state["consecutive_failures"] == 0
+
+
+def concurrent_backend_calls(server: LlamaServer, *, stream: bool, n: int = 3) -> list:
+    from autorobotist.llm.base import LLMRequest
+    from autorobotist.llm.openai_backend import OpenAIBackend
+
+    backend = OpenAIBackend(MODEL_ALIAS, env={"OPENAI_BASE_URL": server.base_url}, max_retries=0, max_tokens=24,
+                            stream=stream)
+    reqs = [LLMRequest("propose", f"Reply with a JSON object, call {i}.") for i in range(n)]
+    with ThreadPoolExecutor(n) as pool:
+        return list(pool.map(backend.complete, reqs))
+
+
+def test_backend_calls_beyond_the_one_slot_queue_and_complete(server):
+    replies = concurrent_backend_calls(server, stream=False)
+    assert all(r.ok and r.text.startswith("{") for r in replies), [(r.error_kind, r.error) for r in replies]
+
+
+@pytest.mark.xfail(strict=True, reason="llama-cpp-python's default --interrupt_requests ends a stream in progress "
+                   "when another request waits (no finish_reason, usually no content); the streaming backend "
+                   "takes that for an empty answer (error_kind empty_response) instead of an interrupted one "
+                   "to send again")
+def test_streamed_backend_calls_beyond_the_one_slot_complete(server):
+    replies = concurrent_backend_calls(server, stream=True)
+    assert all(r.ok for r in replies), [(r.error_kind, r.error) for r in replies]
+
+
 # --- the CLI end to end: `autorobotist run --method auto` with only OPENAI_BASE_URL set ---------------
 
 #: The context of the server the agent runs against: the agent's 5x5 prompts take a few thousand tokens.
