@@ -21,13 +21,18 @@ available_node_types:
 head_node_type: head
 file_mounts:
   /opt/wheels: ./.cache/wheels/cluster   # built once by scripts/cluster_wheels.sh
+# The nodes must run exactly the driver's Python (.cache/wheels/cluster/python-version.txt): use an
+# image whose python3.11 is that version, or install that version here before the venv is made.
 setup_commands:
+  - test "$(python3.11 -c 'import platform; print(platform.python_version())')" = "$(cat /opt/wheels/python-version.txt)" || { echo "python3.11 is not $(cat /opt/wheels/python-version.txt)"; exit 1; }
   - sudo apt-get update -qq && sudo apt-get install -y -qq python3.11-venv libgl1 libx11-6
   - sudo python3.11 -m venv /opt/ar && sudo chown -R $USER /opt/ar
   - /opt/ar/bin/pip install -q --extra-index-url https://download.pytorch.org/whl/cpu -r /opt/wheels/requirements.txt
   - /opt/ar/bin/pip install -q --no-deps --force-reinstall /opt/wheels/*.whl
   - /opt/ar/bin/pip install -q "ray[default]==$(/opt/ar/bin/python -c 'import ray; print(ray.__version__)')"
 head_start_ray_commands:
+  - /opt/ar/bin/ray stop                 # a second `ray up` finds Ray running: stop it first
   - RAY_worker_niceness=0 /opt/ar/bin/ray start --head --port=6379 --num-cpus=0 --dashboard-host=0.0.0.0 --autoscaling-config=~/ray_bootstrap_config.yaml
 worker_start_ray_commands:
+  - /opt/ar/bin/ray stop
   - RAY_worker_niceness=0 /opt/ar/bin/ray start --address=$RAY_HEAD_IP:6379
