@@ -187,7 +187,10 @@ class FallbackShare:
     def line(self) -> str:
         """One human-readable line, e.g. ``Path A: 12/150 slots fell back to GA (8.0%)``."""
         if self.share is None:
-            return "Path A: no skill-conditioned slots"
+            text = "Path A: no skill-conditioned slots"
+            if self.library_never_formed:
+                text += f"; LIBRARY NEVER FORMED: 0 skills from {self.add_decisions} Add decisions"
+            return text
         text = f"Path A: {self.fallback}/{self.path_a} slots fell back to GA ({100 * self.share:.1f}%)"
         if self.unavailable:
             text += (f", {self.unavailable} because the backend was unavailable "
