@@ -204,10 +204,39 @@ def _first_line(exc: BaseException) -> str:
     return first(exc)
 
 
+def _speaks_http1(sock: socket.socket, timeout_s: float) -> bool:
+    """True when the peer answers an HTTP/1.0 request as an HTTP/1 server does (a dashboard, a web
+    service): Ray's GCS speaks gRPC (HTTP/2 only) and never answers ``HTTP/1.x``."""
+    try:
+        sock.settimeout(timeout_s)
+        sock.sendall(b"GET / HTTP/1.0\r\nHost: ray\r\n\r\n")
+        return sock.recv(16).startswith(b"HTTP/1")
+    except OSError:
+        return False
+
+
+def single_local_instance() -> None:
+    """:class:`RayUnavailableError` when ``--ray-address auto`` would have to pick one of several Ray
+    instances running on this machine (Ray itself would join the latest, silently)."""
+    try:
+        from ray._private.services import find_gcs_addresses
+
+        found = sorted(find_gcs_addresses())
+    except Exception:  # a Ray without the helper: let ray.init decide
+        return
+    if len(found) > 1:
+        raise RayUnavailableError(f"--ray-address auto: {len(found)} Ray instances run on this machine "
+                                  f"({', '.join(found)}); give the head's address instead (--ray-address HOST:PORT)")
+
+
 def _check_reachable(address: str, timeout_s: float) -> None:
-    """Raise :class:`RayUnavailableError` unless the cluster's GCS port accepts a TCP connection."""
+    """Raise :class:`RayUnavailableError` unless the cluster's GCS port accepts a TCP connection and is
+    not an HTTP/1 service (the dashboard's port 8265, a URL given where the GCS address belongs)."""
     if address.startswith("ray://") or address in ("auto", "local"):
         return
+    if "://" in address:
+        raise RayUnavailableError(f"--ray-address {address!r} is a URL: give the head's GCS address HOST:PORT "
+                                  "(port 6379 by default; the dashboard's http:// address is for `ray job submit`)")
     host, _, port = address.rpartition(":")
     if not host or not port.isdigit():
         raise RayUnavailableError(f"--ray-address must be auto, local, HOST:PORT or ray://HOST:PORT, got {address!r}")
@@ -215,7 +244,11 @@ def _check_reachable(address: str, timeout_s: float) -> None:
     last = ""
     while True:
         try:
-            with socket.create_connection((host, int(port)), timeout=min(5.0, timeout_s)):
+            with socket.create_connection((host, int(port)), timeout=min(5.0, timeout_s)) as sock:
+                if _speaks_http1(sock, min(5.0, timeout_s)):
+                    raise RayUnavailableError(
+                        f"{address} answers HTTP, not Ray's GCS (the dashboard's port?): give the head's GCS "
+                        "address, port 6379 by default (`ray start --head --port`)")
                 return
         except OSError as exc:
             last = f"{type(exc).__name__}: {exc}"
@@ -333,6 +366,7 @@ class RayExecutor(Executor):
         if address not in (None, "local"):
             target = address
             if address == "auto":
+                single_local_instance()
                 try:
                     from ray._private.services import canonicalize_bootstrap_address
 
