@@ -4,7 +4,7 @@ PY    := $(VENV)/bin/python
 STAMP := $(VENV)/.autorobotist-setup
 DEMO_OUT ?= demo-out
 
-.PHONY: setup demo test test-llm lint bench clean
+.PHONY: setup demo test test-llm test-stress lint bench clean
 
 $(STAMP): pyproject.toml scripts/setup.sh scripts/evogym_patch/apply.py scripts/evogym_patch/FastStatic.cpp
 	bash scripts/setup.sh
@@ -25,6 +25,11 @@ test-llm: $(STAMP)
 	  echo "[test-llm] installing llama-cpp-python[server] (built from source, CPU only) and gguf into $(VENV)"; \
 	  CMAKE_ARGS="$${CMAKE_ARGS:--DLLAVA_BUILD=OFF}" $(PY) -m pip install -q -e ".[llm-server]"; }
 	$(PY) -m pytest -q -m real_llm tests/llm
+
+# For contributors, not CI: the suite N times under a busy load on every core (scripts/test-stress.sh)
+N ?= 5
+test-stress: $(STAMP)
+	bash scripts/test-stress.sh $(N)
 
 lint: $(STAMP)
 	$(PY) -m ruff check src tests bench
