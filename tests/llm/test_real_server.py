@@ -5,7 +5,7 @@ itself (``tiny_gguf``) with a context of ``N_CTX`` tokens, decoding one request 
 are junk; what is tested is what the server does around them: the model listing, JSON mode, length
 errors (their exact bodies are asserted here, as the client must read them), streaming, queueing.
 Opt-in: marker ``real_llm``, run by ``make test-llm`` (which installs ``llama-cpp-python[server]`` and
-``gguf``); skipped, with the reason, where they are not installed.
+``gguf``); skipped, with the reason, where they are not installed or not selected (``-m real_llm``).
 """
 
 from __future__ import annotations
@@ -43,6 +43,14 @@ def prompt_corpus() -> str:
 
     folder = Path(autorobotist.__file__).parent / "prompts"
     return "".join(p.read_text() for p in sorted(folder.glob("*.txt")))
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _only_when_selected(request):
+    # opt-in: `make test` (no -m) skips these even where llama-cpp-python is installed
+    expr = request.config.getoption("markexpr") or ""
+    if "real_llm" not in expr or "not real_llm" in expr:
+        pytest.skip("the real-server tests run when selected: pytest -m real_llm (make test-llm)")
 
 
 @pytest.fixture(scope="module")
@@ -292,11 +300,11 @@ def test_the_streaming_backend_learns_the_context_from_the_length_error(server):
     assert state["consecutive_failures"] == 0
 
 
-def concurrent_backend_calls(server: LlamaServer, *, stream: bool, n: int = 3) -> list:
+def concurrent_backend_calls(server: LlamaServer, *, stream: bool, n: int = 4) -> list:
     from autorobotist.llm.base import LLMRequest
     from autorobotist.llm.openai_backend import OpenAIBackend
 
-    backend = OpenAIBackend(MODEL_ALIAS, env={"OPENAI_BASE_URL": server.base_url}, max_retries=0, max_tokens=24,
+    backend = OpenAIBackend(MODEL_ALIAS, env={"OPENAI_BASE_URL": server.base_url}, max_retries=0, max_tokens=96,
                             stream=stream)
     reqs = [LLMRequest("propose", f"Reply with a JSON object, call {i}.") for i in range(n)]
     with ThreadPoolExecutor(n) as pool:
@@ -308,10 +316,10 @@ def test_backend_calls_beyond_the_one_slot_queue_and_complete(server):
     assert all(r.ok and r.text.startswith("{") for r in replies), [(r.error_kind, r.error) for r in replies]
 
 
-@pytest.mark.xfail(strict=True, reason="llama-cpp-python's default --interrupt_requests ends a stream in progress "
+@pytest.mark.xfail(strict=False, reason="llama-cpp-python's default --interrupt_requests ends a stream in progress "
                    "when another request waits (no finish_reason, usually no content); the streaming backend "
                    "takes that for an empty answer (error_kind empty_response) instead of an interrupted one "
-                   "to send again")
+                   "to send again (not strict: whether the calls overlap is a race)")
 def test_streamed_backend_calls_beyond_the_one_slot_complete(server):
     replies = concurrent_backend_calls(server, stream=True)
     assert all(r.ok for r in replies), [(r.error_kind, r.error) for r in replies]
