@@ -226,13 +226,12 @@ def test_concurrent_streams_interrupt_each_other_by_default(server):
     assert any(finish is not None for finish, _ in outcomes), outcomes  # the last one runs to its end
 
 
-def test_concurrent_streams_complete_with_interrupts_off(tiny_model, tmp_path):
-    srv = LlamaServer(tiny_model.path, tmp_path, extra_args=("--interrupt_requests", "False")).start()
-    try:
-        with ThreadPoolExecutor(3) as pool:
-            outcomes = list(pool.map(lambda i: stream_outcome(srv, i), range(3)))
-    finally:
-        srv.stop()
+def test_concurrent_streams_complete_with_interrupts_off(tiny_model, tmp_path, request):
+    srv = LlamaServer(tiny_model.path, tmp_path, extra_args=("--interrupt_requests", "False"))
+    request.addfinalizer(srv.stop)
+    srv.start()
+    with ThreadPoolExecutor(3) as pool:
+        outcomes = list(pool.map(lambda i: stream_outcome(srv, i), range(3)))
     assert all(finish in ("length", "stop") for finish, _ in outcomes), outcomes
 
 
@@ -415,8 +414,10 @@ def llm_errors_after(run: Path, seq: int) -> list[str | None]:
     return [json.loads(r).get("error") for (r,) in rows]
 
 
-def test_server_killed_and_restarted_mid_run_then_resume(tiny_model, tmp_path):
-    srv = LlamaServer(tiny_model.path, tmp_path / "logs", n_ctx=AGENT_N_CTX).start()
+def test_server_killed_and_restarted_mid_run_then_resume(tiny_model, tmp_path, request):
+    srv = LlamaServer(tiny_model.path, tmp_path / "logs", n_ctx=AGENT_N_CTX)
+    request.addfinalizer(srv.stop)  # however the test ends
+    srv.start()
     out = tmp_path / "run"
     budget = 56
     # retries with backoff (1, 2, 4, 8 s) carry the calls over the server's restart
@@ -448,12 +449,9 @@ def test_server_killed_and_restarted_mid_run_then_resume(tiny_model, tmp_path):
     before = evaluations(out)
     res = run_cli(srv, "resume", str(out), "--quiet", "--llm-max-tokens", "64", "--llm-timeout", "20",
                   "--llm-deadline", "30")
-    try:
-        assert_agent_exit(res)
-        after = evaluations(out)
-        assert len(after) == budget and len(before) > 0
-        assert after[: len(before)] == before  # what was stored before the crash stays as it was
-        show = json.loads(run_cli(srv, "show", str(out), "--json").stdout)
-        assert show["status"] == "finished"
-    finally:
-        srv.stop()
+    assert_agent_exit(res)
+    after = evaluations(out)
+    assert len(after) == budget and len(before) > 0
+    assert after[: len(before)] == before  # what was stored before the crash stays as it was
+    show = json.loads(run_cli(srv, "show", str(out), "--json").stdout)
+    assert show["status"] == "finished"
