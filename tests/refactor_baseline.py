@@ -33,8 +33,8 @@ DATA = Path(__file__).parent / "data" / "refactor-baseline"
 # (name, argv after `run`): the replay reads the agent run's LLM records
 RUNS: list[tuple[str, list[str]]] = [
     ("ga", ["--task", "Walker-v0", "--method", "ga", "--budget", "30", "--pop-size", "10", "--seed", "3"]),
-    ("auto", ["--task", "Walker-v0", "--method", "auto", "--llm", "offline", "--budget", "75", "--pop-size", "25",
-              "--seed", "4"]),
+    ("auto", ["--task", "Walker-v0", "--method", "auto", "--profile", "auto+", "--llm", "offline", "--budget", "75",
+              "--pop-size", "25", "--seed", "4"]),
     ("replay", ["--task", "Walker-v0", "--method", "auto", "--llm", "replay:{auto}", "--budget", "75",
                 "--pop-size", "25", "--seed", "4"]),
 ]

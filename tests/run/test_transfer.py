@@ -96,10 +96,10 @@ def test_transfer_run_5_to_10(tmp_path, source, reference):
         prompts = [r["prompt"] for r in s.llm_records() if r["operation"] == "propose"]
         assert s.config["options"]["import_library"] == str(source)
     assert all(len(r.body) == 10 for r in recs)
-    # prior-only generations 1..4 assign imported skills only
-    assigned = {r.meta.get("assigned_skill") for r in recs if 0 < r.generation < 5 and r.meta.get("path") == "A"}
+    # the paper profile (the default): Propose generations 1..5 (K = 5) assign imported skills only
+    assigned = {r.meta.get("assigned_skill") for r in recs if 0 < r.generation <= 5 and r.meta.get("path") == "A"}
     assert assigned and assigned <= imported
-    assert prompts and all("Transfer context" in p for p in prompts)
+    assert prompts and all("=== Transfer Context ===" in p for p in prompts)
     assert all(("do NOT copy" in p) == reference for p in prompts)
     lib = SkillLibrary.load(out / "library.json")
     assert any(s.imported for s in lib.skills.values())
@@ -134,9 +134,9 @@ def test_transfer_context_reaches_the_first_prompt(source, tmp_path):
     """Issue 12, item 5: generation 0 of a 10x10 transfer run already sees the transfer context, the
     imported skills (L1 + L2) and, with --reference, the source elites."""
     src_lib = SkillLibrary.load(source / "library.json")
-    assert main(["run", "--task", "Carrier-v0", "--size", "10", "--method", "auto", "--llm", "offline",
-                 "--budget", "25", "--protocol", "debug", "--out", str(tmp_path / "t"), "--executor", "inline",
-                 "--quiet", "--import-library", str(source), "--reference"]) == 0
+    assert main(["run", "--task", "Carrier-v0", "--size", "10", "--method", "auto", "--profile", "auto+", "--llm",
+                 "offline", "--budget", "25", "--protocol", "debug", "--out", str(tmp_path / "t"), "--executor",
+                 "inline", "--quiet", "--import-library", str(source), "--reference"]) == 0
     with RunStore.open(tmp_path / "t") as s:
         first = s.llm_records()[0]
     assert first["operation"] == "propose_init"
@@ -155,6 +155,14 @@ def test_transfer_context_reaches_the_first_prompt(source, tmp_path):
     with RunStore.open(tmp_path / "plain") as s:
         plain = s.llm_records()[0]["prompt"]
     assert "Transfer context" not in plain and "imported library" not in plain and "Reference 1" not in plain
+    # the paper's cold start (the default profile): the plain template in a transfer run too
+    assert main(["run", "--task", "Carrier-v0", "--size", "10", "--method", "auto", "--llm", "offline",
+                 "--budget", "25", "--protocol", "debug", "--out", str(tmp_path / "paper"), "--executor", "inline",
+                 "--quiet", "--import-library", str(source), "--reference"]) == 0
+    with RunStore.open(tmp_path / "paper") as s:
+        paper = s.llm_records()[0]["prompt"]
+    assert paper.startswith("You are an expert soft-robot morphology designer")
+    assert "Transfer Context" not in paper and "skill_id=" not in paper and "Reference 1" not in paper
 
 
 @pytest.mark.parametrize("reference", [True, False])

@@ -304,8 +304,8 @@ def test_run_with_own_templates_records_their_hashes(tmp_path, capsys):
     with RunStore.open(tmp_path / "r") as s:
         meta = json.loads(s.meta("prompt_templates"))
         props = [r["prompt"] for r in s.llm_records() if r["operation"] == "propose"]
-    assert meta["source"] == str(d) and meta["overridden"] == ["propose"]
-    assert meta["sha256"] == TemplateSet.from_dir(d).hashes()
+    assert meta["source"] == str(d) and meta["overridden"] == ["propose"] and meta["base"] == "paper"
+    assert meta["sha256"] == TemplateSet.from_dir(d, "paper").hashes()  # over the paper set (the default profile)
     assert props and all(p.startswith("PAPER-STYLE") and "{" + "parent_fitness" not in p for p in props)
     capsys.readouterr()
     assert main(["show", str(tmp_path / "r")]) == 0

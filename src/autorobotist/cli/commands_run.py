@@ -121,6 +121,9 @@ def _configure_run(p: argparse.ArgumentParser) -> None:
                    help="LLM calls of one generation that may be in flight at once (the Propose calls of the "
                         "elite parents; 1..64; default 5 for a language model, 1 for the offline heuristic); "
                         "1 sends them one after the other; part of the run's configuration")
+    p.add_argument("--profile", choices=("paper", "auto+"), default=None,
+                   help="agent profile: paper (the paper's agent and Appendix A prompts; the default) or auto+ "
+                        "(this project's improvements, docs/agent.md); a replay defaults to the replayed run's")
     p.add_argument("--no-diagnose", action="store_true", help="ablation A1: no Diagnose step")
     p.add_argument("--no-merge", action="store_true", help="ablation A2: no Merge step")
     p.add_argument("--pure-llm", action="store_true",
@@ -169,6 +172,12 @@ def _agent_options(args: argparse.Namespace) -> dict:
             opts[flag] = getattr(args, flag)
     if "prompts" in opts:
         opts["prompts"] = str(Path(opts["prompts"]).resolve())
+    if args.method == "auto":
+        from autorobotist.run.searchers import profile_options
+
+        opts.update(profile_options(args.profile, args.llm))
+    elif args.profile is not None:
+        opts["profile"] = args.profile  # refused by cmd_run: an agent option
     return opts
 
 
@@ -300,6 +309,7 @@ def run_summary(path: str | Path, flag_share: float | None = None) -> dict:
     """The facts ``show`` prints (also used by reports)."""
     from autorobotist.report.fallback import FLAG_SHARE, fallback_share, library_audit
     from autorobotist.report.usage import token_usage
+    from autorobotist.search.profiles import profile_text
     from autorobotist.store import RunStore
     from autorobotist.store.run import best_record
 
@@ -315,6 +325,7 @@ def run_summary(path: str | Path, flag_share: float | None = None) -> dict:
             "run": str(path), "status": store.display_status, "stop_reason": store.meta("stop_reason"),
             "task": cfg.get("task"), "size": cfg.get("size"), "method": cfg.get("method"),
             "protocol": cfg.get("protocol"), "seed": cfg.get("seed"), "llm": cfg.get("options", {}).get("llm"),
+            "profile": profile_text(cfg.get("options") or {}) if cfg.get("method") == "auto" else None,
             "evaluations": len(recs), "budget": cfg.get("budget"),
             "failed": sum(1 for r in recs if r.fitness is None),
             "generations": store.n_generations(),
@@ -343,6 +354,8 @@ def cmd_show(args: argparse.Namespace) -> int:
     print(f"run {s['run']}: {s['method']} on {s['task']} {s['size']}x{s['size']} ({s['protocol']}, seed {s['seed']})")
     print(f"status {s['status']}, {s['evaluations']}/{s['budget']} evaluations"
           f" ({s['failed']} failed), {s['generations']} generations")
+    if s["profile"]:
+        print(f"agent profile: {s['profile']}")
     if s["ga_fallback"] is not None:
         from autorobotist.report.fallback import run_fallback_share
 

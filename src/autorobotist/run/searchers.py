@@ -11,6 +11,7 @@ from __future__ import annotations
 import typing
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -23,9 +24,17 @@ from autorobotist.run.transfer import load_source
 from autorobotist.search.auto import AgentConfig, AutoRobotist
 from autorobotist.search.base import Searcher, TransferError
 from autorobotist.search.ga import GAConfig, GeneticAlgorithm
+from autorobotist.search.profiles import (
+    AUTO_PLUS,
+    DEFAULT_PROFILE,
+    PRIOR_ONLY_COUNTS,
+    PROFILE_SWITCHES,
+    PROFILES,
+    apply_profile,
+)
 from autorobotist.search.upsample import UpsampleSearcher
 from autorobotist.skills.library import SkillLibrary
-from autorobotist.skills.prompts import TemplateSet, lost_context
+from autorobotist.skills.prompts import PROMPT_SETS, TemplateSet, lost_context
 from autorobotist.store.run import RunStore
 from autorobotist.tasks import get_task
 
@@ -42,23 +51,26 @@ def _build_ga(cfg: RunConfig, rng: np.random.Generator, ctx: RunContext) -> Sear
 
 
 def _build_auto(cfg: RunConfig, rng: np.random.Generator, ctx: RunContext) -> Searcher:
-    opts = dict(cfg.options)
+    opts = apply_profile(cfg.options)  # the profile's switches where the options set none
     agent_opts = {k: v for k, v in opts.items() if k in AgentConfig.__dataclass_fields__}
     task = get_task(cfg.task)
     library = transfer = None
     if opts.get("import_library"):
         agent_opts.setdefault("reference", True)
-        library, transfer = load_source(opts["import_library"], task.name, int(agent_opts.get("elite_inject", 5)))
     acfg = AgentConfig(size=cfg.size, pop_size=cfg.pop_size, **agent_opts)
+    if opts.get("import_library"):
+        library, transfer = load_source(opts["import_library"], task.name, acfg.elite_inject,
+                                        acfg.contested_rules, acfg.fold_claims)
     if library is None:
         library = SkillLibrary(delta_max=acfg.delta_max)
-    templates = TemplateSet.from_dir(acfg.prompts) if acfg.prompts else TemplateSet.package()
+    templates = TemplateSet.for_run(acfg.prompts, acfg.prompt_set)
     llm = ctx.llm if ctx.llm is not None else build_llm(opts["llm"], llm_options=opts.get("llm_options"))
     llm_concurrency(opts, llm)  # checked before the run folder exists
     agent = AutoRobotist(acfg, cfg.budget, rng, llm, task.name, task.description, library=library,
                          transfer=transfer)
     agent.templates = templates
-    for msg in lost_context(templates, transfer is not None, acfg.reference, history=not acfg.no_l2l3):
+    for msg in lost_context(templates, transfer is not None, acfg.reference, history=not acfg.no_l2l3,
+                            cold_start_context=acfg.transfer_init_context):
         agent.warn(msg)
     return agent
 
@@ -123,6 +135,10 @@ OPTION_BOUNDS: dict[str, dict[str, Bound]] = {
         "llm_context": Bound(256, 10**8),
     },
 }
+#: Options whose value is one of a few names (checked with the types and bounds, before any run folder exists).
+OPTION_CHOICES: dict[str, dict[str, tuple[Any, ...]]] = {
+    "auto": {"profile": PROFILES, "prompt_set": PROMPT_SETS, "prior_only_counts": PRIOR_ONLY_COUNTS},
+}
 OPTION_TYPES: dict[str, dict[str, Any]] = {
     "ga": typing.get_type_hints(GAConfig),
     "auto": {**typing.get_type_hints(AgentConfig), "llm": str, "llm_host": str, "import_library": str},
@@ -136,6 +152,9 @@ def _value_problem(method: str, key: str, value: Any, size: int, pop_size: int) 
     problem = type_problem(value, OPTION_TYPES[method].get(key, Any))
     if problem:
         return f"must be {problem}"
+    choices = OPTION_CHOICES.get(method, {}).get(key)
+    if choices is not None and value is not None and value not in choices:
+        return f"must be one of {list(choices)}"
     bound = OPTION_BOUNDS.get(method, {}).get(key)
     if bound is None or value is None:
         return None
@@ -173,6 +192,30 @@ def check_options(method: str, options: Mapping[str, object], size: int = 5, pop
         problem = _value_problem(method, key, value, size, pop_size)
         if problem:
             raise UnknownOptionError(f"{method} option {key} {problem}, got {_shown(value)}")
+
+
+def profile_options(profile: str | None, llm: str | None = None) -> dict[str, Any]:
+    """The ``profile`` option a new agent run records (``autorobotist run --profile``).
+
+    ``profile`` None: the profile and switches of the run a ``replay:runs/NAME`` backend replays (so its
+    prompts are the recorded ones), else :data:`~autorobotist.search.profiles.DEFAULT_PROFILE`.  ``auto+``
+    is recorded as no ``profile`` key: a configuration without one runs with the agent's defaults, which are
+    ``auto+``'s values, so an ``auto+`` run has the configuration of a run written before profiles existed."""
+    if profile is None:
+        source = Path(llm.partition(":")[2]) if llm and llm.startswith("replay:") else None
+        if source is not None and (source / "run.sqlite").exists():
+            try:
+                with RunStore.open(source, readonly=True) as store:
+                    options = store.config.get("options") or {}
+            except Exception:  # the replay backend reports an unreadable source itself
+                options = None
+            if options is not None:
+                keys = {"profile", *PROFILE_SWITCHES[AUTO_PLUS]}
+                return {k: v for k, v in options.items() if k in keys}
+        profile = DEFAULT_PROFILE
+    if profile not in PROFILES:
+        raise UnknownOptionError(f"profile must be one of {list(PROFILES)}, got {profile!r}")
+    return {} if profile == AUTO_PLUS else {"profile": profile}
 
 
 def build_searcher(cfg: RunConfig, ctx: RunContext) -> Searcher:

@@ -39,8 +39,9 @@ def source_elites(src: str | Path, k: int = 5) -> list[dict[str, Any]]:
     return out
 
 
-def load_source(src: str | Path, target_task: str, k: int = 5):
-    """(imported library, Transfer context) for a target run importing from run ``src``."""
+def load_source(src: str | Path, target_task: str, k: int = 5, contest_rules: bool = True, fold_claims: bool = True):
+    """(imported library, Transfer context) for a target run importing from run ``src``; ``contest_rules`` /
+    ``fold_claims``: the target agent's switches, already in force while the import is applied."""
     src = Path(src)
     with RunStore.open(src, readonly=True) as s:
         cfg = s.config
@@ -53,6 +54,7 @@ def load_source(src: str | Path, target_task: str, k: int = 5):
     else:
         source_lib = SkillLibrary.load(lib_path)
     lib = SkillLibrary(delta_max=source_lib.delta_max)
+    lib.contest_rules, lib.fold_claims = contest_rules, fold_claims
     add_tasks = [] if cfg.get("task") == target_task else [target_task]
     lib.import_library(source_lib, 0, source={"experiment": src.name, "path": str(src), "grid": cfg.get("size"),
                                               "task": cfg.get("task")}, add_tasks=add_tasks)

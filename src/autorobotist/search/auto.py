@@ -54,10 +54,11 @@ from autorobotist.search.base import (
     restore_rng,
     rng_state,
 )
+from autorobotist.search.profiles import PRIOR_ONLY_COUNTS, PROFILES
 from autorobotist.skills import parse as P
 from autorobotist.skills.fit import fit_context, prompt_budget
 from autorobotist.skills.library import SkillLibrary
-from autorobotist.skills.prompts import render_operation
+from autorobotist.skills.prompts import PROMPT_SETS, render_operation
 
 ADD_EVIDENCE = ("pool", "generation")
 ATTRIBUTE_ANSWER_TOKENS = 48
@@ -119,8 +120,9 @@ class AgentConfig:
     """Unassigned-pool size that triggers re-attribution."""
     add_contrast: int = 6
     """Top-k / bottom-k designs shown to Add."""
-    history_limit: int = 12
-    """Exact-parent history entries shown per parent (most recent first)."""
+    history_limit: int | None = 12
+    """Exact-parent history entries shown per parent (most recent first); None: all of them (the paper's block
+    has no cap)."""
     diagnose_limit: int = 12
     """Rule-free observations per Diagnose call (the rest wait for the next generation)."""
     no_diagnose: bool = False
@@ -151,6 +153,26 @@ class AgentConfig:
     """Context window of the model in tokens (from the endpoint's preflight or ``--llm-context``); a prompt
     that would leave too little room for its answer is shortened (:mod:`autorobotist.skills.fit`).
     None: prompts are sent whole."""
+    profile: str | None = None
+    """The agent profile (:mod:`autorobotist.search.profiles`: ``paper`` or ``auto+``) the switches below were
+    resolved from when the run was configured (:func:`~autorobotist.search.profiles.apply_profile`); recorded
+    with the run.  None: a configuration without one, which runs with these defaults (``auto+``'s values)."""
+    prompt_set: str = "project"
+    """Shipped prompt templates (:data:`~autorobotist.skills.prompts.PROMPT_SETS`): ``project`` (this project's
+    wording) or ``paper`` (Appendix A verbatim); ``prompts`` files override single templates of it."""
+    contested_rules: bool = True
+    """List a rule whose running mean gain has the sign against its polarity (support ≥ 5) apart as
+    *contested* (propose prompts, Diagnose's leaf list, not a top positive leaf, audit events).  False (the
+    paper): every rule is shown with its stated polarity."""
+    fold_claims: bool = True
+    """Fold a claim one skill holds as both a positive and a negative rule into one rule (after Diagnose, a
+    Merge, an import).  False (the paper: rule-conflict resolution is future work): both rules stay."""
+    transfer_init_context: bool = True
+    """A transfer run's cold-start ``propose_init`` shows the transfer block, the imported skills (L1, L2) and,
+    with ``reference``, the source elites.  False (the paper's cold-start template): task, legend and schema only."""
+    prior_only_counts: str = "generations"
+    """What ``prior_only_generations`` (K) counts: ``generations`` (generation 0, which has no Propose, counts:
+    Propose generations 1..K-1 are prior-only) or ``propose`` (the paper: Propose generations 1..K)."""
 
     def __post_init__(self) -> None:
         if self.mutation_range is None:
@@ -164,6 +186,18 @@ class AgentConfig:
             raise ValueError(f"add_evidence must be one of {list(ADD_EVIDENCE)}, got {self.add_evidence!r}")
         if self.on_llm_failure not in ON_LLM_FAILURE:
             raise ValueError(f"on_llm_failure must be one of {list(ON_LLM_FAILURE)}, got {self.on_llm_failure!r}")
+        for name, known in (("profile", (*PROFILES, None)), ("prompt_set", PROMPT_SETS),
+                            ("prior_only_counts", PRIOR_ONLY_COUNTS)):
+            if getattr(self, name) not in known:
+                raise ValueError(f"{name} must be one of {[k for k in known if k is not None]}, "
+                                 f"got {getattr(self, name)!r}")
+
+
+#: Fields a stored searcher state holds only when they differ from these defaults, so the state of a run
+#: configured without them stays what it always was.
+STATE_DEFAULTS: dict[str, Any] = {"llm_context": None, "profile": None, "prompt_set": "project",
+                                  "contested_rules": True, "fold_claims": True, "transfer_init_context": True,
+                                  "prior_only_counts": "generations"}
 
 
 @dataclass
@@ -191,6 +225,7 @@ class AutoRobotist(Searcher):
         self.task = task
         self.task_desc = task_desc or task
         self.library = library or SkillLibrary()
+        self._library_switches()
         self.transfer = transfer
         self.warn = warn or (lambda msg: print(f"WARNING: {msg}", file=sys.stderr))
         self.archive: dict[str, dict[str, Any]] = {}
@@ -205,6 +240,11 @@ class AutoRobotist(Searcher):
         """Loop observers the run adds beside its own (the library snapshots of a stored run)."""
         self.templates: Any = None
         """The run's :class:`~autorobotist.skills.prompts.TemplateSet` (None: the package's)."""
+
+    def _library_switches(self) -> None:
+        """The library's contested-rule and same-claim-folding switches follow the config."""
+        self.library.contest_rules = self.config.contested_rules
+        self.library.fold_claims = self.config.fold_claims
 
     # ----- LLM plumbing -------------------------------------------------------------------
     def _call(self, operation: str, context: dict[str, Any]) -> str | None:
@@ -316,8 +356,14 @@ class AutoRobotist(Searcher):
     def _skills(self) -> list[Any]:
         """The skills propose slots are sampled from (and a transfer's cold start shows): during a transfer
         run's first ``prior_only_generations`` only the imported ones (§3.6 restricts *sampling* to the prior)."""
-        prior_only = self.transfer is not None and self.generation < self.config.prior_only_generations
+        done = self.generation if self.config.prior_only_counts == "generations" else self.generation - 1
+        prior_only = self.transfer is not None and done < self.config.prior_only_generations
         return self.library.retrieve(self.task, self.config.size, imported_only=prior_only)
+
+    def _slot_view(self, skill: Any, slot_index: int) -> dict[str, Any]:
+        """``skill`` as a propose slot (or a transfer cold start) shows it, contested rules marked when the run
+        lists them apart (``contested_rules``)."""
+        return skill.slot_view(slot_index, contested=self.config.contested_rules)
 
     def _routable_skills(self) -> list[Any]:
         """The skills Attribute and re-attribution route among: every skill of the task, native ones formed in
@@ -373,11 +419,11 @@ class AutoRobotist(Searcher):
         n_llm = n - len(out)
         ctx: dict[str, Any] = {"task": self.task, "task_desc": self.task_desc, "grid_size": self.config.size,
                                "n_designs": n_llm}
-        if self.transfer is not None:
+        if self.transfer is not None and self.config.transfer_init_context:
             # transfer from generation 0: the first prompt already carries the transfer context, the
             # imported skills (L1 + L2) and, with reference, the source elites (§3.6)
             ctx.update(self._transfer_context())
-            ctx["skills"] = [s.slot_view(i) for i, s in enumerate(self._skills())]
+            ctx["skills"] = [self._slot_view(s, i) for i, s in enumerate(self._skills())]
         text = self._call("propose_init", ctx) if n_llm > 0 else None
         reasons: list[str] = []
         if text is not None:
@@ -420,9 +466,11 @@ class AutoRobotist(Searcher):
         assigned = self.library.sample(skills, self.rng, n_slots) if skills else [None] * n_slots
         slot_views = []
         for i, s in enumerate(assigned):
-            slot_views.append(s.slot_view(i) if s is not None else
+            slot_views.append(self._slot_view(s, i) if s is not None else
                               {"slot_index": i, "skill_id": None, "l1": None, "leaves": []})
-        hist = list(reversed(self.history.get(parent["hash"], [])))[: self.config.history_limit]
+        hist = list(reversed(self.history.get(parent["hash"], [])))
+        if self.config.history_limit is not None:
+            hist = hist[: self.config.history_limit]
         ctx: dict[str, Any] = {
             "task": self.task, "task_desc": self.task_desc, "grid_size": self.config.size, "n_designs": n_slots,
             "mutation_range": list(self.config.mutation_range), "parent_body": parent["body"],
@@ -577,7 +625,7 @@ class AutoRobotist(Searcher):
         from autorobotist.llm.base import estimate_tokens
         from autorobotist.skills.fit import answer_reserve
 
-        briefs = [s.brief() for s in skills]
+        briefs = [s.brief(contested=self.config.contested_rules) for s in skills]
 
         def tokens(part: list[Any]) -> int:
             ctx = {"skills": briefs, "designs": [{"local_index": i, "body": o.child_body} for i, o in enumerate(part)]}
@@ -600,7 +648,7 @@ class AutoRobotist(Searcher):
 
     def _classify_one(self, obs: list[Any], skills: list[Any], gen: int, op: str) -> P.AttributeResult | None:
         """One ``attribute`` call routing ``obs`` among ``skills``; None when there is no usable answer."""
-        ctx = {"skills": [s.brief() for s in skills],
+        ctx = {"skills": [s.brief(contested=self.config.contested_rules) for s in skills],
                "designs": [{"local_index": i, "body": o.child_body} for i, o in enumerate(obs)]}
         text = self._call("attribute", ctx)
         if text is None:
@@ -625,7 +673,7 @@ class AutoRobotist(Searcher):
         k = self.config.add_contrast
         high = candidates[:k]
         low = [o for o in reversed(ranked) if o not in high][:k]
-        existing = [s.brief() for s in lib.retrieve(self.task)]
+        existing = [s.brief(contested=self.config.contested_rules) for s in lib.retrieve(self.task)]
         ctx = {"task": self.task, "high": [o.view() for o in high], "low": [o.view() for o in low],
                "existing": existing}
         text = self._call("add", ctx)
@@ -663,7 +711,8 @@ class AutoRobotist(Searcher):
                 continue
             ctx_obs = [o.view() for o in skill.observations if o.obs_id in new_ids and not o.pending][:12]
             ctx = {"skill_id": skill.skill_id, "l1_condition": skill.l1.condition,
-                   "leaves": [lf.view() for lf in skill.leaves], "unassigned": [o.view() for o in pending],
+                   "leaves": [lf.view(self.config.contested_rules) for lf in skill.leaves],
+                   "unassigned": [o.view() for o in pending],
                    "context_obs": ctx_obs, "gen_mean": gen_mean, "gen_p25": gen_p25}
             text = self._call("diagnose", ctx)
             if text is None:
@@ -698,8 +747,9 @@ class AutoRobotist(Searcher):
 
     def state_dict(self) -> dict[str, Any]:
         cfg = asdict(self.config)
-        if cfg.get("llm_context") is None:  # a run without a context limit stores the state it always had
-            cfg.pop("llm_context", None)
+        for key, default in STATE_DEFAULTS.items():  # a run without them stores the state it always had
+            if key in cfg and cfg[key] == default and type(cfg[key]) is type(default):
+                cfg.pop(key)
         state = {
             "name": self.name, "config": cfg, "budget": self.budget, "evaluations": self.evaluations,
             "generation": self.generation, "rng": rng_state(self.rng), "task": self.task,
@@ -727,6 +777,7 @@ class AutoRobotist(Searcher):
         self.history = {k: list(v) for k, v in state["history"].items()}
         self.library = SkillLibrary()
         self.library.load_state_dict(state["library"])
+        self._library_switches()
         self.degraded = bool(state.get("degraded", False)) and self.config.on_llm_failure != "stop"
         self.llm_calls = dict(state.get("llm_calls", {}))
         self.prompts_shortened = {op: dict(v) for op, v in (state.get("prompts_shortened") or {}).items()}

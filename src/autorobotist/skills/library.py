@@ -126,6 +126,14 @@ class SkillLibrary:
     """Pool observations already seen by a re-attribution pass."""
     schema_version: int = SCHEMA_VERSION
 
+    def __post_init__(self) -> None:
+        # the run's switches (the agent's contested_rules / fold_claims), not library content: neither saved
+        # with the library nor replaced by load_state_dict
+        self.contest_rules = True
+        """Record ``rule_contested`` / ``rule_uncontested`` events (:meth:`review_polarity`)."""
+        self.fold_claims = True
+        """Fold a claim held with both polarities into one rule (:meth:`resolve_contradictions`)."""
+
     # ----- access -----------------------------------------------------------------------------
     def __contains__(self, skill_id: object) -> bool:
         return skill_id in self.skills
@@ -429,8 +437,10 @@ class SkillLibrary:
         ``rule_contested`` / ``rule_uncontested`` audit event per change.  The state itself is derived
         (:attr:`Leaf.contested`): prompts list a contested rule apart from the rules of its polarity, the
         offline heuristic neither targets nor avoids it, and Attribute / Add no longer see it as a top
-        positive leaf.  Returns the events logged."""
+        positive leaf.  Returns the events logged; none when :attr:`contest_rules` is off."""
         skill = self.get(skill_id)
+        if not self.contest_rules:
+            return []
         last: dict[str, bool] = {}
         for e in self.audit:
             if e.get("event") in ("rule_contested", "rule_uncontested") and e.get("skill_id") == skill_id:
@@ -478,9 +488,12 @@ class SkillLibrary:
         more support, then the older leaf).  The survivor is the leaf of that polarity with the most
         support (then the older one): it keeps its id and description; the others are removed, their
         observations re-assigned to the survivor, and a ``contradiction_resolved`` audit event keeps the
-        folded leaves with their evidence and the old → new id map.  Returns those events.
+        folded leaves with their evidence and the old → new id map.  Returns those events; none when
+        :attr:`fold_claims` is off (both rules stay, as in the paper).
         """
         skill = self.get(skill_id)
+        if not self.fold_claims:
+            return []
         events: list[dict[str, Any]] = []
         for group in skill.contradictions():
             support = sum(lf.support for lf in group)

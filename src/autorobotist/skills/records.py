@@ -178,9 +178,9 @@ class Leaf:
         wrong = self.avg_gain < 0 if self.polarity == POSITIVE else self.avg_gain > 0
         return wrong and self.support >= CONTEST_SUPPORT
 
-    def view(self) -> dict[str, Any]:
+    def view(self, contested: bool = True) -> dict[str, Any]:
         """The leaf as the LLM contexts show it (docs/llm-operations.md); a contested rule carries
-        ``"contested": true``."""
+        ``"contested": true`` (``contested`` False: never, the rule is shown with its stated polarity)."""
         out = {
             "leaf_id": self.leaf_id,
             "polarity": self.polarity,
@@ -189,7 +189,7 @@ class Leaf:
             "avg_gain": self.avg_gain,
             "support": self.support,
         }
-        if self.contested:
+        if contested and self.contested:
             out["contested"] = True
         return out
 
@@ -390,9 +390,10 @@ class Skill:
             by_claim.setdefault(_claim_key(lf.claim), []).append(lf)
         return [g for g in by_claim.values() if len({lf.polarity for lf in g}) == 2]
 
-    def top_positive_leaves(self, k: int = 2) -> list[Leaf]:
-        """The ``k`` positive leaves with the highest avg_gain (then support, then id); contested ones excluded."""
-        return sorted((lf for lf in self.positive if not lf.contested),
+    def top_positive_leaves(self, k: int = 2, contested: bool = True) -> list[Leaf]:
+        """The ``k`` positive leaves with the highest avg_gain (then support, then id); contested ones excluded
+        (``contested`` False: included)."""
+        return sorted((lf for lf in self.positive if not (contested and lf.contested)),
                       key=lambda lf: (-lf.avg_gain, -lf.support, lf.leaf_id))[:k]
 
     # ----- observations -----------------------------------------------------------------------
@@ -424,21 +425,23 @@ class Skill:
         return len(self.observations), sum(lf.support for lf in self.leaves), len(self.leaves)
 
     # ----- context views ----------------------------------------------------------------------
-    def brief(self, top_k: int = 2) -> dict[str, Any]:
-        """``{skill_id, l1, top_positive_leaves}`` as in the attribute/add contexts."""
+    def brief(self, top_k: int = 2, contested: bool = True) -> dict[str, Any]:
+        """``{skill_id, l1, top_positive_leaves}`` as in the attribute/add contexts (``contested``: contested
+        rules are left out of the top positive leaves)."""
         return {
             "skill_id": self.skill_id,
             "l1": self.l1.to_dict(),
-            "top_positive_leaves": [lf.view() for lf in self.top_positive_leaves(top_k)],
+            "top_positive_leaves": [lf.view(contested) for lf in self.top_positive_leaves(top_k, contested)],
         }
 
-    def slot_view(self, slot_index: int) -> dict[str, Any]:
-        """``{slot_index, skill_id, l1, leaves}`` as in the propose context."""
+    def slot_view(self, slot_index: int, contested: bool = True) -> dict[str, Any]:
+        """``{slot_index, skill_id, l1, leaves}`` as in the propose context (``contested``: contested rules
+        are marked)."""
         return {
             "slot_index": slot_index,
             "skill_id": self.skill_id,
             "l1": self.l1.to_dict(),
-            "leaves": [lf.view() for lf in self.leaves],
+            "leaves": [lf.view(contested) for lf in self.leaves],
         }
 
     def family_view(self) -> dict[str, Any]:
