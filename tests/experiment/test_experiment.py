@@ -376,7 +376,7 @@ def test_shipped_configs_by_bare_name(tmp_path, capsys, monkeypatch):
     assert find_config("paper-table1").name == "paper-table1.yaml"
     assert main(["experiment", "paper-table1.yaml", "--dry-run"]) == 0
     text = capsys.readouterr().out
-    assert "evaluations: 7,000 in all" in text and "Pusher-v0-5x5-auto-s0" in text
+    assert "evaluations: 10,500 in all" in text and "Pusher-v0-5x5-auto-s0" in text
     assert re.search(r"estimated cost: [\d,]+\.\d core-hours", text)
     monkeypatch.setenv("AUTOROBOTIST_SIMULATOR", "stock")
     assert main(["experiment", "paper-table1.yaml", "--dry-run"]) == 0

@@ -26,4 +26,13 @@ variants:
     label: Auto-Robotist
     options:
       llm: "openai:gpt-5.5"   # the paper's backbone; needs OPENAI_API_KEY (or OPENAI_BASE_URL)
-table: table1
+      profile: paper          # the paper's agent: Appendix A prompts, no rule-conflict resolution, its K and history
+  - name: auto-plus           # this project's improvements beside the paper's agent: their gain is a measured column
+    method: auto
+    label: auto+
+    options:
+      llm: "openai:gpt-5.5"
+      profile: auto+          # docs/agent.md, "Profiles": what each improvement changes
+table:
+  kind: table1
+  plus: auto-plus             # columns "auto+" and "Δ auto+" (auto+ − Auto-Robotist)

@@ -23,15 +23,15 @@ variants:
   - name: auto              # the 5x5 source of the skill library
     method: auto
     sizes: [5]
-    options: {llm: "openai:gpt-5.5"}
+    options: {llm: "openai:gpt-5.5", profile: paper}   # the paper's agent (docs/agent.md, "Profiles")
   - name: auto-noref        # 10x10 with the imported 5x5 library, no reference design
     method: auto
     sizes: [10]
-    options: {llm: "openai:gpt-5.5", import_library_from: auto, reference: false}
+    options: {llm: "openai:gpt-5.5", profile: paper, import_library_from: auto, reference: false}
   - name: auto-ref          # 10x10 with the imported library and the 5x5 elite as reference
     method: auto
     sizes: [10]
-    options: {llm: "openai:gpt-5.5", import_library_from: auto, reference: true}
+    options: {llm: "openai:gpt-5.5", profile: paper, import_library_from: auto, reference: true}
   - name: up-ga             # the GA's 5x5 elite tiled 2x2 and evaluated at 10x10
     kind: upsample
     source: ga

@@ -31,7 +31,7 @@ _TOP_KEYS = {"name", "description", "protocol", "params", "seeds", "budgets", "t
              "cores_per_eval", "fallback_flag"}
 _VARIANT_KEYS = {"name", "kind", "method", "options", "sizes", "source", "budget", "label"}
 _TABLE_DEFAULTS: dict[str, dict[str, str]] = {
-    "table1": {"ga": "ga", "auto": "auto"},
+    "table1": {"ga": "ga", "auto": "auto", "plus": ""},
     "table2": {"up_ga": "up-ga", "up_auto": "up-auto", "ga": "ga", "noref": "auto-noref", "ref": "auto-ref"},
     "variants": {"reference": ""},
     "none": {},
@@ -82,7 +82,8 @@ class TableSpec:
     """Which summary table to write and which variants fill its columns."""
 
     kind: str = "none"
-    """``table1`` (5×5: GA, Auto-Robotist, Δ, S, L), ``table2`` (10×10 transfer), ``variants`` (best
+    """``table1`` (5×5: GA, Auto-Robotist, Δ, S, L; with a ``plus`` variant, its best fitness and Δ against
+    Auto-Robotist), ``table2`` (10×10 transfer), ``variants`` (best
     fitness per variant, change vs ``reference``), or ``none``."""
     columns: dict[str, str] = field(default_factory=dict)
     """Column role → variant name (defaults in :data:`_TABLE_DEFAULTS`)."""

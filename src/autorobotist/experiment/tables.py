@@ -397,14 +397,22 @@ def _ci_caption(spec: ExperimentSpec) -> str:
 
 
 def table1(spec: ExperimentSpec, results: Results) -> Table:
-    """The paper's Table 1 from the runs of the ``ga`` and ``auto`` column variants."""
+    """The paper's Table 1 from the runs of the ``ga`` and ``auto`` column variants; with a ``plus`` variant
+    (e.g. the ``auto+`` profile beside the paper's agent) two more columns: its best fitness and its Δ against
+    ``auto``."""
     ga, auto = spec.table.columns["ga"], spec.table.columns["auto"]
+    plus = spec.table.columns.get("plus") or ""
+    plus = plus if plus in {v.name for v in spec.variants} else ""
+    plus_label = next((v.label or v.name for v in spec.variants if v.name == plus), plus)
     sizes = sorted({k[1] for k in results if k[2] in (ga, auto)}) or [5]
     t = Table("table1", f"{spec.name}: cold-start search (Table 1)",
-              f"Δ = Auto-Robotist − GA; S = convergence speedup of Auto-Robotist relative to GA, "
-              f"L = lead fraction over the budget. {_ci_caption(spec)}",
-              ["Task"], ["task", "size"], ["GA", "Auto-Robotist", "Δ", "S", "L"],
-              ["ga", "auto_robotist", "delta", "S", "L"], extra_keys=["auto_robotist_llm"])
+              "Δ = Auto-Robotist − GA; S = convergence speedup of Auto-Robotist relative to GA, "
+              "L = lead fraction over the budget. "
+              + (f"Δ {plus_label} = {plus_label} − Auto-Robotist. " if plus else "") + _ci_caption(spec),
+              ["Task"], ["task", "size"], ["GA", "Auto-Robotist", "Δ", "S", "L",
+                                           *((plus_label, f"Δ {plus_label}") if plus else ())],
+              ["ga", "auto_robotist", "delta", "S", "L", *(("plus", "plus_delta") if plus else ())],
+              extra_keys=["auto_robotist_llm", *(["plus_llm"] if plus else [])])
     llm = _LLMColumns()
     for size in sizes:
         for task in spec.tasks:
@@ -412,11 +420,17 @@ def table1(spec: ExperimentSpec, results: Results) -> Table:
             g = _complete(results, task, size, ga, spec.seeds, t.notes)
             a = _complete(results, task, size, auto, spec.seeds, t.notes)
             cg, ca = _best_cell(g), _best_cell(a)
-            _bold_max([cg, ca])
+            p = _complete(results, task, size, plus, spec.seeds, t.notes) if plus else {}
+            cp = _best_cell(p)
+            _bold_max([cg, ca, cp] if plus else [cg, ca])
             label = _family(task) if len(sizes) == 1 else f"{_family(task)} {size}×{size}"
             llm.cell("GA", where, g)
             extra = {"auto_robotist_llm": llm.cell("Auto-Robotist", where, a)}
-            t.rows.append(Row([label], [task, str(size)], [cg, ca, *_vs(a, g, where, t.notes)], extra))
+            cells = [cg, ca, *_vs(a, g, where, t.notes)]
+            if plus:
+                extra["plus_llm"] = llm.cell(plus_label, where, p)
+                cells += [cp, _vs(p, a, f"{where} ({plus_label})", t.notes)[0]]
+            t.rows.append(Row([label], [task, str(size)], cells, extra))
     t.caption = _with_llm(t.caption, llm)
     return t
 
