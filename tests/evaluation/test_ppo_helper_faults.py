@@ -246,3 +246,24 @@ def test_a_step_reply_of_the_wrong_size_is_out_of_step(helper):
     helper.send(("reset", [0]))  # a control reply where the step's reply is read
     with pytest.raises(InfrastructureError, match="where a step's reply was due"):
         helper.recv_step()
+
+
+@pytest.mark.skipif(not Path("/proc/self/fd").exists(), reason="reads /proc")
+def test_a_quiet_workers_helpers_print_nothing_on_its_output(monkeypatch):
+    """In an evaluation worker (stdout without EvoGym's chatter) a helper's stdout goes nowhere: no banner,
+    no "SIMULATION UNSTABLE" lines; elsewhere it is the caller's stderr."""
+    import sys
+
+    from autorobotist.evaluation.worker import _QuietStdout
+
+    loud = ppo_envs._RemoteGroup()
+    try:
+        assert os.readlink(f"/proc/{loud.proc.pid}/fd/1") == os.readlink("/proc/self/fd/2")
+    finally:
+        loud.close(report=False)
+    monkeypatch.setattr(sys, "stdout", _QuietStdout(sys.stdout))
+    quiet = ppo_envs._RemoteGroup()
+    try:
+        assert os.readlink(f"/proc/{quiet.proc.pid}/fd/1") == "/dev/null"
+    finally:
+        quiet.close(report=False)

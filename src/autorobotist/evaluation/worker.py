@@ -73,6 +73,11 @@ class _QuietStdout(io.TextIOBase):
         self.inner.flush()
 
 
+def quiet_stdout() -> bool:
+    """Whether this process drops EvoGym's chatter from its stdout (:func:`prepare_worker` ran)."""
+    return isinstance(sys.stdout, _QuietStdout)
+
+
 def prepare_worker() -> None:
     """Quiet, single-threaded evaluation process: import EvoGym once, silence harmless warnings."""
     limit_threads()
