@@ -301,3 +301,20 @@ def test_a_run_configured_without_a_profile_resumes_as_it_ran(tmp_path, stop_aft
     assert (json.loads((tmp_path / "plus" / "library.json").read_text())
             == json.loads((tmp_path / "full" / "library.json").read_text()))
 
+
+
+def test_a_paper_run_resumes_exactly(tmp_path, stop_after):
+    from autorobotist.evaluation import InlineExecutor
+    from autorobotist.run.runner import resume_run, start_run
+
+    p = make_protocol("debug")
+    cfg = RunConfig("Walker-v0", 5, "auto", 90, "debug", p.params(), 4, options={"llm": "offline", "profile": "paper"})
+    start_run(cfg, tmp_path / "full", executor=InlineExecutor(), progress=False)
+    with pytest.raises(KeyboardInterrupt):
+        start_run(cfg, tmp_path / "cut", executor=InlineExecutor(), progress=False, observers=[stop_after(37)])
+    resume_run(tmp_path / "cut", executor=InlineExecutor(), progress=False)
+    assert _evals(tmp_path / "cut") == _evals(tmp_path / "full")
+    with RunStore.open(tmp_path / "cut", readonly=True) as s:
+        state = s.last_generation()["searcher_state"]
+    assert state["config"]["profile"] == "paper" and state["config"]["history_limit"] is None
+    assert state["config"]["fold_claims"] is False and state["config"]["prompt_set"] == "paper"
