@@ -267,3 +267,27 @@ def test_a_quiet_workers_helpers_print_nothing_on_its_output(monkeypatch):
         assert os.readlink(f"/proc/{quiet.proc.pid}/fd/1") == "/dev/null"
     finally:
         quiet.close(report=False)
+
+
+def test_a_run_whose_helper_is_killed_mid_evaluation_equals_an_undisturbed_run(tmp_path, monkeypatch):
+    """The issue's case through the run loop: the store holds the undisturbed run's evaluations (the same
+    fitness bits), and no failed row."""
+    from autorobotist.run.config import RunConfig
+    from autorobotist.run.runner import start_run
+    from autorobotist.store import RunStore
+
+    proto = make_protocol("ppo-short", PARAMS)
+    cfg = RunConfig("Walker-v0", 5, "ga", 3, proto.name, proto.params(), 5, pop_size=3)
+
+    def rows(path: Path) -> list[tuple]:
+        with RunStore.open(path) as store:
+            return [(r.eval_index, r.body_hash, r.fitness, r.error) for r in store.evaluations()]
+
+    ppo_envs.close_kept()
+    start_run(cfg, tmp_path / "calm", executor=InlineExecutor(cores_per_eval=2), progress=False)
+    killed = _kill_at_step(monkeypatch, 50, times=1)
+    start_run(cfg, tmp_path / "killed", executor=InlineExecutor(cores_per_eval=2), progress=False)
+    assert len(killed) == 1
+    calm = rows(tmp_path / "calm")
+    assert rows(tmp_path / "killed") == calm and len(calm) == 3 and all(r[3] is None for r in calm)
+    ppo_envs.close_kept()
