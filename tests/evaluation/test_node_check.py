@@ -24,3 +24,16 @@ def test_cpu_kind_adds_torch_capability_once_torch_is_loaded():
     import torch
 
     assert cpu_kind() == f"{cpu_model()} ({torch.backends.cpu.get_cpu_capability()})"
+
+
+def test_the_check_starts_a_ppo_env_helper_once_and_compares_its_step(monkeypatch):
+    """A node whose helper cannot start (or steps otherwise than its own process) differs from the driver."""
+    from autorobotist.evaluation.protocols import ppo_envs
+
+    assert node_check.probe_helper() == "ok"
+    rep = {"probe_helper": "ok"}
+    monkeypatch.setattr(ppo_envs, "HELPER_BOOT", "import sys; sys.exit(5)")
+    broken = node_check.probe_helper()
+    assert broken.startswith("error: InfrastructureError: PPO env helper process died (exit code 5)")
+    assert node_check.compare_reports(rep, {"probe_helper": broken}) == [
+        f"probe_helper {broken} != driver's ok"]

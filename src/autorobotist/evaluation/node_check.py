@@ -3,7 +3,9 @@
 :func:`environment_report` describes the evaluation environment of the calling process: Python,
 the library versions that affect fitness, the simulator build, a hash of the installed
 ``autorobotist`` package's files (:func:`code_hash`) and the fitness of one tiny real evaluation
-(:func:`probe_job`: a 20-step open-loop episode of a fixed body, through the simulator).
+(:func:`probe_job`: a 20-step open-loop episode of a fixed body, through the simulator), and whether a
+PPO env helper starts and steps that body's env as this process does (:func:`probe_helper`: what an
+evaluation on several cores needs).
 :func:`compare_reports` lists how a worker's report differs from the driver's.  The Ray executor
 runs the report on every node before the node takes work and excludes a node that differs
 (:mod:`autorobotist.evaluation.ray_nodes`); ``autorobotist doctor`` prints it.
@@ -30,7 +32,7 @@ from autorobotist.evaluation.protocols.base import cpu_model
 from autorobotist.evaluation.types import EvalJob
 
 MUST_MATCH = ("python", "autorobotist", "code_hash", "numpy", "gymnasium", "evogym", "torch", "simulator",
-              "probe_fitness")
+              "probe_fitness", "probe_helper")
 """Report keys a worker must share with the driver (``ray`` is compared too when both have it).  ``cpu`` is
 reported, not compared: a PPO fitness repeats bit for bit only on the same kind of CPU, and every result
 records the CPU that computed it (``details["cpu"]``), but a driver need not run on its workers' kind."""
@@ -69,6 +71,41 @@ def probe_job() -> EvalJob:
     return EvalJob(Body(grid), "Walker-v0", 5, "open-loop", params, 0, tag="node-check")
 
 
+def probe_helper() -> str:
+    """Start one PPO env helper (as an evaluation on several cores does), reset and step the probe body's
+    env there and here: ``"ok"`` when it starts and gives this process's bits, else one line saying what
+    went wrong (``"error: ..."``)."""
+    import numpy as np
+
+    from autorobotist.evaluation.protocols.ppo_envs import EnvGroup, _RemoteGroup
+
+    job = probe_job()
+    helper: _RemoteGroup | None = None
+    local: EnvGroup | None = None
+    try:
+        helper = _RemoteGroup()
+        helper.init(job.task, job.size, job.body, 1.0, 1)
+        local = EnvGroup(job.task, job.size, job.body, 1.0, 1)
+        helper.wait_ready()
+        helper.send(("reset", [0]))
+        theirs = helper.recv("obs")[1]
+        helper.obs_dim = theirs.shape[1]
+        mine = local.reset([0])
+        actions = np.full((1, local.envs[0].low.shape[0]), 0.5)
+        helper.send_step(actions)
+        same = theirs.tobytes() == mine.tobytes() and all(
+            a.dtype == b.dtype and a.tobytes() == b.tobytes()
+            for a, b in zip(helper.recv_step(), local.step(actions), strict=True))
+        return "ok" if same else "error: the helper's env step gives other bits than this process's"
+    except Exception as exc:
+        return f"error: {type(exc).__name__}: {exc}"
+    finally:
+        if helper is not None:
+            helper.close(report=False)
+        if local is not None:
+            local.close()
+
+
 def _version(name: str) -> str:
     try:
         from importlib.metadata import version
@@ -98,7 +135,8 @@ def _quiet_stdout() -> Iterator[None]:
 
 
 def environment_report(evaluate: bool = True) -> dict[str, Any]:
-    """What this process would evaluate with; ``evaluate`` also runs :func:`probe_job` (≈ 0.1 s)."""
+    """What this process would evaluate with; ``evaluate`` also runs :func:`probe_job` (≈ 0.1 s) and
+    :func:`probe_helper` (about a second: a helper process's start)."""
     import autorobotist
 
     rep: dict[str, Any] = {
@@ -129,6 +167,7 @@ def environment_report(evaluate: bool = True) -> dict[str, Any]:
         with _quiet_stdout():
             result = run_job(probe_job())
         rep["probe_fitness"] = result.fitness if result.ok else f"error: {result.error}"
+        rep["probe_helper"] = probe_helper()
     return rep
 
 
