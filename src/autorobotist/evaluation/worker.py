@@ -60,6 +60,8 @@ class _QuietStdout(io.TextIOBase):
     worker's stdout; everything else passes through.  Instability is part of the episode return."""
 
     _DROP = ("SIMULATION UNSTABLE", "Using Evolution Gym Simulator")
+    drops_simulator_chatter = True
+    """Said to whoever starts a process from here (a PPO env helper's output then goes nowhere)."""
 
     def __init__(self, inner):
         self.inner = inner
@@ -71,11 +73,6 @@ class _QuietStdout(io.TextIOBase):
 
     def flush(self) -> None:
         self.inner.flush()
-
-
-def quiet_stdout() -> bool:
-    """Whether this process drops EvoGym's chatter from its stdout (:func:`prepare_worker` ran)."""
-    return isinstance(sys.stdout, _QuietStdout)
 
 
 def prepare_worker() -> None:

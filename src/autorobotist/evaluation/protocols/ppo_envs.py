@@ -177,17 +177,16 @@ class _RemoteGroup:
 
     def __init__(self) -> None:
         """Start a helper process (no envs yet: :meth:`init`).  Its stdout is this process's stderr, or
-        nothing where this process keeps EvoGym's chatter off its stdout (an evaluation worker,
-        :func:`~autorobotist.evaluation.worker.prepare_worker`): the simulator's banner and its
-        "SIMULATION UNSTABLE" lines are all a helper prints there."""
-        from autorobotist.evaluation.worker import quiet_stdout
-
+        nothing where this process keeps EvoGym's chatter off its stdout (an evaluation worker's stdout says
+        so: ``drops_simulator_chatter``, :func:`~autorobotist.evaluation.worker.prepare_worker`): the
+        simulator's banner and its "SIMULATION UNSTABLE" lines are all a helper prints there."""
+        quiet = bool(getattr(sys.stdout, "drops_simulator_chatter", False))
         parent, child = socket.socketpair()
         env = dict(os.environ)
         self.proc = subprocess.Popen(
             [sys.executable, "-c", HELPER_BOOT, str(child.fileno())],
             pass_fds=(child.fileno(),), stdin=subprocess.DEVNULL,
-            stdout=subprocess.DEVNULL if quiet_stdout() else 2, env=env,
+            stdout=subprocess.DEVNULL if quiet else 2, env=env,
         )
         child.close()
         self.conn = Channel(parent)
