@@ -37,6 +37,28 @@ _SLOT = re.compile(r"^Slot (\d+): (?:skill_id=(\S+)|no skill assigned)", re.MULT
 _LEAF = re.compile(r"leaf_id=(\S+)")
 _WRITE = re.compile(r"Write exactly (\d+) edited")
 _CREATE = re.compile(r"Create exactly (\d+) robot bodies")
+#: The paper's prompt set (prompts/paper/) in the wording of the project's set, which the answers parse.
+_PAPER_WORDING = (
+    ("Here is the parent design to mutate (fitness=", "Parent design to edit (fitness = "),
+    ("Propose exactly ", "Write exactly "), (" new mutations of this parent", " edited children"),
+    ("Generate exactly ", "Create exactly "), (" diverse robot designs", " robot bodies"),
+    ("Skill assignments for this proposal batch:", "Skill assigned to each slot"),
+    ("Previous mutation history on this exact parent:", "Earlier edits"),
+    ("Designs to classify:", "Designs to sort"),
+    ("Low-fitness designs", "Weakest designs"),
+    ("Existing skills for this task", "Skills already registered"),
+    ("add useful L1 structural skill identities", "register it as an L1 skill identity"),
+    ("You are diagnosing L2 leaves", "You diagnose the L2 leaves"),
+    ("Existing L2 leaves (with current statistics):\n", "Current L2 leaves, with their statistics:\n"),
+    ("Unassigned observations (need leaf decisions):\n", "Observations without a leaf (each needs a decision):\n"),
+)
+
+
+def project_wording(prompt: str) -> str:
+    """``prompt`` with the paper set's phrases replaced by the project set's (a no-op on the latter)."""
+    for paper, ours in _PAPER_WORDING:
+        prompt = prompt.replace(paper, ours)
+    return prompt
 _LOCAL = re.compile(r"Design local_index=(\d+)")
 _GRID = re.compile(r"<(\d+)x\d+ matrix")
 _OBS = re.compile(r"obs_id=(\d+) fitness=\S+ gain=(\S+)")
@@ -47,7 +69,8 @@ CONDITION = ("a compact body of soft voxels with actuators spread along its base
 
 
 def operation_of(prompt: str) -> str:
-    """The operation a prompt of the package's templates asks for."""
+    """The operation a prompt of the package's templates (either set) asks for."""
+    prompt = project_wording(prompt)
     if "Parent design to edit" in prompt:
         return "propose"
     if "Create exactly" in prompt:
@@ -59,6 +82,10 @@ def operation_of(prompt: str) -> str:
     if "You diagnose the L2 leaves" in prompt:
         return "diagnose"
     return "merge"
+
+
+def _count(m: re.Match[str] | None, default: int) -> int:
+    return int(m.group(1)) if m else default
 
 
 class ScriptedModel:
@@ -79,7 +106,7 @@ class ScriptedModel:
         self.failed: dict[str, int] = {}
 
     def __call__(self, body: dict[str, Any]) -> Any:
-        prompt = str(body["messages"][-1]["content"])
+        prompt = project_wording(str(body["messages"][-1]["content"]))
         op = operation_of(prompt)
         key = hashlib.sha256(json.dumps(body, sort_keys=True).encode()).hexdigest()
         if key not in self.verdicts:
@@ -103,11 +130,11 @@ class ScriptedModel:
         m, g = _CREATE.search(prompt), _GRID.search(prompt)
         n = int(g.group(1)) if g else 5
         return {"designs": [{"body": self._random_body(n), "reasoning": "random"}
-                            for _ in range(int(m.group(1)) if m else 1)]}
+                            for _ in range(_count(m, 1))]}
 
     def _propose(self, prompt: str) -> dict[str, Any]:
         parent = np.array(json.loads(_PARENT.search(prompt).group(1).replace("\n", "")))
-        n_slots = int(_WRITE.search(prompt).group(1))
+        n_slots = _count(_WRITE.search(prompt), 1)
         slots = {int(i): sid for i, sid in _SLOT.findall(prompt)}
         blocks = re.split(r"^Slot \d+: ", prompt.split("Skill assigned to each slot")[1], flags=re.MULTILINE)[1:]
         designs = []

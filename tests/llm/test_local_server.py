@@ -164,9 +164,9 @@ def test_the_agent_shortens_a_prompt_to_the_context_and_counts_it(tmp_path, monk
         state = s.last_generation()["searcher_state"]
     assert state["config"]["llm_context"] == 3072
     shortened = state.get("prompts_shortened") or {}
-    assert shortened and all(v.get("prompts", 0) + v.get("still_too_long", 0) > 0 for v in shortened.values())
+    assert shortened and all(sum(v.values()) > 0 for v in shortened.values())
     assert main(["show", str(tmp_path / "r")]) == 0
-    assert "prompts shortened to fit the model's context" in capsys.readouterr().out
+    assert "prompts fitted to the model's context: " in capsys.readouterr().out
 
 
 def test_streaming_is_used_and_a_refused_stream_option_is_dropped():

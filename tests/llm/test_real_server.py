@@ -287,15 +287,12 @@ def test_the_backend_learns_the_context_from_the_length_error(server):
     assert short.ok and short.text.startswith("{")
 
 
-@pytest.mark.xfail(strict=True, reason="llama-cpp-python answers a streamed over-long prompt with an empty 200 "
-                   "stream (test above); the streaming backend calls that a malformed answer ('the stream ended "
-                   "without a single event'), counts it as a server failure and never learns the context")
 def test_the_streaming_backend_learns_the_context_from_the_length_error(server):
     from autorobotist.llm.base import ERR_TOO_LONG
 
     backend, first = length_probe(server, stream=True)
     state = backend.state_dict()
-    assert first.error_kind == ERR_TOO_LONG and state["context_tokens"] == N_CTX
+    assert first.error_kind == ERR_TOO_LONG and state["context_tokens"] == N_CTX, first.error
     assert state["consecutive_failures"] == 0
 
 
@@ -303,8 +300,9 @@ def concurrent_backend_calls(server: LlamaServer, *, stream: bool, n: int = 4) -
     from autorobotist.llm.base import LLMRequest
     from autorobotist.llm.openai_backend import OpenAIBackend
 
-    backend = OpenAIBackend(MODEL_ALIAS, env={"OPENAI_BASE_URL": server.base_url}, max_retries=0, max_tokens=96,
-                            stream=stream)
+    # retries as a run has them: a stream the server cuts off for a waiting request is sent again, fewer at once
+    backend = OpenAIBackend(MODEL_ALIAS, env={"OPENAI_BASE_URL": server.base_url}, max_retries=3, max_tokens=96,
+                            stream=stream, backoff_base_s=0.2)
     reqs = [LLMRequest("propose", f"Reply with a JSON object, call {i}.") for i in range(n)]
     with ThreadPoolExecutor(n) as pool:
         return list(pool.map(backend.complete, reqs))
@@ -315,10 +313,6 @@ def test_backend_calls_beyond_the_one_slot_queue_and_complete(server):
     assert all(r.ok and r.text.startswith("{") for r in replies), [(r.error_kind, r.error) for r in replies]
 
 
-@pytest.mark.xfail(strict=False, reason="llama-cpp-python's default --interrupt_requests ends a stream in progress "
-                   "when another request waits (no finish_reason, usually no content); the streaming backend "
-                   "takes that for an empty answer (error_kind empty_response) instead of an interrupted one "
-                   "to send again (not strict: whether the calls overlap is a race)")
 def test_streamed_backend_calls_beyond_the_one_slot_complete(server):
     replies = concurrent_backend_calls(server, stream=True)
     assert all(r.ok for r in replies), [(r.error_kind, r.error) for r in replies]

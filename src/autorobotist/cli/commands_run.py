@@ -372,9 +372,14 @@ def cmd_show(args: argparse.Namespace) -> int:
         with RunStore.open(args.run, readonly=True) as store:
             print(token_usage(store.llm_records()).line())
     if s["prompts_shortened"]:
-        print("prompts shortened to fit the model's context: " + ", ".join(
-            f"{op} {v.get('prompts', 0)}" + (f" ({v['still_too_long']} still too long)" if v.get("still_too_long")
-                                             else "") for op, v in s["prompts_shortened"].items()))
+        def fitted(v: dict) -> str:
+            parts = [f"{v['prompts']} shortened" if v.get("prompts") else "",
+                     f"{v['split_calls']} calls over split design lists" if v.get("split_calls") else "",
+                     f"{v['still_too_long']} still too long" if v.get("still_too_long") else ""]
+            return ", ".join(p for p in parts if p)
+
+        print("prompts fitted to the model's context: " + "; ".join(
+            f"{op} {fitted(v)}" for op, v in s["prompts_shortened"].items()))
     if s["prompt_templates"]:
         pt = s["prompt_templates"]
         own = f" (own: {', '.join(pt['overridden'])})" if pt["overridden"] else ""

@@ -206,6 +206,15 @@ def _public_url(url: str | None) -> str | None:
     return urlunsplit((parts.scheme, netloc, parts.path, "", ""))
 
 
+class _EmptyStream(Exception):
+    """A 200 stream with no event: how llama-cpp-python's server answers a streamed prompt that does not fit."""
+
+
+class _Interrupted(Exception):
+    """A stream that ended without a finish_reason: the server cut the answer off (llama-cpp-python's
+    ``--interrupt_requests``, on by default, ends a stream when another request waits)."""
+
+
 def check_base_url(url: str) -> None:
     """:class:`LLMConfigError` (one line) unless ``url`` is an http:// or https:// URL with a host (a bad one
     would only show as retries and then a GA run)."""
@@ -288,6 +297,9 @@ class OpenAIBackend(LLMBackend):
         # Calls the server takes at once (None: as many as the run sends), learnt from 429/503 and queueing.
         self._limit: int | None = None
         self._in_flight = 0
+        self._sending = 0  # attempts on the wire now (each call's retries included)
+        self._slots = threading.Condition()
+        self._holding = threading.local()
         self._ok_streak = 0
         self._fastest_first_s: float | None = None
 
@@ -451,6 +463,24 @@ class OpenAIBackend(LLMBackend):
         with self._lock:
             return self._limit
 
+    def _take_slot(self, deadline: float) -> None:
+        """Wait (until ``deadline`` at most) for fewer attempts in flight than :meth:`concurrency_limit`, so a
+        retry after a 429 or an interrupted stream waits its turn as a new call does."""
+        with self._slots:
+            while self._limit is not None and self._sending >= self._limit and time.perf_counter() < deadline:
+                self._slots.wait(min(0.5, max(0.01, deadline - time.perf_counter())))
+            self._sending += 1
+            self._holding.held = True
+
+    def _holds_slot(self) -> bool:
+        return bool(getattr(self._holding, "held", False))
+
+    def _give_slot(self) -> None:
+        with self._slots:
+            self._sending -= 1
+            self._holding.held = False
+            self._slots.notify_all()
+
     def _fewer_at_once(self, why: str) -> None:
         with self._lock:
             now = max(1, self._in_flight)
@@ -515,6 +545,8 @@ class OpenAIBackend(LLMBackend):
         sent = retries = adaptations = lengths = 0
         error = kind = ""
         fatal = False
+        plain_once = False  # this call goes on without streaming (an empty stream hid the server's error)
+        broke_empty = stale = False
         while True:
             messages = self._messages(req.prompt, opts["json"])
             max_tokens, too_long = self._answer_room(messages, int(cap) if cap else None)
@@ -532,7 +564,7 @@ class OpenAIBackend(LLMBackend):
                 kwargs[str(opts["token_param"])] = int(max_tokens)
             if opts["json"]:
                 kwargs["response_format"] = {"type": "json_object"}
-            if opts["stream"]:
+            if opts["stream"] and not plain_once:
                 kwargs["stream"] = True
                 if opts["stream_usage"]:
                     kwargs["stream_options"] = {"include_usage": True}
@@ -540,8 +572,11 @@ class OpenAIBackend(LLMBackend):
             sent += 1
             started = time.monotonic()
             watch: Watch | None = None
+            broke_empty = False
+            self._take_slot(deadline)
             try:
                 with client.chat.completions.with_streaming_response.create(**kwargs) as raw:
+                    broke_empty = bool(kwargs.get("stream")) and not plain_once  # a 200 stream: no event yet
                     watch = Watch(stream_socket(raw), first_s=first_s, silence_s=attempt_timeout,
                                   answer_s=c.answer_timeout_s, start=started)
                     with watch:
@@ -564,10 +599,27 @@ class OpenAIBackend(LLMBackend):
                 retry_after = parse_retry_after(getattr(exc.response, "headers", None))
                 if status in (429, 503):
                     self._fewer_at_once(f"the server answered HTTP {status}")
+            except _EmptyStream as exc:
+                if not plain_once:  # ask once more without streaming: the server then says what is wrong
+                    plain_once = stale = True  # the server may have closed the connection the pool keeps
+                    log.info("%s: %s; asking again without streaming", self.label, exc)
+                    continue
+                error, kind, retryable = str(exc), ERR_MALFORMED, False
+            except _Interrupted as exc:
+                error, kind, retryable = str(exc), ERR_CONNECTION, True
+                self._fewer_at_once("the server cut a streamed answer off")
             except openai.APITimeoutError:
                 waited = min(time.monotonic() - started, max(attempt_timeout, first_s))
                 error, kind, retryable = f"timed out after {waited:.3g}s", ERR_TIMEOUT, True
             except openai.APIConnectionError as exc:
+                if stale:  # the pooled connection the server had closed: once more on a new one
+                    stale = False
+                    continue
+                if broke_empty and watch is not None and watch.first_chunk_s is None and not watch.reason:
+                    plain_once = stale = True  # a 200 stream that broke before its first event (llama-cpp-python
+                    log.info("%s: the stream broke before its first event; asking again without streaming",
+                             self.label)  # refusing a prompt that does not fit): ask plainly, once
+                    continue
                 cause = exc.__cause__ or exc
                 error = safe_server_text(self.scrub(f"connection error: {type(cause).__name__}: {cause}"))
                 kind, retryable = ERR_CONNECTION, True
@@ -576,12 +628,19 @@ class OpenAIBackend(LLMBackend):
             except openai.OpenAIError as exc:
                 error, kind, retryable = safe_server_text(self.scrub(f"{type(exc).__name__}: {exc}")), ERR_HTTP, False
             except Exception as exc:  # the answer broke off mid-body, or the client choked on it
+                if broke_empty and watch is not None and watch.first_chunk_s is None and not watch.reason:
+                    plain_once = stale = True  # as above: a 200 stream that broke before its first event
+                    continue
                 error = safe_server_text(self.scrub(f"answer unreadable: {type(exc).__name__}: {exc}"))
                 kind, retryable = ERR_CONNECTION, True
             else:
+                self._give_slot()
                 self._learn_ratio(answer, messages)
                 self._went_through(watch.first_chunk_s if watch is not None else None)
                 return self._success(req, answer, model, opts, sent, time.perf_counter() - t0)
+            finally:
+                if self._holds_slot():
+                    self._give_slot()
             if watch is not None and watch.reason and kind != ERR_MALFORMED:
                 error, kind, retryable = watch.reason, ERR_TIMEOUT, True
             if not retryable or retries >= c.max_retries:
@@ -641,7 +700,10 @@ class OpenAIBackend(LLMBackend):
         if watch.reason:  # the watchdog ended the stream: a timeout, whatever arrived before it
             raise TimeoutError(watch.reason)
         if reader.events == 0:
-            raise MalformedAnswer("the stream ended without a single event")
+            raise _EmptyStream("the stream ended without a single event")
+        if reader.finish is None:
+            raise _Interrupted("the streamed answer ended without a finish_reason (the server interrupted it, "
+                               "e.g. for another request)")
         return reader.answer()
 
     def _read_body(self, raw: Any, deadline: float, watch: Watch | None = None) -> bytes:

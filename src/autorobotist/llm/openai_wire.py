@@ -176,7 +176,8 @@ _CONTEXT_PATTERNS = (
 _PROMPT_PATTERNS = (
     re.compile(r"(\d+) input tokens", re.IGNORECASE),  # vLLM
     re.compile(r"you requested (\d+) tokens \((\d+) in the messages", re.IGNORECASE),  # OpenAI
-    re.compile(r"\bn_prompt_tokens\W{0,3}(\d+)", re.IGNORECASE),  # llama.cpp's server
+    re.compile(r"\bn_prompt_tokens\W{0,3}(\d+)", re.IGNORECASE),  # llama.cpp's server (JSON fields)
+    re.compile(r"request \((\d+) tokens\) exceeds", re.IGNORECASE),  # llama.cpp's server (message)
     re.compile(r"prompt (?:has|is|of) (\d+) tokens", re.IGNORECASE),
 )
 
@@ -197,8 +198,8 @@ def length_error(message: str) -> LengthError | None:
     when ``message`` is not about length (e.g. a rejected ``response_format``).
 
     Recognised: vLLM ("This model's maximum context length is 8192 tokens and your request has 9000 input
-    tokens"), OpenAI ("maximum context length is … you requested N tokens (P in the messages …)"),
-    llama-cpp-python ("Requested tokens (N) exceed context window of C"), llama.cpp's server
+    tokens"), OpenAI and llama-cpp-python's server ("maximum context length is C tokens. However, you
+    requested N tokens (P in the messages, M in the completion)"), llama.cpp's ``llama-server``
     (``exceed_context_size_error`` with ``n_prompt_tokens`` / ``n_ctx``), and other wordings that name the
     context with a number.
     """

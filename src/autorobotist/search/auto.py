@@ -232,8 +232,9 @@ class AutoRobotist(Searcher):
         self.seen: set[str] = set()
         self.history: dict[str, list[dict[str, Any]]] = {}
         self.prompts_shortened: dict[str, dict[str, int]] = {}
-        """Per operation: prompts shortened to fit ``llm_context`` and the items removed
-        (:mod:`autorobotist.skills.fit`), plus ``still_too_long`` for prompts that did not fit even then."""
+        """Per operation: ``prompts`` shortened to fit ``llm_context`` and the items removed per step
+        (:mod:`autorobotist.skills.fit`), ``split_calls`` (Attribute calls over parts of a design list) and
+        ``still_too_long`` (prompts that did not fit even then)."""
         self.degraded = False
         self.llm_calls: dict[str, int] = {}
         self.observers: list[Any] = []
