@@ -165,3 +165,57 @@ def test_a_pool_worker_ignores_ctrl_c_from_its_start(debug_jobs):
         assert int(status["SigIgn"], 16) & bit and not int(status["SigBlk"], 16) & bit
     finally:
         pool.close()
+
+
+def test_the_first_worker_is_spawned_with_ctrl_c_blocked(tmp_path):
+    """multiprocessing's resource tracker starts with the first spawned process and unblocks SIGINT in the
+    starting thread as it does: the pool starts it first, so even the first worker of a fresh process is
+    spawned with SIGINT blocked (a Ctrl-C while it imports is then no traceback in it)."""
+    import subprocess
+    import sys
+
+    script = tmp_path / "spawn.py"
+    script.write_text(
+        "import signal\n"
+        "import multiprocessing.util as util\n"
+        "seen = []\n"
+        "real = util.spawnv_passfds\n"
+        "def spy(path, args, passfds):\n"
+        "    seen.append(('--multiprocessing-fork' in map(str, args),\n"
+        "                 signal.SIGINT in signal.pthread_sigmask(signal.SIG_BLOCK, [])))\n"
+        "    return real(path, args, passfds)\n"
+        "if __name__ == '__main__':\n"
+        "    util.spawnv_passfds = spy\n"
+        "    from autorobotist.evaluation.engine import PoolExecutor\n"
+        "    pool = PoolExecutor(1)\n"
+        "    pool._pool = [pool._spawn()]\n"
+        "    pool.close()\n"
+        "    print([blocked for worker, blocked in seen if worker])\n")
+    out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "[True]"
+
+
+def test_a_shared_executor_closed_from_one_of_its_own_slots_does_not_join_itself():
+    """A lost cluster closes the shared workers from inside a slot: no 'cannot join current thread'."""
+    import threading
+
+    from autorobotist.evaluation.shared import SharedExecutor
+
+    ex = SharedExecutor.create("inline", workers=1, warm_up=False)
+    errors: list[BaseException] = []
+
+    def close_here() -> None:
+        try:
+            ex.close()
+        except BaseException as exc:  # the bug: RuntimeError("cannot join current thread")
+            errors.append(exc)
+
+    t = threading.Thread(target=close_here)
+    with ex._lock:
+        ex._threads["self"] = t  # the closing thread is one of the slots
+    t.start()
+    t.join(30)
+    assert not errors and not t.is_alive()
+    u = ex.utilisation()
+    assert u["eval_fraction"] <= 1.0 and u["peak_slots"] >= 1

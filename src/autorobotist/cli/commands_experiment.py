@@ -173,7 +173,9 @@ def cmd_experiment(args: argparse.Namespace) -> int:
         print(outcome.table.markdown())
     if outcome.utilisation:
         u = outcome.utilisation
-        print(f"{int(u['jobs'])} evaluations on {int(u['slots'])} workers in {u['wall_s']:.1f} s, "
+        peak = int(u.get("peak_slots", u["slots"]))
+        average = f" (on average {u['slots']:.1f})" if abs(u["slots"] - peak) >= 0.05 else ""
+        print(f"{int(u['jobs'])} evaluations on {peak} workers{average} in {u['wall_s']:.1f} s, "
               f"workers {100 * u['eval_fraction']:.0f}% busy evaluating")
     print("wrote " + ", ".join(str(p) for p in outcome.written))
     bad = {k: o for k, o in outcome.outcomes.items() if o.status != "done"}

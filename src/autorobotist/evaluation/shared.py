@@ -339,6 +339,8 @@ class SharedExecutor:
         if not already:
             for _ in range(len(threads) + 1):
                 self._queue.put(_STOP)
+        me = threading.current_thread()  # close() may run in a slot (a lost cluster): never join oneself
+        threads = [t for t in threads if t is not me]
         if not abort:
             for t in threads:
                 t.join(join_timeout_s)
@@ -370,7 +372,9 @@ class SharedExecutor:
         ``eval_fraction`` is the real utilisation: time inside evaluations / (slots × wall time), with
         slots integrated over time in elastic mode (``slots`` is then the time average).
         ``busy_fraction`` counts a slot busy from taking a job to its result (dispatch and queueing
-        included; with several tasks in flight per slot it can pass 1).
+        included; with several tasks in flight per slot it can pass 1).  ``peak_slots``: the most slots
+        there were at once (a cluster that was lost ends with none).  ``eval_fraction`` is at most 1 (a
+        cluster lost with evaluations in flight would count them beyond the capacity it still had).
         """
         with self._lock:
             st = self.stats
@@ -378,11 +382,12 @@ class SharedExecutor:
             span = t1 - t0
             jobs, busy, ev = st.jobs, st.busy_s, st.eval_s
             cap_s = self._capacity_seconds(t0, t1) if self.elastic else 0.0
+            peak = max((cap for _, cap in self._capacity_steps), default=0) if self.elastic else self.slots
         span = max(span, 1e-9)
         slots = cap_s / span if self.elastic and cap_s > 0 else float(self.slots)
         slots = max(slots, 1e-9)
-        return {"slots": slots, "jobs": float(jobs), "wall_s": span,
-                "busy_fraction": busy / (slots * span), "eval_fraction": ev / (slots * span)}
+        return {"slots": slots, "peak_slots": float(max(peak, 0)), "jobs": float(jobs), "wall_s": span,
+                "busy_fraction": busy / (slots * span), "eval_fraction": min(1.0, ev / (slots * span))}
 
 
 class WarmUpError(RuntimeError):
