@@ -162,6 +162,17 @@ class _Worker:
     """Set up (EvoGym and torch imported): a job's time limit counts from then, not from the spawn."""
 
 
+def _start_resource_tracker() -> None:
+    """Start multiprocessing's resource tracker now, if it is not running: the first spawned process starts
+    it, and its start *unblocks* SIGINT in the starting thread on the way out
+    (``resource_tracker.ensure_running``), so inside :func:`_child_without_ctrl_c` the first worker would be
+    spawned with SIGINT deliverable (a Ctrl-C then is a traceback in a worker still importing)."""
+    with contextlib.suppress(Exception):  # no resource tracker on this platform: nothing to start
+        from multiprocessing import resource_tracker
+
+        resource_tracker.ensure_running()
+
+
 @contextlib.contextmanager
 def _child_without_ctrl_c() -> Iterator[None]:
     """Start a worker inside this block: a Ctrl-C reaching the whole process group during its start
@@ -224,6 +235,7 @@ class PoolExecutor(Executor):
     def _spawn(self) -> _Worker:
         parent, child = self._ctx.Pipe()
         proc = self._ctx.Process(target=worker_main, args=(child,), daemon=True)
+        _start_resource_tracker()  # before SIGINT is blocked: its own start would unblock it
         try:
             with _child_without_ctrl_c():
                 proc.start()
