@@ -25,6 +25,12 @@ from autorobotist.skills.library import Observation, Skill, SkillLibrary
 from autorobotist.store.run import EvalRecord
 
 OFFLINE_BANNER = f"{OFFLINE_LABEL} was used"
+
+
+def _profile(r: RunData) -> str:
+    """The agent profile a run ran (a configuration without one ran as ``auto+``)."""
+    options = r.config.get("options") or {}
+    return str(options.get("profile") or "auto+")
 ELITES_SHOWN = 8
 EVIDENCE_SHOWN = 12
 """Supporting observations drawn per rule (most recent first); the rest are counted."""
@@ -125,7 +131,8 @@ def header(runs: list[RunData], baselines: set[int], started: float,
         rows.append({"label": r.label, "baseline": i in baselines, "cells": [
             r.method, r.task, f"{r.size}×{r.size}", r.protocol, r.seed, r.config.get("budget", "?"),
             f"{len(r.evals)}" + (f" ({failed} failed)" if failed else ""), len(r.generations), r.status,
-            r.meta.get("llm_label") or ("—" if r.method != "auto" else "?"), ga,
+            (r.meta.get("llm_label") or ("—" if r.method != "auto" else "?"))
+            + (f"; profile {_profile(r)}" if r.method == "auto" else ""), ga,
             num(ranked[0].fitness if ranked else None)]})
     return {"sub": sub, "meta": f"{len(runs)} run(s) · written {stamp} by autorobotist {__version__}",
             "banners": banners, "rows": rows}
