@@ -69,7 +69,8 @@ CLOSE_DEADLINE_S = 10.0
 """Longest wait for a helper's answer to ``close`` / ``release`` (then it is killed)."""
 
 MAX_KEPT = 8
-"""Most helpers a process keeps waiting for its next run (:meth:`TrainingEnvs.close`); 0 keeps none."""
+"""Most helpers a process keeps waiting for its next run (:meth:`TrainingEnvs.close`); 0 keeps none.  A kept
+critic host holds about 290 MiB resident (torch), an envs-only helper about 60 MiB."""
 
 SELF_SET_ENV = frozenset({"TORCHINDUCTOR_CACHE_DIR"})
 """Variables a library sets in its own process on first use, to what a helper derives for itself alike
