@@ -51,6 +51,19 @@ def _finish(value: Any) -> str | None:
     return clip(strip_control(str(value)), 40) if value is not None else None
 
 
+def _first_choice(choices: list[Any], part: str, what: str) -> tuple[str | None, Any]:
+    """``(content, finish_reason)`` of ``choices[0][part]`` (``message`` of a body, ``delta`` of a stream
+    event); :class:`MalformedAnswer` naming ``what`` for a choice or content of the wrong type."""
+    first = choices[0]
+    if not isinstance(first, dict):
+        raise MalformedAnswer(f"{what}'s choices[0] is a {type(first).__name__}, not an object")
+    holder = first.get(part)
+    content = holder.get("content") if isinstance(holder, dict) else None
+    if content is not None and not isinstance(content, str):
+        raise MalformedAnswer(f"{what}'s {part} content is a {type(content).__name__}, not a string")
+    return content, first.get("finish_reason")
+
+
 def parse_completion(data: bytes) -> Answer:
     """The parts of a chat-completion body we use; :class:`MalformedAnswer` for anything else.
 
@@ -69,15 +82,9 @@ def parse_completion(data: bytes) -> Answer:
         raise MalformedAnswer(f"answer's 'choices' is a {type(choices).__name__}, not a list")
     text, finish = "", None
     if choices:
-        first = choices[0]
-        if not isinstance(first, dict):
-            raise MalformedAnswer(f"answer's choices[0] is a {type(first).__name__}, not an object")
-        msg = first.get("message")
-        content = msg.get("content") if isinstance(msg, dict) else None
-        if content is not None and not isinstance(content, str):
-            raise MalformedAnswer(f"answer's message content is a {type(content).__name__}, not a string")
+        content, reason = _first_choice(choices, "message", "answer")
         text = content or ""
-        finish = _finish(first.get("finish_reason"))
+        finish = _finish(reason)
     usage = obj.get("usage")
     usage = usage if isinstance(usage, dict) else {}
     model = obj.get("model")
@@ -135,20 +142,14 @@ class StreamReader:
         choices = obj.get("choices")
         if not isinstance(choices, list) or not choices:
             return
-        first = choices[0]
-        if not isinstance(first, dict):
-            raise MalformedAnswer(f"stream event's choices[0] is a {type(first).__name__}, not an object")
-        delta = first.get("delta")
-        piece = delta.get("content") if isinstance(delta, dict) else None
-        if piece is not None and not isinstance(piece, str):
-            raise MalformedAnswer(f"stream event's delta content is a {type(piece).__name__}, not a string")
+        piece, reason = _first_choice(choices, "delta", "stream event")
         if piece:
             self._size += len(piece)
             if self._size > self._limit:
                 raise MalformedAnswer(f"answer text too long: over {self._limit} characters (max_text_chars)")
             self._parts.append(piece)
-        if first.get("finish_reason") is not None:
-            self.finish = _finish(first.get("finish_reason"))
+        if reason is not None:
+            self.finish = _finish(reason)
 
     def answer(self) -> Answer:
         return Answer("".join(self._parts), self.finish, self.tokens_in, self.tokens_out, self.model)
