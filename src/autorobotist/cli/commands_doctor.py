@@ -65,10 +65,13 @@ def _describe(rep: dict[str, Any]) -> str:
 @command("doctor", "Check that this machine and every node of a Ray cluster evaluate exactly as this one does.",
          _configure)
 def cmd_doctor(args: argparse.Namespace) -> int:
+    import math
     import os
 
     from autorobotist.evaluation.node_check import environment_report, mixed_cpu_note
 
+    if not math.isfinite(args.cpus_per_task) or args.cpus_per_task <= 0:
+        raise CLIError(f"--cpus-per-task must be a finite number > 0, got {args.cpus_per_task:g}")
     if args.llm is not None:
         return _check_llm(args.llm, args.llm_context)
     rep = environment_report(evaluate=True)
@@ -82,8 +85,6 @@ def cmd_doctor(args: argparse.Namespace) -> int:
             return 1
         print("no Ray cluster given (--ray-address): only this machine was checked")
         return 0
-    if args.cpus_per_task <= 0:
-        raise CLIError(f"--cpus-per-task must be > 0, got {args.cpus_per_task:g}")
     from autorobotist.evaluation.ray_executor import RayExecutor, RayUnavailableError
 
     try:

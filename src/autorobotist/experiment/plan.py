@@ -366,7 +366,9 @@ def describe_plan(spec: ExperimentSpec, plan: list[PlannedRun], out: Path, worke
             return f"{n} workers ≈ {format_duration(est.wall_s(n))}{bound}"
 
         lines.append("wall time = max(core-hours / workers, critical path): " + "; ".join(wall(n) for n in walls)
-                     + f" (this command: --executor {executor}, {n_workers} workers; a worker is one core)")
+                     + f" (this command: --executor {executor}, {n_workers} workers; a worker is one core"
+                     + (f", so {n_workers} cores run {max(1, n_workers // spec.cores_per_eval)} evaluations at once at "
+                        f"cores_per_eval {spec.cores_per_eval})" if spec.cores_per_eval > 1 else ")"))
     if est.guesses:
         lines.append("note: the protocol's cost is unknown; the estimate assumes 10 s per evaluation")
     tokens = _token_estimate(plan)
