@@ -368,7 +368,7 @@ class AutoRobotist(Searcher):
 
     def _routable_skills(self) -> list[Any]:
         """The skills Attribute and re-attribution route among: every skill of the task, native ones formed in
-        the prior-only window included, so they gather evidence from their birth (issue 17)."""
+        the prior-only window included, so they gather evidence from their birth."""
         return self.library.retrieve(self.task, self.config.size)
 
     # ----- ask ----------------------------------------------------------------------------

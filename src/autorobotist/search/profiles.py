@@ -8,7 +8,7 @@ switch                        ``paper``           ``auto+``
 ============================  ==================  ===================================================
 ``prompt_set``                ``paper``           ``project``: the project's reworded templates
 ``contested_rules``           False               True: rules whose evidence runs against their
-                                                  polarity are listed apart (issue 17's item 5)
+                                                  polarity are listed apart
 ``fold_claims``               False               True: a claim one skill holds with both polarities
                                                   is folded into one rule
 ``transfer_init_context``     False               True: a transfer run's cold start shows the transfer

@@ -537,7 +537,7 @@ def parse_propose(
     untargeted (skill and leaf None, with a note) and is attributed like any other child.  Body
     validity and duplicates are checked separately by :func:`vet_body` / :func:`vet_proposals`.
 
-    Credit goes only to what the prompt showed for the slot (issue 17): with ``slot_skills``, a design
+    Credit goes only to what the prompt showed for the slot: with ``slot_skills``, a design
     naming another skill than its slot's (one of the library or not) is kept as an untargeted edit
     (skill and leaf None: no eq. 2 update), and with ``shown_leaves`` (slot → the leaf ids its prompt
     listed) an ``intended_leaf_id`` outside that set is dropped; each with a note saying why.
@@ -1083,7 +1083,7 @@ def parse_diagnose(
             if oid is None or oid not in allowed_support:
                 notes.append(f"{where}: supporting obs {v!r} is not among the observations shown; dropped")
             elif polarity in POLARITIES and (sign := gain_sign_problem(oid, polarity)):
-                notes.append(f"{where}: supporting obs {oid} dropped: {sign}")  # issue 17: the sign is checked
+                notes.append(f"{where}: supporting obs {oid} dropped: {sign}")  # the sign is checked
             elif oid not in support:
                 support.append(oid)
         if len(support) < 2:

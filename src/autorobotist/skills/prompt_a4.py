@@ -1,7 +1,7 @@
 """What an A4 (``no_l2l3``) propose prompt says where the template speaks of L2 rules and history.
 
 The package's ``propose`` template tells the model to build on the L2 rules and the parent's history and to
-name an ``intended_leaf_id``; an A4 prompt shows neither (issue 17), so :func:`a4_text` replaces those
+name an ``intended_leaf_id``; an A4 prompt shows neither, so :func:`a4_text` replaces those
 passages of the rendered prompt wherever a template holds them verbatim; in the paper's Appendix A template it
 removes the words about the history.  The template files, and the sha256 a run keeps of them, stay as they are.
 """
@@ -9,7 +9,7 @@ removes the words about the history.  The template files, and the sha256 a run k
 from __future__ import annotations
 
 #: Passages of the ``propose`` template that speak of L2 rules and history (``full``) and what an A4 prompt
-#: says instead (issue 17: under ``no_l2l3`` the prompt shows neither, so it does not ask the model to use
+#: says instead (under ``no_l2l3`` the prompt shows neither, so it does not ask the model to use
 #: them).  Applied to the rendered A4 prompt wherever a template holds the passage verbatim, so the
 #: template files (and the sha256 a run keeps of them) stay as they are.
 PROPOSE_RULES_TEXT: dict[str, dict[str, str]] = {

@@ -134,7 +134,7 @@ def base_task(name: str) -> str:
 # ----- records --------------------------------------------------------------------------------
 CONTEST_SUPPORT = 5
 """A rule whose running mean gain has the sign against its polarity (ḡ < 0 for a positive rule, ḡ > 0 for a
-negative one) with at least this support is *contested* (:attr:`Leaf.contested`, issue 17)."""
+negative one) with at least this support is *contested* (:attr:`Leaf.contested`)."""
 
 
 @dataclass

@@ -1,8 +1,8 @@
 """The straightforward ``paper`` / ``ppo-short`` training loop: the executable specification of
 :func:`autorobotist.evaluation.protocols.ppo.train`.
 
-This is the loop as it was written before the speed work of issue 20 (gymnasium-wrapped envs stepped
-one by one, ``nn.Module`` calls, torch storage), kept unchanged so that the fast loop is tested
+It is the plain form of the loop (gymnasium-wrapped envs stepped one by one, ``nn.Module`` calls,
+torch storage), kept as it is so that the fast loop is tested
 against it bit for bit (same curve, same policy bytes: ``tests/evaluation/test_ppo_fast.py``) and
 benchmarked against it side by side (``bench/bench_ppo_speed.py``).  Production code never calls it.
 """
