@@ -117,6 +117,7 @@ class InlineExecutor(Executor):
     """Evaluate jobs one after another in this process."""
 
     name = "inline"
+    _noted = False  # the single-core note is printed once (a subclass need not call __init__)
 
     def __init__(self, cores_per_eval: int = 1) -> None:
         self.cores_per_eval = check_cores(cores_per_eval)
