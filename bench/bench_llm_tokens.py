@@ -40,14 +40,14 @@ def _commit() -> str:
         return "unknown"
 
 
-def measure(task: str, size: int, budget: int, out: Path) -> list[dict]:
+def measure(task: str, size: int, budget: int, out: Path, profile: str) -> list[dict]:
     from autorobotist.cli.main import main
     from autorobotist.llm.base import estimate_tokens
     from autorobotist.store import RunStore
 
     code = main(["run", "--task", task, "--size", str(size), "--method", "auto", "--llm", "offline",
-                 "--protocol", "debug", "--budget", str(budget), "--executor", "inline", "--no-cache",
-                 "--quiet", "--out", str(out)])
+                 "--profile", profile, "--protocol", "debug", "--budget", str(budget), "--executor", "inline",
+                 "--no-cache", "--quiet", "--out", str(out)])
     if code != 0:
         raise SystemExit(f"the measuring run failed (exit {code})")
     with RunStore.open(out, readonly=True) as s:
@@ -71,17 +71,20 @@ def main() -> None:
     ap.add_argument("--task", default="Walker-v0")
     ap.add_argument("--sizes", type=int, nargs="+", default=[5, 10])
     ap.add_argument("--budget", type=int, default=None, help="evaluations per run (default: the paper's per size)")
+    ap.add_argument("--profile", default="paper", choices=("paper", "auto+"),
+                    help="agent profile measured (default: paper, the default of run --method auto)")
     args = ap.parse_args()
     stamp = {"commit": _commit(), "cpu": platform.processor() or platform.machine(),
              "load_1min": os.getloadavg()[0], "time": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-             "backend": "offline heuristic (answers shorter than a model's)", "protocol": "debug"}
+             "backend": "offline heuristic (answers shorter than a model's)", "protocol": "debug",
+             "profile": args.profile}
     table: dict[str, dict] = {}
     with tempfile.TemporaryDirectory() as tmp:
         from autorobotist.tasks import get_task
 
         for size in args.sizes:
             budget = args.budget or get_task(args.task).budget(size)
-            rows = measure(args.task, size, budget, Path(tmp) / f"run{size}")
+            rows = measure(args.task, size, budget, Path(tmp) / f"run{size}", args.profile)
             DATA.parent.mkdir(parents=True, exist_ok=True)
             with DATA.open("a") as f:
                 for row in rows:

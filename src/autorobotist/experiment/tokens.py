@@ -68,7 +68,7 @@ def estimate_tokens_todo(runs: list[tuple[int, int, int]], table: dict[str, Any]
         gens = todo / max(1, pop)
         c, p, a = per_generation(table, size)
         calls, prompt, answer = calls + gens * c, prompt + gens * p, answer + gens * a
-    source = f"{table.get('task', '?')} at {table.get('commit', '?')}"
+    source = f"{table.get('task', '?')}, profile {table.get('profile', 'auto+')}, at {table.get('commit', '?')}"
     return TokenEstimate(len(runs), calls, prompt, answer, source)
 
 
