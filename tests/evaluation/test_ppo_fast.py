@@ -11,6 +11,8 @@ from autorobotist.evaluation.protocols import ppo
 from autorobotist.evaluation.protocols.ppo import FlatAdam, ShortPPOConfig, _Clock, train
 from autorobotist.evaluation.protocols.ppo_reference import train_reference
 
+from .helper_spawns import count_spawns
+
 CFG = ShortPPOConfig(total_timesteps=512 * 4, eval_interval=2)  # 5 updates, evaluations after 2 and 4
 
 
@@ -301,29 +303,12 @@ def test_a_helper_steps_exactly_as_the_local_group_and_reports_its_failures():
         killed.close()
 
 
-def _count_spawns(monkeypatch) -> list:
-    """Every helper process started from now on (``ppo_envs`` spawns them with ``subprocess.Popen``)."""
-    import subprocess
-
-    from autorobotist.evaluation.protocols import ppo_envs
-
-    started: list[subprocess.Popen] = []
-    real_popen = subprocess.Popen
-
-    def popen(*args, **kwargs):
-        started.append(real_popen(*args, **kwargs))
-        return started[-1]
-
-    monkeypatch.setattr(ppo_envs.subprocess, "Popen", popen)
-    return started
-
-
 def test_helpers_start_while_the_local_group_is_built_and_are_closed_when_it_fails(monkeypatch):
     """Helpers are started first (their imports overlap the local envs' creation); a local group that
     fails to build leaves no helper running, and the error is the local one."""
     from autorobotist.evaluation.protocols import ppo_envs
 
-    started = _count_spawns(monkeypatch)
+    started = count_spawns(monkeypatch)
     monkeypatch.setenv("AUTOROBOTIST_FUSED_STEP", "bogus")  # the local FusedEnv refuses it
     with pytest.raises(ValueError, match="AUTOROBOTIST_FUSED_STEP must be one of"):
         ppo_envs.TrainingEnvs("Walker-v0", 5, sample("biped"), 1.0, 4, cores=3)
@@ -337,7 +322,7 @@ def test_a_clean_run_hands_its_helper_to_the_next_run_with_the_same_bits(monkeyp
     from autorobotist.evaluation.protocols import ppo_envs
 
     ppo_envs.close_kept()
-    started = _count_spawns(monkeypatch)
+    started = count_spawns(monkeypatch)
     cfg = ShortPPOConfig(total_timesteps=512 * 3, eval_interval=1)
     body = sample_body(5, np.random.default_rng(8))
     one = train(cfg, body, "Carrier-v0", 5, 1, _Clock(), _Clock(), cores=1)
@@ -358,7 +343,7 @@ def test_a_failed_run_closes_its_helpers(monkeypatch):
     from autorobotist.evaluation.protocols import ppo_envs
 
     ppo_envs.close_kept()
-    started = _count_spawns(monkeypatch)
+    started = count_spawns(monkeypatch)
 
     def broken(*a, **k):
         raise RuntimeError("the update broke")
@@ -379,7 +364,7 @@ def test_kept_helpers_are_used_only_alive_with_the_same_environment_and_up_to_th
     from autorobotist.evaluation.protocols.ppo_envs import TrainingEnvs
 
     ppo_envs.close_kept()
-    started = _count_spawns(monkeypatch)
+    started = count_spawns(monkeypatch)
     body = sample("biped")
 
     def run(keep: bool = True) -> None:

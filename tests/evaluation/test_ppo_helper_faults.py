@@ -6,7 +6,6 @@ from __future__ import annotations
 import os
 import signal
 import struct
-import subprocess
 import threading
 from pathlib import Path
 
@@ -19,6 +18,8 @@ from autorobotist.evaluation.protocols import make_protocol, ppo_envs
 from autorobotist.evaluation.protocols.ppo import ShortPPOConfig, _Clock, train
 from autorobotist.evaluation.protocols.ppo_envs import TrainingEnvs
 from autorobotist.evaluation.types import InfrastructureError
+
+from .helper_spawns import count_spawns
 
 PARAMS = {"total_timesteps": 512 * 3, "eval_interval": 1}
 """4 updates of 128 steps: about a second on two cores."""
@@ -129,21 +130,9 @@ def test_kill_9_of_a_pool_workers_helper_leaves_every_result_undisturbed():
         _same(got[i], calm[i])
 
 
-def _count_spawns(monkeypatch) -> list[subprocess.Popen]:
-    started: list[subprocess.Popen] = []
-    real_popen = subprocess.Popen
-
-    def popen(*args, **kwargs):
-        started.append(real_popen(*args, **kwargs))
-        return started[-1]
-
-    monkeypatch.setattr(ppo_envs.subprocess, "Popen", popen)
-    return started
-
-
 def test_a_kept_helper_that_dies_after_the_next_runs_init_is_replaced_by_a_fresh_one(monkeypatch):
     ppo_envs.close_kept()
-    started = _count_spawns(monkeypatch)
+    started = count_spawns(monkeypatch)
     cfg = ShortPPOConfig(total_timesteps=512 * 2, eval_interval=1)
     body = sample("biped")
     first = train(cfg, body, "Walker-v0", 5, 4, _Clock(), _Clock(), cores=2)
