@@ -229,6 +229,24 @@ def check_base_url(url: str) -> None:
                              "with a host, e.g. http://127.0.0.1:8000/v1")
 
 
+def resolve_endpoint(api_key: str | None = None, base_url: str | None = None,
+                     env: Mapping[str, str] | None = None) -> tuple[str | None, str]:
+    """``(base_url, api_key)`` of an openai backend: the arguments, else OPENAI_API_KEY / OPENAI_BASE_URL
+    from ``env`` (the process environment by default).  The base URL is checked (None: the OpenAI API);
+    a base URL without a key gets the dummy key; neither is a one-line :class:`LLMConfigError`."""
+    env = os.environ if env is None else env
+    key = api_key if api_key is not None else env.get("OPENAI_API_KEY", "").strip() or None
+    base = base_url if base_url is not None else env.get("OPENAI_BASE_URL", "").strip() or None
+    if base is not None:
+        check_base_url(base)
+    if key is None:
+        if base is None:
+            raise LLMConfigError("the openai backend needs OPENAI_API_KEY (or OPENAI_BASE_URL for a local "
+                                 "OpenAI-compatible server); use --llm offline to run without a language model")
+        key = DUMMY_API_KEY
+    return base, key
+
+
 class OpenAIBackend(LLMBackend):
     """Chat-completions backend; see the module docstring.  Thread-safe.
 
@@ -259,19 +277,8 @@ class OpenAIBackend(LLMBackend):
             raise LLMConfigError(f"unknown openai backend option(s) {sorted(unknown)}; known: {sorted(_CONFIG_FIELDS)}")
         self.config = replace(config or OpenAIConfig(), **overrides)
         _check_config(self.config)
-        env = os.environ if env is None else env
         self.model = model or DEFAULT_MODEL
-        key = api_key if api_key is not None else env.get("OPENAI_API_KEY", "").strip() or None
-        self.base_url = base_url if base_url is not None else env.get("OPENAI_BASE_URL", "").strip() or None
-        if self.base_url is not None:
-            check_base_url(self.base_url)
-        if key is None:
-            if self.base_url is None:
-                raise LLMConfigError(
-                    "the openai backend needs OPENAI_API_KEY (or OPENAI_BASE_URL for a local "
-                    "OpenAI-compatible server); use --llm offline to run without a language model"
-                )
-            key = DUMMY_API_KEY
+        self.base_url, key = resolve_endpoint(api_key, base_url, env)
         self.__api_key = key
         if key != DUMMY_API_KEY:
             register_secret(key)

@@ -14,7 +14,6 @@ in the store's meta.
 from __future__ import annotations
 
 import json
-import os
 import sys
 import threading
 from collections.abc import Mapping
@@ -22,8 +21,8 @@ from typing import Any
 from urllib.parse import urlsplit
 
 from autorobotist.llm import OFFLINE_LABEL, default_backend_spec, make_backend
-from autorobotist.llm.base import LLMBackend, LLMConfigError, check_concurrency, default_concurrency
-from autorobotist.llm.openai_backend import DUMMY_API_KEY, OPENAI_API_URL, check_base_url
+from autorobotist.llm.base import LLMBackend, check_concurrency, default_concurrency
+from autorobotist.llm.openai_backend import OPENAI_API_URL, resolve_endpoint
 from autorobotist.llm.preflight import ProbeResult, Transport, probe
 from autorobotist.llm.recording import RecordingBackend, load_replay_source
 from autorobotist.run.config import RunConfig
@@ -76,17 +75,10 @@ _PROBED_LOCK = threading.Lock()
 
 
 def endpoint(env: Mapping[str, str] | None = None) -> tuple[str, str]:
-    """``(base_url, api_key)`` of the openai backend from OPENAI_BASE_URL / OPENAI_API_KEY (a local server
-    without a key gets the dummy key); :class:`LLMConfigError` when neither is set."""
-    env = os.environ if env is None else env
-    base = env.get("OPENAI_BASE_URL", "").strip()
-    key = env.get("OPENAI_API_KEY", "").strip()
-    if not base and not key:
-        raise LLMConfigError("the openai backend needs OPENAI_API_KEY (or OPENAI_BASE_URL for a local "
-                             "OpenAI-compatible server); use --llm offline to run without a language model")
-    if base:
-        check_base_url(base)
-    return base or OPENAI_API_URL, key or DUMMY_API_KEY
+    """``(base_url, api_key)`` the openai backend would use (:func:`~autorobotist.llm.openai_backend.resolve_endpoint`;
+    the OpenAI API's URL when OPENAI_BASE_URL is not set)."""
+    base, key = resolve_endpoint(env=env)
+    return base or OPENAI_API_URL, key
 
 
 def preflight_llm(spec: str, llm_options: Mapping[str, Any] | None = None, *, complete: bool = True,
