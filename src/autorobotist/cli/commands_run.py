@@ -366,11 +366,9 @@ def cmd_show(args: argparse.Namespace) -> int:
             print("  per generation (fell back / Path A slots): "
                   + ", ".join(f"g{g.generation} {g.fallback}/{g.path_a}" for g in hit))
     if s["llm_tokens"] is not None and s["llm_tokens"]["calls"]:
-        from autorobotist.report.usage import token_usage
-        from autorobotist.store import RunStore
+        from autorobotist.report.usage import TokenUsage
 
-        with RunStore.open(args.run, readonly=True) as store:
-            print(token_usage(store.llm_records()).line())
+        print(TokenUsage.from_dict(s["llm_tokens"]).line())
     if s["prompts_shortened"]:
         def fitted(v: dict) -> str:
             parts = [f"{v['prompts']} shortened" if v.get("prompts") else "",

@@ -51,6 +51,12 @@ class TokenUsage:
         return (f"LLM tokens: {self.tokens_in:,} in + {self.tokens_out:,} out over {self.calls} calls "
                 f"({ops})")
 
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> TokenUsage:
+        """The usage :meth:`to_dict` wrote (``show --json`` and the run summary carry it)."""
+        return cls({op: OpTokens(int(o["calls"]), int(o["tokens_in"]), int(o["tokens_out"]))
+                    for op, o in (d.get("per_operation") or {}).items()})
+
     def to_dict(self) -> dict[str, Any]:
         return {"calls": self.calls, "tokens_in": self.tokens_in, "tokens_out": self.tokens_out,
                 "per_operation": {op: {"calls": o.calls, "tokens_in": o.tokens_in, "tokens_out": o.tokens_out}
