@@ -8,9 +8,12 @@ mean and largest prompt and answer, in estimated tokens (``llm/base.py::estimate
 answer sizes are a floor.  Writes one row per (size, operation) to ``bench/data/llm-tokens.jsonl`` and
 the table the dry-run reads to ``src/autorobotist/experiment/llm_tokens.json``.
 
+Every run (and ``--report-only``, which measures nothing) rewrites the section "LLM tokens per operation"
+of ``bench/RESULTS.md`` from the data rows: the newest row per (profile, size, operation).
+
 Usage::
 
-    .venv/bin/python bench/bench_llm_tokens.py [--budget N] [--sizes 5 10] [--task Walker-v0]
+    .venv/bin/python bench/bench_llm_tokens.py [--budget N] [--sizes 5 10] [--task Walker-v0] [--report-only]
 """
 
 from __future__ import annotations
@@ -66,6 +69,29 @@ def measure(task: str, size: int, budget: int, out: Path, profile: str) -> list[
     return rows
 
 
+RESULTS = HERE / "RESULTS.md"
+SECTION = "## LLM tokens per operation"
+
+
+def write_report() -> None:
+    """The RESULTS.md section from the newest data row of each (profile, size, operation)."""
+    from _results import read_jsonl, write_section
+
+    newest: dict[tuple[str, int, str], dict] = {}
+    for row in read_jsonl(DATA):
+        newest[(str(row.get("profile", "auto+")), int(row["size"]), str(row["operation"]))] = row
+    lines = ["Estimated tokens (characters / 3) of an offline agent run's prompts and answers, `debug` protocol, "
+             "the paper's budget (`bench/bench_llm_tokens.py`; rows in `bench/data/llm-tokens.jsonl`; the "
+             "offline answers are a floor for a model's). Profile `auto+` rows predate the profile field.", "",
+             "| profile | grid | operation | calls / generation | prompt mean | prompt max | answer mean | answer max "
+             "| task, commit, CPU, load |", "|---|---|---|---|---|---|---|---|---|"]
+    for (profile, size, op), r in sorted(newest.items()):
+        lines.append(f"| {profile} | {size}×{size} | {op} | {r['calls_per_generation']:.2f} | "
+                     f"{r['prompt_tokens_mean']:,.0f} | {r['prompt_tokens_max']:,} | {r['answer_tokens_mean']:,.0f} | "
+                     f"{r['answer_tokens_max']:,} | {r['task']}, {r['commit']}, {r['cpu']}, {r['load_1min']:.1f} |")
+    write_section(RESULTS, SECTION, "\n".join(lines))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--task", default="Walker-v0")
@@ -73,7 +99,12 @@ def main() -> None:
     ap.add_argument("--budget", type=int, default=None, help="evaluations per run (default: the paper's per size)")
     ap.add_argument("--profile", default="paper", choices=("paper", "auto+"),
                     help="agent profile measured (default: paper, the default of run --method auto)")
+    ap.add_argument("--report-only", action="store_true", help="rewrite the RESULTS.md section from the data only")
     args = ap.parse_args()
+    sys.path.insert(0, str(HERE))
+    if args.report_only:
+        write_report()
+        return
     stamp = {"commit": _commit(), "cpu": platform.processor() or platform.machine(),
              "load_1min": os.getloadavg()[0], "time": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
              "backend": "offline heuristic (answers shorter than a model's)", "protocol": "debug",
@@ -102,7 +133,8 @@ def main() -> None:
                       f"{r['answer_tokens_mean']:6.0f} (max {r['answer_tokens_max']:5d})", file=sys.stderr)
     TABLE.write_text(json.dumps({"source": "bench/bench_llm_tokens.py", **stamp, "task": args.task,
                                  "sizes": table}, indent=1, sort_keys=True) + "\n")
-    print(f"wrote {DATA} and {TABLE}", file=sys.stderr)
+    write_report()
+    print(f"wrote {DATA}, {TABLE} and {RESULTS}", file=sys.stderr)
 
 
 if __name__ == "__main__":
