@@ -306,48 +306,20 @@ def _configure_show(p: argparse.ArgumentParser) -> None:
 
 
 def run_summary(path: str | Path, flag_share: float | None = None) -> dict:
-    """The facts ``show`` prints (also used by reports)."""
-    from autorobotist.report.fallback import FLAG_SHARE, fallback_share, library_audit
-    from autorobotist.report.usage import token_usage
-    from autorobotist.search.profiles import profile_text
-    from autorobotist.store import RunStore
-    from autorobotist.store.run import best_record
+    """The facts ``show`` prints, as JSON (:meth:`~autorobotist.run.summary.RunSummary.to_dict`)."""
+    from autorobotist.run.summary import read_summary
 
-    with RunStore.open(path, readonly=True) as store:
-        cfg = store.config
-        recs = store.evaluations()
-        best = best_record(recs)
-        prompts = store.meta("prompt_templates")
-        llm_records = store.llm_records()
-        last = store.last_generation()
-        shortened = ((last or {}).get("searcher_state") or {}).get("prompts_shortened") if last else None
-        return {
-            "run": str(path), "status": store.display_status, "stop_reason": store.meta("stop_reason"),
-            "task": cfg.get("task"), "size": cfg.get("size"), "method": cfg.get("method"),
-            "protocol": cfg.get("protocol"), "seed": cfg.get("seed"), "llm": cfg.get("options", {}).get("llm"),
-            "profile": profile_text(cfg.get("options") or {}) if cfg.get("method") == "auto" else None,
-            "evaluations": len(recs), "budget": cfg.get("budget"),
-            "failed": sum(1 for r in recs if r.fitness is None),
-            "generations": store.n_generations(),
-            "best_fitness": best.fitness if best else None,
-            "best_eval_index": best.eval_index if best else None,
-            "best_body": best.body if best else None,
-            "wall_s": sum(r.wall_s for r in recs),
-            "ga_fallback": fallback_share(recs, llm_records, library_audit(path),
-                                          FLAG_SHARE if flag_share is None else flag_share).to_dict()
-            if cfg.get("method") == "auto" else None,
-            "prompt_templates": json.loads(prompts) if prompts else None,
-            "llm_tokens": token_usage(llm_records).to_dict() if cfg.get("method") == "auto" else None,
-            "prompts_shortened": shortened or None,
-        }
+    return read_summary(path, flag_share).to_dict()
 
 
-@command("show", "Show a run's status, budget used and best body.", _configure_show)
+@command("show", "Show a run's status, budget used, best body and its confirmed fitness.", _configure_show)
 def cmd_show(args: argparse.Namespace) -> int:
     from autorobotist.design import Body
+    from autorobotist.run.summary import read_summary
 
     flag = _flag_share(args)
-    s = run_summary(args.run, flag)
+    summary = read_summary(args.run, flag)
+    s = summary.to_dict()
     if args.json:
         print_json(s)
         return 0
@@ -356,19 +328,15 @@ def cmd_show(args: argparse.Namespace) -> int:
           f" ({s['failed']} failed), {s['generations']} generations")
     if s["profile"]:
         print(f"agent profile: {s['profile']}")
-    if s["ga_fallback"] is not None:
-        from autorobotist.report.fallback import run_fallback_share
-
-        fb = run_fallback_share(args.run, flag)
+    fb = summary.fallback
+    if fb is not None:
         print(("WARNING: " if fb.flagged else "") + fb.line())
         hit = [g for g in fb.generations if g.fallback]
         if hit:
             print("  per generation (fell back / Path A slots): "
                   + ", ".join(f"g{g.generation} {g.fallback}/{g.path_a}" for g in hit))
-    if s["llm_tokens"] is not None and s["llm_tokens"]["calls"]:
-        from autorobotist.report.usage import TokenUsage
-
-        print(TokenUsage.from_dict(s["llm_tokens"]).line())
+    if summary.tokens is not None and summary.tokens.calls:
+        print(summary.tokens.line())
     if s["prompts_shortened"]:
         def fitted(v: dict) -> str:
             parts = [f"{v['prompts']} shortened" if v.get("prompts") else "",
@@ -383,8 +351,10 @@ def cmd_show(args: argparse.Namespace) -> int:
         own = f" (own: {', '.join(pt['overridden'])})" if pt["overridden"] else ""
         print(f"prompt templates: {pt['source']}{own}")
     if s["best_body"] is not None:
-        print(f"best fitness {s['best_fitness']:.4f} at evaluation #{s['best_eval_index']}:")
+        print(f"best fitness {s['best_fitness']:.4f} at evaluation #{s['best_eval_index']} "
+              f"(max fitness: one evaluation on seed {s['seed']}):")
         print(Body.from_list(s["best_body"]).to_text())
+        print(summary.confirmed_line())
     return 0
 
 
@@ -432,23 +402,21 @@ def _protocol_label(run: str | Path) -> str:
 @command("compare", "Maximal fitness, delta, convergence speedup S and lead fraction L of A vs a baseline.",
          _configure_compare)
 def cmd_compare(args: argparse.Namespace) -> int:
-    from autorobotist.report.fallback import run_fallback_share
+    from autorobotist.run.summary import read_summary
 
     flag = _flag_share(args)
     c = compare_runs(args.run_a, args.baseline, args.budget, args.truncate)
     d = c.to_dict()
-    from autorobotist.report.usage import token_usage
-    from autorobotist.store import RunStore
-
+    summaries = {"a": read_summary(args.run_a, flag), "b": read_summary(args.baseline, flag)}
     shares, usage = {}, {}
-    for key, path in (("a", args.run_a), ("b", args.baseline)):
-        fb = run_fallback_share(path, flag)
-        shares[key] = fb if fb.share is not None else None
-        d[f"ga_fallback_{key}"] = fb.to_dict() if fb.share is not None else None
-        with RunStore.open(path, readonly=True) as store:
-            used = token_usage(store.llm_records())
-        usage[key] = used if used.calls else None
-        d[f"llm_tokens_{key}"] = used.to_dict() if used.calls else None
+    for key, s in summaries.items():
+        fb = s.fallback
+        shares[key] = fb if fb is not None and fb.share is not None else None
+        d[f"ga_fallback_{key}"] = fb.to_dict() if shares[key] is not None else None
+        used = s.tokens
+        usage[key] = used if used is not None and used.calls else None
+        d[f"llm_tokens_{key}"] = used.to_dict() if usage[key] is not None else None
+        d[f"confirmed_{key}"] = s.confirmed.to_dict() if s.confirmed is not None else None
     if args.json:
         print_json(d)
         return 0
@@ -456,9 +424,17 @@ def cmd_compare(args: argparse.Namespace) -> int:
     def f(x):
         return "n/a" if x is None else f"{x:.4f}"
 
+    def confirmed(s) -> str:
+        best = s.confirmed.best if s.confirmed is not None else None
+        return f(best.mean) if best is not None else "not conf."
+
     print(f"fitness protocol: {_protocol_label(args.run_a)}")
     print(f"{'':18s} {'A':>10s} {'baseline':>10s}")
     print(f"{'maximal fitness':18s} {f(d['max_fitness_a']):>10s} {f(d['max_fitness_b']):>10s}")
+    if any(s.confirmed is not None for s in summaries.values()):
+        labels = sorted({s.confirmed.label() for s in summaries.values() if s.confirmed is not None})
+        print(f"{'confirmed':18s} {confirmed(summaries['a']):>10s} {confirmed(summaries['b']):>10s}"
+              f"   (best body over its whole run, {'; '.join(labels)})")
     print(f"delta {f(d['delta'])}   S {f(d['S'])}   L {f(d['L'])}   (budget {d['budget']})")
     for note in d.get("notes") or []:
         print(f"note: {note}")
@@ -468,6 +444,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
             print(("WARNING: " if fb.flagged else "") + f"{name}: {fb.line()}")
         if usage[key] is not None:
             print(f"{name}: {usage[key].line()}")
+        print(f"{name}: {summaries[key].confirmed_line()}")
     return 0
 
 

@@ -15,6 +15,7 @@ import sys
 from typing import TextIO
 
 from autorobotist.cli import (
+    commands_confirm,
     commands_demo,
     commands_doctor,
     commands_eval,
@@ -37,6 +38,7 @@ _HANDLERS: tuple[Handler, ...] = (
     commands_run.cmd_curve,
     commands_run.cmd_export,
     commands_run.cmd_upsample,
+    commands_confirm.cmd_confirm,
     commands_demo.cmd_demo,
     commands_library.cmd_library,
     commands_report.cmd_report,
