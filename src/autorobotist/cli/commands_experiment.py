@@ -5,9 +5,14 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from autorobotist.cli.commands_eval import add_cache_args, open_cache
 from autorobotist.cli.common import CLIError, command, seconds
+
+if TYPE_CHECKING:  # pragma: no cover
+    from autorobotist.experiment.plan import PlannedRun
+    from autorobotist.experiment.spec import ExperimentSpec
 
 #: Above this many estimated core-hours still to do, an experiment starts only with --yes.
 CONFIRM_CORE_HOURS = 100.0
@@ -21,6 +26,14 @@ def _configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--yes", action="store_true",
                    help=f"start even when the estimate is over {CONFIRM_CORE_HOURS:g} core-hours still to do")
     p.add_argument("--tables-only", action="store_true", help="rewrite the tables from the runs on disk; run nothing")
+    p.add_argument("--power", action="store_true",
+                   help="for every method comparison of the table: the difference of the mean maximal fitness "
+                        "(and of the confirmed fitness, where runs were confirmed) over the finished run seeds with "
+                        "its bootstrap interval, and the run seeds per method needed to detect --delta "
+                        "(docs/noise.md); reads the runs on disk, runs nothing")
+    p.add_argument("--delta", type=_delta, default=None, metavar="D",
+                   help="with --power: the difference to detect, in fitness units (default: each comparison's "
+                        "observed difference)")
     p.add_argument("--out", default=None, metavar="experiments/NAME", help="experiment folder "
                    "(default experiments/<name>)")
     p.add_argument("--executor", choices=("pool", "ray", "inline"), default="pool",
@@ -91,6 +104,130 @@ def secret_like_vars(runtime_env: dict) -> list[str]:
     return sorted(str(k) for k in env_vars if any(w in str(k).upper() for w in _SECRET_NAME))
 
 
+def _delta(text: str) -> float:
+    """argparse type of ``--delta``: a finite non-zero number."""
+    import math
+
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number (fitness units), got {text!r}") from None
+    if not math.isfinite(value) or value == 0:
+        raise argparse.ArgumentTypeError(f"must be a finite non-zero difference, got {text!r}")
+    return value
+
+
+POWER_SEED = 0
+"""Seed of the ``--power`` bootstrap (the same runs give the same intervals)."""
+
+
+def _comparisons(spec: ExperimentSpec, sizes: list[int]) -> list[tuple[str, int, str, str, str]]:
+    """``(task, size, label, variant A, variant B)`` for every difference A − B the spec's table shows:
+    ``table1`` Auto-Robotist − GA (and its ``plus`` variant − Auto-Robotist), ``table2`` w/ ref − GA,
+    w/o ref − GA and the two upsampled columns, ``variants`` each variant − the reference."""
+    cols, names = spec.table.columns, {v.name for v in spec.variants}
+    label = {v.name: v.label or v.name for v in spec.variants}
+    pairs: list[tuple[str, int, str, str, str]] = []
+
+    def add(task: str, size: int, text: str, a: str, b: str) -> None:
+        if a in names and b in names and a != b:
+            pairs.append((task, size, text, a, b))
+
+    for task in spec.tasks:
+        if spec.table.kind == "table1":
+            for size in sizes:
+                add(task, size, "Auto-Robotist − GA", cols.get("auto", ""), cols.get("ga", ""))
+                plus = cols.get("plus") or ""
+                add(task, size, f"{label.get(plus, plus)} − Auto-Robotist", plus, cols.get("auto", ""))
+        elif spec.table.kind == "table2":
+            for role, text in (("ref", "Auto-Robotist w/ ref − GA"), ("noref", "Auto-Robotist w/o ref − GA")):
+                add(task, 10, text, cols.get(role, ""), cols.get("ga", ""))
+            add(task, 10, "Upsampling Auto-Robotist − Upsampling GA", cols.get("up_auto", ""), cols.get("up_ga", ""))
+        elif spec.table.kind == "variants":
+            ref = cols.get("reference") or ""
+            for v in spec.variants:
+                for size in spec.variant_sizes(v):
+                    add(task, size, f"{label[v.name]} − {label.get(ref, ref)}", v.name, ref)
+    return pairs
+
+
+Cell = tuple[str, int, str, int]
+"""(task, size, variant, seed) of one run of the grid."""
+
+
+def _per_run_values(plan: list[PlannedRun]) -> dict[str, dict[Cell, float]]:
+    """Per statistic, the value of every finished run that has it: ``maximal fitness f(B)`` (its best
+    single-seed evaluation, :func:`~autorobotist.experiment.results.collect_results`) and ``confirmed
+    fitness`` (the mean of its reported best body over the fresh seeds of ``autorobotist confirm``,
+    :func:`~autorobotist.run.summary.read_summary`; runs never confirmed have none)."""
+    import math
+
+    from autorobotist.experiment import collect_results
+    from autorobotist.run.summary import read_summary
+    from autorobotist.store.run import StoreError
+
+    best: dict[Cell, float] = {}
+    confirmed: dict[Cell, float] = {}
+    for key, r in collect_results(plan).items():
+        if r.complete and math.isfinite(r.best):
+            best[key] = r.best
+    for p in plan:
+        key = (p.task, p.size, p.variant.name, p.seed)
+        if key not in best:
+            continue
+        try:
+            c = read_summary(p.path).confirmed
+        except (StoreError, OSError):
+            continue
+        if c is not None and c.best is not None and math.isfinite(c.best.mean):
+            confirmed[key] = c.best.mean
+    return {"maximal fitness f(B)": best, "confirmed fitness": confirmed}
+
+
+def power_report(spec: ExperimentSpec, plan: list[PlannedRun], delta: float | None = None) -> str:
+    """The ``--power`` text: per statistic (maximal fitness f(B); confirmed fitness where runs were
+    confirmed) and per comparison of the spec's table, the difference of the mean over finished run seeds,
+    its percentile-bootstrap interval and the seeds per method that ``delta`` (default: the observed
+    difference) needs; one line saying so where a method has fewer than 2 seeds with the statistic."""
+    import numpy as np
+
+    from autorobotist.experiment.power import ALPHA, N_BOOT, POWER, bootstrap_diff, seeds_needed
+    from autorobotist.tasks.registry import TASKS
+
+    target = "the observed difference" if delta is None else f"Δ = {delta:g}"
+    lines = [f"Power over run seeds ({spec.name}): the difference of a per-run statistic's mean over finished runs, "
+             f"its 95% percentile-bootstrap interval ({N_BOOT:,} resamples, seed {POWER_SEED}, each method's runs "
+             f"resampled independently), and the run seeds per method needed to detect {target} at alpha "
+             f"{ALPHA:g} with power {POWER:g} (two-sample normal approximation with the run-seed SDs measured "
+             "here; docs/noise.md)."]
+    values = _per_run_values(plan)
+    sizes = sorted({p.size for p in plan}) or spec.sizes
+    pairs = _comparisons(spec, sizes)
+    if not pairs:
+        return "\n".join([*lines, f"no method comparisons in this experiment's table ({spec.table.kind})"])
+    rng = np.random.default_rng(POWER_SEED)
+    for stat, per_run in values.items():
+        lines += ["", f"{stat}:"]
+        if not per_run:
+            lines.append("  no run has it (`autorobotist confirm RUN` confirms a finished run)")
+            continue
+        for task, size, text, va, vb in pairs:
+            where = f"  {TASKS[task].family if task in TASKS else task} {size}×{size}, {text}"
+            a = [per_run[(task, size, va, s)] for s in spec.seeds if (task, size, va, s) in per_run]
+            b = [per_run[(task, size, vb, s)] for s in spec.seeds if (task, size, vb, s) in per_run]
+            if min(len(a), len(b)) < 2:
+                lines.append(f"{where}: fewer than 2 run seeds per method ({len(a)} and {len(b)}): no interval "
+                             "or seed count")
+                continue
+            iv = bootstrap_diff(a, b, rng)
+            d = iv.estimate if delta is None else delta
+            need = (f"{seeds_needed(d, iv.sd_a, iv.sd_b)} seeds per method to detect {d:+.2f}" if d != 0
+                    else "no difference observed (pass --delta)")
+            lines.append(f"{where}: {iv.estimate:+.2f} [{iv.low:+.2f}, {iv.high:+.2f}] over {iv.n_a} and {iv.n_b} "
+                         f"seeds (run-seed SD {iv.sd_a:.2f} and {iv.sd_b:.2f}); {need}")
+    return "\n".join(lines)
+
+
 def _latency(text: str) -> float:
     """argparse type of ``--llm-latency``: a finite number of seconds >= 0."""
     import math
@@ -149,6 +286,13 @@ def cmd_experiment(args: argparse.Namespace) -> int:
         except ValueError as exc:
             raise CLIError(f"--cores-per-eval: {exc}") from None
     out = default_out(spec) if args.out is None else Path(args.out)
+    if args.delta is not None and not args.power:
+        raise CLIError("--delta needs --power")
+    if args.power:
+        if args.dry_run or args.tables_only:
+            raise CLIError("--power reads the runs on disk: it does not combine with --dry-run or --tables-only")
+        print(power_report(spec, plan_experiment(spec, out), args.delta))
+        return 0
     if args.dry_run:
         print(describe_plan(spec, plan_experiment(spec, out), out, args.workers, args.executor, args.llm_latency))
         return 0
