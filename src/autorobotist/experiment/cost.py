@@ -8,7 +8,7 @@ pinned core, median steps/s of 5 random bodies), plus a per-step learner cost fo
   length (every candidate × the episode length when ``screen_steps`` is None).  With the defaults that
   is 6,750 steps, ≈ 11 s for a 5×5 Walker body with the stock build and ≈ 1.5× that at 10×10.
   Bodies with few actuators dedupe to fewer candidates, so this is an upper estimate.
-- ``paper`` / ``ppo-short``: training steps × (the simulator's cost per training step + the PPO
+- ``paper`` / ``paper-decay`` / ``ppo-short``: training steps × (the simulator's cost per training step + the PPO
   env-side cost + the learner cost per step) + the deterministic evaluation episodes (simulator and
   env side).  The simulator's cost is the one measured on a PPO run's own actions
   (:data:`TRAIN_SIM_S_PER_STEP`), not the random-action speed of ``bench/bench_sim.py``, which is
@@ -325,7 +325,7 @@ def eval_cost(protocol: str, params: dict[str, Any], task: str, size: int,
         return EvalCost(steps / sps, steps,
                         f"open-loop: {steps:,} env steps at {sps:.0f} steps/s ({simulator} simulator)",
                         sim_s=steps / sps, size=size)
-    if protocol in ("paper", "ppo-short"):
+    if protocol in ("paper", "paper-decay", "ppo-short"):
         n_steps = int(params.get("n_envs", 4)) * int(params.get("n_steps", 128))
         total = int(params.get("total_timesteps", PAPER_STEPS))
         last = math.ceil(total / max(1, n_steps))  # updates j = 0 .. last (EvoGym 1.0's termination)
@@ -372,18 +372,21 @@ class RunPath:
     """Wall seconds of the slowest body of a generation (on the experiment's cores per evaluation)."""
     llm_s: float
     """Wall seconds of a generation's LLM phase (0 without a language model)."""
+    confirm_s: float = 0.0
+    """Wall seconds of its confirmation after the search (one batch: its slowest body; 0 without one)."""
 
     @property
     def seconds(self) -> float:
-        return self.generations * (self.body_s + self.llm_s)
+        return self.generations * (self.body_s + self.llm_s) + self.confirm_s
 
 
-def run_path(generations: int, slowest_body_s: float, llm_s: float = 0.0) -> RunPath:
+def run_path(generations: int, slowest_body_s: float, llm_s: float = 0.0, confirm_s: float = 0.0) -> RunPath:
     """The critical path of a run of ``generations`` generations: each waits for its slowest body
-    (``slowest_body_s`` wall seconds, :meth:`EvalCost.wall_s`) and then for its LLM phase."""
+    (``slowest_body_s`` wall seconds, :meth:`EvalCost.wall_s`) and then for its LLM phase; then its
+    confirmation (``confirm_s``: its confirm evaluations run at once, so the slowest of them)."""
     if generations < 0:
         raise ValueError(f"run_path needs generations >= 0, got {generations}")
-    return RunPath(generations, slowest_body_s, llm_s)
+    return RunPath(generations, slowest_body_s, llm_s, confirm_s)
 
 
 def experiment_wall_s(core_s: float, workers: int, critical_s: float) -> float:

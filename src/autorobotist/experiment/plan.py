@@ -69,6 +69,11 @@ class PlannedRun:
     keep_policies: str = "none"
     """Trained PPO controllers the run keeps in ``policies/`` (the experiment's ``keep_policies``, applied
     when the run starts or resumes from here; not part of its configuration)."""
+    confirm_total: int = 0
+    """Confirm evaluations of the run under the experiment's ``confirm`` (``top * seeds``; 0 without one,
+    for upsample steps and for runs reused from ``source_experiment``)."""
+    confirm_todo: int = 0
+    """Of those, not yet stored with a fitness."""
 
     @property
     def kind(self) -> str:
@@ -108,6 +113,12 @@ class Estimate:
     """Wall seconds of that chain: no number of workers finishes the plan sooner."""
     llm_latency_s: float = LLM_LATENCY_S
     """Per-call latency of a language-model backend the paths assume."""
+    confirm_evaluations: int = 0
+    """Of :attr:`evaluations`, the ``confirm`` evaluations (``top * seeds`` per search run)."""
+    confirm_todo: int = 0
+    """Of :attr:`evaluations_todo`, the ``confirm`` evaluations."""
+    confirm_core_s_todo: float = 0.0
+    """Of :attr:`core_s_todo`, the ``confirm`` evaluations' core-seconds."""
 
     def wall_s(self, workers: int) -> float:
         """Wall seconds of what is still to do on ``workers`` cores."""
@@ -238,6 +249,12 @@ def plan_experiment(spec: ExperimentSpec, out: str | Path) -> list[PlannedRun]:
                     p = PlannedRun(key, task, size, v, seed, path, cfg.budget, cfg, src_key, external=external,
                                    keep_policies=spec.keep_policies)
                     _inspect_run(p)
+                    if spec.confirm is not None and not external:
+                        from autorobotist.run.confirm import missing_confirmations
+
+                        p.confirm_total = spec.confirm.evaluations
+                        p.confirm_todo = (missing_confirmations(p.path, spec.confirm.top, spec.confirm.seeds)
+                                          if p.state == "done" else p.confirm_total)
                     runs[key] = p
     return list(runs.values())
 
@@ -250,13 +267,17 @@ def estimate(spec: ExperimentSpec, plan: list[PlannedRun], llm_latency_s: float 
         c = eval_cost(spec.protocol, spec.params, p.task, p.size)
         est.bases.setdefault(f"{p.task} {p.size}x{p.size}", c)
         est.guesses |= c.guess
-        total = p.budget if p.budget is not None else UPSAMPLE_EVALS_ESTIMATE
+        total = (p.budget if p.budget is not None else UPSAMPLE_EVALS_ESTIMATE) + p.confirm_total
+        todo = p.remaining + p.confirm_todo
         est.evaluations += total
-        est.evaluations_todo += p.remaining
+        est.evaluations_todo += todo
+        est.confirm_evaluations += p.confirm_total
+        est.confirm_todo += p.confirm_todo
+        est.confirm_core_s_todo += p.confirm_todo * c.seconds
         est.core_s += total * c.seconds
-        est.per_run_s[p.key] = p.remaining * c.seconds
-        est.core_s_todo += p.remaining * c.seconds
-        est.held_s_todo += p.remaining * spec.cores_per_eval * c.wall_s(spec.cores_per_eval)
+        est.per_run_s[p.key] = todo * c.seconds
+        est.core_s_todo += todo * c.seconds
+        est.held_s_todo += todo * spec.cores_per_eval * c.wall_s(spec.cores_per_eval)
         est.paths[p.key] = planned_path(spec, p, c, est.llm_latency_s)
     est.chain, est.critical_s = critical_path(plan, est.paths)
     return est
@@ -265,11 +286,14 @@ def estimate(spec: ExperimentSpec, plan: list[PlannedRun], llm_latency_s: float 
 def planned_path(spec: ExperimentSpec, p: PlannedRun, cost: EvalCost, llm_latency_s: float) -> RunPath:
     """``p``'s own critical path still to go: its remaining generations (an upsample step: one), each
     its slowest body on ``spec.cores_per_eval`` cores, then (an auto run with a language model) its LLM
-    phase at ``llm_latency_s`` per call."""
+    phase at ``llm_latency_s`` per call; then, with the experiment's ``confirm``, its confirm evaluations
+    (one batch: its slowest body)."""
+    slowest = cost.wall_s(spec.cores_per_eval, slowest=True)
+    confirm_s = slowest if p.confirm_todo else 0.0
     if p.state == "done":
-        return RunPath(0, 0.0, 0.0)
+        return RunPath(0, 0.0, 0.0, confirm_s)
     generations = math.ceil(p.remaining / spec.pop_size) if p.budget is not None else 1
-    return run_path(generations, cost.wall_s(spec.cores_per_eval, slowest=True), _llm_phase(spec, p, llm_latency_s))
+    return run_path(generations, slowest, _llm_phase(spec, p, llm_latency_s), confirm_s)
 
 
 def _llm_phase(spec: ExperimentSpec, p: PlannedRun, llm_latency_s: float) -> float:
@@ -346,6 +370,11 @@ def describe_plan(spec: ExperimentSpec, plan: list[PlannedRun], out: Path, worke
             lines.append(f"WARNING: {UPSAMPLE_MISSING}: those runs will fail")
         lines.append(f"upsample steps are counted as {UPSAMPLE_EVALS_ESTIMATE} evaluation each")
     lines.append(f"evaluations: {est.evaluations:,} in all, {est.evaluations_todo:,} to do")
+    if spec.confirm is not None:
+        c = spec.confirm
+        lines.append(f"confirm: top {c.top} distinct bodies x {c.seeds} fresh seeds = {c.evaluations} evaluations "
+                     f"per search run, priced at the run's task and size: {est.confirm_evaluations:,} in all, "
+                     f"{est.confirm_todo:,} to do ({est.confirm_core_s_todo / 3600:,.2f} core-hours, included above)")
     if spec.keep_policies != "none":
         lines.append(f"keep_policies {spec.keep_policies}: runs keep their trained PPO controllers in "
                      "<run>/policies/ (PPO protocols only)")

@@ -17,13 +17,15 @@ from autorobotist.experiment.plan import PlannedRun
 from autorobotist.experiment.spec import ExperimentSpec
 from autorobotist.experiment.tables import Results, RunResult, Table, build_table, write_table
 from autorobotist.llm.describe import agent_setup
+from autorobotist.run.summary import AGENT_METHODS
 
-AGENT_METHODS = frozenset({"auto"})
-"""Methods whose runs ask an LLM backend (``run.services.LLM_METHODS``): their rows name it."""
+__all__ = ["AGENT_METHODS", "collect_results", "write_runs_csv", "write_summary"]
 
 
 def collect_results(plan: list[PlannedRun]) -> Results:
-    """Read every planned run's fitness sequence, status and LLM setup from disk (for the tables)."""
+    """Read every planned run's summary (:func:`autorobotist.run.summary.summarise_store`: fitness sequence,
+    status, GA-fallback share, confirmation) and LLM setup from disk (for the tables)."""
+    from autorobotist.run.summary import summarise_store
     from autorobotist.store.run import RunStore, StoreError
 
     results: Results = {}
@@ -36,17 +38,19 @@ def collect_results(plan: list[PlannedRun]) -> Results:
             try:
                 with RunStore.open(p.path, readonly=True) as store:
                     r.status = store.status
-                    r.fitness = store.fitness_curve_input()
-                    r.budget = store.config.get("budget", p.budget)
-                    if store.config.get("method") in AGENT_METHODS:
-                        r.setup = agent_setup(store.config.get("options") or {}, store.meta("llm_label"))
-                        from autorobotist.report.fallback import fallback_share, library_audit
-
-                        fb = fallback_share(store.evaluations(), store.llm_records(), library_audit(p.path))
-                        r.ga_share, r.upkeep_share = fb.share, fb.upkeep_share
-                        r.upkeep = "; ".join(f"{op} {o.failed}/{o.calls}" for op, o in fb.upkeep.items() if o.failed)
+                    s = summarise_store(store)
             except StoreError:
                 r.status = "unreadable"
+            else:
+                r.fitness = list(s.fitness)
+                r.budget = s.budget if s.budget is not None else p.budget
+                r.confirmed = s.confirmed
+                if s.method in AGENT_METHODS:
+                    r.setup = agent_setup(dict(s.options), s.llm_label)
+                fb = s.fallback
+                if fb is not None:
+                    r.ga_share, r.upkeep_share = fb.share, fb.upkeep_share
+                    r.upkeep = "; ".join(f"{op} {o.failed}/{o.calls}" for op, o in fb.upkeep.items() if o.failed)
         results[(p.task, p.size, p.variant.name, p.seed)] = r
         by_key[p.key] = r
     for p in plan:  # an upsample step evaluates its source's elites: the source's agent produced them
@@ -56,26 +60,41 @@ def collect_results(plan: list[PlannedRun]) -> Results:
     return results
 
 
+def _num(x: float | None, digits: int = 6) -> object:
+    return "" if x is None or not math.isfinite(x) else round(x, digits)
+
+
 def write_runs_csv(results: Results, path: Path) -> Path:
     """``runs.csv``: key, task, size, variant; for an agent run (or an upsample step of one) what answered its
     LLM calls: ``llm_backend`` (:func:`~autorobotist.llm.describe.describe_backend`), ``agent_profile`` and
     ``prompt_set`` ("" where the run records none; all three "" for a GA run); seed, status, evaluations, failed
-    evaluations, budget, best fitness, GA fallback share, failed share of library-upkeep calls, the failed / made
-    upkeep calls per operation, and ``flagged`` (1 when either share is above the run's ``flag_share``, the
-    experiment's ``fallback_flag``)."""
+    evaluations, budget, best fitness (one evaluation on the run's seed); beside it the confirmation
+    (:mod:`autorobotist.run.confirm`; all "" when the run was not confirmed): ``confirmed_fitness`` /
+    ``confirmed_min`` / ``confirmed_max`` (the best body's mean and range over ``confirm_seeds`` fresh seeds),
+    ``best_confirmed_hash`` / ``best_confirmed_fitness`` / ``best_confirmed_min`` / ``best_confirmed_max`` (the
+    confirmed body with the highest mean); then GA fallback share, failed share of library-upkeep calls, the
+    failed / made upkeep calls per operation, and ``flagged`` (1 when either share is above the run's
+    ``flag_share``, the experiment's ``fallback_flag``)."""
     rows = sorted(results.values(), key=lambda r: (r.size, r.task, r.seed, r.variant))
     tmp = path.with_name(path.name + ".tmp")
     with open(tmp, "w", newline="") as fh:
         w = csv.writer(fh, lineterminator="\n")
         w.writerow(["run", "task", "size", "variant", "llm_backend", "agent_profile", "prompt_set", "seed", "status",
-                    "evaluations", "failed", "budget", "best_fitness", "ga_fallback_share", "upkeep_failed_share",
+                    "evaluations", "failed", "budget", "best_fitness", "confirmed_fitness", "confirmed_min",
+                    "confirmed_max", "confirm_seeds", "best_confirmed_hash", "best_confirmed_fitness",
+                    "best_confirmed_min", "best_confirmed_max", "ga_fallback_share", "upkeep_failed_share",
                     "upkeep_failures", "flagged"])
         for r in rows:
             best = r.best if r.fitness else None
             setup = (r.setup.llm, r.setup.profile, r.setup.prompts) if r.setup else ("", "", "")
+            c = r.confirmed
+            cb = c.best if c is not None else None
+            cc = c.best_confirmed if c is not None else None
+            confirmed = [_num(cb.mean) if cb else "", _num(cb.low) if cb else "", _num(cb.high) if cb else "",
+                         len(c.seeds) if c is not None else "", cc.body_hash if cc else "",
+                         _num(cc.mean) if cc else "", _num(cc.low) if cc else "", _num(cc.high) if cc else ""]
             w.writerow([r.key, r.task, r.size, r.variant, *setup, r.seed, r.status, len(r.fitness), r.failed,
-                        r.budget or "",
-                        "" if best is None or not math.isfinite(best) else round(best, 6),
+                        r.budget or "", _num(best), *confirmed,
                         "" if r.ga_share is None else round(r.ga_share, 4),
                         "" if r.upkeep_share is None else round(r.upkeep_share, 4), r.upkeep,
                         int(r.flagged)])

@@ -40,7 +40,7 @@ from autorobotist.experiment.plan import (
     upsample_function,
 )
 from autorobotist.experiment.results import write_summary
-from autorobotist.experiment.spec import ExperimentError, ExperimentSpec
+from autorobotist.experiment.spec import ConfirmSpec, ExperimentError, ExperimentSpec
 from autorobotist.experiment.tables import Table
 from autorobotist.run.config import RunConfig
 
@@ -89,7 +89,20 @@ def _write_json(path: Path, obj: Any) -> None:
     tmp.replace(path)
 
 
-def _run_search(p: PlannedRun, executor: Executor, cache: EvalCache | None) -> Any:
+def _confirm(p: PlannedRun, executor: Executor, cache: EvalCache | None, confirm: ConfirmSpec) -> Any:
+    """The spec's ``confirm`` of the finished run ``p`` (only what is not stored yet)."""
+    from autorobotist.run.confirm import confirm_run
+
+    outcome = confirm_run(p.path, confirm.top, confirm.seeds, executor=executor, cache=cache)
+    if outcome.failed:
+        raise ExperimentError(f"confirm: {outcome.failed} of its {outcome.evaluated} confirm evaluations failed "
+                              "(the search run is finished; running the experiment again retries them)")
+    return outcome
+
+
+def _run_search(p: PlannedRun, executor: Executor, cache: EvalCache | None,
+                confirm: ConfirmSpec | None = None) -> Any:
+    """Start or resume the search run ``p``; then, with ``confirm``, confirm its best bodies."""
     from autorobotist.run.runner import resume_run, start_run
 
     if (p.path / "run.sqlite").exists():
@@ -103,6 +116,8 @@ def _run_search(p: PlannedRun, executor: Executor, cache: EvalCache | None) -> A
                             keep_policies=p.keep_policies)
     if outcome.reason not in ("finished", "already finished") and not outcome.reason.startswith("exhausted"):
         raise ExperimentError(f"run stopped: {outcome.reason}")
+    if confirm is not None:
+        _confirm(p, executor, cache, confirm)
     return outcome
 
 
@@ -176,6 +191,10 @@ def run_experiment(spec: ExperimentSpec, out: str | Path | None = None, *, execu
         by_key = {p.key: p for p in plan}
         say(f"experiment {spec.name}: {len(plan)} runs, {len(plan) - len(todo)} finished, "
             f"{sum(p.state == 'resume' for p in todo)} to resume, {sum(p.state == 'new' for p in todo)} to start")
+        to_confirm = {p.key: p.confirm_todo for p in plan if p.state == "done" and p.confirm_todo}
+        if to_confirm:
+            say(f"{len(to_confirm)} finished runs to confirm ({sum(to_confirm.values())} confirm evaluations)")
+        todo += [p for p in plan if p.key in to_confirm]
         if any(p.kind == "upsample" for p in todo) and upsample_function() is None:
             say(f"WARNING: {UPSAMPLE_MISSING}; the upsample runs will fail")
         for line in llm_lines:
@@ -192,7 +211,7 @@ def run_experiment(spec: ExperimentSpec, out: str | Path | None = None, *, execu
                                            cores_per_eval=spec.cores_per_eval, **opts)
             parallel = parallel_runs or default_parallel_runs(shared.slots, spec.pop_size)
             say(f"{shared.slots} {executor} workers, up to {parallel} runs in flight")
-            remaining_evals = sum(p.remaining for p in todo)
+            remaining_evals = sum(p.remaining + p.confirm_todo for p in todo)
             done_count = [0]
             started = time.perf_counter()
 
@@ -201,7 +220,11 @@ def run_experiment(spec: ExperimentSpec, out: str | Path | None = None, *, execu
                     assert p.source_key is not None
                     src = by_key[p.source_key].path
                     return lambda ex: _run_upsample(p, src, ex, cache)
-                return lambda ex: _run_search(p, ex, cache)
+                if p.key in to_confirm:
+                    assert spec.confirm is not None
+                    confirm = spec.confirm
+                    return lambda ex: _confirm(p, ex, cache, confirm)
+                return lambda ex: _run_search(p, ex, cache, spec.confirm)
 
             tasks = []
             for p in todo:
@@ -221,7 +244,7 @@ def run_experiment(spec: ExperimentSpec, out: str | Path | None = None, *, execu
                     return
                 p = by_key[key]
                 if event == "start":
-                    what = "start" if p.state != "resume" else (
+                    what = "confirm" if key in to_confirm else "start" if p.state != "resume" else (
                         f"resume {p.evaluations}/{p.budget}" if p.budget else "resume")
                     say(f"[{done_count[0]:>3d}/{len(todo)}] {what:>14s} {key}")
                     return

@@ -28,7 +28,7 @@ UPSAMPLE_SIZE = 10
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.+-]*$")
 _TOP_KEYS = {"name", "description", "protocol", "params", "seeds", "budgets", "tasks", "sizes", "variants",
              "table", "pop_size", "source_experiment", "prompts", "on_llm_failure", "keep_policies",
-             "cores_per_eval", "fallback_flag"}
+             "cores_per_eval", "fallback_flag", "confirm"}
 _VARIANT_KEYS = {"name", "kind", "method", "options", "sizes", "source", "budget", "label"}
 _TABLE_DEFAULTS: dict[str, dict[str, str]] = {
     "table1": {"ga": "ga", "auto": "auto", "plus": ""},
@@ -89,6 +89,21 @@ class TableSpec:
     """Column role → variant name (defaults in :data:`_TABLE_DEFAULTS`)."""
 
 
+@dataclass(frozen=True)
+class ConfirmSpec:
+    """The ``confirm`` key: each search run's ``top`` best distinct bodies on ``seeds`` fresh seeds."""
+
+    top: int = 5
+    """Distinct bodies per run (best first by stored fitness)."""
+    seeds: int = 2
+    """Fresh seeds per body (derived from the run seed: :func:`autorobotist.run.confirm.confirm_seeds`)."""
+
+    @property
+    def evaluations(self) -> int:
+        """Confirm evaluations per run: ``top * seeds``."""
+        return self.top * self.seeds
+
+
 @dataclass
 class ExperimentSpec:
     """A validated experiment configuration."""
@@ -125,6 +140,9 @@ class ExperimentSpec:
     """Cores one evaluation may use (1..256, the executors' bound): divides a body's wall time on the
     dry-run's critical path, not its core-hours.  An execution setting (fitness is the same on any
     number of cores), not part of any run's configuration."""
+    confirm: ConfirmSpec | None = None
+    """Re-evaluate each finished search run's best bodies on fresh seeds (``autorobotist confirm``), as the
+    run finishes; None: no confirmation.  An output option, not part of any run's configuration."""
     source_text: str = ""
     """The YAML text the spec was read from (copied into the experiment folder)."""
 
@@ -210,13 +228,14 @@ class ExperimentSpec:
             raise ExperimentError(f"on_llm_failure must be 'degrade' or 'stop', got {failure!r}")
         spec.on_llm_failure = failure
         if d.get("fallback_flag") is not None:
-            from autorobotist.report.fallback import check_flag_share
+            from autorobotist.run.summary import check_flag_share
 
             try:
                 spec.fallback_flag = check_flag_share(d["fallback_flag"], "fallback_flag")
             except ValueError as exc:
                 raise ExperimentError(str(exc)) from exc
         spec.keep_policies = _keep_policies(d.get("keep_policies"))
+        spec.confirm = _confirm(d.get("confirm"))
         spec.cores_per_eval = _cores_per_eval(d.get("cores_per_eval", 1))
         n_runs = len(spec.tasks) * len(spec.seeds) * sum(len(spec.variant_sizes(v)) for v in spec.variants)
         if n_runs > MAX_RUNS:
@@ -349,6 +368,29 @@ def _positive_int(x: Any, what: str) -> int:
     if isinstance(x, bool) or not isinstance(x, int) or x < 1:
         raise ExperimentError(f"{what} must be a positive integer, got {x!r}")
     return int(x)
+
+
+def _confirm(x: Any) -> ConfirmSpec | None:
+    """The ``confirm`` value: absent / null / false → None; true → the defaults; ``{top: K, seeds: S}``."""
+    from autorobotist.run.confirm import DEFAULT_SEEDS, DEFAULT_TOP
+
+    if x is None or x is False:
+        return None
+    if x is True:
+        return ConfirmSpec(DEFAULT_TOP, DEFAULT_SEEDS)
+    if not isinstance(x, Mapping):
+        raise ExperimentError(f"confirm must be a mapping {{top: K, seeds: S}} (or true for top {DEFAULT_TOP}, "
+                              f"{DEFAULT_SEEDS} seeds), got {x!r}")
+    unknown = sorted(set(x) - {"top", "seeds"})
+    if unknown:
+        raise ExperimentError(f"unknown confirm key(s) {unknown}; known: ['seeds', 'top']")
+    out = []
+    for key, default in (("top", DEFAULT_TOP), ("seeds", DEFAULT_SEEDS)):
+        v = x.get(key, default)
+        if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+            raise ExperimentError(f"confirm {key} must be an integer >= 1, got {v!r}")
+        out.append(v)
+    return ConfirmSpec(out[0], out[1])
 
 
 def _cores_per_eval(x: Any) -> int:

@@ -34,6 +34,7 @@ from typing import Any, NamedTuple
 from autorobotist.experiment.spec import ExperimentSpec
 from autorobotist.llm.describe import AgentSetup
 from autorobotist.report.metrics import Summary, best_so_far, compare_seeds, summarise
+from autorobotist.run.summary import NOT_CONFIRMED, Confirmation, confirm_label
 from autorobotist.tasks.registry import TASKS
 
 DONE_STATUSES = ("finished", "exhausted")
@@ -63,6 +64,14 @@ class RunResult:
     """Threshold of :attr:`flagged` (the experiment's ``fallback_flag``; set by :func:`build_table`)."""
     setup: AgentSetup | None = None
     """What answered the run's LLM calls (None: a run of a method without one, e.g. the GA)."""
+    confirmed: Confirmation | None = None
+    """The run's best bodies on fresh seeds (``autorobotist confirm``; None: not confirmed)."""
+
+    @property
+    def confirmed_fitness(self) -> float | None:
+        """The reported best body's mean fitness over its fresh seeds (None: not confirmed)."""
+        best = self.confirmed.best if self.confirmed is not None else None
+        return best.mean if best is not None else None
 
     @property
     def llm(self) -> str:
@@ -77,7 +86,7 @@ class RunResult:
     @property
     def mostly_ga(self) -> bool:
         """The agent's Path A slots mostly fell back to GA: the run measures the GA, not the agent."""
-        from autorobotist.report.fallback import MOSTLY_GA
+        from autorobotist.run.summary import MOSTLY_GA
 
         return self.ga_share is not None and self.ga_share > MOSTLY_GA
 
@@ -114,6 +123,8 @@ class Cell:
     """Printed after the number (e.g. ``%``)."""
     flag: str = ""
     """Printed after the cell (e.g. ``⚠ mostly GA``) when some of its runs are not what the column claims."""
+    empty: str = "—"
+    """Printed when the cell has no number (``not confirmed`` in a confirmed-fitness column)."""
 
     @property
     def value(self) -> float | None:
@@ -123,7 +134,7 @@ class Cell:
     def text(self) -> str:
         s = self.summary
         if s is None or s.n == 0 or not math.isfinite(s.mean):
-            return "—"
+            return self.empty
         digits = self.digits
         fmt = f"{{:+.{digits}f}}" if self.signed else f"{{:.{digits}f}}"
         out = fmt.format(s.mean)
@@ -312,6 +323,34 @@ def _best_cell(runs: dict[int, RunResult]) -> Cell:
     return Cell(summarise([r.best for r in runs.values()]), flag=flag)
 
 
+def confirm_header(spec: ExperimentSpec, results: Results) -> str | None:
+    """The label of the confirmed-fitness columns (``confirmed, mean over 2 fresh PPO seeds``), None when the
+    experiment asks no ``confirm`` and no run of it was confirmed (the table then has no such columns)."""
+    labels = {r.confirmed.label() for r in results.values() if r.confirmed is not None and r.confirmed.bodies}
+    if spec.confirm is not None:
+        labels.add(confirm_label(spec.protocol, spec.confirm.seeds))
+    return " / ".join(sorted(labels)) if labels else None
+
+
+def _confirmed_cell(runs: dict[int, RunResult], where: str, notes: list[str]) -> Cell:
+    """The confirmed fitness of the runs' reported best bodies, summarised over the seeds that have one;
+    ``not confirmed`` when none has; a note names the seeds left out."""
+    have = {seed: r.confirmed_fitness for seed, r in runs.items() if r.confirmed_fitness is not None}
+    missing = sorted(set(runs) - set(have))
+    if have and missing:
+        notes.append(f"{where}: confirmed fitness over seeds {sorted(have)} only; seed(s) {missing} not confirmed")
+    if not have:
+        return Cell(empty=NOT_CONFIRMED if runs else "—")
+    return Cell(summarise([v for v in have.values() if v is not None]))
+
+
+def _confirm_caption(label: str) -> str:
+    what = label.removeprefix("confirmed, ")
+    return (f"Confirmed fitness ({what}): each run's reported best body evaluated again on fresh seeds the "
+            "search never used (`autorobotist confirm`), averaged, then summarised over the table's seeds like the "
+            "maximal fitness beside it, which is one evaluation per body and so biased upward.")
+
+
 class _LLMColumns:
     """The LLM setups each column's cells ran on: one CSV text per cell, and the caption's sentence."""
 
@@ -413,6 +452,12 @@ def table1(spec: ExperimentSpec, results: Results) -> Table:
                                            *((plus_label, f"Δ {plus_label}") if plus else ())],
               ["ga", "auto_robotist", "delta", "S", "L", *(("plus", "plus_delta") if plus else ())],
               extra_keys=["auto_robotist_llm", *(["plus_llm"] if plus else [])])
+    confirmed = confirm_header(spec, results)
+    if confirmed:
+        heads = [("GA", "ga"), ("Auto-Robotist", "auto_robotist"), *([(plus_label, "plus")] if plus else [])]
+        t.headers += [f"{h} ({confirmed})" for h, _ in heads]
+        t.keys += [f"{k}_confirmed" for _, k in heads]
+        t.caption += " " + _confirm_caption(confirmed)
     llm = _LLMColumns()
     for size in sizes:
         for task in spec.tasks:
@@ -430,6 +475,8 @@ def table1(spec: ExperimentSpec, results: Results) -> Table:
             if plus:
                 extra["plus_llm"] = llm.cell(plus_label, where, p)
                 cells += [cp, _vs(p, a, f"{where} ({plus_label})", t.notes)[0]]
+            if confirmed:
+                cells += [_confirmed_cell(runs, where, t.notes) for runs in ([g, a, p] if plus else [g, a])]
             t.rows.append(Row([label], [task, str(size)], cells, extra))
     t.caption = _with_llm(t.caption, llm)
     return t
@@ -450,6 +497,11 @@ def table2(spec: ExperimentSpec, results: Results) -> Table:
                "delta", "S", "L"],
               extra_keys=["upsample_auto_robotist_llm", "auto_robotist_noref_llm", "auto_robotist_ref_llm"])
     names = {v.name for v in spec.variants}
+    confirmed = confirm_header(spec, results)
+    if confirmed:
+        t.headers += [f"{h} ({confirmed})" for h in ("Full search GA", "Auto-Robotist w/o ref", "Auto-Robotist w/ ref")]
+        t.keys += ["ga_confirmed", "auto_robotist_noref_confirmed", "auto_robotist_ref_confirmed"]
+        t.caption += " " + _confirm_caption(confirmed)
     llm = _LLMColumns()
     for task in spec.tasks:
         where = f"{_family(task)} {size}×{size}"
@@ -463,8 +515,10 @@ def table2(spec: ExperimentSpec, results: Results) -> Table:
         _bold_max(full)
         texts = [llm.cell(h, where, r) for h, r in zip(t.headers[:5], (up_g, up_a, g, noref, ref), strict=True)]
         extra = dict(zip(t.extra_keys, (texts[1], texts[3], texts[4]), strict=True))
-        t.rows.append(Row([_family(task)], [task], [_best_cell(up_g), _best_cell(up_a), *full,
-                                                    *_vs(ref, g, where, t.notes)], extra))
+        cells = [_best_cell(up_g), _best_cell(up_a), *full, *_vs(ref, g, where, t.notes)]
+        if confirmed:
+            cells += [_confirmed_cell(runs, where, t.notes) for runs in (g, noref, ref)]
+        t.rows.append(Row([_family(task)], [task], cells, extra))
     t.caption = _with_llm(t.caption, llm)
     missing = [role for role in ("up_ga", "up_auto", "ga", "noref", "ref") if cols.get(role, "") not in names]
     if missing:
@@ -481,6 +535,11 @@ def variants_table(spec: ExperimentSpec, results: Results) -> Table:
               + _ci_caption(spec),
               ["Task", "Variant"], ["task", "size", "variant"], ["Best fitness", "Change vs " + (ref or "—")],
               ["best_fitness", "change_pct"], extra_keys=["llm"])
+    confirmed = confirm_header(spec, results)
+    if confirmed:
+        t.headers.append(f"Best fitness ({confirmed})")
+        t.keys.append("best_fitness_confirmed")
+        t.caption += " " + _confirm_caption(confirmed)
     llm = _LLMColumns()
     for task in spec.tasks:
         for size in sorted({s for v in spec.variants for s in spec.variant_sizes(v)}):
@@ -497,7 +556,11 @@ def variants_table(spec: ExperimentSpec, results: Results) -> Table:
                     change = Cell(Summary(pct, pct, pct, 1, 0.0), signed=True, digits=1, suffix="%")
                 label = f"{_family(task)} {size}×{size}"
                 extra = {"llm": llm.cell(v.label or v.name, label, runs)}
-                t.rows.append(Row([label, v.label or v.name], [task, str(size), v.name], [cell, change], extra))
+                cells = [cell, change]
+                if confirmed:
+                    cells.append(_confirmed_cell(runs, f"{label} {v.label or v.name}", t.notes)
+                                 if v.kind == "search" else Cell())
+                t.rows.append(Row([label, v.label or v.name], [task, str(size), v.name], cells, extra))
     t.caption = _with_llm(t.caption, llm)
     return t
 

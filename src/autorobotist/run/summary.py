@@ -21,7 +21,14 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from autorobotist.report.fallback import FLAG_SHARE, FallbackShare, fallback_share, library_audit
+from autorobotist.report.fallback import (
+    FLAG_SHARE,
+    MOSTLY_GA,
+    FallbackShare,
+    check_flag_share,
+    fallback_share,
+    library_audit,
+)
 from autorobotist.report.usage import TokenUsage, token_usage
 from autorobotist.run.confirm import BodyConfirmation, by_body
 from autorobotist.store.confirm import confirmations, settings
@@ -62,13 +69,12 @@ class Confirmation:
 
     def label(self) -> str:
         """e.g. ``confirmed, mean over 2 fresh PPO seeds``."""
-        ppo = "PPO " if self.protocol in PPO_PROTOCOLS else ""
-        return f"confirmed, mean over {len(self.seeds)} fresh {ppo}seeds"
+        return confirm_label(self.protocol, len(self.seeds))
 
     def line(self) -> str:
         """The human-readable confirmation, e.g. ``confirmed fitness of the best body (mean over 2 fresh PPO
         seeds): 3.1 (range 2.9 .. 3.3); best confirmed body 1a2b… (rank 3 of top 5): 3.4 (range 3.3 .. 3.5)``."""
-        what = f"mean over {len(self.seeds)} fresh {'PPO ' if self.protocol in PPO_PROTOCOLS else ''}seeds"
+        what = self.label().removeprefix("confirmed, ")
         b = self.best
         head = (f"confirmed fitness of the best body ({what}): " +
                 (f"{b.mean:.4f} (range {b.low:.4f} .. {b.high:.4f}, {len(b.fitness)} seeds)" if b is not None
@@ -100,6 +106,11 @@ def confirmation_of(store: RunStore) -> Confirmation | None:
 
 NOT_CONFIRMED = "not confirmed"
 """What every output prints for a run without confirmations."""
+
+
+def confirm_label(protocol: str, seeds: int) -> str:
+    """``confirmed, mean over S fresh PPO seeds`` (no "PPO" for a protocol without PPO)."""
+    return f"confirmed, mean over {seeds} fresh {'PPO ' if protocol in PPO_PROTOCOLS else ''}seeds"
 
 
 @dataclass(frozen=True)
@@ -226,4 +237,5 @@ def read_summary(path: str | Path, flag_share: float | None = None) -> RunSummar
     return dataclasses.replace(summary, run=str(path))
 
 
-__all__ = ["NOT_CONFIRMED", "Confirmation", "RunSummary", "confirmation_of", "read_summary", "summarise_store"]
+__all__ = ["FLAG_SHARE", "MOSTLY_GA", "NOT_CONFIRMED", "Confirmation", "RunSummary", "check_flag_share",
+           "confirm_label", "confirmation_of", "read_summary", "summarise_store"]
