@@ -62,6 +62,23 @@ def test_paper_accepts_its_own_record_but_no_changes():
         make_protocol("paper", {"total_timesteps": 1024})
 
 
+def test_paper_decay_is_paper_with_the_rate_going_to_zero():
+    paper, decay = make_protocol("paper").params(), make_protocol("paper-decay").params()
+    assert decay["lr_schedule"] == "linear-to-zero"
+    assert {k: v for k, v in decay.items() if k != "lr_schedule"} == {
+        k: v for k, v in paper.items() if k != "lr_schedule"}
+    cfg = make_protocol("paper-decay").config
+    assert cfg.learning_rate_at(0) == 2.5e-4 and cfg.learning_rate_at(1000) == pytest.approx(2.5e-4 / 1001)
+    own = json.loads(canonical_json(decay))
+    assert make_protocol("paper-decay", own).params() == decay
+    with pytest.raises(ValueError, match=r"'paper-decay' is fixed.*lr_schedule"):
+        make_protocol("paper-decay", {"lr_schedule": "evogym1"})
+    from autorobotist.evaluation.types import EvalJob
+
+    body = sample("biped")
+    assert EvalJob(body, "Walker-v0", 5, "paper", paper).key != EvalJob(body, "Walker-v0", 5, "paper-decay", decay).key
+
+
 def test_records_of_the_withdrawn_recipe_are_refused():
     v1 = {"total_timesteps": 512_000, "n_envs": 4, "n_steps": 128, "batch_size": 128, "n_epochs": 4,
           "learning_rate": 2.5e-4, "lr_schedule": "linear", "clip_range": 0.1, "gamma": 0.99, "gae_lambda": 0.95,

@@ -38,6 +38,18 @@ def test_fast_loop_gives_the_reference_curve_and_policy_bytes(task, size, body_n
     assert (fast.env_steps, fast.eval_env_steps) == (ref.env_steps, ref.eval_env_steps)
 
 
+@pytest.mark.parametrize("schedule", ["linear-to-zero", "constant"])
+def test_every_learning_rate_schedule_gives_the_reference_result(schedule):
+    """``paper-decay``'s schedule (and the constant rate) reach Adam the same way in both loops."""
+    cfg = ShortPPOConfig(total_timesteps=512 * 4, eval_interval=2, lr_schedule=schedule)
+    body = sample("biped")
+    ref = train_reference(cfg, body, "Walker-v0", 5, 2, _Clock(), _Clock())
+    fast = train(cfg, body, "Walker-v0", 5, 2, _Clock(), _Clock())
+    assert fast.curve == ref.curve and fast.policy == ref.policy
+    default = train(CFG, body, "Walker-v0", 5, 2, _Clock(), _Clock())
+    assert fast.policy != default.policy  # the schedule reached the optimiser
+
+
 def test_the_torch_adam_fallback_is_also_the_reference(monkeypatch):
     """Where FlatAdam's self-check fails, torch's Adam is used: the same result."""
     monkeypatch.setattr(FlatAdam, "matches_torch", staticmethod(lambda *a, **k: False))

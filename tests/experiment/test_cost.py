@@ -236,3 +236,13 @@ def test_ppo_training_is_priced_at_the_measured_training_floor():
         assert patched.parallel_sim_s == pytest.approx(steps * train * PHYSICS_GAIN[task][k])
         assert stock.parallel_sim_s == pytest.approx(steps * train * PATCHED_SPEEDUP[task][k])
         assert f"{1e3 * train * PHYSICS_GAIN[task][k]:.2f} ms in the simulator" in patched.basis
+
+
+def test_paper_decay_is_priced_as_paper():
+    """Only the learning rate differs: the same updates, steps and evaluation episodes."""
+    from autorobotist.evaluation.protocols import make_protocol
+
+    for task, size in (("Walker-v0", 5), ("Carrier-v0", 10)):
+        paper = eval_cost("paper", make_protocol("paper").params(), task, size)
+        decay = eval_cost("paper-decay", make_protocol("paper-decay").params(), task, size)
+        assert not decay.guess and decay.seconds == paper.seconds and decay.env_steps == paper.env_steps

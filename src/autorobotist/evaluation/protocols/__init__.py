@@ -1,4 +1,5 @@
-"""Fitness protocols, listed by name in :data:`PROTOCOLS`: ``debug``, ``open-loop``, ``ppo-short``, ``paper``.
+"""Fitness protocols, listed by name in :data:`PROTOCOLS`: ``debug``, ``open-loop``, ``ppo-short``, ``paper``,
+``paper-decay``.
 
 The implementations import only the contract (:mod:`.base`); this module lists them.  ``ppo``
 imports torch only when a PPO evaluation runs.
@@ -12,9 +13,11 @@ from typing import Any
 from autorobotist.evaluation.protocols.base import FitnessProtocol, Outcome
 from autorobotist.evaluation.protocols.debug import DebugProtocol
 from autorobotist.evaluation.protocols.open_loop import OpenLoopProtocol
-from autorobotist.evaluation.protocols.ppo import PaperPPOProtocol, ShortPPOProtocol
+from autorobotist.evaluation.protocols.ppo import PaperDecayPPOProtocol, PaperPPOProtocol, ShortPPOProtocol
 
-_LISTED: tuple[type[FitnessProtocol], ...] = (DebugProtocol, OpenLoopProtocol, ShortPPOProtocol, PaperPPOProtocol)
+_LISTED: tuple[type[FitnessProtocol], ...] = (
+    DebugProtocol, OpenLoopProtocol, ShortPPOProtocol, PaperPPOProtocol, PaperDecayPPOProtocol,
+)
 
 PROTOCOLS: dict[str, Callable[[dict[str, Any] | None], FitnessProtocol]] = {p.name: p.from_params for p in _LISTED}
 """Protocol name -> ``from_params(params)``."""

@@ -785,18 +785,41 @@ class PaperPPOProtocol(ShortPPOProtocol):
     @classmethod
     def from_params(cls, params: dict[str, Any] | None = None) -> FitnessProtocol:
         proto = super().from_params(params)
-        fixed = PPOConfig()
+        fixed = cls.Config()
         changed = {
             f.name: getattr(proto.config, f.name)
-            for f in dataclasses.fields(PPOConfig)
+            for f in dataclasses.fields(cls.Config)
             if getattr(proto.config, f.name) != getattr(fixed, f.name)
         }
         if changed:
             raise ValueError(
-                f"protocol 'paper' is fixed to the paper's values; cannot change {sorted(changed)} "
+                f"protocol {cls.name!r} is fixed to its recipe's values; cannot change {sorted(changed)} "
                 f"(got {changed}); use 'ppo-short' for a different budget or hyperparameters"
             )
         return proto
+
+
+@dataclass
+class PaperDecayConfig(PPOConfig):
+    """The ``paper`` recipe with the learning rate of the paper's Appendix B table: linear to 0 over the run."""
+
+    lr_schedule: str = "linear-to-zero"
+    """``"linear-to-zero"``: 2.5e-4 at update 0, falling by 2.5e-4/1001 per update (0 after the last)."""
+
+
+class PaperDecayPPOProtocol(PaperPPOProtocol):
+    """``paper-decay``: ``paper`` with the learning rate decayed linearly to 0 over its 1001 updates.
+
+    Appendix B of the paper states "linear decay to 0" over 512,000 steps; EvoGym 1.0's code, which
+    produced the paper's numbers, decays over its 10M-step default horizon, so ``paper``'s rate stays
+    within 5 % of 2.5e-4.  Everything else (loop, seeds, bit-for-bit guarantees) is ``paper``'s; only
+    the rate given to Adam before each update differs, and the protocol name keys its cached results.
+    """
+
+    name = "paper-decay"
+    summary = ("PPO, EvoGym 1.0's recipe at the paper's budget, learning rate linear to 0 over the run "
+               "(Appendix B's table)")
+    Config = PaperDecayConfig
 
 
 __all__ = [
@@ -804,6 +827,8 @@ __all__ = [
     "FlatAdam",
     "Normalizer",
     "PPOConfig",
+    "PaperDecayConfig",
+    "PaperDecayPPOProtocol",
     "PaperPPOProtocol",
     "PolicyController",
     "RunningMeanStd",

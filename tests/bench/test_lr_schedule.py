@@ -1,0 +1,53 @@
+"""The learning-rate schedule benchmark's queue and statistics (bench/bench_lr_schedule.py), on synthetic rows."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench"))
+
+import bench_lr_schedule as b
+
+
+def _row(task: str, h: str, seed: int, proto: str, fit: float, cpu: str = "AMD EPYC (AVX2)") -> dict:
+    return {"task": task, "hash": h, "seed": seed, "protocol": proto, "fitness": fit, "cpu": cpu}
+
+
+def test_the_queue_runs_both_schedules_of_a_pair_back_to_back_round_the_tasks() -> None:
+    jobs = b.planned_jobs()
+    assert len(jobs) == 72  # 3 tasks x 6 bodies x 2 seeds x 2 schedules
+    for (e1, p1, s1), (e2, p2, s2) in zip(jobs[::2], jobs[1::2], strict=True):
+        assert (p1, p2) == ("paper", "paper-decay") and s1 == s2 and e1["body"].hash == e2["body"].hash
+    assert [e["task"] for e, _, _ in jobs[:6:2]] == list(b.TASKS)
+    assert {s for _, _, s in jobs[:36]} == {0}
+
+
+def test_pairs_need_both_schedules_on_one_cpu_and_the_newest_row_wins() -> None:
+    rows = [
+        _row("Walker-v0", "a", 0, "paper", 1.0), _row("Walker-v0", "a", 0, "paper-decay", 2.0),
+        _row("Walker-v0", "a", 0, "paper-decay", 3.0),  # computed again: the newest wins
+        _row("Walker-v0", "b", 0, "paper", 1.0),  # no decay partner
+        _row("Walker-v0", "c", 0, "paper", 1.0), _row("Walker-v0", "c", 0, "paper-decay", 2.0, cpu="Xeon"),
+    ]
+    assert b.pairs(rows)["Walker-v0"] == [(1.0, 3.0, "a", 0)]
+
+
+def test_summary_finds_a_known_shift_and_the_verdict_waits_for_enough_pairs() -> None:
+    rows = []
+    for i in range(20):  # decay = paper + 1 (+ small noise): the interval must exclude 0
+        rows += [_row("Carrier-v0", f"h{i}", 0, "paper", float(i)),
+                 _row("Carrier-v0", f"h{i}", 0, "paper-decay", i + 1.0 + 0.01 * (i % 3))]
+    s = b.summary(rows)
+    assert s["Carrier-v0"]["n"] == 20 and s["pooled"]["n"] == 20 and s["Walker-v0"]["n"] == 0
+    assert s["pooled"]["diff"] == pytest.approx(1.01, abs=0.01)
+    lo, hi = s["pooled"]["diff_ci"]
+    assert 0.99 <= lo <= hi <= 1.03
+    assert s["pooled"]["rho"] == pytest.approx(1.0)
+    assert "scores higher" in b.verdict(s["pooled"])
+    few = b.summary(rows[:10])
+    assert "No verdict yet: 5 of the 18" in b.verdict(few["pooled"])
+    same = [dict(r, fitness=float(i // 2 % 7)) for i, r in enumerate(rows)]  # no shift at all
+    assert "No difference" in b.verdict(b.summary(same)["pooled"])
