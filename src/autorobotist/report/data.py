@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from autorobotist.run.summary import RunSummary, summarise_store
 from autorobotist.skills.library import SkillLibrary
 from autorobotist.store.run import EvalRecord, RunStore, ranked_records
 
@@ -56,6 +57,9 @@ class RunData:
     snapshots: dict[int, SkillLibrary] = field(default_factory=dict)
     """Library after each generation (``library/gen_NNNN.json``), by generation."""
     library_error: str | None = None
+    summary: RunSummary | None = None
+    """The run's summary (:mod:`autorobotist.run.summary`): best fitness, GA-fallback share, token usage and
+    confirmation, from the records above (set by :func:`load_run`)."""
 
     @property
     def method(self) -> str:
@@ -125,13 +129,16 @@ def load_run(path: str | Path, label: str | None = None) -> RunData:
         store = RunStore.open(p, readonly=True)
     except ValueError as exc:
         raise ReportError(str(exc)) from exc
+    library, snapshots, library_error = _load_library(p)
     with store:
         meta = {k: store.meta(k) for k in ("llm_label", "llm_is_language_model", "llm_backend", "stop_reason",
                                            "prompt_templates")}
         llm = store.llm_records(with_generation=True)
-        data = RunData(p, label or p.name, store.config, store.status, meta, store.evaluations(),
-                       store.generations(), llm)
-    data.library, data.snapshots, data.library_error = _load_library(p)
+        evals = store.evaluations()
+        summary = summarise_store(store, evals=evals, llm_records=llm,
+                                  audit=library.audit if library is not None else ())
+        data = RunData(p, label or p.name, store.config, store.status, meta, evals, store.generations(), llm,
+                       library, snapshots, library_error, summary)
     return data
 
 

@@ -17,10 +17,10 @@ from typing import Any
 
 from autorobotist.llm.offline import OFFLINE_LABEL
 from autorobotist.report.data import RunData
-from autorobotist.report.fallback import FLAG_SHARE, fallback_share
+from autorobotist.report.fallback import FLAG_SHARE
 from autorobotist.report.images import ReportImages
 from autorobotist.report.metrics import Comparison, compare, compare_seeds
-from autorobotist.report.usage import token_usage
+from autorobotist.run.summary import NOT_CONFIRMED, RunSummary
 from autorobotist.skills.library import Observation, Skill, SkillLibrary
 from autorobotist.store.run import EvalRecord
 
@@ -59,6 +59,26 @@ def signed(x: float | None, digits: int = 3) -> str:
     return f"{x:+.{digits}f}"
 
 
+def _summary(r: RunData) -> RunSummary:
+    """The run's summary (:func:`~autorobotist.report.data.load_run` always sets it)."""
+    assert r.summary is not None, f"{r.path}: RunData without its summary (read runs with load_run)"
+    return r.summary
+
+
+def confirmed_text(s: RunSummary) -> str:
+    """The runs table's confirmed-fitness cell: the best body's mean and range over its fresh seeds, and the
+    best confirmed body when it is another one; ``not confirmed`` without confirmations."""
+    c = s.confirmed
+    best = c.best if c is not None else None
+    if c is None or best is None:
+        return NOT_CONFIRMED
+    text = f"{num(best.mean)} [{num(best.low)}, {num(best.high)}] over {len(best.fitness)} fresh seeds"
+    top = c.best_confirmed
+    if top is not None and top.body_hash != best.body_hash:
+        text += f"; best confirmed: rank {top.rank} ({top.body_hash[:8]}) {num(top.mean)}"
+    return text
+
+
 def _banner(cls: str, text: str, strong: str | None = None, **attrs: str) -> dict[str, Any]:
     return {"cls": cls, "strong": strong, "text": text, "id": attrs.get("id"),
             "data_fallback": attrs.get("data_fallback")}
@@ -93,8 +113,8 @@ def header(runs: list[RunData], baselines: set[int], started: float,
     if unfinished:
         banners.append(_banner("banner note", "Not finished: " + ", ".join(unfinished)))
     flag = FLAG_SHARE if fallback_flag is None else fallback_flag
-    shares = {i: fallback_share(r.evals, r.llm, r.library.audit if r.library is not None else (), flag)
-              for i, r in enumerate(runs) if r.method == "auto"}
+    summaries = [_summary(r).with_flag(flag) for r in runs]
+    shares = {i: s.fallback for i, s in enumerate(summaries) if s.fallback is not None}
     for i, fb in shares.items():
         if fb.fallback or fb.upkeep_failed:
             per = ", ".join(f"g{g.generation} {g.fallback}/{g.path_a}" for g in fb.generations if g.fallback)
@@ -115,8 +135,8 @@ def header(runs: list[RunData], baselines: set[int], started: float,
         banners.append(_banner("banner note", ": " + "; ".join(sets), "prompt templates", id="prompt-templates"))
     rows = []
     for i, r in enumerate(runs):
-        ranked = r.ranked()
-        failed = sum(1 for e in r.evals if e.fitness is None)
+        summary = summaries[i]
+        failed = summary.failed
         fb = shares.get(i)
         ga = "—" if fb is None or fb.share is None else (
             f"{100 * fb.share:.0f}% ({fb.fallback}/{fb.path_a})" + (
@@ -125,15 +145,15 @@ def header(runs: list[RunData], baselines: set[int], started: float,
             ga += f"; upkeep {fb.upkeep_failed}/{fb.upkeep_calls} failed"
         if fb is not None and fb.library_never_formed:
             ga += " ⚠ library never formed"
-        used = token_usage(r.llm)
-        if used.calls and r.meta.get("llm_is_language_model") == "1":
+        used = summary.tokens
+        if used is not None and used.calls and r.meta.get("llm_is_language_model") == "1":
             ga += f"; {used.tokens_in:,} + {used.tokens_out:,} LLM tokens"
         rows.append({"label": r.label, "baseline": i in baselines, "cells": [
             r.method, r.task, f"{r.size}×{r.size}", r.protocol, r.seed, r.config.get("budget", "?"),
             f"{len(r.evals)}" + (f" ({failed} failed)" if failed else ""), len(r.generations), r.status,
             (r.meta.get("llm_label") or ("—" if r.method != "auto" else "?"))
             + (f"; profile {_profile(r)}" if r.method == "auto" else ""), ga,
-            num(ranked[0].fitness if ranked else None)]})
+            num(summary.best_fitness), confirmed_text(summary)]})
     return {"sub": sub, "meta": f"{len(runs)} run(s) · written {stamp} by autorobotist {__version__}",
             "banners": banners, "rows": rows}
 
@@ -231,8 +251,16 @@ def elites(runs: list[RunData], images: ReportImages) -> dict[str, Any] | None:
         ranked = r.ranked()[:ELITES_SHOWN]
         if not ranked:
             continue
+        c = _summary(r).confirmed
+        confirmed = {b.body_hash: b for b in c.bodies} if c is not None else {}
+
+        def confirmed_card(h: str, c: Any = c, confirmed: dict = confirmed) -> str | None:
+            b = confirmed.get(h)
+            return (f"{c.label()}: {num(b.mean)} [{num(b.low)}, {num(b.high)}]" if b is not None else None)
+
         cards = [{"k": k, "thumb": images.body(rec.body, 84), "fitness": num(rec.fitness),
-                  "where": f"eval {rec.eval_index} · gen {rec.generation}", "origin": origin_text(rec)}
+                  "where": f"eval {rec.eval_index} · gen {rec.generation}", "origin": origin_text(rec),
+                  "confirmed": confirmed_card(rec.body_hash)}
                  for k, rec in enumerate(ranked, 1)]
         blocks.append({"label": r.label, "cards": cards})
     return {"blocks": blocks} if blocks else None
