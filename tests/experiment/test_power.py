@@ -45,6 +45,19 @@ def test_percentile_interval_covers_the_true_difference_at_about_the_nominal_rat
     assert 0.925 <= covered / reps <= 0.965
 
 
+@pytest.mark.parametrize(("n", "low", "high"), [(3, 0.74, 0.84), (5, 0.83, 0.91)])
+def test_with_few_seeds_the_percentile_interval_covers_less_than_nominal(n, low, high) -> None:
+    # what docs/noise.md says: about 0.79 at 3 seeds per method, 0.87 at 5 (1000 replications, seed 36)
+    rng = np.random.default_rng(36)
+    covered = 0
+    for _ in range(1000):
+        a = 0.7 + 2.0 * rng.standard_normal(n)
+        b = 1.5 * rng.standard_normal(n)
+        iv = bootstrap_diff(a, b, rng, n_boot=1000)
+        covered += iv.low <= 0.7 <= iv.high
+    assert low <= covered / 1000 <= high
+
+
 def test_interval_is_seeded_and_centred_on_the_observed_difference() -> None:
     a, b = [3.0, 4.0, 5.5, 4.2], [1.0, 2.5, 2.0]
     one = bootstrap_diff(a, b, np.random.default_rng(1), n_boot=2000)

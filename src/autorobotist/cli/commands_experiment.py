@@ -199,7 +199,8 @@ def power_report(spec: ExperimentSpec, plan: list[PlannedRun], delta: float | No
              f"its 95% percentile-bootstrap interval ({N_BOOT:,} resamples, seed {POWER_SEED}, each method's runs "
              f"resampled independently), and the run seeds per method needed to detect {target} at alpha "
              f"{ALPHA:g} with power {POWER:g} (two-sample normal approximation with the run-seed SDs measured "
-             "here; docs/noise.md)."]
+             "here). Below about 10 seeds per method the interval covers clearly less than 95% and the SDs are "
+             "rough (docs/noise.md)."]
     values = _per_run_values(plan)
     sizes = sorted({p.size for p in plan}) or spec.sizes
     pairs = _comparisons(spec, sizes)
