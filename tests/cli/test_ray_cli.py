@@ -74,6 +74,10 @@ def test_sigterm_on_ray_exits_143_with_one_line(tmp_path):
 
 @pytest.mark.slow
 def test_a_cluster_dying_mid_run_gives_a_summary_not_a_bare_exit(tmp_path):
+    """The driver notices the lost cluster itself and stops with the summary, never Ray's own end of a
+    driver whose GCS is gone.  The driver is given Ray's GCS reconnect timeout at 1 s, the race a loaded
+    machine loses against Ray's default 60 s, made certain: the executor raises it for the driver
+    (``DRIVER_GCS_RECONNECT_S``), so the outcome depends on states, not on how fast this machine is."""
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "evaluation"))
     from ray_cluster_util import local_cluster
 
@@ -81,25 +85,27 @@ def test_a_cluster_dying_mid_run_gives_a_summary_not_a_bare_exit(tmp_path):
     cfg.write_text(TINY)
     out_dir = tmp_path / "x"
     with local_cluster(head_cpus=1) as c:
-        c.add_node(num_cpus=1)
         p = subprocess.Popen(cli("experiment", str(cfg), "--out", str(out_dir), "--executor", "ray",
                                  "--ray-address", c.address, "--heartbeat", "1", "--no-cache"),
-                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env())
+                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                             env={**env(), "RAY_gcs_rpc_server_reconnect_timeout_s": "1"})
+        lines: list[str] = []
         try:
             assert p.stdout is not None
-            for line in p.stdout:
+            for line in p.stdout:  # evaluations are running: the heartbeat counts them
+                lines.append(line)
                 if "evaluations this session" in line:
                     break
+            assert p.poll() is None, "".join(lines)[-3000:]
             c.shutdown()  # the whole cluster dies mid-run
-            t0 = time.monotonic()
-            text, _ = p.communicate(timeout=120)
-            took = time.monotonic() - t0
+            rest, _ = p.communicate(timeout=600)  # only a guard against a hang: the outcome is the states below
         finally:
             if p.poll() is None:
                 p.kill()
+    text = "".join(lines) + rest
     assert p.returncode == 1, text[-3000:]
-    assert took < 60  # before Ray's own 60 s end of a driver that lost its cluster
-    assert "RayClusterError: the Ray cluster is gone" in text
-    assert "run the same command again to resume them" in text
+    assert "RayClusterError: the Ray cluster is gone" in text, text[-3000:]
+    assert "Failed to connect to GCS" not in text and "*** " not in text  # nothing of Ray's own end
+    assert text.strip().splitlines()[-1].endswith("run the same command again to resume them"), text[-3000:]
     assert (out_dir / "runs.csv").exists() and (out_dir / "variants.md").exists()
     assert "interrupted" in (out_dir / "runs.csv").read_text()  # the run's status says why it stopped

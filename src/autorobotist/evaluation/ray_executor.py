@@ -91,7 +91,15 @@ LOST_GRACE_S = 60.0
 """How long :meth:`RayExecutor.run` waits with no fit node before :class:`RayClusterError`."""
 CLUSTER_LOST_S = 20.0
 """How long the cluster may be gone (no node alive, or no answer) before :class:`RayClusterError`: well
-within the 60 s after which Ray ends a driver that lost its cluster, so the runs stop with a summary."""
+within :data:`DRIVER_GCS_RECONNECT_S`, after which Ray would end the driver itself, so the runs stop with
+a summary."""
+DRIVER_GCS_RECONNECT_S = 600
+"""How long Ray's core lets this driver wait for a lost cluster's GCS before it ends the process
+(``RAY_gcs_rpc_server_reconnect_timeout_s``; Ray's default, 60 s, ends it with Ray's own fatal log line
+and exit status 1, no summary).  Raised for the driver before ``ray.init`` joins a cluster (a lower
+setting in the environment too), so that the executor's own detection (:data:`CLUSTER_LOST_S`) and the
+orderly stop after it (tables, ``runs.csv``, the summary line) always come first, however loaded the
+machine is: on a busy driver that stop alone can take tens of seconds."""
 NODE_GONE_S = 5.0
 """An evaluation whose node left this long ago and gave no error yet is taken as lost (resubmitted)."""
 POLL_S = 0.25
@@ -259,6 +267,30 @@ def _check_reachable(address: str, timeout_s: float) -> None:
         time.sleep(1.0)
 
 
+GCS_RECONNECT_ENV = "RAY_gcs_rpc_server_reconnect_timeout_s"
+"""Ray's setting behind :data:`DRIVER_GCS_RECONNECT_S` (read by Ray's core when ``ray.init`` connects)."""
+
+
+@contextlib.contextmanager
+def driver_outlives_its_cluster() -> Iterator[None]:
+    """While ``ray.init`` joins a cluster: :data:`GCS_RECONNECT_ENV` at least :data:`DRIVER_GCS_RECONNECT_S`
+    (restored afterwards, so no process started later inherits it)."""
+    old = os.environ.get(GCS_RECONNECT_ENV)
+    try:
+        current = float(old) if old else 0.0
+    except ValueError:
+        current = 0.0
+    if not current >= DRIVER_GCS_RECONNECT_S:  # unset, lower, or not a number
+        os.environ[GCS_RECONNECT_ENV] = str(DRIVER_GCS_RECONNECT_S)
+    try:
+        yield
+    finally:
+        if old is None:
+            os.environ.pop(GCS_RECONNECT_ENV, None)
+        else:
+            os.environ[GCS_RECONNECT_ENV] = old
+
+
 def _log_stderr(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)
 
@@ -391,7 +423,10 @@ class RayExecutor(Executor):
                         self.log(note)
                 ray.init(address="local", num_cpus=num_cpus, **kwargs)
             else:
-                ray.init(address=address, **kwargs)
+                # Ray's core ends a driver whose GCS is gone for 60 s (a fatal log line, exit 1): the lost
+                # cluster must be ours to notice and to stop from, with the summary, not Ray's
+                with driver_outlives_its_cluster():
+                    ray.init(address=address, **kwargs)
         except (ConnectionError, RuntimeError, ValueError) as exc:
             raise RayUnavailableError(f"cannot start or reach {where}: {exc}") from exc
         finally:
