@@ -8,20 +8,23 @@ fitness* (best over the whole run) of the same run.  A screened body that is pro
 run from the rung (same seed, same learning-rate schedule, which is set by the full budget): its full
 fitness is exactly the unscreened one, so screening changes only *which* bodies reach the full budget.
 
-Generations: ``GENERATION`` = 25 draws with replacement (bootstrap) of (body, PPO seed) runs, seeded.
-*Pooled*: from all 54 panel bodies, each draw's seed 0 or 1 at random, with rung and full fitness
-z-scored within their task cell (each over the cell's 12 runs, so a cell's ranks are unchanged and
-cells share one scale; a mixed-task generation is an idealisation of a GA generation).  *Per cell*:
-from one cell's 6 bodies (a generation is then about 4 copies of each body: k / 25 acts as the share
-of the panel kept, coarsely).  The screen keeps the k draws best by rung fitness (copies tie, broken at
-random).  Per (estimate, rung, k): how often the generation's best run by full fitness survives, the
-mean surviving share of its top 5 distinct runs, the mean full fitness lost (best of the generation −
-best kept, z units: within-cell standard deviations), and the training-cost fraction of the screen
-``(R n + (F − R) k) / (F n)`` when promoted bodies continue from the rung (``(R n + F k) / (F n)`` if
-they were re-run from the start), R = rung steps, F = full steps, n = 25.  Beside it, the noise floor:
-how often a second PPO seed (every draw's other seed) changes the generation's best body, and how far
-the best run's fitness falls on its other seed (the upward bias of a reported maximum).  Per cell also
-the within-body seed spread (``experiment/power.py::seed_spread``).
+Generations: ``GENERATION`` = 25 draws with replacement (bootstrap) of panel bodies, seeded, each
+body of a generation run on one PPO seed (0 or 1 at random; copies of a body share its run, as the
+evaluation cache would).  *Pooled*: from all 54 panel bodies, with rung and full fitness z-scored
+within their task cell (each over the cell's 12 runs, so a cell's ranks are unchanged and cells share
+one scale; a mixed-task generation is an idealisation of a GA generation).  *Per cell*: from one
+cell's 6 bodies (a generation is then about 4 copies of each body: k / 25 acts as the share of the
+panel kept, coarsely, and the second seed compares the best of about 6 bodies).  The screen keeps
+the k draws best by rung fitness (copies tie, broken at random).  Per (estimate, rung, k): how often
+the generation's best run by full fitness survives, the mean surviving share of its top 5 distinct
+runs, the mean full fitness lost (best of the generation − best kept, z units: within-cell standard
+deviations), and the training-cost fraction of the screen ``(R n + (F − R) k) / (F n)`` when
+promoted bodies continue from the rung (``(R n + F k) / (F n)`` if they were re-run from the start),
+R = rung steps, F = full steps, n = 25; for the pooled rows, intervals over the panel's own sampling
+(:func:`panel_bootstrap`).  Beside it, the noise floor: how often a second PPO seed (every body's
+other seed) changes the generation's best body, and how far the best run's fitness falls on its
+other seed (the upward bias of a reported maximum).  Per cell also the within-body seed spread
+(``experiment/power.py::seed_spread``).
 
 Every computed number is one JSON row of ``bench/data/rung-screen.jsonl`` (commit, inputs, numbers);
 a rerun skips the rows already there for the same data file and inputs.  Every run (and
@@ -63,7 +66,7 @@ N_GEN = 20_000
 survival share is then at most 0.004 (pooled) and 0.008 (per cell)."""
 N_OUTER, N_GEN_OUTER = 200, 500
 """Panel bootstrap of the pooled rows (:func:`panel_bootstrap`): resampled panels, generations each."""
-VERSION = 1
+VERSION = 2
 """Of the computation: rows of another version are not reused."""
 TOP = 5
 DEFAULT_RUNG, DEFAULT_K = 250, 8
@@ -142,10 +145,17 @@ def zscore(x: np.ndarray) -> np.ndarray:
 # ---------------------------------------------------------------------------------------------
 # Simulated generations
 # ---------------------------------------------------------------------------------------------
-def draws(n_bodies: int, n_gen: int, generation: int, rng: np.random.Generator) -> tuple[np.ndarray, ...]:
-    """(body index, seed, tie-break key), each shape (n_gen, generation)."""
-    return (rng.integers(0, n_bodies, (n_gen, generation)), rng.integers(0, 2, (n_gen, generation)),
-            rng.random((n_gen, generation)))
+def draws(n_bodies: int, n_gen: int, generation: int, rng: np.random.Generator,
+          identity: np.ndarray | None = None) -> tuple[np.ndarray, ...]:
+    """(body index, seed, tie-break key), each shape (n_gen, generation).
+
+    The seed is drawn per generation and panel body (``identity``, shape (n_bodies,): which panel body
+    each row is; default all different), so every copy of a body in a generation has the same run: a
+    repeated body is one evaluation (as with the evaluation cache) and a second seed flips all copies."""
+    who = np.arange(n_bodies) if identity is None else identity
+    body = rng.integers(0, n_bodies, (n_gen, generation))
+    per_body = rng.integers(0, 2, (n_gen, int(who.max()) + 1))
+    return body, np.take_along_axis(per_body, who[body], axis=1), rng.random((n_gen, generation))
 
 
 def _order(key: np.ndarray, tie: np.ndarray) -> np.ndarray:
@@ -245,7 +255,7 @@ def panel_bootstrap(cells: list[CellRuns], rung_updates: int, k: int, n_outer: i
             ident.append(offset + idx)
             offset += len(c.hashes)
         f, r, who = np.concatenate(full), np.concatenate(rung), np.concatenate(ident)
-        d = draws(len(f), n_gen, GENERATION, rng)
+        d = draws(len(f), n_gen, GENERATION, rng, identity=who)
         sc, ss = screen(f, r, k, d, identity=who), second_seed(f, d, identity=who)
         for key in ("best_kept", "top_kept", "lost_z"):
             vals[key].append(sc[key])
@@ -388,9 +398,11 @@ def report() -> str:
              "evaluation at or before the rung, from the same run's curve. A promoted body continues its run from "
              "the rung, so its full fitness is the unscreened one; cost = training steps of the screen / "
              "training all 25 to the full budget, continuing (restarting promoted bodies from scratch in "
-             "brackets). Generations: 25 (body, seed) runs drawn with replacement, seed "
-             f"{SEED}; *pooled*: from all panel bodies, fitness z-scored within each cell; *per cell*: from one "
-             "cell's 6 bodies (about 4 copies of each: coarse). Best kept: share of generations whose best run "
+             "brackets). Generations: 25 bodies drawn with replacement, seed "
+             f"{SEED}, each body on PPO seed 0 or 1 at random (copies of a body share its run; the second seed "
+             "flips every body's seed); *pooled*: from all panel bodies, fitness z-scored within each cell; "
+             "*per cell*: from one cell's 6 bodies (about 4 copies of each: coarse, and its second seed compares "
+             "the best of about 6 bodies). Best kept: share of generations whose best run "
              f"by full fitness survives the screen; top-{TOP} kept: mean surviving share of its top {TOP} distinct "
              "runs; lost: mean (best full − best kept full) in within-cell SDs.", ""]
     if sp is not None:

@@ -146,3 +146,16 @@ def test_recommendation_is_the_cheapest_setting_under_the_floor() -> None:
     assert rs.recommendation(pooled, {"best_changes": 0.6, "top_overlap": 0.6}) == (100, 5)
     assert rs.recommendation(pooled, {"best_changes": 0.05, "top_overlap": 0.6}) is None
     assert rs.recommendation(pooled, {"best_changes": 0.3, "top_overlap": 0.95}) is None
+
+
+def test_copies_of_a_body_in_a_generation_share_its_seed() -> None:
+    body, seed, _ = rs.draws(3, 300, 25, np.random.default_rng(9))
+    for g in range(300):
+        for b in range(3):
+            assert len(set(seed[g][body[g] == b].tolist())) <= 1
+    assert 0.4 < seed.mean() < 0.6  # seed 0 or 1 at random
+    # under an identity map, rows that are the same panel body share the seed too
+    ident = np.array([0, 0, 1])
+    body, seed, _ = rs.draws(3, 300, 25, np.random.default_rng(9), identity=ident)
+    for g in range(300):
+        assert len(set(seed[g][body[g] < 2].tolist())) <= 1
