@@ -164,3 +164,22 @@ def test_kill_9_during_confirm_then_confirm_again_finishes_only_what_is_missing(
         got = [(c.rank, c.body_hash, c.seed, c.fitness) for c in confirmations(a)]
         want = [(c.rank, c.body_hash, c.seed, c.fitness) for c in confirmations(b)]
     assert len(got) == 10 and got == want
+
+
+@pytest.mark.slow
+def test_confirm_on_a_local_ray_runtime_gives_the_pools_results(tmp_path, capsys):
+    pytest.importorskip("ray")
+    run = ga_run(tmp_path / "ray", 20, 4)
+    shutil.copytree(run, tmp_path / "pool")
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[2] / "src")}
+    env.pop("RAY_ADDRESS", None)
+    res = subprocess.run([sys.executable, "-m", "autorobotist", "confirm", str(run), "--top", "3", "--seeds", "1",
+                          "--no-cache", "--executor", "ray", "--workers", "1"], capture_output=True, text=True,
+                         env=env, timeout=300)
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert "3 evaluated (0 failed), 0 already stored" in res.stdout
+    assert main(["confirm", str(tmp_path / "pool"), "--top", "3", "--seeds", "1", "--no-cache", "--executor", "pool",
+                 "--workers", "1"]) == 0
+    with RunStore.open(run, readonly=True) as a, RunStore.open(tmp_path / "pool", readonly=True) as b:
+        assert [(c.body_hash, c.seed, c.fitness) for c in confirmations(a)] == [
+            (c.body_hash, c.seed, c.fitness) for c in confirmations(b)]
