@@ -112,3 +112,18 @@ def test_an_unconfirmed_seed_says_not_confirmed(tmp_path):
     table = build_table(spec_of(seeds=[0], confirm=True), res).markdown()
     assert "GA (confirmed, mean over 2 fresh seeds)" in table
     assert table.count("not confirmed") == 2
+
+
+def test_a_new_experiment_confirms_each_run_right_after_its_search_on_the_shared_pool(tmp_path):
+    out = tmp_path / "p"
+    spec = spec_of(seeds=[3], confirm={"top": 2, "seeds": 3})
+    res = run_experiment(spec, out, executor="pool", workers=2, log=None, heartbeat_s=None)
+    assert res.ok and {o.status for o in res.outcomes.values()} == {"done"}
+    for p in res.final:
+        with RunStore.open(p.path, readonly=True) as store:
+            got = confirmations(store)
+            ranked = sorted({r.body_hash: r.fitness for r in store.evaluations()}.items(), key=lambda t: -t[1])
+        assert len(got) == 6 and {c.seed for c in got} == set(confirm_seeds(3, 3))
+        assert {c.body_hash for c in got if c.rank == 1} == {ranked[0][0]}
+    assert all(r["confirm_seeds"] == "3" and r["confirmed_fitness"] for r in rows(out / "runs.csv"))
+    assert "(confirmed, mean over 3 fresh seeds)" in (out / "table1.md").read_text()
