@@ -14,9 +14,11 @@ def test_a_bare_openai_plan_matches_the_model_its_preflight_stored():
     assert _config_mismatch(_cfg(llm="openai:other"), stored) != []
 
 
-def test_a_run_stored_without_a_profile_ran_as_auto_plus():
+def test_a_run_stored_without_a_profile_is_neither_profile():
+    """Without a profile a run has the agent's defaults: auto+ without fold_duplicates."""
     stored = _cfg(llm="offline").to_dict()
-    assert _config_mismatch(_cfg(llm="offline", profile="auto+"), stored) == []
+    assert _config_mismatch(_cfg(llm="offline"), stored) == []
+    assert _config_mismatch(_cfg(llm="offline", profile="auto+"), stored) != []
     assert _config_mismatch(_cfg(llm="offline", profile="paper"), stored) != []
 
 

@@ -98,6 +98,15 @@ def test_an_answer_naming_an_unshown_rule_credits_nothing():
     refused = [c for c in cands if c.origin == "llm" and c.meta["assigned_skill"] == "alpha_block"]
     assert refused and all(c.meta["skill"] is None and c.meta["intended_leaf"] is None for c in refused)
     assert all(any("credit refused" in n and "'beta_frame'" in n for n in c.meta["notes"]) for c in refused)
+    # L3 keeps the proposal's own attribution (the paper's "proposal attribution") without crediting it
+    refused_hashes = {c.body.hash for c in refused}
+    kept = [o for o in obs.values() if Body.from_list(o.child_body).hash in refused_hashes]
+    assert kept and all(o.proposed_skill is None and o.refused_credit == {"skill": "beta_frame", "leaf": "pos_0"}
+                        for o in kept)
+    assert all("refused_credit" not in o.to_dict() for o in obs.values() if o.refused_credit is None)
+    again = type(agent.library).from_dict(agent.library.to_dict())
+    assert {o.obs_id: o.refused_credit for _, o in again.observations()} == {
+        o.obs_id: o.refused_credit for o in obs.values()}
 
 
 def test_attribute_and_eq2_never_reach_a_skill_no_prompt_showed():
@@ -121,8 +130,21 @@ def test_a_leaf_the_slot_did_not_show_is_not_credited():
     d = parse_propose(text, 1, 5, known, {0: "alpha_block"}, {0: {"pos_0"}}).designs[0]
     assert d.based_on_skill == "alpha_block" and d.intended_leaf_id is None
     assert any("credit refused" in n and "neg_1" in n for n in d.notes)
+    assert d.refused_credit == {"leaf": "neg_1"}
     d = parse_propose(text, 1, 5, known, {0: "alpha_block"}, {0: {"pos_0", "neg_1"}}).designs[0]
-    assert d.intended_leaf_id == "neg_1"
+    assert d.intended_leaf_id == "neg_1" and d.refused_credit is None
+
+
+def test_a_stored_refused_credit_must_name_a_skill_or_leaf():
+    from autorobotist.skills.records import LibraryFormatError, Observation
+
+    base = Observation(0, [[3]], None, "Walker-v0", 5, 1.0, None, None).to_dict()
+    assert "refused_credit" not in base
+    ok = Observation.from_dict({**base, "refused_credit": {"skill": "beta_frame"}})
+    assert ok.refused_credit == {"skill": "beta_frame"}
+    for bad in ({}, {"rule": "x"}, {"skill": 3}, "beta_frame"):
+        with pytest.raises(LibraryFormatError, match="refused_credit"):
+            Observation.from_dict({**base, "refused_credit": bad})
 
 
 # ----- item 2: a partly failing endpoint is flagged, its upkeep failures are visible, the agent keeps using it ----

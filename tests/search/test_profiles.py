@@ -16,7 +16,7 @@ from autorobotist.llm import make_backend
 from autorobotist.run.config import RunConfig, RunContext
 from autorobotist.run.searchers import UnknownOptionError, build_searcher, check_options, profile_options
 from autorobotist.search.auto import STATE_DEFAULTS, AgentConfig, AutoRobotist, Transfer
-from autorobotist.search.profiles import PROFILE_SWITCHES, apply_profile, profile_text
+from autorobotist.search.profiles import PROFILE_SWITCHES, UNNAMED, apply_profile, profile_text
 from autorobotist.skills.library import L1, Skill, SkillLibrary
 from autorobotist.store import RunStore
 
@@ -64,12 +64,13 @@ def _contested_library() -> SkillLibrary:
 
 
 # ----- the profiles ------------------------------------------------------------------------------
-def test_auto_plus_is_the_agents_defaults_and_paper_differs_in_every_switch():
+def test_the_agents_defaults_are_unnamed_and_paper_differs_from_auto_plus_in_every_switch():
     defaults = AgentConfig()
     for key, value in PROFILE_SWITCHES["auto+"].items():
-        assert getattr(defaults, key) == value, key
+        assert getattr(defaults, key) == UNNAMED[key], key
         assert PROFILE_SWITCHES["paper"][key] != value, key
-    assert set(PROFILE_SWITCHES["paper"]) == set(PROFILE_SWITCHES["auto+"])
+    assert set(PROFILE_SWITCHES["paper"]) == set(PROFILE_SWITCHES["auto+"]) == set(UNNAMED)
+    assert {k for k in UNNAMED if UNNAMED[k] != PROFILE_SWITCHES["auto+"][k]} == {"fold_duplicates"}
 
 
 def test_a_profile_fills_only_the_switches_the_options_leave_unset():
@@ -77,7 +78,9 @@ def test_a_profile_fills_only_the_switches_the_options_leave_unset():
     got = apply_profile({"profile": "paper", "fold_claims": True, "history_limit": 20})
     assert got == {**PROFILE_SWITCHES["paper"], "profile": "paper", "fold_claims": True, "history_limit": 20}
     assert profile_text({"profile": "paper", "fold_claims": True}) == "paper; fold_claims=True"
-    assert profile_text({}) == "auto+"
+    assert profile_text({}) == "auto+; fold_duplicates=False"
+    assert profile_text({"profile": "auto+"}) == "auto+"
+    assert profile_text({"fold_duplicates": True}) == "auto+"
     with pytest.raises(ValueError, match="profile must be one of"):
         apply_profile({"profile": "paper2"})
 
@@ -96,8 +99,10 @@ def test_paper_build_uses_the_paper_set_and_its_switches():
     assert plus.templates.hashes() == old.templates.hashes() != paper.templates.hashes()
     assert (paper.library.contest_rules, paper.library.fold_claims) == (False, False)
     assert (old.library.contest_rules, old.library.fold_claims) == (True, True)
-    # a configuration without a profile is auto+ in everything the agent does
-    assert {**asdict(plus.config), "profile": None} == asdict(old.config)
+    # a configuration without a profile is auto+ in everything the agent does but folding duplicate rules
+    assert {**asdict(plus.config), "profile": None, "fold_duplicates": False} == asdict(old.config)
+    assert (plus.library.fold_duplicates, old.library.fold_duplicates, paper.library.fold_duplicates) == (
+        True, False, False)
     # one improvement on in the paper profile: only that switch changes
     one = _build(profile="paper", fold_claims=True)
     assert {k for k, v in asdict(one.config).items() if v != asdict(paper.config)[k]} == {"fold_claims"}
@@ -210,6 +215,35 @@ def test_fold_claims_switch():
     assert kept[False] == (0, ["neg_2", "pos_0", "pos_1"])
 
 
+def _duplicated_library() -> SkillLibrary:
+    """Two skills of one task, each holding the positive rule ``wide_base`` (a Merge appends both)."""
+    lib = SkillLibrary()
+    for sid, gains in (("frame", (0.4, 0.2)), ("frame_two", (1.0,))):
+        s = lib.add_skill(sid, ["Walker-v0"], "frame", "a rigid frame over actuated legs", 0)
+        lf = s.new_leaf("positive", "wide_base", "legs set far apart", 0)
+        for i, g in enumerate(gains):
+            lf.add_evidence(100 * len(sid) + i, g)
+    return lib
+
+
+def test_fold_duplicates_switch_pools_the_copies_a_merge_leaves():
+    out = {}
+    for on in (True, False):
+        lib = _duplicated_library()
+        agent = _agent(AgentConfig(fold_duplicates=on), lib)
+        assert agent.library.fold_duplicates is on
+        kept = lib.merge(["frame", "frame_two"], "frame", "same archetype", 1).survivor
+        rules = [(lf.claim, lf.support, round(lf.avg_gain, 12)) for lf in lib.skills[kept].positive]
+        out[on] = rules
+    assert out[False] == [("wide_base", 2, 0.3), ("wide_base", 1, 1.0)]  # the paper: every copy stays
+    assert out[True] == [("wide_base", 3, round((0.4 + 0.2 + 1.0) / 3, 12))]  # one rule, all the evidence
+    lib = _duplicated_library()
+    lib.fold_duplicates = True
+    lib.merge(["frame", "frame_two"], "frame", "same archetype", 1)
+    event = next(e for e in lib.audit if e["event"] == "duplicates_folded")
+    assert event["support"] == 3 and len(event["folded"]) == 2 and len(event["leaf_id_map"]) == 1
+
+
 def test_import_folds_only_with_the_switch():
     leaves = {}
     for on in (True, False):
@@ -226,7 +260,9 @@ def test_state_of_a_run_without_the_switches_holds_no_new_keys():
     assert set(state["config"]) == OLD_STATE_KEYS
     paper = _agent(AgentConfig(**{**PROFILE_SWITCHES["paper"], "profile": "paper"}))
     cfg = paper.state_dict()["config"]
-    assert set(cfg) == OLD_STATE_KEYS | set(STATE_DEFAULTS) - {"llm_context"}
+    assert set(cfg) == OLD_STATE_KEYS | set(STATE_DEFAULTS) - {"llm_context", "fold_duplicates"}
+    plus = _agent(AgentConfig(**{**PROFILE_SWITCHES["auto+"], "profile": "auto+"})).state_dict()["config"]
+    assert plus["fold_duplicates"] is True and set(plus) == OLD_STATE_KEYS | {"profile", "fold_duplicates", "history_limit"}
     assert cfg["history_limit"] is None and cfg["profile"] == "paper"
     again = _agent(AgentConfig())
     again.load_state_dict(json.loads(json.dumps(paper.state_dict())))
@@ -258,7 +294,7 @@ def _evals(path):
 
 def test_new_runs_record_the_paper_profile_and_replays_follow_the_replayed_run(tmp_path, capsys):
     assert _run(tmp_path, "paper", "--llm", "offline")["options"]["profile"] == "paper"
-    assert "profile" not in _run(tmp_path, "plus", "--llm", "offline", "--profile", "auto+")["options"]
+    assert _run(tmp_path, "plus", "--llm", "offline", "--profile", "auto+")["options"]["profile"] == "auto+"
     with RunStore.open(tmp_path / "paper", readonly=True) as s:
         meta = json.loads(s.meta("prompt_templates"))
         prompts = [r["prompt"] for r in s.llm_records() if r["operation"] == "propose"]
@@ -267,7 +303,7 @@ def test_new_runs_record_the_paper_profile_and_replays_follow_the_replayed_run(t
     # a replay takes the replayed run's profile, and reproduces it
     for name in ("paper", "plus"):
         cfg = _run(tmp_path, f"{name}-replay", "--llm", f"replay:{tmp_path / name}")
-        assert cfg["options"].get("profile") == ("paper" if name == "paper" else None)
+        assert cfg["options"].get("profile") == ("paper" if name == "paper" else "auto+")
         assert _evals(tmp_path / f"{name}-replay") == _evals(tmp_path / name)
     capsys.readouterr()
     assert main(["show", str(tmp_path / "paper")]) == 0
@@ -278,7 +314,7 @@ def test_new_runs_record_the_paper_profile_and_replays_follow_the_replayed_run(t
 
 def test_profile_options_of_a_new_run():
     assert profile_options(None) == {"profile": "paper"}
-    assert profile_options("auto+") == {}
+    assert profile_options("auto+") == {"profile": "auto+"}
     assert profile_options(None, "replay:/nonexistent/run") == {"profile": "paper"}
     with pytest.raises(UnknownOptionError):
         profile_options("best")

@@ -157,8 +157,6 @@ def _config_mismatch(planned: RunConfig, stored: dict[str, Any]) -> list[str]:
             continue                                # context, max_tokens): not what the run computed so far
         if k == "llm" and _same_endpoint_model(str(v), s.options.get(k)):
             continue
-        if k == "profile" and v == "auto+" and "profile" not in s.options:  # a run stored without a profile
-            continue                                                          # ran as auto+
         if canonical_json(s.options.get(k)) != canonical_json(v):
             out.append(f"option {k}: stored {s.options.get(k)!r}, planned {v!r}")
     return out

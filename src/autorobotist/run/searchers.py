@@ -60,7 +60,7 @@ def _build_auto(cfg: RunConfig, rng: np.random.Generator, ctx: RunContext) -> Se
     acfg = AgentConfig(size=cfg.size, pop_size=cfg.pop_size, **agent_opts)
     if opts.get("import_library"):
         library, transfer = load_source(opts["import_library"], task.name, acfg.elite_inject,
-                                        acfg.contested_rules, acfg.fold_claims)
+                                        acfg.contested_rules, acfg.fold_claims, acfg.fold_duplicates)
     if library is None:
         library = SkillLibrary(delta_max=acfg.delta_max)
     templates = TemplateSet.for_run(acfg.prompts, acfg.prompt_set)
@@ -198,9 +198,9 @@ def profile_options(profile: str | None, llm: str | None = None) -> dict[str, An
     """The ``profile`` option a new agent run records (``autorobotist run --profile``).
 
     ``profile`` None: the profile and switches of the run a ``replay:runs/NAME`` backend replays (so its
-    prompts are the recorded ones), else :data:`~autorobotist.search.profiles.DEFAULT_PROFILE`.  ``auto+``
-    is recorded as no ``profile`` key: a configuration without one runs with the agent's defaults, which are
-    ``auto+``'s values, so an ``auto+`` run has the configuration of a run written before profiles existed."""
+    prompts are the recorded ones), else :data:`~autorobotist.search.profiles.DEFAULT_PROFILE`.  The profile
+    is always recorded by name: a configuration without one runs with the agent's defaults
+    (:data:`~autorobotist.search.profiles.UNNAMED`), which are not ``auto+``'s."""
     if profile is None:
         source = Path(llm.partition(":")[2]) if llm and llm.startswith("replay:") else None
         if source is not None and (source / "run.sqlite").exists():
@@ -215,7 +215,7 @@ def profile_options(profile: str | None, llm: str | None = None) -> dict[str, An
         profile = DEFAULT_PROFILE
     if profile not in PROFILES:
         raise UnknownOptionError(f"profile must be one of {list(PROFILES)}, got {profile!r}")
-    return {} if profile == AUTO_PLUS else {"profile": profile}
+    return {"profile": profile}
 
 
 def build_searcher(cfg: RunConfig, ctx: RunContext) -> Searcher:

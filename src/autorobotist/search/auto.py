@@ -167,6 +167,10 @@ class AgentConfig:
     fold_claims: bool = True
     """Fold a claim one skill holds as both a positive and a negative rule into one rule (after Diagnose, a
     Merge, an import).  False (the paper: rule-conflict resolution is future work): both rules stay."""
+    fold_duplicates: bool = False
+    """Fold the copies of one rule (same claim, same polarity) that a Merge, Diagnose or an import leaves in one
+    skill into one rule with their pooled evidence.  False (the paper: Merge preserves the absorbed skills'
+    rules): every copy stays, each with its own support and running mean."""
     transfer_init_context: bool = True
     """A transfer run's cold-start ``propose_init`` shows the transfer block, the imported skills (L1, L2) and,
     with ``reference``, the source elites.  False (the paper's cold-start template): task, legend and schema only."""
@@ -196,7 +200,8 @@ class AgentConfig:
 #: Fields a stored searcher state holds only when they differ from these defaults, so the state of a run
 #: configured without them stays what it always was.
 STATE_DEFAULTS: dict[str, Any] = {"llm_context": None, "profile": None, "prompt_set": "project",
-                                  "contested_rules": True, "fold_claims": True, "transfer_init_context": True,
+                                  "contested_rules": True, "fold_claims": True, "fold_duplicates": False,
+                                  "transfer_init_context": True,
                                   "prior_only_counts": "generations"}
 
 
@@ -243,9 +248,10 @@ class AutoRobotist(Searcher):
         """The run's :class:`~autorobotist.skills.prompts.TemplateSet` (None: the package's)."""
 
     def _library_switches(self) -> None:
-        """The library's contested-rule and same-claim-folding switches follow the config."""
+        """The library's contested-rule and rule-folding switches follow the config."""
         self.library.contest_rules = self.config.contested_rules
         self.library.fold_claims = self.config.fold_claims
+        self.library.fold_duplicates = self.config.fold_duplicates
 
     # ----- LLM plumbing -------------------------------------------------------------------
     def _call(self, operation: str, context: dict[str, Any]) -> str | None:
@@ -515,6 +521,7 @@ class AutoRobotist(Searcher):
                 out.append(Candidate(d.body, parent["hash"], "llm", {
                     **base, "skill": d.based_on_skill, "intended_leaf": d.intended_leaf_id,
                     "reasoning": d.reasoning[:500], "notes": _clipped(d.notes), "n_changed": len(pbody.diff(d.body)),
+                    **({"refused_credit": d.refused_credit} if d.refused_credit else {}),
                 }))
             else:
                 reason = r.reason if r is not None and r.reason else failure
@@ -549,6 +556,7 @@ class AutoRobotist(Searcher):
                 proposed_skill=c.meta.get("skill") if c.origin == "llm" else None,
                 intended_leaf=c.meta.get("intended_leaf") if c.origin == "llm" else None,
                 path=path if path in ("A", "B", "init") else "B", generation=gen, eval_index=r.eval_index,
+                refused_credit=c.meta.get("refused_credit") if c.origin == "llm" else None,
             )
             new_obs.append(obs)
         self._attribute(new_obs, gen)

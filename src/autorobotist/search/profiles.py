@@ -11,6 +11,8 @@ switch                        ``paper``           ``auto+``
                                                   polarity are listed apart
 ``fold_claims``               False               True: a claim one skill holds with both polarities
                                                   is folded into one rule
+``fold_duplicates``           False               True: copies of one rule (same claim and polarity)
+                                                  in one skill are folded into one rule
 ``transfer_init_context``     False               True: a transfer run's cold start shows the transfer
                                                   block, the imported rules and the reference elites
 ``prior_only_counts``         ``propose``         ``generations``: generation 0 counts toward K
@@ -18,8 +20,8 @@ switch                        ``paper``           ``auto+``
 ============================  ==================  ===================================================
 
 :func:`apply_profile` resolves a run's options: the profile supplies every switch the options do not set.
-A configuration without ``profile`` (written before profiles existed) runs with the dataclass defaults,
-which are ``auto+``'s values.
+A configuration without ``profile`` runs with the dataclass defaults: ``auto+``'s values except
+``fold_duplicates`` (off), which such a run is labelled with (:data:`UNNAMED`).
 """
 
 from __future__ import annotations
@@ -34,12 +36,14 @@ PRIOR_ONLY_COUNTS = ("generations", "propose")
 with a Propose call, generation 0 (the cold start) not counted (``propose``, the paper's K = 5)."""
 
 PROFILE_SWITCHES: dict[str, dict[str, Any]] = {
-    PAPER: {"prompt_set": "paper", "contested_rules": False, "fold_claims": False,
+    PAPER: {"prompt_set": "paper", "contested_rules": False, "fold_claims": False, "fold_duplicates": False,
             "transfer_init_context": False, "prior_only_counts": "propose", "history_limit": None},
-    AUTO_PLUS: {"prompt_set": "project", "contested_rules": True, "fold_claims": True,
+    AUTO_PLUS: {"prompt_set": "project", "contested_rules": True, "fold_claims": True, "fold_duplicates": True,
                 "transfer_init_context": True, "prior_only_counts": "generations", "history_limit": 12},
 }
 """Profile name -> the value of each switch."""
+UNNAMED: dict[str, Any] = {**PROFILE_SWITCHES[AUTO_PLUS], "fold_duplicates": False}
+"""The switches of a configuration without ``profile`` (the agent's dataclass defaults)."""
 PROFILES: tuple[str, ...] = tuple(PROFILE_SWITCHES)
 DEFAULT_PROFILE = PAPER
 """The profile a new run gets when it names none (``autorobotist run --method auto``)."""
@@ -62,14 +66,18 @@ def apply_profile(options: Mapping[str, Any]) -> dict[str, Any]:
 
 
 def switches_set(options: Mapping[str, Any]) -> dict[str, Any]:
-    """The switches ``options`` set to a value other than their profile's (``auto+``'s without a profile)."""
-    base = PROFILE_SWITCHES.get(str(options.get("profile") or AUTO_PLUS), PROFILE_SWITCHES[AUTO_PLUS])
-    return {k: options[k] for k in sorted(PROFILE_SWITCHES[AUTO_PLUS]) if k in options and options[k] != base[k]}
+    """The switches whose value in force differs from the profile's: those ``options`` set otherwise, and
+    without a profile those of :data:`UNNAMED` that differ from ``auto+``'s."""
+    name = options.get("profile")
+    named = PROFILE_SWITCHES.get(str(name or AUTO_PLUS), PROFILE_SWITCHES[AUTO_PLUS])
+    in_force = {**(UNNAMED if name is None else named), **{k: options[k] for k in named if k in options}}
+    return {k: in_force[k] for k in sorted(named) if in_force[k] != named[k]}
 
 
 def profile_text(options: Mapping[str, Any]) -> str:
-    """The agent profile of a run's ``options`` in words: ``paper``, ``auto+`` (also for a configuration without
-    a profile, which runs with ``auto+``'s values), then the switches set otherwise (``; fold_claims=True``)."""
+    """The agent profile of a run's ``options`` in words: ``paper`` or ``auto+`` (a configuration without a
+    profile: ``auto+`` with the switches it runs otherwise), then the switches set otherwise
+    (``; fold_claims=True``)."""
     name = options.get("profile") or AUTO_PLUS
     extra = switches_set(options)
     return str(name) + ("; " + ", ".join(f"{k}={v}" for k, v in extra.items()) if extra else "")

@@ -127,12 +127,14 @@ class SkillLibrary:
     schema_version: int = SCHEMA_VERSION
 
     def __post_init__(self) -> None:
-        # the run's switches (the agent's contested_rules / fold_claims), not library content: neither saved
+        # the run's switches (the agent's contested_rules / fold_claims / fold_duplicates), not library content: neither saved
         # with the library nor replaced by load_state_dict
         self.contest_rules = True
         """Record ``rule_contested`` / ``rule_uncontested`` events (:meth:`review_polarity`)."""
         self.fold_claims = True
         """Fold a claim held with both polarities into one rule (:meth:`resolve_contradictions`)."""
+        self.fold_duplicates = False
+        """Fold copies of one rule (same claim, same polarity) into one rule (:meth:`fold_duplicate_rules`)."""
 
     # ----- access -----------------------------------------------------------------------------
     def __contains__(self, skill_id: object) -> bool:
@@ -194,6 +196,7 @@ class SkillLibrary:
         path: str = "A",
         generation: int = 0,
         eval_index: int | None = None,
+        refused_credit: dict[str, str] | None = None,
     ) -> Observation:
         """A new observation with the next library-wide id; gain = fitness − parent_fitness.
 
@@ -218,6 +221,7 @@ class SkillLibrary:
             path=path,
             generation=int(generation),
             eval_index=None if eval_index is None else int(eval_index),
+            refused_credit=dict(refused_credit) if refused_credit else None,
         )
         self.next_obs_id += 1
         return obs
@@ -426,6 +430,7 @@ class SkillLibrary:
             obs = skill.observation(oid)
             if obs is not None and obs.pending:
                 bump(obs)
+        self.fold_duplicate_rules(skill_id, gen)
         self.resolve_contradictions(skill_id, gen)
         self.review_polarity(skill_id, gen)
         return out
@@ -480,6 +485,44 @@ class SkillLibrary:
         return out
 
     # ----- contradictory rules ----------------------------------------------------------------
+    def fold_duplicate_rules(self, skill_id: str, gen: int) -> list[dict[str, Any]]:
+        """Fold every group of rules of one skill stating the same claim with the same polarity into one rule.
+
+        The pooled rule has support Σ m and ḡ = Σ m·ḡ / Σ m (the mean of all their supporting gains) and keeps
+        the polarity; the survivor is the leaf with the most support (then the older one, then the smaller
+        id): it keeps its id and description; the others are removed, their observations re-assigned to it,
+        and a ``duplicates_folded`` audit event keeps the folded leaves with their evidence and the old → new
+        id map.  Returns those events; none when :attr:`fold_duplicates` is off (every copy stays, as the
+        paper's Merge preserves the rules of absorbed skills).
+        """
+        skill = self.get(skill_id)
+        if not self.fold_duplicates:
+            return []
+        events: list[dict[str, Any]] = []
+        for group in skill.duplicates():
+            support = sum(lf.support for lf in group)
+            mean = math.fsum(lf.support * lf.avg_gain for lf in group) / support if support else 0.0
+            keep = sorted(group, key=lambda lf: (-lf.support, lf.created_gen, lf.leaf_id))[0]
+            folded = [lf for lf in group if lf is not keep]
+            before = [lf.to_dict() for lf in group]
+            for lf in folded:
+                for oid in lf.obs_ids:
+                    if oid not in keep.obs_ids:
+                        keep.obs_ids.append(oid)
+                (skill.positive if lf.polarity == POSITIVE else skill.negative).remove(lf)
+            keep.support, keep.avg_gain = support, float(mean)
+            id_map = {lf.leaf_id: keep.leaf_id for lf in folded}
+            for o in skill.observations:
+                if o.leaf_id in id_map:
+                    o.leaf_id = keep.leaf_id
+            events.append(self._log(
+                "duplicates_folded", gen, skill_id=skill_id, claim=keep.claim, survivor=keep.leaf_id,
+                polarity=keep.polarity, support=support, avg_gain=float(mean), leaf_id_map=id_map, folded=before,
+                reason="several rules of one skill stated the same claim with the same polarity; one rule now "
+                       "carries their pooled evidence",
+            ))
+        return events
+
     def resolve_contradictions(self, skill_id: str, gen: int) -> list[dict[str, Any]]:
         """Fold every claim held as both a positive and a negative rule of one skill into one rule.
 
@@ -595,6 +638,7 @@ class SkillLibrary:
             absorbed_l1={s.skill_id: s.l1.to_dict() for s in absorbed},
             absorbed_sources={s.skill_id: s.source for s in absorbed if s.source},
         )
+        self.fold_duplicate_rules(survivor.skill_id, gen)
         self.resolve_contradictions(survivor.skill_id, gen)
         self.review_polarity(survivor.skill_id, gen)
         return MergeOutcome(survivor.skill_id, [s.skill_id for s in absorbed], leaf_map, moved)
@@ -711,6 +755,7 @@ class SkillLibrary:
             done.append(sid)
         self._log("import", gen, skill_ids=done, source=dict(source or {}))
         for sid in done:  # a library written before contradictions were folded may still hold some
+            self.fold_duplicate_rules(sid, gen)
             self.resolve_contradictions(sid, gen)
             self.review_polarity(sid, gen)
         clashes = [c for c in self.cross_skill_contradictions()

@@ -454,6 +454,9 @@ class ProposedDesign:
     intended_leaf_id: str | None = None
     notes: list[str] = field(default_factory=list)
     """Non-fatal fixes applied while parsing or vetting (e.g. an unknown leaf id set to None)."""
+    refused_credit: dict[str, str] | None = None
+    """What the answer named but was not credited (``{"skill": id}`` and/or ``{"leaf": id}``: a skill other
+    than the slot's, a leaf the prompt did not show); None when the credit stands as named."""
 
 
 @dataclass
@@ -576,12 +579,16 @@ def parse_propose(
                 d_notes.append(f"slot {slot}: based_on_skill {named!r} names no skill; the body is kept as an "
                                "untargeted edit (attributed like any other child)")
                 skill = None
+        refused: dict[str, str] = {}
+        leaf = _as_opt_str(_get(item, "intended_leaf_id"))
         if slot_skills is not None and skill is not None and skill != assigned:
             shown = f"the slot's skill {assigned!r}" if assigned is not None else "no skill for this slot"
             d_notes.append(f"slot {slot}: credit refused: the design names skill {skill!r} but the prompt showed "
                            f"{shown}; kept as an untargeted edit (no rule is credited)")
+            refused["skill"] = skill
+            if leaf is not None:
+                refused["leaf"] = leaf
             skill = None
-        leaf = _as_opt_str(_get(item, "intended_leaf_id"))
         if leaf is not None and skill is None:
             d_notes.append(f"slot {slot}: intended_leaf_id {leaf!r} without a known skill; set to None")
             leaf = None
@@ -598,8 +605,10 @@ def parse_propose(
                 where = "shown for skill" if shown_leaves is not None else "a leaf of skill"
                 d_notes.append(f"slot {slot}: credit refused: intended_leaf_id {leaf!r} is not {where} {skill!r}; "
                                "set to None")
+                refused["leaf"] = leaf
                 leaf = None
-        design = ProposedDesign(slot, body, _as_text(item.get("reasoning")), skill, leaf, d_notes)
+        design = ProposedDesign(slot, body, _as_text(item.get("reasoning")), skill, leaf, d_notes,
+                                refused or None)
         notes.extend(d_notes)
         slots.append(SlotResult(slot, design, ""))
     return ProposeResult(slots, rejected, notes)

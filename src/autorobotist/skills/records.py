@@ -255,6 +255,10 @@ class Observation:
     """no_leaf decisions received so far (at most :data:`ATTEMPT_CAP`)."""
     exhausted: bool = False
     """True once ``attempts`` reached the cap: stays rule-free and is not diagnosed again."""
+    refused_credit: dict[str, str] | None = None
+    """The proposal's own attribution where credit was refused (``{"skill": id, "leaf": id}``, either key
+    optional): what the answer named, kept as L3 provenance although no rule is credited with it.  Written
+    to the library file only when set."""
 
     @property
     def pending(self) -> bool:
@@ -275,7 +279,10 @@ class Observation:
         }
 
     def to_dict(self) -> dict[str, Any]:
-        return {f.name: copy.deepcopy(getattr(self, f.name)) for f in fields(self)}
+        out = {f.name: copy.deepcopy(getattr(self, f.name)) for f in fields(self)}
+        if out["refused_credit"] is None:
+            del out["refused_credit"]
+        return out
 
     @classmethod
     def from_dict(cls, d: Any, where: str = "observation") -> Observation:
@@ -300,7 +307,18 @@ class Observation:
             leaf_id=d.get("leaf_id"),
             attempts=int(d.get("attempts", 0)),
             exhausted=bool(d.get("exhausted", False)),
+            refused_credit=_refused_credit(d.get("refused_credit"), where),
         )
+
+
+def _refused_credit(value: Any, where: str) -> dict[str, str] | None:
+    """A stored ``refused_credit``: None, or a mapping of ``skill`` / ``leaf`` to id strings."""
+    if value is None:
+        return None
+    if (not isinstance(value, dict) or not value or set(value) - {"skill", "leaf"}
+            or not all(isinstance(v, str) for v in value.values())):
+        raise LibraryFormatError(f"{where}: refused_credit must map 'skill' / 'leaf' to ids, got {value!r}")
+    return {k: str(v) for k, v in value.items()}
 
 
 @dataclass
@@ -389,6 +407,14 @@ class Skill:
         for lf in self.leaves:
             by_claim.setdefault(_claim_key(lf.claim), []).append(lf)
         return [g for g in by_claim.values() if len({lf.polarity for lf in g}) == 2]
+
+    def duplicates(self) -> list[list[Leaf]]:
+        """Groups of two or more leaves that state the same claim with the same polarity (e.g. the copies of
+        one rule that a Merge appends from each absorbed skill), oldest first within a group."""
+        by_claim: dict[tuple[str, str], list[Leaf]] = {}
+        for lf in self.leaves:
+            by_claim.setdefault((lf.polarity, _claim_key(lf.claim)), []).append(lf)
+        return [g for g in by_claim.values() if len(g) > 1]
 
     def top_positive_leaves(self, k: int = 2, contested: bool = True) -> list[Leaf]:
         """The ``k`` positive leaves with the highest avg_gain (then support, then id); contested ones excluded
