@@ -262,7 +262,8 @@ def test_state_of_a_run_without_the_switches_holds_no_new_keys():
     cfg = paper.state_dict()["config"]
     assert set(cfg) == OLD_STATE_KEYS | set(STATE_DEFAULTS) - {"llm_context", "fold_duplicates"}
     plus = _agent(AgentConfig(**{**PROFILE_SWITCHES["auto+"], "profile": "auto+"})).state_dict()["config"]
-    assert plus["fold_duplicates"] is True and set(plus) == OLD_STATE_KEYS | {"profile", "fold_duplicates", "history_limit"}
+    assert plus["fold_duplicates"] is True
+    assert set(plus) == OLD_STATE_KEYS | {"profile", "fold_duplicates", "history_limit"}
     assert cfg["history_limit"] is None and cfg["profile"] == "paper"
     again = _agent(AgentConfig())
     again.load_state_dict(json.loads(json.dumps(paper.state_dict())))

@@ -127,8 +127,8 @@ class SkillLibrary:
     schema_version: int = SCHEMA_VERSION
 
     def __post_init__(self) -> None:
-        # the run's switches (the agent's contested_rules / fold_claims / fold_duplicates), not library content: neither saved
-        # with the library nor replaced by load_state_dict
+        # the run's switches (the agent's contested_rules / fold_claims / fold_duplicates), not library content:
+        # neither saved with the library nor replaced by load_state_dict
         self.contest_rules = True
         """Record ``rule_contested`` / ``rule_uncontested`` events (:meth:`review_polarity`)."""
         self.fold_claims = True
