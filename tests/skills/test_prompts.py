@@ -200,6 +200,9 @@ def test_a4_prompt_does_not_ask_for_rules_or_history() -> None:
                  "the L2 rules and the parent's history decide which cells change", "Every history entry"):
         assert gone in full and gone not in ablated, gone
     assert "Give null as `intended_leaf_id`" in ablated and '"intended_leaf_id": null' in ablated
+    # no constraint refers to a history the prompt does not show
+    assert [ln for ln in ablated.splitlines() if "history" in ln.lower() and "no history" not in ln.lower()] == []
+    assert "- Every design must differ structurally from the parent and from the other designs." in ablated
 
 
 def test_an_own_template_lacking_what_the_run_fills_is_warned_about(tmp_path) -> None:

@@ -43,6 +43,8 @@ PROPOSE_RULES_TEXT: dict[str, dict[str, str]] = {
             "- The history may rule out edits that repeat earlier ones or clearly hurt, but "
             "it never replaces the slot's L1 direction.\n"
         ),
+        "history_distinct": "- Each child has to differ from every body listed in the history.\n",
+        "history_repeat": "- Never return a child body that already appears in the history.\n",
     },
     "a4": {
         "rules_guidance": (
@@ -54,6 +56,8 @@ PROPOSE_RULES_TEXT: dict[str, dict[str, str]] = {
         "leaf_guidance": "- Give null as `intended_leaf_id`: no rules are shown in this configuration.\n",
         "leaf_schema": "null",
         "rules_requirements": "- L1 decides the direction of an edit and which cells change.\n",
+        "history_distinct": "",  # "Every design must differ structurally from the parent" stays
+        "history_repeat": "",
     },
 }
 
