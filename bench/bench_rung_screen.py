@@ -365,11 +365,12 @@ def current(rows: list[dict[str, Any]], sha: str) -> dict[str, dict[str, Any]]:
 
 
 def recommendation(pooled: dict[tuple[int, int], dict[str, Any]], second: dict[str, Any]) -> tuple[int, int] | None:
-    """The cheapest (rung, k) (by continue cost) that loses the generation's best run no more often than a
-    second PPO seed changes the best body and keeps at least as much of the top 5 as a second seed does
-    (pooled point estimates); None when none does."""
+    """The cheapest (rung, k) (by continue cost) that demonstrably loses the generation's best run less often
+    than a second PPO seed changes the best body (the panel interval of the difference lies below 0) and keeps
+    at least as much of the top 5 as a second seed does (point estimates); None when none does."""
     ok = [(r["cost_continue"], u, k) for (u, k), r in pooled.items()
-          if 1.0 - r["best_kept"] <= second["best_changes"] and r["top_kept"] >= second["top_overlap"]]
+          if (r.get("ci") or {}).get("loss_minus_second", (0.0, 0.0))[1] < 0.0
+          and r["top_kept"] >= second["top_overlap"]]
     return (min(ok)[1], min(ok)[2]) if ok else None
 
 
@@ -456,25 +457,27 @@ def report() -> str:
         rec = recommendation(pooled, sp)
         lines += ["", "### Recommendation", ""]
         if rec is None:
-            lines.append(f"No (rung, k) loses the best run less often than a second seed changes the best body "
-                         f"({sp['best_changes']:.2f}) while keeping as much of the top {TOP} ({sp['top_overlap']:.2f}):"
-                         " the screen stays off by default.")
+            lines.append(f"No (rung, k) loses the best run demonstrably less often than a second seed changes the "
+                         f"best body ({sp['best_changes']:.2f}; panel interval of the difference below 0) while "
+                         f"keeping as much of the top {TOP} ({sp['top_overlap']:.2f}): the screen stays off by "
+                         "default.")
         else:
             r = pooled[rec]
-            ci = (r.get("ci") or {}).get("loss_minus_second")
-            sure = ("the interval of the difference lies below 0" if ci and ci[1] < 0 else
-                    "but the interval of the difference includes 0: at 6 bodies per cell the panel cannot tell "
-                    "this loss from the seed noise floor" if ci else "no panel interval computed")
-            lines.append(f"Cheapest setting that loses the generation's best run no more often than a second PPO "
-                         f"seed changes the best body ({sp['best_changes']:.2f}) and keeps at least as much of its "
-                         f"top {TOP} ({sp['top_overlap']:.2f}): rung {rec[0]} updates "
-                         f"({r['rung_steps'] / 1000:.0f}k steps), k = {rec[1]}: it keeps the best run in "
-                         f"{r['best_kept']:.2f}{_ci(r, 'best_kept')} of generations, {r['top_kept']:.2f} of the top "
-                         f"{TOP}, loses "
-                         f"{r['lost_z']:.2f} within-cell SD on average, at {r['cost_continue']:.2f} of the training "
-                         f"cost ({r['cost_restart']:.2f} if promoted bodies restart); {sure}. The screen stays off "
-                         "by default: beside that uncertainty, a screened search selects among bodies with only rung "
-                         "fitness, which this offline analysis does not measure; this setting is the one to try.")
+            lo, hi = r["ci"]["loss_minus_second"]
+            lines.append(f"Cheapest setting whose rate of losing the generation's best run is below the rate at which "
+                         f"a second PPO seed changes the best body ({sp['best_changes']:.2f}), with the panel "
+                         f"interval of the difference below 0, and that keeps at least as much of the top {TOP} as "
+                         f"a second seed ({sp['top_overlap']:.2f}): rung {rec[0]} updates "
+                         f"({r['rung_steps'] / 1000:.0f}k steps), k = {rec[1]}. It keeps the best run in "
+                         f"{r['best_kept']:.2f}{_ci(r, 'best_kept')} of generations (difference to the second seed "
+                         f"{1 - r['best_kept'] - sp['best_changes']:+.2f} [{lo:.2f}, {hi:.2f}]), {r['top_kept']:.2f} "
+                         f"of the top {TOP}, loses {r['lost_z']:.2f} within-cell SD on average (a second seed moves "
+                         f"the best run by {sp['winner_drop_z']:+.2f}), at {r['cost_continue']:.2f} of the training "
+                         f"cost ({r['cost_restart']:.2f} if promoted bodies restart). So the screen does not lose "
+                         "the best body more often than seed noise already changes it; it still stays off by "
+                         "default: the panel is 6 bodies per cell (cells differ widely, above), and a screened "
+                         "search selects among bodies known only at the rung, which this offline analysis does "
+                         "not measure. This is the setting to try first.")
     return "\n".join(lines)
 
 

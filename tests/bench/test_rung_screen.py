@@ -137,15 +137,18 @@ def test_rows_are_skipped_on_rerun_and_reported(tmp_path, monkeypatch) -> None:
     assert "| 250, 129k | 5 |" in text and "Walker-v0 5×5" in text
 
 
-def test_recommendation_is_the_cheapest_setting_under_the_floor() -> None:
-    pooled = {(100, 5): {"best_kept": 0.5, "top_kept": 0.7, "cost_continue": 0.3},
-              (250, 8): {"best_kept": 0.8, "top_kept": 0.7, "cost_continue": 0.5},
-              (500, 10): {"best_kept": 0.9, "top_kept": 0.9, "cost_continue": 0.7}}
-    second = {"best_changes": 0.3, "top_overlap": 0.6}
-    assert rs.recommendation(pooled, second) == (250, 8)
-    assert rs.recommendation(pooled, {"best_changes": 0.6, "top_overlap": 0.6}) == (100, 5)
-    assert rs.recommendation(pooled, {"best_changes": 0.05, "top_overlap": 0.6}) is None
-    assert rs.recommendation(pooled, {"best_changes": 0.3, "top_overlap": 0.95}) is None
+def test_recommendation_is_the_cheapest_setting_clearly_under_the_floor() -> None:
+    def row(kept: float, top: float, cost: float, hi: float) -> dict:
+        return {"best_kept": kept, "top_kept": top, "cost_continue": cost, "ci": {"loss_minus_second": (-0.5, hi)}}
+
+    pooled = {(100, 5): row(0.5, 0.7, 0.3, 0.10),  # cheapest, but its interval includes 0
+              (250, 8): row(0.8, 0.7, 0.5, -0.05),
+              (500, 10): row(0.9, 0.9, 0.7, -0.20)}
+    assert rs.recommendation(pooled, {"best_changes": 0.8, "top_overlap": 0.6}) == (250, 8)
+    assert rs.recommendation(pooled, {"best_changes": 0.8, "top_overlap": 0.8}) == (500, 10)
+    assert rs.recommendation(pooled, {"best_changes": 0.8, "top_overlap": 0.95}) is None
+    assert rs.recommendation({(100, 5): {"best_kept": 0.5, "top_kept": 0.7, "cost_continue": 0.3}},
+                             {"best_changes": 0.8, "top_overlap": 0.6}) is None  # no interval: no claim
 
 
 def test_copies_of_a_body_in_a_generation_share_its_seed() -> None:
