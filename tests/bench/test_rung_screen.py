@@ -162,3 +162,22 @@ def test_copies_of_a_body_in_a_generation_share_its_seed() -> None:
     body, seed, _ = rs.draws(3, 300, 25, np.random.default_rng(9), identity=ident)
     for g in range(300):
         assert len(set(seed[g][body[g] < 2].tolist())) <= 1
+
+
+def test_docs_noise_quotes_the_rows() -> None:
+    """docs/noise.md's rung-screen and seed-spread numbers are those of bench/data/rung-screen.jsonl."""
+    doc = " ".join((Path(__file__).resolve().parents[2] / "docs" / "noise.md").read_text().split())
+    rows = list(rs.current(rs.read_rows(), rs._sha(rs.PANEL)).values())
+    assert rows, "no rows for the current panel data"
+    pooled = {(r["rung_updates"], r["k"]): r for r in rows if r["kind"] == "screen" and r["estimate"] == "pooled"}
+    second = next(r for r in rows if r["kind"] == "second-seed" and r["estimate"] == "pooled")
+    rec = rs.recommendation(pooled, second)
+    assert rec is not None
+    r = pooled[rec]
+    lo, hi = r["ci"]["best_kept"]
+    assert f"**rung {rec[0]} updates ({r['rung_steps'] / 1000:.0f}k steps), k = {rec[1]}**" in doc
+    assert f"{r['best_kept']:.2f} [{lo:.2f}, {hi:.2f}]" in doc and f"{r['cost_continue']:.2f} of the training" in doc
+    assert f"changes the generation's best body in {second['best_changes']:.2f}" in doc
+    assert f"scores {-second['winner_drop_z']:.2f} within-cell SDs lower" in doc
+    for s in (r for r in rows if r["kind"] == "spread"):
+        assert f"| {s['estimate']} | {s['pooled_sd']:.3f} | {s['sd_over_cell_sd']:.2f} |" in doc
