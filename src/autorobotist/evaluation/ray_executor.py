@@ -96,7 +96,7 @@ a summary."""
 DRIVER_GCS_RECONNECT_S = 600
 """How long Ray's core lets this driver wait for a lost cluster's GCS before it ends the process
 (``RAY_gcs_rpc_server_reconnect_timeout_s``; Ray's default, 60 s, ends it with Ray's own fatal log line
-and exit status 1, no summary).  Raised for the driver before ``ray.init`` joins a cluster (a lower
+and exit status 1, no summary).  Raised in a driver that joins a cluster, before Ray is imported (a lower
 setting in the environment too), so that the executor's own detection (:data:`CLUSTER_LOST_S`) and the
 orderly stop after it (tables, ``runs.csv``, the summary line) always come first, however loaded the
 machine is: on a busy driver that stop alone can take tens of seconds."""
@@ -271,10 +271,14 @@ GCS_RECONNECT_ENV = "RAY_gcs_rpc_server_reconnect_timeout_s"
 """Ray's setting behind :data:`DRIVER_GCS_RECONNECT_S` (read by Ray's core when ``ray.init`` connects)."""
 
 
-@contextlib.contextmanager
-def driver_outlives_its_cluster() -> Iterator[None]:
-    """While ``ray.init`` joins a cluster: :data:`GCS_RECONNECT_ENV` at least :data:`DRIVER_GCS_RECONNECT_S`
-    (restored afterwards, so no process started later inherits it)."""
+def driver_outlives_its_cluster() -> None:
+    """Set :data:`GCS_RECONNECT_ENV` to at least :data:`DRIVER_GCS_RECONNECT_S` in this process for good.
+
+    Ray's core ends a driver whose GCS is gone for that long (a fatal log line, exit 1): a lost cluster
+    must be ours to notice and to stop from, with the summary.  Called before Ray is first imported in
+    a driver that joins a cluster: Ray's core reads the setting at its import, and the GCS client that
+    ``ray.init`` makes first (the one ``ray.nodes()`` uses) keeps that value; set later, it reaches only
+    the clients made afterwards.  Not for a local runtime (its GCS and workers would inherit it)."""
     old = os.environ.get(GCS_RECONNECT_ENV)
     try:
         current = float(old) if old else 0.0
@@ -282,13 +286,6 @@ def driver_outlives_its_cluster() -> Iterator[None]:
         current = 0.0
     if not current >= DRIVER_GCS_RECONNECT_S:  # unset, lower, or not a number
         os.environ[GCS_RECONNECT_ENV] = str(DRIVER_GCS_RECONNECT_S)
-    try:
-        yield
-    finally:
-        if old is None:
-            os.environ.pop(GCS_RECONNECT_ENV, None)
-        else:
-            os.environ[GCS_RECONNECT_ENV] = old
 
 
 def _log_stderr(msg: str) -> None:
@@ -336,16 +333,19 @@ class RayExecutor(Executor):
         if tasks_per_slot < 1 or crash_attempts < 1:
             raise ValueError(f"tasks_per_slot and crash_attempts must be >= 1, got {tasks_per_slot} and "
                              f"{crash_attempts}")
-        ray = _import_ray()
-        from autorobotist.evaluation.ray_nodes import NodePool
-
-        self._ray = ray
-        self.timeout_s = timeout_s
         self.log = log or _log_stderr
         if address is None and os.environ.get("RAY_ADDRESS"):
             address = os.environ["RAY_ADDRESS"]
             self.log(f"ray: joining the cluster at {address} ($RAY_ADDRESS)"
                      + (f"; --workers {workers} caps the evaluations running at once" if workers else ""))
+        if address not in (None, "local"):
+            # before Ray's first import: its core reads the setting then, for the GCS clients ray.init makes
+            driver_outlives_its_cluster()
+        ray = _import_ray()
+        from autorobotist.evaluation.ray_nodes import NodePool
+
+        self._ray = ray
+        self.timeout_s = timeout_s
         self.address = address
         self.cpus_per_task = float(cpus_per_task)
         self.cores_per_eval = max(1, int(self.cpus_per_task))
@@ -423,10 +423,7 @@ class RayExecutor(Executor):
                         self.log(note)
                 ray.init(address="local", num_cpus=num_cpus, **kwargs)
             else:
-                # Ray's core ends a driver whose GCS is gone for 60 s (a fatal log line, exit 1): the lost
-                # cluster must be ours to notice and to stop from, with the summary, not Ray's
-                with driver_outlives_its_cluster():
-                    ray.init(address=address, **kwargs)
+                ray.init(address=address, **kwargs)
         except (ConnectionError, RuntimeError, ValueError) as exc:
             raise RayUnavailableError(f"cannot start or reach {where}: {exc}") from exc
         finally:
