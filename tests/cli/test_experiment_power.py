@@ -101,6 +101,16 @@ def test_power_with_one_seed_says_so_in_one_line(tmp_path, capsys) -> None:
     assert "no method comparisons in this experiment's table (none)" in capsys.readouterr().out
 
 
+def test_power_before_any_run_lists_every_comparison(tmp_path, capsys) -> None:
+    cfg = tmp_path / "tiny.yaml"
+    cfg.write_text(yaml.safe_dump({**TINY, "tasks": ["Walker-v0", "Carrier-v0"]}))
+    text = _power(capsys, cfg, tmp_path / "nothing-yet")
+    head, confirmed = text.split("confirmed fitness:")
+    assert head.count("fewer than 2 run seeds per method (0 and 0)") == 2
+    assert "Carrier 5×5, Auto-Robotist − GA" in head
+    assert "no run has it" in confirmed and not (tmp_path / "nothing-yet").exists()
+
+
 @pytest.mark.parametrize("args", [["--delta", "0.5"], ["--power", "--delta", "0"], ["--power", "--delta", "nan"],
                                   ["--power", "--delta", "x"], ["--power", "--dry-run"], ["--power", "--tables-only"]])
 def test_bad_power_flags_are_refused(tmp_path, capsys, args) -> None:

@@ -151,6 +151,8 @@ def _comparisons(spec: ExperimentSpec, sizes: list[int]) -> list[tuple[str, int,
     return pairs
 
 
+MAXIMAL, CONFIRMED = "maximal fitness f(B)", "confirmed fitness"
+"""The per-run statistics ``--power`` compares."""
 Cell = tuple[str, int, str, int]
 """(task, size, variant, seed) of one run of the grid."""
 
@@ -181,7 +183,7 @@ def _per_run_values(plan: list[PlannedRun]) -> dict[str, dict[Cell, float]]:
             continue
         if c is not None and c.best is not None and math.isfinite(c.best.mean):
             confirmed[key] = c.best.mean
-    return {"maximal fitness f(B)": best, "confirmed fitness": confirmed}
+    return {MAXIMAL: best, CONFIRMED: confirmed}
 
 
 def power_report(spec: ExperimentSpec, plan: list[PlannedRun], delta: float | None = None) -> str:
@@ -209,7 +211,7 @@ def power_report(spec: ExperimentSpec, plan: list[PlannedRun], delta: float | No
     rng = np.random.default_rng(POWER_SEED)
     for stat, per_run in values.items():
         lines += ["", f"{stat}:"]
-        if not per_run:
+        if not per_run and stat == CONFIRMED:
             lines.append("  no run has it (`autorobotist confirm RUN` confirms a finished run)")
             continue
         for task, size, text, va, vb in pairs:
