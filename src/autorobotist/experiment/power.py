@@ -16,7 +16,9 @@ Pure numpy (no evaluation, store or search imports).  Three pieces:
   :func:`bootstrap_diff` excludes 0 about ``power`` of the time for normal per-run values.
 - :func:`seed_spread`: the seed-to-seed spread of fitness within one body (one task cell), from
   repeated evaluations of each body under several PPO seeds (e.g. confirm evaluations): the pooled
-  within-body standard deviation and the median relative range.
+  within-body standard deviation and the median relative range.  Where only that spread is known,
+  ``seeds_needed(delta, spread.confirmed_sd(S))`` is a floor on the run seeds a difference of
+  confirmed fitness (S fresh seeds) needs: the run-to-run spread also holds which body each run found.
 """
 
 from __future__ import annotations
