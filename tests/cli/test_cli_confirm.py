@@ -118,6 +118,8 @@ def test_compare_shows_the_confirmed_fitness_beside_the_maximal_fitness(tmp_path
     assert main(["compare", str(a), str(b), "--json"]) == 0
     d = json.loads(capsys.readouterr().out)
     assert d["confirmed_b"] is None and d["confirmed_a"]["top"] == 2
+    assert main(["confirm", str(a), "--top", "2", "--seeds", "2", "--no-cache", "--executor", "inline", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out) == d["confirmed_a"]  # nothing new to evaluate: the same confirmation
 
 
 def test_confirm_refuses_bad_input_in_one_line(tmp_path, capsys):
