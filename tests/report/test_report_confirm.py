@@ -32,3 +32,19 @@ def test_report_runs_table_shows_the_confirmed_fitness(tmp_path: Path) -> None:
     assert f"{summary.best_fitness:.3f}" in row  # the maximal fitness beside it, as stored by the search
     cards = re.findall(r"confirmed, mean over 3 fresh seeds: [0-9.]+", html)
     assert len(cards) >= 2  # the two confirmed elites' cards
+
+
+def test_report_compare_table_shows_both_runs_confirmed_fitness(tmp_path: Path) -> None:
+    common = ["--task", "Walker-v0", "--budget", "20", "--protocol", "debug", "--no-cache", "--quiet", "--executor",
+              "inline"]
+    a, g = tmp_path / "a", tmp_path / "g"
+    assert main(["run", *common, "--seed", "1", "--out", str(a)]) == 0
+    assert main(["run", *common, "--seed", "2", "--out", str(g)]) == 0
+    assert main(["confirm", str(g), "--top", "1", "--seeds", "2", "--no-cache", "--executor", "inline"]) == 0
+    html = write_report([a], tmp_path / "rep", baseline=g).read_text()
+    table = html[html.index('<table class="compare">'):]
+    table = table[: table.index("</table>")]
+    assert "<th>A confirmed</th><th>G confirmed</th>" in table
+    best = read_summary(g).confirmed.best
+    row = next(r for r in table.split("<tr>") if "<td>a</td>" in r)
+    assert f"<td>not confirmed</td><td>{best.mean:.3f}</td>" in row

@@ -19,7 +19,7 @@ from autorobotist.llm.offline import OFFLINE_LABEL
 from autorobotist.report.data import RunData
 from autorobotist.report.fallback import FLAG_SHARE
 from autorobotist.report.images import ReportImages
-from autorobotist.report.metrics import Comparison, compare, compare_seeds
+from autorobotist.report.metrics import Comparison, compare, compare_seeds, summarise
 from autorobotist.run.summary import NOT_CONFIRMED, RunSummary
 from autorobotist.skills.library import Observation, Skill, SkillLibrary
 from autorobotist.store.run import EvalRecord
@@ -181,6 +181,17 @@ def _pick_baseline(r: RunData, runs: list[RunData], baselines: set[int]) -> int 
     return None
 
 
+def _confirmed_mean(r: RunData) -> float | None:
+    """The run's reported best body's mean fitness over its fresh seeds (None: not confirmed)."""
+    c = _summary(r).confirmed
+    best = c.best if c is not None else None
+    return best.mean if best is not None else None
+
+
+def _or_not_confirmed(x: float | None) -> str:
+    return NOT_CONFIRMED if x is None else num(x)
+
+
 def comparison(runs: list[RunData], baselines: set[int]) -> dict[str, Any]:
     """Each run against its baseline (``rows``), mean and 95 % CI over seeds per method (``seed_rows``)."""
     if not baselines:
@@ -188,6 +199,7 @@ def comparison(runs: list[RunData], baselines: set[int]) -> dict[str, Any]:
     rows: list[list[Any]] = []
     seed_rows: list[dict[str, Any]] = []
     groups: dict[tuple[str, str, int, str, str], list[tuple[list[float | None], list[float | None]]]] = {}
+    confirmed: dict[tuple[str, str, int, str, str], list[tuple[float | None, float | None]]] = {}
     notes: list[str] = []
     for i, r in enumerate(runs):
         if i in baselines or not r.evals:
@@ -198,9 +210,12 @@ def comparison(runs: list[RunData], baselines: set[int]) -> dict[str, Any]:
             continue
         g = runs[j]
         c: Comparison = compare(r.fitness, g.fitness, mode="truncate")
+        ca, cg = _confirmed_mean(r), _confirmed_mean(g)
         rows.append([r.label, g.label, c.budget, num(c.max_fitness_a), num(c.max_fitness_b), signed(c.delta),
-                     num(c.S, 2), num(c.L, 2), "; ".join(c.notes)])
-        groups.setdefault((r.method, g.method, r.size, r.task, r.protocol), []).append((r.fitness, g.fitness))
+                     num(c.S, 2), num(c.L, 2), _or_not_confirmed(ca), _or_not_confirmed(cg), "; ".join(c.notes)])
+        key = (r.method, g.method, r.size, r.task, r.protocol)
+        groups.setdefault(key, []).append((r.fitness, g.fitness))
+        confirmed.setdefault(key, []).append((ca, cg))
     for (ma, mg, size, task, _proto), pairs in sorted(groups.items()):
         if len(pairs) < 2:
             continue
@@ -210,9 +225,16 @@ def comparison(runs: list[RunData], baselines: set[int]) -> dict[str, Any]:
             m = s[key]
             return f"{num(m.mean, digits)} [{num(m.ci_low, digits)}, {num(m.ci_high, digits)}]"
 
+        def ci_confirmed(side: int, key: tuple = (ma, mg, size, task, _proto)) -> str:
+            values = [v[side] for v in confirmed[key] if v[side] is not None]
+            if not values:
+                return NOT_CONFIRMED
+            m = summarise(values)
+            return f"{num(m.mean)} [{num(m.ci_low)}, {num(m.ci_high)}] ({len(values)} seeds)"
+
         seed_rows.append({"title": f"{ma}: mean [95% CI] over {len(pairs)} seeds", "cells": [
             mg, f"{task} {size}×{size}", ci("max_fitness_a"), ci("max_fitness_b"), ci("delta"), ci("S", 2),
-            ci("L", 2), "; ".join(n for k in ("S", "delta") for n in s[k].notes)]})
+            ci("L", 2), ci_confirmed(0), ci_confirmed(1), "; ".join(n for k in ("S", "delta") for n in s[k].notes)]})
     return {"baselines": True, "rows": rows, "seed_rows": seed_rows, "notes": notes}
 
 
