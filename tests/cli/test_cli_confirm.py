@@ -185,3 +185,16 @@ def test_confirm_on_a_local_ray_runtime_gives_the_pools_results(tmp_path, capsys
     with RunStore.open(run, readonly=True) as a, RunStore.open(tmp_path / "pool", readonly=True) as b:
         assert [(c.body_hash, c.seed, c.fitness) for c in confirmations(a)] == [
             (c.body_hash, c.seed, c.fitness) for c in confirmations(b)]
+
+
+def test_confirm_reads_and_writes_the_evaluation_cache(tmp_path, capsys):
+    run = ga_run(tmp_path / "a", 20, 6)
+    shutil.copytree(run, tmp_path / "b")
+    cache = str(tmp_path / "cache.sqlite")
+    for folder in ("a", "b"):
+        assert main(["confirm", str(tmp_path / folder), "--top", "2", "--seeds", "2", "--cache", cache,
+                     "--executor", "inline"]) == 0
+    with RunStore.open(tmp_path / "a", readonly=True) as a, RunStore.open(tmp_path / "b", readonly=True) as b:
+        first, second = confirmations(a), confirmations(b)
+    assert not any(c.cached for c in first) and all(c.cached for c in second)  # the copy's are cache hits
+    assert [(c.body_hash, c.seed, c.fitness) for c in first] == [(c.body_hash, c.seed, c.fitness) for c in second]
