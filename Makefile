@@ -4,7 +4,7 @@ PY    := $(VENV)/bin/python
 STAMP := $(VENV)/.autorobotist-setup
 DEMO_OUT ?= demo-out
 
-.PHONY: setup demo test test-llm test-stress lint bench clean
+.PHONY: setup demo test test-llm test-cluster test-stress lint bench clean
 
 $(STAMP): pyproject.toml scripts/setup.sh scripts/evogym_patch/apply.py scripts/evogym_patch/FastStatic.cpp
 	bash scripts/setup.sh
@@ -25,6 +25,11 @@ test-llm: $(STAMP)
 	  echo "[test-llm] installing llama-cpp-python[server] (built from source, CPU only) and gguf into $(VENV)"; \
 	  CMAKE_ARGS="$${CMAKE_ARGS:--DLLAVA_BUILD=OFF}" $(PY) -m pip install -q -e ".[llm-server]"; }
 	$(PY) -m pytest -q -m real_llm tests/llm
+
+# Opt-in (about 10 minutes): docs/cluster.md §1 followed literally -- scripts/cluster_wheels.sh into a temp folder,
+# a fresh venv from its requirements.txt and wheels, `autorobotist doctor` on a one-node Ray cluster started from it
+test-cluster: $(STAMP)
+	$(PY) -m pytest -q -m cluster_install tests/cli/test_cluster_install.py
 
 # For contributors, not CI: the suite N times under a busy load on every core (scripts/test-stress.sh)
 N ?= 5

@@ -5,6 +5,7 @@ the CLI's own local runtime) and stops only that; never ``ray stop``.
 """
 
 import os
+import re
 import signal
 import socket
 import subprocess
@@ -109,3 +110,56 @@ def test_a_cluster_dying_mid_run_gives_a_summary_not_a_bare_exit(tmp_path):
     assert text.strip().splitlines()[-1].endswith("run the same command again to resume them"), text[-3000:]
     assert (out_dir / "runs.csv").exists() and (out_dir / "variants.md").exists()
     assert "interrupted" in (out_dir / "runs.csv").read_text()  # the run's status says why it stopped
+
+
+RAY_LINE = re.compile(r"\(raylet\)|\[state-dump\]|^\d{4}-\d\d-\d\d \d\d:\d\d:\d\d,\d{3}\s|rpc_client|core_worker"
+                      r"|absl|\*\*\* |worker\.py:\d+")
+"""A line written by Ray itself (its Python logger, its C++ core, a raylet's message relayed to the driver)."""
+
+
+@pytest.mark.slow
+def test_a_killed_worker_raylet_leaves_the_terminal_to_our_lines(tmp_path):
+    """Ray's own lines (~45 of them: "(raylet) Raylet is terminated ..." and a state dump, when a node's
+    raylet is killed) go to the file that one line of ours names, not to the driver's stderr or stdout."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "evaluation"))
+    from ray_cluster_util import local_cluster
+
+    cfg = tmp_path / "tiny.yaml"
+    cfg.write_text(TINY.replace("budgets: 100", "budgets: 150"))
+    with local_cluster(head_cpus=1) as c:
+        extra = c.add_node(num_cpus=1)
+        p = subprocess.Popen(cli("experiment", str(cfg), "--out", str(tmp_path / "x"), "--executor", "ray",
+                                 "--ray-address", c.address, "--heartbeat", "1", "--no-cache"),
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env())
+        err: list[str] = []
+        try:
+            assert p.stderr is not None
+
+            def read_until(what: str) -> None:
+                for line in p.stderr:
+                    err.append(line)
+                    if what in line:
+                        return
+                raise AssertionError(f"the driver ended before {what!r}: " + "".join(err)[-3000:])
+
+            read_until("evaluations this session")  # evaluations run on both nodes
+            notice = [ln for ln in err if ln.startswith("ray: Ray's own messages go to ")]
+            assert len(notice) == 1, "".join(err)
+            ray_log = Path(notice[0].split(" go to ", 1)[1].strip())
+            c.remove_node(extra, allow_graceful=False)  # the worker node's raylet is killed mid-run
+            read_until("left the cluster")
+            deadline = time.monotonic() + 300  # a guard only: the run goes on for its budget meanwhile
+            while "(raylet)" not in (ray_log.read_text() if ray_log.exists() else "") and p.poll() is None \
+                    and time.monotonic() < deadline:
+                time.sleep(0.5)
+            out, rest = p.communicate(timeout=600)
+        finally:
+            if p.poll() is None:
+                p.kill()
+    err_text = "".join(err) + rest
+    assert p.returncode == 0, err_text[-3000:]
+    logged = ray_log.read_text()
+    assert "(raylet)" in logged  # Ray's message about the killed raylet arrived, and went to the file
+    assert "Connecting to existing Ray cluster" in logged  # and so did Ray's own lines of ray.init
+    ray_lines = [ln for ln in (err_text + out).splitlines() if RAY_LINE.search(ln)]
+    assert ray_lines == [], "\n".join(ray_lines[:20])

@@ -11,9 +11,11 @@ from __future__ import annotations
 import contextlib
 import os
 import shutil
+import signal
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import Any
 
 import autorobotist
 
@@ -38,16 +40,60 @@ def stale_env(tmp: Path) -> dict[str, str]:
     return {"PYTHONPATH": str(tmp / "stale")}
 
 
+STARTUP_TRIES = 3
+"""Starts of one node: Ray gives a node 30 s (fixed in its code) to register, which a loaded machine can miss."""
+
+
+def _children() -> set[int]:
+    """Pids of this process's children (from /proc; empty elsewhere)."""
+    me, found = os.getpid(), set()
+    with contextlib.suppress(OSError):
+        for d in os.listdir("/proc"):
+            if d.isdigit():
+                with contextlib.suppress(OSError, IndexError, ValueError):
+                    if int(Path(f"/proc/{d}/stat").read_text().rsplit(")", 1)[1].split()[1]) == me:
+                        found.add(int(d))
+    return found
+
+
+def start_node(start: Callable[..., Any], **kwargs: Any) -> Any:
+    """``start(**kwargs)`` (a node's start), tried again when Ray says the node "timed out during startup";
+    the processes a failed start left (this process's new children) are killed by pid first."""
+    for attempt in range(STARTUP_TRIES):
+        before = _children()
+        try:
+            return start(**kwargs)
+        except Exception as exc:
+            if "timed out during startup" not in str(exc) or attempt == STARTUP_TRIES - 1:
+                raise
+            for pid in _children() - before:
+                with contextlib.suppress(OSError):
+                    os.kill(pid, signal.SIGKILL)
+
+
+class _Cluster:
+    """``ray.cluster_utils.Cluster`` whose ``add_node`` survives a slow start (:func:`start_node`)."""
+
+    def __init__(self, **kwargs: Any):
+        from ray.cluster_utils import Cluster
+
+        self._c = start_node(Cluster, **kwargs)
+
+    def add_node(self, **kwargs: Any) -> Any:
+        return start_node(self._c.add_node, **kwargs)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._c, name)
+
+
 @contextlib.contextmanager
 def local_cluster(head_cpus: int = 0) -> Iterator[object]:
     """A ``ray.cluster_utils.Cluster`` (head with ``head_cpus``) in a fresh short temp dir; shut down after."""
-    from ray.cluster_utils import Cluster
-
     temp = tempfile.mkdtemp(prefix="arc", dir="/tmp")  # short: Ray's unix sockets live under it
     niceness = "RAY_worker_niceness"  # Ray's spelling
     old = os.environ.get(niceness)
     os.environ[niceness] = "0"
-    cluster = Cluster(initialize_head=True, head_node_args={"num_cpus": head_cpus, "temp_dir": temp,
+    cluster = _Cluster(initialize_head=True, head_node_args={"num_cpus": head_cpus, "temp_dir": temp,
                                                             "include_dashboard": False})
     try:
         yield cluster

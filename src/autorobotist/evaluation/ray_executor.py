@@ -58,6 +58,7 @@ executor calls ``ray.init`` itself).
 from __future__ import annotations
 
 import contextlib
+import logging
 import math
 import os
 import signal
@@ -68,6 +69,7 @@ import time
 from collections import deque
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 from autorobotist.evaluation.engine import (
@@ -288,6 +290,100 @@ def driver_outlives_its_cluster() -> None:
         os.environ[GCS_RECONNECT_ENV] = str(DRIVER_GCS_RECONNECT_S)
 
 
+class RayLog(logging.Handler):
+    """Ray's own messages in this driver, kept off the terminal and written to one file.
+
+    What it takes: the records of Ray's ``ray`` Python logger (``Connecting to existing Ray cluster
+    ...``, Ray's warnings), and the cluster's error messages that Ray's driver prints on its stdout
+    from a thread of its own whatever ``log_to_driver`` says (``(raylet) Raylet is terminated ...``
+    followed by a state dump of some 40 lines when a node's raylet is killed, ``... has been marked
+    dead ...``).  Ray prints those through ``ray._private.worker.print_to_stdstream``, which
+    :meth:`install` replaces in this process (and :meth:`uninstall` puts back).  Ray's C++ core logs of
+    the driver already go to files in Ray's session folder, not to the terminal.  Messages that come
+    before the file is opened (during ``ray.init``) are kept and written when it is.
+    """
+
+    MAX_PENDING = 10_000
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
+        self.path: Path | None = None
+        self._file: Any = None
+        self._pending: list[str] = []
+        self._saved: tuple[list[logging.Handler], bool] | None = None
+        self._saved_print: Any = None
+
+    def emit(self, record: logging.LogRecord) -> None:
+        with contextlib.suppress(Exception):
+            self.write(self.format(record))
+
+    def write(self, text: str) -> None:
+        with self.lock:  # type: ignore[union-attr]  # logging.Handler's RLock
+            if self._file is None:
+                if len(self._pending) < self.MAX_PENDING:
+                    self._pending.append(text)
+                return
+            with contextlib.suppress(OSError, ValueError):
+                self._file.write(text.rstrip("\n") + "\n")
+                self._file.flush()
+
+    def _print_to_stdstream(self, data: dict[str, Any], ignore_prefix: bool = False) -> None:
+        """Ray's ``print_to_stdstream(data, ignore_prefix)``, into this file."""
+        pid = data.get("pid", "ray")
+        for line in data.get("lines") or ():
+            self.write(f"({pid}) {line}")
+
+    def install(self, ray: Any) -> None:
+        """Route the ``ray`` logger and Ray's printed cluster messages here (before ``ray.init``)."""
+        logger = logging.getLogger("ray")
+        self._saved = (list(logger.handlers), logger.propagate)
+        logger.handlers = [self]
+        logger.propagate = False
+        with contextlib.suppress(Exception):  # private; without it those messages stay on stdout
+            worker = ray._private.worker
+            self._saved_print = worker.print_to_stdstream
+            worker.print_to_stdstream = self._print_to_stdstream
+
+    def open(self, path: Path) -> None:
+        """Write to ``path`` (appended; its folder made), the messages kept so far first."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with self.lock:  # type: ignore[union-attr]
+            self._file = open(path, "a", encoding="utf-8")  # noqa: SIM115  (closed by uninstall)
+            self.path = path
+            pending, self._pending = self._pending, []
+        for text in pending:
+            self.write(text)
+
+    def uninstall(self, ray: Any) -> None:
+        """Give the ``ray`` logger and Ray's printer back; close the file."""
+        logger = logging.getLogger("ray")
+        if self._saved is not None and self in logger.handlers:
+            logger.handlers, logger.propagate = self._saved
+        self._saved = None
+        with contextlib.suppress(Exception):
+            worker = ray._private.worker
+            if self._saved_print is not None and worker.print_to_stdstream == self._print_to_stdstream:
+                worker.print_to_stdstream = self._saved_print
+        with self.lock:  # type: ignore[union-attr]
+            if self._file is not None:
+                with contextlib.suppress(OSError):
+                    self._file.close()
+                self._file = None
+
+
+def _default_ray_log(ray: Any) -> Path:
+    """Where Ray's messages go when no ``ray_log`` is given: Ray's own log folder of this session."""
+    try:
+        logs = Path(ray._private.worker._global_node.get_logs_dir_path())
+    except Exception:  # no session folder known: the temp folder
+        import tempfile
+
+        logs = Path(tempfile.gettempdir())
+    return logs / f"autorobotist-driver-{os.getpid()}.log"
+
+
 def _log_stderr(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)
 
@@ -312,6 +408,9 @@ class RayExecutor(Executor):
       importable there (or pickled by value) and map an ``EvalJob`` to an ``EvalResult``.
     - ``log``: where node events go (joined, excluded, left; default stderr).
     - ``lost_grace_s`` / ``wait_for_nodes_s``: see :data:`LOST_GRACE_S`, :data:`WAIT_FOR_NODES_S`.
+    - ``ray_log``: the file Ray's own messages go to (:class:`RayLog`; one ``log`` line names it); None =
+      ``autorobotist-driver-<pid>.log`` in Ray's log folder of the session.  Only when this executor
+      connects (``ray.init``); a runtime its caller started keeps its caller's logging.
     """
 
     name = "ray"
@@ -323,7 +422,7 @@ class RayExecutor(Executor):
                  check_nodes: bool = True, runtime_env: dict[str, Any] | None = None,
                  task_fn: Callable[[EvalJob], EvalResult] | None = None, log: Callable[[str], None] | None = None,
                  lost_grace_s: float = LOST_GRACE_S, wait_for_nodes_s: float = WAIT_FOR_NODES_S,
-                 connect_timeout_s: float = CONNECT_TIMEOUT_S):
+                 connect_timeout_s: float = CONNECT_TIMEOUT_S, ray_log: str | os.PathLike[str] | None = None):
         if workers is not None and workers < 1:
             raise ValueError(f"the ray executor needs at least 1 worker, got {workers}")
         if cores_per_eval is not None:  # cores per evaluation: each task asks Ray for that many CPUs
@@ -358,8 +457,17 @@ class RayExecutor(Executor):
         self._noted = False
         """Whether :meth:`run` has checked its jobs' protocols against the cores per evaluation."""
         local = address in (None, "local")
+        self.ray_log: RayLog | None = None
         if not ray.is_initialized():
-            self._init(ray, address, workers, runtime_env, connect_timeout_s)
+            self.ray_log = RayLog()
+            self.ray_log.install(ray)  # before ray.init: its own lines ("Connecting to ...") go there too
+            try:
+                self._init(ray, address, workers, runtime_env, connect_timeout_s)
+                self.ray_log.open(Path(ray_log) if ray_log is not None else _default_ray_log(ray))
+            except BaseException:
+                self.ray_log.uninstall(ray)
+                raise
+            self.log(f"ray: Ray's own messages go to {self.ray_log.path}")
         self.local = local
         driver = None
         if check_nodes:
@@ -510,7 +618,7 @@ class RayExecutor(Executor):
             i = att.index
             if kind == "infra":
                 infra[i] = infra.get(i, 0) + 1
-                if infra[i] > INFRA_RETRIES:
+                if infra[i] >= INFRA_RETRIES:
                     raise RayClusterError(f"evaluation {jobs[i].tag or i} failed {infra[i]} times for reasons of "
                                           f"the cluster, not the body (last: {why}); nodes: {self.nodes.describe()}")
             else:
@@ -685,3 +793,5 @@ class RayExecutor(Executor):
         self._closed = True
         if self._owns_runtime and self._ray.is_initialized():
             self._ray.shutdown()
+        if self.ray_log is not None:
+            self.ray_log.uninstall(self._ray)
