@@ -11,8 +11,8 @@ from __future__ import annotations
 import contextlib
 import os
 import shutil
-import signal
 import tempfile
+import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
@@ -40,39 +40,38 @@ def stale_env(tmp: Path) -> dict[str, str]:
     return {"PYTHONPATH": str(tmp / "stale")}
 
 
-STARTUP_TRIES = 3
-"""Starts of one node: Ray gives a node 30 s (fixed in its code) to register, which a loaded machine can miss."""
-
-
-def _children() -> set[int]:
-    """Pids of this process's children (from /proc; empty elsewhere)."""
-    me, found = os.getpid(), set()
-    with contextlib.suppress(OSError):
-        for d in os.listdir("/proc"):
-            if d.isdigit():
-                with contextlib.suppress(OSError, IndexError, ValueError):
-                    if int(Path(f"/proc/{d}/stat").read_text().rsplit(")", 1)[1].split()[1]) == me:
-                        found.add(int(d))
-    return found
+REGISTER_WAIT_S = 240.0
+"""How long a node's start waits for it to register with the GCS.  Ray waits 30 s (fixed in its code) and
+then fails the start; a loaded machine (2 cores, several test runs at once) can need more."""
 
 
 def start_node(start: Callable[..., Any], **kwargs: Any) -> Any:
-    """``start(**kwargs)`` (a node's start), tried again when Ray says the node "timed out during startup";
-    the processes a failed start left (this process's new children) are killed by pid first."""
-    for attempt in range(STARTUP_TRIES):
-        before = _children()
-        try:
-            return start(**kwargs)
-        except Exception as exc:
-            if "timed out during startup" not in str(exc) or attempt == STARTUP_TRIES - 1:
-                raise
-            for pid in _children() - before:
-                with contextlib.suppress(OSError):
-                    os.kill(pid, signal.SIGKILL)
+    """``start(**kwargs)`` (a node's start) with :data:`REGISTER_WAIT_S` for the node to register: the
+    start's own 30 s loop calls ``ray._private.services.get_node`` until it answers, and here each call
+    itself keeps asking until the node is there or this wait is over."""
+    import ray._private.services as services
+
+    original = services.get_node
+
+    def patient_get_node(*args: Any, **kw: Any) -> Any:
+        deadline = time.monotonic() + REGISTER_WAIT_S
+        while True:
+            try:
+                return original(*args, **kw)
+            except RuntimeError:  # not registered yet (or the GCS's answer came too late)
+                if time.monotonic() > deadline:
+                    raise
+                time.sleep(0.5)
+
+    services.get_node = patient_get_node
+    try:
+        return start(**kwargs)
+    finally:
+        services.get_node = original
 
 
 class _Cluster:
-    """``ray.cluster_utils.Cluster`` whose ``add_node`` survives a slow start (:func:`start_node`)."""
+    """``ray.cluster_utils.Cluster`` whose node starts survive a slow registration (:func:`start_node`)."""
 
     def __init__(self, **kwargs: Any):
         from ray.cluster_utils import Cluster
