@@ -44,7 +44,11 @@ warning), its workers at normal priority (``RAY_worker_niceness=0`` unless set).
 ``address="local"`` always starts a local runtime.  ``"auto"`` or ``"host:6379"``
 joins an existing cluster after checking that its address answers (:data:`CONNECT_TIMEOUT_S`), so an
 unreachable cluster is a :class:`RayUnavailableError` in seconds, not a hang.  On a joined cluster
-``workers`` caps the evaluations running at once.  See ``docs/cluster.md``.
+``workers`` caps the evaluations running at once.  A driver that joins a cluster raises Ray's GCS
+reconnect timeout before it imports Ray (:data:`DRIVER_GCS_RECONNECT_S`), so a lost cluster ends in the
+executor's :class:`RayClusterError` and the runs' summary, never in Ray ending the process.  Ray's own
+messages in the driver go to one file (:class:`RayLog`), named by one ``log`` line, not to the
+terminal.  See ``docs/cluster.md``.
 
 The executor is safe to use from several threads at once (each :meth:`run` call keeps its own
 in-flight set; slots are shared under a lock), which :mod:`autorobotist.evaluation.shared` relies on.
