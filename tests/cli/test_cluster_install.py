@@ -57,6 +57,7 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
+@pytest.mark.timeout(3600)  # a fresh venv with torch and Ray: ten minutes and more on a loaded machine
 def test_the_documented_wheel_set_installs_and_doctor_finds_the_node_fit(tmp_path):
     wheels = tmp_path / "wheels"
     # §1: bash scripts/cluster_wheels.sh (OUT: where the set goes; .cache/wheels/cluster by default)

@@ -153,12 +153,12 @@ def test_a_killed_worker_raylet_leaves_the_terminal_to_our_lines(tmp_path):
                     and time.monotonic() < deadline:
                 time.sleep(0.5)
             out, rest = p.communicate(timeout=600)
+            logged = ray_log.read_text()  # in the cluster's temp dir: read before it is removed
         finally:
             if p.poll() is None:
                 p.kill()
     err_text = "".join(err) + rest
     assert p.returncode == 0, err_text[-3000:]
-    logged = ray_log.read_text()
     assert "(raylet)" in logged  # Ray's message about the killed raylet arrived, and went to the file
     assert "Connecting to existing Ray cluster" in logged  # and so did Ray's own lines of ray.init
     ray_lines = [ln for ln in (err_text + out).splitlines() if RAY_LINE.search(ln)]
