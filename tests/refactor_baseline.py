@@ -11,6 +11,10 @@ main's code of the old layout, and checked identical to the new layout's output)
 ``ga.json``, ``auto.json`` and ``replay.json`` once: the per-generation ``"mean"`` became ``math.fsum``
 (exactly rounded, identical on Python 3.11 and 3.13; a plain ``sum`` is compensated only from 3.12 on),
 which changed 5 lines (one mean in ga, two in auto and replay, in the last digit); nothing else.
+``auto.json`` and ``replay.json`` were re-recorded once more when ``--profile auto+`` began to record its
+name and the ``fold_duplicates`` switch: 17 added lines each (``"profile": "auto+"`` in the run's options
+and the agent states, ``"fold_duplicates": true`` in the states); every evaluation, record and library
+line is unchanged.
 
 ``ga-interrupted/`` is the GA run's folder, written by the code of that time and cut back to the middle
 of its third generation; the test resumes a copy (``autorobotist resume``) and expects the GA dump.

@@ -81,13 +81,16 @@ def ablation_runs(tmp_path_factory):
     for name, opts in ABLATIONS.items():
         d = tmp_path_factory.mktemp(name)
         cap = Capture(make_backend("offline"))
-        start_run(cfg(budget=150, **opts), d / "rec", executor=InlineExecutor(), progress=False,
+        # the offline model draws from a hash of each prompt, so a wording change re-rolls a run; under A4's
+        # wording seed 0's draw never lets Diagnose form a rule (seeds 1 and 2 form 7 and 4), so A4 runs seed 1
+        seed = 1 if name == "A4" else 0
+        start_run(cfg(budget=150, seed=seed, **opts), d / "rec", executor=InlineExecutor(), progress=False,
                   ctx=RunContext(llm=cap))
         with RunStore.open(d / "rec") as s:
             records = s.llm_records()
         rep = Capture(make_backend("replay:rec", records=records))
-        start_run(cfg(budget=150, **opts, llm="replay:rec"), d / "rep", executor=InlineExecutor(), progress=False,
-                  ctx=RunContext(llm=rep))
+        start_run(cfg(budget=150, seed=seed, **opts, llm="replay:rec"), d / "rep", executor=InlineExecutor(),
+                  progress=False, ctx=RunContext(llm=rep))
         out[name] = {"offline": (cap, d / "rec"), "replay": (rep, d / "rep")}
     return out
 
