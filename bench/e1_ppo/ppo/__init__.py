@@ -1,0 +1,2 @@
+from ppo import arguments
+from ppo.run import run_ppo
