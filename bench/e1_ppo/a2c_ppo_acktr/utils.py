@@ -4,7 +4,8 @@ import os
 import torch
 import torch.nn as nn
 
-from a2c_ppo_acktr.envs import VecNormalize
+# E1-PPO VENDOR CHANGE: `from a2c_ppo_acktr.envs import VecNormalize` removed: IK's envs.py needs OpenAI baselines;
+# E1 uses its own get_vec_normalize (examples/ppo/utils.py), so this module's get_vec_normalize is unused.
 
 
 # Get a render function

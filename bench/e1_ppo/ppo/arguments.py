@@ -4,7 +4,7 @@ import torch
 # Derived from
 # https://github.com/ikostrikov/pytorch-a2c-ppo-acktr-gail
 
-def get_args():
+def get_args(argv=None):  # E1-PPO VENDOR CHANGE: argv (None = sys.argv, as before)
     parser = argparse.ArgumentParser(description='RL')
     parser.add_argument(
         '--algo', default='ppo', help='algorithm to use: a2c | ppo | acktr')
@@ -155,7 +155,7 @@ def get_args():
         action='store_true',
         default=True,
         help='use a linear schedule on the learning rate')
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
 
     args.cuda = not args.no_cuda and torch.cuda.is_available()
 

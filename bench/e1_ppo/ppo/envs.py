@@ -5,9 +5,9 @@ import torch
 from gym.spaces.box import Box
 
 from stable_baselines3.common.monitor import Monitor
-from stable_baselines3.common.atari_wrappers import (
-    NoopResetEnv, MaxAndSkipEnv, EpisodicLifeEnv, FireResetEnv, WarpFrame, ClipRewardEnv)
-from stable_baselines3.common.vec_env import VecEnvWrapper, DummyVecEnv, SubprocVecEnv
+# E1-PPO VENDOR CHANGE: the atari_wrappers import removed (needs OpenCV and sb3's type_aliases); those
+# wrappers apply only when is_atari, never for EvoGym.
+from stable_baselines3.common.vec_env import VecEnvWrapper, DummyVecEnv  # E1-PPO VENDOR CHANGE: SubprocVecEnv not imported (see make_vec_envs)
 from stable_baselines3.common.vec_env.vec_normalize import \
     VecNormalize as VecNormalize_
 
@@ -93,10 +93,9 @@ def make_vec_envs(env_name,
         for i in range(num_processes)
     ]
 
-    if len(envs) > 1:
-        envs = SubprocVecEnv(envs)
-    else:
-        envs = DummyVecEnv(envs)
+    # E1-PPO VENDOR CHANGE: DummyVecEnv for any number of envs (E1: SubprocVecEnv when > 1). Same values: each
+    # env steps and auto-resets independently either way; one process keeps the CPU time measurable in-process.
+    envs = DummyVecEnv(envs)
 
     if len(envs.observation_space.shape) == 1:
         if gamma is None:

@@ -12,7 +12,7 @@ from ppo.evaluate import evaluate
 from ppo.envs import make_vec_envs
 
 from a2c_ppo_acktr import algo
-from a2c_ppo_acktr.algo import gail
+# E1-PPO VENDOR CHANGE: `from a2c_ppo_acktr.algo import gail` removed (needs h5py; args.gail is False)
 from a2c_ppo_acktr.model import Policy
 from a2c_ppo_acktr.storage import RolloutStorage
 
@@ -26,13 +26,18 @@ def run_ppo(
     termination_condition, 
     saving_convention, 
     override_env_name = None,
-    verbose = True):
+    verbose = True,
+    args = None,
+    eval_curve = None):
+    # E1-PPO VENDOR CHANGE: `args` (E1: always get_args() from sys.argv) and `eval_curve` (a list that receives
+    # (update j, determ_avg_reward) at every evaluation) added; everything else as E1.
 
     assert (structure == None) == (termination_condition == None) and (structure == None) == (saving_convention == None)
 
     print(f'Starting training on \n{structure}\nat {saving_convention}...\n')
 
-    args = get_args()
+    if args is None:
+        args = get_args()
     if override_env_name:
         args.env_name = override_env_name
 
@@ -216,6 +221,9 @@ def run_ppo(
                     print(f'Evaluated {saving_convention[1]} using {args.num_evals} episodes. Mean reward: {np.mean(determ_avg_reward)}\n')
                 else:
                     print(f'Evaluated using {args.num_evals} episodes. Mean reward: {np.mean(determ_avg_reward)}\n')
+
+            if eval_curve is not None:  # E1-PPO VENDOR CHANGE: record the evaluation curve
+                eval_curve.append((j, float(determ_avg_reward)))
 
             if determ_avg_reward > max_determ_avg_reward:
                 max_determ_avg_reward = determ_avg_reward

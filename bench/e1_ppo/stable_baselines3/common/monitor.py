@@ -9,9 +9,10 @@ from typing import Dict, List, Optional, Tuple, Union
 
 import gym
 import numpy as np
-import pandas
 
-from stable_baselines3.common.type_aliases import GymObs, GymStepReturn
+# E1-PPO VENDOR CHANGE: type aliases inlined (stable_baselines3.common.type_aliases imports callbacks and more)
+GymObs = Union[Tuple, Dict, np.ndarray, int]
+GymStepReturn = Tuple[GymObs, float, bool, Dict]
 
 
 class Monitor(gym.Wrapper):
@@ -202,38 +203,4 @@ class ResultsWriter:
         self.file_handler.close()
 
 
-def get_monitor_files(path: str) -> List[str]:
-    """
-    get all the monitor files in the given path
-
-    :param path: the logging folder
-    :return: the log files
-    """
-    return glob(os.path.join(path, "*" + Monitor.EXT))
-
-
-def load_results(path: str) -> pandas.DataFrame:
-    """
-    Load all Monitor logs from a given directory path matching ``*monitor.csv``
-
-    :param path: the directory path containing the log file(s)
-    :return: the logged data
-    """
-    monitor_files = get_monitor_files(path)
-    if len(monitor_files) == 0:
-        raise LoadMonitorResultsError(f"No monitor files of the form *{Monitor.EXT} found in {path}")
-    data_frames, headers = [], []
-    for file_name in monitor_files:
-        with open(file_name, "rt") as file_handler:
-            first_line = file_handler.readline()
-            assert first_line[0] == "#"
-            header = json.loads(first_line[1:])
-            data_frame = pandas.read_csv(file_handler, index_col=None)
-            headers.append(header)
-            data_frame["t"] += header["t_start"]
-        data_frames.append(data_frame)
-    data_frame = pandas.concat(data_frames)
-    data_frame.sort_values("t", inplace=True)
-    data_frame.reset_index(inplace=True)
-    data_frame["t"] -= min(header["t_start"] for header in headers)
-    return data_frame
+# E1-PPO VENDOR CHANGE: get_monitor_files / load_results (reading CSVs back, needs pandas) removed; unused.

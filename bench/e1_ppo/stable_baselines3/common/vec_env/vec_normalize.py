@@ -6,7 +6,8 @@ from typing import Any, Dict, List, Optional, Union
 import gym
 import numpy as np
 
-from stable_baselines3.common import utils
+# E1-PPO VENDOR CHANGE: `from stable_baselines3.common import utils` removed (imports sb3's logger and more);
+# it is used only by set_venv (loading a saved VecNormalize), which E1's code never calls.
 from stable_baselines3.common.running_mean_std import RunningMeanStd
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvStepReturn, VecEnvWrapper
 
