@@ -258,7 +258,8 @@ def report() -> str:
     cpus = sorted({r["cpu"] for r in rows})
     loads = [r["load"] for r in rows if r.get("load") is not None]
     cpu_by_side = {s: [r["cpu_s"] for r in rows if r["side"] == s and r.get("cpu_s")] for s in SIDES}
-    cost = "; ".join(f"`{s}` median {_f(float(np.median(v)) / 60, 1)} core-minutes" for s, v in cpu_by_side.items() if v)
+    cost = "; ".join(f"`{s}` median {_f(float(np.median(v)) / 60, 1)} core-minutes"
+                     for s, v in cpu_by_side.items() if v)
     lines = [
         f"Report written {machine_line()}.",
         "",
