@@ -103,7 +103,8 @@ def train_e1(task: str, grid: list[list[int]], seed: int, updates: int = UPDATES
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     fit = None if fitness is None or not math.isfinite(float(fitness)) else float(fitness)
     return {"fitness": fit, "curve": [[int(j), float(r)] for j, r in curve], "updates": updates,
-            "cpu_s": round(cpu, 2), "wall_s": round(wall, 2), "torch_threads": torch.get_num_threads()}
+            "cpu_s": round(cpu, 2), "wall_s": round(wall, 2), "torch_threads": torch.get_num_threads(),
+            "autorobotist_loaded": sorted(m for m in sys.modules if m.split(".")[0] == "autorobotist")}
 
 
 def train_paper(task: str, body_text: str, seed: int) -> dict[str, Any]:

@@ -102,6 +102,7 @@ def _train_e1(updates: int, eval_interval: int) -> dict:
 def test_vendored_ik_ppo_runs_two_updates_on_a_walker_body() -> None:
     res = _train_e1(2, 50)
     assert res["updates"] == 2 and res["torch_threads"] == 1 and res["cpu_s"] > 0
+    assert res["autorobotist_loaded"] == []  # independent: the E1 side never imports the project
     # E1 evaluates only once two training episodes have ended (Walker: 500 steps, 128 per update and env)
     assert res["curve"] == [] and res["fitness"] is None
 
