@@ -283,7 +283,7 @@ def driver_outlives_its_cluster() -> None:
     Ray's core ends a driver whose GCS is gone for that long (a fatal log line, exit 1): a lost cluster
     must be ours to notice and to stop from, with the summary.  Called before Ray is first imported in
     a driver that joins a cluster: Ray's core reads the setting at its import, and the GCS client that
-    ``ray.init`` makes first (the one ``ray.nodes()`` uses) keeps that value; set later, it reaches only
+    ``ray.init`` makes first (the one the node table is read through) keeps that value; set later, it reaches only
     the clients made afterwards.  Not for a local runtime (its GCS and workers would inherit it)."""
     old = os.environ.get(GCS_RECONNECT_ENV)
     try:

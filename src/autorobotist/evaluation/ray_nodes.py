@@ -1,6 +1,6 @@
 """The Ray cluster's nodes as the Ray executor sees them: checked, fit or excluded, and their slots.
 
-:class:`NodePool` follows the cluster (``ray.nodes()``, refreshed every ``refresh_s``):
+:class:`NodePool` follows the cluster (its node table, read every ``refresh_s``: :func:`_node_table`):
 
 - A node that appears (at start or later) is *checked* first: one task pinned to it runs
   :func:`~autorobotist.evaluation.node_check.environment_report` (imports, versions, simulator build,
@@ -8,7 +8,7 @@
   whose report matches becomes *fit* and gets ``int(CPUs // cpus_per_task)`` slots.  A node whose
   check fails (it cannot import the package: the task fails to deserialise; another code hash; a
   stock simulator; the check times out) is *excluded*, named once on the log, and never gets work.
-- A node that leaves (dead in ``ray.nodes()``) loses its slots; its evaluations come back as
+- A node that leaves (dead in the node table) loses its slots; its evaluations come back as
   infrastructure failures and are resubmitted elsewhere by the executor.
 - A node without CPUs (a 0-CPU head) gets no slots and no check.
 - Evaluations are pinned to a fit node with a free slot (:meth:`acquire`): the executor, not Ray,
@@ -92,16 +92,16 @@ class NodePool:
         self._last_refresh = -1e9
         self.inflight = 0
         self.refresh_error: str | None = None
-        """Why the last ``ray.nodes()`` failed (None: it worked)."""
+        """Why the last reading of the node table failed (None: it worked)."""
         self._lost_since: float | None = None
         self.call_timeout_s = 5.0
-        """Longest wait for one ``ray.nodes()`` answer."""
+        """Longest wait for one reading of the node table."""
         self._call: tuple[threading.Event, dict[str, Any]] | None = None
 
     # ----- membership -----------------------------------------------------------------------------
     def _list_nodes(self) -> list[dict[str, Any]] | None:
-        """``ray.nodes()`` in a helper thread, waited for at most ``call_timeout_s`` (a dead GCS makes it
-        block for a minute); None when it failed or gave no answer (``refresh_error`` says which)."""
+        """The cluster's nodes (:func:`_node_table`) in a helper thread, waited for at most
+        ``call_timeout_s``; None when it failed or gave no answer (``refresh_error`` says which)."""
         with self._lock:
             call = self._call
             if call is None or call[0].is_set():
@@ -109,7 +109,7 @@ class NodePool:
 
                 def list_nodes() -> None:
                     try:
-                        box["value"] = self._ray.nodes()
+                        box["value"] = _node_table(self._ray, self.call_timeout_s)
                     except Exception as exc:
                         box["error"] = exc
                     done.set()
@@ -297,6 +297,28 @@ class NodePool:
         if self.refresh_error:
             rows.append(f"cluster unreachable: {self.refresh_error}")
         return "; ".join(rows) or "no nodes"
+
+
+def _node_table(ray: Any, timeout_s: float) -> list[dict[str, Any]]:
+    """The cluster's nodes as ``ray.nodes()`` lists them (``NodeID``, ``Alive``, ``NodeManagerAddress``,
+    ``Resources``), read through the driver's GCS client with a deadline of ``timeout_s``.
+
+    Not ``ray.nodes()`` itself: its C++ side (``GlobalStateAccessor::GetAllNodeInfo``) waits without a
+    deadline and *aborts the process* (a failed ``RAY_CHECK``, a native stack dump) when the GCS call
+    fails, which is what a lost cluster makes it do.  The GCS client's call raises a Python exception
+    instead.  Falls back to ``ray.nodes()`` on a Ray without that client call."""
+    try:
+        client = ray._private.worker.global_worker.gcs_client
+        get_all = client.get_all_node_info
+    except AttributeError:
+        return list(ray.nodes())
+    rows = []
+    for node_id, info in get_all(timeout=timeout_s).items():
+        rows.append({"NodeID": node_id.hex() if hasattr(node_id, "hex") else str(node_id),
+                     "Alive": info.state == 0,  # GcsNodeInfo.ALIVE
+                     "NodeManagerAddress": info.node_manager_address,
+                     "Resources": dict(info.resources_total)})
+    return rows
 
 
 def _first_line(exc: BaseException) -> str:
