@@ -4,7 +4,6 @@ import os
 import subprocess
 import sys
 import threading
-import time
 from pathlib import Path
 
 import pytest
@@ -68,9 +67,7 @@ def test_crash_isolation_segfault_exit_raise_hang(ray_runtime, debug_jobs):
     hang = debug_jobs(1, seed=4, fail="hang")
     all_jobs = [good[0], seg[0], good[1], ext[0], rse[0], hang[0], good[2]]
     ex = RayExecutor(workers=2, timeout_s=3)
-    t0 = time.perf_counter()
     rs = evaluate(all_jobs, ex)
-    wall = time.perf_counter() - t0
     assert [r.job for r in rs] == all_jobs
     assert [r.ok for r in rs] == [True, False, True, False, False, False, True]
     # the pool's policy: a job whose worker dies runs CRASH_ATTEMPTS times, then it is the body's error
@@ -82,7 +79,9 @@ def test_crash_isolation_segfault_exit_raise_hang(ray_runtime, debug_jobs):
     assert all(r.fitness is None for r in rs if not r.ok)
     assert ex.resubmitted == 2 * (CRASH_ATTEMPTS - 1)  # segfault and exit
     assert ex.infra_failures == 0
-    assert wall < 60
+    # the hang was cut at its timeout, counted from its start (the whole call's wall time also counts
+    # worker starts and crash restarts, which a loaded machine stretches past any fixed bound)
+    assert 3 <= rs[5].wall_s < 60
     # the runtime survived: the next evaluation works
     (again,) = evaluate(good[:1], ex)
     assert again.ok and again.fitness == rs[0].fitness
