@@ -74,7 +74,7 @@ from autorobotist.design import sample_body  # noqa: E402
 from autorobotist.design.body import Body  # noqa: E402
 from autorobotist.design.samples import sample  # noqa: E402
 from autorobotist.evaluation.protocols import ppo as fast  # noqa: E402
-from autorobotist.evaluation.protocols.ppo import PPOConfig, ShortPPOConfig, _Clock  # noqa: E402
+from autorobotist.evaluation.protocols.ppo import Clock, PPOConfig, ShortPPOConfig  # noqa: E402
 from autorobotist.evaluation.protocols.ppo_reference import train_reference  # noqa: E402
 from autorobotist.tasks.registry import TASKS  # noqa: E402
 
@@ -156,10 +156,10 @@ def _recording_train(cfg: PPOConfig, body: Body, task: str, size: int, seed: int
         return orig_reset(self, seed)
 
     FusedEnv.step, FusedEnv.reset = step, reset  # type: ignore[method-assign]
-    sim = _Clock()
+    sim = Clock()
     try:
         t0 = time.process_time()
-        result = fast.train(cfg, body, task, size, 0, sim, _Clock())
+        result = fast.train(cfg, body, task, size, 0, sim, Clock())
         cpu = time.process_time() - t0
     finally:
         FusedEnv.step, FusedEnv.reset = orig_step, orig_reset  # type: ignore[method-assign]
@@ -217,8 +217,8 @@ def cmd_steps(args: argparse.Namespace) -> None:
             env_ops: list = []
             for _ in range(args.repeats):
                 t0 = time.process_time()
-                ref_sim = _Clock()
-                r_ref = train_reference(cfg, body, task, size, 0, ref_sim, _Clock())
+                ref_sim = Clock()
+                r_ref = train_reference(cfg, body, task, size, 0, ref_sim, Clock())
                 cpu_ref.append(time.process_time() - t0)
                 sim_ref.append(ref_sim.cpu)
                 r_new, cpu, env_ops = _recording_train(cfg, body, task, size, 0)
@@ -260,8 +260,8 @@ def cmd_marginal(args: argparse.Namespace) -> None:
             for u in (lo, hi):
                 cfg = ShortPPOConfig(total_timesteps=512 * u, eval_interval=10 ** 6)
                 t0 = time.process_time()
-                ref_sim = _Clock()
-                train_reference(cfg, body, task, size, 0, ref_sim, _Clock())
+                ref_sim = Clock()
+                train_reference(cfg, body, task, size, 0, ref_sim, Clock())
                 cpu[("ref", u)] = time.process_time() - t0
                 ref_env[u] = ref_sim.cpu
                 r_new, c, env_ops = _recording_train(cfg, body, task, size, 0)
@@ -288,7 +288,7 @@ def cmd_marginal(args: argparse.Namespace) -> None:
                 f"×{row['speedup']:.2f}; new/floor {row['new_ratio']:.2f} (today {row['ref_ratio']:.2f})")
 
 
-def _update_marks(cfg: PPOConfig, sim: _Clock) -> tuple[PPOConfig, list[tuple[float, float, float, float]]]:
+def _update_marks(cfg: PPOConfig, sim: Clock) -> tuple[PPOConfig, list[tuple[float, float, float, float]]]:
     """``cfg`` with its ``learning_rate_at`` wrapped to record, at the start of every update, the process CPU,
     the wall and ``sim``'s CPU and wall: ``(cfg, marks)``, one mark per update started."""
     marks: list[tuple[float, float, float, float]] = []
@@ -321,10 +321,10 @@ def cmd_learner(args: argparse.Namespace) -> None:
     for size in args.sizes:
         for task in args.tasks or list(TASKS):
             body = sample(args.body) if args.body else bench_body(task, size)
-            sim = _Clock()
+            sim = Clock()
             cfg, marks = _update_marks(budget(), sim)
             split = cfg.n_updates >= fast.SPLIT_LEARNER_MIN_UPDATES if args.split is None else args.split == "split"
-            result = fast.train(cfg, body, task, size, 0, sim, _Clock(), cores=args.cores, split_learner=split)
+            result = fast.train(cfg, body, task, size, 0, sim, Clock(), cores=args.cores, split_learner=split)
             split = split and args.cores > 1
             # per update (µs per env step): the marks' columns (process CPU, wall, env-step CPU, env-step wall)
             cpu, wall, env, env_wall = (1e6 * np.diff(np.array(marks[args.skip:]), axis=0) / cfg.steps_per_update).T
@@ -404,7 +404,7 @@ def cmd_full(args: argparse.Namespace) -> None:
         for variant in [v for v in variants if args.variants is None or v in args.variants]:
             t0, w0 = time.process_time(), time.perf_counter()
             if variant == "reference":
-                res = train_reference(PPOConfig(), body, "Walker-v0", 5, 0, _Clock(), _Clock())
+                res = train_reference(PPOConfig(), body, "Walker-v0", 5, 0, Clock(), Clock())
                 fitness = max(c[1] for c in res.curve)
                 curve = res.curve
             else:
@@ -438,13 +438,13 @@ def cmd_cores(args: argparse.Namespace) -> None:
                                    if args.learners in ("both", "split" if split else "whole")]
         for c, split in variants:  # imports, first-call set-up and the helpers' start, outside the clock:
             fast.train(ShortPPOConfig(total_timesteps=512, eval_interval=10 ** 6), body, task, size, 0,
-                       _Clock(), _Clock(), cores=c, split_learner=split)  # kept, as for a worker's evaluations
+                       Clock(), Clock(), cores=c, split_learner=split)  # kept, as for a worker's evaluations
         walls: dict[tuple[int, bool], list[float]] = {v: [] for v in variants}
         learner: dict[tuple[int, bool], list[float]] = {v: [] for v in variants}
         results: dict[tuple[int, bool], Any] = {}
         for _ in range(args.repeats):
             for c, split in variants:
-                sim, ev = _Clock(), _Clock()
+                sim, ev = Clock(), Clock()
                 w0 = time.perf_counter()
                 results[c, split] = fast.train(cfg, body, task, size, 0, sim, ev, cores=c, split_learner=split)
                 walls[c, split].append(time.perf_counter() - w0)
@@ -570,10 +570,10 @@ def cmd_interleaved(args: argparse.Namespace) -> None:
         try:
             if args.warm and cores > 1:  # a worker's earlier evaluation: its helpers (kept, where it keeps them)
                 module.train(module.ShortPPOConfig(total_timesteps=512, eval_interval=1), body, args.task, args.size,
-                             1, module._Clock(), module._Clock(), cores=cores, split_learner=True)
+                             1, module.Clock(), module.Clock(), cores=cores, split_learner=True)
                 started[0] = time.perf_counter()
             split = {"split_learner": learner == "split"} if learner else {}
-            results[k] = module.train(cfg, body, args.task, args.size, 0, module._Clock(), module._Clock(),
+            results[k] = module.train(cfg, body, args.task, args.size, 0, module.Clock(), module.Clock(),
                                       cores=cores, **split)
         except BaseException as exc:  # reported after the other variants have finished
             errors.append(exc)
@@ -1004,11 +1004,11 @@ def cmd_native_profile(args: argparse.Namespace) -> None:
             f"sys.path[:0] = [{str(Path(__file__).parent)!r}, {str(Path(__file__).parents[1] / 'src')!r}]; "
             + load +
             "from bench_ppo_speed import bench_body; from autorobotist.evaluation.protocols import ppo; "
-            "from autorobotist.evaluation.protocols.ppo import ShortPPOConfig, _Clock; "
+            "from autorobotist.evaluation.protocols.ppo import ShortPPOConfig, Clock; "
             "import torch; torch.set_num_threads(1); "
             f"b = bench_body({{task!r}}, {{size}}); "
             f"ppo.train(ShortPPOConfig(total_timesteps=512 * {args.updates}, eval_interval=10 ** 6), b, "
-            "{task!r}, {size}, 0, _Clock(), _Clock()); "
+            "{task!r}, {size}, 0, Clock(), Clock()); "
             "import evogym.simulator_cpp as cpp; print('BUILD', cpp.AUTOROBOTIST_SIMULATOR_BUILD)")
     for task in args.tasks or ["Walker-v0"]:
         for size in args.sizes:
@@ -1064,7 +1064,7 @@ def cmd_profile(args: argparse.Namespace) -> None:
         body = bench_body(task, 10)
         prof = cProfile.Profile()
         prof.enable()
-        fast.train(cfg, body, task, 10, 0, _Clock(), _Clock())
+        fast.train(cfg, body, task, 10, 0, Clock(), Clock())
         prof.disable()
         buf = io.StringIO()
         stats = pstats.Stats(prof, stream=buf)

@@ -41,7 +41,7 @@ def test_learner_rows_split_each_update_into_learner_and_env_steps(tmp_path: Pat
 
 def test_update_marks_record_one_mark_per_update_started() -> None:
     cfg = bench.ShortPPOConfig(total_timesteps=512 * 3)
-    clock = bench._Clock()
+    clock = bench.Clock()
     cfg, marks = bench._update_marks(cfg, clock)
     clock.cpu, clock.seconds = 1.5, 2.5
     assert cfg.learning_rate_at(0) == bench.ShortPPOConfig(total_timesteps=512 * 3).learning_rate_at(0)

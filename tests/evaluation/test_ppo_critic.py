@@ -9,11 +9,11 @@ import torch
 
 from autorobotist.design.samples import sample
 from autorobotist.evaluation.protocols.ppo import (
+    Clock,
     FlatAdam,
     PPOConfig,
     ShortPPOConfig,
     _build_actor_critic,
-    _Clock,
     _log_prob,
     train,
 )
@@ -122,8 +122,8 @@ def test_two_cores_with_torch_adam_give_the_one_core_result(monkeypatch):
     1-core result bit for bit."""
     monkeypatch.setattr(FlatAdam, "matches_torch", staticmethod(lambda *a, **k: False))
     cfg = ShortPPOConfig(total_timesteps=512 * 3, eval_interval=1)
-    one = train(cfg, sample("biped"), "Walker-v0", 5, 4, _Clock(), _Clock(), cores=1)
-    two = train(cfg, sample("biped"), "Walker-v0", 5, 4, _Clock(), _Clock(), cores=2, split_learner=True)
+    one = train(cfg, sample("biped"), "Walker-v0", 5, 4, Clock(), Clock(), cores=1)
+    two = train(cfg, sample("biped"), "Walker-v0", 5, 4, Clock(), Clock(), cores=2, split_learner=True)
     assert one.curve and two.curve == one.curve and two.policy == one.policy
 
 
@@ -143,5 +143,5 @@ def test_a_helper_that_dies_mid_update_is_one_clear_error(monkeypatch):
     monkeypatch.setattr(ppo_envs.RemoteCritic, "begin_update", begin_then_kill)
     cfg = ShortPPOConfig(total_timesteps=512, eval_interval=1)
     with pytest.raises(RuntimeError, match=r"PPO env helper process died \(exit code -9\)"):
-        train(cfg, sample("biped"), "Walker-v0", 5, 0, _Clock(), _Clock(), cores=2, split_learner=True)
+        train(cfg, sample("biped"), "Walker-v0", 5, 0, Clock(), Clock(), cores=2, split_learner=True)
     assert started and all(p.poll() is not None for p in started)

@@ -8,7 +8,7 @@ import pytest
 from autorobotist.design import sample_body
 from autorobotist.design.samples import sample
 from autorobotist.evaluation.protocols import ppo
-from autorobotist.evaluation.protocols.ppo import FlatAdam, ShortPPOConfig, _Clock, train
+from autorobotist.evaluation.protocols.ppo import Clock, FlatAdam, ShortPPOConfig, train
 from autorobotist.evaluation.protocols.ppo_reference import train_reference
 
 from .helper_spawns import count_spawns
@@ -17,8 +17,8 @@ CFG = ShortPPOConfig(total_timesteps=512 * 4, eval_interval=2)  # 5 updates, eva
 
 
 def _both(body, task: str, size: int, seed: int = 0):
-    a = train_reference(CFG, body, task, size, seed, _Clock(), _Clock())
-    b = train(CFG, body, task, size, seed, _Clock(), _Clock())
+    a = train_reference(CFG, body, task, size, seed, Clock(), Clock())
+    b = train(CFG, body, task, size, seed, Clock(), Clock())
     return a, b
 
 
@@ -43,10 +43,10 @@ def test_every_learning_rate_schedule_gives_the_reference_result(schedule):
     """``paper-decay``'s schedule (and the constant rate) reach Adam the same way in both loops."""
     cfg = ShortPPOConfig(total_timesteps=512 * 4, eval_interval=2, lr_schedule=schedule)
     body = sample("biped")
-    ref = train_reference(cfg, body, "Walker-v0", 5, 2, _Clock(), _Clock())
-    fast = train(cfg, body, "Walker-v0", 5, 2, _Clock(), _Clock())
+    ref = train_reference(cfg, body, "Walker-v0", 5, 2, Clock(), Clock())
+    fast = train(cfg, body, "Walker-v0", 5, 2, Clock(), Clock())
     assert fast.curve == ref.curve and fast.policy == ref.policy
-    default = train(CFG, body, "Walker-v0", 5, 2, _Clock(), _Clock())
+    default = train(CFG, body, "Walker-v0", 5, 2, Clock(), Clock())
     assert fast.policy != default.policy  # the schedule reached the optimiser
 
 
@@ -146,13 +146,13 @@ def test_two_cores_give_the_one_core_result_bit_for_bit(split_learner):
     """With the learner whole here, and split (its critic half in the first helper: ``ppo_critic``)."""
     cfg = ShortPPOConfig(total_timesteps=512 * 6, eval_interval=1)  # 7 updates, evaluations from update 3 on
     body = sample_body(5, np.random.default_rng(21))
-    one = train(cfg, body, "Pusher-v0", 5, 2, _Clock(), _Clock(), cores=1)
-    sim = _Clock()
-    two = train(cfg, body, "Pusher-v0", 5, 2, sim, _Clock(), cores=2, split_learner=split_learner)
+    one = train(cfg, body, "Pusher-v0", 5, 2, Clock(), Clock(), cores=1)
+    sim = Clock()
+    two = train(cfg, body, "Pusher-v0", 5, 2, sim, Clock(), cores=2, split_learner=split_learner)
     assert len(one.curve) >= 3  # so the helpers ran some of the evaluation episodes
     assert two.curve == one.curve and two.policy == one.policy
     assert two.helper_cpu_s > 0 and one.helper_cpu_s == 0
-    three = train(cfg, body, "Pusher-v0", 5, 2, _Clock(), _Clock(), cores=3, split_learner=split_learner)
+    three = train(cfg, body, "Pusher-v0", 5, 2, Clock(), Clock(), cores=3, split_learner=split_learner)
     assert three.curve == one.curve and three.policy == one.policy  # groups of 2, 1, 1 envs
 
 
@@ -164,7 +164,7 @@ def test_evaluation_episodes_run_in_the_helpers_with_the_local_returns():
 
     body = sample("biped")
     runs = [train(ShortPPOConfig(total_timesteps=512 * (k + 1), eval_interval=10**6), body, "Walker-v0", 5, k,
-                  _Clock(), _Clock()) for k in range(3)]
+                  Clock(), Clock()) for k in range(3)]
     policies = [r.policy for r in runs]  # three different policies
     local = EnvGroup("Walker-v0", 5, body, 1.0, 1)
     try:
@@ -192,7 +192,7 @@ def test_evaluation_episodes_run_in_the_helpers_with_the_local_returns():
 def test_the_last_update_is_evaluated_when_no_other_was(cores):
     """No update meets the evaluation rule: the last one is evaluated, once, on any number of cores."""
     cfg = ShortPPOConfig(total_timesteps=512 * 2, eval_interval=10**6)
-    result = train(cfg, sample("biped"), "Walker-v0", 5, 0, _Clock(), _Clock(), cores=cores)
+    result = train(cfg, sample("biped"), "Walker-v0", 5, 0, Clock(), Clock(), cores=cores)
     assert [j for j, _ in result.curve] == [cfg.last_update]
 
 
@@ -211,10 +211,10 @@ def test_the_learner_is_split_only_for_long_runs_on_several_cores(monkeypatch):
     monkeypatch.setattr(ppo_envs.TrainingEnvs, "__init__", spy)
     tiny = ShortPPOConfig(total_timesteps=512, eval_interval=1)  # 2 updates
     for cores in (1, 2):
-        train(tiny, sample("biped"), "Walker-v0", 5, 0, _Clock(), _Clock(), cores=cores)
+        train(tiny, sample("biped"), "Walker-v0", 5, 0, Clock(), Clock(), cores=cores)
     monkeypatch.setattr(ppo, "SPLIT_LEARNER_MIN_UPDATES", 2)
     for cores in (1, 2):
-        train(tiny, sample("biped"), "Walker-v0", 5, 0, _Clock(), _Clock(), cores=cores)
+        train(tiny, sample("biped"), "Walker-v0", 5, 0, Clock(), Clock(), cores=cores)
     assert seen == [False, False, False, True]
 
 
@@ -337,14 +337,14 @@ def test_a_clean_run_hands_its_helper_to_the_next_run_with_the_same_bits(monkeyp
     started = count_spawns(monkeypatch)
     cfg = ShortPPOConfig(total_timesteps=512 * 3, eval_interval=1)
     body = sample_body(5, np.random.default_rng(8))
-    one = train(cfg, body, "Carrier-v0", 5, 1, _Clock(), _Clock(), cores=1)
-    first = train(cfg, body, "Carrier-v0", 5, 1, _Clock(), _Clock(), cores=2, split_learner=True)
+    one = train(cfg, body, "Carrier-v0", 5, 1, Clock(), Clock(), cores=1)
+    first = train(cfg, body, "Carrier-v0", 5, 1, Clock(), Clock(), cores=2, split_learner=True)
     assert len(started) == 1 and [h.proc for h in ppo_envs._kept] == started
-    second = train(cfg, body, "Carrier-v0", 5, 1, _Clock(), _Clock(), cores=2, split_learner=True)
-    other = train(cfg, sample("biped"), "Walker-v0", 5, 1, _Clock(), _Clock(), cores=2, split_learner=True)
+    second = train(cfg, body, "Carrier-v0", 5, 1, Clock(), Clock(), cores=2, split_learner=True)
+    other = train(cfg, sample("biped"), "Walker-v0", 5, 1, Clock(), Clock(), cores=2, split_learner=True)
     assert len(started) == 1 and started[0].poll() is None  # the same helper served all three
     assert first.curve == one.curve == second.curve and first.policy == one.policy == second.policy
-    assert other.curve == train(cfg, sample("biped"), "Walker-v0", 5, 1, _Clock(), _Clock(), cores=1).curve
+    assert other.curve == train(cfg, sample("biped"), "Walker-v0", 5, 1, Clock(), Clock(), cores=1).curve
     assert 0 < second.helper_cpu_s < first.helper_cpu_s  # the first run's included the helper's imports
     ppo_envs.close_kept()
     assert ppo_envs._kept == [] and started[0].wait(timeout=10) == 0
@@ -362,8 +362,8 @@ def test_a_failed_run_closes_its_helpers(monkeypatch):
 
     monkeypatch.setattr(ppo, "combined_coefficient", broken)
     with pytest.raises(RuntimeError, match="the update broke"):
-        train(ShortPPOConfig(total_timesteps=512, eval_interval=1), sample("biped"), "Walker-v0", 5, 0, _Clock(),
-              _Clock(), cores=2, split_learner=True)
+        train(ShortPPOConfig(total_timesteps=512, eval_interval=1), sample("biped"), "Walker-v0", 5, 0, Clock(),
+              Clock(), cores=2, split_learner=True)
     assert len(started) == 1 and started[0].wait(timeout=10) is not None
     assert ppo_envs._kept == []
 
@@ -404,3 +404,17 @@ def test_kept_helpers_are_used_only_alive_with_the_same_environment_and_up_to_th
     monkeypatch.setattr(ppo_envs, "MAX_KEPT", 0)
     run()
     assert ppo_envs._kept == [] and started[2].wait(timeout=10) == 0
+
+
+def test_the_reference_loop_imports_no_private_part_of_the_fast_loop():
+    """The reference writes the recipe's pieces itself: a bug in a fast-loop helper cannot pass on both sides."""
+    import ast
+    from pathlib import Path
+
+    from autorobotist.evaluation.protocols import ppo_reference
+
+    tree = ast.parse(Path(ppo_reference.__file__).read_text())
+    imported = [(node.module, alias.name) for node in ast.walk(tree) if isinstance(node, ast.ImportFrom)
+                for alias in node.names if (node.module or "").startswith("autorobotist.")]
+    assert imported and not [(m, n) for m, n in imported if n.startswith("_")]
+    assert ("autorobotist.evaluation.protocols.ppo", "ActionOffset") in imported

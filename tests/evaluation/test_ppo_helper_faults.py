@@ -15,7 +15,7 @@ from autorobotist.design.samples import sample
 from autorobotist.evaluation import EvalJob, InlineExecutor, PoolExecutor
 from autorobotist.evaluation.engine import CRASH_ATTEMPTS
 from autorobotist.evaluation.protocols import make_protocol, ppo_envs
-from autorobotist.evaluation.protocols.ppo import ShortPPOConfig, _Clock, train
+from autorobotist.evaluation.protocols.ppo import Clock, ShortPPOConfig, train
 from autorobotist.evaluation.protocols.ppo_envs import TrainingEnvs
 from autorobotist.evaluation.types import InfrastructureError
 
@@ -135,7 +135,7 @@ def test_a_kept_helper_that_dies_after_the_next_runs_init_is_replaced_by_a_fresh
     started = count_spawns(monkeypatch)
     cfg = ShortPPOConfig(total_timesteps=512 * 2, eval_interval=1)
     body = sample("biped")
-    first = train(cfg, body, "Walker-v0", 5, 4, _Clock(), _Clock(), cores=2)
+    first = train(cfg, body, "Walker-v0", 5, 4, Clock(), Clock(), cores=2)
     assert len(started) == 1 and len(ppo_envs._kept) == 1
     real_init = ppo_envs._RemoteGroup.init
 
@@ -148,7 +148,7 @@ def test_a_kept_helper_that_dies_after_the_next_runs_init_is_replaced_by_a_fresh
             self.proc.wait()
 
     monkeypatch.setattr(ppo_envs._RemoteGroup, "init", init)
-    second = train(cfg, body, "Walker-v0", 5, 4, _Clock(), _Clock(), cores=2)
+    second = train(cfg, body, "Walker-v0", 5, 4, Clock(), Clock(), cores=2)
     assert len(started) == 2 and started[0].returncode == -signal.SIGKILL
     assert second.curve == first.curve and second.policy == first.policy
     ppo_envs.close_kept()

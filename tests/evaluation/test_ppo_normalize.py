@@ -11,7 +11,7 @@ import pytest
 
 from autorobotist.design.samples import sample
 from autorobotist.evaluation.protocols import ppo, ppo_normalize
-from autorobotist.evaluation.protocols.ppo import PPOConfig, ShortPPOConfig, _Clock, train
+from autorobotist.evaluation.protocols.ppo import Clock, PPOConfig, ShortPPOConfig, train
 from autorobotist.evaluation.protocols.ppo_normalize import (
     NATIVE_VERSION,
     Normalizer,
@@ -93,11 +93,11 @@ def test_the_training_loop_with_the_kernels_and_without_is_the_reference(monkeyp
 
     monkeypatch.setattr(ppo, "native_kernels", spy)
     body = sample("biped")
-    ref = train_reference(cfg, body, "Walker-v0", 5, 4, _Clock(), _Clock())
-    fast = train(cfg, body, "Walker-v0", 5, 4, _Clock(), _Clock())
+    ref = train_reference(cfg, body, "Walker-v0", 5, 4, Clock(), Clock())
+    fast = train(cfg, body, "Walker-v0", 5, 4, Clock(), Clock())
     assert used == [cpp]
     assert fast.curve == ref.curve and fast.policy == ref.policy
     monkeypatch.setattr(ppo, "native_kernels", lambda *a: None)
-    numpy_only = train(cfg, body, "Walker-v0", 5, 4, _Clock(), _Clock())
+    numpy_only = train(cfg, body, "Walker-v0", 5, 4, Clock(), Clock())
     assert numpy_only.curve == ref.curve and numpy_only.policy == ref.policy
     assert ppo_normalize.Normalizer is ppo.Normalizer

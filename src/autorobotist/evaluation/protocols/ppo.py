@@ -100,6 +100,7 @@ from autorobotist.evaluation.protocols.ppo_policy import (
     policy_bytes,
     run_episode,
 )
+from autorobotist.evaluation.protocols.ppo_timing import Clock, TimedEnv
 
 LR_SCHEDULES = ("evogym1", "linear-to-zero", "constant")
 EVOGYM1_LR_HORIZON_STEPS = 10_000_000
@@ -258,45 +259,6 @@ class ActionOffset(gym.ActionWrapper):
         return np.clip(np.asarray(action, dtype=np.float64) + self.offset, self.low, self.high)
 
 
-class _Clock:
-    """Accumulated wall (``seconds``) and process CPU (``cpu``) seconds inside env ``step`` / ``reset``."""
-
-    def __init__(self) -> None:
-        self.seconds = 0.0
-        self.cpu = 0.0
-
-    def add(self, wall0: float, cpu0: float) -> None:
-        self.seconds += time.perf_counter() - wall0
-        self.cpu += time.process_time() - cpu0
-
-    def add_busy(self, wall0: float) -> None:
-        """Add a span that never waits (its CPU is its wall) without reading the process CPU clock, a
-        system call: the several-core rollout's send of each step's actions."""
-        elapsed = time.perf_counter() - wall0
-        self.seconds += elapsed
-        self.cpu += elapsed
-
-
-class _TimedEnv(gym.Wrapper):
-    """Adds the time of every ``step`` / ``reset`` of the wrapped env to a shared :class:`_Clock`."""
-
-    def __init__(self, env: gym.Env, clock: _Clock):
-        super().__init__(env)
-        self.clock = clock
-
-    def step(self, action: Any) -> Any:
-        wall0, cpu0 = time.perf_counter(), time.process_time()
-        out = self.env.step(action)
-        self.clock.add(wall0, cpu0)
-        return out
-
-    def reset(self, **kwargs: Any) -> Any:
-        wall0, cpu0 = time.perf_counter(), time.process_time()
-        out = self.env.reset(**kwargs)
-        self.clock.add(wall0, cpu0)
-        return out
-
-
 # ---------------------------------------------------------------------------------------------
 # The actor-critic (IK's MLPBase + DiagGaussian)
 # ---------------------------------------------------------------------------------------------
@@ -439,8 +401,8 @@ updates: the helper then imports torch (about 1.5 s of wall at the start) and ea
 6 ms (``bench/RESULTS.md``, "Cores per evaluation"), so shorter runs keep the learner whole."""
 
 
-def train(cfg: PPOConfig, body: Body, task: str, size: int, seed: int, sim_clock: _Clock,
-          eval_clock: _Clock, cores: int = 1, split_learner: bool | None = None) -> TrainResult:
+def train(cfg: PPOConfig, body: Body, task: str, size: int, seed: int, sim_clock: Clock,
+          eval_clock: Clock, cores: int = 1, split_learner: bool | None = None) -> TrainResult:
     """Train a controller for ``body`` with E1's PPO; see the module docstring for every detail.
 
     Bit for bit the loop of :mod:`.ppo_reference` (same curve, same policy bytes; tested), written for
@@ -742,7 +704,7 @@ class ShortPPOProtocol(FitnessProtocol):
         import torch
 
         cfg: PPOConfig = self.config
-        sim_clock, eval_clock = _Clock(), _Clock()
+        sim_clock, eval_clock = Clock(), Clock()
         previous_threads = torch.get_num_threads()
         torch.set_num_threads(1)
         t_start, cpu_start = time.perf_counter(), time.process_time()
@@ -824,6 +786,7 @@ class PaperDecayPPOProtocol(PaperPPOProtocol):
 
 __all__ = [
     "ActionOffset",
+    "Clock",
     "FlatAdam",
     "Normalizer",
     "PPOConfig",
@@ -834,6 +797,7 @@ __all__ = [
     "RunningMeanStd",
     "ShortPPOConfig",
     "ShortPPOProtocol",
+    "TimedEnv",
     "clip_floats",
     "mean_var",
     "normalize_obs",

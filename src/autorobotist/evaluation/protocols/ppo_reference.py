@@ -9,27 +9,70 @@ benchmarked against it side by side (``bench/bench_ppo_speed.py``).  Production 
 
 from __future__ import annotations
 
+import math
+from typing import Any
+
 import gymnasium as gym
 import numpy as np
 
 from autorobotist.design.body import Body
 from autorobotist.evaluation.protocols.ppo import (
-    _LOG_SQRT_2PI,
     ActionOffset,
     Normalizer,
     PolicyController,
     PPOConfig,
     TrainResult,
-    _build_actor_critic,
-    _Clock,
-    _log_prob,
-    _TimedEnv,
     policy_bytes,
 )
+from autorobotist.evaluation.protocols.ppo_timing import Clock, TimedEnv
+
+# The recipe's own pieces, written here rather than imported from the fast loop, so that a change to the fast
+# loop's versions of them shows up as a difference in tests/evaluation/test_ppo_fast.py instead of passing on
+# both sides.
+LOG_SQRT_2PI = 0.5 * math.log(2.0 * math.pi)
+"""log √(2π): the Gaussian density's constant."""
 
 
-def train_reference(cfg: PPOConfig, body: Body, task: str, size: int, seed: int, sim_clock: _Clock,
-          eval_clock: _Clock) -> TrainResult:
+def actor_critic(obs_dim: int, act_dim: int, cfg: PPOConfig, gen: Any) -> Any:
+    """IK's ``MLPBase`` + ``DiagGaussian``: separate tanh MLPs (``cfg.net_arch``) for the actor and the
+    critic, a value head and an action-mean head, and a state-independent ``log_std`` (shape
+    ``(act_dim,)``, zeros).  Orthogonal weights drawn from ``gen`` in module order (actor, critic, value
+    head, mean head), gains √2, √2, √2 and ``cfg.action_head_gain``; zero biases."""
+    import torch
+    from torch import nn
+
+    def tanh_mlp() -> nn.Sequential:
+        layers: list[nn.Module] = []
+        width = obs_dim
+        for hidden in cfg.net_arch:
+            layers += [nn.Linear(width, hidden), nn.Tanh()]
+            width = hidden
+        return nn.Sequential(*layers)
+
+    net = nn.Module()
+    net.actor = tanh_mlp()
+    net.critic = tanh_mlp()
+    net.value_head = nn.Linear(cfg.net_arch[-1], 1)
+    net.mean_head = nn.Linear(cfg.net_arch[-1], act_dim)
+    net.log_std = nn.Parameter(torch.zeros(act_dim))
+    with torch.no_grad():
+        for module, gain in ((net.actor, math.sqrt(2)), (net.critic, math.sqrt(2)),
+                             (net.value_head, math.sqrt(2)), (net.mean_head, cfg.action_head_gain)):
+            for layer in module.modules():
+                if isinstance(layer, nn.Linear):
+                    nn.init.orthogonal_(layer.weight, gain=gain, generator=gen)
+                    nn.init.zeros_(layer.bias)
+    return net
+
+
+def gaussian_log_prob(mean: Any, log_std: Any, actions: Any) -> Any:
+    """log N(actions; mean, exp(log_std)²) summed over the action dimension: ``(batch,)`` from
+    ``(batch, act_dim)`` inputs, with the variance written as ``exp(2 log σ)``."""
+    return (-((actions - mean) ** 2) / (2.0 * (2.0 * log_std).exp()) - log_std - LOG_SQRT_2PI).sum(-1)
+
+
+def train_reference(cfg: PPOConfig, body: Body, task: str, size: int, seed: int, sim_clock: Clock,
+          eval_clock: Clock) -> TrainResult:
     """Train a controller for ``body`` with E1's PPO, the reference way (see the module docstring)."""
     import torch
     from torch import nn
@@ -39,15 +82,15 @@ def train_reference(cfg: PPOConfig, body: Body, task: str, size: int, seed: int,
     gen = torch.Generator().manual_seed(int(seed))
     n_envs, n_steps = cfg.n_envs, cfg.n_steps
 
-    def make(clock: _Clock) -> gym.Env:
-        return ActionOffset(_TimedEnv(make_env(task, size, body), clock), cfg.action_offset)
+    def make(clock: Clock) -> gym.Env:
+        return ActionOffset(TimedEnv(make_env(task, size, body), clock), cfg.action_offset)
 
     envs = [make(sim_clock) for _ in range(n_envs)]
     raw = np.stack([env.reset(seed=seed + i)[0] for i, env in enumerate(envs)]).astype(np.float64)
     obs_dim, act_dim = raw.shape[1], envs[0].action_space.shape[0]
     norm = Normalizer(obs_dim, n_envs, cfg)
 
-    net = _build_actor_critic(obs_dim, act_dim, cfg, gen)
+    net = actor_critic(obs_dim, act_dim, cfg, gen)
     params = list(net.parameters())
     optimizer = torch.optim.Adam(params, lr=cfg.learning_rate, eps=cfg.adam_eps)
     actor_layers = [str(i) for i, m in enumerate(net.actor) if isinstance(m, nn.Linear)]
@@ -108,7 +151,7 @@ def train_reference(cfg: PPOConfig, body: Body, task: str, size: int, seed: int,
                     mean = net.mean_head(net.actor(x))
                     std = net.log_std.exp()
                     action = mean + std * torch.randn(mean.shape, generator=gen)
-                    logp = _log_prob(mean, net.log_std, action)
+                    logp = gaussian_log_prob(mean, net.log_std, action)
                 act_np = action.numpy().astype(np.float64)
                 rewards = np.zeros(n_envs)
                 dones = np.zeros(n_envs, dtype=bool)
@@ -152,8 +195,8 @@ def train_reference(cfg: PPOConfig, body: Body, task: str, size: int, seed: int,
                     idx = perm[k * cfg.batch_size:(k + 1) * cfg.batch_size]
                     x = b_obs[idx]
                     values = net.value_head(net.critic(x)).squeeze(-1)
-                    new_logp = _log_prob(net.mean_head(net.actor(x)), net.log_std, b_act[idx])
-                    entropy = (0.5 + _LOG_SQRT_2PI + net.log_std).sum()
+                    new_logp = gaussian_log_prob(net.mean_head(net.actor(x)), net.log_std, b_act[idx])
+                    entropy = (0.5 + LOG_SQRT_2PI + net.log_std).sum()
                     ratio = torch.exp(new_logp - b_logp[idx])
                     surr1 = ratio * b_adv[idx]
                     surr2 = torch.clamp(ratio, 1.0 - cfg.clip_range, 1.0 + cfg.clip_range) * b_adv[idx]
