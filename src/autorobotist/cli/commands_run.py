@@ -110,6 +110,10 @@ def _configure_run(p: argparse.ArgumentParser) -> None:
     p.add_argument("--pop-size", type=int, default=25, help="bodies per generation (default 25, the paper's)")
     p.add_argument("--out", required=True, metavar="runs/NAME",
                    help="the run folder to create (run.sqlite, library, policies)")
+    p.add_argument("--rung-screen", default=None, metavar="R:K",
+                   help="train every body to R env steps (ppo-short) and only the best K of each generation to the "
+                        "full budget (paper / ppo-short with a budget-free lr_schedule; default: off; "
+                        "docs/noise.md 'Rung screen')")
     p.add_argument("--keep-policies", default="none", metavar="none|all|top-K",
                    help="keep the trained PPO controllers of the best K bodies (or all) in runs/NAME/policies/, "
                         "so `rollout` shows the controller that earned the fitness (default: none)")
@@ -186,6 +190,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     from autorobotist.evaluation.protocols import make_protocol
     from autorobotist.run.config import RunConfig
     from autorobotist.run.observers import parse_keep_policies
+    from autorobotist.run.rung import parse_rung_flag
     from autorobotist.run.runner import start_run
     from autorobotist.tasks import get_task
 
@@ -203,8 +208,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     opts = _agent_options(args)
     if args.method != "auto" and opts:
         raise CLIError(f"options {sorted(opts)} apply to --method auto only")
+    rung = parse_rung_flag(args.rung_screen) if args.rung_screen is not None else None
     cfg = RunConfig(spec.name, args.size, args.method, budget, protocol.name, protocol.params(), args.seed,
-                    args.pop_size, opts)
+                    args.pop_size, opts, rung)
     executor = _executor(args)
     with executor:
         outcome = start_run(cfg, args.out, executor=executor, cache=open_cache(args), progress=not args.quiet,
@@ -328,6 +334,9 @@ def cmd_show(args: argparse.Namespace) -> int:
           f" ({s['failed']} failed), {s['generations']} generations")
     if s["profile"]:
         print(f"agent profile: {s['profile']}")
+    rung = summary.rung_line()
+    if rung is not None:
+        print(rung)
     fb = summary.fallback
     if fb is not None:
         print(("WARNING: " if fb.flagged else "") + fb.line())

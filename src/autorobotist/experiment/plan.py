@@ -138,7 +138,7 @@ def _planned_config(spec: ExperimentSpec, task: str, size: int, v: VariantSpec, 
             opts["on_llm_failure"] = spec.on_llm_failure
     assert v.method is not None
     return RunConfig(task, size, v.method, spec.budget(task, size, v), spec.protocol, dict(spec.params), seed,
-                     spec.pop_size, opts)
+                     spec.pop_size, opts, spec.rung_screen)
 
 
 def _config_mismatch(planned: RunConfig, stored: dict[str, Any]) -> list[str]:
@@ -150,6 +150,8 @@ def _config_mismatch(planned: RunConfig, stored: dict[str, Any]) -> list[str]:
             out.append(f"{name}: stored {getattr(s, name)!r}, planned {getattr(planned, name)!r}")
     if canonical_json(planned.protocol_params) != canonical_json(s.protocol_params):
         out.append("protocol parameters differ")
+    if planned.rung_screen != s.rung_screen:
+        out.append(f"rung_screen: stored {s.rung_screen!r}, planned {planned.rung_screen!r}")
     for k, v in planned.options.items():
         if k in ("import_library", "prompts"):  # paths: the folder may have moved (prompts: hashes are checked)
             continue

@@ -28,7 +28,7 @@ UPSAMPLE_SIZE = 10
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.+-]*$")
 _TOP_KEYS = {"name", "description", "protocol", "params", "seeds", "budgets", "tasks", "sizes", "variants",
              "table", "pop_size", "source_experiment", "prompts", "on_llm_failure", "keep_policies",
-             "cores_per_eval", "fallback_flag", "confirm"}
+             "cores_per_eval", "fallback_flag", "confirm", "rung_screen"}
 _VARIANT_KEYS = {"name", "kind", "method", "options", "sizes", "source", "budget", "label"}
 _TABLE_DEFAULTS: dict[str, dict[str, str]] = {
     "table1": {"ga": "ga", "auto": "auto", "plus": ""},
@@ -143,6 +143,10 @@ class ExperimentSpec:
     confirm: ConfirmSpec | None = None
     """Re-evaluate each finished search run's best bodies on fresh seeds (``autorobotist confirm``), as the
     run finishes; None: no confirmation.  An output option, not part of any run's configuration."""
+    rung_screen: dict[str, int] | None = None
+    """``{steps: R, keep: k}``: every search run trains each body to R env steps and only the best k of each
+    generation to the full budget (``run --rung-screen R:K``, :mod:`autorobotist.run.rung`); part of each
+    run's configuration.  None (the default): no screen."""
     source_text: str = ""
     """The YAML text the spec was read from (copied into the experiment folder)."""
 
@@ -237,6 +241,7 @@ class ExperimentSpec:
         spec.keep_policies = _keep_policies(d.get("keep_policies"))
         spec.confirm = _confirm(d.get("confirm"))
         spec.cores_per_eval = _cores_per_eval(d.get("cores_per_eval", 1))
+        spec.rung_screen = _rung_screen(d.get("rung_screen"), spec)
         n_runs = len(spec.tasks) * len(spec.seeds) * sum(len(spec.variant_sizes(v)) for v in spec.variants)
         if n_runs > MAX_RUNS:
             raise ExperimentError(f"the grid has {n_runs:,} runs ({len(spec.tasks)} tasks x {len(spec.seeds)} seeds x "
@@ -318,6 +323,8 @@ class ExperimentSpec:
         """The resolved configuration (JSON-able)."""
         d = dataclasses.asdict(self)
         d.pop("source_text", None)
+        if d["rung_screen"] is None:  # off: the resolved configuration reads as it did without the key
+            del d["rung_screen"]
         return d
 
     # ----- validation ---------------------------------------------------------------------------
@@ -401,6 +408,17 @@ def _cores_per_eval(x: Any) -> int:
     if isinstance(x, bool) or not isinstance(x, int) or not 1 <= x <= MAX_CORES_PER_EVAL:
         raise ExperimentError(f"cores_per_eval must be an integer 1..{MAX_CORES_PER_EVAL}, got {x!r}")
     return x
+
+
+def _rung_screen(x: Any, spec: ExperimentSpec) -> dict[str, int] | None:
+    """The ``rung_screen`` value, checked against the experiment's protocol and population (None: off)."""
+    from autorobotist.run.rung import check_rung_screen
+
+    try:
+        screen = check_rung_screen(x, spec.protocol, spec.params, spec.pop_size)
+    except ValueError as exc:
+        raise ExperimentError(str(exc)) from exc
+    return None if screen is None else screen.to_dict()
 
 
 def _keep_policies(x: Any) -> str:

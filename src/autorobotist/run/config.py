@@ -7,6 +7,7 @@ from typing import Any
 
 from autorobotist.llm.base import LLMBackend
 from autorobotist.run.loop import EvalSettings
+from autorobotist.run.rung import check_rung_screen
 
 
 @dataclass(frozen=True)
@@ -35,9 +36,20 @@ class RunConfig:
     options: dict[str, Any] = field(default_factory=dict)
     """Method-specific options (e.g. the agent's ablation switches and LLM backend spec); a name the
     method does not know is an error naming the known ones."""
+    rung_screen: dict[str, int] | None = None
+    """``{"steps": R, "keep": k}``: every body of a generation is trained to R env steps and only the best k
+    to the full budget (:mod:`autorobotist.run.rung`); None (the default): no screen.  Checked on
+    construction (a one-line :class:`~autorobotist.run.rung.RungScreenError`)."""
+
+    def __post_init__(self) -> None:
+        check_rung_screen(self.rung_screen, self.protocol, self.protocol_params, self.pop_size)
 
     def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
+        """The configuration as stored; ``rung_screen`` only when set (an unscreened run's record is unchanged)."""
+        d = asdict(self)
+        if d["rung_screen"] is None:
+            del d["rung_screen"]
+        return d
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> RunConfig:
@@ -49,7 +61,8 @@ class RunConfig:
         return replace(self, **changes)
 
     def settings(self) -> EvalSettings:
-        return EvalSettings(self.task, self.size, self.protocol, self.protocol_params, self.seed)
+        rung = check_rung_screen(self.rung_screen, self.protocol, self.protocol_params, self.pop_size)
+        return EvalSettings(self.task, self.size, self.protocol, self.protocol_params, self.seed, rung)
 
 
 @dataclass

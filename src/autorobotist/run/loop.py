@@ -8,6 +8,7 @@ many workers evaluate and in whatever order they finish.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -15,6 +16,7 @@ from typing import Any
 from autorobotist.evaluation.cache import EvalCache
 from autorobotist.evaluation.engine import Executor, evaluate_iter
 from autorobotist.evaluation.types import EvalJob, EvalResult
+from autorobotist.run.rung import RUNG_PROTOCOL, RungScreen
 from autorobotist.search.base import Candidate, Evaluated, Searcher
 
 
@@ -27,9 +29,27 @@ class EvalSettings:
     protocol: str
     params: dict[str, Any]
     seed: int = 0
+    rung: RungScreen | None = None
+    """The run's rung screen (:mod:`autorobotist.run.rung`; None: every body gets the full protocol)."""
 
     def job(self, c: Candidate, tag: str = "") -> EvalJob:
         return EvalJob(c.body, self.task, self.size, self.protocol, self.params, self.seed, tag)
+
+    def rung_job(self, c: Candidate, tag: str = "") -> EvalJob:
+        """The rung evaluation of ``c``: ``ppo-short`` with the full parameters but ``total_timesteps = R``
+        (so the cache keys it as what it is), on the run's seed."""
+        assert self.rung is not None
+        return EvalJob(c.body, self.task, self.size, RUNG_PROTOCOL, self.rung.params(self.params), self.seed, tag)
+
+
+def rung_marked(result: EvalResult, rung: bool, rung_fitness: float | None = None) -> EvalResult:
+    """``result`` with the screen's record fields in its details: ``rung`` (its fitness is a rung value),
+    ``train_steps`` (env steps it was trained for) and, for a promoted body's full evaluation,
+    ``rung_fitness`` (the rung value that promoted it; a resume ranks the generation by it)."""
+    extra: dict[str, Any] = {"rung": rung, "train_steps": result.details.get("env_steps")}
+    if not rung:
+        extra["rung_fitness"] = rung_fitness
+    return dataclasses.replace(result, details={**result.details, **extra})
 
 
 MAX_FAILURE_SHARE = 0.5
@@ -62,6 +82,11 @@ class Observer:
 
     def on_result(self, generation: int, batch_pos: int, evaluated: Evaluated, result: EvalResult) -> None: ...
 
+    def on_promoted(self, generation: int, batch_pos: int, evaluated: Evaluated, result: EvalResult) -> None:
+        """A screened run's full evaluation of a body promoted past its rung (:meth:`on_result` had its rung
+        result): the body's fitness is now ``evaluated.fitness``.  Default: :meth:`on_result` again."""
+        self.on_result(generation, batch_pos, evaluated, result)
+
     def on_generation(self, generation: int, searcher: Searcher, evaluated: list[Evaluated]) -> None: ...
 
     def on_finish(self, searcher: Searcher, reason: str) -> None: ...
@@ -75,6 +100,11 @@ class PendingBatch:
     first_eval_index: int
     candidates: list[Candidate]
     done: dict[int, Evaluated] = field(default_factory=dict)
+    """Batch position -> its recorded evaluation (a screened run: the rung's or, once promoted, the full one)."""
+    rung_fitness: dict[int, float | None] = field(default_factory=dict)
+    """A screened run: batch position -> the rung fitness of each position whose rung is done."""
+    promoted: set[int] = field(default_factory=set)
+    """A screened run: the positions whose full evaluation is recorded."""
 
 
 class SearchLoop:
@@ -107,6 +137,47 @@ class SearchLoop:
         for obs in self.observers:
             getattr(obs, hook)(*args)
 
+    def _evaluate(self, gen: int, eval_index: int, candidates: list[Candidate], positions: list[int],
+                  done: dict[int, Evaluated], hook: str, make_job: Callable[[Candidate, str], EvalJob],
+                  mark: Callable[[int, EvalResult], EvalResult] | None = None) -> None:
+        """Evaluate ``candidates[p]`` for each ``p`` in ``positions`` not yet in ``done`` with ``make_job``;
+        each result (after ``mark``) goes into ``done`` and to the observers' ``hook``."""
+        todo = [i for i in positions if i not in done]
+        jobs = [make_job(candidates[i], f"g{gen}p{i}") for i in todo]
+        for k, result in evaluate_iter(jobs, self.executor, self.cache):
+            pos = todo[k]
+            if mark is not None:
+                result = mark(pos, result)
+            ev = Evaluated(candidates[pos], result.fitness, result.error, eval_index + pos)
+            done[pos] = ev
+            self.evaluated += 1
+            if not result.ok:
+                self.failed += 1
+                self.first_error = self.first_error or result.error
+            self._emit(hook, gen, pos, ev, result)
+
+    def _screen(self, gen: int, eval_index: int, candidates: list[Candidate], done: dict[int, Evaluated],
+                rung_fitness: dict[int, float | None], promoted: set[int]) -> None:
+        """A screened generation: every candidate's rung, then the full protocol for the best ``keep`` of them.
+
+        ``done`` ends with each pruned body's rung evaluation and each promoted body's full one;
+        ``rung_fitness`` / ``promoted`` carry what a resumed generation had recorded."""
+        rung = self.settings.rung
+        assert rung is not None
+        rung_done = {i: done[i] for i in rung_fitness}
+        self._evaluate(gen, eval_index, candidates, list(range(len(candidates))), rung_done, "on_result",
+                       self.settings.rung_job, lambda pos, r: rung_marked(r, rung=True))
+        for pos, ev in rung_done.items():
+            rung_fitness.setdefault(pos, ev.fitness)
+            done.setdefault(pos, ev)
+        best = rung.promote([rung_fitness[i] for i in range(len(candidates))])
+        full_done = {i: done[i] for i in promoted}
+        self._evaluate(gen, eval_index, candidates, best, full_done, "on_promoted", self.settings.job,
+                       lambda pos, r: rung_marked(r, rung=False, rung_fitness=rung_fitness[pos]))
+        for pos in best:
+            done[pos] = full_done[pos]
+            promoted.add(pos)
+
     def run(self, pending: PendingBatch | None = None) -> str:
         """Run to the end; returns the reason it stopped (``budget``, ``exhausted: ...``, ``stopped``,
         ``stopped: N of the last M evaluations failed ...`` past :data:`MAX_FAILURE_SHARE`)."""
@@ -122,6 +193,7 @@ class SearchLoop:
             gen = s.generation
             if pending is not None and pending.generation == gen:
                 candidates, done = pending.candidates, dict(pending.done)
+                rung_fitness, promoted = dict(pending.rung_fitness), set(pending.promoted)
                 eval_index = pending.first_eval_index
                 pending = None
             else:
@@ -133,22 +205,16 @@ class SearchLoop:
                 except SearchHalted as exc:
                     reason = f"stopped: {exc}"
                     break
-                done = {}
+                done, rung_fitness, promoted = {}, {}, set()
                 if not candidates:
                     reason = "exhausted: the searcher proposed nothing"
                     break
                 self._emit("on_batch", gen, eval_index, candidates, s)
-            todo = [i for i in range(len(candidates)) if i not in done]
-            jobs = [self.settings.job(candidates[i], tag=f"g{gen}p{i}") for i in todo]
-            for k, result in evaluate_iter(jobs, self.executor, self.cache):
-                pos = todo[k]
-                ev = Evaluated(candidates[pos], result.fitness, result.error, eval_index + pos)
-                done[pos] = ev
-                self.evaluated += 1
-                if not result.ok:
-                    self.failed += 1
-                    self.first_error = self.first_error or result.error
-                self._emit("on_result", gen, pos, ev, result)
+            if self.settings.rung is None:
+                self._evaluate(gen, eval_index, candidates, list(range(len(candidates))), done, "on_result",
+                               self.settings.job)
+            else:
+                self._screen(gen, eval_index, candidates, done, rung_fitness, promoted)
             evaluated = [done[i] for i in range(len(candidates))]
             s.tell(evaluated)
             self._emit("on_generation", gen, s, evaluated)

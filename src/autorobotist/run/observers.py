@@ -45,11 +45,14 @@ class StoreObserver(Observer):
 
     def on_result(self, generation: int, batch_pos: int, evaluated: Evaluated, result: EvalResult) -> None:
         c = evaluated.candidate
+        protocol, params = self.settings.protocol, self.settings.params
+        if result.details.get("rung"):  # a screened run's rung evaluation: recorded as the job it was
+            protocol, params = result.job.protocol, result.job.protocol_params
         self.store.write_evaluation(
             EvalRecord(
                 evaluated.eval_index, generation, batch_pos, c.body.to_list(), c.body.hash, c.parent,
-                c.origin, c.meta, result.fitness, result.error, self.settings.protocol,
-                self.settings.params, self.settings.seed, result.wall_s, result.cached, result.details,
+                c.origin, c.meta, result.fitness, result.error, protocol,
+                params, self.settings.seed, result.wall_s, result.cached, result.details,
             )
         )
 
@@ -110,6 +113,14 @@ class ProgressObserver(Observer):
             self.failed += 1
         self.done += 1
         self.bar.update(1)
+        self._postfix(generation)
+
+    def on_promoted(self, generation: int, batch_pos: int, evaluated: Evaluated, result: EvalResult) -> None:
+        """A promoted body's full evaluation: the same body again, so the best may change but not the count."""
+        if evaluated.ok:
+            self.best = evaluated.fitness if self.best is None else max(self.best, evaluated.fitness)
+        else:
+            self.failed += 1
         self._postfix(generation)
 
     def on_generation(self, generation: int, searcher: Searcher, evaluated: list[Evaluated]) -> None:

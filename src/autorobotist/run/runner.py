@@ -60,15 +60,21 @@ def _pending_from_store(store: RunStore, searcher: Searcher) -> PendingBatch | N
         return None
     searcher.load_state_dict(batch["searcher_state"])
     candidates = [Candidate.from_dict(c) for c in batch["candidates"]]
-    done: dict[int, Evaluated] = {}
+    pending = PendingBatch(next_gen, int(batch["first_eval_index"]), candidates)
     for rec in store.evaluations(next_gen):
         if rec.batch_pos >= len(candidates) or candidates[rec.batch_pos].body.hash != rec.body_hash:
             raise StoreError(
                 f"{store.path}: evaluation {rec.eval_index} does not match the recorded batch of "
                 f"generation {next_gen}: the store is inconsistent"
             )
-        done[rec.batch_pos] = Evaluated(candidates[rec.batch_pos], rec.fitness, rec.error, rec.eval_index)
-    return PendingBatch(next_gen, int(batch["first_eval_index"]), candidates, done)
+        pending.done[rec.batch_pos] = Evaluated(candidates[rec.batch_pos], rec.fitness, rec.error, rec.eval_index)
+        if "rung" in rec.details:  # a screened run: its rung value, or a promoted body's full evaluation
+            if rec.details["rung"]:
+                pending.rung_fitness[rec.batch_pos] = rec.fitness
+            else:
+                pending.promoted.add(rec.batch_pos)
+                pending.rung_fitness[rec.batch_pos] = rec.details.get("rung_fitness")
+    return pending
 
 
 def _run(store: RunStore, cfg: RunConfig, searcher: Searcher, executor: Executor, cache: EvalCache | None,

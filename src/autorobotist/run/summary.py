@@ -146,6 +146,18 @@ class RunSummary:
     prompts_shortened: dict[str, Any] | None
     confirmed: Confirmation | None
     """Fitness of the best bodies on fresh seeds (None: never confirmed)."""
+    rung_screen: Mapping[str, int] | None = None
+    """The run's rung screen ``{"steps": R, "keep": k}`` (None: not screened)."""
+    rung_values: int = 0
+    """How many of the run's fitness values are rung values (pruned bodies of a screened run)."""
+
+    def rung_line(self) -> str | None:
+        """``show``'s line about the rung screen (None: not screened)."""
+        if self.rung_screen is None:
+            return None
+        from autorobotist.run.rung import screen_line
+
+        return screen_line(self.rung_screen, self.rung_values, self.evaluations)
 
     @property
     def evaluations(self) -> int:
@@ -199,6 +211,8 @@ class RunSummary:
             "llm_tokens": self.tokens.to_dict() if self.tokens is not None else None,
             "prompts_shortened": self.prompts_shortened or None,
             "confirmed": self.confirmed.to_dict() if self.confirmed is not None else None,
+            "rung_screen": ({**self.rung_screen, "rung_values": self.rung_values}
+                            if self.rung_screen is not None else None),
         }
 
 
@@ -227,7 +241,9 @@ def summarise_store(store: RunStore, flag_share: float | None = None, *, evals: 
         budget=cfg.get("budget"), fitness=tuple(r.fitness for r in recs), generations=store.n_generations(),
         best=best_record(recs), wall_s=sum(r.wall_s for r in recs), fallback=fb,
         tokens=token_usage(llm) if agent else None, prompt_templates=json.loads(prompts) if prompts else None,
-        prompts_shortened=shortened or None, confirmed=confirmation_of(store))
+        prompts_shortened=shortened or None, confirmed=confirmation_of(store),
+        rung_screen=cfg.get("rung_screen"),
+        rung_values=sum(r.details.get("rung") is True and r.fitness is not None for r in recs))
 
 
 def read_summary(path: str | Path, flag_share: float | None = None) -> RunSummary:

@@ -1,0 +1,203 @@
+"""The rung screen: every body trained to a rung of R env steps, the best k of each generation to the full budget.
+
+Tiny budgets: ``ppo-short`` of 3,072 steps (updates 0..6) with an evaluation after every update, a rung of
+2,048 steps (updates 0..4; Walker's first training episodes end in update 3, so the rung holds two
+scheduled evaluations), one generation of 4 bodies, 2 promoted.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from autorobotist.evaluation.engine import InlineExecutor
+from autorobotist.evaluation.protocols import make_protocol
+from autorobotist.experiment.spec import ExperimentError, ExperimentSpec
+from autorobotist.run.config import RunConfig
+from autorobotist.run.loop import Observer
+from autorobotist.run.rung import RungScreen, RungScreenError, check_rung_screen, parse_rung_flag
+from autorobotist.run.runner import resume_run, start_run
+from autorobotist.run.summary import read_summary
+from autorobotist.store.run import EvalRecord, RunStore
+
+FULL = 3072
+RUNG = 2048
+KEEP = 2
+POP = 4
+PARAMS = make_protocol("ppo-short", {"total_timesteps": FULL, "eval_interval": 1}).params()
+STORED = json.loads(json.dumps(PARAMS))
+"""The parameters as a run record reads them back (JSON: tuples are lists)."""
+
+
+def _config(screen: dict[str, int] | None) -> RunConfig:
+    return RunConfig("Walker-v0", 5, "ga", POP, "ppo-short", dict(PARAMS), 0, POP, {}, screen)
+
+
+def _records(path: Path) -> list[EvalRecord]:
+    with RunStore.open(path, readonly=True) as store:
+        return store.evaluations()
+
+
+class _Told(Observer):
+    """Captures the fitness values the searcher was told, per generation: shape (n,) each."""
+
+    def __init__(self) -> None:
+        self.told: list[list[float | None]] = []
+
+    def on_generation(self, generation, searcher, evaluated) -> None:
+        self.told.append([e.fitness for e in evaluated])
+
+
+class _StopAtPromotion(Observer):
+    """Raises KeyboardInterrupt after the first promoted body's full evaluation is committed."""
+
+    def on_promoted(self, generation, batch_pos, evaluated, result) -> None:
+        raise KeyboardInterrupt
+
+
+class _Count(Observer):
+    """Counts rung results and promoted full results of one session."""
+
+    def __init__(self) -> None:
+        self.rung = 0
+        self.full = 0
+
+    def on_result(self, generation, batch_pos, evaluated, result) -> None:
+        self.rung += 1
+
+    def on_promoted(self, generation, batch_pos, evaluated, result) -> None:
+        self.full += 1
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory) -> dict:
+    """An unscreened run and the same run screened (rung 2,048, keep 2), one generation each."""
+    root = tmp_path_factory.mktemp("rung")
+    told = _Told()
+    start_run(_config(None), root / "plain", executor=InlineExecutor(), progress=False)
+    start_run(_config({"steps": RUNG, "keep": KEEP}), root / "screened", executor=InlineExecutor(), progress=False,
+              observers=[told])
+    return {"root": root, "plain": _records(root / "plain"), "screened": _records(root / "screened"),
+            "told": told.told}
+
+
+def _prefix_best(rec: EvalRecord, last_update: int) -> float:
+    """The best evaluation of ``rec``'s curve up to update ``last_update`` (first of equal maxima)."""
+    return max(r for j, r in rec.details["eval_curve"] if j <= last_update)
+
+
+def test_promoted_bodies_get_their_unscreened_fitness_and_pruned_ones_their_rung_prefix(runs):
+    plain, screened = runs["plain"], runs["screened"]
+    assert [r.body_hash for r in plain] == [r.body_hash for r in screened]  # generation 0 does not see fitness
+    promoted = [r for r in screened if not r.details["rung"]]
+    pruned = [r for r in screened if r.details["rung"]]
+    assert len(promoted) == KEEP and len(pruned) == POP - KEEP
+    for rec in promoted:
+        base = plain[rec.eval_index]
+        assert rec.fitness == base.fitness  # exact: the full protocol from the start, same seed
+        assert rec.details["eval_curve"] == base.details["eval_curve"]
+        assert rec.details["rung_fitness"] == _prefix_best(base, RUNG // 512)
+    for rec in pruned:
+        assert rec.fitness == _prefix_best(plain[rec.eval_index], RUNG // 512)  # the full run's prefix, exactly
+        assert rec.details["eval_curve"] == [p for p in plain[rec.eval_index].details["eval_curve"]
+                                             if p[0] <= RUNG // 512]
+
+
+def test_the_best_k_by_rung_fitness_are_promoted_and_outrank_the_pruned(runs):
+    screened = runs["screened"]
+    rung = [r.fitness if r.details["rung"] else r.details["rung_fitness"] for r in screened]
+    assert {r.eval_index for r in screened if not r.details["rung"]} == set(RungScreen(RUNG, KEEP).promote(rung))
+    promoted = [r.fitness for r in screened if not r.details["rung"]]
+    pruned = [r.fitness for r in screened if r.details["rung"]]
+    assert min(promoted) >= max(pruned)
+    assert runs["told"] == [[r.fitness for r in screened]]  # the searcher was told what the store holds
+
+
+def test_records_name_the_steps_trained_and_the_rung_protocol(runs):
+    for rec in runs["screened"]:
+        if rec.details["rung"]:
+            assert rec.protocol == "ppo-short" and rec.params == {**STORED, "total_timesteps": RUNG}
+            assert rec.details["train_steps"] == (RUNG // 512 + 1) * 512
+        else:
+            assert rec.protocol == "ppo-short" and rec.params == STORED
+            assert rec.details["train_steps"] == (FULL // 512 + 1) * 512
+    assert all("rung" not in r.details and "train_steps" not in r.details for r in runs["plain"])
+
+
+def test_show_names_the_screen_and_counts_rung_values(runs):
+    summary = read_summary(runs["root"] / "screened")
+    assert summary.evaluations == POP  # the budget counts bodies
+    assert summary.to_dict()["rung_screen"] == {"steps": RUNG, "keep": KEEP, "rung_values": POP - KEEP}
+    line = summary.rung_line()
+    assert line is not None and "2,048 steps" in line and f"best {KEEP}" in line
+    assert f"{POP - KEEP} of the {POP}" in line
+    assert read_summary(runs["root"] / "plain").rung_line() is None
+    with RunStore.open(runs["root"] / "plain", readonly=True) as store:
+        assert "rung_screen" not in store.config  # an unscreened run's configuration is as before
+
+
+def test_a_run_stopped_mid_generation_resumes_exactly(runs, tmp_path):
+    out = tmp_path / "stopped"
+    with pytest.raises(KeyboardInterrupt):
+        start_run(_config({"steps": RUNG, "keep": KEEP}), out, executor=InlineExecutor(), progress=False,
+                  observers=[_StopAtPromotion()])
+    before = _records(out)
+    assert len(before) == POP and sum(not r.details["rung"] for r in before) == 1
+    count = _Count()
+    resume_run(out, executor=InlineExecutor(), progress=False, observers=[count])
+    assert (count.rung, count.full) == (0, 1)  # only the second promoted body was left
+    after = _records(out)
+    expected = runs["screened"]
+    assert [(r.fitness, r.protocol, r.params, r.details["rung"]) for r in after] == [
+        (r.fitness, r.protocol, r.params, r.details["rung"]) for r in expected]
+
+
+@pytest.mark.parametrize(("protocol", "params", "screen", "pop", "words"), [
+    ("debug", {}, {"steps": 512, "keep": 1}, 4, "needs protocol"),
+    ("paper-decay", {}, {"steps": 51200, "keep": 1}, 4, "lr_schedule"),
+    ("ppo-short", {"lr_schedule": "linear-to-zero"}, {"steps": 51200, "keep": 1}, 4, "lr_schedule"),
+    ("ppo-short", {}, {"steps": 51201, "keep": 1}, 4, "multiple of the rollout size"),
+    ("ppo-short", {}, {"steps": 0, "keep": 1}, 4, "multiple of the rollout size"),
+    ("ppo-short", {}, {"steps": 102400, "keep": 1}, 4, "below the full budget"),
+    ("ppo-short", {}, {"steps": 512, "keep": 1}, 4, "first scheduled evaluation"),
+    ("ppo-short", {}, {"steps": 51200, "keep": 0}, 4, "keep must be"),
+    ("ppo-short", {}, {"steps": 51200, "keep": 4}, 4, "keep must be"),
+    ("ppo-short", {}, {"steps": 51200}, 4, "exactly the keys"),
+    ("ppo-short", {}, {"steps": 51200.0, "keep": 1}, 4, "must be an integer"),
+])
+def test_a_screen_that_cannot_be_exact_is_refused_in_one_line(protocol, params, screen, pop, words):
+    full = make_protocol(protocol, params).params()
+    with pytest.raises(RungScreenError, match=words) as err:
+        RunConfig("Walker-v0", 5, "ga", 8, protocol, full, 0, pop, {}, screen)
+    assert "\n" not in str(err.value)
+
+
+def test_paper_with_its_default_schedule_may_be_screened():
+    full = make_protocol("paper").params()
+    assert check_rung_screen({"steps": 51200, "keep": 5}, "paper", full, 25) == RungScreen(51200, 5)
+    assert check_rung_screen(None, "paper", full, 25) is None
+
+
+def test_the_flag_and_the_experiment_key(tmp_path):
+    assert parse_rung_flag("51200:5") == {"steps": 51200, "keep": 5}
+    for bad in ("51200", "a:b", "51200:-1", ""):
+        with pytest.raises(RungScreenError, match="R:K"):
+            parse_rung_flag(bad)
+    base = {"protocol": "ppo-short", "seeds": [0], "tasks": ["Walker-v0"], "sizes": [5],
+            "variants": [{"name": "ga", "method": "ga"}], "pop_size": 4, "budgets": 8}
+    spec = ExperimentSpec.from_dict({**base, "rung_screen": {"steps": 51200, "keep": 2}})
+    assert spec.rung_screen == {"steps": 51200, "keep": 2}
+    assert "rung_screen" not in ExperimentSpec.from_dict(base).to_dict()
+    with pytest.raises(ExperimentError, match="keep must be"):
+        ExperimentSpec.from_dict({**base, "rung_screen": {"steps": 51200, "keep": 9}})
+
+
+def test_the_cli_flag_starts_a_screened_run_or_refuses(tmp_path, capsys):
+    from autorobotist.cli.main import main
+
+    code = main(["run", "--task", "Walker-v0", "--protocol", "ppo-short", "--rung-screen", "1000:1",
+                 "--out", str(tmp_path / "r"), "--quiet", "--executor", "inline"])
+    assert code == 2 and "multiple of the rollout size" in capsys.readouterr().err
+    assert not (tmp_path / "r").exists()
