@@ -138,6 +138,19 @@ def test_show_names_the_screen_and_counts_rung_values(runs):
         assert "rung_screen" not in store.config  # an unscreened run's configuration is as before
 
 
+def test_a_run_stopped_among_its_rungs_resumes_exactly(runs, tmp_path, stop_after):
+    out = tmp_path / "stopped"
+    with pytest.raises(KeyboardInterrupt):
+        start_run(_config({"steps": RUNG, "keep": KEEP}), out, executor=InlineExecutor(), progress=False,
+                  observers=[stop_after(2)])
+    assert [r.details["rung"] for r in _records(out)] == [True, True]
+    count = _Count()
+    resume_run(out, executor=InlineExecutor(), progress=False, observers=[count])
+    assert (count.rung, count.full) == (POP - 2, KEEP)
+    assert [(r.fitness, r.details["rung"]) for r in _records(out)] == [
+        (r.fitness, r.details["rung"]) for r in runs["screened"]]
+
+
 def test_a_run_stopped_mid_generation_resumes_exactly(runs, tmp_path):
     out = tmp_path / "stopped"
     with pytest.raises(KeyboardInterrupt):
@@ -201,3 +214,21 @@ def test_the_cli_flag_starts_a_screened_run_or_refuses(tmp_path, capsys):
                  "--out", str(tmp_path / "r"), "--quiet", "--executor", "inline"])
     assert code == 2 and "multiple of the rollout size" in capsys.readouterr().err
     assert not (tmp_path / "r").exists()
+
+
+def test_the_dry_run_prices_a_screened_experiment(tmp_path):
+    from autorobotist.experiment.cost import eval_cost
+    from autorobotist.experiment.plan import estimate, plan_experiment
+
+    base = {"protocol": "paper", "seeds": [0], "tasks": ["Walker-v0"], "sizes": [5],
+            "variants": [{"name": "ga", "method": "ga"}], "pop_size": 25, "budgets": 50}
+    plain = ExperimentSpec.from_dict(base)
+    screened = ExperimentSpec.from_dict({**base, "rung_screen": {"steps": 51200, "keep": 10}})
+    full = eval_cost("paper", plain.params, "Walker-v0", 5)
+    rung = eval_cost("ppo-short", {**plain.params, "total_timesteps": 51200}, "Walker-v0", 5)
+    a = estimate(plain, plan_experiment(plain, tmp_path / "a"))
+    b = estimate(screened, plan_experiment(screened, tmp_path / "b"))
+    assert a.evaluations == b.evaluations == 50  # the budget counts bodies
+    ratio = (rung.seconds + 10 / 25 * full.seconds) / full.seconds
+    assert b.core_s == pytest.approx(a.core_s * ratio, rel=1e-3) and 0.4 < ratio < 0.6
+    assert b.critical_s > a.critical_s  # each generation waits for its rungs, then its promoted bodies

@@ -82,6 +82,7 @@ cores for that whole wall, so the experiment's wall on W cores spreads c × wall
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import statistics
 from dataclasses import dataclass
@@ -289,6 +290,17 @@ def _train_sim_s(task: str, size: int, simulator: str, sps: float) -> float:
             return floor * PATCHED_SPEEDUP.get(task, (1.0, 1.0))[k]
         return floor * PHYSICS_GAIN.get(task, (1.0, 1.0))[k]
     return max(0.2 / sps, 1.0 / sps - UPSTREAM_STEP_PY_S.get(task, (0.0, 0.0))[k])
+
+
+def screened_cost(rung: EvalCost, full: EvalCost, share: float) -> EvalCost:
+    """One body of a rung-screened run: its rung evaluation plus ``share`` of a full one (``keep / pop_size``
+    for the expected body, 1 for a promoted one, the generation's critical path: rung, then full)."""
+    return dataclasses.replace(
+        full, seconds=rung.seconds + share * full.seconds, env_steps=round(rung.env_steps + share * full.env_steps),
+        basis=f"rung screen: {rung.basis}, then {share:.3g} × ({full.basis})", guess=rung.guess or full.guess,
+        sim_s=rung.sim_s + share * full.sim_s, parallel_s=rung.parallel_s + share * full.parallel_s,
+        parallel_sim_s=rung.parallel_sim_s + share * full.parallel_sim_s,
+        several_s=rung.several_s + share * full.several_s)
 
 
 def eval_cost(protocol: str, params: dict[str, Any], task: str, size: int,

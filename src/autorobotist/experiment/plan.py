@@ -30,6 +30,7 @@ from autorobotist.experiment.cost import (
     format_duration,
     llm_phase_s,
     run_path,
+    screened_cost,
 )
 from autorobotist.experiment.spec import SOURCE_SIZE, ExperimentError, ExperimentSpec, VariantSpec
 from autorobotist.experiment.tables import DONE_STATUSES
@@ -267,33 +268,49 @@ def estimate(spec: ExperimentSpec, plan: list[PlannedRun], llm_latency_s: float 
         c = eval_cost(spec.protocol, spec.params, p.task, p.size)
         est.bases.setdefault(f"{p.task} {p.size}x{p.size}", c)
         est.guesses |= c.guess
-        total = (p.budget if p.budget is not None else UPSAMPLE_EVALS_ESTIMATE) + p.confirm_total
+        body = slowest = c  # a search body; a generation's slowest (confirm evaluations: c)
+        if spec.rung_screen is not None and p.variant.kind == "search":
+            rung = eval_cost("ppo-short", {**spec.params, "total_timesteps": spec.rung_screen["steps"]},
+                             p.task, p.size)
+            body = screened_cost(rung, c, spec.rung_screen["keep"] / spec.pop_size)
+            slowest = screened_cost(rung, c, 1.0)
+        searched = p.budget if p.budget is not None else UPSAMPLE_EVALS_ESTIMATE
+        total = searched + p.confirm_total
         todo = p.remaining + p.confirm_todo
         est.evaluations += total
         est.evaluations_todo += todo
         est.confirm_evaluations += p.confirm_total
         est.confirm_todo += p.confirm_todo
         est.confirm_core_s_todo += p.confirm_todo * c.seconds
-        est.core_s += total * c.seconds
-        est.per_run_s[p.key] = todo * c.seconds
-        est.core_s_todo += todo * c.seconds
-        est.held_s_todo += todo * spec.cores_per_eval * c.wall_s(spec.cores_per_eval)
-        est.paths[p.key] = planned_path(spec, p, c, est.llm_latency_s)
+        if body is c:  # every evaluation one of the protocol's
+            est.core_s += total * c.seconds
+            est.per_run_s[p.key] = todo * c.seconds
+            est.held_s_todo += todo * spec.cores_per_eval * c.wall_s(spec.cores_per_eval)
+        else:
+            est.core_s += searched * body.seconds + p.confirm_total * c.seconds
+            est.per_run_s[p.key] = p.remaining * body.seconds + p.confirm_todo * c.seconds
+            est.held_s_todo += spec.cores_per_eval * (p.remaining * body.wall_s(spec.cores_per_eval)
+                                                      + p.confirm_todo * c.wall_s(spec.cores_per_eval))
+        est.core_s_todo += est.per_run_s[p.key]
+        est.paths[p.key] = planned_path(spec, p, c, est.llm_latency_s, slowest)
     est.chain, est.critical_s = critical_path(plan, est.paths)
     return est
 
 
-def planned_path(spec: ExperimentSpec, p: PlannedRun, cost: EvalCost, llm_latency_s: float) -> RunPath:
+def planned_path(spec: ExperimentSpec, p: PlannedRun, cost: EvalCost, llm_latency_s: float,
+                 body: EvalCost | None = None) -> RunPath:
     """``p``'s own critical path still to go: its remaining generations (an upsample step: one), each
     its slowest body on ``spec.cores_per_eval`` cores, then (an auto run with a language model) its LLM
     phase at ``llm_latency_s`` per call; then, with the experiment's ``confirm``, its confirm evaluations
-    (one batch: its slowest body)."""
+    (one batch: its slowest body).  ``body``: a generation's body when it is not one ``cost`` evaluation
+    (a rung-screened run: the rung, then the full evaluation)."""
     slowest = cost.wall_s(spec.cores_per_eval, slowest=True)
     confirm_s = slowest if p.confirm_todo else 0.0
     if p.state == "done":
         return RunPath(0, 0.0, 0.0, confirm_s)
     generations = math.ceil(p.remaining / spec.pop_size) if p.budget is not None else 1
-    return run_path(generations, slowest, _llm_phase(spec, p, llm_latency_s), confirm_s)
+    per_generation = (body or cost).wall_s(spec.cores_per_eval, slowest=True)
+    return run_path(generations, per_generation, _llm_phase(spec, p, llm_latency_s), confirm_s)
 
 
 def _llm_phase(spec: ExperimentSpec, p: PlannedRun, llm_latency_s: float) -> float:

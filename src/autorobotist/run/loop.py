@@ -4,6 +4,11 @@ The loop owns no persistence itself (EvoTorch style): the run store, the progres
 library snapshots are observers.  ``eval_index`` is the position of a body in the run's proposal
 order (generation by generation, batch position within a generation), so it is the same however
 many workers evaluate and in whatever order they finish.
+
+A run with a rung screen (:attr:`EvalSettings.rung`) evaluates each generation in two phases: every
+body's rung job, then the full job of the best ``keep`` of them (:meth:`SearchLoop._screen`); observers
+get the rung results as :meth:`Observer.on_result` and the promoted bodies' full results as
+:meth:`Observer.on_promoted`, and a body keeps its ``eval_index`` through both.
 """
 
 from __future__ import annotations
@@ -135,7 +140,10 @@ class SearchLoop:
 
     def _emit(self, hook: str, *args: Any) -> None:
         for obs in self.observers:
-            getattr(obs, hook)(*args)
+            if hook == "on_promoted" and not hasattr(obs, hook):  # an observer written without the screen
+                obs.on_result(*args)
+            else:
+                getattr(obs, hook)(*args)
 
     def _evaluate(self, gen: int, eval_index: int, candidates: list[Candidate], positions: list[int],
                   done: dict[int, Evaluated], hook: str, make_job: Callable[[Candidate, str], EvalJob],
