@@ -207,13 +207,31 @@ def test_the_flag_and_the_experiment_key(tmp_path):
         ExperimentSpec.from_dict({**base, "rung_screen": {"steps": 51200, "keep": 9}})
 
 
-def test_the_cli_flag_starts_a_screened_run_or_refuses(tmp_path, capsys):
+def test_the_cli_flag_refuses_a_screen_that_cannot_be_exact(tmp_path, capsys):
     from autorobotist.cli.main import main
 
     code = main(["run", "--task", "Walker-v0", "--protocol", "ppo-short", "--rung-screen", "1000:1",
                  "--out", str(tmp_path / "r"), "--quiet", "--executor", "inline"])
     assert code == 2 and "multiple of the rollout size" in capsys.readouterr().err
     assert not (tmp_path / "r").exists()
+
+
+def test_the_cli_flag_runs_the_screen_and_show_names_it(runs, tmp_path, capsys):
+    from autorobotist.cli.main import main
+
+    out = tmp_path / "cli"
+    code = main(["run", "--task", "Walker-v0", "--method", "ga", "--protocol", "ppo-short",
+                 "--param", f"total_timesteps={FULL}", "--param", "eval_interval=1", "--budget", str(POP),
+                 "--pop-size", str(POP), "--rung-screen", f"{RUNG}:{KEEP}", "--out", str(out), "--quiet",
+                 "--executor", "inline"])
+    assert code == 0
+    assert [(r.fitness, r.details["rung"]) for r in _records(out)] == [
+        (r.fitness, r.details["rung"]) for r in runs["screened"]]
+    capsys.readouterr()
+    assert main(["show", str(out)]) == 0
+    shown = capsys.readouterr().out
+    assert f"rung screen: every body trained to {RUNG:,} steps, the best {KEEP} of each generation" in shown
+    assert f"{POP - KEEP} of the {POP} fitness values are rung values" in shown
 
 
 def test_the_dry_run_prices_a_screened_experiment(tmp_path):
@@ -232,3 +250,4 @@ def test_the_dry_run_prices_a_screened_experiment(tmp_path):
     ratio = (rung.seconds + 10 / 25 * full.seconds) / full.seconds
     assert b.core_s == pytest.approx(a.core_s * ratio, rel=1e-3) and 0.4 < ratio < 0.6
     assert b.critical_s > a.critical_s  # each generation waits for its rungs, then its promoted bodies
+    assert [p.config.rung_screen for p in plan_experiment(screened, tmp_path / "c")] == [{"steps": 51200, "keep": 10}]
