@@ -13,11 +13,14 @@ Usage: python apply.py SRC_DIR [--stock-so PATH]      (or: python apply.py --pri
 * Adds ``Normalize.cpp`` (the PPO loop's observation and reward normalisation, no physics: see its
   header comment), compiled the same way, as ``evogym.simulator_cpp.ObsNormalizer`` and
   ``reward_normalize``.
-* Two ids: the *simulator build* (``SIMULATOR_BUILD``) names the physics, and is in every cached
-  evaluation's key; it changes only when the physics sources change (``physics_digest()``, checked
-  against ``PHYSICS_SHA256``: a physics edit without a new id fails loudly).  The *patch id*
-  (``patch_id()``, ``AUTOROBOTIST_PATCH_ID``) names the whole wheel, helpers included: setup
-  rebuilds when it changes, while cached fitnesses stay valid.
+* Two ids, both derived from the sources: the *physics id* (``simulator_build()``,
+  ``fast-static-<sha256 prefix of physics_digest()>``, exposed as ``AUTOROBOTIST_SIMULATOR_BUILD``)
+  covers what can change a trajectory (``FastStatic.cpp`` and the hooks this script puts into
+  EvoGym), and is in every cached evaluation's key; the *helpers id* (``helpers_build()``,
+  ``helpers-<sha256 prefix>``, ``AUTOROBOTIST_HELPERS_ID``) covers the code that runs no physics
+  (``FusedStep.cpp``, ``Normalize.cpp``, and this script's glue).  The *patch id*
+  (``patch_id()``, ``<physics id>+<helpers id>``, ``AUTOROBOTIST_PATCH_ID``) names the wheel: setup
+  rebuilds when either part changes, while cached fitnesses stay valid across a helpers change.
 * Makes ``evogym/__init__.py`` honour ``AUTOROBOTIST_SIMULATOR=stock`` by loading the unpatched
   extension shipped next to it (``evogym/stock_simulator/``, copied from ``--stock-so``).
 * Idempotent: a marker file records the applied build id; applying the same patch again changes
@@ -146,13 +149,6 @@ SELF_CHECK_NEW = "\treturn physics_handler.fs_robot_self_colliding();  // Auto-R
 INVALIDATE_OLD = "\tpoints_pos_last = points_pos;\n\tpoints_vel_true = points_vel;\n"
 INVALIDATE_NEW = INVALIDATE_OLD + "\tphysics_handler.fs_invalidate();\n"
 
-SIMULATOR_BUILD = "fast-static-0d4cd5b2860a"
-"""The physics' id, recorded with (and keyed into) every evaluation.  Change it, and PHYSICS_SHA256,
-whenever ``physics_digest()`` changes: a new id makes every cached fitness a miss."""
-
-PHYSICS_SHA256 = "0d4cd5b2860a03a5ef966f566d65ed1791f5696002efb5c7a3ca9261022716b2"
-"""``physics_digest()`` of the sources that ``SIMULATOR_BUILD`` names."""
-
 FUSED_CMAKE = """
 # Auto-Robotist fused step: every product and sum a separate IEEE operation, as numpy computes them
 if(NOT MSVC)
@@ -162,9 +158,19 @@ endif()
 """
 
 
+PHYSICS_SOURCES = ("FastStatic.cpp",)
+"""The files of this directory that run physics (with the hooks below, ``physics_digest()``)."""
+
+HELPER_SOURCES = ("apply.py", "FusedStep.cpp", "Normalize.cpp")
+"""The files that run no physics: the fused env step's observation and reward assembly, the PPO
+loop's normaliser kernels, and this script (its physics hooks are in ``physics_digest()`` too)."""
+
+
 def physics_digest() -> str:
     """sha256 of everything this patch changes in the physics: the substep and its hooks."""
-    h = hashlib.sha256((HERE / "FastStatic.cpp").read_bytes())
+    h = hashlib.sha256()
+    for name in PHYSICS_SOURCES:
+        h.update((HERE / name).read_bytes())
     for text in (HEADER_MEMBERS, STOCK_STEP, PATCHED_STEP, INVALIDATE_OLD, INVALIDATE_NEW, SELF_CHECK_OLD,
                  SELF_CHECK_NEW):
         h.update(b"\0" + text.encode())
@@ -172,20 +178,23 @@ def physics_digest() -> str:
 
 
 def simulator_build() -> str:
-    """``SIMULATOR_BUILD``, after checking that the physics sources are the ones it names."""
-    got = physics_digest()
-    if got != PHYSICS_SHA256:
-        fail(f"the simulator's physics sources changed (digest {got}, recorded {PHYSICS_SHA256}): give them a "
-             f"new SIMULATOR_BUILD and set PHYSICS_SHA256 in {Path(__file__).name}")
-    return SIMULATOR_BUILD
+    """The physics id, ``fast-static-<first 12 hex digits of physics_digest()>``: recorded with every
+    evaluation and part of every cache key, so it changes exactly when the physics sources do."""
+    return "fast-static-" + physics_digest()[:12]
+
+
+def helpers_build() -> str:
+    """The helpers id, ``helpers-<first 12 hex digits of the sha256 of HELPER_SOURCES>``: recorded
+    with every evaluation, never in a cache key (no helper moves a point)."""
+    h = hashlib.sha256()
+    for name in HELPER_SOURCES:
+        h.update(name.encode() + b"\0" + (HERE / name).read_bytes())
+    return "helpers-" + h.hexdigest()[:12]
 
 
 def patch_id() -> str:
-    """``<simulator build>+fused-<sha256 prefix of this script and the fused step>``: the wheel's id."""
-    h = hashlib.sha256()
-    for name in ("apply.py", "FusedStep.cpp", "Normalize.cpp"):
-        h.update((HERE / name).read_bytes())
-    return simulator_build() + "+fused-" + h.hexdigest()[:12]
+    """``<physics id>+<helpers id>``: the wheel's id (setup caches and reinstalls by it)."""
+    return simulator_build() + "+" + helpers_build()
 
 
 def fail(msg: str) -> None:
@@ -233,17 +242,22 @@ def main() -> None:
             fail(f"{f} has sha256 {got}, expected {digest} (evogym 2.0.0): refusing to patch")
 
     sim = src / SIM
-    replace_once(sim / "PhysicsEngine.h", "\tvoid update_actuators();\n};", "\tvoid update_actuators();\n" + HEADER_MEMBERS + "};")
+    replace_once(sim / "PhysicsEngine.h", "\tvoid update_actuators();\n};",
+                 "\tvoid update_actuators();\n" + HEADER_MEMBERS + "};")
     replace_once(sim / "Environment.cpp", STOCK_STEP, PATCHED_STEP)
     replace_once(sim / "Environment.cpp", INVALIDATE_OLD, INVALIDATE_NEW)
     replace_once(sim / "Environment.cpp", SELF_CHECK_OLD, SELF_CHECK_NEW)
     replace_once(
         sim / "PythonBindings.cpp",
         '\tm.doc() = "A module for Robot API in c++";',
-        '\tm.doc() = "A module for Robot API in c++";\n\tm.attr("AUTOROBOTIST_SIMULATOR_BUILD") = AUTOROBOTIST_SIMULATOR_BUILD;'
-        '\n\tm.attr("AUTOROBOTIST_PATCH_ID") = AUTOROBOTIST_PATCH_ID;\n\tautorobotist_bind_fused_step(m);\n\tautorobotist_bind_normalize(m);',
+        '\tm.doc() = "A module for Robot API in c++";'
+        '\n\tm.attr("AUTOROBOTIST_SIMULATOR_BUILD") = AUTOROBOTIST_SIMULATOR_BUILD;'
+        '\n\tm.attr("AUTOROBOTIST_PATCH_ID") = AUTOROBOTIST_PATCH_ID;'
+        '\n\tm.attr("AUTOROBOTIST_HELPERS_ID") = AUTOROBOTIST_HELPERS_ID;'
+        '\n\tautorobotist_bind_fused_step(m);\n\tautorobotist_bind_normalize(m);',
     )
-    replace_once(sim / "PythonBindings.cpp", '#include "Camera.h"\n', '#include "Camera.h"\n#include "FastStaticId.h"\n')
+    replace_once(sim / "PythonBindings.cpp", '#include "Camera.h"\n',
+                 '#include "Camera.h"\n#include "FastStaticId.h"\n')
     replace_once(
         sim / "PythonBindings.cpp",
         "namespace py = pybind11;\n",
@@ -258,6 +272,7 @@ def main() -> None:
     (sim / "FastStaticId.h").write_text(
         f'#pragma once\n#define AUTOROBOTIST_SIMULATOR_BUILD "{simulator_build()}"\n'
         f'#define AUTOROBOTIST_PATCH_ID "{pid}"\n'
+        f'#define AUTOROBOTIST_HELPERS_ID "{helpers_build()}"\n'
     )
 
     init = src / "evogym/__init__.py"

@@ -19,7 +19,13 @@ from autorobotist.design import Body
 from autorobotist.evaluation import cache as cache_module
 from autorobotist.evaluation.cache import EvalCache, cache_key
 from autorobotist.evaluation.protocols.base import FitnessProtocol
-from autorobotist.evaluation.simulator import requested, simulator_build, stock_available
+from autorobotist.evaluation.simulator import (
+    helpers_build,
+    requested,
+    simulator_build,
+    simulator_versions,
+    stock_available,
+)
 from autorobotist.evaluation.types import EvalJob, EvalResult
 from autorobotist.tasks import SIZES, TASKS
 
@@ -142,34 +148,81 @@ def test_bad_simulator_choice_is_a_clear_error(monkeypatch):
         assert proc.returncode != 0 and "AUTOROBOTIST_SIMULATOR must be 'patched' or 'stock'" in proc.stderr
 
 
-def _patch_script():
+def _patch_script(directory: Path | None = None):
+    """scripts/evogym_patch/apply.py as a module; from ``directory`` (a copy of the patch) when given,
+    so that its ids hash that copy's sources."""
     import importlib.util
-    from pathlib import Path
 
-    path = Path(__file__).resolve().parents[2] / "scripts" / "evogym_patch" / "apply.py"
-    spec = importlib.util.spec_from_file_location("evogym_patch_apply", path)
+    path = (directory or Path(__file__).resolve().parents[2] / "scripts" / "evogym_patch") / "apply.py"
+    spec = importlib.util.spec_from_file_location(f"evogym_patch_apply_{abs(hash(str(path)))}", path)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
 
 
-def test_the_simulator_build_names_the_physics_and_the_patch_id_the_wheel():
-    """The cache's build id changes only with the physics (FastStatic.cpp and its hooks): the C++ fused
-    step (no physics) has its own part of the wheel's id, so changing it keeps every cached fitness."""
+def test_the_physics_id_names_the_physics_and_the_patch_id_the_wheel():
     apply = _patch_script()
-    assert apply.physics_digest() == apply.PHYSICS_SHA256
-    assert apply.simulator_build() == apply.SIMULATOR_BUILD == "fast-static-" + apply.PHYSICS_SHA256[:12]
-    assert apply.patch_id().startswith(apply.SIMULATOR_BUILD + "+fused-")
+    assert apply.simulator_build() == "fast-static-" + apply.physics_digest()[:12]
+    assert apply.helpers_build().startswith("helpers-")
+    assert apply.patch_id() == apply.simulator_build() + "+" + apply.helpers_build()
     import evogym.simulator_cpp as cpp
 
     if getattr(cpp, "AUTOROBOTIST_PATCH_ID", None) is not None:  # the patched build (not stock) is loaded
-        assert cpp.AUTOROBOTIST_SIMULATOR_BUILD == apply.SIMULATOR_BUILD == simulator_build()
+        assert cpp.AUTOROBOTIST_SIMULATOR_BUILD == apply.simulator_build() == simulator_build()
         assert apply.patch_id() == cpp.AUTOROBOTIST_PATCH_ID, "the installed evogym is stale: run scripts/setup.sh"
+        assert cpp.AUTOROBOTIST_HELPERS_ID == apply.helpers_build() == helpers_build()
 
 
-def test_a_physics_edit_without_a_new_build_id_fails_loudly(monkeypatch, capsys):
-    apply = _patch_script()
-    monkeypatch.setattr(apply, "PHYSICS_SHA256", "0" * 64)
-    with pytest.raises(SystemExit):
-        apply.patch_id()
-    assert "physics sources changed" in capsys.readouterr().err
+def _edited_patch(tmp_path: Path, name: str) -> Path:
+    """A copy of scripts/evogym_patch with one more line (a C++ comment) at the end of ``name``."""
+    import shutil
+
+    src = Path(__file__).resolve().parents[2] / "scripts" / "evogym_patch"
+    dst = tmp_path / f"patch-{name}"
+    shutil.copytree(src, dst, ignore=shutil.ignore_patterns("__pycache__"))
+    with (dst / name).open("a") as f:
+        f.write("// an edit\n")
+    return dst
+
+
+@pytest.mark.parametrize("helper", ["FusedStep.cpp", "Normalize.cpp"])
+def test_a_helper_edit_changes_the_helpers_id_but_not_the_cache_key(tmp_path, monkeypatch, helper):
+    here, edited = _patch_script(), _patch_script(_edited_patch(tmp_path, helper))
+    assert edited.helpers_build() != here.helpers_build()
+    assert edited.patch_id() != here.patch_id()  # setup.sh builds and installs a new wheel
+    assert edited.simulator_build() == here.simulator_build()
+    job = EvalJob(Body([[3, 3], [3, 3]]), "Walker-v0", 5, "debug", {}, 0)
+    monkeypatch.setattr(cache_module, "simulator_build", here.simulator_build)
+    key = cache_key(job)
+    cache = EvalCache(tmp_path / "c.sqlite")
+    cache.put(EvalResult(job, 1.5, None, 0.1))
+    monkeypatch.setattr(cache_module, "simulator_build", edited.simulator_build)
+    assert cache_key(job) == key
+    hit = cache.get(job)
+    assert hit is not None and hit.fitness == 1.5
+
+
+def test_a_physics_edit_changes_the_cache_key(tmp_path, monkeypatch):
+    here, edited = _patch_script(), _patch_script(_edited_patch(tmp_path, "FastStatic.cpp"))
+    assert edited.simulator_build() != here.simulator_build()
+    assert edited.helpers_build() == here.helpers_build()
+    job = EvalJob(Body([[3, 3], [3, 3]]), "Walker-v0", 5, "debug", {}, 0)
+    monkeypatch.setattr(cache_module, "simulator_build", here.simulator_build)
+    key = cache_key(job)
+    cache = EvalCache(tmp_path / "c.sqlite")
+    cache.put(EvalResult(job, 1.5, None, 0.1))
+    monkeypatch.setattr(cache_module, "simulator_build", edited.simulator_build)
+    assert cache_key(job) != key
+    assert cache.get(job) is None
+    # a hook that apply.py writes into EvoGym is physics too
+    monkeypatch.setattr(here, "PATCHED_STEP", here.PATCHED_STEP + "\n")
+    assert here.simulator_build() != _patch_script().simulator_build()
+
+
+def test_both_ids_are_in_the_versions_record():
+    versions = simulator_versions()
+    assert versions == {"simulator": simulator_build(), "simulator_helpers": helpers_build()}
+    if simulator_build() == "stock":
+        assert versions["simulator_helpers"] == "none"
+    else:
+        assert versions["simulator_helpers"].startswith("helpers-")

@@ -6,9 +6,14 @@ simulator that skips the work on static objects: bit-identical to stock, several
 variable ``AUTOROBOTIST_SIMULATOR=patched|stock`` (read when evogym is first imported; default
 ``patched``) selects one per process.  Worker processes inherit it.
 
-The build id (``"fast-static-<hash>"`` or ``"stock"``) is recorded with every evaluation
-(``FitnessProtocol.versions()["simulator"]``) and is part of the evaluation-cache key, so a stock
-result is never served as a patched one or vice versa.
+Two ids name a build.  The physics id (:func:`simulator_build`, ``"fast-static-<hash>"`` or
+``"stock"``) covers only the sources that can change a trajectory; it is recorded with every
+evaluation (``FitnessProtocol.versions()["simulator"]``) and is part of the evaluation-cache key, so
+a stock result is never served as a patched one or vice versa, and a physics change misses the cache.
+The helpers id (:func:`helpers_build`, ``"helpers-<hash>"``, ``"none"`` for stock) covers the code in
+the same extension that runs no physics (the fused env step's observation and reward assembly, the
+PPO loop's normaliser kernels): it is recorded, never keyed, so changing a helper keeps every cached
+result.  :func:`simulator_versions` gives both, for an evaluation record's ``versions``.
 """
 
 from __future__ import annotations
@@ -21,6 +26,7 @@ from pathlib import Path
 ENV_VAR = "AUTOROBOTIST_SIMULATOR"
 CHOICES = ("patched", "stock")
 STOCK = "stock"
+NO_HELPERS = "none"
 
 
 def requested() -> str:
@@ -54,3 +60,27 @@ def stock_available() -> bool:
     if spec is None or spec.origin is None:
         return False
     return any((Path(spec.origin).parent / "stock_simulator").glob("simulator_cpp*.so"))
+
+
+@functools.lru_cache(maxsize=1)
+def helpers_build() -> str:
+    """Helpers id of the loaded extension (``"helpers-<hash>"``; ``"none"`` for stock, which has none).
+
+    An extension that predates the id's attribute names its helpers in the patch id
+    (``<physics id>+<helpers part>``); that part is returned.
+    """
+    import evogym.simulator_cpp as sim
+
+    helpers = getattr(sim, "AUTOROBOTIST_HELPERS_ID", None)
+    if helpers is not None:
+        return str(helpers)
+    patch = getattr(sim, "AUTOROBOTIST_PATCH_ID", None)
+    if patch is None:
+        return NO_HELPERS
+    return str(patch).partition("+")[2] or NO_HELPERS
+
+
+def simulator_versions() -> dict[str, str]:
+    """Both ids for an evaluation record: ``simulator`` (physics, the cache key's part) and
+    ``simulator_helpers`` (no physics, recorded only)."""
+    return {"simulator": simulator_build(), "simulator_helpers": helpers_build()}
