@@ -53,6 +53,60 @@
 
 enum { FS_M = 0, FS_F = 1, FS_G = 2 };
 
+#ifdef FS_PROFILE
+// ---------------------------------------------------------------------------------------------
+// Profiling build only (compiled with -DFS_PROFILE by bench/bench_sim_floor.py, never shipped):
+// per-phase CPU-time timers, counts of the work a substep does, and the "floor": the same
+// arithmetic (spring, point, narrow-phase and contact operations, in the same order) replayed on
+// flat arrays without the tree recursion, the per-object containers and the bookkeeping.  Every
+// 16th substep logs its work for the replay and is not timed; the others are.
+#include <time.h>
+namespace {
+enum { FP_REFIT, FP_WALK, FP_ACT, FP_RK4, FP_CONS, FP_TRUEVEL, FP_SELF, FP_FLOOR_SPRINGS, FP_FLOOR_BROAD,
+       FP_FLOOR_NARROW, FP_FLOOR_CONTACTS, FP_FLOOR_REFIT, FP_NT };
+enum { FC_SUBSTEPS, FC_TIMED, FC_POINTS, FC_COMPACT, FC_A12, FC_A34, FC_M12, FC_M34, FC_NODE_PAIRS,
+       FC_LEAF_PAIRS, FC_BOXEL_TESTS, FC_POINT_TESTS, FC_POINT_HITS, FC_CONTACTS, FC_CANDIDATES,
+       FC_GROUND, FC_REFIT_NODES, FC_EDGES, FC_FLOOR_RUNS, FC_NC };
+double fp_t[FP_NT];
+unsigned long long fp_n[FC_NC];
+bool fp_record = false, fp_timed = false;
+double fp_last = 0.0;
+std::vector<const double*> fp_pairs;  // per visited node pair: the two boxes (x0, y0, x1, y1)
+std::vector<int> fp_tests;            // per point-in-boxel test: p, tl, tr, bl, br
+std::vector<int> fp_contacts;         // per contact: p, edge a, edge b, candidates, then 2 per candidate
+std::vector<int> fp_refit;            // per refitted node: -1, 4 corners (leaf) or -2, child, child, 0, 0
+inline double fp_now() {  // this thread's CPU time: a shared machine's waits are not counted
+	timespec ts;
+	clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+	return ts.tv_sec + 1e-9 * ts.tv_nsec;
+}
+inline void fp_mark(int phase) {
+	if (!fp_timed)
+		return;
+	double now = fp_now();
+	fp_t[phase] += now - fp_last;
+	fp_last = now;
+}
+volatile double fp_sink;
+}  // namespace
+
+// t[FP_NT] seconds per phase, n[FC_NC] counts; reset != 0 zeroes them after reading
+extern "C" __attribute__((visibility("default"))) int autorobotist_fs_profile(double* t, unsigned long long* n, int reset) {
+	if (t) std::memcpy(t, fp_t, sizeof(fp_t));
+	if (n) std::memcpy(n, fp_n, sizeof(fp_n));
+	if (reset) {
+		std::memset(fp_t, 0, sizeof(fp_t));
+		std::memset(fp_n, 0, sizeof(fp_n));
+	}
+	return FP_NT * 1000 + FC_NC;
+}
+#define FP_MARK(phase) fp_mark(phase)
+#define FP_COUNT(c, k) (fp_n[c] += (k))
+#else
+#define FP_MARK(phase) ((void)0)
+#define FP_COUNT(c, k) ((void)0)
+#endif
+
 void PhysicsEngine::fs_invalidate() { fs_layout_points = -1; }
 
 bool PhysicsEngine::fs_layout_current() const {
@@ -324,6 +378,22 @@ void PhysicsEngine::fs_resolve_collisions() {
 		if (!fs_object_static[i]) {
 			objects->at(i)->recompute_bbs(*pos);
 			fs_copy_boxes(i);
+#ifdef FS_PROFILE
+			FP_COUNT(FC_REFIT_NODES, fs_nodes[i].size());
+			const int base = fp_refit.size() / 5;
+			if (fp_record)
+				for (size_t k = 0; k < fs_nodes[i].size(); k++) {
+					const FsNode& nd = fs_nodes[i][k];
+					if (nd.leaf) {
+						const Boxel& bx = objects->at(i)->boxels[nd.boxel];
+						int v[5] = {-1, bx.point_top_left_index, bx.point_top_right_index, bx.point_bot_left_index, bx.point_bot_right_index};
+						fp_refit.insert(fp_refit.end(), v, v + 5);
+					} else {
+						int v[5] = {-2, base + nd.a, base + nd.b, 0, 0};
+						fp_refit.insert(fp_refit.end(), v, v + 5);
+					}
+				}
+#endif
 		}
 	// forget last substep's "no point inside" marks (the bits set, by list)
 	for (size_t k = 0; k < fs_pair_set.size(); k++)
@@ -345,6 +415,7 @@ void PhysicsEngine::fs_resolve_collisions() {
 	fs_dirty_edges.clear();
 
 	fs_refresh_static();
+	FP_MARK(FP_REFIT);
 	// (listed as dirty unconditionally: the refresh above may have set them already)
 	for (size_t k = 0; k < fs_static_flag_points.size(); k++) {
 		point_is_colliding->at(fs_static_flag_points[k]) = true;
@@ -411,12 +482,20 @@ void PhysicsEngine::fs_resolve_object_collisions(int ia, int ib, bool only_stati
 void PhysicsEngine::fs_walk(const FsPairWalk& w, int an, int bn) {
 	const FsNode& a_node = w.A[an];
 	const FsNode& b_node = w.B[bn];
+#ifdef FS_PROFILE
+	FP_COUNT(FC_NODE_PAIRS, 1);
+	if (fp_record && !w.only_static) {
+		fp_pairs.push_back(&a_node.x0);
+		fp_pairs.push_back(&b_node.x0);
+	}
+#endif
 
 	// BoundingBox::in: its "+ F_ERROR_TOL" adds 0.0, which changes no comparison
 	if (a_node.x0 > b_node.x1 || a_node.x1 < b_node.x0 || a_node.y0 > b_node.y1 || a_node.y1 < b_node.y0)
 		return;
 
 	if (a_node.leaf && b_node.leaf) {
+		FP_COUNT(FC_LEAF_PAIRS, 1);
 		SimObject* object_a = w.object_a;
 		SimObject* object_b = w.object_b;
 		if (w.count_self) {
@@ -497,6 +576,7 @@ static inline bool fs_point_in_boxel(const double* P, const Boxel* ref, double p
 void PhysicsEngine::fs_resolve_boxel_collisions(Boxel* main, Boxel* ref) {
 
 	const double* P = pos->data();
+	FP_COUNT(FC_BOXEL_TESTS, 1);
 	for (int i = 0; i < main->points.size(); i++) {
 
 		bool is_neighbor = false;
@@ -508,7 +588,15 @@ void PhysicsEngine::fs_resolve_boxel_collisions(Boxel* main, Boxel* ref) {
 			continue;
 
 		int p = main->points[i];
+#ifdef FS_PROFILE
+		FP_COUNT(FC_POINT_TESTS, 1);
+		if (fp_record) {
+			int v[5] = {p, ref->point_top_left_index, ref->point_top_right_index, ref->point_bot_left_index, ref->point_bot_right_index};
+			fp_tests.insert(fp_tests.end(), v, v + 5);
+		}
+#endif
 		if (fs_point_in_boxel(P, ref, P[2 * p], P[2 * p + 1])) {
+			FP_COUNT(FC_POINT_HITS, 1);
 			fs_hit = true;
 			if (!point_is_colliding->at(p)) {
 				point_is_colliding->at(p) = true;
@@ -566,6 +654,20 @@ void PhysicsEngine::fs_resolve_point_boxel_collisions(int p_index, Boxel* main, 
 
 	if (n_ref == 0)
 		return;
+#ifdef FS_PROFILE
+	FP_COUNT(FC_CONTACTS, 1);
+	FP_COUNT(FC_CANDIDATES, n_ref);
+	if (fp_record) {
+		fp_contacts.push_back(p_index);
+		fp_contacts.push_back(0);  // edge filled below
+		fp_contacts.push_back(0);
+		fp_contacts.push_back(n_ref);
+		for (int i = 0; i < n_ref; i++) {
+			fp_contacts.push_back(edges->at(ref_edges_index[i]).a_index);
+			fp_contacts.push_back(edges->at(ref_edges_index[i]).b_index);
+		}
+	}
+#endif
 
 	int index_of_min_dist = 0;
 	double min_dist = ref_edges_score[0];
@@ -579,6 +681,12 @@ void PhysicsEngine::fs_resolve_point_boxel_collisions(int p_index, Boxel* main, 
 
 	int edge_index = ref_edges_index[index_of_min_dist];
 	Edge& edge = edges->at(edge_index);
+#ifdef FS_PROFILE
+	if (fp_record) {
+		fp_contacts[fp_contacts.size() - 2 * n_ref - 3] = edge.a_index;
+		fp_contacts[fp_contacts.size() - 2 * n_ref - 2] = edge.b_index;
+	}
+#endif
 	if (!edge.isColliding) {
 		edge.isColliding = true;
 		fs_dirty_edges.push_back(edge_index);
@@ -738,6 +846,7 @@ void PhysicsEngine::fs_forces(vector<double>* s, vector<double>* k, const vector
 		px += cf[2 * gp[i]];
 		py += cf[2 * gp[i] + 1];
 		bool colliding = sy[i] < 0;
+		FP_COUNT(FC_GROUND, colliding ? 1 : 0);
 		double normal_force = (colliding ? sy[i] : 0.0) * ground;
 		py += normal_force;
 		double friction = colliding ? std::tanh(svx[i] * normal_force * dynamic_friction_const) : 0.0;
@@ -957,9 +1066,227 @@ void PhysicsEngine::fs_resolve_edge_constraints() {
 	}
 }
 
+
+#ifdef FS_PROFILE
+// The floor of this substep: its arithmetic replayed on flat arrays (see the FS_PROFILE block at
+// the top).  Spring, point and RK4 operations are fs_update_actuators / fs_forces / fs_step_rk4's,
+// on contiguous copies of the compact lists (no selection indirection); the broad phase is the
+// four comparisons of each node pair the walk visited, read from the same boxes; the narrow phase
+// is the point-in-boxel arithmetic of each test the walk made; a contact is its candidate edges'
+// distances and the force arithmetic of resolve_point_boxel_collisions; the refit is the min/max of
+// every node of the moving objects.  Nothing is written back to the simulation.
+void PhysicsEngine::fp_floor(double dt) {
+	double best[FP_NT];
+	for (int k = 0; k < FP_NT; k++) best[k] = 1e300;
+	double saved[FP_NT];
+	std::memcpy(saved, fp_t, sizeof(fp_t));
+	for (int rep = 0; rep < 3; rep++) {  // the fastest of three replays, part by part
+		std::memset(fp_t, 0, sizeof(fp_t));
+		fp_floor_once(dt);
+		for (int k = FP_FLOOR_SPRINGS; k < FP_NT; k++) best[k] = std::min(best[k], fp_t[k]);
+	}
+	std::memcpy(fp_t, saved, sizeof(fp_t));
+	for (int k = FP_FLOOR_SPRINGS; k < FP_NT; k++) fp_t[k] += best[k];
+}
+
+void PhysicsEngine::fp_floor_once(double dt) {
+	const int n = fs_points.size();
+	const int* gp = fs_points.data();
+	const double* P = pos->data();
+	const double* V = vel->data();
+	const double* VT = vel_true->data();
+	const int m12 = fs_edges12.size(), m34 = fs_sel34.size();
+	std::vector<int> ca(m12 + m34), cb(m12 + m34);
+	std::vector<double> leq(m12 + m34), ks(m12 + m34), goal(m12), init(m34);
+	for (int j = 0; j < m12; j++) {
+		ca[j] = fs_ca12[j]; cb[j] = fs_cb12[j]; leq[j] = fs_length_eq[j]; ks[j] = fs_spring_const[j];
+		goal[j] = (*length_eq_goal)[fs_edges12[j]];
+	}
+	for (int t = 0; t < m34; t++) {
+		int j = fs_sel34[t];
+		ca[m12 + t] = fs_ca12[j]; cb[m12 + t] = fs_cb12[j]; leq[m12 + t] = fs_length_eq[j]; ks[m12 + t] = fs_spring_const[j];
+		init[t] = (*init_length_eq)[fs_edges12[j]];
+	}
+	std::vector<double> S[4], D[4], K[4][4], fx(n), fy(n), qx(m12 + m34), qy(m12 + m34), cf(2 * n), out(4 * n);
+	for (int c = 0; c < 4; c++) {
+		S[c].resize(n);
+		D[c].resize(n);
+		for (int s = 0; s < 4; s++) K[s][c].assign(n, 0.0);
+	}
+	for (int i = 0; i < n; i++) {
+		S[0][i] = P[2 * gp[i]]; S[1][i] = P[2 * gp[i] + 1]; S[2][i] = V[2 * gp[i]]; S[3][i] = V[2 * gp[i] + 1];
+		cf[2 * i] = collision_forces.data()[2 * gp[i]]; cf[2 * i + 1] = collision_forces.data()[2 * gp[i] + 1];
+	}
+	const std::vector<int>& a12 = fs_active12;
+	const std::vector<int>& a34 = fs_active34;
+	const double drag = -viscous_drag, grav = -gravity, ground = -collision_const_ground;
+	const double friction_scale = (-10 * dynamic_friction_const);
+	double sink = 0.0;
+
+	double t0 = fp_now();
+	// actuators
+	for (int j = 0; j < m12; j++) {
+		double x = S[0][ca[j]] - S[0][cb[j]], y = S[1][ca[j]] - S[1][cb[j]];
+		double dist = std::sqrt(x * x + y * y);
+		leq[j] = dist + (goal[j] - dist) * 0.006;
+	}
+	auto forces = [&](std::vector<double>* s, std::vector<double>* k, const std::vector<int>& act, int j0, int m) {
+		for (int i : act) { fx[i] = 0.0; fy[i] = 0.0; }
+		int j = j0;
+#ifdef FS_SSE2
+		for (; j + 1 < j0 + m; j += 2) {
+			__m128d vx = _mm_sub_pd(_mm_set_pd(s[0][ca[j + 1]], s[0][ca[j]]), _mm_set_pd(s[0][cb[j + 1]], s[0][cb[j]]));
+			__m128d vy = _mm_sub_pd(_mm_set_pd(s[1][ca[j + 1]], s[1][ca[j]]), _mm_set_pd(s[1][cb[j + 1]], s[1][cb[j]]));
+			__m128d dist = _mm_sqrt_pd(_mm_add_pd(_mm_mul_pd(vx, vx), _mm_mul_pd(vy, vy)));
+			__m128d mag = _mm_div_pd(_mm_mul_pd(_mm_sub_pd(dist, _mm_loadu_pd(&leq[j])), _mm_loadu_pd(&ks[j])), dist);
+			_mm_storeu_pd(&qx[j], _mm_mul_pd(vx, mag));
+			_mm_storeu_pd(&qy[j], _mm_mul_pd(vy, mag));
+		}
+#endif
+		for (; j < j0 + m; j++) {
+			double vx = s[0][ca[j]] - s[0][cb[j]], vy = s[1][ca[j]] - s[1][cb[j]];
+			double dist = std::sqrt(vx * vx + vy * vy);
+			double mag = (dist - leq[j]) * ks[j] / dist;
+			qx[j] = vx * mag; qy[j] = vy * mag;
+		}
+		for (j = j0; j < j0 + m; j++) { fx[ca[j]] -= qx[j]; fy[ca[j]] -= qy[j]; }
+		for (j = j0; j < j0 + m; j++) { fx[cb[j]] += qx[j]; fy[cb[j]] += qy[j]; }
+		for (int i : act) {
+			double px = fx[i] + s[2][i] * drag, py = fy[i] + s[3][i] * drag;
+			py += fs_mass_g[i] * grav;
+			px += cf[2 * i];
+			py += cf[2 * i + 1];
+			bool colliding = s[1][i] < 0;
+			double normal_force = (colliding ? s[1][i] : 0.0) * ground;
+			py += normal_force;
+			double friction = colliding ? std::tanh(s[2][i] * normal_force * dynamic_friction_const) : 0.0;
+			px += friction_scale * (normal_force * friction);
+			k[2][i] = (px / fs_mass_x[i]) * dt;
+			k[3][i] = (py / fs_mass_y[i]) * dt;
+		}
+	};
+	for (int i = 0; i < n; i++) { K[0][0][i] = S[2][i] * dt; K[0][1][i] = S[3][i] * dt; }
+	forces(S, K[0], a12, 0, m12);
+	for (int c = 0; c < 4; c++) for (int i = 0; i < n; i++) D[c][i] = S[c][i] + K[0][c][i] * 0.5;
+	for (int i : a12) { K[1][0][i] = D[2][i] * dt; K[1][1][i] = D[3][i] * dt; }
+	forces(D, K[1], a12, 0, m12);
+	for (int c = 0; c < 4; c++) for (int i : a12) D[c][i] = S[c][i] + K[1][c][i] * 0.5;
+	for (int i : a12) { K[2][0][i] = D[2][i] * dt; K[2][1][i] = D[3][i] * dt; }
+	forces(D, K[2], a34, m12, m34);
+	for (int c = 0; c < 4; c++) for (int i : a12) D[c][i] = S[c][i] + K[2][c][i];
+	for (int i : a34) { K[3][0][i] = D[2][i] * dt; K[3][1][i] = D[3][i] * dt; }
+	forces(D, K[3], a34, m12, m34);
+	for (int c = 0; c < 4; c++)
+		for (int i : a34)
+			out[c * n + i] = S[c][i] + (K[0][c][i] + 2 * K[1][c][i] + 2 * K[2][c][i] + K[3][c][i]) / 6;
+	// edge constraints on the new positions
+	for (int t = 0; t < m34; t++) {
+		int j = m12 + t;
+		double vx = out[ca[j]] - out[cb[j]], vy = out[n + ca[j]] - out[n + cb[j]];
+		double dist = std::sqrt(vx * vx + vy * vy);
+		double over = (dist - init[t] * 1.25) / (dist * 2), under = (dist - init[t] * 0.75) / (dist * 2);
+		double stress = dist / init[t];
+		double ox = stress > 1.25 ? vx * over : 0.0, oy = stress > 1.25 ? vy * over : 0.0;
+		double ux = stress < 0.75 ? vx * under : 0.0, uy = stress < 0.75 ? vy * under : 0.0;
+		qx[t] = (ox + ux) * 0.8; qy[t] = (oy + uy) * 0.8;
+	}
+	for (int t = 0; t < m34; t++) { out[ca[m12 + t]] -= qx[t]; out[n + ca[m12 + t]] -= qy[t]; }
+	for (int t = 0; t < m34; t++) { out[cb[m12 + t]] += qx[t]; out[n + cb[m12 + t]] += qy[t]; }
+	double t1 = fp_now();
+	fp_t[FP_FLOOR_SPRINGS] += t1 - t0;
+	for (int i = 0; i < n; i++) sink += out[i] + leq[i % (m12 + 1)];
+
+	// broad phase: the node pairs the walk visited
+	unsigned long long overlaps = 0;
+	for (size_t k = 0; k < fp_pairs.size(); k += 2) {
+		const double* a = fp_pairs[k];
+		const double* b = fp_pairs[k + 1];
+		overlaps += !(a[0] > b[2] || a[2] < b[0] || a[1] > b[3] || a[3] < b[1]);
+	}
+	double t2 = fp_now();
+	fp_t[FP_FLOOR_BROAD] += t2 - t1;
+	// narrow phase: point-in-boxel tests
+	unsigned long long inside = 0;
+	for (size_t k = 0; k < fp_tests.size(); k += 5) {
+		const int* v = &fp_tests[k];
+		const Boxel* dummy = nullptr;
+		(void)dummy;
+		double px = P[2 * v[0]], py = P[2 * v[0] + 1];
+		double tlx = P[2 * v[1]] - px, tly = P[2 * v[1] + 1] - py, trx = P[2 * v[2]] - px, tr_y = P[2 * v[2] + 1] - py;
+		double blx = P[2 * v[3]] - px, bly = P[2 * v[3] + 1] - py, brx = P[2 * v[4]] - px, bry = P[2 * v[4] + 1] - py;
+		double a = tlx * tr_y - tly * trx, b = trx * bry - tr_y * brx, c = brx * tly - bry * tlx;
+		bool in = (c * a >= 0.0 && c * b >= 0.0);
+		if (!in) {
+			double d = tlx * bly - tly * blx, e = blx * bry - bly * brx;
+			in = c * d >= 0.0 && c * e >= 0.0;
+		}
+		inside += in;
+	}
+	double t3 = fp_now();
+	fp_t[FP_FLOOR_NARROW] += t3 - t2;
+	// contacts: candidate distances, then the force arithmetic
+	double fsum = 0.0;
+	for (size_t k = 0; k < fp_contacts.size();) {
+		const int p = fp_contacts[k], a = fp_contacts[k + 1], b = fp_contacts[k + 2], nc = fp_contacts[k + 3];
+		double min_dist = 1e300;
+		for (int c = 0; c < nc; c++) {
+			int ea = fp_contacts[k + 4 + 2 * c], eb = fp_contacts[k + 5 + 2 * c];
+			double bx = P[2 * eb] - P[2 * ea], by = P[2 * eb + 1] - P[2 * ea + 1];
+			double len = std::sqrt(bx * bx + by * by);
+			double sx = P[2 * p] - P[2 * ea], sy = P[2 * p + 1] - P[2 * ea + 1];
+			double d = std::abs(bx * sy - sx * by) / len;
+			min_dist = d < min_dist ? d : min_dist;
+		}
+		k += 4 + 2 * nc;
+		double slx = P[2 * b] - P[2 * a], sly = P[2 * b + 1] - P[2 * a + 1];
+		double nl = std::sqrt(sly * sly + slx * slx);
+		double nx = -sly / nl, ny = slx / nl;
+		double scale = collision_const_obj * (collision_base_dist_additive + min_dist);
+		double nfx = nx * scale, nfy = ny * scale;
+		double un = std::sqrt(nx * nx + ny * ny);
+		double ux = nx / un, uy = ny / un;
+		double v1 = -(ux * VT[2 * p] + uy * VT[2 * p + 1]) * collision_vel_damping;
+		double v2 = (ux * VT[2 * a] + uy * VT[2 * a + 1]) * collision_vel_damping;
+		double v3 = (ux * VT[2 * b] + uy * VT[2 * b + 1]) * collision_vel_damping;
+		double tx = -uy, ty = ux;
+		double proj = tx * VT[2 * p] + ty * VT[2 * p + 1];
+		double nmag = std::sqrt(nfx * nfx + nfy * nfy);
+		if (proj < 0) { proj = -proj; tx = -tx; ty = -ty; }
+		double fr = friction_const * dynamic_friction_const * nmag * std::tanh(proj / (dynamic_friction_const * nmag));
+		fsum += nfx + ux * v1 + tx * fr + v2 + v3 + nfy + ty * fr;
+	}
+	double t4 = fp_now();
+	fp_t[FP_FLOOR_CONTACTS] += t4 - t3;
+	// refit: min/max of every node of the moving objects
+	std::vector<double> box(4 * (fp_refit.size() / 5 + 1));
+	for (size_t k = 0, node = 0; k < fp_refit.size(); k += 5, node++) {
+		const int* v = &fp_refit[k];
+		double* bx = &box[4 * node];
+		if (v[0] == -1) {
+			bx[0] = std::min(std::min(P[2 * v[1]], P[2 * v[2]]), std::min(P[2 * v[3]], P[2 * v[4]]));
+			bx[1] = std::min(std::min(P[2 * v[1] + 1], P[2 * v[2] + 1]), std::min(P[2 * v[3] + 1], P[2 * v[4] + 1]));
+			bx[2] = std::max(std::max(P[2 * v[1]], P[2 * v[2]]), std::max(P[2 * v[3]], P[2 * v[4]]));
+			bx[3] = std::max(std::max(P[2 * v[1] + 1], P[2 * v[2] + 1]), std::max(P[2 * v[3] + 1], P[2 * v[4] + 1]));
+		} else {
+			const double* l = &box[4 * v[1]];
+			const double* r = &box[4 * v[2]];
+			bx[0] = std::min(l[0], r[0]); bx[1] = std::min(l[1], r[1]);
+			bx[2] = std::max(l[2], r[2]); bx[3] = std::max(l[3], r[3]);
+		}
+	}
+	double t5 = fp_now();
+	fp_t[FP_FLOOR_REFIT] += t5 - t4;
+	fp_sink = sink + overlaps + inside + fsum + (box.empty() ? 0.0 : box[0]);
+}
+#endif
+
 bool PhysicsEngine::fs_robot_self_colliding() {
 	if (!fs_self_valid)
 		return is_any_robot_self_colliding();
+#ifdef FS_PROFILE
+	if (fp_timed) fp_last = fp_now();
+	struct Mark { ~Mark() { FP_MARK(FP_SELF); } } mark;
+#endif
 	for (int i = 0; i < objects->size(); i++) {
 		if (!objects->at(i)->is_robot)
 			continue;
@@ -975,11 +1302,41 @@ bool PhysicsEngine::fs_substep(double dt) {
 		fs_build_layout();
 	if (!fs_enabled)
 		return false;
+#ifdef FS_PROFILE
+	fp_n[FC_SUBSTEPS]++;
+	fp_record = fp_n[FC_SUBSTEPS] % 16 == 0;
+	fp_timed = !fp_record;
+	fp_n[FC_TIMED] += fp_timed;
+	FP_COUNT(FC_POINTS, pos->cols());
+	FP_COUNT(FC_EDGES, a_index->cols());
+	FP_COUNT(FC_COMPACT, fs_points.size());
+	FP_COUNT(FC_A12, fs_active12.size());
+	FP_COUNT(FC_A34, fs_active34.size());
+	FP_COUNT(FC_M12, fs_edges12.size());
+	FP_COUNT(FC_M34, fs_sel34.size());
+	fp_pairs.clear();
+	fp_tests.clear();
+	fp_contacts.clear();
+	fp_refit.clear();
+	if (fp_timed) fp_last = fp_now();
+#endif
 	fs_resolve_collisions();
+	FP_MARK(FP_WALK);
 	fs_self_valid = true;
 	fs_update_actuators();
+	FP_MARK(FP_ACT);
 	fs_step_rk4(dt);
+	FP_MARK(FP_RK4);
 	fs_resolve_edge_constraints();
+	FP_MARK(FP_CONS);
 	update_true_vel(dt);
+	FP_MARK(FP_TRUEVEL);
+#ifdef FS_PROFILE
+	if (fp_record) {
+		fp_floor(dt);
+		fp_n[FC_FLOOR_RUNS]++;
+	}
+	fp_timed = false;
+#endif
 	return true;
 }

@@ -95,6 +95,7 @@ HEADER_MEMBERS = """
 	// is_any_robot_self_colliding() of this substep, from the counts its collision pass took
 	bool fs_robot_self_colliding();
 	void fs_invalidate();
+	void fp_floor(double dt), fp_floor_once(double dt);  // the profiling build's floor replay (-DFS_PROFILE)
 """
 
 STOCK_STEP = """	physics_handler.resolve_collisions();
