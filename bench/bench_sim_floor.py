@@ -37,7 +37,6 @@ from __future__ import annotations
 import argparse
 import contextlib
 import ctypes
-import hashlib
 import io
 import json
 import os
@@ -231,7 +230,8 @@ def write_report() -> None:
         "A profiling build of the patched simulator (`-DFS_PROFILE`: timers around each phase of a substep, "
         "work counts, and the *floor*: the substep's arithmetic replayed in the same order on flat arrays; "
         "see the script's docstring). Rows in `bench/data/sim-floor.jsonl`; per substep (30 per env step); "
-        "thread CPU µs (the floor: the fastest of three replays), on a shared machine (load in the last column): compare within a row.", "",
+        "thread CPU µs (the floor: the fastest of three replays; each phase timer includes one clock read), on a "
+        "shared machine (load in the last column): compare within a row.", "",
         "Work per substep:", "",
         "| task | grid | points (compact / M+F / M) | springs (stages 1-2 / 3-4) | node pairs | voxel pair tests "
         "| point tests | contacts | ground evals |", "|---|---|---|---|---:|---:|---:|---:|---:|",
