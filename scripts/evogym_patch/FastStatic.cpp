@@ -258,6 +258,29 @@ void PhysicsEngine::fs_build_layout() {
 		}
 		fs_object_static[o] = (all && !obj->is_robot) ? 1 : 0;
 	}
+	// per voxel, what the narrow phase reads of it: its points as ints (Boxel::points holds them as
+	// floats, exact: every index is below 2^24, checked) in Boxel::points' order, its corners, its cell
+	fs_leaves.assign(O, vector<FsLeaf>());
+	for (int o = 0; o < O; o++) {
+		SimObject* obj = objects->at(o);
+		fs_leaves[o].resize(obj->boxels.size());
+		for (int j = 0; j < (int)obj->boxels.size(); j++) {
+			const Boxel& bx = obj->boxels[j];
+			FsLeaf& lf = fs_leaves[o][j];
+			for (int k = 0; k < 4; k++) {
+				const float f = bx.points[k];
+				if (!(f >= 0.0f && f < 16777216.0f) || (float)(int)f != f)
+					return;  // not a point index this code was written for
+				lf.pts[k] = (int)f;
+			}
+			lf.corner[0] = bx.point_top_left_index;
+			lf.corner[1] = bx.point_top_right_index;
+			lf.corner[2] = bx.point_bot_left_index;
+			lf.corner[3] = bx.point_bot_right_index;
+			lf.grid = bx.grid_index;
+		}
+	}
+	fs_static_surface_set = false;
 	fs_g_cache.clear();
 	fs_pair_leaves.assign(O, 0);
 	fs_pair_bits.assign(O, vector<unsigned long long>());
@@ -402,7 +425,12 @@ void PhysicsEngine::fs_resolve_collisions() {
 
 	// visualization only: stock clears every surface boxel's flag and its traversal sets each one
 	// again (every leaf meets itself); last substep's point and edge flags are cleared by list
+	// (a static object's flags are all true after every substep: stock clears them and its walk of
+	// the object's self-pair sets each again; here they are set once per layout, below, and nothing
+	// else clears them)
 	for (int i = 0; i < O; i++) {
+		if (fs_object_static[i])
+			continue;
 		SimObject* obj = objects->at(i);
 		for (int j = 0; j < obj->surface_boxels_index.size(); j++)
 			obj->boxels[obj->surface_boxels_index[j]].is_colliding = false;
@@ -425,13 +453,14 @@ void PhysicsEngine::fs_resolve_collisions() {
 		edges->at(fs_static_flag_edges[k]).isColliding = true;
 		fs_dirty_edges.push_back(fs_static_flag_edges[k]);
 	}
-	for (int i = 0; i < O; i++) {
+	for (int i = 0; i < O && !fs_static_surface_set; i++) {
 		if (!fs_object_static[i])
 			continue;
 		SimObject* obj = objects->at(i);
 		for (int j = 0; j < obj->surface_boxels_index.size(); j++)
 			obj->boxels[obj->surface_boxels_index[j]].is_colliding = true;
 	}
+	fs_static_surface_set = true;
 
 	if (collision_forces.cols() != N)
 		collision_forces.resize(2, N);
@@ -470,6 +499,8 @@ void PhysicsEngine::fs_resolve_object_collisions(int ia, int ib, bool only_stati
 	w.B = fs_nodes[ib].data();
 	w.object_a = objects->at(ia);
 	w.object_b = objects->at(ib);
+	w.LA = fs_leaves[ia].data();
+	w.LB = fs_leaves[ib].data();
 	w.ia = ia;
 	w.only_static = only_static;
 	w.same = ia == ib;
@@ -500,8 +531,8 @@ void PhysicsEngine::fs_walk(const FsPairWalk& w, int an, int bn) {
 		SimObject* object_b = w.object_b;
 		if (w.count_self) {
 			// stock count_object_self_collisions' leaf test: distinct, non-adjacent grid cells
-			const int g1 = object_a->boxels[a_node.boxel].grid_index;
-			const int g2 = object_b->boxels[b_node.boxel].grid_index;
+			const int g1 = w.LA[a_node.boxel].grid;
+			const int g2 = w.LB[b_node.boxel].grid;
 			if (g1 != g2) {
 				const int gw = object_a->grid_w;
 				if (!(abs(g1 % gw - g2 % gw) < 1.001 && abs(g1 / gw - g2 / gw) < 1.001))
@@ -526,16 +557,20 @@ void PhysicsEngine::fs_walk(const FsPairWalk& w, int an, int bn) {
 			if (word & bit)
 				return;
 			fs_hit = false;
-			fs_resolve_boxel_collisions(&object_a->boxels[a_node.boxel], &object_b->boxels[b_node.boxel]);
-			fs_resolve_boxel_collisions(&object_b->boxels[b_node.boxel], &object_a->boxels[a_node.boxel]);
+			fs_resolve_boxel_collisions(&object_a->boxels[a_node.boxel], &object_b->boxels[b_node.boxel],
+			                            w.LA[a_node.boxel], w.LB[b_node.boxel]);
+			fs_resolve_boxel_collisions(&object_b->boxels[b_node.boxel], &object_a->boxels[a_node.boxel],
+			                            w.LB[b_node.boxel], w.LA[a_node.boxel]);
 			if (!fs_hit) {
 				word |= bit;
 				fs_pair_set.emplace_back(w.ia, key);
 			}
 			return;
 		}
-		fs_resolve_boxel_collisions(&object_a->boxels[a_node.boxel], &object_b->boxels[b_node.boxel]);
-		fs_resolve_boxel_collisions(&object_b->boxels[b_node.boxel], &object_a->boxels[a_node.boxel]);
+		fs_resolve_boxel_collisions(&object_a->boxels[a_node.boxel], &object_b->boxels[b_node.boxel],
+		                            w.LA[a_node.boxel], w.LB[b_node.boxel]);
+		fs_resolve_boxel_collisions(&object_b->boxels[b_node.boxel], &object_a->boxels[a_node.boxel],
+		                            w.LB[b_node.boxel], w.LA[a_node.boxel]);
 		return;
 	}
 
@@ -549,12 +584,12 @@ void PhysicsEngine::fs_walk(const FsPairWalk& w, int an, int bn) {
 	}
 }
 
-// Boxel::point_in_boxel, same arithmetic, without the Eigen temporaries
-static inline bool fs_point_in_boxel(const double* P, const Boxel* ref, double px, double py) {
-	double tlx = P[2 * ref->point_top_left_index] - px, tly = P[2 * ref->point_top_left_index + 1] - py;
-	double trx = P[2 * ref->point_top_right_index] - px, tr_y = P[2 * ref->point_top_right_index + 1] - py;
-	double blx = P[2 * ref->point_bot_left_index] - px, bly = P[2 * ref->point_bot_left_index + 1] - py;
-	double brx = P[2 * ref->point_bot_right_index] - px, bry = P[2 * ref->point_bot_right_index + 1] - py;
+// Boxel::point_in_boxel, same arithmetic, without the Eigen temporaries; c: the corners (tl, tr, bl, br)
+static inline bool fs_point_in_boxel(const double* P, const int* c4, double px, double py) {
+	double tlx = P[2 * c4[0]] - px, tly = P[2 * c4[0] + 1] - py;
+	double trx = P[2 * c4[1]] - px, tr_y = P[2 * c4[1] + 1] - py;
+	double blx = P[2 * c4[2]] - px, bly = P[2 * c4[2] + 1] - py;
+	double brx = P[2 * c4[3]] - px, bry = P[2 * c4[3] + 1] - py;
 
 	//Triangle: TL --> TR --> BR
 	double a = tlx * tr_y - tly * trx;
@@ -573,29 +608,24 @@ static inline bool fs_point_in_boxel(const double* P, const Boxel* ref, double p
 	return (c*d >= 0.0f - tol && c*e >= 0.0f - tol);
 }
 
-void PhysicsEngine::fs_resolve_boxel_collisions(Boxel* main, Boxel* ref) {
+// stock resolve_boxel_collisions: each point of main (in Boxel::points' order) that is not one of
+// ref's, tested against ref; lm, lr: the two voxels' fs_leaves entries (the same indices as ints)
+void PhysicsEngine::fs_resolve_boxel_collisions(Boxel* main, Boxel* ref, const FsLeaf& lm, const FsLeaf& lr) {
 
 	const double* P = pos->data();
 	FP_COUNT(FC_BOXEL_TESTS, 1);
-	for (int i = 0; i < main->points.size(); i++) {
-
-		bool is_neighbor = false;
-		for (int j = 0; j < ref->points.size(); j++) {
-			if (main->points[i] == ref->points[j])
-				is_neighbor = true;
-		}
-		if (is_neighbor)
-			continue;
-
-		int p = main->points[i];
+	for (int i = 0; i < 4; i++) {
+		const int p = lm.pts[i];
+		if (p == lr.pts[0] || p == lr.pts[1] || p == lr.pts[2] || p == lr.pts[3])
+			continue;  // a neighbour
 #ifdef FS_PROFILE
 		FP_COUNT(FC_POINT_TESTS, 1);
 		if (fp_record) {
-			int v[5] = {p, ref->point_top_left_index, ref->point_top_right_index, ref->point_bot_left_index, ref->point_bot_right_index};
+			int v[5] = {p, lr.corner[0], lr.corner[1], lr.corner[2], lr.corner[3]};
 			fp_tests.insert(fp_tests.end(), v, v + 5);
 		}
 #endif
-		if (fs_point_in_boxel(P, ref, P[2 * p], P[2 * p + 1])) {
+		if (fs_point_in_boxel(P, lr.corner, P[2 * p], P[2 * p + 1])) {
 			FP_COUNT(FC_POINT_HITS, 1);
 			fs_hit = true;
 			if (!point_is_colliding->at(p)) {
@@ -1336,7 +1366,7 @@ bool PhysicsEngine::fs_substep(double dt) {
 		fp_floor(dt);
 		fp_n[FC_FLOOR_RUNS]++;
 	}
-	fp_timed = false;
+	if (fp_timed) fp_last = fp_now();  // the self check after this substep is timed too
 #endif
 	return true;
 }

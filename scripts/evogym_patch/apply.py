@@ -64,6 +64,9 @@ HEADER_MEMBERS = """
 	vector<double> fs_fx, fs_fy, fs_qx, fs_qy;
 	vector<int> fs_dirty_points, fs_dirty_edges, fs_static_flag_points, fs_static_flag_edges;
 	struct FsNode { double x0, y0, x1, y1, area; int a, b, boxel; char leaf, g; };  // a tree node, compact
+	struct FsLeaf { int pts[4]; int corner[4]; int grid; };  // a voxel as the narrow phase reads it
+	vector<vector<FsLeaf>> fs_leaves;  // per object, per voxel
+	bool fs_static_surface_set = false;  // static objects' surface flags set (once per layout)
 	vector<vector<FsNode>> fs_nodes;  // per object: its tree, boxes as of this substep's refit
 	vector<vector<unsigned long long>> fs_pair_bits;  // per object: self-pair leaf pairs with no point inside
 	vector<pair<int, size_t>> fs_pair_set;  // the bits set this substep (object, pair)
@@ -78,12 +81,12 @@ HEADER_MEMBERS = """
 	void fs_resolve_collisions();
 	void fs_copy_boxes(int o);
 	struct FsPairWalk {  // one object pair's traversal: what every visit of a node pair reads
-		const FsNode* A; const FsNode* B; SimObject* object_a; SimObject* object_b;
+		const FsNode* A; const FsNode* B; const FsLeaf* LA; const FsLeaf* LB; SimObject* object_a; SimObject* object_b;
 		unsigned long long* bits; int ia, L; bool only_static, same, count_self;
 	};
 	void fs_resolve_object_collisions(int ia, int ib, bool only_static);
 	void fs_walk(const FsPairWalk& w, int an, int bn);
-	void fs_resolve_boxel_collisions(Boxel* main, Boxel* ref);
+	void fs_resolve_boxel_collisions(Boxel* main, Boxel* ref, const FsLeaf& lm, const FsLeaf& lr);
 	void fs_resolve_point_boxel_collisions(int p_index, Boxel* main, Boxel* ref);
 	void fs_update_actuators();
 	void fs_forces(vector<double>* s, vector<double>* k, const vector<int>& active, const vector<int>* sel, double dt);

@@ -1,0 +1,253 @@
+"""Env steps per second of three simulator builds side by side: stock, a reference patched wheel
+("before") and the installed patched build ("after"), every task at both sizes.
+
+Usage::
+
+    .venv/bin/python bench/bench_sim_builds.py --before WHEEL [--steps N] [--bodies K] [--seed S]
+                                               [--tasks T ...] [--sizes 5 10] [--report-only]
+
+One worker process per build, all pinned to the same core and driven in turn by this process, 50
+steps at a time (the order of the builds rotates every turn), so that the three see the same machine
+load.  ``before`` is a patched evogym wheel (e.g. one cached by scripts/setup.sh under
+``.cache/wheels/<patch id>/``), unpacked once under ``.cache/sim-builds/`` and put first on that
+worker's ``PYTHONPATH``; ``after`` is the installed evogym, ``stock`` its ``AUTOROBOTIST_SIMULATOR=stock``
+extension.  Bodies: ``K`` random feasible ones per size (:func:`autorobotist.design.sample_body`, the
+bench_sim seeds), ``N`` steps each of seeded uniform random actions (resets untimed); rates are env
+steps per second of process CPU time.
+
+One row per (task, size, body) goes to ``bench/data/sim-builds.jsonl`` with the three rates, the
+builds' ids, commit, CPU and load; a (task, size, body) already there for the same three builds, CPU
+and step count is not measured again.  Every run (and ``--report-only``) rewrites the section
+"Simulator builds side by side" of ``bench/RESULTS.md`` from the rows: per (task, size) the median
+rates and the medians of the per-body ratios, of the newest (before, after) pair of builds.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import io
+import json
+import os
+import statistics
+import subprocess
+import sys
+import time
+import zipfile
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
+DATA = HERE / "data" / "sim-builds.jsonl"
+RESULTS = HERE / "RESULTS.md"
+SECTION = "## Simulator builds side by side (bench/bench_sim_builds.py)"
+CACHE = ROOT / ".cache" / "sim-builds"
+BUILDS = ("stock", "before", "after")
+CHUNK = 50
+
+
+def _commit() -> str:
+    try:
+        return subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"], capture_output=True,
+                              text=True, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def unpack(wheel: Path) -> Path:
+    """The directory holding ``wheel``'s ``evogym`` package (unpacked once)."""
+    out = CACHE / (wheel.parent.name + "-" + wheel.stem)
+    if not (out / "evogym").is_dir():
+        tmp = out.with_suffix(".tmp")
+        with zipfile.ZipFile(wheel) as z:
+            z.extractall(tmp)
+        tmp.rename(out)
+    return out
+
+
+def _worker() -> None:
+    """Serve requests (JSON lines on stdin) in this process's build; C++ prints go to /dev/null."""
+    cpus = sorted(os.sched_getaffinity(0))
+    os.sched_setaffinity(0, {cpus[0]})
+    reply = os.fdopen(os.dup(1), "w")
+    os.dup2(os.open(os.devnull, os.O_WRONLY), 1)
+    import warnings
+
+    import gymnasium  # noqa: F401  (before the warning filter: it installs its own)
+    import numpy as np
+
+    warnings.filterwarnings("ignore")
+    import evogym.simulator_cpp as cpp
+
+    from autorobotist.design import sample_body
+    from autorobotist.evaluation.simulator import simulator_build
+    from autorobotist.tasks import make_env
+
+    print(json.dumps({"build": simulator_build(), "patch": getattr(cpp, "AUTOROBOTIST_PATCH_ID", "stock")}),
+          file=reply, flush=True)
+    env = rng = low = high = shape = None
+    log = io.StringIO()
+    for line in sys.stdin:
+        req = json.loads(line)
+        if req["kind"] == "open":
+            body = sample_body(req["size"], np.random.default_rng([req["seed"], req["size"], req["body"]]))
+            env = make_env(req["task"], req["size"], body)
+            rng = np.random.default_rng(req["seed"] + req["body"])
+            low, high, shape = env.action_space.low, env.action_space.high, env.action_space.shape
+            with contextlib.redirect_stdout(log):
+                env.reset(seed=req["seed"])
+            out: dict = {}
+        elif req["kind"] == "run":
+            cpu = 0.0
+            with contextlib.redirect_stdout(log):
+                for _ in range(req["steps"]):
+                    action = rng.uniform(low, high, shape)
+                    t0 = time.process_time()
+                    _, _, terminated, truncated, _ = env.step(action)
+                    cpu += time.process_time() - t0
+                    if terminated or truncated:
+                        env.reset()
+            out = {"cpu": cpu}
+        else:
+            env.close()
+            out = {}
+        print(json.dumps(out), file=reply, flush=True)
+
+
+class Worker:
+    def __init__(self, build: str, before: Path | None):
+        env = dict(os.environ, AUTOROBOTIST_SIMULATOR="stock" if build == "stock" else "patched",
+                   OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
+        path = [str(ROOT / "src"), env.get("PYTHONPATH", "")]
+        if build == "before":
+            path.insert(0, str(before))
+        env["PYTHONPATH"] = os.pathsep.join(p for p in path if p)
+        self.proc = subprocess.Popen([sys.executable, __file__, "--worker"], env=env, text=True,
+                                     stdin=subprocess.PIPE, stdout=subprocess.PIPE)
+        self.ids = self.ask(None)
+
+    def ask(self, req: dict | None) -> dict:
+        if req is not None:
+            self.proc.stdin.write(json.dumps(req) + "\n")
+            self.proc.stdin.flush()
+        line = self.proc.stdout.readline()
+        if not line:
+            raise RuntimeError("benchmark worker died")
+        return json.loads(line)
+
+    def close(self) -> None:
+        self.proc.stdin.close()
+        self.proc.wait(timeout=60)
+
+
+def write_report() -> None:
+    """The RESULTS.md section from the rows of the newest (before, after) pair of builds."""
+    sys.path.insert(0, str(HERE))
+    from _results import read_jsonl, write_section
+
+    rows = read_jsonl(DATA)
+    if not rows:
+        return
+    pair = (rows[-1]["patch_before"], rows[-1]["patch_after"])
+    cells: dict[tuple[str, int], list[dict]] = {}
+    for r in rows:
+        if (r["patch_before"], r["patch_after"]) == pair:
+            cells.setdefault((r["task"], int(r["size"])), []).append(r)
+    first = next(iter(cells.values()))[0]
+    loads = [r["load_1min"] for rs in cells.values() for r in rs]
+    lines = [f"Env steps per second of process CPU time, three workers pinned to one core taking turns every "
+             f"{CHUNK} steps (`bench/bench_sim_builds.py`; rows in `bench/data/sim-builds.jsonl`): `stock`, "
+             f"`before` = `{pair[0]}`, `after` = `{pair[1]}`. Median over the bodies; ratios are medians of the "
+             f"per-body ratios (min–max). CPU {first['cpu']}; 1-min load {min(loads):.1f}–{max(loads):.1f} "
+             f"while measuring (the machine is shared: compare within a row).", "",
+             "| task | grid | bodies × steps | stock | before | after | after / before | after / stock |",
+             "|---|---|---|---:|---:|---:|---:|---:|"]
+    ratios10 = []
+    for (task, size), rs in sorted(cells.items(), key=lambda c: (c[0][1], c[0][0])):
+        med = {b: statistics.median(r[f"sps_{b}"] for r in rs) for b in BUILDS}
+        ab = [r["sps_after"] / r["sps_before"] for r in rs]
+        ast = [r["sps_after"] / r["sps_stock"] for r in rs]
+        if size == 10:
+            ratios10.append(statistics.median(ab))
+        lines.append(f"| {task} | {size}×{size} | {len(rs)} × {rs[0]['steps']} | {med['stock']:.0f} | "
+                     f"{med['before']:.0f} | {med['after']:.0f} | **{statistics.median(ab):.2f}×** "
+                     f"({min(ab):.2f}–{max(ab):.2f}) | {statistics.median(ast):.2f}× ({min(ast):.2f}–{max(ast):.2f}) |")
+    if ratios10:
+        lines += ["", f"Median over the 10×10 tasks of after / before: **{statistics.median(ratios10):.2f}×**."]
+    write_section(RESULTS, SECTION, "\n".join(lines))
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if argv == ["--worker"]:
+        _worker()
+        return 0
+    from autorobotist.tasks import SIZES, TASKS
+
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--before", type=Path, help="the reference patched wheel (.whl)")
+    ap.add_argument("--steps", type=int, default=300)
+    ap.add_argument("--bodies", type=int, default=3)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--tasks", nargs="+", default=list(TASKS), choices=list(TASKS), metavar="TASK")
+    ap.add_argument("--sizes", nargs="+", type=int, default=list(SIZES), choices=list(SIZES))
+    ap.add_argument("--report-only", action="store_true", help="rewrite the RESULTS.md section from the data only")
+    args = ap.parse_args(argv)
+    if args.report_only:
+        write_report()
+        return 0
+    if args.before is None or not args.before.is_file():
+        ap.error("--before WHEEL is required (a patched evogym wheel)")
+    sys.path.insert(0, str(HERE))
+    from _results import cpu_model, load_average, read_jsonl
+
+    before = unpack(args.before)
+    workers = {b: Worker(b, before) for b in BUILDS}
+    ids = {b: w.ids for b, w in workers.items()}
+    if ids["stock"]["build"] != "stock" or "stock" in (ids["before"]["build"], ids["after"]["build"]):
+        ap.error(f"need the stock build and two patched ones; got {ids}")
+    cpu = cpu_model()
+    done = {(r["task"], int(r["size"]), int(r["body"])) for r in read_jsonl(DATA)
+            if (r["patch_before"], r["patch_after"], r["cpu"], r["steps"]) ==
+            (ids["before"]["patch"], ids["after"]["patch"], cpu, args.steps)}
+    turn = 0
+    try:
+        for size in args.sizes:
+            for task in args.tasks:
+                for k in range(args.bodies):
+                    if (task, size, k) in done:
+                        continue
+                    load = load_average()
+                    for b in BUILDS:
+                        workers[b].ask({"kind": "open", "task": task, "size": size, "body": k, "seed": args.seed})
+                    cpu_s = dict.fromkeys(BUILDS, 0.0)
+                    left = args.steps
+                    while left > 0:
+                        n = min(CHUNK, left)
+                        order = BUILDS[turn % 3:] + BUILDS[:turn % 3]
+                        turn += 1
+                        for b in order:
+                            cpu_s[b] += workers[b].ask({"kind": "run", "steps": n})["cpu"]
+                        left -= n
+                    for b in BUILDS:
+                        workers[b].ask({"kind": "close"})
+                    row = {"commit": _commit(), "cpu": cpu, "load_1min": round(load, 2),
+                           "time": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "task": task, "size": size,
+                           "body": k, "steps": args.steps, "seed": args.seed,
+                           "patch_before": ids["before"]["patch"], "patch_after": ids["after"]["patch"],
+                           **{f"sps_{b}": args.steps / cpu_s[b] for b in BUILDS}}
+                    DATA.parent.mkdir(parents=True, exist_ok=True)
+                    with DATA.open("a") as f:
+                        f.write(json.dumps(row, sort_keys=True) + "\n")
+                    print(f"{task} {size}x{size} body {k}: stock {row['sps_stock']:.0f}, before "
+                          f"{row['sps_before']:.0f}, after {row['sps_after']:.0f} steps/s, load {load:.1f}",
+                          file=sys.stderr, flush=True)
+    finally:
+        for w in workers.values():
+            w.close()
+    write_report()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
