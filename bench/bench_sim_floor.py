@@ -218,51 +218,58 @@ def rows_of(res: dict, task: str, size: int) -> list[dict]:
 
 
 def write_report() -> None:
-    """The RESULTS.md section from the newest row per (task, size, kind, phase)."""
+    """The RESULTS.md section from the newest row per (build, task, size, kind, phase)."""
     sys.path.insert(0, str(HERE))
     from _results import read_jsonl, write_section
 
-    newest: dict[tuple[str, int, str, str], dict] = {}
+    newest: dict[tuple[str, str, int, str, str], dict] = {}
+    order: dict[str, int] = {}
     for row in read_jsonl(DATA):
-        newest[(row["task"], int(row["size"]), row["kind"], row["phase"])] = row
-    cells = sorted({(k[0], k[1]) for k in newest}, key=lambda c: (c[1], c[0]))
+        order.setdefault(row["build"], len(order))
+        newest[(row["build"], row["task"], int(row["size"]), row["kind"], row["phase"])] = row
+    cells = sorted({(k[0], k[1], k[2]) for k in newest}, key=lambda c: (c[2], c[1], order[c[0]]))
     lines = [
         "A profiling build of the patched simulator (`-DFS_PROFILE`: timers around each phase of a substep, "
         "work counts, and the *floor*: the substep's arithmetic replayed in the same order on flat arrays; "
         "see the script's docstring). Rows in `bench/data/sim-floor.jsonl`; per substep (30 per env step); "
         "thread CPU µs (the floor: the fastest of three replays; each phase timer includes one clock read), on a "
-        "shared machine (load in the last column): compare within a row.", "",
+        "shared machine (load in the last column): compare within a row. Rows of different builds were measured "
+        "at different times (the floor's own code is the same in every build): compare their physics / floor, "
+        "not their µs.", "",
         "Work per substep:", "",
-        "| task | grid | points (compact / M+F / M) | springs (stages 1-2 / 3-4) | node pairs | voxel pair tests "
-        "| point tests | contacts | ground evals |", "|---|---|---|---|---:|---:|---:|---:|---:|",
+        "| build | task | grid | points (compact / M+F / M) | springs (stages 1-2 / 3-4) | node pairs "
+        "| voxel pair tests | point tests | contacts | ground evals |",
+        "|---|---|---|---|---|---:|---:|---:|---:|---:|",
     ]
-    def value(task: str, size: int, kind: str, phase: str, field: str) -> float:
-        return float(newest.get((task, size, kind, phase), {}).get(field, float("nan")))
+    def value(build: str, task: str, size: int, kind: str, phase: str, field: str) -> float:
+        return float(newest.get((build, task, size, kind, phase), {}).get(field, float("nan")))
 
-    for task, size in cells:
-        def g(p: str, task: str = task, size: int = size) -> float:
-            return value(task, size, "count", p, "per_substep")
+    for build, task, size in cells:
+        def g(p: str, build: str = build, task: str = task, size: int = size) -> float:
+            return value(build, task, size, "count", p, "per_substep")
 
-        lines.append(f"| {task} | {size}×{size} | {g('points'):.0f} ({g('compact_points'):.0f} / {g('points_m_f'):.0f}"
-                     f" / {g('points_m'):.0f}) | {g('springs_12'):.0f} / {g('springs_34'):.0f} | {g('node_pairs'):.0f} "
+        lines.append(f"| {build} | {task} | {size}×{size} | {g('points'):.0f} ({g('compact_points'):.0f} / "
+                     f"{g('points_m_f'):.0f} / {g('points_m'):.0f}) | {g('springs_12'):.0f} / {g('springs_34'):.0f} "
+                     f"| {g('node_pairs'):.0f} "
                      f"| {g('voxel_pair_tests'):.0f} | {g('point_tests'):.0f} | {g('contacts'):.1f} "
                      f"| {g('ground_evals'):.1f} |")
     lines += ["", "Time per substep (µs) by phase, and the floor:", "",
-              "| task | grid | " + " | ".join(PHASES) + " | physics | floor (springs+broad+narrow+contacts+refit) "
-              "| physics / floor | env step CPU µs | commit, build, CPU, load |",
-              "|---|---|" + "---:|" * (len(PHASES) + 4) + "---|"]
-    for task, size in cells:
-        tot = newest.get((task, size, "floor", "total"), {})
-        phys = newest.get((task, size, "phase", "physics"), {})
+              "| build | task | grid | " + " | ".join(PHASES)
+              + " | physics | floor (springs+broad+narrow+contacts+refit) "
+              "| physics / floor | env step CPU µs | commit, CPU, load |",
+              "|---|---|---|" + "---:|" * (len(PHASES) + 4) + "---|"]
+    for build, task, size in cells:
+        tot = newest.get((build, task, size, "floor", "total"), {})
+        phys = newest.get((build, task, size, "phase", "physics"), {})
         if not phys or not tot:
             continue
-        parts = "+".join(f"{value(task, size, 'floor', f.removeprefix('floor_'), 'us_per_substep'):.2f}"
+        parts = "+".join(f"{value(build, task, size, 'floor', f.removeprefix('floor_'), 'us_per_substep'):.2f}"
                          for f in FLOORS)
-        lines.append(f"| {task} | {size}×{size} | " + " | ".join(
-            f"{value(task, size, 'phase', p, 'us_per_substep'):.2f}" for p in PHASES)
+        lines.append(f"| {build} | {task} | {size}×{size} | " + " | ".join(
+            f"{value(build, task, size, 'phase', p, 'us_per_substep'):.2f}" for p in PHASES)
                      + f" | {phys['us_per_substep']:.2f} | {tot['us_per_substep']:.2f} ({parts}) "
                      f"| **{tot['physics_over_floor']:.2f}×** | {phys['env_step_cpu_us']:.0f} "
-                     f"| {phys['commit']}, {phys['build']}, {phys['cpu']}, {phys['load_1min']:.1f} |")
+                     f"| {phys['commit']}, {phys['cpu']}, {phys['load_1min']:.1f} |")
     write_section(RESULTS, SECTION, "\n".join(lines))
 
 
