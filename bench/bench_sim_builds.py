@@ -18,8 +18,8 @@ steps per second of process CPU time.
 One row per (task, size, body) goes to ``bench/data/sim-builds.jsonl`` with the three rates, the
 builds' ids, commit, CPU and load; a (task, size, body) already there for the same three builds, CPU
 and step count is not measured again.  Every run (and ``--report-only``) rewrites the section
-"Simulator builds side by side" of ``bench/RESULTS.md`` from the rows: per (task, size) the median
-rates and the medians of the per-body ratios, of the newest (before, after) pair of builds.
+"Simulator builds side by side" of ``bench/RESULTS.md`` from the rows: for each (before, after) pair
+of builds, newest first, per (task, size) the median rates and the medians of the per-body ratios.
 """
 
 from __future__ import annotations
@@ -141,39 +141,44 @@ class Worker:
 
 
 def write_report() -> None:
-    """The RESULTS.md section from the rows of the newest (before, after) pair of builds."""
+    """The RESULTS.md section from the rows: one table per (before, after) pair of builds, newest first."""
     sys.path.insert(0, str(HERE))
     from _results import read_jsonl, write_section
 
     rows = read_jsonl(DATA)
     if not rows:
         return
-    pair = (rows[-1]["patch_before"], rows[-1]["patch_after"])
-    cells: dict[tuple[str, int], list[dict]] = {}
-    for r in rows:
-        if (r["patch_before"], r["patch_after"]) == pair:
-            cells.setdefault((r["task"], int(r["size"])), []).append(r)
-    first = next(iter(cells.values()))[0]
-    loads = [r["load_1min"] for rs in cells.values() for r in rs]
+    pairs = list(dict.fromkeys((r["patch_before"], r["patch_after"]) for r in reversed(rows)))
     lines = [f"Env steps per second of process CPU time, three workers pinned to one core taking turns every "
-             f"{CHUNK} steps (`bench/bench_sim_builds.py`; rows in `bench/data/sim-builds.jsonl`): `stock`, "
-             f"`before` = `{pair[0]}`, `after` = `{pair[1]}`. Median over the bodies; ratios are medians of the "
-             f"per-body ratios (min–max). CPU {first['cpu']}; 1-min load {min(loads):.1f}–{max(loads):.1f} "
-             f"while measuring (the machine is shared: compare within a row).", "",
-             "| task | grid | bodies × steps | stock | before | after | after / before | after / stock |",
-             "|---|---|---|---:|---:|---:|---:|---:|"]
-    ratios10 = []
-    for (task, size), rs in sorted(cells.items(), key=lambda c: (c[0][1], c[0][0])):
-        med = {b: statistics.median(r[f"sps_{b}"] for r in rs) for b in BUILDS}
-        ab = [r["sps_after"] / r["sps_before"] for r in rs]
-        ast = [r["sps_after"] / r["sps_stock"] for r in rs]
-        if size == 10:
-            ratios10.append(statistics.median(ab))
-        lines.append(f"| {task} | {size}×{size} | {len(rs)} × {rs[0]['steps']} | {med['stock']:.0f} | "
-                     f"{med['before']:.0f} | {med['after']:.0f} | **{statistics.median(ab):.2f}×** "
-                     f"({min(ab):.2f}–{max(ab):.2f}) | {statistics.median(ast):.2f}× ({min(ast):.2f}–{max(ast):.2f}) |")
-    if ratios10:
-        lines += ["", f"Median over the 10×10 tasks of after / before: **{statistics.median(ratios10):.2f}×**."]
+             f"{CHUNK} steps (`bench/bench_sim_builds.py`; rows in `bench/data/sim-builds.jsonl`): `stock`, a "
+             "reference patched build (`before`) and another (`after`). Median over the bodies; ratios are "
+             "medians of the per-body ratios (min–max). The machine is shared: compare within a table.", ""]
+    for pair in pairs:
+        cells: dict[tuple[str, int], list[dict]] = {}
+        for r in rows:
+            if (r["patch_before"], r["patch_after"]) == pair:
+                cells.setdefault((r["task"], int(r["size"])), []).append(r)
+        some = [r for rs in cells.values() for r in rs]
+        loads = [r["load_1min"] for r in some]
+        lines += [f"### `{pair[1]}` against `{pair[0]}`", "",
+                  f"Commit {some[-1]['commit']}, CPU {some[0]['cpu']}, 1-min load {min(loads):.1f}–{max(loads):.1f} "
+                  "while measuring.", "",
+                  "| task | grid | bodies × steps | stock | before | after | after / before | after / stock |",
+                  "|---|---|---|---:|---:|---:|---:|---:|"]
+        ratios10 = []
+        for (task, size), rs in sorted(cells.items(), key=lambda c: (c[0][1], c[0][0])):
+            med = {b: statistics.median(r[f"sps_{b}"] for r in rs) for b in BUILDS}
+            ab = [r["sps_after"] / r["sps_before"] for r in rs]
+            ast = [r["sps_after"] / r["sps_stock"] for r in rs]
+            if size == 10:
+                ratios10.append(statistics.median(ab))
+            lines.append(f"| {task} | {size}×{size} | {len(rs)} × {rs[0]['steps']} | {med['stock']:.0f} | "
+                         f"{med['before']:.0f} | {med['after']:.0f} | **{statistics.median(ab):.2f}×** "
+                         f"({min(ab):.2f}–{max(ab):.2f}) | {statistics.median(ast):.2f}× "
+                         f"({min(ast):.2f}–{max(ast):.2f}) |")
+        if ratios10:
+            lines += ["", f"Median over the 10×10 tasks of after / before: **{statistics.median(ratios10):.2f}×**."]
+        lines.append("")
     write_section(RESULTS, SECTION, "\n".join(lines))
 
 
