@@ -127,6 +127,9 @@ def test_fitness_is_identical_on_both_builds(protocol, params, task):
 
 def test_build_is_recorded_and_keys_the_cache(tmp_path, monkeypatch):
     assert FitnessProtocol.versions()["simulator"] == simulator_build()
+    from autorobotist.evaluation.simulator import simulator_versions
+
+    assert FitnessProtocol.versions()["simulator_helpers"] == simulator_versions()["simulator_helpers"]
     job = EvalJob(Body([[3, 3], [3, 3]]), "Walker-v0", 5, "debug", {}, 0)
     monkeypatch.setattr(cache_module, "simulator_build", lambda: "stock")
     stock_key = cache_key(job)

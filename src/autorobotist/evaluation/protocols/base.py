@@ -114,9 +114,11 @@ class FitnessProtocol:
             out["evogym"] = version("evogym")
         except Exception:  # pragma: no cover - evogym is always installed by setup
             out["evogym"] = "unknown"
-        from autorobotist.evaluation.simulator import simulator_build
+        from autorobotist.evaluation.simulator import simulator_versions
 
-        out["simulator"] = simulator_build()  # "fast-static-<hash>" or "stock"
+        # "simulator": the physics id ("fast-static-<hash>" or "stock", the cache key's part);
+        # "simulator_helpers": the id of the extension's non-physics helpers (recorded, never keyed)
+        out.update(simulator_versions())
         return out
 
 
