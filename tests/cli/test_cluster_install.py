@@ -57,7 +57,7 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-@pytest.mark.timeout(3600)  # a fresh venv with torch and Ray: ten minutes and more on a loaded machine
+@pytest.mark.timeout(3600)  # a fresh venv with torch and Ray: 10 minutes, over 30 on a loaded machine
 def test_the_documented_wheel_set_installs_and_doctor_finds_the_node_fit(tmp_path):
     wheels = tmp_path / "wheels"
     # §1: bash scripts/cluster_wheels.sh (OUT: where the set goes; .cache/wheels/cluster by default)
@@ -116,5 +116,5 @@ def test_the_documented_wheel_set_installs_and_doctor_finds_the_node_fit(tmp_pat
     text = doctor.stdout + doctor.stderr
     assert doctor.returncode == 0, text[-4000:]
     assert "check evaluation ok" in text
-    assert re.search(r"127\.0\.0\.1 \([0-9a-f]{8}\).*fit, 1 slots", text), text[-4000:]
+    assert re.search(r"node \S+ \([0-9a-f]{8}\): 1 CPUs.*, fit, 1 slots", text), text[-4000:]  # Ray names its IP
     assert "1 of 1 nodes fit: 1 evaluation slots" in text, text[-4000:]
