@@ -26,7 +26,7 @@ test-llm: $(STAMP)
 	  CMAKE_ARGS="$${CMAKE_ARGS:--DLLAVA_BUILD=OFF}" $(PY) -m pip install -q -e ".[llm-server]"; }
 	$(PY) -m pytest -q -m real_llm tests/llm
 
-# Opt-in (about 10 minutes): docs/cluster.md §1 followed literally -- scripts/cluster_wheels.sh into a temp folder,
+# Opt-in (long: 33 minutes on a loaded 2-core machine): docs/cluster.md §1 followed literally -- scripts/cluster_wheels.sh into a temp folder,
 # a fresh venv from its requirements.txt and wheels, `autorobotist doctor` on a one-node Ray cluster started from it
 test-cluster: $(STAMP)
 	$(PY) -m pytest -q -m cluster_install tests/cli/test_cluster_install.py

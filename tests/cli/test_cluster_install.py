@@ -34,7 +34,7 @@ ROOT = Path(__file__).resolve().parents[2]
 @pytest.fixture(autouse=True)
 def _only_when_selected(request):
     if "cluster_install" not in (request.config.getoption("markexpr") or ""):
-        pytest.skip("builds the wheel set and a fresh venv (minutes): run it with `make test-cluster`")
+        pytest.skip("builds the wheel set and a fresh venv (half an hour under load): run it with `make test-cluster`")
 
 
 def clean_env(**extra: str) -> dict[str, str]:
