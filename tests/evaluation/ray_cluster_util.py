@@ -12,10 +12,8 @@ import contextlib
 import os
 import shutil
 import tempfile
-import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
 
 import autorobotist
 
@@ -40,59 +38,16 @@ def stale_env(tmp: Path) -> dict[str, str]:
     return {"PYTHONPATH": str(tmp / "stale")}
 
 
-REGISTER_WAIT_S = 240.0
-"""How long a node's start waits for it to register with the GCS.  Ray waits 30 s (fixed in its code) and
-then fails the start; a loaded machine (2 cores, several test runs at once) can need more."""
-
-
-def start_node(start: Callable[..., Any], **kwargs: Any) -> Any:
-    """``start(**kwargs)`` (a node's start) with :data:`REGISTER_WAIT_S` for the node to register: the
-    start's own 30 s loop calls ``ray._private.services.get_node`` until it answers, and here each call
-    itself keeps asking until the node is there or this wait is over."""
-    import ray._private.services as services
-
-    original = services.get_node
-
-    def patient_get_node(*args: Any, **kw: Any) -> Any:
-        deadline = time.monotonic() + REGISTER_WAIT_S
-        while True:
-            try:
-                return original(*args, **kw)
-            except RuntimeError:  # not registered yet (or the GCS's answer came too late)
-                if time.monotonic() > deadline:
-                    raise
-                time.sleep(0.5)
-
-    services.get_node = patient_get_node
-    try:
-        return start(**kwargs)
-    finally:
-        services.get_node = original
-
-
-class _Cluster:
-    """``ray.cluster_utils.Cluster`` whose node starts survive a slow registration (:func:`start_node`)."""
-
-    def __init__(self, **kwargs: Any):
-        from ray.cluster_utils import Cluster
-
-        self._c = start_node(Cluster, **kwargs)
-
-    def add_node(self, **kwargs: Any) -> Any:
-        return start_node(self._c.add_node, **kwargs)
-
-    def __getattr__(self, name: str) -> Any:
-        return getattr(self._c, name)
-
-
 @contextlib.contextmanager
 def local_cluster(head_cpus: int = 0) -> Iterator[object]:
     """A ``ray.cluster_utils.Cluster`` (head with ``head_cpus``) in a fresh short temp dir; shut down after."""
+    from ray.cluster_utils import Cluster
+
     temp = tempfile.mkdtemp(prefix="arc", dir="/tmp")  # short: Ray's unix sockets live under it
     niceness = "RAY_worker_niceness"  # Ray's spelling
     old = os.environ.get(niceness)
     os.environ[niceness] = "0"
-    cluster = _Cluster(initialize_head=True, head_node_args={"num_cpus": head_cpus, "temp_dir": temp,
+    cluster = Cluster(initialize_head=True, head_node_args={"num_cpus": head_cpus, "temp_dir": temp,
                                                             "include_dashboard": False})
     try:
         yield cluster
