@@ -50,3 +50,19 @@ def test_a_real_head_passes_quickly():
         t0 = time.monotonic()
         _check_reachable(c.address, 15.0)
         assert time.monotonic() - t0 < 6
+
+
+def test_a_local_runtime_that_fails_to_start_is_one_line(monkeypatch):
+    """Under load ``ray.init`` can raise a bare ``Exception`` ("... timed out during startup"): it becomes the
+    executor's one-line error, not a traceback."""
+    import ray
+
+    from autorobotist.evaluation.ray_executor import RayExecutor
+
+    def fail(*args, **kwargs):
+        raise Exception("The current node timed out during startup.")
+
+    monkeypatch.setattr(ray, "init", fail)
+    monkeypatch.setattr(ray, "is_initialized", lambda: False)
+    with pytest.raises(RayUnavailableError, match="cannot start or reach .*timed out during startup"):
+        RayExecutor(workers=1)

@@ -592,3 +592,25 @@ def test_keep_policies_key_keeps_the_trained_controllers_of_every_run(tmp_path):
         assert kept and sorted(f.stem for f in (out / key / "policies").glob("*.npz")) == sorted(kept), key
     # an output option: the same folders planned without it are finished runs, not "another configuration"
     assert [p.state for p in plan_experiment(ExperimentSpec.from_dict(base), out)] == ["done"] * 4
+
+
+def test_ray_s_own_messages_go_to_the_experiment_folder(tmp_path, monkeypatch):
+    """The ray executor of an experiment is given ``<out>/ray.log`` for Ray's own messages (an explicit option wins)."""
+    from autorobotist.evaluation import shared
+
+    seen: list[dict] = []
+
+    class Stop(Exception):
+        pass
+
+    def create(kind, **options):
+        seen.append({"kind": kind, **options})
+        raise Stop
+
+    monkeypatch.setattr(shared.SharedExecutor, "create", staticmethod(create))
+    for opts, want in (({}, tmp_path / "a" / "ray.log"), ({"ray_log": "/elsewhere/r.log"}, "/elsewhere/r.log")):
+        out = tmp_path / "a"
+        with pytest.raises(Stop):
+            run_experiment(spec_of(), out, executor="ray", workers=2, log=quiet, heartbeat_s=None,
+                           executor_options=dict(opts))
+        assert seen[-1]["kind"] == "ray" and seen[-1]["ray_log"] == want

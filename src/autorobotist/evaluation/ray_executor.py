@@ -536,8 +536,8 @@ class RayExecutor(Executor):
                 ray.init(address="local", num_cpus=num_cpus, **kwargs)
             else:
                 ray.init(address=address, **kwargs)
-        except (ConnectionError, RuntimeError, ValueError) as exc:
-            raise RayUnavailableError(f"cannot start or reach {where}: {exc}") from exc
+        except Exception as exc:  # ray.init raises a bare Exception when a local node times out starting
+            raise RayUnavailableError(f"cannot start or reach {where}: {type(exc).__name__}: {exc}") from exc
         finally:
             if main_thread and previous is not None:
                 signal.signal(signal.SIGTERM, previous)

@@ -205,8 +205,10 @@ def run_experiment(spec: ExperimentSpec, out: str | Path | None = None, *, execu
         utilisation = None
         if todo:
             opts = dict(executor_options or {})
-            if executor == "ray" and ray_address is not None:
-                opts["address"] = ray_address
+            if executor == "ray":
+                opts.setdefault("ray_log", out / "ray.log")  # Ray's own messages, beside the experiment's files
+                if ray_address is not None:
+                    opts["address"] = ray_address
             shared = SharedExecutor.create(executor, workers=workers, timeout_s=timeout_s,
                                            cores_per_eval=spec.cores_per_eval, **opts)
             parallel = parallel_runs or default_parallel_runs(shared.slots, spec.pop_size)
