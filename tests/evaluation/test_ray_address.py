@@ -64,5 +64,5 @@ def test_a_local_runtime_that_fails_to_start_is_one_line(monkeypatch):
 
     monkeypatch.setattr(ray, "init", fail)
     monkeypatch.setattr(ray, "is_initialized", lambda: False)
-    with pytest.raises(RayUnavailableError, match="cannot start or reach .*timed out during startup"):
+    with pytest.raises(RayUnavailableError, match=r"cannot start or reach .*timed out during startup"):
         RayExecutor(workers=1)
