@@ -14,6 +14,16 @@ if TYPE_CHECKING:  # pragma: no cover
     import numpy as np
 
 
+def git_commit(root: Path | None = None) -> str:
+    """The short commit of the checkout holding ``root`` (default: this folder's), ``"unknown"`` outside git."""
+    where = root if root is not None else Path(__file__).resolve().parent
+    try:
+        return subprocess.run(["git", "-C", str(where), "rev-parse", "--short", "HEAD"], capture_output=True,
+                              text=True, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
 def load_average() -> float:
     """One-minute load average (NaN where unavailable)."""
     try:

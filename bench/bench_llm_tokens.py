@@ -22,7 +22,6 @@ import argparse
 import json
 import os
 import platform
-import subprocess
 import sys
 import tempfile
 import time
@@ -36,11 +35,9 @@ TABLE = ROOT / "src" / "autorobotist" / "experiment" / "llm_tokens.json"
 
 
 def _commit() -> str:
-    try:
-        return subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"], capture_output=True,
-                              text=True, check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
+    from _results import git_commit
+
+    return git_commit(ROOT)
 
 
 def measure(task: str, size: int, budget: int, out: Path, profile: str) -> list[dict]:

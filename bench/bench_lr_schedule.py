@@ -30,7 +30,6 @@ import argparse
 import datetime as dt
 import json
 import math
-import subprocess
 import sys
 import time
 import warnings
@@ -46,6 +45,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _results import (  # noqa: E402
     bootstrap_ci,
     cpu_model,
+    git_commit,
     load_average,
     machine_line,
     read_jsonl,
@@ -70,10 +70,6 @@ def log(msg: str) -> None:
     print(f"[{dt.datetime.now().strftime('%H:%M:%S')}] {msg}", flush=True)
 
 
-def _commit() -> str:
-    out = subprocess.run(["git", "rev-parse", "--short=12", "HEAD"], capture_output=True, text=True,
-                         cwd=Path(__file__).resolve().parent)
-    return out.stdout.strip() or "unknown"
 
 
 Job = tuple[dict[str, Any], str, int]
@@ -108,7 +104,7 @@ def run(workers: int, limit: int | None) -> None:
         todo = todo[:limit]
     entries = {(e["body"].hash, e["task"]): e for e, *_ in todo}
     jobs = [EvalJob(e["body"], e["task"], SIZE, p, make_protocol(p).params(), seed=s) for e, p, s in todo]
-    commit = _commit()
+    commit = git_commit()
     log(f"{len(jobs)} evaluations to run ({len(done)} done before), {workers} workers, commit {commit}")
     t0 = time.perf_counter()
     with PoolExecutor(workers) as pool:

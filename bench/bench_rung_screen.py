@@ -41,7 +41,6 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
-import subprocess
 import sys
 import time
 from dataclasses import dataclass
@@ -74,11 +73,9 @@ DEFAULT_RUNG, DEFAULT_K = 250, 8
 
 
 def _commit() -> str:
-    try:
-        return subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"], capture_output=True,
-                              text=True, check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
+    from _results import git_commit
+
+    return git_commit(ROOT)
 
 
 # ---------------------------------------------------------------------------------------------

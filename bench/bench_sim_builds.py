@@ -47,11 +47,9 @@ CHUNK = 50
 
 
 def _commit() -> str:
-    try:
-        return subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"], capture_output=True,
-                              text=True, check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
+    from _results import git_commit
+
+    return git_commit(ROOT)
 
 
 def unpack(wheel: Path) -> Path:

@@ -69,11 +69,9 @@ DEFAULT_CELLS = (("Walker-v0", 10), ("Carrier-v0", 10), ("BridgeWalker-v0", 10),
 
 
 def _commit() -> str:
-    try:
-        return subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"], capture_output=True,
-                              text=True, check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
+    from _results import git_commit
+
+    return git_commit(ROOT)
 
 
 def _apply_module() -> Any:

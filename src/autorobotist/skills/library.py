@@ -500,21 +500,10 @@ class SkillLibrary:
             return []
         events: list[dict[str, Any]] = []
         for group in skill.duplicates():
-            support = sum(lf.support for lf in group)
-            mean = math.fsum(lf.support * lf.avg_gain for lf in group) / support if support else 0.0
+            support, mean = _pooled(group)
             keep = sorted(group, key=lambda lf: (-lf.support, lf.created_gen, lf.leaf_id))[0]
-            folded = [lf for lf in group if lf is not keep]
             before = [lf.to_dict() for lf in group]
-            for lf in folded:
-                for oid in lf.obs_ids:
-                    if oid not in keep.obs_ids:
-                        keep.obs_ids.append(oid)
-                (skill.positive if lf.polarity == POSITIVE else skill.negative).remove(lf)
-            keep.support, keep.avg_gain = support, float(mean)
-            id_map = {lf.leaf_id: keep.leaf_id for lf in folded}
-            for o in skill.observations:
-                if o.leaf_id in id_map:
-                    o.leaf_id = keep.leaf_id
+            id_map = _fold_into(skill, group, keep, support, mean)
             events.append(self._log(
                 "duplicates_folded", gen, skill_id=skill_id, claim=keep.claim, survivor=keep.leaf_id,
                 polarity=keep.polarity, support=support, avg_gain=float(mean), leaf_id_map=id_map, folded=before,
@@ -539,8 +528,7 @@ class SkillLibrary:
             return []
         events: list[dict[str, Any]] = []
         for group in skill.contradictions():
-            support = sum(lf.support for lf in group)
-            mean = math.fsum(lf.support * lf.avg_gain for lf in group) / support if support else 0.0
+            support, mean = _pooled(group)
             if mean > 0:
                 polarity = POSITIVE
             elif mean < 0:
@@ -551,18 +539,8 @@ class SkillLibrary:
                     (lf.created_gen for lf in group if lf.polarity == p), default=gen)))
             keep = sorted((lf for lf in group if lf.polarity == polarity),
                           key=lambda lf: (-lf.support, lf.created_gen, lf.leaf_id))[0]
-            folded = [lf for lf in group if lf is not keep]
             before = [lf.to_dict() for lf in group]
-            for lf in folded:
-                for oid in lf.obs_ids:
-                    if oid not in keep.obs_ids:
-                        keep.obs_ids.append(oid)
-                (skill.positive if lf.polarity == POSITIVE else skill.negative).remove(lf)
-            keep.support, keep.avg_gain = support, float(mean)
-            id_map = {lf.leaf_id: keep.leaf_id for lf in folded}
-            for o in skill.observations:
-                if o.leaf_id in id_map:
-                    o.leaf_id = keep.leaf_id
+            id_map = _fold_into(skill, group, keep, support, mean)
             events.append(self._log(
                 "contradiction_resolved", gen, skill_id=skill_id, claim=keep.claim, survivor=keep.leaf_id,
                 polarity=polarity, support=support, avg_gain=float(mean), leaf_id_map=id_map, folded=before,
@@ -861,3 +839,27 @@ class SkillLibrary:
     def snapshot(self) -> SkillLibrary:
         """An independent deep copy."""
         return copy.deepcopy(self)
+
+
+def _pooled(group: Sequence[Leaf]) -> tuple[int, float]:
+    """(Σ m, Σ m·ḡ / Σ m) of ``group``: the support and mean of all their supporting gains (0.0 without any)."""
+    support = sum(lf.support for lf in group)
+    return support, (math.fsum(lf.support * lf.avg_gain for lf in group) / support if support else 0.0)
+
+
+def _fold_into(skill: Skill, group: Sequence[Leaf], keep: Leaf, support: int, mean: float) -> dict[str, str]:
+    """Fold every leaf of ``group`` but ``keep`` into ``keep``: their observation ids join its own, they leave
+    the skill, ``keep`` takes the pooled ``support`` / ``mean`` and the skill's observations follow the new
+    ids.  Returns the old → new leaf id map."""
+    folded = [lf for lf in group if lf is not keep]
+    for lf in folded:
+        for oid in lf.obs_ids:
+            if oid not in keep.obs_ids:
+                keep.obs_ids.append(oid)
+        (skill.positive if lf.polarity == POSITIVE else skill.negative).remove(lf)
+    keep.support, keep.avg_gain = support, float(mean)
+    id_map = {lf.leaf_id: keep.leaf_id for lf in folded}
+    for o in skill.observations:
+        if o.leaf_id in id_map:
+            o.leaf_id = keep.leaf_id
+    return id_map
