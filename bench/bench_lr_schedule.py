@@ -215,7 +215,7 @@ def report() -> str:
         f"Report written {machine_line()}.",
         "",
         f"{len(rows)} evaluations in `bench/data/lr-schedule.jsonl` ({', '.join(cpus) or 'none'}; load average "
-        f"during them {_f(min(loads) if loads else None, 1)}–{_f(max(loads) if loads else None, 1)}; "
+        f"during them {_f(min(loads), 1) + '–' + _f(max(loads), 1) if loads else '–'}; "
         f"median {_f(float(np.median(cpu_s)) / 60 if cpu_s else None, 1)} core-minutes each). "
         "Protocols `paper` (learning rate over EvoGym 1.0's 10M-step horizon) and `paper-decay` (linear to 0 "
         "over the run), 1001 updates (512,512 steps) each, the fidelity panel's 5×5 bodies, PPO seeds 0 and 1; "
