@@ -35,7 +35,7 @@ def test_the_pool_counts_cores_and_says_so_when_they_do_not_fit(monkeypatch, cap
 
 
 def test_a_protocol_that_uses_one_core_says_so_once(capsys):
-    assert set(MULTI_CORE) == {"ppo-short", "paper"}
+    assert set(MULTI_CORE) == {"ppo-short", "paper", "paper-decay"}
     debug = _job("debug")
     ex = InlineExecutor(cores_per_eval=2)
     first = [r for _, r in ex.run([debug])]
