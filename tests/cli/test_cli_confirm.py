@@ -122,6 +122,24 @@ def test_compare_shows_the_confirmed_fitness_beside_the_maximal_fitness(tmp_path
     assert json.loads(capsys.readouterr().out) == d["confirmed_a"]  # nothing new to evaluate: the same confirmation
 
 
+def test_confirm_prints_a_line_per_finished_evaluation_unless_quiet(tmp_path, capsys):
+    run = ga_run(tmp_path / "ga", 20)
+    capsys.readouterr()
+    assert main(["confirm", str(run), "--top", "2", "--seeds", "2", "--no-cache", "--executor", "inline"]) == 0
+    lines = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip().startswith("body #")]
+    with RunStore.open(run, readonly=True) as store:
+        rows = confirmations(store)
+    assert len(lines) == len(rows) == 4
+    for c in rows:
+        assert any(f"body #{c.rank} {c.body_hash[:12]} seed {c.seed}: fitness {c.fitness:.4f}" in ln for ln in lines)
+    other = ga_run(tmp_path / "ga2", 20)
+    capsys.readouterr()
+    assert main(["confirm", str(other), "--top", "2", "--seeds", "2", "--no-cache", "--executor", "inline",
+                 "--quiet"]) == 0
+    captured = capsys.readouterr()
+    assert "body #" not in captured.err and "4 evaluated (0 failed)" in captured.out
+
+
 def test_confirm_refuses_bad_input_in_one_line(tmp_path, capsys):
     run = ga_run(tmp_path / "ga", 20)
     for args, message in ((["--top", "0"], "--top must be >= 1, got 0"), (["--seeds", "0"], "--seeds must be >= 1")):

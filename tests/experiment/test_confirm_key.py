@@ -127,3 +127,27 @@ def test_a_new_experiment_confirms_each_run_right_after_its_search_on_the_shared
         assert {c.body_hash for c in got if c.rank == 1} == {ranked[0][0]}
     assert all(r["confirm_seeds"] == "3" and r["confirmed_fitness"] for r in rows(out / "runs.csv"))
     assert "(confirmed, mean over 3 fresh seeds)" in (out / "table1.md").read_text()
+
+
+def test_a_failed_confirm_evaluation_makes_the_experiment_not_ok_until_a_rerun_confirms_it(tmp_path, monkeypatch):
+    import dataclasses
+
+    import autorobotist.run.confirm as confirm_module
+
+    real = confirm_module.evaluate_iter
+
+    def first_fails(jobs, executor, cache=None):
+        for k, result in real(jobs, executor, cache):
+            yield k, (dataclasses.replace(result, fitness=None, error="injected failure") if k == 0 else result)
+
+    out = tmp_path / "f"
+    spec = spec_of(seeds=[0], confirm={"top": 2, "seeds": 1})
+    monkeypatch.setattr(confirm_module, "evaluate_iter", first_fails)
+    res = run_experiment(spec, out, executor="inline", log=None, heartbeat_s=None)
+    assert all(p.state == "done" for p in res.final)  # the searches finished ...
+    assert [p.confirm_todo for p in res.final] == [1, 1]  # ... but one confirm evaluation of each failed
+    assert not res.ok and {o.status for o in res.outcomes.values()} == {"failed"}
+    monkeypatch.setattr(confirm_module, "evaluate_iter", real)
+    again = run_experiment(spec, out, executor="inline", log=None, heartbeat_s=None)
+    assert again.ok and len(again.outcomes) == 2  # only the two confirms ran again
+    assert all(p.confirm_todo == 0 for p in again.final)

@@ -3,8 +3,13 @@
 from __future__ import annotations
 
 import argparse
+import sys
+from typing import TYPE_CHECKING
 
 from autorobotist.cli.common import CLIError, command, print_json
+
+if TYPE_CHECKING:  # pragma: no cover
+    from autorobotist.store.confirm import ConfirmRecord
 
 
 def _configure_confirm(p: argparse.ArgumentParser) -> None:
@@ -22,6 +27,13 @@ def _configure_confirm(p: argparse.ArgumentParser) -> None:
                         "the search used")
     p.add_argument("--json", action="store_true", help="print the run's confirmation as JSON")
     _add_exec_args(p)
+
+
+def _progress_line(row: ConfirmRecord) -> None:
+    """One stderr line per finished confirm evaluation (``--quiet`` turns them off)."""
+    got = f"fitness {row.fitness:.4f}" if row.fitness is not None else f"failed: {row.error}"
+    print(f"  body #{row.rank} {row.body_hash[:12]} seed {row.seed}: {got} (search {row.search_fitness:.4f})",
+          file=sys.stderr, flush=True)
 
 
 @command("confirm", "Re-evaluate a finished run's top distinct bodies on fresh seeds (confirmed fitness).",
@@ -42,7 +54,8 @@ def cmd_confirm(args: argparse.Namespace) -> int:
         raise CLIError(f"{args.run} is not a run folder (no run.sqlite)")
     executor = _executor(args)
     with executor:
-        outcome = confirm_run(args.run, args.top, args.seeds, executor=executor, cache=open_cache(args))
+        outcome = confirm_run(args.run, args.top, args.seeds, executor=executor, cache=open_cache(args),
+                              on_result=None if args.quiet else _progress_line)
     summary = read_summary(args.run)
     if args.json:
         print_json(summary.confirmed.to_dict() if summary.confirmed is not None else None)

@@ -330,6 +330,11 @@ def cmd_experiment(args: argparse.Namespace) -> int:
         print(f"{o.status}: {key}: {o.error}", file=sys.stderr)
     if not outcome.ok:
         left = sum(p.state != "done" for p in outcome.final)
-        print(f"{left} run(s) not finished; run the same command again to resume them", file=sys.stderr)
+        unconfirmed = sum(p.state == "done" and p.confirm_todo > 0 for p in outcome.final)
+        if left:
+            print(f"{left} run(s) not finished; run the same command again to resume them", file=sys.stderr)
+        if unconfirmed:
+            print(f"{unconfirmed} finished run(s) miss confirm evaluations; run the same command again to retry "
+                  "them", file=sys.stderr)
         return 1
     return 0

@@ -25,7 +25,8 @@ def _add_exec_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--timeout", type=seconds, default=None,
                    help="per-evaluation limit in seconds: an evaluation over it is killed and recorded as failed "
                         "(default: none)")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--quiet", action="store_true",
+                   help="no progress output on stderr (the progress bar, per-evaluation lines)")
     add_cache_args(p)
 
 

@@ -69,8 +69,8 @@ class ExperimentOutcome:
 
     @property
     def ok(self) -> bool:
-        """Every run of the grid is done."""
-        return all(p.state == "done" for p in self.final)
+        """Every run of the grid is done and, with the spec's ``confirm``, every confirm evaluation has a fitness."""
+        return all(p.state == "done" and not p.confirm_todo for p in self.final)
 
 
 def _read_state(out: Path) -> dict[str, Any]:
