@@ -76,7 +76,7 @@ import itertools
 import math
 import time
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 import gymnasium as gym
 import numpy as np
@@ -101,6 +101,9 @@ from autorobotist.evaluation.protocols.ppo_policy import (
     run_episode,
 )
 from autorobotist.evaluation.protocols.ppo_timing import Clock, TimedEnv
+
+if TYPE_CHECKING:
+    from autorobotist.evaluation.protocols.ppo_envs import RemoteCritic, TrainingEnvs
 
 LR_SCHEDULES = ("evogym1", "linear-to-zero", "constant")
 EVOGYM1_LR_HORIZON_STEPS = 10_000_000
@@ -401,9 +404,357 @@ updates: the helper then imports torch (about 1.5 s of wall at the start) and ea
 6 ms (``bench/RESULTS.md``, "Cores per evaluation"), so shorter runs keep the learner whole."""
 
 
+@dataclass
+class Layers:
+    """The actor-critic's tensors as the loop uses them (the module's parameters themselves): hidden layers
+    as ``(weight (out, in), bias (out,))`` pairs, the action-mean head ``(act_dim, width)``, ``(act_dim,)``,
+    ``log_std`` ``(act_dim,)`` and the value head ``(1, width)``, ``(1,)``."""
+
+    actor: list[tuple[Any, Any]]
+    mean_w: Any
+    mean_b: Any
+    log_std: Any
+    critic: list[tuple[Any, Any]]
+    value_w: Any
+    value_b: Any
+
+    @classmethod
+    def of(cls, net: Any) -> Layers:
+        """The tensors of :func:`_build_actor_critic`'s module ``net``."""
+        from torch import nn
+
+        def linear(seq: Any) -> list[tuple[Any, Any]]:
+            return [(m.weight, m.bias) for m in seq if isinstance(m, nn.Linear)]
+
+        return cls(linear(net.actor), net.mean_head.weight, net.mean_head.bias, net.log_std, linear(net.critic),
+                   net.value_head.weight, net.value_head.bias)
+
+
+class RolloutBuffers:
+    """One run's rollout storage, allocated once, IK layout: index ``t`` of ``obs``, ``val`` and ``mask`` is
+    the state before step ``t``.  Tensors ``obs`` ``(n_steps + 1, n_envs, obs_dim)`` (normalised), ``act``
+    ``(n_steps, n_envs, act_dim)``, ``logp``, ``rew`` (normalised) and ``returns`` (GAE) ``(n_steps, n_envs)``,
+    ``val`` and ``mask`` ``(n_steps + 1, n_envs)`` (0 where an episode ended at step ``t - 1``), each with a
+    numpy view (``*_np``, the same memory: a float64 → float32 assignment is ``astype`` + copy) and
+    ``obs_rows`` / ``act_rows``, step ``t``'s rows (views).  ``mean`` ``(n_steps, n_envs, act_dim)``: the
+    action means, where :func:`rollout_log_prob_batches` lets the log-densities be computed after the
+    rollout (else None).  The rollout actor's scratch: ``hidden_out``, one ``(n_envs, width)`` per hidden
+    layer, ``mean_out`` and ``noise`` ``(n_envs, act_dim)`` (fresh tensors' alignment, as a per-step
+    allocation would have)."""
+
+    def __init__(self, n_steps: int, n_envs: int, obs_dim: int, act_dim: int, widths: tuple[int, ...]) -> None:
+        import torch
+
+        self.n_steps, self.n_envs, self.obs_dim, self.act_dim = n_steps, n_envs, obs_dim, act_dim
+        self.obs = torch.zeros(n_steps + 1, n_envs, obs_dim)
+        self.act = torch.zeros(n_steps, n_envs, act_dim)
+        self.logp = torch.zeros(n_steps, n_envs)
+        self.val = torch.zeros(n_steps + 1, n_envs)
+        self.rew = torch.zeros(n_steps, n_envs)
+        self.mask = torch.ones(n_steps + 1, n_envs)
+        self.obs_np, self.val_np, self.rew_np = self.obs.numpy(), self.val.numpy(), self.rew.numpy()
+        self.mask_np, self.act_np, self.logp_np = self.mask.numpy(), self.act.numpy(), self.logp.numpy()
+        self.obs_rows, self.act_rows = self.obs.unbind(0), self.act.unbind(0)
+        batched = rollout_log_prob_batches(n_steps, n_envs, act_dim)
+        self.mean = torch.zeros(n_steps, n_envs, act_dim) if batched else None
+        self.mean_np = None if self.mean is None else self.mean.numpy()
+        self.hidden_out = [torch.empty(n_envs, w) for w in widths]
+        self.mean_out, self.noise = torch.empty(n_envs, act_dim), torch.empty(n_envs, act_dim)
+        self.mean_out_np = self.mean_out.numpy()
+        self.returns_np = np.zeros((n_steps, n_envs), np.float32)
+        self.returns = torch.from_numpy(self.returns_np)
+
+    def carry_over(self) -> None:
+        """The next rollout starts from this one's last state: row ``n_steps`` of ``obs`` and ``mask`` into row 0."""
+        self.obs[0] = self.obs[self.n_steps]
+        self.mask[0] = self.mask[self.n_steps]
+
+
+def collect_rollout(envs: TrainingEnvs, norm: Normalizer, net: Layers, buf: RolloutBuffers, gen: Any,
+                    sim_clock: Clock) -> int:
+    """Rollout phase: ``n_steps`` on each env (:class:`~.ppo_envs.TrainingEnvs`, ended episodes auto-reset,
+    time-outs terminal) from ``buf.obs[0]``, writing ``buf``'s observations, actions, log-densities,
+    rewards and masks (rows 1…``n_steps`` of ``obs`` and ``mask``).  Returns how many episodes ended.
+
+    One inference-mode block for the whole rollout; the actor's layers write into the aligned scratch
+    tensors (``F.linear`` with a bias is this ``addmm`` on ``w.t()``; in-place ``tanh_``, ``normal_`` into a
+    reused tensor and ``std · noise + mean`` are elementwise, so the same bits), with the per-rollout
+    constants (σ, the log-density's denominator) hoisted.  The step loop reads only locals."""
+    import torch
+
+    n_steps, n_envs, several = buf.n_steps, buf.n_envs, envs.cores > 1
+    obs_rows, act_rows, obs_np, act_np_buf = buf.obs_rows, buf.act_rows, buf.obs_np, buf.act_np
+    logp_np, rew_np, mask_np, mean_np = buf.logp_np, buf.rew_np, buf.mask_np, buf.mean_np
+    mean_out, mean_out_np, noise, mean_b = buf.mean_out, buf.mean_out_np, buf.noise, net.mean_b
+    addmm, mul = torch.addmm, torch.mul
+    finished_episodes = 0
+    with torch.inference_mode():
+        log_std = net.log_std.detach().clone()
+        std = log_std.exp()
+        two_var = 2.0 * (2.0 * log_std).exp()
+        layers_t = [(b, w.t(), out) for (w, b), out in zip(net.actor, buf.hidden_out, strict=True)]
+        mean_wt = net.mean_w.t()
+        rewards, dones = np.zeros(n_envs), np.zeros(n_envs, dtype=bool)  # step t's, folded in at t + 1
+        noise.normal_(generator=gen)  # step 0's noise; step t + 1's is drawn during step t (below)
+        for t in range(n_steps):
+            h = obs_rows[t]
+            for b, wt, out in layers_t:
+                h = addmm(b, h, wt, out=out).tanh_()
+            mean = addmm(mean_b, h, mean_wt, out=mean_out)
+            action = mul(std, noise, out=act_rows[t]).add_(mean)
+            act_np = act_np_buf[t].astype(np.float64)
+            if several:  # the helpers step their envs from here (a send does not wait: CPU = wall)
+                wall0 = time.perf_counter()
+                envs.start_step(act_np)
+                sim_clock.add_busy(wall0)
+            # Meanwhile, what the next actions do not need: this step's log-density inputs, the
+            # next step's noise (the generator's draws keep their order: one normal_ per step, in
+            # step order, nothing else draws during a rollout), the last step's rewards and ends.
+            if mean_np is None:
+                logp_np[t] = _rollout_log_prob(action, mean, two_var, log_std).numpy()
+            else:
+                mean_np[t] = mean_out_np
+            if t + 1 < n_steps:
+                noise.normal_(generator=gen)
+            if t:
+                norm.rewards_into(rewards, dones, rew_np[t - 1])
+                mask_np[t] = ~dones
+                finished_episodes += int(dones.sum())
+            wall0, cpu0 = time.perf_counter(), time.process_time()
+            raw, rewards, dones = envs.finish_step(act_np)  # ended episodes auto-reset (time-outs terminal)
+            sim_clock.add(wall0, cpu0)
+            norm.observations_into(raw, obs_np[t + 1], update=True)
+        norm.rewards_into(rewards, dones, rew_np[n_steps - 1])
+        mask_np[n_steps] = ~dones
+        finished_episodes += int(dones.sum())
+
+    if buf.mean is not None:
+        with torch.inference_mode():
+            logp_np[:] = _rollout_log_prob(buf.act, buf.mean, two_var, log_std).numpy()
+    return finished_episodes
+
+
+def compute_advantages(cfg: PPOConfig, net: Layers, buf: RolloutBuffers, value_steps: int) -> Any:
+    """Advantage phase: the rollout's values into ``buf.val`` (the critic does not change during a rollout,
+    so after it, in calls of ``value_steps`` steps' rows: as many as give the per-step bits here), GAE
+    returns into ``buf.returns`` (IK ``RolloutStorage.compute_returns``, ``use_gae=True``, float32), and the
+    advantages normalised over the whole rollout: ``(n_steps, n_envs)``."""
+    import torch
+
+    val_np, mask_np, returns_np = buf.val_np, buf.mask_np, buf.returns_np
+    with torch.inference_mode():
+        buf.val[:] = rollout_values(buf.obs, value_steps, net.critic, net.value_w, net.value_b)
+    # Each step's ``delta = r + γ·V'·m' − V`` and ``γλ·m'`` are elementwise, so computed for the whole
+    # rollout at once (the same float32 operations, each rounded alike); only the recurrence
+    # ``gae = delta + γλ·m'·gae`` runs step by step, into the returns' rows, which then add ``V``.
+    delta = buf.rew_np + np.float32(cfg.gamma) * val_np[1:] * mask_np[1:] - val_np[:-1]
+    decay = np.float32(cfg.gamma * cfg.gae_lambda) * mask_np[1:]
+    gae = np.zeros(buf.n_envs, np.float32)
+    for t in reversed(range(buf.n_steps)):
+        gae = np.add(delta[t], np.multiply(decay[t], gae, out=returns_np[t]), out=returns_np[t])
+    returns_np += val_np[:-1]
+    with torch.no_grad():
+        adv = buf.returns - buf.val[:-1]
+        return (adv - adv.mean()) / (adv.std() + 1e-5)
+
+
+class Critic(Protocol):
+    """The critic's share of :func:`update`, in this process (:class:`LocalCritic`) or in the first env helper
+    (:class:`SplitCritic`); each also owns the step of ``learner``, the optimiser of this process's
+    parameters, since a minibatch's backward pass and clipped step depend on where the critic is."""
+
+    def begin_update(self, lr: float, obs: Any, old_values: Any, returns: Any, perms: list[Any]) -> None:
+        """An update at learning rate ``lr`` over the rollout's ``obs`` ``(N, obs_dim)``, ``old_values`` and
+        ``returns`` ``(N,)`` (``N = n_steps · n_envs``), minibatches in the order of ``perms`` (one ``(N,)``
+        index permutation per epoch)."""
+
+    def forward(self, x: Any) -> None:
+        """The critic's forward pass over the next minibatch's rows ``x`` ``(b, obs_dim)``, before the actor's."""
+
+    def minibatch_step(self, idx: Any, action_loss: Any, entropy: Any) -> None:
+        """The minibatch ``idx`` ``(b,)``: the backward pass of the loss ``vf · value loss + action loss −
+        ent · entropy`` (0-d tensors), ``clip_grad_norm_``'s coefficient over every parameter, Adam."""
+
+    def end_update(self) -> None:
+        """The update's critic in this process's ``Layers``, for the next rollout's values."""
+
+
+class LocalCritic:
+    """The critic in this process: a minibatch's values here, its value loss joins the actor's loss, and one
+    backward pass and one clipped step of ``learner`` (:class:`~.ppo_critic.LearnerHalf` over every
+    parameter) follow."""
+
+    def __init__(self, learner: LearnerHalf, net: Layers, cfg: PPOConfig) -> None:
+        self.learner, self.net = learner, net
+        self.clip_range, self.clip_value_loss = cfg.clip_range, cfg.clip_value_loss
+        self.vf_coef, self.ent_coef, self.max_grad_norm = cfg.vf_coef, cfg.ent_coef, cfg.max_grad_norm
+        self._old_values: Any = None
+        self._returns: Any = None
+        self._values: Any = None
+
+    def begin_update(self, lr: float, obs: Any, old_values: Any, returns: Any, perms: list[Any]) -> None:
+        self.learner.set_lr(lr)
+        self._old_values, self._returns = old_values, returns
+
+    def forward(self, x: Any) -> None:
+        """V of the rows ``x``: ``(b,)``, kept for the minibatch's value loss."""
+        net = self.net
+        self._values = _mlp_value(x, net.critic, net.value_w, net.value_b)
+
+    def minibatch_step(self, idx: Any, action_loss: Any, entropy: Any) -> None:
+        """One backward pass of the whole loss, then one clipped step over every parameter."""
+        import torch
+
+        learner = self.learner
+        learner.zero_grad()
+        value_loss = clipped_value_loss(self._values, self._old_values[idx], self._returns[idx], self.clip_range,
+                                        self.clip_value_loss)
+        (value_loss * self.vf_coef + action_loss - entropy * self.ent_coef).backward()
+        with torch.no_grad():
+            learner.clipped_step(clip_coefficient(learner.grad_norms(), self.max_grad_norm))
+
+    def end_update(self) -> None:
+        """Nothing: the rollout's values come from the parameters this process has just stepped."""
+
+
+class SplitCritic:
+    """The critic half in the first env helper (:class:`~.ppo_envs.RemoteCritic`, :mod:`.ppo_critic`): it does
+    each minibatch's value loss, backward pass and Adam step there while ``learner`` (the actor's
+    :class:`~.ppo_critic.LearnerHalf`) does the actor's here; the halves exchange per-tensor gradient norms
+    and both compute the clip coefficient from all of them (``gather``: :func:`combined_coefficient`'s).
+    After the update the helper's critic weights come back into ``net``'s critic for the rollout's values."""
+
+    def __init__(self, remote: RemoteCritic, learner: LearnerHalf, net: Layers, gather: list[int],
+                 cfg: PPOConfig) -> None:
+        self.remote, self.learner, self.gather = remote, learner, gather
+        self.weights = [*net.critic, (net.value_w, net.value_b)]
+        self.ent_coef, self.max_grad_norm = cfg.ent_coef, cfg.max_grad_norm
+
+    def begin_update(self, lr: float, obs: Any, old_values: Any, returns: Any, perms: list[Any]) -> None:
+        """Both halves' rate; the helper gets the rollout's observations, values, returns and the order."""
+        self.learner.set_lr(lr)
+        self.remote.begin_update(lr, obs, old_values, returns, perms)
+
+    def forward(self, x: Any) -> None:
+        """Nothing: the helper computes V of the minibatch's rows from the rollout it was sent."""
+
+    def minibatch_step(self, idx: Any, action_loss: Any, entropy: Any) -> None:
+        """The backward pass of the loss's last two terms (the actor's gradients; the helper's value loss gives
+        the critic's), the exchange of per-tensor norms, the actor's clipped step."""
+        import torch
+
+        learner = self.learner
+        learner.zero_grad()
+        (action_loss - entropy * self.ent_coef).backward()
+        actor_norms = learner.grad_norms()
+        self.remote.send_norms(actor_norms)  # the helper computes the same coefficient from them
+        with torch.no_grad():  # clip_grad_norm_'s coefficient: every tensor, in parameter order
+            coef = combined_coefficient(actor_norms, self.remote.minibatch_norms(), self.gather, self.max_grad_norm)
+        learner.clipped_step(coef)
+
+    def end_update(self) -> None:
+        """The helper's updated critic weights into this process's critic, for the next rollout's values."""
+        self.remote.end_update(self.weights)
+
+
+def update(cfg: PPOConfig, net: Layers, critic: Critic, buf: RolloutBuffers, adv: Any,
+           lr: float, gen: Any) -> None:
+    """Update phase (IK ``algo/ppo.py``): ``n_epochs`` random permutations of the rollout (drawn from
+    ``gen`` up front), each cut into minibatches of ``batch_size``; per minibatch the clipped surrogate and
+    the entropy bonus of the actor, and ``critic``'s value loss and clipped Adam step at rate ``lr``."""
+    import torch
+    from torch.nn import functional as F
+
+    b_obs = buf.obs[:-1].reshape(-1, buf.obs_dim)
+    b_act = buf.act.reshape(-1, buf.act_dim)
+    b_logp, b_val = buf.logp.reshape(-1), buf.val[:-1].reshape(-1)
+    b_ret, b_adv = buf.returns.reshape(-1), adv.reshape(-1)
+    perms = [torch.randperm(cfg.steps_per_update, generator=gen) for _ in range(cfg.n_epochs)]
+    critic.begin_update(lr, b_obs, b_val, b_ret, perms)
+    bs, n_mb, log_std = cfg.batch_size, cfg.steps_per_update // cfg.batch_size, net.log_std
+    for perm in perms:
+        for k in range(n_mb):
+            idx = perm[k * bs:(k + 1) * bs]
+            x = b_obs[idx]
+            critic.forward(x)
+            h = x
+            for w, b in net.actor:
+                h = torch.tanh(F.linear(h, w, b))
+            new_logp = _log_prob(F.linear(h, net.mean_w, net.mean_b), log_std, b_act[idx])
+            entropy = (0.5 + _LOG_SQRT_2PI + log_std).sum()
+            ratio = torch.exp(new_logp - b_logp[idx])
+            surr1 = ratio * b_adv[idx]
+            surr2 = torch.clamp(ratio, 1.0 - cfg.clip_range, 1.0 + cfg.clip_range) * b_adv[idx]
+            action_loss = -torch.min(surr1, surr2).mean()
+            critic.minibatch_step(idx, action_loss, entropy)
+    critic.end_update()
+
+
+class Evaluations:
+    """A run's deterministic evaluations (E1 ``run.py``): the policy frozen at an update (the actor's weights
+    and the observation statistics, :func:`policy_bytes` with ``meta``) waits until there is one for each
+    process (this one and each env helper), which then run side by side, one episode each from
+    ``episode_seed``; an episode depends only on its frozen policy, so the curve and the best policy are
+    those of running each at its update."""
+
+    def __init__(self, envs: TrainingEnvs, norm: Normalizer, module: Any, cfg: PPOConfig, meta: dict[str, Any],
+                 episode_seed: int, eval_clock: Clock) -> None:
+        from torch import nn
+
+        self.envs, self.norm, self.module, self.cfg, self.meta = envs, norm, module, cfg, meta
+        self.episode_seed, self.eval_clock = episode_seed, eval_clock
+        self.actor_layers = [str(i) for i, m in enumerate(module.actor) if isinstance(m, nn.Linear)]
+        self.curve: list[list[float]] = []
+        """``[[update j, deterministic return], ...]`` in update order."""
+        self.best: tuple[float, bytes] | None = None
+        """The best return so far and its policy's bytes (the first of equal returns)."""
+        self.env_steps = 0
+        self.pending: list[tuple[int, bytes]] = []
+        """Evaluations due but not yet run: ``(update j, the policy's bytes at j)``, in update order."""
+
+    def due(self, j: int, finished_episodes: int) -> bool:
+        """After update ``j``: ``j % eval_interval == 0`` and more than one finished training episode, or the
+        last update when no other was evaluated."""
+        cfg = self.cfg
+        return ((j % cfg.eval_interval == 0 and finished_episodes > 1)
+                or (j == cfg.last_update and not self.curve and not self.pending))
+
+    def add(self, j: int) -> None:
+        """Freeze the deterministic policy at update ``j`` (with the observation statistics) for one episode."""
+        cfg, module = self.cfg, self.module
+        mean, var = self.norm.obs_rms.mean.copy(), self.norm.obs_rms.var.copy()
+        actor = {f"{name}": p.detach().numpy().copy() for name, p in module.actor.state_dict().items()}
+        actor |= {f"mean_head.{k}": v.detach().numpy().copy() for k, v in module.mean_head.state_dict().items()}
+        meta = {"actor_layers": self.actor_layers, "normalize_observations": cfg.normalize_observations,
+                "clip_obs": cfg.clip_obs, "action_offset": cfg.action_offset, "update": j, **self.meta}
+        self.pending.append((j, policy_bytes(actor, mean, var, meta)))
+        if len(self.pending) >= self.envs.cores:
+            self.run_pending()
+
+    def run_pending(self) -> None:
+        """The pending evaluations' episodes; their returns join the curve in update order."""
+        if not self.pending:
+            return
+        wall0, cpu0 = time.perf_counter(), time.process_time()
+        try:
+            outcomes = self.envs.episodes([data for _, data in self.pending], self.episode_seed)
+        finally:
+            self.eval_clock.add(wall0, cpu0)
+        for (j, data), (total, steps) in zip(self.pending, outcomes, strict=True):
+            self.curve.append([j, total])
+            self.env_steps += steps
+            if self.best is None or total > self.best[0]:
+                self.best = (total, data)
+        self.pending.clear()
+
+
 def train(cfg: PPOConfig, body: Body, task: str, size: int, seed: int, sim_clock: Clock,
           eval_clock: Clock, cores: int = 1, split_learner: bool | None = None) -> TrainResult:
     """Train a controller for ``body`` with E1's PPO; see the module docstring for every detail.
+
+    Each update is three phases over one :class:`RolloutBuffers`: :func:`collect_rollout`,
+    :func:`compute_advantages`, :func:`update` (with the critic behind one interface: :class:`LocalCritic`
+    or :class:`SplitCritic`), then maybe an evaluation.
 
     Bit for bit the loop of :mod:`.ppo_reference` (same curve, same policy bytes; tested), written for
     speed: the envs are :class:`~autorobotist.tasks.fused.FusedEnv` (the upstream step without the
@@ -417,15 +768,13 @@ def train(cfg: PPOConfig, body: Body, task: str, size: int, seed: int, sim_clock
     its self-check passes.  With ``cores > 1`` the training envs are stepped on that many cores
     (:mod:`.ppo_envs`) and, with
     ``split_learner`` (default: runs of :data:`SPLIT_LEARNER_MIN_UPDATES` updates or more), each
-    minibatch's critic half runs in the first helper beside the actor's half here (:mod:`.ppo_critic`),
+    minibatch's critic half runs in the first helper beside the actor's half here (:class:`SplitCritic`),
     and the evaluation episodes wait until there is one for each process, which then run side by side
     (each depends only on its frozen policy); the result is the same bit for bit.
     """
     import torch
-    from torch import nn
-    from torch.nn import functional as F
 
-    from autorobotist.evaluation.protocols.ppo_envs import RemoteCritic, TrainingEnvs
+    from autorobotist.evaluation.protocols.ppo_envs import TrainingEnvs
 
     gen = torch.Generator().manual_seed(int(seed))
     n_envs, n_steps = cfg.n_envs, cfg.n_steps
@@ -434,15 +783,14 @@ def train(cfg: PPOConfig, body: Body, task: str, size: int, seed: int, sim_clock
         split_learner = cfg.n_updates >= SPLIT_LEARNER_MIN_UPDATES
     split_learner = bool(split_learner) and type(cores) is int and min(cores, n_envs) > 1
     envs = TrainingEnvs(task, size, body, cfg.action_offset, n_envs, cores, critic=split_learner)
-    several = envs.cores > 1
     wall0, cpu0 = time.perf_counter(), time.process_time()
     raw = envs.reset([seed + i for i in range(n_envs)]).astype(np.float64)
     sim_clock.add(wall0, cpu0)
     obs_dim, act_dim = raw.shape[1], envs.local.envs[0].low.shape[0]
     norm = Normalizer(obs_dim, n_envs, cfg, native_kernels(n_envs, obs_dim, cfg))
 
-    net = _build_actor_critic(obs_dim, act_dim, cfg, gen)
-    named = list(net.named_parameters())
+    module = _build_actor_critic(obs_dim, act_dim, cfg, gen)
+    named = list(module.named_parameters())
     params = [p for _, p in named]
     flat_adam = FlatAdam.matches_torch([tuple(p.shape) for p in params], cfg.learning_rate, cfg.adam_eps)
     # One core: one optimiser over every parameter.  Several: the learner in two halves (ppo_critic), the
@@ -453,218 +801,42 @@ def train(cfg: PPOConfig, body: Body, task: str, size: int, seed: int, sim_clock
     order = {pos: k for k, pos in enumerate([*actor_pos, *critic_pos])}
     gather = [order[i] for i in range(len(params))]
     """Parameter ``i``'s norm's index in ``[*actor norms, *critic norms]`` (the split learner)."""
-    actor_layers = [str(i) for i, m in enumerate(net.actor) if isinstance(m, nn.Linear)]
-    actor_wb = [(m.weight, m.bias) for m in net.actor if isinstance(m, nn.Linear)]
-    critic_wb = [(m.weight, m.bias) for m in net.critic if isinstance(m, nn.Linear)]
-    mean_w, mean_b = net.mean_head.weight, net.mean_head.bias
-    value_w, value_b = net.value_head.weight, net.value_head.bias
-
-    def critic_values(x: Any) -> Any:
-        """V(x) for rows ``x`` ``(m, obs_dim)``: ``(m,)``."""
-        return _mlp_value(x, critic_wb, value_w, value_b)
-
-    # The rollout's values after it, in calls of as many steps as give the per-step bits on this machine
-    # (the critic does not change during a rollout).
+    net = Layers.of(module)
     value_steps = rollout_value_steps(n_steps, n_envs, obs_dim, tuple(cfg.net_arch))
-
-    # Rollout storage, IK layout: index t of obs/values/masks is the state before step t; numpy views
-    # (``*_np``) share the tensors' memory, so a float64 → float32 assignment is ``astype`` + copy.
-    obs_buf = torch.zeros(n_steps + 1, n_envs, obs_dim)
-    act_buf = torch.zeros(n_steps, n_envs, act_dim)
-    logp_buf = torch.zeros(n_steps, n_envs)
-    val_buf = torch.zeros(n_steps + 1, n_envs)
-    rew_buf = torch.zeros(n_steps, n_envs)
-    mask_buf = torch.ones(n_steps + 1, n_envs)
-    obs_np, val_np, rew_np, mask_np = obs_buf.numpy(), val_buf.numpy(), rew_buf.numpy(), mask_buf.numpy()
-    act_np_buf, logp_np = act_buf.numpy(), logp_buf.numpy()
-    obs_rows, act_rows = obs_buf.unbind(0), act_buf.unbind(0)  # step t's rows (views), made once
-    # The log-densities of a rollout's actions in one call after it, where that gives the per-step bits.
-    mean_buf = torch.zeros(n_steps, n_envs, act_dim) if rollout_log_prob_batches(n_steps, n_envs, act_dim) else None
-    mean_np = None if mean_buf is None else mean_buf.numpy()
-    # The rollout actor's scratch: one hidden layer's rows ``(n_envs, width)`` each, the action mean and
-    # the noise ``(n_envs, act_dim)`` (fresh tensors' alignment, as a per-step allocation would have).
-    hidden_out = [torch.empty(n_envs, w.shape[0]) for w, _ in actor_wb]
-    mean_out, noise = torch.empty(n_envs, act_dim), torch.empty(n_envs, act_dim)
-    mean_out_np = mean_out.numpy()
-    addmm, mul = torch.addmm, torch.mul
-    norm.observations_into(raw, obs_np[0], update=True)
-    critic: RemoteCritic | None = None
+    buf = RolloutBuffers(n_steps, n_envs, obs_dim, act_dim, cfg.net_arch)
+    norm.observations_into(raw, buf.obs_np[0], update=True)
+    critic: Critic
     if split_learner:  # the critic half moves into the first helper, with its initial weights
-        critic = envs.host_critic({n: p.detach().numpy().copy() for n, p in named if n.startswith(CRITIC_PARAMS)},
-                                  {"n_hidden": len(cfg.net_arch), "lr": cfg.learning_rate, "eps": cfg.adam_eps,
-                                   "flat": flat_adam, "clip_range": cfg.clip_range,
-                                   "clip_value_loss": cfg.clip_value_loss, "vf_coef": cfg.vf_coef},
-                                  cfg.batch_size, gather, cfg.max_grad_norm)
-    returns_np = np.zeros((n_steps, n_envs), np.float32)
-    gamma32, gl32 = np.float32(cfg.gamma), np.float32(cfg.gamma * cfg.gae_lambda)
+        critic = SplitCritic(envs.host_critic(
+            {n: p.detach().numpy().copy() for n, p in named if n.startswith(CRITIC_PARAMS)},
+            {"n_hidden": len(cfg.net_arch), "lr": cfg.learning_rate, "eps": cfg.adam_eps, "flat": flat_adam,
+             "clip_range": cfg.clip_range, "clip_value_loss": cfg.clip_value_loss, "vf_coef": cfg.vf_coef},
+            cfg.batch_size, gather, cfg.max_grad_norm), learner, net, gather, cfg)
+    else:
+        critic = LocalCritic(learner, net, cfg)
 
-    curve: list[list[float]] = []
-    best: tuple[float, bytes] | None = None
+    evals = Evaluations(envs, norm, module, cfg, {"task": task, "size": size, "body_hash": body.hash, "seed": seed},
+                        seed + 1000, eval_clock)
     finished_episodes = 0
-    eval_steps = 0
-    n_mb = cfg.steps_per_update // cfg.batch_size
-
     clean = False
-    pending: list[tuple[int, bytes]] = []
-    """Evaluations due but not yet run: ``(update j, the policy's bytes at j)``, in update order."""
-
-    def evaluate(j: int) -> None:
-        """Freeze the deterministic policy at update ``j`` (with the observation statistics) for one episode."""
-        mean, var = norm.obs_rms.mean.copy(), norm.obs_rms.var.copy()
-        actor = {f"{name}": p.detach().numpy().copy() for name, p in net.actor.state_dict().items()}
-        actor |= {f"mean_head.{k}": v.detach().numpy().copy() for k, v in net.mean_head.state_dict().items()}
-        meta = {"actor_layers": actor_layers, "normalize_observations": cfg.normalize_observations,
-                "clip_obs": cfg.clip_obs, "action_offset": cfg.action_offset, "update": j,
-                "task": task, "size": size, "body_hash": body.hash, "seed": seed}
-        pending.append((j, policy_bytes(actor, mean, var, meta)))
-        if len(pending) >= envs.cores:
-            run_pending()
-
-    def run_pending() -> None:
-        """The pending evaluations' episodes, one per process (this one and each helper) at a time; their
-        returns join the curve in update order, so the curve and the best policy are those of running each
-        at its update (an episode depends only on the frozen policy)."""
-        nonlocal eval_steps, best
-        if not pending:
-            return
-        wall0, cpu0 = time.perf_counter(), time.process_time()
-        try:
-            outcomes = envs.episodes([data for _, data in pending], seed + 1000)
-        finally:
-            eval_clock.add(wall0, cpu0)
-        for (j, data), (total, steps) in zip(pending, outcomes, strict=True):
-            curve.append([j, total])
-            eval_steps += steps
-            if best is None or total > best[0]:
-                best = (total, data)
-        pending.clear()
-
     try:
         for j in range(cfg.n_updates):
-            lr = cfg.learning_rate_at(j)
-            learner.set_lr(lr)
-
-            # ---- rollout: n_steps on each env, auto-reset at episode ends --------------------------
-            # One inference-mode block for the whole rollout; the actor's layers write into the aligned
-            # scratch tensors (``F.linear`` with a bias is this ``addmm`` on ``w.t()``; in-place ``tanh_``,
-            # ``normal_`` into a reused tensor and ``std · noise + mean`` are elementwise, so the same bits).
-            with torch.inference_mode():
-                log_std = net.log_std.detach().clone()
-                std = log_std.exp()
-                two_var = 2.0 * (2.0 * log_std).exp()
-                layers_t = [(b, w.t(), out) for (w, b), out in zip(actor_wb, hidden_out, strict=True)]
-                mean_wt = mean_w.t()
-                rewards, dones = np.zeros(n_envs), np.zeros(n_envs, dtype=bool)  # step t's, folded in at t + 1
-                noise.normal_(generator=gen)  # step 0's noise; step t + 1's is drawn during step t (below)
-                for t in range(n_steps):
-                    h = obs_rows[t]
-                    for b, wt, out in layers_t:
-                        h = addmm(b, h, wt, out=out).tanh_()
-                    mean = addmm(mean_b, h, mean_wt, out=mean_out)
-                    action = mul(std, noise, out=act_rows[t]).add_(mean)
-                    act_np = act_np_buf[t].astype(np.float64)
-                    if several:  # the helpers step their envs from here (a send does not wait: CPU = wall)
-                        wall0 = time.perf_counter()
-                        envs.start_step(act_np)
-                        sim_clock.add_busy(wall0)
-                    # Meanwhile, what the next actions do not need: this step's log-density inputs, the
-                    # next step's noise (the generator's draws keep their order: one normal_ per step, in
-                    # step order, nothing else draws during a rollout), the last step's rewards and ends.
-                    if mean_np is None:
-                        logp_np[t] = _rollout_log_prob(action, mean, two_var, log_std).numpy()
-                    else:
-                        mean_np[t] = mean_out_np
-                    if t + 1 < n_steps:
-                        noise.normal_(generator=gen)
-                    if t:
-                        norm.rewards_into(rewards, dones, rew_np[t - 1])
-                        mask_np[t] = ~dones
-                        finished_episodes += int(dones.sum())
-                    wall0, cpu0 = time.perf_counter(), time.process_time()
-                    raw, rewards, dones = envs.finish_step(act_np)  # ended episodes auto-reset (time-outs terminal)
-                    sim_clock.add(wall0, cpu0)
-                    norm.observations_into(raw, obs_np[t + 1], update=True)
-                norm.rewards_into(rewards, dones, rew_np[n_steps - 1])
-                mask_np[n_steps] = ~dones
-                finished_episodes += int(dones.sum())
-
-            if mean_buf is not None:
-                with torch.inference_mode():
-                    logp_np[:] = _rollout_log_prob(act_buf, mean_buf, two_var, log_std).numpy()
-
-            # ---- GAE returns (IK RolloutStorage.compute_returns, use_gae=True), float32 -----------
-            with torch.inference_mode():
-                val_buf[:] = rollout_values(obs_buf, value_steps, critic_wb, value_w, value_b)
-            # Each step's ``delta = r + γ·V'·m' − V`` and ``γλ·m'`` are elementwise, so computed for the whole
-            # rollout at once (the same float32 operations, each rounded alike); only the recurrence
-            # ``gae = delta + γλ·m'·gae`` runs step by step, into the returns' rows, which then add ``V``.
-            delta = rew_np + gamma32 * val_np[1:] * mask_np[1:] - val_np[:-1]
-            decay = gl32 * mask_np[1:]
-            gae = np.zeros(n_envs, np.float32)
-            for t in reversed(range(n_steps)):
-                gae = np.add(delta[t], np.multiply(decay[t], gae, out=returns_np[t]), out=returns_np[t])
-            returns_np += val_np[:-1]
-            returns = torch.from_numpy(returns_np)
-            with torch.no_grad():
-                adv = returns - val_buf[:-1]
-                adv = (adv - adv.mean()) / (adv.std() + 1e-5)  # over the whole rollout
-
-            # ---- PPO update (IK algo/ppo.py) ----------------------------------------------------
-            b_obs = obs_buf[:-1].reshape(-1, obs_dim)
-            b_act = act_buf.reshape(-1, act_dim)
-            b_logp, b_val = logp_buf.reshape(-1), val_buf[:-1].reshape(-1)
-            b_ret, b_adv = returns.reshape(-1), adv.reshape(-1)
-            perms = [torch.randperm(cfg.steps_per_update, generator=gen) for _ in range(cfg.n_epochs)]
-            if critic is not None:  # its half of every minibatch runs beside this one
-                critic.begin_update(lr, b_obs, b_val, b_ret, perms)
-            for perm in perms:
-                for k in range(n_mb):
-                    idx = perm[k * cfg.batch_size:(k + 1) * cfg.batch_size]
-                    x = b_obs[idx]
-                    if critic is None:
-                        values = critic_values(x)
-                    h = x
-                    for w, b in actor_wb:
-                        h = torch.tanh(F.linear(h, w, b))
-                    new_logp = _log_prob(F.linear(h, mean_w, mean_b), net.log_std, b_act[idx])
-                    entropy = (0.5 + _LOG_SQRT_2PI + net.log_std).sum()
-                    ratio = torch.exp(new_logp - b_logp[idx])
-                    surr1 = ratio * b_adv[idx]
-                    surr2 = torch.clamp(ratio, 1.0 - cfg.clip_range, 1.0 + cfg.clip_range) * b_adv[idx]
-                    action_loss = -torch.min(surr1, surr2).mean()
-                    learner.zero_grad()
-                    if critic is None:
-                        value_loss = clipped_value_loss(values, b_val[idx], b_ret[idx], cfg.clip_range,
-                                                        cfg.clip_value_loss)
-                        (value_loss * cfg.vf_coef + action_loss - entropy * cfg.ent_coef).backward()
-                        with torch.no_grad():  # clip_grad_norm_, then Adam
-                            learner.clipped_step(clip_coefficient(learner.grad_norms(), cfg.max_grad_norm))
-                    else:  # the loss's last two terms give the actor's gradients, its first (the helper) the critic's
-                        (action_loss - entropy * cfg.ent_coef).backward()
-                        actor_norms = learner.grad_norms()
-                        critic.send_norms(actor_norms)  # the helper computes the same coefficient from them
-                        with torch.no_grad():  # clip_grad_norm_'s coefficient: every tensor, in parameter order
-                            coef = combined_coefficient(actor_norms, critic.minibatch_norms(), gather,
-                                                        cfg.max_grad_norm)
-                        learner.clipped_step(coef)
-            if critic is not None:  # the helper's updated critic computes the next rollout's values here
-                critic.end_update([*critic_wb, (value_w, value_b)])
-            obs_buf[0] = obs_buf[n_steps]
-            mask_buf[0] = mask_buf[n_steps]
-
-            # ---- evaluation (E1 run.py: j % eval_interval == 0 and > 1 finished episode) ---------
-            if ((j % cfg.eval_interval == 0 and finished_episodes > 1)
-                    or (j == cfg.last_update and not curve and not pending)):
-                evaluate(j)
-        run_pending()
+            finished_episodes += collect_rollout(envs, norm, net, buf, gen, sim_clock)
+            adv = compute_advantages(cfg, net, buf, value_steps)
+            update(cfg, net, critic, buf, adv, cfg.learning_rate_at(j), gen)
+            buf.carry_over()
+            if evals.due(j, finished_episodes):
+                evals.add(j)
+        evals.run_pending()
         clean = True
     finally:
         envs.close(keep=clean)  # a clean run hands its helpers back for this process's next run
         # the helpers' CPU: their env steps to the simulation clock, their evaluation episodes to that clock
         sim_clock.cpu += envs.helper_cpu_s - envs.helper_critic_cpu_s - envs.helper_eval_cpu_s
         eval_clock.cpu += envs.helper_eval_cpu_s
-    assert best is not None
-    return TrainResult(curve, cfg.n_updates * cfg.steps_per_update, eval_steps, best[1], envs.helper_cpu_s)
+    assert evals.best is not None
+    return TrainResult(evals.curve, cfg.n_updates * cfg.steps_per_update, evals.env_steps, evals.best[1],
+                       envs.helper_cpu_s)
 
 
 # ---------------------------------------------------------------------------------------------

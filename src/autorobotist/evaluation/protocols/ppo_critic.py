@@ -8,7 +8,8 @@ backward pass, the per-tensor gradient norms, and the clipped Adam step once it 
 too: each half combines every norm into the same clip coefficient (:func:`combined_coefficient`), so the
 halves exchange norms once per minibatch and neither waits for the other's arithmetic.
 :class:`CriticHost` drives it through an update's minibatches.  The actor's share (:class:`LearnerHalf`
-over the actor's parameters) stays in :func:`~autorobotist.evaluation.protocols.ppo.train`.
+over the actor's parameters) stays in :func:`~autorobotist.evaluation.protocols.ppo.update`
+(:class:`~autorobotist.evaluation.protocols.ppo.SplitCritic`).
 
 Splitting changes no bit: the gradient of ``vf · value_loss + action_loss − ent · entropy`` with respect
 to a critic parameter is the gradient of ``vf · value_loss`` alone (the sum's backward passes 1 to each
@@ -149,7 +150,7 @@ def combined_coefficient(actor_norms: list[Any], critic_norms: list[Any], gather
 
 class CriticHost:
     """A :class:`CriticLearner` driven update by update: the critic half of
-    :func:`~autorobotist.evaluation.protocols.ppo.train`'s minibatches, hosted by an env helper.
+    :func:`~autorobotist.evaluation.protocols.ppo.update`'s minibatches, hosted by an env helper.
     ``gather`` and ``max_norm``: :func:`combined_coefficient`'s, for the clipped step."""
 
     def __init__(self, learner: CriticLearner, batch_size: int, gather: list[int], max_norm: float) -> None:
