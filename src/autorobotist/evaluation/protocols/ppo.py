@@ -419,15 +419,15 @@ class Layers:
     value_b: Any
 
     @classmethod
-    def of(cls, net: Any) -> Layers:
-        """The tensors of :func:`_build_actor_critic`'s module ``net``."""
+    def of(cls, module: Any) -> Layers:
+        """The tensors of :func:`_build_actor_critic`'s ``module``."""
         from torch import nn
 
         def linear(seq: Any) -> list[tuple[Any, Any]]:
             return [(m.weight, m.bias) for m in seq if isinstance(m, nn.Linear)]
 
-        return cls(linear(net.actor), net.mean_head.weight, net.mean_head.bias, net.log_std, linear(net.critic),
-                   net.value_head.weight, net.value_head.bias)
+        return cls(linear(module.actor), module.mean_head.weight, module.mean_head.bias, module.log_std,
+                   linear(module.critic), module.value_head.weight, module.value_head.bias)
 
 
 class RolloutBuffers:
