@@ -4,6 +4,7 @@ recorded with the run."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from dataclasses import asdict
 
@@ -97,12 +98,11 @@ def test_paper_build_uses_the_paper_set_and_its_switches():
     paper, plus, old = _build(profile="paper"), _build(profile="auto+"), _build()
     assert paper.templates.base == "paper" and paper.templates.source == "paper"
     assert plus.templates.hashes() == old.templates.hashes() != paper.templates.hashes()
-    assert (paper.library.contest_rules, paper.library.fold_claims) == (False, False)
-    assert (old.library.contest_rules, old.library.fold_claims) == (True, True)
+    assert (paper.library.switches.contest_rules, paper.library.switches.fold_claims) == (False, False)
+    assert (old.library.switches.contest_rules, old.library.switches.fold_claims) == (True, True)
     # a configuration without a profile is auto+ in everything the agent does but folding duplicate rules
     assert {**asdict(plus.config), "profile": None, "fold_duplicates": False} == asdict(old.config)
-    assert (plus.library.fold_duplicates, old.library.fold_duplicates, paper.library.fold_duplicates) == (
-        True, False, False)
+    assert [a.library.switches.fold_duplicates for a in (plus, old, paper)] == [True, False, False]
     # one improvement on in the paper profile: only that switch changes
     one = _build(profile="paper", fold_claims=True)
     assert {k for k, v in asdict(one.config).items() if v != asdict(paper.config)[k]} == {"fold_claims"}
@@ -183,9 +183,9 @@ def test_contested_rules_switch_changes_the_views_only():
     assert views[True] == ([True, False, False], ["pos_1"])
     assert views[False] == ([False, False, False], ["pos_1", "pos_0"])
     # the library records contested-rule events only with the switch on
-    lib.contest_rules = False
+    lib.switches = dataclasses.replace(lib.switches, contest_rules=False)
     assert lib.review_polarity("frame", 1) == []
-    lib.contest_rules = True
+    lib.switches = dataclasses.replace(lib.switches, contest_rules=True)
     assert [e["event"] for e in lib.review_polarity("frame", 1)] == ["rule_contested"]
 
 
@@ -208,7 +208,7 @@ def test_fold_claims_switch():
     for on in (True, False):
         lib = _contested_library()
         agent = _agent(AgentConfig(fold_claims=on), lib)
-        assert agent.library.fold_claims is on
+        assert agent.library.switches.fold_claims is on
         events = lib.resolve_contradictions("frame", 1)
         kept[on] = (len(events), sorted(lf.leaf_id for lf in lib.skills["frame"].leaves))
     assert kept[True] == (1, ["pos_0", "pos_1"])
@@ -231,14 +231,14 @@ def test_fold_duplicates_switch_pools_the_copies_a_merge_leaves():
     for on in (True, False):
         lib = _duplicated_library()
         agent = _agent(AgentConfig(fold_duplicates=on), lib)
-        assert agent.library.fold_duplicates is on
+        assert agent.library.switches.fold_duplicates is on
         kept = lib.merge(["frame", "frame_two"], "frame", "same archetype", 1).survivor
         rules = [(lf.claim, lf.support, round(lf.avg_gain, 12)) for lf in lib.skills[kept].positive]
         out[on] = rules
     assert out[False] == [("wide_base", 2, 0.3), ("wide_base", 1, 1.0)]  # the paper: every copy stays
     assert out[True] == [("wide_base", 3, round((0.4 + 0.2 + 1.0) / 3, 12))]  # one rule, all the evidence
     lib = _duplicated_library()
-    lib.fold_duplicates = True
+    lib.switches = dataclasses.replace(lib.switches, fold_duplicates=True)
     lib.merge(["frame", "frame_two"], "frame", "same archetype", 1)
     event = next(e for e in lib.audit if e["event"] == "duplicates_folded")
     assert event["support"] == 3 and len(event["folded"]) == 2 and len(event["leaf_id_map"]) == 1
@@ -248,7 +248,7 @@ def test_import_folds_only_with_the_switch():
     leaves = {}
     for on in (True, False):
         lib = SkillLibrary()
-        lib.fold_claims = on
+        lib.switches = dataclasses.replace(lib.switches, fold_claims=on)
         lib.import_library(_contested_library(), 0, source={"experiment": "src"})
         leaves[on] = sorted(lf.leaf_id for lf in lib.skills["frame"].leaves)
     assert leaves == {True: ["pos_0", "pos_1"], False: ["neg_2", "pos_0", "pos_1"]}
@@ -268,7 +268,7 @@ def test_state_of_a_run_without_the_switches_holds_no_new_keys():
     again = _agent(AgentConfig())
     again.load_state_dict(json.loads(json.dumps(paper.state_dict())))
     assert again.config == paper.config
-    assert (again.library.contest_rules, again.library.fold_claims) == (False, False)
+    assert (again.library.switches.contest_rules, again.library.switches.fold_claims) == (False, False)
 
 
 def test_an_old_state_loads_with_todays_behaviour():
@@ -277,7 +277,7 @@ def test_an_old_state_loads_with_todays_behaviour():
     agent = _agent(AgentConfig(**{**PROFILE_SWITCHES["paper"], "profile": "paper"}))
     agent.load_state_dict(json.loads(json.dumps(state)))
     assert asdict(agent.config) == asdict(AgentConfig())
-    assert (agent.library.contest_rules, agent.library.fold_claims) == (True, True)
+    assert (agent.library.switches.contest_rules, agent.library.switches.fold_claims) == (True, True)
 
 
 # ----- recorded with the run, shown, replayed, resumed ---------------------------------------------------

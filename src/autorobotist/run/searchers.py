@@ -59,8 +59,7 @@ def _build_auto(cfg: RunConfig, rng: np.random.Generator, ctx: RunContext) -> Se
         agent_opts.setdefault("reference", True)
     acfg = AgentConfig(size=cfg.size, pop_size=cfg.pop_size, **agent_opts)
     if opts.get("import_library"):
-        library, transfer = load_source(opts["import_library"], task.name, acfg.elite_inject,
-                                        acfg.contested_rules, acfg.fold_claims, acfg.fold_duplicates)
+        library, transfer = load_source(opts["import_library"], task.name, acfg.elite_inject, acfg.rule_switches())
     if library is None:
         library = SkillLibrary(delta_max=acfg.delta_max)
     templates = TemplateSet.for_run(acfg.prompts, acfg.prompt_set)

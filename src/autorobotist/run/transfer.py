@@ -17,7 +17,7 @@ from typing import Any
 from autorobotist.run.observers import committed_library
 from autorobotist.search.auto import Transfer
 from autorobotist.search.base import TransferError
-from autorobotist.skills.library import SkillLibrary
+from autorobotist.skills.library import RuleSwitches, SkillLibrary
 from autorobotist.store.run import RunStore, ranked_records
 
 __all__ = ["TransferError", "load_source", "source_elites"]
@@ -39,11 +39,9 @@ def source_elites(src: str | Path, k: int = 5) -> list[dict[str, Any]]:
     return out
 
 
-def load_source(src: str | Path, target_task: str, k: int = 5, contest_rules: bool = True, fold_claims: bool = True,
-                fold_duplicates: bool = False):
-    """(imported library, Transfer context) for a target run importing from run ``src``; ``contest_rules`` /
-    ``fold_claims`` / ``fold_duplicates``: the target agent's switches, already in force while the import is
-    applied."""
+def load_source(src: str | Path, target_task: str, k: int = 5, switches: RuleSwitches | None = None):
+    """(imported library, Transfer context) for a target run importing from run ``src``; ``switches``: the target
+    agent's rule switches (default :class:`RuleSwitches`), already in force while the import is applied."""
     src = Path(src)
     with RunStore.open(src, readonly=True) as s:
         cfg = s.config
@@ -56,7 +54,7 @@ def load_source(src: str | Path, target_task: str, k: int = 5, contest_rules: bo
     else:
         source_lib = SkillLibrary.load(lib_path)
     lib = SkillLibrary(delta_max=source_lib.delta_max)
-    lib.contest_rules, lib.fold_claims, lib.fold_duplicates = contest_rules, fold_claims, fold_duplicates
+    lib.switches = switches if switches is not None else RuleSwitches()
     add_tasks = [] if cfg.get("task") == target_task else [target_task]
     lib.import_library(source_lib, 0, source={"experiment": src.name, "path": str(src), "grid": cfg.get("size"),
                                               "task": cfg.get("task")}, add_tasks=add_tasks)

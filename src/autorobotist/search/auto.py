@@ -57,7 +57,7 @@ from autorobotist.search.base import (
 from autorobotist.search.profiles import PRIOR_ONLY_COUNTS, PROFILES
 from autorobotist.skills import parse as P
 from autorobotist.skills.fit import fit_context, prompt_budget
-from autorobotist.skills.library import SkillLibrary
+from autorobotist.skills.library import RuleSwitches, SkillLibrary
 from autorobotist.skills.prompts import PROMPT_SETS, render_operation
 
 ADD_EVIDENCE = ("pool", "generation")
@@ -178,6 +178,10 @@ class AgentConfig:
     """What ``prior_only_generations`` (K) counts: ``generations`` (generation 0, which has no Propose, counts:
     Propose generations 1..K-1 are prior-only) or ``propose`` (the paper: Propose generations 1..K)."""
 
+    def rule_switches(self) -> RuleSwitches:
+        """The library's rule switches of this configuration."""
+        return RuleSwitches(self.contested_rules, self.fold_claims, self.fold_duplicates)
+
     def __post_init__(self) -> None:
         if self.mutation_range is None:
             self.mutation_range = (1, 3) if self.size <= 5 else (1, 10)
@@ -249,9 +253,7 @@ class AutoRobotist(Searcher):
 
     def _library_switches(self) -> None:
         """The library's contested-rule and rule-folding switches follow the config."""
-        self.library.contest_rules = self.config.contested_rules
-        self.library.fold_claims = self.config.fold_claims
-        self.library.fold_duplicates = self.config.fold_duplicates
+        self.library.switches = self.config.rule_switches()
 
     # ----- LLM plumbing -------------------------------------------------------------------
     def _call(self, operation: str, context: dict[str, Any]) -> str | None:

@@ -92,6 +92,7 @@ __all__ = [
     "LibraryFormatError",
     "MergeOutcome",
     "Observation",
+    "RuleSwitches",
     "SchemaVersionError",
     "Skill",
     "SkillLibrary",
@@ -108,6 +109,19 @@ MAX_REASON_CHARS = 500
 
 
 # ----- the library ----------------------------------------------------------------------------
+@dataclass(frozen=True)
+class RuleSwitches:
+    """How a library treats its rules: the agent's ``contested_rules`` / ``fold_claims`` / ``fold_duplicates``
+    switches (:mod:`autorobotist.search.profiles`), set by the run, never saved with the library."""
+
+    contest_rules: bool = True
+    """Record ``rule_contested`` / ``rule_uncontested`` events (:meth:`SkillLibrary.review_polarity`)."""
+    fold_claims: bool = True
+    """Fold a claim held with both polarities into one rule (:meth:`SkillLibrary.resolve_contradictions`)."""
+    fold_duplicates: bool = False
+    """Fold copies of one rule (same claim, same polarity) into one rule (:meth:`SkillLibrary.fold_duplicate_rules`)."""
+
+
 @dataclass
 class SkillLibrary:
     """Skills by id, the unassigned observation pool, the audit trail and the obs-id counter.
@@ -127,14 +141,8 @@ class SkillLibrary:
     schema_version: int = SCHEMA_VERSION
 
     def __post_init__(self) -> None:
-        # the run's switches (the agent's contested_rules / fold_claims / fold_duplicates), not library content:
-        # neither saved with the library nor replaced by load_state_dict
-        self.contest_rules = True
-        """Record ``rule_contested`` / ``rule_uncontested`` events (:meth:`review_polarity`)."""
-        self.fold_claims = True
-        """Fold a claim held with both polarities into one rule (:meth:`resolve_contradictions`)."""
-        self.fold_duplicates = False
-        """Fold copies of one rule (same claim, same polarity) into one rule (:meth:`fold_duplicate_rules`)."""
+        self.switches = RuleSwitches()
+        """The run's rule switches: not library content, neither saved nor replaced by :meth:`load_state_dict`."""
 
     # ----- access -----------------------------------------------------------------------------
     def __contains__(self, skill_id: object) -> bool:
@@ -442,9 +450,9 @@ class SkillLibrary:
         ``rule_contested`` / ``rule_uncontested`` audit event per change.  The state itself is derived
         (:attr:`Leaf.contested`): prompts list a contested rule apart from the rules of its polarity, the
         offline heuristic neither targets nor avoids it, and Attribute / Add no longer see it as a top
-        positive leaf.  Returns the events logged; none when :attr:`contest_rules` is off."""
+        positive leaf.  Returns the events logged; none when :attr:`RuleSwitches.contest_rules` is off."""
         skill = self.get(skill_id)
-        if not self.contest_rules:
+        if not self.switches.contest_rules:
             return []
         last: dict[str, bool] = {}
         for e in self.audit:
@@ -496,7 +504,7 @@ class SkillLibrary:
         paper's Merge preserves the rules of absorbed skills).
         """
         skill = self.get(skill_id)
-        if not self.fold_duplicates:
+        if not self.switches.fold_duplicates:
             return []
         events: list[dict[str, Any]] = []
         for group in skill.duplicates():
@@ -524,7 +532,7 @@ class SkillLibrary:
         :attr:`fold_claims` is off (both rules stay, as in the paper).
         """
         skill = self.get(skill_id)
-        if not self.fold_claims:
+        if not self.switches.fold_claims:
             return []
         events: list[dict[str, Any]] = []
         for group in skill.contradictions():
