@@ -247,7 +247,101 @@ def test_the_dry_run_prices_a_screened_experiment(tmp_path):
     a = estimate(plain, plan_experiment(plain, tmp_path / "a"))
     b = estimate(screened, plan_experiment(screened, tmp_path / "b"))
     assert a.evaluations == b.evaluations == 50  # the budget counts bodies
-    ratio = (rung.seconds + 10 / 25 * full.seconds) / full.seconds
-    assert b.core_s == pytest.approx(a.core_s * ratio, rel=1e-3) and 0.4 < ratio < 0.6
+    # the GA's generations: 25 bodies, then 17 and 8 new children (8 <= k: trained fully, no rung)
+    ratio = ((25 + 17) * rung.seconds + (10 + 10 + 8) * full.seconds) / (50 * full.seconds)
+    assert b.core_s == pytest.approx(a.core_s * ratio, rel=1e-3) and 0.6 < ratio < 0.7
+    variants = [{"name": "auto", "method": "auto", "options": {"llm": "offline"}}]
+    agent = ExperimentSpec.from_dict({**base, "variants": variants, "rung_screen": {"steps": 51200, "keep": 10}})
+    c = estimate(agent, plan_experiment(agent, tmp_path / "d"))
+    plain_agent = ExperimentSpec.from_dict({**base, "variants": variants})
+    d = estimate(plain_agent, plan_experiment(plain_agent, tmp_path / "e"))
+    ratio = (rung.seconds + 10 / 25 * full.seconds) / full.seconds  # the agent proposes 25 bodies per generation
+    assert c.core_s == pytest.approx(d.core_s * ratio, rel=1e-3) and 0.4 < ratio < 0.6
     assert b.critical_s > a.critical_s  # each generation waits for its rungs, then its promoted bodies
     assert [p.config.rung_screen for p in plan_experiment(screened, tmp_path / "c")] == [{"steps": 51200, "keep": 10}]
+
+
+def _screened_spec(**over) -> ExperimentSpec:
+    return ExperimentSpec.from_dict({
+        "name": "rs", "protocol": "ppo-short", "params": {"total_timesteps": FULL, "eval_interval": 1},
+        "seeds": [0], "tasks": ["Walker-v0"], "sizes": [5], "variants": [{"name": "ga", "method": "ga"}],
+        "pop_size": POP, "budgets": POP, "rung_screen": {"steps": RUNG, "keep": KEEP}, **over})
+
+
+def test_an_experiment_on_the_pool_screens_as_a_direct_run_does_and_keeps_the_full_policies(runs, tmp_path):
+    from autorobotist.experiment.runner import run_experiment
+
+    res = run_experiment(_screened_spec(keep_policies="all"), tmp_path / "x", executor="pool", workers=2, log=None,
+                         heartbeat_s=None)
+    assert res.ok
+    (p,) = res.final
+    got = _records(p.path)
+    assert [(r.body_hash, r.fitness, r.details["rung"], r.details["train_steps"]) for r in got] == [
+        (r.body_hash, r.fitness, r.details["rung"], r.details["train_steps"]) for r in runs["screened"]]
+    # a promoted body's kept controller is the one its full training earned: the unscreened run's, byte for byte
+    plain = tmp_path / "plain-kept"
+    start_run(_config(None), plain, executor=InlineExecutor(), progress=False, keep_policies="all")
+    for r in got:
+        kept = (p.path / "policies" / f"{r.body_hash}.npz").read_bytes()
+        unscreened = (plain / "policies" / f"{r.body_hash}.npz").read_bytes()
+        if not r.details["rung"]:
+            assert kept == unscreened  # a pruned body keeps its rung's controller (the file exists, read above)
+
+
+def test_retry_failed_re_evaluates_a_promoted_body_whose_full_training_failed(runs, tmp_path, monkeypatch):
+    from autorobotist.evaluation.protocols.ppo import ShortPPOProtocol
+
+    target = next(r.body_hash for r in runs["screened"] if not r.details["rung"])
+    real = ShortPPOProtocol.evaluate
+
+    def failing(self, body, task, size, seed):
+        if body.hash == target and self.config.total_timesteps == FULL:
+            raise RuntimeError("injected failure of the full training")
+        return real(self, body, task, size, seed)
+
+    class _StopAfterGeneration(Observer):
+        def on_generation(self, generation, searcher, evaluated) -> None:
+            raise KeyboardInterrupt
+
+    out = tmp_path / "failed"
+    cfg = RunConfig("Walker-v0", 5, "ga", 2 * POP, "ppo-short", dict(PARAMS), 0, POP, {}, {"steps": RUNG, "keep": KEEP})
+    monkeypatch.setattr(ShortPPOProtocol, "evaluate", failing)
+    with pytest.raises(KeyboardInterrupt):
+        start_run(cfg, out, executor=InlineExecutor(), progress=False, observers=[_StopAfterGeneration()])
+    monkeypatch.setattr(ShortPPOProtocol, "evaluate", real)
+    failed = [r for r in _records(out) if r.fitness is None]
+    assert [(r.body_hash, r.details.get("rung")) for r in failed] == [(target, False)]
+    count = _Count()
+    resume_run(out, executor=InlineExecutor(), progress=False, observers=[count], retry_failed=True)
+    recs = _records(out)
+    first = [r for r in recs if r.generation == 0]
+    assert [(r.body_hash, r.fitness, r.details["rung"]) for r in first] == [
+        (r.body_hash, r.fitness, r.details["rung"]) for r in runs["screened"]]
+    later = [r for r in recs if r.generation > 0]
+    # the GA's later generations hold only its new children, here KEEP of them: all promoted, so no rung
+    assert len(later) == POP and all(len([r for r in later if r.generation == g]) <= KEEP for g in (1, 2))
+    assert all(not r.details["rung"] and r.details["train_steps"] == (FULL // 512 + 1) * 512
+               and r.details["rung_fitness"] is None
+               for r in later)
+    assert (count.rung, count.full) == (1 + len(later), 1)  # the failed body's rung and full training again
+    from autorobotist.design import Body
+    from autorobotist.evaluation import evaluate
+    from autorobotist.evaluation.types import EvalJob
+
+    direct = evaluate([EvalJob(Body.from_list(later[0].body), "Walker-v0", 5, "ppo-short", PARAMS, 0)],
+                      InlineExecutor())
+    assert direct[0].fitness == later[0].fitness  # its fitness is the unscreened protocol's, bit for bit
+
+
+def test_an_auto_run_under_the_screen_tells_its_searcher_rung_and_full_values(tmp_path):
+    told = _Told()
+    cfg = RunConfig("Walker-v0", 5, "auto", POP, "ppo-short", dict(PARAMS), 0, POP, {"llm": "offline", "path_a": 2},
+                    {"steps": RUNG, "keep": KEEP})
+    start_run(cfg, tmp_path / "auto", executor=InlineExecutor(), progress=False, observers=[told])
+    recs = _records(tmp_path / "auto")
+    assert len(recs) == POP and sum(not r.details["rung"] for r in recs) == KEEP
+    assert told.told == [[r.fitness for r in recs]]  # pruned: rung values; promoted: full values
+    for r in recs:
+        if not r.details["rung"]:
+            assert r.fitness >= r.details["rung_fitness"]  # fitness is the best evaluation so far
+            assert r.fitness >= max(x.fitness for x in recs if x.details["rung"])

@@ -9,7 +9,7 @@ from autorobotist.evaluation import InlineExecutor
 from autorobotist.evaluation.protocols import make_protocol
 from autorobotist.run.loop import EvalSettings, SearchLoop
 from autorobotist.search.base import Evaluated
-from autorobotist.search.ga import GAConfig, GeneticAlgorithm, survivor_count
+from autorobotist.search.ga import GAConfig, GeneticAlgorithm, generation_sizes, survivor_count
 
 
 def test_survivor_schedule_matches_evogym():
@@ -54,6 +54,13 @@ def test_budget_counts_unique_bodies_and_no_duplicates():
         assert len(g) == 25 - survivor_count(25, evals, 130)
         evals += len(g)
     assert ask_after_done(ga) == []
+
+
+@pytest.mark.parametrize(("pop", "budget", "survival"), [(25, 130, 0.6), (25, 500, 0.6), (10, 57, 0.3), (4, 4, 0.6)])
+def test_generation_sizes_are_the_sizes_a_run_asks_for(pop, budget, survival):
+    ga = GeneticAlgorithm(GAConfig(size=5, pop_size=pop, max_survival=survival), budget, np.random.default_rng(1))
+    assert [len(g) for g in drive(ga, 1000)] == generation_sizes(pop, budget, survival)
+    assert sum(generation_sizes(pop, budget, survival)) == budget
 
 
 def ask_after_done(ga):

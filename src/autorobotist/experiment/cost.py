@@ -292,15 +292,28 @@ def _train_sim_s(task: str, size: int, simulator: str, sps: float) -> float:
     return max(0.2 / sps, 1.0 / sps - UPSTREAM_STEP_PY_S.get(task, (0.0, 0.0))[k])
 
 
-def screened_cost(rung: EvalCost, full: EvalCost, share: float) -> EvalCost:
-    """One body of a rung-screened run: its rung evaluation plus ``share`` of a full one (``keep / pop_size``
-    for the expected body, 1 for a promoted one, the generation's critical path: rung, then full)."""
+def screened_cost(rung: EvalCost, full: EvalCost, share: float, rung_share: float = 1.0) -> EvalCost:
+    """One body of a rung-screened run: ``rung_share`` of a rung evaluation plus ``share`` of a full one (the
+    expected body: the shares of :func:`screened_shares`; a promoted one, the generation's critical path: 1 and 1)."""
+    def mix(a: float, b: float) -> float:
+        return rung_share * a + share * b
+
     return dataclasses.replace(
-        full, seconds=rung.seconds + share * full.seconds, env_steps=round(rung.env_steps + share * full.env_steps),
-        basis=f"rung screen: {rung.basis}, then {share:.3g} × ({full.basis})", guess=rung.guess or full.guess,
-        sim_s=rung.sim_s + share * full.sim_s, parallel_s=rung.parallel_s + share * full.parallel_s,
-        parallel_sim_s=rung.parallel_sim_s + share * full.parallel_sim_s,
-        several_s=rung.several_s + share * full.several_s)
+        full, seconds=mix(rung.seconds, full.seconds), env_steps=round(mix(rung.env_steps, full.env_steps)),
+        basis=f"rung screen: {rung_share:.3g} × ({rung.basis}), then {share:.3g} × ({full.basis})",
+        guess=rung.guess or full.guess, sim_s=mix(rung.sim_s, full.sim_s),
+        parallel_s=mix(rung.parallel_s, full.parallel_s), parallel_sim_s=mix(rung.parallel_sim_s, full.parallel_sim_s),
+        several_s=mix(rung.several_s, full.several_s))
+
+
+def screened_shares(sizes: list[int], keep: int) -> tuple[float, float]:
+    """``(rung share, full share)`` per body of a screened run whose generations hold ``sizes`` bodies, shape
+    (G,): a generation of more than ``keep`` bodies trains each to the rung and ``keep`` of them fully, a
+    smaller one trains each fully (every body would be promoted)."""
+    total = sum(sizes)
+    if total == 0:
+        return 0.0, 0.0
+    return (sum(n for n in sizes if n > keep) / total, sum(min(n, keep) for n in sizes) / total)
 
 
 def eval_cost(protocol: str, params: dict[str, Any], task: str, size: int,

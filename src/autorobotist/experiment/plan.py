@@ -31,6 +31,7 @@ from autorobotist.experiment.cost import (
     llm_phase_s,
     run_path,
     screened_cost,
+    screened_shares,
 )
 from autorobotist.experiment.spec import SOURCE_SIZE, ExperimentError, ExperimentSpec, VariantSpec
 from autorobotist.experiment.tables import DONE_STATUSES
@@ -260,6 +261,18 @@ def plan_experiment(spec: ExperimentSpec, out: str | Path) -> list[PlannedRun]:
     return list(runs.values())
 
 
+def _generation_sizes(spec: ExperimentSpec, p: PlannedRun) -> list[int]:
+    """Bodies per generation of the search run ``p`` with no failed evaluation, shape (G,): the GA's new children
+    after its first generation (:func:`~autorobotist.search.ga.generation_sizes`), the agent's ``pop_size``."""
+    from autorobotist.search.ga import generation_sizes
+
+    budget = p.budget if p.budget is not None else UPSAMPLE_EVALS_ESTIMATE
+    if p.variant.method == "ga":
+        survival = p.variant.options.get("max_survival")
+        return generation_sizes(spec.pop_size, budget, *([] if survival is None else [float(survival)]))
+    return [min(spec.pop_size, budget - g * spec.pop_size) for g in range(-(-budget // spec.pop_size))]
+
+
 def estimate(spec: ExperimentSpec, plan: list[PlannedRun], llm_latency_s: float | None = None) -> Estimate:
     """Evaluations, core-seconds and the critical path of the plan (see :mod:`autorobotist.experiment.cost`);
     ``llm_latency_s``: per-call latency of a language-model backend (None: :data:`LLM_LATENCY_S`)."""
@@ -272,7 +285,8 @@ def estimate(spec: ExperimentSpec, plan: list[PlannedRun], llm_latency_s: float 
         if spec.rung_screen is not None and p.variant.kind == "search":
             rung = eval_cost("ppo-short", {**spec.params, "total_timesteps": spec.rung_screen["steps"]},
                              p.task, p.size)
-            body = screened_cost(rung, c, spec.rung_screen["keep"] / spec.pop_size)
+            rung_share, full_share = screened_shares(_generation_sizes(spec, p), spec.rung_screen["keep"])
+            body = screened_cost(rung, c, full_share, rung_share)
             slowest = screened_cost(rung, c, 1.0)
         searched = p.budget if p.budget is not None else UPSAMPLE_EVALS_ESTIMATE
         total = searched + p.confirm_total

@@ -8,7 +8,9 @@ many workers evaluate and in whatever order they finish.
 A run with a rung screen (:attr:`EvalSettings.rung`) evaluates each generation in two phases: every
 body's rung job, then the full job of the best ``keep`` of them (:meth:`SearchLoop._screen`); observers
 get the rung results as :meth:`Observer.on_result` and the promoted bodies' full results as
-:meth:`Observer.on_promoted`, and a body keeps its ``eval_index`` through both.
+:meth:`Observer.on_promoted`, and a body keeps its ``eval_index`` through both.  A generation of at most
+``keep`` bodies (the GA's later generations hold only the new children) has every body promoted, so it
+gets the full job only, as an unscreened generation does (its records say ``rung: false`` with no rung value).
 """
 
 from __future__ import annotations
@@ -172,6 +174,20 @@ class SearchLoop:
         ``rung_fitness`` / ``promoted`` carry what a resumed generation had recorded."""
         rung = self.settings.rung
         assert rung is not None
+        if len(candidates) <= rung.keep:  # every body is promoted: a rung would add its cost and change nothing
+            full_done = {i: done[i] for i in promoted}
+
+            def mark(pos: int, r: EvalResult) -> EvalResult:
+                return rung_marked(r, rung=False, rung_fitness=rung_fitness.get(pos))
+
+            # fresh bodies get the full protocol as their one evaluation; a recorded rung value is promoted
+            self._evaluate(gen, eval_index, candidates, [i for i in range(len(candidates)) if i not in rung_fitness],
+                           full_done, "on_result", self.settings.job, mark)
+            self._evaluate(gen, eval_index, candidates, sorted(rung_fitness), full_done, "on_promoted",
+                           self.settings.job, mark)
+            done.update(full_done)
+            promoted.update(full_done)
+            return
         rung_done = {i: done[i] for i in rung_fitness}
         self._evaluate(gen, eval_index, candidates, list(range(len(candidates))), rung_done, "on_result",
                        self.settings.rung_job, lambda pos, r: rung_marked(r, rung=True))

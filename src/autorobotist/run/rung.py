@@ -5,6 +5,7 @@ With a learning-rate schedule that does not depend on the budget (``evogym1``, `
 first ``R / 512 + 1`` updates of the full run, so a body's rung fitness is the best of the full run's
 evaluations up to update ``R / 512``.  A promoted body is then trained with the full protocol from the start
 on the same seed: its fitness is bit for bit its unscreened fitness.  A pruned body keeps its rung fitness.
+A generation of at most k bodies skips the rung: every body of it would be promoted.
 """
 
 from __future__ import annotations

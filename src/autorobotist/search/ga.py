@@ -55,6 +55,20 @@ def survivor_count(pop_size: int, evals_done: int, budget: int, max_survival: fl
     return max(2, math.ceil(pop_size * pct))
 
 
+def generation_sizes(pop_size: int, budget: int, max_survival: float = 0.6) -> list[int]:
+    """Bodies per generation of a GA run whose evaluations all succeed, shape (G,): ``min(pop_size, budget)``,
+    then each generation's new children (``pop_size`` minus the survivors of :func:`survivor_count`) until the
+    budget is spent."""
+    sizes: list[int] = []
+    done = kept = 0
+    while done < budget:
+        n = min((pop_size - kept) if sizes else pop_size, budget - done)
+        sizes.append(n)
+        done += n
+        kept = min(survivor_count(pop_size, done, budget, max_survival), kept + n)
+    return sizes
+
+
 class GeneticAlgorithm(Searcher):
     """EvoGym's GA. ``population`` rows: body, hash, fitness, parent, origin, eval_index."""
 
