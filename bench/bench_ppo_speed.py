@@ -70,6 +70,8 @@ warnings.filterwarnings("ignore", category=UserWarning)
 warnings.filterwarnings("ignore", category=DeprecationWarning)
 
 
+from calibrate import learner_calibration  # noqa: E402  (the cost model's derivation, bench/calibrate.py)
+
 from autorobotist.design import sample_body  # noqa: E402
 from autorobotist.design.body import Body  # noqa: E402
 from autorobotist.design.samples import sample  # noqa: E402
@@ -358,40 +360,6 @@ def cmd_learner(args: argparse.Namespace) -> None:
                 f"{args.cores} core(s)"
                 f"{' (split learner)' if split else ''}, median of {len(total)} "
                 f"updates; recording run the same: {row['same_run']}")
-
-
-def learner_calibration(rows: list[dict[str, Any]]) -> dict[str, Any]:
-    """The cost model's learner, env side and several-core values from ``learner`` rows (``experiment/cost.py``
-    holds them, with this derivation): per task and size the median of its 1-core rows' learner and env steps;
-    per size the median over tasks of those learners (a task without rows) and of every 1-core row's env
-    side; and per size and learner kind (split / whole) over the 2-core rows, the median of the env steps'
-    wall over half the task's 1-core env steps, less 1 (the lock-step share), and of the learner's wall less
-    the task's 1-core learner (µs).  Only the seeded random bodies' rows count (the median body the model
-    prices; a sample body's rows, ``--body``, are left out)."""
-    rows = [r for r in rows if r.get("body_name", "random") == "random"]
-    one = [r for r in rows if r.get("cores", 1) == 1]
-    tasks = sorted({(r["task"], r["size"]) for r in one})
-    learner = {key: statistics.median(r["learner_us"] for r in one if (r["task"], r["size"]) == key) for key in tasks}
-    env = {key: statistics.median(r["env_us"] for r in one if (r["task"], r["size"]) == key) for key in tasks}
-    out: dict[str, Any] = {"learner_us": learner, "passes": {k: sum((r["task"], r["size"]) == k for r in one)
-                                                              for k in tasks}}
-    for size in sorted({s for _, s in tasks}):
-        out.setdefault("learner_other_us", {})[size] = statistics.median(v for (_, s), v in learner.items()
-                                                                         if s == size)
-        out.setdefault("env_side_us", {})[size] = statistics.median(r["env_side_us"] for r in one if r["size"] == size)
-        two = [r for r in rows if r.get("cores", 1) == 2 and r["size"] == size and (r["task"], size) in env]
-        if two:  # the barrier and the transport do not depend on where the critic half runs: every 2-core row
-            lock = [r["env_wall_us"] / (env[(r["task"], size)] / 2) - 1 for r in two]
-            out.setdefault("lockstep", {})[size] = (statistics.median(lock), min(lock), max(lock), len(lock))
-        for kind in ("split", "whole"):
-            several = [r for r in two if bool(r.get("split_learner")) == (kind == "split")]
-            if several:
-                delta = [r["learner_wall_us"] - learner[(r["task"], size)] for r in several]
-                ratio = [r["wall_us"] / (learner[(r["task"], size)] + env[(r["task"], size)]) for r in several]
-                out.setdefault("several", {})[(kind, size)] = {
-                    "learner_delta_us": statistics.median(delta), "learner_delta_range": (min(delta), max(delta)),
-                    "wall_ratio": sorted((r["task"], x) for r, x in zip(several, ratio, strict=True))}
-    return out
 
 
 def cmd_full(args: argparse.Namespace) -> None:

@@ -36,36 +36,11 @@ generation of an ``auto`` run with a language model is a stated per-call latency
 other, :data:`OTHER_LLM_CALLS`).  An experiment on W workers (cores) takes max(core-hours / W, the
 longest chain of runs: a 10×10 transfer run after its 5×5 source).
 
-Calibration table (everything the estimates rest on; recalibrate here, nowhere else).  The
-measurements behind each constant: ``bench/RESULTS.md`` (the section named) and, for the PPO loop's
-constants, the rows of ``bench/data/ppo-speed.jsonl`` that ``bench/bench_ppo_speed.py`` writes:
-
-=================================  =============================================================
-constant                           what, and where it was measured
-=================================  =============================================================
-:data:`SIM_STEPS_PER_S`            env steps/s per task and size, stock build (EvoGym's env step:
-                                   C++ simulation + its Python ``step``), bench/bench_sim.py
-:data:`PATCHED_SPEEDUP`            patched / stock speed per task and size, bench/bench_sim.py
-:data:`UPSTREAM_STEP_PY_S`         the Python part of that env step per task and size (what the
-                                   fast loop replaces), bench/bench_ppo_speed.py steps
-:data:`TRAIN_SIM_S_PER_STEP`       the patched C++ simulator per PPO training step (a PPO run's
-                                   actions replayed), bench/bench_ppo_speed.py steps / marginal
-:data:`PHYSICS_GAIN`               the installed patched build's floor / that of the build the floors
-                                   were measured on, bench/bench_ppo_speed.py floor-builds
-:data:`ENV_SIDE_S_PER_STEP`        the fast PPO loop's env side per training step beyond the C++
-                                   simulator (``FusedEnv``), bench/bench_ppo_speed.py learner
-:data:`ENV_SIDE_PY_S_PER_STEP`     the same without the simulator's C++ half (the stock build)
-:data:`LEARNER_S_PER_STEP`         the fast PPO loop's learner per training step and task
-                                   (inference, normaliser, storage, GAE, SGD / Adam),
-                                   bench/bench_ppo_speed.py learner
-:data:`LOCKSTEP_SHARE`             how much longer the envs' share takes on several cores than
-                                   1/c of one core's, bench/bench_ppo_speed.py learner --cores 2
-:data:`MULTI_LEARNER_S_PER_STEP`   the learner's wall change on several cores, the same rows
-:data:`MEDIAN_VOXELS`              voxels of the median measured body (the slowest-body scaling)
-:data:`LLM_LATENCY_S`              default per-call latency of a language model (dry-run only)
-:data:`OTHER_LLM_CALLS`            LLM calls per generation besides Propose (bench/bench_agent.py)
-:data:`UNKNOWN_PROTOCOL_S`         cost assumed for a protocol without a model
-=================================  =============================================================
+Calibration: the measured constants below are read from ``calibration.json`` next to this module,
+which ``python bench/run.py calibrate`` writes from the benchmark rows under ``bench/data`` (each
+constant there names its rows, the rule that gave the value, and the rows' CPUs, times and commits);
+recalibrate by adding rows and rerunning that step, not by editing numbers here.  This module keeps
+the formula and what each constant means.
 
 A PPO training step costs ``TRAIN_SIM_S_PER_STEP × PHYSICS_GAIN + ENV_SIDE_S_PER_STEP +
 LEARNER_S_PER_STEP`` (the simulator, then the fast loop's env side and learner; the stock build's simulator: × its
@@ -83,140 +58,92 @@ cores for that whole wall, so the experiment's wall on W cores spreads c × wall
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import statistics
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 from autorobotist.tasks.registry import TASKS
 
-SIM_STEPS_PER_S: dict[str, tuple[float, float]] = {
-    "Walker-v0": (598.0, 407.0),
-    "BridgeWalker-v0": (267.0, 209.0),
-    "Balancer-v0": (1013.0, 518.0),
-    "Carrier-v0": (524.0, 330.0),
-    "Climber-v0": (323.0, 230.0),
-    "Jumper-v0": (599.0, 314.0),
-    "Pusher-v0": (459.0, 306.0),
-}
-"""Median env steps per second on one core with the stock simulator, (5×5, 10×10):
-``bench/bench_sim.py`` on the reference machine (bench/RESULTS.md, "Stock simulator speed on the reference
-machine")."""
-PATCHED_SPEEDUP: dict[str, tuple[float, float]] = {
-    "Walker-v0": (5.02, 2.69),
-    "BridgeWalker-v0": (1.81, 1.73),
-    "Balancer-v0": (3.29, 1.99),
-    "Carrier-v0": (4.37, 2.51),
-    "Climber-v0": (7.54, 3.88),
-    "Jumper-v0": (3.91, 2.36),
-    "Pusher-v0": (4.16, 2.51),
-}
-"""Patched / stock simulation speed, (5×5, 10×10): the median per-body ratio, both builds side by side
-in one ``bench/bench_sim.py`` run (bench/RESULTS.md, "Simulator speed"; the run prints this table)."""
+_CALIBRATION = json.loads(Path(__file__).with_name("calibration.json").read_text(encoding="utf-8"))["constants"]
+
+
+def _measured(name: str) -> Any:
+    return _CALIBRATION[name]["value"]
+
+
+def _per_task(name: str) -> dict[str, tuple[float, float]]:
+    return {task: (float(v[0]), float(v[1])) for task, v in _measured(name).items()}
+
+
+def _pair(name: str) -> tuple[float, float]:
+    v = _measured(name)
+    return float(v[0]), float(v[1])
+
+
+SIM_STEPS_PER_S: dict[str, tuple[float, float]] = _per_task("SIM_STEPS_PER_S")
+"""Median env steps per second on one core with the stock simulator (EvoGym's env step: C++ simulation and
+its Python ``step``), (5×5, 10×10), on the reference machine (``bench/bench_sim.py``)."""
+PATCHED_SPEEDUP: dict[str, tuple[float, float]] = _per_task("PATCHED_SPEEDUP")
+"""Patched / stock simulation speed, (5×5, 10×10): the median per-body ratio of both builds side by side
+(``bench/bench_sim.py``)."""
 REFERENCE_MACHINE = "2-CPU Intel Xeon (bench/RESULTS.md, simulator speed)"
-UPSTREAM_STEP_PY_S: dict[str, tuple[float, float]] = {
-    "Walker-v0": (0.17e-3, 0.33e-3),
-    "BridgeWalker-v0": (0.55e-3, 0.55e-3),
-    "Balancer-v0": (0.12e-3, 0.44e-3),
-    "Carrier-v0": (0.17e-3, 0.47e-3),
-    "Climber-v0": (0.17e-3, 0.44e-3),
-    "Jumper-v0": (0.41e-3, 0.44e-3),
-    "Pusher-v0": (0.20e-3, 0.44e-3),
-}
+UPSTREAM_STEP_PY_S: dict[str, tuple[float, float]] = _per_task("UPSTREAM_STEP_PY_S")
 """Seconds per step of Python in EvoGym's env step through gymnasium's wrappers (what
-:data:`SIM_STEPS_PER_S` includes beyond the C++ simulator), (5×5, 10×10): the reference loop's env-step
-time less the bare simulator on the same actions (``bench/bench_ppo_speed.py steps``,
-bench/data/ppo-speed.jsonl).  Measured at 5×5 for every task but Climber (its replay came out slower than
-the loop: noise; it takes Walker's value) and at 10×10 for Walker, Carrier and Pusher; the other 10×10
-values are their median (BridgeWalker keeps its larger 5×5 value).  The fast loop (``tasks/fused.py``)
-pays the simulator plus :data:`ENV_SIDE_S_PER_STEP` instead."""
-TRAIN_SIM_S_PER_STEP: dict[str, tuple[float, float]] = {
-    "Walker-v0": (0.284e-3, 1.142e-3),
-    "BridgeWalker-v0": (2.477e-3, 2.613e-3),
-    "Balancer-v0": (0.328e-3, 0.975e-3),
-    "Carrier-v0": (0.469e-3, 1.202e-3),
-    "Climber-v0": (0.451e-3, 1.043e-3),
-    "Jumper-v0": (0.371e-3, 0.979e-3),
-    "Pusher-v0": (0.367e-3, 1.387e-3),
-}
-"""Seconds of the patched C++ simulator per PPO training step of a median body, (5×5, 10×10), on
-build ``fast-static-61716f0648b9`` (the installed build: × :data:`PHYSICS_GAIN`): bare simulators
-replaying the actions a PPO run took (``bench/bench_ppo_speed.py steps`` / ``marginal`` floors,
-bench/data/ppo-speed.jsonl), scaled to :data:`MEDIAN_VOXELS`.  1.2–2× what :data:`SIM_STEPS_PER_S` ×
-:data:`PATCHED_SPEEDUP` imply: uniform random actions let the static-voxel shortcut gain more than a
-policy's actions do.  The stock build's training step is this × the task's :data:`PATCHED_SPEEDUP`."""
-PHYSICS_GAIN: dict[str, tuple[float, float]] = {
-    "Walker-v0": (0.873, 0.775),
-    "BridgeWalker-v0": (0.935, 0.852),
-    "Balancer-v0": (0.838, 0.723),
-    "Carrier-v0": (0.909, 0.809),
-    "Climber-v0": (0.924, 0.863),
-    "Jumper-v0": (0.899, 0.812),
-    "Pusher-v0": (0.858, 0.812),
-}
+:data:`SIM_STEPS_PER_S` includes beyond the C++ simulator), (5×5, 10×10): the reference loop's env step
+less the bare simulator on the same actions (``bench/bench_ppo_speed.py steps``).  The fast loop
+(``tasks/fused.py``) pays the simulator plus :data:`ENV_SIDE_S_PER_STEP` instead."""
+TRAIN_SIM_S_PER_STEP: dict[str, tuple[float, float]] = _per_task("TRAIN_SIM_S_PER_STEP")
+"""Seconds of the patched C++ simulator per PPO training step of a median body, (5×5, 10×10), on build
+``fast-static-61716f0648b9`` (the installed build: × :data:`PHYSICS_GAIN`): bare simulators replaying the
+actions a PPO run took (``bench/bench_ppo_speed.py steps`` / ``marginal``), scaled to :data:`MEDIAN_VOXELS`.
+Higher than :data:`SIM_STEPS_PER_S` × :data:`PATCHED_SPEEDUP` imply: uniform random actions let the
+static-voxel shortcut gain more than a policy's actions do.  The stock build's training step is this × the
+task's :data:`PATCHED_SPEEDUP`."""
+PHYSICS_GAIN: dict[str, tuple[float, float]] = _per_task("PHYSICS_GAIN")
 """The installed patched build's training floor over that of ``fast-static-61716f0648b9`` (the build
-:data:`TRAIN_SIM_S_PER_STEP` was measured on), (5×5, 10×10): the product of two ``bench/bench_ppo_speed.py
-floor-builds`` ratios, ``fast-static-96cbad5a1986`` / ``fast-static-61716f0648b9`` and
-``fast-static-472749e6ccd0`` / ``fast-static-96cbad5a1986`` (``fast-static-0d4cd5b2860a`` is the latter's
-x86-64 code), each build replaying the same PPO run's actions in its own process, interleaved
-(bench/data/ppo-speed.jsonl).  Each ratio is the less favourable of the best-of-all ratio and the median of
-the pairs' ratios, one above 1 taken as 1 (a build change that removes no result cannot cost time); good
-to about ±5 %.  The stock build does not use it: :data:`PATCHED_SPEEDUP` is relative to the older build."""
-ENV_SIDE_S_PER_STEP: tuple[float, float] = (0.0053e-3, 0.0337e-3)
-"""The fast loop's env side per training step beyond the C++ simulator, (5×5, 10×10) (``FusedEnv``
-with its C++ half, auto-reset, the vector-env layer: mostly the simulator running on caches the learner
-has just used): ``bench/bench_ppo_speed.py learner``, the env-step clock less the bare simulator replaying
-the same actions, median over updates 3–40 of one run per task, then the median of the size's 1-core rows
-(bench/data/ppo-speed.jsonl; a negative row is the noise of two nearly equal medians)."""
-ENV_SIDE_PY_S_PER_STEP: tuple[float, float] = (0.09e-3, 0.22e-3)
+:data:`TRAIN_SIM_S_PER_STEP` was measured on), (5×5, 10×10): ``bench/bench_ppo_speed.py floor-builds``,
+each build replaying the same PPO run's actions in its own process, interleaved; good to about ±5 %.  The
+stock build does not use it: :data:`PATCHED_SPEEDUP` is relative to the older build."""
+ENV_SIDE_S_PER_STEP: tuple[float, float] = _pair("ENV_SIDE_S_PER_STEP")
+"""The fast loop's env side per training step beyond the C++ simulator, (5×5, 10×10) (``FusedEnv`` with its
+C++ half, auto-reset, the vector-env layer): ``bench/bench_ppo_speed.py learner``, the env-step clock less
+the bare simulator replaying the same actions."""
+ENV_SIDE_PY_S_PER_STEP: tuple[float, float] = _pair("ENV_SIDE_PY_S_PER_STEP")
 """The same env side where the simulator has no C++ half of the env step (the stock build: the fused
-step's numpy pieces), (5×5, 10×10): the median of the ``bench/bench_ppo_speed.py marginal`` rows of that
-loop (bench/data/ppo-speed.jsonl)."""
-LEARNER_S_PER_STEP: dict[str, tuple[float, float]] = {
-    "Balancer-v0": (0.0789e-3, 0.1143e-3),
-    "BridgeWalker-v0": (0.0875e-3, 0.1461e-3),
-    "Carrier-v0": (0.0756e-3, 0.123e-3),
-    "Climber-v0": (0.0792e-3, 0.1234e-3),
-    "Jumper-v0": (0.0904e-3, 0.1317e-3),
-    "Pusher-v0": (0.0872e-3, 0.1234e-3),
-    "Walker-v0": (0.0739e-3, 0.1186e-3),
-}
-"""The fast loop's learner per training step, (5×5, 10×10) (rollout policy inference, normaliser,
-storage, GAE, SGD / Adam; one torch thread): ``bench/bench_ppo_speed.py learner``, the process CPU less
-the env-step clock, median over updates 3–40 of one run of the task's seeded random body, then the median
-of the task's four runs (bench/data/ppo-speed.jsonl).  The runs of one task differ by up to 1.5× at 5×5
-and 2× at 10×10, so the 10×10 values are the less certain.  It varies with the task through the caches
-the simulator leaves it and the observation's width."""
+step's numpy pieces), (5×5, 10×10): ``bench/bench_ppo_speed.py marginal``."""
+LEARNER_S_PER_STEP: dict[str, tuple[float, float]] = _per_task("LEARNER_S_PER_STEP")
+"""The fast loop's learner per training step, (5×5, 10×10) (rollout policy inference, normaliser, storage,
+GAE, SGD / Adam; one torch thread): ``bench/bench_ppo_speed.py learner``, the process CPU less the env-step
+clock.  It varies with the task through the caches the simulator leaves it and the observation's width."""
 LEARNER_S_PER_STEP_OTHER: tuple[float, float] = (statistics.median(v[0] for v in LEARNER_S_PER_STEP.values()),
                                                  statistics.median(v[1] for v in LEARNER_S_PER_STEP.values()))
 """The learner per training step of a task :data:`LEARNER_S_PER_STEP` does not list: its median over the tasks."""
-LOCKSTEP_SHARE: tuple[float, float] = (0.114, 0.018)
+LOCKSTEP_SHARE: tuple[float, float] = _pair("LOCKSTEP_SHARE")
 """On several cores, how much longer the training envs' share takes than its 1-core time / c, (5×5, 10×10):
-every step waits for the slowest group and for the transport of the actions and results.
-``bench/bench_ppo_speed.py learner --cores 2``: the env-step wall per training step over half the task's
-1-core env steps, less 1; the median over the 2-core rows of Walker, Carrier, Pusher and BridgeWalker,
-learner split and whole (bench/data/ppo-speed.jsonl).  Measured on 2 cores only: at 3 or 4 cores the
-barrier waits for more groups, so the model is optimistic there."""
-MULTI_LEARNER_S_PER_STEP: dict[str, tuple[float, float]] = {"split": (-0.0186e-3, -0.0399e-3),
-                                                           "whole": (0.0051e-3, -0.0118e-3)}
+every step waits for the slowest group and for the transport of the actions and results
+(``bench/bench_ppo_speed.py learner --cores 2``).  Measured on 2 cores only: at 3 or 4 cores the barrier
+waits for more groups, so the model is optimistic there."""
+MULTI_LEARNER_S_PER_STEP: dict[str, tuple[float, float]] = {
+    kind: (float(v[0]), float(v[1])) for kind, v in _measured("MULTI_LEARNER_S_PER_STEP").items()}
 """On several cores, the change of the learner's wall per training step, (5×5, 10×10), by learner
 (``split``: the critic half of each update in the first helper, as runs of
 :data:`SPLIT_LEARNER_MIN_UPDATES` updates or more do; ``whole``: shorter runs): the sends of the actions
 (and the critic's messages), less the critic half's SGD where it moved.  The same rows as
-:data:`LOCKSTEP_SHARE`: the learner process's non-env wall per training step less the task's 1-core
-learner, the median over the four tasks."""
+:data:`LOCKSTEP_SHARE`."""
 SPLIT_LEARNER_MIN_UPDATES = 256
 """``ppo.SPLIT_LEARNER_MIN_UPDATES`` (tested equal; not imported, so that a dry-run needs no torch)."""
-MEDIAN_VOXELS: dict[int, int] = {5: 17, 10: 66}
-"""Voxels of the median random feasible body (``sample_body``, 500 draws): the bodies the simulator
+MEDIAN_VOXELS: dict[int, int] = {int(n): int(v) for n, v in _measured("MEDIAN_VOXELS").items()}
+"""Voxels of the median random feasible body (``sample_body``), by grid side: the bodies the simulator
 speeds were measured on.  The slowest body of a generation is taken as the full grid (n² voxels)."""
 LLM_LATENCY_S = 30.0
 """Default per-call latency of a language-model backend in the dry-run's wall time (``--llm-latency``):
 a stated assumption, not a measurement (a long JSON answer of a large model)."""
-OTHER_LLM_CALLS: dict[int, float] = {5: 4.3, 10: 4.6}
+OTHER_LLM_CALLS: dict[int, float] = {int(n): float(v) for n, v in _measured("OTHER_LLM_CALLS").items()}
 """LLM calls per generation besides Propose (attribute, add, diagnose, merge, re-attribution), by grid
-side: bench/bench_agent.py's 9.3 (5×5) and 9.6 (10×10) calls per generation less the 5 Propose
-calls (offline backend, bench/RESULTS.md "Agent overhead")."""
+side: ``bench/bench_agent.py``'s calls per generation (offline backend) less the Propose calls."""
 PAPER_STEPS = 512_000
 UNKNOWN_PROTOCOL_S = 10.0
 
