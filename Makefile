@@ -39,13 +39,14 @@ test-stress: $(STAMP)
 lint: $(STAMP)
 	$(PY) -m ruff check src tests bench
 
-# A quick benchmark (several minutes on 2 cores): the simulator builds side by side on one body per task and
-# size, and the fitness protocols' timing on the sample bodies. It prints its results and leaves
-# bench/RESULTS.md alone; each bench/bench_*.py script's docstring says how to rewrite its section there.
+# A quick benchmark (a few minutes on 2 cores, no network, no GPU) through the benchmarks' entry point
+# bench/run.py: the simulator builds side by side on one body per task and size, the fitness protocols'
+# timing on the sample bodies, and a check that the cost model's calibration matches the data rows. It
+# prints its results and leaves bench/RESULTS.md alone (`python bench/run.py report` writes that page from
+# bench/data; `python bench/run.py --help` lists every benchmark).
 BENCH_OUT ?= /tmp/autorobotist-bench
 bench: $(STAMP)
-	$(PY) bench/bench_sim.py --steps 100 --bodies 1 --ppo-steps 1024
-	$(PY) bench/bench_protocols.py timing --no-write --out $(BENCH_OUT)/protocols
+	$(PY) bench/run.py quick --out $(BENCH_OUT)
 
 clean:
 	rm -rf $(VENV) .cache $(DEMO_OUT)

@@ -1,9 +1,13 @@
-"""Shared helpers of the benchmarks: the machine line, one section of bench/RESULTS.md, rank statistics."""
+"""Shared helpers of the benchmarks: the shared row format, the side-by-side worker process, the machine
+line, one section of bench/RESULTS.md, rank statistics."""
 
 from __future__ import annotations
 
+import datetime as dt
+import json
 import os
 import subprocess
+import sys
 from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -39,8 +43,130 @@ def machine_line() -> str:
     return f"{date}; {cpu_model()}, {os.cpu_count()} cores; load average {load}"
 
 
+ROW_FIELDS = ("what", "params", "commit", "cpu", "load", "time", "figures")
+"""The fields every data row under bench/data shares (a benchmark adds its own next to them)."""
+
+
+def make_row(what: str, params: dict, figures: dict, **extra: object) -> dict:
+    """One data row in the shared format: what was measured, its parameters, the checkout's commit, the
+    CPU model, the one-minute load average, the time (UTC, ISO 8601) and the figures; ``extra`` fields after."""
+    row = {"what": what, "params": params, "commit": git_commit(), "cpu": cpu_model(), "load": load_average(),
+           "time": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"), "figures": figures}
+    row.update(extra)
+    return row
+
+
+def append_row(path: Path, row: dict) -> dict:
+    """Append ``row`` as one JSON line to ``path`` (created with its folder if missing); returns it."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with path.open("a", encoding="utf-8") as f:
+        f.write(json.dumps(row, ensure_ascii=False) + "\n")
+    return row
+
+
+class JsonWorker:
+    """A child process that answers each JSON-line request with one JSON line: ``python SCRIPT --worker``
+    with environment ``env`` (the benchmarks that time simulator builds side by side run one per build).
+    Its first line, before any request, is its greeting (:attr:`greeting`: e.g. the build it loaded)."""
+
+    def __init__(self, script: str | Path, env: dict[str, str], args: tuple[str, ...] = ("--worker",)):
+        self.proc = subprocess.Popen([sys.executable, str(script), *args], env=env, text=True,
+                                     stdin=subprocess.PIPE, stdout=subprocess.PIPE)
+        self.greeting = self.ask(None)
+
+    def ask(self, req: dict | None) -> dict:
+        """Send ``req`` (None: send nothing) and read the answer line."""
+        assert self.proc.stdin is not None and self.proc.stdout is not None
+        if req is not None:
+            self.proc.stdin.write(json.dumps(req) + "\n")
+            self.proc.stdin.flush()
+        line = self.proc.stdout.readline()
+        if not line:
+            raise RuntimeError("benchmark worker died")
+        return json.loads(line)
+
+    def close(self) -> None:
+        """End the worker (it stops at the end of its input) and wait for it."""
+        assert self.proc.stdin is not None
+        self.proc.stdin.close()
+        self.proc.wait(timeout=60)
+
+
+def serve_sim_requests(other: Callable[[dict], dict] | None = None) -> None:
+    """The other end of :class:`JsonWorker` for the simulator benchmarks: pinned to one core, in the simulator
+    build its environment selects, serve JSON-line requests on stdin, one JSON answer line each.
+
+    The greeting names the build (``build``, ``patch``).  ``open``: a seeded random body's env of ``task`` and
+    ``size`` (kept across ``run`` requests); ``run``: its next ``steps`` steps with seeded uniform random actions,
+    process-CPU-timed (resets untimed), answering ``cpu``; ``close``: answers the unstable-simulation reports
+    since ``open``; any other kind goes to ``other``.  The simulator's own C++ prints to fd 1 go to /dev/null.
+    """
+    import contextlib
+    import io
+    import time
+    import warnings
+
+    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):  # single-threaded BLAS
+        os.environ.setdefault(var, "1")
+    if hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
+    reply = os.fdopen(os.dup(1), "w")
+    os.dup2(os.open(os.devnull, os.O_WRONLY), 1)
+    import gymnasium  # noqa: F401  (imported before the warning filter: it installs its own on import)
+    import numpy as np
+
+    warnings.filterwarnings("ignore")
+    import evogym.simulator_cpp as cpp
+
+    from autorobotist.design import sample_body
+    from autorobotist.evaluation.simulator import simulator_build
+    from autorobotist.tasks import make_env
+
+    print(json.dumps({"build": simulator_build(), "patch": getattr(cpp, "AUTOROBOTIST_PATCH_ID", "stock")}),
+          file=reply, flush=True)
+    env = rng = low = high = shape = None
+    log = io.StringIO()
+    for line in sys.stdin:
+        req = json.loads(line)
+        if req["kind"] == "open":
+            body = sample_body(req["size"], np.random.default_rng([req["seed"], req["size"], req["body"]]))
+            env = make_env(req["task"], req["size"], body)
+            rng = np.random.default_rng(req["seed"] + req["body"])
+            low, high, shape = env.action_space.low, env.action_space.high, env.action_space.shape
+            log = io.StringIO()
+            with contextlib.redirect_stdout(log):
+                env.reset(seed=req["seed"])
+            out: dict = {}
+        elif req["kind"] == "run":
+            cpu = 0.0
+            with contextlib.redirect_stdout(log):  # upstream prints "SIMULATION UNSTABLE"
+                for _ in range(req["steps"]):
+                    action = rng.uniform(low, high, shape)
+                    t0 = time.process_time()
+                    _, _, terminated, truncated, _ = env.step(action)
+                    cpu += time.process_time() - t0
+                    if terminated or truncated:
+                        env.reset()
+            out = {"cpu": cpu}
+        elif req["kind"] == "close":
+            env.close()
+            out = {"unstable": log.getvalue().count("UNSTABLE")}
+        elif other is not None:
+            out = other(req)
+        else:
+            raise ValueError(f"unknown request kind {req['kind']!r}")
+        print(json.dumps(out), file=reply, flush=True)
+
+
 def write_section(path: Path, head: str, body: str) -> None:
-    """Replace (or append) the section starting with ``head`` (a ``## `` line) in ``path``."""
+    """Replace (or append) the section starting with ``head`` (a ``## `` line) in ``path``.
+
+    On the benchmark page (bench/RESULTS.md, generated by ``python bench/run.py report``) a section without
+    data rows is also recorded in bench/data/text-sections.md, so the next ``report`` keeps it."""
+    from report import PAGE, keep_text_section  # bench/report.py, the page's generator
+
+    if path.resolve() == PAGE.resolve():
+        keep_text_section(head, body)
     text = path.read_text() if path.exists() else "# Benchmark results\n"
     section = f"{head}\n\n{body.rstrip()}\n"
     if head in text:

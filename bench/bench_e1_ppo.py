@@ -252,7 +252,7 @@ def _f(x: float | None, nd: int = 2) -> str:
 
 
 def report() -> str:
-    from _results import machine_line, read_jsonl
+    from _results import read_jsonl
 
     rows = read_jsonl(DATA)
     cs = cells(rows)
@@ -262,8 +262,6 @@ def report() -> str:
     cost = "; ".join(f"`{s}` median {_f(float(np.median(v)) / 60, 1)} core-minutes"
                      for s, v in cpu_by_side.items() if v)
     lines = [
-        f"Report written {machine_line()}.",
-        "",
         f"{len(rows)} trainings in `bench/data/e1-ppo.jsonl` ({', '.join(cpus) or 'none'}; load average during them "
         f"{_f(min(loads) if loads else None, 1)}–{_f(max(loads) if loads else None, 1)}; {cost or 'no timings'}). "
         "Both sides: 1001 updates (j = 0 … 1000) of 4 envs × 128 steps (512,512 steps), one deterministic episode "

@@ -54,7 +54,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _results import (  # noqa: E402
     bootstrap_ci,
     cpu_model,
-    machine_line,
     pooled_permutation_p,
     pooled_spearman,
     read_jsonl,
@@ -482,8 +481,6 @@ def report() -> str:
     for e, p, _, seed in planned:
         plan_n[(e["task"], e["size"], p, seed)] = plan_n.get((e["task"], e["size"], p, seed), 0) + 1
     lines = [
-        f"{machine_line()}.",
-        "",
         f"Data: `bench/data/fidelity-panel.jsonl`, {s['n_rows']} finished evaluations of {len(planned)} planned: "
         f"{len(units())} task cells × {PER_TASK} bodies (2 samples, 2 GA mutants, 2 random per task; 5×5 on all "
         "seven tasks, 10×10 on Walker and Carrier with the samples tiled 2×2), each under full `paper` seed 0 "

@@ -70,9 +70,9 @@ RESULTS = HERE / "RESULTS.md"
 SECTION = "## LLM tokens per operation"
 
 
-def write_report() -> None:
-    """The RESULTS.md section from the newest data row of each (profile, size, operation)."""
-    from _results import read_jsonl, write_section
+def report() -> str:
+    """The body of this benchmark's RESULTS.md section from the newest data row of each (profile, size, operation)."""
+    from _results import read_jsonl
 
     newest: dict[tuple[str, int, str], dict] = {}
     for row in read_jsonl(DATA):
@@ -86,7 +86,16 @@ def write_report() -> None:
         lines.append(f"| {profile} | {size}×{size} | {op} | {r['calls_per_generation']:.2f} | "
                      f"{r['prompt_tokens_mean']:,.0f} | {r['prompt_tokens_max']:,} | {r['answer_tokens_mean']:,.0f} | "
                      f"{r['answer_tokens_max']:,} | {r['task']}, {r['commit']}, {r['cpu']}, {r['load_1min']:.1f} |")
-    write_section(RESULTS, SECTION, "\n".join(lines))
+    return "\n".join(lines)
+
+
+
+def write_report() -> None:
+    """Rewrite this benchmark's section of the page (``python bench/run.py report`` rewrites the whole page)."""
+    sys.path.insert(0, str(HERE))
+    from _results import write_section
+
+    write_section(RESULTS, SECTION, report())
 
 
 def main() -> None:

@@ -47,7 +47,6 @@ from _results import (  # noqa: E402
     cpu_model,
     git_commit,
     load_average,
-    machine_line,
     read_jsonl,
     spearman,
     write_section,
@@ -212,8 +211,6 @@ def report() -> str:
     loads = [r["load"] for r in rows if r.get("load") is not None]
     cpu_s = [r["cpu_s"] for r in rows if r.get("cpu_s")]
     lines = [
-        f"Report written {machine_line()}.",
-        "",
         f"{len(rows)} evaluations in `bench/data/lr-schedule.jsonl` ({', '.join(cpus) or 'none'}; load average "
         f"during them {_f(min(loads), 1) + '–' + _f(max(loads), 1) if loads else '–'}; "
         f"median {_f(float(np.median(cpu_s)) / 60 if cpu_s else None, 1)} core-minutes each). "

@@ -1051,9 +1051,9 @@ def _rows(kind: str) -> list[dict[str, Any]]:
     return [r for r in rows if r.get("kind") == kind]
 
 
-def cmd_report(_: argparse.Namespace) -> None:
-    lines = [SECTION, "",
-             "Process CPU time per training env step of the `paper` recipe (`ppo-short` prefix runs of the same",
+def report() -> str:
+    """The body of this benchmark's RESULTS.md section, from the data file."""
+    lines = ["Process CPU time per training env step of the `paper` recipe (`ppo-short` prefix runs of the same",
              "loop), one seeded random body per task and size, on this project's 2-core machine; reference",
              "(`ppo_reference.train_reference`, the loop before issue 20) and new (`ppo.train`) interleaved in",
              "one run, the best of the repeats; the floor is the same actions through bare simulators",
@@ -1381,15 +1381,13 @@ def cmd_report(_: argparse.Namespace) -> None:
             top = ", ".join(f"`{t['function']}` {100 * t['tottime_share']:.0f} %" for t in r["top"])
             lines.append(f"- {r['task']} ({r['updates']} updates): {top}")
         lines.append("")
-    text = RESULTS_MD.read_text()
-    block = "\n".join(lines).rstrip() + "\n"
-    if SECTION in text:
-        start = text.index(SECTION)
-        nxt = text.find("\n## ", start + len(SECTION))
-        text = text[:start] + block + ("\n" + text[nxt + 1:] if nxt >= 0 else "")
-    else:
-        text = text.rstrip() + "\n\n" + block
-    RESULTS_MD.write_text(text)
+    return "\n".join(lines).rstrip() + "\n"
+
+
+def cmd_report(_: argparse.Namespace) -> None:
+    from _results import write_section
+
+    write_section(RESULTS_MD, SECTION, report())
     log(f"wrote {SECTION} in {RESULTS_MD}")
 
 

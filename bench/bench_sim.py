@@ -27,19 +27,17 @@ replacing only that section.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import os
 import platform
 import statistics
-import subprocess
 import sys
 import time
 from datetime import datetime
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
-from _results import cpu_model, load_average
+from _results import JsonWorker, cpu_model, load_average, serve_sim_requests
 
 SECTION = "## Simulator speed (bench/bench_sim.py)"
 BUILDS = ("stock", "patched")
@@ -48,107 +46,36 @@ PAPER_EVALS = 20  # one deterministic episode every 50 of the 1,000 updates
 CHUNK = 50  # steps per turn when the two builds alternate on one body
 
 
-def pin_one_core() -> int:
-    """Pin this process to one CPU and single-threaded BLAS; returns the CPUs available before."""
-    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-        os.environ.setdefault(var, "1")
-    if not hasattr(os, "sched_setaffinity"):
-        return os.cpu_count() or 1
-    cpus = sorted(os.sched_getaffinity(0))
-    os.sched_setaffinity(0, {cpus[0]})
-    return len(cpus)
+def _ppo_short(req: dict) -> dict:
+    """A ``ppo-short`` evaluation of the sample biped (5×5 Walker, one torch thread), CPU-timed."""
+    import torch
+
+    torch.set_num_threads(1)
+    from autorobotist.design.samples import sample
+    from autorobotist.evaluation.protocols import make_protocol
+
+    proto = make_protocol("ppo-short", req["params"])
+    t0 = time.process_time()
+    outcome = proto.evaluate(sample("biped"), "Walker-v0", 5, 0)
+    return {"cpu_s": time.process_time() - t0, "env_steps": outcome.env_steps, "fitness": outcome.fitness,
+            "details": {k: v for k, v in outcome.details.items() if isinstance(v, (int, float, list))}}
 
 
 def _worker() -> None:
     """Serve measurement requests (JSON lines on stdin) in this process's simulator build."""
-    pin_one_core()
-    # replies go to the original stdout; the simulator's own C++ prints to fd 1 go to /dev/null
-    reply = os.fdopen(os.dup(1), "w")
-    devnull = os.open(os.devnull, os.O_WRONLY)
-    os.dup2(devnull, 1)
-    import contextlib
-    import io
-    import warnings
-
-    import gymnasium  # noqa: F401  (imported before our warning filter: it installs its own on import)
-    import numpy as np
-
-    warnings.filterwarnings("ignore")
-    from autorobotist.design import sample_body
-    from autorobotist.evaluation.simulator import simulator_build
-    from autorobotist.tasks import make_env
-
-    print(json.dumps({"build": simulator_build()}), file=reply, flush=True)
-    env = None
-    for line in sys.stdin:
-        req = json.loads(line)
-        if req["kind"] == "open":  # a body's env, kept across "run" requests
-            body = sample_body(req["size"], np.random.default_rng([req["seed"], req["size"], req["body"]]))
-            env = make_env(req["task"], req["size"], body)
-            rng = np.random.default_rng(req["seed"] + req["body"])
-            low, high, shape = env.action_space.low, env.action_space.high, env.action_space.shape
-            log = io.StringIO()
-            with contextlib.redirect_stdout(log):
-                env.reset(seed=req["seed"])
-            out = {}
-        elif req["kind"] == "run":  # the next req["steps"] steps, CPU-timed (resets untimed)
-            cpu = 0.0
-            with contextlib.redirect_stdout(log):  # upstream prints "SIMULATION UNSTABLE"
-                for _ in range(req["steps"]):
-                    action = rng.uniform(low, high, shape)
-                    t0 = time.process_time()
-                    _, _, terminated, truncated, _ = env.step(action)
-                    cpu += time.process_time() - t0
-                    if terminated or truncated:
-                        env.reset()
-            out = {"cpu": cpu}
-        elif req["kind"] == "close":
-            env.close()
-            out = {"unstable": log.getvalue().count("UNSTABLE")}
-        else:
-            import torch
-
-            torch.set_num_threads(1)
-            from autorobotist.design.samples import sample
-            from autorobotist.evaluation.protocols import make_protocol
-
-            proto = make_protocol("ppo-short", req["params"])
-            t0 = time.process_time()
-            outcome = proto.evaluate(sample("biped"), "Walker-v0", 5, 0)
-            out = {"cpu_s": time.process_time() - t0, "env_steps": outcome.env_steps,
-                   "fitness": outcome.fitness, "details": {k: v for k, v in outcome.details.items()
-                                                          if isinstance(v, (int, float, list))}}
-        print(json.dumps(out), file=reply, flush=True)
+    serve_sim_requests(other=_ppo_short)
 
 
-class Worker:
-    """One worker process per simulator build."""
-
-    def __init__(self, build: str):
-        env = dict(os.environ, AUTOROBOTIST_SIMULATOR=build)
-        self.proc = subprocess.Popen([sys.executable, __file__, "--worker"], env=env, text=True,
-                                     stdin=subprocess.PIPE, stdout=subprocess.PIPE)
-        self.build_id = self.ask(None)["build"]
-
-    def ask(self, req: dict | None) -> dict:
-        if req is not None:
-            self.proc.stdin.write(json.dumps(req) + "\n")
-            self.proc.stdin.flush()
-        line = self.proc.stdout.readline()
-        if not line:
-            raise RuntimeError("benchmark worker died")
-        return json.loads(line)
-
-    def close(self) -> None:
-        self.proc.stdin.close()
-        self.proc.wait(timeout=60)
+def _start_worker(build: str) -> JsonWorker:
+    """One worker process per simulator build; its greeting names the build it loaded."""
+    return JsonWorker(__file__, dict(os.environ, AUTOROBOTIST_SIMULATOR=build))
 
 
 def _median_ratio(cell: dict[str, list[float]]) -> float:
     return statistics.median(p / s for p, s in zip(cell["patched"], cell["stock"], strict=True))
 
 
-def _pair(workers: dict[str, Worker], req: dict, flip: bool) -> dict[str, dict]:
+def _pair(workers: dict[str, JsonWorker], req: dict, flip: bool) -> dict[str, dict]:
     order = BUILDS[::-1] if flip else BUILDS
     return {b: workers[b].ask(req) for b in order}
 
@@ -285,19 +212,10 @@ def section(args, ids, rates, unstable, ppo, core_hours, n_cpus, load) -> str:
 
 
 def write_section(path: Path, text: str) -> None:
-    """Put ``text`` into ``path`` in place of an existing :data:`SECTION` (up to the next ``## ``)."""
-    if not path.exists():
-        path.write_text("# Benchmark results\n\n" + text)
-        return
-    lines = path.read_text().splitlines(keepends=True)
-    start = next((i for i, ln in enumerate(lines) if ln.strip() == SECTION), None)
-    if start is None:
-        body = "".join(lines).rstrip("\n")
-        path.write_text(body + "\n\n" + text)
-        return
-    end = next((i for i in range(start + 1, len(lines)) if lines[i].startswith("## ")), len(lines))
-    tail = "".join(lines[end:])
-    path.write_text("".join(lines[:start]) + text + ("\n" + tail if tail else ""))
+    """Put ``text`` (:data:`SECTION` and its body) into ``path`` in place of an existing :data:`SECTION`."""
+    from _results import write_section as replace_section
+
+    replace_section(path, SECTION, text.split("\n", 1)[1].lstrip("\n") if text.startswith(SECTION) else text)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -320,8 +238,8 @@ def main(argv: list[str] | None = None) -> int:
         parser.error("--steps and --bodies must be at least 1, --ppo-steps at least 512")
     n_cpus = os.cpu_count() or 1
     load_start = load_average()
-    workers = {b: Worker(b) for b in BUILDS}
-    ids = {b: w.build_id for b, w in workers.items()}
+    workers = {b: _start_worker(b) for b in BUILDS}
+    ids = {b: w.greeting["build"] for b, w in workers.items()}
     if ids["stock"] != "stock" or ids["patched"] == "stock":
         parser.error(f"need both simulator builds (scripts/setup.sh installs them); got {ids}")
     try:

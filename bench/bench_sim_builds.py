@@ -25,16 +25,17 @@ of builds, newest first, per (task, size) the median rates and the medians of th
 from __future__ import annotations
 
 import argparse
-import contextlib
-import io
 import json
 import os
 import statistics
-import subprocess
 import sys
 import time
 import zipfile
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:  # pragma: no cover
+    from _results import JsonWorker
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
@@ -64,88 +65,36 @@ def unpack(wheel: Path) -> Path:
 
 
 def _worker() -> None:
-    """Serve requests (JSON lines on stdin) in this process's build; C++ prints go to /dev/null."""
-    cpus = sorted(os.sched_getaffinity(0))
-    os.sched_setaffinity(0, {cpus[0]})
-    reply = os.fdopen(os.dup(1), "w")
-    os.dup2(os.open(os.devnull, os.O_WRONLY), 1)
-    import warnings
-
-    import gymnasium  # noqa: F401  (before the warning filter: it installs its own)
-    import numpy as np
-
-    warnings.filterwarnings("ignore")
-    import evogym.simulator_cpp as cpp
-
-    from autorobotist.design import sample_body
-    from autorobotist.evaluation.simulator import simulator_build
-    from autorobotist.tasks import make_env
-
-    print(json.dumps({"build": simulator_build(), "patch": getattr(cpp, "AUTOROBOTIST_PATCH_ID", "stock")}),
-          file=reply, flush=True)
-    env = rng = low = high = shape = None
-    log = io.StringIO()
-    for line in sys.stdin:
-        req = json.loads(line)
-        if req["kind"] == "open":
-            body = sample_body(req["size"], np.random.default_rng([req["seed"], req["size"], req["body"]]))
-            env = make_env(req["task"], req["size"], body)
-            rng = np.random.default_rng(req["seed"] + req["body"])
-            low, high, shape = env.action_space.low, env.action_space.high, env.action_space.shape
-            with contextlib.redirect_stdout(log):
-                env.reset(seed=req["seed"])
-            out: dict = {}
-        elif req["kind"] == "run":
-            cpu = 0.0
-            with contextlib.redirect_stdout(log):
-                for _ in range(req["steps"]):
-                    action = rng.uniform(low, high, shape)
-                    t0 = time.process_time()
-                    _, _, terminated, truncated, _ = env.step(action)
-                    cpu += time.process_time() - t0
-                    if terminated or truncated:
-                        env.reset()
-            out = {"cpu": cpu}
-        else:
-            env.close()
-            out = {}
-        print(json.dumps(out), file=reply, flush=True)
-
-
-class Worker:
-    def __init__(self, build: str, before: Path | None):
-        env = dict(os.environ, AUTOROBOTIST_SIMULATOR="stock" if build == "stock" else "patched",
-                   OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
-        path = [str(ROOT / "src"), env.get("PYTHONPATH", "")]
-        if build == "before":
-            path.insert(0, str(before))
-        env["PYTHONPATH"] = os.pathsep.join(p for p in path if p)
-        self.proc = subprocess.Popen([sys.executable, __file__, "--worker"], env=env, text=True,
-                                     stdin=subprocess.PIPE, stdout=subprocess.PIPE)
-        self.ids = self.ask(None)
-
-    def ask(self, req: dict | None) -> dict:
-        if req is not None:
-            self.proc.stdin.write(json.dumps(req) + "\n")
-            self.proc.stdin.flush()
-        line = self.proc.stdout.readline()
-        if not line:
-            raise RuntimeError("benchmark worker died")
-        return json.loads(line)
-
-    def close(self) -> None:
-        self.proc.stdin.close()
-        self.proc.wait(timeout=60)
-
-
-def write_report() -> None:
-    """The RESULTS.md section from the rows: one table per (before, after) pair of builds, newest first."""
+    """Serve requests (JSON lines on stdin) in this process's build (``_results.serve_sim_requests``)."""
     sys.path.insert(0, str(HERE))
-    from _results import read_jsonl, write_section
+    from _results import serve_sim_requests
+
+    serve_sim_requests()
+
+
+def _start_worker(build: str, before: Path | None) -> JsonWorker:
+    """One worker process per build (``before``: the reference wheel's folder first on ``PYTHONPATH``); its
+    greeting names the build ids it loaded."""
+    env = dict(os.environ, AUTOROBOTIST_SIMULATOR="stock" if build == "stock" else "patched",
+               OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
+    path = [str(ROOT / "src"), env.get("PYTHONPATH", "")]
+    if build == "before":
+        path.insert(0, str(before))
+    env["PYTHONPATH"] = os.pathsep.join(p for p in path if p)
+    sys.path.insert(0, str(HERE))
+    from _results import JsonWorker
+
+    return JsonWorker(__file__, env)
+
+
+def report() -> str:
+    """This benchmark's section body from the rows: one table per (before, after) pair of builds, newest first."""
+    sys.path.insert(0, str(HERE))
+    from _results import read_jsonl
 
     rows = read_jsonl(DATA)
     if not rows:
-        return
+        return "No rows yet."
     pairs = list(dict.fromkeys((r["patch_before"], r["patch_after"]) for r in reversed(rows)))
     lines = [f"Env steps per second of process CPU time, three workers pinned to one core taking turns every "
              f"{CHUNK} steps (`bench/bench_sim_builds.py`; rows in `bench/data/sim-builds.jsonl`): `stock`, a "
@@ -177,7 +126,16 @@ def write_report() -> None:
         if ratios10:
             lines += ["", f"Median over the 10×10 tasks of after / before: **{statistics.median(ratios10):.2f}×**."]
         lines.append("")
-    write_section(RESULTS, SECTION, "\n".join(lines))
+    return "\n".join(lines)
+
+
+
+def write_report() -> None:
+    """Rewrite this benchmark's section of the page (``python bench/run.py report`` rewrites the whole page)."""
+    sys.path.insert(0, str(HERE))
+    from _results import write_section
+
+    write_section(RESULTS, SECTION, report())
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -205,8 +163,8 @@ def main(argv: list[str] | None = None) -> int:
     from _results import cpu_model, load_average, read_jsonl
 
     before = unpack(args.before)
-    workers = {b: Worker(b, before) for b in BUILDS}
-    ids = {b: w.ids for b, w in workers.items()}
+    workers = {b: _start_worker(b, before) for b in BUILDS}
+    ids = {b: w.greeting for b, w in workers.items()}
     if ids["stock"]["build"] != "stock" or "stock" in (ids["before"]["build"], ids["after"]["build"]):
         ap.error(f"need the stock build and two patched ones; got {ids}")
     cpu = cpu_model()

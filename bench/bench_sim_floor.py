@@ -215,10 +215,10 @@ def rows_of(res: dict, task: str, size: int) -> list[dict]:
     return rows
 
 
-def write_report() -> None:
-    """The RESULTS.md section from the newest row per (build, task, size, kind, phase)."""
+def report() -> str:
+    """The body of this benchmark's RESULTS.md section from the newest row per (build, task, size, kind, phase)."""
     sys.path.insert(0, str(HERE))
-    from _results import read_jsonl, write_section
+    from _results import read_jsonl
 
     newest: dict[tuple[str, str, int, str, str], dict] = {}
     order: dict[str, int] = {}
@@ -268,7 +268,16 @@ def write_report() -> None:
                      + f" | {phys['us_per_substep']:.2f} | {tot['us_per_substep']:.2f} ({parts}) "
                      f"| **{tot['physics_over_floor']:.2f}×** | {phys['env_step_cpu_us']:.0f} "
                      f"| {phys['commit']}, {phys['cpu']}, {phys['load_1min']:.1f} |")
-    write_section(RESULTS, SECTION, "\n".join(lines))
+    return "\n".join(lines)
+
+
+
+def write_report() -> None:
+    """Rewrite this benchmark's section of the page (``python bench/run.py report`` rewrites the whole page)."""
+    sys.path.insert(0, str(HERE))
+    from _results import write_section
+
+    write_section(RESULTS, SECTION, report())
 
 
 def main(argv: list[str] | None = None) -> int:
