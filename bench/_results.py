@@ -64,6 +64,12 @@ def append_row(path: Path, row: dict) -> dict:
     return row
 
 
+def flat_row(row: dict) -> dict:
+    """A shared-format row with its ``params`` and ``figures`` also at the top level, for readers that index
+    one flat record."""
+    return {**row, **row.get("params", {}), **row.get("figures", {})}
+
+
 class JsonWorker:
     """A child process that answers each JSON-line request with one JSON line: ``python SCRIPT --worker``
     with environment ``env`` (the benchmarks that time simulator builds side by side run one per build).

@@ -15,21 +15,20 @@ extension.  Bodies: ``K`` random feasible ones per size (:func:`autorobotist.des
 bench_sim seeds), ``N`` steps each of seeded uniform random actions (resets untimed); rates are env
 steps per second of process CPU time.
 
-One row per (task, size, body) goes to ``bench/data/sim-builds.jsonl`` with the three rates, the
-builds' ids, commit, CPU and load; a (task, size, body) already there for the same three builds, CPU
-and step count is not measured again.  Every run (and ``--report-only``) rewrites the section
-"Simulator builds side by side" of ``bench/RESULTS.md`` from the rows: for each (before, after) pair
-of builds, newest first, per (task, size) the median rates and the medians of the per-body ratios.
+One row per (task, size, body) goes to ``bench/data/sim-builds.jsonl`` in the shared row format
+(``_results.make_row``: params the body, steps and the builds' ids, figures the three rates); a
+(task, size, body) already there for the same three builds, CPU and step count is not measured
+again.  Every run (and ``--report-only``) rewrites the section "Simulator builds side by side" of
+``bench/RESULTS.md`` from the rows: for each (before, after) pair of builds, newest first, per
+(task, size) the median rates and the medians of the per-body ratios.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import statistics
 import sys
-import time
 import zipfile
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -90,9 +89,9 @@ def _start_worker(build: str, before: Path | None) -> JsonWorker:
 def report() -> str:
     """This benchmark's section body from the rows: one table per (before, after) pair of builds, newest first."""
     sys.path.insert(0, str(HERE))
-    from _results import read_jsonl
+    from _results import flat_row, read_jsonl
 
-    rows = read_jsonl(DATA)
+    rows = [flat_row(r) for r in read_jsonl(DATA)]
     if not rows:
         return "No rows yet."
     pairs = list(dict.fromkeys((r["patch_before"], r["patch_after"]) for r in reversed(rows)))
@@ -106,7 +105,7 @@ def report() -> str:
             if (r["patch_before"], r["patch_after"]) == pair:
                 cells.setdefault((r["task"], int(r["size"])), []).append(r)
         some = [r for rs in cells.values() for r in rs]
-        loads = [r["load_1min"] for r in some]
+        loads = [r["load"] for r in some]
         lines += [f"### `{pair[1]}` against `{pair[0]}`", "",
                   f"Commit {some[-1]['commit']}, CPU {some[0]['cpu']}, 1-min load {min(loads):.1f}–{max(loads):.1f} "
                   "while measuring.", "",
@@ -160,7 +159,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.before is None or not args.before.is_file():
         ap.error("--before WHEEL is required (a patched evogym wheel)")
     sys.path.insert(0, str(HERE))
-    from _results import cpu_model, load_average, read_jsonl
+    from _results import append_row, cpu_model, flat_row, load_average, make_row, read_jsonl
 
     before = unpack(args.before)
     workers = {b: _start_worker(b, before) for b in BUILDS}
@@ -168,7 +167,7 @@ def main(argv: list[str] | None = None) -> int:
     if ids["stock"]["build"] != "stock" or "stock" in (ids["before"]["build"], ids["after"]["build"]):
         ap.error(f"need the stock build and two patched ones; got {ids}")
     cpu = cpu_model()
-    done = {(r["task"], int(r["size"]), int(r["body"])) for r in read_jsonl(DATA)
+    done = {(r["task"], int(r["size"]), int(r["body"])) for r in map(flat_row, read_jsonl(DATA))
             if (r["patch_before"], r["patch_after"], r["cpu"], r["steps"]) ==
             (ids["before"]["patch"], ids["after"]["patch"], cpu, args.steps)}
     turn = 0
@@ -192,16 +191,13 @@ def main(argv: list[str] | None = None) -> int:
                         left -= n
                     for b in BUILDS:
                         workers[b].ask({"kind": "close"})
-                    row = {"commit": _commit(), "cpu": cpu, "load_1min": round(load, 2),
-                           "time": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "task": task, "size": size,
-                           "body": k, "steps": args.steps, "seed": args.seed,
-                           "patch_before": ids["before"]["patch"], "patch_after": ids["after"]["patch"],
-                           **{f"sps_{b}": args.steps / cpu_s[b] for b in BUILDS}}
-                    DATA.parent.mkdir(parents=True, exist_ok=True)
-                    with DATA.open("a") as f:
-                        f.write(json.dumps(row, sort_keys=True) + "\n")
-                    print(f"{task} {size}x{size} body {k}: stock {row['sps_stock']:.0f}, before "
-                          f"{row['sps_before']:.0f}, after {row['sps_after']:.0f} steps/s, load {load:.1f}",
+                    figures = {f"sps_{b}": args.steps / cpu_s[b] for b in BUILDS}
+                    append_row(DATA, make_row(
+                        "sim-builds", {"task": task, "size": size, "body": k, "steps": args.steps, "seed": args.seed,
+                                       "patch_before": ids["before"]["patch"], "patch_after": ids["after"]["patch"]},
+                        figures, commit=_commit(), cpu=cpu, load=round(load, 2)))
+                    print(f"{task} {size}x{size} body {k}: stock {figures['sps_stock']:.0f}, before "
+                          f"{figures['sps_before']:.0f}, after {figures['sps_after']:.0f} steps/s, load {load:.1f}",
                           file=sys.stderr, flush=True)
     finally:
         for w in workers.values():
