@@ -1,4 +1,4 @@
-"""Agent fidelity measurements of issue 12 (the agent as the paper describes it), before vs after.
+"""Agent fidelity measurements (the agent as the paper describes it): a source tree before a change vs now.
 
 ``corpus``: the parse corpus (tests/skills/parse_corpus.jsonl, answers in the shapes hosted models
   produce): share of answers whose meaning is clear that parse correctly, share of answers that would

@@ -1,4 +1,4 @@
-"""What ``autorobotist experiment paper-table1 / paper-table2 --dry-run`` estimates (issue 20).
+"""What ``autorobotist experiment paper-table1 / paper-table2 --dry-run`` estimates.
 
 For each shipped paper config: core-hours, the critical path (the longest chain of runs, each
 generation waiting for its slowest body and then its LLM calls) and the wall time on 16 / 64 / 256

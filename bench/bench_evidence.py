@@ -1,4 +1,4 @@
-"""Issue 17 measurements: the library's evidence under a scripted "real model" on a loopback endpoint.
+"""The library's evidence under a scripted "real model" on a loopback endpoint.
 
 ``credit``: an in-memory agent run (debug protocol) whose openai backend talks HTTP to the scripted fake
   (tests/llm/scripted_model.py) that always answers ``beta_frame`` / ``pos_0``; the library starts with two

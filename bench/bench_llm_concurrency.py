@@ -1,4 +1,4 @@
-"""LLM phase of one generation, one call after the other vs concurrent (issue 20).
+"""LLM phase of one generation, one call after the other vs concurrent.
 
 The agent (Walker-v0 5×5, the paper's defaults: 15 Path A slots over 5 elite parents) talks to a
 loopback OpenAI-compatible fake (``bench/_fake_llm.py``) that sleeps ``--delay`` seconds (default 2)

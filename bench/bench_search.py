@@ -1,4 +1,4 @@
-"""Search-run benchmarks (issue: search runs).
+"""Search-run benchmarks.
 
 1. GA bookkeeping per generation, excluding evaluation (ask + tell at population 25, instant fitness);
 2. run-store overhead per evaluation record (one transactional write, synchronous=FULL, WAL);

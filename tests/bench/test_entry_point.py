@@ -36,8 +36,13 @@ def test_an_unknown_sub_command_fails(capsys):
 
 
 def test_the_page_is_what_the_data_gives():
-    """bench/RESULTS.md is generated: after new rows or a hand edit, `python bench/run.py report`."""
-    assert report.PAGE.read_text() == report.page(), "run: python bench/run.py report"
+    """bench/RESULTS.md is generated: after new rows or a hand edit, `python bench/run.py report`.  The sections
+    that take minutes to render are taken as they stand (``python bench/run.py report --check`` renders all;
+    tests/bench/test_fidelity_stats.py checks the fidelity panel's report itself)."""
+    text = report.PAGE.read_text()
+    standing = report.split_sections(text)
+    slow = {h: standing[h] for h in report.SLOW_SECTIONS}
+    assert text == report.page(sections=slow), "run: python bench/run.py report"
 
 
 def test_the_page_says_it_is_generated_and_keeps_the_text_sections():
