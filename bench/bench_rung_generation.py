@@ -43,7 +43,7 @@ warnings.filterwarnings("ignore", category=UserWarning)
 warnings.filterwarnings("ignore", category=DeprecationWarning)
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _results import cpu_model, git_commit, load_average, machine_line, read_jsonl, write_section  # noqa: E402
+from _results import cpu_model, git_commit, load_average, read_jsonl, write_section  # noqa: E402
 
 from autorobotist.design.body import Body  # noqa: E402
 from autorobotist.evaluation.protocols import make_protocol  # noqa: E402
@@ -173,8 +173,8 @@ def report(rows: list[dict[str, Any]] | None = None) -> str:
     o = outcome(rows)
     mine = [r for r in rows if r.get("cpu") == cpu_model()]
     lines = [
-        f"- Generated {machine_line()} from `bench/data/rung-generation.jsonl` ({len(rows)} rows, {len(mine)} on "
-        f"this CPU model; commits {', '.join(sorted({r['commit'] for r in mine})) or '–'}; load "
+        f"- From `bench/data/rung-generation.jsonl`: {len(rows)} rows, {len(mine)} on this machine's CPU model "
+        f"({cpu_model()}; commits {', '.join(sorted({r['commit'] for r in mine})) or '–'}; load "
         + (f"{min(r['load'] for r in mine):.1f}–{max(r['load'] for r in mine):.1f}" if mine else "–") + ").",
         f"- The generation: the first one of `autorobotist run --method ga --task {TASK} --size {SIZE} --seed "
         f"{SEED} --pop-size {POP} --budget {BUDGET}` ({POP} bodies). Full job: `{FULL}`; rung: `{RUNG_PROTOCOL}` with "

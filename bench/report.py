@@ -25,6 +25,7 @@ ROW_SECTIONS: dict[str, str] = {
     "## Rung screen (bench/bench_rung_screen.py)": "bench_rung_screen",
     "## EvoGym 1.0 PPO against paper (bench/bench_e1_ppo.py)": "bench_e1_ppo",
     "## Learning-rate schedules (bench/bench_lr_schedule.py)": "bench_lr_schedule",
+    "## Rung screen on one real generation (bench/bench_rung_generation.py)": "bench_rung_generation",
     "## LLM tokens per operation": "bench_llm_tokens",
 }
 """Each section rendered from data rows: its head and the script whose ``report()`` returns its body."""

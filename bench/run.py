@@ -37,6 +37,7 @@ BENCHMARKS: dict[str, tuple[str, str]] = {
     "rung-screen": ("bench_rung_screen.py", "rung screening from the fidelity panel's curves (offline)"),
     "e1-ppo": ("bench_e1_ppo.py", "EvoGym 1.0's own PPO code beside the paper protocol"),
     "lr-schedule": ("bench_lr_schedule.py", "the paper and paper-decay learning-rate schedules side by side"),
+    "rung-generation": ("bench_rung_generation.py", "one real generation under the rung screen and under paper"),
     "agent-fidelity": ("bench_agent_fidelity.py", "the parse corpus and Eq. 2 updates"),
     "evidence": ("bench_evidence.py", "the library's evidence under a scripted model on a loopback endpoint"),
     "ablations": ("bench_ablations.py", "the A1-A4 ablations of ablations-pusher at an affordable setting"),

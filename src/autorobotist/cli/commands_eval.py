@@ -39,7 +39,9 @@ def _configure_evaluate(p: argparse.ArgumentParser) -> None:
     p.add_argument("--size", type=int, default=5, help="grid side n (5 or 10)")
     p.add_argument("--body", required=True, metavar="FILE", help="body file: .json, .npz or a text grid")
     add_protocol_args(p)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0,
+                   help="the protocol's seed (PPO: its training envs get seed + i, its evaluation episodes seed + 1000 "
+                        "+ i; default 0)")
     p.add_argument("--timeout", type=seconds, default=None, help="seconds before the evaluation is abandoned")
     p.add_argument("--inline", action="store_true", help="evaluate in this process (no worker)")
     p.add_argument("--cores-per-eval", type=int, default=1, metavar="N",
@@ -93,7 +95,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
 
 def _configure_tasks(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--json", action="store_true")
+    p.add_argument("--json", action="store_true", help="print the task table as JSON")
     p.add_argument("--protocols", action="store_true", help="list the fitness protocols instead")
 
 
