@@ -98,8 +98,12 @@ def main(argv: list[str] | None = None) -> int:
 
     ap = argparse.ArgumentParser(prog="bench/run.py report", description=__doc__.split("\n\n")[0])
     ap.add_argument("--check", action="store_true", help="write nothing; exit 1 when the page differs from the data")
+    ap.add_argument("--keep-slow", action="store_true",
+                    help="take the sections that take minutes to render (the fidelity panel's) as they stand on the "
+                         "page; render the others")
     args = ap.parse_args(argv)
-    text = page()
+    standing = split_sections(PAGE.read_text()) if args.keep_slow and PAGE.exists() else {}
+    text = page(sections={h: standing[h] for h in SLOW_SECTIONS if h in standing} or None)
     if args.check:
         same = PAGE.exists() and PAGE.read_text() == text
         print(f"{PAGE}: {'up to date' if same else 'differs from what bench/data gives'}")
