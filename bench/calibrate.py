@@ -29,6 +29,9 @@ from decimal import ROUND_HALF_UP, Decimal
 from pathlib import Path
 from typing import Any
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _results import read_jsonl as read_rows  # the records of a JSON-lines file
+
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT / "bench" / "data"
 PPO_SPEED = DATA / "ppo-speed.jsonl"
@@ -42,18 +45,6 @@ TRAIN_SIM_UNTIL = "2026-12-17T14:41"
 all on build ``fast-static-61716f0648b9``; later rows measured newer builds, which ``PHYSICS_GAIN`` relates."""
 
 
-def read_rows(path: Path) -> list[dict[str, Any]]:
-    """The records of a JSON-lines file (none if it does not exist; a torn last line is ignored)."""
-    if not path.exists():
-        return []
-    out = []
-    for line in path.read_text().splitlines():
-        if line.strip():
-            try:
-                out.append(json.loads(line))
-            except json.JSONDecodeError:
-                continue
-    return out
 
 
 def rounded(x: float, places: int) -> Decimal:
