@@ -90,11 +90,15 @@ def jobs_for(bodies: list[Body], full_params: dict[str, Any], screen: RungScreen
     return out
 
 
+def newest(rows: list[dict[str, Any]]) -> dict[tuple[int, str], dict[str, Any]]:
+    """(position, job) → the newest successful row of it on this machine's CPU model."""
+    cpu = cpu_model()
+    return {(r["pos"], r["job"]): r for r in rows if r.get("fitness") is not None and r.get("cpu") == cpu}
+
+
 def latest(rows: list[dict[str, Any]], job: str) -> dict[int, float]:
     """Position → the newest successful fitness of ``job`` ("rung" or "full") on this machine's CPU model."""
-    cpu = cpu_model()
-    return {r["pos"]: float(r["fitness"]) for r in rows
-            if r["job"] == job and r.get("fitness") is not None and r.get("cpu") == cpu}
+    return {pos: float(r["fitness"]) for (pos, kind), r in newest(rows).items() if kind == job}
 
 
 def run(workers: int, limit: int | None) -> None:
@@ -137,10 +141,7 @@ def outcome(rows: list[dict[str, Any]], n: int = POP, screen: RungScreen = SCREE
 
     ``complete`` is False until every rung and every full job of the ``n`` bodies is measured."""
     rung, full = latest(rows, "rung"), latest(rows, "full")
-    newest: dict[tuple[int, str], dict[str, Any]] = {}
-    for r in rows:
-        if r.get("fitness") is not None and r.get("cpu") == cpu_model():
-            newest[(r["pos"], r["job"])] = r
+    best_rows = newest(rows)
     out: dict[str, Any] = {"rungs": len(rung), "fulls": len(full), "n": n,
                            "complete": len(rung) == n and len(full) == n}
     if len(rung) < n:
@@ -151,7 +152,7 @@ def outcome(rows: list[dict[str, Any]], n: int = POP, screen: RungScreen = SCREE
         return out
     screened = {i: (full[i] if i in promoted else rung[i]) for i in range(n)}
     out["screened_top"] = sorted(range(n), key=lambda i: (-screened[i], i))[:top]
-    cpu = {k: float(v.get("cpu_s") or 0.0) for k, v in newest.items()}
+    cpu = {k: float(v.get("cpu_s") or 0.0) for k, v in best_rows.items()}
     out["screened_cpu_s"] = sum(cpu[(i, "rung")] for i in range(n)) + sum(cpu[(i, "full")] for i in promoted)
     if not out["complete"]:
         return out
@@ -162,7 +163,7 @@ def outcome(rows: list[dict[str, Any]], n: int = POP, screen: RungScreen = SCREE
     out["full_cpu_s"] = sum(cpu[(i, "full")] for i in range(n))
     out["cpu_ratio"] = out["screened_cpu_s"] / out["full_cpu_s"] if out["full_cpu_s"] else float("nan")
     last = screen.steps // 512
-    out["prefix_exact"] = sum(newest[(i, "rung")]["eval_curve"] == [p for p in newest[(i, "full")]["eval_curve"]
+    out["prefix_exact"] = sum(best_rows[(i, "rung")]["eval_curve"] == [p for p in best_rows[(i, "full")]["eval_curve"]
                                                                     if p[0] <= last] for i in range(n))
     out["fitness"] = {"rung": [rung[i] for i in range(n)], "full": [full[i] for i in range(n)]}
     return out
