@@ -8,9 +8,10 @@ The bodies are the fidelity panel's 5×5 Walker-v0, Carrier-v0 and Pusher-v0 bod
 (``bench_fidelity.panel()``: per task two samples, two mutants, two random bodies), each with PPO seeds
 0 and 1 under both schedules, on this machine (bits are per CPU kind, so both schedules of a pair always
 run on the same machine).  The queue runs in pairs — one (body, seed) under ``paper`` then under
-``paper-decay`` — going round the tasks, so an interrupted run leaves complete pairs over all three
-tasks.  Each finished evaluation is appended as one JSON line to ``bench/data/lr-schedule.jsonl``
-(commit, CPU, load, body, task, protocol, seed, fitness, curve, CPU seconds); a rerun skips what is there.
+``paper-decay`` — going round the tasks, three bodies per task under both seeds before the next three, so
+an interrupted run leaves complete pairs over all three tasks.  Each finished evaluation is appended as
+one JSON line to ``bench/data/lr-schedule.jsonl`` (commit, CPU, load, body, task, protocol, seed, fitness,
+curve, CPU seconds); a rerun skips what is there.
 
 ``report`` writes bench/RESULTS.md's section ``## Learning-rate schedules (bench/bench_lr_schedule.py)``
 from the complete pairs there: per task and pooled, the mean fitness under each schedule, the mean
@@ -63,6 +64,8 @@ RESULTS = Path(__file__).resolve().parent / "RESULTS.md"
 SECTION = "## Learning-rate schedules (bench/bench_lr_schedule.py)"
 DECIDE_AT = 18
 """Complete pairs needed before the report states a verdict (the issue's floor: 18 evaluations per side)."""
+BLOCK = 3
+"""Bodies per task that run under both seeds before the next ones start (3 tasks × 3 bodies × 2 seeds = 18)."""
 
 
 def log(msg: str) -> None:
@@ -75,15 +78,21 @@ Job = tuple[dict[str, Any], str, int]
 
 
 def planned_jobs() -> list[Job]:
-    """(panel entry, protocol, seed) in run order: pairs of schedules, round the tasks, seed 0 first."""
+    """(panel entry, protocol, seed) in run order: pairs of schedules, round the tasks.
+
+    The panel's bodies go in blocks of :data:`BLOCK` per task: a block's bodies run under seed 0, then
+    under seed 1, before the next block starts, so the first :data:`DECIDE_AT` pairs hold three bodies
+    per task with both seeds each.
+    """
     entries = [e for e in panel() if e["size"] == SIZE and e["task"] in TASKS]
     by_task = {t: [e for e in entries if e["task"] == t] for t in TASKS}
     per_task = min(len(v) for v in by_task.values())
     jobs: list[Job] = []
-    for seed in SEEDS:
-        for i in range(per_task):
-            for t in TASKS:
-                jobs += [(by_task[t][i], proto, seed) for proto in SCHEDULES]
+    for start in range(0, per_task, BLOCK):
+        for seed in SEEDS:
+            for i in range(start, min(start + BLOCK, per_task)):
+                for t in TASKS:
+                    jobs += [(by_task[t][i], proto, seed) for proto in SCHEDULES]
     return jobs
 
 

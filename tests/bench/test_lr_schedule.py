@@ -22,7 +22,11 @@ def test_the_queue_runs_both_schedules_of_a_pair_back_to_back_round_the_tasks() 
     for (e1, p1, s1), (e2, p2, s2) in zip(jobs[::2], jobs[1::2], strict=True):
         assert (p1, p2) == ("paper", "paper-decay") and s1 == s2 and e1["body"].hash == e2["body"].hash
     assert [e["task"] for e, _, _ in jobs[:6:2]] == list(b.TASKS)
-    assert {s for _, _, s in jobs[:36]} == {0}
+    assert [s for _, _, s in jobs[::18]] == [0, 1, 0, 1]  # blocks of 3 bodies x 3 tasks, seed 0 then 1
+    first = jobs[:2 * b.DECIDE_AT]  # the pairs the verdict waits for: 3 bodies per task, both seeds each
+    bodies = {(e["task"], e["body"].hash) for e, _, _ in first}
+    assert len(bodies) == 9 and {(e["task"], e["body"].hash, s) for e, _, s in first} == {
+        (t, h, s) for t, h in bodies for s in b.SEEDS}
 
 
 def test_pairs_need_both_schedules_on_one_cpu_and_the_newest_row_wins() -> None:
