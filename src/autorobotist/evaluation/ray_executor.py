@@ -218,15 +218,41 @@ def _first_line(exc: BaseException) -> str:
     return first(exc)
 
 
+H2_PREFACE = b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n" + b"\x00\x00\x00\x04\x00\x00\x00\x00\x00"
+"""An HTTP/2 client's connection preface and an empty SETTINGS frame: what a gRPC client sends first."""
+
+
 def _speaks_http1(sock: socket.socket, timeout_s: float) -> bool:
-    """True when the peer answers an HTTP/1.0 request as an HTTP/1 server does (a dashboard, a web
-    service): Ray's GCS speaks gRPC (HTTP/2 only) and never answers ``HTTP/1.x``."""
+    """True when the peer answers an HTTP/1.0 request with an HTTP/1 status line."""
     try:
         sock.settimeout(timeout_s)
         sock.sendall(b"GET / HTTP/1.0\r\nHost: ray\r\n\r\n")
         return sock.recv(16).startswith(b"HTTP/1")
     except OSError:
         return False
+
+
+def _gcs_answer(sock: socket.socket, timeout_s: float) -> str:
+    """How the peer answers :data:`H2_PREFACE`: ``"grpc"`` (an HTTP/2 server's SETTINGS frame, as Ray's
+    GCS, a gRPC server, sends at once), ``"http1"`` (an HTTP/1 server: a dashboard, a web service),
+    ``"silent"`` (nothing within ``timeout_s``, or the connection closed) or ``"other"`` (other bytes)."""
+    data = b""
+    try:
+        sock.settimeout(timeout_s)
+        sock.sendall(H2_PREFACE)
+        end = time.monotonic() + timeout_s
+        while len(data) < 9 and time.monotonic() < end:
+            chunk = sock.recv(64)
+            if not chunk:
+                break
+            data += chunk
+    except OSError:
+        pass
+    if data.startswith(b"HTTP/1"):
+        return "http1"
+    if len(data) >= 4 and data[3] == 0x04:  # frame header: 3 bytes length, 1 byte type (4 = SETTINGS)
+        return "grpc"
+    return "silent" if not data else "other"
 
 
 def single_local_instance() -> None:
@@ -244,8 +270,10 @@ def single_local_instance() -> None:
 
 
 def _check_reachable(address: str, timeout_s: float) -> None:
-    """Raise :class:`RayUnavailableError` unless the cluster's GCS port accepts a TCP connection and is
-    not an HTTP/1 service (the dashboard's port 8265, a URL given where the GCS address belongs)."""
+    """Raise :class:`RayUnavailableError` unless the cluster's GCS port accepts a TCP connection and answers
+    as a gRPC server does (:func:`_gcs_answer`): an HTTP/1 service (the dashboard's port 8265), a service
+    that stays silent or speaks another protocol, or a URL given where the GCS address belongs would
+    otherwise leave ``ray.init`` retrying for minutes."""
     if address.startswith("ray://") or address in ("auto", "local"):
         return
     if "://" in address:
@@ -259,11 +287,22 @@ def _check_reachable(address: str, timeout_s: float) -> None:
     while True:
         try:
             with socket.create_connection((host, int(port)), timeout=min(5.0, timeout_s)) as sock:
-                if _speaks_http1(sock, min(5.0, timeout_s)):
-                    raise RayUnavailableError(
-                        f"{address} answers HTTP, not Ray's GCS (the dashboard's port?): give the head's GCS "
-                        "address, port 6379 by default (`ray start --head --port`)")
+                if os.environ.get("RAY_USE_TLS", "0").lower() in ("1", "true"):
+                    return  # a TLS GCS answers a handshake, not a bare preface: ray.init checks it
+                answer = _gcs_answer(sock, min(5.0, timeout_s))
+            if answer == "other":  # an HTTP/1 server may answer a preface without a status line: ask it as one
+                with socket.create_connection((host, int(port)), timeout=min(5.0, timeout_s)) as sock:
+                    answer = "http1" if _speaks_http1(sock, min(5.0, timeout_s)) else answer
+            if answer == "grpc":
                 return
+            if answer == "http1":
+                raise RayUnavailableError(
+                    f"{address} answers HTTP, not Ray's GCS (the dashboard's port?): give the head's GCS "
+                    "address, port 6379 by default (`ray start --head --port`)")
+            how = f"no answer in {min(5.0, timeout_s):g} s" if answer == "silent" else "it answers in another protocol"
+            raise RayUnavailableError(
+                f"{address} accepts connections but does not answer as Ray's GCS (a gRPC server; {how}): "
+                "give the head's GCS address, port 6379 by default (`ray start --head --port`)")
         except OSError as exc:
             last = f"{type(exc).__name__}: {exc}"
         if time.monotonic() >= deadline:
