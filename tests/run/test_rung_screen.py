@@ -288,6 +288,27 @@ def test_an_experiment_on_the_pool_screens_as_a_direct_run_does_and_keeps_the_fu
             assert kept == unscreened  # a pruned body keeps its rung's controller (the file exists, read above)
 
 
+@pytest.mark.slow
+def test_an_experiment_on_a_ray_cluster_screens_as_a_direct_run_does(runs, tmp_path):
+    """The rung and promotion evaluations go through the Ray executor (a cluster of this test's own): the
+    same records as the in-process screened run."""
+    pytest.importorskip("ray")
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "evaluation"))
+    from ray_cluster_util import local_cluster
+
+    from autorobotist.experiment.runner import run_experiment
+
+    with local_cluster(head_cpus=2) as c:
+        res = run_experiment(_screened_spec(), tmp_path / "x", executor="ray", ray_address=c.address, workers=2,
+                             log=None, heartbeat_s=None)
+    assert res.ok
+    (p,) = res.final
+    assert [(r.body_hash, r.fitness, r.details["rung"], r.details["train_steps"]) for r in _records(p.path)] == [
+        (r.body_hash, r.fitness, r.details["rung"], r.details["train_steps"]) for r in runs["screened"]]
+
+
 def test_retry_failed_re_evaluates_a_promoted_body_whose_full_training_failed(runs, tmp_path, monkeypatch):
     from autorobotist.evaluation.protocols.ppo import ShortPPOProtocol
 
