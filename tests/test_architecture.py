@@ -170,7 +170,6 @@ LARGE_FILES = {
     "skills/prompts.py": "prompt templates: the shipped and --prompts sets, their checks and bounds, rendering",
     "search/auto.py": "the Auto-Robotist agent's ask/tell: Path A/B proposals and the library upkeep after evaluation",
     "llm/openai_backend.py": "one chat-completions call end to end: attempts, retries, adaptations, circuit, budget",
-    "evaluation/ray_executor.py": "the Ray executor: evaluations as tasks on checked nodes, the pool's retry policy",
 }
 
 

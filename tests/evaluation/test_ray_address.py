@@ -15,7 +15,7 @@ import pytest
 
 ray = pytest.importorskip("ray")
 
-from autorobotist.evaluation.ray_executor import RayUnavailableError, _check_reachable  # noqa: E402
+from autorobotist.evaluation.ray_connect import RayUnavailableError, check_reachable  # noqa: E402
 
 from .ray_cluster_util import local_cluster  # noqa: E402
 
@@ -33,7 +33,7 @@ class _Quiet(BaseHTTPRequestHandler):
 def test_a_url_is_refused_at_once():
     t0 = time.monotonic()
     with pytest.raises(RayUnavailableError, match="is a URL"):
-        _check_reachable("http://127.0.0.1:8265", 15.0)
+        check_reachable("http://127.0.0.1:8265", 15.0)
     assert time.monotonic() - t0 < 1
 
 
@@ -43,7 +43,7 @@ def test_an_http_service_on_the_port_is_not_ray():
     try:
         t0 = time.monotonic()
         with pytest.raises(RayUnavailableError, match="answers HTTP, not Ray's GCS"):
-            _check_reachable(f"127.0.0.1:{srv.server_address[1]}", 15.0)
+            check_reachable(f"127.0.0.1:{srv.server_address[1]}", 15.0)
         assert time.monotonic() - t0 < 6
     finally:
         srv.shutdown()
@@ -77,14 +77,14 @@ def test_a_silent_service_on_the_port_is_not_ray():
     with tcp_service(None) as address:
         t0 = time.monotonic()
         with pytest.raises(RayUnavailableError, match=r"does not answer as Ray's GCS .*no answer in 5 s"):
-            _check_reachable(address, 15.0)
+            check_reachable(address, 15.0)
         assert time.monotonic() - t0 < 8
 
 
 def test_a_service_speaking_another_protocol_is_not_ray():
-    with tcp_service(b"SSH-2.0-OpenSSH_9.2\r\n") as address:
-        with pytest.raises(RayUnavailableError, match="does not answer as Ray's GCS .*another protocol"):
-            _check_reachable(address, 15.0)
+    with tcp_service(b"SSH-2.0-OpenSSH_9.2\r\n") as address, \
+            pytest.raises(RayUnavailableError, match=r"does not answer as Ray's GCS .*another protocol"):
+        check_reachable(address, 15.0)
 
 
 def test_the_cli_stops_on_a_silent_port_with_one_line_and_exit_2(tmp_path):
@@ -104,7 +104,7 @@ def test_the_cli_stops_on_a_silent_port_with_one_line_and_exit_2(tmp_path):
 def test_a_real_head_passes_quickly():
     with local_cluster(head_cpus=0) as c:
         t0 = time.monotonic()
-        _check_reachable(c.address, 15.0)
+        check_reachable(c.address, 15.0)
         assert time.monotonic() - t0 < 6
 
 
