@@ -4,7 +4,7 @@ Parts (sub-commands):
 
 - ``timing``: (a) wall and CPU time of one ``open-loop`` evaluation (default parameters) on the four
   sample bodies; ``ppo-short`` and ``paper`` are extrapolated from the per-step cost of a 20,480-step
-  run of the recipe (512k steps are not run here; the fidelity panel, ``bench/bench_fidelity.py``,
+  run of the recipe (512k steps are not run here; the fidelity panel, ``studies/fidelity.py``,
   measures whole ``paper`` runs); (b) PPO overhead = PPO training time per env step ÷ simulation
   time per step with uniform random actions on the same body (measured before and after, averaged),
   for EvoGym 1.0's recipe and, side by side in the same run, for the same code with the action
@@ -13,7 +13,7 @@ Parts (sub-commands):
 - ``report``: (re)write the section from whatever results exist.
 
 How well each cheaper protocol ranks bodies against the full ``paper`` fitness is the fidelity
-panel's job (``bench/bench_fidelity.py``).  The section is
+panel's job (``studies/fidelity.py``).  The section is
 ``## Fitness protocols (bench/bench_protocols.py)``; the rest of RESULTS.md is left untouched.
 """
 
@@ -240,7 +240,7 @@ def section_text(out: Path) -> str:
             "",
         ]
     lines += ["**(c) Rank agreement with the full `paper` fitness**: see the fidelity panel "
-              "(`bench/bench_fidelity.py`, section *Fidelity panel* below). The ρ = 0.003 (open-loop vs "
+              "(`studies/fidelity.py`, section *Fidelity panel* of `studies/RESULTS.md`). The ρ = 0.003 (open-loop vs "
               "ppo-short, n = 18) reported here before was measured against PPO version 1 (sb3 defaults, no "
               "action offset, no normalisation: most bodies never left the fully contracted start) and is "
               "withdrawn with that recipe.", ""]

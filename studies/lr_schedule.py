@@ -5,22 +5,22 @@ the run), which is what the code behind the paper's numbers ran; ``paper-decay``
 over the run, which is what the paper's Appendix B table states.  Everything else is the same recipe.
 
 The bodies are the fidelity panel's 5×5 Walker-v0, Carrier-v0 and Pusher-v0 bodies
-(``bench_fidelity.panel()``: per task two samples, two mutants, two random bodies), each with PPO seeds
+(``fidelity.panel()``: per task two samples, two mutants, two random bodies), each with PPO seeds
 0 and 1 under both schedules, on this machine (bits are per CPU kind, so both schedules of a pair always
 run on the same machine).  The queue runs in pairs — one (body, seed) under ``paper`` then under
 ``paper-decay`` — going round the tasks, three bodies per task under both seeds before the next three, so
 an interrupted run leaves complete pairs over all three tasks.  Each finished evaluation is appended as
-one JSON line to ``bench/data/lr-schedule.jsonl`` (commit, CPU, load, body, task, protocol, seed, fitness,
+one JSON line to ``studies/data/lr-schedule.jsonl`` (commit, CPU, load, body, task, protocol, seed, fitness,
 curve, CPU seconds); a rerun skips what is there.
 
-``report`` writes bench/RESULTS.md's section ``## Learning-rate schedules (bench/bench_lr_schedule.py)``
+``report`` writes studies/RESULTS.md's section ``## Learning-rate schedules (studies/lr_schedule.py)``
 from the complete pairs there: per task and pooled, the mean fitness under each schedule, the mean
 paired difference (decay − paper) with a bootstrap interval over pairs, the rank agreement of the two
 schedules (Spearman ρ over the pairs) beside the seed-to-seed ρ of ``paper`` itself, and the verdict.
 
-    PYTHONPATH=src nohup nice -n 10 .venv/bin/python bench/bench_lr_schedule.py run --workers 1 \\
+    PYTHONPATH=src nohup nice -n 10 .venv/bin/python studies/lr_schedule.py run --workers 1 \\
         >> /tmp/lr-schedule.log 2>&1 &
-    PYTHONPATH=src .venv/bin/python bench/bench_lr_schedule.py report
+    PYTHONPATH=src .venv/bin/python studies/lr_schedule.py report
 
 Each evaluation costs about 4–6 core-minutes on the patched simulator (72 in all).
 """
@@ -41,6 +41,7 @@ import numpy as np
 
 warnings.filterwarnings("ignore", category=UserWarning)
 warnings.filterwarnings("ignore", category=DeprecationWarning)
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))  # the shared _results
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _results import (  # noqa: E402
@@ -52,7 +53,7 @@ from _results import (  # noqa: E402
     spearman,
     write_section,
 )
-from bench_fidelity import SIZE, TASKS, panel  # noqa: E402
+from fidelity import SIZE, TASKS, panel  # noqa: E402
 
 from autorobotist.evaluation.protocols import make_protocol  # noqa: E402
 
@@ -61,7 +62,7 @@ SCHEDULES = ("paper", "paper-decay")
 SEEDS = (0, 1)
 DATA = Path(__file__).resolve().parent / "data" / "lr-schedule.jsonl"
 RESULTS = Path(__file__).resolve().parent / "RESULTS.md"
-SECTION = "## Learning-rate schedules (bench/bench_lr_schedule.py)"
+SECTION = "## Learning-rate schedules (studies/lr_schedule.py)"
 DECIDE_AT = 18
 """Complete pairs needed before the report states a verdict (the issue's floor: 18 evaluations per side)."""
 BLOCK = 3
@@ -220,7 +221,7 @@ def report() -> str:
     loads = [r["load"] for r in rows if r.get("load") is not None]
     cpu_s = [r["cpu_s"] for r in rows if r.get("cpu_s")]
     lines = [
-        f"{len(rows)} evaluations in `bench/data/lr-schedule.jsonl` ({', '.join(cpus) or 'none'}; load average "
+        f"{len(rows)} evaluations in `studies/data/lr-schedule.jsonl` ({', '.join(cpus) or 'none'}; load average "
         f"during them {_f(min(loads), 1) + '–' + _f(max(loads), 1) if loads else '–'}; "
         f"median {_f(float(np.median(cpu_s)) / 60 if cpu_s else None, 1)} core-minutes each). "
         "Protocols `paper` (learning rate over EvoGym 1.0's 10M-step horizon) and `paper-decay` (linear to 0 "

@@ -11,8 +11,8 @@ code before the change), in a subprocess on that code, side by side in one invoc
 
 Usage::
 
-    .venv/bin/python bench/bench_agent_fidelity.py corpus [--before-src /tmp/old/src] [--results bench/RESULTS.md]
-    .venv/bin/python bench/bench_agent_fidelity.py eq2 --budget 250 --seeds 0 1 2 [--before-src ...]
+    .venv/bin/python studies/agent_fidelity.py corpus [--before-src /tmp/old/src] [--results studies/RESULTS.md]
+    .venv/bin/python studies/agent_fidelity.py eq2 --budget 250 --seeds 0 1 2 [--before-src ...]
 """
 
 from __future__ import annotations
@@ -27,6 +27,7 @@ import tempfile
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parent / "bench"))  # the shared _results
 sys.path.insert(0, str(HERE))
 sys.path.insert(0, str(HERE.parent / "tests" / "skills"))
 
@@ -176,9 +177,9 @@ def main() -> None:
     from _results import machine_line, write_section
 
     if args.kind == "corpus":
-        head, body = "## Parse corpus (bench/bench_agent_fidelity.py corpus)", corpus_section(after, before)
+        head, body = "## Parse corpus (studies/agent_fidelity.py corpus)", corpus_section(after, before)
     else:
-        head, body = "## Eq. 2 updates (bench/bench_agent_fidelity.py eq2)", eq2_section(after, before, args)
+        head, body = "## Eq. 2 updates (studies/agent_fidelity.py eq2)", eq2_section(after, before, args)
     body = f"{machine_line()}\n\n{body}"
     print(body)
     write_section(Path(args.results), head, body)

@@ -18,7 +18,7 @@ same in a subprocess on that code; every number is computed here from the run st
 
 Usage::
 
-    PYTHONPATH=src .venv/bin/python bench/bench_evidence.py [--seeds 0 1 2] [--before-src /work/main/src]
+    PYTHONPATH=src .venv/bin/python studies/evidence.py [--seeds 0 1 2] [--before-src /work/main/src]
 """
 
 from __future__ import annotations

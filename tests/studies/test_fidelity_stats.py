@@ -1,4 +1,4 @@
-"""The statistics behind bench/RESULTS.md's fidelity panel (bench/_results.py, bench/bench_fidelity.py)."""
+"""The statistics behind studies/RESULTS.md's fidelity panel (bench/_results.py, studies/fidelity.py)."""
 
 from __future__ import annotations
 
@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench"))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "studies"))
 
 from _results import spearman, spearman_p_exact
 
@@ -29,7 +30,7 @@ def test_exact_spearman_p_counts_permutations() -> None:
 
 
 def test_prefix_fitness_reads_the_curve_by_training_steps() -> None:
-    from bench_fidelity import prefix_fitness
+    from fidelity import prefix_fitness
 
     curve = [[50, 1.0], [100, 3.0], [150, 2.0]]
     assert prefix_fitness(curve, 51 * 512) == 1.0  # the evaluation after update 50 follows 51 × 512 steps
@@ -114,7 +115,7 @@ def test_screen_gaussian_matches_the_limits() -> None:
 def test_the_extended_plan_keeps_the_first_panel_and_its_results() -> None:
     import json
 
-    import bench_fidelity as bf
+    import fidelity as bf
     from _results import read_jsonl
 
     jobs = bf.planned_jobs(bf.VERIFY_SHORT)
@@ -136,7 +137,7 @@ def test_the_extended_plan_keeps_the_first_panel_and_its_results() -> None:
 def test_report_states_a_partial_panel(tmp_path, monkeypatch) -> None:
     import json
 
-    import bench_fidelity as bf
+    import fidelity as bf
     from _results import read_jsonl
 
     rows = [r for r in read_jsonl(bf.DATA) if r["task"] == "Walker-v0" and r.get("size", 5) == 5]

@@ -14,16 +14,16 @@ the full fitness of all 25, and the screened run stores the full fitness of the 
 fitness (:meth:`~autorobotist.run.rung.RungScreen.promote`) and the rung fitness of the others. The
 queue runs every rung first and then the full jobs in the order of the rung ranking, so an interrupted
 run has the screened run's records complete first. Each finished evaluation is appended as one JSON
-line to ``bench/data/rung-generation.jsonl``; a rerun skips what is there.
+line to ``studies/data/rung-generation.jsonl``; a rerun skips what is there.
 
-``report`` writes bench/RESULTS.md's section ``## Rung screen on one real generation
-(bench/bench_rung_generation.py)``: whether the two runs hold the same best body and the same top 5,
+``report`` writes studies/RESULTS.md's section ``## Rung screen on one real generation
+(studies/rung_generation.py)``: whether the two runs hold the same best body and the same top 5,
 the CPU ratio (rung CPU of all 25 plus full CPU of the promoted k, over full CPU of all 25), and whether
 each rung's curve is its full run's curve up to the rung (the exact-prefix property, from the data).
 
-    PYTHONPATH=src nohup nice -n 10 .venv/bin/python bench/bench_rung_generation.py run --workers 2 \\
+    PYTHONPATH=src nohup nice -n 10 .venv/bin/python studies/rung_generation.py run --workers 2 \\
         >> /tmp/rung-generation.log 2>&1 &
-    PYTHONPATH=src .venv/bin/python bench/bench_rung_generation.py report
+    PYTHONPATH=src .venv/bin/python studies/rung_generation.py report
 
 The full jobs cost about 4–6 core-minutes each on the patched simulator, the rungs a tenth of that.
 """
@@ -41,6 +41,7 @@ from typing import Any
 
 warnings.filterwarnings("ignore", category=UserWarning)
 warnings.filterwarnings("ignore", category=DeprecationWarning)
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))  # the shared _results
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _results import cpu_model, git_commit, load_average, read_jsonl, write_section  # noqa: E402
@@ -58,7 +59,7 @@ SCREEN = RungScreen(51_200, 10)
 TOP = 5
 DATA = Path(__file__).resolve().parent / "data" / "rung-generation.jsonl"
 RESULTS = Path(__file__).resolve().parent / "RESULTS.md"
-SECTION = "## Rung screen on one real generation (bench/bench_rung_generation.py)"
+SECTION = "## Rung screen on one real generation (studies/rung_generation.py)"
 
 
 def log(msg: str) -> None:
@@ -174,7 +175,7 @@ def report(rows: list[dict[str, Any]] | None = None) -> str:
     o = outcome(rows)
     mine = [r for r in rows if r.get("cpu") == cpu_model()]
     lines = [
-        f"- From `bench/data/rung-generation.jsonl`: {len(rows)} rows, {len(mine)} on this machine's CPU model "
+        f"- From `studies/data/rung-generation.jsonl`: {len(rows)} rows, {len(mine)} on this machine's CPU model "
         f"({cpu_model()}; commits {', '.join(sorted({r['commit'] for r in mine})) or '–'}; load "
         + (f"{min(r['load'] for r in mine):.1f}–{max(r['load'] for r in mine):.1f}" if mine else "–") + ").",
         f"- The generation: the first one of `autorobotist run --method ga --task {TASK} --size {SIZE} --seed "

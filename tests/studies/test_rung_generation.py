@@ -1,4 +1,4 @@
-"""The real-generation rung-screen benchmark (bench/bench_rung_generation.py): its generation, queue and outcome."""
+"""The real-generation rung-screen study (studies/rung_generation.py): its generation, queue and outcome."""
 
 from __future__ import annotations
 
@@ -8,8 +8,9 @@ from pathlib import Path
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench"))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "studies"))
 
-import bench_rung_generation as b
+import rung_generation as b
 from _results import cpu_model
 
 from autorobotist.evaluation.engine import InlineExecutor

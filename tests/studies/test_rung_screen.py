@@ -1,4 +1,4 @@
-"""bench/bench_rung_screen.py: rung fitness, screen survival and the second-seed floor on synthetic
+"""studies/rung_screen.py: rung fitness, screen survival and the second-seed floor on synthetic
 panels with known answers; the rows file (skip on rerun) and its report."""
 
 from __future__ import annotations
@@ -11,8 +11,9 @@ import numpy as np
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench"))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "studies"))
 
-import bench_rung_screen as rs
+import rung_screen as rs
 
 
 def test_rung_fitness_is_the_best_evaluation_up_to_the_rung() -> None:
@@ -165,7 +166,7 @@ def test_copies_of_a_body_in_a_generation_share_its_seed() -> None:
 
 
 def test_docs_noise_quotes_the_rows() -> None:
-    """docs/noise.md's rung-screen and seed-spread numbers are those of bench/data/rung-screen.jsonl."""
+    """docs/noise.md's rung-screen and seed-spread numbers are those of studies/data/rung-screen.jsonl."""
     doc = " ".join((Path(__file__).resolve().parents[2] / "docs" / "noise.md").read_text().split())
     rows = list(rs.current(rs.read_rows(), rs._sha(rs.PANEL)).values())
     assert rows, "no rows for the current panel data"

@@ -9,8 +9,8 @@ propose prompts, L2 rule lines (``- leaf_id=``) and exact-parent history entries
 children that named a rule, Diagnose and Merge calls, Path A / Path B slots, and the leaves and
 skills of the final library.
 
-Usage: .venv/bin/python bench/bench_ablations.py [--budget 500] [--seeds 0 1] [--protocol debug]
-       [--out /tmp/ablations] [--results bench/RESULTS.md]
+Usage: .venv/bin/python studies/ablations.py [--budget 500] [--seeds 0 1] [--protocol debug]
+       [--out /tmp/ablations] [--results studies/RESULTS.md]
 """
 
 from __future__ import annotations
@@ -24,6 +24,7 @@ from pathlib import Path
 import yaml
 
 HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parent / "bench"))  # the shared _results
 sys.path.insert(0, str(HERE))
 
 
@@ -95,7 +96,7 @@ def main() -> None:
             lines.append(f"| {v.label or v.name} | {seed} | " + " | ".join(str(vis[k]) for k in keys) + " |")
     body = "\n".join([
         machine_line(), "",
-        f"Command: `bench/bench_ablations.py --budget {args.budget} --seeds {' '.join(map(str, args.seeds))} "
+        f"Command: `studies/ablations.py --budget {args.budget} --seeds {' '.join(map(str, args.seeds))} "
         f"--protocol {args.protocol} --llm {args.llm}`: the shipped `ablations-pusher` config (Pusher-v0 5×5) with "
         f"protocol `{args.protocol}`, budget {args.budget} per run, backend `{args.llm}` for every auto variant; "
         f"{len(outcome.final)} runs in {wall:.0f} s wall."
@@ -107,7 +108,7 @@ def main() -> None:
         outcome.table.markdown().replace("### ", "#### "),
     ])
     print(body)
-    write_section(Path(args.results), "## Ablations A1-A4 on Pusher (bench/bench_ablations.py)", body)
+    write_section(Path(args.results), "## Ablations A1-A4 on Pusher (studies/ablations.py)", body)
 
 
 if __name__ == "__main__":

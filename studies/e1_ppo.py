@@ -1,26 +1,27 @@
 """EvoGym 1.0's own PPO code beside the ``paper`` protocol, on the fidelity panel's 5×5 Carrier and Pusher bodies.
 
-Side ``e1-ik``: the public code EvoGym 1.0 trained bodies with, vendored under ``bench/e1_ppo/`` (ikostrikov's
-pytorch-a2c-ppo-acktr-gail at 41332b7, EvoGym 1.0.0's ``examples/ppo`` at 9a1a5e7 and the stable-baselines3 1.4.0
-VecEnv pieces those wrappers use; what was changed to run it on EvoGym 2.0 / gymnasium / numpy 2 / torch 2 is listed
-in ``bench/e1_ppo/README.md``), run with the arguments of EvoGym 1.0's README (``--algo ppo --use-gae --lr 2.5e-4
---clip-param 0.1 --value-loss-coef 0.5 --num-processes 4 --num-steps 128 --num-mini-batch 4 --log-interval 100
---use-linear-lr-decay --entropy-coef 0.01 --eval-interval 50``) and E1's ``TerminationCondition(1000)``; fitness is
-``run_ppo``'s return, ``max_determ_avg_reward``.  It imports nothing of autorobotist: each training runs in its own
-process (``train`` subcommand), which gets the body as a voxel grid and builds E1's connections with
-``evogym.utils.get_full_connectivity``.  Side ``paper``: ``make_protocol("paper").evaluate`` in its own process.
+Side ``e1-ik``: the public code EvoGym 1.0 trained bodies with, vendored under ``studies/vendor/e1_ppo/``
+(ikostrikov's pytorch-a2c-ppo-acktr-gail at 41332b7, EvoGym 1.0.0's ``examples/ppo`` at 9a1a5e7 and the
+stable-baselines3 1.4.0 VecEnv pieces those wrappers use; what was changed to run it on EvoGym 2.0 / gymnasium / numpy
+2 / torch 2 is listed in ``studies/vendor/e1_ppo/README.md``), run with the arguments of EvoGym 1.0's README (``--algo
+ppo --use-gae --lr 2.5e-4 --clip-param 0.1 --value-loss-coef 0.5 --num-processes 4 --num-steps 128 --num-mini-batch 4
+--log-interval 100 --use-linear-lr-decay --entropy-coef 0.01 --eval-interval 50``) and E1's
+``TerminationCondition(1000)``; fitness is ``run_ppo``'s return, ``max_determ_avg_reward``. It imports nothing of
+autorobotist: each training runs in its own process (``train`` subcommand), which gets the body as a voxel grid and
+builds E1's connections with ``evogym.utils.get_full_connectivity``. Side ``paper``:
+``make_protocol("paper").evaluate`` in its own process.
 
-The bodies: per task the panel's two samples (``bench_fidelity.panel()``), PPO seeds 0, 1, 2 on both sides.  The
+The bodies: per task the panel's two samples (``fidelity.panel()``), PPO seeds 0, 1, 2 on both sides.  The
 queue runs in pairs (one body and seed, ``e1-ik`` then ``paper``), round the bodies and tasks, seed by seed, so an
-interrupted run leaves paired data.  Each finished training is one JSON line in ``bench/data/e1-ppo.jsonl`` (commit,
+interrupted run leaves paired data.  Each finished training is one JSON line in ``studies/data/e1-ppo.jsonl`` (commit,
 CPU model, load, task, body, side, seed, fitness, curve, cpu_s); a rerun skips what is there.
 
-``report`` writes bench/RESULTS.md's section ``## EvoGym 1.0 PPO against paper (bench/bench_e1_ppo.py)``: per task
+``report`` writes studies/RESULTS.md's section ``## EvoGym 1.0 PPO against paper (studies/e1_ppo.py)``: per task
 and body both sides' mean and seed range, the difference of means with its standard error, per task the verdict
 (the sides differ beyond the seeds' spread when |difference| > 2 standard errors), and the mean curves.
 
-    PYTHONPATH=src nohup nice -n 10 .venv/bin/python bench/bench_e1_ppo.py run --workers 1 >> /tmp/e1-ppo.log 2>&1 &
-    PYTHONPATH=src .venv/bin/python bench/bench_e1_ppo.py report
+    PYTHONPATH=src nohup nice -n 10 .venv/bin/python studies/e1_ppo.py run --workers 1 >> /tmp/e1-ppo.log 2>&1 &
+    PYTHONPATH=src .venv/bin/python studies/e1_ppo.py report
 """
 
 from __future__ import annotations
@@ -43,10 +44,12 @@ import numpy as np
 warnings.filterwarnings("ignore", category=UserWarning)
 warnings.filterwarnings("ignore", category=DeprecationWarning)
 HERE = Path(__file__).resolve().parent
-VENDOR = HERE / "e1_ppo"
+VENDOR = HERE / "vendor" / "e1_ppo"
 DATA = HERE / "data" / "e1-ppo.jsonl"
 RESULTS = HERE / "RESULTS.md"
-SECTION = "## EvoGym 1.0 PPO against paper (bench/bench_e1_ppo.py)"
+sys.path.insert(0, str(HERE.parent / "bench"))  # the shared _results
+sys.path.insert(0, str(HERE))
+SECTION = "## EvoGym 1.0 PPO against paper (studies/e1_ppo.py)"
 TASKS = ("Carrier-v0", "Pusher-v0")
 SIZE = 5
 SEEDS = (0, 1, 2)
@@ -70,7 +73,7 @@ def train_e1(task: str, grid: list[list[int]], seed: int, updates: int = UPDATES
              eval_interval: int = 50) -> dict[str, Any]:
     """Train one body with the vendored E1/IK code; ``{fitness, curve, updates, cpu_s, wall_s}``.
 
-    Meant for a fresh process: it puts ``bench/e1_ppo`` first on ``sys.path`` (its ``gym`` shim, ``ppo``,
+    Meant for a fresh process: it puts ``studies/vendor/e1_ppo`` first on ``sys.path`` (its ``gym`` shim, ``ppo``,
     ``a2c_ppo_acktr``, ``stable_baselines3``) and seeds torch's global generator, as E1's ``run_ppo`` does.
     ``fitness`` is ``run_ppo``'s ``max_determ_avg_reward`` (None when no evaluation happened: E1 evaluates only
     once two training episodes have finished, which a budget of a few updates never reaches).  ``updates`` is the
@@ -137,8 +140,7 @@ def _child(side: str, task: str, body_text: str, grid: list[list[int]], seed: in
 # ---------------------------------------------------------------------------------------------
 def bodies() -> list[dict[str, Any]]:
     """Per task the fidelity panel's two 5×5 samples: ``[{task, name, body}]``."""
-    sys.path.insert(0, str(HERE))
-    from bench_fidelity import panel
+    from fidelity import panel
 
     return [e for e in panel() if e["size"] == SIZE and e["task"] in TASKS and e["kind"] == "sample"]
 
@@ -262,12 +264,13 @@ def report() -> str:
     cost = "; ".join(f"`{s}` median {_f(float(np.median(v)) / 60, 1)} core-minutes"
                      for s, v in cpu_by_side.items() if v)
     lines = [
-        f"{len(rows)} trainings in `bench/data/e1-ppo.jsonl` ({', '.join(cpus) or 'none'}; load average during them "
+        f"{len(rows)} trainings in `studies/data/e1-ppo.jsonl` ({', '.join(cpus) or 'none'}; load average during them "
         f"{_f(min(loads) if loads else None, 1)}–{_f(max(loads) if loads else None, 1)}; {cost or 'no timings'}). "
         "Both sides: 1001 updates (j = 0 … 1000) of 4 envs × 128 steps (512,512 steps), one deterministic episode "
         "after every 50th update once two training episodes have ended, fitness = the best of those (E1's "
         "`max_determ_avg_reward`); EvoGym 2.0 environments. `e1-ik` = EvoGym 1.0's PPO code (IK 41332b7 + E1 "
-        "1.0.0 wrappers, vendored in `bench/e1_ppo/`, E1's README arguments); `paper` = the project's protocol. "
+        "1.0.0 wrappers, vendored in `studies/vendor/e1_ppo/`, E1's README arguments); `paper` = the project's "
+        "protocol. "
         "PPO seeds 0, 1, 2 per side (the two sides' random streams differ, so a seed pairs nothing but the "
         "body). Difference = mean `e1-ik` − mean `paper` over the seeds both sides have; SE = √((sd²₁ + sd²₂)/n) "
         "with sample SDs over seeds; a task's difference is the mean over its bodies, SE √(Σ SE²)/B; a task "
@@ -340,7 +343,6 @@ def main() -> None:
             res = train_paper(args.task, args.body, args.seed)
         print(json.dumps(res), flush=True)
         return
-    sys.path.insert(0, str(HERE))
     if args.cmd == "run":
         run(args.workers, args.limit)
     from _results import write_section

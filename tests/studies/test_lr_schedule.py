@@ -1,4 +1,4 @@
-"""The learning-rate schedule benchmark's queue and statistics (bench/bench_lr_schedule.py), on synthetic rows."""
+"""The learning-rate schedule study's queue and statistics (studies/lr_schedule.py), on synthetic rows."""
 
 from __future__ import annotations
 
@@ -8,8 +8,9 @@ from pathlib import Path
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench"))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "studies"))
 
-import bench_lr_schedule as b
+import lr_schedule as b
 
 
 def _row(task: str, h: str, seed: int, proto: str, fit: float, cpu: str = "AMD EPYC (AVX2)") -> dict:

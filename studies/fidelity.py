@@ -18,17 +18,17 @@ Jumper-v0, issue 19) and Walker-v0 and Carrier-v0 at 10×10 (samples tiled 2×2)
 The queue runs cheapest results first (:func:`planned_jobs`): open-loop for every new body, ``paper``
 seed 0 on Balancer, Climber, Jumper (one task after another), then BridgeWalker, then 10×10 (Walker,
 then Carrier), then seed 1 in the same order.
-Each finished evaluation is appended as one JSON line to ``bench/data/fidelity-panel.jsonl`` (body,
+Each finished evaluation is appended as one JSON line to ``studies/data/fidelity-panel.jsonl`` (body,
 task, size, protocol, its parameters, seed, fitness, curve, CPU and wall time, the library and
 simulator versions, the machine); a rerun skips what is there, so an interrupted panel resumes (an
-evaluation killed in flight is simply redone).  ``report`` writes bench/RESULTS.md's section
-``## Fidelity panel (bench/bench_fidelity.py)`` from whatever is there, stating n per task and what is
+evaluation killed in flight is simply redone).  ``report`` writes studies/RESULTS.md's section
+``## Fidelity panel (studies/fidelity.py)`` from whatever is there, stating n per task and what is
 missing: per-task and pooled ρ with exact / permutation p and bootstrap intervals, the seed ceiling,
 prefixes against open-loop, open-loop screening of a 25-body generation, fitness levels.
 
-    PYTHONPATH=src nohup nice -n 19 .venv/bin/python bench/bench_fidelity.py run --workers 2 \
+    PYTHONPATH=src nohup nice -n 19 .venv/bin/python studies/fidelity.py run --workers 2 \
         >> /tmp/fidelity-panel.log 2>&1 &
-    PYTHONPATH=src .venv/bin/python bench/bench_fidelity.py report
+    PYTHONPATH=src .venv/bin/python studies/fidelity.py report
 
 ``paper`` costs about 6 CPU-minutes per 5×5 body on the patched simulator (BridgeWalker about 20,
 10×10 12–28).
@@ -49,6 +49,7 @@ import numpy as np
 
 warnings.filterwarnings("ignore", category=UserWarning)
 warnings.filterwarnings("ignore", category=DeprecationWarning)
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))  # the shared _results
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _results import (  # noqa: E402
@@ -104,7 +105,7 @@ WALKER_TRACK_END = 10.5
 above this is capped, and its rank among capped bodies is noise."""
 DATA = Path(__file__).resolve().parent / "data" / "fidelity-panel.jsonl"
 RESULTS = Path(__file__).resolve().parent / "RESULTS.md"
-SECTION = "## Fidelity panel (bench/bench_fidelity.py)"
+SECTION = "## Fidelity panel (studies/fidelity.py)"
 
 
 def log(msg: str) -> None:
@@ -481,7 +482,7 @@ def report() -> str:
     for e, p, _, seed in planned:
         plan_n[(e["task"], e["size"], p, seed)] = plan_n.get((e["task"], e["size"], p, seed), 0) + 1
     lines = [
-        f"Data: `bench/data/fidelity-panel.jsonl`, {s['n_rows']} finished evaluations of {len(planned)} planned: "
+        f"Data: `studies/data/fidelity-panel.jsonl`, {s['n_rows']} finished evaluations of {len(planned)} planned: "
         f"{len(units())} task cells × {PER_TASK} bodies (2 samples, 2 GA mutants, 2 random per task; 5×5 on all "
         "seven tasks, 10×10 on Walker and Carrier with the samples tiled 2×2), each under full `paper` seed 0 "
         "(EvoGym 1.0's PPO, 1001 updates = 512,512 steps) with its curve, `open-loop` (no learning, default "

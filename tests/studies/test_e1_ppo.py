@@ -1,5 +1,5 @@
-"""EvoGym 1.0's PPO beside ``paper`` (bench/bench_e1_ppo.py): the queue, the report's statistics on synthetic rows,
-and the vendored IK/E1 code (bench/e1_ppo) training a Walker 5×5 body in a process of its own."""
+"""EvoGym 1.0's PPO beside ``paper`` (studies/e1_ppo.py): the queue, the report's statistics on synthetic rows,
+and the vendored IK/E1 code (studies/vendor/e1_ppo) training a Walker 5×5 body in a process of its own."""
 
 from __future__ import annotations
 
@@ -13,8 +13,9 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "bench"))
+sys.path.insert(0, str(ROOT / "studies"))
 
-import bench_e1_ppo as b  # noqa: E402
+import e1_ppo as b  # noqa: E402
 
 BIPED = [[1, 1, 1, 1, 1], [1, 3, 3, 3, 1], [1, 4, 0, 4, 1], [1, 4, 0, 4, 1], [3, 3, 0, 3, 3]]
 """``RRRRR/RHHHR/RV.VR/RV.VR/HH.HH`` as EvoGym voxel types (rigid 1, horizontal 3, vertical 4, empty 0)."""
@@ -91,7 +92,7 @@ def test_report_writes_means_ranges_verdicts_and_curves(tmp_path, monkeypatch) -
 
 
 def _train_e1(updates: int, eval_interval: int) -> dict:
-    cmd = [sys.executable, str(ROOT / "bench" / "bench_e1_ppo.py"), "train", "--side", "e1-ik", "--task", "Walker-v0",
+    cmd = [sys.executable, str(ROOT / "studies" / "e1_ppo.py"), "train", "--side", "e1-ik", "--task", "Walker-v0",
            "--seed", "0", "--body", "RRRRR/RHHHR/RV.VR/RV.VR/HH.HH", "--grid", json.dumps(BIPED),
            "--updates", str(updates), "--eval-interval", str(eval_interval)]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600, cwd=ROOT)

@@ -1,6 +1,6 @@
 """Rung screen: train every body of a generation to a rung, only the best k to the full `paper` budget.
 
-Offline, from the fidelity panel's learning curves (``bench/data/fidelity-panel.jsonl``; no new PPO):
+Offline, from the fidelity panel's learning curves (``studies/data/fidelity-panel.jsonl``; no new PPO):
 every ``paper`` run there (EvoGym 1.0's PPO, 1001 updates of 512 steps = 512,512 training steps,
 evaluated every 50 updates; 9 task cells × 6 bodies × seeds 0 and 1) gives, for a rung of U updates,
 the *rung fitness* (best evaluation after at most U updates, ``(U + 1) × 512`` steps) and the *full
@@ -26,14 +26,14 @@ other seed) changes the generation's best body, and how far the best run's fitne
 other seed (the upward bias of a reported maximum).  Per cell also the within-body seed spread
 (``experiment/power.py::seed_spread``).
 
-Every computed number is one JSON row of ``bench/data/rung-screen.jsonl`` (commit, inputs, numbers);
+Every computed number is one JSON row of ``studies/data/rung-screen.jsonl`` (commit, inputs, numbers);
 a rerun skips the rows already there for the same data file and inputs.  Every run (and
-``--report-only``, which computes nothing) rewrites the section "Rung screen (bench/bench_rung_screen.py)"
-of ``bench/RESULTS.md`` from the rows.
+``--report-only``, which computes nothing) rewrites the section "Rung screen (studies/rung_screen.py)"
+of ``studies/RESULTS.md`` from the rows.
 
 Usage::
 
-    .venv/bin/python bench/bench_rung_screen.py [--n-gen 20000] [--report-only]
+    .venv/bin/python studies/rung_screen.py [--n-gen 20000] [--report-only]
 """
 
 from __future__ import annotations
@@ -54,7 +54,9 @@ ROOT = HERE.parent
 PANEL = HERE / "data" / "fidelity-panel.jsonl"
 DATA = HERE / "data" / "rung-screen.jsonl"
 RESULTS = HERE / "RESULTS.md"
-SECTION = "## Rung screen (bench/bench_rung_screen.py)"
+sys.path.insert(0, str(HERE.parent / "bench"))  # the shared _results
+sys.path.insert(0, str(HERE))
+SECTION = "## Rung screen (studies/rung_screen.py)"
 RUNGS = (50, 100, 250, 500, 750)
 """Rungs in PPO updates (evaluations happen every 50): 26k, 52k, 128k, 257k and 385k training steps."""
 KS = (5, 8, 10)
@@ -380,7 +382,7 @@ def report() -> str:
     sha = _sha(PANEL)
     rows = list(current(read_rows(), sha).values())
     if not rows:
-        return "No rows for the current panel data yet: run `bench/bench_rung_screen.py`."
+        return "No rows for the current panel data yet: run `studies/rung_screen.py`."
     screen_rows = [r for r in rows if r["kind"] == "screen"]
     pooled = {(r["rung_updates"], r["k"]): r for r in screen_rows if r["estimate"] == "pooled"}
     seconds = {r["estimate"]: r for r in rows if r["kind"] == "second-seed"}
@@ -388,8 +390,7 @@ def report() -> str:
     cells = [e for e in seconds if e != "pooled"]
     sp = seconds.get("pooled")
     commits = sorted({r["commit"] for r in rows})
-    any_row = screen_rows[0] if screen_rows else rows[0]
-    lines = [f"From `{any_row['data']}` (data sha256 {sha}), rows in `bench/data/rung-screen.jsonl` "
+    lines = [f"From `{PANEL.relative_to(ROOT)}` (data sha256 {sha}), rows in `studies/data/rung-screen.jsonl` "
              f"(commit {', '.join(commits)}). Protocol `paper` (EvoGym 1.0's PPO, 1001 updates = 512,512 training "
              "steps, evaluated every 50 updates), seeds 0 and 1 of every panel body: "
              f"{len(cells)} task cells, {sum(r['bodies'] for r in spreads)} bodies. Rung fitness: the best "
@@ -483,7 +484,6 @@ def main() -> None:
     ap.add_argument("--n-gen", type=int, default=N_GEN, help="generations per pooled row (per cell: a fifth)")
     ap.add_argument("--report-only", action="store_true", help="rewrite the RESULTS.md section from the rows only")
     args = ap.parse_args()
-    sys.path.insert(0, str(HERE))
     from _results import write_section
 
     if not args.report_only:
