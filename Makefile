@@ -15,7 +15,7 @@ demo: $(STAMP)
 	$(VENV)/bin/autorobotist demo --out $(DEMO_OUT)
 
 test: $(STAMP)
-	$(PY) -m ruff check src tests bench
+	$(PY) -m ruff check src tests bench studies
 	$(PY) -m pytest -q
 
 # Opt-in: the tests against a real llama.cpp server (llama-cpp-python, a CPU-only source build; see the
@@ -37,7 +37,7 @@ test-stress: $(STAMP)
 	bash scripts/test-stress.sh $(N)
 
 lint: $(STAMP)
-	$(PY) -m ruff check src tests bench
+	$(PY) -m ruff check src tests bench studies
 
 # A quick benchmark (a few minutes on 2 cores, no network, no GPU) through the benchmarks' entry point
 # bench/run.py: the simulator builds side by side on one body per task and size, the fitness protocols'

@@ -19,7 +19,7 @@ mixed); ``kind`` is ``accept`` (the meaning is clear: the parser must deliver it
 - any op: ``parse_error: true`` — the whole answer is unusable.
 
 :func:`check` runs one entry through the public ``parse_*`` functions (their signatures are those
-of the package before and after the normalisation work, so ``bench/parse_corpus.py`` can measure
+of the package before and after the normalisation work, so ``studies/agent_fidelity.py`` can measure
 both).  The test ``tests/skills/test_parse_corpus.py`` requires every entry to pass.
 """
 

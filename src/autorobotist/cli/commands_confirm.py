@@ -20,7 +20,7 @@ def _configure_confirm(p: argparse.ArgumentParser) -> None:
     p.add_argument("--top", type=int, default=DEFAULT_TOP, metavar="K",
                    help=f"distinct bodies to re-evaluate, best first by stored fitness (default {DEFAULT_TOP}: a "
                         "second PPO seed ranks bodies with Spearman rho 0.51; of 25 bodies, the 5 best by one "
-                        "seed hold the best by another in 59%% of cases, bench/RESULTS.md)")
+                        "seed hold the best by another in 59%% of cases, studies/RESULTS.md)")
     p.add_argument("--seeds", type=int, default=DEFAULT_SEEDS, metavar="S",
                    help=f"fresh seeds per body (default {DEFAULT_SEEDS}: two PPO seeds differ by a median 22%% of "
                         "the fitness; the mean of 2 halves that variance); derived from the run seed, never one "

@@ -3,7 +3,7 @@
 A search evaluates each body once, on the run's seed, and reports the maximum of those single
 evaluations, which the seed noise biases upward (the body that drew a lucky seed wins).  A second
 PPO seed ranks bodies with Spearman rho 0.51 and differs from the first by a median 22% of the
-fitness (54 bodies on two seeds of the full ``paper`` protocol, ``bench/data/fidelity-panel.jsonl``).
+fitness (54 bodies on two seeds of the full ``paper`` protocol, ``studies/data/fidelity-panel.jsonl``).
 :func:`confirm_run` takes the run's ``top`` distinct bodies (by content hash, best first by stored
 fitness; ties: the earlier evaluation) and evaluates each on ``seeds`` fresh seeds through the normal
 evaluation engine (any executor, the evaluation cache), storing each result as it finishes
@@ -37,7 +37,7 @@ from autorobotist.store.run import EvalRecord, RunStore, StoreError, ranked_reco
 
 DEFAULT_TOP = 5
 """Bodies confirmed by default: with rho 0.51 between seeds the stored best is often not the best on
-another seed; in the fidelity panel's model of 25 bodies (bench/RESULTS.md, "Screening") the 5 best by
+another seed; in the fidelity panel's model of 25 bodies (studies/RESULTS.md, "Screening") the 5 best by
 one seed hold the best by another in 59% of cases, so the confirmed best is looked for among the top 5
 (5 x 2 = 10 evaluations, 2% of a 500-evaluation run)."""
 DEFAULT_SEEDS = 2
