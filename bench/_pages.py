@@ -42,6 +42,18 @@ def split_sections(text: str) -> dict[str, str]:
     return out
 
 
+def write_or_check(path: Path, text: str, check: bool, source: str) -> int:
+    """Write ``text`` to the generated file ``path``, or with ``check`` only compare (exit status 1 when it differs
+    from ``text``, what ``source`` gives)."""
+    if check:
+        same = path.exists() and path.read_text() == text
+        print(f"{path}: {'up to date' if same else f'differs from {source}'}")
+        return 0 if same else 1
+    path.write_text(text)
+    print(f"wrote {path}")
+    return 0
+
+
 def _on_path(folder: Path) -> None:
     if str(folder) not in sys.path:
         sys.path.insert(0, str(folder))
@@ -130,13 +142,7 @@ class Page:
                              "the others")
         args = ap.parse_args(argv)
         text = self.page(sections=(self.standing_slow() or None) if args.keep_slow else None)
-        if args.check:
-            same = self.path.exists() and self.path.read_text() == text
-            print(f"{self.path}: {'up to date' if same else f'differs from what {name}/data gives'}")
-            return 0 if same else 1
-        self.path.write_text(text)
-        print(f"wrote {self.path}")
-        return 0
+        return write_or_check(self.path, text, args.check, f"what {name}/data gives")
 
 
 BENCH = Page(

@@ -30,6 +30,7 @@ from pathlib import Path
 from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _pages import write_or_check  # a generated file written, or compared with --check
 from _results import read_jsonl as read_rows  # the records of a JSON-lines file
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -251,13 +252,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, default=CALIBRATION, help="where to write (default: the shipped file)")
     args = ap.parse_args(argv)
     text = render(compute(read_rows(PPO_SPEED), read_rows(SOURCES)))
-    if args.check:
-        same = args.out.exists() and args.out.read_text() == text
-        print(f"{args.out}: {'up to date' if same else 'differs from what the rows give'}")
-        return 0 if same else 1
-    args.out.write_text(text)
-    print(f"wrote {args.out}")
-    return 0
+    return write_or_check(args.out, text, args.check, "what the rows give")
 
 
 if __name__ == "__main__":
