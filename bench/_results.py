@@ -70,6 +70,76 @@ def flat_row(row: dict) -> dict:
     return {**row, **row.get("params", {}), **row.get("figures", {})}
 
 
+def run_stamp() -> str:
+    """The id of one benchmark run (UTC, ISO 8601): every row the run appends carries it as ``run``."""
+    return dt.datetime.now(dt.UTC).isoformat(timespec="seconds")
+
+
+def append_rows(path: Path, rows: list[dict]) -> list[dict]:
+    """Append ``rows`` (shared-format rows) to ``path``, one JSON line each; returns them."""
+    for row in rows:
+        append_row(path, row)
+    return rows
+
+
+def runs(rows: list[dict]) -> dict[str, list[dict]]:
+    """The rows grouped by the run that wrote them (``run``, else ``time``), in file order."""
+    out: dict[str, list[dict]] = {}
+    for row in rows:
+        out.setdefault(str(row.get("run") or row.get("time")), []).append(row)
+    return out
+
+
+def newest_run(rows: list[dict]) -> list[dict]:
+    """The rows of the run written last (the last group of :func:`runs`); none for no rows."""
+    groups = list(runs(rows).values())
+    return groups[-1] if groups else []
+
+
+def newest_run_of(path: Path) -> tuple[list[dict], str]:
+    """The rows of the newest run in the rows file ``path``, and a line naming the file and how many earlier
+    runs it keeps (or saying it has no rows yet)."""
+    rows = read_jsonl(path)
+    n = len(runs(rows))
+    if not n:
+        return [], f"No rows yet in `bench/data/{path.name}`."
+    earlier = f" ({n - 1} earlier run{'s' if n > 2 else ''} in the file)" if n > 1 else ""
+    return newest_run(rows), f"From `bench/data/{path.name}`, its newest run{earlier}."
+
+
+def stamp(row: dict) -> str:
+    """What a row's figures are labelled with: commit, CPU, load and date ("not recorded" where the row has
+    none), and "transcribed" for a row copied from a table rather than written by its benchmark."""
+    def _load(x: object) -> str | None:
+        return f"{x:.2f}" if isinstance(x, (int, float)) and x == x else None
+
+    load = _load(row.get("load"))
+    if load is not None and _load(row.get("load_end")) is not None:
+        load = f"{load}–{_load(row['load_end'])}"
+    parts = [f"commit {row['commit']}" if row.get("commit") else "commit not recorded",
+             str(row.get("cpu") or "CPU not recorded"),
+             f"load {load}" if load is not None else "load not recorded",
+             str(row.get("time") or "date not recorded")[:16].replace("T", " ")]
+    return ", ".join(parts) + (", transcribed" if row.get("transcribed") else "")
+
+
+def markdown_table(head: list[str], body: list[list[str]]) -> str:
+    """A markdown table: the header cells, then one line per list of cells."""
+    lines = ["| " + " | ".join(head) + " |", "|" + "|".join("---" for _ in head) + "|"]
+    return "\n".join(lines + ["| " + " | ".join(cells) + " |" for cells in body])
+
+
+def rows_table(rows: list[dict], columns: list[tuple[str, Callable[[dict], str]]]) -> str:
+    """A markdown table of shared-format rows, one line each: a column per (head, cell of a row) pair, and
+    the rows' :func:`stamp` — a line above the table when every row has the same one, else a last column."""
+    stamps = [stamp(r) for r in rows]
+    if len(set(stamps)) == 1:
+        table = markdown_table([h for h, _ in columns], [[cell(r) for _, cell in columns] for r in rows])
+        return f"Rows: {stamps[0]}.\n\n{table}"
+    return markdown_table([h for h, _ in columns] + ["commit, CPU, load, date"],
+                          [[cell(r) for _, cell in columns] + [s] for r, s in zip(rows, stamps, strict=True)])
+
+
 class JsonWorker:
     """A child process that answers each JSON-line request with one JSON line: ``python SCRIPT --worker``
     with environment ``env`` (the benchmarks that time simulator builds side by side run one per build).

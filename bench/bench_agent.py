@@ -6,7 +6,11 @@ simulation is in the numbers):
 - prompt sizes per operation (characters and estimated tokens = characters / 4) at 5×5 and 10×10;
 - LLM calls per generation.
 
-Usage: .venv/bin/python bench/bench_agent.py [--budget 250] [--results bench/RESULTS.md]
+One row per grid size (``bench/_results.make_row``) is appended to ``bench/data/agent-overhead.jsonl``
+(``--no-write``: printed only); :func:`report` renders the section "Agent overhead" of bench/RESULTS.md
+from the newest run's rows.
+
+Usage: .venv/bin/python bench/bench_agent.py [--budget 250] [--no-write]
 """
 
 from __future__ import annotations
@@ -21,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
-from _results import machine_line, write_section
+from _results import append_rows, make_row, markdown_table, newest_run_of, rows_table, run_stamp
 
 from autorobotist.evaluation import InlineExecutor
 from autorobotist.evaluation.protocols import make_protocol
@@ -29,6 +33,9 @@ from autorobotist.llm import LLMBackend, make_backend
 from autorobotist.run.loop import EvalSettings, Observer, SearchLoop
 from autorobotist.search.auto import AgentConfig, AutoRobotist
 from autorobotist.tasks import get_task
+
+DATA = Path(__file__).resolve().parent / "data" / "agent-overhead.jsonl"
+SECTION = "## Agent overhead (bench/bench_agent.py)"
 
 
 class Timed(LLMBackend):
@@ -90,29 +97,55 @@ def bench(size: int, budget: int, task: str = "Walker-v0") -> dict:
     }
 
 
+def render(rows: list[dict]) -> str:
+    """The section's text from agent-overhead rows (one per grid size)."""
+    rows = sorted(rows, key=lambda r: r["params"]["size"])
+    p = rows[0]["params"]
+    grid = [f"{r['params']['size']}×{r['params']['size']}" for r in rows]
+    ops = sorted({op for r in rows for op in r["figures"]["prompt_chars_median"]})
+    chars = [[r["figures"]["prompt_chars_median"].get(op, 0) for r in rows] for op in ops]
+    return "\n".join([
+        f"{p['backend']} backend, `{p['protocol']}` protocol, budget {p['budget']}, {p['task']}. Overhead = wall "
+        "time of ask + tell minus time inside the backend (goal < 1 s), over the generations after the first.", "",
+        rows_table(rows, [
+            ("grid", lambda r: f"{r['params']['size']}×{r['params']['size']}"),
+            ("generations", lambda r: str(r["figures"]["generations"])),
+            ("agent overhead / gen (median, max)",
+             lambda r: f"{r['figures']['overhead_median_ms']:.0f} ms, {r['figures']['overhead_max_ms']:.0f} ms"),
+            ("LLM calls / gen", lambda r: f"{r['figures']['llm_calls_per_generation']:.1f}"),
+            ("backend time total", lambda r: f"{r['figures']['backend_s']:.2f} s")]),
+        "", "Prompt size per operation (median characters; tokens ≈ characters / 4):", "",
+        markdown_table(["operation", *(f"{g} {unit}" for g in grid for unit in ("chars", "≈tokens"))],
+                       [[op, *(f"{c:.0f}" if k % 2 == 0 else f"{c / 4:.0f}" for c in per for k in (0, 1))]
+                        for op, per in zip(ops, chars, strict=True)])])
+
+
+def report() -> str:
+    """The body of the section "Agent overhead" of bench/RESULTS.md, from the newest run's rows."""
+    rows, line = newest_run_of(DATA)
+    return f"{line}\n\n{render(rows)}" if rows else line
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--budget", type=int, default=250)
-    ap.add_argument("--results", type=Path, default=None)
+    ap.add_argument("--no-write", action="store_true", help=f"print the rows; append nothing to {DATA.name}")
     args = ap.parse_args()
-    rows = [bench(5, args.budget), bench(10, args.budget)]
-    lines = ["| grid | generations | agent overhead / gen (median, max) | LLM calls / gen | backend time total |",
-             "|---|---:|---:|---:|---:|"]
-    for r in rows:
-        lines.append(f"| {r['size']}×{r['size']} | {r['generations']} | {r['overhead_median_s'] * 1000:.0f} ms, "
-                     f"{r['overhead_max_s'] * 1000:.0f} ms | {r['calls_per_gen']:.1f} | {r['llm_s']:.2f} s |")
-    ops = sorted({op for r in rows for op in r["prompt_chars"]})
-    lines += ["", "Prompt size per operation (median characters; tokens ≈ characters / 4):", "",
-              "| operation | 5×5 chars | 5×5 ≈tokens | 10×10 chars | 10×10 ≈tokens |", "|---|---:|---:|---:|---:|"]
-    for op in ops:
-        a, b = rows[0]["prompt_chars"].get(op, 0), rows[1]["prompt_chars"].get(op, 0)
-        lines.append(f"| {op} | {a:.0f} | {a / 4:.0f} | {b:.0f} | {b / 4:.0f} |")
-    table = "\n".join(lines)
-    print(table)
-    if args.results:
-        write_section(args.results, "## Agent overhead (bench/bench_agent.py)",
-                      f"{machine_line()}; offline backend, `debug` protocol, budget {args.budget}, Walker-v0.\n"
-                      f"Overhead = wall time of ask + tell minus time inside the backend (goal < 1 s).\n\n{table}\n")
+    run = run_stamp()
+    rows = []
+    for size in (5, 10):
+        r = bench(size, args.budget)
+        rows.append(make_row("agent-overhead", {"size": size, "budget": args.budget, "task": "Walker-v0",
+                                                "backend": "offline", "protocol": "debug"},
+                             {"generations": r["generations"], "overhead_median_ms": r["overhead_median_s"] * 1e3,
+                              "overhead_max_ms": r["overhead_max_s"] * 1e3,
+                              "llm_calls_per_generation": r["calls_per_gen"], "backend_s": r["llm_s"],
+                              "wall_s": r["wall_s"], "prompt_chars_median": r["prompt_chars"]}, run=run))
+    print(render(rows))
+    if not args.no_write:
+        append_rows(DATA, rows)
+        print(f"appended {len(rows)} rows to {DATA}; python bench/run.py report rewrites the page")
+
 
 if __name__ == "__main__":
     main()

@@ -3,7 +3,7 @@
 Usage::
 
     .venv/bin/python bench/bench_experiment.py [--workers W] [--runs R] [--budget B] [--delay S]
-                                               [--skip-ray] [--results bench/RESULTS.md]
+                                               [--skip-ray] [--no-write]
 
 1. **Utilisation.**  A small experiment of ``R`` runs (GA and Auto-Robotist with the offline backend,
    on Walker and Carrier, seeds as needed; more runs than workers) goes through
@@ -18,27 +18,30 @@ Usage::
    flight) in-process, on a one-process pool, and as Ray tasks; overhead = wall per evaluation minus
    the in-process wall per evaluation.  Also throughput with ``W`` tasks in flight.
 
-``--results`` writes the section (date, machine, numbers) into that file under
-``## Experiments and distribution (bench/bench_experiment.py)``, replacing only that section
-(``bench/_results.py``).
+The run appends its rows (``bench/_results.make_row``: ``experiment-utilisation`` per scenario,
+``ray-overhead`` per path) to ``bench/data/experiment.jsonl`` (``--no-write``: printed only);
+:func:`report` renders the section "Experiments and distribution" of bench/RESULTS.md from the newest
+run's rows (and its ``experiment-end-to-end`` rows: whole experiments timed by hand).
 """
 
 from __future__ import annotations
 
 import argparse
 import os
-import platform
 import sys
 import tempfile
 import time
-from datetime import datetime
 from pathlib import Path
 from typing import Any
 
 sys.path.insert(0, str(Path(__file__).parent))
-from _results import cpu_model, load_average
+from _results import append_rows, load_average, make_row, newest_run_of, read_jsonl, rows_table, run_stamp
 
 SECTION = "## Experiments and distribution (bench/bench_experiment.py)"
+DATA = Path(__file__).resolve().parent / "data" / "experiment.jsonl"
+OVERHEAD_PATHS = {("inline", 1): "in-process (`InlineExecutor`)", ("pool", 1): "one-process pool, one at a time",
+                  ("ray", 1): "Ray task, one at a time (round trip)"}
+"""(path, evaluations in flight) of a ``ray-overhead`` row: its label (more in flight: Ray throughput)."""
 LIGHT_OPEN_LOOP = {"n_structured": 2, "n_random": 0, "cem_iterations": 0, "screen_steps": None,
                    "episode_steps": 80, "frequencies": [4.0]}
 
@@ -117,51 +120,69 @@ def overhead(workers: int, n: int) -> dict[str, float]:
     return out
 
 
-def section(rows: list[tuple[str, int, str, int, dict[str, float]]], ovh: dict[str, float] | None,
-            args: argparse.Namespace, load: tuple[float, float]) -> str:
-    lines = [
-        f"- Date: {datetime.now().astimezone().strftime('%a %b %d %H:%M:%S %Z %Y')}",
-        f"- Machine: {os.cpu_count()} CPUs (`nproc`), {cpu_model()}; Python {platform.python_version()}; "
-        f"1-min load average {load[0]:.2f} at start, {load[1]:.2f} at end (above {args.workers} means other "
-        "processes competed for the cores)",
-        f"- Command: `.venv/bin/python bench/bench_experiment.py --workers {args.workers} --runs {args.runs} "
-        f"--budget {args.budget} --delay {args.delay:g} --wide {args.wide}`",
-        f"- Experiment: R runs (GA and Auto-Robotist with the offline backend on Walker and Carrier, "
-        f"seeds 0.., 5×5, budget {args.budget} each, population 25) through `run_experiment` on W workers, "
-        f"no evaluation cache; R = {args.runs} on W = {args.workers} workers (the machine's cores), and "
-        f"R = {2 * args.wide} on W = {args.wide} sleeping workers for the debug protocol (it only sleeps, "
-        "so more workers than cores still measure scheduling). Utilisation = time inside evaluations "
-        "(sum of `wall_s`) / (W × wall from the first job to the last result, after the workers' "
-        "warm-up); in brackets over the whole call including worker start-up, planning and table "
-        "writing (the Ray runtime is started once per process, outside). Dispatch = time a worker slot "
-        "spent per evaluation outside the evaluation itself. `debug` sleeps "
-        f"`delay_s={args.delay:g}` per body; light `open-loop` = `{LIGHT_OPEN_LOOP}` (real simulation, "
-        "cost varies by body).",
-        "",
-        "| executor | workers | protocol | runs in flight | evaluations | wall s | ms per evaluation | "
-        "utilisation | dispatch ms/eval |",
-        "|---|---:|---|---:|---:|---:|---:|---:|---:|",
-    ]
-    for executor, workers, protocol, inflight, r in rows:
-        lines.append(f"| {executor} | {workers} | {protocol} | {inflight} | {int(r['jobs'])} | {r['wall_s']:.1f} | "
-                     f"{r['eval_ms']:.0f} | {100 * r['eval_util']:.1f}% ({100 * r['eval_util_total']:.1f}%) | "
-                     f"{r['dispatch_ms']:.1f} |")
+def render(rows: list[dict]) -> str:
+    """The section's text from one run's rows."""
+    util = [r for r in rows if r["what"] == "experiment-utilisation"]
+    ovh = [r for r in rows if r["what"] == "ray-overhead"]
+    whole = [r for r in rows if r["what"] == "experiment-end-to-end"]
+    out = []
+    if util:
+        budget = util[0]["params"]["budget"]
+        out += ["Experiment: R runs (GA and Auto-Robotist with the offline backend on Walker and Carrier, seeds 0.., "
+                f"5×5, budget {budget} each, population 25) through `run_experiment` on W workers, no evaluation "
+                "cache; W = the machine's cores, and more sleeping workers than cores for the debug protocol (it only "
+                "sleeps, so they still measure scheduling). Utilisation = time inside evaluations (sum of `wall_s`) "
+                "/ (W × wall from the first job to the last result, after the workers' warm-up); in brackets over "
+                "the whole call including worker start-up, planning and table writing (the Ray runtime is started "
+                "once per process, outside). Dispatch = time a worker slot spent per evaluation outside the "
+                f"evaluation itself. Light `open-loop` = `{LIGHT_OPEN_LOOP}` (real simulation, cost varies by body). "
+                "With one run at a time the workers idle at every generation boundary; the default number of runs "
+                "in flight is `max(2, ceil(4·W/25) + 1)`.", "",
+                rows_table(util, [
+                    ("executor", lambda r: r["params"]["executor"]), ("workers", lambda r: str(r["params"]["workers"])),
+                    ("protocol", lambda r: r["params"]["protocol"]), ("runs", lambda r: str(r["params"]["runs"])),
+                    ("runs in flight", lambda r: str(r["params"]["runs_in_flight"])),
+                    ("evaluations", lambda r: str(int(r["figures"]["evaluations"]))),
+                    ("wall s", lambda r: f"{r['figures']['wall_s']:.1f}"),
+                    ("ms per evaluation", lambda r: f"{r['figures']['eval_ms']:.0f}"),
+                    ("utilisation", lambda r: f"{100 * r['figures']['util']:.1f}% "
+                                              f"({100 * r['figures']['util_total']:.1f}%)"),
+                    ("dispatch ms/eval", lambda r: f"{r['figures']['dispatch_ms']:.1f}")])]
+    inline = next((r["figures"]["wall_ms"] for r in ovh if r["params"]["path"] == "inline"), None)
     if ovh:
-        lines += [
-            "",
-            f"Ray overhead per evaluation ({args.overhead_n} instant `debug` evaluations, after a warm-up):",
-            "",
-            "| path | wall per evaluation | overhead vs in-process |",
-            "|---|---:|---:|",
-            f"| in-process (`InlineExecutor`) | {ovh['inline_ms']:.2f} ms | — |",
-            f"| one-process pool, one at a time | {ovh['pool_ms']:.2f} ms | "
-            f"{ovh['pool_ms'] - ovh['inline_ms']:.2f} ms |",
-            f"| Ray task, one at a time (round trip) | {ovh['ray_ms']:.2f} ms | "
-            f"{ovh['ray_ms'] - ovh['inline_ms']:.2f} ms |",
-            f"| Ray tasks, {args.workers} in flight (throughput) | {ovh['ray_parallel_ms']:.2f} ms | "
-            f"{ovh['ray_parallel_ms'] - ovh['inline_ms']:.2f} ms |",
-        ]
-    return "\n".join(lines) + "\n"
+        n = ovh[0]["params"]["evaluations"]
+
+        def path(r: dict) -> str:
+            p = r["params"]
+            return OVERHEAD_PATHS.get((p["path"], p["in_flight"]),
+                                      f"Ray tasks, {p['in_flight']} in flight (throughput)")
+
+        out += ["", f"Ray overhead per evaluation ({n} instant `debug` evaluations, after a warm-up):", "",
+                rows_table(ovh, [
+                    ("path", path), ("wall per evaluation", lambda r: f"{r['figures']['wall_ms']:.2f} ms"),
+                    ("overhead vs in-process", lambda r: "—" if r["params"]["path"] == "inline" or inline is None
+                     else f"{r['figures']['wall_ms'] - inline:.2f} ms")])]
+    if whole:
+        out += ["", "Whole experiments (`autorobotist experiment NAME`), timed by hand:", "",
+                rows_table(whole, [
+                    ("config", lambda r: f"`{r['params']['config']}`"),
+                    ("runs, evaluations", lambda r: f"{r['params']['runs']}, {r['params']['evaluations']:,} "
+                                                    f"{r['params']['protocol']}"),
+                    ("executor", lambda r: f"{r['params']['executor']}, {r['params']['workers']} workers"),
+                    ("wall", lambda r: f"{r['figures']['wall_s'] // 60:.0f} min {r['figures']['wall_s'] % 60:.0f} s"),
+                    ("CPU", lambda r: f"{r['figures']['cpu_s']:,.0f} s = {r['figures']['core_hours']:.2f} core-hours"),
+                    ("cores used", lambda r: f"{r['figures']['cores_used']:.2f}"),
+                    ("`--dry-run` estimate", lambda r: f"{r['figures']['dry_run_core_hours']:.2f} core-hours"),
+                    ("note", lambda r: r.get("note", ""))])]
+    return "\n".join(out).lstrip("\n")
+
+
+def report() -> str:
+    """The body of the section "Experiments and distribution" of bench/RESULTS.md: the newest run's rows, and
+    every ``experiment-end-to-end`` row of the file."""
+    rows, line = newest_run_of(DATA)
+    whole = [r for r in read_jsonl(DATA) if r["what"] == "experiment-end-to-end" and r not in rows]
+    return f"{line}\n\n{render(rows + whole)}" if rows else line
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -174,7 +195,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--skip-ray", action="store_true")
     parser.add_argument("--wide", type=int, default=8, metavar="W",
                         help="also run the debug experiment on W sleeping workers with 2W runs (0: skip)")
-    parser.add_argument("--results", type=Path, help="write the section into this Markdown file")
+    parser.add_argument("--no-write", action="store_true", help=f"print the rows; append nothing to {DATA.name}")
     args = parser.parse_args(argv)
     load0 = load_average()
     ray_mod: Any = None
@@ -205,12 +226,23 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         if ray_mod is not None:
             ray_mod.shutdown()
-    body = section(rows, ovh, args, (load0, load_average()))
-    print(f"{SECTION}\n\n{body}")
-    if args.results:
-        from _results import write_section  # bench/_results.py, shared by the benchmarks
-
-        write_section(args.results, SECTION, body)
+    common = {"run": run_stamp(), "load": load0, "load_end": load_average()}
+    out = [make_row("experiment-utilisation", {"executor": ex, "workers": workers, "protocol": label,
+                                               "runs_in_flight": inflight, "runs": int(r["runs"]),
+                                               "budget": args.budget},
+                    {"evaluations": r["jobs"], "wall_s": r["wall_s"], "total_s": r["total_s"], "eval_ms": r["eval_ms"],
+                     "util": r["eval_util"], "util_total": r["eval_util_total"], "slot_util": r["slot_util"],
+                     "dispatch_ms": r["dispatch_ms"]}, **common)
+           for ex, workers, label, inflight, r in rows]
+    if ovh:
+        for (path, in_flight), key in ((("inline", 1), "inline_ms"), (("pool", 1), "pool_ms"), (("ray", 1), "ray_ms"),
+                                       (("ray", w), "ray_parallel_ms")):
+            out.append(make_row("ray-overhead", {"path": path, "in_flight": in_flight, "evaluations": args.overhead_n},
+                                {"wall_ms": ovh[key]}, **common))
+    print(render(out))
+    if not args.no_write:
+        append_rows(DATA, out)
+        print(f"appended {len(out)} rows to {DATA}; python bench/run.py report rewrites the page")
     return 0
 
 

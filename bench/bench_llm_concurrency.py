@@ -11,7 +11,11 @@ Each concurrency runs the same seed; the script checks that the generation's can
 records' texts are identical across concurrencies ≥ 2 (1 is the interleaved order of earlier
 versions, whose random draws may differ where a slot falls back to GA).
 
-Usage: .venv/bin/python bench/bench_llm_concurrency.py [--delay 2] [--results bench/RESULTS.md]
+One row per concurrency (``bench/_results.make_row``) is appended to ``bench/data/llm-concurrency.jsonl``
+(``--no-write``: printed only); :func:`report` renders the section "LLM concurrency" of bench/RESULTS.md
+from the newest run's rows.
+
+Usage: .venv/bin/python bench/bench_llm_concurrency.py [--delay 2] [--no-write]
 """
 
 from __future__ import annotations
@@ -26,13 +30,20 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
 from _fake_llm import SlowDesigner
-from _results import machine_line, write_section
+from _results import append_rows, make_row, newest_run_of, rows_table, run_stamp
 
 from autorobotist.llm import OpenAIBackend, RecordingBackend
 from autorobotist.search.auto import AgentConfig, AutoRobotist
 from autorobotist.search.base import Evaluated
 
 CONCURRENCIES = (1, 2, 4, 5, 8)
+DATA = Path(__file__).resolve().parent / "data" / "llm-concurrency.jsonl"
+SECTION = "## LLM concurrency (bench/bench_llm_concurrency.py)"
+NOTE = ("The default (`llm_concurrency` unset, a language-model backend) is 5 = `elite_k`: all Propose calls of a "
+        "generation at once. Only the Propose calls are concurrent; the library updates (attribute, add, diagnose, "
+        "merge) stay one after the other. Concurrency 1 is the interleaved order (each parent's skills drawn after "
+        "the previous parent's answer was used), so its run may differ from the batched one where a Path A slot "
+        "falls back to GA (docs/agent.md).")
 
 
 def _fitness(body_hash: str) -> float:
@@ -57,45 +68,55 @@ def one(base_url: str, concurrency: int) -> dict:
             "bodies": [c.body.hash for c in cands], "texts": [r["text"] for r in records]}
 
 
+def render(rows: list[dict]) -> str:
+    """The section's text from llm-concurrency rows (one per concurrency)."""
+    rows = sorted(rows, key=lambda r: r["params"]["concurrency"])
+    seq = rows[0]["figures"]
+    p = rows[0]["params"]
+    calls = ", ".join(f"{n} {op}" for op, n in seq["calls"].items())
+    same = all(r["figures"]["identical_across_batched"] for r in rows)
+    return "\n".join([
+        f"The agent ({p['task']} {p['size']}×{p['size']}, paper defaults: 15 Path A slots over 5 elite parents) "
+        "through the openai backend and the recording layer, against a loopback fake OpenAI-compatible endpoint "
+        f"sleeping {p['delay_s']:g} s per call; generation 1 timed, no simulation.", "",
+        rows_table(rows, [
+            ("llm_concurrency", lambda r: str(r["params"]["concurrency"])),
+            ("Propose calls (ask)", lambda r: f"{r['figures']['ask_s']:.2f} s"),
+            ("ratio", lambda r: f"{r['figures']['ask_s'] / seq['ask_s']:.2f}×"),
+            ("whole generation (ask + tell)", lambda r: f"{r['figures']['generation_s']:.2f} s"),
+            ("ratio", lambda r: f"{r['figures']['generation_s'] / seq['generation_s']:.2f}×")]),
+        "", f"Calls of generation 1: {calls}. Candidates and record texts identical across the concurrencies "
+            f"above 1: {'yes' if same else 'NO'}.", "", NOTE])
+
+
+def report() -> str:
+    """The body of the section "LLM concurrency" of bench/RESULTS.md, from the newest run's rows."""
+    rows, line = newest_run_of(DATA)
+    return f"{line}\n\n{render(rows)}" if rows else line
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--delay", type=float, default=2.0, help="seconds the fake endpoint sleeps per call")
-    ap.add_argument("--results", type=Path, default=None)
+    ap.add_argument("--no-write", action="store_true", help=f"print the rows; append nothing to {DATA.name}")
     args = ap.parse_args()
     os.environ["NO_PROXY"] = "127.0.0.1,localhost"
-    rows = []
+    got = []
     with SlowDesigner(delay_s=args.delay) as fake:
         for n in CONCURRENCIES:
-            rows.append(one(fake.base_url, n))
-            print(f"concurrency {n}: ask {rows[-1]['ask_s']:.2f} s, generation {rows[-1]['gen_s']:.2f} s", flush=True)
-    batched = [r for r in rows if r["n"] > 1]
+            got.append(one(fake.base_url, n))
+            print(f"concurrency {n}: ask {got[-1]['ask_s']:.2f} s, generation {got[-1]['gen_s']:.2f} s", flush=True)
+    batched = [r for r in got if r["n"] > 1]
     same = all(r["bodies"] == batched[0]["bodies"] and r["texts"] == batched[0]["texts"] for r in batched)
-    seq = rows[0]
-    ops = ", ".join(f"{seq['ops'].count(op)} {op}" for op in dict.fromkeys(seq["ops"]))
-    lines = ["| llm_concurrency | Propose calls (ask) | ratio | whole generation (ask + tell) | ratio |",
-             "|---:|---:|---:|---:|---:|"]
-    for r in rows:
-        lines.append(f"| {r['n']} | {r['ask_s']:.2f} s | {r['ask_s'] / seq['ask_s']:.2f}× | {r['gen_s']:.2f} s | "
-                     f"{r['gen_s'] / seq['gen_s']:.2f}× |")
-    table = "\n".join(lines)
-    note = (f"Calls of generation 1: {ops}. Candidates and record texts identical across concurrency 2..8: "
-            f"{'yes' if same else 'NO'}.\n\n"
-            "The default (`llm_concurrency` unset, a language-model backend) is 5 = `elite_k`: all Propose calls "
-            "of a generation at once. Only the Propose calls are concurrent; the library updates (attribute, "
-            "add, diagnose, merge) stay one after the other. With the 9.3 calls per generation the offline "
-            "heuristic makes at 5×5 (section \"Agent overhead\"), 5 of them Propose, a real model's generation "
-            "would take (1 + 4.3) / 9.3 ≈ 0.57 of its sequential LLM time (arithmetic from those counts, not "
-            "a measurement). Concurrency 1 keeps the interleaved order of earlier versions (each parent's "
-            "skills drawn after the previous parent's answer was used), so its run may differ from the "
-            "batched one where a Path A slot falls back to GA (docs/agent.md).")
-    print(table)
-    print(note)
-    if args.results:
-        write_section(args.results, "## LLM concurrency (bench/bench_llm_concurrency.py)",
-                      f"{machine_line()}; the agent (Walker-v0 5×5, paper defaults: 15 Path A slots over 5 elite "
-                      f"parents) through the openai backend and the recording layer, against a loopback fake "
-                      f"OpenAI-compatible endpoint sleeping {args.delay:g} s per call; generation 1 timed, "
-                      f"no simulation.\n\n{table}\n\n{note}\n")
+    run = run_stamp()
+    rows = [make_row("llm-concurrency", {"concurrency": r["n"], "delay_s": args.delay, "task": "Walker-v0", "size": 5},
+                     {"ask_s": r["ask_s"], "generation_s": r["gen_s"],
+                      "calls": {op: r["ops"].count(op) for op in dict.fromkeys(r["ops"])},
+                      "identical_across_batched": same}, run=run) for r in got]
+    print(render(rows))
+    if not args.no_write:
+        append_rows(DATA, rows)
+        print(f"appended {len(rows)} rows to {DATA}; python bench/run.py report rewrites the page")
     if not same:
         sys.exit(1)
 

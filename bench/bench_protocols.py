@@ -1,8 +1,6 @@
-"""Benchmark of the fitness protocols on 5×5 Walker bodies; writes a section of bench/RESULTS.md.
+"""Benchmark of the fitness protocols on 5×5 Walker bodies: rows for a section of bench/RESULTS.md.
 
-Parts (sub-commands):
-
-- ``timing``: (a) wall and CPU time of one ``open-loop`` evaluation (default parameters) on the four
+``timing`` measures: (a) wall and CPU time of one ``open-loop`` evaluation (default parameters) on the four
   sample bodies; ``ppo-short`` and ``paper`` are extrapolated from the per-step cost of a 20,480-step
   run of the recipe (512k steps are not run here; the fidelity panel, ``bench/bench_fidelity.py``,
   measures whole ``paper`` runs); (b) PPO overhead = PPO training time per env step ÷ simulation
@@ -10,11 +8,13 @@ Parts (sub-commands):
   for EvoGym 1.0's recipe and, side by side in the same run, for the same code with the action
   offset and both normalisations switched off, so the cost of the offset and normalisation is their
   ratio.  About 4 minutes.
-- ``report``: (re)write the section from whatever results exist.
 
-How well each cheaper protocol ranks bodies against the full ``paper`` fitness is the fidelity
-panel's job (``bench/bench_fidelity.py``).  The section is
-``## Fitness protocols (bench/bench_protocols.py)``; the rest of RESULTS.md is left untouched.
+The run appends its rows (``bench/_results.make_row``: ``protocol-time`` per open-loop body,
+``protocol-time-extrapolated`` per PPO protocol, ``ppo-overhead`` per recipe and clock) to
+``bench/data/protocols.jsonl`` (``--no-write``: not) and its raw results to ``--out``/timing.json;
+:func:`report` renders the section "Fitness protocols" of bench/RESULTS.md from the newest run's rows.
+How well each cheaper protocol ranks bodies against the full ``paper`` fitness is the fidelity panel's
+job (``bench/bench_fidelity.py``).
 """
 
 from __future__ import annotations
@@ -39,9 +39,19 @@ from autorobotist.design.body import Body  # noqa: E402
 from autorobotist.design.samples import SAMPLES, sample  # noqa: E402
 from autorobotist.evaluation.protocols import make_protocol  # noqa: E402
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _results import (  # noqa: E402  (bench/_results.py, shared by the benchmarks)
+    append_rows,
+    make_row,
+    newest_run_of,
+    rows_table,
+    run_stamp,
+)
+from _results import load_average as load_1min  # noqa: E402
+
 TASK, SIZE, SEED = "Walker-v0", 5, 0
 SECTION = "## Fitness protocols (bench/bench_protocols.py)"
-RESULTS_MD = Path(__file__).resolve().parent / "RESULTS.md"
+DATA = Path(__file__).resolve().parent / "data" / "protocols.jsonl"
 DEFAULT_OUT = Path("/tmp/autorobotist-bench/protocols")
 PPO_PROBE_STEPS = 20_480  # 40 updates of 512 steps
 
@@ -134,7 +144,7 @@ def run_timing(out: Path) -> dict[str, Any]:
 
     torch.set_num_threads(1)
     res: dict[str, Any] = {"date": dt.date.today().isoformat(), "machine": machine(),
-                           "load_before": load_average()}
+                           "load_before": load_average(), "load_start": load_1min()}
     open_loop = make_protocol("open-loop")
     res["open_loop"] = []
     for name in SAMPLES:
@@ -157,6 +167,7 @@ def run_timing(out: Path) -> dict[str, Any]:
     p = res["ppo_variants"]["evogym1"]
     res["ppo"] = p
     res["load_after"] = load_average()
+    res["load_end"] = load_1min()
     log(f"PPO: {json.dumps(p, indent=1)}")
     out.mkdir(parents=True, exist_ok=True)
     (out / "timing.json").write_text(json.dumps(res, indent=1))
@@ -164,107 +175,127 @@ def run_timing(out: Path) -> dict[str, Any]:
 
 
 # ---------------------------------------------------------------------------------------------
-# RESULTS.md section
+# Rows and the section of bench/RESULTS.md
 # ---------------------------------------------------------------------------------------------
-def section_text(out: Path) -> str:
-    """The section's body (without its ``## `` heading) from the raw results in ``out``."""
-    lines: list[str] = []
-    timing_file = out / "timing.json"
-    if timing_file.exists():
-        t = json.loads(timing_file.read_text())
-        variants = t.get("ppo_variants") or {"evogym1": t["ppo"]}
-        pw, pc = variants["evogym1"]["wall"], variants["evogym1"]["cpu"]
-        ol = t["open_loop"]
-        lines += [
-            f"Date {t['date']}; machine: {t['machine']}; one core per evaluation (torch 1 thread). "
-            f"Load average (1, 5, 15 min) before/after the timing run: {t['load_before']} / {t['load_after']}. "
-            "Other jobs shared the 2 cores, so wall times are upper bounds; process CPU times are not "
-            "inflated by waiting for a core and are the better estimate of the cost on an idle core.",
-            "",
-            "**(a) Time of one evaluation, 5×5 Walker-v0**",
-            "",
-            "| protocol | body | env steps | wall | CPU | fitness |",
-            "|---|---|---|---|---|---|",
-        ]
-        lines += [
-            f"| open-loop (defaults) | {r['body']} | {r['env_steps']} | {r['wall_s']:.1f} s | {r['cpu_s']:.1f} s "
-            f"| {r['fitness']:.3f} |"
-            for r in ol
-        ]
-        lines += [
-            f"| ppo-short (201 updates = 102,912 steps), extrapolated | biped | 102,912 + 4 × 500 eval | "
-            f"{pw['short_extrapolated_s']:.0f} s | {pc['short_extrapolated_s']:.0f} s | |",
-            f"| paper (1001 updates = 512,512 steps), extrapolated | biped | 512,512 + 20 × 500 eval | "
-            f"{pw['paper_extrapolated_s'] / 60:.1f} min | {pc['paper_extrapolated_s'] / 60:.1f} min | |",
-            "",
-            f"open-loop: median {float(np.median([r['wall_s'] for r in ol])):.1f} s wall, "
-            f"{float(np.median([r['cpu_s'] for r in ol])):.1f} s CPU per body. "
-            f"PPO rows are extrapolated, not run: a {variants['evogym1']['probe_steps']:,}-step `ppo-short` run "
-            f"of the `paper` recipe (EvoGym 1.0's, version 2) cost {pc['train_ms_per_step']:.3f} ms CPU per "
-            "training env step "
-            f"(simulation {pc['sim_in_ppo_ms_per_step']:.3f}, learner {pc['learner_ms_per_step']:.3f}) "
-            f"and {pc['eval_episode_s']:.2f} s CPU per 500-step deterministic evaluation episode; "
-            "total = steps × per-step cost + evaluations × per-episode cost.",
-            "",
-            "**(b) PPO overhead**: training time per env step ÷ simulation time per step with uniform "
-            "random actions on the same body (goal ≤ 1.25), for the recipe and, in the same run, for the same "
-            "code without the +1 offset and the observation/reward normalisation",
-            "",
-            "| recipe | measure | pure sim ms/step (before, after) | PPO training ms/step | learner ms/step "
-            "| overhead | with the paper's 20 evaluations | vs the run's own simulation |",
-            "|---|---|---|---|---|---|---|---|",
-        ]
-        for variant, v in variants.items():
-            for unit in ("cpu", "wall"):
-                q = v[unit]
-                lines.append(
-                    f"| {variant} | {unit.upper() if unit == 'cpu' else unit} | {q['sim_random_ms']:.3f} "
-                    f"({q['sim_random_before_ms']:.3f}, {q['sim_random_after_ms']:.3f}) | {q['train_ms_per_step']:.3f} "
-                    f"| {q['learner_ms_per_step']:.3f} | **{q['overhead']:.2f}** | {q['overhead_with_eval']:.2f} "
-                    f"| {q['train_ms_per_step'] / q['sim_in_ppo_ms_per_step']:.2f} |"
-                )
-        if len(variants) > 1:
-            base = variants["no offset, no normalisation"]["cpu"]["train_ms_per_step"]
-            extra = (pc["train_ms_per_step"] / base - 1) * 100
-            lines += ["", f"The offset and the normalisation cost **{extra:+.1f} %** CPU per training step "
-                      "(recipe ÷ the same code without them)."]
-        lines += [
-            "",
-            "CPU is the headline: the wall rows divide by a pure-simulation time measured at a different "
-            "moment of a shared machine (see the before/after spread), so they are only a sanity check. The "
-            "learner is policy inference during rollouts, the normaliser, GAE and SGD (torch, one thread). "
-            "The last column divides by the simulation time inside the same PPO run: a policy's actions make "
-            "the simulator slower per step than uniform random actions do, which the 'overhead' column "
-            "charges to PPO. On a loaded 2-vCPU machine (load 5-7 here) even CPU seconds inflate when the "
-            "sibling hyperthread is busy, so differences of a few per cent between the rows are noise.",
-            "",
-        ]
-    lines += ["**(c) Rank agreement with the full `paper` fitness**: see the fidelity panel "
-              "(`bench/bench_fidelity.py`, section *Fidelity panel* below). The ρ = 0.003 (open-loop vs "
-              "ppo-short, n = 18) reported here before was measured against PPO version 1 (sb3 defaults, no "
-              "action offset, no normalisation: most bodies never left the fully contracted start) and is "
-              "withdrawn with that recipe.", ""]
-    return "\n".join(lines)
+OVERHEAD_FIGURES = ("sim_random_ms", "sim_random_before_ms", "sim_random_after_ms", "train_ms_per_step",
+                    "sim_in_ppo_ms_per_step", "learner_ms_per_step", "eval_episode_s", "overhead", "overhead_with_eval")
+EXTRAPOLATED = {"ppo-short": (201, 102_912, 4, "short_extrapolated_s"), "paper": (1001, 512_512, 20,
+                                                                                 "paper_extrapolated_s")}
+"""PPO protocol: (updates, training steps, evaluation episodes, the timing result's key)."""
 
 
-def write_section(out: Path, results_md: Path = RESULTS_MD) -> None:
-    """Replace (or append) this benchmark's section; RESULTS.md is re-read right before writing."""
-    from _results import write_section as replace_section  # bench/_results.py, shared by the benchmarks
+def rows_of(res: dict[str, Any]) -> list[dict]:
+    """The rows of one timing run (:func:`run_timing`'s result)."""
+    common = {"run": run_stamp(), "load": res.get("load_start"), "load_end": res.get("load_end")}
+    where = {"task": TASK, "size": SIZE}
+    rows = [make_row("protocol-time", {"protocol": "open-loop", "body": r["body"], **where},
+                     {k: r[k] for k in ("env_steps", "wall_s", "cpu_s", "fitness", "n_candidates")}, **common)
+            for r in res["open_loop"]]
+    recipe = res["ppo_variants"]["evogym1"]
+    for proto, (updates, steps, evals, key) in EXTRAPOLATED.items():
+        rows.append(make_row("protocol-time-extrapolated",
+                             {"protocol": proto, "body": "biped", **where, "updates": updates, "train_steps": steps,
+                              "eval_episodes": evals, "probe_steps": recipe["probe_steps"]},
+                             {"wall_s": recipe["wall"][key], "cpu_s": recipe["cpu"][key]}, **common))
+    for variant, v in res["ppo_variants"].items():
+        for unit in ("cpu", "wall"):
+            q = v[unit]
+            rows.append(make_row("ppo-overhead", {"recipe": variant, "measure": unit, "probe_steps": v["probe_steps"],
+                                                  "body": "biped", **where},
+                                 {**{k: q[k] for k in OVERHEAD_FIGURES},
+                                  "train_over_own_sim": q["train_ms_per_step"] / q["sim_in_ppo_ms_per_step"]},
+                                 **common))
+    return rows
 
-    replace_section(results_md, SECTION, section_text(out))
-    log(f"wrote {SECTION!r} in {results_md}")
+
+def _duration(s: float) -> str:
+    return f"{s / 60:.1f} min" if s >= 600 else f"{s:.1f} s" if s < 100 else f"{s:.0f} s"
+
+
+def render(rows: list[dict]) -> str:
+    """The section's text from one run's rows."""
+    timed = [r for r in rows if r["what"] == "protocol-time"]
+    extra = [r for r in rows if r["what"] == "protocol-time-extrapolated"]
+    ovh = [r for r in rows if r["what"] == "ppo-overhead"]
+    out = ["One core per evaluation (torch 1 thread). Wall times on a shared machine are upper bounds; process CPU "
+           "times are not inflated by waiting for a core and are the better estimate of the cost on an idle core.",
+           "", "**(a) Time of one evaluation, 5×5 Walker-v0**", ""]
+
+    def protocol(r: dict) -> str:
+        p = r["params"]
+        if r["what"] == "protocol-time":
+            return f"{p['protocol']} (defaults)"
+        return f"{p['protocol']} ({p['updates']} updates = {p['train_steps']:,} steps), extrapolated"
+
+    def steps(r: dict) -> str:
+        p = r["params"]
+        return str(r["figures"]["env_steps"]) if r["what"] == "protocol-time" else \
+            f"{p['train_steps']:,} + {p['eval_episodes']} × 500 eval"
+
+    out.append(rows_table(timed + extra, [
+        ("protocol", protocol), ("body", lambda r: r["params"]["body"]), ("env steps", steps),
+        ("wall", lambda r: _duration(r["figures"]["wall_s"])), ("CPU", lambda r: _duration(r["figures"]["cpu_s"])),
+        ("fitness", lambda r: f"{r['figures']['fitness']:.3f}" if "fitness" in r["figures"] else "")]))
+    if timed:
+        wall, cpu = (float(np.median([r["figures"][k] for r in timed])) for k in ("wall_s", "cpu_s"))
+        out += ["", f"open-loop: median of the rows above {wall:.1f} s wall, {cpu:.1f} s CPU per body."]
+    base = next((r for r in ovh if (r["params"]["recipe"], r["params"]["measure"]) == ("evogym1", "cpu")), None)
+    if base is not None:
+        f = base["figures"]
+        out[-1] += (f" PPO rows are extrapolated, not run: a {base['params']['probe_steps']:,}-step `ppo-short` run of "
+                    f"the `paper` recipe (EvoGym 1.0's) cost {f['train_ms_per_step']:.3f} ms CPU per training env step "
+                    f"(simulation {f['sim_in_ppo_ms_per_step']:.3f}, learner {f['learner_ms_per_step']:.3f}) and "
+                    f"{f['eval_episode_s']:.2f} s CPU per 500-step deterministic evaluation episode; total = steps × "
+                    "per-step cost + evaluations × per-episode cost.")
+    if ovh:
+        out += ["", "**(b) PPO overhead**: training time per env step ÷ simulation time per step with uniform random "
+                "actions on the same body (goal ≤ 1.25), for the recipe and, in the same run, for the same code "
+                "without the +1 offset and the observation/reward normalisation", "",
+                rows_table(ovh, [
+                    ("recipe", lambda r: r["params"]["recipe"]),
+                    ("measure", lambda r: "CPU" if r["params"]["measure"] == "cpu" else "wall"),
+                    ("pure sim ms/step (before, after)",
+                     lambda r: f"{r['figures']['sim_random_ms']:.3f} ({r['figures']['sim_random_before_ms']:.3f}, "
+                               f"{r['figures']['sim_random_after_ms']:.3f})"),
+                    ("PPO training ms/step", lambda r: f"{r['figures']['train_ms_per_step']:.3f}"),
+                    ("learner ms/step", lambda r: f"{r['figures']['learner_ms_per_step']:.3f}"),
+                    ("overhead", lambda r: f"**{r['figures']['overhead']:.2f}**"),
+                    ("with the paper's 20 evaluations", lambda r: f"{r['figures']['overhead_with_eval']:.2f}"),
+                    ("vs the run's own simulation", lambda r: f"{r['figures']['train_over_own_sim']:.2f}")])]
+        cpu = {r["params"]["recipe"]: r["figures"]["train_ms_per_step"] for r in ovh if r["params"]["measure"] == "cpu"}
+        if {"evogym1", "no offset, no normalisation"} <= set(cpu):
+            share = (cpu["evogym1"] / cpu["no offset, no normalisation"] - 1) * 100
+            out += ["", f"The offset and the normalisation cost **{share:+.1f} %** CPU per training step (recipe ÷ "
+                        "the same code without them)."]
+        out += ["", "CPU is the headline: the wall rows divide by a pure-simulation time measured at a different "
+                "moment of a shared machine (see the before/after spread), so they are only a sanity check. The "
+                "learner is policy inference during rollouts, the normaliser, GAE and SGD (torch, one thread). The "
+                "last column divides by the simulation time inside the same PPO run: a policy's actions make the "
+                "simulator slower per step than uniform random actions do, which the 'overhead' column charges to "
+                "PPO. On a loaded 2-vCPU machine even CPU seconds inflate when the sibling hyperthread is busy, so "
+                "differences of a few per cent between the rows are noise."]
+    out += ["", "**(c) Rank agreement with the full `paper` fitness**: the fidelity panel "
+                "(`bench/bench_fidelity.py`)."]
+    return "\n".join(out)
+
+
+def report() -> str:
+    """The body of the section "Fitness protocols" of bench/RESULTS.md, from the newest run's rows."""
+    rows, line = newest_run_of(DATA)
+    return f"{line}\n\n{render(rows)}" if rows else line
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("part", choices=["timing", "report"])
-    ap.add_argument("--out", type=Path, default=DEFAULT_OUT, help="folder for raw results and resume state")
-    ap.add_argument("--no-write", action="store_true", help="do not touch bench/RESULTS.md")
+    ap.add_argument("part", choices=["timing"])
+    ap.add_argument("--out", type=Path, default=DEFAULT_OUT, help="folder for the raw results (timing.json)")
+    ap.add_argument("--no-write", action="store_true", help=f"append no rows to {DATA.name}")
     args = ap.parse_args(argv)
-    if args.part == "timing":
-        run_timing(args.out)
+    rows = rows_of(run_timing(args.out))
+    print(render(rows))
     if not args.no_write:
-        write_section(args.out)
+        append_rows(DATA, rows)
+        log(f"appended {len(rows)} rows to {DATA}; python bench/run.py report rewrites the page")
     return 0
 
 

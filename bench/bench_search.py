@@ -6,7 +6,11 @@
 4. a GA run on Walker-v0 5×5, open-loop protocol, 100 evaluations on 2 workers: wall time and
    evaluations per hour.
 
-Usage: .venv/bin/python bench/bench_search.py [--skip-run] [--results bench/RESULTS.md]
+Each measurement is one row (``bench/_results.make_row``) appended to ``bench/data/search.jsonl``
+(``--no-write``: printed only); :func:`report` renders the section "Search runs" of bench/RESULTS.md from
+the newest run's rows.
+
+Usage: .venv/bin/python bench/bench_search.py [--skip-run] [--no-write]
 Run it on an otherwise idle machine: 3 and 4 measure wall time.
 """
 
@@ -22,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
-from _results import machine_line, write_section
+from _results import append_rows, make_row, newest_run_of, rows_table, run_stamp
 
 from autorobotist.design import sample_body
 from autorobotist.evaluation import EvalJob, PoolExecutor, evaluate
@@ -31,6 +35,9 @@ from autorobotist.run.runner import RunConfig, start_run
 from autorobotist.search.base import Evaluated
 from autorobotist.search.ga import GAConfig, GeneticAlgorithm
 from autorobotist.store.run import EvalRecord, RunStore
+
+DATA = Path(__file__).resolve().parent / "data" / "search.jsonl"
+SECTION = "## Search runs (bench/bench_search.py)"
 
 
 def ga_bookkeeping(gens: int = 40) -> float:
@@ -92,30 +99,55 @@ def ga_run(budget: int = 100) -> tuple[float, float]:
     return wall, out.evaluations / wall * 3600
 
 
+MEASURES = {
+    "ga-bookkeeping": (lambda p: f"GA bookkeeping per generation (ask + tell, population {p['population']})",
+                       lambda f: f"{f['ms_per_generation']:.2f} ms", "< 10 ms"),
+    "store-write": (lambda p: "run-store write per evaluation record", lambda f: f"{f['ms_per_record']:.2f} ms",
+                    "< 5 ms"),
+    "pool-scaling": (lambda p: f"pool scaling, {p['evaluations']} {p['protocol']} evaluations",
+                     lambda f: f"{f['ratio']:.2f}× (1 worker {f['wall_1_worker_s']:.1f} s, 2 workers "
+                               f"{f['wall_2_workers_s']:.1f} s)", "≥ 1.8×"),
+    "ga-run": (lambda p: f"GA, {p['task']} {p['size']}×{p['size']}, {p['protocol']}, {p['budget']} evaluations, "
+                         f"{p['workers']} workers",
+               lambda f: f"{f['wall_s']:.0f} s wall, {f['evaluations_per_hour']:.0f} evaluations/hour", ""),
+}
+"""Row ``what``: (the measurement's label from its params, its value from its figures, the goal)."""
+
+
+def render(rows: list[dict]) -> str:
+    """The section's table from search rows."""
+    return rows_table([r for r in rows if r["what"] in MEASURES], [
+        ("measurement", lambda r: MEASURES[r["what"]][0](r["params"])),
+        ("value", lambda r: MEASURES[r["what"]][1](r["figures"])),
+        ("goal", lambda r: MEASURES[r["what"]][2])])
+
+
+def report() -> str:
+    """The body of the section "Search runs" of bench/RESULTS.md, from the newest run's rows."""
+    rows, line = newest_run_of(DATA)
+    return f"{line}\n\n{render(rows)}" if rows else line
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--skip-run", action="store_true", help="skip the 100-evaluation GA run")
-    ap.add_argument("--results", type=Path, default=None)
+    ap.add_argument("--no-write", action="store_true", help=f"print the rows; append nothing to {DATA.name}")
     args = ap.parse_args()
-    head = machine_line()
-    book = ga_bookkeeping()
-    store = store_overhead()
+    run = run_stamp()
+    rows = [make_row("ga-bookkeeping", {"population": 25, "generations": 40},
+                     {"ms_per_generation": ga_bookkeeping()}, run=run),
+            make_row("store-write", {"records": 300}, {"ms_per_record": store_overhead()}, run=run)]
     w1, w2, ratio = pool_scaling()
-    lines = [
-        "| measurement | value | goal |", "|---|---:|---:|",
-        f"| GA bookkeeping per generation (ask + tell, population 25) | {book:.2f} ms | < 10 ms |",
-        f"| run-store write per evaluation record | {store:.2f} ms | < 5 ms |",
-        f"| pool scaling, 8 open-loop evaluations: 1 worker {w1:.1f} s, 2 workers {w2:.1f} s | {ratio:.2f}× | ≥ 1.8× |",
-    ]
+    rows.append(make_row("pool-scaling", {"evaluations": 8, "protocol": "open-loop", "task": "Walker-v0", "size": 5},
+                         {"wall_1_worker_s": w1, "wall_2_workers_s": w2, "ratio": ratio}, run=run))
     if not args.skip_run:
         wall, per_hour = ga_run()
-        lines.append(f"| GA, Walker-v0 5×5, open-loop, 100 evaluations, 2 workers | {wall:.0f} s wall, "
-                     f"{per_hour:.0f} evaluations/hour | |")
-    table = "\n".join(lines)
-    print(head)
-    print(table)
-    if args.results:
-        write_section(args.results, "## Search runs (bench/bench_search.py)", f"{head}.\n\n{table}\n")
+        rows.append(make_row("ga-run", {"task": "Walker-v0", "size": 5, "protocol": "open-loop", "budget": 100,
+                                        "workers": 2}, {"wall_s": wall, "evaluations_per_hour": per_hour}, run=run))
+    print(render(rows))
+    if not args.no_write:
+        append_rows(DATA, rows)
+        print(f"appended {len(rows)} rows to {DATA}; python bench/run.py report rewrites the page")
 
 
 if __name__ == "__main__":

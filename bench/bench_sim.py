@@ -3,7 +3,7 @@
 Usage::
 
     .venv/bin/python bench/bench_sim.py [--steps N] [--bodies K] [--seed S] [--tasks T ...]
-                                        [--ppo-steps N] [--no-ppo] [--results bench/RESULTS.md]
+                                        [--ppo-steps N] [--no-ppo] [--no-write]
 
 Two worker processes, one per simulator build (``AUTOROBOTIST_SIMULATOR=stock`` / ``patched``), are
 pinned to the same core and driven alternately by this process, one measurement at a time (which
@@ -20,8 +20,11 @@ chunks of 50 steps, the two builds taking turns.
   training env step, and the ``paper`` protocol's CPU minutes per 5×5 body extrapolated from it
   (512,000 training steps × that cost + 20 evaluation episodes at the measured per-episode cost).
 
-``--results`` writes the section ``## Simulator speed (bench/bench_sim.py)`` of that file,
-replacing only that section.
+- ``paper-table1``'s core-hours under the cost model with this run's speed-ups, per build.
+
+The run appends its rows (``bench/_results.make_row``: ``sim-speed`` per task and size, ``sim-ppo-short``
+per build, ``sim-table1-core-hours`` per build) to ``bench/data/sim-speed.jsonl`` (``--no-write``: printed
+only); :func:`report` renders the section "Simulator speed" of bench/RESULTS.md from the newest run's rows.
 """
 
 from __future__ import annotations
@@ -29,17 +32,27 @@ from __future__ import annotations
 import argparse
 import math
 import os
-import platform
 import statistics
 import sys
 import time
-from datetime import datetime
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
-from _results import JsonWorker, cpu_model, load_average, serve_sim_requests
+from _results import (
+    JsonWorker,
+    append_rows,
+    load_average,
+    make_row,
+    markdown_table,
+    newest_run_of,
+    rows_table,
+    run_stamp,
+    serve_sim_requests,
+    stamp,
+)
 
 SECTION = "## Simulator speed (bench/bench_sim.py)"
+DATA = Path(__file__).resolve().parent / "data" / "sim-speed.jsonl"
 BUILDS = ("stock", "patched")
 PAPER_TRAIN_STEPS = 512_000
 PAPER_EVALS = 20  # one deterministic episode every 50 of the 1,000 updates
@@ -80,14 +93,16 @@ def _pair(workers: dict[str, JsonWorker], req: dict, flip: bool) -> dict[str, di
     return {b: workers[b].ask(req) for b in order}
 
 
-def run_sim(workers, tasks, sizes, steps, n_bodies, seed) -> tuple[dict, int]:
-    """rates[(task, size)][build] = per-body steps/s (CPU time); also the unstable-simulation count."""
+def run_sim(workers, tasks, sizes, steps, n_bodies, seed) -> tuple[dict, dict]:
+    """rates[(task, size)][build] = per-body steps/s (CPU time); also unstable[(task, size)], the
+    unstable-simulation reports of both builds."""
     rates: dict = {}
-    unstable = 0
+    unstable: dict = {}
     flip = False
     for task in tasks:
         for size in sizes:
             cell = {b: [] for b in BUILDS}
+            unstable[(task, size)] = 0
             for k in range(n_bodies):
                 for b in BUILDS:
                     workers[b].ask({"kind": "open", "task": task, "size": size, "body": k, "seed": seed})
@@ -102,7 +117,7 @@ def run_sim(workers, tasks, sizes, steps, n_bodies, seed) -> tuple[dict, int]:
                     done += n
                 for b in BUILDS:
                     cell[b].append(steps / cpu[b])
-                    unstable += workers[b].ask({"kind": "close"})["unstable"]
+                    unstable[(task, size)] += workers[b].ask({"kind": "close"})["unstable"]
             rates[(task, size)] = cell
             ratio = statistics.median(p / s for p, s in zip(cell["patched"], cell["stock"], strict=True))
             print(f"{task} {size}x{size}: stock {statistics.median(cell['stock']):.0f}, patched "
@@ -145,77 +160,92 @@ def table1_core_hours() -> dict[str, float]:
     return out
 
 
-def table(rates: dict, sizes) -> str:
-    head = ["task"]
-    for s in sizes:
-        head += [f"{s}×{s} stock", f"{s}×{s} patched", f"{s}×{s} speed-up"]
-    lines = ["| " + " | ".join(head) + " |", "|" + "|".join(["---", *["---:"] * (len(head) - 1)]) + "|"]
-    for task in dict.fromkeys(t for t, _ in rates):
-        cells = [task]
-        for s in sizes:
-            c = rates[(task, s)]
-            ratio = statistics.median(p / q for p, q in zip(c["patched"], c["stock"], strict=True))
-            lo = min(p / q for p, q in zip(c["patched"], c["stock"], strict=True))
-            hi = max(p / q for p, q in zip(c["patched"], c["stock"], strict=True))
-            cells += [f"{statistics.median(c['stock']):.0f}", f"{statistics.median(c['patched']):.0f}",
-                      f"**{ratio:.2f}×** ({lo:.2f}–{hi:.2f})"]
-        lines.append("| " + " | ".join(cells) + " |")
-    return "\n".join(lines)
+def run_rows(args, ids, rates, unstable, ppo, core_hours, load) -> list[dict]:
+    """The run's rows: ``sim-speed`` per task and size, ``sim-ppo-short`` and ``sim-table1-core-hours`` per build."""
+    run = run_stamp()
+    common = {"run": run, "load": load[0], "load_end": load[1]}
+    rows = []
+    for (task, size), c in rates.items():
+        ratios = [p / q for p, q in zip(c["patched"], c["stock"], strict=True)]
+        rows.append(make_row("sim-speed", {"task": task, "size": size, "bodies": args.bodies, "steps": args.steps,
+                                           "seed": args.seed, "builds": ids},
+                             {"stock_steps_per_s": statistics.median(c["stock"]),
+                              "patched_steps_per_s": statistics.median(c["patched"]),
+                              "speedup_median": statistics.median(ratios), "speedup_min": min(ratios),
+                              "speedup_max": max(ratios), "unstable": unstable[(task, size)],
+                              "stock_per_body": c["stock"], "patched_per_body": c["patched"]}, **common))
+    for b in BUILDS:
+        if ppo:
+            q = ppo[b]
+            rows.append(make_row("sim-ppo-short", {"build": ids[b], "train_steps": q["train_steps"], "body": "biped",
+                                                   "task": "Walker-v0", "size": 5},
+                                 {"train_cpu_ms_per_step": q["train_ms"], "eval_cpu_s_per_episode": q["eval_s"],
+                                  "paper_cpu_min_extrapolated": q["paper_min"], "fitness": q["fitness"],
+                                  "cpu_s": q["cpu_s"]}, **common))
+    for b in BUILDS:
+        rows.append(make_row("sim-table1-core-hours", {"build": ids[b], "config": "paper-table1",
+                                                       "learner": "the cost model's at this commit"},
+                             {"core_hours": core_hours[b]}, **common))
+    return rows
 
 
-def section(args, ids, rates, unstable, ppo, core_hours, n_cpus, load) -> str:
-    date = datetime.now().astimezone().strftime("%a %b %d %H:%M:%S %Z %Y")
-    command = (f".venv/bin/python bench/bench_sim.py --steps {args.steps} --bodies {args.bodies} "
-               f"--seed {args.seed} --ppo-steps {args.ppo_steps}")
-    if args.no_ppo:
-        command += " --no-ppo"
-    out = [
-        SECTION, "",
-        f"- Date: {date}",
-        f"- Machine: {n_cpus} CPUs (`nproc`), {cpu_model()}; Python {platform.python_version()}; both "
-        f"workers pinned to one core; 1-min load average {load[0]:.2f} at start, {load[1]:.2f} at end "
-        "(above 1 means other processes competed for the cores: ratios measured side by side stay "
-        "meaningful, absolute rates are low)",
-        f"- Builds: `{ids['stock']}` (evogym 2.0.0 sdist, build fixes only) and `{ids['patched']}` "
-        "(plus scripts/evogym_patch); bit-identical trajectories (tests/evaluation/test_simulator.py)",
-        f"- Command: `{command}`",
-        f"- Simulation: per task and size {args.bodies} random feasible bodies (`sample_body`, the same for "
-        f"every task and build), {args.steps} steps each with seeded uniform random actions; steps per second "
-        "of process CPU time; stock and patched take turns every 50 steps; speed-up = median (min–max) of the "
-        f"per-body ratios; {unstable} unstable-simulation reports.",
-        "", table(rates, args.sizes), "",
-    ]
-    if ppo:
-        s, p = ppo["stock"], ppo["patched"]
-        out += [
-            f"PPO (`ppo-short`, {s['train_steps']:,} training steps, sample biped, 5×5 Walker-v0, one torch "
-            "thread, CPU time; the `paper` row is extrapolated, not run: 512,000 training steps × the "
-            "per-step cost + 20 evaluation episodes × the measured per-episode cost):", "",
-            "| measure | stock | patched | ratio |", "|---|---:|---:|---:|",
-            f"| training CPU ms per env step | {s['train_ms']:.3f} | {p['train_ms']:.3f} | "
-            f"{s['train_ms'] / p['train_ms']:.2f}× |",
-            f"| CPU s per 500-step evaluation episode | {s['eval_s']:.2f} | {p['eval_s']:.2f} | "
-            f"{s['eval_s'] / p['eval_s']:.2f}× |" if p["eval_s"] > 0 else "| evaluation episodes | n/a | n/a | |",
-            f"| `paper` CPU minutes per 5×5 body (extrapolated) | {s['paper_min']:.1f} | {p['paper_min']:.1f} | "
-            f"{s['paper_min'] / p['paper_min']:.2f}× |",
-            f"| fitness of this run | {s['fitness']!r} | {p['fitness']!r} | "
-            f"{'identical' if s['fitness'] == p['fitness'] else 'DIFFERENT'} |",
-            "",
-        ]
-    out += [
-        f"`paper-table1` estimate (`autorobotist experiment paper-table1 --dry-run`, cost model "
-        f"`src/autorobotist/experiment/cost.py`): **{core_hours['stock']:,.0f} core-hours with the stock "
-        f"simulator, {core_hours['patched']:,.0f} with the patched one** "
-        f"({core_hours['stock'] / core_hours['patched']:.2f}×).", "",
-    ]
-    return "\n".join(out)
+def render(rows: list[dict]) -> str:
+    """The section's text from one run's rows."""
+    speed = [r for r in rows if r["what"] == "sim-speed"]
+    ppo = {r["params"]["build"]: r for r in rows if r["what"] == "sim-ppo-short"}
+    hours = [r for r in rows if r["what"] == "sim-table1-core-hours"]
+    out = []
+    if speed:
+        p = speed[0]["params"]
+        out += [f"Builds `{p['builds']['stock']}` (evogym 2.0.0 sdist, build fixes only) and "
+                f"`{p['builds']['patched']}` (plus scripts/evogym_patch), bit-identical trajectories "
+                "(tests/evaluation/test_simulator.py). Per "
+                f"task and size {p['bodies']} random feasible bodies (`sample_body`, the same for every task and "
+                f"build), {p['steps']} steps each with seeded uniform random actions; steps per second of process "
+                "CPU time, both builds' workers pinned to one core and taking turns every 50 steps; speed-up = "
+                "median (min–max) of the per-body ratios. A load above 1 means other processes competed for the "
+                "cores: the ratios, measured side by side, stay meaningful; the absolute rates are low.", "",
+                rows_table(speed, [
+                    ("task", lambda r: r["params"]["task"]),
+                    ("grid", lambda r: f"{r['params']['size']}×{r['params']['size']}"),
+                    ("stock steps/s", lambda r: f"{r['figures']['stock_steps_per_s']:.0f}"),
+                    ("patched steps/s", lambda r: f"{r['figures']['patched_steps_per_s']:.0f}"),
+                    ("speed-up", lambda r: f"**{r['figures']['speedup_median']:.2f}×** "
+                                           f"({r['figures']['speedup_min']:.2f}–{r['figures']['speedup_max']:.2f})"),
+                    ("unstable reports", lambda r: str(r["figures"]["unstable"]))]), ""]
+    if len(ppo) == 2:
+        s, q = (ppo[b]["figures"] for b in sorted(ppo, key=lambda b: b != "stock"))
+        first = next(iter(ppo.values()))
+
+        def line(label: str, key: str, fmt: str) -> list[str]:
+            ratio = s.get("ratios", {}).get(key) or (s[key] / q[key] if q[key] > 0 else None)
+            return [label, format(s[key], fmt), format(q[key], fmt), "n/a" if ratio is None else f"{ratio:.2f}×"]
+
+        out += [f"PPO (`ppo-short`, {first['params']['train_steps']:,} training steps, sample biped, 5×5 Walker-v0, "
+                "one torch thread, CPU time; the `paper` row is extrapolated, not run: 512,000 training steps × the "
+                "per-step cost + 20 evaluation episodes × the measured per-episode cost; a ratio is stock / patched "
+                f"of the unrounded figures). Rows: {stamp(first)}.", "",
+                markdown_table(["measure", "stock", "patched", "ratio"], [
+                    line("training CPU ms per env step", "train_cpu_ms_per_step", ".3f"),
+                    line("CPU s per 500-step evaluation episode", "eval_cpu_s_per_episode", ".2f"),
+                    line("`paper` CPU minutes per 5×5 body (extrapolated)", "paper_cpu_min_extrapolated", ".1f"),
+                    ["fitness of this run", repr(s["fitness"]), repr(q["fitness"]),
+                     "identical" if s["fitness"] == q["fitness"] else "DIFFERENT"]]), ""]
+    if hours:
+        out += ["`paper-table1` estimate (`autorobotist experiment paper-table1 --dry-run`, the cost model of "
+                "`src/autorobotist/experiment/cost.py`) with this run's speed-ups, per build and PPO learner cost:",
+                "", rows_table(hours, [("build", lambda r: f"`{r['params']['build']}`"),
+                                       ("PPO learner", lambda r: r["params"]["learner"]),
+                                       ("core-hours", lambda r: f"{r['figures']['core_hours']:,.0f}")])]
+        notes = sorted({r["note"] for r in hours if r.get("note")})
+        out += ["", *(f"Note: {n}." for n in notes)] if notes else []
+    return "\n".join(out).rstrip("\n")
 
 
-def write_section(path: Path, text: str) -> None:
-    """Put ``text`` (:data:`SECTION` and its body) into ``path`` in place of an existing :data:`SECTION`."""
-    from _results import write_section as replace_section
-
-    replace_section(path, SECTION, text.split("\n", 1)[1].lstrip("\n") if text.startswith(SECTION) else text)
+def report() -> str:
+    """The body of the section "Simulator speed" of bench/RESULTS.md, from the newest run's rows."""
+    rows, line = newest_run_of(DATA)
+    return f"{line}\n\n{render(rows)}" if rows else line
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -232,11 +262,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--sizes", nargs="+", type=int, default=list(SIZES), choices=list(SIZES))
     parser.add_argument("--ppo-steps", type=int, default=8192, help="ppo-short training steps (default 8192)")
     parser.add_argument("--no-ppo", action="store_true", help="skip the PPO measurement")
-    parser.add_argument("--results", type=Path, help="write the section into this Markdown file")
+    parser.add_argument("--no-write", action="store_true", help=f"print the rows; append nothing to {DATA.name}")
     args = parser.parse_args(argv)
     if args.steps < 1 or args.bodies < 1 or args.ppo_steps < 512:
         parser.error("--steps and --bodies must be at least 1, --ppo-steps at least 512")
-    n_cpus = os.cpu_count() or 1
     load_start = load_average()
     workers = {b: _start_worker(b) for b in BUILDS}
     ids = {b: w.greeting["build"] for b, w in workers.items()}
@@ -264,11 +293,12 @@ def main(argv: list[str] | None = None) -> int:
             for i, size in enumerate(SIZES)
         )
     cost.PATCHED_SPEEDUP.update(speedups)
-    text = section(args, ids, rates, unstable, ppo, table1_core_hours(), n_cpus, (load_start, load_average()))
-    text += f"\nSpeed-ups for `PATCHED_SPEEDUP` in the cost model: `{speedups}`\n"
-    print(text)
-    if args.results:
-        write_section(args.results, text)
+    rows = run_rows(args, ids, rates, unstable, ppo, table1_core_hours(), (load_start, load_average()))
+    print(render(rows))
+    print(f"\nSpeed-ups of this run, as the cost model's PATCHED_SPEEDUP: {speedups}")
+    if not args.no_write:
+        append_rows(DATA, rows)
+        print(f"appended {len(rows)} rows to {DATA}; python bench/run.py report rewrites the page")
     return 0
 
 

@@ -45,7 +45,7 @@ BENCHMARKS: dict[str, tuple[str, str]] = {
 """Sub-command name: (script in bench/, what it measures)."""
 
 QUICK: list[tuple[str, list[str]]] = [
-    ("sim", ["--steps", "100", "--bodies", "1", "--ppo-steps", "1024"]),
+    ("sim", ["--steps", "100", "--bodies", "1", "--ppo-steps", "1024", "--no-write"]),
     ("protocols", ["timing", "--no-write", "--out", "{out}/protocols"]),
     ("calibrate", ["--check"]),
 ]
