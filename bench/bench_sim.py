@@ -45,6 +45,7 @@ from _results import (
     make_row,
     markdown_table,
     newest_run_of,
+    read_jsonl,
     rows_table,
     run_stamp,
     serve_sim_requests,
@@ -53,6 +54,8 @@ from _results import (
 
 SECTION = "## Simulator speed (bench/bench_sim.py)"
 DATA = Path(__file__).resolve().parent / "data" / "sim-speed.jsonl"
+SOURCES = Path(__file__).resolve().parent / "data" / "calibration-sources.jsonl"
+"""Where the cost model's stock speeds (``sim-speed-stock`` rows) are, read by ``bench/calibrate.py``."""
 BUILDS = ("stock", "patched")
 PAPER_TRAIN_STEPS = 512_000
 PAPER_EVALS = 20  # one deterministic episode every 50 of the 1,000 updates
@@ -242,10 +245,30 @@ def render(rows: list[dict]) -> str:
     return "\n".join(out).rstrip("\n")
 
 
+def render_stock(rows: list[dict]) -> str:
+    """The stock speeds the cost model uses, from ``sim-speed-stock`` rows."""
+    return "\n".join([
+        "### Stock speeds the cost model uses", "",
+        "`SIM_STEPS_PER_S` of `experiment/calibration.json` (`python bench/run.py calibrate`) is the median column "
+        "of these rows of `bench/data/calibration-sources.jsonl`: one build (stock) at a time, wall time on one "
+        "pinned core, seeded random feasible bodies (`sample_body`) with uniform random actions, resets untimed; "
+        "the patched speeds are these times `PATCHED_SPEEDUP` (the file's `sim-speedup` rows).", "",
+        rows_table(rows, [
+            ("task", lambda r: r["params"]["task"]),
+            ("grid", lambda r: f"{r['params']['size']}×{r['params']['size']}"),
+            ("bodies × steps", lambda r: f"{r['params']['bodies']} × {r['params']['steps']}"),
+            ("steps/s, median (min–max)", lambda r: f"{r['figures']['steps_per_s_median']:.0f} "
+                                                    f"({r['figures']['steps_per_s_min']:.0f}–"
+                                                    f"{r['figures']['steps_per_s_max']:.0f})")])])
+
+
 def report() -> str:
-    """The body of the section "Simulator speed" of bench/RESULTS.md, from the newest run's rows."""
+    """The body of the section "Simulator speed" of bench/RESULTS.md: the newest run's rows, then the stock
+    speeds the cost model uses."""
     rows, line = newest_run_of(DATA)
-    return f"{line}\n\n{render(rows)}" if rows else line
+    stock = [r for r in read_jsonl(SOURCES) if r["what"] == "sim-speed-stock"]
+    parts = [line, render(rows)] if rows else [line]
+    return "\n\n".join(parts + ([render_stock(stock)] if stock else []))
 
 
 def main(argv: list[str] | None = None) -> int:

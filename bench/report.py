@@ -27,6 +27,14 @@ ROW_SECTIONS: dict[str, str] = {
     "## Learning-rate schedules (bench/bench_lr_schedule.py)": "bench_lr_schedule",
     "## Rung screen on one real generation (bench/bench_rung_generation.py)": "bench_rung_generation",
     "## LLM tokens per operation": "bench_llm_tokens",
+    "## Simulator speed (bench/bench_sim.py)": "bench_sim",
+    "## Fitness protocols (bench/bench_protocols.py)": "bench_protocols",
+    "## Agent overhead (bench/bench_agent.py)": "bench_agent",
+    "## LLM concurrency (bench/bench_llm_concurrency.py)": "bench_llm_concurrency",
+    "## Search runs (bench/bench_search.py)": "bench_search",
+    "## Experiments and distribution (bench/bench_experiment.py)": "bench_experiment",
+    "## Ray dispatch cost (bench/bench_dispatch.py)": "bench_dispatch",
+    "## Dry-run wall time (bench/bench_dryrun.py)": "bench_dryrun",
 }
 """Each section rendered from data rows: its head and the script whose ``report()`` returns its body."""
 SLOW_SECTIONS = ("## Fidelity panel (bench/bench_fidelity.py)",)
@@ -39,9 +47,9 @@ INTRO = ("Every benchmark runs through `python bench/run.py NAME` (`python bench
          "`make bench` runs a quick subset and leaves this page alone. The sections below come from the data rows "
          "under `bench/data` (one JSON line per measurement); the cost model's constants come from the same rows "
          "(`python bench/run.py calibrate` writes `src/autorobotist/experiment/calibration.json`).")
-TEXT_INTRO = ("The sections below record measurements that exist only as text: tables written by a benchmark "
-              "before it kept data rows, or by hand. They are kept verbatim (`bench/data/text-sections.md`); a "
-              "benchmark run that rewrites one of them updates that file too.")
+TEXT_INTRO = ("The sections below record measurements that have no data rows: tables a benchmark writes as text. "
+              "They are kept verbatim (`bench/data/text-sections.md`); a benchmark run that rewrites one of them "
+              "updates that file too.")
 
 
 def split_sections(text: str) -> dict[str, str]:
