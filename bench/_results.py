@@ -119,7 +119,7 @@ def stamp(row: dict) -> str:
     parts = [f"commit {row['commit']}" if row.get("commit") else "commit not recorded",
              str(row.get("cpu") or "CPU not recorded"),
              f"load {load}" if load is not None else "load not recorded",
-             str(row.get("time") or "date not recorded")[:16].replace("T", " ")]
+             str(row["time"])[:16].replace("T", " ") if row.get("time") else "date not recorded"]
     return ", ".join(parts) + (", transcribed" if row.get("transcribed") else "")
 
 

@@ -88,3 +88,48 @@ def test_the_json_lines_worker_greets_then_answers_each_request(tmp_path):
     assert w.ask({"kind": "x"}) == {"got": {"kind": "x"}}
     w.close()
     assert w.proc.returncode == 0
+
+
+def test_a_stamp_names_commit_cpu_load_and_date_and_says_what_a_row_lacks():
+    full = {"commit": "abc1234", "cpu": "Test CPU", "load": 1.5, "load_end": 2.25, "time": "2026-01-02T03:04:05+00:00"}
+    assert _results.stamp(full) == "commit abc1234, Test CPU, load 1.50–2.25, 2026-01-02 03:04"
+    bare = {"commit": None, "cpu": None, "load": None, "time": None, "transcribed": True}
+    assert _results.stamp(bare) == "commit not recorded, CPU not recorded, load not recorded, date not recorded, " \
+                                   "transcribed"
+    assert "load not recorded" in _results.stamp({**full, "load": float("nan")})
+
+
+def test_a_rows_table_puts_a_shared_stamp_above_and_differing_stamps_in_a_column(row):
+    cols = [("n", lambda r: str(r["params"]["n"]))]
+    same = _results.rows_table([row("x", {"n": 1}, {}), row("x", {"n": 2}, {})], cols)
+    assert same.startswith("Rows: commit abc1234, Test CPU, load 0.50, 2026-01-01 00:00.\n\n| n |")
+    assert same.endswith("| 1 |\n| 2 |")
+    mixed = _results.rows_table([row("x", {"n": 1}, {}), {**row("x", {"n": 2}, {}), "load": 3.0}], cols)
+    assert mixed.splitlines()[0] == "| n | commit, CPU, load, date |"
+    assert mixed.splitlines()[3].endswith("load 3.00, 2026-01-01 00:00 |")
+
+
+def test_the_newest_run_of_a_rows_file_and_how_many_runs_it_keeps_besides(tmp_path, row):
+    path = tmp_path / "x.jsonl"
+    assert _results.newest_run_of(path) == ([], "No rows yet in `bench/data/x.jsonl`.")
+    for run_id, n in (("r1", 1), ("r1", 2), ("r2", 3), ("r3", 4), ("r3", 5)):
+        _results.append_row(path, row("x", {"n": n}, {}, run=run_id))
+    rows, line = _results.newest_run_of(path)
+    assert [r["params"]["n"] for r in rows] == [4, 5]
+    assert line == "From `bench/data/x.jsonl`, its newest run (2 earlier runs in the file)."
+    assert list(_results.runs(_results.read_jsonl(path))) == ["r1", "r2", "r3"]
+
+
+ROW_FILES = ("sim-speed", "protocols", "agent-overhead", "llm-concurrency", "search", "experiment", "dispatch",
+             "dryrun")
+"""The rows files of the sections rendered by bench_sim, bench_protocols, bench_agent, bench_llm_concurrency,
+bench_search, bench_experiment, bench_dispatch and bench_dryrun."""
+
+
+def test_every_row_of_those_files_has_the_shared_fields_a_run_and_a_source_if_transcribed():
+    for name in ROW_FILES:
+        rows = _results.read_jsonl(ROOT / "bench" / "data" / f"{name}.jsonl")
+        assert rows, name
+        for r in rows:
+            assert set(_results.ROW_FIELDS) <= set(r) and r.get("run"), (name, r)
+            assert not r.get("transcribed") or "transcribed from the text section" in r["source"], (name, r)
