@@ -192,6 +192,10 @@ def run_rows(args, ids, rates, unstable, ppo, core_hours, load) -> list[dict]:
     return rows
 
 
+CELL = [("task", lambda r: r["params"]["task"]), ("grid", lambda r: f"{r['params']['size']}×{r['params']['size']}")]
+"""The columns naming a row's task and grid size."""
+
+
 def render(rows: list[dict]) -> str:
     """The section's text from one run's rows."""
     speed = [r for r in rows if r["what"] == "sim-speed"]
@@ -209,8 +213,7 @@ def render(rows: list[dict]) -> str:
                 "median (min–max) of the per-body ratios. A load above 1 means other processes competed for the "
                 "cores: the ratios, measured side by side, stay meaningful; the absolute rates are low.", "",
                 rows_table(speed, [
-                    ("task", lambda r: r["params"]["task"]),
-                    ("grid", lambda r: f"{r['params']['size']}×{r['params']['size']}"),
+                    *CELL,
                     ("stock steps/s", lambda r: f"{r['figures']['stock_steps_per_s']:.0f}"),
                     ("patched steps/s", lambda r: f"{r['figures']['patched_steps_per_s']:.0f}"),
                     ("speed-up", lambda r: f"**{r['figures']['speedup_median']:.2f}×** "
@@ -254,8 +257,7 @@ def render_stock(rows: list[dict]) -> str:
         "pinned core, seeded random feasible bodies (`sample_body`) with uniform random actions, resets untimed; "
         "the patched speeds are these times `PATCHED_SPEEDUP` (the file's `sim-speedup` rows).", "",
         rows_table(rows, [
-            ("task", lambda r: r["params"]["task"]),
-            ("grid", lambda r: f"{r['params']['size']}×{r['params']['size']}"),
+            *CELL,
             ("bodies × steps", lambda r: f"{r['params']['bodies']} × {r['params']['steps']}"),
             ("steps/s, median (min–max)", lambda r: f"{r['figures']['steps_per_s_median']:.0f} "
                                                     f"({r['figures']['steps_per_s_min']:.0f}–"
