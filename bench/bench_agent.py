@@ -105,7 +105,7 @@ def render(rows: list[dict]) -> str:
     ops = sorted({op for r in rows for op in r["figures"]["prompt_chars_median"]})
     chars = [[r["figures"]["prompt_chars_median"].get(op, 0) for r in rows] for op in ops]
     return "\n".join([
-        f"{p['backend']} backend, `{p['protocol']}` protocol, budget {p['budget']}, {p['task']}. Overhead = wall "
+        f"Backend `{p['backend']}`, protocol `{p['protocol']}`, budget {p['budget']}, {p['task']}. Overhead = wall "
         "time of ask + tell minus time inside the backend (goal < 1 s), over the generations after the first.", "",
         rows_table(rows, [
             ("grid", lambda r: f"{r['params']['size']}×{r['params']['size']}"),
