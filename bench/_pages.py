@@ -90,9 +90,9 @@ class Page:
 
     @property
     def text_intro(self) -> str:
-        return (f"The sections below record measurements that exist only as text: tables written by a {self.noun} "
-                f"before it kept data rows, or by hand. They are kept verbatim (`{self.folder.name}/data/"
-                f"text-sections.md`); a {self.noun} run that rewrites one of them updates that file too.")
+        return (f"The sections below record measurements that have no data rows: tables a {self.noun} writes as "
+                f"text. They are kept verbatim (`{self.folder.name}/data/text-sections.md`); a {self.noun} run that "
+                "rewrites one of them updates that file too.")
 
     def text_sections(self) -> dict[str, str]:
         return split_sections(self.text_store.read_text()) if self.text_store.exists() else {}
@@ -109,8 +109,10 @@ class Page:
         for head in self.row_sections:
             body = sections[head] if sections and head in sections else self.render_section(head)
             parts += [head, "", body, ""]
-        parts += [TEXT_HEAD, "", self.text_intro, ""]
-        for head, body in self.text_sections().items():
+        texts = self.text_sections()
+        if texts:  # the text part only where a script of the folder keeps one
+            parts += [TEXT_HEAD, "", self.text_intro, ""]
+        for head, body in texts.items():
             parts += [head, "", body, ""]
         return "\n".join(parts).rstrip("\n") + "\n"
 
@@ -160,6 +162,14 @@ BENCH = Page(
         "## Simulator floor (bench/bench_sim_floor.py)": "bench_sim_floor",
         "## PPO evaluation speed (bench/bench_ppo_speed.py)": "bench_ppo_speed",
         "## LLM tokens per operation": "bench_llm_tokens",
+        "## Simulator speed (bench/bench_sim.py)": "bench_sim",
+        "## Fitness protocols (bench/bench_protocols.py)": "bench_protocols",
+        "## Agent overhead (bench/bench_agent.py)": "bench_agent",
+        "## LLM concurrency (bench/bench_llm_concurrency.py)": "bench_llm_concurrency",
+        "## Search runs (bench/bench_search.py)": "bench_search",
+        "## Experiments and distribution (bench/bench_experiment.py)": "bench_experiment",
+        "## Ray dispatch cost (bench/bench_dispatch.py)": "bench_dispatch",
+        "## Dry-run wall time (bench/bench_dryrun.py)": "bench_dryrun",
     },
 )
 """``bench/RESULTS.md``: what the simulator, PPO, the agent and the experiment machinery cost."""
