@@ -8,8 +8,10 @@ mean and largest prompt and answer, in estimated tokens (``llm/base.py::estimate
 answer sizes are a floor.  Writes one row per (size, operation) to ``bench/data/llm-tokens.jsonl`` and
 the table the dry-run reads to ``src/autorobotist/experiment/llm_tokens.json``.
 
-Every run (and ``--report-only``, which measures nothing) rewrites the section "LLM tokens per operation"
-of ``bench/RESULTS.md`` from the data rows: the newest row per (profile, size, operation).
+The rows are in the shared format (``bench/_results.make_row``): ``what`` ``llm-tokens``, ``params`` the
+settings of :data:`PARAMS`, ``figures`` the calls and token sizes.  Every run (and ``--report-only``, which
+measures nothing) rewrites the section "LLM tokens per operation" of ``bench/RESULTS.md`` from the data
+rows: the newest row per (profile, size, operation).
 
 Usage::
 
@@ -20,11 +22,8 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import sys
 import tempfile
-import time
 from collections import defaultdict
 from pathlib import Path
 
@@ -32,6 +31,8 @@ HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 DATA = HERE / "data" / "llm-tokens.jsonl"
 TABLE = ROOT / "src" / "autorobotist" / "experiment" / "llm_tokens.json"
+PARAMS = ("task", "size", "operation", "budget", "protocol", "profile", "backend")
+"""The fields of a row's ``params``: what identifies the measurement (the rest are its ``figures``)."""
 
 
 def _commit() -> str:
@@ -66,16 +67,27 @@ def measure(task: str, size: int, budget: int, out: Path, profile: str) -> list[
     return rows
 
 
+def shared_row(fields: dict, **stamp: object) -> dict:
+    """One measurement's fields (settings and figures) as a shared-format row (``bench/_results.make_row``):
+    ``params`` its :data:`PARAMS` fields, ``figures`` the others; ``stamp`` (e.g. the commit) overrides the
+    row's own."""
+    from _results import make_row
+
+    rest = dict(fields)
+    params = {k: rest.pop(k) for k in PARAMS if k in rest}
+    return make_row("llm-tokens", params, rest, **stamp)
+
+
 RESULTS = HERE / "RESULTS.md"
 SECTION = "## LLM tokens per operation"
 
 
 def report() -> str:
     """The body of this benchmark's RESULTS.md section from the newest data row of each (profile, size, operation)."""
-    from _results import read_jsonl
+    from _results import flat_row, read_jsonl
 
     newest: dict[tuple[str, int, str], dict] = {}
-    for row in read_jsonl(DATA):
+    for row in map(flat_row, read_jsonl(DATA)):
         newest[(str(row.get("profile", "auto+")), int(row["size"]), str(row["operation"]))] = row
     lines = ["Estimated tokens (characters / 3) of an offline agent run's prompts and answers, `debug` protocol, "
              "the paper's budget (`bench/bench_llm_tokens.py`; rows in `bench/data/llm-tokens.jsonl`; the "
@@ -85,7 +97,7 @@ def report() -> str:
     for (profile, size, op), r in sorted(newest.items()):
         lines.append(f"| {profile} | {size}×{size} | {op} | {r['calls_per_generation']:.2f} | "
                      f"{r['prompt_tokens_mean']:,.0f} | {r['prompt_tokens_max']:,} | {r['answer_tokens_mean']:,.0f} | "
-                     f"{r['answer_tokens_max']:,} | {r['task']}, {r['commit']}, {r['cpu']}, {r['load_1min']:.1f} |")
+                     f"{r['answer_tokens_max']:,} | {r['task']}, {r['commit']}, {r['cpu']}, {r['load']:.1f} |")
     return "\n".join(lines)
 
 
@@ -111,10 +123,12 @@ def main() -> None:
     if args.report_only:
         write_report()
         return
-    stamp = {"commit": _commit(), "cpu": platform.processor() or platform.machine(),
-             "load_1min": os.getloadavg()[0], "time": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-             "backend": "offline heuristic (answers shorter than a model's)", "protocol": "debug",
-             "profile": args.profile}
+    from _results import append_rows
+
+    settings = {"backend": "offline heuristic (answers shorter than a model's)", "protocol": "debug",
+                "profile": args.profile}
+    now = shared_row(settings, commit=_commit())  # the table's stamp: the commit, CPU, load and time of the start
+    stamp = {"commit": now["commit"], "cpu": now["cpu"], "load_1min": now["load"], "time": now["time"], **settings}
     table: dict[str, dict] = {}
     with tempfile.TemporaryDirectory() as tmp:
         from autorobotist.tasks import get_task
@@ -122,10 +136,7 @@ def main() -> None:
         for size in args.sizes:
             budget = args.budget or get_task(args.task).budget(size)
             rows = measure(args.task, size, budget, Path(tmp) / f"run{size}", args.profile)
-            DATA.parent.mkdir(parents=True, exist_ok=True)
-            with DATA.open("a") as f:
-                for row in rows:
-                    f.write(json.dumps({**stamp, **row}, sort_keys=True) + "\n")
+            append_rows(DATA, [shared_row({**settings, **r}, commit=now["commit"]) for r in rows])
             table[str(size)] = {"budget": budget, "generations": rows[0]["generations"] if rows else 0}
             table[str(size)]["operations"] = {r["operation"]: {k: round(r[k], 2) for k in ("calls_per_generation",
                                                                              "prompt_tokens_mean",

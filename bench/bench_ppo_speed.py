@@ -48,14 +48,18 @@ Sub-commands (results appended to ``bench/data/ppo-speed.jsonl``, one JSON line 
 
 Process CPU time (``time.process_time``) of the training call is the cost; the machine's load is
 recorded with every line (``os.getloadavg``), since other work on a 2-core machine slows both variants.
+
+Rows are in the shared format (``bench/_results.make_row``): ``what`` is the sub-command's kind of
+measurement (``steps``, ``learner``, ...), ``params`` the settings :data:`PARAMS` names for that kind,
+``figures`` the rest of what it measured; ``cpu`` is :func:`cpu_model`, ``load`` the 1-minute load average
+(``load_5_15``: the 5- and 15-minute ones), and ``source`` / ``note`` where a row has them stay next to
+those fields.
 """
 
 from __future__ import annotations
 
 import argparse
-import datetime as dt
 import functools
-import json
 import os
 import statistics
 import sys
@@ -70,6 +74,7 @@ warnings.filterwarnings("ignore", category=UserWarning)
 warnings.filterwarnings("ignore", category=DeprecationWarning)
 
 
+from _results import append_row, flat_row, make_row, read_jsonl  # noqa: E402  (the shared row format)
 from calibrate import learner_calibration  # noqa: E402  (the cost model's derivation, bench/calibrate.py)
 
 from autorobotist.design import sample_body  # noqa: E402
@@ -121,12 +126,50 @@ def _commit() -> str:
     return sha + ("+" if dirty else "")
 
 
-def append(row: dict[str, Any]) -> None:
-    row = {"when": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
-           "load": [round(x, 2) for x in os.getloadavg()], "cpu": cpu_model(), **row}
-    DATA.parent.mkdir(parents=True, exist_ok=True)
-    with DATA.open("a") as fh:
-        fh.write(json.dumps(row, sort_keys=True) + "\n")
+PARAMS: dict[str, tuple[str, ...]] = {
+    "steps": ("task", "size", "body", "voxels", "updates", "steps"),
+    "marginal": ("task", "size", "body", "voxels", "updates"),
+    "learner": ("task", "size", "body", "body_name", "voxels", "updates", "cores", "split_learner"),
+    "full": ("body", "variant", "code"),
+    "cores": ("task", "size", "body", "updates", "cores", "transport", "learner", "eval_interval", "helpers",
+              "code"),
+    "interleaved": ("task", "size", "body", "updates", "warm"),
+    "values": ("task", "size", "obs_dim", "steps_per_call"),
+    "halves": ("task", "size", "body", "chunk", "chunks"),
+    "vcpu": ("seconds",),
+    "actor_rows": ("obs_dim", "act_dim"),
+    "helpers": ("task", "size", "body", "repeats"),
+    "floor_builds": ("task", "size", "body", "updates", "old_build", "new_build"),
+    "native_profile": ("task", "size", "updates", "delay_s", "simulator"),
+    "profile": ("task", "size", "updates"),
+}
+"""Per kind of measurement (a row's ``what``), the fields of a measurement that are its ``params``; the
+others are its ``figures``."""
+STAMP = ("kind", "commit", "cpu", "load", "when")
+"""A measurement's own fields that become the shared row's ``what``, ``commit``, ``cpu``, ``load``, ``time``."""
+EXTRA = ("source", "note")
+"""A measurement's fields that stay next to the shared ones: where a row's figures were read, a remark."""
+
+
+def split_fields(fields: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any], dict[str, Any]]:
+    """A measurement's fields (``kind`` and what it measured) as (params, figures, extra) of a shared row, in
+    their order; the stamp fields (:data:`STAMP`) in none of them."""
+    keys = PARAMS.get(fields["kind"], ())
+    rest = [k for k in fields if k not in STAMP]
+    return ({k: fields[k] for k in rest if k in keys},
+            {k: fields[k] for k in rest if k not in keys and k not in EXTRA},
+            {k: fields[k] for k in rest if k in EXTRA})
+
+
+def append(fields: dict[str, Any]) -> dict[str, Any]:
+    """Append one measurement (``kind`` and its fields) to the data file as a shared-format row: the commit
+    (the caller's ``commit``, else :func:`_commit`), :func:`cpu_model`, the load averages and the time now;
+    returns the row."""
+    params, figures, extra = split_fields(fields)
+    one, five, fifteen = (round(x, 2) for x in os.getloadavg())
+    row = make_row(fields["kind"], params, figures, commit=fields.get("commit") or _commit(), cpu=cpu_model(),
+                   load=one, load_5_15=[five, fifteen], **extra)
+    return append_row(DATA, row)
 
 
 def bench_body(task: str, size: int) -> Body:
@@ -1045,10 +1088,8 @@ def cmd_profile(args: argparse.Namespace) -> None:
 
 
 def _rows(kind: str) -> list[dict[str, Any]]:
-    if not DATA.exists():
-        return []
-    rows = [json.loads(line) for line in DATA.read_text().splitlines() if line.strip()]
-    return [r for r in rows if r.get("kind") == kind]
+    """The data file's rows of one kind of measurement (``what``), flat (:func:`_results.flat_row`)."""
+    return [flat_row(r) for r in read_jsonl(DATA) if r.get("what") == kind]
 
 
 def report() -> str:
@@ -1063,7 +1104,7 @@ def report() -> str:
     for r in _rows("steps"):
         steps[(r["task"], r["size"])] = r  # the latest measurement of each
     if steps:
-        whens = sorted((r.get("when") or "")[:16].replace("T", " ") for r in steps.values())
+        whens = sorted((r.get("time") or "")[:16].replace("T", " ") for r in steps.values())
         lines += [f"The latest measurement of each task and size ({whens[0]} to {whens[-1]} UTC):", "",
                   "| task | size | updates | today µs/step | new µs/step | floor µs/step | speed-up | today/floor | "
                   "new/floor | new env side µs | new learner µs | EvoGym's Python step µs | identical | load |",
@@ -1073,7 +1114,7 @@ def report() -> str:
                      if "ref_env_us" in r else "— | — | —")
             lines.append(f"| {task} | {size}×{size} | {r['updates']} | {r['ref_us']:.0f} | {r['new_us']:.0f} | "
                          f"{r['floor_us']:.0f} | {r['speedup']:.2f}× | {r['ref_ratio']:.2f} | {r['new_ratio']:.2f} | "
-                         f"{extra} | {'yes' if r['identical'] else '**no**'} | {r['load'][0]:.1f} |")
+                         f"{extra} | {'yes' if r['identical'] else '**no**'} | {r['load']:.1f} |")
         lines += ["", "Read with care: these short runs (the updates column) carry env creation and one final "
                   "evaluation episode in both loops, so both ratios to the floor are overstated against a "
                   "1001-update run; a negative env side is a floor replay that came out slower than the "
@@ -1084,7 +1125,7 @@ def report() -> str:
     for r in _rows("halves"):
         halves[(r["task"], r["size"])] = r  # the latest measurement of each
     if halves:
-        whens = sorted(r["when"][:16].replace("T", " ") for r in halves.values())
+        whens = sorted(r["time"][:16].replace("T", " ") for r in halves.values())
         lines += [f"The env step alone (`bench_ppo_speed.py halves`, {whens[0]} to {whens[-1]} UTC): "
                   "`FusedEnv` with its C++ half, with its numpy pieces (`AUTOROBOTIST_FUSED_STEP=python`) and the "
                   "bare simulator (`set_action` + `step`) on the same random actions, interleaved in chunks of "
@@ -1098,7 +1139,7 @@ def report() -> str:
                          f"{r['floor_us']:.0f} | {r['native_us'] / r['floor_us']:.2f} | "
                          f"{r['python_us'] / r['floor_us']:.2f} | {'yes' if r['native'] else 'no'} | "
                          f"{'yes' if r['identical'] else '**no**'} | {r['chunks']} | {r['commit']} | "
-                         f"{r['load'][0]:.1f} |")
+                         f"{r['load']:.1f} |")
         lines.append("")
     arows = _rows("actor_rows")
     if arows:
@@ -1108,7 +1149,7 @@ def report() -> str:
                   "row):", ""]
         for r in arows:
             cells = ", ".join(f"{k}: {'yes' if v else 'no'}" for k, v in r["identical"].items())
-            lines.append(f"- {r['when'][:16].replace('T', ' ')}, {r['cpu']}, obs_dim {r['obs_dim']}, act_dim "
+            lines.append(f"- {r['time'][:16].replace('T', ' ')}, {r['cpu']}, obs_dim {r['obs_dim']}, act_dim "
                          f"{r['act_dim']}: {cells}")
         lines += ["", "Where a split says no, its rows depend on the batch's row count (the kernel the BLAS picks), "
                   "so the processes cannot each act for their own envs without changing the learning.", ""]
@@ -1125,9 +1166,9 @@ def report() -> str:
         for r in vcpu:
             cores_txt = "; ".join(f"cpu{c['cpu']}: {c['median_us']:.0f}, {100 * c['slow_share']:.1f} %"
                                   for c in r["cores"])
-            lines.append(f"| {r['when'][:16].replace('T', ' ')} | {r['cpu']} | {r['seconds']:.0f} | {cores_txt} | "
+            lines.append(f"| {r['time'][:16].replace('T', ' ')} | {r['cpu']} | {r['seconds']:.0f} | {cores_txt} | "
                          f"{100 * r['either_slow']:.1f} % | {100 * r['both_slow']:.1f} % | "
-                         f"{100 * r['lockstep_loss']:.1f} % | {r['load'][0]:.1f} |")
+                         f"{100 * r['lockstep_loss']:.1f} % | {r['load']:.1f} |")
         lines.append("")
     helpers = _rows("helpers")
     if helpers:
@@ -1138,9 +1179,9 @@ def report() -> str:
                   "kept: close | load |",
                   "|---|---|---|---|---:|---:|---:|---:|---:|---:|"]
         for r in helpers:
-            lines.append(f"| {r['when'][:16].replace('T', ' ')} | {r['cpu']} | {r['body']} | {r['task']} {r['size']}×"
+            lines.append(f"| {r['time'][:16].replace('T', ' ')} | {r['cpu']} | {r['body']} | {r['task']} {r['size']}×"
                          f"{r['size']} | {r['repeats']} | {r['fresh_start_s']:.3f} | {r['fresh_close_s']:.3f} | "
-                         f"{r['kept_start_s']:.3f} | {r['kept_close_s']:.3f} | {r['load'][0]:.1f} |")
+                         f"{r['kept_start_s']:.3f} | {r['kept_close_s']:.3f} | {r['load']:.1f} |")
         lines.append("")
     marginal = _rows("marginal")
     if marginal:
@@ -1150,11 +1191,11 @@ def report() -> str:
                   "| when (UTC) | task | size | updates | today µs/step | new µs/step | floor µs/step | speed-up | "
                   "today/floor | new/floor | new env side µs | new learner µs | load |",
                   "|---|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
-        for r in sorted(marginal, key=lambda r: (r["size"], r["task"], r["when"])):
-            lines.append(f"| {r['when'][:16].replace('T', ' ')} | {r['task']} | {r['size']}×{r['size']} | "
+        for r in sorted(marginal, key=lambda r: (r["size"], r["task"], r["time"])):
+            lines.append(f"| {r['time'][:16].replace('T', ' ')} | {r['task']} | {r['size']}×{r['size']} | "
                          f"{r['updates'][0]}→{r['updates'][1]} | {r['ref_us']:.0f} | {r['new_us']:.0f} | "
                          f"{r['floor_us']:.0f} | {r['speedup']:.2f}× | {r['ref_ratio']:.2f} | {r['new_ratio']:.2f} | "
-                         f"{r['env_side_us']:.0f} | {r['learner_us']:.0f} | {r['load'][0]:.1f} |")
+                         f"{r['env_side_us']:.0f} | {r['learner_us']:.0f} | {r['load']:.1f} |")
         lines += ["", "A row whose new loop comes out slower than the reference (speed-up < 1) or whose env side is "
                   "negative contradicts the steps table above and the bit-identical work both loops do: it is this "
                   "VM's noise (identical 10-second runs differ by up to 20 % even at load ≈ 1), not the loop. The "
@@ -1173,19 +1214,19 @@ def report() -> str:
                   "floor µs | env side µs | total µs | total/floor | wall: learner µs | wall: env steps µs | "
                   "wall µs | same run | load |",
                   "|---|---|---|---|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---|---:|"]
-        for r in sorted(per_update, key=lambda r: (r["size"], r.get("cores", 1), r["task"], r["when"])):
+        for r in sorted(per_update, key=lambda r: (r["size"], r.get("cores", 1), r["task"], r["time"])):
             one = r.get("cores", 1) == 1
 
             def cell(key: str, spec: str, r: dict[str, Any] = r, show: bool = True) -> str:
                 return format(r[key], spec) if show and r.get(key) is not None else "–"
 
-            lines.append(f"| {r['when'][:16].replace('T', ' ')} | {r['cpu']} | {r['task']} | {r['size']}×{r['size']} | "
+            lines.append(f"| {r['time'][:16].replace('T', ' ')} | {r['cpu']} | {r['task']} | {r['size']}×{r['size']} | "
                          f"{r.get('cores', 1)}{' (split)' if r.get('split_learner') else ''} | "
                          f"{r['learner_us']:.1f} ({r['learner_q1_us']:.1f}–{r['learner_q3_us']:.1f}) | "
                          f"{r['env_us']:.0f} | {r['floor_us']:.0f} | {cell('env_side_us', '.0f', show=one)} | "
                          f"{r['total_us']:.0f} | {cell('new_ratio', '.2f', show=one)} | "
                          f"{cell('learner_wall_us', '.1f')} | {cell('env_wall_us', '.0f')} | "
-                         f"{cell('wall_us', '.0f')} | {'yes' if r['same_run'] else 'NO'} | {r['load'][0]:.1f} |")
+                         f"{cell('wall_us', '.0f')} | {'yes' if r['same_run'] else 'NO'} | {r['load']:.1f} |")
         cal = learner_calibration(per_update)
         lines += ["", "What the cost model takes from these rows (`learner_calibration`; `experiment/cost.py` "
                   "`LEARNER_S_PER_STEP`, `ENV_SIDE_S_PER_STEP`, `LOCKSTEP_SHARE`, `MULTI_LEARNER_S_PER_STEP`): "
@@ -1217,10 +1258,10 @@ def report() -> str:
                   "| task | size | obs_dim | CPU | steps per call | per step ms | batched ms | ratio | identical | "
                   "load |", "|---|---|---:|---|---:|---:|---:|---:|---|---:|"]
         for (task, size), r in sorted(values.items(), key=lambda kv: (kv[0][1], kv[0][0])):
-            lines.append(f"| {task} | {size}×{size} | {r['obs_dim']} | {r.get('cpu', '—')} | {r['steps_per_call']} | "
+            lines.append(f"| {task} | {size}×{size} | {r['obs_dim']} | {r.get('cpu') or '—'} | {r['steps_per_call']} | "
                          f"{min(r['per_step_ms']):.2f} | {min(r['batched_ms']):.2f} | "
                          f"{min(r['batched_ms']) / min(r['per_step_ms']):.2f} | "
-                         f"{'yes' if r['identical'] else '**no**'} | {r['load'][0]:.1f} |")
+                         f"{'yes' if r['identical'] else '**no**'} | {r['load']:.1f} |")
         lines.append("")
     full = _rows("full")
     if full:
@@ -1230,13 +1271,13 @@ def report() -> str:
                   "| when (UTC) | body | variant | code | CPU | fitness | CPU min | wall min | load |",
                   "|---|---|---|---|---|---:|---:|---:|---:|"]
         for r in full:
-            load = "5–9†" if r["load"][0] is None else f"{r['load'][0]:.1f}"
-            when = (r.get("when") or "")[:16].replace("T", " ") or "?"
+            load = "5–9†" if r["load"] is None else f"{r['load']:.1f}"
+            when = (r.get("time") or "")[:16].replace("T", " ") or "?"
             lines.append(f"| {when} | {r['body']} | {r['variant']} | {r.get('code', '?')} | "
-                         f"{r.get('cpu', 'Intel Xeon')} | {r['fitness']!r} | "
+                         f"{r.get('cpu') or 'Intel Xeon'} | {r['fitness']!r} | "
                          f"{r['cpu_min']:.2f} | {r['wall_min']:.2f} | {load} |")
         lines.append("")
-        if any(r["load"][0] is None for r in full):
+        if any(r["load"] is None for r in full):
             lines += ["† reconstructed from the benchmark's log lines (the data lines of this session's first runs "
                       "were lost before they were committed): fitness, CPU and wall as logged; the 1-minute load "
                       "was 5–9 during these runs (other sessions' tests on the 2 cores).", ""]
@@ -1254,11 +1295,11 @@ def report() -> str:
             for v in r["variants"]:
                 base = ones.get(v["commit"])
                 ratio = f"{v['wall_s'] / base:.2f}" if base else "—"
-                lines.append(f"| {r['when'][:16].replace('T', ' ')} | {r['body']} | {r['task']} | "
+                lines.append(f"| {r['time'][:16].replace('T', ' ')} | {r['body']} | {r['task']} | "
                              f"{r['size']}×{r['size']} | {r['updates']} | {r['cpu']} | "
                              f"{_variant_label(v, r.get('warm', False))} | "
                              f"{v['commit']} | {v['wall_s']:.1f} | {ratio} | {v['fitness']!r} | "
-                             f"{'yes' if r['identical'] else '**no**'} | {r['load'][0]:.1f} |")
+                             f"{'yes' if r['identical'] else '**no**'} | {r['load']:.1f} |")
         lines += ["", "A `+` after a commit: the tree had uncommitted changes (in the rows of Dec 18 06:50–07:17, "
                   "here and in the table above, only docs, tests or this data file; since then only code counts). "
                   "Interleaving is steadier against the machine's drifts but not free: "
@@ -1301,10 +1342,10 @@ def report() -> str:
             each = ", ".join(f"{c / one:.2f}" for one, c in zip(r["wall_1"], r["wall_c"], strict=True))
             lines.append(f"| {r['body']} | {r['task']} | {r['size']}×{r['size']} | {r['updates']} | {evals} | "
                          f"{r['cores']} | {learner} | {r.get('helpers', 'not recorded')} | "
-                         f"{r.get('cpu', 'Intel Xeon')} | "
+                         f"{r.get('cpu') or 'Intel Xeon'} | "
                          f"{min(r['wall_1']):.1f} | {min(r['wall_c']):.1f} | {r['ratio_min']:.2f} | {each} | "
                          + (f"{min(r['learner_1']):.2f} / {min(r['learner_c']):.2f}" if "learner_1" in r else "—")
-                         + f" | {'yes' if r['identical'] else '**no**'} | {r['load'][0]:.1f} |")
+                         + f" | {'yes' if r['identical'] else '**no**'} | {r['load']:.1f} |")
         lines += ["", "A whole `paper`-budget evaluation of the biped (1001 updates, an evaluation episode every 50: "
                   "`cores --eval-interval 50 --learners split`) gave 0.63 and 0.64 in its two repeats on Dec 18 "
                   "16:26–16:38 (helpers started in the first 2-core run), where the same evaluation interleaved "
@@ -1328,7 +1369,7 @@ def report() -> str:
                   "than 1 on this VM:", ""]
         for r in old:
             lines.append(f"- {r['task']} {r['size']}×{r['size']}, {r['updates']} updates: best 2-core / best "
-                         f"1-core {r['ratio_min']:.2f}; identical={r['identical']}; load {r['load'][0]:.1f}")
+                         f"1-core {r['ratio_min']:.2f}; identical={r['identical']}; load {r['load']:.1f}")
         lines.append("")
     builds = _rows("floor_builds")
     if builds:
@@ -1343,9 +1384,9 @@ def report() -> str:
         for r in builds:
             med = f"{r['ratio_paired_median']:.3f}" if "ratio_paired_median" in r else "—"
             pairs = len(r["old_all_us"]) if "old_all_us" in r else "—"
-            lines.append(f"| {r['when'][:16].replace('T', ' ')} | {r['task']} | {r['size']}×{r['size']} | "
+            lines.append(f"| {r['time'][:16].replace('T', ' ')} | {r['task']} | {r['size']}×{r['size']} | "
                          f"{r['old_build']} | {r['old_us']:.0f} | {r['new_build']} | {r['new_us']:.0f} | "
-                         f"{r['ratio']:.3f} | {med} | {pairs} | {r['load'][0]:.1f} |")
+                         f"{r['ratio']:.3f} | {med} | {pairs} | {r['load']:.1f} |")
         lines.append("")
     native = _rows("native_profile")
     if native:
@@ -1359,7 +1400,7 @@ def report() -> str:
             sh = r["shares"]
             cells = " | ".join(f"{100 * sh.get(k, 0.0):.1f} %" for k in
                                ("simulator (C++)", "Python interpreter", "torch", "numpy", "libc / libm", "other"))
-            lines.append(f"| {r['task']} | {r['size']}×{r['size']} | {r['updates']} | {cells} | {r['load'][0]:.1f} |")
+            lines.append(f"| {r['task']} | {r['size']}×{r['size']} | {r['updates']} | {cells} | {r['load']:.1f} |")
         lines.append("")
         funcs = [r for r in native if r.get("simulator_functions")]
         if funcs:
@@ -1372,7 +1413,7 @@ def report() -> str:
                 top = ", ".join(f"`{_symbol(k)}` {100 * v:.1f} %" for k, v in ranked)
                 lines.append(f"- {r['task']} {r['size']}×{r['size']}, simulator "
                              f"{r.get('simulator', 'fast-static-61716f0648b9')} ({r['updates']} updates, load "
-                             f"{r['load'][0]:.1f}): {top}")
+                             f"{r['load']:.1f}): {top}")
             lines.append("")
     prof = _rows("profile")
     if prof:

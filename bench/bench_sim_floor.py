@@ -28,8 +28,10 @@ bench_sim seeds) for ``N`` steps of seeded uniform random actions in a worker pr
 extension, first on ``PYTHONPATH``).  Rows go to ``bench/data/sim-floor.jsonl``, one per (task,
 size, phase): ``kind`` ``count`` (mean per substep), ``phase`` (µs per substep) or ``floor`` (µs per
 substep); a (task, size) whose rows for this commit's physics id and this CPU are present is not
-measured again.  Every run (and ``--report-only``) rewrites the section "Simulator floor" of
-``bench/RESULTS.md`` from the rows: the newest per (task, size, kind, phase).
+measured again.  The rows are in the shared format (``bench/_results.make_row``): ``what`` is the kind,
+``params`` the settings of :data:`PARAMS` (the phase among them), ``figures`` the measured numbers; ``load``
+is the 1-minute load average before the (task, size) ran.  Every run (and ``--report-only``) rewrites the
+section "Simulator floor" of ``bench/RESULTS.md`` from the rows: the newest per (task, size, kind, phase).
 """
 
 from __future__ import annotations
@@ -55,6 +57,9 @@ SECTION = "## Simulator floor (bench/bench_sim_floor.py)"
 CACHE = ROOT / ".cache" / "sim-floor"
 PATCH = ROOT / "scripts" / "evogym_patch"
 STOCK_SRC = ROOT / ".cache" / "build" / "evogym-2.0.0"  # the sdist with setup.sh's build fixes
+
+PARAMS = ("task", "size", "bodies", "steps", "seed", "build", "phase")
+"""The fields of a row's ``params``: what identifies the measurement (the rest are its ``figures``)."""
 
 # the FS_PROFILE block of FastStatic.cpp: timer and counter slots, in order
 TIMERS = ("refit", "collide", "actuators", "rk4", "constraints", "true_vel", "self_check",
@@ -215,16 +220,28 @@ def rows_of(res: dict, task: str, size: int) -> list[dict]:
     return rows
 
 
+def shared_row(fields: dict, **stamp: Any) -> dict:
+    """One measurement (``kind``, settings and figures) as a shared-format row (``bench/_results.make_row``):
+    ``what`` its kind, ``params`` its :data:`PARAMS` fields, ``figures`` the others; ``stamp`` (commit, CPU,
+    load) overrides the row's own."""
+    from _results import make_row
+
+    rest = dict(fields)
+    kind = rest.pop("kind")
+    params = {k: rest.pop(k) for k in PARAMS if k in rest}
+    return make_row(kind, params, rest, **stamp)
+
+
 def report() -> str:
     """The body of this benchmark's RESULTS.md section from the newest row per (build, task, size, kind, phase)."""
     sys.path.insert(0, str(HERE))
-    from _results import read_jsonl
+    from _results import flat_row, read_jsonl
 
     newest: dict[tuple[str, str, int, str, str], dict] = {}
     order: dict[str, int] = {}
-    for row in read_jsonl(DATA):
+    for row in map(flat_row, read_jsonl(DATA)):
         order.setdefault(row["build"], len(order))
-        newest[(row["build"], row["task"], int(row["size"]), row["kind"], row["phase"])] = row
+        newest[(row["build"], row["task"], int(row["size"]), row["what"], row["phase"])] = row
     cells = sorted({(k[0], k[1], k[2]) for k in newest}, key=lambda c: (c[2], c[1], order[c[0]]))
     lines = [
         "A profiling build of the patched simulator (`-DFS_PROFILE`: timers around each phase of a substep, "
@@ -267,7 +284,7 @@ def report() -> str:
             f"{value(build, task, size, 'phase', p, 'us_per_substep'):.2f}" for p in PHASES)
                      + f" | {phys['us_per_substep']:.2f} | {tot['us_per_substep']:.2f} ({parts}) "
                      f"| **{tot['physics_over_floor']:.2f}×** | {phys['env_step_cpu_us']:.0f} "
-                     f"| {phys['commit']}, {phys['cpu']}, {phys['load_1min']:.1f} |")
+                     f"| {phys['commit']}, {phys['cpu']}, {phys['load']:.1f} |")
     return "\n".join(lines)
 
 
@@ -298,12 +315,12 @@ def main(argv: list[str] | None = None) -> int:
         write_report()
         return 0
     sys.path.insert(0, str(HERE))
-    from _results import cpu_model, load_average, read_jsonl
+    from _results import append_rows, cpu_model, flat_row, load_average, read_jsonl
 
     cells = [(t, s) for t in args.tasks for s in args.sizes] if args.tasks else list(DEFAULT_CELLS)
     physics_id = _apply_module().simulator_build()
     cpu = cpu_model()
-    done = {(r["task"], int(r["size"])) for r in read_jsonl(DATA)
+    done = {(r["task"], int(r["size"])) for r in map(flat_row, read_jsonl(DATA))
             if r.get("build") == physics_id and r.get("cpu") == cpu and r.get("steps") == args.steps}
     overlay = build_profiling()
     for task, size in cells:
@@ -312,14 +329,10 @@ def main(argv: list[str] | None = None) -> int:
             continue
         load = load_average()
         res = measure(overlay, task, size, args.bodies, args.steps, args.seed)
-        stamp = {"commit": _commit(), "cpu": cpu, "load_1min": round(load, 2),
-                 "time": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "bodies": args.bodies,
-                 "steps": args.steps, "seed": args.seed}
+        settings = {"bodies": args.bodies, "steps": args.steps, "seed": args.seed}
         rows = rows_of(res, task, size)
-        DATA.parent.mkdir(parents=True, exist_ok=True)
-        with DATA.open("a") as f:
-            for r in rows:
-                f.write(json.dumps({**stamp, **r}, sort_keys=True) + "\n")
+        append_rows(DATA, [shared_row({**settings, **r}, commit=_commit(), cpu=cpu, load=round(load, 2))
+                           for r in rows])
         tot = next(r for r in rows if r["kind"] == "floor" and r["phase"] == "total")
         phys = next(r for r in rows if r["phase"] == "physics")
         print(f"{task} {size}x{size}: physics {phys['us_per_substep']:.2f} us/substep, floor "

@@ -8,7 +8,8 @@ rows it came from, the rule that turned them into the value, and the CPUs, times
 The rows:
 
 - ``bench/data/ppo-speed.jsonl`` (``bench/bench_ppo_speed.py``): the PPO loop's learner, env side and
-  2-core terms (``learner`` rows) and the simulator per training step (``steps`` / ``marginal`` rows).
+  2-core terms (``learner`` rows) and the simulator per training step (``steps`` / ``marginal`` rows);
+  rows in the shared format, read flat (``bench/_results.flat_row``; a row's ``what`` is its kind).
 - ``bench/data/calibration-sources.jsonl``: the measurements that exist only as figures — tables of
   bench/RESULTS.md, or values derived by hand from rows with a rule the rows alone do not fix —
   transcribed once into the shared row format, each with a ``source`` field naming where it was read.
@@ -31,6 +32,7 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _pages import write_or_check  # a generated file written, or compared with --check
+from _results import flat_row  # a shared-format row with its params and figures at the top level
 from _results import read_jsonl as read_rows  # the records of a JSON-lines file
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -93,8 +95,8 @@ def learner_calibration(rows: list[dict[str, Any]]) -> dict[str, Any]:
 
 def _provenance(rows: list[dict[str, Any]], source: str, rule: str) -> dict[str, Any]:
     """Where a constant came from: the rows' file and selection, the rule, and the rows' CPUs, time span and
-    commits (the fields each row has; both row formats: ``when`` / ``time``, ``cpu``, ``commit``)."""
-    times = sorted(str(r.get("time") or r.get("when")) for r in rows if r.get("time") or r.get("when"))
+    commits (``time``, ``cpu``, ``commit``, where a row has them)."""
+    times = sorted(str(r["time"]) for r in rows if r.get("time"))
     cpus = sorted({str(r["cpu"]) for r in rows if r.get("cpu")})
     commits = sorted({str(r["commit"]) for r in rows if r.get("commit")})
     out: dict[str, Any] = {"rows": source, "n_rows": len(rows), "rule": rule}
@@ -129,7 +131,9 @@ def _per_task_size(rows: list[dict[str, Any]], figure: str, convert) -> dict[str
 
 
 def compute(ppo_rows: list[dict[str, Any]], sources: list[dict[str, Any]]) -> dict[str, Any]:
-    """The calibration file's content from the rows (deterministic: the same rows give the same file)."""
+    """The calibration file's content from the rows (deterministic: the same rows give the same file);
+    ``ppo_rows``: the shared-format rows of bench/data/ppo-speed.jsonl."""
+    ppo_rows = [flat_row(r) for r in ppo_rows]
     src = "bench/data/calibration-sources.jsonl"
     c: dict[str, Any] = {}
 
@@ -152,8 +156,8 @@ def compute(ppo_rows: list[dict[str, Any]], sources: list[dict[str, Any]]) -> di
         **_provenance(rows, f"{src}, what = upstream-python-step",
                       "the figure in µs as seconds; each row's note says whether it was measured or filled in")}
 
-    steps = [r for r in ppo_rows if r.get("kind") in ("steps", "marginal") and r.get("voxels")
-             and r["when"] <= TRAIN_SIM_UNTIL]
+    steps = [r for r in ppo_rows if r["what"] in ("steps", "marginal") and r.get("voxels")
+             and r["time"] <= TRAIN_SIM_UNTIL]
     voxels = _median_voxels(sources)
     train: dict[str, list[float]] = {}
     for task in TASK_ORDER:
@@ -181,7 +185,7 @@ def compute(ppo_rows: list[dict[str, Any]], sources: list[dict[str, Any]]) -> di
                       "the product of the floor-builds ratios, each the less favourable of the best-of-all ratio "
                       "and the median of the pairs' ratios, one above 1 taken as 1")}
 
-    learner_rows = [r for r in ppo_rows if r.get("kind") == "learner"]
+    learner_rows = [r for r in ppo_rows if r["what"] == "learner"]
     cal = learner_calibration(learner_rows)
     used = [r for r in learner_rows if r.get("body_name", "random") == "random"]
     learner_src = "bench/data/ppo-speed.jsonl, kind = learner, body_name = random"

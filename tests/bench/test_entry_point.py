@@ -174,3 +174,18 @@ def test_every_row_of_those_files_has_the_shared_fields_a_run_and_a_source_if_tr
         for r in rows:
             assert set(_results.ROW_FIELDS) <= set(r) and r.get("run"), (name, r)
             assert not r.get("transcribed") or "transcribed from the text section" in r["source"], (name, r)
+
+
+def test_every_row_of_every_bench_data_file_is_in_the_shared_format():
+    """Every JSON-lines file under bench/data: each line one row with the shared fields (``ROW_FIELDS``),
+    ``params`` and ``figures`` objects and ``what`` a name."""
+    paths = sorted((ROOT / "bench" / "data").glob("*.jsonl"))
+    assert {f"{name}.jsonl" for name in ROW_FILES} <= {p.name for p in paths}
+    for path in paths:
+        lines = [line for line in path.read_text().splitlines() if line.strip()]
+        assert lines, path.name
+        for line in lines:
+            r = json.loads(line)
+            assert set(_results.ROW_FIELDS) <= set(r), (path.name, r)
+            assert isinstance(r["what"], str) and r["what"], (path.name, r)
+            assert isinstance(r["params"], dict) and isinstance(r["figures"], dict), (path.name, r)

@@ -11,6 +11,7 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench"))
 
 bench = pytest.importorskip("bench_ppo_speed")
+import _results  # noqa: E402  (bench/_results.py: the shared row format)
 
 
 def test_learner_rows_split_each_update_into_learner_and_env_steps(tmp_path: Path, monkeypatch) -> None:
@@ -26,9 +27,12 @@ def test_learner_rows_split_each_update_into_learner_and_env_steps(tmp_path: Pat
 
     monkeypatch.setattr(bench, "_update_marks", spy)
     assert bench.main(["learner", "--tasks", "Walker-v0", "--sizes", "5", "--updates", "4", "--skip", "1"]) == 0
-    (row,) = [json.loads(line) for line in data.read_text().splitlines()]
+    (shared,) = [json.loads(line) for line in data.read_text().splitlines()]
+    assert set(_results.ROW_FIELDS) <= set(shared) and shared["what"] == "learner"
+    assert shared["params"]["task"] == "Walker-v0" and "learner_us" in shared["figures"]
+    row = _results.flat_row(shared)
     assert marks_seen, "the timed run went through the update marks"
-    assert row["kind"] == "learner" and row["task"] == "Walker-v0" and row["size"] == 5 and row["cores"] == 1
+    assert row["task"] == "Walker-v0" and row["size"] == 5 and row["cores"] == 1
     assert row["updates"] == 3  # updates 1..4 started: 4 marks after the skipped one, 3 intervals
     assert row["same_run"] is True  # the recording run took the timed run's actions
     assert 0 < row["learner_q1_us"] <= row["learner_us"] <= row["learner_q3_us"]
