@@ -13,8 +13,10 @@ builds E1's connections with ``evogym.utils.get_full_connectivity``. Side ``pape
 
 The bodies: per task the panel's two samples (``fidelity.panel()``), PPO seeds 0, 1, 2 on both sides.  The
 queue runs in pairs (one body and seed, ``e1-ik`` then ``paper``), round the bodies and tasks, seed by seed, so an
-interrupted run leaves paired data.  Each finished training is one JSON line in ``studies/data/e1-ppo.jsonl`` (commit,
-CPU model, load, task, body, side, seed, fitness, curve, cpu_s); a rerun skips what is there.
+interrupted run leaves paired data.  Each finished training is one row in ``studies/data/e1-ppo.jsonl``, in
+bench/_results.py's shared format (``what`` ``ppo-training``): params task, size, body, side, seed (the ``paper``
+side also its ``protocol_params``); figures fitness, curve, updates, cpu_s, wall_s; the commit, CPU model, load and
+time of the training (the ``paper`` side also its ``versions`` next to them).  A rerun skips what is there.
 
 ``report`` writes studies/RESULTS.md's section ``## EvoGym 1.0 PPO against paper (studies/e1_ppo.py)``: per task
 and body both sides' mean and seed range, the difference of means with its standard error, per task the verdict
@@ -46,6 +48,8 @@ warnings.filterwarnings("ignore", category=DeprecationWarning)
 HERE = Path(__file__).resolve().parent
 VENDOR = HERE / "vendor" / "e1_ppo"
 DATA = HERE / "data" / "e1-ppo.jsonl"
+WHAT = "ppo-training"
+"""What every row of :data:`DATA` measured (its ``what``)."""
 RESULTS = HERE / "RESULTS.md"
 sys.path.insert(0, str(HERE.parent / "bench"))  # the shared _results
 sys.path.insert(0, str(HERE))
@@ -157,6 +161,24 @@ def _key(task: str, body_hash: str, side: str, seed: int) -> str:
     return json.dumps([task, body_hash, side, seed])
 
 
+def read_rows(path: Path | None = None) -> list[dict[str, Any]]:
+    """The rows of ``path`` (default :data:`DATA`), each flattened (``_results.flat_row``: its params and
+    figures also at the top level)."""
+    from _results import flat_row, read_jsonl
+
+    return [flat_row(r) for r in read_jsonl(DATA if path is None else path)]
+
+
+def todo_jobs(rows: list[dict[str, Any]]) -> list[tuple[dict[str, Any], str, int]]:
+    """The planned trainings (:func:`planned_jobs`) that no row with a fitness among ``rows`` (shared-format
+    rows, flattened or not) has done."""
+    from _results import flat_row
+
+    done = {_key(r["task"], r["hash"], r["side"], r["seed"]) for r in map(flat_row, rows)
+            if r.get("fitness") is not None}
+    return [(e, s, seed) for e, s, seed in planned_jobs() if _key(e["task"], e["body"].hash, s, seed) not in done]
+
+
 def _commit() -> str:
     out = subprocess.run(["git", "rev-parse", "--short=12", "HEAD"], capture_output=True, text=True, cwd=HERE)
     return out.stdout.strip() or "unknown"
@@ -165,15 +187,14 @@ def _commit() -> str:
 def run(workers: int, limit: int | None) -> None:
     from concurrent.futures import ThreadPoolExecutor
 
-    from _results import cpu_model, load_average, read_jsonl
+    from _results import append_row, load_average, make_row
 
-    DATA.parent.mkdir(parents=True, exist_ok=True)
-    done = {_key(r["task"], r["hash"], r["side"], r["seed"]) for r in read_jsonl(DATA) if r.get("fitness") is not None}
-    todo = [(e, s, seed) for e, s, seed in planned_jobs() if _key(e["task"], e["body"].hash, s, seed) not in done]
+    todo = todo_jobs(read_rows())
+    done = len(planned_jobs()) - len(todo)
     if limit is not None:
         todo = todo[:limit]
     commit = _commit()
-    log(f"{len(todo)} trainings to run ({len(done)} done before), {workers} workers, commit {commit}")
+    log(f"{len(todo)} trainings to run ({done} done before), {workers} workers, commit {commit}")
 
     def one(job: tuple[dict[str, Any], str, int]) -> tuple[tuple[dict[str, Any], str, int], dict[str, Any]]:
         e, side, seed = job
@@ -182,15 +203,15 @@ def run(workers: int, limit: int | None) -> None:
     t0 = time.perf_counter()
     with ThreadPoolExecutor(max_workers=workers) as pool:
         for k, ((e, side, seed), res) in enumerate(pool.map(one, todo), 1):
-            row = {"commit": commit, "cpu": cpu_model(), "load": round(load_average(), 2), "task": e["task"],
-                   "size": SIZE, "name": e["name"], "hash": e["body"].hash, "body": e["body"].to_text(), "side": side,
-                   "seed": seed, "fitness": res["fitness"], "curve": res["curve"], "updates": res["updates"],
-                   "cpu_s": res["cpu_s"], "wall_s": res["wall_s"],
-                   "date": dt.datetime.now(dt.UTC).isoformat()}
+            params = {"task": e["task"], "size": SIZE, "name": e["name"], "hash": e["body"].hash,
+                      "body": e["body"].to_text(), "side": side, "seed": seed}
+            figures = {"fitness": res["fitness"], "curve": res["curve"], "updates": res["updates"],
+                       "cpu_s": res["cpu_s"], "wall_s": res["wall_s"]}
+            extra = {}
             if side == "paper":
-                row["params"], row["versions"] = res.get("params"), res.get("versions")
-            with DATA.open("a") as fh:
-                fh.write(json.dumps(row) + "\n")
+                params["protocol_params"], extra["versions"] = res.get("params"), res.get("versions")
+            # the CPU and load are this machine's, which ran the training
+            append_row(DATA, make_row(WHAT, params, figures, commit=commit, load=round(load_average(), 2), **extra))
             fit = "none" if res["fitness"] is None else f"{res['fitness']:.3f}"
             log(f"{k}/{len(todo)} {side} seed {seed} {e['task']} {e['name']}: {fit} in {res['cpu_s']:.0f} CPU-s; "
                 f"elapsed {time.perf_counter() - t0:.0f} s")
@@ -201,9 +222,12 @@ def run(workers: int, limit: int | None) -> None:
 # Report
 # ---------------------------------------------------------------------------------------------
 def cells(rows: list[dict[str, Any]]) -> dict[tuple[str, str], dict[str, dict[int, dict[str, Any]]]]:
-    """``{(task, body hash): {side: {seed: row}}}`` over rows with a fitness; the newest row of a key wins."""
+    """``{(task, body hash): {side: {seed: flat row}}}`` over ``rows`` (shared-format rows, flattened or not)
+    with a fitness; the newest row of a key wins."""
+    from _results import flat_row
+
     out: dict[tuple[str, str], dict[str, dict[int, dict[str, Any]]]] = {}
-    for r in rows:
+    for r in map(flat_row, rows):
         if r.get("fitness") is None:
             continue
         out.setdefault((r["task"], r["hash"]), {s: {} for s in SIDES}).setdefault(r["side"], {})[r["seed"]] = r
@@ -254,9 +278,7 @@ def _f(x: float | None, nd: int = 2) -> str:
 
 
 def report() -> str:
-    from _results import read_jsonl
-
-    rows = read_jsonl(DATA)
+    rows = read_rows()
     cs = cells(rows)
     cpus = sorted({r["cpu"] for r in rows})
     loads = [r["load"] for r in rows if r.get("load") is not None]

@@ -18,9 +18,11 @@ Jumper-v0, issue 19) and Walker-v0 and Carrier-v0 at 10×10 (samples tiled 2×2)
 The queue runs cheapest results first (:func:`planned_jobs`): open-loop for every new body, ``paper``
 seed 0 on Balancer, Climber, Jumper (one task after another), then BridgeWalker, then 10×10 (Walker,
 then Carrier), then seed 1 in the same order.
-Each finished evaluation is appended as one JSON line to ``studies/data/fidelity-panel.jsonl`` (body,
-task, size, protocol, its parameters, seed, fitness, curve, CPU and wall time, the library and
-simulator versions, the machine); a rerun skips what is there, so an interrupted panel resumes (an
+Each finished evaluation is appended as one row (bench/_results.py's shared format, ``what``
+``protocol-evaluation``) to ``studies/data/fidelity-panel.jsonl``: params body, task, size, protocol, its
+parameters (``protocol_params``), seed; figures fitness, error, curve, CPU and wall time, environment steps;
+the commit, CPU model, load and time of the evaluation, and next to them the library and simulator
+versions.  A rerun skips what is there, so an interrupted panel resumes (an
 evaluation killed in flight is simply redone).  ``report`` writes studies/RESULTS.md's section
 ``## Fidelity panel (studies/fidelity.py)`` from whatever is there, stating n per task and what is
 missing: per-task and pooled ρ with exact / permutation p and bootstrap intervals, the seed ceiling,
@@ -53,8 +55,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))  # the sh
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _results import (  # noqa: E402
+    append_row,
     bootstrap_ci,
-    cpu_model,
+    flat_row,
+    make_row,
     pooled_permutation_p,
     pooled_spearman,
     read_jsonl,
@@ -104,6 +108,8 @@ WALKER_TRACK_END = 10.5
 """5×5 Walker-v0 runs that reach the end of the track all score 10.56–10.58 (seeds 0 and 1): a body at or
 above this is capped, and its rank among capped bodies is noise."""
 DATA = Path(__file__).resolve().parent / "data" / "fidelity-panel.jsonl"
+WHAT = "protocol-evaluation"
+"""What every row of :data:`DATA` measured (its ``what``)."""
 RESULTS = Path(__file__).resolve().parent / "RESULTS.md"
 SECTION = "## Fidelity panel (studies/fidelity.py)"
 
@@ -188,6 +194,12 @@ def _key(body_hash: str, task: str, size: int, protocol: str, params: dict[str, 
     return json.dumps([body_hash, task, size, protocol, params, seed], sort_keys=True)
 
 
+def read_rows(path: Path | None = None) -> list[dict[str, Any]]:
+    """The rows of ``path`` (default :data:`DATA`), each flattened (``_results.flat_row``: its params and
+    figures also at the top level, so ``r["task"]``, ``r["protocol_params"]``, ``r["fitness"]``)."""
+    return [flat_row(r) for r in read_jsonl(DATA if path is None else path)]
+
+
 # ---------------------------------------------------------------------------------------------
 # Running
 # ---------------------------------------------------------------------------------------------
@@ -196,8 +208,8 @@ def run(workers: int, verify_short: int, limit: int | None) -> None:
     from autorobotist.evaluation.types import EvalJob
 
     DATA.parent.mkdir(parents=True, exist_ok=True)
-    done = {_key(r["hash"], r["task"], r.get("size", SIZE), r["protocol"], r["params"], r["seed"])
-            for r in read_jsonl(DATA) if r.get("fitness") is not None}
+    done = {_key(r["hash"], r["task"], r.get("size", SIZE), r["protocol"], r["protocol_params"], r["seed"])
+            for r in read_rows() if r.get("fitness") is not None}
     todo = [(e, p, prm, s) for e, p, prm, s in planned_jobs(verify_short)
             if _key(e["body"].hash, e["task"], e["size"], p, prm, s) not in done]
     if limit is not None:
@@ -210,16 +222,15 @@ def run(workers: int, verify_short: int, limit: int | None) -> None:
         for k, (_, r) in enumerate(pool.run(jobs), 1):
             e = entries[(r.job.body.hash, r.job.task, r.job.size)]
             d = r.details
-            row = {
-                "task": r.job.task, "size": r.job.size, "name": e["name"], "kind": e["kind"], "hash": r.job.body.hash,
-                "body": r.job.body.to_text(), "protocol": r.job.protocol, "params": r.job.protocol_params,
-                "seed": r.job.seed, "fitness": r.fitness, "error": r.error, "wall_s": round(r.wall_s, 2),
-                "cpu_s": d.get("cpu_s"), "sim_cpu_s": d.get("sim_cpu_s"), "env_steps": d.get("env_steps"),
-                "eval_curve": d.get("eval_curve"), "best_update": d.get("best_update"),
-                "versions": d.get("versions"), "cpu": cpu_model(), "date": dt.datetime.now(dt.UTC).isoformat(),
-            }
-            with DATA.open("a") as fh:  # one line per finished evaluation, flushed at once
-                fh.write(json.dumps(row) + "\n")
+            params = {"task": r.job.task, "size": r.job.size, "name": e["name"], "kind": e["kind"],
+                      "hash": r.job.body.hash, "body": r.job.body.to_text(), "protocol": r.job.protocol,
+                      "protocol_params": r.job.protocol_params, "seed": r.job.seed}
+            figures = {"fitness": r.fitness, "error": r.error, "wall_s": round(r.wall_s, 2), "cpu_s": d.get("cpu_s"),
+                       "sim_cpu_s": d.get("sim_cpu_s"), "env_steps": d.get("env_steps"),
+                       "eval_curve": d.get("eval_curve"), "best_update": d.get("best_update")}
+            # one line per finished evaluation, flushed at once; the commit, CPU and load are this machine's,
+            # which ran it
+            append_row(DATA, make_row(WHAT, params, figures, versions=d.get("versions")))
             fit = "error: " + str(r.error) if r.fitness is None else f"{r.fitness:.3f}"
             log(f"{k}/{len(jobs)} {r.job.protocol} seed {r.job.seed} {r.job.task} {r.job.size}x{r.job.size} "
                 f"{e['name']}: {fit} "
@@ -287,7 +298,7 @@ def _rho_stats(vals: dict[str, float], ref: dict[str, float], seed: int) -> dict
 
 def summary() -> dict[str, Any]:
     """Every number of the report, computed from the finished rows of the data file."""
-    rows = [r for r in read_jsonl(DATA) if r.get("fitness") is not None]
+    rows = [r for r in read_rows() if r.get("fitness") is not None]
 
     def pick(task: str, size: int, protocol: str, seed: int) -> dict[str, dict[str, Any]]:
         return {r["hash"]: r for r in rows if r["task"] == task and r.get("size", SIZE) == size

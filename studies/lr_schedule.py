@@ -10,8 +10,10 @@ The bodies are the fidelity panel's 5×5 Walker-v0, Carrier-v0 and Pusher-v0 bod
 run on the same machine).  The queue runs in pairs — one (body, seed) under ``paper`` then under
 ``paper-decay`` — going round the tasks, three bodies per task under both seeds before the next three, so
 an interrupted run leaves complete pairs over all three tasks.  Each finished evaluation is appended as
-one JSON line to ``studies/data/lr-schedule.jsonl`` (commit, CPU, load, body, task, protocol, seed, fitness,
-curve, CPU seconds); a rerun skips what is there.
+one row (bench/_results.py's shared format, ``what`` ``protocol-evaluation``) to
+``studies/data/lr-schedule.jsonl``: params body, task, size, protocol, its ``lr_schedule``, seed; figures
+fitness, error, curve, CPU and wall time; the commit, CPU model, load and time of the evaluation, and next to
+them the library and simulator versions.  A rerun skips what is there.
 
 ``report`` writes studies/RESULTS.md's section ``## Learning-rate schedules (studies/lr_schedule.py)``
 from the complete pairs there: per task and pooled, the mean fitness under each schedule, the mean
@@ -45,10 +47,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))  # the sh
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _results import (  # noqa: E402
+    append_row,
     bootstrap_ci,
-    cpu_model,
+    flat_row,
     git_commit,
     load_average,
+    make_row,
     read_jsonl,
     spearman,
     write_section,
@@ -61,6 +65,8 @@ SCHEDULES = ("paper", "paper-decay")
 """The two protocols compared; they differ in ``lr_schedule`` only."""
 SEEDS = (0, 1)
 DATA = Path(__file__).resolve().parent / "data" / "lr-schedule.jsonl"
+WHAT = "protocol-evaluation"
+"""What every row of :data:`DATA` measured (its ``what``)."""
 RESULTS = Path(__file__).resolve().parent / "RESULTS.md"
 SECTION = "## Learning-rate schedules (studies/lr_schedule.py)"
 DECIDE_AT = 18
@@ -101,36 +107,47 @@ def _key(body_hash: str, task: str, protocol: str, seed: int) -> str:
     return json.dumps([body_hash, task, protocol, seed])
 
 
+def read_rows(path: Path | None = None) -> list[dict[str, Any]]:
+    """The rows of ``path`` (default :data:`DATA`), each flattened (``_results.flat_row``: its params and
+    figures also at the top level)."""
+    return [flat_row(r) for r in read_jsonl(DATA if path is None else path)]
+
+
+def todo_jobs(rows: list[dict[str, Any]]) -> list[Job]:
+    """The planned jobs (:func:`planned_jobs`) that no row with a fitness among ``rows`` (shared-format rows,
+    flattened or not) has done."""
+    done = {_key(r["hash"], r["task"], r["protocol"], r["seed"]) for r in map(flat_row, rows)
+            if r.get("fitness") is not None}
+    return [(e, p, s) for e, p, s in planned_jobs() if _key(e["body"].hash, e["task"], p, s) not in done]
+
+
 def run(workers: int, limit: int | None) -> None:
     from autorobotist.evaluation.engine import PoolExecutor
     from autorobotist.evaluation.types import EvalJob
 
     DATA.parent.mkdir(parents=True, exist_ok=True)
-    done = {_key(r["hash"], r["task"], r["protocol"], r["seed"]) for r in read_jsonl(DATA)
-            if r.get("fitness") is not None}
-    todo = [(e, p, s) for e, p, s in planned_jobs() if _key(e["body"].hash, e["task"], p, s) not in done]
+    rows = read_rows()
+    todo = todo_jobs(rows)
+    done = len(planned_jobs()) - len(todo)
     if limit is not None:
         todo = todo[:limit]
     entries = {(e["body"].hash, e["task"]): e for e, *_ in todo}
     jobs = [EvalJob(e["body"], e["task"], SIZE, p, make_protocol(p).params(), seed=s) for e, p, s in todo]
     commit = git_commit()
-    log(f"{len(jobs)} evaluations to run ({len(done)} done before), {workers} workers, commit {commit}")
+    log(f"{len(jobs)} evaluations to run ({done} done before), {workers} workers, commit {commit}")
     t0 = time.perf_counter()
     with PoolExecutor(workers) as pool:
         for k, (_, r) in enumerate(pool.run(jobs), 1):
             e = entries[(r.job.body.hash, r.job.task)]
             d = r.details
-            row = {
-                "commit": commit, "task": r.job.task, "size": r.job.size, "name": e["name"], "kind": e["kind"],
-                "hash": r.job.body.hash, "body": r.job.body.to_text(), "protocol": r.job.protocol,
-                "lr_schedule": r.job.protocol_params.get("lr_schedule"), "seed": r.job.seed,
-                "fitness": r.fitness, "error": r.error, "wall_s": round(r.wall_s, 2), "cpu_s": d.get("cpu_s"),
-                "eval_curve": d.get("eval_curve"), "best_update": d.get("best_update"),
-                "versions": d.get("versions"), "cpu": cpu_model(), "load": round(load_average(), 2),
-                "date": dt.datetime.now(dt.UTC).isoformat(),
-            }
-            with DATA.open("a") as fh:  # one line per finished evaluation, flushed at once
-                fh.write(json.dumps(row) + "\n")
+            params = {"task": r.job.task, "size": r.job.size, "name": e["name"], "kind": e["kind"],
+                      "hash": r.job.body.hash, "body": r.job.body.to_text(), "protocol": r.job.protocol,
+                      "lr_schedule": r.job.protocol_params.get("lr_schedule"), "seed": r.job.seed}
+            figures = {"fitness": r.fitness, "error": r.error, "wall_s": round(r.wall_s, 2), "cpu_s": d.get("cpu_s"),
+                       "eval_curve": d.get("eval_curve"), "best_update": d.get("best_update")}
+            # one line per finished evaluation, flushed at once; the CPU and load are this machine's, which ran it
+            append_row(DATA, make_row(WHAT, params, figures, commit=commit, load=round(load_average(), 2),
+                                      versions=d.get("versions")))
             fit = "error: " + str(r.error) if r.fitness is None else f"{r.fitness:.3f}"
             log(f"{k}/{len(jobs)} {r.job.protocol} seed {r.job.seed} {r.job.task} {e['name']}: {fit} "
                 f"in {r.wall_s:.0f} s; elapsed {time.perf_counter() - t0:.0f} s")
@@ -144,10 +161,11 @@ def pairs(rows: list[dict[str, Any]]) -> dict[str, list[tuple[float, float, str,
     """Per task ``[(paper fitness, paper-decay fitness, body hash, seed)]``: the complete pairs.
 
     A pair needs both schedules of one (body, seed) computed on the same CPU model (bits are per CPU
-    kind); the newest row wins where a result was computed twice.
+    kind); the newest row wins where a result was computed twice.  ``rows``: shared-format rows (flattened
+    or not).
     """
     latest: dict[tuple[str, str, int, str, str], float] = {}
-    for r in rows:
+    for r in map(flat_row, rows):
         if r.get("fitness") is not None:
             latest[(r["task"], r["hash"], r["seed"], r["cpu"], r["protocol"])] = float(r["fitness"])
     out: dict[str, list[tuple[float, float, str, int]]] = {t: [] for t in TASKS}
@@ -215,7 +233,7 @@ def verdict(pooled: dict[str, Any]) -> str:
 
 
 def report() -> str:
-    rows = read_jsonl(DATA)
+    rows = read_rows()
     s = summary(rows)
     cpus = sorted({r["cpu"] for r in rows})
     loads = [r["load"] for r in rows if r.get("load") is not None]

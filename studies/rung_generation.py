@@ -13,8 +13,11 @@ So both runs' records follow from these 50 evaluations with no third one: the un
 the full fitness of all 25, and the screened run stores the full fitness of the best ``k`` by rung
 fitness (:meth:`~autorobotist.run.rung.RungScreen.promote`) and the rung fitness of the others. The
 queue runs every rung first and then the full jobs in the order of the rung ranking, so an interrupted
-run has the screened run's records complete first. Each finished evaluation is appended as one JSON
-line to ``studies/data/rung-generation.jsonl``; a rerun skips what is there.
+run has the screened run's records complete first. Each finished evaluation is appended as one row to
+``studies/data/rung-generation.jsonl`` in bench/_results.py's shared format (``what`` ``rung-generation``):
+params task, size, seed, position, body, job (``rung`` or ``full``), protocol, total_timesteps; figures fitness,
+error, curve, CPU and wall time, environment steps; the commit, CPU model, load and time of the evaluation, and
+next to them the library and simulator versions.  A rerun skips what is there.
 
 ``report`` writes studies/RESULTS.md's section ``## Rung screen on one real generation
 (studies/rung_generation.py)``: whether the two runs hold the same best body and the same top 5,
@@ -32,7 +35,6 @@ from __future__ import annotations
 
 import argparse
 import datetime as dt
-import json
 import sys
 import time
 import warnings
@@ -44,7 +46,16 @@ warnings.filterwarnings("ignore", category=DeprecationWarning)
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))  # the shared _results
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _results import cpu_model, git_commit, load_average, read_jsonl, write_section  # noqa: E402
+from _results import (  # noqa: E402
+    append_row,
+    cpu_model,
+    flat_row,
+    git_commit,
+    load_average,
+    make_row,
+    read_jsonl,
+    write_section,
+)
 
 from autorobotist.design.body import Body  # noqa: E402
 from autorobotist.evaluation.protocols import make_protocol  # noqa: E402
@@ -58,6 +69,8 @@ SCREEN = RungScreen(51_200, 10)
 """The screen docs/noise.md recommends from the fidelity panel: rung 100 updates, the best 10 of 25 promoted."""
 TOP = 5
 DATA = Path(__file__).resolve().parent / "data" / "rung-generation.jsonl"
+WHAT = "rung-generation"
+"""What every row of :data:`DATA` measured (its ``what``)."""
 RESULTS = Path(__file__).resolve().parent / "RESULTS.md"
 SECTION = "## Rung screen on one real generation (studies/rung_generation.py)"
 
@@ -76,11 +89,19 @@ def generation(task: str = TASK, size: int = SIZE, seed: int = SEED, pop: int = 
     return [c.body for c in build_searcher(cfg, RunContext()).ask()]
 
 
+def read_rows(path: Path | None = None) -> list[dict[str, Any]]:
+    """The rows of ``path`` (default :data:`DATA`), each flattened (``_results.flat_row``: its params and
+    figures also at the top level); what :func:`jobs_for`, :func:`outcome` and :func:`report` read."""
+    return [flat_row(r) for r in read_jsonl(DATA if path is None else path)]
+
+
 def jobs_for(bodies: list[Body], full_params: dict[str, Any], screen: RungScreen, rows: list[dict[str, Any]],
              protocol: str = FULL, task: str = TASK, size: int = SIZE,
              seed: int = SEED) -> list[tuple[int, str, EvalJob]]:
     """``[(position, "rung" | "full", job)]`` still to run: every rung, then the full jobs best rung first
-    (ties: the earlier position; a body whose rung is not measured yet goes last)."""
+    (ties: the earlier position; a body whose rung is not measured yet goes last).  ``rows``: shared-format
+    rows, flattened or not."""
+    rows = [flat_row(r) for r in rows]
     done = {(r["pos"], r["job"]) for r in rows if r.get("fitness") is not None}
     out = [(i, "rung", EvalJob(b, task, size, RUNG_PROTOCOL, screen.params(full_params), seed))
            for i, b in enumerate(bodies) if (i, "rung") not in done]
@@ -92,9 +113,11 @@ def jobs_for(bodies: list[Body], full_params: dict[str, Any], screen: RungScreen
 
 
 def newest(rows: list[dict[str, Any]]) -> dict[tuple[int, str], dict[str, Any]]:
-    """(position, job) → the newest successful row of it on this machine's CPU model."""
+    """(position, job) → the newest successful row of it (flattened) on this machine's CPU model; ``rows``:
+    shared-format rows, flattened or not."""
     cpu = cpu_model()
-    return {(r["pos"], r["job"]): r for r in rows if r.get("fitness") is not None and r.get("cpu") == cpu}
+    return {(r["pos"], r["job"]): r for r in map(flat_row, rows)
+            if r.get("fitness") is not None and r.get("cpu") == cpu}
 
 
 def latest(rows: list[dict[str, Any]], job: str) -> dict[int, float]:
@@ -105,10 +128,9 @@ def latest(rows: list[dict[str, Any]], job: str) -> dict[int, float]:
 def run(workers: int, limit: int | None) -> None:
     from autorobotist.evaluation.engine import PoolExecutor
 
-    DATA.parent.mkdir(parents=True, exist_ok=True)
     bodies = generation()
     params = make_protocol(FULL).params()
-    todo = jobs_for(bodies, params, SCREEN, [r for r in read_jsonl(DATA) if r.get("cpu") == cpu_model()])
+    todo = jobs_for(bodies, params, SCREEN, [r for r in read_rows() if r.get("cpu") == cpu_model()])
     if limit is not None:
         todo = todo[:limit]
     commit = git_commit()
@@ -118,16 +140,14 @@ def run(workers: int, limit: int | None) -> None:
         for k, (n, r) in enumerate(pool.run([j for _, _, j in todo]), 1):
             pos, kind, _ = todo[n]
             d = r.details
-            row = {
-                "what": "rung-generation", "commit": commit, "task": r.job.task, "size": r.job.size, "seed": r.job.seed,
-                "pos": pos, "hash": r.job.body.hash, "body": r.job.body.to_text(), "job": kind,
-                "protocol": r.job.protocol, "total_timesteps": r.job.protocol_params.get("total_timesteps"),
-                "fitness": r.fitness, "error": r.error, "wall_s": round(r.wall_s, 2), "cpu_s": d.get("cpu_s"),
-                "env_steps": d.get("env_steps"), "eval_curve": d.get("eval_curve"), "versions": d.get("versions"),
-                "cpu": cpu_model(), "load": round(load_average(), 2), "date": dt.datetime.now(dt.UTC).isoformat(),
-            }
-            with DATA.open("a") as fh:  # one line per finished evaluation, flushed at once
-                fh.write(json.dumps(row) + "\n")
+            prm = {"task": r.job.task, "size": r.job.size, "seed": r.job.seed, "pos": pos, "hash": r.job.body.hash,
+                   "body": r.job.body.to_text(), "job": kind, "protocol": r.job.protocol,
+                   "total_timesteps": r.job.protocol_params.get("total_timesteps")}
+            figures = {"fitness": r.fitness, "error": r.error, "wall_s": round(r.wall_s, 2), "cpu_s": d.get("cpu_s"),
+                       "env_steps": d.get("env_steps"), "eval_curve": d.get("eval_curve")}
+            # one line per finished evaluation, flushed at once; the CPU and load are this machine's, which ran it
+            append_row(DATA, make_row(WHAT, prm, figures, commit=commit, load=round(load_average(), 2),
+                                      versions=d.get("versions")))
             fit = "error: " + str(r.error) if r.fitness is None else f"{r.fitness:.3f}"
             log(f"{k}/{len(todo)} {kind} body {pos}: {fit} in {r.wall_s:.0f} s; "
                 f"elapsed {time.perf_counter() - t0:.0f} s")
@@ -171,7 +191,7 @@ def outcome(rows: list[dict[str, Any]], n: int = POP, screen: RungScreen = SCREE
 
 
 def report(rows: list[dict[str, Any]] | None = None) -> str:
-    rows = read_jsonl(DATA) if rows is None else rows
+    rows = read_rows() if rows is None else [flat_row(r) for r in rows]
     o = outcome(rows)
     mine = [r for r in rows if r.get("cpu") == cpu_model()]
     lines = [

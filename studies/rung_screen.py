@@ -26,10 +26,12 @@ other seed) changes the generation's best body, and how far the best run's fitne
 other seed (the upward bias of a reported maximum).  Per cell also the within-body seed spread
 (``experiment/power.py::seed_spread``).
 
-Every computed number is one JSON row of ``studies/data/rung-screen.jsonl`` (commit, inputs, numbers);
-a rerun skips the rows already there for the same data file and inputs.  Every run (and
-``--report-only``, which computes nothing) rewrites the section "Rung screen (studies/rung_screen.py)"
-of ``studies/RESULTS.md`` from the rows.
+Every computed number is one row of ``studies/data/rung-screen.jsonl`` in bench/_results.py's shared
+format: ``what`` the row's kind (``screen``, ``second-seed``, ``spread``), params its inputs (the panel file,
+the panel data's digest :func:`panel_sha`, the estimate, rung, k, generations, seed, version), figures its
+numbers, and the commit and time; a rerun skips the rows already there for the same panel data and inputs.
+Every run (and ``--report-only``, which computes nothing) rewrites the section "Rung screen
+(studies/rung_screen.py)" of ``studies/RESULTS.md`` from the rows.
 
 Usage::
 
@@ -42,7 +44,6 @@ import argparse
 import hashlib
 import json
 import sys
-import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -74,12 +75,6 @@ DEFAULT_RUNG, DEFAULT_K = 250, 8
 """The setting the report's per-cell table shows (128k steps, k = 8)."""
 
 
-def _commit() -> str:
-    from _results import git_commit
-
-    return git_commit(ROOT)
-
-
 # ---------------------------------------------------------------------------------------------
 # The panel's runs
 # ---------------------------------------------------------------------------------------------
@@ -109,15 +104,18 @@ def rung_fitness(curve: list[list[float]], updates: int) -> float:
     return max(vals)
 
 
+def panel_rows(path: Path | None = None) -> list[dict[str, Any]]:
+    """The panel's rows (``path``: default :data:`PANEL`), flattened (``_results.flat_row``)."""
+    from _results import flat_row, read_jsonl
+
+    return [flat_row(r) for r in read_jsonl(PANEL if path is None else path)]
+
+
 def load_cells(path: Path | None = None) -> list[CellRuns]:
     """The panel's cells (task, size) with every body that has `paper` seed 0 and seed 1 with curves
     (``path``: default :data:`PANEL`)."""
-    path = PANEL if path is None else path
     runs: dict[tuple[str, int], dict[str, dict[int, dict[str, Any]]]] = {}
-    for line in path.read_text().splitlines():
-        if not line.strip():
-            continue
-        r = json.loads(line)
+    for r in panel_rows(path):
         if r.get("protocol") != "paper" or r.get("fitness") is None or not r.get("eval_curve"):
             continue
         runs.setdefault((r["task"], r.get("size", 5)), {}).setdefault(r["hash"], {})[r["seed"]] = r
@@ -127,7 +125,7 @@ def load_cells(path: Path | None = None) -> list[CellRuns]:
         if len(both) < 2:
             continue
         first = bodies[both[0]][0]
-        spu = int(first["params"]["n_envs"]) * int(first["params"]["n_steps"])
+        spu = int(first["protocol_params"]["n_envs"]) * int(first["protocol_params"]["n_steps"])
         cells.append(CellRuns(f"{task} {size}×{size}", both,
                               [(bodies[h][0]["eval_curve"], bodies[h][1]["eval_curve"]) for h in both],
                               np.array([[bodies[h][0]["fitness"], bodies[h][1]["fitness"]] for h in both]),
@@ -266,11 +264,40 @@ def panel_bootstrap(cells: list[CellRuns], rung_updates: int, k: int, n_outer: i
 # ---------------------------------------------------------------------------------------------
 # Rows
 # ---------------------------------------------------------------------------------------------
-def _sha(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()[:16]
+EVALUATION_FIELDS = ("task", "size", "name", "kind", "hash", "body", "protocol", "protocol_params", "seed",
+                     "fitness", "error", "wall_s", "cpu_s", "sim_cpu_s", "env_steps", "eval_curve", "best_update",
+                     "versions", "cpu", "time")
+"""The fields of a panel evaluation that :func:`panel_sha` covers, in its order."""
+EVALUATION_NAMES = {"protocol_params": "params", "time": "date"}
+"""The names :func:`panel_sha` gives those fields in an evaluation's record (the others keep theirs)."""
+
+
+def panel_sha(path: Path | None = None) -> str:
+    """The digest of the panel's data (``path``: default :data:`PANEL`): the first 16 hex digits of the sha256 of
+    its evaluations, each one JSON line (``json.dumps``) of its record, the :data:`EVALUATION_FIELDS` that the
+    row has, in that order, named by :data:`EVALUATION_NAMES`.  It names the measurements, whatever the layout
+    of a row in the file (a row's ``what``, commit and load are not part of it)."""
+    h = hashlib.sha256()
+    for r in panel_rows(path):
+        record = {EVALUATION_NAMES.get(k, k): r[k] for k in EVALUATION_FIELDS if k in r}
+        h.update((json.dumps(record) + "\n").encode())
+    return h.hexdigest()[:16]
+
+
+INPUTS = ("data", "data_sha256", "version", "estimate", "estimate_index", "rung_updates", "k", "generation",
+          "n_gen", "seed", "n_outer", "n_gen_outer")
+"""A row's inputs, its params (those a kind has); its kind is its ``what``, its numbers its figures."""
+
+
+def flat(row: dict[str, Any]) -> dict[str, Any]:
+    """A row flattened (``_results.flat_row``) with its ``what`` also as ``kind``."""
+    from _results import flat_row
+
+    return {**flat_row(row), "kind": row["what"]}
 
 
 def _key(row: dict[str, Any]) -> str:
+    """A flat row's or planned row's identity: its inputs without the panel file's name."""
     keys = ("version", "data_sha256", "kind", "estimate", "rung_updates", "k", "generation", "n_gen", "seed",
             "n_outer", "n_gen_outer")
     return json.dumps([row.get(k) for k in keys])
@@ -323,31 +350,23 @@ def compute(row: dict[str, Any], cells: list[CellRuns]) -> dict[str, Any]:
 
 
 def read_rows(path: Path | None = None) -> list[dict[str, Any]]:
-    """The rows of ``path`` (default :data:`DATA`); none if it does not exist."""
-    path = DATA if path is None else path
-    if not path.exists():
-        return []
-    out = []
-    for line in path.read_text().splitlines():
-        try:
-            out.append(json.loads(line))
-        except json.JSONDecodeError:  # a torn last line
-            continue
-    return out
+    """The rows of ``path`` (default :data:`DATA`), flattened (:func:`flat`); none if it does not exist."""
+    from _results import read_jsonl
+
+    return [flat(r) for r in read_jsonl(DATA if path is None else path)]
 
 
 def run(n_gen: int) -> int:
+    from _results import append_row, make_row
+
     cells = load_cells()
-    sha = _sha(PANEL)
+    sha = panel_sha()
     have = {_key(r) for r in read_rows()}
     todo = [r for r in planned(cells, n_gen, sha) if _key(r) not in have]
-    stamp = {"commit": _commit(), "time": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-             "data": str(PANEL.relative_to(ROOT))}
-    DATA.parent.mkdir(parents=True, exist_ok=True)
+    data = str(PANEL.relative_to(ROOT))
     for r in todo:
-        numbers = compute(r, cells)
-        with DATA.open("a") as fh:
-            fh.write(json.dumps({**stamp, **r, **numbers}, sort_keys=True) + "\n")
+        params = {k: v for k, v in {"data": data, **r}.items() if k in INPUTS}
+        append_row(DATA, make_row(r["kind"], params, compute(r, cells)))
     return len(todo)
 
 
@@ -379,7 +398,7 @@ def _ci(r: dict[str, Any], key: str) -> str:
 
 
 def report() -> str:
-    sha = _sha(PANEL)
+    sha = panel_sha()
     rows = list(current(read_rows(), sha).values())
     if not rows:
         return "No rows for the current panel data yet: run `studies/rung_screen.py`."

@@ -174,3 +174,15 @@ def test_every_row_of_those_files_has_the_shared_fields_a_run_and_a_source_if_tr
         for r in rows:
             assert set(_results.ROW_FIELDS) <= set(r) and r.get("run"), (name, r)
             assert not r.get("transcribed") or "transcribed from the text section" in r["source"], (name, r)
+
+
+def test_every_row_of_every_studies_rows_file_has_the_shared_fields():
+    """Every ``*.jsonl`` under studies/data: each row has the shared fields, params and figures as objects."""
+    files = sorted((ROOT / "studies" / "data").glob("*.jsonl"))
+    assert files
+    for path in files:
+        for n, line in enumerate(path.read_text().splitlines(), 1):
+            r = json.loads(line)
+            assert set(_results.ROW_FIELDS) <= set(r), (path.name, n, sorted(r))
+            assert isinstance(r["params"], dict) and isinstance(r["figures"], dict), (path.name, n)
+            assert isinstance(r["what"], str) and r["what"], (path.name, n)

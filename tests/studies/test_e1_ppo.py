@@ -22,9 +22,12 @@ BIPED = [[1, 1, 1, 1, 1], [1, 3, 3, 3, 1], [1, 4, 0, 4, 1], [1, 4, 0, 4, 1], [3,
 
 
 def _row(task: str, h: str, side: str, seed: int, fit: float | None, curve: list | None = None) -> dict:
-    return {"task": task, "hash": h, "name": f"body-{h}", "side": side, "seed": seed, "fitness": fit,
-            "curve": curve if curve is not None else [[50, 0.0], [100, fit or 0.0]], "cpu": "AMD EPYC (AVX2)",
-            "load": 2.0, "cpu_s": 600.0}
+    """A row in the shared format (bench/_results.py) as the study writes it."""
+    return {"what": b.WHAT, "params": {"task": task, "size": 5, "name": f"body-{h}", "hash": h, "side": side,
+                                       "seed": seed},
+            "commit": "c", "cpu": "AMD EPYC (AVX2)", "load": 2.0, "time": "2026-01-01T00:00:00+00:00",
+            "figures": {"fitness": fit, "curve": curve if curve is not None else [[50, 0.0], [100, fit or 0.0]],
+                        "cpu_s": 600.0}}
 
 
 def test_the_queue_pairs_sides_round_the_bodies_and_tasks_seed_by_seed() -> None:
@@ -35,6 +38,13 @@ def test_the_queue_pairs_sides_round_the_bodies_and_tasks_seed_by_seed() -> None
     assert [e["task"] for e, _, _ in jobs[:4:2]] == list(b.TASKS)
     assert [k for _, _, k in jobs] == [0] * 8 + [1] * 8 + [2] * 8
     assert {e["kind"] for e, _, _ in jobs} == {"sample"}
+
+
+def test_a_rerun_skips_the_planned_trainings_that_rows_with_a_fitness_hold() -> None:
+    jobs = b.planned_jobs()
+    rows = [_row(e["task"], e["body"].hash, side, seed, 1.0) for e, side, seed in jobs[:3]]
+    rows.append(_row(jobs[3][0]["task"], jobs[3][0]["body"].hash, jobs[3][1], jobs[3][2], None))  # failed: redone
+    assert b.todo_jobs(rows) == jobs[3:]
 
 
 def test_body_stats_pair_the_seeds_both_sides_have_and_the_newest_row_wins() -> None:
@@ -80,7 +90,7 @@ def test_report_writes_means_ranges_verdicts_and_curves(tmp_path, monkeypatch) -
     rows = [_row(e["task"], e["body"].hash, side, s, 1.0 + s + (0.5 if side == "paper" else 0.0))
             for e in entries[:1] for side in b.SIDES for s in b.SEEDS]
     for r in rows:
-        r["name"] = entries[0]["name"]
+        r["params"]["name"] = entries[0]["name"]
     data.write_text("\n".join(json.dumps(r) for r in rows) + "\n")
     monkeypatch.setattr(b, "DATA", data)
     text = b.report()

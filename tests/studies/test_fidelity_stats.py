@@ -116,13 +116,13 @@ def test_the_extended_plan_keeps_the_first_panel_and_its_results() -> None:
     import json
 
     import fidelity as bf
-    from _results import read_jsonl
 
     jobs = bf.planned_jobs(bf.VERIFY_SHORT)
     first = {bf._key(e["body"].hash, e["task"], e["size"], p, prm, s) for e, p, prm, s in jobs[:57]}
-    rows = [r for r in read_jsonl(bf.DATA) if r.get("size", 5) == 5 and r["task"] in bf.TASKS]
+    rows = [r for r in bf.read_rows() if r.get("size", 5) == 5 and r["task"] in bf.TASKS]
     assert len(rows) == 57
-    keys = {bf._key(r["hash"], r["task"], r.get("size", 5), r["protocol"], r["params"], r["seed"]) for r in rows}
+    keys = {bf._key(r["hash"], r["task"], r.get("size", 5), r["protocol"], r["protocol_params"], r["seed"])
+            for r in rows}
     assert keys == first
     later = jobs[57:]
     assert len(later) == 4 * 6 * 3 + 2 * 6 * 3  # open-loop, seed 0, seed 1 for 24 bodies at 5×5 and 12 at 10×10
@@ -140,11 +140,11 @@ def test_report_states_a_partial_panel(tmp_path, monkeypatch) -> None:
     import fidelity as bf
     from _results import read_jsonl
 
-    rows = [r for r in read_jsonl(bf.DATA) if r["task"] == "Walker-v0" and r.get("size", 5) == 5]
-    keep = {r["hash"] for r in rows if r["protocol"] == "paper" and r["seed"] == 0}
+    rows = [r for r in read_jsonl(bf.DATA) if r["params"]["task"] == "Walker-v0" and r["params"].get("size", 5) == 5]
+    keep = {r["params"]["hash"] for r in rows if r["params"]["protocol"] == "paper" and r["params"]["seed"] == 0}
     keep = set(sorted(keep)[:4])  # four Walker bodies: numbers, but no conclusion
     data = tmp_path / "panel.jsonl"
-    data.write_text("".join(json.dumps(r) + "\n" for r in rows if r["hash"] in keep))
+    data.write_text("".join(json.dumps(r) + "\n" for r in rows if r["params"]["hash"] in keep))
     monkeypatch.setattr(bf, "DATA", data)
     monkeypatch.setattr(bf, "N_BOOT", 50)
     monkeypatch.setattr(bf, "N_PERM", 50)

@@ -13,8 +13,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "studies"))
 import lr_schedule as b
 
 
-def _row(task: str, h: str, seed: int, proto: str, fit: float, cpu: str = "AMD EPYC (AVX2)") -> dict:
-    return {"task": task, "hash": h, "seed": seed, "protocol": proto, "fitness": fit, "cpu": cpu}
+def _row(task: str, h: str, seed: int, proto: str, fit: float | None, cpu: str = "AMD EPYC (AVX2)") -> dict:
+    """A row in the shared format (bench/_results.py) as the study writes it."""
+    return {"what": b.WHAT, "params": {"task": task, "hash": h, "seed": seed, "protocol": proto}, "commit": "c",
+            "cpu": cpu, "load": 1.0, "time": "2026-01-01T00:00:00+00:00", "figures": {"fitness": fit}}
 
 
 def test_the_queue_runs_both_schedules_of_a_pair_back_to_back_round_the_tasks() -> None:
@@ -28,6 +30,13 @@ def test_the_queue_runs_both_schedules_of_a_pair_back_to_back_round_the_tasks() 
     bodies = {(e["task"], e["body"].hash) for e, _, _ in first}
     assert len(bodies) == 9 and {(e["task"], e["body"].hash, s) for e, _, s in first} == {
         (t, h, s) for t, h in bodies for s in b.SEEDS}
+
+
+def test_a_rerun_skips_the_planned_jobs_that_rows_with_a_fitness_hold() -> None:
+    jobs = b.planned_jobs()
+    rows = [_row(e["task"], e["body"].hash, s, p, 1.0) for e, p, s in jobs[:5]]
+    rows.append(_row(jobs[5][0]["task"], jobs[5][0]["body"].hash, jobs[5][2], jobs[5][1], None))  # failed: redone
+    assert b.todo_jobs(rows) == jobs[5:]
 
 
 def test_pairs_need_both_schedules_on_one_cpu_and_the_newest_row_wins() -> None:
@@ -54,5 +63,5 @@ def test_summary_finds_a_known_shift_and_the_verdict_waits_for_enough_pairs() ->
     assert "scores higher" in b.verdict(s["pooled"])
     few = b.summary(rows[:10])
     assert "No verdict yet: 5 of the 18" in b.verdict(few["pooled"])
-    same = [dict(r, fitness=float(i // 2 % 7)) for i, r in enumerate(rows)]  # no shift at all
+    same = [dict(r, figures={"fitness": float(i // 2 % 7)}) for i, r in enumerate(rows)]  # no shift at all
     assert "No difference" in b.verdict(b.summary(same)["pooled"])

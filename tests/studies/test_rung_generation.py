@@ -20,15 +20,18 @@ from autorobotist.run.runner import start_run
 from autorobotist.store.run import RunStore
 
 
+def _row(pos: int, job: str, figures: dict, cpu: str | None = None) -> dict:
+    """A row in the shared format (bench/_results.py) as the study writes it (on this machine's CPU model)."""
+    return {"what": b.WHAT, "params": {"pos": pos, "job": job}, "commit": "c", "cpu": cpu or cpu_model(),
+            "load": 1.0, "time": "2026-01-01T00:00:00+00:00", "figures": figures}
+
+
 def _rows(rung: list[float], full: list[float], rung_cpu: float = 1.0, full_cpu: float = 10.0) -> list[dict]:
-    cpu = cpu_model()
     out = []
     for i, (r, f) in enumerate(zip(rung, full, strict=True)):
         curve = [[0, r / 2], [50, r]]
-        out += [{"pos": i, "job": "rung", "fitness": r, "cpu_s": rung_cpu, "cpu": cpu, "eval_curve": curve,
-                 "commit": "c", "load": 1.0},
-                {"pos": i, "job": "full", "fitness": f, "cpu_s": full_cpu, "cpu": cpu, "commit": "c", "load": 1.0,
-                 "eval_curve": [*curve, [150, f]]}]
+        out += [_row(i, "rung", {"fitness": r, "cpu_s": rung_cpu, "eval_curve": curve}),
+                _row(i, "full", {"fitness": f, "cpu_s": full_cpu, "eval_curve": [*curve, [150, f]]})]
     return out
 
 
@@ -50,8 +53,8 @@ def test_the_queue_runs_every_rung_then_the_full_jobs_best_rung_first():
     rung_job, full_job = first[0][2], first[4][2]
     assert rung_job.protocol == "ppo-short" and rung_job.protocol_params == {**params, "total_timesteps": 51_200}
     assert full_job.protocol == "paper" and full_job.protocol_params == params and full_job.seed == b.SEED
-    rows = [{"pos": i, "job": "rung", "fitness": f, "cpu": cpu_model()} for i, f in enumerate([0.5, 2.0, 2.0])]
-    rows.append({"pos": 1, "job": "full", "fitness": 3.0, "cpu": cpu_model()})
+    rows = [_row(i, "rung", {"fitness": f}) for i, f in enumerate([0.5, 2.0, 2.0])]
+    rows.append(_row(1, "full", {"fitness": 3.0}))
     # body 3's rung is still to run; the full jobs: body 2 (rung 2.0; body 1's is done), body 0, then body 3
     assert [(i, k) for i, k, _ in b.jobs_for(bodies, params, screen, rows)] == [
         (3, "rung"), (2, "full"), (0, "full"), (3, "full")]
@@ -79,7 +82,7 @@ def test_the_outcome_when_the_screen_prunes_the_best_body():
 
 def test_an_incomplete_generation_gives_no_comparison():
     rows = _rows([1.0] * b.POP, [2.0] * b.POP)
-    partial = [r for r in rows if not (r["job"] == "full" and r["pos"] >= 20)]
+    partial = [r for r in rows if not (r["params"]["job"] == "full" and r["params"]["pos"] >= 20)]
     o = b.outcome(partial)
     assert not o["complete"] and "screened_top" in o and "same_best" not in o
     assert "No comparison yet" in b.report(partial)

@@ -14,6 +14,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench"))
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "studies"))
 
 import rung_screen as rs
+from _results import ROW_FIELDS
 
 
 def test_rung_fitness_is_the_best_evaluation_up_to_the_rung() -> None:
@@ -81,10 +82,16 @@ def test_repeated_panel_bodies_count_as_one() -> None:
     assert kept["best_kept"] < 0.05 and kept["lost_z"] > 0
 
 
+def _panel_row(params: dict, figures: dict) -> str:
+    """A fidelity panel row in the shared format (bench/_results.py), one JSON line."""
+    return json.dumps({"what": "protocol-evaluation", "params": params, "commit": None, "cpu": "Test CPU",
+                       "load": None, "time": "2026-01-01T00:00:00+00:00", "figures": figures})
+
+
 def _row(task: str, h: str, seed: int, curve: list[list[float]]) -> str:
-    return json.dumps({"task": task, "size": 5, "hash": h, "protocol": "paper", "seed": seed,
-                       "fitness": max(v for _, v in curve), "eval_curve": curve, "env_steps": 512_512,
-                       "params": {"n_envs": 4, "n_steps": 128}})
+    return _panel_row({"task": task, "size": 5, "hash": h, "protocol": "paper",
+                       "protocol_params": {"n_envs": 4, "n_steps": 128}, "seed": seed},
+                      {"fitness": max(v for _, v in curve), "eval_curve": curve, "env_steps": 512_512})
 
 
 def test_load_cells_keeps_bodies_with_both_seeds(tmp_path) -> None:
@@ -92,7 +99,7 @@ def test_load_cells_keeps_bodies_with_both_seeds(tmp_path) -> None:
     lines = [_row("Walker-v0", h, s, [[50, float(i + s)], [100, float(i + s + 1)]])
              for i, h in enumerate("abc") for s in (0, 1)]
     lines.append(_row("Walker-v0", "d", 0, [[50, 9.0]]))  # seed 0 only: left out
-    lines.append(json.dumps({"task": "Walker-v0", "hash": "e", "protocol": "open-loop", "seed": 0, "fitness": 1.0}))
+    lines.append(_panel_row({"task": "Walker-v0", "hash": "e", "protocol": "open-loop", "seed": 0}, {"fitness": 1.0}))
     p.write_text("\n".join(lines) + "\n")
     (cell,) = rs.load_cells(p)
     assert cell.label == "Walker-v0 5×5" and cell.hashes == ["a", "b", "c"]
@@ -129,7 +136,9 @@ def test_rows_are_skipped_on_rerun_and_reported(tmp_path, monkeypatch) -> None:
     # per estimate (pooled + 2 cells): 1 second-seed row + 1 rung x 2 k; plus 2 spread rows
     assert n == 3 * 3 + 2
     rows = [json.loads(x) for x in out.read_text().splitlines()]
-    assert len(rows) == n and all(r["data_sha256"] == rs._sha(panel) for r in rows)
+    assert all(set(ROW_FIELDS) <= set(r) and r["what"] in ("screen", "second-seed", "spread") for r in rows)
+    rows = [rs.flat(r) for r in rows]
+    assert len(rows) == n and all(r["data_sha256"] == rs.panel_sha(panel) for r in rows)
     pooled = [r for r in rows if r["estimate"] == "pooled" and r["kind"] == "screen"]
     assert all("ci" in r and r["ci"]["best_kept"][0] <= r["best_kept"] + 0.2 for r in pooled)
     assert rs.run(500) == 0  # nothing new to compute
@@ -168,7 +177,7 @@ def test_copies_of_a_body_in_a_generation_share_its_seed() -> None:
 def test_docs_noise_quotes_the_rows() -> None:
     """docs/noise.md's rung-screen and seed-spread numbers are those of studies/data/rung-screen.jsonl."""
     doc = " ".join((Path(__file__).resolve().parents[2] / "docs" / "noise.md").read_text().split())
-    rows = list(rs.current(rs.read_rows(), rs._sha(rs.PANEL)).values())
+    rows = list(rs.current(rs.read_rows(), rs.panel_sha()).values())
     assert rows, "no rows for the current panel data"
     pooled = {(r["rung_updates"], r["k"]): r for r in rows if r["kind"] == "screen" and r["estimate"] == "pooled"}
     second = next(r for r in rows if r["kind"] == "second-seed" and r["estimate"] == "pooled")
