@@ -3,6 +3,7 @@ worker process, the machine line, one section of a results page, rank statistics
 
 from __future__ import annotations
 
+import argparse
 import datetime as dt
 import json
 import os
@@ -10,7 +11,7 @@ import subprocess
 import sys
 from collections.abc import Callable
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from autorobotist.evaluation.protocols.base import cpu_model  # the CPU name evaluation records use
 
@@ -253,6 +254,30 @@ def write_section(path: Path, head: str, body: str) -> None:
     else:
         text = text.rstrip() + "\n\n" + section
     path.write_text(text)
+
+
+def run_report_parser(doc: str, what: str = "evaluations") -> tuple[argparse.ArgumentParser, Any]:
+    """The command line of a script with data rows: ``run [--workers N] [--limit N]`` (the missing ``what``,
+    each appended to the data file as it finishes) and ``report``; the sub-parsers object is returned too, for a
+    script's own sub-commands.  :func:`run_then_report` carries the two out."""
+    ap = argparse.ArgumentParser(description=doc.split("\n")[0])
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    r = sub.add_parser("run", help=f"run the missing {what}, appending each to the data file; then report")
+    r.add_argument("--workers", type=int, default=1, help=f"{what} at once (default 1)")
+    r.add_argument("--limit", type=int, default=None, help=f"run at most this many {what} (default: all missing)")
+    sub.add_parser("report", help="rewrite the script's section of the page from the data file")
+    return ap, sub
+
+
+def run_then_report(args: argparse.Namespace, run: Callable[[int, int | None], None], report: Callable[[], str],
+                    page: Path, head: str) -> None:
+    """``run``: ``run(workers, limit)``; then (and for ``report``) the section ``head`` of ``page`` rewritten
+    from the rows (``report()``) and printed."""
+    if args.cmd == "run":
+        run(args.workers, args.limit)
+    text = report()
+    write_section(page, head, text)
+    print(text)
 
 
 def ranks(x: np.ndarray) -> np.ndarray:

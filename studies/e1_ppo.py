@@ -28,7 +28,6 @@ and body both sides' mean and seed range, the difference of means with its stand
 
 from __future__ import annotations
 
-import argparse
 import datetime as dt
 import json
 import math
@@ -342,36 +341,36 @@ def report() -> str:
     return "\n".join(lines)
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    sub = ap.add_subparsers(dest="cmd", required=True)
-    r = sub.add_parser("run", help="run the missing trainings, appending each to the data file")
-    r.add_argument("--workers", type=int, default=1)
-    r.add_argument("--limit", type=int, default=None, help="run at most this many trainings")
-    sub.add_parser("report", help="write the RESULTS.md section from the data file")
-    t = sub.add_parser("train", help="one training in this process; prints one JSON line")
-    t.add_argument("--side", choices=SIDES, required=True)
-    t.add_argument("--task", required=True)
-    t.add_argument("--seed", type=int, required=True)
+def train_main(argv: list[str]) -> None:
+    """``train``: one training in this process, its result printed as one JSON line.  Parsed here, apart from
+    ``run`` / ``report``: the ``e1-ik`` side's process imports nothing of autorobotist (nor bench/_results)."""
+    import argparse
+
+    t = argparse.ArgumentParser(prog="e1_ppo.py train", description="one training in this process")
+    t.add_argument("--side", choices=SIDES, required=True, help="e1-ik (EvoGym 1.0's code) or paper")
+    t.add_argument("--task", required=True, help="the task, e.g. Carrier-v0")
+    t.add_argument("--seed", type=int, required=True, help="the PPO seed")
     t.add_argument("--body", required=True, help="the body's text (paper side)")
     t.add_argument("--grid", required=True, help="the body's voxel grid as JSON (e1-ik side)")
     t.add_argument("--updates", type=int, default=UPDATES, help="last update j (e1-ik side)")
     t.add_argument("--eval-interval", type=int, default=50, help="e1-ik side; E1's 50 except in smoke tests")
-    args = ap.parse_args()
-    if args.cmd == "train":
-        if args.side == "e1-ik":
-            res = train_e1(args.task, json.loads(args.grid), args.seed, args.updates, args.eval_interval)
-        else:
-            res = train_paper(args.task, args.body, args.seed)
-        print(json.dumps(res), flush=True)
-        return
-    if args.cmd == "run":
-        run(args.workers, args.limit)
-    from _results import write_section
+    args = t.parse_args(argv)
+    if args.side == "e1-ik":
+        res = train_e1(args.task, json.loads(args.grid), args.seed, args.updates, args.eval_interval)
+    else:
+        res = train_paper(args.task, args.body, args.seed)
+    print(json.dumps(res), flush=True)
 
-    text = report()
-    write_section(RESULTS, SECTION, text)
-    print(text)
+
+def main() -> None:
+    if sys.argv[1:2] == ["train"]:
+        train_main(sys.argv[2:])
+        return
+    from _results import run_report_parser, run_then_report
+
+    ap, sub = run_report_parser(__doc__, "trainings")
+    sub.add_parser("train", help="one training in this process; prints one JSON line (train --help: its options)")
+    run_then_report(ap.parse_args(), run, report, RESULTS, SECTION)
 
 
 if __name__ == "__main__":

@@ -29,7 +29,6 @@ Each evaluation costs about 4–6 core-minutes on the patched simulator (72 in a
 
 from __future__ import annotations
 
-import argparse
 import datetime as dt
 import json
 import math
@@ -54,8 +53,9 @@ from _results import (  # noqa: E402
     load_average,
     make_row,
     read_jsonl,
+    run_report_parser,
+    run_then_report,
     spearman,
-    write_section,
 )
 from fidelity import SIZE, TASKS, panel  # noqa: E402
 
@@ -268,18 +268,8 @@ def report() -> str:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    sub = ap.add_subparsers(dest="cmd", required=True)
-    r = sub.add_parser("run", help="run the missing evaluations, appending each to the data file")
-    r.add_argument("--workers", type=int, default=1)
-    r.add_argument("--limit", type=int, default=None, help="run at most this many evaluations")
-    sub.add_parser("report", help="write the RESULTS.md section from the data file")
-    args = ap.parse_args()
-    if args.cmd == "run":
-        run(args.workers, args.limit)
-    text = report()
-    write_section(RESULTS, SECTION, text)
-    print(text)
+    ap, _ = run_report_parser(__doc__)
+    run_then_report(ap.parse_args(), run, report, RESULTS, SECTION)
 
 
 if __name__ == "__main__":

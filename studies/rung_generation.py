@@ -33,7 +33,6 @@ The full jobs cost about 4–6 core-minutes each on the patched simulator, the r
 
 from __future__ import annotations
 
-import argparse
 import datetime as dt
 import sys
 import time
@@ -54,7 +53,8 @@ from _results import (  # noqa: E402
     load_average,
     make_row,
     read_jsonl,
-    write_section,
+    run_report_parser,
+    run_then_report,
 )
 
 from autorobotist.design.body import Body  # noqa: E402
@@ -227,18 +227,8 @@ def report(rows: list[dict[str, Any]] | None = None) -> str:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    sub = ap.add_subparsers(dest="cmd", required=True)
-    r = sub.add_parser("run", help="run the missing evaluations, appending each to the data file")
-    r.add_argument("--workers", type=int, default=1, help="evaluations at once (default 1)")
-    r.add_argument("--limit", type=int, default=None, help="run at most this many evaluations")
-    sub.add_parser("report", help="write the RESULTS.md section from the data file")
-    args = ap.parse_args()
-    if args.cmd == "run":
-        run(args.workers, args.limit)
-    text = report()
-    write_section(RESULTS, SECTION, text)
-    print(text)
+    ap, _ = run_report_parser(__doc__)
+    run_then_report(ap.parse_args(), run, report, RESULTS, SECTION)
 
 
 if __name__ == "__main__":
