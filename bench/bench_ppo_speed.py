@@ -4,7 +4,7 @@ Sub-commands (results appended to ``bench/data/ppo-speed.jsonl``, one JSON line 
 
 - ``steps``: per task at 5×5 and 10×10, one seeded random body per task and size: training CPU
   µs per env step of :func:`~autorobotist.evaluation.protocols.ppo_reference.train_reference`
-  ("today", the loop before issue 20) and of :func:`~autorobotist.evaluation.protocols.ppo.train`
+  ("today", the reference loop) and of :func:`~autorobotist.evaluation.protocols.ppo.train`
   ("new"), interleaved (reference, new, reference, new), ``--updates`` updates each; both must give
   the same curve and policy bytes (checked, recorded).  The floor: the same actions (recorded from
   the new run) replayed through bare simulators, ``set_action`` + ``step`` only, timed the same way.
@@ -31,15 +31,6 @@ Sub-commands (results appended to ``bench/data/ppo-speed.jsonl``, one JSON line 
   (``set_action`` + ``step``), on the same recorded actions, interleaved in chunks of steps; µs per step,
   the median chunk (robust to this VM's slow spells); the two halves' observations and rewards must be
   equal bit for bit (checked, recorded).
-- ``vcpu``: this machine's cores side by side: one process per core steps the same envs for a while,
-  and each 0.1 s's speed is recorded; how often each core runs slow, and what a lock-step of the two
-  (the 2-core evaluation's barrier at every step) loses to that alone.
-- ``actor-rows``: whether the rollout actor's rows of each env group (a process's share on several
-  cores) computed alone give the 4-row batch's bits on this machine, per observation width and split
-  (they would let each process compute its own envs' actions; recorded, not used).
-- ``helpers``: a 2-core evaluation's helper, started fresh against one kept from this process's last
-  run (``TrainingEnvs.close(keep=True)``): the wall of building the envs (the helper's start, its
-  torch import as the critic's host) and of closing them, interleaved, each repeat.
 - ``values``: one update's rollout critic values, one call per step vs the steps per call that
   ``ppo.rollout_value_steps`` allows on the machine (ms, identical bits checked).
 - ``profile``: where a new training step's time goes at 10×10 (cProfile of a short run; top entries).
@@ -136,9 +127,6 @@ PARAMS: dict[str, tuple[str, ...]] = {
     "interleaved": ("task", "size", "body", "updates", "warm"),
     "values": ("task", "size", "obs_dim", "steps_per_call"),
     "halves": ("task", "size", "body", "chunk", "chunks"),
-    "vcpu": ("seconds",),
-    "actor_rows": ("obs_dim", "act_dim"),
-    "helpers": ("task", "size", "body", "repeats"),
     "floor_builds": ("task", "size", "body", "updates", "old_build", "new_build"),
     "native_profile": ("task", "size", "updates", "delay_s", "simulator"),
     "profile": ("task", "size", "updates"),
@@ -439,7 +427,7 @@ def cmd_cores(args: argparse.Namespace) -> None:
     """Wall time of the same training on 1 and on ``c`` cores per evaluation, the learner whole in the first
     process and split (its critic half in the first helper), interleaved; identical results checked.  Each
     variant runs once untimed first, so its timed runs find their helpers kept (``ppo_envs``), as every
-    evaluation of a pool worker but its first does (``helpers`` times a helper's start)."""
+    evaluation of a pool worker but its first does, so a helper's start-up is not in the walls."""
     cfg = ShortPPOConfig(total_timesteps=512 * args.updates, eval_interval=args.eval_interval)
     for spec in args.bodies:
         name, task, size_s = spec.split(":")
@@ -630,7 +618,7 @@ def _rev_commit(rev: str) -> str:
 
 def cmd_values(args: argparse.Namespace) -> None:
     """The rollout's critic values of one update (``n_steps + 1`` steps of 4 envs' rows): one call per step
-    (the loop before) against the steps per call that ``rollout_value_steps`` allows here, interleaved, on
+    (the reference loop's way) against the steps per call that ``rollout_value_steps`` allows here, interleaved, on
     the observation width of each task's seeded random body; the same bits checked."""
     import torch
 
@@ -799,135 +787,6 @@ def cmd_halves(args: argparse.Namespace) -> None:
             append(row)
             log(f"{task} {size}x{size}: C++ half {us['native']:.0f} µs/step (native={native}), numpy pieces "
                 f"{us['python']:.0f}, bare simulator {us['floor']:.0f}; identical={identical}")
-
-
-def _actor_rows_identical(counts: tuple[int, ...], obs_dim: int, act_dim: int, steps: int = 64) -> bool:
-    """The rollout actor (``addmm`` into scratch rows, ``tanh_``, the mean head: ``ppo.train``'s calls) on
-    random weights: does each group of ``counts`` rows, computed alone in its own buffer, give the bits of
-    the whole batch at every step of a rollout buffer?"""
-    import torch
-
-    gen = torch.Generator().manual_seed(obs_dim * 1000 + act_dim)
-    layers, _, _ = fast.random_critic(obs_dim, (64, 64), gen)  # random tanh layers of the run's shapes
-    mean_w, mean_b = torch.randn(act_dim, 64, generator=gen) * 0.1, torch.randn(act_dim, generator=gen) * 0.01
-    n = sum(counts)
-    obs = (torch.randn(steps, n, obs_dim, generator=gen) * 3.0).clamp_(-10.0, 10.0)
-
-    def actor(h: Any, m: int) -> Any:
-        for w, b in layers:
-            h = torch.addmm(b, h, w.t(), out=torch.empty(m, w.shape[0])).tanh_()
-        return torch.addmm(mean_b, h, mean_w.t(), out=torch.empty(m, act_dim))
-
-    with torch.inference_mode():
-        for t in range(steps):
-            whole = actor(obs[t], n).numpy()
-            start = 0
-            for count in counts:
-                rows = obs[t][start:start + count].clone()
-                if actor(rows, count).numpy().tobytes() != whole[start:start + count].tobytes():
-                    return False
-                start += count
-    return True
-
-
-def cmd_actor_rows(args: argparse.Namespace) -> None:
-    splits = [(4,), (2, 2), (2, 1, 1), (1, 1, 1, 1), (3, 1)]  # (4,): the control, the whole batch again
-    for obs_dim in args.obs_dims:
-        result = {"+".join(map(str, c)): _actor_rows_identical(c, obs_dim, args.act_dim) for c in splits}
-        append({"kind": "actor_rows", "obs_dim": obs_dim, "act_dim": args.act_dim, "identical": result})
-        log(f"obs_dim {obs_dim}, act_dim {args.act_dim}: " + ", ".join(f"{k}: {v}" for k, v in result.items()))
-
-
-def _vcpu_worker(cpu: int, start: float, seconds: float, path: str) -> None:  # pragma: no cover - a child
-    """Pinned to ``cpu`` from ``start`` (time.time()), step two 5×5 Walker envs of the sample biped for
-    ``seconds``, and save each 0.1 s's µs per env step to ``path`` (``.npy``, ``(k, 2)``: start, µs)."""
-    from autorobotist.evaluation.protocols.ppo_envs import EnvGroup
-
-    os.sched_setaffinity(0, {cpu})
-    group = EnvGroup("Walker-v0", 5, sample("biped"), 1.0, 2)
-    group.reset([0, 1])
-    acts = np.random.default_rng(cpu).uniform(-0.4, 0.6, (256, 2, group.envs[0].low.shape[0]))
-    while time.time() < start:
-        time.sleep(0.001)
-    out, i, t_end = [], 0, start + seconds
-    while time.time() < t_end:
-        t0, n = time.perf_counter(), 0
-        while time.perf_counter() - t0 < 0.1:
-            group.step(acts[i % 256])
-            i, n = i + 1, n + 1
-        out.append((t0, 1e6 * (time.perf_counter() - t0) / (2 * n)))
-    np.save(path, np.array(out))
-
-
-def cmd_vcpu(args: argparse.Namespace) -> None:
-    """Each core's speed over time, both busy at once (one process each), and a lock-step's loss to it."""
-    import multiprocessing as mp
-    import tempfile
-
-    cpus = sorted(os.sched_getaffinity(0))[:2]
-    if len(cpus) < 2:
-        raise SystemExit("vcpu: needs 2 cores")
-    ctx = mp.get_context("spawn")
-    with tempfile.TemporaryDirectory() as tmp:
-        paths = [os.path.join(tmp, f"cpu{c}.npy") for c in cpus]
-        start = time.time() + 8.0  # after both have built their envs
-        procs = [ctx.Process(target=_vcpu_worker, args=(c, start, args.seconds, p))
-                 for c, p in zip(cpus, paths, strict=True)]
-        for proc in procs:
-            proc.start()
-        for proc in procs:
-            proc.join()
-        if any(proc.exitcode != 0 for proc in procs):
-            raise SystemExit("vcpu: a worker failed")
-        rates = [np.load(p)[:, 1] for p in paths]
-    k = min(len(r) for r in rates)
-    a, b = rates[0][:k], rates[1][:k]
-    per = []
-    for c, r in zip(cpus, (a, b), strict=True):
-        med = float(np.median(r))
-        per.append({"cpu": c, "median_us": med, "p90_us": float(np.percentile(r, 90)),
-                    "slow_share": float(np.mean(r > 1.3 * med))})
-    slow_a, slow_b = a > 1.3 * np.median(a), b > 1.3 * np.median(b)
-    row = {"kind": "vcpu", "seconds": args.seconds, "windows": int(k), "cores": per,
-           "either_slow": float(np.mean(slow_a | slow_b)), "both_slow": float(np.mean(slow_a & slow_b)),
-           # a lock-step of the two waits for the slower each window; against each core's own average pace
-           "lockstep_loss": float(np.mean(np.maximum(a, b)) / np.mean((a + b) / 2) - 1)}
-    append(row)
-    log(" ".join(f"cpu{p['cpu']}: median {p['median_us']:.0f} µs/env-step, slow {100 * p['slow_share']:.1f} %;"
-                 for p in per) + f" either slow {100 * row['either_slow']:.1f} %; lock-step loss "
-        f"{100 * row['lockstep_loss']:.1f} %")
-
-
-def cmd_helpers(args: argparse.Namespace) -> None:
-    """A 2-core evaluation's start (``TrainingEnvs`` with the critic's host, its reset) and end (its close)
-    with a fresh helper and with one kept from the last run, interleaved."""
-    from autorobotist.evaluation.protocols import ppo_envs
-
-    body = sample(args.body)
-
-    def run(keep: bool) -> tuple[float, float]:
-        t0 = time.perf_counter()
-        envs = ppo_envs.TrainingEnvs(args.task, args.size, body, 1.0, 4, cores=2, critic=True)
-        envs.reset([0, 1, 2, 3])
-        t1 = time.perf_counter()
-        envs.close(keep=keep)
-        return t1 - t0, time.perf_counter() - t1
-
-    fresh, kept = [], []
-    for _ in range(args.repeats):
-        ppo_envs.close_kept()
-        fresh.append(run(keep=False))
-        run(keep=True)  # leaves a helper kept (a fresh one: untimed)
-        kept.append(run(keep=True))
-    ppo_envs.close_kept()
-    row: dict[str, Any] = {"kind": "helpers", "body": args.body, "task": args.task, "size": args.size,
-                           "repeats": args.repeats}
-    for name, runs in (("fresh", fresh), ("kept", kept)):
-        row[f"{name}_start_s"] = float(np.median([a for a, _ in runs]))
-        row[f"{name}_close_s"] = float(np.median([b for _, b in runs]))
-    append(row)
-    log(f"helper fresh: start {row['fresh_start_s']:.3f} s, close {row['fresh_close_s']:.3f} s; kept: start "
-        f"{row['kept_start_s']:.3f} s, close {row['kept_close_s']:.3f} s (medians of {args.repeats})")
 
 
 def cmd_floor_builds(args: argparse.Namespace) -> None:
@@ -1141,48 +1000,6 @@ def report() -> str:
                          f"{'yes' if r['identical'] else '**no**'} | {r['chunks']} | {r['commit']} | "
                          f"{r['load']:.1f} |")
         lines.append("")
-    arows = _rows("actor_rows")
-    if arows:
-        lines += ["Whether each process could compute its own envs' actions (`bench_ppo_speed.py actor-rows`: the "
-                  "rollout actor's rows of each group of a split of the 4 envs, computed alone in their own "
-                  "buffer, against the 4-row batch, on random weights, 64 steps; `yes`: the same bits in every "
-                  "row):", ""]
-        for r in arows:
-            cells = ", ".join(f"{k}: {'yes' if v else 'no'}" for k, v in r["identical"].items())
-            lines.append(f"- {r['time'][:16].replace('T', ' ')}, {r['cpu']}, obs_dim {r['obs_dim']}, act_dim "
-                         f"{r['act_dim']}: {cells}")
-        lines += ["", "Where a split says no, its rows depend on the batch's row count (the kernel the BLAS picks), "
-                  "so the processes cannot each act for their own envs without changing the learning.", ""]
-    vcpu = _rows("vcpu")
-    if vcpu:
-        lines += ["This machine's two cores side by side (`bench_ppo_speed.py vcpu`: one process pinned to each "
-                  "core steps two 5×5 Walker envs of the sample biped, each 0.1 s's pace recorded; `slow`: the "
-                  "share of windows over 1.3× the core's median; the lock-step loss: what waiting each window for "
-                  "the slower core costs against each core's own average pace, which a 2-core evaluation, with "
-                  "its barrier at every env step, pays on top of its own work):", "",
-                  "| when (UTC) | CPU | seconds | core: median µs/env-step, slow | either slow | both slow | "
-                  "lock-step loss | load |",
-                  "|---|---|---:|---|---:|---:|---:|---:|"]
-        for r in vcpu:
-            cores_txt = "; ".join(f"cpu{c['cpu']}: {c['median_us']:.0f}, {100 * c['slow_share']:.1f} %"
-                                  for c in r["cores"])
-            lines.append(f"| {r['time'][:16].replace('T', ' ')} | {r['cpu']} | {r['seconds']:.0f} | {cores_txt} | "
-                         f"{100 * r['either_slow']:.1f} % | {100 * r['both_slow']:.1f} % | "
-                         f"{100 * r['lockstep_loss']:.1f} % | {r['load']:.1f} |")
-        lines.append("")
-    helpers = _rows("helpers")
-    if helpers:
-        lines += ["A 2-core evaluation's helper, fresh or kept from the process's last run (`bench_ppo_speed.py "
-                  "helpers`: `TrainingEnvs` with the critic's host, built and reset, then closed; the two "
-                  "interleaved, medians of the repeats; wall seconds):", "",
-                  "| when (UTC) | CPU | body | task | repeats | fresh: start | fresh: close | kept: start | "
-                  "kept: close | load |",
-                  "|---|---|---|---|---:|---:|---:|---:|---:|---:|"]
-        for r in helpers:
-            lines.append(f"| {r['time'][:16].replace('T', ' ')} | {r['cpu']} | {r['body']} | {r['task']} {r['size']}×"
-                         f"{r['size']} | {r['repeats']} | {r['fresh_start_s']:.3f} | {r['fresh_close_s']:.3f} | "
-                         f"{r['kept_start_s']:.3f} | {r['kept_close_s']:.3f} | {r['load']:.1f} |")
-        lines.append("")
     marginal = _rows("marginal")
     if marginal:
         lines += ["Per-step costs as the difference of two budgets (the updates given; env creation and the final "
@@ -1353,10 +1170,10 @@ def report() -> str:
                   "variant more. After the 2-core path's trims of Dec 18 evening (step rows as views, the kept "
                   "step arrays, GAE's elementwise terms at once, both learner halves computing the clip "
                   "coefficient, a helper kept across torch's own environment variable), with kept helpers: 0.59 "
-                  "and 0.61 at commit eb7a661 (18:26–18:38; a slow spell at its start, see `vcpu`), and 0.60 and "
+                  "and 0.61 at commit eb7a661 (18:26–18:38; a slow spell at its start), and 0.60 and "
                   "0.59 at f7d90fb, which also reads the channel without a poll call per step (18:44–18:55, a "
-                  "quiet machine: lock-step loss 4.5 % before, 1.0 % after), and 0.58 and 0.58 at 9faa9ac (the "
-                  "same code; 19:10–19:22, lock-step loss 2.6 % before, 1.6 % after); the task's seeded random 5×5 "
+                  "quiet machine), and 0.58 and 0.58 at 9faa9ac (the "
+                  "same code; 19:10–19:22); the task's seeded random 5×5 "
                   "Walker body, the same way, 0.57 and 0.60 (93555bd, 19:39–19:48). "
                   "On the AMD EPYC VM the same 2-core measurement varies from run to run far more than on the "
                   "Xeon (5×5 biped: 0.77–0.83 at 61 updates, 0.90 at 251). The split learner's gain is in the "
@@ -1489,16 +1306,6 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--sizes", nargs="*", type=int, default=[5, 10])
     p.add_argument("--seconds", type=float, default=6.0, help="per task and size, all three variants together")
     p.add_argument("--chunk", type=int, default=25, help="steps per timed chunk")
-    p = sub.add_parser("actor-rows")
-    p.add_argument("--obs-dims", nargs="*", type=int, default=[20, 58, 130, 333])
-    p.add_argument("--act-dim", type=int, default=11)
-    p = sub.add_parser("vcpu")
-    p.add_argument("--seconds", type=float, default=60.0)
-    p = sub.add_parser("helpers")
-    p.add_argument("--body", default="biped")
-    p.add_argument("--task", default="Walker-v0")
-    p.add_argument("--size", type=int, default=5)
-    p.add_argument("--repeats", type=int, default=5)
     p = sub.add_parser("values")
     p.add_argument("--tasks", nargs="*")
     p.add_argument("--sizes", nargs="*", type=int, default=[5, 10])
@@ -1530,8 +1337,7 @@ def main(argv: list[str] | None = None) -> int:
     {"steps": cmd_steps, "marginal": cmd_marginal, "learner": cmd_learner, "full": cmd_full, "cores": cmd_cores,
      "interleaved": cmd_interleaved,
      "native-profile": cmd_native_profile, "profile": cmd_profile, "values": cmd_values,
-     "floor-builds": cmd_floor_builds, "halves": cmd_halves, "vcpu": cmd_vcpu,
-     "actor-rows": cmd_actor_rows, "helpers": cmd_helpers,
+     "floor-builds": cmd_floor_builds, "halves": cmd_halves,
      "report": cmd_report}[args.cmd](args)
     return 0
 

@@ -3,7 +3,7 @@
 A fixed, seeded panel (:func:`panel`), six bodies per task cell: two sample bodies, two GA mutants of
 them (EvoGym mutation, rate 0.2) and two random bodies.  The cells: all seven tasks at 5×5 (the first
 panel, Walker-v0, Carrier-v0 and Pusher-v0, plus BridgeWalker-v0, Balancer-v0, Climber-v0 and
-Jumper-v0, issue 19) and Walker-v0 and Carrier-v0 at 10×10 (samples tiled 2×2).  Every body runs
+Jumper-v0) and Walker-v0 and Carrier-v0 at 10×10 (samples tiled 2×2).  Every body runs
 
 - ``open-loop`` (default parameters, seed 0);
 - ``paper`` (EvoGym 1.0's PPO, 1001 updates, seed 0) with its whole evaluation curve (every 50
@@ -77,9 +77,9 @@ from autorobotist.evaluation.protocols import make_protocol  # noqa: E402
 TASKS = ("Walker-v0", "Carrier-v0", "Pusher-v0")
 """The first panel's tasks (5×5), in the order their bodies were drawn: their 57 results must never change."""
 NEW_TASKS = ("BridgeWalker-v0", "Balancer-v0", "Climber-v0", "Jumper-v0")
-"""The four 5×5 tasks added by issue 19 (their own seeded generator, so the first panel is untouched)."""
+"""The four 5×5 tasks beyond the first panel (their own seeded generator, so the first panel is untouched)."""
 LARGE_TASKS = ("Walker-v0", "Carrier-v0")
-"""The tasks run at 10×10 (issue 19): upsampled samples, their mutants and random 10×10 bodies."""
+"""The tasks run at 10×10: upsampled samples, their mutants and random 10×10 bodies."""
 SIZE = 5
 LARGE = 10
 PER_TASK = 6

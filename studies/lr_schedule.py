@@ -70,7 +70,7 @@ WHAT = "protocol-evaluation"
 RESULTS = Path(__file__).resolve().parent / "RESULTS.md"
 SECTION = "## Learning-rate schedules (studies/lr_schedule.py)"
 DECIDE_AT = 18
-"""Complete pairs needed before the report states a verdict (the issue's floor: 18 evaluations per side)."""
+"""Complete pairs needed before the report states a verdict (the study's floor: 18 evaluations per side)."""
 BLOCK = 3
 """Bodies per task that run under both seeds before the next ones start (3 tasks × 3 bodies × 2 seeds = 18)."""
 
