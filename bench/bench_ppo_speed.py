@@ -955,7 +955,7 @@ def report() -> str:
     """The body of this benchmark's RESULTS.md section, from the data file."""
     lines = ["Process CPU time per training env step of the `paper` recipe (`ppo-short` prefix runs of the same",
              "loop), one seeded random body per task and size, on this project's 2-core machine; reference",
-             "(`ppo_reference.train_reference`, the loop before issue 20) and new (`ppo.train`) interleaved in",
+             "(`ppo_reference.train_reference`, the reference loop) and new (`ppo.train`) interleaved in",
              "one run, the best of the repeats; the floor is the same actions through bare simulators",
              "(`set_action` + `step`).  `identical`: same evaluation curve and policy bytes.  Load: the",
              "1-minute load average when the line was written (2 cores).", ""]
