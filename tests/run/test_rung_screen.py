@@ -288,6 +288,53 @@ def test_an_experiment_on_the_pool_screens_as_a_direct_run_does_and_keeps_the_fu
             assert kept == unscreened  # a pruned body keeps its rung's controller (the file exists, read above)
 
 
+def _stored(path: Path) -> int:
+    """Evaluations committed to the run store so far (0 before it exists); read-only, while a run writes."""
+    import sqlite3
+
+    db = path / "run.sqlite"
+    if not db.exists():
+        return 0
+    try:
+        con = sqlite3.connect(f"file:{db}?mode=ro", uri=True, timeout=5)
+        try:
+            return con.execute("SELECT COUNT(*) FROM evaluations").fetchone()[0]
+        finally:
+            con.close()
+    except sqlite3.OperationalError:
+        return 0
+
+
+@pytest.mark.slow
+def test_kill_9_among_the_rungs_then_resume_gives_the_screened_run(runs, tmp_path):
+    """``kill -9`` of a screened ``autorobotist run`` (its whole process group) after its first rung results,
+    then ``resume``: the same records as the screened run that was never interrupted."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "cut"
+    args = ["run", "--task", "Walker-v0", "--method", "ga", "--protocol", "ppo-short",
+            "--param", f"total_timesteps={FULL}", "--param", "eval_interval=1", "--budget", str(POP),
+            "--pop-size", str(POP), "--rung-screen", f"{RUNG}:{KEEP}", "--workers", "1", "--no-cache", "--quiet"]
+    proc = subprocess.Popen([sys.executable, "-m", "autorobotist", *args, "--out", str(out)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    deadline = time.monotonic() + 600  # a guard against a hang only: the kill waits for a state
+    while _stored(out) < 2 and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.02)
+    assert proc.poll() is None, "the run finished before it could be killed"
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert 2 <= _stored(out) < POP, "killed among the rungs"
+    res = subprocess.run([sys.executable, "-m", "autorobotist", "resume", str(out), "--workers", "1", "--no-cache",
+                          "--quiet"], capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr
+    assert [(r.body_hash, r.fitness, r.details["rung"], r.details["train_steps"]) for r in _records(out)] == [
+        (r.body_hash, r.fitness, r.details["rung"], r.details["train_steps"]) for r in runs["screened"]]
+
+
 @pytest.mark.slow
 def test_an_experiment_on_a_ray_cluster_screens_as_a_direct_run_does(runs, tmp_path):
     """The rung and promotion evaluations go through the Ray executor (a cluster of this test's own): the
