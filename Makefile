@@ -31,10 +31,12 @@ test-llm: $(STAMP)
 test-cluster: $(STAMP)
 	$(PY) -m pytest -q -m cluster_install tests/cli/test_cluster_install.py
 
-# For contributors, not CI: the suite N times under a busy load on every core (scripts/test-stress.sh)
+# For contributors, not CI: the suite N times under a busy load on every core, one row per run in
+# bench/data/suite-stress.jsonl (bench/bench_suite_stress.py; STRESS="--load external ..." for a load already there)
 N ?= 5
+STRESS ?=
 test-stress: $(STAMP)
-	bash scripts/test-stress.sh $(N)
+	$(PY) bench/run.py suite-stress --runs $(N) $(STRESS)
 
 lint: $(STAMP)
 	$(PY) -m ruff check src tests bench studies

@@ -170,6 +170,7 @@ BENCH = Page(
         "## Experiments and distribution (bench/bench_experiment.py)": "bench_experiment",
         "## Ray dispatch cost (bench/bench_dispatch.py)": "bench_dispatch",
         "## Dry-run wall time (bench/bench_dryrun.py)": "bench_dryrun",
+        "## The suite under load (bench/bench_suite_stress.py)": "bench_suite_stress",
     },
 )
 """``bench/RESULTS.md``: what the simulator, PPO, the agent and the experiment machinery cost."""

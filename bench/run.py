@@ -37,6 +37,7 @@ BENCHMARKS: dict[str, tuple[str, str]] = {
     "experiment": ("bench_experiment.py", "worker utilisation of an experiment and Ray's overhead"),
     "dispatch": ("bench_dispatch.py", "Ray dispatch cost per evaluation on one and two nodes"),
     "dryrun": ("bench_dryrun.py", "what the paper configs' --dry-run estimates"),
+    "suite-stress": ("bench_suite_stress.py", "the test suite N times while every core is busy (make test-stress)"),
 }
 """Sub-command name: (script in bench/, what it measures)."""
 
