@@ -10,11 +10,11 @@ while every core is kept busy:
 
 The load average is sampled every 15 s during each run. One row per run (``bench/_results.make_row``, ``what``
 ``suite-under-load``) is appended to ``bench/data/suite-stress.jsonl`` (``--data``: another file, e.g. the
-rows of a clean clone kept in the main checkout): params python, load, load_note, pytest_args, run, runs;
-figures rc, passed, failed, errors, skipped, wall_s, load_mean, load_min and the failing tests' ids. Each run's
-pytest output goes to ``--log`` (``.cache/suite-stress/run-I.log``). The exit status is 1 when a run failed.
-:func:`report` renders the section "The suite under load" of bench/RESULTS.md: every run, the runs that passed
-in a row per Python on the newest commit, and the failures per test.
+rows of a clean clone kept in the main checkout): params python, code (:func:`code_id`), load, load_note,
+pytest_args, run, runs; figures rc, passed, failed, errors, skipped, wall_s, load_mean, load_min and the failing
+tests' ids. Each run's pytest output goes to ``--log`` (``.cache/suite-stress/run-I.log``). The exit status is 1
+when a run failed. :func:`report` renders the section "The suite under load" of bench/RESULTS.md: every run, the
+runs that passed in a row per Python on the newest code, and the failures per test.
 
     .venv/bin/python bench/run.py suite-stress --runs 5                 # make test-stress N=5
     .venv/bin/python bench/run.py suite-stress --runs 2 --load external --load-note "e1-ppo study, 2 workers"
@@ -23,6 +23,7 @@ in a row per Python on the newest commit, and the failures per test.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import os
 import re
 import signal
@@ -45,6 +46,9 @@ SECTION = "## The suite under load (bench/bench_suite_stress.py)"
 LOADS = ("busy", "external")
 SAMPLE_S = 15.0
 """Seconds between two samples of the load average during a run."""
+CODE_EXCLUDES = (":!*.jsonl", ":!*.md")
+"""What :func:`code_id` leaves out: data rows and pages, which a run of the suite reads but which change with every
+measurement committed."""
 COUNT_RE = re.compile(r"(\d+) (passed|failed|errors?|skipped|xfailed|xpassed|deselected)\b")
 FAIL_RE = re.compile(r"^(FAILED|ERROR) (\S+)")
 
@@ -101,6 +105,19 @@ def parse_output(text: str) -> dict:
     return {**counts, "failures": list(dict.fromkeys(failures))}
 
 
+def code_id(root: Path = ROOT) -> str:
+    """An id of the code the suite runs: a hash of the checkout's tracked files (their git blob ids, rows and
+    pages left out), ``+dirty`` when one of them differs from the commit; ``"unknown"`` outside git."""
+    try:
+        listing = subprocess.run(["git", "-C", str(root), "ls-files", "-s", "--", ".", *CODE_EXCLUDES],
+                                 capture_output=True, text=True, check=True).stdout
+        dirty = subprocess.run(["git", "-C", str(root), "diff", "--quiet", "HEAD", "--", ".",
+                                *CODE_EXCLUDES]).returncode
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+    return hashlib.sha1(listing.encode()).hexdigest()[:12] + ("+dirty" if dirty else "")
+
+
 def python_version(python: str) -> str:
     """``X.Y.Z`` of the interpreter ``python``."""
     out = subprocess.run([python, "-c", "import platform; print(platform.python_version())"], capture_output=True,
@@ -126,6 +143,7 @@ def stress(runs: int, load: str, python: str, pytest_args: list[str], data: Path
     """``runs`` runs of the suite under ``load``; one row each to ``data``; how many failed."""
     log_dir.mkdir(parents=True, exist_ok=True)
     version = python_version(python)
+    code = code_id()
     cores = os.cpu_count() or 1
     if load == "external" and load_average() < cores:
         print(f"[suite-stress] the one-minute load average is {load_average():.2f}, below the {cores} cores: "
@@ -136,7 +154,7 @@ def stress(runs: int, load: str, python: str, pytest_args: list[str], data: Path
             print(f"[suite-stress] run {i}/{runs} on Python {version}, load {load}"
                   f"{f' ({load_note})' if load_note else ''}", flush=True)
             figures = run_once(python, pytest_args, log_dir / f"run-{i}.log")
-            params = {"python": version, "load": load, "load_note": load_note, "pytest_args": pytest_args,
+            params = {"python": version, "code": code, "load": load, "load_note": load_note, "pytest_args": pytest_args,
                       "run": i, "runs": runs}
             append_row(data, make_row(WHAT, params, figures))
             failed += figures["rc"] != 0
@@ -150,17 +168,17 @@ def stress(runs: int, load: str, python: str, pytest_args: list[str], data: Path
 
 
 def streaks(rows: list[dict]) -> dict[str, int]:
-    """Per Python version: how many runs of the newest commit it was run on passed in a row, counted back from
-    its last run (a failed run ends the count)."""
+    """Per Python version: how many runs of the newest code it was run on (:func:`code_id`) passed in a row,
+    counted back from its last run (a failed run ends the count)."""
     out: dict[str, int] = {}
     by_python: dict[str, list[dict]] = {}
     for row in rows:
         by_python.setdefault(row["params"]["python"], []).append(row)
     for version, own in by_python.items():
-        newest = own[-1]["commit"]
+        newest = own[-1]["params"]["code"]
         n = 0
         for row in reversed(own):
-            if row["commit"] != newest or row["figures"]["rc"] != 0:
+            if row["params"]["code"] != newest or row["figures"]["rc"] != 0:
                 break
             n += 1
         out[version] = n
@@ -176,7 +194,7 @@ def report(path: Path = DATA) -> str:
     for r in rows:
         p, f = r["params"], r["figures"]
         load = "busy loops" if p["load"] == "busy" else f"external: {p['load_note'] or 'not named'}"
-        body.append([str(r["time"])[:16].replace("T", " "), r["commit"], p["python"], load,
+        body.append([str(r["time"])[:16].replace("T", " "), r["commit"], p["code"], p["python"], load,
                      f"{f['load_mean']} (min {f['load_min']})", f"{f['wall_s'] / 60:.1f}",
                      f"{f['passed']} / {f['failed'] + f['errors']} / {f['skipped']}",
                      ", ".join(f"`{t}`" for t in f["failures"]) or "none"])
@@ -186,10 +204,11 @@ def report(path: Path = DATA) -> str:
         "the cores busy with one busy loop each; `--load external` runs beside a load that is already there (a "
         "study at `nice -n 0`). The load is the one-minute load average sampled every 15 s during the run.",
         "",
-        markdown_table(["date (UTC)", "commit", "Python", "load", "load mean", "minutes",
+        markdown_table(["date (UTC)", "commit", "code", "Python", "load", "load mean", "minutes",
                         "passed / failed / skipped", "failures"], body),
         "",
-        "Runs passed in a row on the newest commit each Python was run on, counted back from its last run: "
+        "Runs passed in a row on the newest code each Python was run on (`code`: a hash of the tracked files, data "
+        "rows and pages left out, so committing a measurement keeps it), counted back from its last run: "
         + "; ".join(f"{v}: {n}" for v, n in sorted(streaks(rows).items())) + ".",
     ]
     tally = Counter(t for r in rows for t in r["figures"]["failures"])

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import subprocess
 import sys
 from pathlib import Path
 
@@ -51,7 +52,7 @@ def test_two_runs_give_two_rows_with_counts_and_the_failing_test(tmp_path, capsy
     assert [r["params"]["run"] for r in rows] == [1, 2]
     for row in rows:
         assert row["what"] == stress.WHAT and row["params"]["load"] == "external"
-        assert row["params"]["load_note"] == "none, a test"
+        assert row["params"]["load_note"] == "none, a test" and row["params"]["code"] == stress.code_id()
         assert row["params"]["python"] == ".".join(map(str, sys.version_info[:3]))
         f = row["figures"]
         assert (f["passed"], f["failed"], f["errors"], f["skipped"]) == (1, 1, 0, 1)
@@ -76,14 +77,36 @@ def test_a_passing_run_under_busy_loops_exits_0(tmp_path):
     assert row["params"]["load"] == "busy" and row["figures"]["passed"] == 1 and row["figures"]["failures"] == []
 
 
-def _row(python: str, commit: str, rc: int) -> dict:
-    return {"what": stress.WHAT, "commit": commit, "params": {"python": python}, "figures": {"rc": rc}}
+def _row(python: str, code: str, rc: int) -> dict:
+    return {"what": stress.WHAT, "params": {"python": python, "code": code}, "figures": {"rc": rc}}
 
 
-def test_the_streak_counts_passing_runs_of_the_newest_commit_back_from_the_last():
+def test_the_streak_counts_passing_runs_of_the_newest_code_back_from_the_last():
     rows = [_row("3.11.7", "a", 0), _row("3.11.7", "b", 0), _row("3.11.7", "b", 1), _row("3.11.7", "b", 0),
             _row("3.11.7", "b", 0), _row("3.13.1", "a", 0), _row("3.13.1", "a", 0), _row("3.13.1", "b", 0)]
     assert stress.streaks(rows) == {"3.11.7": 2, "3.13.1": 1}
+
+
+def test_the_code_id_ignores_rows_and_pages_but_not_code(tmp_path):
+    def git(*args):
+        subprocess.run(["git", "-C", str(tmp_path), *args], check=True, capture_output=True)
+
+    git("init", "-q")
+    (tmp_path / "a.py").write_text("x = 1\n")
+    (tmp_path / "rows.jsonl").write_text("{}\n")
+    git("add", ".")
+    git("-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "one")
+    first = stress.code_id(tmp_path)
+    assert len(first) == 12
+    (tmp_path / "rows.jsonl").write_text("{}\n{}\n")
+    (tmp_path / "page.md").write_text("new\n")
+    git("add", ".")
+    git("-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "rows")
+    assert stress.code_id(tmp_path) == first
+    (tmp_path / "a.py").write_text("x = 2\n")
+    assert stress.code_id(tmp_path) == first + "+dirty"
+    git("-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qam", "code")
+    assert stress.code_id(tmp_path) not in (first, first + "+dirty")
 
 
 def test_the_summary_line_and_short_summary_are_parsed():

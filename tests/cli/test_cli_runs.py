@@ -13,6 +13,9 @@ import pytest
 
 from autorobotist.cli.main import main
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from run_reads import n_evals
+
 TINY_OPEN_LOOP = ["--protocol", "open-loop", "--param", "n_structured=2", "--param", "n_random=0",
                   "--param", "cem_iterations=0", "--param", "screen_steps=null", "--param", "episode_steps=40",
                   "--param", "frequencies=[4.0]"]
@@ -21,19 +24,6 @@ TINY_OPEN_LOOP = ["--protocol", "open-loop", "--param", "n_structured=2", "--par
 def cli(*args):
     return subprocess.run([sys.executable, "-m", "autorobotist", *args], capture_output=True,
                           text=True, timeout=600)
-
-
-def n_evals(run: Path) -> int:
-    db = run / "run.sqlite"
-    if not db.exists():
-        return 0
-    try:
-        con = sqlite3.connect(f"file:{db}?mode=ro", uri=True, timeout=5)
-        n = con.execute("SELECT COUNT(*) FROM evaluations").fetchone()[0]
-        con.close()
-        return n
-    except sqlite3.OperationalError:
-        return 0
 
 
 def records(run: Path):

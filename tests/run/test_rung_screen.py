@@ -8,6 +8,7 @@ scheduled evaluations), one generation of 4 bodies, 2 promoted.
 from __future__ import annotations
 
 import json
+import sys
 from pathlib import Path
 
 import pytest
@@ -21,6 +22,9 @@ from autorobotist.run.rung import RungScreen, RungScreenError, check_rung_screen
 from autorobotist.run.runner import resume_run, start_run
 from autorobotist.run.summary import read_summary
 from autorobotist.store.run import EvalRecord, RunStore
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from run_reads import n_evals
 
 FULL = 3072
 RUNG = 2048
@@ -288,23 +292,6 @@ def test_an_experiment_on_the_pool_screens_as_a_direct_run_does_and_keeps_the_fu
             assert kept == unscreened  # a pruned body keeps its rung's controller (the file exists, read above)
 
 
-def _stored(path: Path) -> int:
-    """Evaluations committed to the run store so far (0 before it exists); read-only, while a run writes."""
-    import sqlite3
-
-    db = path / "run.sqlite"
-    if not db.exists():
-        return 0
-    try:
-        con = sqlite3.connect(f"file:{db}?mode=ro", uri=True, timeout=5)
-        try:
-            return con.execute("SELECT COUNT(*) FROM evaluations").fetchone()[0]
-        finally:
-            con.close()
-    except sqlite3.OperationalError:
-        return 0
-
-
 @pytest.mark.slow
 def test_kill_9_among_the_rungs_then_resume_gives_the_screened_run(runs, tmp_path):
     """``kill -9`` of a screened ``autorobotist run`` (its whole process group) after its first rung results,
@@ -322,12 +309,12 @@ def test_kill_9_among_the_rungs_then_resume_gives_the_screened_run(runs, tmp_pat
     proc = subprocess.Popen([sys.executable, "-m", "autorobotist", *args, "--out", str(out)],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     deadline = time.monotonic() + 600  # a guard against a hang only: the kill waits for a state
-    while _stored(out) < 2 and proc.poll() is None and time.monotonic() < deadline:
+    while n_evals(out) < 2 and proc.poll() is None and time.monotonic() < deadline:
         time.sleep(0.02)
     assert proc.poll() is None, "the run finished before it could be killed"
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait()
-    assert 2 <= _stored(out) < POP, "killed among the rungs"
+    assert 2 <= n_evals(out) < POP, "killed among the rungs"
     res = subprocess.run([sys.executable, "-m", "autorobotist", "resume", str(out), "--workers", "1", "--no-cache",
                           "--quiet"], capture_output=True, text=True, timeout=600)
     assert res.returncode == 0, res.stderr

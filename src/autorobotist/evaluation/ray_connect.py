@@ -72,6 +72,22 @@ def _gcs_answer(sock: socket.socket, timeout_s: float) -> str:
     return "silent" if not data else "other"
 
 
+def _probe(host: str, port: int, timeout_s: float) -> str:
+    """How the service at ``host:port`` answers: :func:`_gcs_answer`'s word, where ``"other"`` is asked once
+    more as an HTTP/1 request on a second connection (an HTTP/1 server may answer the preface without a status
+    line), or ``"tls"`` without asking under ``RAY_USE_TLS`` (a TLS GCS answers a handshake, not a bare preface:
+    ``ray.init`` checks it). Raises :class:`OSError` when a connection fails."""
+    with socket.create_connection((host, port), timeout=timeout_s) as sock:
+        if os.environ.get("RAY_USE_TLS", "0").lower() in ("1", "true"):
+            return "tls"
+        answer = _gcs_answer(sock, timeout_s)
+    if answer == "other":
+        with socket.create_connection((host, port), timeout=timeout_s) as sock:
+            if _speaks_http1(sock, timeout_s):
+                return "http1"
+    return answer
+
+
 def single_local_instance() -> None:
     """:class:`RayUnavailableError` when ``--ray-address auto`` would have to pick one of several Ray
     instances running on this machine (Ray itself would join the latest, silently)."""
@@ -103,14 +119,8 @@ def check_reachable(address: str, timeout_s: float) -> None:
     last = ""
     while True:
         try:
-            with socket.create_connection((host, int(port)), timeout=min(5.0, timeout_s)) as sock:
-                if os.environ.get("RAY_USE_TLS", "0").lower() in ("1", "true"):
-                    return  # a TLS GCS answers a handshake, not a bare preface: ray.init checks it
-                answer = _gcs_answer(sock, min(5.0, timeout_s))
-            if answer == "other":  # an HTTP/1 server may answer a preface without a status line: ask it as one
-                with socket.create_connection((host, int(port)), timeout=min(5.0, timeout_s)) as sock:
-                    answer = "http1" if _speaks_http1(sock, min(5.0, timeout_s)) else answer
-            if answer == "grpc":
+            answer = _probe(host, int(port), min(5.0, timeout_s))
+            if answer in ("grpc", "tls"):
                 return
             if answer == "http1":
                 raise RayUnavailableError(
