@@ -33,7 +33,7 @@ import threading
 import time
 from collections import Counter
 from collections.abc import Iterator
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
@@ -125,12 +125,31 @@ def python_version(python: str) -> str:
     return out.stdout.strip()
 
 
+def _stop_group(proc: subprocess.Popen) -> None:
+    """SIGTERM to ``proc``'s process group, then (10 s later at most) SIGKILL to what is left of it."""
+    try:
+        os.killpg(proc.pid, signal.SIGTERM)
+    except ProcessLookupError:
+        return
+    with suppress(subprocess.TimeoutExpired):
+        proc.wait(10.0)
+    with suppress(ProcessLookupError):
+        os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+
+
 def run_once(python: str, pytest_args: list[str], log: Path) -> dict:
     """One pytest run, its output to ``log``; the figures of its row."""
     line = [python, "-m", "pytest", "-q", "-rfE", "-p", "no:cacheprovider", *pytest_args]
     t0 = time.monotonic()
     with LoadSampler() as sampler, log.open("w") as out:
-        rc = subprocess.call(line, cwd=ROOT, stdout=out, stderr=subprocess.STDOUT)
+        # its own session, so that stopping this script also stops what the tests started (by process group)
+        proc = subprocess.Popen(line, cwd=ROOT, stdout=out, stderr=subprocess.STDOUT, start_new_session=True)
+        try:
+            rc = proc.wait()
+        except BaseException:
+            _stop_group(proc)
+            raise
     wall = time.monotonic() - t0
     loads = [x for x in sampler.samples if x == x]
     return {"rc": rc, **parse_output(log.read_text(errors="replace")), "wall_s": round(wall, 1),

@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import os
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -75,6 +77,38 @@ def test_a_passing_run_under_busy_loops_exits_0(tmp_path):
                         str(tmp_path / "test_ok.py"), "--rootdir", str(tmp_path)]) == 0
     (row,) = read_jsonl(data)
     assert row["params"]["load"] == "busy" and row["figures"]["passed"] == 1 and row["figures"]["failures"] == []
+
+
+HANGS = '''
+import subprocess, sys, time
+from pathlib import Path
+
+def test_hangs_with_a_child():
+    child = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(300)"])
+    Path(__file__).with_name("child.pid").write_text(str(child.pid))
+    time.sleep(300)
+'''
+
+
+def test_stopping_it_mid_run_stops_the_tests_and_what_they_started(tmp_path):
+    (tmp_path / "test_hangs.py").write_text(HANGS)
+    proc = subprocess.Popen([sys.executable, str(ROOT / "bench" / "run.py"), "suite-stress", "--runs", "1", "--load",
+                             "external", "--load-note", "a test", "--data", str(tmp_path / "rows.jsonl"), "--log",
+                             str(tmp_path / "log"), "--", str(tmp_path / "test_hangs.py"), "--rootdir", str(tmp_path),
+                             "-p", "no:timeout"])
+    pid_file = tmp_path / "child.pid"
+    deadline = time.monotonic() + 120
+    while not pid_file.exists() and time.monotonic() < deadline:  # the test's child has started
+        time.sleep(0.1)
+    assert pid_file.exists(), "the hanging test never started its child"
+    child = int(pid_file.read_text())
+    proc.terminate()
+    assert proc.wait(60) == 128 + signal.SIGTERM
+    deadline = time.monotonic() + 30
+    while _alive(child) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not _alive(child)
+    assert not (tmp_path / "rows.jsonl").exists()  # a run that was stopped is not a row
 
 
 def _row(python: str, code: str, rc: int) -> dict:
